@@ -1,0 +1,57 @@
+"""The `vibsand` command line: one entry point, one subcommand per job.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``; heavy imports
+happen inside the command functions so that `vibsand --help` and the theory commands
+start quickly. Any :class:`vibsand.errors.InputError` ends the program with one line on
+stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import InputError
+
+__all__ = ["main", "build_parser"]
+
+# modules that provide register(subparsers); order is the order in --help
+_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="vibsand",
+        description="Batched ensemble simulator for the Eggers-Riecke continuum model of vibrated sand.",
+    )
+    p.add_argument("--version", action="version", version=f"vibsand {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in _COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:  # a command module not written yet
+            if e.name == name:
+                continue
+            raise
+        mod.register(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except InputError as e:
+        print(f"vibsand: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vibsand: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
