@@ -1,0 +1,56 @@
+"""Shared fixtures: a seeded rng, a CUDA `device` fixture that skips without CUDA, the Agg
+backend for matplotlib, and the `slow` marker (run those with --runslow)."""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", default=False, help="also run tests marked slow")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--runslow"):
+        return
+    skip_slow = pytest.mark.skip(reason="slow: needs --runslow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip_slow)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _agg_backend():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    yield
+
+
+@pytest.fixture
+def rng():
+    """A numpy Generator with a fixed seed, so every test run draws the same numbers."""
+    return np.random.default_rng(20261214)
+
+
+def _cuda_available() -> bool:
+    try:
+        import warp as wp
+
+        wp.config.quiet = True
+        wp.init()
+        return wp.get_cuda_device_count() > 0
+    except Exception:
+        return False
+
+
+@pytest.fixture
+def device():
+    """The CUDA device name; the test skips cleanly where no CUDA device exists (CI)."""
+    if not _cuda_available():
+        pytest.skip("no CUDA device")
+    return "cuda:0"
