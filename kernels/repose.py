@@ -1,0 +1,18 @@
+"""Angle-of-repose friction (MODEL.md; paper eq. repose).
+
+    B(h_x) = B0 * (1 + B1 * exp(-(h_x / kappa)^2))      (effect ``repose`` on)
+    B      = B0                                         (effect off)
+
+Friction is enhanced where the surface is flatter than the characteristic slope kappa.
+B has units 1/tau; it damps v through the term -B v of eq1b.
+"""
+from typing import Any
+
+import warp as wp
+
+
+@wp.func
+def repose_friction(b0: Any, b1: Any, kappa: Any, hx: Any):
+    """B0 (1 + B1 exp(-(h_x/kappa)^2))."""
+    s = hx / kappa
+    return b0 * (type(b0)(1.0) + b1 * wp.exp(-s * s))

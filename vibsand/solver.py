@@ -1,0 +1,279 @@
+"""The batched solver: M independent layers sharing one effect set, on one Warp device.
+
+Usage::
+
+    from vibsand.solver import Effects, Ensemble
+    from vibsand.params import ParamTable
+    ens = Ensemble(ParamTable({"gamma": [2.5, 2.6]}), effects=Effects.oscillon(), n_cells=256)
+    win = ens.advance(10)          # 10 drive periods in one launch
+    win.obs[:, :, OBS["amp"]]      # (M, 10) stroboscopic amplitudes
+
+State arrays carry the ensemble axis first: h and v are (M, N) (h at cell centres, v at the
+faces; see ``vibsand.kernels.geometry``), observations are (M, K, NOBS). The scheme and its
+order are described in ``vibsand.kernels.step``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .drive import Schedule, ball_schedule, delta_schedule, window_events
+from .errors import InputError, check_choice, check_range
+from .params import ParamTable
+
+__all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
+
+EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
+STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
+IC_KINDS = {"flat": 0, "oscillon": 1, "given": 2}
+
+
+@dataclass(frozen=True)
+class Effects:
+    """The effect set of a scene: which physics the generated kernel contains.
+
+    height_diffusion  D_i = D_i0 h^p_i                  (else D_i = D_i0)
+    repose            B = B0 (1 + B1 exp(-(h_x/kappa)^2)) (else B = B0)
+    fluidization      D2 *= 1 + eta exp(-(v/v_f)^2)
+    saturation        drive through h_x / sqrt(1 + h_x^2) (else h_x)
+    contact           gamma = 1 - Gamma sin(omega t) between landing and take-off
+    advection         the v v_x term
+    geometry          "planar" or "radial"; boundary "periodic" or "wall" (radial: wall)
+    """
+
+    height_diffusion: bool = False
+    repose: bool = False
+    fluidization: bool = False
+    saturation: bool = False
+    contact: bool = False
+    advection: bool = False
+    geometry: str = "planar"
+    boundary: str = "periodic"
+
+    def __post_init__(self):
+        check_choice("geometry", self.geometry, ("planar", "radial"))
+        check_choice("boundary", self.boundary, ("periodic", "wall"))
+        if self.geometry == "radial" and self.boundary != "wall":
+            raise InputError("boundary", self.boundary, "a radial layer has an axis and an outer wall: use 'wall'")
+
+    @classmethod
+    def from_names(cls, names, *, geometry="planar", boundary="periodic") -> "Effects":
+        names = list(names)
+        for n in names:
+            if n not in EFFECT_NAMES:
+                raise InputError("effects", n, "unknown effect; known: " + ", ".join(EFFECT_NAMES))
+        return cls(**{n: True for n in names}, geometry=geometry, boundary=boundary)
+
+    @classmethod
+    def oscillon(cls, *, geometry="planar", boundary="periodic") -> "Effects":
+        """All effects on: the paper's nonlinear runs (Fig. 5/6)."""
+        return cls.from_names(EFFECT_NAMES, geometry=geometry, boundary=boundary)
+
+    @property
+    def enabled(self) -> tuple:
+        return tuple(n for n in EFFECT_NAMES if getattr(self, n))
+
+    def kernel_flags(self) -> dict:
+        flags = {n: bool(getattr(self, n)) for n in EFFECT_NAMES}
+        flags["radial"] = self.geometry == "radial"
+        flags["periodic"] = self.boundary == "periodic"
+        return flags
+
+
+@dataclass
+class Window:
+    """Result of one launch window of K periods (arrays with the ensemble axis first)."""
+
+    periods: np.ndarray     # (K,) period index k; sample k taken at t = (k + 1 + phi_s) T
+    obs: np.ndarray         # (M, K, NOBS) float64, columns vibsand.kernels.observe.OBS_NAMES
+    snap_periods: np.ndarray  # (S,) period indices of the snapshots
+    snap_h: np.ndarray      # (M, S, N)
+    snap_v: np.ndarray      # (M, S, N)
+    status: np.ndarray      # (M,) int, 0 ok (see STATUS_NAMES)
+    steps: np.ndarray       # (M,) time steps taken in this window
+
+
+def _wp():
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    return wp
+
+
+class Ensemble:
+    """M layers with one effect set, advanced together on one device.
+
+    params      ParamTable, one row per member (see vibsand.params.SPECS for units/ranges)
+    effects     Effects (compile-time switches of the kernel)
+    n_cells     N, cells per layer
+    seeds       (M,) int seeds of the initial-condition noise (default: member index)
+    drive       "ball" (kicks and contact from the inelastic-ball attractor at Gamma) or
+                "delta" (kick v0 once per period at t = j T, MODEL.md eq8)
+    precision   "float32" or "float64" for h and v (time is always float64)
+    safety      time-step safety factor in (0, 1]: dt = safety * (stability limit)
+    ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
+                "given" (use `initial` = (h, v), each (M, N), plus noise)
+    """
+
+    def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
+                 drive: str = "ball", precision: str = "float32", device: str = "cpu",
+                 safety: float = 0.5, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
+                 ic: str = "flat", initial=None, ball_seed: int = 0):
+        if not isinstance(params, ParamTable):
+            raise TypeError("params must be a ParamTable")
+        n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
+        self.safety = check_range("numerics.safety", safety, 0.0, 1.0, lo_open=True)
+        self.strobe_phase = check_range("record.strobe_phase", strobe_phase, 0.0, 1.0, hi_open=True)
+        self.excite_threshold = check_range("verdict.excite_threshold", excite_threshold, 0.0, None, lo_open=True)
+        check_choice("numerics.precision", precision, ("float32", "float64"))
+        check_choice("drive", drive, ("ball", "delta"))
+        check_choice("initial.kind", ic, tuple(IC_KINDS))
+        if drive == "delta" and effects.contact:
+            raise InputError("effects", "contact", "the delta drive has no contact phase; drop 'contact' or use drive = 'ball'")
+        wp = _wp()
+        from .kernels.step import NPAR, P, build_kernels
+
+        self.wp = wp
+        self.params = params
+        self.effects = effects
+        self.n = n_cells
+        self.m = params.size
+        self.device = device
+        self.precision = precision
+        self.drive = drive
+        self.dtype = wp.float32 if precision == "float32" else wp.float64
+        self.np_dtype = np.float32 if precision == "float32" else np.float64
+        self.advance_kernel, self.init_kernel = build_kernels(**effects.kernel_flags(), dtype=self.dtype)
+        self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
+        if self.seeds.size != self.m:
+            raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
+        if (self.seeds < 0).any() or (self.seeds >= 2**31).any():
+            raise InputError("seeds", int(self.seeds[(self.seeds < 0) | (self.seeds >= 2**31)][0]), "allowed range is [0, 2^31)")
+        par = np.zeros((self.m, NPAR), dtype=np.float64)
+        for name, col in P.items():
+            if name == "ic_kind":
+                par[:, col] = IC_KINDS[ic]
+            else:
+                par[:, col] = params[name]
+        self._par_host = par
+        self.ball_seed = ball_seed
+        self.schedule = self._make_schedule()
+        self.period = 0
+        d, m, n, F = device, self.m, n_cells, self.dtype
+        z = lambda: wp.zeros((m, n), dtype=F, device=d)  # noqa: E731
+        self.h, self.v, self.h1, self.v1 = z(), z(), z(), z()
+        self.flux, self.rv, self.theta, self.hp1, self.hp2 = z(), z(), z(), z(), z()
+        self.par = wp.array(par, dtype=wp.float64, device=d)
+        period_T = 2.0 * np.pi / params["omega"]
+        self.t_state = wp.array(self.strobe_phase * period_T, dtype=wp.float64, device=d)
+        self.contact_state = wp.array(self._contact_at(self.strobe_phase), dtype=wp.int32, device=d)
+        self.status = wp.zeros(m, dtype=wp.int32, device=d)
+        self.steps = wp.zeros(m, dtype=wp.int32, device=d)
+        self.total_steps = np.zeros(m, dtype=np.int64)
+        if ic == "given":
+            if initial is None:
+                raise InputError("initial", None, "ic = 'given' needs initial = (h, v), each (M, N)")
+            h0, v0 = (np.asarray(a, dtype=self.np_dtype) for a in initial)
+            if h0.shape != (m, n) or v0.shape != (m, n):
+                raise InputError("initial", h0.shape, f"h and v must be ({m}, {n})")
+            self.h.assign(h0)
+            self.v.assign(v0)
+        seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
+        wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
+
+    # -- drive -------------------------------------------------------------------------
+    def _make_schedule(self) -> Schedule:
+        p = self.params
+        if self.drive == "delta":
+            return delta_schedule(p["v0"], p["omega"])
+        return ball_schedule(p["gamma"], p["omega"], seed=self.ball_seed)
+
+    def _contact_at(self, frac: float) -> np.ndarray:
+        phase = np.full(self.m, 2.0 * np.pi * (self.period + frac))
+        return (~self.schedule.in_flight(phase)).astype(np.int32)
+
+    def set_gamma(self, gamma) -> None:
+        """Change each member's Gamma (ramps); the new drive starts with the next window."""
+        from .params import SPECS
+
+        g = SPECS["gamma"].check(np.broadcast_to(np.asarray(gamma, dtype=np.float64), (self.m,)), "")
+        self.params = self.params.with_columns(gamma=g)
+        from .kernels.step import P
+
+        self._par_host[:, P["gamma"]] = g
+        self.par.assign(self._par_host)
+        self.schedule = self._make_schedule()
+        self.contact_state.assign(self._contact_at(self.strobe_phase))
+
+    # -- time stepping -------------------------------------------------------------------
+    def advance(self, periods: int, *, snapshot_every: int = 0) -> Window:
+        """Advance every member by `periods` drive periods in one kernel launch."""
+        wp = self.wp
+        periods = int(periods)
+        if periods < 1:
+            raise InputError("periods", periods, "must be >= 1")
+        p0, p1 = self.period, self.period + periods
+        ks = np.arange(p0, p1)
+        if snapshot_every and snapshot_every > 0:
+            take = ((ks + 1) % int(snapshot_every)) == 0
+        else:
+            take = np.zeros(periods, dtype=bool)
+        slots = np.where(take, np.cumsum(take) - 1, -1)
+        n_snap = int(take.sum())
+        ev = window_events(self.schedule, p0, p1, strobe_phase=self.strobe_phase,
+                           snapshot_slots=slots, takeoffs=self.effects.contact)
+        d, m, n = self.device, self.m, self.n
+        ev_t = wp.array(ev.t, dtype=wp.float64, device=d)
+        ev_kind = wp.array(ev.kind, dtype=wp.int32, device=d)
+        ev_val = wp.array(ev.val, dtype=wp.float64, device=d)
+        ev_slot = wp.array(ev.slot, dtype=wp.int32, device=d)
+        n_ev = wp.array(ev.count, dtype=wp.int32, device=d)
+        from .kernels.observe import NOBS
+
+        obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
+        snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
+        snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
+        T = 2.0 * np.pi / float(np.min(self.params["omega"]))
+        wp.launch(
+            self.advance_kernel, dim=m,
+            inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
+                    self.par, self.t_state, self.contact_state, self.status, self.steps,
+                    ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
+                    n, float(self.safety), float(self.excite_threshold), 1e-12 * T],
+            device=d,
+        )
+        self.period = p1
+        steps = self.steps.numpy().astype(np.int64)
+        self.total_steps += steps
+        return Window(
+            periods=ks, obs=obs.numpy(), snap_periods=ks[take],
+            snap_h=snap_h.numpy()[:, :n_snap], snap_v=snap_v.numpy()[:, :n_snap],
+            status=self.status.numpy().copy(), steps=steps,
+        )
+
+    def state(self):
+        """(h, v) as numpy arrays, each (M, N)."""
+        return self.h.numpy().copy(), self.v.numpy().copy()
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.t_state.numpy().copy()
+
+    @property
+    def grid_spacing(self) -> np.ndarray:
+        return self.params["length"] / self.n
+
+
+def cell_centres(length: float, n: int) -> np.ndarray:
+    return (np.arange(n) + 0.5) * (length / n)
+
+
+def face_positions(length: float, n: int) -> np.ndarray:
+    return (np.arange(n) + 1.0) * (length / n)
+
+
+def replace(effects: Effects, **kw) -> Effects:
+    return dataclasses.replace(effects, **kw)
