@@ -1,0 +1,68 @@
+"""The solver against the linear Floquet theory: multipliers and convergence orders."""
+import numpy as np
+import pytest
+
+from vibsand.validate import monodromy, simulate_floquet
+
+
+def analytic_dominant(q, v0, B, D1, D2, omega):
+    """eq13 of the paper, written out here independently of vibsand.linear."""
+    T = 2 * np.pi / omega
+    g1, g2 = -D1 * q * q, -B - D2 * q * q
+    s1, s2 = np.exp(g1 * T), np.exp(g2 * T)
+    rho = 0.5 * (s1 + s2 - v0 * q * q * (s1 - s2) / (g1 - g2))
+    r = np.sqrt(rho * rho - s1 * s2 + 0j)
+    s = np.array([rho + r, rho - r])
+    return s[np.argmax(np.abs(s))]
+
+
+# a stable, a near-neutral and an unstable case (|s| < 1, ~1, > 1)
+CASES = {
+    "stable": dict(q=1.0, v0=1.0, B=0.1, D1=0.5, D2=0.3, omega=1.0),
+    "near_neutral": dict(q=0.9, v0=2.05, B=0.14, D1=0.37, D2=0.37, omega=1.6),
+    "unstable": dict(q=0.9, v0=3.0, B=0.14, D1=0.37, D2=0.37, omega=1.6),
+}
+
+
+@pytest.mark.parametrize("geometry", ["planar", "radial"])
+@pytest.mark.parametrize("name", list(CASES))
+def test_simulated_multiplier_matches_floquet_theory_to_1e_3(name, geometry):
+    case = CASES[name]
+    s_theory = analytic_dominant(**case)
+    s_sim = simulate_floquet(**case, geometry=geometry)["s_simulated"]
+    assert abs(s_sim - s_theory) / abs(s_theory) < 1e-3
+
+
+def test_cases_cover_stable_near_neutral_and_unstable():
+    mags = {k: abs(analytic_dominant(**c)) for k, c in CASES.items()}
+    assert mags["stable"] < 0.9
+    assert 0.9 < mags["near_neutral"] < 1.1
+    assert mags["unstable"] > 1.1
+
+
+def _dominant(mat):
+    s = np.linalg.eigvals(mat)
+    return s[np.argmax(np.abs(s))]
+
+
+@pytest.mark.parametrize("geometry", ["planar", "radial"])
+def test_error_falls_at_second_order_in_dx(geometry):
+    case = CASES["unstable"]
+    s_theory = analytic_dominant(**case)
+    ns = np.array([32, 64, 128])
+    errs = [abs(simulate_floquet(**case, geometry=geometry, n_cells=int(n))["s_simulated"] - s_theory) for n in ns]
+    slope = np.polyfit(np.log(1.0 / ns), np.log(errs), 1)[0]
+    assert 1.8 < slope < 2.3, (errs, slope)
+
+
+@pytest.mark.parametrize("geometry", ["planar", "radial"])
+def test_error_falls_at_second_order_in_dt(geometry):
+    # fixed grid; the reference is the same grid at a 40x smaller time step, so only the
+    # time-stepping error remains (eps = 1e-4 keeps round-off far below it)
+    case = CASES["unstable"]
+    kw = dict(case, geometry=geometry, n_cells=48, eps=1e-4)
+    ref = _dominant(monodromy(**kw, safety=0.01))
+    safeties = np.array([0.8, 0.4, 0.2])
+    errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
+    slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
+    assert 1.8 < slope < 2.3, (errs, slope)
