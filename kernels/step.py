@@ -66,36 +66,28 @@ IC_OSCILLON = 1
 IC_GIVEN = 2     # the host uploaded h, v: only the seeded noise is added
 
 _P = {k: wp.constant(v) for k, v in P.items()}
+I_GAMMA, I_OMEGA, I_D1, I_D2 = _P["gamma"], _P["omega"], _P["D1"], _P["D2"]
+I_B0, I_B1, I_KAPPA, I_ETA, I_VF = _P["B0"], _P["B1"], _P["kappa"], _P["eta"], _P["v_f"]
+I_P1, I_P2, I_L = _P["p1"], _P["p2"], _P["length"]
+I_KIND, I_AMP, I_WIDTH = _P["ic_kind"], _P["ic_amp"], _P["ic_width"]
+I_DEPTH, I_CENTER, I_NOISE = _P["ic_depth"], _P["ic_center"], _P["noise"]
+ST_NONFINITE_C = wp.constant(ST_NONFINITE)
+ST_NEGATIVE_C = wp.constant(ST_NEGATIVE)
+ST_STALLED_C = wp.constant(ST_STALLED)
 
 
 @functools.lru_cache(maxsize=None)
-def build_kernels(
-    *,
-    height_diffusion: bool,
-    repose: bool,
-    fluidization: bool,
-    saturation: bool,
-    contact: bool,
-    advection: bool,
-    radial: bool,
-    periodic: bool,
-    dtype=wp.float32,
-):
-    """Return (advance, init) kernels specialised for one effect set and precision.
+def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
+                contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32):
+    """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set.
 
-    Keyed (cached) on the flags, so members that share an effect set share one compiled
-    kernel. A flag that is False removes its term from the generated code.
+    Shared by the per-member loop kernel (``build_kernels``) and the block-per-member tiled
+    kernel (``vibsand.kernels.tiled``), so both compute the same discrete scheme.
     """
     if radial and periodic:
         raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")
     F = dtype
     GEO = 4.0 / 3.0 if radial else 1.0   # the radial grad-div operator is stiffer at the axis
-
-    I_GAMMA, I_OMEGA, I_D1, I_D2 = _P["gamma"], _P["omega"], _P["D1"], _P["D2"]
-    I_B0, I_B1, I_KAPPA, I_ETA, I_VF = _P["B0"], _P["B1"], _P["kappa"], _P["eta"], _P["v_f"]
-    I_P1, I_P2, I_L = _P["p1"], _P["p2"], _P["length"]
-    I_KIND, I_AMP, I_WIDTH = _P["ic_kind"], _P["ic_amp"], _P["ic_width"]
-    I_DEPTH, I_CENTER, I_NOISE = _P["ic_depth"], _P["ic_center"], _P["noise"]
 
     @wp.func
     def cell_volume(i: int, dx: F):
@@ -112,171 +104,82 @@ def build_kernels(
             return F(1.0)
 
     @wp.func
-    def left_face_velocity(v: wp.array2d(dtype=F), m: int, i: int, n: int):
-        """v at the left face of cell i (face i-1): wraps if periodic, 0 at a wall/axis."""
-        if i > 0:
-            return v[m, i - 1]
-        if wp.static(periodic):
-            return v[m, n - 1]
-        else:
-            return F(0.0)
-
-    @wp.func
-    def cell_viscosity(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, i: int, n: int,
-                       d2_0: F, p2: F, eta: F, vf: F):
-        """D2 at cell i: D2_0 [* h^p2] [* (1 + eta exp(-(v_c/v_f)^2))]."""
+    def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, d2_0: F, p2: F, eta: F, vf: F):
+        """(D2 div v, D2) at cell i; div = (a_i v_i - a_{i-1} v_{i-1}) / W_i."""
         d2 = d2_0
         if wp.static(height_diffusion):
-            d2 = height_law(d2_0, h[m, i], p2)
+            d2 = height_law(d2_0, h_i, p2)
         if wp.static(fluidization):
-            vc = F(0.5) * (v[m, i] + left_face_velocity(v, m, i, n))
-            d2 = fluidized_viscosity(d2, eta, vf, vc)
-        return d2
+            d2 = fluidized_viscosity(d2, eta, vf, F(0.5) * (v_i + v_left))
+        div = (face_area(i, dx) * v_i - face_area(i - 1, dx) * v_left) / cell_volume(i, dx)
+        return d2 * div, d2
 
     @wp.func
-    def cell_stress(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, i: int, n: int, dx: F,
-                    d2_0: F, p2: F, eta: F, vf: F):
-        """Viscous stress D2 * div(v) at cell i, div = (a_i v_i - a_{i-1} v_{i-1}) / W_i."""
-        vl = left_face_velocity(v, m, i, n)
-        div = (face_area(i, dx) * v[m, i] - face_area(i - 1, dx) * vl) / cell_volume(i, dx)
-        return cell_viscosity(h, v, m, i, n, d2_0, p2, eta, vf) * div
+    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_r: F, j: int, dx: F,
+             gam: F, d1_0: F, p1: F, b0: F, b1: F, kappa: F):
+        """Mass flux, velocity right-hand side and stability rate at face j.
 
-    @wp.func
-    def rhs(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), flux: wp.array2d(dtype=F),
-            rv: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64), m: int, n: int, dx: F,
-            gam: F):
-        """Face fluxes of h and the velocity right-hand side; returns the stability rate."""
+        rhs_v = viscosity + friction [+ drive] [+ advection], each a named term.
+        """
         inv_dx = F(1.0) / dx
-        d1_0 = F(par[m, I_D1])
-        d2_0 = F(par[m, I_D2])
-        b0 = F(par[m, I_B0])
-        b1 = F(par[m, I_B1])
-        kappa = F(par[m, I_KAPPA])
-        eta = F(par[m, I_ETA])
-        vf = F(par[m, I_VF])
-        p1 = F(par[m, I_P1])
-        p2 = F(par[m, I_P2])
-        nf = n
-        if wp.static(not periodic):
-            nf = n - 1
-            flux[m, n - 1] = F(0.0)
-            rv[m, n - 1] = F(0.0)
-        rate = F(0.0)
-        sig_first = cell_stress(h, v, m, 0, n, dx, d2_0, p2, eta, vf)
-        sig_l = sig_first
-        for j in range(nf):
-            jr = j + 1
-            if wp.static(periodic):
-                if jr == n:
-                    jr = 0
-            hl = h[m, j]
-            hr = h[m, jr]
-            hx = (hr - hl) * inv_dx
-            hf = F(0.5) * (hl + hr)
-            vj = v[m, j]
-            # mass flux: advective (v h) and diffusive (-D1 h_x)
-            d1 = d1_0
-            if wp.static(height_diffusion):
-                d1 = height_law(d1_0, hf, p1)
-            flux[m, j] = face_area(j, dx) * (vj * hf - d1 * hx)
-            # named terms of the velocity equation
-            sig_r = sig_first
-            if jr != 0:
-                sig_r = cell_stress(h, v, m, jr, n, dx, d2_0, p2, eta, vf)
-            viscosity = (sig_r - sig_l) * inv_dx
-            sig_l = sig_r
-            friction_b = b0
-            if wp.static(repose):
-                friction_b = repose_friction(b0, b1, kappa, hx)
-            friction = -friction_b * vj
-            total = viscosity + friction
-            if wp.static(contact):
-                slope = hx
-                if wp.static(saturation):
-                    slope = saturated_slope(hx)
-                total = total - gam * slope
-            if wp.static(advection):
-                vl = left_face_velocity(v, m, j, n)
-                vr = F(0.0)
-                if wp.static(periodic):
-                    vr = v[m, jr]
-                else:
-                    vr = v[m, j + 1]
-                total = total + velocity_advection(vl, vj, vr, F(0.5) * inv_dx)
-            rv[m, j] = total
-            # stability rate of this face
-            d2c = cell_viscosity(h, v, m, jr, n, d2_0, p2, eta, vf)
-            dmax = wp.max(d1, d2c)
-            wave = wp.abs(vj)
-            if wp.static(contact):
-                wave = wave + wp.sqrt(wp.max(gam * hf, F(0.0)))
-            r = F(2.0 * GEO) * dmax * inv_dx * inv_dx + wave * inv_dx + friction_b
-            rate = wp.max(rate, r)
-        return rate
-
-    @wp.func
-    def euler_stage(hin: wp.array2d(dtype=F), vin: wp.array2d(dtype=F), hout: wp.array2d(dtype=F),
-                    vout: wp.array2d(dtype=F), flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F),
-                    theta: wp.array2d(dtype=F), m: int, n: int, dx: F, dt: F):
-        """hout = hin - dt div(limited flux), vout = vin + dt rv (in place allowed)."""
-        # positivity limiter: scale the outflow of a cell that would otherwise empty
-        for i in range(n):
-            out = wp.max(flux[m, i], F(0.0))
-            if i > 0:
-                out = out + wp.max(-flux[m, i - 1], F(0.0))
-            else:
-                if wp.static(periodic):
-                    out = out + wp.max(-flux[m, n - 1], F(0.0))
-            th = F(1.0)
-            avail = cell_volume(i, dx) * wp.max(hin[m, i], F(0.0))
-            if out * dt > avail:
-                th = avail / (out * dt)
-            theta[m, i] = th
-        g_prev = F(0.0)
-        if wp.static(periodic):
-            f_last = flux[m, n - 1]
-            if f_last > F(0.0):
-                g_prev = f_last * theta[m, n - 1]
-            else:
-                g_prev = f_last * theta[m, 0]
-        for i in range(n):
-            f = flux[m, i]
-            ir = i + 1
-            if ir == n:
-                ir = 0
-            g = F(0.0)
-            if f > F(0.0):
-                g = f * theta[m, i]
-            else:
-                g = f * theta[m, ir]
-            hnew = hin[m, i] - dt * (g - g_prev) / cell_volume(i, dx)
-            hout[m, i] = wp.max(hnew, F(0.0))
-            g_prev = g
-            vout[m, i] = vin[m, i] + dt * rv[m, i]
-
-    @wp.func
-    def stage_gamma(par: wp.array2d(dtype=wp.float64), m: int, t: wp.float64, in_contact: int):
-        g = wp.float64(0.0)
+        hx = (hr - hl) * inv_dx
+        hf = F(0.5) * (hl + hr)
+        d1 = d1_0
+        if wp.static(height_diffusion):
+            d1 = height_law(d1_0, hf, p1)
+        flux = face_area(j, dx) * (vj * hf - d1 * hx)
+        viscosity = (sig_r - sig_l) * inv_dx
+        b = b0
+        if wp.static(repose):
+            b = repose_friction(b0, b1, kappa, hx)
+        friction = -b * vj
+        total = viscosity + friction
         if wp.static(contact):
-            if in_contact != 0:
-                g = contact_acceleration(par[m, I_GAMMA], par[m, I_OMEGA], t)
-        return F(g)
-
-    @wp.func
-    def kick(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, n: int, dx: F, v0: F):
-        nf = n
-        if wp.static(not periodic):
-            nf = n - 1
-        inv_dx = F(1.0) / dx
-        for j in range(nf):
-            jr = j + 1
-            if jr == n:
-                jr = 0
-            hx = (h[m, jr] - h[m, j]) * inv_dx
             slope = hx
             if wp.static(saturation):
                 slope = saturated_slope(hx)
-            v[m, j] = kicked_velocity(v[m, j], v0, slope)
+            drive = -gam * slope
+            total = total + drive
+        if wp.static(advection):
+            total = total + velocity_advection(vl, vj, vr, F(0.5) * inv_dx)
+        wave = wp.abs(vj)
+        if wp.static(contact):
+            wave = wave + wp.sqrt(wp.max(gam * hf, F(0.0)))
+        rate = F(2.0 * GEO) * wp.max(d1, d2_r) * inv_dx * inv_dx + wave * inv_dx + b
+        return flux, total, rate
+
+    @wp.func
+    def outflow_fraction(f_right: F, f_left: F, h_i: F, vol: F, dt: F):
+        """theta_i = min(1, W_i h_i / (dt * outflow_i)): the positivity limiter."""
+        out = wp.max(f_right, F(0.0)) + wp.max(-f_left, F(0.0))
+        avail = vol * wp.max(h_i, F(0.0))
+        th = F(1.0)
+        if out * dt > avail:
+            th = avail / (out * dt)
+        return th
+
+    @wp.func
+    def limited_flux(f: F, th_left_cell: F, th_right_cell: F):
+        """A face flux scaled by the limiter of its donor cell."""
+        if f > F(0.0):
+            return f * th_left_cell
+        return f * th_right_cell
+
+    @wp.func
+    def kicked(v: F, hl: F, hr: F, dx: F, v0: F):
+        hx = (hr - hl) / dx
+        slope = hx
+        if wp.static(saturation):
+            slope = saturated_slope(hx)
+        return kicked_velocity(v, v0, slope)
+
+    @wp.func
+    def stage_gamma(gamma_plate: wp.float64, omega: wp.float64, t: wp.float64, in_contact: int):
+        g = wp.float64(0.0)
+        if wp.static(contact):
+            if in_contact != 0:
+                g = contact_acceleration(gamma_plate, omega, t)
+        return F(g)
 
     @wp.func
     def observe(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), hp1: wp.array2d(dtype=F),
@@ -360,90 +263,12 @@ def build_kernels(
         obs[m, slot, 8] = center
         obs[m, slot, 9] = wp.float64(regions)
         obs[m, slot, 10] = vmax
-        return mass
-
-    @wp.kernel(module="unique")
-    def advance(
-        h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
-        h1: wp.array2d(dtype=F), v1: wp.array2d(dtype=F),
-        flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F), theta: wp.array2d(dtype=F),
-        hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
-        par: wp.array2d(dtype=wp.float64),
-        t_state: wp.array(dtype=wp.float64), contact_state: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32), steps: wp.array(dtype=wp.int32),
-        ev_t: wp.array2d(dtype=wp.float64), ev_kind: wp.array2d(dtype=wp.int32),
-        ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
-        n_ev: wp.array(dtype=wp.int32),
-        obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
-        n: int, safety: wp.float64, thr: wp.float64, dt_floor: wp.float64,
-    ):
-        m = wp.tid()
-        steps[m] = 0
-        if status[m] != 0:
-            return
-        dx = F(par[m, I_L] / wp.float64(n))
-        t = t_state[m]
-        in_contact = contact_state[m]
-        count = int(0)
-        for e in range(n_ev[m]):
-            te = ev_t[m, e]
-            while t < te:
-                gam = stage_gamma(par, m, t, in_contact)
-                rate = rhs(h, v, flux, rv, par, m, n, dx, gam)
-                dt64 = safety / wp.float64(rate)
-                remaining = te - t
-                if not (dt64 > dt_floor):
-                    if remaining > dt_floor:
-                        status[m] = 3
-                        t_state[m] = t
-                        steps[m] = count
-                        return
-                if dt64 >= remaining:
-                    dt64 = remaining
-                elif dt64 * wp.float64(2.0) > remaining:
-                    dt64 = wp.float64(0.5) * remaining
-                dt = F(dt64)
-                euler_stage(h, v, h1, v1, flux, rv, theta, m, n, dx, dt)
-                gam2 = stage_gamma(par, m, t + dt64, in_contact)
-                rhs(h1, v1, flux, rv, par, m, n, dx, gam2)
-                euler_stage(h1, v1, h1, v1, flux, rv, theta, m, n, dx, dt)
-                for i in range(n):
-                    h[m, i] = F(0.5) * (h[m, i] + h1[m, i])
-                    v[m, i] = F(0.5) * (v[m, i] + v1[m, i])
-                if dt64 == remaining:
-                    t = te
-                else:
-                    t = t + dt64
-                count = count + 1
-            kind = ev_kind[m, e]
-            if kind == 1:
-                kick(h, v, m, n, dx, F(ev_val[m, e]))
-                in_contact = 1
-            elif kind == 2:
-                in_contact = 0
-            elif kind == 4:
-                in_contact = 1
-            elif kind == 3:
-                slot = ev_slot[m, e]
-                mass = observe(h, v, hp1, hp2, obs, slot, m, n, dx, thr, t)
-                snap = int(ev_val[m, e])
-                if snap >= 0:
-                    for i in range(n):
-                        snap_h[m, snap, i] = h[m, i]
-                        snap_v[m, snap, i] = v[m, i]
-                if not wp.isfinite(mass) or not wp.isfinite(obs[m, slot, 10]):
-                    status[m] = 1
-                    t_state[m] = t
-                    steps[m] = count
-                    return
-                if obs[m, slot, 3] < wp.float64(0.0):
-                    status[m] = 2
-                    t_state[m] = t
-                    steps[m] = count
-                    return
-        t_state[m] = t
-        contact_state[m] = in_contact
-        steps[m] = count
+        status = int(0)
+        if not wp.isfinite(mass) or not wp.isfinite(vmax):
+            status = ST_NONFINITE_C
+        elif hmin < wp.float64(0.0):
+            status = ST_NEGATIVE_C
+        return status
 
     @wp.kernel(module="unique")
     def init(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), hp1: wp.array2d(dtype=F),
@@ -495,4 +320,205 @@ def build_kernels(
             hp1[m, i] = h[m, i]
             hp2[m, i] = h[m, i]
 
-    return advance, init
+    return dict(cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
+                outflow_fraction=outflow_fraction, limited_flux=limited_flux, kicked=kicked,
+                stage_gamma=stage_gamma, observe=observe, init=init)
+
+
+@functools.lru_cache(maxsize=None)
+def build_kernels(
+    *,
+    height_diffusion: bool,
+    repose: bool,
+    fluidization: bool,
+    saturation: bool,
+    contact: bool,
+    advection: bool,
+    radial: bool,
+    periodic: bool,
+    dtype=wp.float32,
+):
+    """Return (advance, init): the per-member loop kernels for one effect set and precision.
+
+    One thread advances one member; cached on the flags, so members that share an effect set
+    share one compiled kernel. A flag that is False removes its term from the generated code.
+    """
+    terms = build_terms(height_diffusion=height_diffusion, repose=repose, fluidization=fluidization,
+                        saturation=saturation, contact=contact, advection=advection, radial=radial,
+                        periodic=periodic, dtype=dtype)
+    F = dtype
+    cell_volume = terms["cell_volume"]
+    stress = terms["stress"]
+    face = terms["face"]
+    outflow_fraction = terms["outflow_fraction"]
+    limited_flux = terms["limited_flux"]
+    kicked = terms["kicked"]
+    stage_gamma = terms["stage_gamma"]
+    observe = terms["observe"]
+
+    @wp.func
+    def left_face_velocity(v: wp.array2d(dtype=F), m: int, i: int, n: int):
+        """v at the left face of cell i (face i-1): wraps if periodic, 0 at a wall/axis."""
+        if i > 0:
+            return v[m, i - 1]
+        if wp.static(periodic):
+            return v[m, n - 1]
+        else:
+            return F(0.0)
+
+    @wp.func
+    def rhs(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), flux: wp.array2d(dtype=F),
+            rv: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64), m: int, n: int, dx: F,
+            gam: F):
+        """Face fluxes of h and the velocity right-hand side; returns the stability rate."""
+        d1_0 = F(par[m, I_D1])
+        d2_0 = F(par[m, I_D2])
+        b0 = F(par[m, I_B0])
+        b1 = F(par[m, I_B1])
+        kappa = F(par[m, I_KAPPA])
+        eta = F(par[m, I_ETA])
+        vf = F(par[m, I_VF])
+        p1 = F(par[m, I_P1])
+        p2 = F(par[m, I_P2])
+        nf = n
+        if wp.static(not periodic):
+            nf = n - 1
+            flux[m, n - 1] = F(0.0)
+            rv[m, n - 1] = F(0.0)
+        rate = F(0.0)
+        sig_first, d2_first = stress(h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, d2_0, p2, eta, vf)
+        sig_l = sig_first
+        for j in range(nf):
+            jr = j + 1
+            if wp.static(periodic):
+                if jr == n:
+                    jr = 0
+            sig_r = sig_first
+            d2_r = d2_first
+            if jr != 0:
+                sig_r, d2_r = stress(h[m, jr], v[m, j], v[m, jr], jr, dx, d2_0, p2, eta, vf)
+            vr = v[m, jr]
+            if wp.static(not periodic):
+                vr = v[m, j + 1]
+            f, total, r = face(h[m, j], h[m, jr], left_face_velocity(v, m, j, n), v[m, j], vr,
+                               sig_l, sig_r, d2_r, j, dx, gam, d1_0, p1, b0, b1, kappa)
+            flux[m, j] = f
+            rv[m, j] = total
+            sig_l = sig_r
+            rate = wp.max(rate, r)
+        return rate
+
+    @wp.func
+    def euler_stage(hin: wp.array2d(dtype=F), vin: wp.array2d(dtype=F), hout: wp.array2d(dtype=F),
+                    vout: wp.array2d(dtype=F), flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F),
+                    theta: wp.array2d(dtype=F), m: int, n: int, dx: F, dt: F):
+        """hout = hin - dt div(limited flux), vout = vin + dt rv (in place allowed)."""
+        # positivity limiter: scale the outflow of a cell that would otherwise empty
+        for i in range(n):
+            f_left = F(0.0)
+            if i > 0:
+                f_left = flux[m, i - 1]
+            else:
+                if wp.static(periodic):
+                    f_left = flux[m, n - 1]
+            theta[m, i] = outflow_fraction(flux[m, i], f_left, hin[m, i], cell_volume(i, dx), dt)
+        g_prev = F(0.0)
+        if wp.static(periodic):
+            g_prev = limited_flux(flux[m, n - 1], theta[m, n - 1], theta[m, 0])
+        for i in range(n):
+            ir = i + 1
+            if ir == n:
+                ir = 0
+            g = limited_flux(flux[m, i], theta[m, i], theta[m, ir])
+            hnew = hin[m, i] - dt * (g - g_prev) / cell_volume(i, dx)
+            hout[m, i] = wp.max(hnew, F(0.0))
+            g_prev = g
+            vout[m, i] = vin[m, i] + dt * rv[m, i]
+
+    @wp.kernel(module="unique")
+    def advance(
+        h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
+        h1: wp.array2d(dtype=F), v1: wp.array2d(dtype=F),
+        flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F), theta: wp.array2d(dtype=F),
+        hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
+        par: wp.array2d(dtype=wp.float64),
+        t_state: wp.array(dtype=wp.float64), contact_state: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32), steps: wp.array(dtype=wp.int32),
+        ev_t: wp.array2d(dtype=wp.float64), ev_kind: wp.array2d(dtype=wp.int32),
+        ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
+        n_ev: wp.array(dtype=wp.int32),
+        obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
+        n: int, safety: wp.float64, thr: wp.float64, dt_floor: wp.float64,
+    ):
+        m = wp.tid()
+        steps[m] = 0
+        if status[m] != 0:
+            return
+        dx = F(par[m, I_L] / wp.float64(n))
+        t = t_state[m]
+        in_contact = contact_state[m]
+        count = int(0)
+        for e in range(n_ev[m]):
+            te = ev_t[m, e]
+            while t < te:
+                gam = stage_gamma(par[m, I_GAMMA], par[m, I_OMEGA], t, in_contact)
+                rate = rhs(h, v, flux, rv, par, m, n, dx, gam)
+                dt64 = safety / wp.float64(rate)
+                remaining = te - t
+                if not (dt64 > dt_floor):
+                    if remaining > dt_floor:
+                        status[m] = ST_STALLED_C
+                        t_state[m] = t
+                        steps[m] = count
+                        return
+                if dt64 >= remaining:
+                    dt64 = remaining
+                elif dt64 * wp.float64(2.0) > remaining:
+                    dt64 = wp.float64(0.5) * remaining
+                dt = F(dt64)
+                euler_stage(h, v, h1, v1, flux, rv, theta, m, n, dx, dt)
+                gam2 = stage_gamma(par[m, I_GAMMA], par[m, I_OMEGA], t + dt64, in_contact)
+                rhs(h1, v1, flux, rv, par, m, n, dx, gam2)
+                euler_stage(h1, v1, h1, v1, flux, rv, theta, m, n, dx, dt)
+                for i in range(n):
+                    h[m, i] = F(0.5) * (h[m, i] + h1[m, i])
+                    v[m, i] = F(0.5) * (v[m, i] + v1[m, i])
+                if dt64 == remaining:
+                    t = te
+                else:
+                    t = t + dt64
+                count = count + 1
+            kind = ev_kind[m, e]
+            if kind == 1:
+                v0 = F(ev_val[m, e])
+                nf = n
+                if wp.static(not periodic):
+                    nf = n - 1
+                for j in range(nf):
+                    jr = j + 1
+                    if jr == n:
+                        jr = 0
+                    v[m, j] = kicked(v[m, j], h[m, j], h[m, jr], dx, v0)
+                in_contact = 1
+            elif kind == 2:
+                in_contact = 0
+            elif kind == 4:
+                in_contact = 1
+            elif kind == 3:
+                slot = ev_slot[m, e]
+                bad = observe(h, v, hp1, hp2, obs, slot, m, n, dx, thr, t)
+                snap = int(ev_val[m, e])
+                if snap >= 0:
+                    for i in range(n):
+                        snap_h[m, snap, i] = h[m, i]
+                        snap_v[m, snap, i] = v[m, i]
+                if bad != 0:
+                    status[m] = bad
+                    t_state[m] = t
+                    steps[m] = count
+                    return
+        t_state[m] = t
+        contact_state[m] = in_contact
+        steps[m] = count
+
+    return advance, terms["init"]
