@@ -1,0 +1,353 @@
+"""`vibsand theory`: the inelastic-ball drive and the linear Floquet theory, on the CPU.
+
+Sub-commands: bounce, critical, neutral, floquet. Text by default, JSON with --json. Heavy
+imports (numpy, scipy, matplotlib) happen inside the command functions.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from .errors import InputError, check_choice, check_range
+
+__all__ = ["register"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("theory", help="inelastic-ball drive and linear Floquet theory (CPU, fast)",
+                              description="The drive f(Gamma) and the linear theory of the flat layer.")
+    sub = p.add_subparsers(dest="theory_command", metavar="THEORY_COMMAND")
+    sub.required = True
+
+    b = sub.add_parser("bounce", help="the ball's attractor at one Gamma, or f(Gamma) as a picture",
+                       description="Attractor of the completely inelastic ball: take-off and landing phases "
+                                   "(rad, phi = omega t) and impact speeds f (units g/omega_bar; kick v0 = f/omega).")
+    b.add_argument("--gamma", type=float, help="plate acceleration Gamma = A omega^2 / g, in [0, 8]")
+    b.add_argument("--plot", metavar="FILE.png", help="draw f over Gamma (all impact speeds of each attractor)")
+    b.add_argument("--gamma-min", type=float, default=0.8, help="plot range start (default 0.8)")
+    b.add_argument("--gamma-max", type=float, default=8.0, help="plot range end (default 8)")
+    b.add_argument("--n", type=int, default=2000, help="Gammas in the plot (default 2000)")
+    b.add_argument("--seed", type=int, default=0, help="0: start at rest; other: seeded initial phase")
+    b.add_argument("--json", action="store_true", help="print JSON")
+    b.set_defaults(func=_bounce)
+
+    c = sub.add_parser("critical", help="critical wavenumber, kick and Gamma_c",
+                       description="Minimum of the neutral curve (e:neutral) and Gamma_c from f(Gamma_c) = v0_c omega.")
+    _coef_args(c)
+    c.add_argument("--json", action="store_true", help="print JSON")
+    c.set_defaults(func=_critical)
+
+    n = sub.add_parser("neutral", help="the neutral curve v0_c(q) and Gamma_c(q)",
+                       description="Neutral curve v0_c(q) (dominant multiplier s = -1) and the Gamma_c(q) "
+                                   "it needs where the period-1 drive reaches it.")
+    _coef_args(n)
+    n.add_argument("--q-min", type=float, help="smallest q (default q_c / 8)")
+    n.add_argument("--q-max", type=float, help="largest q (default 4 q_c)")
+    n.add_argument("--n", type=int, default=200, help="number of q values (default 200)")
+    n.add_argument("--plot", metavar="FILE.png", help="draw the neutral curve with the critical point")
+    n.add_argument("--json", action="store_true", help="print JSON")
+    n.set_defaults(func=_neutral)
+
+    f = sub.add_parser("floquet", help="Floquet multipliers of one mode (optionally checked by simulation)",
+                       description="Both multipliers s = rho +- sqrt(rho^2 - s1 s2) (eq13) of the mode exp(iqx) "
+                                   "under one kick v0 per period T = 2 pi / omega.")
+    f.add_argument("--q", type=float, required=True, help="wavenumber (units 1/h0), >= 0")
+    f.add_argument("--v0", type=float, required=True, help="kick strength (units sqrt(g h0)), >= 0")
+    _coef_args(f)
+    f.add_argument("--simulate", action="store_true", help="also measure the dominant multiplier with the solver")
+    f.add_argument("--geometry", default="planar", help="planar or radial (with --simulate)")
+    f.add_argument("--device", default="cpu", help="Warp device for --simulate (default cpu)")
+    f.add_argument("--json", action="store_true", help="print JSON")
+    f.set_defaults(func=_floquet)
+
+
+def _coef_args(p) -> None:
+    p.add_argument("--B", type=float, required=True, help="bottom friction B >= 0")
+    p.add_argument("--D1", type=float, required=True, help="diffusion D1 > 0")
+    p.add_argument("--D2", type=float, required=True, help="viscosity D2 > 0")
+    p.add_argument("--omega", type=float, required=True, help="dimensionless frequency omega > 0")
+
+
+def _dump(obj) -> None:
+    print(json.dumps(obj, indent=2, allow_nan=False))
+
+
+def _num(x):
+    """JSON-safe float (None for NaN / inf)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+# ------------------------------------------------------------------------------------- bounce
+
+def _bounce(args) -> int:
+    if args.gamma is None and args.plot is None:
+        raise InputError("gamma", None, "give --gamma G (one attractor) or --plot FILE.png (f over Gamma)")
+    if args.plot is not None:
+        _bounce_plot(args)
+    if args.gamma is None:
+        return 0
+    from . import ball
+
+    g = check_range("gamma", args.gamma, 0.0, ball.GAMMA_MAX)
+    att = ball.attractor([g], seed=args.seed)
+    m = att.member(0)
+    if args.json:
+        _dump(m)
+        return 0
+    n = m["n_flights"]
+    if n == 0:
+        print(f"Gamma = {g:g}: the plate never accelerates downwards faster than g; the ball never leaves it (f = 0).")
+        return 0
+    if m["chaotic"]:
+        head = (f"Gamma = {g:g}: chaotic (no cycle of at most 64 drive periods); seeded sample of "
+                f"{n} flights over {m['span']} drive periods")
+    else:
+        head = f"Gamma = {g:g}: period {m['period']} ({n} flight{'s' if n != 1 else ''} per cycle)"
+    print(head)
+    print(f"  {'flight':>6s}  {'take-off [rad]':>14s}  {'landing [rad]':>14s}  {'f [g/omega]':>12s}  contact after [rad]")
+    take, land, f = m["takeoff_phases"], m["landing_phases"], m["impact_speeds"]
+    end = take[0] + 2 * math.pi * m["span"]
+    show = range(n) if n <= 24 else list(range(12)) + [None] + list(range(n - 4, n))
+    for k in show:
+        if k is None:
+            print("     ...")
+            continue
+        nxt = take[k + 1] if k + 1 < n else end
+        print(f"  {k + 1:>6d}  {take[k]:>14.8f}  {land[k]:>14.8f}  {f[k]:>12.8f}  {nxt - land[k]:.6f}")
+    print(f"f_mean = {m['f_mean']:.10g} (mean over the impacts; the layer's kicks are v0 = f / omega)")
+    return 0
+
+
+def _bounce_plot(args) -> None:
+    from . import ball
+
+    lo = check_range("gamma_min", args.gamma_min, 0.0, ball.GAMMA_MAX)
+    hi = check_range("gamma_max", args.gamma_max, 0.0, ball.GAMMA_MAX)
+    if hi <= lo:
+        raise InputError("gamma_max", hi, f"must be larger than gamma_min = {lo:g}")
+    n = int(check_range("n", args.n, 2, 200000))
+    path = _png("plot", args.plot)
+    fig = bounce_figure(lo, hi, n, seed=args.seed)
+    fig.savefig(path, dpi=150)
+    print(f"wrote {path}", file=sys.stderr)
+
+
+def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000, *, seed: int = 0,
+                  max_dots: int = 200):
+    """f over Gamma like the paper's Fig. 1: every impact speed of each attractor as a dot."""
+    import numpy as np
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import ball
+
+    g = np.linspace(gamma_min, gamma_max, n)
+    att = ball.attractor(g, seed=seed)
+    k = min(att.f.shape[1], max_dots)
+    ff = att.f[:, :k]
+    gg = np.broadcast_to(g[:, None], ff.shape)
+    ok = np.isfinite(ff)
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    ax.scatter(gg[ok], ff[ok], s=0.6, c="k", lw=0, rasterized=True, label="impact speeds of the attractor")
+    ax.scatter(g[g <= 1], np.zeros((g <= 1).sum()), s=0.6, c="k", lw=0, rasterized=True)
+    # the period-1 branch: stable up to the period doubling, unstable (dashed) beyond
+    g1 = np.linspace(max(gamma_min, 1.0), min(gamma_max, ball.GAMMA_PD), 400)
+    if g1.size and g1[-1] > g1[0]:
+        ax.plot(g1, ball.impact_speed(g1), "-", color="tab:blue", lw=1.0, label="period-1 branch")
+    g2 = np.linspace(max(gamma_min, ball.GAMMA_PD), gamma_max, 50)
+    if g2[-1] > g2[0]:
+        ax.plot(g2, np.full(g2.size, 2 * np.pi), "--", color="tab:blue", lw=0.8, label="locked state, unstable")
+    ax.axvspan(ball.GAMMA_LOCK, ball.GAMMA_PD, color="tab:orange", alpha=0.2, lw=0,
+               label=r"locked: never rests, $f = 2\pi$ ($\sqrt{1+\pi^2} < \Gamma < \sqrt{4+\pi^2}$)")
+    ax.axvline(ball.GAMMA_PD, color="tab:red", lw=0.8, ls=":")
+    ax.annotate(r"period doubling $\Gamma = \sqrt{4+\pi^2}$", (ball.GAMMA_PD, 2 * np.pi),
+                xytext=(ball.GAMMA_PD + 0.9, 9.0), fontsize=8, color="tab:red",
+                arrowprops=dict(arrowstyle="->", color="tab:red", lw=0.6))
+    g_pd2 = float(np.sqrt(4 + 4 * np.pi**2))
+    if gamma_max > ball.GAMMA_LOCK2:
+        ax.axvspan(ball.GAMMA_LOCK2, g_pd2, color="tab:green", alpha=0.2, lw=0,
+                   label=r"locked over two periods, $f = 4\pi$")
+    ch = att.chaotic
+    if ch.any():
+        ax.plot(g[ch], np.full(ch.sum(), -0.4), "|", color="tab:purple", ms=4, label="no cycle <= 64 periods (sample)")
+    ax.set_xlim(gamma_min, gamma_max)
+    ax.set_xlabel(r"$\Gamma = A\bar\omega^2/g$")
+    ax.set_ylabel(r"impact speed $f$ [$g/\bar\omega$]  ($v_0 = f/\omega$)")
+    ax.set_title("Completely inelastic ball on a vibrating plate: impact speeds of the attractor")
+    ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def _png(field, path):
+    if not str(path).lower().endswith(".png"):
+        raise InputError(field, path, "must be a .png file name")
+    return path
+
+
+# ------------------------------------------------------------------------------------ critical
+
+def _critical_dict(c) -> dict:
+    return {
+        "q_c": c.q_c, "Q2_c": c.Q2_c, "v0_c": c.v0_c, "f_c": c.f_c,
+        "Gamma_c": _num(c.Gamma_c), "reason": c.reason, "wavelength": c.wavelength,
+        "beta": c.beta, "delta": c.delta, "B": c.B, "D1": c.D1, "D2": c.D2, "omega": c.omega,
+    }
+
+
+def _critical(args) -> int:
+    from . import linear
+
+    c = linear.critical(B=args.B, D1=args.D1, D2=args.D2, omega=args.omega)
+    if args.json:
+        _dump(_critical_dict(c))
+        return 0
+    print(f"B = {c.B:g}, D1 = {c.D1:g}, D2 = {c.D2:g}, omega = {c.omega:g}  (beta = B T = {c.beta:.6g}, "
+          f"delta = D2/D1 = {c.delta:.6g})")
+    print(f"  Q_c^2 = D1 q_c^2 T  = {c.Q2_c:.12g}")
+    print(f"  q_c                 = {c.q_c:.12g}  [1/h0]")
+    print(f"  wavelength 2 pi/q_c = {c.wavelength:.12g}  [h0]")
+    print(f"  v0_c                = {c.v0_c:.12g}  [sqrt(g h0)]")
+    print(f"  f_c = v0_c omega    = {c.f_c:.12g}  [g/omega_bar]")
+    if c.Gamma_c is None:
+        print("  Gamma_c             = unreachable")
+        print(f"  reason: {c.reason}")
+    else:
+        print(f"  Gamma_c             = {c.Gamma_c:.12g}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------- neutral
+
+def _neutral(args) -> int:
+    import numpy as np
+
+    from . import linear
+
+    c = linear.critical(B=args.B, D1=args.D1, D2=args.D2, omega=args.omega)
+    qmin = c.q_c / 8 if args.q_min is None else check_range("q_min", args.q_min, 0.0, None, lo_open=True)
+    qmax = 4 * c.q_c if args.q_max is None else check_range("q_max", args.q_max, 0.0, None, lo_open=True)
+    if qmax <= qmin:
+        raise InputError("q_max", qmax, f"must be larger than q_min = {qmin:g}")
+    n = int(check_range("n", args.n, 2, 100000))
+    q = np.geomspace(qmin, qmax, n)
+    v0, f = linear.neutral_curve(q, B=c.B, D1=c.D1, D2=c.D2, omega=c.omega)
+    gam = linear.gamma_for_impact_speed(f)
+    if args.plot is not None:
+        path = _png("plot", args.plot)
+        fig = neutral_figure(q, v0, gam, c)
+        fig.savefig(path, dpi=150)
+        print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        _dump({"critical": _critical_dict(c), "q": q.tolist(), "v0_c": [_num(x) for x in v0],
+               "f": [_num(x) for x in f], "Gamma_c": [_num(x) for x in gam]})
+        return 0
+    print(f"neutral curve for B = {c.B:g}, D1 = {c.D1:g}, D2 = {c.D2:g}, omega = {c.omega:g}")
+    print(f"  {'q':>10s}  {'v0_c':>12s}  {'f = v0_c omega':>14s}  {'Gamma_c':>10s}")
+    rows = np.unique(np.linspace(0, n - 1, min(n, 13)).round().astype(int))
+    for i in rows:
+        gs = "unreachable" if not np.isfinite(gam[i]) else f"{gam[i]:.6f}"
+        print(f"  {q[i]:>10.5g}  {v0[i]:>12.6g}  {f[i]:>14.6g}  {gs:>10s}")
+    gc = "unreachable" if c.Gamma_c is None else f"{c.Gamma_c:.6f}"
+    print(f"minimum: q_c = {c.q_c:.6g}, v0_c = {c.v0_c:.6g}, f_c = {c.f_c:.6g}, Gamma_c = {gc}")
+    return 0
+
+
+def neutral_figure(q, v0, gam, c):
+    """The neutral curve v0_c(q) and Gamma_c(q), with the critical point marked."""
+    import numpy as np
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, constrained_layout=True)
+    a1.plot(q, v0, "-", color="k", lw=1.2)
+    a1.fill_between(q, v0, np.nanmax(v0[np.isfinite(v0)]) * 1.05, color="tab:red", alpha=0.08, lw=0)
+    a1.plot([c.q_c], [c.v0_c], "o", color="tab:red", ms=6,
+            label=f"critical: $q_c$ = {c.q_c:.4g}, $v_0^c$ = {c.v0_c:.4g}")
+    a1.text(0.02, 0.9, "unstable (s < -1)", transform=a1.transAxes, color="tab:red", fontsize=8)
+    a1.axhline(2 * np.pi / c.omega, color="tab:blue", ls="--", lw=0.8,
+               label=r"largest period-1 kick $2\pi/\omega$ (locked state)")
+    a1.set_yscale("log")
+    a1.set_ylabel(r"neutral kick $v_0^c(q)$ [$\sqrt{g h_0}$]")
+    a1.legend(fontsize=8, loc="upper right")
+    a1.set_title(f"B = {c.B:g}, D1 = {c.D1:.4g}, D2 = {c.D2:.4g}, $\\omega$ = {c.omega:g}  "
+                 f"($\\beta$ = {c.beta:.3g}, $\\delta$ = {c.delta:.3g})", fontsize=9)
+    ok = np.isfinite(gam)
+    a2.plot(q[ok], gam[ok], "-", color="k", lw=1.2)
+    if c.Gamma_c is not None:
+        a2.plot([c.q_c], [c.Gamma_c], "o", color="tab:red", ms=6, label=f"$\\Gamma_c$ = {c.Gamma_c:.4f}")
+        a2.legend(fontsize=8, loc="upper right")
+    else:
+        a2.text(0.5, 0.5, "critical point unreachable by the period-1 drive", transform=a2.transAxes,
+                ha="center", fontsize=9, color="tab:red")
+    a2.set_ylabel(r"$\Gamma_c(q)$ (from $f(\Gamma) = v_0^c \omega$)")
+    a2.set_xlabel(r"wavenumber $q$ [$1/h_0$]")
+    a2.set_xscale("log")
+    return fig
+
+
+# ------------------------------------------------------------------------------------- floquet
+
+def _pair(z) -> list:
+    return [float(z.real), float(z.imag)]
+
+
+def _floquet(args) -> int:
+    from . import linear
+
+    geometry = check_choice("geometry", args.geometry, ("planar", "radial"))
+    omega = check_range("omega", args.omega, 0.0, None, lo_open=True)
+    T = 2 * math.pi / omega
+    sp, sm = linear.multipliers(args.q, args.v0, args.B, args.D1, args.D2, T)
+    dom = sp if abs(sp) >= abs(sm) else sm
+    v0c = float(linear.neutral_v0(args.q, args.B, args.D1, args.D2, T))
+    out = {
+        "q": args.q, "v0": args.v0, "B": args.B, "D1": args.D1, "D2": args.D2, "omega": omega, "T": T,
+        "s": [_pair(sp), _pair(sm)],
+        "dominant": _pair(dom),
+        "abs_dominant": abs(dom),
+        "unstable": abs(dom) > 1.0,
+        "v0_neutral": _num(v0c),
+    }
+    if args.simulate:
+        try:
+            from .validate import simulate_floquet
+        except ImportError as e:
+            print(f"vibsand: error: the Floquet simulator (vibsand.validate.simulate_floquet) is not available: {e}",
+                  file=sys.stderr)
+            return 2
+        res = simulate_floquet(q=args.q, v0=args.v0, B=args.B, D1=args.D1, D2=args.D2, omega=omega,
+                               geometry=geometry, device=args.device)
+        s_sim = complex(res["s_simulated"])
+        out["geometry"] = geometry
+        out["device"] = args.device
+        out["s_simulated"] = _pair(s_sim)
+        out["rel_error"] = abs(s_sim - dom) / abs(dom) if abs(dom) > 0 else abs(s_sim)
+        for k, v in res.items():
+            if k not in out and k != "s_simulated":
+                try:
+                    json.dumps(v)
+                    out[k] = v
+                except (TypeError, ValueError):
+                    pass
+    if args.json:
+        _dump(out)
+        return 0
+    print(f"mode q = {args.q:g}, kick v0 = {args.v0:g}, B = {args.B:g}, D1 = {args.D1:g}, D2 = {args.D2:g}, "
+          f"omega = {omega:g} (T = {T:.6g})")
+    for name, z in (("s+", sp), ("s-", sm)):
+        print(f"  {name} = {z.real:+.12g} {z.imag:+.12g}i   |s| = {abs(z):.12g}")
+    state = "unstable (subharmonic, s < -1)" if abs(dom) > 1 else "stable"
+    print(f"  dominant s = {dom.real:+.12g} {dom.imag:+.12g}i: {state}; neutral kick at this q: v0_c = {v0c:.8g}")
+    if args.simulate:
+        z = complex(*out["s_simulated"])
+        print(f"  simulated ({geometry}, {args.device}): s = {z.real:+.10g} {z.imag:+.10g}i, "
+              f"relative error {out['rel_error']:.3g}")
+    return 0
