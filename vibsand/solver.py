@@ -116,12 +116,17 @@ class Ensemble:
     safety      time-step safety factor in (0, 1]: dt = safety * (stability limit)
     ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
                 "given" (use `initial` = (h, v), each (M, N), plus noise)
+    kernel      "loop" (one thread per member, state in device memory), "tiled" (one block
+                per member, state in shared memory) or "auto" (tiled on CUDA, loop on CPU);
+                both compute the same scheme from the same wp.funcs
+    block_dim   threads per block of the tiled kernel (0: min(N, 256)); N % block_dim == 0
     """
 
     def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
                  drive: str = "ball", precision: str = "float32", device: str = "cpu",
                  safety: float = 0.5, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
-                 ic: str = "flat", initial=None, ball_seed: int = 0):
+                 ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
+                 block_dim: int = 0):
         if not isinstance(params, ParamTable):
             raise TypeError("params must be a ParamTable")
         n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
@@ -147,6 +152,17 @@ class Ensemble:
         self.dtype = wp.float32 if precision == "float32" else wp.float64
         self.np_dtype = np.float32 if precision == "float32" else np.float64
         self.advance_kernel, self.init_kernel = build_kernels(**effects.kernel_flags(), dtype=self.dtype)
+        check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
+        if kernel == "auto":
+            kernel = "tiled" if str(device).startswith("cuda") else "loop"
+        self.kernel = kernel
+        self.block_dim = int(block_dim) if block_dim else min(n_cells, 256)
+        if kernel == "tiled":
+            if n_cells % self.block_dim != 0:
+                raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
+            from .kernels.tiled import build_tiled_kernel
+
+            self.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=self.dtype, n_cells=n_cells)
         self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
         if self.seeds.size != self.m:
             raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
@@ -164,8 +180,9 @@ class Ensemble:
         self.period = 0
         d, m, n, F = device, self.m, n_cells, self.dtype
         z = lambda: wp.zeros((m, n), dtype=F, device=d)  # noqa: E731
-        self.h, self.v, self.h1, self.v1 = z(), z(), z(), z()
-        self.flux, self.rv, self.theta, self.hp1, self.hp2 = z(), z(), z(), z(), z()
+        self.h, self.v, self.hp1, self.hp2 = z(), z(), z(), z()
+        if self.kernel == "loop":   # scratch of the loop kernel; the tiled one keeps it on chip
+            self.h1, self.v1, self.flux, self.rv, self.theta = z(), z(), z(), z(), z()
         self.par = wp.array(par, dtype=wp.float64, device=d)
         period_T = 2.0 * np.pi / params["omega"]
         self.t_state = wp.array(self.strobe_phase * period_T, dtype=wp.float64, device=d)
@@ -237,14 +254,23 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         T = 2.0 * np.pi / float(np.min(self.params["omega"]))
-        wp.launch(
-            self.advance_kernel, dim=m,
-            inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
-                    self.par, self.t_state, self.contact_state, self.status, self.steps,
-                    ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                    n, float(self.safety), float(self.excite_threshold), 1e-12 * T],
-            device=d,
-        )
+        if self.kernel == "tiled":
+            wp.launch_tiled(
+                self.tiled_kernel, dim=[m],
+                inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
+                        self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
+                        float(self.safety), float(self.excite_threshold), 1e-12 * T],
+                block_dim=self.block_dim, device=d,
+            )
+        else:
+            wp.launch(
+                self.advance_kernel, dim=m,
+                inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
+                        self.par, self.t_state, self.contact_state, self.status, self.steps,
+                        ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
+                        n, float(self.safety), float(self.excite_threshold), 1e-12 * T],
+                device=d,
+            )
         self.period = p1
         steps = self.steps.numpy().astype(np.int64)
         self.total_steps += steps

@@ -1,0 +1,241 @@
+"""Block-per-member kernel: the same scheme as ``step.py`` with each layer kept on chip.
+
+One thread block advances one member for a whole launch window: h, v and the stage and
+flux buffers live in shared-memory tiles, each thread owns the cells lane, lane + B, ...
+(B = block size), and the stencil reads neighbours from shared memory, so device memory is
+touched only at the window's start and end and at the stroboscopic samples. The per-cell
+and per-face arithmetic comes from ``step.build_terms`` (identical to the loop kernel); only
+the data movement differs. The two Heun stages work in place on the stage tiles:
+
+    h1 <- h;  h1 <- h1 + dt L(h1)  (stage 1);  h1 <- h1 + dt L(h1)  (stage 2);  h <- (h + h1)/2
+
+On the CPU a block has one lane, which then walks all N cells: the kernel runs unchanged.
+"""
+import functools
+
+import warp as wp
+
+from .step import (
+    I_B0, I_B1, I_D1, I_D2, I_ETA, I_GAMMA, I_KAPPA, I_L, I_OMEGA, I_P1, I_P2, I_VF,
+    ST_STALLED_C, build_terms,
+)
+
+
+@functools.lru_cache(maxsize=None)
+def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
+                       contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32,
+                       n_cells: int = 256):
+    """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
+
+    Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
+    """
+    terms = build_terms(height_diffusion=height_diffusion, repose=repose, fluidization=fluidization,
+                        saturation=saturation, contact=contact, advection=advection, radial=radial,
+                        periodic=periodic, dtype=dtype)
+    F = dtype
+    NCELLS = int(n_cells)
+    NCELLS_F = float(n_cells)   # (casting an int closure constant in a kernel retypes it in Warp 1.19)
+    NF = int(n_cells) if periodic else int(n_cells) - 1          # faces that move (a wall face stays at v = 0)
+    cell_volume = terms["cell_volume"]
+    stress = terms["stress"]
+    face = terms["face"]
+    outflow_fraction = terms["outflow_fraction"]
+    limited_flux = terms["limited_flux"]
+    kicked = terms["kicked"]
+    stage_gamma = terms["stage_gamma"]
+    observe = terms["observe"]
+
+    @wp.kernel(module="unique")
+    def advance_tiled(
+        h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
+        hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
+        par: wp.array2d(dtype=wp.float64),
+        t_state: wp.array(dtype=wp.float64), contact_state: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32), steps: wp.array(dtype=wp.int32),
+        ev_t: wp.array2d(dtype=wp.float64), ev_kind: wp.array2d(dtype=wp.int32),
+        ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
+        n_ev: wp.array(dtype=wp.int32),
+        obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
+        safety: wp.float64, thr: wp.float64, dt_floor: wp.float64,
+    ):
+        m, lane = wp.tid()
+        bd = wp.block_dim()
+        cpt = NCELLS // bd
+        if status[m] != 0:
+            if lane == 0:
+                steps[m] = 0
+            return
+        gamma_p = par[m, I_GAMMA]
+        omega = par[m, I_OMEGA]
+        dx = F(par[m, I_L] / wp.float64(NCELLS_F))
+        d1_0 = F(par[m, I_D1])
+        d2_0 = F(par[m, I_D2])
+        b0 = F(par[m, I_B0])
+        b1 = F(par[m, I_B1])
+        kappa = F(par[m, I_KAPPA])
+        eta = F(par[m, I_ETA])
+        vf = F(par[m, I_VF])
+        p1 = F(par[m, I_P1])
+        p2 = F(par[m, I_P2])
+        h_s = wp.tile_load(h[m], shape=NCELLS, storage="shared")
+        v_s = wp.tile_load(v[m], shape=NCELLS, storage="shared")
+        h1_s = wp.tile_load(h[m], shape=NCELLS, storage="shared")
+        v1_s = wp.tile_load(v[m], shape=NCELLS, storage="shared")
+        f_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
+        rv_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
+        th_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
+        sig_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
+        d2_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
+        t = t_state[m]
+        in_contact = contact_state[m]
+        count = int(0)
+        for e in range(n_ev[m]):
+            te = ev_t[m, e]
+            while t < te:
+                remaining = te - t
+                dt64 = wp.float64(0.0)
+                dt = F(0.0)
+                for stage in range(2):
+                    ts = t
+                    if stage == 1:
+                        ts = t + dt64
+                    gam = stage_gamma(gamma_p, omega, ts, in_contact)
+                    # cell stresses D2 div v
+                    for c in range(cpt):
+                        i = lane + c * bd
+                        vl = F(0.0)
+                        if i > 0:
+                            vl = v1_s[i - 1]
+                        else:
+                            if wp.static(periodic):
+                                vl = v1_s[NCELLS - 1]
+                        sig, d2 = stress(h1_s[i], vl, v1_s[i], i, dx, d2_0, p2, eta, vf)
+                        wp.tile_scatter_masked(sig_s, i, sig, True)
+                        wp.tile_scatter_masked(d2_s, i, d2, True)
+                    # face fluxes and velocity right-hand sides
+                    rate = F(0.0)
+                    for c in range(cpt):
+                        j = lane + c * bd
+                        jr = j + 1
+                        if jr == NCELLS:
+                            jr = 0
+                        f = F(0.0)
+                        total = F(0.0)
+                        if j < NF:
+                            vl = F(0.0)
+                            if j > 0:
+                                vl = v1_s[j - 1]
+                            else:
+                                if wp.static(periodic):
+                                    vl = v1_s[NCELLS - 1]
+                            r = F(0.0)
+                            f, total, r = face(h1_s[j], h1_s[jr], vl, v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
+                                               d2_s[jr], j, dx, gam, d1_0, p1, b0, b1, kappa)
+                            rate = wp.max(rate, r)
+                        wp.tile_scatter_masked(f_s, j, f, True)
+                        wp.tile_scatter_masked(rv_s, j, total, True)
+                    if stage == 0:
+                        rmax = wp.tile_extract(wp.tile_max(wp.tile(rate)), 0)
+                        dt64 = safety / wp.float64(rmax)
+                        if not (dt64 > dt_floor):
+                            if remaining > dt_floor:
+                                wp.tile_store(h[m], h_s)
+                                wp.tile_store(v[m], v_s)
+                                if lane == 0:
+                                    status[m] = ST_STALLED_C
+                                    t_state[m] = t
+                                    steps[m] = count
+                                return
+                        if dt64 >= remaining:
+                            dt64 = remaining
+                        elif dt64 * wp.float64(2.0) > remaining:
+                            dt64 = wp.float64(0.5) * remaining
+                        dt = F(dt64)
+                    # positivity limiter
+                    for c in range(cpt):
+                        i = lane + c * bd
+                        f_left = F(0.0)
+                        if i > 0:
+                            f_left = f_s[i - 1]
+                        else:
+                            if wp.static(periodic):
+                                f_left = f_s[NCELLS - 1]
+                        th = outflow_fraction(f_s[i], f_left, h1_s[i], cell_volume(i, dx), dt)
+                        wp.tile_scatter_masked(th_s, i, th, True)
+                    # forward-Euler update of the stage, in place
+                    for c in range(cpt):
+                        i = lane + c * bd
+                        ir = i + 1
+                        if ir == NCELLS:
+                            ir = 0
+                        g = limited_flux(f_s[i], th_s[i], th_s[ir])
+                        g_left = F(0.0)
+                        if i > 0:
+                            g_left = limited_flux(f_s[i - 1], th_s[i - 1], th_s[i])
+                        else:
+                            if wp.static(periodic):
+                                g_left = limited_flux(f_s[NCELLS - 1], th_s[NCELLS - 1], th_s[0])
+                        hn = wp.max(h1_s[i] - dt * (g - g_left) / cell_volume(i, dx), F(0.0))
+                        vn = v1_s[i] + dt * rv_s[i]
+                        wp.tile_scatter_masked(h1_s, i, hn, True)
+                        wp.tile_scatter_masked(v1_s, i, vn, True)
+                # Heun average; the stage tiles restart from the new state
+                for c in range(cpt):
+                    i = lane + c * bd
+                    hn = F(0.5) * (h_s[i] + h1_s[i])
+                    vn = F(0.5) * (v_s[i] + v1_s[i])
+                    wp.tile_scatter_masked(h_s, i, hn, True)
+                    wp.tile_scatter_masked(v_s, i, vn, True)
+                    wp.tile_scatter_masked(h1_s, i, hn, True)
+                    wp.tile_scatter_masked(v1_s, i, vn, True)
+                if dt64 == remaining:
+                    t = te
+                else:
+                    t = t + dt64
+                count = count + 1
+            kind = ev_kind[m, e]
+            if kind == 1:
+                v0 = F(ev_val[m, e])
+                for c in range(cpt):
+                    j = lane + c * bd
+                    jr = j + 1
+                    if jr == NCELLS:
+                        jr = 0
+                    vn = v_s[j]
+                    if j < NF:
+                        vn = kicked(v_s[j], h_s[j], h_s[jr], dx, v0)
+                    wp.tile_scatter_masked(v_s, j, vn, True)
+                    wp.tile_scatter_masked(v1_s, j, vn, True)
+                in_contact = 1
+            elif kind == 2:
+                in_contact = 0
+            elif kind == 4:
+                in_contact = 1
+            elif kind == 3:
+                wp.tile_store(h[m], h_s)
+                wp.tile_store(v[m], v_s)
+                snap = int(ev_val[m, e])
+                if snap >= 0:
+                    for c in range(cpt):
+                        i = lane + c * bd
+                        snap_h[m, snap, i] = h_s[i]
+                        snap_v[m, snap, i] = v_s[i]
+                wp.tile_sum(wp.tile(lane))      # barrier: the stores are visible to lane 0
+                bad = int(0)
+                if lane == 0:
+                    bad = observe(h, v, hp1, hp2, obs, ev_slot[m, e], m, NCELLS, dx, thr, t)
+                worst = wp.tile_extract(wp.tile_max(wp.tile(bad)), 0)
+                if worst != 0:
+                    if lane == 0:
+                        status[m] = worst
+                        t_state[m] = t
+                        steps[m] = count
+                    return
+        wp.tile_store(h[m], h_s)
+        wp.tile_store(v[m], v_s)
+        if lane == 0:
+            t_state[m] = t
+            contact_state[m] = in_contact
+            steps[m] = count
+
+    return advance_tiled
