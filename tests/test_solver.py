@@ -1,0 +1,214 @@
+"""The batched planar/radial solver: agreement with its NumPy reference, conservation,
+positivity, batching and determinism, and effects compiled out of the kernel."""
+import glob
+import os
+
+import numpy as np
+import pytest
+
+from vibsand.kernels.observe import OBS
+from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.reference import run_reference
+from vibsand.solver import Effects, Ensemble
+
+NONLINEAR = dict(height_diffusion=True, repose=True, fluidization=True, saturation=True, advection=True)
+GEOMETRIES = [("planar", "periodic"), ("planar", "wall"), ("radial", "wall")]
+
+
+def two_members():
+    return ParamTable(dict(omega=[1.6, 1.3], D1=[0.376, 0.3], D2=[0.08, 0.1], B0=[0.1, 0.2], v0=[3.0, 2.0],
+                           length=[20.0, 15.0], ic_amp=[0.5, 0.3], ic_width=[2.0, 3.0], ic_depth=[0.2, 0.1]))
+
+
+@pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
+@pytest.mark.parametrize("nonlinear", [False, True])
+def test_kernel_matches_numpy_reference_in_float64(geometry, boundary, nonlinear):
+    eff = Effects(**(NONLINEAR if nonlinear else {}), geometry=geometry, boundary=boundary)
+    pt = two_members()
+    ens = Ensemble(pt, effects=eff, n_cells=32, drive="delta", precision="float64", ic="oscillon")
+    h0, v0 = ens.state()
+    win = ens.advance(4)
+    h, v = ens.state()
+    obs, hr, vr, steps = run_reference(pt, effects=eff, n_cells=32, initial=(h0, v0), periods=4, drive="delta")
+    np.testing.assert_array_equal(win.steps, steps)
+    # same operations in a different order: differences are round-off, amplified by the
+    # growing (unsaturated, linearly unstable) cases to ~1e-9 at most
+    np.testing.assert_allclose(h, hr, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(v, vr, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(win.obs, obs, rtol=1e-7, atol=1e-8)
+
+
+def test_kernel_matches_reference_with_the_ball_drive_and_contact():
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], omega=[1.6, 1.2], length=[20.0, 20.0], ic_amp=[0.5, 0.5], ic_width=[2.0, 2.0], ic_depth=[0.2, 0.2]))
+    ens = Ensemble(pt, effects=eff, n_cells=32, precision="float64", ic="oscillon")
+    h0, v0 = ens.state()
+    win = ens.advance(3)
+    h, v = ens.state()
+    obs, hr, vr, steps = run_reference(pt, effects=eff, n_cells=32, initial=(h0, v0), periods=3)
+    np.testing.assert_array_equal(win.steps, steps)
+    np.testing.assert_allclose(h, hr, atol=1e-10)
+    np.testing.assert_allclose(win.obs, obs, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
+def test_mass_is_conserved_to_roundoff_over_1000_periods(geometry, boundary):
+    eff = Effects(**NONLINEAR, geometry=geometry, boundary=boundary)
+    pt = ParamTable(dict(omega=[1.6], D1=[0.376], D2=[0.08], B0=[0.1], v0=[2.0], length=[10.0], ic_amp=[0.4], ic_width=[1.5], ic_depth=[0.3], noise=[0.05]))
+    ens = Ensemble(pt, effects=eff, n_cells=16, drive="delta", precision="float64", ic="oscillon")
+    mass = []
+    for _ in range(10):
+        win = ens.advance(100)
+        mass.append(win.obs[0, :, OBS["mass"]])
+    mass = np.concatenate(mass)
+    assert win.status[0] == 0
+    assert np.all(np.isfinite(mass))
+    assert np.ptp(mass) / mass[0] < 1e-12
+    assert win.obs[0, -1, OBS["amp"]] > 0  # something actually moved
+
+
+def test_flat_layer_stays_exactly_flat_under_full_physics():
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, length=[20.0]))
+    ens = Ensemble(pt, effects=eff, n_cells=64, precision="float32", ic="flat")
+    win = ens.advance(20)
+    h, v = ens.state()
+    assert np.all(h == 1.0) and np.all(v == 0.0)
+    assert np.all(win.obs[0, :, OBS["amp"]] == 0.0)
+
+
+def test_h_never_negative_with_the_paper_oscillon_parameters():
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, length=[30.0, 30.0], ic_amp=[1.0, 2.0], ic_width=[1.5, 1.0], ic_depth=[0.5, 0.9], noise=[0.01, 0.05]))
+    ens = Ensemble(pt, effects=eff, n_cells=96, precision="float32", ic="oscillon")
+    win = ens.advance(30)
+    assert np.all(win.status == 0)
+    assert np.all(win.obs[:, :, OBS["hmin"]] >= 0.0)
+    h, _ = ens.state()
+    assert np.all(h >= 0.0) and np.all(np.isfinite(h))
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_member_of_a_batch_equals_the_same_layer_run_alone_bit_for_bit(precision):
+    eff = Effects.oscillon()
+    rng = np.random.default_rng(5)
+    m = 5
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 3.0, m), omega=rng.uniform(1.2, 2.0, m), length=np.full(m, 20.0),
+                         ic_amp=rng.uniform(0.2, 1.0, m), ic_width=np.full(m, 2.0), noise=np.full(m, 0.02)))
+    seeds = np.arange(100, 100 + m)
+    batch = Ensemble(pt, effects=eff, n_cells=48, precision=precision, ic="oscillon", seeds=seeds)
+    wb = batch.advance(6)
+    hb, vb = batch.state()
+    k = 3
+    alone = Ensemble(pt.take([k]), effects=eff, n_cells=48, precision=precision, ic="oscillon", seeds=seeds[[k]])
+    wa = alone.advance(6)
+    ha, va = alone.state()
+    assert np.array_equal(ha[0], hb[k]) and np.array_equal(va[0], vb[k])
+    assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
+
+
+def test_rerun_is_bit_identical():
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, length=[20.0, 20.0], noise=[0.05, 0.05], ic_amp=[0.5, 0.8]))
+
+    def once():
+        ens = Ensemble(pt, effects=eff, n_cells=48, ic="oscillon", seeds=[7, 8])
+        w = ens.advance(5)
+        return ens.state(), w.obs
+
+    (h1, v1), o1 = once()
+    (h2, v2), o2 = once()
+    assert np.array_equal(h1, h2) and np.array_equal(v1, v2) and np.array_equal(o1, o2, equal_nan=True)
+
+
+def test_seed_changes_the_noise_and_is_reproducible():
+    pt = ParamTable(dict(noise=[0.1, 0.1, 0.1], length=[10.0] * 3))
+    ens = Ensemble(pt, effects=Effects(), n_cells=32, seeds=[1, 2, 1], drive="delta")
+    h, _ = ens.state()
+    assert np.array_equal(h[0], h[2]) and not np.array_equal(h[0], h[1])
+    assert 0.0 < np.ptp(h[0]) <= 0.2
+
+
+def test_windows_of_different_length_give_the_same_result():
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, length=[20.0], ic_amp=[0.6]))
+    a = Ensemble(pt, effects=eff, n_cells=48, ic="oscillon")
+    oa = a.advance(6).obs
+    b = Ensemble(pt, effects=eff, n_cells=48, ic="oscillon")
+    ob = np.concatenate([b.advance(2).obs, b.advance(4).obs], axis=1)
+    assert np.array_equal(a.state()[0], b.state()[0])
+    assert np.array_equal(oa, ob, equal_nan=True)
+
+
+def _generated_source(kernel):
+    import warp as wp
+
+    mod = kernel.module
+    mod.load(wp.get_device("cpu"))
+    ident = mod.get_module_identifier()
+    files = glob.glob(os.path.join(wp.config.kernel_cache_dir, ident + "*", "*.cpp"))
+    assert files, "generated source not found in the kernel cache"
+    return open(sorted(files, key=os.path.getmtime)[-1]).read()
+
+
+def test_disabled_effect_is_absent_from_the_generated_code():
+    from vibsand.kernels.step import build_kernels
+    import warp as wp
+
+    full = Effects.oscillon().kernel_flags()
+    src_full = _generated_source(build_kernels(**full, dtype=wp.float32)[0])
+    assert "repose_friction" in src_full and "fluidized_viscosity" in src_full
+    for effect, marker in [("repose", "repose_friction"), ("fluidization", "fluidized_viscosity"),
+                           ("saturation", "saturated_slope"), ("advection", "velocity_advection"),
+                           ("contact", "contact_acceleration"), ("height_diffusion", "height_law")]:
+        assert marker in src_full
+        flags = dict(full, **{effect: False})
+        src = _generated_source(build_kernels(**flags, dtype=wp.float32)[0])
+        assert marker not in src, effect
+        assert len(src) < len(src_full)
+
+
+def test_invalid_member_is_frozen_and_the_others_are_untouched():
+    # without saturation a strong kick on a steep layer blows up; the neighbour stays fine
+    eff = Effects(advection=True)
+    pt = ParamTable(dict(omega=[1.0, 1.0], D1=[0.01, 0.3], D2=[0.01, 0.3], B0=[0.0, 0.1], v0=[50.0, 1.0], length=[5.0, 5.0],
+                         ic_amp=[0.0, 0.0], ic_depth=[0.9, 0.2], ic_width=[0.3, 1.0]))
+    ens = Ensemble(pt, effects=eff, n_cells=32, drive="delta", ic="oscillon", precision="float32")
+    alone = Ensemble(pt.take([1]), effects=eff, n_cells=32, drive="delta", ic="oscillon", precision="float32")
+    w = ens.advance(40)
+    wa = alone.advance(40)
+    assert w.status[0] != 0 and w.status[1] == 0
+    assert np.array_equal(ens.state()[0][1], alone.state()[0][0])
+
+
+@pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
+def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary):
+    eff = Effects.oscillon(geometry=geometry, boundary=boundary)
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
+    res = {}
+    for kernel in ("loop", "tiled"):
+        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel)
+        w = ens.advance(3, snapshot_every=2)
+        res[kernel] = (ens.state(), w)
+    (hl, vl), wl = res["loop"]
+    (ht, vt), wt = res["tiled"]
+    assert np.array_equal(hl, ht) and np.array_equal(vl, vt)
+    assert np.array_equal(wl.obs, wt.obs, equal_nan=True) and np.array_equal(wl.snap_h, wt.snap_h)
+    assert np.array_equal(wl.steps, wt.steps)
+
+
+def test_cpu_and_cuda_agree_to_a_stated_tolerance(device):
+    """float64 on both: the same scheme, differing only by the order of a few float ops and
+    libm vs CUDA math; documented tolerance 1e-9 absolute on h after 5 periods."""
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9, 2.2], length=[20.0] * 3, ic_amp=[1.0, 2.0, 0.5], noise=[0.01] * 3))
+    out = {}
+    for dev, kernel in (("cpu", "loop"), (device, "tiled"), (device, "loop")):
+        ens = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", precision="float64", device=dev, kernel=kernel)
+        w = ens.advance(5)
+        out[dev, kernel] = (ens.state()[0], w.obs)
+    h_cpu, o_cpu = out["cpu", "loop"]
+    for key in ((device, "tiled"), (device, "loop")):
+        h_gpu, o_gpu = out[key]
+        np.testing.assert_allclose(h_gpu, h_cpu, atol=1e-9)
+        np.testing.assert_allclose(o_gpu[:, :, OBS["amp"]], o_cpu[:, :, OBS["amp"]], atol=1e-9)
