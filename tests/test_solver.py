@@ -212,3 +212,23 @@ def test_cpu_and_cuda_agree_to_a_stated_tolerance(device):
         h_gpu, o_gpu = out[key]
         np.testing.assert_allclose(h_gpu, h_cpu, atol=1e-9)
         np.testing.assert_allclose(o_gpu[:, :, OBS["amp"]], o_cpu[:, :, OBS["amp"]], atol=1e-9)
+
+
+@pytest.mark.parametrize("kernel", ["tiled", "loop"])
+def test_member_of_a_batch_equals_the_member_alone_on_cuda(device, kernel):
+    eff = Effects.oscillon()
+    rng = np.random.default_rng(9)
+    m = 33
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 4.0, m), omega=rng.uniform(1.2, 2.0, m),
+                         length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
+    seeds = np.arange(m) + 11
+    batch = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", seeds=seeds, device=device, kernel=kernel)
+    wb = batch.advance(4)
+    for k in (0, 17, 32):
+        alone = Ensemble(pt.take([k]), effects=eff, n_cells=64, ic="oscillon", seeds=seeds[[k]], device=device, kernel=kernel)
+        wa = alone.advance(4)
+        assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
+        assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
+    again = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", seeds=seeds, device=device, kernel=kernel)
+    again.advance(4)
+    assert np.array_equal(again.state()[0], batch.state()[0])

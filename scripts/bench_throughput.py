@@ -1,0 +1,273 @@
+#!/usr/bin/env python3
+"""Throughput of the production kernels and of peers of the same scheme, side by side.
+
+Measures cell-updates/s (time steps x cells per second; one Heun step = one update of a
+cell) and member-periods/s for the Warp kernels (tiled: one block per member, state in
+shared memory; loop: one thread per member), and for peers of the same discrete step
+(vibsand.peers): NumPy on the CPU, PyTorch eager, torch.compile and JAX jit on the GPU, one
+step per call. Every number in one JSON file comes from one process on one device.
+
+Examples:
+    python scripts/bench_throughput.py --device cpu --sizes 64x256 --peers numpy
+    python scripts/bench_throughput.py --device cuda:0 --json bench.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
+
+
+def parse_sizes(text):
+    out = []
+    for item in text.split(","):
+        m, n = item.lower().split("x")
+        out.append((int(m), int(n)))
+    return out
+
+
+def member_table(m, n, rng, *, neutral=None):
+    cols = {k: np.full(m, v) for k, v in PAPER_OSCILLON.items()}
+    cols["gamma"] = rng.uniform(2.3, 2.7, m)
+    cols.update(length=np.full(m, 40.0 * n / 256.0), ic_amp=np.full(m, 1.0), noise=np.full(m, 0.02))
+    if neutral:
+        cols.update(neutral)
+    return ParamTable(cols)
+
+
+def sync(device):
+    import warp as wp
+
+    wp.synchronize_device(device)
+
+
+def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0):
+    ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
+                   device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim)
+    ens.advance(1)                     # compile, load and warm up
+    sync(device)
+    t0 = time.perf_counter()
+    win = ens.advance(periods)
+    sync(device)
+    wall = time.perf_counter() - t0
+    steps = float(win.steps.sum())
+    ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
+    return dict(impl=f"warp-{kernel}", M=m, N=n, precision=precision, effects=list(effects.enabled),
+                wall_s=wall, periods=periods, steps_per_member=steps / m,
+                cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
+
+
+def peer_inputs(kind, m, n, precision, device, rng):
+    dt_np = np.float32 if precision == "float32" else np.float64
+    h = (1.0 + 0.05 * rng.standard_normal((m, n))).astype(dt_np)
+    v = (0.05 * rng.standard_normal((m, n))).astype(dt_np)
+    cols = {k: np.full((m, 1), val, dtype=dt_np) for k, val in PAPER_OSCILLON.items()}
+    dx = 40.0 / 256.0
+    dt = 0.4 * dx * dx / (2.0 * 0.376 * 3.0)
+    if kind == "numpy":
+        return h, v, cols, dx, dt
+    if kind.startswith("torch"):
+        import torch
+
+        dev = "cuda" if str(device).startswith("cuda") else "cpu"
+        t = lambda a: torch.as_tensor(a, device=dev)  # noqa: E731
+        return t(h), t(v), {k: t(a) for k, a in cols.items()}, dx, dt
+    if kind == "jax":
+        import jax
+        import jax.numpy as jnp
+
+        if precision == "float64":
+            jax.config.update("jax_enable_x64", True)
+        return jnp.asarray(h), jnp.asarray(v), {k: jnp.asarray(a) for k, a in cols.items()}, dx, dt
+    raise ValueError(kind)
+
+
+def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True):
+    from vibsand.peers import make_heun_step
+
+    base = "torch" if kind.startswith("torch") else kind
+    step = make_heun_step(base, oscillon=oscillon)
+    h, v, p, dx, dt = peer_inputs(kind, m, n, precision, device, rng)
+    gam = 0.5
+    done = lambda a: a  # noqa: E731
+    if kind == "torch-compile":
+        import torch
+
+        step = torch.compile(step, dynamic=False)
+    if kind.startswith("torch"):
+        import torch
+
+        done = lambda a: (torch.cuda.synchronize() if a.is_cuda else None, a)[1]  # noqa: E731
+    if kind == "jax":
+        import jax
+
+        step = jax.jit(step, static_argnums=())
+        done = lambda a: a.block_until_ready()  # noqa: E731
+    t_c = time.perf_counter()
+    for _ in range(3):
+        h, v = step(h, v, p, gam, dt, dx)
+    done(h)
+    compile_s = time.perf_counter() - t_c
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        h, v = step(h, v, p, gam, dt, dx)
+    done(h)
+    wall = time.perf_counter() - t0
+    hh = np.asarray(h.cpu() if hasattr(h, "cpu") else h)
+    return dict(impl=kind, M=m, N=n, precision=precision, effects=list(EFFECT_NAMES) if oscillon else [],
+                wall_s=wall, steps=steps, warmup_s=compile_s, cell_updates_per_s=steps * m * n / wall,
+                ok=bool(np.all(np.isfinite(hh))))
+
+
+def device_name(device):
+    import warp as wp
+
+    wp.init()
+    d = wp.get_device(device)
+    return d.name if d.is_cuda else platform.processor() or "cpu"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--sizes", default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
+    ap.add_argument("--precisions", default="float32,float64")
+    ap.add_argument("--effect-sets", default="oscillon,minimal")
+    ap.add_argument("--kernels", default=None, help="tiled,loop (default: tiled on CUDA, loop on CPU)")
+    ap.add_argument("--loop-sizes", default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
+    ap.add_argument("--periods", type=int, default=1)
+    ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: all that import)")
+    ap.add_argument("--peer-sizes", default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
+    ap.add_argument("--peer-steps", type=int, default=20)
+    ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
+    ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
+    ap.add_argument("--json", default="bench_throughput.json")
+    args = ap.parse_args(argv)
+
+    cuda = args.device.startswith("cuda")
+    sizes = parse_sizes(args.sizes) if args.sizes else (
+        [(m, n) for m in (1024, 16384, 65536) for n in (256, 512, 1024)] if cuda else [(64, 256)])
+    kernels = args.kernels.split(",") if args.kernels else (["tiled"] if cuda else ["loop"])
+    loop_sizes = parse_sizes(args.loop_sizes) if cuda and args.loop_sizes else []
+    peer_sizes = parse_sizes(args.peer_sizes) if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
+    if args.peers is None:
+        peers = ["numpy"] if not cuda else []
+        for name, mod in (("torch", "torch"), ("torch-compile", "torch"), ("jax", "jax")):
+            if cuda:
+                try:
+                    __import__(mod)
+                    peers.append(name)
+                except ImportError:
+                    pass
+    else:
+        peers = [p for p in args.peers.split(",") if p]
+    rng = np.random.default_rng(0)
+    records = []
+    effect_sets = {"oscillon": Effects.oscillon(), "minimal": Effects()}
+
+    def run(rec_fn, *a, **k):
+        try:
+            rec = rec_fn(*a, **k)
+        except Exception as exc:  # a failing peer must not kill the table
+            rec = dict(impl=k.get("kernel", a[0] if a else "?"), error=f"{type(exc).__name__}: {exc}"[:300])
+        records.append(rec)
+        print(json.dumps(rec), flush=True)
+        return rec
+
+    for prec in args.precisions.split(","):
+        for es in args.effect_sets.split(","):
+            for (m, n) in sizes:
+                for kern in kernels:
+                    run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern, device=args.device,
+                        periods=args.periods, rng=rng)
+                if (m, n) in loop_sizes and "loop" not in kernels:
+                    run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
+                        periods=args.periods, rng=rng)
+            for (m, n) in peer_sizes:
+                for peer in peers:
+                    if peer == "numpy" and cuda and m * n > 16384 * 512:
+                        continue
+                    run(time_peer, peer, m, n, precision=prec, device=args.device if peer != "numpy" else "cpu",
+                        rng=rng, steps=args.peer_steps if peer != "numpy" or not cuda else 2,
+                        oscillon=(es == "oscillon"))
+    if args.per_effect:
+        m, n = (16384, 512) if cuda else (32, 256)
+        kern = kernels[0]
+        for name in EFFECT_NAMES:
+            rec = run(time_warp, m, n, precision="float32", effects=Effects.from_names([name]), kernel=kern,
+                      device=args.device, periods=args.periods, rng=rng)
+            rec["set"] = f"only {name}"
+        for name, neutral in (("repose", {"B1": np.zeros(m)}), ("fluidization", {"eta": np.zeros(m)})):
+            for on in (True, False):
+                eff = Effects.from_names([e for e in EFFECT_NAMES if on or e != name])
+                rec = run(time_warp, m, n, precision="float32", effects=eff, kernel=kern, device=args.device,
+                          periods=args.periods, rng=rng, neutral=neutral)
+                rec["set"] = f"{name} {'compiled in, weight 0' if on else 'compiled out'}"
+    if args.scaling:
+        kern = kernels[0]
+        base_m, base_n = (16384, 512) if cuda else (16, 128)
+        for m in [base_m // 4, base_m // 2, base_m, base_m * 2]:
+            rec = run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
+                      device=args.device, periods=args.periods, rng=rng)
+            rec["scan"] = "M"
+        for n in [base_n // 2, base_n, base_n * 2]:
+            rec = run(time_warp, base_m, n, precision="float32", effects=Effects.oscillon(), kernel=kern,
+                      device=args.device, periods=args.periods, rng=rng)
+            rec["scan"] = "N"
+        import warp as wp
+
+        ens = Ensemble(member_table(base_m, base_n, rng), effects=Effects.oscillon(), n_cells=base_n,
+                       device=args.device, kernel=kern, ic="oscillon")
+        walls, mem = [], []
+        for p in (1, 2, 4, 8):
+            sync(args.device)
+            t0 = time.perf_counter()
+            ens.advance(p)
+            sync(args.device)
+            walls.append(time.perf_counter() - t0)
+            mem.append(wp.get_device(args.device).free_memory if cuda else 0)
+        rec = dict(impl=f"warp-{kern}", scan="periods", periods=[1, 2, 4, 8], wall_s=walls, device_free_bytes=mem,
+                   M=base_m, N=base_n)
+        records.append(rec)
+        print(json.dumps(rec), flush=True)
+
+    meta = dict(device=args.device, device_name=device_name(args.device), python=sys.version.split()[0],
+                host=platform.node(), time=time.strftime("%Y-%m-%dT%H:%M:%S%z"), argv=sys.argv[1:])
+    try:
+        import warp as wp
+
+        meta["warp"] = wp.__version__
+    except Exception:
+        pass
+    with open(args.json, "w") as fh:
+        json.dump(dict(meta=meta, records=records), fh, indent=1)
+    print_table(records, meta)
+    return 0
+
+
+def print_table(records, meta):
+    print(f"\n# {meta['device_name']} ({meta['device']})")
+    print(f"{'impl':<15}{'prec':<9}{'effects':<10}{'M':>7}{'N':>6}{'cell-upd/s':>12}{'mem-per/s':>11}  note")
+    for r in records:
+        if "error" in r:
+            print(f"{r.get('impl', '?'):<15}error: {r['error'][:80]}")
+            continue
+        if "cell_updates_per_s" not in r:
+            continue
+        eff = "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else ("minimal" if not r.get("effects") else "+".join(e[:4] for e in r["effects"]))
+        mps = r.get("member_periods_per_s")
+        note = r.get("set", r.get("scan", ""))
+        print(f"{r['impl']:<15}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
+              f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# One device call: install, GPU tests, then the throughput benchmark; results under $OUT.
+# usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh [quick|full]
+set -uo pipefail
+mode=${1:-full}
+out=${OUT:-/tmp/out}; mkdir -p "$out"
+export PYTHONUNBUFFERED=1
+python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . 2>&1 | tail -2
+nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
+python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
+python3 -m pytest -q -x tests/test_solver.py -k "cuda" 2>&1 | tail -5 | tee "$out/pytest_gpu.txt"
+if [[ $mode == quick ]]; then
+  python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32 --effect-sets oscillon \
+    --peers torch,jax --json "$out/bench_quick.json" 2>&1 | grep -v '^{' | tail -20
+else
+  python3 scripts/bench_throughput.py --device cuda:0 --effect-sets oscillon,minimal --per-effect --scaling \
+    --json "$out/bench_throughput.json" 2>&1 | grep -v '^{' | tail -60
+fi
