@@ -191,7 +191,7 @@ def main(argv=None):
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
                         periods=args.periods, rng=rng)
-            for (m, n) in peer_sizes:
+            for (m, n) in peer_sizes if es == "oscillon" else []:
                 for peer in peers:
                     if peer == "numpy" and cuda and m * n > 16384 * 512:
                         continue

@@ -79,7 +79,7 @@ _SMALL = 0.5
 _C2_MAX, _S2_MAX = 0.17, 0.15
 _MAX_ADVANCE = 400
 # drive periods followed from rest in the first pass; longer rest cycles are found in a second pass
-_FIRST_PASS = 8
+_FIRST_PASS = 4
 
 
 def _poly(coef, u):
@@ -166,6 +166,8 @@ def _flight_tau(gam, phi0, am1=None):
     if am1 is None:
         am1 = A - 1.0
     am1 = np.maximum(am1, 0.0)
+    if np.any(A <= 0.0):
+        raise ValueError("take-off with Gamma sin(phi0) <= 0")
     n = phi0.size
     tau = np.zeros(n)
     if n <= 6:
@@ -375,7 +377,7 @@ def _rest_cycles(gam, a, max_period, k0=None, th0=None, started=None, limit=None
         tau, f, rested, kn, thn = _step(gam[idx], a[idx], k[idx], th[idx], rt[idx])
         st = started[idx]
         log.add(idx[st], k[idx][st], th[idx][st], tau[st], f[st], rested[st])
-        fin = st & rested
+        fin = st & rested & (kn - kstart[idx] <= limit)
         done[idx[fin]] = True
         # members resting for the first time start their cycle at the next (rest) take-off
         new = ~st & rested
@@ -426,6 +428,11 @@ def _cycle_map(gam, theta0, nfl, record=False):
         g = gam[idx]
         t0 = th[idx]
         am1 = g * np.sin(t0) - 1.0
+        illegal = am1 < -1e-9          # a Newton iterate outside the take-off window: reject
+        if illegal.any():
+            anyrest[idx[illegal]] = True
+            t0 = np.where(illegal, np.arcsin(1.0 / g), t0)
+            am1 = np.where(illegal, 0.0, am1)
         tau, f = _flight_tau(g, t0, am1)
         land = t0 + tau
         anyrest[idx] |= g * np.sin(land) <= 1.0
@@ -592,7 +599,7 @@ def _no_rest(gam, a, k, th, rt, ids, seqs, period, span, chaotic, max_period, sa
     rested_any = np.zeros(n, dtype=bool)
     accepted = np.zeros(n, dtype=bool)
     steps = 0
-    chunk = 32
+    chunk = 16
     # flights per member: at least `transient`, and enough to see cycles of max_period periods
     n_search = max(transient, 2 * max_period + 16)
     active = np.arange(n)
@@ -605,8 +612,8 @@ def _no_rest(gam, a, k, th, rt, ids, seqs, period, span, chaotic, max_period, sa
             k[active], th[active], rt[active] = kn, thn, rest_a
             steps += 1
         active = active[~rested_any[active]]
-        # cycle search after the first chunk and then every other chunk, on members that never rested
-        if (steps == chunk or steps % (2 * chunk) == 0) and active.size:
+        # cycle search after 16 and 32 flights and then every 64, on members that never rested
+        if (steps in (16, 32) or steps % 64 == 0) and active.size:
             acc = _detect(gam[active], hist_th, hist_k, active, max_period)
             for c, (ok, res) in zip(active, acc):
                 if ok:

@@ -29,6 +29,8 @@ def register(subparsers) -> None:
     b.add_argument("--gamma-max", type=float, default=8.0, help="plot range end (default 8)")
     b.add_argument("--n", type=int, default=2000, help="Gammas in the plot (default 2000)")
     b.add_argument("--seed", type=int, default=0, help="0: start at rest; other: seeded initial phase")
+    b.add_argument("--max-period", type=int, default=64,
+                   help="longest cycle searched, in drive periods (default 64); longer ones are sampled")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.set_defaults(func=_bounce)
 
@@ -93,7 +95,7 @@ def _bounce(args) -> int:
     from . import ball
 
     g = check_range("gamma", args.gamma, 0.0, ball.GAMMA_MAX)
-    att = ball.attractor([g], seed=args.seed)
+    att = ball.attractor([g], seed=args.seed, max_period=args.max_period)
     m = att.member(0)
     if args.json:
         _dump(m)
@@ -103,7 +105,7 @@ def _bounce(args) -> int:
         print(f"Gamma = {g:g}: the plate never accelerates downwards faster than g; the ball never leaves it (f = 0).")
         return 0
     if m["chaotic"]:
-        head = (f"Gamma = {g:g}: chaotic (no cycle of at most 64 drive periods); seeded sample of "
+        head = (f"Gamma = {g:g}: chaotic (no cycle of at most {args.max_period} drive periods); seeded sample of "
                 f"{n} flights over {m['span']} drive periods")
     else:
         head = f"Gamma = {g:g}: period {m['period']} ({n} flight{'s' if n != 1 else ''} per cycle)"

@@ -98,16 +98,31 @@ def multipliers(q, v0, B, D1, D2, T):
     q2 = q * q
     sig1 = -D1 * q2
     sig2 = -B - D2 * q2
-    s1 = np.exp(sig1 * T)
-    s2 = np.exp(sig2 * T)
+    a1 = sig1 * T
+    a2 = sig2 * T
+    s1 = np.exp(a1)
+    s2 = np.exp(a2)
     d = sig1 - sig2
     # (s1 - s2) / (sigma1 - sigma2) = max(s1, s2) T (1 - e^{-|d| T}) / (|d| T): no 0/0, no overflow
     R = np.maximum(s1, s2) * T * _h(np.abs(d) * T)
-    rho = 0.5 * (s1 + s2 - v0 * q2 * R)
-    disc = (rho * rho - s1 * s2).astype(np.complex128)
-    root = np.sqrt(disc)
-    sp = rho + root
-    sm = rho - root
+    m = 0.5 * (s1 + s2)
+    k = 0.5 * v0 * q2 * R
+    rho = m - k
+    # rho^2 - s1 s2 = ((s1 - s2)/2)^2 - 2 m k + k^2, free of the cancellation m^2 - s1 s2
+    half_diff = 0.5 * np.exp(np.maximum(a1, a2)) * -np.expm1(-np.abs(a1 - a2))
+    disc = half_diff * half_diff - k * (2.0 * m - k)
+    real = disc >= 0
+    rr = np.sqrt(np.where(real, disc, 0.0))
+    ri = np.sqrt(np.where(real, 0.0, -disc))
+    # real roots: the larger-modulus one from rho -+ sqrt, the other from the product s1 s2
+    big = np.where(rho >= 0, rho + rr, rho - rr)
+    prod = s1 * s2
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        small = np.where(big != 0, prod / np.where(big != 0, big, 1.0), 0.0)
+    sp_re = np.where(real, np.where(rho >= 0, big, small), rho)
+    sm_re = np.where(real, np.where(rho >= 0, small, big), rho)
+    sp = sp_re + 1j * ri
+    sm = sm_re - 1j * ri
     return _ret(sp), _ret(sm)
 
 
