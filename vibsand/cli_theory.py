@@ -314,8 +314,8 @@ def _floquet(args) -> int:
         "q": args.q, "v0": args.v0, "B": args.B, "D1": args.D1, "D2": args.D2, "omega": omega, "T": T,
         "s": [_pair(sp), _pair(sm)],
         "dominant": _pair(dom),
-        "abs_dominant": abs(dom),
-        "unstable": abs(dom) > 1.0,
+        "abs_dominant": float(abs(dom)),
+        "unstable": bool(abs(dom) > 1.0),
         "v0_neutral": _num(v0c),
     }
     if args.simulate:
@@ -331,7 +331,7 @@ def _floquet(args) -> int:
         out["geometry"] = geometry
         out["device"] = args.device
         out["s_simulated"] = _pair(s_sim)
-        out["rel_error"] = abs(s_sim - dom) / abs(dom) if abs(dom) > 0 else abs(s_sim)
+        out["rel_error"] = float(abs(s_sim - dom) / abs(dom) if abs(dom) > 0 else abs(s_sim))
         for k, v in res.items():
             if k not in out and k != "s_simulated":
                 try:
