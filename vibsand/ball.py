@@ -527,10 +527,17 @@ def attractor(gamma, *, seed: int = 0, max_period: int = 64, sample_periods: int
 
     seed = 0 starts the ball at rest on the plate (first take-off at arcsin(1/Gamma)); another
     seed starts it leaving the plate at a phase in [arcsin(1/Gamma), pi - arcsin(1/Gamma)]
-    drawn deterministically from (Gamma, seed). `transient` is the number of flights iterated
-    before a non-resting orbit is searched for cycles (Newton refinement makes a long transient
-    unnecessary); chaotic members get a sample of at least `sample_periods` drive periods,
-    continuing after the transient.
+    drawn deterministically from (Gamma, seed).
+
+    Orbits that rest close exactly at their second rest. Orbits that never rest are searched
+    for cycles after 16, 32, 64, 128, ... flights, up to max(`transient`, 2 max_period + 16)
+    flights; each candidate is refined by Newton's method and must be stable, so a short
+    transient suffices even next to a bifurcation. Members without a cycle of at most
+    `max_period` drive periods are flagged `chaotic` (period -1) and get a sample of at least
+    `sample_periods` drive periods that starts where the search ended, ending at the landing
+    that best closes the loop (span >= sample_periods). Note that for 0 <= Gamma <= 8 nearly
+    all such members are in fact long cycles through a rest (longer than max_period), e.g. near
+    Gamma = 7.44; genuinely chaotic orbits are rare because every rest resets the phase.
     """
     g = _check_gamma(gamma)
     max_period = int(check_range("max_period", max_period, 1, 4096))
