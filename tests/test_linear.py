@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from vibsand import ball, linear
@@ -42,7 +42,8 @@ def test_instability_only_through_a_real_multiplier_below_minus_one(q, v0, B, D1
 @given(q=st.floats(0.05, 5.0), B=_logu(1e-3, 3.0), D1=_logu(1e-2, 3.0), D2=_logu(1e-2, 3.0), T=_logu(0.3, 20.0))
 def test_multiplier_is_minus_one_on_the_neutral_curve(q, B, D1, D2, T):
     v0c = linear.neutral_v0(q, B, D1, D2, T)
-    assert np.isfinite(v0c) and v0c > 0
+    assert v0c > 0
+    assume(np.isfinite(v0c))            # beyond 1e308 (e^{Q^2} with Q^2 > 709) the kick is just inf
     sp, sm = linear.multipliers(q, v0c, B, D1, D2, T)
     s1 = math.exp(-D1 * q * q * T)
     s2 = math.exp(-(B + D2 * q * q) * T)

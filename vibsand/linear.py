@@ -136,8 +136,10 @@ def _g(y):
     """log(y / (1 - e^{-y})) (0 at y = 0), any real y."""
     y = np.asarray(y, dtype=np.float64)
     small = np.abs(y) < 1e-6
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.log(y / -np.expm1(-y))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        # y > 0: log y - log(1 - e^{-y});  y < 0: log(-y) + y - log(1 - e^{y})  (no overflow)
+        pos = np.log(np.abs(y)) - np.log(-np.expm1(-np.abs(y)))
+        out = np.where(y > 0, pos, pos + y)
     return np.where(small, 0.5 * y - y * y / 24.0, out)
 
 
