@@ -12,7 +12,8 @@ Discretisation (the order is 2 in dx and 2 in dt for smooth solutions):
 * staggered finite volumes: h at cell centres, v at faces; the mass flux
   F_j = a_j (v_j (h_j + h_{j+1})/2 - D1(h_face) (h_{j+1} - h_j)/dx) is conservative, so
   sum_i W_i h_i changes only by round-off;
-* time: Heun's method (SSP-RK2), two forward-Euler stages averaged;
+* time: Heun's method (SSP-RK2), two forward-Euler stages averaged (``time_order=2``,
+  the default), or forward Euler (``time_order=1``: first order in dt);
 * positivity: each forward-Euler stage scales the outgoing fluxes of a cell by
   theta_i = min(1, W_i h_i / (dt * outflow_i)), so h >= 0 for any dt and the limiter is
   inactive (second order kept) wherever the layer is not about to be emptied;
@@ -337,8 +338,12 @@ def build_kernels(
     radial: bool,
     periodic: bool,
     dtype=wp.float32,
+    time_order: int = 2,
 ):
     """Return (advance, init): the per-member loop kernels for one effect set and precision.
+
+    time_order 2 is Heun's method (the default); 1 is forward Euler (one stage, half the
+    work; with dt ~ dx^2 set by diffusion its O(dt) error is still O(dx^2)).
 
     One thread advances one member; cached on the flags, so members that share an effect set
     share one compiled kernel. A flag that is False removes its term from the generated code.
@@ -476,13 +481,16 @@ def build_kernels(
                 elif dt64 * wp.float64(2.0) > remaining:
                     dt64 = wp.float64(0.5) * remaining
                 dt = F(dt64)
-                euler_stage(h, v, h1, v1, flux, rv, theta, m, n, dx, dt)
-                gam2 = stage_gamma(par[m, I_GAMMA], par[m, I_OMEGA], t + dt64, in_contact)
-                rhs(h1, v1, flux, rv, par, m, n, dx, gam2)
-                euler_stage(h1, v1, h1, v1, flux, rv, theta, m, n, dx, dt)
-                for i in range(n):
-                    h[m, i] = F(0.5) * (h[m, i] + h1[m, i])
-                    v[m, i] = F(0.5) * (v[m, i] + v1[m, i])
+                if wp.static(time_order == 1):
+                    euler_stage(h, v, h, v, flux, rv, theta, m, n, dx, dt)
+                else:
+                    euler_stage(h, v, h1, v1, flux, rv, theta, m, n, dx, dt)
+                    gam2 = stage_gamma(par[m, I_GAMMA], par[m, I_OMEGA], t + dt64, in_contact)
+                    rhs(h1, v1, flux, rv, par, m, n, dx, gam2)
+                    euler_stage(h1, v1, h1, v1, flux, rv, theta, m, n, dx, dt)
+                    for i in range(n):
+                        h[m, i] = F(0.5) * (h[m, i] + h1[m, i])
+                        v[m, i] = F(0.5) * (v[m, i] + v1[m, i])
                 if dt64 == remaining:
                     t = te
                 else:

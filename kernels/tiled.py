@@ -24,7 +24,7 @@ from .step import (
 @functools.lru_cache(maxsize=None)
 def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                        contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32,
-                       n_cells: int = 256):
+                       n_cells: int = 256, time_order: int = 2):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
@@ -35,6 +35,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     F = dtype
     NCELLS = int(n_cells)
     NCELLS_F = float(n_cells)   # (casting an int closure constant in a kernel retypes it in Warp 1.19)
+    ORDER = int(time_order)
+    if ORDER not in (1, 2):
+        raise ValueError("time_order must be 1 or 2")
     NF = int(n_cells) if periodic else int(n_cells) - 1          # faces that move (a wall face stays at v = 0)
     cell_volume = terms["cell_volume"]
     stress = terms["stress"]
@@ -95,7 +98,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                 remaining = te - t
                 dt64 = wp.float64(0.0)
                 dt = F(0.0)
-                for stage in range(2):
+                for stage in range(ORDER):
                     ts = t
                     if stage == 1:
                         ts = t + dt64
@@ -179,11 +182,14 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         vn = v1_s[i] + dt * rv_s[i]
                         wp.tile_scatter_masked(h1_s, i, hn, True)
                         wp.tile_scatter_masked(v1_s, i, vn, True)
-                # Heun average; the stage tiles restart from the new state
+                # Heun average (forward Euler: take the stage); the stage tiles restart from the new state
                 for c in range(cpt):
                     i = lane + c * bd
-                    hn = F(0.5) * (h_s[i] + h1_s[i])
-                    vn = F(0.5) * (v_s[i] + v1_s[i])
+                    hn = h1_s[i]
+                    vn = v1_s[i]
+                    if wp.static(time_order == 2):
+                        hn = F(0.5) * (h_s[i] + h1_s[i])
+                        vn = F(0.5) * (v_s[i] + v1_s[i])
                     wp.tile_scatter_masked(h_s, i, hn, True)
                     wp.tile_scatter_masked(v_s, i, vn, True)
                     wp.tile_scatter_masked(h1_s, i, hn, True)

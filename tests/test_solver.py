@@ -38,14 +38,15 @@ def test_kernel_matches_numpy_reference_in_float64(geometry, boundary, nonlinear
     np.testing.assert_allclose(win.obs, obs, rtol=1e-7, atol=1e-8)
 
 
-def test_kernel_matches_reference_with_the_ball_drive_and_contact():
+@pytest.mark.parametrize("time_order", [2, 1])
+def test_kernel_matches_reference_with_the_ball_drive_and_contact(time_order):
     eff = Effects.oscillon()
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], omega=[1.6, 1.2], length=[20.0, 20.0], ic_amp=[0.5, 0.5], ic_width=[2.0, 2.0], ic_depth=[0.2, 0.2]))
-    ens = Ensemble(pt, effects=eff, n_cells=32, precision="float64", ic="oscillon")
+    ens = Ensemble(pt, effects=eff, n_cells=32, precision="float64", ic="oscillon", time_order=time_order)
     h0, v0 = ens.state()
     win = ens.advance(3)
     h, v = ens.state()
-    obs, hr, vr, steps = run_reference(pt, effects=eff, n_cells=32, initial=(h0, v0), periods=3)
+    obs, hr, vr, steps = run_reference(pt, effects=eff, n_cells=32, initial=(h0, v0), periods=3, time_order=time_order)
     np.testing.assert_array_equal(win.steps, steps)
     np.testing.assert_allclose(h, hr, atol=1e-10)
     np.testing.assert_allclose(win.obs, obs, rtol=1e-8, atol=1e-10)
@@ -181,13 +182,13 @@ def test_invalid_member_is_frozen_and_the_others_are_untouched():
     assert np.array_equal(ens.state()[0][1], alone.state()[0][0])
 
 
-@pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
-def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary):
+@pytest.mark.parametrize("geometry,boundary,time_order", [g + (2,) for g in GEOMETRIES] + [("planar", "periodic", 1)])
+def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary, time_order):
     eff = Effects.oscillon(geometry=geometry, boundary=boundary)
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
     res = {}
     for kernel in ("loop", "tiled"):
-        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel)
+        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, time_order=time_order)
         w = ens.advance(3, snapshot_every=2)
         res[kernel] = (ens.state(), w)
     (hl, vl), wl = res["loop"]

@@ -56,6 +56,17 @@ def test_error_falls_at_second_order_in_dx(geometry):
 
 
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
+def test_forward_euler_error_falls_at_first_order_in_dt(geometry):
+    case = CASES["unstable"]
+    kw = dict(case, geometry=geometry, n_cells=48, eps=1e-4, time_order=1)
+    ref = _dominant(monodromy(**kw, safety=0.005))
+    safeties = np.array([0.8, 0.4, 0.2])
+    errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
+    slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
+    assert 0.85 < slope < 1.2, (errs, slope)
+
+
+@pytest.mark.parametrize("geometry", ["planar", "radial"])
 def test_error_falls_at_second_order_in_dt(geometry):
     # fixed grid; the reference is the same grid at a 40x smaller time step, so only the
     # time-stepping error remains (eps = 1e-4 keeps round-off far below it)

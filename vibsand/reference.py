@@ -19,7 +19,9 @@ __all__ = ["ReferenceLayer", "run_reference"]
 class ReferenceLayer:
     """One layer with the kernel's discrete scheme, in NumPy float64."""
 
-    def __init__(self, params: dict, effects: Effects, n: int, safety: float = 0.5, excite_threshold: float = 0.05):
+    def __init__(self, params: dict, effects: Effects, n: int, safety: float = 0.5, excite_threshold: float = 0.05,
+                 time_order: int = 2):
+        self.time_order = time_order
         self.p = {k: float(v) for k, v in params.items()}
         self.fx = effects
         self.n = n
@@ -131,9 +133,12 @@ class ReferenceLayer:
             elif 2.0 * dt > remaining:
                 dt = 0.5 * remaining
             h1, v1 = self.euler(h, v, flux, rv, dt)
-            flux, rv, _ = self.rhs(h1, v1, self.gamma(t + dt, in_contact))
-            h2, v2 = self.euler(h1, v1, flux, rv, dt)
-            h, v = 0.5 * (h + h2), 0.5 * (v + v2)
+            if self.time_order == 1:
+                h, v = h1, v1
+            else:
+                flux, rv, _ = self.rhs(h1, v1, self.gamma(t + dt, in_contact))
+                h2, v2 = self.euler(h1, v1, flux, rv, dt)
+                h, v = 0.5 * (h + h2), 0.5 * (v + v2)
             t = te if dt == remaining else t + dt
             steps += 1
         return h, v, t, steps
@@ -168,7 +173,7 @@ class ReferenceLayer:
 
 def run_reference(params: ParamTable, *, effects: Effects, n_cells: int, initial, periods: int,
                   drive: str = "ball", safety: float = 0.5, strobe_phase: float = 0.0,
-                  excite_threshold: float = 0.05, periods_per_window: int | None = None):
+                  excite_threshold: float = 0.05, periods_per_window: int | None = None, time_order: int = 2):
     """Run every member with the NumPy reference from `initial` = (h, v), each (M, N).
 
     Returns (obs (M, periods, NOBS), h (M, N), v (M, N), steps (M,)).
@@ -181,7 +186,8 @@ def run_reference(params: ParamTable, *, effects: Effects, n_cells: int, initial
     windows = [(p, min(p + (periods_per_window or periods), periods)) for p in range(0, periods, periods_per_window or periods)]
     contact0 = ~sched.in_flight(np.full(m, 2 * np.pi * strobe_phase))
     for k in range(m):
-        lay = ReferenceLayer({name: params[name][k] for name in params.columns}, effects, n_cells, safety, excite_threshold)
+        lay = ReferenceLayer({name: params[name][k] for name in params.columns}, effects, n_cells, safety,
+                             excite_threshold, time_order)
         h, v = h_all[k].copy(), v_all[k].copy()
         if not lay.periodic:
             v[-1] = 0.0

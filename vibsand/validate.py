@@ -44,7 +44,7 @@ def _mode(geometry: str, q: float, n: int, zero_index: int):
 
 
 def monodromy(*, q, v0, B, D1, D2, omega, geometry="planar", n_cells=None, safety=0.5,
-              device="cpu", eps=1e-7, zero_index=2):
+              device="cpu", eps=1e-7, zero_index=2, time_order=2, precision="float64"):
     """The simulated 2x2 one-period monodromy matrix of the (H, V) mode amplitudes."""
     check_choice("geometry", geometry, ("planar", "radial"))
     q = check_range("q", q, 0.0, None, lo_open=True)
@@ -55,8 +55,8 @@ def monodromy(*, q, v0, B, D1, D2, omega, geometry="planar", n_cells=None, safet
     effects = Effects(geometry=geometry, boundary="wall" if geometry == "radial" else "periodic")
     h0 = np.stack([1.0 + eps * phi_h, np.ones(n)])
     vv = np.stack([np.zeros(n), eps * phi_v])
-    ens = Ensemble(params, effects=effects, n_cells=n, drive="delta", precision="float64", device=device,
-                   safety=safety, ic="given", initial=(h0, vv))
+    ens = Ensemble(params, effects=effects, n_cells=n, drive="delta", precision=precision, device=device,
+                   safety=safety, ic="given", initial=(h0, vv), time_order=time_order)
     ens.advance(1)
     h, v = ens.state()
     a_h = ((h - 1.0) * wh) @ phi_h / np.sum(wh * phi_h * phi_h)
@@ -65,10 +65,11 @@ def monodromy(*, q, v0, B, D1, D2, omega, geometry="planar", n_cells=None, safet
 
 
 def simulate_floquet(*, q, v0, B, D1, D2, omega, geometry="planar", device="cpu", n_cells=None,
-                     safety=0.5) -> dict:
+                     safety=0.5, time_order=2, precision="float64") -> dict:
     """Simulated Floquet multipliers of one mode; `s_simulated` is the dominant one."""
     mat = monodromy(q=q, v0=v0, B=B, D1=D1, D2=D2, omega=omega, geometry=geometry, n_cells=n_cells,
-                    safety=safety, device=device)
+                    safety=safety, device=device, time_order=time_order, precision=precision,
+                    eps=1e-7 if precision == "float64" else 1e-3)
     s = np.linalg.eigvals(mat)
     s = s[np.argsort(-np.abs(s))]
     return {"s_simulated": complex(s[0]), "s_simulated_all": [complex(x) for x in s],
