@@ -1,0 +1,146 @@
+"""A verdict per member, from its stored stroboscopic observables over the last K periods.
+
+The observables are the kernel's (``vibsand.kernels.observe.OBS_NAMES``), one sample per drive
+period at the strobe phase. Over the last K samples of a member (K = ``verdict.last``):
+
+    amp_max      max of amp = max h - min h
+    extent_frac  max of extent / domain size (planar: L; radial: R, extent being the radius of
+                 the disk with the excited area)
+    n_regions    min of n_regions (the most compact phase of the motion: a crater phase
+                 can split one oscillon's excitation into a rim and a trough)
+    p2_ratio     median(d2) / median(d1), d1 = rms(h(t) - h(t-T)), d2 = rms(h(t) - h(t-2T))
+    d1_median    median(d1)
+    steadiness   max_k |amp_k - amp_{k-2}| / mean(amp): the change of the amplitude over two
+                 periods (same phase of a period-2 motion), relative
+
+and the classes, tested in this order (``VERDICTS``; codes are the tuple index):
+
+    invalid   status != 0 (non-finite, negative h, time step collapsed; the kernel froze the
+              member), or any non-finite sample among the last K, or hmin < 0 anywhere
+    flat      amp_max < flat_amp
+    oscillon  localized (extent_frac < extent_fraction), period-2 (d1_median > d1_min and
+              p2_ratio < period2_ratio), steady (steadiness < steady_tol) and n_regions == 1
+    several   localized, period-2, steady and n_regions >= 2 (several oscillons; their total
+              extent is below the fraction, so each is localized)
+    extended  everything else (an extended pattern, or a localized state that is not steady
+              or not period-2; the metrics above tell which)
+
+The thresholds are the scene's ``[verdict]`` table; their defaults are `Thresholds`' fields.
+``excite_threshold`` is used inside the kernel: a cell is excited where |h - mean h| exceeds
+it, which defines extent, centre and n_regions. The default flat_amp = 2 excite_threshold
+guarantees that a non-flat member has at least one excited cell.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+__all__ = ["VERDICTS", "INVALID", "FLAT", "OSCILLON", "SEVERAL", "EXTENDED", "Thresholds", "classify",
+           "METRIC_NAMES"]
+
+VERDICTS = ("invalid", "flat", "oscillon", "several", "extended")
+INVALID, FLAT, OSCILLON, SEVERAL, EXTENDED = range(5)
+METRIC_NAMES = ("amp_mean", "amp_max", "extent_frac", "n_regions", "p2_ratio", "d1_median", "steadiness")
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Verdict thresholds (scene table ``[verdict]``); see the module docstring."""
+
+    last: int = 50                 # K: periods at the end of the run the verdict looks at (capped at the run length)
+    flat_amp: float = 0.1          # amp = max h - min h below this over the last K periods: flat
+    excite_threshold: float = 0.05  # |h - mean h| above this: the cell is excited (kernel-side)
+    extent_fraction: float = 0.5   # localized: excited extent below this fraction of the domain
+    period2_ratio: float = 0.2     # period-2: median d2 / median d1 below this
+    d1_min: float = 1e-3           # ... and median d1 above this (else the motion is static)
+    steady_tol: float = 0.1        # steady: |amp_k - amp_{k-2}| / mean amp below this
+
+    @classmethod
+    def from_dict(cls, d, where: str = "verdict") -> "Thresholds":
+        from .space import check_keys, get_float, get_int
+
+        names = [f.name for f in fields(cls)]
+        check_keys(where, d, names)
+        kw = {}
+        for k, x in d.items():
+            w = f"{where}.{k}"
+            if k == "last":
+                kw[k] = get_int(w, x, 4, 10**7)
+            elif k in ("extent_fraction",):
+                kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
+            elif k in ("period2_ratio",):
+                kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
+            elif k == "d1_min":
+                kw[k] = get_float(w, x, 0.0, None)
+            else:  # flat_amp, excite_threshold, steady_tol
+                kw[k] = get_float(w, x, 0.0, None, lo_open=True)
+        return cls(**kw)
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None):
+    """Verdict codes (M,) int8 and metrics {name: (M,) float64}.
+
+    obs       (M, K, NOBS) the last K samples of each member (columns OBS_NAMES)
+    status    (M,) solver status (0 = ok)
+    domain    (M,) domain size: L (planar) or R (radial), in h0
+    hmin_all  optional (M,) minimum of hmin over the whole run
+    """
+    from .kernels.observe import OBS
+
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.ndim != 3:
+        raise ValueError("obs must be (M, K, NOBS)")
+    m, k = obs.shape[:2]
+    status = np.asarray(status).reshape(m)
+    domain = np.broadcast_to(np.asarray(domain, dtype=np.float64), (m,))
+    amp = obs[:, :, OBS["amp"]]
+    d1 = obs[:, :, OBS["d1"]]
+    d2 = obs[:, :, OBS["d2"]]
+    ext = obs[:, :, OBS["extent"]]
+    nreg = obs[:, :, OBS["n_regions"]]
+    hmin = obs[:, :, OBS["hmin"]]
+    finite = np.isfinite(obs).all(axis=(1, 2)) if k else np.zeros(m, dtype=bool)
+    invalid = (status != 0) | ~finite | (k == 0)
+    with np.errstate(all="ignore"):
+        invalid |= np.nanmin(np.where(np.isfinite(hmin), hmin, np.inf), axis=1, initial=np.inf) < 0
+        if hmin_all is not None:
+            invalid |= np.asarray(hmin_all, dtype=np.float64).reshape(m) < 0
+        safe = lambda a: np.where(finite[:, None], a, 0.0)  # noqa: E731
+        a, e, r, x1, x2 = safe(amp), safe(ext), safe(nreg), safe(d1), safe(d2)
+        amp_mean = a.mean(axis=1) if k else np.zeros(m)
+        amp_max = a.max(axis=1) if k else np.zeros(m)
+        extent_frac = (e.max(axis=1) if k else np.zeros(m)) / domain
+        n_regions = r.min(axis=1) if k else np.zeros(m)
+        d1_med = np.median(x1, axis=1) if k else np.zeros(m)
+        d2_med = np.median(x2, axis=1) if k else np.zeros(m)
+        p2_ratio = np.where(d1_med > 0, d2_med / np.where(d1_med > 0, d1_med, 1.0), np.inf)
+        if k >= 3:
+            jump = np.abs(a[:, 2:] - a[:, :-2]).max(axis=1)
+        else:
+            jump = np.full(m, np.inf)
+        steadiness = np.where(amp_mean > 0, jump / np.where(amp_mean > 0, amp_mean, 1.0), np.inf)
+    flat = amp_max < thr.flat_amp
+    localized = extent_frac < thr.extent_fraction
+    period2 = (d1_med > thr.d1_min) & (p2_ratio < thr.period2_ratio)
+    steady = steadiness < thr.steady_tol
+    osc_like = localized & period2 & steady
+    code = np.full(m, EXTENDED, dtype=np.int8)
+    code[osc_like & (n_regions >= 2)] = SEVERAL
+    code[osc_like & (n_regions == 1)] = OSCILLON
+    code[flat] = FLAT
+    code[invalid] = INVALID
+    nan = np.nan
+    metrics = {
+        "amp_mean": np.where(invalid, nan, amp_mean),
+        "amp_max": np.where(invalid, nan, amp_max),
+        "extent_frac": np.where(invalid, nan, extent_frac),
+        "n_regions": np.where(invalid, nan, n_regions),
+        "p2_ratio": np.where(invalid, nan, p2_ratio),
+        "d1_median": np.where(invalid, nan, d1_med),
+        "steadiness": np.where(invalid, nan, steadiness),
+    }
+    return code, metrics
