@@ -1,0 +1,306 @@
+"""Scene parsing: built-in scenes are valid, and every bad field is refused with its dotted name
+before anything runs (a property test throws malformed and extreme scenes at the parser)."""
+import copy
+import datetime
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from vibsand.errors import InputError
+from vibsand.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib
+
+TINY = """
+name = "tiny"
+periods = 20
+[model]
+cells = 32
+effects = ["height_diffusion", "saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 20.0
+[parameters.grid]
+v0 = [0.5, 1.5]
+[initial]
+noise = 0.01
+[record]
+snapshots = true
+snapshot_every = 2
+[numerics]
+batch_size = 1
+periods_per_launch = 10
+[verdict]
+last = 10
+"""
+
+
+def tiny(**patch) -> dict:
+    d = tomllib.loads(TINY)
+    for dotted, val in patch.items():
+        *path, key = dotted.split("__")
+        t = d
+        for p in path:
+            t = t.setdefault(p, {})
+        t[key] = val
+    return d
+
+
+def test_every_builtin_scene_is_valid():
+    names = builtin_names()
+    assert {"default", "oscillon-map", "hysteresis", "basin", "paper-fig5"} <= set(names)
+    for name in names:
+        sc = load_scene(name)
+        assert sc.size >= 1 and sc.periods >= 1 and sc.name == name
+
+
+def test_paper_fig5_has_the_papers_parameters():
+    sc = load_scene("paper-fig5")
+    p = {k: v[0] for k, v in sc.members.params.items()}
+    assert (p["gamma"], p["omega"], p["D1"], p["D2"], p["B0"], p["B1"], p["kappa"], p["eta"], p["v_f"]) == (
+        2.5, 1.6, 0.376, 0.08, 0.1, 19.0, 0.2, 6.0, 0.4)
+    assert sc.members.structural["effects"][0] == ("height_diffusion", "repose", "fluidization", "saturation",
+                                                  "contact", "advection")
+    assert sc.members.structural["ic_kind"][0] == "oscillon"
+    assert sc.periods == 200 and sc.record.snapshots and sc.record.snapshot_every == 1
+
+
+def test_hysteresis_scene_is_the_fig4_case_with_a_ramp():
+    sc = load_scene("hysteresis")
+    p = {k: v[0] for k, v in sc.members.params.items()}
+    assert (p["eta"], p["v_f"], p["omega"], p["D1"], p["D2"], p["B0"]) == (0.5, 0.2, 1.62105, 0.37, 0.37, 0.45)
+    eff = sc.members.structural["effects"][0]
+    assert "fluidization" in eff and "contact" in eff and "repose" not in eff and "height_diffusion" not in eff
+    assert sc.ramp is not None and sc.ramp.down and sc.size >= 4
+    assert max(sc.ramp.gammas) > 2.8 and min(sc.ramp.gammas) < 2.3
+
+
+def test_the_same_text_gives_the_same_scene():
+    a, b = parse_scene(TINY), parse_scene(TINY)
+    assert a.text == b.text
+    for k in a.members.params:
+        np.testing.assert_array_equal(a.members.params[k], b.members.params[k])
+
+
+def test_tiny_scene_fields():
+    sc = parse_scene(TINY)
+    assert sc.size == 2 and sc.n_snapshots == 10 and sc.verdict.last == 10
+    assert sc.members.structural["boundary"][0] == "periodic"
+
+
+def test_radial_default_boundary_is_wall():
+    sc = scene_from_dict(tiny(model__geometry="radial"))
+    assert set(sc.members.structural["boundary"]) == {"wall"}
+
+
+def test_verdict_last_defaults_to_the_run_length_when_short():
+    d = tiny()
+    del d["verdict"]
+    assert scene_from_dict(d).verdict.last == 20
+
+
+@pytest.mark.parametrize("patch,field", [
+    ({"parameters__grid__v0": [0.5, 1.0, -2.0]}, "parameters.grid.v0[2]"),
+    ({"parameters__gamma": 9.5}, "parameters.gamma"),
+    ({"parameters__D1": 0.0}, "parameters.D1"),
+    ({"parameters__D2": -1.0}, "parameters.D2"),
+    ({"parameters__bogus": 1.0}, "parameters.bogus"),
+    ({"model__cells": 4}, "model.cells"),
+    ({"model__cells": 32.5}, "model.cells"),
+    ({"model__cells": "32"}, "model.cells"),
+    ({"model__effects": ["repose", "repose"]}, "model.effects[1]"),
+    ({"model__effects": ["contact"]}, "model.effects"),          # delta drive has no contact
+    ({"model__geometry": "radial", "model__boundary": "periodic"}, "model.boundary"),
+    ({"model__geometry": "spherical"}, "model.geometry"),
+    ({"model__colour": "red"}, "model.colour"),
+    ({"periods": 0}, "periods"),
+    ({"periods": True}, "periods"),
+    ({"record__strobe_phase": 1.0}, "record.strobe_phase"),
+    ({"record__snapshot_every": 50}, "record.snapshot_every"),
+    ({"record__snapshots": "yes"}, "record.snapshots"),
+    ({"numerics__safety": 0.0}, "numerics.safety"),
+    ({"numerics__precision": "float16"}, "numerics.precision"),
+    ({"numerics__device": "tpu"}, "numerics.device"),
+    ({"numerics__batch_size": 0}, "numerics.batch_size"),
+    ({"verdict__last": 21}, "verdict.last"),
+    ({"verdict__flat_amp": -1.0}, "verdict.flat_amp"),
+    ({"verdict__extent_fraction": 1.5}, "verdict.extent_fraction"),
+    ({"verdict__whatever": 1}, "verdict.whatever"),
+    ({"initial__kind": "gaussian"}, "initial.kind"),
+    ({"initial__noise": 1.0}, "initial.noise"),
+    ({"initial__v0": 1.0}, "initial.v0"),
+    ({"seeds__repeats": 0}, "seeds.repeats"),
+    ({"extra": 1}, "extra"),
+    ({"name": ""}, "name"),
+])
+def test_bad_fields_are_named(patch, field):
+    with pytest.raises(InputError) as e:
+        scene_from_dict(tiny(**patch))
+    assert e.value.field == field, str(e.value)
+    msg = str(e.value)
+    assert msg.startswith(f"{field} = ") and len(msg.split(": ", 1)[1]) > 5  # field, value, and what is allowed
+
+
+def test_out_of_range_message_names_value_and_range():
+    with pytest.raises(InputError) as e:
+        scene_from_dict(tiny(parameters__grid__v0=[0.5, 2000.0]))
+    assert str(e.value) == "parameters.grid.v0[1] = 2000.0: allowed range is [0, 1000]"
+
+
+def test_ramp_rules():
+    d = tiny()
+    d["model"]["drive"] = "ball"
+    del d["parameters"]["grid"]
+    del d["periods"]
+    d["ramp"] = {"gamma_min": 2.0, "gamma_max": 3.0, "step": 0.25, "dwell": 10}
+    sc = scene_from_dict(d)
+    assert sc.ramp.gammas == (2.0, 2.25, 2.5, 2.75, 3.0, 2.75, 2.5, 2.25, 2.0)
+    assert sc.periods == 90 and sc.members.params["gamma"][0] == 2.0
+    for bad, field in (
+        ({"parameters": {"gamma": 2.5}}, "parameters.gamma"),
+        ({"periods": 80}, "periods"),
+        ({"ramp": dict(d["ramp"], gamma_max=1.0)}, "ramp.gamma_max"),
+        ({"ramp": dict(d["ramp"], levels=3)}, "ramp.step"),
+        ({"ramp": dict(d["ramp"], rate=0.1)}, "ramp.rate"),
+        ({"ramp": {"mode": "continuous", "gamma_min": 2.0, "gamma_max": 3.0}}, "ramp.rate"),
+        ({"model": dict(d["model"], drive="delta", effects=["saturation"])}, "model.drive"),
+    ):
+        e2 = copy.deepcopy(d)
+        for k, v in bad.items():
+            e2[k] = v if k not in ("model", "parameters") else {**e2[k], **v}
+        with pytest.raises(InputError) as e:
+            scene_from_dict(e2)
+        assert e.value.field == field
+
+
+def test_continuous_ramp_levels():
+    d = tiny()
+    d["model"]["drive"] = "ball"
+    del d["parameters"]["grid"]
+    del d["periods"]
+    d["ramp"] = {"mode": "continuous", "gamma_min": 2.0, "gamma_max": 2.5, "rate": 0.01, "update_every": 5,
+                 "down": False}
+    sc = scene_from_dict(d)
+    np.testing.assert_allclose(sc.ramp.gammas, np.linspace(2.0, 2.5, 11))
+    assert sc.ramp.dwell == 5 and sc.periods == 55 and set(sc.ramp.direction) == {1}
+
+
+def test_toml_syntax_error_is_an_input_error():
+    with pytest.raises(InputError) as e:
+        parse_scene("periods = = 3\n[model\n")
+    assert "not valid TOML" in str(e.value)
+
+
+def test_missing_scene_file_is_an_input_error(tmp_path):
+    with pytest.raises(InputError) as e:
+        load_scene(str(tmp_path / "nope.toml"))
+    assert e.value.field == "scene"
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(InputError):
+        load_scene(str(tmp_path / "bin.toml"))
+
+
+# ------------------------------------------------------------------ property test
+leaf = st.one_of(
+    st.none(), st.booleans(),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=12),
+    st.sampled_from(["all", "none", "planar", "radial", "wall", "periodic", "ball", "delta", "float64", "lhs",
+                     "uniform", "oscillon", "flat", "cpu", "cuda:0", "repose", "contact"]),
+    st.datetimes(min_value=datetime.datetime(2000, 1, 1), max_value=datetime.datetime(2030, 1, 1)),
+)
+value = st.recursive(leaf, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                   st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+                     max_leaves=12)
+KEYS = ["name", "periods", "model", "parameters", "grid", "table", "random", "seeds", "initial", "record",
+        "numerics", "verdict", "ramp", "cells", "effects", "gamma", "omega", "D1", "v0", "method", "samples",
+        "lo", "hi", "start", "stop", "num", "log", "kind", "noise", "last", "dwell", "step", "gamma_min",
+        "gamma_max", "snapshots", "batch_size", "safety", "repeats", "base", "mode"]
+
+
+def _paths(d, prefix=()):
+    out = [prefix]
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out += _paths(v, prefix + (k,))
+    elif isinstance(d, list):
+        for k, v in enumerate(d):
+            out += _paths(v, prefix + (k,))
+    return out
+
+
+@st.composite
+def mutated_scene(draw):
+    d = tomllib.loads(TINY)
+    if draw(st.booleans()):
+        d["ramp"] = {"gamma_min": 2.0, "gamma_max": 2.5, "step": 0.25, "dwell": 5}
+        d["model"]["drive"] = "ball"
+        del d["periods"]
+        del d["parameters"]["grid"]
+    for _ in range(draw(st.integers(1, 4))):
+        paths = _paths(d)
+        path = draw(st.sampled_from(paths))
+        op = draw(st.sampled_from(["set", "add", "del"]))
+        parent = d
+        for p in path[:-1]:
+            parent = parent[p]
+        if not path:
+            continue
+        key = path[-1]
+        if op == "set":
+            parent[key] = draw(value)
+        elif op == "del" and isinstance(parent, dict):
+            del parent[key]
+        elif op == "add" and isinstance(parent[key], dict):
+            parent[key][draw(st.sampled_from(KEYS))] = draw(value)
+        elif op == "add" and isinstance(parent[key], list):
+            parent[key].append(draw(value))
+    return d
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mutated_scene())
+def test_parser_returns_a_scene_or_raises_input_error(d):
+    try:
+        sc = scene_from_dict(d)
+    except InputError as e:
+        assert e.field is not None and str(e)
+        return
+    assert isinstance(sc, Scene)
+    assert sc.size >= 1 and sc.periods >= 1
+    for k, v in sc.members.params.items():
+        assert v.shape == (sc.size,) and np.isfinite(v).all()
+    assert (sc.members.seeds >= 0).all() and (sc.members.seeds < 2**31).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.dictionaries(st.sampled_from(KEYS), value, max_size=6))
+def test_parser_on_arbitrary_tables(d):
+    try:
+        scene_from_dict(d)
+    except InputError:
+        pass
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.text(max_size=200))
+def test_parser_on_arbitrary_text(text):
+    try:
+        parse_scene(text)
+    except InputError:
+        pass
+
+
+def test_extreme_values_are_refused_not_crashed():
+    for val in (math.inf, -math.inf, math.nan, 10**400, -(10**30), 1e308):
+        with pytest.raises(InputError):
+            scene_from_dict(tiny(parameters__gamma=val))
+        with pytest.raises(InputError):
+            scene_from_dict(tiny(model__cells=val))

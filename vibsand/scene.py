@@ -1,0 +1,331 @@
+"""Scenes: a TOML file that says what to simulate, validated completely before any compute.
+
+The schema (every key optional unless marked; docs/scenes.md has the full reference)::
+
+    name = "my-scan"          # default: the file stem
+    description = "..."
+    periods = 200             # run length in drive periods (required unless [ramp] sets it)
+
+    [model]
+    geometry = "planar"       # "planar" | "radial"
+    boundary = "periodic"     # "periodic" | "wall" (default: periodic planar, wall radial)
+    cells = 128               # N cells per layer, 8 .. 2^20
+    effects = "all"           # "all", "none" or a list of vibsand.solver.EFFECT_NAMES
+    drive = "ball"            # "ball" (inelastic-ball attractor) | "delta" (kick v0 per period)
+    ball_seed = 0             # seed of the ball attractor search (chaotic drives)
+
+    [parameters]              # base values of vibsand.params.SPECS names (others: defaults)
+    gamma = 2.5
+    [parameters.grid] / [parameters.table] / [parameters.random]   # see vibsand.space
+
+    [seeds]                   # base = 0, repeats = 1, mode = "member" | "repeat"
+
+    [initial]
+    kind = "oscillon"         # "flat" | "oscillon"
+    ic_amp = 1.0              # base values of ic_amp, ic_width, ic_depth, ic_center, noise
+                              # (ordinary parameter columns: they may vary in the space instead)
+
+    [record]
+    strobe_phase = 0.0        # phase of the stroboscopic samples, fraction of a period [0, 1)
+    snapshots = false         # store full h, v snapshots
+    snapshot_every = 1        # ... every this many periods
+    final_state = true        # store the final h, v
+
+    [numerics]
+    precision = "float32"     # "float32" | "float64"
+    safety = 0.5              # time-step safety factor (0, 1]
+    device = "cpu"            # "cpu", "cuda" or "cuda:N" (the command line may override)
+    periods_per_launch = 25   # drive periods per kernel launch
+    batch_size = 256          # members per batch (a batch is written and marked done at once)
+    threads = 0               # ensembles advancing concurrently (0: one per CPU core on cpu, 1 on cuda)
+
+    [verdict]                 # thresholds, see vibsand.verdict.Thresholds
+    [ramp]                    # Gamma ramp, see vibsand.ramp.RampSpec
+
+Errors are :class:`vibsand.errors.InputError` naming the dotted field
+(``parameters.grid.gamma[2]``), the value and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import InputError
+from .params import SPECS
+from .ramp import RampSpec
+from .space import (
+    STRUCTURAL, Members, SeedSpec, Space, build_members, check_keys, check_param, check_structural,
+    get_bool, get_float, get_int, get_str, parse_seeds, parse_space,
+)
+from .verdict import Thresholds
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = ["Scene", "Record", "Numerics", "load_scene", "parse_scene", "scene_from_dict", "builtin_names",
+           "builtin_path", "resolve_source"]
+
+SCENE_DIR = Path(__file__).resolve().parent / "scenes"
+TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "initial", "record",
+            "numerics", "verdict", "ramp")
+IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
+MAX_PERIODS = 10**8
+
+
+@dataclass(frozen=True)
+class Record:
+    strobe_phase: float = 0.0
+    snapshots: bool = False
+    snapshot_every: int = 1
+    final_state: bool = True
+
+
+@dataclass(frozen=True)
+class Numerics:
+    precision: str = "float32"
+    safety: float = 0.5
+    device: str = "cpu"
+    periods_per_launch: int = 25
+    batch_size: int = 256
+    threads: int = 0
+
+
+@dataclass(frozen=True)
+class Scene:
+    text: str
+    name: str
+    description: str
+    origin: str
+    periods: int
+    model: dict
+    base: dict
+    space: Space
+    seeds: SeedSpec
+    record: Record
+    numerics: Numerics
+    verdict: Thresholds
+    ramp: RampSpec | None
+    members: Members
+
+    @property
+    def size(self) -> int:
+        return self.members.size
+
+    @property
+    def n_snapshots(self) -> int:
+        return self.periods // self.record.snapshot_every if self.record.snapshots else 0
+
+    @property
+    def max_cells(self) -> int:
+        return int(max(self.members.structural["cells"]))
+
+    def output_bytes(self) -> int:
+        """Rough size of the output before compression (observables, snapshots, final state)."""
+        from .kernels.observe import NOBS
+
+        m, n = self.size, self.max_cells
+        item = 8 if "float64" in set(self.members.structural["precision"]) else 4
+        b = m * self.periods * NOBS * 8
+        b += 2 * m * self.n_snapshots * n * item
+        if self.record.final_state:
+            b += 2 * m * n * item
+        return int(b)
+
+
+# --------------------------------------------------------------------------- sources
+def builtin_names() -> list:
+    return sorted(p.stem for p in SCENE_DIR.glob("*.toml"))
+
+
+def builtin_path(name: str) -> Path:
+    return SCENE_DIR / f"{name}.toml"
+
+
+def resolve_source(source: str | None) -> tuple[str, str, str]:
+    """(text, origin, default name) of a built-in scene name or a path; None: ``default``."""
+    if source is None:
+        source = "default"
+    p = Path(source)
+    if source in builtin_names() and not (p.suffix == ".toml" and p.exists()):
+        bp = builtin_path(source)
+        return bp.read_text(encoding="utf-8"), f"builtin:{source}", source
+    if not p.exists():
+        raise InputError("scene", source, "no such file and no built-in scene of that name; built-in: "
+                         + ", ".join(builtin_names()))
+    if p.is_dir():
+        raise InputError("scene", source, "is a directory, not a scene file")
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise InputError("scene", source, f"cannot be read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("scene", source, "is not UTF-8 text (a scene is a TOML file)") from None
+    return text, str(p), p.stem
+
+
+def load_scene(source: str | None = None) -> Scene:
+    text, origin, name = resolve_source(source)
+    return parse_scene(text, name=name, origin=origin)
+
+
+def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Scene:
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError("scene", origin, f"is not valid TOML: {e}") from None
+    return scene_from_dict(d, text=text, name=name, origin=origin)
+
+
+# --------------------------------------------------------------------------- validation
+def _device(where: str, x) -> str:
+    s = get_str(where, x)
+    if s in ("cpu", "cuda"):
+        return s
+    if s.startswith("cuda:") and s[5:].isdigit() and len(s) < 12:
+        return s
+    raise InputError(where, s, 'must be "cpu", "cuda" or "cuda:N"')
+
+
+def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<dict>") -> Scene:
+    """Validate a parsed scene table; return a :class:`Scene` or raise InputError."""
+    check_keys("", d, TOP_KEYS)
+    name = get_str("name", d["name"]) if "name" in d else name
+    if not name or len(name) > 200:
+        raise InputError("name", name, "must be a non-empty string of at most 200 characters")
+    description = get_str("description", d.get("description", ""))
+
+    # [model]
+    mdl = d.get("model", {})
+    check_keys("model", mdl, ("geometry", "boundary", "cells", "effects", "drive", "ball_seed"))
+    model = {
+        "geometry": check_structural("model.geometry", "geometry", mdl.get("geometry", "planar")),
+        "boundary": check_structural("model.boundary", "boundary", mdl["boundary"]) if "boundary" in mdl else None,
+        "cells": check_structural("model.cells", "cells", mdl.get("cells", 128)),
+        "effects": check_structural("model.effects", "effects", mdl.get("effects", "all")),
+        "drive": check_structural("model.drive", "drive", mdl.get("drive", "ball")),
+        "ball_seed": get_int("model.ball_seed", mdl.get("ball_seed", 0), 0, 2**31 - 1),
+    }
+
+    # [numerics]
+    num = d.get("numerics", {})
+    check_keys("numerics", num, [f.name for f in dataclasses.fields(Numerics)])
+    numerics = Numerics(
+        precision=check_structural("numerics.precision", "precision", num.get("precision", "float32")),
+        safety=get_float("numerics.safety", num.get("safety", 0.5), 0.0, 1.0, lo_open=True),
+        device=_device("numerics.device", num.get("device", "cpu")),
+        periods_per_launch=get_int("numerics.periods_per_launch", num.get("periods_per_launch", 25), 1, 100_000),
+        batch_size=get_int("numerics.batch_size", num.get("batch_size", 256), 1, 100_000),
+        threads=get_int("numerics.threads", num.get("threads", 0), 0, 1024),
+    )
+
+    # [initial]
+    ini = d.get("initial", {})
+    check_keys("initial", ini, ("kind",) + IC_PARAMS)
+    ic_kind = check_structural("initial.kind", "ic_kind", ini.get("kind", "flat"))
+    ic_base = {k: check_param(f"initial.{k}", k, ini[k]) for k in IC_PARAMS if k in ini}
+
+    # [parameters]
+    base, space = parse_space(d.get("parameters", {}), "parameters")
+    for k in ic_base:
+        if k in base or k in space.names:
+            raise InputError(f"initial.{k}", ini[k], f"given twice: also in [parameters]; give it once")
+    base.update(ic_base)
+    seeds = parse_seeds(d.get("seeds", {}), "seeds")
+
+    # [ramp] and the run length
+    ramp = RampSpec.from_dict(d["ramp"], "ramp") if "ramp" in d else None
+    if ramp is not None:
+        if "gamma" in space.names:
+            raise InputError("parameters.gamma", "(varying)", "a [ramp] scene sets Gamma itself; do not vary it")
+        if "gamma" in base:
+            raise InputError("parameters.gamma", base["gamma"], "a [ramp] scene sets Gamma itself (from ramp.gamma_min)")
+        base["gamma"] = ramp.gamma_min
+        if "periods" in d:
+            p = get_int("periods", d["periods"], 1, MAX_PERIODS)
+            if p != ramp.periods:
+                raise InputError("periods", p, f"the ramp runs {ramp.n_levels} levels x {ramp.dwell} periods = "
+                                 f"{ramp.periods}; leave periods out or make it equal")
+        periods = ramp.periods
+    else:
+        if "periods" not in d:
+            raise InputError("periods", None, "missing: the run length in drive periods")
+        periods = get_int("periods", d["periods"], 1, MAX_PERIODS)
+
+    # [record]
+    rec = d.get("record", {})
+    check_keys("record", rec, [f.name for f in dataclasses.fields(Record)])
+    record = Record(
+        strobe_phase=get_float("record.strobe_phase", rec.get("strobe_phase", 0.0), 0.0, 1.0, hi_open=True),
+        snapshots=get_bool("record.snapshots", rec.get("snapshots", False)),
+        snapshot_every=get_int("record.snapshot_every", rec.get("snapshot_every", 1), 1, MAX_PERIODS),
+        final_state=get_bool("record.final_state", rec.get("final_state", True)),
+    )
+    if record.snapshots and record.snapshot_every > periods:
+        raise InputError("record.snapshot_every", record.snapshot_every, f"exceeds the run length ({periods} periods): no snapshot would be taken")
+
+    # [verdict]
+    vd = d.get("verdict", {})
+    verdict = Thresholds.from_dict(vd, "verdict")
+    if "last" in vd:
+        if verdict.last > periods:
+            raise InputError("verdict.last", verdict.last, f"exceeds the run length ({periods} periods)")
+    else:
+        verdict = dataclasses.replace(verdict, last=max(1, min(verdict.last, periods)))
+
+    # the members, with every per-member cross check
+    defaults = {
+        "cells": model["cells"], "effects": model["effects"], "geometry": model["geometry"],
+        "boundary": model["boundary"], "drive": model["drive"], "precision": numerics.precision,
+        "ic_kind": ic_kind,
+    }
+    members = build_members(base, space, seeds, defaults)
+    _cross_check(members, space, ramp)
+    return Scene(text=text, name=name, description=description, origin=origin, periods=periods, model=model,
+                 base=base, space=space, seeds=seeds, record=record, numerics=numerics, verdict=verdict,
+                 ramp=ramp, members=members)
+
+
+def _where(members: Members, space: Space, name: str, i: int) -> str:
+    """The field a per-member structural value came from."""
+    if name in dict(space.grid):
+        return f"parameters.grid.{name}"
+    if name in dict(space.table):
+        return f"parameters.table.{name}"
+    return {"cells": "model.cells", "effects": "model.effects", "geometry": "model.geometry",
+            "boundary": "model.boundary", "drive": "model.drive", "precision": "numerics.precision",
+            "ic_kind": "initial.kind"}[name]
+
+
+def _cross_check(members: Members, space: Space, ramp) -> None:
+    st = members.structural
+    geo, bnd = st["geometry"], st["boundary"]
+    for i in range(members.size):
+        if bnd[i] is None:
+            bnd[i] = "wall" if geo[i] == "radial" else "periodic"
+    # check each distinct combination once (cheap for big grids)
+    combos = {}
+    for i, key in enumerate(zip(*[st[n] for n in STRUCTURAL])):
+        combos.setdefault(key, i)
+    for key, i in combos.items():
+        s = dict(zip(STRUCTURAL, key))
+        if s["geometry"] == "radial" and s["boundary"] == "periodic":
+            raise InputError(_where(members, space, "boundary", i), "periodic",
+                             f"member {i} is radial: a radial layer has an axis and an outer wall, use \"wall\"")
+        if s["drive"] == "delta" and "contact" in s["effects"]:
+            raise InputError(_where(members, space, "effects", i), "contact",
+                             f"member {i} has drive = \"delta\", which has no contact phase; drop \"contact\" or use drive = \"ball\"")
+        if ramp is not None and s["drive"] == "delta":
+            raise InputError(_where(members, space, "drive", i), "delta",
+                             "a Gamma ramp needs drive = \"ball\" (the delta drive kicks with v0 and ignores Gamma)")
+    # the whole parameter table through the solver's own validation
+    from .params import ParamTable
+
+    try:
+        ParamTable({k: members.params[k] for k in SPECS})
+    except InputError as e:  # pragma: no cover - every value was checked above
+        raise InputError("parameters." + e.field, e.value, e.allowed) from None
