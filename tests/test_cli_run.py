@@ -1,0 +1,133 @@
+"""`vibsand run`: the default scene works out of the box, bad input exits 2 with one line and
+no traceback before any compute, an existing output is kept without --overwrite."""
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from vibsand.cli import main
+
+GOOD = """
+name = "cli"
+periods = 10
+[model]
+cells = 32
+effects = ["saturation", "advection"]
+drive = "delta"
+[parameters]
+v0 = 0.3
+D1 = 0.3
+D2 = 0.3
+[parameters.grid]
+omega = [1.5, 2.0]
+[numerics]
+periods_per_launch = 5
+[verdict]
+last = 5
+"""
+
+
+def vibsand(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+def test_run_without_a_scene_runs_the_default_scene(tmp_path):
+    r = vibsand("run", "-o", "def.h5", "--no-progress", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "complete" in r.stdout
+    with h5py.File(tmp_path / "def.h5", "r") as f:
+        assert f.attrs["scene_name"] == "default" and f.attrs["scene_origin"] == "builtin:default"
+        assert f["members/done"][...].all() and f.attrs["complete"] == 1
+        assert "snapshots" in f and np.isfinite(f["snapshots/h"][...]).all()
+
+
+def test_run_scene_file_then_rerun_resumes_without_recomputing(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(GOOD)
+    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
+    before = (tmp_path / "o.h5").read_bytes()
+    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
+    with h5py.File(tmp_path / "o.h5", "r") as f:
+        assert f["members/done"][...].all()
+    assert len((tmp_path / "o.h5").read_bytes()) >= len(before) - 4096
+
+
+def test_default_output_name_is_the_scene_name(tmp_path, monkeypatch):
+    scene = tmp_path / "s.toml"
+    scene.write_text(GOOD)
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(scene), "--no-progress"]) == 0
+    assert (tmp_path / "cli.h5").exists()
+
+
+@pytest.mark.parametrize("text,field", [
+    (GOOD.replace("omega = [1.5, 2.0]", "omega = [1.5, 2.0, 0.0]"), "parameters.grid.omega[2]"),
+    (GOOD.replace("cells = 32", "cells = 3"), "model.cells"),
+    (GOOD.replace("periods = 10", "periods = 10\nperiod = 3"), "period"),
+    (GOOD + "\n[[broken\n", "scene"),
+])
+def test_bad_scene_exits_2_with_one_line_naming_the_field(tmp_path, text, field):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(text)
+    r = vibsand("run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress")
+    assert r.returncode == 2
+    lines = [x for x in r.stderr.splitlines() if x.startswith("vibsand:")]
+    assert len(lines) == 1 and lines[0].startswith(f"vibsand: error: {field}")
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "o.h5").exists()   # nothing created: refused before any compute
+
+
+def test_bad_scene_is_refused_before_any_compute(tmp_path, monkeypatch):
+    import vibsand.solver
+
+    def boom(*a, **k):
+        raise AssertionError("an ensemble was built for a bad scene")
+
+    monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", boom)
+    scene = tmp_path / "bad.toml"
+    scene.write_text(GOOD.replace("effects = [", "effects = [\"contact\", "))  # delta drive + contact
+    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5")]) == 2
+
+
+@pytest.mark.parametrize("args,field", [
+    (["--batch-size", "0"], "--batch-size"),
+    (["--threads", "0"], "--threads"),
+    (["--max-batches", "-1"], "--max-batches"),
+    (["--device", "cuda:7"], "--device"),
+])
+def test_bad_options_exit_2(tmp_path, capsys, args, field):
+    scene = tmp_path / "s.toml"
+    scene.write_text(GOOD)
+    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"vibsand: error: {field}") and err.count("\n") == 1
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_unknown_builtin_name_exits_2(capsys):
+    assert main(["run", "no-such-scene"]) == 2
+    assert "built-in" in capsys.readouterr().err
+
+
+def test_existing_output_is_kept_without_overwrite(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text(GOOD)
+    out = tmp_path / "o.h5"
+    out.write_bytes(b"important")
+    assert main(["run", str(scene), "-o", str(out), "--no-progress"]) == 2
+    assert out.read_bytes() == b"important"
+    assert main(["run", str(scene), "-o", str(out), "--no-progress", "--overwrite"]) == 0
+    with h5py.File(out, "r") as f:
+        assert f.attrs["complete"] == 1
+
+
+def test_list_and_check(capsys):
+    assert main(["run", "--list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("default", "oscillon-map", "hysteresis", "basin", "paper-fig5"):
+        assert name in out
+    assert main(["run", "oscillon-map", "--check"]) == 0
+    assert "81 members" in capsys.readouterr().out

@@ -1,0 +1,238 @@
+"""The run driver: batches, groups, threads, resume bit for bit, kill-and-resume, verdicts and ramps."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from vibsand.runner import plan_batches, run_group, run_scene
+from vibsand.scene import parse_scene
+from vibsand.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
+
+SCAN = """
+name = "scan"
+periods = 30
+[model]
+cells = 32
+effects = ["height_diffusion", "saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 20.0
+[parameters.grid]
+v0 = [0.5, 1.5, 4.0]
+cells = [32, 40]
+[initial]
+noise = 0.01
+[seeds]
+repeats = 2
+[record]
+snapshots = true
+snapshot_every = 3
+[numerics]
+batch_size = 3
+periods_per_launch = 10
+threads = 1
+[verdict]
+last = 10
+"""
+
+
+def all_datasets(path) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                out[name] = obj[...]
+        f.visititems(visit)
+    return out
+
+
+def assert_same(a, b):
+    da, db = all_datasets(a), all_datasets(b)
+    assert da.keys() == db.keys()
+    for k in da:
+        x, y = da[k], db[k]
+        assert x.dtype == y.dtype and x.shape == y.shape, k
+        if x.dtype.kind == "f":
+            # bit for bit, NaN padding included
+            assert np.array_equal(x.view(f"u{x.dtype.itemsize}"), y.view(f"u{y.dtype.itemsize}")), k
+        else:
+            assert np.array_equal(x, y), k
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    s = run_scene(parse_scene(SCAN), out, progress=False)
+    assert s.complete and s.n_run == 12
+    return out
+
+
+def test_plan_batches_are_aligned_blocks():
+    b = plan_batches(np.array([0, 1, 2, 5, 6, 7, 8, 9]), 4)
+    assert [list(x) for x in b] == [[0, 1, 2], [5, 6, 7], [8, 9]]
+
+
+def test_reference_run_has_every_member_done_with_a_verdict(reference):
+    with h5py.File(reference, "r") as f:
+        assert f.attrs["complete"] == 1
+        assert f["members/done"][...].all()
+        v = f["members/verdict"][...]
+        assert (v >= 0).all()
+        v0 = f["members/params/v0"][...]
+        assert set(v[v0 == 0.5]) == {FLAT}
+        assert set(v[v0 == 1.5]) == {EXTENDED}      # an extended period-2 pattern
+        assert set(v[v0 == 4.0]) == {INVALID}       # blows up: frozen, reported invalid
+        st = f["members/status"][...]
+        assert (st[v0 == 4.0] != 0).all() and (st[v0 != 4.0] == 0).all()
+        # frozen members have NaN observables after they froze, the others none
+        obs = f["obs"][...]
+        assert np.isfinite(obs[v0 != 4.0]).all()
+        assert np.isnan(obs[v0 == 4.0][:, -1]).all()
+        # snapshots: 10 per member, NaN-padded beyond each member's cells
+        cells = f["members/cells"][...]
+        sh = f["snapshots/h"][...]
+        assert sh.shape == (12, 10, 40)
+        assert np.isnan(sh[cells == 32][:, :, 32:]).all()
+        assert np.isfinite(sh[(cells == 40) & (v0 < 4)]).all()
+        np.testing.assert_array_equal(f["snapshots/periods"][...], np.arange(2, 30, 3))
+        # provenance
+        for k in ("vibsand_version", "warp_version", "device", "scene_text", "created_utc", "finished_utc"):
+            assert f.attrs[k] != ""
+        assert f.attrs["scene_text"] == SCAN
+
+
+def test_stored_verdicts_are_the_classifier_of_the_stored_observables(reference):
+    with h5py.File(reference, "r") as f:
+        obs = f["obs"][:, -10:, :]
+        code, _ = classify(obs, f["members/status"][...], f["members/params/length"][...],
+                           Thresholds(last=10))
+        np.testing.assert_array_equal(code, f["members/verdict"][...])
+
+
+def test_a_member_of_a_batch_equals_the_member_run_alone(reference):
+    sc = parse_scene(SCAN)
+    keys = sc.members.group_keys()
+    i = 7
+    alone = run_group(sc, keys[i], np.array([i]), "cpu")
+    with h5py.File(reference, "r") as f:
+        n = int(f["members/cells"][i])
+        np.testing.assert_array_equal(alone["obs"][0], f["obs"][i])
+        np.testing.assert_array_equal(alone["final_h"][0], f["final/h"][i, :n])
+
+
+def test_resume_after_an_interruption_equals_the_uninterrupted_run(reference, tmp_path):
+    out = tmp_path / "resumed.h5"
+    sc = parse_scene(SCAN)
+    s1 = run_scene(sc, out, progress=False, max_batches=2)
+    assert not s1.complete and s1.n_run == 6
+    with h5py.File(out, "r") as f:
+        assert f["members/done"][...].sum() == 6 and f.attrs["complete"] == 0
+    # resume with another batch size and threads: composition must not matter
+    s2 = run_scene(sc, out, progress=False, batch_size=5, threads=2)
+    assert s2.complete and s2.resumed and s2.n_done_before == 6 and s2.n_run == 6
+    assert_same(reference, out)
+
+
+def test_threads_do_not_change_results(reference, tmp_path):
+    out = tmp_path / "threads.h5"
+    run_scene(parse_scene(SCAN), out, progress=False, threads=2, batch_size=12)
+    assert_same(reference, out)
+
+
+def test_rerunning_a_finished_file_changes_nothing(reference, tmp_path):
+    import shutil
+
+    out = tmp_path / "again.h5"
+    shutil.copy(reference, out)
+    s = run_scene(parse_scene(SCAN), out, progress=False)
+    assert s.n_run == 0 and s.complete
+    assert_same(reference, out)
+
+
+def test_kill_with_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
+    # a slower scene so the kill lands mid-run; a member per batch, flushed after each
+    text = SCAN.replace("periods = 30", "periods = 600").replace("batch_size = 3", "batch_size = 1")
+    scene = tmp_path / "slow.toml"
+    scene.write_text(text)
+    ref = tmp_path / "ref.h5"
+    run_scene(parse_scene(text, name="slow"), ref, progress=False)
+    out = tmp_path / "killed.h5"
+    env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
+    cmd = [sys.executable, "-m", "vibsand", "run", str(scene), "-o", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    done = 0
+    t0 = time.time()
+    try:
+        while time.time() - t0 < 60 and proc.poll() is None:
+            time.sleep(0.05)
+            if out.exists():
+                try:
+                    with h5py.File(out, "r", locking=False) as f:
+                        done = int(f["members/done"][...].sum())
+                except Exception:
+                    continue
+                if done >= 3:
+                    break
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert out.exists()
+    with h5py.File(out, "r") as f:  # the killed file still opens
+        n_done = int(f["members/done"][...].sum())
+        assert f.attrs["format"] == "vibsand-scan"
+    assert n_done < 12, "the run finished before the kill; make the scene slower"
+    s = run_scene(parse_scene(text, name="slow"), out, progress=False)
+    assert s.complete and s.n_done_before == n_done
+    assert_same(ref, out)
+
+
+RAMP = """
+name = "tiny-hysteresis"
+[model]
+cells = 48
+effects = ["fluidization", "saturation", "contact", "advection"]
+drive = "ball"
+[parameters]
+omega = 1.62105
+D1 = 0.37
+D2 = 0.37
+B0 = 0.45
+eta = 0.5
+v_f = 0.2
+length = 14.0
+[initial]
+noise = 0.01
+[ramp]
+gamma_min = 2.2
+gamma_max = 3.2
+step = 0.1
+dwell = 30
+[numerics]
+precision = "float64"
+periods_per_launch = 15
+[verdict]
+last = 20
+"""
+
+
+def test_tiny_hysteresis_ramp_has_onset_above_decay(tmp_path):
+    out = tmp_path / "ramp.h5"
+    s = run_scene(parse_scene(RAMP), out, progress=False)
+    assert s.complete
+    with h5py.File(out, "r") as f:
+        onset, decay = f["ramp/onset"][0], f["ramp/decay"][0]
+        g = f["ramp/gamma"][...]
+        amp = f["ramp/amp"][0]
+        assert np.isfinite(onset) and np.isfinite(decay)
+        assert onset > decay + 0.2, (onset, decay)
+        # the loop: at the same Gamma the amplitude is larger on the way down
+        up = {round(x, 6): a for x, a, d in zip(g, amp, f["ramp/direction"][...]) if d > 0}
+        dn = {round(x, 6): a for x, a, d in zip(g, amp, f["ramp/direction"][...]) if d < 0}
+        mid = round(float(decay) + 0.1, 6)
+        assert dn[mid] > 10 * up[mid]
+        assert f["ramp/stats/onset_mean"][0] == onset and f["ramp/stats/n"][0] == 1

@@ -1,0 +1,69 @@
+"""`vibsand run [SCENE] -o OUT.h5`: run a scene (a built-in name or a TOML path) into HDF5."""
+from __future__ import annotations
+
+import sys
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a scene (built-in name or TOML file) and write an HDF5 file",
+        description="Run a scene into an HDF5 file. Without SCENE the built-in 'default' scene runs. "
+                    "Re-running the same command on an unfinished output resumes it.",
+    )
+    p.add_argument("scene", nargs="?", default=None, help="built-in scene name or path to a scene TOML (default: 'default')")
+    p.add_argument("-o", "--output", default=None, help="output HDF5 file (default: <scene name>.h5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output instead of resuming it")
+    p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: the scene's numerics.device)")
+    p.add_argument("--batch-size", type=int, default=None, help="members per batch (results do not depend on it)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="ensembles advancing at once (default: the scene's numerics.threads; 0 there = one per CPU core)")
+    p.add_argument("--max-batches", type=int, default=None,
+                   help="stop after this many batches; the file stays resumable (for partial runs and tests)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--check", action="store_true", help="validate the scene, print what would run, run nothing")
+    p.add_argument("--list", action="store_true", help="list the built-in scenes and exit")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args) -> int:
+    from .errors import InputError
+    from .scene import builtin_names, load_scene
+
+    if args.list:
+        from .scene import builtin_path, parse_scene
+
+        for name in builtin_names():
+            sc = parse_scene(builtin_path(name).read_text(encoding="utf-8"), name=name, origin=f"builtin:{name}")
+            print(f"{name:14s} {sc.size:6d} members x {sc.periods:5d} periods  {sc.description.strip().splitlines()[0] if sc.description.strip() else ''}")
+        return 0
+    scene = load_scene(args.scene)
+    if args.batch_size is not None and not 1 <= args.batch_size <= 100_000:
+        raise InputError("--batch-size", args.batch_size, "allowed range is [1, 100000]")
+    if args.max_batches is not None and args.max_batches < 0:
+        raise InputError("--max-batches", args.max_batches, "must be >= 0")
+    if args.threads is not None and not 1 <= args.threads <= 1024:
+        raise InputError("--threads", args.threads, "allowed range is [1, 1024]")
+    out = args.output or f"{scene.name}.h5"
+    if args.check:
+        groups = len(set(scene.members.group_keys()))
+        print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
+              f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
+              f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}")
+        return 0
+    from .runner import run_scene
+    from .store import StoreError
+
+    try:
+        summary = run_scene(scene, out, device=args.device, overwrite=args.overwrite, batch_size=args.batch_size,
+                            progress=not args.no_progress, max_batches=args.max_batches,
+                            threads=args.threads,
+                            command=" ".join(["vibsand"] + sys.argv[1:]))
+    except StoreError as e:
+        print(f"vibsand: error: {e}; members finished so far are kept: rerun to resume", file=sys.stderr)
+        return 1
+    for line in summary.lines():
+        print(line)
+    return 0

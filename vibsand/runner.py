@@ -1,0 +1,385 @@
+"""The run driver: a validated scene -> batches of ensembles -> an HDF5 file, resumably.
+
+Members are processed in fixed batches of consecutive member indices (``numerics.batch_size``;
+the command line may change it: results do not depend on it). Within a batch, members that
+differ in a structural setting (effect set, geometry, boundary, cells, drive, precision, IC
+kind) run as separate :class:`vibsand.solver.Ensemble` s. Each ensemble advances
+``numerics.periods_per_launch`` periods per kernel launch (a ramp level boundary also ends a
+launch). When a batch ends, its observables, snapshots, final state and status are written and
+made durable, its verdicts (and ramp onset/decay) are computed from the stored observables and
+written, and only then are its members marked done.
+
+Re-running on an existing output skips the members marked done. Because every member computes
+the same alone or in any batch (the solver's guarantee), and the launch windows are fixed by
+the scene, a resumed run equals an uninterrupted one bit for bit on the same device.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["run_scene", "RunSummary", "check_device", "plan_batches"]
+
+BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
+
+
+@dataclass
+class RunSummary:
+    path: str
+    n_members: int
+    n_done_before: int
+    n_run: int
+    complete: bool
+    seconds: float
+    resumed: bool
+    device: str
+    verdict_counts: dict = field(default_factory=dict)
+    ramp: dict | None = None
+
+    def lines(self) -> list:
+        out = []
+        rate = self.n_run / self.seconds if self.seconds > 0 else float("nan")
+        state = "complete" if self.complete else "incomplete (rerun the same command to resume)"
+        out.append(f"{self.path}: {self.n_members} members, {self.n_run} run now in {self.seconds:.1f} s "
+                   f"({rate:.2f} members/s) on {self.device}; {state}")
+        if self.resumed:
+            out.append(f"resumed: {self.n_done_before} members were already done")
+        if self.verdict_counts:
+            out.append("verdicts: " + ", ".join(f"{k} {v}" for k, v in self.verdict_counts.items()))
+        if self.ramp:
+            for line in self.ramp.get("lines", []):
+                out.append(line)
+        return out
+
+
+def _warp():
+    import warp as wp
+
+    if hasattr(wp.config, "log_level") and hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING
+    wp.config.quiet = True
+    wp.init()
+    return wp
+
+
+def check_device(device: str, field: str = "--device") -> str:
+    """Normalise and check a Warp device name (InputError if it does not exist)."""
+    wp = _warp()
+    name = "cuda:0" if device == "cuda" else device
+    try:
+        wp.get_device(name)
+    except Exception:
+        avail = [str(d) for d in wp.get_devices()]
+        raise InputError(field, device, "no such device here; available: " + ", ".join(avail)) from None
+    return name
+
+
+def plan_batches(todo: np.ndarray, batch_size: int) -> list:
+    """Split the (sorted) member indices still to run into fixed batches.
+
+    A batch holds consecutive member indices of one aligned block [k B, (k+1) B), so that an
+    interrupted and resumed run forms the same batches as an uninterrupted one.
+    """
+    todo = np.asarray(todo, dtype=np.int64)
+    if todo.size == 0:
+        return []
+    block = todo // batch_size
+    cuts = np.flatnonzero(np.diff(block)) + 1
+    return np.split(todo, cuts)
+
+
+def _per_member_bytes(scene) -> int:
+    from .kernels.observe import NOBS
+
+    n = scene.max_cells
+    b = scene.periods * NOBS * 8 + 2 * scene.n_snapshots * n * 8 + 8 * n * 8
+    return max(1, b)
+
+
+def _effective_batch(scene, batch_size: int | None) -> int:
+    b = int(batch_size or scene.numerics.batch_size)
+    cap = max(1, BATCH_BYTES // _per_member_bytes(scene))
+    return max(1, min(b, cap))
+
+
+def _groups(scene, idx: np.ndarray) -> list:
+    """[(key, sub-index)] of the members of a batch, in order of first appearance."""
+    keys = scene.members.group_keys()
+    out = {}
+    for i in idx:
+        out.setdefault(keys[i], []).append(int(i))
+    return [(k, np.asarray(v, dtype=np.int64)) for k, v in out.items()]
+
+
+def _windows(scene):
+    """[(p0, p1, level)] launch windows; level is the ramp level index or -1."""
+    W = scene.numerics.periods_per_launch
+    out = []
+    if scene.ramp is None:
+        for p0 in range(0, scene.periods, W):
+            out.append((p0, min(p0 + W, scene.periods), -1))
+        return out
+    dw = scene.ramp.dwell
+    for lev in range(scene.ramp.n_levels):
+        a = lev * dw
+        for p0 in range(a, a + dw, W):
+            out.append((p0, min(p0 + W, a + dw), lev))
+    return out
+
+
+def _make_ensemble(scene, key, sub: np.ndarray, device: str):
+    from .params import SPECS, ParamTable
+    from .solver import Effects, Ensemble
+    from .space import STRUCTURAL
+
+    s = dict(zip(STRUCTURAL, key))
+    mem = scene.members
+    params = ParamTable({k: mem.params[k][sub] for k in SPECS})
+    eff = Effects.from_names(s["effects"], geometry=s["geometry"], boundary=s["boundary"])
+    return Ensemble(params, effects=eff, n_cells=int(s["cells"]), seeds=mem.seeds[sub], drive=s["drive"],
+                    precision=s["precision"], device=device, safety=scene.numerics.safety,
+                    strobe_phase=scene.record.strobe_phase, excite_threshold=scene.verdict.excite_threshold,
+                    ic=s["ic_kind"], ball_seed=scene.model["ball_seed"])
+
+
+def _advance_all(scene, ens, progress=None) -> dict:
+    """Run one ensemble over the whole scene; arrays in member order."""
+    from .kernels.observe import NOBS, OBS
+
+    m, P, n = ens.m, scene.periods, ens.n
+    obs = np.full((m, P, NOBS), np.nan)
+    S = scene.n_snapshots
+    every = scene.record.snapshot_every if S else 0
+    snap_h = np.full((m, S, n), np.nan, dtype=ens.np_dtype) if S else None
+    snap_v = np.full((m, S, n), np.nan, dtype=ens.np_dtype) if S else None
+    k_snap = 0
+    level = 0
+    status = np.zeros(m, dtype=np.int32)
+    for p0, p1, lev in _windows(scene):
+        if lev > level:
+            ens.set_gamma(np.full(m, scene.ramp.gammas[lev]))
+            level = lev
+        win = ens.advance(p1 - p0, snapshot_every=every)
+        obs[:, p0:p1] = win.obs
+        if S:
+            ns = win.snap_h.shape[1]
+            if ns:
+                # a member frozen before the sample has no snapshot there: NaN, not zeros
+                sp = win.snap_periods - p0
+                dead = ~np.isfinite(win.obs[:, sp, OBS["t"]])
+                hs, vs = win.snap_h.copy(), win.snap_v.copy()
+                hs[dead] = np.nan
+                vs[dead] = np.nan
+                snap_h[:, k_snap:k_snap + ns] = hs
+                snap_v[:, k_snap:k_snap + ns] = vs
+                k_snap += ns
+        status = win.status.astype(np.int32)
+        if progress is not None:
+            progress(m * (p1 - p0) / P)
+    h, v = ens.state()
+    res = {"obs": obs, "status": status, "steps": ens.total_steps.astype(np.int64),
+           "final_h": h, "final_v": v, "final_t": ens.time}
+    if S:
+        res["snap_h"], res["snap_v"] = snap_h, snap_v
+    return res
+
+
+def run_group(scene, key, sub: np.ndarray, device: str, progress=None) -> dict:
+    """Run one group of members (one ensemble) over the whole scene."""
+    return _advance_all(scene, _make_ensemble(scene, key, sub, device), progress)
+
+
+def _shards(sub: np.ndarray, threads: int) -> list:
+    k = max(1, min(threads, sub.size))
+    return [a for a in np.array_split(sub, k) if a.size]
+
+
+def run_batch(scene, idx: np.ndarray, device: str, threads: int = 1, progress=None) -> list:
+    """[(sub, result)] for the members `idx` of one batch, split by group and into shards.
+
+    With threads > 1 the shards' ensembles advance concurrently (Warp launches release the
+    GIL; on the CPU each launch runs on one core). Members are independent, so the split does
+    not change any result.
+    """
+    tasks = []
+    for key, sub in _groups(scene, idx):
+        for shard in _shards(sub, threads):
+            tasks.append((shard, _make_ensemble(scene, key, shard, device)))
+    if threads <= 1 or len(tasks) == 1:
+        return [(sub, _advance_all(scene, ens, progress)) for sub, ens in tasks]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        futs = [(sub, pool.submit(_advance_all, scene, ens, progress)) for sub, ens in tasks]
+        return [(sub, f.result()) for sub, f in futs]
+
+
+def default_threads(device: str) -> int:
+    if device != "cpu":
+        return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover
+        return max(1, os.cpu_count() or 1)
+
+
+def _merge(parts: list, idx: np.ndarray, nmax: int) -> dict:
+    """Gather group results back into batch order (padding narrower grids with NaN)."""
+    pos = {int(i): k for k, i in enumerate(idx)}
+    m = idx.size
+    out = {}
+    first = parts[0][1]
+    for name in ("obs", "status", "steps", "final_t"):
+        a = first[name]
+        out[name] = np.empty((m,) + a.shape[1:], dtype=a.dtype)
+    for name in ("snap_h", "snap_v", "final_h", "final_v"):
+        if name in first:
+            a = first[name]
+            dt = np.result_type(*[p[1][name].dtype for p in parts])
+            out[name] = np.full((m,) + a.shape[1:-1] + (nmax,), np.nan, dtype=dt)
+    for sub, res in parts:
+        rows = [pos[int(i)] for i in sub]
+        for name in out:
+            val = res[name]
+            if name in ("snap_h", "snap_v", "final_h", "final_v"):
+                out[name][rows, ..., : val.shape[-1]] = val
+            else:
+                out[name][rows] = val
+    return out
+
+
+def _verdicts(scene, store, idx, res):
+    from .kernels.observe import OBS
+    from .verdict import classify
+
+    P, K = scene.periods, scene.verdict.last
+    last = store.read_obs(idx, P - K, P)  # the verdict is a function of the stored data
+    mem = scene.members
+    domain = mem.params["length"][idx]
+    with np.errstate(all="ignore"):
+        hmin_all = np.nanmin(np.where(np.isfinite(res["obs"][:, :, OBS["hmin"]]), res["obs"][:, :, OBS["hmin"]], np.inf), axis=1)
+        mass = res["obs"][:, :, OBS["mass"]]
+        m0 = mass[:, :1]
+        drift = np.nanmax(np.abs(mass - m0), axis=1) / np.abs(m0[:, 0])
+    code, metrics = classify(last, res["status"], domain, scene.verdict, hmin_all=hmin_all)
+    metrics["hmin_min"] = np.where(np.isfinite(hmin_all), hmin_all, np.nan)
+    metrics["mass_drift"] = drift
+    return code, metrics
+
+
+def _ramp_results(scene, res):
+    from .kernels.observe import OBS
+    from .ramp import onset_decay, onset_decay_valid, step_summary
+
+    r = scene.ramp
+    amp = res["obs"][:, :, OBS["amp"]]
+    amp_lev, flat_lev = step_summary(amp, r, scene.verdict.last, scene.verdict.flat_amp)
+    onset, decay = onset_decay(flat_lev, r.gammas, r.direction)
+    onset, decay = onset_decay_valid(onset, decay, res["status"])
+    return {"amp": amp_lev, "flat": flat_lev.astype(np.uint8), "onset": onset, "decay": decay}
+
+
+def _finish(scene, store):
+    """Whole-file results once every member is done: verdict counts, ramp statistics."""
+    from .verdict import VERDICTS
+
+    f = store.f
+    v = f["members/verdict"][...]
+    counts = {name: int((v == k).sum()) for k, name in enumerate(VERDICTS)}
+    attrs = {"verdict_counts": json.dumps(counts)}
+    ramp = None
+    stats = None
+    if scene.ramp is not None:
+        from .ramp import seed_stats
+
+        onset = f["ramp/onset"][...]
+        decay = f["ramp/decay"][...]
+        point = f["members/point"][...]
+        stats = seed_stats(onset, decay, point, scene.ramp.gammas)
+        lines = []
+        for j, p in enumerate(stats["points"][:20]):
+            lines.append(f"point {int(p)}: onset {stats['onset_mean'][j]:.4g} +- {stats['onset_std'][j]:.2g} "
+                         f"({stats['onset_count'][j]}/{stats['n'][j]}), decay {stats['decay_mean'][j]:.4g} "
+                         f"+- {stats['decay_std'][j]:.2g} ({stats['decay_count'][j]}/{stats['n'][j]})")
+        if len(stats["points"]) > 20:
+            lines.append(f"... {len(stats['points']) - 20} more points in ramp/stats")
+        ramp = {"lines": lines}
+    store.finalize(attrs, stats)
+    return counts, ramp
+
+
+def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False, batch_size: int | None = None,
+              progress: bool = True, max_batches: int | None = None, threads: int | None = None,
+              command: str = "") -> RunSummary:
+    """Run (or resume) a scene into the HDF5 file `out`."""
+    from .store import open_output
+
+    if batch_size is not None and not (1 <= int(batch_size) <= 100_000):
+        raise InputError("--batch-size", batch_size, "allowed range is [1, 100000]")
+    if max_batches is not None and int(max_batches) < 0:
+        raise InputError("--max-batches", max_batches, "must be >= 0")
+    field = "numerics.device" if device is None else "--device"
+    dev = check_device(device or scene.numerics.device, field)
+    if threads is not None and not (1 <= int(threads) <= 1024):
+        raise InputError("--threads", threads, "allowed range is [1, 1024]")
+    n_threads = int(threads or scene.numerics.threads or default_threads(dev))
+    store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
+    t0 = time.perf_counter()
+    try:
+        done = store.done()
+        n_before = int(done.sum())
+        todo = np.flatnonzero(~done)
+        store.add_session({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": dev,
+                           "done_at_start": n_before, "pid": os.getpid(), "command": command})
+        B = _effective_batch(scene, batch_size)
+        batches = plan_batches(todo, B)
+        nmax = scene.max_cells
+        bar = None
+        lock = threading.Lock()
+        if progress and todo.size:
+            from tqdm import tqdm
+
+            bar = tqdm(total=scene.size, initial=n_before, unit="member", file=sys.stderr, dynamic_ncols=True,
+                       smoothing=0.1, desc=scene.name,
+                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total_fmt} members "
+                                  "[{elapsed}<{remaining}, {rate_fmt}]")
+        def upd(x):
+            with lock:
+                bar.update(x)
+
+        upd = upd if bar is not None else None
+        n_run = 0
+        try:
+            for b, idx in enumerate(batches):
+                if max_batches is not None and b >= int(max_batches):
+                    break
+                parts = run_batch(scene, idx, dev, n_threads, upd)
+                res = _merge(parts, idx, nmax)
+                store.write_batch(idx, res)
+                store.sync()
+                code, metrics = _verdicts(scene, store, idx, res)
+                ramp = _ramp_results(scene, res) if scene.ramp is not None else None
+                store.write_results(idx, code, metrics, ramp)
+                store.mark_done(idx)
+                n_run += idx.size
+        finally:
+            if bar is not None:
+                bar.close()
+        complete = bool(store.done().all())
+        counts, ramp = {}, None
+        if complete:
+            counts, ramp = _finish(scene, store)
+        secs = time.perf_counter() - t0
+        return RunSummary(path=str(out), n_members=scene.size, n_done_before=n_before, n_run=n_run,
+                          complete=complete, seconds=secs, resumed=resumed, device=dev, verdict_counts=counts,
+                          ramp=ramp)
+    finally:
+        store.close()

@@ -1,0 +1,427 @@
+"""The HDF5 output of a run: created whole at the start, filled batch by batch, resumable.
+
+The layout is documented in docs/hdf5.md. How the file stays usable when the process dies:
+
+* it is created complete (every dataset at full size) in a temporary file that is renamed
+  into place, so a file at the output path is always a whole vibsand file;
+* big per-member arrays (observables, snapshots, final state) are chunked one member per
+  chunk and compressed: each chunk is written once, when its member's batch ends;
+* small per-member arrays (status, verdict, done, ...) are contiguous and overwritten in
+  place;
+* the metadata cache does not evict, so metadata reaches the disk only at a flush; after
+  every batch the data is flushed and fsync'ed, then the batch's ``done`` flags are set and
+  flushed and fsync'ed again. A member is marked done only after its data is durable.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
+           "mask_effects"]
+
+FORMAT = "vibsand-scan"
+FORMAT_VERSION = 1
+_STR = "S16"
+_GZIP = dict(compression="gzip", compression_opts=4, shuffle=True)
+
+
+class StoreError(OSError):
+    """Writing the output failed (disk full, file gone, ...): not an input error."""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def effect_mask(effects) -> int:
+    from .space import EFFECT_NAMES
+
+    return int(sum(1 << k for k, n in enumerate(EFFECT_NAMES) if n in effects))
+
+
+def mask_effects(mask: int) -> tuple:
+    from .space import EFFECT_NAMES
+
+    return tuple(n for k, n in enumerate(EFFECT_NAMES) if int(mask) >> k & 1)
+
+
+def _versions() -> dict:
+    import h5py
+
+    try:
+        from importlib.metadata import version
+
+        warp_v = version("warp-lang")
+    except Exception:  # pragma: no cover
+        warp_v = "unknown"
+    from . import __version__
+
+    return {
+        "vibsand_version": __version__,
+        "warp_version": warp_v,
+        "numpy_version": np.__version__,
+        "h5py_version": h5py.__version__,
+        "hdf5_version": h5py.version.hdf5_version,
+        "python_version": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def _no_evictions(f) -> None:
+    try:
+        c = f.id.get_mdc_config()
+        c.incr_mode = 0
+        c.decr_mode = 0
+        c.flash_incr_mode = 0
+        c.evictions_enabled = False
+        f.id.set_mdc_config(c)
+    except Exception:  # pragma: no cover - older HDF5: keep the default cache
+        pass
+
+
+class Store:
+    """An open output file. Use :func:`open_output` to create or resume one."""
+
+    def __init__(self, f, path: Path):
+        self.f = f
+        self.path = Path(path)
+
+    # -- creation ------------------------------------------------------------------------
+    @classmethod
+    def create(cls, path, scene, device: str, *, command: str = "") -> "Store":
+        import h5py
+
+        from .kernels.observe import NOBS, OBS_NAMES
+        from .params import SPECS
+        from .solver import STATUS_NAMES
+        from .space import EFFECT_NAMES, STRUCTURAL
+        from .verdict import METRIC_NAMES, VERDICTS
+
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        mem = scene.members
+        m, p = mem.size, scene.periods
+        nmax = scene.max_cells
+        s = scene.n_snapshots
+        item = np.float64 if "float64" in set(mem.structural["precision"]) else np.float32
+        try:
+            f = h5py.File(tmp, "w")
+        except (OSError, ValueError) as e:
+            raise InputError("output", str(path), f"cannot be created: {_reason(e)}") from None
+        try:
+            a = f.attrs
+            a["format"] = FORMAT
+            a["format_version"] = FORMAT_VERSION
+            for k, v in _versions().items():
+                a[k] = v
+            a["device"] = device
+            a["scene_name"] = scene.name
+            a["scene_origin"] = scene.origin
+            a["scene_text"] = scene.text
+            a["scene_description"] = scene.description
+            a["created_utc"] = _now()
+            a["finished_utc"] = ""
+            a["complete"] = 0
+            a["command"] = command
+            a["n_members"] = m
+            a["periods"] = p
+            a["n_snapshots"] = s
+            a["strobe_phase"] = scene.record.strobe_phase
+            a["snapshot_every"] = scene.record.snapshot_every if s else 0
+            a["obs_names"] = list(OBS_NAMES)
+            a["verdict_names"] = list(VERDICTS)
+            a["effect_names"] = list(EFFECT_NAMES)
+            a["status_names"] = json.dumps({str(k): v for k, v in STATUS_NAMES.items()})
+            a["thresholds"] = json.dumps(scene.verdict.as_dict())
+            a["varying"] = list(mem.varying)
+            a["sessions"] = "[]"
+            g = f.create_group("members")
+            gp = g.create_group("params")
+            for name, spec in SPECS.items():
+                d = gp.create_dataset(name, data=mem.params[name], chunks=(min(m, 65536),), **_GZIP)
+                d.attrs["unit"] = spec.unit
+                d.attrs["doc"] = spec.doc
+            g.create_dataset("seed", data=mem.seeds.astype(np.int64))
+            g.create_dataset("point", data=mem.point.astype(np.int64))
+            g.create_dataset("repeat", data=mem.repeat.astype(np.int64))
+            st = mem.structural
+            g.create_dataset("cells", data=np.asarray(st["cells"], dtype=np.int32))
+            d = g.create_dataset("effects", data=np.array([effect_mask(e) for e in st["effects"]], dtype=np.int32))
+            d.attrs["bits"] = list(EFFECT_NAMES)
+            for name in STRUCTURAL:
+                if name in ("cells", "effects"):
+                    continue
+                g.create_dataset(name, data=np.array([str(x).encode() for x in st[name]], dtype=_STR))
+            keys = mem.group_keys()
+            uniq = {}
+            grp = np.array([uniq.setdefault(k, len(uniq)) for k in keys], dtype=np.int32)
+            g.create_dataset("group", data=grp)
+            g.create_dataset("done", data=np.zeros(m, dtype=np.uint8))
+            g.create_dataset("status", data=np.full(m, -1, dtype=np.int32))
+            g.create_dataset("steps", data=np.zeros(m, dtype=np.int64))
+            d = g.create_dataset("verdict", data=np.full(m, -1, dtype=np.int8))
+            d.attrs["names"] = list(VERDICTS)
+            gm = g.create_group("metrics")
+            for name in METRIC_NAMES + ("hmin_min", "mass_drift"):
+                gm.create_dataset(name, data=np.full(m, np.nan))
+            pc = min(p, 8192)
+            d = f.create_dataset("obs", shape=(m, p, NOBS), dtype=np.float64, chunks=(1, pc, NOBS),
+                                 fillvalue=np.nan, **_GZIP)
+            d.attrs["columns"] = list(OBS_NAMES)
+            d.attrs["units"] = ["tau", "h0", "h0^2 (planar) / h0^3 (radial: int h r dr)", "h0", "h0", "h0", "h0",
+                                "h0", "h0", "1", "sqrt(g h0)"]
+            f.create_dataset("periods", data=np.arange(p, dtype=np.int64))
+            if s:
+                gs = f.create_group("snapshots")
+                every = scene.record.snapshot_every
+                gs.create_dataset("periods", data=np.arange(every - 1, p, every, dtype=np.int64)[:s])
+                sc = max(1, min(s, (1 << 20) // (nmax * np.dtype(item).itemsize)))
+                for name in ("h", "v"):
+                    gs.create_dataset(name, shape=(m, s, nmax), dtype=item, chunks=(1, sc, nmax), fillvalue=np.nan,
+                                      **_GZIP)
+            if scene.record.final_state:
+                gf = f.create_group("final")
+                for name in ("h", "v"):
+                    gf.create_dataset(name, shape=(m, nmax), dtype=item, chunks=(1, nmax), fillvalue=np.nan, **_GZIP)
+                gf.create_dataset("t", data=np.full(m, np.nan))
+            if scene.ramp is not None:
+                r = scene.ramp
+                gr = f.create_group("ramp")
+                gr.attrs["mode"] = r.mode
+                gr.attrs["dwell"] = r.dwell
+                gr.create_dataset("gamma", data=np.asarray(r.gammas))
+                gr.create_dataset("direction", data=np.asarray(r.direction, dtype=np.int8))
+                gr.create_dataset("level_start", data=r.level_starts())
+                gr.create_dataset("amp", data=np.full((m, r.n_levels), np.nan))
+                gr.create_dataset("flat", data=np.zeros((m, r.n_levels), dtype=np.uint8))
+                gr.create_dataset("onset", data=np.full(m, np.nan))
+                gr.create_dataset("decay", data=np.full(m, np.nan))
+            f.flush()
+            f.close()
+            _fsync(tmp)
+            os.replace(tmp, path)
+        except InputError:
+            raise
+        except (OSError, RuntimeError, ValueError) as e:
+            try:
+                f.close()
+            except Exception:
+                pass
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise InputError("output", str(path), f"cannot be written: {_reason(e)}") from None
+        return cls.open(path)
+
+    @classmethod
+    def open(cls, path) -> "Store":
+        import h5py
+
+        try:
+            f = h5py.File(path, "r+")
+        except (OSError, ValueError) as e:
+            raise InputError("output", str(path), f"exists but cannot be opened for writing ({_reason(e)}); "
+                             "pass --overwrite to replace it") from None
+        _no_evictions(f)
+        return cls(f, path)
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def n_members(self) -> int:
+        return int(self.f.attrs["n_members"])
+
+    def done(self) -> np.ndarray:
+        return self.f["members/done"][...].astype(bool)
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.f.attrs["complete"])
+
+    def add_session(self, info: dict) -> None:
+        s = json.loads(self.f.attrs.get("sessions", "[]"))
+        s.append(info)
+        self._w(lambda: self.f.attrs.__setitem__("sessions", json.dumps(s)))
+
+    # -- writing -------------------------------------------------------------------------
+    def _w(self, fn):
+        try:
+            return fn()
+        except (OSError, RuntimeError) as e:
+            raise StoreError(f"writing {self.path} failed: {_reason(e)}") from None
+
+    def write_batch(self, idx: np.ndarray, res: dict) -> None:
+        """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
+        idx = np.asarray(idx, dtype=np.int64)
+        sl = _rows(idx)
+        f = self.f
+
+        def put(name, val):
+            f[name][sl] = val
+
+        def write():
+            put("obs", res["obs"])
+            if "snap_h" in res and "snapshots" in f:
+                n = res["snap_h"].shape[-1]
+                put_pad(f["snapshots/h"], sl, res["snap_h"], n)
+                put_pad(f["snapshots/v"], sl, res["snap_v"], n)
+            if "final_h" in res and "final" in f:
+                n = res["final_h"].shape[-1]
+                put_pad(f["final/h"], sl, res["final_h"], n)
+                put_pad(f["final/v"], sl, res["final_v"], n)
+                put("final/t", res["final_t"])
+            put("members/status", res["status"])
+            put("members/steps", res["steps"])
+
+        self._w(write)
+
+    def write_results(self, idx, verdict, metrics: dict, ramp: dict | None = None) -> None:
+        sl = _rows(np.asarray(idx, dtype=np.int64))
+        f = self.f
+
+        def write():
+            f["members/verdict"][sl] = verdict
+            for k, v in metrics.items():
+                f[f"members/metrics/{k}"][sl] = v
+            if ramp is not None and "ramp" in f:
+                for k, v in ramp.items():
+                    f[f"ramp/{k}"][sl] = v
+
+        self._w(write)
+        self.sync()
+
+    def mark_done(self, idx) -> None:
+        sl = _rows(np.asarray(idx, dtype=np.int64))
+
+        def write():
+            self.f["members/done"][sl] = 1
+
+        self._w(write)
+        self.sync()
+
+    def sync(self) -> None:
+        def do():
+            self.f.flush()
+            _fsync(self.path)
+
+        self._w(do)
+
+    def finalize(self, extra_attrs: dict | None = None, ramp_stats: dict | None = None) -> None:
+        f = self.f
+
+        def write():
+            if ramp_stats is not None and "ramp" in f:
+                if "stats" in f["ramp"]:
+                    del f["ramp/stats"]
+                g = f["ramp"].create_group("stats")
+                for k, v in ramp_stats.items():
+                    g.create_dataset(k, data=np.asarray(v))
+            for k, v in (extra_attrs or {}).items():
+                f.attrs[k] = v
+            f.attrs["finished_utc"] = _now()
+            f.attrs["complete"] = 1
+
+        self._w(write)
+        self.sync()
+
+    # -- reading -------------------------------------------------------------------------
+    def read_obs(self, idx, p0: int, p1: int) -> np.ndarray:
+        sl = _rows(np.asarray(idx, dtype=np.int64))
+        return self.f["obs"][sl, p0:p1, :]
+
+    def close(self) -> None:
+        try:
+            self.f.close()
+        except Exception:
+            pass
+
+
+def put_pad(ds, sl, val, n):
+    """Write val (..., n) into the first n columns of ds (members narrower than the widest)."""
+    if n == ds.shape[-1]:
+        ds[sl] = val
+    else:
+        ds[(sl,) + (slice(None),) * (ds.ndim - 2) + (slice(0, n),)] = val
+
+
+def _rows(idx: np.ndarray):
+    """A slice when idx is a contiguous run, else the index array (h5py needs it increasing)."""
+    if idx.size and idx[-1] - idx[0] + 1 == idx.size and (np.diff(idx) == 1).all():
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    if idx.size > 1 and not (np.diff(idx) > 0).all():
+        raise ValueError("row indices must be increasing")
+    return idx
+
+
+def _fsync(path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _reason(e) -> str:
+    s = getattr(e, "strerror", None) or str(e) or type(e).__name__
+    return s.replace("\n", " ")
+
+
+def open_output(path, scene, device: str, *, overwrite: bool = False, command: str = "") -> tuple[Store, bool]:
+    """Create the output, or reopen it to resume. Returns (store, resumed).
+
+    An existing file is resumed only if it was written by the same scene text on the same
+    device; anything else is an InputError unless ``overwrite``.
+    """
+    import h5py
+
+    path = Path(path)
+    if path.is_dir():
+        raise InputError("output", str(path), "is a directory")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise InputError("output", str(path), f"cannot be created: directory {parent} does not exist")
+    if path.exists() and not overwrite:
+        try:
+            with h5py.File(path, "r") as f:
+                fmt = f.attrs.get("format", None)
+                text = f.attrs.get("scene_text", None)
+                dev = f.attrs.get("device", None)
+                n = int(f.attrs.get("n_members", -1))
+        except (OSError, ValueError) as e:
+            raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({_reason(e)}); "
+                             "pass --overwrite to replace it") from None
+        if fmt != FORMAT:
+            raise InputError("output", str(path), "exists and is not a vibsand output; pass --overwrite to replace it")
+        if text != scene.text:
+            raise InputError("output", str(path), "exists and was written by a different scene text; pass --overwrite "
+                             "to replace it or choose another -o")
+        if dev != device:
+            raise InputError("--device", device, f"{path} was started on {dev}; resume on the same device "
+                             "(results are bit-for-bit per device) or pass --overwrite")
+        if n != scene.size:  # pragma: no cover - same text, same members
+            raise InputError("output", str(path), "member count differs from the scene")
+        return Store.open(path), True
+    if path.exists() and overwrite and not os.access(path, os.W_OK) and not os.access(parent, os.W_OK):
+        raise InputError("output", str(path), "cannot be replaced: permission denied")
+    return Store.create(path, scene, device, command=command), False
+
+
+def read_members(path) -> dict:
+    """A small dict view of a finished file's member table (for plots and tests)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        g = f["members"]
+        out = {k: g[k][...] for k in g if isinstance(g[k], h5py.Dataset)}
+        out["params"] = {k: g["params"][k][...] for k in g["params"]}
+        out["metrics"] = {k: g["metrics"][k][...] for k in g["metrics"]}
+    return out
+
