@@ -1,0 +1,106 @@
+"""`vibsand plot` writes the documented PNGs for a single run, a scan and a ramp."""
+import pytest
+
+from vibsand.cli import main
+from vibsand.errors import InputError
+from vibsand.plot import plot_file
+from vibsand.runner import run_scene
+from vibsand.scene import parse_scene
+
+SCAN = """
+name = "plotscan"
+periods = 12
+[model]
+cells = 32
+effects = ["height_diffusion", "saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 20.0
+[parameters.grid]
+v0 = [0.5, 1.5]
+omega = [1.4, 1.6]
+[initial]
+noise = 0.01
+[record]
+snapshots = true
+[numerics]
+periods_per_launch = 6
+threads = 1
+[verdict]
+last = 6
+"""
+
+
+def is_png(p):
+    return p.exists() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 2000
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plot") / "scan.h5"
+    run_scene(parse_scene(SCAN), out, progress=False)
+    return out
+
+
+def test_plot_writes_spacetime_profiles_amplitude_and_map(scan, tmp_path, capsys):
+    assert main(["plot", str(scan), "-o", str(tmp_path / "figs"), "--member", "3"]) == 0
+    printed = capsys.readouterr().out.split()
+    names = {p.split("/")[-1] for p in printed}
+    assert names == {"amplitude.png", "spacetime.png", "profiles.png", "map.png"}
+    for n in names:
+        assert is_png(tmp_path / "figs" / n)
+
+
+def test_map_axes_can_be_chosen_and_bad_ones_are_refused(scan, tmp_path):
+    paths = plot_file(scan, tmp_path / "a", x="v0", y="omega")
+    assert any(p.name == "map.png" for p in paths)
+    with pytest.raises(InputError):
+        plot_file(scan, tmp_path / "b", x="bogus")
+
+
+def test_bad_plot_inputs_exit_2(scan, tmp_path, capsys):
+    assert main(["plot", str(tmp_path / "missing.h5")]) == 2
+    assert main(["plot", str(scan), "--member", "99"]) == 2
+    (tmp_path / "x.h5").write_bytes(b"junk")
+    assert main(["plot", str(tmp_path / "x.h5")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("vibsand: error:") == 3 and "Traceback" not in err
+
+
+def test_ramp_file_gets_the_loop_and_histograms(tmp_path):
+    text = """
+name = "plotramp"
+[model]
+cells = 32
+effects = ["fluidization", "saturation", "contact", "advection"]
+[parameters]
+omega = 1.62105
+D1 = 0.37
+D2 = 0.37
+B0 = 0.45
+eta = 0.5
+v_f = 0.2
+length = 14.0
+[initial]
+noise = 0.01
+[seeds]
+repeats = 2
+[ramp]
+gamma_min = 2.4
+gamma_max = 3.0
+step = 0.3
+dwell = 5
+[numerics]
+precision = "float64"
+periods_per_launch = 5
+[verdict]
+last = 5
+"""
+    out = tmp_path / "ramp.h5"
+    run_scene(parse_scene(text), out, progress=False)
+    paths = plot_file(out, tmp_path / "figs")
+    names = {p.name for p in paths}
+    assert {"hysteresis.png", "onset_decay.png", "amplitude.png"} <= names
+    assert "spacetime.png" not in names  # no snapshots were stored
+    for p in paths:
+        assert is_png(p)

@@ -1,0 +1,336 @@
+"""Figures from a run's HDF5 file (matplotlib, Agg backend): `vibsand plot OUT.h5 [-o DIR]`.
+
+Always, for one member (``--member``; default: the first oscillon, else the first extended
+pattern, else member 0):
+
+    amplitude.png    amplitude max h - min h versus drive period (stroboscopic samples)
+    spacetime.png    space-time diagram of h (x or r horizontal, period vertical), from the
+                     stored snapshots (like the paper's Fig. 6, but stroboscopic)
+    profiles.png     h at two consecutive stored snapshots (the two phases of a period-2
+                     motion) and their mean
+
+For scans (more than one parameter point):
+
+    map.png          the existence map: the two varying parameters (gamma and omega when both
+                     vary; ``--x/--y`` choose) coloured by the majority verdict of the members
+                     at each point; the paper's oscillon (Gamma 2.5, omega 1.6) is marked
+
+For ramp scenes:
+
+    hysteresis.png   amplitude at the end of each Gamma level, up and down (each member thin,
+                     the mean thick)
+    onset_decay.png  histograms of the onset and decay Gamma over all members
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["plot_file", "VERDICT_COLORS"]
+
+VERDICT_COLORS = {"invalid": "#222222", "flat": "#d9d9d9", "oscillon": "#d62728", "several": "#ff7f0e",
+                  "extended": "#1f77b4", "not run": "#ffffff"}
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _open(path):
+    import h5py
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError("file", str(path), "does not exist")
+    try:
+        f = h5py.File(p, "r")
+    except (OSError, ValueError) as e:
+        raise InputError("file", str(path), f"is not a readable HDF5 file ({e})") from None
+    if f.attrs.get("format", None) != "vibsand-scan":
+        f.close()
+        raise InputError("file", str(path), "is not a vibsand output (no format = 'vibsand-scan' attribute)")
+    return f
+
+
+def _member_label(f, i: int) -> str:
+    g = f["members/params"]
+    parts = [f"member {i}"]
+    for name in ("gamma", "omega"):
+        parts.append(f"{'Gamma' if name == 'gamma' else name} = {g[name][i]:.4g}")
+    varying = [str(v) for v in f.attrs.get("varying", [])]
+    for name in varying:
+        if name in g and name not in ("gamma", "omega"):
+            parts.append(f"{name} = {g[name][i]:.4g}")
+    parts.append(f"seed {int(f['members/seed'][i])}")
+    v = int(f["members/verdict"][i])
+    names = list(f.attrs["verdict_names"])
+    parts.append(names[v] if 0 <= v < len(names) else "not done")
+    return ", ".join(parts)
+
+
+def _pick_member(f) -> int:
+    v = f["members/verdict"][...]
+    for code in (2, 3, 4):
+        hit = np.flatnonzero(v == code)
+        if hit.size:
+            return int(hit[0])
+    return 0
+
+
+def _xlabel(f, i) -> str:
+    return "r / h0" if f["members/geometry"][i].decode() == "radial" else "x / h0"
+
+
+def _positions(f, i):
+    n = int(f["members/cells"][i])
+    length = float(f["members/params/length"][i])
+    return (np.arange(n) + 0.5) * (length / n), n
+
+
+def plot_amplitude(f, i, out: Path, plt) -> Path:
+    from_obs = list(f.attrs["obs_names"])
+    a = f["obs"][i, :, from_obs.index("amp")]
+    k = np.arange(a.size)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    m = f["obs"].shape[0]
+    if 1 < m <= 64:
+        allamp = f["obs"][:, :, from_obs.index("amp")]
+        for j in range(m):
+            if j != i:
+                ax.plot(k, np.maximum(allamp[j], 1e-14), color="0.8", lw=0.5)
+    ax.plot(k, np.maximum(a, 1e-14), color="C3", lw=1.2, label=f"member {i}")
+    ax.set_yscale("log")
+    ax.set_xlabel("drive period")
+    ax.set_ylabel("amplitude max h - min h  [h0]")
+    ax.set_title(_member_label(f, i), fontsize=8)
+    thr = json.loads(f.attrs["thresholds"])
+    ax.axhline(thr["flat_amp"], color="k", ls=":", lw=0.8, label="flat threshold")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p = out / "amplitude.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def plot_spacetime(f, i, out: Path, plt) -> Path | None:
+    if "snapshots" not in f:
+        return None
+    x, n = _positions(f, i)
+    h = f["snapshots/h"][i][:, :n]
+    per = f["snapshots/periods"][...]
+    if not np.isfinite(h).any():
+        return None
+    fig, ax = plt.subplots(figsize=(7, 6))
+    dx = x[1] - x[0]
+    extent = [x[0] - dx / 2, x[-1] + dx / 2, per[0] + 1 - 0.5, per[-1] + 1 + 0.5]
+    im = ax.imshow(h, origin="lower", aspect="auto", extent=extent, cmap="viridis", interpolation="nearest")
+    fig.colorbar(im, ax=ax, label="h / h0")
+    ax.set_xlabel(_xlabel(f, i))
+    ax.set_ylabel("t / T (stroboscopic, drive periods)")
+    ax.set_title("space-time diagram of h: " + _member_label(f, i), fontsize=8)
+    fig.tight_layout()
+    p = out / "spacetime.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def plot_profiles(f, i, out: Path, plt) -> Path | None:
+    x, n = _positions(f, i)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if "snapshots" in f:
+        h = f["snapshots/h"][i][:, :n]
+        per = f["snapshots/periods"][...]
+        ok = np.flatnonzero(np.isfinite(h).all(axis=1))
+        if ok.size >= 2:
+            a, b = ok[-2], ok[-1]
+            ax.plot(x, h[a], label=f"period {per[a] + 1}")
+            ax.plot(x, h[b], label=f"period {per[b] + 1}")
+            ax.plot(x, 0.5 * (h[a] + h[b]), "k--", lw=0.8, label="mean of the two")
+            if per[b] - per[a] != 1:
+                ax.text(0.01, 0.97, f"snapshots are {per[b] - per[a]} periods apart", transform=ax.transAxes,
+                        va="top", fontsize=8)
+    if not ax.lines and "final" in f:
+        hf = f["final/h"][i][:n]
+        if np.isfinite(hf).any():
+            ax.plot(x, hf, label="final state (no snapshots stored)")
+    if not ax.lines:
+        plt.close(fig)
+        return None
+    ax.set_xlabel(_xlabel(f, i))
+    ax.set_ylabel("h / h0")
+    ax.set_title("profiles at two consecutive periods: " + _member_label(f, i), fontsize=8)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p = out / "profiles.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def _map_axes(f, xname, yname):
+    g = f["members/params"]
+    varying = [str(v) for v in f.attrs.get("varying", [])]
+    numeric = [v for v in varying if v in g and np.unique(g[v][...]).size > 1]
+    for name, opt in ((xname, "--x"), (yname, "--y")):
+        if name is not None and name not in g:
+            raise InputError(opt, name, "not a parameter; known: " + ", ".join(g))
+    if xname is None or yname is None:
+        if "gamma" in numeric and "omega" in numeric:
+            auto = ["omega", "gamma"]
+        else:
+            auto = numeric[:2]
+        if xname is None:
+            xname = next((a for a in auto if a != yname), None)
+        if yname is None:
+            yname = next((a for a in auto if a != xname), None)
+    return xname, yname
+
+
+def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
+    g = f["members/params"]
+    m = f["members/verdict"].shape[0]
+    if np.unique(f["members/point"][...]).size < 2:
+        return None
+    xname, yname = _map_axes(f, xname, yname)
+    if xname is None:
+        return None
+    names = list(f.attrs["verdict_names"])
+    v = f["members/verdict"][...].astype(int)
+    done = f["members/done"][...].astype(bool)
+    x = g[xname][...]
+    y = g[yname][...] if yname is not None else f["members/repeat"][...].astype(float)
+    xs, xi = np.unique(x, return_inverse=True)
+    ys, yi = np.unique(y, return_inverse=True)
+    ncat = len(names) + 1
+    counts = np.zeros((ys.size, xs.size, ncat), dtype=int)
+    cat = np.where(done, v, len(names))
+    np.add.at(counts, (yi, xi, cat), 1)
+    has = counts.sum(axis=2) > 0
+    major = np.where(has, counts.argmax(axis=2), len(names))
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
+    labels = names + ["not run"]
+    cmap = ListedColormap([VERDICT_COLORS.get(n, "#ffffff") for n in labels])
+    norm = BoundaryNorm(np.arange(ncat + 1) - 0.5, ncat)
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+
+    def edges(c):
+        if c.size == 1:
+            return np.array([c[0] - 0.5, c[0] + 0.5])
+        mid = 0.5 * (c[1:] + c[:-1])
+        return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
+
+    ax.pcolormesh(edges(xs), edges(ys), major, cmap=cmap, norm=norm, shading="flat", edgecolors="w", linewidth=0.3)
+    reps = counts.sum(axis=2)
+    if reps.max() > 1 and xs.size * ys.size <= 400:
+        osc = counts[:, :, 2] + counts[:, :, 3]
+        for a in range(ys.size):
+            for b in range(xs.size):
+                if osc[a, b]:
+                    ax.text(xs[b], ys[a], f"{osc[a, b]}/{reps[a, b]}", ha="center", va="center", fontsize=6)
+    if {xname, yname} == {"gamma", "omega"}:
+        px, py = (1.6, 2.5) if xname == "omega" else (2.5, 1.6)
+        ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", label="paper's oscillon (Fig. 5)")
+        ax.legend(loc="upper right", fontsize=8)
+    present = sorted(set(major[has].ravel().tolist()))
+    handles = [Patch(facecolor=VERDICT_COLORS[labels[k]], edgecolor="k", label=labels[k]) for k in present]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
+    lab = {"gamma": "Gamma", "omega": "omega"}
+    ax.set_xlabel(lab.get(xname, xname))
+    ax.set_ylabel(lab.get(yname, yname) if yname is not None else "seed repeat")
+    ax.set_title(f"{f.attrs['scene_name']}: verdict of {m} members (majority per point)", fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    p = out / "map.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def plot_ramp(f, out: Path, plt) -> list:
+    if "ramp" not in f:
+        return []
+    r = f["ramp"]
+    g = r["gamma"][...]
+    d = r["direction"][...]
+    amp = r["amp"][...]
+    done = f["members/done"][...].astype(bool)
+    up = d > 0
+    top = np.flatnonzero(up)[-1]
+    dn = np.concatenate([[top], np.flatnonzero(d < 0)])
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for j in np.flatnonzero(done)[:200]:
+        ax.plot(g[up], amp[j, up], color="C3", lw=0.4, alpha=0.4)
+        ax.plot(g[dn], amp[j, dn], color="C0", lw=0.4, alpha=0.4)
+    if done.any():
+        with np.errstate(all="ignore"):
+            mean = np.nanmean(amp[done], axis=0)
+        ax.plot(g[up], mean[up], "-o", color="C3", ms=3, label="Gamma up (mean)")
+        ax.plot(g[dn], mean[dn], "-s", color="C0", ms=3, label="Gamma down (mean)")
+    thr = json.loads(f.attrs["thresholds"])
+    ax.axhline(thr["flat_amp"], color="k", ls=":", lw=0.8, label="flat threshold")
+    ax.set_xlabel("Gamma")
+    ax.set_ylabel("amplitude at the end of each level [h0]")
+    ax.set_title(f"{f.attrs['scene_name']}: hysteresis loop ({int(done.sum())} members)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p1 = out / "hysteresis.png"
+    fig.savefig(p1, dpi=120)
+    plt.close(fig)
+    onset = r["onset"][...][done]
+    decay = r["decay"][...][done]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    levels = np.unique(g)
+    step = np.min(np.diff(levels)) if levels.size > 1 else 0.1
+    bins = np.concatenate([levels - step / 2, [levels[-1] + step / 2]])
+    for val, name, c in ((onset, "onset", "C3"), (decay, "decay", "C0")):
+        v = val[np.isfinite(val)]
+        lab = f"{name}: {v.size}/{val.size} members"
+        if v.size:
+            lab += f", mean {v.mean():.3f}, sd {v.std(ddof=1) if v.size > 1 else 0.0:.3f}"
+        ax.hist(v, bins=bins, color=c, alpha=0.6, label=lab)
+    ax.set_xlabel("Gamma")
+    ax.set_ylabel("members")
+    ax.set_title("onset Gamma (up) and decay Gamma (down)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p2 = out / "onset_decay.png"
+    fig.savefig(p2, dpi=120)
+    plt.close(fig)
+    return [p1, p2]
+
+
+def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = None, y: str | None = None) -> list:
+    """Write the figures of one output file into `outdir`; return their paths."""
+    f = _open(path)
+    try:
+        m = int(f["members/verdict"].shape[0])
+        if member is not None and not (0 <= member < m):
+            raise InputError("--member", member, f"allowed range is [0, {m - 1}]")
+        done = f["members/done"][...].astype(bool)
+        if not done.any():
+            raise InputError("file", str(path), "has no finished member yet (run or resume it first)")
+        out = Path(outdir) if outdir is not None else Path(path).with_name(Path(path).stem + "-plots")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise InputError("-o", str(out), f"cannot create the directory: {e.strerror or e}") from None
+        plt = _mpl()
+        i = _pick_member(f) if member is None else member
+        paths = [plot_amplitude(f, i, out, plt), plot_spacetime(f, i, out, plt), plot_profiles(f, i, out, plt),
+                 plot_map(f, out, plt, x, y)]
+        paths += plot_ramp(f, out, plt)
+        return [p for p in paths if p is not None]
+    finally:
+        f.close()
