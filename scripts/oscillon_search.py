@@ -1,0 +1,132 @@
+#!/usr/bin/env python3
+"""Search for oscillons: many seeded initial conditions and parameter points at once.
+
+Latin-hypercube samples over Gamma, the initial condition (inward velocity amplitude,
+width, central thinning) and, optionally, the hysteresis parameters (B1, eta, kappa) as
+factors around the paper's Fig. 5 values; planar and/or radial layers; the full physics
+with the inelastic-ball drive. Each member is classified from its in-kernel observables
+over the last K periods:
+
+    oscillon   amp > amp_min, period-2 (d2 < p2_ratio * d1), one excited region whose
+               extent is below half the domain, steady amplitude (relative spread < tol)
+    extended   amp > amp_min and not localized
+    flat       amp <= amp_min
+    invalid    the kernel froze the member (non-finite or negative h)
+
+Writes a JSON summary (counts per class and the parameters of every non-flat member) and,
+for the best candidates, their final stroboscopic profiles as .npz.
+
+    python scripts/oscillon_search.py --device cuda:0 --members 16384 --periods 150
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from vibsand.kernels.observe import OBS
+from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.solver import Effects, Ensemble
+
+
+def lhs(rng, m, d):
+    """Latin hypercube in [0, 1)^d: one sample per stratum per dimension."""
+    u = (rng.random((m, d)) + np.arange(m)[:, None]) / m
+    for k in range(d):
+        u[:, k] = u[rng.permutation(m), k]
+    return u
+
+
+def classify(obs, status, length, k=10, amp_min=0.05, p2_ratio=0.2, tol=0.1):
+    last = obs[:, -k:, :]
+    amp = last[:, :, OBS["amp"]]
+    d1 = last[:, :, OBS["d1"]].mean(axis=1)
+    d2 = last[:, :, OBS["d2"]].mean(axis=1)
+    ext = last[:, :, OBS["extent"]].max(axis=1)
+    regions = last[:, :, OBS["n_regions"]].max(axis=1)
+    amp_mean = amp.mean(axis=1)
+    spread = amp.std(axis=1) / np.maximum(amp_mean, 1e-30)
+    verdict = np.full(obs.shape[0], "flat", dtype=object)
+    active = amp_mean > amp_min
+    osc = active & (d2 < p2_ratio * d1) & (regions == 1) & (ext < 0.5 * length) & (spread < tol)
+    verdict[active] = "extended"
+    verdict[osc] = "oscillon"
+    verdict[status != 0] = "invalid"
+    return verdict, dict(amp=amp_mean, d1=d1, d2=d2, extent=ext, regions=regions, spread=spread)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--members", type=int, default=64)
+    ap.add_argument("--periods", type=int, default=40)
+    ap.add_argument("--cells", type=int, default=256)
+    ap.add_argument("--geometry", default="planar,radial")
+    ap.add_argument("--length", type=float, default=40.0, help="planar L; the radial disk has radius L/2")
+    ap.add_argument("--gamma-range", default="1.8,3.6")
+    ap.add_argument("--vary-hysteresis", action="store_true", help="also sample B1, eta, kappa over [0.5, 2] x paper")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default="oscillon_search.json")
+    ap.add_argument("--npz", default="oscillon_candidates.npz")
+    args = ap.parse_args(argv)
+    g_lo, g_hi = map(float, args.gamma_range.split(","))
+    rng = np.random.default_rng(args.seed)
+    summary = dict(args=vars(args), groups={})
+    keep = {}
+    for geo in args.geometry.split(","):
+        m = args.members
+        d = 7 if args.vary_hysteresis else 4
+        u = lhs(rng, m, d)
+        length = args.length if geo == "planar" else args.length / 2
+        cols = {k: np.full(m, v) for k, v in PAPER_OSCILLON.items()}
+        cols["gamma"] = g_lo + (g_hi - g_lo) * u[:, 0]
+        cols["ic_amp"] = 0.2 + 4.8 * u[:, 1]
+        cols["ic_width"] = 0.5 + 3.5 * u[:, 2]
+        cols["ic_depth"] = 0.9 * u[:, 3]
+        if args.vary_hysteresis:
+            for j, name in enumerate(("B1", "eta", "kappa")):
+                cols[name] = PAPER_OSCILLON[name] * 2.0 ** (2 * u[:, 4 + j] - 1)
+        cols.update(length=np.full(m, length), noise=np.full(m, 0.01))
+        pt = ParamTable(cols)
+        eff = Effects.oscillon(geometry=geo, boundary="wall" if geo == "radial" else "periodic")
+        t0 = time.perf_counter()
+        ens = Ensemble(pt, effects=eff, n_cells=args.cells, device=args.device, ic="oscillon",
+                       seeds=np.arange(m) + 1000 * args.seed)
+        obs = []
+        chunk = 25
+        done = 0
+        while done < args.periods:
+            k = min(chunk, args.periods - done)
+            w = ens.advance(k)
+            obs.append(w.obs)
+            done += k
+        obs = np.concatenate(obs, axis=1)
+        wall = time.perf_counter() - t0
+        verdict, stats = classify(obs, w.status, length)
+        counts = {v: int(np.sum(verdict == v)) for v in ("flat", "extended", "oscillon", "invalid")}
+        nonflat = np.flatnonzero(verdict != "flat")
+        members = []
+        for i in nonflat:
+            members.append(dict(index=int(i), verdict=str(verdict[i]),
+                                **{k: float(pt[k][i]) for k in ("gamma", "ic_amp", "ic_width", "ic_depth", "B1", "eta", "kappa")},
+                                **{k: float(v[i]) for k, v in stats.items()}))
+        summary["groups"][geo] = dict(counts=counts, wall_s=wall, steps=int(ens.total_steps.sum()),
+                                      cells=args.cells, members=members[:2000],
+                                      amp_final_quantiles=np.quantile(stats["amp"], [0.5, 0.9, 0.99, 1.0]).tolist())
+        h, v = ens.state()
+        best = nonflat[np.argsort(-stats["amp"][nonflat])][:16] if nonflat.size else np.array([], dtype=int)
+        keep[f"{geo}_index"] = best
+        keep[f"{geo}_h"] = h[best]
+        keep[f"{geo}_obs"] = obs[best]
+        print(f"{geo}: {counts} in {wall:.1f} s ({ens.total_steps.sum() * args.cells / wall:.3g} cell-updates/s)", flush=True)
+    with open(args.json, "w") as fh:
+        json.dump(summary, fh, indent=1)
+    np.savez_compressed(args.npz, **keep)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
