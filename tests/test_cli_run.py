@@ -44,15 +44,19 @@ def test_run_without_a_scene_runs_the_default_scene(tmp_path):
         assert "snapshots" in f and np.isfinite(f["snapshots/h"][...]).all()
 
 
-def test_run_scene_file_then_rerun_resumes_without_recomputing(tmp_path):
+def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text(GOOD)
     assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
-    before = (tmp_path / "o.h5").read_bytes()
+    assert "2 run now" in capsys.readouterr().out
+    with h5py.File(tmp_path / "o.h5", "r") as f:
+        obs = f["obs"][...]
     assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
+    assert "0 run now" in capsys.readouterr().out
     with h5py.File(tmp_path / "o.h5", "r") as f:
         assert f["members/done"][...].all()
-    assert len((tmp_path / "o.h5").read_bytes()) >= len(before) - 4096
+        np.testing.assert_array_equal(f["obs"][...], obs)
+        assert len(__import__("json").loads(f.attrs["sessions"])) == 2
 
 
 def test_default_output_name_is_the_scene_name(tmp_path, monkeypatch):

@@ -22,8 +22,10 @@ effects = ["height_diffusion", "saturation", "advection"]
 drive = "delta"
 [parameters]
 length = 20.0
+[parameters.table]
+v0 = [0.5, 1.5, 1.5]
+B0 = [0.1, 0.1, 1e14]     # the last row's time step collapses at once: frozen, invalid
 [parameters.grid]
-v0 = [0.5, 1.5, 4.0]
 cells = [32, 40]
 [initial]
 noise = 0.01
@@ -84,21 +86,23 @@ def test_reference_run_has_every_member_done_with_a_verdict(reference):
         v = f["members/verdict"][...]
         assert (v >= 0).all()
         v0 = f["members/params/v0"][...]
+        bad = f["members/params/B0"][...] > 1
         assert set(v[v0 == 0.5]) == {FLAT}
-        assert set(v[v0 == 1.5]) == {EXTENDED}      # an extended period-2 pattern
-        assert set(v[v0 == 4.0]) == {INVALID}       # blows up: frozen, reported invalid
+        assert set(v[(v0 == 1.5) & ~bad]) == {EXTENDED}      # an extended period-2 pattern
+        assert set(v[bad]) == {INVALID}
         st = f["members/status"][...]
-        assert (st[v0 == 4.0] != 0).all() and (st[v0 != 4.0] == 0).all()
+        assert (st[bad] == 3).all() and (st[~bad] == 0).all()
         # frozen members have NaN observables after they froze, the others none
         obs = f["obs"][...]
-        assert np.isfinite(obs[v0 != 4.0]).all()
-        assert np.isnan(obs[v0 == 4.0][:, -1]).all()
+        assert np.isfinite(obs[~bad]).all()
+        assert np.isnan(obs[bad][:, -1]).all()
         # snapshots: 10 per member, NaN-padded beyond each member's cells
         cells = f["members/cells"][...]
         sh = f["snapshots/h"][...]
         assert sh.shape == (12, 10, 40)
         assert np.isnan(sh[cells == 32][:, :, 32:]).all()
-        assert np.isfinite(sh[(cells == 40) & (v0 < 4)]).all()
+        assert np.isfinite(sh[(cells == 40) & ~bad]).all()
+        assert np.isnan(sh[bad]).all()
         np.testing.assert_array_equal(f["snapshots/periods"][...], np.arange(2, 30, 3))
         # provenance
         for k in ("vibsand_version", "warp_version", "device", "scene_text", "created_utc", "finished_utc"):

@@ -64,11 +64,12 @@ def _open(path):
 def _member_label(f, i: int) -> str:
     g = f["members/params"]
     parts = [f"member {i}"]
-    for name in ("gamma", "omega"):
+    delta = f["members/drive"][i].decode() == "delta"
+    for name in (("v0", "omega") if delta else ("gamma", "omega")):
         parts.append(f"{'Gamma' if name == 'gamma' else name} = {g[name][i]:.4g}")
     varying = [str(v) for v in f.attrs.get("varying", [])]
     for name in varying:
-        if name in g and name not in ("gamma", "omega"):
+        if name in g and name not in ("gamma", "omega", "v0"):
             parts.append(f"{name} = {g[name][i]:.4g}")
     parts.append(f"seed {int(f['members/seed'][i])}")
     v = int(f["members/verdict"][i])

@@ -265,10 +265,13 @@ def _verdicts(scene, store, idx, res):
     mem = scene.members
     domain = mem.params["length"][idx]
     with np.errstate(all="ignore"):
-        hmin_all = np.nanmin(np.where(np.isfinite(res["obs"][:, :, OBS["hmin"]]), res["obs"][:, :, OBS["hmin"]], np.inf), axis=1)
+        hm = res["obs"][:, :, OBS["hmin"]]
+        hmin_all = np.min(np.where(np.isfinite(hm), hm, np.inf), axis=1)
         mass = res["obs"][:, :, OBS["mass"]]
         m0 = mass[:, :1]
-        drift = np.nanmax(np.abs(mass - m0), axis=1) / np.abs(m0[:, 0])
+        dev = np.abs(mass - m0) / np.abs(m0)
+        drift = np.max(np.where(np.isfinite(dev), dev, -np.inf), axis=1)
+        drift = np.where(np.isfinite(drift), drift, np.nan)
     code, metrics = classify(last, res["status"], domain, scene.verdict, hmin_all=hmin_all)
     metrics["hmin_min"] = np.where(np.isfinite(hmin_all), hmin_all, np.nan)
     metrics["mass_drift"] = drift
