@@ -31,7 +31,7 @@ import functools
 
 import warp as wp
 
-from .advection import velocity_advection
+from .advection import hybrid_viscosity, velocity_advection
 from .contact import contact_acceleration
 from .diffusion import height_law
 from .fluidization import fluidized_viscosity
@@ -116,7 +116,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         return d2 * div, d2
 
     @wp.func
-    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_r: F, j: int, dx: F,
+    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, dx: F,
              gam: F, d1_0: F, p1: F, b0: F, b1: F, kappa: F):
         """Mass flux, velocity right-hand side and stability rate at face j.
 
@@ -141,12 +141,14 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
                 slope = saturated_slope(hx)
             drive = -gam * slope
             total = total + drive
+        nu = F(0.0)
         if wp.static(advection):
-            total = total + velocity_advection(vl, vj, vr, F(0.5) * inv_dx)
+            nu = hybrid_viscosity(vj, dx, wp.min(d2_l, d2_r))
+            total = total + velocity_advection(vl, vj, vr, dx, nu)
         wave = wp.abs(vj)
         if wp.static(contact):
             wave = wave + wp.sqrt(wp.max(gam * hf, F(0.0)))
-        rate = F(2.0 * GEO) * wp.max(d1, d2_r) * inv_dx * inv_dx + wave * inv_dx + b
+        rate = F(2.0 * GEO) * (wp.max(d1, d2_r) + nu) * inv_dx * inv_dx + wave * inv_dx + b
         return flux, total, rate
 
     @wp.func
@@ -158,6 +160,13 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         if out * dt > avail:
             th = avail / (out * dt)
         return th
+
+    @wp.func
+    def nonnegative(x: F):
+        """Clamp round-off below zero to 0 but let a NaN through (so that it is detected)."""
+        if x < F(0.0):
+            return F(0.0)
+        return x
 
     @wp.func
     def limited_flux(f: F, th_left_cell: F, th_right_cell: F):
@@ -192,6 +201,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         hmin = wp.float64(1.0e30)
         hmax = wp.float64(-1.0e30)
         vmax = wp.float64(0.0)
+        vsum = wp.float64(0.0)      # NaN-propagating, unlike max()
         for i in range(n):
             w = wp.float64(cell_volume(i, dx))
             hi = wp.float64(h[m, i])
@@ -199,7 +209,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             vol = vol + w
             hmin = wp.min(hmin, hi)
             hmax = wp.max(hmax, hi)
-            vmax = wp.max(vmax, wp.abs(wp.float64(v[m, i])))
+            va = wp.abs(wp.float64(v[m, i]))
+            vmax = wp.max(vmax, va)
+            vsum = vsum + va
         hbar = mass / vol
         s1 = wp.float64(0.0)
         s2 = wp.float64(0.0)
@@ -265,7 +277,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         obs[m, slot, 9] = wp.float64(regions)
         obs[m, slot, 10] = vmax
         status = int(0)
-        if not wp.isfinite(mass) or not wp.isfinite(vmax):
+        if not wp.isfinite(mass) or not wp.isfinite(vsum):
             status = ST_NONFINITE_C
         elif hmin < wp.float64(0.0):
             status = ST_NEGATIVE_C
@@ -323,7 +335,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
 
     return dict(cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
                 outflow_fraction=outflow_fraction, limited_flux=limited_flux, kicked=kicked,
-                stage_gamma=stage_gamma, observe=observe, init=init)
+                stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative)
 
 
 @functools.lru_cache(maxsize=None)
@@ -357,6 +369,7 @@ def build_kernels(
     face = terms["face"]
     outflow_fraction = terms["outflow_fraction"]
     limited_flux = terms["limited_flux"]
+    nonnegative = terms["nonnegative"]
     kicked = terms["kicked"]
     stage_gamma = terms["stage_gamma"]
     observe = terms["observe"]
@@ -393,6 +406,7 @@ def build_kernels(
         rate = F(0.0)
         sig_first, d2_first = stress(h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, d2_0, p2, eta, vf)
         sig_l = sig_first
+        d2_l = d2_first
         for j in range(nf):
             jr = j + 1
             if wp.static(periodic):
@@ -406,10 +420,11 @@ def build_kernels(
             if wp.static(not periodic):
                 vr = v[m, j + 1]
             f, total, r = face(h[m, j], h[m, jr], left_face_velocity(v, m, j, n), v[m, j], vr,
-                               sig_l, sig_r, d2_r, j, dx, gam, d1_0, p1, b0, b1, kappa)
+                               sig_l, sig_r, d2_l, d2_r, j, dx, gam, d1_0, p1, b0, b1, kappa)
             flux[m, j] = f
             rv[m, j] = total
             sig_l = sig_r
+            d2_l = d2_r
             rate = wp.max(rate, r)
         return rate
 
@@ -435,8 +450,7 @@ def build_kernels(
             if ir == n:
                 ir = 0
             g = limited_flux(flux[m, i], theta[m, i], theta[m, ir])
-            hnew = hin[m, i] - dt * (g - g_prev) / cell_volume(i, dx)
-            hout[m, i] = wp.max(hnew, F(0.0))
+            hout[m, i] = nonnegative(hin[m, i] - dt * (g - g_prev) / cell_volume(i, dx))
             g_prev = g
             vout[m, i] = vin[m, i] + dt * rv[m, i]
 

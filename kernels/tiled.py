@@ -44,6 +44,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     face = terms["face"]
     outflow_fraction = terms["outflow_fraction"]
     limited_flux = terms["limited_flux"]
+    nonnegative = terms["nonnegative"]
     kicked = terms["kicked"]
     stage_gamma = terms["stage_gamma"]
     observe = terms["observe"]
@@ -133,7 +134,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                                     vl = v1_s[NCELLS - 1]
                             r = F(0.0)
                             f, total, r = face(h1_s[j], h1_s[jr], vl, v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
-                                               d2_s[jr], j, dx, gam, d1_0, p1, b0, b1, kappa)
+                                               d2_s[j], d2_s[jr], j, dx, gam, d1_0, p1, b0, b1, kappa)
                             rate = wp.max(rate, r)
                         wp.tile_scatter_masked(f_s, j, f, True)
                         wp.tile_scatter_masked(rv_s, j, total, True)
@@ -178,7 +179,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         else:
                             if wp.static(periodic):
                                 g_left = limited_flux(f_s[NCELLS - 1], th_s[NCELLS - 1], th_s[0])
-                        hn = wp.max(h1_s[i] - dt * (g - g_left) / cell_volume(i, dx), F(0.0))
+                        hn = nonnegative(h1_s[i] - dt * (g - g_left) / cell_volume(i, dx))
                         vn = v1_s[i] + dt * rv_s[i]
                         wp.tile_scatter_masked(h1_s, i, hn, True)
                         wp.tile_scatter_masked(v1_s, i, vn, True)

@@ -170,16 +170,25 @@ def test_disabled_effect_is_absent_from_the_generated_code():
 
 
 def test_invalid_member_is_frozen_and_the_others_are_untouched():
-    # without saturation a strong kick on a steep layer blows up; the neighbour stays fine
-    eff = Effects(advection=True)
-    pt = ParamTable(dict(omega=[1.0, 1.0], D1=[0.01, 0.3], D2=[0.01, 0.3], B0=[0.0, 0.1], v0=[50.0, 1.0], length=[5.0, 5.0],
-                         ic_amp=[0.0, 0.0], ic_depth=[0.9, 0.2], ic_width=[0.3, 1.0]))
-    ens = Ensemble(pt, effects=eff, n_cells=32, drive="delta", ic="oscillon", precision="float32")
-    alone = Ensemble(pt.take([1]), effects=eff, n_cells=32, drive="delta", ic="oscillon", precision="float32")
-    w = ens.advance(40)
-    wa = alone.advance(40)
+    # the limiter keeps even an unsaturated, linearly unstable layer bounded, so poison one
+    # member's state with a NaN on the device: it must be frozen and reported, the other untouched
+    eff = Effects.oscillon()
+    n = 32
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 2.8], length=[10.0, 10.0]))
+    rng = np.random.default_rng(3)
+    h0 = 1.0 + 0.2 * rng.random((2, n))
+    v0 = 0.2 * rng.standard_normal((2, n))
+    ens = Ensemble(pt, effects=eff, n_cells=n, ic="given", initial=(h0, v0), precision="float32")
+    v_bad = v0.astype(np.float32)
+    v_bad[0, 7] = np.nan
+    ens.v.assign(v_bad)
+    alone = Ensemble(pt.take([1]), effects=eff, n_cells=n, ic="given", initial=(h0[1:], v0[1:]), precision="float32")
+    w = ens.advance(5)
+    wa = alone.advance(5)
     assert w.status[0] != 0 and w.status[1] == 0
+    assert np.all(np.isnan(w.obs[0, 1:, 1]))            # frozen: no later samples
     assert np.array_equal(ens.state()[0][1], alone.state()[0][0])
+    assert np.array_equal(w.obs[1], wa.obs[0], equal_nan=True)
 
 
 @pytest.mark.parametrize("geometry,boundary,time_order", [g + (2,) for g in GEOMETRIES] + [("planar", "periodic", 1)])
@@ -233,3 +242,15 @@ def test_member_of_a_batch_equals_the_member_alone_on_cuda(device, kernel):
     again = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", seeds=seeds, device=device, kernel=kernel)
     again.advance(4)
     assert np.array_equal(again.state()[0], batch.state()[0])
+
+
+
+def test_non_finite_or_negative_initial_state_is_rejected_before_compute():
+    from vibsand.errors import InputError
+
+    pt = ParamTable(dict(length=[10.0]))
+    h = np.ones((1, 16))
+    v = np.zeros((1, 16))
+    for bad_h, bad_v in ((np.where(np.arange(16) == 3, np.nan, h), v), (h - 2.0, v), (h, v + np.inf)):
+        with pytest.raises(InputError, match="initial"):
+            Ensemble(pt, effects=Effects(), n_cells=16, drive="delta", ic="given", initial=(bad_h, bad_v))

@@ -31,6 +31,11 @@ def namespace(kind: str):
 def make_heun_step(kind: str, *, oscillon: bool = True):
     """Return step(h, v, p, gam, dt, dx) -> (h, v) for (M, N) arrays; p holds (M, 1) columns."""
     xp, roll, where, maximum = namespace(kind)
+    minimum = {"numpy": np.minimum}.get(kind) or (__import__("torch").minimum if kind == "torch" else None)
+    if kind == "jax":
+        import jax.numpy as jnp
+
+        minimum = jnp.minimum
 
     def rhs(h, v, p, gam, dx):
         inv_dx = 1.0 / dx
@@ -51,7 +56,9 @@ def make_heun_step(kind: str, *, oscillon: bool = True):
         total = (roll(sig, -1) - sig) * inv_dx - b * v
         if oscillon:
             total = total - gam * hx / xp.sqrt(1.0 + hx * hx)
-            total = total - v * (roll(v, -1) - vl) * (0.5 * inv_dx)
+            vr = roll(v, -1)
+            nu = maximum(0.5 * dx * abs(v) - minimum(d2, roll(d2, -1)), 0.0 * v)
+            total = total + (-v * (vr - vl) * 0.5 + nu * (vr - 2.0 * v + vl) * inv_dx) * inv_dx
         return flux, total
 
     def euler(h, v, flux, rv, dt, dx):

@@ -82,13 +82,15 @@ class ReferenceLayer:
         if fx.contact:
             slope = hx / np.sqrt(1.0 + hx * hx) if fx.saturation else hx
             total = total - gam * slope
+        nu = np.zeros(self.n)
         if fx.advection:
             vr = v[jr] if self.periodic else np.append(v[1:], 0.0)
-            total = total - v * (vr - vl) * (0.5 / dx)
+            nu = np.maximum(0.5 * np.abs(v) * dx - np.minimum(d2, d2[jr]), 0.0)   # hybrid differencing
+            total = total + (-v * (vr - vl) * 0.5 + nu * (vr - 2.0 * v + vl) / dx) / dx
         wave = np.abs(v)
         if fx.contact:
             wave = wave + np.sqrt(np.maximum(gam * hf, 0.0))
-        r = 2.0 * self.geo * np.maximum(d1, d2[jr]) / dx**2 + wave / dx + b
+        r = 2.0 * self.geo * (np.maximum(d1, d2[jr]) + nu) / dx**2 + wave / dx + b
         act = self.active
         flux = np.where(act, flux, 0.0)
         total = np.where(act, total, 0.0)

@@ -201,6 +201,10 @@ class Ensemble:
             h0, v0 = (np.asarray(a, dtype=self.np_dtype) for a in initial)
             if h0.shape != (m, n) or v0.shape != (m, n):
                 raise InputError("initial", h0.shape, f"h and v must be ({m}, {n})")
+            if not (np.all(np.isfinite(h0)) and np.all(np.isfinite(v0))):
+                raise InputError("initial", "non-finite values", "h and v must be finite")
+            if np.any(h0 < 0):
+                raise InputError("initial.h", float(h0.min()), "h must be >= 0")
             self.h.assign(h0)
             self.v.assign(v0)
         seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
