@@ -98,6 +98,14 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             return dx
 
     @wp.func
+    def inv_cell_volume(i: int, inv_dx: F):
+        """1 / W_i, without a division in the planar case."""
+        if wp.static(radial):
+            return inv_dx * inv_dx / (F(i) + F(0.5))
+        else:
+            return inv_dx
+
+    @wp.func
     def face_area(j: int, dx: F):
         if wp.static(radial):
             return radial_face_area(j, dx)
@@ -105,24 +113,23 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             return F(1.0)
 
     @wp.func
-    def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, d2_0: F, p2: F, eta: F, vf: F):
+    def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, inv_dx: F, d2_0: F, p2: F, eta: F, vf: F):
         """(D2 div v, D2) at cell i; div = (a_i v_i - a_{i-1} v_{i-1}) / W_i."""
         d2 = d2_0
         if wp.static(height_diffusion):
             d2 = height_law(d2_0, h_i, p2)
         if wp.static(fluidization):
             d2 = fluidized_viscosity(d2, eta, vf, F(0.5) * (v_i + v_left))
-        div = (face_area(i, dx) * v_i - face_area(i - 1, dx) * v_left) / cell_volume(i, dx)
+        div = (face_area(i, dx) * v_i - face_area(i - 1, dx) * v_left) * inv_cell_volume(i, inv_dx)
         return d2 * div, d2
 
     @wp.func
     def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, dx: F,
-             gam: F, d1_0: F, p1: F, b0: F, b1: F, kappa: F):
+             inv_dx: F, gam: F, d1_0: F, p1: F, b0: F, b1: F, kappa: F):
         """Mass flux, velocity right-hand side and stability rate at face j.
 
         rhs_v = viscosity + friction [+ drive] [+ advection], each a named term.
         """
-        inv_dx = F(1.0) / dx
         hx = (hr - hl) * inv_dx
         hf = F(0.5) * (hl + hr)
         d1 = d1_0
@@ -335,7 +342,8 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
 
     return dict(cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
                 outflow_fraction=outflow_fraction, limited_flux=limited_flux, kicked=kicked,
-                stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative)
+                stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative,
+                inv_cell_volume=inv_cell_volume)
 
 
 @functools.lru_cache(maxsize=None)
@@ -365,6 +373,7 @@ def build_kernels(
                         periodic=periodic, dtype=dtype)
     F = dtype
     cell_volume = terms["cell_volume"]
+    inv_cell_volume = terms["inv_cell_volume"]
     stress = terms["stress"]
     face = terms["face"]
     outflow_fraction = terms["outflow_fraction"]
@@ -389,6 +398,7 @@ def build_kernels(
             rv: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64), m: int, n: int, dx: F,
             gam: F):
         """Face fluxes of h and the velocity right-hand side; returns the stability rate."""
+        inv_dx = F(1.0) / dx
         d1_0 = F(par[m, I_D1])
         d2_0 = F(par[m, I_D2])
         b0 = F(par[m, I_B0])
@@ -404,7 +414,7 @@ def build_kernels(
             flux[m, n - 1] = F(0.0)
             rv[m, n - 1] = F(0.0)
         rate = F(0.0)
-        sig_first, d2_first = stress(h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, d2_0, p2, eta, vf)
+        sig_first, d2_first = stress(h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx, d2_0, p2, eta, vf)
         sig_l = sig_first
         d2_l = d2_first
         for j in range(nf):
@@ -415,12 +425,12 @@ def build_kernels(
             sig_r = sig_first
             d2_r = d2_first
             if jr != 0:
-                sig_r, d2_r = stress(h[m, jr], v[m, j], v[m, jr], jr, dx, d2_0, p2, eta, vf)
+                sig_r, d2_r = stress(h[m, jr], v[m, j], v[m, jr], jr, dx, inv_dx, d2_0, p2, eta, vf)
             vr = v[m, jr]
             if wp.static(not periodic):
                 vr = v[m, j + 1]
             f, total, r = face(h[m, j], h[m, jr], left_face_velocity(v, m, j, n), v[m, j], vr,
-                               sig_l, sig_r, d2_l, d2_r, j, dx, gam, d1_0, p1, b0, b1, kappa)
+                               sig_l, sig_r, d2_l, d2_r, j, dx, inv_dx, gam, d1_0, p1, b0, b1, kappa)
             flux[m, j] = f
             rv[m, j] = total
             sig_l = sig_r
@@ -433,6 +443,7 @@ def build_kernels(
                     vout: wp.array2d(dtype=F), flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F),
                     theta: wp.array2d(dtype=F), m: int, n: int, dx: F, dt: F):
         """hout = hin - dt div(limited flux), vout = vin + dt rv (in place allowed)."""
+        inv_dx = F(1.0) / dx
         # positivity limiter: scale the outflow of a cell that would otherwise empty
         for i in range(n):
             f_left = F(0.0)
@@ -450,7 +461,7 @@ def build_kernels(
             if ir == n:
                 ir = 0
             g = limited_flux(flux[m, i], theta[m, i], theta[m, ir])
-            hout[m, i] = nonnegative(hin[m, i] - dt * (g - g_prev) / cell_volume(i, dx))
+            hout[m, i] = nonnegative(hin[m, i] - dt * (g - g_prev) * inv_cell_volume(i, inv_dx))
             g_prev = g
             vout[m, i] = vin[m, i] + dt * rv[m, i]
 
@@ -467,13 +478,15 @@ def build_kernels(
         ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
         n_ev: wp.array(dtype=wp.int32),
         obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
-        n: int, safety: wp.float64, thr: wp.float64, dt_floor: wp.float64,
+        n: int, safety: wp.float64, thr: wp.float64, floor_frac: wp.float64,
     ):
         m = wp.tid()
         steps[m] = 0
         if status[m] != 0:
             return
         dx = F(par[m, I_L] / wp.float64(n))
+        # a step below this fraction of the member's own period counts as a collapse
+        dt_floor = floor_frac * wp.float64(6.283185307179586) / par[m, I_OMEGA]
         t = t_state[m]
         in_contact = contact_state[m]
         count = int(0)
@@ -544,3 +557,27 @@ def build_kernels(
         steps[m] = count
 
     return advance, terms["init"]
+
+
+@functools.lru_cache(maxsize=None)
+def build_perturb(dtype=wp.float32):
+    """Kernel adding mass-neutral seeded noise to h: h += a (u - mean(u)), u uniform in [-1, 1]."""
+    F = dtype
+
+    @wp.kernel(module="unique")
+    def perturb(h: wp.array2d(dtype=F), seeds: wp.array(dtype=wp.int32), salt: int, amp: wp.float64, n: int):
+        m = wp.tid()
+        state = wp.rand_init(seeds[m], salt * 7919 + 1)
+        mean = wp.float64(0.0)
+        for i in range(n):
+            mean = mean + wp.float64(wp.randf(state, -1.0, 1.0))
+        mean = mean / wp.float64(n)
+        state = wp.rand_init(seeds[m], salt * 7919 + 1)
+        for i in range(n):
+            u = wp.float64(wp.randf(state, -1.0, 1.0)) - mean
+            hi = wp.float64(h[m, i]) + amp * u
+            if hi < wp.float64(0.0):
+                hi = wp.float64(0.0)
+            h[m, i] = F(hi)
+
+    return perturb

@@ -40,6 +40,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         raise ValueError("time_order must be 1 or 2")
     NF = int(n_cells) if periodic else int(n_cells) - 1          # faces that move (a wall face stays at v = 0)
     cell_volume = terms["cell_volume"]
+    inv_cell_volume = terms["inv_cell_volume"]
     stress = terms["stress"]
     face = terms["face"]
     outflow_fraction = terms["outflow_fraction"]
@@ -60,7 +61,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
         n_ev: wp.array(dtype=wp.int32),
         obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
-        safety: wp.float64, thr: wp.float64, dt_floor: wp.float64,
+        safety: wp.float64, thr: wp.float64, floor_frac: wp.float64,
     ):
         m, lane = wp.tid()
         bd = wp.block_dim()
@@ -72,6 +73,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         gamma_p = par[m, I_GAMMA]
         omega = par[m, I_OMEGA]
         dx = F(par[m, I_L] / wp.float64(NCELLS_F))
+        inv_dx = F(1.0) / dx
         d1_0 = F(par[m, I_D1])
         d2_0 = F(par[m, I_D2])
         b0 = F(par[m, I_B0])
@@ -90,6 +92,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         th_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
         sig_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
         d2_s = wp.tile_zeros(shape=NCELLS, dtype=F, storage="shared")
+        # a step below this fraction of the member's own period counts as a collapse
+        dt_floor = floor_frac * wp.float64(6.283185307179586) / omega
         t = t_state[m]
         in_contact = contact_state[m]
         count = int(0)
@@ -113,7 +117,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         else:
                             if wp.static(periodic):
                                 vl = v1_s[NCELLS - 1]
-                        sig, d2 = stress(h1_s[i], vl, v1_s[i], i, dx, d2_0, p2, eta, vf)
+                        sig, d2 = stress(h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, vf)
                         wp.tile_scatter_masked(sig_s, i, sig, True)
                         wp.tile_scatter_masked(d2_s, i, d2, True)
                     # face fluxes and velocity right-hand sides
@@ -134,7 +138,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                                     vl = v1_s[NCELLS - 1]
                             r = F(0.0)
                             f, total, r = face(h1_s[j], h1_s[jr], vl, v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
-                                               d2_s[j], d2_s[jr], j, dx, gam, d1_0, p1, b0, b1, kappa)
+                                               d2_s[j], d2_s[jr], j, dx, inv_dx, gam, d1_0, p1, b0, b1, kappa)
                             rate = wp.max(rate, r)
                         wp.tile_scatter_masked(f_s, j, f, True)
                         wp.tile_scatter_masked(rv_s, j, total, True)
@@ -179,7 +183,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         else:
                             if wp.static(periodic):
                                 g_left = limited_flux(f_s[NCELLS - 1], th_s[NCELLS - 1], th_s[0])
-                        hn = nonnegative(h1_s[i] - dt * (g - g_left) / cell_volume(i, dx))
+                        hn = nonnegative(h1_s[i] - dt * (g - g_left) * inv_cell_volume(i, inv_dx))
                         vn = v1_s[i] + dt * rv_s[i]
                         wp.tile_scatter_masked(h1_s, i, hn, True)
                         wp.tile_scatter_masked(v1_s, i, vn, True)

@@ -254,3 +254,29 @@ def test_non_finite_or_negative_initial_state_is_rejected_before_compute():
     for bad_h, bad_v in ((np.where(np.arange(16) == 3, np.nan, h), v), (h - 2.0, v), (h, v + np.inf)):
         with pytest.raises(InputError, match="initial"):
             Ensemble(pt, effects=Effects(), n_cells=16, drive="delta", ic="given", initial=(bad_h, bad_v))
+
+
+def test_perturb_is_seeded_mass_neutral_and_reproducible():
+    pt = ParamTable(dict(length=[10.0] * 3))
+    a = Ensemble(pt, effects=Effects(), n_cells=32, drive="delta", precision="float64", seeds=[4, 5, 4])
+    a.perturb(0.05, salt=2)
+    h, _ = a.state()
+    assert np.allclose(h.mean(axis=1), 1.0, atol=1e-14)
+    assert np.array_equal(h[0], h[2]) and not np.array_equal(h[0], h[1])
+    b = Ensemble(pt, effects=Effects(), n_cells=32, drive="delta", precision="float64", seeds=[4, 5, 4])
+    b.perturb(0.05, salt=3)
+    assert not np.array_equal(b.state()[0][0], h[0])
+
+
+def test_set_state_replaces_the_state_and_validates_it():
+    from vibsand.errors import InputError
+
+    pt = ParamTable(dict(length=[10.0]))
+    ens = Ensemble(pt, effects=Effects(boundary="wall"), n_cells=16, drive="delta", precision="float64")
+    h = np.linspace(0.5, 1.5, 16)[None]
+    v = np.ones((1, 16))
+    ens.set_state(h, v)
+    h2, v2 = ens.state()
+    assert np.array_equal(h2, h) and v2[0, -1] == 0.0 and np.all(v2[0, :-1] == 1.0)
+    with pytest.raises(InputError):
+        ens.set_state(-h, v)

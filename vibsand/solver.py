@@ -28,6 +28,8 @@ __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
 EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
 STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
 IC_KINDS = {"flat": 0, "oscillon": 1, "given": 2}
+#: a time step shorter than this fraction of the member's drive period is a collapse (status 3)
+DT_FLOOR_FRACTION = 1e-12
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,7 @@ def _wp():
     import warp as wp
 
     wp.config.quiet = True
+    wp.config.log_level = getattr(wp, "LOG_WARNING", getattr(wp.config, "log_level", None))
     wp.init()
     return wp
 
@@ -262,13 +265,12 @@ class Ensemble:
         obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
-        T = 2.0 * np.pi / float(np.min(self.params["omega"]))
         if self.kernel == "tiled":
             wp.launch_tiled(
                 self.tiled_kernel, dim=[m],
                 inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
                         self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                        float(self.safety), float(self.excite_threshold), 1e-12 * T],
+                        float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
                 block_dim=self.block_dim, device=d,
             )
         else:
@@ -277,7 +279,7 @@ class Ensemble:
                 inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
                         self.par, self.t_state, self.contact_state, self.status, self.steps,
                         ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                        n, float(self.safety), float(self.excite_threshold), 1e-12 * T],
+                        n, float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
                 device=d,
             )
         self.period = p1
@@ -288,6 +290,33 @@ class Ensemble:
             snap_h=snap_h.numpy()[:, :n_snap], snap_v=snap_v.numpy()[:, :n_snap],
             status=self.status.numpy().copy(), steps=steps,
         )
+
+    def set_state(self, h, v) -> None:
+        """Replace every member's (h, v), each (M, N); validated like ic = 'given'."""
+        h = np.asarray(h, dtype=self.np_dtype)
+        v = np.array(v, dtype=self.np_dtype)
+        if h.shape != (self.m, self.n) or v.shape != (self.m, self.n):
+            raise InputError("state", h.shape, f"h and v must be ({self.m}, {self.n})")
+        if not (np.all(np.isfinite(h)) and np.all(np.isfinite(v))) or np.any(h < 0):
+            raise InputError("state", "non-finite or negative values", "h must be finite and >= 0, v finite")
+        if self.effects.boundary == "wall":
+            v[:, -1] = 0.0
+        self.h.assign(h)
+        self.v.assign(v)
+
+    def perturb(self, noise: float, *, salt: int = 1) -> None:
+        """Add seeded uniform noise of amplitude `noise` to h (mass-neutral), per member.
+
+        Drawn with Warp's counter-based RNG from (seed, salt), so a ramp can re-inject the
+        same noise at every level (salt = level index) deterministically.
+        """
+        from .kernels.step import build_perturb
+
+        wp = self.wp
+        noise = check_range("noise", noise, 0.0, 1.0, hi_open=True)
+        kern = build_perturb(self.dtype)
+        seeds = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=self.device)
+        wp.launch(kern, dim=self.m, inputs=[self.h, seeds, int(salt), float(noise), self.n], device=self.device)
 
     def state(self):
         """(h, v) as numpy arrays, each (M, N)."""
