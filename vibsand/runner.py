@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["run_scene", "RunSummary", "check_device", "plan_batches"]
+__all__ = ["run_scene", "RunSummary", "check_device", "plan_batches", "compute_batch", "commit_batch", "LocalBackend"]
 
 BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
 
@@ -256,6 +256,47 @@ def _merge(parts: list, idx: np.ndarray, nmax: int) -> dict:
     return out
 
 
+def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> dict:
+    """The results of members `idx` (increasing; one aligned batch or a part of one), in `idx` order.
+
+    Nothing is written: this is the compute half of a batch, for :class:`LocalBackend` and for
+    backends that run batches elsewhere (``vibsand.distributed``) and hand the results back.
+    """
+    idx = np.asarray(idx, dtype=np.int64)
+    return _merge(run_batch(scene, idx, device, threads, progress), idx, scene.max_cells)
+
+
+def commit_batch(scene, store, idx, res) -> None:
+    """Write the results of members `idx`, make them durable, add verdicts, then mark them done."""
+    idx = np.asarray(idx, dtype=np.int64)
+    store.write_batch(idx, res)
+    store.sync()
+    code, metrics = _verdicts(scene, store, idx, res)
+    ramp = _ramp_results(scene, res) if scene.ramp is not None else None
+    store.write_results(idx, code, metrics, ramp)
+    store.mark_done(idx)
+
+
+class LocalBackend:
+    """Where :func:`run_scene` computes batches: here, one batch after the other (the default).
+
+    A backend has ``check_device(device, field) -> name``, ``session_info() -> dict`` (added
+    to the file's session record) and ``run(scene, batches, device, threads, progress)``, which
+    yields ``(idx, result)`` once per piece of work, in any order, each piece a subset of one
+    batch; ``progress(x)`` adds x members to the bar. ``vibsand.distributed`` has a Dask one.
+    """
+
+    def check_device(self, device: str, field: str = "--device") -> str:
+        return check_device(device, field)
+
+    def session_info(self) -> dict:
+        return {}
+
+    def run(self, scene, batches, device, threads, progress=None):
+        for idx in batches:
+            yield idx, compute_batch(scene, idx, device, threads, progress)
+
+
 def _verdicts(scene, store, idx, res):
     from .kernels.observe import OBS
     from .verdict import classify
@@ -321,8 +362,12 @@ def _finish(scene, store):
 
 def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False, batch_size: int | None = None,
               progress: bool = True, max_batches: int | None = None, threads: int | None = None,
-              command: str = "") -> RunSummary:
-    """Run (or resume) a scene into the HDF5 file `out`."""
+              command: str = "", backend=None) -> RunSummary:
+    """Run (or resume) a scene into the HDF5 file `out`.
+
+    `backend` computes the batches (default :class:`LocalBackend`: in this process); whatever
+    it is, only this process writes the file.
+    """
     from .store import open_output
 
     if batch_size is not None and not (1 <= int(batch_size) <= 100_000):
@@ -330,7 +375,8 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
     if max_batches is not None and int(max_batches) < 0:
         raise InputError("--max-batches", max_batches, "must be >= 0")
     field = "numerics.device" if device is None else "--device"
-    dev = check_device(device or scene.numerics.device, field)
+    backend = backend if backend is not None else LocalBackend()
+    dev = backend.check_device(device or scene.numerics.device, field)
     if threads is not None and not (1 <= int(threads) <= 1024):
         raise InputError("--threads", threads, "allowed range is [1, 1024]")
     n_threads = int(threads or scene.numerics.threads or default_threads(dev))
@@ -341,10 +387,10 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         n_before = int(done.sum())
         todo = np.flatnonzero(~done)
         store.add_session({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": dev,
-                           "done_at_start": n_before, "pid": os.getpid(), "command": command})
+                           "done_at_start": n_before, "pid": os.getpid(), "command": command,
+                           **backend.session_info()})
         B = _effective_batch(scene, batch_size)
         batches = plan_batches(todo, B)
-        nmax = scene.max_cells
         bar = None
         lock = threading.Lock()
         if progress and todo.size:
@@ -361,18 +407,16 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         upd = upd if bar is not None else None
         n_run = 0
         try:
-            for b, idx in enumerate(batches):
-                if max_batches is not None and b >= int(max_batches):
-                    break
-                parts = run_batch(scene, idx, dev, n_threads, upd)
-                res = _merge(parts, idx, nmax)
-                store.write_batch(idx, res)
-                store.sync()
-                code, metrics = _verdicts(scene, store, idx, res)
-                ramp = _ramp_results(scene, res) if scene.ramp is not None else None
-                store.write_results(idx, code, metrics, ramp)
-                store.mark_done(idx)
-                n_run += idx.size
+            if max_batches is not None:
+                batches = batches[:int(max_batches)]
+            work = backend.run(scene, batches, dev, n_threads, upd)
+            try:
+                for idx, res in work:
+                    commit_batch(scene, store, idx, res)
+                    n_run += np.asarray(idx).size
+            finally:
+                if hasattr(work, "close"):  # a generator backend cancels what is still running
+                    work.close()
         finally:
             if bar is not None:
                 bar.close()
