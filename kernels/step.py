@@ -22,6 +22,11 @@ Discretisation (the order is 2 in dx and 2 in dt for smooth solutions):
 * dt is chosen per member and per step from its own stability limits,
   dt = safety / max_j(2 c_geo max(D1, D2)/dx^2 + (|v| + sqrt(gamma h))/dx + B).
 
+Device arrays hold the deviation dh = h - 1, not h: near a flat layer the increments and
+slopes then keep their full relative precision (in float32 a layer stored as h ~ 1 loses
+them to rounding every step). The functions below take deviations unless a parameter is
+named h (the physical height).
+
 One thread advances one layer over a whole launch window of many drive periods (many steps
 per launch); members never interact, so a member of a batch computes exactly what it would
 compute alone. Disabled effects are removed at code generation by ``wp.static``.
@@ -130,8 +135,8 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
 
         rhs_v = viscosity + friction [+ drive] [+ advection], each a named term.
         """
-        hx = (hr - hl) * inv_dx
-        hf = F(0.5) * (hl + hr)
+        hx = (hr - hl) * inv_dx              # hl, hr are deviations h - 1: the difference is exact
+        hf = F(1.0) + F(0.5) * (hl + hr)
         d1 = d1_0
         if wp.static(height_diffusion):
             d1 = height_law(d1_0, hf, p1)
@@ -159,21 +164,21 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         return flux, total, rate
 
     @wp.func
-    def outflow_fraction(f_right: F, f_left: F, h_i: F, vol: F, dt: F):
-        """theta_i = min(1, W_i h_i / (dt * outflow_i)): the positivity limiter."""
+    def outflow_fraction(f_right: F, f_left: F, dh_i: F, vol: F, dt: F):
+        """theta_i = min(1, W_i h_i / (dt * outflow_i)): the positivity limiter (dh_i = h_i - 1)."""
         out = wp.max(f_right, F(0.0)) + wp.max(-f_left, F(0.0))
-        avail = vol * wp.max(h_i, F(0.0))
+        avail = vol * wp.max(F(1.0) + dh_i, F(0.0))
         th = F(1.0)
         if out * dt > avail:
             th = avail / (out * dt)
         return th
 
     @wp.func
-    def nonnegative(x: F):
-        """Clamp round-off below zero to 0 but let a NaN through (so that it is detected)."""
-        if x < F(0.0):
-            return F(0.0)
-        return x
+    def nonnegative(dh: F):
+        """Clamp the deviation dh = h - 1 at h = 0 (round-off), but let a NaN through."""
+        if dh < F(-1.0):
+            return F(-1.0)
+        return dh
 
     @wp.func
     def limited_flux(f: F, th_left_cell: F, th_right_cell: F):
@@ -211,7 +216,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         vsum = wp.float64(0.0)      # NaN-propagating, unlike max()
         for i in range(n):
             w = wp.float64(cell_volume(i, dx))
-            hi = wp.float64(h[m, i])
+            hi = wp.float64(h[m, i]) + wp.float64(1.0)
             mass = mass + w * hi
             vol = vol + w
             hmin = wp.min(hmin, hi)
@@ -232,9 +237,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         length = wp.float64(dx) * wp.float64(n)
         for i in range(n):
             w = wp.float64(cell_volume(i, dx))
-            hi = wp.float64(h[m, i])
-            e1 = hi - wp.float64(hp1[m, i])
-            e2 = hi - wp.float64(hp2[m, i])
+            hi = wp.float64(h[m, i]) + wp.float64(1.0)
+            e1 = wp.float64(h[m, i]) - wp.float64(hp1[m, i])
+            e2 = wp.float64(h[m, i]) - wp.float64(hp2[m, i])
             s1 = s1 + w * e1 * e1
             s2 = s2 + w * e2 * e2
             dev = hi - hbar
@@ -311,7 +316,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             hi = wp.float64(1.0)
             vi = wp.float64(0.0)
             if kind == 2:
-                hi = wp.float64(h[m, i])
+                hi = wp.float64(h[m, i]) + wp.float64(1.0)
                 vi = wp.float64(v[m, i])
             if kind == 1:
                 xcell = (wp.float64(i) + wp.float64(0.5)) * dx - xc
@@ -332,7 +337,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
                 vi = -amp * wp.float64(2.331643981597124) * sf * wp.exp(-sf * sf)
             u = wp.float64(wp.randf(state))
             hi = hi + noise * (wp.float64(2.0) * u - wp.float64(1.0))
-            h[m, i] = F(wp.max(hi, wp.float64(0.0)))
+            h[m, i] = F(wp.max(hi, wp.float64(0.0)) - wp.float64(1.0))
             if wp.static(not periodic):
                 if i == n - 1:
                     vi = wp.float64(0.0)
@@ -414,7 +419,7 @@ def build_kernels(
             flux[m, n - 1] = F(0.0)
             rv[m, n - 1] = F(0.0)
         rate = F(0.0)
-        sig_first, d2_first = stress(h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx, d2_0, p2, eta, vf)
+        sig_first, d2_first = stress(F(1.0) + h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx, d2_0, p2, eta, vf)
         sig_l = sig_first
         d2_l = d2_first
         for j in range(nf):
@@ -425,7 +430,7 @@ def build_kernels(
             sig_r = sig_first
             d2_r = d2_first
             if jr != 0:
-                sig_r, d2_r = stress(h[m, jr], v[m, j], v[m, jr], jr, dx, inv_dx, d2_0, p2, eta, vf)
+                sig_r, d2_r = stress(F(1.0) + h[m, jr], v[m, j], v[m, jr], jr, dx, inv_dx, d2_0, p2, eta, vf)
             vr = v[m, jr]
             if wp.static(not periodic):
                 vr = v[m, j + 1]
@@ -545,7 +550,7 @@ def build_kernels(
                 snap = int(ev_val[m, e])
                 if snap >= 0:
                     for i in range(n):
-                        snap_h[m, snap, i] = h[m, i]
+                        snap_h[m, snap, i] = F(wp.float64(h[m, i]) + wp.float64(1.0))
                         snap_v[m, snap, i] = v[m, i]
                 if bad != 0:
                     status[m] = bad
@@ -576,8 +581,8 @@ def build_perturb(dtype=wp.float32):
         for i in range(n):
             u = wp.float64(wp.randf(state, -1.0, 1.0)) - mean
             hi = wp.float64(h[m, i]) + amp * u
-            if hi < wp.float64(0.0):
-                hi = wp.float64(0.0)
+            if hi < wp.float64(-1.0):
+                hi = wp.float64(-1.0)
             h[m, i] = F(hi)
 
     return perturb

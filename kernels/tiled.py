@@ -117,7 +117,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         else:
                             if wp.static(periodic):
                                 vl = v1_s[NCELLS - 1]
-                        sig, d2 = stress(h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, vf)
+                        sig, d2 = stress(F(1.0) + h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, vf)
                         wp.tile_scatter_masked(sig_s, i, sig, True)
                         wp.tile_scatter_masked(d2_s, i, d2, True)
                     # face fluxes and velocity right-hand sides
@@ -229,7 +229,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                 if snap >= 0:
                     for c in range(cpt):
                         i = lane + c * bd
-                        snap_h[m, snap, i] = h_s[i]
+                        snap_h[m, snap, i] = F(wp.float64(h_s[i]) + wp.float64(1.0))
                         snap_v[m, snap, i] = v_s[i]
                 wp.tile_sum(wp.tile(lane))      # barrier: the stores are visible to lane 0
                 bad = int(0)

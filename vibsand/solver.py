@@ -201,15 +201,15 @@ class Ensemble:
         if ic == "given":
             if initial is None:
                 raise InputError("initial", None, "ic = 'given' needs initial = (h, v), each (M, N)")
-            h0, v0 = (np.asarray(a, dtype=self.np_dtype) for a in initial)
+            h0, v0 = (np.asarray(a, dtype=np.float64) for a in initial)
             if h0.shape != (m, n) or v0.shape != (m, n):
                 raise InputError("initial", h0.shape, f"h and v must be ({m}, {n})")
             if not (np.all(np.isfinite(h0)) and np.all(np.isfinite(v0))):
                 raise InputError("initial", "non-finite values", "h and v must be finite")
             if np.any(h0 < 0):
                 raise InputError("initial.h", float(h0.min()), "h must be >= 0")
-            self.h.assign(h0)
-            self.v.assign(v0)
+            self.h.assign((h0 - 1.0).astype(self.np_dtype))
+            self.v.assign(v0.astype(self.np_dtype))
         seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
         wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
 
@@ -293,16 +293,16 @@ class Ensemble:
 
     def set_state(self, h, v) -> None:
         """Replace every member's (h, v), each (M, N); validated like ic = 'given'."""
-        h = np.asarray(h, dtype=self.np_dtype)
-        v = np.array(v, dtype=self.np_dtype)
+        h = np.asarray(h, dtype=np.float64)
+        v = np.array(v, dtype=np.float64)
         if h.shape != (self.m, self.n) or v.shape != (self.m, self.n):
             raise InputError("state", h.shape, f"h and v must be ({self.m}, {self.n})")
         if not (np.all(np.isfinite(h)) and np.all(np.isfinite(v))) or np.any(h < 0):
             raise InputError("state", "non-finite or negative values", "h must be finite and >= 0, v finite")
         if self.effects.boundary == "wall":
             v[:, -1] = 0.0
-        self.h.assign(h)
-        self.v.assign(v)
+        self.h.assign((h - 1.0).astype(self.np_dtype))
+        self.v.assign(v.astype(self.np_dtype))
 
     def perturb(self, noise: float, *, salt: int = 1) -> None:
         """Add seeded uniform noise of amplitude `noise` to h (mass-neutral), per member.
@@ -319,8 +319,8 @@ class Ensemble:
         wp.launch(kern, dim=self.m, inputs=[self.h, seeds, int(salt), float(noise), self.n], device=self.device)
 
     def state(self):
-        """(h, v) as numpy arrays, each (M, N)."""
-        return self.h.numpy().copy(), self.v.numpy().copy()
+        """(h, v) as numpy arrays, each (M, N) (the device holds dh = h - 1)."""
+        return (self.h.numpy().astype(np.float64) + 1.0).astype(self.np_dtype), self.v.numpy().copy()
 
     @property
     def time(self) -> np.ndarray:
