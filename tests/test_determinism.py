@@ -6,8 +6,8 @@ noise are functions of their own parameters and seed only, and window boundaries
 event instants. Each test runs one reference batch and compares every variant to it with
 np.array_equal (h, v, every stroboscopic sample, snapshots, step counts, status).
 
-One known violation (the drive's schedule depends on the other Gammas of the batch) is pinned
-as a strict xfail at the end (docs/reliability.md).
+The drive schedule of a member is solved per distinct Gamma, so it too is batch-independent;
+the last test proves it (docs/reliability.md).
 """
 import numpy as np
 import pytest
@@ -18,8 +18,8 @@ from vibsand.solver import Effects, Ensemble
 
 M = 8
 N = 32
-# Gammas whose drive schedule is, as tested, independent of the batch (see the xfail below for
-# ones that are not): rest cycles of one and two periods and a one-flight-per-two-periods drive
+# Gammas covering rest cycles of one and two periods and a one-flight-per-two-periods drive
+# (every drive is batch-independent: see the last test)
 GAMMAS = np.array([2.2, 2.5, 2.8, 3.0, 2.5, 4.8, 5.5, 2.5])
 
 
@@ -156,19 +156,19 @@ def test_the_time_step_floor_does_not_depend_on_the_other_members():
     assert np.array_equal(batch.state()[0][0], alone.state()[0][0]) and wb.steps[0] == wa.steps[0]
 
 
-# -- known violation (reported; the strict xfail flips to a failure once fixed) -------------
-@pytest.mark.xfail(strict=True, reason="drive bug: ball.attractor's last bits depend on the other Gammas of the "
-                   "call (vectorised iterations run until every member has converged; scalar path for <= 6 "
-                   "members), and ball_schedule calls it on the batch's unique Gammas")
+# -- the drive of a member does not depend on its batch ----------------------------------
 def test_a_members_drive_does_not_depend_on_the_other_gammas_of_the_batch():
-    a = ball.attractor(np.array([3.5]))
-    b = ball.attractor(np.array([3.5, 3.6]))
-    same_drive = np.array_equal(a.landing[0, :1], b.landing[0, :1]) and np.array_equal(a.f[0, :1], b.f[0, :1])
+    """ball.attractor's vectorised path converges batch-wise (its last bits depend on the other
+    Gammas of the call), so the solver's schedules solve each distinct Gamma alone."""
+    from vibsand.drive import ball_schedule
+
+    a = ball_schedule(np.array([3.5]), np.array([1.6]))
+    b = ball_schedule(np.array([3.5, 3.6]), np.array([1.6, 1.6]))
+    assert np.array_equal(a.landing[0, :1], b.landing[0, :1]) and np.array_equal(a.v0[0, :1], b.v0[0, :1])
     pt = ParamTable(dict({k: [v] * 2 for k, v in PAPER_OSCILLON.items()}, gamma=[3.5, 3.6], length=[20.0, 20.0],
                          ic_amp=[0.5, 0.5], noise=[0.01, 0.01]))
     batch = Ensemble(pt, effects=Effects.oscillon(), n_cells=N, ic="oscillon", seeds=[5, 6], precision="float64")
     batch.advance(20)
     alone = Ensemble(pt.take([0]), effects=Effects.oscillon(), n_cells=N, ic="oscillon", seeds=[5], precision="float64")
     alone.advance(20)
-    assert same_drive, "the Gamma = 3.5 schedule changes when Gamma = 3.6 is in the same call"
     assert np.array_equal(batch.state()[0][0], alone.state()[0][0])

@@ -107,8 +107,6 @@ def test_tiled_kernel_equals_the_loop_kernel_bit_for_bit_on_hard_cases(name):
     assert sl.min() > 0 or name == "invalid-members"
 
 
-@pytest.mark.xfail(strict=True, reason="drive bug: in no-rest cycles a take-off can be scheduled 1 ulp before "
-                   "the landing it follows, so the layer stays in contact for the whole next flight (see docs/reliability.md)")
 @pytest.mark.parametrize("gamma", [3.4, 3.5, 3.8, 6.4])
 def test_a_layer_that_lands_and_leaves_at_once_is_never_in_contact_through_a_flight(gamma):
     """Locked (3.30 < Gamma < 3.72), period-doubled and two-period locked drives land and take

@@ -15,6 +15,7 @@ t = (k + 1 + phi_s) T. Events at equal times run in the order sample, kick, take
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,26 +73,45 @@ class Events:
     count: np.ndarray   # int32 events per member
 
 
-def ball_schedule(gamma, omega, *, seed: int = 0) -> Schedule:
-    """Schedules from the inelastic-ball attractor at each member's Gamma."""
+@functools.lru_cache(maxsize=1 << 16)
+def _attractor_of(gamma: float, seed: int):
+    """One Gamma's attractor, always computed alone: its bits then never depend on which
+    other Gammas share a batch (the vectorised path converges batch-wise)."""
     from . import ball
 
+    a = ball.attractor(np.array([gamma]), seed=seed)
+    n = int(a.n_flights[0])
+    return (n, max(int(a.span[0]), 1), a.takeoff[0, :n].copy(), a.landing[0, :n].copy(), a.f[0, :n].copy(),
+            bool(a.chaotic[0]))
+
+
+def ball_schedule(gamma, omega, *, seed: int = 0) -> Schedule:
+    """Schedules from the inelastic-ball attractor at each member's Gamma.
+
+    Each distinct Gamma is solved on its own (and cached), so a member's drive is the same
+    bits whatever else is in its batch.
+    """
     gamma = np.asarray(gamma, dtype=np.float64)
     omega = np.asarray(omega, dtype=np.float64)
     ug, inv = np.unique(gamma, return_inverse=True)
-    att = ball.attractor(ug, seed=seed)
-    k = max(int(att.n_flights.max()), 1)
-    take = att.takeoff[:, :k] if att.takeoff.shape[1] >= k else np.pad(att.takeoff, ((0, 0), (0, k - att.takeoff.shape[1])), constant_values=np.nan)
-    land = att.landing[:, :k] if att.landing.shape[1] >= k else np.pad(att.landing, ((0, 0), (0, k - att.landing.shape[1])), constant_values=np.nan)
-    f = att.f[:, :k] if att.f.shape[1] >= k else np.pad(att.f, ((0, 0), (0, k - att.f.shape[1])), constant_values=np.nan)
+    rows = [_attractor_of(float(g), int(seed)) for g in ug]
+    k = max([r[0] for r in rows] + [1])
+    take = np.full((ug.size, k), np.nan)
+    land = np.full((ug.size, k), np.nan)
+    f = np.full((ug.size, k), np.nan)
+    for i, (n, _, t_, l_, f_, _) in enumerate(rows):
+        take[i, :n], land[i, :n], f[i, :n] = t_, l_, f_
+    n_fl = np.array([r[0] for r in rows], dtype=np.int64)
+    span = np.array([r[1] for r in rows], dtype=np.int64)
+    chaotic = np.array([r[5] for r in rows], dtype=bool)
     return Schedule(
         omega=omega,
-        n_flights=np.asarray(att.n_flights)[inv].astype(np.int64),
-        span=np.maximum(np.asarray(att.span)[inv].astype(np.int64), 1),
+        n_flights=n_fl[inv],
+        span=span[inv],
         takeoff=take[inv],
         landing=land[inv],
         v0=f[inv] / omega[:, None],
-        chaotic=np.asarray(att.chaotic)[inv],
+        chaotic=chaotic[inv],
     )
 
 
@@ -148,6 +168,10 @@ def window_events(sched: Schedule, p0: int, p1: int, *, strobe_phase: float = 0.
         valid = (e < cycles * nfs) & (nf[:, None] > 0)
         land = np.take_along_axis(sched.landing, kk, axis=1) + cyc * lc[:, None]
         take = np.take_along_axis(sched.takeoff, kk, axis=1) + cyc * lc[:, None]
+        # a take-off never precedes the landing of the flight before it: where the ball
+        # leaves at once (no rest), both are one instant up to rounding, and the kick must
+        # come first (equal times sort kick before take-off)
+        take[:, 1:] = np.maximum(take[:, 1:], np.where(np.isfinite(land[:, :-1]), land[:, :-1], -np.inf))
         v0 = np.take_along_axis(sched.v0, kk, axis=1)
         # kicks and take-offs belong to [a, b): one at b is the next window's first event
         kick_ok = valid & (land >= a) & (land < b)
