@@ -156,7 +156,7 @@ def main(argv=None):
     sizes = parse_sizes(args.sizes) if args.sizes else (
         [(m, n) for m in (1024, 16384, 65536) for n in (256, 512, 1024)] if cuda else [(64, 256)])
     kernels = args.kernels.split(",") if args.kernels else (["tiled"] if cuda else ["loop"])
-    loop_sizes = parse_sizes(args.loop_sizes) if cuda and args.loop_sizes else []
+    loop_sizes = parse_sizes(args.loop_sizes) if cuda and args.loop_sizes not in (None, "", "none") else []
     peer_sizes = parse_sizes(args.peer_sizes) if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
     if args.peers is None:
         peers = ["numpy"] if not cuda else []

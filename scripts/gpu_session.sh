@@ -16,6 +16,10 @@ elif [[ $mode == search ]]; then
   python3 scripts/oscillon_search.py --device cuda:0 --members ${MEMBERS:-16384} --periods ${PERIODS:-150} \
     --vary-hysteresis --json "$out/oscillon_search.json" --npz "$out/oscillon_candidates.npz"
 else
-  python3 scripts/bench_throughput.py --device cuda:0 --effect-sets oscillon,minimal --per-effect --scaling \
-    --json "$out/bench_throughput.json" 2>&1 | grep -v '^{' | tail -60
+  b="python3 scripts/bench_throughput.py --device cuda:0"
+  $b --precisions float32 --effect-sets oscillon --peers torch,torch-compile,jax --json "$out/bench_f32.json" 2>&1 | grep -v '^{' | tail -16
+  $b --precisions float64 --effect-sets oscillon --sizes 16384x512,65536x1024 --loop-sizes none --peers torch,jax \
+     --json "$out/bench_f64.json" 2>&1 | grep -v '^{' | tail -8
+  $b --precisions float32 --effect-sets minimal --sizes 16384x512 --loop-sizes none --peers "" --per-effect --scaling \
+     --json "$out/bench_effects.json" 2>&1 | grep -v '^{' | tail -24
 fi

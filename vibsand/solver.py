@@ -128,7 +128,7 @@ class Ensemble:
 
     def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
                  drive: str = "ball", precision: str = "float32", device: str = "cpu",
-                 safety: float = 0.5, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
+                 safety: float = 0.8, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
                  ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
                  block_dim: int = 0, time_order: int = 2):
         if not isinstance(params, ParamTable):

@@ -43,7 +43,7 @@ def _mode(geometry: str, q: float, n: int, zero_index: int):
     return radius, phi_h, phi_v, r * dr, rf * dr
 
 
-def monodromy(*, q, v0, B, D1, D2, omega, geometry="planar", n_cells=None, safety=0.5,
+def monodromy(*, q, v0, B, D1, D2, omega, geometry="planar", n_cells=None, safety=0.8,
               device="cpu", eps=1e-7, zero_index=2, time_order=2, precision="float64"):
     """The simulated 2x2 one-period monodromy matrix of the (H, V) mode amplitudes."""
     check_choice("geometry", geometry, ("planar", "radial"))
@@ -65,7 +65,7 @@ def monodromy(*, q, v0, B, D1, D2, omega, geometry="planar", n_cells=None, safet
 
 
 def simulate_floquet(*, q, v0, B, D1, D2, omega, geometry="planar", device="cpu", n_cells=None,
-                     safety=0.5, time_order=2, precision="float64") -> dict:
+                     safety=0.8, time_order=2, precision="float64") -> dict:
     """Simulated Floquet multipliers of one mode; `s_simulated` is the dominant one."""
     mat = monodromy(q=q, v0=v0, B=B, D1=D1, D2=D2, omega=omega, geometry=geometry, n_cells=n_cells,
                     safety=safety, device=device, time_order=time_order, precision=precision,
