@@ -1,0 +1,49 @@
+"""The runnable examples in scripts/ work at tiny sizes (smoke tests; timings are not tested)."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run_script(name, *args, tmp_path):
+    cmd = [sys.executable, os.path.join(ROOT, "scripts", name), *args]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return res.stdout
+
+
+def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
+    out = run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
+                     "--peers", "numpy", "--json", "b.json", tmp_path=tmp_path)
+    recs = json.load(open(tmp_path / "b.json"))["records"]
+    impls = {r["impl"] for r in recs}
+    assert {"warp-loop", "numpy"} <= impls
+    assert all(r.get("ok", False) and r["cell_updates_per_s"] > 0 for r in recs)
+    assert "cell-upd/s" in out
+
+
+def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
+    run_script("work_precision.py", "--quick", "--json", "w.json", "--out", "w.png", tmp_path=tmp_path)
+    rows = json.load(open(tmp_path / "w.json"))["rows"]
+    assert {r["measure"] for r in rows} == {"floquet", "oscillon"}
+    fl = sorted((r["cells"], r["error"]) for r in rows if r["measure"] == "floquet")
+    assert fl[1][1] < fl[0][1]            # refining the grid reduces the error
+    assert (tmp_path / "w.png").stat().st_size > 1000
+
+
+def test_oscillon_search_classifies_every_member(tmp_path):
+    run_script("oscillon_search.py", "--members", "4", "--periods", "4", "--cells", "32", "--json", "s.json",
+               "--npz", "s.npz", tmp_path=tmp_path)
+    summary = json.load(open(tmp_path / "s.json"))
+    for geo in ("planar", "radial"):
+        assert sum(summary["groups"][geo]["counts"].values()) == 4
+
+
+@pytest.mark.parametrize("script", ["bench_throughput.py", "work_precision.py", "oscillon_search.py"])
+def test_scripts_take_a_device_flag(script, tmp_path):
+    out = run_script(script, "--help", tmp_path=tmp_path)
+    assert "--device" in out
