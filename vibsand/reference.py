@@ -11,7 +11,7 @@ import numpy as np
 
 from .drive import EV_KICK, EV_STROBE, EV_TAKEOFF, Schedule, ball_schedule, delta_schedule, window_events
 from .params import ParamTable
-from .solver import Effects
+from .solver import DEFAULT_SAFETY, Effects
 
 __all__ = ["ReferenceLayer", "run_reference"]
 
@@ -19,7 +19,7 @@ __all__ = ["ReferenceLayer", "run_reference"]
 class ReferenceLayer:
     """One layer with the kernel's discrete scheme, in NumPy float64."""
 
-    def __init__(self, params: dict, effects: Effects, n: int, safety: float = 0.5, excite_threshold: float = 0.05,
+    def __init__(self, params: dict, effects: Effects, n: int, safety: float = DEFAULT_SAFETY, excite_threshold: float = 0.05,
                  time_order: int = 2):
         self.time_order = time_order
         self.p = {k: float(v) for k, v in params.items()}
@@ -174,7 +174,7 @@ class ReferenceLayer:
 
 
 def run_reference(params: ParamTable, *, effects: Effects, n_cells: int, initial, periods: int,
-                  drive: str = "ball", safety: float = 0.5, strobe_phase: float = 0.0,
+                  drive: str = "ball", safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0,
                   excite_threshold: float = 0.05, periods_per_window: int | None = None, time_order: int = 2):
     """Run every member with the NumPy reference from `initial` = (h, v), each (M, N).
 

@@ -28,6 +28,8 @@ __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
 EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
 STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
 IC_KINDS = {"flat": 0, "oscillon": 1, "given": 2}
+#: the default time-step safety factor (chosen in docs/accuracy.md)
+DEFAULT_SAFETY = 0.8
 #: a time step shorter than this fraction of the member's drive period is a collapse (status 3)
 DT_FLOOR_FRACTION = 1e-12
 
@@ -128,7 +130,7 @@ class Ensemble:
 
     def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
                  drive: str = "ball", precision: str = "float32", device: str = "cpu",
-                 safety: float = 0.8, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
+                 safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
                  ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
                  block_dim: int = 0, time_order: int = 2):
         if not isinstance(params, ParamTable):
