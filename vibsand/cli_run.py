@@ -1,6 +1,7 @@
 """`vibsand run [SCENE] -o OUT.h5`: run a scene (a built-in name or a TOML path) into HDF5."""
 from __future__ import annotations
 
+import math
 import sys
 
 __all__ = ["register"]
@@ -22,6 +23,11 @@ def register(sub) -> None:
                    help="ensembles advancing at once (default: the scene's numerics.threads; 0 there = one per CPU core)")
     p.add_argument("--max-batches", type=int, default=None,
                    help="stop after this many batches; the file stays resumable (for partial runs and tests)")
+    p.add_argument("--workers", nargs="?", const="auto", default=None, metavar="N",
+                   help="run on a local Dask cluster of N worker processes (no N: one per CPU core, or one per "
+                        "GPU with a CUDA device); needs the 'dist' extra; see docs/scale-out.md")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a running Dask cluster: scheduler address (tcp://host:8786) or scheduler file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--check", action="store_true", help="validate the scene, print what would run, run nothing")
     p.add_argument("--list", action="store_true", help="list the built-in scenes and exit")
@@ -52,7 +58,19 @@ def _cmd(args) -> int:
         print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
               f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
               f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}")
+        if scene.refine is not None:
+            from .refine import Lattice
+
+            lat = Lattice(scene.refine, scene.space)
+            sp = ", ".join(f"{n} {lat.spacing(a, lat.levels[a]):.4g}" for a, n in enumerate(scene.refine.parameters))
+            n_ctx = scene.space.n_points // math.prod(v.size for v in lat.values)  # other axes' combinations
+            print(f"then refined in up to {scene.refine.rounds} rounds to a spacing of {sp}; a uniform grid at that "
+                  f"spacing would have {lat.uniform_points() * n_ctx * scene.seeds.repeats} members")
         return 0
+    if args.workers is not None or args.scheduler is not None:
+        from .distributed import cli_run
+
+        return cli_run(args, scene, out, " ".join(["vibsand"] + sys.argv[1:]))
     from .runner import run_scene
     from .store import StoreError
 

@@ -1,0 +1,307 @@
+"""Scans on a Dask cluster: chunking, device assignment (fake GPUs), a worker killed mid-scan,
+resume, the command line; every result bit for bit equal to a single-process run."""
+import os
+import signal
+import sys
+import threading
+
+import h5py
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from vibsand.cli import main  # noqa: E402
+from vibsand.distributed import (  # noqa: E402
+    DaskBackend, claim_slot, dask_backend, default_workers, device_for_slot, make_chunks, plan_local_devices,
+    run_scene_distributed,
+)
+from vibsand.errors import InputError  # noqa: E402
+from vibsand.runner import plan_batches, run_scene  # noqa: E402
+from vibsand.scene import parse_scene  # noqa: E402
+
+SCAN = """
+name = "dist-scan"
+periods = 40
+[model]
+cells = 32
+effects = ["height_diffusion", "saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 20.0
+[parameters.table]
+v0 = [0.5, 1.5, 1.5, 2.0]
+B0 = [0.1, 0.1, 1e14, 0.2]     # the third row's time step collapses at once: frozen, invalid
+[parameters.grid]
+cells = [32, 40]
+[initial]
+noise = 0.01
+[seeds]
+repeats = 2
+[record]
+snapshots = true
+snapshot_every = 4
+[numerics]
+batch_size = 5
+periods_per_launch = 10
+threads = 1
+[verdict]
+last = 10
+"""
+
+
+def all_datasets(path) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def assert_same(a, b):
+    da, db = all_datasets(a), all_datasets(b)
+    assert da.keys() == db.keys()
+    for k in da:
+        x, y = da[k], db[k]
+        assert x.dtype == y.dtype and x.shape == y.shape, k
+        if x.dtype.kind == "f":  # bit for bit, NaN padding included
+            assert np.array_equal(x.view(f"u{x.dtype.itemsize}"), y.view(f"u{y.dtype.itemsize}")), k
+        else:
+            assert np.array_equal(x, y), k
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    s = run_scene(parse_scene(SCAN, name="dist-scan"), out, progress=False)
+    assert s.complete and s.n_run == 16
+    return out
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    import logging
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR) as c:
+        yield c
+
+
+# --------------------------------------------------------------------------- pure planning
+def test_chunks_split_batches_but_never_cross_them():
+    todo = np.r_[0:3, 5:23]                    # a resumed file: 3, 4 done
+    batches = plan_batches(todo, 8)
+    chunks = make_chunks(batches, 8)
+    assert len(chunks) >= 8
+    assert np.array_equal(np.concatenate(chunks), todo)        # every member once, in order
+    for c in chunks:
+        assert len({int(i) // 8 for i in c}) == 1                # inside one aligned block
+        assert any(set(c.tolist()) <= set(b.tolist()) for b in batches)
+    assert len(make_chunks(batches, 2)) == len(batches)         # enough batches: kept whole
+    assert make_chunks([], 4) == []
+
+
+def test_device_assignment_with_a_fake_device_list():
+    gpus = ["cuda:0", "cuda:1", "cuda:2"]
+    assert default_workers("cuda:0", 16, gpus) == 3            # one worker per GPU
+    assert default_workers("cpu", 16, gpus) == 16              # one per core on the CPU
+    assert plan_local_devices("cuda", 3, gpus) == gpus
+    assert plan_local_devices("cuda:0", 5, gpus) == gpus + gpus[:2]   # more workers than GPUs: round robin
+    assert plan_local_devices("cpu", 2, gpus) == ["cpu", "cpu"]
+    # one GPU: the one-worker-per-GPU path gives one worker on it
+    assert default_workers("cuda", 2, ["cuda:0"]) == 1
+    assert plan_local_devices("cuda", 1, ["cuda:0"]) == ["cuda:0"]
+    assert device_for_slot("cuda", 7, ["cuda:0"]) == "cuda:0"
+    with pytest.raises(InputError):
+        default_workers("cuda", 2, [])
+    with pytest.raises(InputError):
+        device_for_slot("cuda", 0, [])
+
+
+def test_slots_are_exclusive_while_held_and_free_when_released(tmp_path):
+    a, fa = claim_slot(str(tmp_path))
+    b, fb = claim_slot(str(tmp_path))
+    assert (a, b) == (0, 1)
+    os.close(fa)                                                # the holder died
+    c, fc = claim_slot(str(tmp_path))
+    assert c == 0
+    os.close(fb)
+    os.close(fc)
+
+
+def test_workers_claim_their_own_gpu_slot_and_kernel_cache(cluster, tmp_path):
+    from distributed import Client
+
+    with Client(cluster) as client:
+        b = DaskBackend(client, cuda_devices=["cuda:0", "cuda:1"], cache_root=str(tmp_path))
+        assert b.check_device("cuda") == "cuda:0"               # the name the file records
+        info = list(b.workers.values())
+        assert sorted(i["device"] for i in info) == ["cuda:0", "cuda:1"]   # one worker per GPU
+        assert len({i["cache_dir"] for i in info}) == 2          # each its own kernel cache
+        assert all(i["cache_dir"].startswith(str(tmp_path)) for i in info)
+        # one GPU, two workers: both on it, still their own caches
+        b1 = DaskBackend(client, cuda_devices=["cuda:0"], cache_root=str(tmp_path))
+        b1.check_device("cuda")
+        assert sorted(i["device"] for i in b1.workers.values()) == ["cuda:0", "cuda:0"]
+        assert [i["cache_dir"] for i in b1.workers.values()] == [i["cache_dir"] for i in b.workers.values()]
+
+
+def test_one_gpu_host_starts_one_worker_on_it():
+    with dask_backend("cuda", cuda_devices=["cuda:0"], cache_root=None) as b:
+        assert len(b.client.nthreads()) == 1
+        # a fake GPU list is trusted: the worker is planned on cuda:0 without touching CUDA
+        assert b.check_device("cuda") == "cuda:0"
+        assert [i["device"] for i in b.workers.values()] == ["cuda:0"]
+
+
+# --------------------------------------------------------------------------- a worker dies
+class KillOnSecondChunk(distributed.WorkerPlugin):
+    """SIGKILLs its worker shortly after the worker's 2nd chunk starts, once per test."""
+
+    name = "kill-on-second-chunk"
+
+    def __init__(self, marker: str):
+        self.marker = marker
+        self.started = 0
+
+    def transition(self, key, start, finish, **kw):
+        if finish != "executing" or not str(key).startswith("vibsand-chunk"):
+            return
+        self.started += 1
+        if self.started != 2:
+            return
+        try:
+            fd = os.open(self.marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return                                              # someone died already
+        os.write(fd, f"{os.getpid()} {key}\n".encode())
+        os.close(fd)
+        threading.Timer(0.02, os.kill, (os.getpid(), signal.SIGKILL)).start()
+
+
+def test_worker_killed_mid_scan_after_resume_still_gives_the_single_process_result(cluster, reference, tmp_path):
+    import cloudpickle
+    from distributed import Client
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    scene = parse_scene(SCAN, name="dist-scan")
+    out = tmp_path / "dist.h5"
+    s0 = run_scene(scene, out, progress=False, max_batches=1)   # a partial single-process run
+    assert s0.n_run == 5 and not s0.complete
+    marker = tmp_path / "killed"
+    with Client(cluster) as client:   # one client at a time: the run's own comes next
+        pids0 = set(client.run(os.getpid).values())
+        client.register_plugin(KillOnSecondChunk(str(marker)))
+    summary, stats = run_scene_distributed(scene, out, scheduler=cluster.scheduler_address,
+                                           progress=True, chunks_per_worker=4)
+    assert marker.exists(), "no worker was killed"
+    dead_pid = int(marker.read_text().split()[0])
+    assert dead_pid in pids0
+    with Client(cluster) as client:
+        client.wait_for_workers(2, timeout=30)                  # the nanny restarted it
+        assert dead_pid not in set(client.run(os.getpid).values())
+        client.unregister_worker_plugin("kill-on-second-chunk")
+    assert summary.complete and summary.resumed and summary.n_done_before == 5 and summary.n_run == 11
+    n_chunks = len(make_chunks(plan_batches(np.arange(5, 16), 5), 8))
+    assert stats["chunks"] == n_chunks                          # each chunk written exactly once
+    assert sum(w["members"] for w in stats["per_worker"].values()) == 11
+    with h5py.File(out, "r") as f:
+        assert f["members/done"][...].all() and f.attrs["complete"] == 1
+    assert_same(reference, out)
+
+
+# --------------------------------------------------------------------------- command line
+def test_cli_workers_gives_the_single_process_file(reference, tmp_path, capsys):
+    scene = tmp_path / "dist-scan.toml"
+    scene.write_text(SCAN)
+    out = tmp_path / "cli.h5"
+    rc = main(["run", str(scene), "-o", str(out), "--workers", "2", "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "complete" in text and "dask: 2 workers (cpu)" in text
+    assert_same(reference, out)
+    import json
+
+    with h5py.File(out, "r") as f:
+        sess = json.loads(f.attrs["sessions"])[-1]
+        assert sess["backend"] == "dask" and len(sess["workers"]) == 2
+
+
+def test_cli_scheduler_partial_run_resumes_single_process_to_the_same_file(cluster, reference, tmp_path, capsys):
+    scene = tmp_path / "dist-scan.toml"
+    scene.write_text(SCAN)
+    out = tmp_path / "sched.h5"
+    rc = main(["run", str(scene), "-o", str(out), "--scheduler", cluster.scheduler_address, "--max-batches", "2",
+               "--no-progress"])
+    assert rc == 0 and "incomplete" in capsys.readouterr().out
+    with h5py.File(out, "r") as f:
+        assert f["members/done"][...].sum() == 10 and f.attrs["complete"] == 0
+    assert main(["run", str(scene), "-o", str(out), "--no-progress"]) == 0     # resumed in one process
+    assert_same(reference, out)
+
+
+def test_a_chunk_whose_workers_all_die_is_resubmitted(reference, tmp_path):
+    """allowed-failures = 0: the scheduler gives up on the first death (KilledWorker); the client resubmits."""
+    import logging
+
+    import cloudpickle
+    import dask
+    from distributed import Client, LocalCluster
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    marker = tmp_path / "killed"
+    out = tmp_path / "resubmitted.h5"
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                          scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.CRITICAL) as c:
+            with Client(c) as client:
+                client.register_plugin(KillOnSecondChunk(str(marker)))
+            summary, stats = run_scene_distributed(parse_scene(SCAN, name="dist-scan"), out,
+                                                   scheduler=c.scheduler_address, progress=False)
+    assert marker.exists() and stats["resubmitted"] >= 1
+    assert summary.complete and summary.n_run == 16
+    assert_same(reference, out)
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--workers", "0"], "--workers"),
+    (["--workers", "two"], "--workers"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
+    (["--workers", "2", "--threads", "2"], "--threads"),
+])
+def test_cli_bad_distributed_options_exit_2(argv, field, tmp_path, capsys):
+    rc = main(["run", "default", "-o", str(tmp_path / "x.h5")] + argv)
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"vibsand: error: {field}") and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_cli_workers_without_dask_is_a_clean_exit_2(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "distributed", None)       # import distributed -> ImportError
+    rc = main(["run", "default", "-o", str(tmp_path / "x.h5"), "--workers", "2"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "needs dask.distributed" in err and "vibsand[dist]" in err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_new_worker_cache_is_seeded_with_finished_modules_only(tmp_path):
+    from vibsand.distributed import seed_cache
+
+    src, dst = tmp_path / "main", tmp_path / "slot"
+    (src / "wp_mod_abc").mkdir(parents=True)
+    (src / "wp_mod_abc" / "mod.o").write_bytes(b"\x7fELF")
+    (src / "wp_mod_abc" / "mod.meta").write_text("{}")
+    (src / "wp_mod_def_p123_t456").mkdir()                    # a build in progress elsewhere
+    (src / "notwarp").mkdir()
+    (dst / "wp_mine").mkdir(parents=True)
+    (src / "wp_mine").mkdir()
+    (src / "wp_mine" / "other.o").write_bytes(b"x")          # dst already has it: untouched
+    assert seed_cache(str(dst), str(src)) == 1
+    assert sorted(os.listdir(dst)) == ["wp_mine", "wp_mod_abc"]
+    assert (dst / "wp_mod_abc" / "mod.o").read_bytes() == b"\x7fELF"
+    assert not (dst / "wp_mine" / "other.o").exists()
+    assert seed_cache(str(dst), str(src)) == 0                # idempotent
+    assert seed_cache(str(dst), None) == 0
