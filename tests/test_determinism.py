@@ -149,7 +149,8 @@ def test_the_time_step_floor_does_not_depend_on_the_other_members():
                          length=[1.0, 40.0], v0=[0.0, 0.0], noise=[0.01, 0.01]))
     alone = Ensemble(pt.take([0]), effects=Effects(), n_cells=8, drive="delta", seeds=[1])
     wa = alone.advance(1)
-    assert wa.status[0] == 0 and wa.steps[0] > 60_000
+    # more than T0 / floor1 = (2 pi / 100) / (1e-12 * 2 pi / 1e-6) = 1e4 steps: its dt is below member 1's floor
+    assert wa.status[0] == 0 and wa.steps[0] > 10_000
     batch = Ensemble(pt, effects=Effects(), n_cells=8, drive="delta", seeds=[1, 2])
     wb = batch.advance(1)
     assert wb.status[0] == 0, "member 0 is flagged 'time step collapsed' only because of member 1"
