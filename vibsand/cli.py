@@ -17,7 +17,7 @@ from .errors import InputError
 __all__ = ["main", "build_parser"]
 
 # modules that provide register(subparsers); order is the order in --help
-_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot"]
+_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot", "vibsand.cli_reproduce"]
 
 
 def build_parser() -> argparse.ArgumentParser:
