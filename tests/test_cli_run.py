@@ -131,7 +131,10 @@ def test_existing_output_is_kept_without_overwrite(tmp_path, capsys):
 def test_list_and_check(capsys):
     assert main(["run", "--list"]) == 0
     out = capsys.readouterr().out
-    for name in ("default", "oscillon-map", "hysteresis", "basin", "paper-fig5"):
+    for name in ("default", "oscillon-map", "hysteresis", "basin", "paper-fig5", "onset-refine"):
         assert name in out
     assert main(["run", "oscillon-map", "--check"]) == 0
     assert "81 members" in capsys.readouterr().out
+    assert main(["run", "onset-refine", "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "49 members" in out and "uniform grid at that spacing would have 18721 members" in out

@@ -47,7 +47,7 @@ def done_file(tmp_path_factory):
 def test_layout_matches_docs(done_file):
     m, p = 3, 12
     with h5py.File(done_file, "r") as f:
-        assert f.attrs["format"] == "vibsand-scan" and f.attrs["format_version"] == 1
+        assert f.attrs["format"] == "vibsand-scan" and f.attrs["format_version"] == 2
         assert list(f.attrs["obs_names"]) == list(OBS_NAMES)
         obs = f["obs"]
         assert obs.shape == (m, p, NOBS) and obs.dtype == np.float64
@@ -58,9 +58,11 @@ def test_layout_matches_docs(done_file):
         for name in SPECS:
             assert f[f"members/params/{name}"].shape == (m,)
             assert f[f"members/params/{name}"].attrs["unit"] == SPECS[name].unit
-        for name in ("seed", "point", "repeat", "cells", "effects", "geometry", "boundary", "drive", "precision",
-                     "ic_kind", "group", "done", "status", "steps", "verdict"):
+        for name in ("seed", "point", "repeat", "round", "cells", "effects", "geometry", "boundary", "drive",
+                     "precision", "ic_kind", "group", "done", "status", "steps", "verdict"):
             assert f[f"members/{name}"].shape == (m,), name
+        assert (f["members/round"][...] == 0).all() and "refine" not in f.attrs
+        assert f["obs"].maxshape == f["obs"].shape   # fixed size without [refine]
         assert mask_effects(f["members/effects"][0]) == ("saturation", "advection")
         np.testing.assert_array_equal(f["members/params/v0"][...], [0.2, 0.4, 0.6])
         np.testing.assert_array_equal(f["periods"][...], np.arange(p))

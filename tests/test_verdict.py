@@ -114,6 +114,7 @@ def test_hmin_over_the_whole_run_makes_invalid():
     ("period2_ratio", 0.001, OSCILLON, EXTENDED),
     ("steady_tol", 1e-9, OSCILLON, EXTENDED),
     ("d1_min", 0.5, OSCILLON, EXTENDED),
+    ("localized_amp", 1.5, OSCILLON, EXTENDED),
 ])
 def test_each_threshold_moves_its_boundary(field, value, before, after):
     amp = 1.0 + 0.01 * np.sin(np.arange(K))
@@ -127,3 +128,18 @@ def test_radial_domain_uses_the_radius():
     s = series(1.0, extent=6.0)[None]
     assert classify(s, [0], [40.0], Thresholds())[0][0] == OSCILLON
     assert classify(s, [0], [10.0], Thresholds())[0][0] == EXTENDED
+
+
+def test_a_weak_extended_wave_is_not_localized():
+    """A sinusoid of peak-to-peak 0.13 has |h - 1| > 0.05 on 43 % of its cells: the extent says
+    'localized', but below 2 sqrt(2) excite_threshold the amplitude is too weak to tell."""
+    x = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
+    a = 0.13
+    frac = np.mean(np.abs(0.5 * a * np.sin(x)) > 0.05)
+    assert frac < 0.5
+    s = series(a, extent=frac * L, n_regions=3, d1=0.05, d2=0.001)
+    assert run(s)[0][0] == EXTENDED
+    assert run(s, thr=Thresholds(localized_amp=0.1))[0][0] == SEVERAL
+    assert abs(Thresholds().localized_amp_value - 0.1414) < 1e-4
+    # a strong localized state is still an oscillon
+    assert run(series(1.0, extent=6.0))[0][0] == OSCILLON

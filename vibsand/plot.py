@@ -13,7 +13,9 @@ For scans (more than one parameter point):
 
     map.png          the existence map: the two varying parameters (gamma and omega when both
                      vary; ``--x/--y`` choose) coloured by the majority verdict of the members
-                     at each point; the paper's oscillon (Gamma 2.5, omega 1.6) is marked
+                     at each point; the paper's oscillon (Gamma 2.5, omega 1.6) is marked.
+                     An adaptively refined map ([refine]) is drawn on its finest lattice, each
+                     pixel coloured by the nearest member point, the points on top
 
 For ramp scenes:
 
@@ -179,6 +181,14 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
     return p
 
 
+def _papers_parameters(f) -> bool:
+    """Do the members have the paper's Fig. 5 transport coefficients (so its point belongs on the map)?"""
+    from .params import PAPER_OSCILLON
+
+    g = f["members/params"]
+    return all(np.allclose(g[k][...], PAPER_OSCILLON[k]) for k in ("D1", "D2", "B0", "B1", "kappa", "eta", "v_f"))
+
+
 def _map_axes(f, xname, yname):
     g = f["members/params"]
     varying = [str(v) for v in f.attrs.get("varying", [])]
@@ -206,6 +216,10 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
     xname, yname = _map_axes(f, xname, yname)
     if xname is None:
         return None
+    if "refine" in f.attrs and yname is not None:
+        ref = json.loads(f.attrs["refine"] or "{}")
+        if {xname, yname} <= set(ref.get("parameters", [])) and int(f["members/round"][...].max()) > 0:
+            return plot_refined_map(f, out, plt, xname, yname, ref)
     names = list(f.attrs["verdict_names"])
     v = f["members/verdict"][...].astype(int)
     done = f["members/done"][...].astype(bool)
@@ -241,7 +255,7 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
             for b in range(xs.size):
                 if osc[a, b]:
                     ax.text(xs[b], ys[a], f"{osc[a, b]}/{reps[a, b]}", ha="center", va="center", fontsize=6)
-    if {xname, yname} == {"gamma", "omega"}:
+    if {xname, yname} == {"gamma", "omega"} and _papers_parameters(f):
         px, py = (1.6, 2.5) if xname == "omega" else (2.5, 1.6)
         ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", label="paper's oscillon (Fig. 5)")
         ax.legend(loc="upper right", fontsize=8)
@@ -252,6 +266,65 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
     ax.set_xlabel(lab.get(xname, xname))
     ax.set_ylabel(lab.get(yname, yname) if yname is not None else "seed repeat")
     ax.set_title(f"{f.attrs['scene_name']}: verdict of {m} members (majority per point)", fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    p = out / "map.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
+    """An adaptive map: every point of the finest lattice coloured by the verdict of the
+    nearest member point (in units of the finest spacing), the member points on top."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+    from scipy.spatial import cKDTree
+
+    g = f["members/params"]
+    names = list(f.attrs["verdict_names"])
+    done = f["members/done"][...].astype(bool)
+    v = f["members/verdict"][...].astype(int)
+    x, y, rnd = g[xname][...][done], g[yname][...][done], f["members/round"][...][done]
+    v = v[done]
+    pts, inv = np.unique(np.stack([x, y], axis=1), axis=0, return_inverse=True)
+    inv = np.asarray(inv).ravel()
+    counts = np.zeros((pts.shape[0], len(names)), dtype=int)
+    np.add.at(counts, (inv, np.clip(v, 0, len(names) - 1)), 1)
+    lab = counts.argmax(axis=1)
+    prnd = np.full(pts.shape[0], 0)
+    np.maximum.at(prnd, inv, rnd)
+    sp = dict(zip(ref["parameters"], ref["final_spacing"]))
+    dx, dy = sp[xname], sp[yname]
+    x0, x1, y0, y1 = pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max()
+    nx = int(min(1000, round((x1 - x0) / dx) + 1))
+    ny = int(min(1000, round((y1 - y0) / dy) + 1))
+    gx, gy = np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
+    X, Y = np.meshgrid(gx, gy)
+    tree = cKDTree(np.stack([pts[:, 0] / dx, pts[:, 1] / dy], axis=1))
+    _, near = tree.query(np.stack([X.ravel() / dx, Y.ravel() / dy], axis=1))
+    img = lab[near].reshape(ny, nx)
+    cmap = ListedColormap([VERDICT_COLORS.get(n, "#ffffff") for n in names])
+    norm = BoundaryNorm(np.arange(len(names) + 1) - 0.5, len(names))
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    hx, hy = (x1 - x0) / max(nx - 1, 1) / 2, (y1 - y0) / max(ny - 1, 1) / 2
+    ax.imshow(img, origin="lower", aspect="auto", cmap=cmap, norm=norm, interpolation="nearest",
+              extent=[x0 - hx, x1 + hx, y0 - hy, y1 + hy])
+    sizes = 3.0 + 12.0 / (1.0 + prnd)
+    ax.scatter(pts[:, 0], pts[:, 1], s=sizes, c="k", marker=".", linewidths=0, label="member points")
+    if {xname, yname} == {"gamma", "omega"} and _papers_parameters(f):
+        px, py = (1.6, 2.5) if xname == "omega" else (2.5, 1.6)
+        if x0 <= px <= x1 and y0 <= py <= y1:
+            ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", ls="", label="paper's oscillon (Fig. 5)")
+    ax.legend(loc="upper right", fontsize=8)
+    present = sorted(set(lab.tolist()))
+    handles = [Patch(facecolor=VERDICT_COLORS[names[k]], edgecolor="k", label=names[k]) for k in present]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
+    lbl = {"gamma": "Gamma", "omega": "omega"}
+    ax.set_xlabel(lbl.get(xname, xname))
+    ax.set_ylabel(lbl.get(yname, yname))
+    rounds = ref.get("members_per_round", [])
+    ax.set_title(f"{f.attrs['scene_name']}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
+                 f"(a uniform grid at this resolution: {ref.get('uniform_members', '?')})", fontsize=9)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
     p = out / "map.png"
     fig.savefig(p, dpi=120)

@@ -10,6 +10,14 @@ default) back down, holding each level for a dwell of K periods.
                          levels ``rate * update_every`` apart held ``update_every`` periods
                          each (the drive schedule is recomputed at every level)
 
+``reinject_noise = true`` (the default) adds the member's seeded initial noise again at the start
+of every level after the first (``Ensemble.perturb(noise, salt=level index)``: the scene's
+``noise`` amplitude, mass-neutral, a different but reproducible draw per level and seed).
+Without it the initial noise decays while the layer is stable and an unstable level has to
+regrow the pattern from whatever is left (round-off in float32, where no onset appears at
+all); with it every level starts from the same perturbation amplitude, so the onset is a
+property of the level's Gamma and the dwell, not of the ramp's history of decay.
+
 At the end of each level the member is *flat* when its amplitude (max h - min h) stayed below
 the verdict threshold ``flat_amp`` over the level's last L = min(verdict.last, dwell) periods;
 ``amp`` of the level is the mean amplitude over those periods.
@@ -44,6 +52,7 @@ class RampSpec:
     down: bool
     gammas: tuple         # the level values, in order (up, then down)
     direction: tuple      # +1 on the way up (the top level included), -1 on the way down
+    reinject_noise: bool = True  # add the seeded initial noise again at every level after the first
 
     @property
     def n_levels(self) -> int:
@@ -61,7 +70,7 @@ class RampSpec:
         from .space import check_keys, get_bool, get_choice, get_float, get_int
 
         check_keys(where, d, ("mode", "gamma_min", "gamma_max", "step", "levels", "dwell", "rate",
-                              "update_every", "down"))
+                              "update_every", "down", "reinject_noise"))
         mode = get_choice(f"{where}.mode", d.get("mode", "steps"), ("steps", "continuous"))
         for k in ("gamma_min", "gamma_max"):
             if k not in d:
@@ -71,6 +80,7 @@ class RampSpec:
         if not g1 > g0:
             raise InputError(f"{where}.gamma_max", d["gamma_max"], f"must be greater than gamma_min = {d['gamma_min']!r}")
         down = get_bool(f"{where}.down", d.get("down", True))
+        reinject = get_bool(f"{where}.reinject_noise", d.get("reinject_noise", True))
         span = g1 - g0
         if mode == "steps":
             for k in ("rate", "update_every"):
@@ -113,7 +123,7 @@ class RampSpec:
         if len(levels) * dwell > 10**8:
             raise InputError(where, f"{len(levels)} levels x {dwell} periods", "a ramp of more than 1e8 periods")
         return cls(mode=mode, gamma_min=g0, gamma_max=g1, dwell=dwell, down=down,
-                   gammas=tuple(float(g) for g in levels), direction=tuple(dirs))
+                   gammas=tuple(float(g) for g in levels), direction=tuple(dirs), reinject_noise=reinject)
 
 
 def step_summary(amp, spec: RampSpec, last: int, flat_amp: float):

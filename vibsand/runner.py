@@ -43,6 +43,7 @@ class RunSummary:
     device: str
     verdict_counts: dict = field(default_factory=dict)
     ramp: dict | None = None
+    refine: list | None = None  # lines about the refinement rounds
 
     def lines(self) -> list:
         out = []
@@ -57,6 +58,7 @@ class RunSummary:
         if self.ramp:
             for line in self.ramp.get("lines", []):
                 out.append(line)
+        out.extend(self.refine or [])
         return out
 
 
@@ -110,13 +112,23 @@ def _effective_batch(scene, batch_size: int | None) -> int:
     return max(1, min(b, cap))
 
 
+def _reinjects(scene) -> bool:
+    return scene.ramp is not None and scene.ramp.reinject_noise
+
+
 def _groups(scene, idx: np.ndarray) -> list:
-    """[(key, sub-index)] of the members of a batch, in order of first appearance."""
+    """[(key, sub-index)] of the members of a batch, in order of first appearance.
+
+    A ramp that re-injects noise also splits by the noise amplitude (``Ensemble.perturb``
+    takes one amplitude per ensemble); members are independent, so this changes no result.
+    """
     keys = scene.members.group_keys()
+    noise = scene.members.params["noise"] if _reinjects(scene) else None
     out = {}
     for i in idx:
-        out.setdefault(keys[i], []).append(int(i))
-    return [(k, np.asarray(v, dtype=np.int64)) for k, v in out.items()]
+        k = (keys[i], float(noise[i])) if noise is not None else (keys[i], None)
+        out.setdefault(k, []).append(int(i))
+    return [(k[0], np.asarray(v, dtype=np.int64)) for k, v in out.items()]
 
 
 def _windows(scene):
@@ -163,9 +175,12 @@ def _advance_all(scene, ens, progress=None) -> dict:
     k_snap = 0
     level = 0
     status = np.zeros(m, dtype=np.int32)
+    noise = float(ens.params["noise"][0]) if _reinjects(scene) else 0.0
     for p0, p1, lev in _windows(scene):
         if lev > level:
             ens.set_gamma(np.full(m, scene.ramp.gammas[lev]))
+            if noise > 0:  # the same seeded noise again, a new draw per level (vibsand.ramp)
+                ens.perturb(noise, salt=lev)
             level = lev
         win = ens.advance(p1 - p0, snapshot_every=every)
         obs[:, p0:p1] = win.obs
@@ -383,6 +398,12 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
     store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
     t0 = time.perf_counter()
     try:
+        ref = None
+        if scene.refine is not None:  # the members of every refinement round already in the file
+            from .refine import Refiner
+
+            ref = Refiner(scene, store)
+            scene = ref.scene
         done = store.done()
         n_before = int(done.sum())
         todo = np.flatnonzero(~done)
@@ -390,10 +411,9 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
                            "done_at_start": n_before, "pid": os.getpid(), "command": command,
                            **backend.session_info()})
         B = _effective_batch(scene, batch_size)
-        batches = plan_batches(todo, B)
         bar = None
         lock = threading.Lock()
-        if progress and todo.size:
+        if progress and (todo.size or (ref is not None and not store.complete)):
             from tqdm import tqdm
 
             bar = tqdm(total=scene.size, initial=n_before, unit="member", file=sys.stderr, dynamic_ncols=True,
@@ -406,27 +426,41 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
 
         upd = upd if bar is not None else None
         n_run = 0
+        left = None if max_batches is None else int(max_batches)
         try:
-            if max_batches is not None:
-                batches = batches[:int(max_batches)]
-            work = backend.run(scene, batches, dev, n_threads, upd)
-            try:
-                for idx, res in work:
-                    commit_batch(scene, store, idx, res)
-                    n_run += np.asarray(idx).size
-            finally:
-                if hasattr(work, "close"):  # a generator backend cancels what is still running
-                    work.close()
+            while True:
+                batches = plan_batches(todo, B)
+                if left is not None:
+                    batches = batches[:left]
+                    left -= len(batches)
+                work = backend.run(scene, batches, dev, n_threads, upd)
+                try:
+                    for idx, res in work:
+                        commit_batch(scene, store, idx, res)
+                        n_run += np.asarray(idx).size
+                finally:
+                    if hasattr(work, "close"):  # a generator backend cancels what is still running
+                        work.close()
+                # a refined scene: once a round is done, plan the next one into the same file
+                if ref is None or not store.done().all() or not ref.next_round(store):
+                    break
+                scene = ref.scene
+                todo = np.flatnonzero(~store.done())
+                if bar is not None:
+                    bar.total = scene.size
+                    bar.refresh()
+                if left is not None and left <= 0:
+                    break
         finally:
             if bar is not None:
                 bar.close()
-        complete = bool(store.done().all())
+        complete = bool(store.done().all()) and (ref is None or ref.finished)
         counts, ramp = {}, None
         if complete:
             counts, ramp = _finish(scene, store)
         secs = time.perf_counter() - t0
         return RunSummary(path=str(out), n_members=scene.size, n_done_before=n_before, n_run=n_run,
                           complete=complete, seconds=secs, resumed=resumed, device=dev, verdict_counts=counts,
-                          ramp=ramp)
+                          ramp=ramp, refine=ref.lines() if ref is not None else None)
     finally:
         store.close()

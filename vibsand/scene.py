@@ -41,6 +41,7 @@ The schema (every key optional unless marked; docs/scenes.md has the full refere
 
     [verdict]                 # thresholds, see vibsand.verdict.Thresholds
     [ramp]                    # Gamma ramp, see vibsand.ramp.RampSpec
+    [refine]                  # adaptive refinement of a grid map, see vibsand.refine.RefineSpec
 
 Errors are :class:`vibsand.errors.InputError` naming the dotted field
 (``parameters.grid.gamma[2]``), the value and what is allowed.
@@ -54,6 +55,7 @@ from pathlib import Path
 from .errors import InputError
 from .params import SPECS
 from .ramp import RampSpec
+from .refine import RefineSpec
 from .space import (
     STRUCTURAL, Members, SeedSpec, Space, build_members, check_keys, check_param, check_structural,
     get_bool, get_float, get_int, get_str, parse_seeds, parse_space,
@@ -70,7 +72,7 @@ __all__ = ["Scene", "Record", "Numerics", "load_scene", "parse_scene", "scene_fr
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "initial", "record",
-            "numerics", "verdict", "ramp")
+            "numerics", "verdict", "ramp", "refine")
 IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
 MAX_PERIODS = 10**8
 
@@ -109,6 +111,7 @@ class Scene:
     verdict: Thresholds
     ramp: RampSpec | None
     members: Members
+    refine: RefineSpec | None = None
 
     @property
     def size(self) -> int:
@@ -285,9 +288,17 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
     }
     members = build_members(base, space, seeds, defaults)
     _cross_check(members, space, ramp)
+
+    # [refine]
+    refine = None
+    if "refine" in d:
+        if ramp is not None:
+            raise InputError("refine", "(with [ramp])", "a ramp scene has no verdict map to refine; drop one of them")
+        raw_grid = d.get("parameters", {}).get("grid", {})
+        refine = RefineSpec.from_dict(d["refine"], space, raw_grid if isinstance(raw_grid, dict) else {}, "refine")
     return Scene(text=text, name=name, description=description, origin=origin, periods=periods, model=model,
                  base=base, space=space, seeds=seeds, record=record, numerics=numerics, verdict=verdict,
-                 ramp=ramp, members=members)
+                 ramp=ramp, members=members, refine=refine)
 
 
 def _where(members: Members, space: Space, name: str, i: int) -> str:

@@ -28,7 +28,7 @@ __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "re
            "mask_effects"]
 
 FORMAT = "vibsand-scan"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: members/round; a [refine] scene's member axis grows
 _STR = "S16"
 _GZIP = dict(compression="gzip", compression_opts=4, shuffle=True)
 
@@ -112,6 +112,8 @@ class Store:
         nmax = scene.max_cells
         s = scene.n_snapshots
         item = np.float64 if "float64" in set(mem.structural["precision"]) else np.float32
+        grow = getattr(scene, "refine", None) is not None
+        mk = _Maker(grow, m)
         try:
             f = h5py.File(tmp, "w")
         except (OSError, ValueError) as e:
@@ -146,35 +148,26 @@ class Store:
             g = f.create_group("members")
             gp = g.create_group("params")
             for name, spec in SPECS.items():
-                d = gp.create_dataset(name, data=mem.params[name], chunks=(min(m, 65536),), **_GZIP)
+                d = gp.create_dataset(name, data=mem.params[name], chunks=(min(m, 65536),),
+                                      **mk.grow_kw(1, (m,)), **_GZIP)
                 d.attrs["unit"] = spec.unit
                 d.attrs["doc"] = spec.doc
-            g.create_dataset("seed", data=mem.seeds.astype(np.int64))
-            g.create_dataset("point", data=mem.point.astype(np.int64))
-            g.create_dataset("repeat", data=mem.repeat.astype(np.int64))
-            st = mem.structural
-            g.create_dataset("cells", data=np.asarray(st["cells"], dtype=np.int32))
-            d = g.create_dataset("effects", data=np.array([effect_mask(e) for e in st["effects"]], dtype=np.int32))
-            d.attrs["bits"] = list(EFFECT_NAMES)
-            for name in STRUCTURAL:
-                if name in ("cells", "effects"):
-                    continue
-                g.create_dataset(name, data=np.array([str(x).encode() for x in st[name]], dtype=_STR))
-            keys = mem.group_keys()
-            uniq = {}
-            grp = np.array([uniq.setdefault(k, len(uniq)) for k in keys], dtype=np.int32)
-            g.create_dataset("group", data=grp)
-            g.create_dataset("done", data=np.zeros(m, dtype=np.uint8))
-            g.create_dataset("status", data=np.full(m, -1, dtype=np.int32))
-            g.create_dataset("steps", data=np.zeros(m, dtype=np.int64))
-            d = g.create_dataset("verdict", data=np.full(m, -1, dtype=np.int8))
-            d.attrs["names"] = list(VERDICTS)
+            rows = _member_rows(mem, _group_codes(mem))
+            for name, val in rows.items():
+                d = mk.small(g, name, val)
+                if name == "effects":
+                    d.attrs["bits"] = list(EFFECT_NAMES)
+                if name == "verdict":
+                    d.attrs["names"] = list(VERDICTS)
             gm = g.create_group("metrics")
             for name in METRIC_NAMES + ("hmin_min", "mass_drift"):
-                gm.create_dataset(name, data=np.full(m, np.nan))
+                mk.small(gm, name, np.full(m, np.nan))
+            if grow:
+                a["refine"] = "{}"
+                a["refine_round"] = 0
             pc = min(p, 8192)
             d = f.create_dataset("obs", shape=(m, p, NOBS), dtype=np.float64, chunks=(1, pc, NOBS),
-                                 fillvalue=np.nan, **_GZIP)
+                                 fillvalue=np.nan, **mk.grow_kw(3, (m, p, NOBS)), **_GZIP)
             d.attrs["columns"] = list(OBS_NAMES)
             d.attrs["units"] = ["tau", "h0", "h0^2 (planar) / h0^3 (radial: int h r dr)", "h0", "h0", "h0", "h0",
                                 "h0", "h0", "1", "sqrt(g h0)"]
@@ -186,17 +179,19 @@ class Store:
                 sc = max(1, min(s, (1 << 20) // (nmax * np.dtype(item).itemsize)))
                 for name in ("h", "v"):
                     gs.create_dataset(name, shape=(m, s, nmax), dtype=item, chunks=(1, sc, nmax), fillvalue=np.nan,
-                                      **_GZIP)
+                                      **mk.grow_kw(3, (m, s, nmax)), **_GZIP)
             if scene.record.final_state:
                 gf = f.create_group("final")
                 for name in ("h", "v"):
-                    gf.create_dataset(name, shape=(m, nmax), dtype=item, chunks=(1, nmax), fillvalue=np.nan, **_GZIP)
-                gf.create_dataset("t", data=np.full(m, np.nan))
+                    gf.create_dataset(name, shape=(m, nmax), dtype=item, chunks=(1, nmax), fillvalue=np.nan,
+                                      **mk.grow_kw(2, (m, nmax)), **_GZIP)
+                mk.small(gf, "t", np.full(m, np.nan))
             if scene.ramp is not None:
                 r = scene.ramp
                 gr = f.create_group("ramp")
                 gr.attrs["mode"] = r.mode
                 gr.attrs["dwell"] = r.dwell
+                gr.attrs["reinject_noise"] = int(getattr(r, "reinject_noise", False))
                 gr.create_dataset("gamma", data=np.asarray(r.gammas))
                 gr.create_dataset("direction", data=np.asarray(r.direction, dtype=np.int8))
                 gr.create_dataset("level_start", data=r.level_starts())
@@ -232,7 +227,10 @@ class Store:
             raise InputError("output", str(path), f"exists but cannot be opened for writing ({_reason(e)}); "
                              "pass --overwrite to replace it") from None
         _no_evictions(f)
-        return cls(f, path)
+        st = cls(f, path)
+        if "refine" in f.attrs:
+            st._truncate()
+        return st
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -250,6 +248,63 @@ class Store:
         s = json.loads(self.f.attrs.get("sessions", "[]"))
         s.append(info)
         self._w(lambda: self.f.attrs.__setitem__("sessions", json.dumps(s)))
+
+    # -- refinement: the member axis grows ---------------------------------------------------
+    def member_datasets(self) -> list:
+        """Every dataset with the member axis first (resized together by append_members)."""
+        import h5py
+
+        f, out = self.f, []
+        f["members"].visititems(lambda n, o: out.append(o) if isinstance(o, h5py.Dataset) else None)
+        for name in ("obs", "snapshots/h", "snapshots/v", "final/h", "final/v", "final/t"):
+            if name in f:
+                out.append(f[name])
+        return out
+
+    def _truncate(self) -> None:
+        """Drop rows beyond n_members (an append that died before its commit)."""
+        m = self.n_members
+        for ds in self.member_datasets():
+            if ds.shape[0] > m:
+                self._w(lambda ds=ds: ds.resize(m, axis=0))
+
+    def append_members(self, mem, round_: int, groups, refine_json: str, m0: int) -> None:
+        """Add the members of refinement round `round_` (rows m0.., not run), then commit the
+        new n_members; a crash before the commit leaves rows that the next open drops."""
+        from .params import SPECS
+
+        f = self.f
+        k = mem.size
+        m1 = m0 + k
+        if m0 != self.n_members:
+            raise ValueError(f"append at {m0}, but the file has {self.n_members} members")
+
+        def write():
+            for ds in self.member_datasets():
+                ds.resize(m1, axis=0)
+            sl = slice(m0, m1)
+            for name in SPECS:
+                f[f"members/params/{name}"][sl] = mem.params[name]
+            for name, val in _member_rows(mem, groups, round_).items():
+                f[f"members/{name}"][sl] = val
+            for name in f["members/metrics"]:
+                f[f"members/metrics/{name}"][sl] = np.nan
+            if "final/t" in f:
+                f["final/t"][sl] = np.nan
+
+        self._w(write)
+        self.sync()
+        self.set_refine(round_, refine_json, n_members=m1)
+
+    def set_refine(self, round_: int, refine_json: str, n_members: int | None = None) -> None:
+        def write():
+            if n_members is not None:
+                self.f.attrs["n_members"] = n_members
+            self.f.attrs["refine_round"] = round_
+            self.f.attrs["refine"] = refine_json
+
+        self._w(write)
+        self.sync()
 
     # -- writing -------------------------------------------------------------------------
     def _w(self, fn):
@@ -344,6 +399,55 @@ class Store:
             pass
 
 
+class _Maker:
+    """Dataset creation: fixed size (contiguous small arrays), or resizable along the member
+    axis for a [refine] scene (chunked, so HDF5 can grow it)."""
+
+    def __init__(self, grow: bool, m: int):
+        self.grow, self.m = grow, m
+
+    def grow_kw(self, ndim: int, shape=None) -> dict:
+        """maxshape for a chunked dataset: unlimited members, the other axes as created."""
+        return {"maxshape": (None,) + tuple(shape[1:])} if self.grow else {}
+
+    def small(self, g, name, data):
+        if not self.grow:
+            return g.create_dataset(name, data=data)
+        return g.create_dataset(name, data=data, maxshape=(None,), chunks=(4096,))
+
+
+def _group_codes(mem) -> np.ndarray:
+    uniq = {}
+    return np.array([uniq.setdefault(k, len(uniq)) for k in mem.group_keys()], dtype=np.int32)
+
+
+def _member_rows(mem, groups, round_: int = 0) -> dict:
+    """The small per-member arrays of new (not yet run) members."""
+    from .space import STRUCTURAL
+
+    m = mem.size
+    st = mem.structural
+    rows = {
+        "seed": mem.seeds.astype(np.int64),
+        "point": mem.point.astype(np.int64),
+        "repeat": mem.repeat.astype(np.int64),
+        "round": np.full(m, round_, dtype=np.int32),
+        "cells": np.asarray(st["cells"], dtype=np.int32),
+        "effects": np.array([effect_mask(e) for e in st["effects"]], dtype=np.int32),
+    }
+    for name in STRUCTURAL:
+        if name not in ("cells", "effects"):
+            rows[name] = np.array([str(x).encode() for x in st[name]], dtype=_STR)
+    rows.update({
+        "group": np.asarray(groups, dtype=np.int32),
+        "done": np.zeros(m, dtype=np.uint8),
+        "status": np.full(m, -1, dtype=np.int32),
+        "steps": np.zeros(m, dtype=np.int64),
+        "verdict": np.full(m, -1, dtype=np.int8),
+    })
+    return rows
+
+
 def put_pad(ds, sl, val, n):
     """Write val (..., n) into the first n columns of ds (members narrower than the widest)."""
     if n == ds.shape[-1]:
@@ -406,7 +510,7 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
         if dev != device:
             raise InputError("--device", device, f"{path} was started on {dev}; resume on the same device "
                              "(results are bit-for-bit per device) or pass --overwrite")
-        if n != scene.size:  # pragma: no cover - same text, same members
+        if n < scene.size or (n != scene.size and scene.refine is None):  # pragma: no cover - same text
             raise InputError("output", str(path), "member count differs from the scene")
         return Store.open(path), True
     if path.exists() and overwrite and not os.access(path, os.W_OK) and not os.access(parent, os.W_OK):

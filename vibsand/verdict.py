@@ -18,8 +18,9 @@ and the classes, tested in this order (``VERDICTS``; codes are the tuple index):
     invalid   status != 0 (non-finite, negative h, time step collapsed; the kernel froze the
               member), or any non-finite sample among the last K, or hmin < 0 anywhere
     flat      amp_max < flat_amp
-    oscillon  localized (extent_frac < extent_fraction), period-2 (d1_median > d1_min and
-              p2_ratio < period2_ratio), steady (steadiness < steady_tol) and n_regions == 1
+    oscillon  localized (extent_frac < extent_fraction and amp_max >= localized_amp),
+              period-2 (d1_median > d1_min and p2_ratio < period2_ratio), steady
+              (steadiness < steady_tol) and n_regions == 1
     several   localized, period-2, steady and n_regions >= 2 (several oscillons; their total
               extent is below the fraction, so each is localized)
     extended  everything else (an extended pattern, or a localized state that is not steady
@@ -29,6 +30,14 @@ The thresholds are the scene's ``[verdict]`` table; their defaults are `Threshol
 ``excite_threshold`` is used inside the kernel: a cell is excited where |h - mean h| exceeds
 it, which defines extent, centre and n_regions. The default flat_amp = 2 excite_threshold
 guarantees that a non-flat member has at least one excited cell.
+
+Why ``localized_amp``: the extent counts cells beyond a fixed threshold, so a weak *extended*
+wave looks localized. A sinusoid of peak-to-peak amplitude a has the fraction
+1 - (2/pi) arcsin(2 e / a) of its cells beyond e = excite_threshold, which is below one half
+for a < 2 sqrt(2) e. Near the onset of waves such weak extended patterns (amp 0.1-0.16 at
+the defaults) were classified "oscillon" or "several"; below localized_amp (default
+2 sqrt(2) excite_threshold = 0.141) the extent cannot tell localized from extended, and the
+member is "extended".
 """
 from __future__ import annotations
 
@@ -55,6 +64,13 @@ class Thresholds:
     period2_ratio: float = 0.2     # period-2: median d2 / median d1 below this
     d1_min: float = 1e-3           # ... and median d1 above this (else the motion is static)
     steady_tol: float = 0.1        # steady: |amp_k - amp_{k-2}| / mean amp below this
+    localized_amp: float | None = None  # localized needs amp_max >= this (None: 2 sqrt(2) excite_threshold)
+
+    @property
+    def localized_amp_value(self) -> float:
+        if self.localized_amp is not None:
+            return float(self.localized_amp)
+        return 2.0 * np.sqrt(2.0) * self.excite_threshold
 
     @classmethod
     def from_dict(cls, d, where: str = "verdict") -> "Thresholds":
@@ -71,14 +87,17 @@ class Thresholds:
                 kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
             elif k in ("period2_ratio",):
                 kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
-            elif k == "d1_min":
+            elif k in ("d1_min", "localized_amp"):
                 kw[k] = get_float(w, x, 0.0, None)
             else:  # flat_amp, excite_threshold, steady_tol
                 kw[k] = get_float(w, x, 0.0, None, lo_open=True)
         return cls(**kw)
 
     def as_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every threshold as used (localized_amp resolved to its value)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["localized_amp"] = self.localized_amp_value
+        return d
 
 
 def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None):
@@ -124,7 +143,7 @@ def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None):
             jump = np.full(m, np.inf)
         steadiness = np.where(amp_mean > 0, jump / np.where(amp_mean > 0, amp_mean, 1.0), np.inf)
     flat = amp_max < thr.flat_amp
-    localized = extent_frac < thr.extent_fraction
+    localized = (extent_frac < thr.extent_fraction) & (amp_max >= thr.localized_amp_value)
     period2 = (d1_med > thr.d1_min) & (p2_ratio < thr.period2_ratio)
     steady = steadiness < thr.steady_tol
     osc_like = localized & period2 & steady
