@@ -12,6 +12,11 @@ python3 -m pytest -q -x tests/test_solver.py -k "cuda" 2>&1 | tail -5 | tee "$ou
 if [[ $mode == quick ]]; then
   python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32 --effect-sets oscillon \
     --peers torch,jax --json "$out/bench_quick.json" 2>&1 | grep -v '^{' | tail -20
+elif [[ $mode == mini ]]; then
+  python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32,float64 \
+    --effect-sets oscillon,minimal --peers torch,jax --json "$out/bench_mini.json" 2>&1 | grep -v '^{' | tail -16
+  timeout 120 python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32 \
+    --effect-sets oscillon --loop-sizes none --peers torch-compile --json "$out/bench_compile.json" 2>&1 | grep -v '^{' | tail -4
 elif [[ $mode == search ]]; then
   python3 scripts/oscillon_search.py --device cuda:0 --members ${MEMBERS:-16384} --periods ${PERIODS:-150} \
     --vary-hysteresis --json "$out/oscillon_search.json" --npz "$out/oscillon_candidates.npz"
