@@ -257,7 +257,7 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
                     ax.text(xs[b], ys[a], f"{osc[a, b]}/{reps[a, b]}", ha="center", va="center", fontsize=6)
     if {xname, yname} == {"gamma", "omega"} and _papers_parameters(f):
         px, py = (1.6, 2.5) if xname == "omega" else (2.5, 1.6)
-        ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", label="paper's oscillon (Fig. 5)")
+        ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", ls="", label="paper's oscillon (Fig. 5)")
         ax.legend(loc="upper right", fontsize=8)
     present = sorted(set(major[has].ravel().tolist()))
     handles = [Patch(facecolor=VERDICT_COLORS[labels[k]], edgecolor="k", label=labels[k]) for k in present]
