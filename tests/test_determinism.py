@@ -12,15 +12,15 @@ the last test proves it (docs/reliability.md).
 import numpy as np
 import pytest
 
-from vibsand import ball
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
 
 M = 8
 N = 32
-# Gammas covering rest cycles of one and two periods and a one-flight-per-two-periods drive
-# (every drive is batch-independent: see the last test)
-GAMMAS = np.array([2.2, 2.5, 2.8, 3.0, 2.5, 4.8, 5.5, 2.5])
+# rest cycles (2.2, 2.5), the locked no-rest state (3.5), period doubling (3.9), one flight per
+# two periods (4.8), a four-period cycle (6.6) and a chaotic sample (7.44): the no-rest ones
+# were batch-dependent before f1cc279 (see the last test)
+GAMMAS = np.array([2.2, 2.5, 3.5, 3.9, 2.5, 4.8, 6.6, 7.44])
 
 
 def _table():
