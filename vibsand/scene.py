@@ -33,7 +33,7 @@ The schema (every key optional unless marked; docs/scenes.md has the full refere
 
     [numerics]
     precision = "float32"     # "float32" | "float64"
-    safety = 0.5              # time-step safety factor (0, 1]
+    safety = 0.8              # time-step safety factor (0, 1]; default chosen in docs/accuracy.md
     device = "cpu"            # "cpu", "cuda" or "cuda:N" (the command line may override)
     periods_per_launch = 25   # drive periods per kernel launch
     batch_size = 256          # members per batch (a batch is written and marked done at once)
@@ -88,7 +88,7 @@ class Record:
 @dataclass(frozen=True)
 class Numerics:
     precision: str = "float32"
-    safety: float = 0.5
+    safety: float = 0.8
     device: str = "cpu"
     periods_per_launch: int = 25
     batch_size: int = 256
@@ -219,7 +219,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
     check_keys("numerics", num, [f.name for f in dataclasses.fields(Numerics)])
     numerics = Numerics(
         precision=check_structural("numerics.precision", "precision", num.get("precision", "float32")),
-        safety=get_float("numerics.safety", num.get("safety", 0.5), 0.0, 1.0, lo_open=True),
+        safety=get_float("numerics.safety", num.get("safety", 0.8), 0.0, 1.0, lo_open=True),
         device=_device("numerics.device", num.get("device", "cpu")),
         periods_per_launch=get_int("numerics.periods_per_launch", num.get("periods_per_launch", 25), 1, 100_000),
         batch_size=get_int("numerics.batch_size", num.get("batch_size", 256), 1, 100_000),
