@@ -385,6 +385,28 @@ def plot_ramp(f, out: Path, plt) -> list:
     return [p1, p2]
 
 
+def plot_surface(f, i, out: Path) -> Path | None:
+    """Radial members: the last two stroboscopic profiles (or the final state) as surfaces of revolution."""
+    if f["members/geometry"][i].decode() != "radial":
+        return None
+    from .plot_radial import radial_pair, surface_of_revolution
+
+    r, n = _positions(f, i)
+    if "snapshots" in f:
+        h = f["snapshots/h"][i][:, :n]
+        per = f["snapshots/periods"][...]
+        ok = np.flatnonzero(np.isfinite(h).all(axis=1))
+        if ok.size >= 2:
+            a, b = ok[-2], ok[-1]
+            return radial_pair(r, h[a], h[b], out / "surface.png", labels=(f"period {per[a] + 1}", f"period {per[b] + 1}"),
+                               title="h(r) as a surface of revolution: " + _member_label(f, i))
+    if "final" in f:
+        hf = f["final/h"][i][:n]
+        if np.isfinite(hf).all():
+            return surface_of_revolution(r, hf, out / "surface.png", title="final h(r): " + _member_label(f, i))
+    return None
+
+
 def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = None, y: str | None = None) -> list:
     """Write the figures of one output file into `outdir`; return their paths."""
     f = _open(path)
@@ -403,7 +425,7 @@ def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = N
         plt = _mpl()
         i = _pick_member(f) if member is None else member
         paths = [plot_amplitude(f, i, out, plt), plot_spacetime(f, i, out, plt), plot_profiles(f, i, out, plt),
-                 plot_map(f, out, plt, x, y)]
+                 plot_surface(f, i, out), plot_map(f, out, plt, x, y)]
         paths += plot_ramp(f, out, plt)
         return [p for p in paths if p is not None]
     finally:
