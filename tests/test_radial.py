@@ -51,3 +51,27 @@ def test_radial_mode_needs_a_wall_not_a_periodic_boundary():
 
     with pytest.raises(InputError, match="boundary"):
         Effects(geometry="radial", boundary="periodic")
+
+
+def test_a_radial_oscillon_forms_and_is_localized_period_two_and_steady():
+    """The ensemble search's radial oscillon (scripts/radial_oscillon.py, FOUND) grows from
+    its seeded initial condition: localized, period 2, steady, and thinner inside on average."""
+    import importlib.util
+    import os
+
+    from vibsand.kernels.observe import OBS
+
+    path = os.path.join(os.path.dirname(__file__), "..", "scripts", "radial_oscillon.py")
+    spec = importlib.util.spec_from_file_location("radial_oscillon", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ens, obs, snaps = mod.run(mod.table(1), 128, 150, "cpu", snapshot_last=2)
+    alive, st = mod.classify(obs)
+    assert alive[0], st
+    last = obs[0, -10:]
+    assert np.all(last[:, OBS["extent"]] < 0.35 * mod.RADIUS)          # localized
+    assert np.all(last[:, OBS["d2"]] < 1e-3 * last[:, OBS["d1"]])      # period 2, steady
+    peak, crater = sorted(snaps[0, -2:, 0])[::-1]
+    assert peak > 1.3 and crater < 0.7                                 # the two phases at the axis
+    mean = snaps[0, -2:].mean(axis=0)
+    assert mean[:10].mean() < mean[-30:].mean() - 0.05                 # lower inside, as the paper says

@@ -1,0 +1,168 @@
+#!/usr/bin/env python3
+"""The radial oscillon found by the ensemble search, and the Gamma range where it survives.
+
+The Latin-hypercube search (scripts/oscillon_search.py --vary-hysteresis --members 512
+--periods 150 --cells 128, seed 0) found localized, period-2, steady radial states at
+weaker hysteresis than the paper's 1D oscillon (B1 ~ 11-14 instead of 19, eta ~ 3-6
+instead of 6, kappa ~ 0.12-0.18 instead of 0.2) and Gamma ~ 3.1. This script
+
+1. grows the oscillon from its search member's initial condition (inward velocity, thinned
+   centre, seeded noise) for P periods, at two resolutions and both precisions;
+2. continues the grown state at every Gamma of a scan at omega = 1.6 (same B1, eta, kappa)
+   and records where it survives (localized, period-2, steady) and where it decays;
+3. draws the two phases (profiles and surfaces of revolution) and the space-time diagram in r.
+
+    python scripts/radial_oscillon.py --device cpu --out docs/img --json docs/radial_oscillon.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from vibsand.kernels.observe import OBS
+from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.solver import Effects, Ensemble
+
+#: search member 368 (seed 368) of the run described above
+FOUND = dict(gamma=3.115026, B1=13.668741, eta=3.186249, kappa=0.180653, ic_amp=2.173701, ic_width=1.827341, ic_depth=0.247601)
+RADIUS = 20.0
+
+
+def table(m, **over):
+    cols = {k: np.full(m, v) for k, v in PAPER_OSCILLON.items()}
+    cols.update({k: np.full(m, v) for k, v in FOUND.items()})
+    cols.update(length=np.full(m, RADIUS), noise=np.full(m, 0.01))
+    cols.update({k: np.asarray(v, dtype=float) * np.ones(m) for k, v in over.items()})
+    return ParamTable(cols)
+
+
+def classify(obs, k=20):
+    o = obs[:, -k:]
+    amp = o[:, :, OBS["amp"]].mean(1)
+    d1 = o[:, :, OBS["d1"]].mean(1)
+    d2 = o[:, :, OBS["d2"]].mean(1)
+    ext = o[:, :, OBS["extent"]].max(1)
+    even = o[:, 1::2, OBS["amp"]]                     # one phase of the period-2 cycle
+    spread = even.std(1) / np.maximum(even.mean(1), 1e-30)
+    alive = (amp > 0.1) & (ext < 0.5 * RADIUS) & (d2 < 0.2 * d1) & (spread < 0.05)
+    return alive, dict(amp=amp, d1=d1, d2=d2, extent=ext, spread=spread)
+
+
+def run(pt, n, periods, device, precision="float32", initial=None, snapshot_last=0, seeds=None):
+    eff = Effects.oscillon(geometry="radial", boundary="wall")
+    kw = dict(ic="given", initial=initial) if initial is not None else dict(ic="oscillon")
+    ens = Ensemble(pt, effects=eff, n_cells=n, device=device, precision=precision,
+                   seeds=seeds if seeds is not None else np.full(pt.size, 368), **kw)
+    obs, snaps = [], []
+    done = 0
+    while done < periods:
+        k = min(25, periods - done)
+        want = done + k > periods - snapshot_last
+        w = ens.advance(k, snapshot_every=1 if want else 0)
+        obs.append(w.obs)
+        if want:
+            snaps.append(w.snap_h)
+        done += k
+    return ens, np.concatenate(obs, axis=1), (np.concatenate(snaps, axis=1) if snaps else None)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--periods", type=int, default=300)
+    ap.add_argument("--cells", type=int, default=128)
+    ap.add_argument("--gamma-scan", default="2.9,3.9,0.05", help="start,stop,step of the continuation scan")
+    ap.add_argument("--scan-periods", type=int, default=200)
+    ap.add_argument("--no-resolution-check", action="store_true")
+    ap.add_argument("--out", default=".")
+    ap.add_argument("--json", default="radial_oscillon.json")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    result = dict(found=FOUND, radius=RADIUS, omega=PAPER_OSCILLON["omega"], device=args.device)
+    # 1. grow it, at two resolutions and both precisions
+    variants = [(args.cells, "float32")]
+    if not args.no_resolution_check:
+        variants += [(args.cells, "float64"), (2 * args.cells, "float32")]
+    grown = {}
+    for n, prec in variants:
+        ens, obs, snaps = run(table(1), n, args.periods, args.device, prec, snapshot_last=60)
+        alive, st = classify(obs)
+        grown[(n, prec)] = (ens, obs, snaps)
+        result[f"grow_N{n}_{prec}"] = dict(alive=bool(alive[0]), **{k: float(v[0]) for k, v in st.items()},
+                                         centre_h_phases=[float(snaps[0, -2, 0]), float(snaps[0, -1, 0])])
+        print(f"grown N={n} {prec}: oscillon={bool(alive[0])} " + " ".join(f"{k}={float(v[0]):.3g}" for k, v in st.items()),
+              flush=True)
+    ens, obs, snaps = grown[(args.cells, "float32")]
+    h, v = ens.state()
+    # 2. continuation in Gamma at omega = 1.6
+    a, b, s = map(float, args.gamma_scan.split(","))
+    gam = np.round(np.arange(a, b + 0.5 * s, s), 4)
+    m = gam.size
+    ens2, obs2, _ = run(table(m, gamma=gam), args.cells, args.scan_periods, args.device,
+                        initial=(np.repeat(h, m, 0), np.repeat(v, m, 0)))
+    alive, st = classify(obs2)
+    result["scan"] = [dict(gamma=float(g), survives=bool(al), **{k: float(x[i]) for k, x in st.items()})
+                      for i, (g, al) in enumerate(zip(gam, alive))]
+    surv = gam[alive]
+    result["survives_gamma"] = [float(surv.min()), float(surv.max())] if surv.size else None
+    for r in result["scan"]:
+        print(f"Gamma {r['gamma']:.3f}: {'survives' if r['survives'] else 'decays/changes'} amp={r['amp']:.3g} "
+              f"extent={r['extent']:.3g} d2/d1={r['d2'] / max(r['d1'], 1e-30):.2g}", flush=True)
+    print(f"survives for Gamma in {result['survives_gamma']} (scan step {s})", flush=True)
+    result["wall_s"] = time.perf_counter() - t0
+    # 3. pictures
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vibsand.plot_radial import radial_pair
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = args.cells
+    r = (np.arange(n) + 0.5) * RADIUS / n
+    sh = snaps[0]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    axes[0].plot(r, sh[-2], label=f"period {args.periods - 1}: peak")
+    axes[0].plot(r, sh[-1], label=f"period {args.periods}: crater with a rim")
+    axes[0].plot(r, 0.5 * (sh[-1] + sh[-2]), "k--", lw=0.8, label="two-period mean")
+    axes[0].set_xlabel("r / h0")
+    axes[0].set_ylabel("h / h0")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("radial oscillon, its two phases (Gamma = %.3f, omega = 1.6)" % FOUND["gamma"], fontsize=9)
+    im = axes[1].imshow(sh[-40:], aspect="auto", origin="lower", cmap="viridis",
+                        extent=[0, RADIUS, args.periods - 40, args.periods])
+    axes[1].set_xlabel("r / h0")
+    axes[1].set_ylabel("t / T (stroboscopic)")
+    axes[1].set_title("space-time diagram in r, last 40 periods", fontsize=9)
+    fig.colorbar(im, ax=axes[1], label="h / h0")
+    fig.tight_layout()
+    fig.savefig(out / "radial_oscillon.png", dpi=110)
+    plt.close(fig)
+    radial_pair(r, sh[-2], sh[-1], out / "radial_oscillon_surface.png", labels=("peak phase", "crater phase"),
+                title="radial oscillon as a surface of revolution")
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(gam, st["amp"], "o-")
+    ax.plot(gam[alive], st["amp"][alive], "o", color="C3", label="survives: localized, period 2, steady")
+    ax.set_xlabel("Gamma (omega = 1.6)")
+    ax.set_ylabel("amplitude after continuation")
+    ax.set_yscale("symlog", linthresh=1e-3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"continuation of the radial oscillon ({args.scan_periods} periods per Gamma)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "radial_oscillon_range.png", dpi=110)
+    plt.close(fig)
+    with open(args.json, "w") as fh:
+        json.dump(result, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
