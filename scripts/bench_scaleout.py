@@ -99,6 +99,22 @@ def _warm(scene_text_, name, device, dask_worker=None):
     return time.perf_counter() - t
 
 
+def machine_busy_s():
+    """CPU-seconds the whole machine has been busy (all processes), from /proc/stat; None elsewhere."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):  # pragma: no cover
+        return None
+    idle = v[3] + (v[4] if len(v) > 4 else 0)
+    return (sum(v[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+def _proc_cpu_s():
+    t = os.times()
+    return t.user + t.system
+
+
 def loadavg():
     try:
         return list(os.getloadavg())
@@ -117,6 +133,15 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=32, help="the scene's batch size (default 32)")
     ap.add_argument("--chunks-per-worker", type=int, default=None, help="default: 8 on cpu, 2 on cuda")
     ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds over the worker counts (default 1)")
+    ap.add_argument("--max-foreign", type=float, default=0.1,
+                    help="a run is clean when other processes used at most this many cores meanwhile "
+                         "(default 0.1); the table has clean runs only")
+    ap.add_argument("--clean-runs", type=int, default=0,
+                    help="instead of --rounds: repeat until every worker count has this many clean runs, waiting "
+                         "for the machine to be quiet before each (for shared machines)")
+    ap.add_argument("--wait-s", type=float, default=300.0, help="longest wait for quiet before a run (default 300)")
+    ap.add_argument("--budget-s", type=float, default=1800.0, help="give up on --clean-runs after this (default 1800)")
+    ap.add_argument("--keep-files", action="store_true", help="keep every run's HDF5 file (default: the single one)")
     ap.add_argument("--scheduler", default=None, help="use a running cluster for every row instead (no --workers)")
     ap.add_argument("--no-single", action="store_true", help="skip the single-process run (no equality check)")
     ap.add_argument("--out-dir", default=None, help="where the HDF5 files go (default: a temporary directory)")
@@ -143,72 +168,145 @@ def main(argv=None) -> int:
 
     single = None
     ref = out_dir / "single.h5"
+    t_budget = time.monotonic() + args.budget_s
+    cpus = cpu_count()
+
+    def allowed_foreign(n):
+        # not even the cores a run leaves free: on this kind of VM a busy neighbour core slows a
+        # worker too (measured: one worker 37 s with 0.3 other cores busy, 46 s with 0.8)
+        return args.max_foreign
+
+    def wait_quiet(n):
+        """Wait until other processes leave a run of n workers its cores (sampled over 3 s), at most --wait-s."""
+        t_end = min(time.monotonic() + args.wait_s, t_budget)
+        while True:
+            m0, t0 = machine_busy_s(), time.monotonic()
+            time.sleep(3.0)
+            if m0 is None:
+                return
+            busy = (machine_busy_s() - m0) / (time.monotonic() - t0)
+            if busy <= allowed_foreign(n) or time.monotonic() > t_end:
+                return
+
     if not args.no_single:
         # warm this process's kernels first, so that the timed run is compute only
         run_scene(parse_scene(text.replace(f"num = {args.grid}", "num = 1"), name="warm"), out_dir / "warm.h5",
                   device=dev, overwrite=True, progress=False, threads=1)
+        if args.clean_runs:
+            wait_quiet(1)
         la0 = loadavg()
+        c0, m0 = time.process_time(), machine_busy_s()
         s = run_scene(scene, ref, device=dev, overwrite=True, progress=False, threads=1)
-        single = {"seconds": s.seconds, "members_per_s": scene.size / s.seconds, "loadavg_before": la0,
-                  "loadavg_after": loadavg()}
-        print(f"single process (1 thread): {s.seconds:.1f} s", flush=True)
+        cpu = time.process_time() - c0
+        fc = (machine_busy_s() - m0 - cpu) / s.seconds if m0 is not None else None
+        single = {"seconds": s.seconds, "cpu_s": cpu, "members_per_s": scene.size / s.seconds,
+                  "foreign_cores": fc, "loadavg_before": la0, "loadavg_after": loadavg()}
+        print(f"single process (1 thread): {s.seconds:.1f} s; other processes used "
+              f"{fc if fc is None else round(fc, 2)} cores meanwhile", flush=True)
+
+    def one_run(n, r):
+        out = out_dir / f"w{n}-r{r}.h5"
+        la0 = loadavg()
+        t0 = time.perf_counter()
+        kw = dict(scheduler=args.scheduler) if args.scheduler else dict(workers=n)
+        with dask_backend(dev, chunks_per_worker=args.chunks_per_worker, **kw) as b:
+            started = time.perf_counter() - t0
+            b.check_device(dev)
+            t1 = time.perf_counter()
+            warm = b.client.run(_warm, text, "scaleout", dev)
+            warm_s = time.perf_counter() - t1
+            # CPU used by other processes during the scan: machine busy time minus ours
+            m0, c0, w0 = machine_busy_s(), _proc_cpu_s(), b.client.run(_proc_cpu_s)
+            s = run_scene(scene, out, device=dev, overwrite=True, progress=False, backend=b)
+            m1, c1, w1 = machine_busy_s(), _proc_cpu_s(), b.client.run(_proc_cpu_s)
+            ours = (c1 - c0) + sum(w1[k] - w0[k] for k in w1 if k in w0)
+            foreign = (m1 - m0 - ours) if m0 is not None else None
+            devices = sorted(w["device"] for w in b.session_info()["workers"])
+            stats = dict(b.stats)
+        total = time.perf_counter() - t0
+        eq, bad = bit_equal(ref, out) if single else (None, [])
+        fcores = foreign / s.seconds if foreign is not None else None
+        row = {"workers": len(devices), "round": r, "devices": devices, "startup_s": started, "warmup_s": warm_s,
+               "warmup_per_worker_s": sorted(warm.values()), "scan_s": s.seconds, "total_s": total,
+               "members_per_s": scene.size / s.seconds,
+               "worker_s_per_member": s.seconds * len(devices) / scene.size,
+               "chunk_cpu_s_per_member": sum(w["cpu_seconds"] for w in stats["per_worker"].values()) / scene.size,
+               "chunks": stats["chunks"], "resubmitted": stats["resubmitted"],
+               "per_worker": stats["per_worker"], "bit_equal_to_single": eq, "differing": bad,
+               "own_cpu_s": ours, "client_cpu_s": c1 - c0,
+               "worker_overhead_cpu_s": sum(w1[k] - w0[k] for k in w1 if k in w0)
+               - sum(w["cpu_seconds"] for w in stats["per_worker"].values()),
+               "foreign_cpu_s": foreign, "foreign_cores": fcores,
+               "clean": fcores is None or fcores <= allowed_foreign(len(devices)),
+               "loadavg_before": la0, "loadavg_after": loadavg()}
+        if not args.keep_files:
+            out.unlink(missing_ok=True)
+        fc = f"{fcores:.2f}" if fcores is not None else "?"
+        print(f"  {len(devices)} workers, run {r}: scan {s.seconds:.1f} s (start-up {started:.1f} s, warm-up "
+              f"{warm_s:.1f} s); other processes used {fc} cores meanwhile ({'clean' if row['clean'] else 'left out'})"
+              f"; bit-equal: {eq}", flush=True)
+        return row
 
     runs = []
-    for r in range(args.rounds):
+    r = 0
+    while True:
         for n in counts:
-            out = out_dir / f"w{n}-r{r}.h5"
-            la0 = loadavg()
-            t0 = time.perf_counter()
-            kw = dict(scheduler=args.scheduler) if args.scheduler else dict(workers=n)
-            with dask_backend(dev, chunks_per_worker=args.chunks_per_worker, **kw) as b:
-                started = time.perf_counter() - t0
-                b.check_device(dev)
-                t1 = time.perf_counter()
-                warm = b.client.run(_warm, text, "scaleout", dev)
-                warm_s = time.perf_counter() - t1
-                s = run_scene(scene, out, device=dev, overwrite=True, progress=False, backend=b)
-                devices = sorted(w["device"] for w in b.session_info()["workers"])
-                stats = dict(b.stats)
-            total = time.perf_counter() - t0
-            eq, bad = bit_equal(ref, out) if single else (None, [])
-            row = {"workers": len(devices), "round": r, "devices": devices, "startup_s": started, "warmup_s": warm_s,
-                   "warmup_per_worker_s": sorted(warm.values()), "scan_s": s.seconds, "total_s": total,
-                   "members_per_s": scene.size / s.seconds,
-                   "worker_s_per_member": s.seconds * len(devices) / scene.size,
-                   "chunks": stats["chunks"], "resubmitted": stats["resubmitted"],
-                   "per_worker": stats["per_worker"], "bit_equal_to_single": eq, "differing": bad,
-                   "loadavg_before": la0, "loadavg_after": loadavg()}
-            runs.append(row)
-            print(f"  {len(devices)} workers, round {r}: scan {s.seconds:.1f} s (start-up {started:.1f} s, "
-                  f"warm-up {warm_s:.1f} s), equal: {eq}", flush=True)
+            clean = sum(1 for x in runs if x["workers"] == n and x["clean"])
+            if args.clean_runs and clean >= args.clean_runs:
+                continue
+            if args.clean_runs:
+                wait_quiet(n)
+            runs.append(one_run(n, r))
+        r += 1
+        if args.clean_runs:
+            done = all(sum(1 for x in runs if x["workers"] == n and x["clean"]) >= args.clean_runs for n in counts)
+            if done or time.monotonic() > t_budget:
+                break
+        elif r >= args.rounds:
+            break
 
     table = []
     by_n = {}
     for row in runs:
-        by_n.setdefault(row["workers"], []).append(row)
-    base = statistics.median(x["scan_s"] for x in by_n[min(by_n)]) if by_n else float("nan")
+        if row["clean"]:
+            by_n.setdefault(row["workers"], []).append(row)
+    dropped = [(x["workers"], x["round"]) for x in runs if not x["clean"]]
+    if dropped:
+        print(f"\nleft out of the table (other processes used cores this run needed): "
+              + ", ".join(f"{w} workers run {i}" for w, i in dropped))
+    base = statistics.median(x["scan_s"] for x in by_n[1]) if 1 in by_n else None
     for n, rows in sorted(by_n.items()):
         med = statistics.median(x["scan_s"] for x in rows)
         best = min(x["scan_s"] for x in rows)
-        table.append({"workers": n, "devices": rows[0]["devices"], "scan_s_median": med, "scan_s_best": best,
+        table.append({"workers": n, "devices": rows[0]["devices"], "runs": len(rows), "scan_s_median": med,
+                      "scan_s_best": best, "scan_s_all": sorted(x["scan_s"] for x in rows),
                       "startup_s": statistics.median(x["startup_s"] for x in rows),
                       "warmup_s": statistics.median(x["warmup_s"] for x in rows),
                       "members_per_s": scene.size / med, "worker_s_per_member": med * n / scene.size,
-                      "speedup": base * min(by_n) / med if med else float("nan"),
-                      "efficiency": base * min(by_n) / med / n if med else float("nan"),
+                      "chunk_cpu_s_per_member": statistics.median(x["chunk_cpu_s_per_member"] for x in rows),
+                      "total_s_median": statistics.median(x["total_s"] for x in rows),
+                      "speedup": base / med if base else None,
+                      "efficiency": base / med / n if base else None,
+                      "speedup_vs_single": single["seconds"] / med if single else None,
                       "bit_equal_to_single": all(x["bit_equal_to_single"] for x in rows) if single else None})
     print()
-    hdr = f"{'workers':>7} {'devices':>14} {'scan s':>8} {'best s':>8} {'members/s':>10} {'worker-s/member':>16} " \
-          f"{'speed-up':>9} {'effic.':>7} {'start s':>8} {'bit-equal':>9}"
+    f2 = lambda x, w=9: f"{x:{w}.2f}" if x is not None else f"{'-':>{w}}"  # noqa: E731
+    hdr = (f"{'workers':>7} {'devices':>8} {'runs':>4} {'scan s':>8} {'best s':>8} {'total s':>8} {'members/s':>10} "
+           f"{'worker-s/member':>16} {'CPU-s/member':>13} {'speed-up':>9} {'(total)':>8} {'vs single':>9} "
+           f"{'effic.':>7} {'bit-equal':>9}")
     print(hdr)
     if single:
-        print(f"{'single':>7} {dev:>14} {single['seconds']:8.2f} {single['seconds']:8.2f} "
-              f"{single['members_per_s']:10.3f} {single['seconds'] / scene.size:16.3f} {'':>9} {'':>7} {'':>8} {'(ref)':>9}")
+        print(f"{'single':>7} {dev:>8} {1:4d} {single['seconds']:8.2f} {single['seconds']:8.2f} {'':>8} "
+              f"{single['members_per_s']:10.3f} {single['seconds'] / scene.size:16.3f} "
+              f"{single['cpu_s'] / scene.size:13.3f} {'':>9} {'':>8} {'':>9} {'':>7} {'(ref)':>9}")
+    t1 = next((t["total_s_median"] for t in table if t["workers"] == 1), None)
     for t in table:
         d = ",".join(sorted(set(t["devices"])))
-        print(f"{t['workers']:7d} {d:>14} {t['scan_s_median']:8.2f} {t['scan_s_best']:8.2f} {t['members_per_s']:10.3f} "
-              f"{t['worker_s_per_member']:16.3f} {t['speedup']:9.2f} {t['efficiency']:7.2f} {t['startup_s']:8.1f} "
-              f"{str(t['bit_equal_to_single']):>9}")
+        t["speedup_total"] = t1 / t["total_s_median"] if t1 else None
+        print(f"{t['workers']:7d} {d:>8} {t['runs']:4d} {t['scan_s_median']:8.2f} {t['scan_s_best']:8.2f} "
+              f"{t['total_s_median']:8.2f} {t['members_per_s']:10.3f} {t['worker_s_per_member']:16.3f} "
+              f"{t['chunk_cpu_s_per_member']:13.3f} {f2(t['speedup'])} {f2(t['speedup_total'], 8)} "
+              f"{f2(t['speedup_vs_single'])} {f2(t['efficiency'], 7)} {str(t['bit_equal_to_single']):>9}")
     if args.json:
         import warp  # noqa: F401  (version below)
         from importlib.metadata import version
@@ -218,7 +316,8 @@ def main(argv=None) -> int:
                 "versions": {p: version(p) for p in ("warp-lang", "dask", "distributed", "numpy", "h5py")}}
         doc = {"machine": info, "scene": {"grid": args.grid, "periods": args.periods, "cells": args.cells,
                                           "repeats": args.repeats, "members": scene.size, "text": text},
-               "single": single, "table": table, "runs": runs, "command": " ".join(sys.argv)}
+               "single": single, "table": table, "runs": runs, "max_foreign_cores": args.max_foreign,
+               "command": " ".join(sys.argv)}
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(doc, indent=1, default=float))
         print(f"\nwrote {args.json}")

@@ -305,3 +305,23 @@ def test_a_new_worker_cache_is_seeded_with_finished_modules_only(tmp_path):
     assert not (dst / "wp_mine" / "other.o").exists()
     assert seed_cache(str(dst), str(src)) == 0                # idempotent
     assert seed_cache(str(dst), None) == 0
+
+
+def test_vibsand_device_pins_a_worker_in_cuda_runs_only(monkeypatch, tmp_path):
+    import warp as wp
+
+    from vibsand.distributed import VibsandWorker
+
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", wp.config.kernel_cache_dir)  # restored after
+    monkeypatch.delenv("WARP_CACHE_PATH", raising=False)
+    monkeypatch.setenv("VIBSAND_DEVICE", "cuda:1")
+    cpu = VibsandWorker("cpu", cuda_devices=["cuda:0", "cuda:1"], cache_root=str(tmp_path))
+    cpu.setup()
+    assert cpu.error is None and cpu.device == "cpu"            # a CPU run ignores the pin
+    gpu = VibsandWorker("cuda", cuda_devices=["cuda:0", "cuda:1"], cache_root=str(tmp_path))
+    gpu.setup()
+    if wp.get_cuda_device_count() >= 2:
+        assert gpu.error is None and gpu.device == "cuda:1"
+    else:                                                        # the pin is checked against real devices
+        assert gpu.device is None and "cuda:1" in gpu.error
+    assert cpu.cache_dir.startswith(str(tmp_path))

@@ -22,7 +22,7 @@ docs/scale-out.md has the commands and the measurements. How it works:
   processes compile into one directory; a restarted worker reuses the slot's warm cache),
   initialises Warp and picks the device: ``cpu``, or GPU ``cuda:(k mod G)`` of the G GPUs of
   its host when the run asks for CUDA. ``VIBSAND_DEVICE=cuda:3`` in a worker's environment
-  pins it instead.
+  pins it to that GPU instead (for CUDA runs).
 * **Failures.** A worker that dies loses its chunk; the scheduler reruns it on another worker
   (and a finished result held by a dead worker is recomputed). After the scheduler gives up on
   a chunk (``distributed.scheduler.allowed-failures`` deaths, KilledWorker), the client
@@ -51,6 +51,15 @@ __all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "
 PLUGIN_NAME = "vibsand-worker"
 TOPIC = "vibsand-progress"
 CHUNKS_PER_WORKER = {"cpu": 8, "cuda": 2}
+# A local cluster runs lean: no statistical profiler (a stack sample of the running task every
+# 10 ms), no GIL monitor, and slower system / memory / event-loop monitors. On a machine whose
+# every core runs a worker, their CPU is taken from the chunks (measured on 2 cores: idle
+# overhead 0.07 -> 0.03 cores, scheduler included). A cluster named by --scheduler keeps its own.
+LEAN_CONFIG = {"distributed.worker.profile.enabled": False,
+               "distributed.admin.system-monitor.gil.enabled": False,
+               "distributed.admin.system-monitor.interval": "2s",
+               "distributed.admin.tick.interval": "100ms",
+               "distributed.worker.memory.monitor-interval": "1s"}
 
 
 class DistributedError(RuntimeError):
@@ -289,7 +298,7 @@ class VibsandWorker(_PluginBase):
 
             wp = _warp()
             self.cache_dir = str(wp.config.kernel_cache_dir)
-            pinned = os.environ.get("VIBSAND_DEVICE")
+            pinned = os.environ.get("VIBSAND_DEVICE") if _is_cuda(self.requested) else None
             if pinned:
                 dev = normalize_device(pinned, "VIBSAND_DEVICE")
             else:
@@ -357,13 +366,13 @@ def _run_chunk(scene, run_id: str, chunk_id: int, idx):
             except Exception:  # progress is best effort
                 pass
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     try:
         res = compute_batch(scene, np.asarray(idx, dtype=np.int64), plug.device, 1, progress)
     except InputError as e:  # not picklable as is; the client turns it into a clean error
         raise DistributedError(f"on worker {w.address}: {e}") from None
     return {"chunk": int(chunk_id), "idx": np.asarray(idx, dtype=np.int64), "res": res, "worker": w.address,
-            "device": plug.device, "seconds": time.perf_counter() - t0}
+            "device": plug.device, "seconds": time.perf_counter() - t0, "cpu_seconds": time.thread_time() - c0}
 
 
 # --------------------------------------------------------------------------- client side
@@ -528,10 +537,11 @@ class DaskBackend:
                     progress(rest)
                 self.stats["chunks"] += 1
                 pw = self.stats["per_worker"].setdefault(out["worker"], {"chunks": 0, "members": 0, "seconds": 0.0,
-                                                                       "device": out["device"]})
+                                                                       "cpu_seconds": 0.0, "device": out["device"]})
                 pw["chunks"] += 1
                 pw["members"] += int(c.size)
                 pw["seconds"] += float(out["seconds"])
+                pw["cpu_seconds"] += float(out.get("cpu_seconds", 0.0))
                 yield c, out["res"]
             missing = set(sizes) - written
             if missing:  # pragma: no cover - as_completed returns every future
@@ -592,8 +602,12 @@ def dask_backend(device: str = "cpu", *, workers=None, scheduler: str | None = N
             if _is_cuda(dev) and not gpus:
                 raise InputError("--device", device, "no CUDA device here; use --device cpu")
         # no dashboard; the scheduler's small HTTP server (health, metrics) on a free port
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR)
+        import dask
+
+        with dask.config.set(LEAN_CONFIG):  # the nannies hand it to their workers
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     backend = DaskBackend(client, chunks_per_worker=chunks_per_worker, cuda_devices=cuda_devices,
                           cache_root=cache_root, log=log)
