@@ -7,7 +7,8 @@ weaker hysteresis than the paper's 1D oscillon (B1 ~ 11-14 instead of 19, eta ~ 
 instead of 6, kappa ~ 0.12-0.18 instead of 0.2) and Gamma ~ 3.1. This script
 
 1. grows the oscillon from its search member's initial condition (inward velocity, thinned
-   centre, seeded noise) for P periods, at two resolutions and both precisions;
+   centre, seeded noise) for P periods, at two resolutions and both precisions, and carries
+   the grown state to 2N and 4N cells to check that the solution itself converges;
 2. continues the grown state at every Gamma of a scan at omega = 1.6 (same B1, eta, kappa)
    and records where it survives (localized, period-2, steady) and where it decays;
 3. draws the two phases (profiles and surfaces of revolution) and the space-time diagram in r.
@@ -98,6 +99,24 @@ def main(argv=None):
               flush=True)
     ens, obs, snaps = grown[(args.cells, "float32")]
     h, v = ens.state()
+    # 1b. the grown state, carried to finer grids (mass-preserving interpolation): does the
+    # solution itself converge? (growing from the IC at 2N may miss its basin)
+    if not args.no_resolution_check:
+        n0 = args.cells
+        r0 = (np.arange(n0) + 0.5) * RADIUS / n0
+        rf0 = np.concatenate([[0.0], (np.arange(n0) + 1.0) * RADIUS / n0])
+        for n in (2 * n0, 4 * n0):
+            r1 = (np.arange(n) + 0.5) * RADIUS / n
+            rf1 = (np.arange(n) + 1.0) * RADIUS / n
+            h1 = np.interp(r1, r0, h[0])
+            h1 *= np.sum(h[0] * r0) * (RADIUS / n0) / (np.sum(h1 * r1) * (RADIUS / n))
+            v1 = np.interp(rf1, rf0, np.concatenate([[0.0], v[0]]))
+            _, o1, s1 = run(table(1), n, 150, args.device, initial=(h1[None], v1[None]), snapshot_last=2)
+            al, st1 = classify(o1)
+            result[f"continued_N{n}"] = dict(alive=bool(al[0]), **{k: float(x[0]) for k, x in st1.items()},
+                                            centre_h_phases=[float(s1[0, -2, 0]), float(s1[0, -1, 0])])
+            print(f"continued at N={n}: oscillon={bool(al[0])} " + " ".join(f"{k}={float(x[0]):.4g}" for k, x in st1.items())
+                  + f" axis h {s1[0, -2, 0]:.4f}/{s1[0, -1, 0]:.4f}", flush=True)
     # 2. continuation in Gamma at omega = 1.6
     a, b, s = map(float, args.gamma_scan.split(","))
     gam = np.round(np.arange(a, b + 0.5 * s, s), 4)
