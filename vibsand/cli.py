@@ -3,7 +3,9 @@
 Each subcommand lives in its own module exposing ``register(subparsers)``; heavy imports
 happen inside the command functions so that `vibsand --help` and the theory commands
 start quickly. Any :class:`vibsand.errors.InputError` ends the program with one line on
-stderr and exit code 2.
+stderr and exit code 2, and so does a malformed command line (argparse's own errors, kept to one
+line); an I/O error (:class:`OSError`: a full disk, a file that cannot be written) ends it with
+one line and exit code 1. No traceback either way.
 """
 from __future__ import annotations
 
@@ -16,12 +18,27 @@ from .errors import InputError
 
 __all__ = ["main", "build_parser"]
 
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (``vibsand: error: ...``, exit code 2), like InputError.
+
+    Sub-parsers are made with the class of their parent, so every subcommand inherits it.
+    """
+
+    def error(self, message):
+        self.exit(2, f"vibsand: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _one_line(s) -> str:
+    return " ".join(str(s).split())
+
+
 # modules that provide register(subparsers); order is the order in --help
 _COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot", "vibsand.cli_reproduce"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="vibsand",
         description="Batched ensemble simulator for the Eggers-Riecke continuum model of vibrated sand.",
     )
@@ -45,8 +62,12 @@ def main(argv=None) -> int:
     try:
         rc = args.func(args)
     except InputError as e:
-        print(f"vibsand: error: {e}", file=sys.stderr)
+        print(f"vibsand: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OSError as e:  # I/O after validation: a full disk, a path that went away, ...
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"vibsand: error: {_one_line(where + (e.strerror or str(e) or type(e).__name__))}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("vibsand: interrupted", file=sys.stderr)
         return 130

@@ -20,7 +20,23 @@ def register(sub) -> None:
 
 
 def _cmd(args) -> int:
+    from pathlib import Path
+
+    from .errors import InputError
     from .plot import plot_file
+
+    if Path(args.file).is_dir():
+        raise InputError("file", args.file, "is a directory, not a vibsand output file")
+    from .store import in_use
+
+    if Path(args.file).is_file() and in_use(args.file):
+        raise InputError("file", args.file, "is open for writing in another process (a run still going?): plot it "
+                         "when the run has ended, or stopped (it resumes later)")
+    from .params import SPECS
+
+    for name, opt in ((args.x, "--x"), (args.y, "--y")):  # before any figure is drawn (plot_map checks late)
+        if name is not None and name not in SPECS:
+            raise InputError(opt, name, "not a parameter; known: " + ", ".join(sorted(SPECS)))
 
     for p in plot_file(args.file, args.output, member=args.member, x=args.x, y=args.y):
         print(p)

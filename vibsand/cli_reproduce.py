@@ -30,5 +30,9 @@ def _cmd(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("--out", str(out), "exists and is not a directory")
+    try:  # before any figure is computed
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError("--out", str(out), f"cannot create the directory: {e.strerror or e}") from None
     reproduce(out, quick=args.quick, say=lambda s: print(s, flush=True))
     return 0

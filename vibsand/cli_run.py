@@ -52,8 +52,15 @@ def _cmd(args) -> int:
         raise InputError("--max-batches", args.max_batches, "must be >= 0")
     if args.threads is not None and not 1 <= args.threads <= 1024:
         raise InputError("--threads", args.threads, "allowed range is [1, 1024]")
+    if args.output is not None and not args.output.strip():
+        raise InputError("--output", args.output, "must be a file name (leave -o out for <scene name>.h5)")
+    if args.device is not None and not args.device.strip():
+        raise InputError("--device", args.device, "must be a Warp device name such as cpu or cuda:0")
     out = args.output or f"{scene.name}.h5"
     if args.check:
+        from .runner import check_memory
+
+        check_memory(scene)
         groups = len(set(scene.members.group_keys()))
         print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
               f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
@@ -79,8 +86,9 @@ def _cmd(args) -> int:
                             progress=not args.no_progress, max_batches=args.max_batches,
                             threads=args.threads,
                             command=" ".join(["vibsand"] + sys.argv[1:]))
-    except StoreError as e:
-        print(f"vibsand: error: {e}; members finished so far are kept: rerun to resume", file=sys.stderr)
+    except StoreError as e:  # a full disk, the file gone, ...: exit 1, the file stays resumable
+        hint = "; members finished so far are kept: rerun to resume" if getattr(e, "resumable", True) else ""
+        print(f"vibsand: error: {' '.join(str(e).split())}{hint}", file=sys.stderr)
         return 1
     for line in summary.lines():
         print(line)

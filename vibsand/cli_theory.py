@@ -187,8 +187,15 @@ def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000,
 
 
 def _png(field, path):
+    from pathlib import Path
+
     if not str(path).lower().endswith(".png"):
         raise InputError(field, path, "must be a .png file name")
+    parent = Path(path).parent
+    if not parent.is_dir():
+        raise InputError(field, path, f"cannot be written: {parent} is not an existing directory")
+    if Path(path).is_dir():
+        raise InputError(field, path, "is a directory")
     return path
 
 
@@ -202,10 +209,17 @@ def _critical_dict(c) -> dict:
     }
 
 
-def _critical(args) -> int:
+def _critical_of(args):
+    import numpy as np
+
     from . import linear
 
-    c = linear.critical(B=args.B, D1=args.D1, D2=args.D2, omega=args.omega)
+    with np.errstate(over="ignore"):  # extreme B T: an overflow in a branch np.where discards
+        return linear.critical(B=args.B, D1=args.D1, D2=args.D2, omega=args.omega)
+
+
+def _critical(args) -> int:
+    c = _critical_of(args)
     if args.json:
         _dump(_critical_dict(c))
         return 0
@@ -231,17 +245,24 @@ def _neutral(args) -> int:
 
     from . import linear
 
-    c = linear.critical(B=args.B, D1=args.D1, D2=args.D2, omega=args.omega)
+    c = _critical_of(args)
     qmin = c.q_c / 8 if args.q_min is None else check_range("q_min", args.q_min, 0.0, None, lo_open=True)
     qmax = 4 * c.q_c if args.q_max is None else check_range("q_max", args.q_max, 0.0, None, lo_open=True)
     if qmax <= qmin:
         raise InputError("q_max", qmax, f"must be larger than q_min = {qmin:g}")
     n = int(check_range("n", args.n, 2, 100000))
     q = np.geomspace(qmin, qmax, n)
-    v0, f = linear.neutral_curve(q, B=c.B, D1=c.D1, D2=c.D2, omega=c.omega)
-    gam = linear.gamma_for_impact_speed(f)
-    if args.plot is not None:
-        path = _png("plot", args.plot)
+    path = _png("plot", args.plot) if args.plot is not None else None
+    with np.errstate(over="ignore", invalid="ignore"):  # extreme q: kicks overflow to inf = unreachable
+        v0, f = linear.neutral_curve(q, B=c.B, D1=c.D1, D2=c.D2, omega=c.omega)
+    gam = np.full(q.shape, np.nan)
+    fin = np.isfinite(f)
+    if fin.any():
+        gam[fin] = linear.gamma_for_impact_speed(f[fin])
+    if not np.isfinite(v0).any():
+        raise InputError("q_min" if args.q_min is not None else "q_max", qmin if args.q_min is not None else qmax,
+                         "no finite neutral kick in [q_min, q_max]: the range lies where v0_c overflows")
+    if path is not None:
         fig = neutral_figure(q, v0, gam, c)
         fig.savefig(path, dpi=150)
         print(f"wrote {path}", file=sys.stderr)
@@ -297,6 +318,42 @@ def neutral_figure(q, v0, gam, c):
 
 # ------------------------------------------------------------------------------------- floquet
 
+#: --simulate refuses modes that need more time steps than this for its one drive period (about
+#: 1e5 steps/s for the two members on one CPU core: a couple of minutes)
+SIMULATE_MAX_STEPS = 1e7
+_SIM_CELLS = {"planar": 128, "radial": 256}   # vibsand.validate.DEFAULT_CELLS
+_J1_ZERO_2 = 7.015586669815619                # second zero of J1: the radial disk is this / q
+
+
+def _simulate_cost(args, geometry: str, omega: float) -> None:
+    """Refuse a --simulate whose one drive period would take hours (checked before any compute).
+
+    The solver's step is safety / (2 c max(D1, D2)/dx^2 + (|v| + 1)/dx + B) (kernels/step.py, no
+    effect switched on, c = 2 on the disk), dx = one wavelength (planar) or the disk radius
+    divided by the cells.
+    """
+    if args.q <= 0:
+        raise InputError("q", args.q, "allowed range is (0, inf] with --simulate (the mode needs a wavelength)")
+    n = _SIM_CELLS[geometry]
+    length = 2 * math.pi / args.q if geometry == "planar" else _J1_ZERO_2 / args.q
+    inv_dx = n / length
+    c = 1.0 if geometry == "planar" else 2.0
+    rate = 2 * c * max(args.D1, args.D2) * inv_dx**2 + (abs(args.v0) + 1.0) * inv_dx + args.B
+    steps = 2 * math.pi / omega * rate / 0.8
+    if not steps <= SIMULATE_MAX_STEPS:
+        # name the likeliest culprit: a long period, a stiff friction, a large diffusivity or a short mode
+        if 2 * math.pi * rate / 0.8 <= SIMULATE_MAX_STEPS:
+            field = "omega"
+        elif args.B >= rate / 2:
+            field = "B"
+        elif max(args.D1, args.D2) >= args.q ** 2:
+            field = "D1" if args.D1 >= args.D2 else "D2"
+        else:
+            field = "q"
+        raise InputError(field, getattr(args, field), f"--simulate would need about {steps:.2g} time steps for one "
+                         f"drive period (at most {SIMULATE_MAX_STEPS:.0g}: lower q, D1, D2 or B, or raise omega)")
+
+
 def _pair(z) -> list:
     return [float(z.real), float(z.imag)]
 
@@ -304,12 +361,22 @@ def _pair(z) -> list:
 def _floquet(args) -> int:
     from . import linear
 
+    import numpy as np
+
     geometry = check_choice("geometry", args.geometry, ("planar", "radial"))
     omega = check_range("omega", args.omega, 0.0, None, lo_open=True)
     T = 2 * math.pi / omega
-    sp, sm = linear.multipliers(args.q, args.v0, args.B, args.D1, args.D2, T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        sp, sm = linear.multipliers(args.q, args.v0, args.B, args.D1, args.D2, T)
+        v0c = float(linear.neutral_v0(args.q, args.B, args.D1, args.D2, T))
+    if not all(math.isfinite(x) for x in (sp.real, sp.imag, sm.real, sm.imag)):
+        # eq13 overflows in double precision: D1 q^2 T or the kick's square beyond ~1e308
+        field, val = ("q", args.q) if not math.isfinite(args.D1 * args.q * args.q * T) else ("v0", args.v0)
+        raise InputError(field, val, "too large: the Floquet multipliers overflow in double precision "
+                         f"(q = {args.q:g}, v0 = {args.v0:g}, D1 q^2 T = {args.D1 * args.q * args.q * T:.3g})")
     dom = sp if abs(sp) >= abs(sm) else sm
-    v0c = float(linear.neutral_v0(args.q, args.B, args.D1, args.D2, T))
+    if args.simulate:
+        _simulate_cost(args, geometry, omega)
     out = {
         "q": args.q, "v0": args.v0, "B": args.B, "D1": args.D1, "D2": args.D2, "omega": omega, "T": T,
         "s": [_pair(sp), _pair(sm)],
@@ -325,6 +392,9 @@ def _floquet(args) -> int:
             print(f"vibsand: error: the Floquet simulator (vibsand.validate.simulate_floquet) is not available: {e}",
                   file=sys.stderr)
             return 2
+        from .runner import check_device
+
+        check_device(args.device, "--device")
         res = simulate_floquet(q=args.q, v0=args.v0, B=args.B, D1=args.D1, D2=args.D2, omega=omega,
                                geometry=geometry, device=args.device)
         s_sim = complex(res["s_simulated"])

@@ -41,9 +41,19 @@ def register(subparsers) -> None:
     p.set_defaults(func=_run)
 
 
+#: positive inputs beyond these under- or overflow the conversions (sqrt(h0/g), 2 pi f sqrt(h0/g), ...)
+_TINY, _HUGE = 1e-100, 1e100
+
+
 def _run(args) -> int:
+    import math
+
     from . import units
 
+    for name in ("h0_mm", "freq_hz", "wavelength_mm", "omega", "q", "lambda_h0"):
+        x = getattr(args, name)
+        if x is not None and math.isfinite(x) and x > 0 and not _TINY <= x <= _HUGE:
+            raise InputError(name, x, f"allowed range is [{_TINY:g}, {_HUGE:g}] (the conversion under- or overflows)")
     if args.freq_hz is not None and args.omega is not None:
         raise InputError("omega", args.omega, "give either --freq-hz (forward) or --omega (reverse), not both")
     if args.freq_hz is not None:

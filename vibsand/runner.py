@@ -26,7 +26,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["run_scene", "RunSummary", "check_device", "plan_batches", "compute_batch", "commit_batch", "LocalBackend"]
+__all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "plan_batches", "compute_batch", "commit_batch",
+           "LocalBackend"]
 
 BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
 
@@ -104,6 +105,39 @@ def _per_member_bytes(scene) -> int:
     n = scene.max_cells
     b = scene.periods * NOBS * 8 + 2 * scene.n_snapshots * n * 8 + 8 * n * 8
     return max(1, b)
+
+
+def _memory_cap() -> int:
+    """A quarter of this machine's memory: the most one member's run buffers may take."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")) // 4
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return 4 << 30
+
+
+def check_memory(scene) -> None:
+    """InputError if one member's buffers cannot fit in memory (checked before anything runs).
+
+    A member's whole run is held in memory until its batch is written: its observables (periods x
+    NOBS float64), its snapshots and its state. A batch shrinks to fit BATCH_BYTES, but never below
+    one member, so a scene of 10^8 periods or of snapshots of 2^20 cells every period would
+    otherwise fail in the middle of the run (MemoryError, or the kernel's OOM killer).
+    """
+    from .kernels.observe import NOBS
+
+    need, cap = _per_member_bytes(scene), _memory_cap()
+    if need <= cap:
+        return
+    obs = scene.periods * NOBS * 8
+    snaps = 2 * scene.n_snapshots * scene.max_cells * 8
+    if snaps > obs:
+        field, value, fix = "record.snapshot_every", scene.record.snapshot_every, \
+            "raise record.snapshot_every, or lower periods or model.cells"
+    else:
+        field, value, fix = "periods", scene.periods, "lower periods (or split the run into several scenes)"
+    raise InputError(field, value, f"one member's results would take {need / 1e9:.3g} GB of memory during the run "
+                     f"(observables of every period, snapshots, state), more than {cap / 1e9:.3g} GB "
+                     f"(a quarter of this machine's memory): {fix}")
 
 
 def _effective_batch(scene, batch_size: int | None) -> int:
@@ -395,6 +429,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
     if threads is not None and not (1 <= int(threads) <= 1024):
         raise InputError("--threads", threads, "allowed range is [1, 1024]")
     n_threads = int(threads or scene.numerics.threads or default_threads(dev))
+    check_memory(scene)
     store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
     t0 = time.perf_counter()
     try:

@@ -200,6 +200,11 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
     name = get_str("name", d["name"]) if "name" in d else name
     if not name or len(name) > 200:
         raise InputError("name", name, "must be a non-empty string of at most 200 characters")
+    if ("/" in name or "\\" in name or name.startswith(".") or name != name.strip()
+            or any(ord(c) < 32 or ord(c) == 127 for c in name)):
+        # the default output is <name>.h5 in the working directory
+        raise InputError("name", name, "must be usable as a file name: no / or \\, no control characters, "
+                         "no leading '.' and no leading or trailing spaces")
     description = get_str("description", d.get("description", ""))
 
     # [model]

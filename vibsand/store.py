@@ -10,14 +10,20 @@ The layout is documented in docs/hdf5.md. How the file stays usable when the pro
   place;
 * the metadata cache does not evict, so metadata reaches the disk only at a flush; after
   every batch the data is flushed and fsync'ed, then the batch's ``done`` flags are set and
-  flushed and fsync'ed again. A member is marked done only after its data is durable.
+  flushed and fsync'ed again. A member is marked done only after its data is durable;
+* HDF5 that runs out of disk space in the middle of a write or flush leaves a file that no
+  longer opens (measured: "addr overflow" on open, docs/reliability.md), so every write that can
+  grow the file first checks that the device has room for it plus ``RESERVE_BYTES``, and stops
+  with a :class:`StoreError` before writing anything otherwise.
 """
 from __future__ import annotations
 
 import datetime as _dt
+import errno as _errno
 import json
 import os
 import platform
+import re
 from pathlib import Path
 
 import numpy as np
@@ -25,16 +31,28 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
-           "mask_effects"]
+           "mask_effects", "in_use"]
 
 FORMAT = "vibsand-scan"
 FORMAT_VERSION = 2  # 2: members/round; a [refine] scene's member axis grows
 _STR = "S16"
 _GZIP = dict(compression="gzip", compression_opts=4, shuffle=True)
+#: free space kept beyond what a write adds (HDF5 metadata, chunk index, session records)
+RESERVE_BYTES = 1 << 20
+#: errno values that mean "the device cannot take the data", not "the path is wrong"
+_FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
 
 
 class StoreError(OSError):
-    """Writing the output failed (disk full, file gone, ...): not an input error."""
+    """Writing the output failed (disk full, file gone, ...): not an input error.
+
+    ``resumable``: the output exists and keeps the members finished so far (False when the file
+    could not even be created).
+    """
+
+    def __init__(self, message: str, resumable: bool = True):
+        super().__init__(message)
+        self.resumable = resumable
 
 
 def _now() -> str:
@@ -212,8 +230,10 @@ class Store:
                 pass
             try:
                 os.unlink(tmp)
-            except OSError:
+            except (OSError, ValueError):
                 pass
+            if _errno_of(e) in _FULL:  # the disk, not the path: an I/O error (exit 1), nothing left behind
+                raise StoreError(f"creating {path} failed: {_reason(e)}", resumable=False) from None
             raise InputError("output", str(path), f"cannot be written: {_reason(e)}") from None
         return cls.open(path)
 
@@ -247,6 +267,7 @@ class Store:
     def add_session(self, info: dict) -> None:
         s = json.loads(self.f.attrs.get("sessions", "[]"))
         s.append(info)
+        self._reserve()
         self._w(lambda: self.f.attrs.__setitem__("sessions", json.dumps(s)))
 
     # -- refinement: the member axis grows ---------------------------------------------------
@@ -292,11 +313,16 @@ class Store:
             if "final/t" in f:
                 f["final/t"][sl] = np.nan
 
+        row = sum(ds.dtype.itemsize * int(np.prod(ds.shape[1:], dtype=np.int64)) for ds in self.member_datasets()
+                  if ds.name.startswith("/members") or ds.name == "/final/t")
+        self._reserve(k * row)
         self._w(write)
         self.sync()
         self.set_refine(round_, refine_json, n_members=m1)
 
     def set_refine(self, round_: int, refine_json: str, n_members: int | None = None) -> None:
+        self._reserve()
+
         def write():
             if n_members is not None:
                 self.f.attrs["n_members"] = n_members
@@ -313,11 +339,24 @@ class Store:
         except (OSError, RuntimeError) as e:
             raise StoreError(f"writing {self.path} failed: {_reason(e)}") from None
 
+    def _reserve(self, nbytes: int = 0) -> None:
+        """StoreError unless the device has room for `nbytes` (uncompressed) plus RESERVE_BYTES.
+
+        Called before anything is written, so a full disk stops the run with the file as it was at
+        the last flush: it still opens, and a rerun resumes it once there is space.
+        """
+        free = _free_bytes(self.path)
+        need = int(1.1 * nbytes) + RESERVE_BYTES
+        if free is not None and free < need:
+            raise StoreError(f"writing {self.path} stopped before the disk is full: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})")
+
     def write_batch(self, idx: np.ndarray, res: dict) -> None:
         """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
         idx = np.asarray(idx, dtype=np.int64)
         sl = _rows(idx)
         f = self.f
+        self._reserve(sum(np.asarray(v).nbytes for v in res.values()))
 
         def put(name, val):
             f[name][sl] = val
@@ -341,6 +380,7 @@ class Store:
     def write_results(self, idx, verdict, metrics: dict, ramp: dict | None = None) -> None:
         sl = _rows(np.asarray(idx, dtype=np.int64))
         f = self.f
+        self._reserve()
 
         def write():
             f["members/verdict"][sl] = verdict
@@ -371,6 +411,7 @@ class Store:
 
     def finalize(self, extra_attrs: dict | None = None, ramp_stats: dict | None = None) -> None:
         f = self.f
+        self._reserve(sum(np.asarray(v).nbytes for v in (ramp_stats or {}).values()))
 
         def write():
             if ramp_stats is not None and "ramp" in f:
@@ -474,8 +515,30 @@ def _fsync(path) -> None:
 
 
 def _reason(e) -> str:
+    """One line: HDF5's own 'error message' (e.g. 'No space left on device') and what it was doing."""
     s = getattr(e, "strerror", None) or str(e) or type(e).__name__
-    return s.replace("\n", " ")
+    m = re.search(r"error message = '([^']*)'", s)
+    if m:
+        head = s.split("(", 1)[0].strip()
+        s = f"{m.group(1)} ({head})" if head else m.group(1)
+    return " ".join(s.split())
+
+
+def _errno_of(e):
+    """The errno of an OSError, or the one HDF5 names in its message ('errno = 28')."""
+    if getattr(e, "errno", None):
+        return e.errno
+    m = re.search(r"errno = (\d+)", str(e))
+    return int(m.group(1)) if m else None
+
+
+def _free_bytes(path):
+    """Bytes an unprivileged writer may still add on the device of `path` (None: unknown)."""
+    try:
+        st = os.statvfs(Path(path).parent if str(Path(path).parent) else ".")
+    except (OSError, AttributeError, ValueError):
+        return None
+    return int(st.f_bavail) * int(st.f_frsize)
 
 
 def open_output(path, scene, device: str, *, overwrite: bool = False, command: str = "") -> tuple[Store, bool]:
@@ -492,6 +555,10 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise InputError("output", str(path), f"cannot be created: directory {parent} does not exist")
+    if path.exists() and in_use(path):  # never resume into, or replace, a file another run is writing
+        raise InputError("output", str(path), "is open in another process (a run on it still going?): wait for "
+                         "it to end or choose another -o" + ("; --overwrite does not replace a file in use"
+                                                             if overwrite else ""))
     if path.exists() and not overwrite:
         try:
             with h5py.File(path, "r") as f:
@@ -516,6 +583,17 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
     if path.exists() and overwrite and not os.access(path, os.W_OK) and not os.access(parent, os.W_OK):
         raise InputError("output", str(path), "cannot be replaced: permission denied")
     return Store.create(path, scene, device, command=command), False
+
+
+def in_use(path) -> bool:
+    """Is the HDF5 file at `path` held open for writing by another process (HDF5's file lock)?"""
+    import h5py
+
+    try:
+        h5py.File(path, "r").close()
+    except (OSError, ValueError) as e:
+        return _errno_of(e) in (_errno.EAGAIN, _errno.EWOULDBLOCK)
+    return False
 
 
 def read_members(path) -> dict:

@@ -1,0 +1,555 @@
+"""Faults: SIGKILL at every step of a batch's commit and from outside mid-batch, a full disk (simulated and,
+as root, a real size-limited tmpfs), unwritable paths and existing outputs.
+
+Every killed file must still open, hold bit for bit the reference data of every member marked done (so no
+member is done before its data is on disk), and resume to a file whose datasets equal an uninterrupted run
+bit for bit. A full disk and an unwritable path end `vibsand run` with one line on stderr (exit 1 for the
+disk, exit 2 for the path) and leave the file resumable. docs/reliability.md ("Faults") has the table.
+"""
+import errno
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from vibsand import store as store_mod
+from vibsand.cli import main
+from vibsand.runner import run_scene
+from vibsand.scene import parse_scene
+
+SCENE = """
+name = "faults"
+periods = 12
+[model]
+cells = 32
+effects = ["saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 20.0
+D1 = 0.3
+D2 = 0.3
+[parameters.table]
+v0 = [0.2, 0.9, 1.5, 1.5]
+B0 = [0.1, 0.1, 0.1, 1e14]     # the last row's time step collapses at once: frozen, NaN observables
+[seeds]
+repeats = 2
+[initial]
+noise = 0.01
+[record]
+snapshots = true
+snapshot_every = 2
+[numerics]
+batch_size = 2
+periods_per_launch = 6
+threads = 1
+[verdict]
+last = 6
+"""
+N = 8  # members; 4 batches of 2
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def datasets(path) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda n, o: out.__setitem__(n, o[...]) if isinstance(o, h5py.Dataset) else None)
+    return out
+
+
+def same_bits(x, y) -> bool:
+    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
+def assert_same(ref, path):
+    """Every dataset bit for bit (NaN padding included)."""
+    a, b = datasets(ref), datasets(path)
+    assert a.keys() == b.keys()
+    bad = [k for k in a if not same_bits(a[k], b[k])]
+    assert not bad, bad
+
+
+def check_done_members(path, ref) -> np.ndarray:
+    """The file opens, and every member marked done holds the reference data bit for bit."""
+    with h5py.File(path, "r") as f:
+        assert f.attrs["format"] == "vibsand-scan"
+        done = f["members/done"][...].astype(bool)
+    a, b = datasets(ref), datasets(path)
+    per_member = [k for k in a if a[k].ndim >= 1 and a[k].shape[0] == N and k != "members/done"
+                  and not k.startswith("members/params") and k not in ("members/seed", "members/point",
+                                                                      "members/repeat", "members/round")]
+    assert "obs" in per_member and "members/verdict" in per_member and "snapshots/h" in per_member
+    for k in per_member:
+        assert same_bits(a[k][done], b[k][done]), k
+    return done
+
+
+def sha(path) -> str:
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def one_error_line(err: str) -> str:
+    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("vibsand: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("scene") / "faults.toml"
+    p.write_text(SCENE)
+    return p
+
+
+@pytest.fixture(scope="module")
+def reference(scene_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    s = run_scene(parse_scene(SCENE, name="faults", origin=str(scene_file)), out, progress=False)
+    assert s.complete and s.n_run == N
+    return out
+
+
+def resume(scene_file, out):
+    return run_scene(parse_scene(SCENE, name="faults", origin=str(scene_file)), out, progress=False)
+
+
+# ------------------------------------------------------------------------- SIGKILL at a chosen point
+# The child runs `vibsand run` with one Store/runner step wrapped so that the process SIGKILLs itself at
+# the k-th call: the same as a kill from outside at that instant, but deterministic.
+CHILD = textwrap.dedent(r'''
+    import os, signal, sys, time
+    import numpy as np
+    import vibsand.runner as rn
+    import vibsand.store as st
+    from vibsand.cli import main
+
+    point, k, marker = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+    n = {}
+
+    def die():
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    def at(name, orig, after=False):
+        def f(*a, **kw):
+            n[name] = n.get(name, 0) + 1
+            if n[name] == k and not after:
+                die()
+            r = orig(*a, **kw)
+            if n[name] == k and after:
+                die()
+            return r
+        return f
+
+    if point == "create":            # the temporary file is complete, the rename not done
+        orig_replace = os.replace
+        def replace(src, dst, *a, **kw):
+            if ".tmp-" in str(src):
+                die()
+            return orig_replace(src, dst, *a, **kw)
+        os.replace = replace
+    elif point == "mid_write":       # call k of put_pad (4 per batch: snapshots h, v, final h, v): k = 5 is
+                                     # batch 2 with its observables in HDF5's cache, nothing else written
+        st.put_pad = at("put_pad", st.put_pad)
+    elif point == "data_synced":     # batch k's data flushed and fsync'ed, no verdicts, not done
+        st.Store.write_results = at("write_results", st.Store.write_results)
+    elif point == "before_done":     # data and verdicts durable, the done flags not written
+        st.Store.mark_done = at("mark_done", st.Store.mark_done)
+    elif point == "done_unflushed":  # the done flags set in HDF5's memory, not flushed
+        orig = st.Store.mark_done
+        def mark_done(self, idx):
+            n["m"] = n.get("m", 0) + 1
+            if n["m"] == k:
+                self.f["members/done"][st._rows(np.asarray(idx, dtype=np.int64))] = 1
+                die()
+            return orig(self, idx)
+        st.Store.mark_done = mark_done
+    elif point == "after_done":      # batch k completely committed
+        st.Store.mark_done = at("mark_done", st.Store.mark_done, after=True)
+    elif point == "session":         # a resume, right after it recorded its session (nothing flushed)
+        st.Store.add_session = at("add_session", st.Store.add_session, after=True)
+    elif point == "outside":         # signal the parent in the middle of batch k's compute, then wait
+        orig = rn.compute_batch
+        def compute_batch(*a, **kw):
+            n["c"] = n.get("c", 0) + 1
+            r = orig(*a, **kw)
+            if n["c"] == k:
+                open(marker, "w").close()
+                time.sleep(120)      # the parent's SIGKILL lands here
+            return r
+        rn.compute_batch = compute_batch
+    sys.exit(main(sys.argv[4:]))
+''')
+
+
+def run_child(point, k, scene_file, out, marker=None, wait_marker=False):
+    marker = str(marker or out) + ".marker"
+    cmd = [sys.executable, "-c", CHILD, point, str(k), marker, "run", str(scene_file), "-o", str(out),
+           "--no-progress"]
+    env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    if wait_marker:
+        t0 = time.time()
+        while not os.path.exists(marker) and p.poll() is None and time.time() - t0 < 120:
+            time.sleep(0.02)
+        assert os.path.exists(marker), p.communicate()
+        p.send_signal(signal.SIGKILL)
+    _, err = p.communicate(timeout=180)
+    assert p.returncode == -signal.SIGKILL, (p.returncode, err)
+    return err
+
+
+@pytest.mark.parametrize("point,k,done_after", [
+    ("mid_write", 5, {2}),
+    ("data_synced", 2, {2}),
+    ("before_done", 2, {2}),
+    ("done_unflushed", 2, {2, 4}),   # the in-place flag may or may not have reached the OS: both are safe
+    ("after_done", 3, {6}),
+])
+def test_sigkill_inside_a_commit_keeps_the_file_and_resumes_bit_for_bit(point, k, done_after, scene_file, reference,
+                                                                         tmp_path):
+    out = tmp_path / "killed.h5"
+    run_child(point, k, scene_file, out)
+    done = check_done_members(out, reference)           # opens; done members hold their data
+    assert int(done.sum()) in done_after, done
+    s = resume(scene_file, out)
+    assert s.complete and s.resumed and s.n_done_before == int(done.sum())
+    assert_same(reference, out)
+
+
+def test_sigkill_from_outside_in_the_middle_of_a_batch(scene_file, reference, tmp_path):
+    out = tmp_path / "killed.h5"
+    run_child("outside", 3, scene_file, out, wait_marker=True)   # batches 1, 2 committed; 3 computed, not written
+    done = check_done_members(out, reference)
+    assert int(done.sum()) == 4
+    s = resume(scene_file, out)
+    assert s.complete and s.n_done_before == 4
+    assert_same(reference, out)
+
+
+def test_sigkill_while_creating_leaves_no_output_and_a_rerun_starts_afresh(scene_file, reference, tmp_path):
+    out = tmp_path / "created.h5"
+    run_child("create", 1, scene_file, out)
+    assert not out.exists()                              # the output path never holds a partial file
+    left = list(tmp_path.glob(".created.h5.tmp-*"))
+    assert len(left) == 1                                # the killed temporary file stays (a hidden name)
+    s = resume(scene_file, out)
+    assert s.complete and not s.resumed
+    assert_same(reference, out)
+
+
+def test_sigkill_at_the_start_of_a_resume(scene_file, reference, tmp_path):
+    out = tmp_path / "partial.h5"
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
+    run_child("session", 1, scene_file, out)
+    done = check_done_members(out, reference)
+    assert int(done.sum()) == 2
+    s = resume(scene_file, out)
+    assert s.complete and s.n_done_before == 2
+    assert_same(reference, out)
+
+
+@pytest.mark.slow
+def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, reference, tmp_path):
+    """SIGKILL from outside at uniformly random instants (runs of 1-member batches, so that a good share
+    of the kills land in a write or a flush); every file opens, resumes, equals the reference."""
+    rng = np.random.default_rng(7)
+    text = SCENE.replace("batch_size = 2", "batch_size = 1")
+    sf = tmp_path / "b1.toml"
+    sf.write_text(text)
+    ref = tmp_path / "b1-ref.h5"
+    run_scene(parse_scene(text, name="b1", origin=str(sf)), ref, progress=False)
+    env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
+    counts = []
+    for trial in range(40):
+        out = tmp_path / f"k{trial}.h5"
+        p = subprocess.Popen([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        t0 = time.time()
+        while not out.exists() and p.poll() is None and time.time() - t0 < 60:
+            time.sleep(0.002)
+        time.sleep(rng.uniform(0.0, 0.5))
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        with h5py.File(out, "r") as f:
+            counts.append(int(f["members/done"][...].sum()))
+        s = run_scene(parse_scene(text, name="b1", origin=str(sf)), out, progress=False)
+        assert s.complete
+        assert_same(ref, out)
+    print(f"members done at the {len(counts)} kills: {sorted(counts)}")
+    assert min(counts) < N  # some kills landed mid-run
+
+
+# ----------------------------------------------------------------------- the order of a commit
+def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_fsynced(scene_file, tmp_path,
+                                                                                      monkeypatch):
+    """Record every write, flush and fsync of a run: for each batch, write -> flush -> fsync -> verdicts ->
+    flush -> fsync -> done flag -> flush -> fsync, and `members/done` is written nowhere else."""
+    log = []
+    S = store_mod.Store
+
+    def spy(name, orig):
+        def f(self, *a, **kw):
+            log.append((name, tuple(np.asarray(a[0]).tolist()) if a and name != "sync" else None))
+            return orig(self, *a, **kw)
+        return f
+
+    for name in ("write_batch", "write_results", "mark_done", "sync"):
+        monkeypatch.setattr(S, name, spy(name, getattr(S, name)))
+    orig_fsync = store_mod._fsync
+    monkeypatch.setattr(store_mod, "_fsync", lambda p: (log.append(("fsync", None)), orig_fsync(p))[1])
+    orig_flush = h5py.File.flush
+    monkeypatch.setattr(h5py.File, "flush", lambda self: (log.append(("flush", None)), orig_flush(self))[1])
+    done_writes = []
+    orig_setitem = h5py.Dataset.__setitem__
+
+    def setitem(self, key, val):
+        if self.name == "/members/done":
+            done_writes.append(log[-1][0] if log else None)
+        return orig_setitem(self, key, val)
+
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", setitem)
+    s = run_scene(parse_scene(SCENE), tmp_path / "order.h5", progress=False)
+    assert s.complete
+    batches = [m for n, m in log if n == "write_batch"]
+    assert batches == [(0, 1), (2, 3), (4, 5), (6, 7)]
+    for b in batches:
+        i = log.index(("write_batch", b))
+        seq = [n for n, _ in log[i:i + 10]]
+        assert seq == ["write_batch", "sync", "flush", "fsync", "write_results", "sync", "flush", "fsync",
+                       "mark_done", "sync"], seq
+        assert log[i + 8] == ("mark_done", b) and log[i + 4] == ("write_results", b)
+        assert log[i + 10:i + 12] == [("flush", None), ("fsync", None)]
+    assert done_writes == ["mark_done"] * len(batches)   # the flag is set inside mark_done only
+
+
+# ------------------------------------------------------------------------------------ a full disk
+def _enospc(*a, **kw):
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def test_disk_full_at_a_flush_is_one_line_exit_1_and_the_file_resumes(scene_file, reference, tmp_path, monkeypatch,
+                                                                      capsys):
+    """fsync fails with ENOSPC in the second batch (as the store's write would on a full disk)."""
+    out = tmp_path / "full.h5"
+    calls = {"n": 0}
+    orig = store_mod._fsync
+
+    def fsync(path):
+        calls["n"] += 1
+        if calls["n"] == 5:       # 1: the created file; 2-4: batch 1 (data, verdicts, done); 5: batch 2's data
+            _enospc()
+        return orig(path)
+
+    monkeypatch.setattr(store_mod, "_fsync", fsync)
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert "No space left on device" in line and "rerun to resume" in line
+    done = check_done_members(out, reference)
+    assert int(done.sum()) == 2
+    monkeypatch.setattr(store_mod, "_fsync", orig)
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
+    assert_same(reference, out)
+
+
+def test_too_little_free_space_stops_before_writing(scene_file, reference, tmp_path, monkeypatch, capsys):
+    """The store checks the free space before each write: with 1 MB left it stops before batch 3."""
+    out = tmp_path / "low.h5"
+    calls = {"n": 0}
+
+    def free(path):
+        calls["n"] += 1     # 1: session; then per batch: data, verdicts
+        return 10**12 if calls["n"] <= 5 else 10**6
+
+    monkeypatch.setattr(store_mod, "_free_bytes", free)
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert "stopped before the disk is full" in line and "MB are free" in line
+    done = check_done_members(out, reference)
+    assert int(done.sum()) == 4
+    monkeypatch.undo()
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
+    assert_same(reference, out)
+
+
+def test_disk_full_while_creating_is_exit_1_and_keeps_an_existing_file(scene_file, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "old.h5"
+    out.write_bytes(b"an older result")
+    monkeypatch.setattr(store_mod, "_fsync", _enospc)     # the temporary file cannot be made durable
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--overwrite"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert line.startswith(f"vibsand: error: creating {out} failed: No space left on device")
+    assert out.read_bytes() == b"an older result"        # --overwrite replaces only a complete new file
+    assert not list(tmp_path.glob(".old.h5.tmp-*"))
+
+
+def _root_mount(where, opts):
+    if os.geteuid() != 0 or not shutil.which("mount"):
+        pytest.skip("needs root and mount(8) for a size-limited tmpfs")
+    where.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(where)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+
+
+def _umount(where):
+    subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+BIG = SCENE.replace("periods = 12", "periods = 400").replace("snapshot_every = 2", "snapshot_every = 1") \
+    .replace("periods_per_launch = 6", "periods_per_launch = 100").replace("last = 6", "last = 20")
+
+
+def test_a_real_full_disk_is_one_line_exit_1_and_the_file_resumes_when_space_is_back(tmp_path, capsys):
+    """A tmpfs of 1.5 MB (root only): the run stops before the disk is full; the file opens, holds the done
+    members, and resumes bit for bit once the tmpfs is grown. (Before the free-space check, HDF5 hit
+    ENOSPC mid-flush: a segfault at exit and a file that no longer opened, docs/reliability.md.)"""
+    mnt = tmp_path / "mnt"
+    _root_mount(mnt, "size=1500k")
+    try:
+        sf = tmp_path / "big.toml"
+        sf.write_text(BIG)
+        ref = tmp_path / "ref.h5"
+        run_scene(parse_scene(BIG, name="big", origin=str(sf)), ref, progress=False)
+        out = mnt / "big.h5"
+        assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 1
+        line = one_error_line(capsys.readouterr().err)
+        assert "stopped before the disk is full" in line and "rerun to resume" in line
+        with h5py.File(out, "r") as f:
+            n_done = int(f["members/done"][...].sum())
+            assert 0 < n_done < N and f.attrs["complete"] == 0
+        subprocess.run(["mount", "-o", "remount,size=64m", str(mnt)], check=True)
+        assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 0
+        assert f"resumed: {n_done} members were already done" in capsys.readouterr().out
+        assert_same(ref, out)
+    finally:
+        _umount(mnt)
+
+
+def test_a_real_full_disk_at_creation_leaves_nothing(tmp_path, capsys, scene_file):
+    mnt = tmp_path / "mnt"
+    _root_mount(mnt, "size=64k")
+    try:
+        out = mnt / "x.h5"
+        assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
+        assert "No space left on device" in one_error_line(capsys.readouterr().err)
+        assert os.listdir(mnt) == []
+    finally:
+        _umount(mnt)
+
+
+# ------------------------------------------------------------------------------- unwritable paths
+@pytest.mark.parametrize("where", ["missing_dir", "through_a_file", "is_a_dir", "read_only_fs"])
+def test_an_unwritable_output_path_is_exit_2_with_one_line_before_any_compute(where, scene_file, tmp_path, capsys,
+                                                                             monkeypatch):
+    import vibsand.solver
+
+    (tmp_path / "afile").write_text("x")
+    if where == "read_only_fs":
+        _root_mount(tmp_path / "ro", "size=64k,ro")
+    path = {"missing_dir": tmp_path / "no" / "such" / "o.h5", "through_a_file": tmp_path / "afile" / "o.h5",
+            "is_a_dir": tmp_path, "read_only_fs": tmp_path / "ro" / "o.h5"}[where]
+    monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("computed"))
+    try:
+        assert main(["run", str(scene_file), "-o", str(path), "--no-progress"]) == 2
+        line = one_error_line(capsys.readouterr().err)
+        assert line.startswith(f"vibsand: error: output = '{path}'")
+        assert not list(tmp_path.rglob(".*.tmp-*"))
+    finally:
+        if where == "read_only_fs":
+            _umount(tmp_path / "ro")
+
+
+def test_resuming_on_a_read_only_filesystem_is_exit_2_and_the_file_is_untouched(scene_file, tmp_path, capsys):
+    mnt = tmp_path / "mnt"
+    _root_mount(mnt, "size=2m")
+    try:
+        out = mnt / "o.h5"
+        assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
+        before = sha(out)
+        subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
+        assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 2
+        line = one_error_line(capsys.readouterr().err)
+        assert "Read-only file system" in line
+        assert sha(out) == before
+    finally:
+        _umount(mnt)
+
+
+# ----------------------------------------------------------------------------- existing outputs
+def _other_scene_file(reference, tmp_path):
+    p = tmp_path / "other.h5"
+    shutil.copy(reference, p)
+    with h5py.File(p, "r+") as f:
+        f.attrs["scene_text"] = SCENE.replace("v0 = [0.2,", "v0 = [0.3,")
+    return p
+
+
+@pytest.mark.parametrize("kind", ["text", "empty", "truncated_vibsand", "foreign_hdf5", "other_scene", "other_device",
+                                  "symlink_to_text"])
+def test_an_existing_output_is_never_overwritten_without_overwrite(kind, scene_file, reference, tmp_path, capsys):
+    out = tmp_path / "o.h5"
+    if kind == "text":
+        out.write_text("precious notes\n")
+    elif kind == "empty":
+        out.write_bytes(b"")
+    elif kind == "truncated_vibsand":
+        out.write_bytes(reference.read_bytes()[: reference.stat().st_size // 2])
+    elif kind == "foreign_hdf5":
+        with h5py.File(out, "w") as f:
+            f["x"] = np.arange(3)
+    elif kind == "other_scene":
+        shutil.move(_other_scene_file(reference, tmp_path), out)
+    elif kind == "other_device":
+        shutil.copy(reference, out)
+        with h5py.File(out, "r+") as f:
+            f.attrs["device"] = "cuda:0"
+    elif kind == "symlink_to_text":
+        (tmp_path / "notes.txt").write_text("precious notes\n")
+        out.symlink_to(tmp_path / "notes.txt")
+    target = out.resolve()
+    before, mtime = sha(target), target.stat().st_mtime_ns
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert "--overwrite" in line
+    assert sha(target) == before and target.stat().st_mtime_ns == mtime
+    # --overwrite replaces it with a complete new run (a symlink itself is replaced, not its target)
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--overwrite"]) == 0
+    capsys.readouterr()
+    assert_same(reference, out)
+    if kind == "symlink_to_text":
+        assert not out.is_symlink() and (tmp_path / "notes.txt").read_text() == "precious notes\n"
+
+
+def test_a_file_another_process_is_writing_is_never_resumed_or_replaced(scene_file, tmp_path, capsys):
+    """A second `vibsand run` (even with --overwrite) or a `vibsand plot` on an output that a live process
+    holds open for writing (HDF5's file lock) is refused: replacing it would silently orphan that run."""
+    if os.environ.get("HDF5_USE_FILE_LOCKING", "").upper() == "FALSE":
+        pytest.skip("HDF5 file locking is switched off here")
+    out = tmp_path / "live.h5"
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
+    capsys.readouterr()
+    holder = subprocess.Popen([sys.executable, "-c", "import h5py, sys, time; f = h5py.File(sys.argv[1], 'r+'); "
+                               "print('open', flush=True); time.sleep(120)", str(out)], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        before = sha(out)
+        for extra in ([], ["--overwrite"]):
+            assert main(["run", str(scene_file), "-o", str(out), "--no-progress", *extra]) == 2
+            line = one_error_line(capsys.readouterr().err)
+            assert "is open in another process" in line
+        assert main(["plot", str(out), "-o", str(tmp_path / "plots")]) == 2
+        assert "is open for writing in another process" in one_error_line(capsys.readouterr().err)
+        assert sha(out) == before and not (tmp_path / "plots").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0   # once it is closed: resumes
