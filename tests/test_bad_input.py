@@ -321,6 +321,10 @@ SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
     ({"periods": DEL, "model.drive": "ball", "parameters.grid": DEL, "verdict.last": DEL,
       "ramp": {"gamma_min": 2.0, "gamma_max": 3.0, "levels": 100000, "dwell": 10000}}, "ramp = "),
     ({"refine": {"tolerance": 0.0}}, "refine.tolerance = 0.0"),
+    ({"parameters.grid": {"omega": [1.5, 5e-324]}}, "parameters.grid.omega = 5e-324"),   # 2 pi/omega overflows
+    ({"parameters.length": 0.001}, "parameters.length = 0.001"),     # ~1e10 time steps per period: refused
+    ({"parameters.D1": 1e10}, "parameters.D1 = 10000000000.0"),
+    ({"parameters.grid": DEL, "parameters.omega": 1e-8}, "parameters.omega = 1e-08"),
 ]
 
 
@@ -346,6 +350,17 @@ def test_bad_scene_field_exits_2_naming_it(patch, start, tmp_path, capsys, monke
     assert rc == 2 and len(lines) == 1, (rc, lines, sf.read_text())
     assert lines[0].startswith("vibsand: error: " + start), lines[0]
     assert os.listdir(tmp_path) == ["s.toml"]     # no output, no temporary file
+
+
+def test_builtin_scenes_pass_the_run_time_checks():
+    from vibsand.runner import check_cost, check_memory, steps_per_period
+    from vibsand.scene import builtin_names
+
+    for name in builtin_names():
+        sc = load_scene(name)
+        check_memory(sc)
+        check_cost(sc)
+        assert steps_per_period(sc).max() < 1e4, name   # four orders of magnitude below the limit
 
 
 # ------------------------------------------------------- property test: malformed scenes at the run

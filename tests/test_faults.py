@@ -267,15 +267,23 @@ def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, referen
     ref = tmp_path / "b1-ref.h5"
     run_scene(parse_scene(text, name="b1", origin=str(sf)), ref, progress=False)
     env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
-    counts = []
-    for trial in range(40):
-        out = tmp_path / f"k{trial}.h5"
+
+    def start(out):
         p = subprocess.Popen([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         t0 = time.time()
         while not out.exists() and p.poll() is None and time.time() - t0 < 60:
-            time.sleep(0.002)
-        time.sleep(rng.uniform(0.0, 0.5))
+            time.sleep(0.001)
+        return p, time.time()
+
+    p, t0 = start(tmp_path / "calibrate.h5")   # how long the run lasts once its file exists
+    p.wait()
+    span = time.time() - t0
+    counts = []
+    for trial in range(40):
+        out = tmp_path / f"k{trial}.h5"
+        p, _ = start(out)
+        time.sleep(rng.uniform(0.0, span))
         p.send_signal(signal.SIGKILL)
         p.wait()
         with h5py.File(out, "r") as f:
@@ -283,7 +291,7 @@ def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, referen
         s = run_scene(parse_scene(text, name="b1", origin=str(sf)), out, progress=False)
         assert s.complete
         assert_same(ref, out)
-    print(f"members done at the {len(counts)} kills: {sorted(counts)}")
+    print(f"run {span:.2f} s after its file appears; members done at the {len(counts)} kills: {sorted(counts)}")
     assert min(counts) < N  # some kills landed mid-run
 
 

@@ -58,9 +58,10 @@ def _cmd(args) -> int:
         raise InputError("--device", args.device, "must be a Warp device name such as cpu or cuda:0")
     out = args.output or f"{scene.name}.h5"
     if args.check:
-        from .runner import check_memory
+        from .runner import check_cost, check_memory
 
         check_memory(scene)
+        check_cost(scene)
         groups = len(set(scene.members.group_keys()))
         print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
               f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "

@@ -26,8 +26,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "plan_batches", "compute_batch", "commit_batch",
-           "LocalBackend"]
+__all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "check_cost", "steps_per_period", "plan_batches",
+           "compute_batch", "commit_batch", "LocalBackend"]
 
 BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
 
@@ -138,6 +138,73 @@ def check_memory(scene) -> None:
     raise InputError(field, value, f"one member's results would take {need / 1e9:.3g} GB of memory during the run "
                      f"(observables of every period, snapshots, state), more than {cap / 1e9:.3g} GB "
                      f"(a quarter of this machine's memory): {fix}")
+
+
+#: a member whose initial state needs more time steps than this per drive period is refused (about a day per
+#: period on one CPU core: a typo such as length = 0.001); members beyond FROZEN_STEPS are below the solver's
+#: time-step floor (1e-12 of the period) and are frozen at their first step ("time step collapsed"), at no cost
+MAX_STEPS_PER_PERIOD = 1e8
+FROZEN_STEPS = 1e13
+
+
+def _rate_terms(scene):
+    """(diffusion, wave, friction) terms of each member's stability rate on its initial state, and T."""
+    mem = scene.members
+    p, st = mem.params, mem.structural
+    eff = st["effects"]
+    on = {e: np.array([e in x for x in eff]) for e in ("fluidization", "contact", "repose")}
+    geo = np.where(np.array([g == "radial" for g in st["geometry"]]), 4.0 / 3.0, 1.0)
+    v = np.where(np.array([k == "oscillon" for k in st["ic_kind"]]), p["ic_amp"], 0.0)
+    with np.errstate(all="ignore"):
+        inv_dx = np.asarray(st["cells"], dtype=np.float64) / p["length"]
+        d = np.maximum(p["D1"], p["D2"] * np.where(on["fluidization"], 1.0 + p["eta"], 1.0))
+        wave = (v + np.where(on["contact"], np.sqrt(1.0 + p["gamma"]), 0.0)) * inv_dx
+        b = p["B0"] * np.where(on["repose"], 1.0 + p["B1"], 1.0)
+        return 2.0 * geo * d * inv_dx**2, wave, b, 2.0 * np.pi / p["omega"]
+
+
+def steps_per_period(scene) -> np.ndarray:
+    """(M,) time steps per drive period of each member at its initial state: the drive period over the
+    solver's step safety / rate, rate = 2 c max(D1, D2 [1 + eta]) / dx^2 + (|v| [+ sqrt(gamma h)]) / dx +
+    B0 [1 + B1] on the flat layer (kernels/step.py; brackets where fluidization, contact, repose are on)."""
+    diff, wave, b, T = _rate_terms(scene)
+    with np.errstate(all="ignore"):
+        return T * (diff + wave + b) / scene.numerics.safety
+
+
+def _param_field(scene, name: str) -> str:
+    sp = scene.space
+    for kind, axes in (("grid", sp.grid), ("table", sp.table)):
+        if name in dict(axes):
+            return f"parameters.{kind}.{name}"
+    if any(a.name == name for a in sp.random):
+        return f"parameters.random.{name}"
+    return f"initial.{name}" if name.startswith("ic_") else f"parameters.{name}"
+
+
+def check_cost(scene) -> None:
+    """InputError for a member that would take more than MAX_STEPS_PER_PERIOD time steps per drive period
+    (checked before anything runs; a member so stiff that the solver freezes it at once is let through)."""
+    s = steps_per_period(scene)
+    bad = np.flatnonzero((s > MAX_STEPS_PER_PERIOD) & (s < FROZEN_STEPS))
+    if not bad.size:
+        return
+    i = int(bad[0])
+    diff, wave, b, T = (float(x[i]) for x in _rate_terms(scene))
+    p = {k: float(v[i]) for k, v in scene.members.params.items()}
+    cells = int(scene.members.structural["cells"][i])
+    # name the likeliest culprit: a long period, a stiff friction, a large diffusivity or a fine grid
+    if s[i] * p["omega"] / (2.0 * np.pi) <= MAX_STEPS_PER_PERIOD:
+        name = "omega"
+    elif b >= max(diff, wave):
+        name = "B0"
+    elif diff >= wave and max(p["D1"], p["D2"]) > 1e2:
+        name = "D1" if p["D1"] >= p["D2"] else "D2"
+    else:
+        name = "length"
+    raise InputError(_param_field(scene, name), p[name], f"member {i} would take about {s[i]:.2g} time steps per "
+                     f"drive period (cells = {cells}, length = {p['length']:g}, D1 = {p['D1']:g}, D2 = {p['D2']:g}, "
+                     f"B0 = {p['B0']:g}, omega = {p['omega']:g}); at most {MAX_STEPS_PER_PERIOD:.0e} are allowed")
 
 
 def _effective_batch(scene, batch_size: int | None) -> int:
@@ -430,6 +497,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         raise InputError("--threads", threads, "allowed range is [1, 1024]")
     n_threads = int(threads or scene.numerics.threads or default_threads(dev))
     check_memory(scene)
+    check_cost(scene)
     store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
     t0 = time.perf_counter()
     try:

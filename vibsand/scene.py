@@ -52,6 +52,8 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .errors import InputError
 from .params import SPECS
 from .ramp import RampSpec
@@ -75,6 +77,9 @@ TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "i
             "numerics", "verdict", "ramp", "refine")
 IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
 MAX_PERIODS = 10**8
+#: smallest omega of a scene member: below it the drive period 2 pi/omega, the kicks f/omega and the run's
+#: times overflow float64 (SPECS allows any omega > 0; such a member ran "ok" with non-finite samples)
+OMEGA_MIN = 1e-100
 
 
 @dataclass(frozen=True)
@@ -338,6 +343,15 @@ def _cross_check(members: Members, space: Space, ramp) -> None:
         if ramp is not None and s["drive"] == "delta":
             raise InputError(_where(members, space, "drive", i), "delta",
                              "a Gamma ramp needs drive = \"ball\" (the delta drive kicks with v0 and ignores Gamma)")
+    om = members.params["omega"]
+    if (om < OMEGA_MIN).any():
+        i = int(np.flatnonzero(om < OMEGA_MIN)[0])
+        where = next((f"parameters.{kind}.omega" for kind, axes in (("grid", space.grid), ("table", space.table))
+                      if "omega" in dict(axes)), None)
+        where = where or ("parameters.random.omega" if any(a.name == "omega" for a in space.random)
+                          else "parameters.omega")
+        raise InputError(where, float(om[i]), f"allowed range is [{OMEGA_MIN:g}, 100] in a scene (member {i}): "
+                         "a smaller omega overflows the drive period 2 pi/omega")
     # the whole parameter table through the solver's own validation
     from .params import ParamTable
 
