@@ -538,6 +538,8 @@ def _free_bytes(path):
         st = os.statvfs(Path(path).parent if str(Path(path).parent) else ".")
     except (OSError, AttributeError, ValueError):
         return None
+    if not st.f_blocks:  # a filesystem that reports no size (some FUSE and network mounts): unknown
+        return None
     return int(st.f_bavail) * int(st.f_frsize)
 
 
