@@ -122,6 +122,73 @@ def loadavg():
         return None
 
 
+def summarize(runs, single, members, dev) -> list:
+    """Print the table of the clean runs (and same-round pairs); return its rows.
+
+    Two measures of scaling: the wall-clock speed-up of the medians, and one that the
+    machine's own speed drift cancels from: ``scaling = n * u_n / u_1`` with the
+    utilization ``u = (CPU time the workers spent in chunks) / (n * scan wall time)``, i.e.
+    the fraction of worker time that computed members (idle tails, Dask, the client and
+    other processes are what it loses).
+    """
+    def util(x):
+        return sum(w["cpu_seconds"] for w in x["per_worker"].values()) / (x["workers"] * x["scan_s"])
+
+    by_n = {}
+    for row in runs:
+        row["utilization"] = util(row)
+        if row["clean"]:
+            by_n.setdefault(row["workers"], []).append(row)
+    dropped = [(x["workers"], x["round"]) for x in runs if not x["clean"]]
+    if dropped:
+        print("\nleft out of the table (other processes used cores meanwhile): "
+              + ", ".join(f"{w} workers run {i}" for w, i in dropped))
+    base = statistics.median(x["scan_s"] for x in by_n[1]) if 1 in by_n else None
+    u1 = statistics.median(x["utilization"] for x in by_n[1]) if 1 in by_n else None
+    table = []
+    for n, rows in sorted(by_n.items()):
+        med = statistics.median(x["scan_s"] for x in rows)
+        u = statistics.median(x["utilization"] for x in rows)
+        table.append({"workers": n, "devices": rows[0]["devices"], "runs": len(rows), "scan_s_median": med,
+                      "scan_s_best": min(x["scan_s"] for x in rows), "scan_s_all": sorted(x["scan_s"] for x in rows),
+                      "startup_s": statistics.median(x["startup_s"] for x in rows),
+                      "warmup_s": statistics.median(x["warmup_s"] for x in rows),
+                      "members_per_s": members / med, "worker_s_per_member": med * n / members,
+                      "chunk_cpu_s_per_member": statistics.median(x["chunk_cpu_s_per_member"] for x in rows),
+                      "total_s_median": statistics.median(x["total_s"] for x in rows),
+                      "utilization": u, "scaling": n * u / u1 if u1 else None,
+                      "speedup": base / med if base else None,
+                      "speedup_vs_single": single["seconds"] / med if single else None,
+                      "bit_equal_to_single": all(x["bit_equal_to_single"] for x in rows) if single else None})
+    print()
+    f2 = lambda x, w=9: f"{x:{w}.2f}" if x is not None else f"{'-':>{w}}"  # noqa: E731
+    print(f"{'workers':>7} {'devices':>8} {'runs':>4} {'scan s':>8} {'best s':>8} {'total s':>8} {'members/s':>10} "
+          f"{'worker-s/member':>16} {'CPU-s/member':>13} {'util.':>6} {'scaling':>8} {'speed-up':>9} {'(total)':>8} "
+          f"{'bit-equal':>9}")
+    if single:
+        print(f"{'single':>7} {dev:>8} {1:4d} {single['seconds']:8.2f} {single['seconds']:8.2f} {'':>8} "
+              f"{single['members_per_s']:10.3f} {single['seconds'] / members:16.3f} "
+              f"{single['cpu_s'] / members:13.3f} {'':>6} {'':>8} {'':>9} {'':>8} {'(ref)':>9}")
+    t1 = next((t["total_s_median"] for t in table if t["workers"] == 1), None)
+    for t in table:
+        d = ",".join(sorted(set(t["devices"])))
+        t["speedup_total"] = t1 / t["total_s_median"] if t1 else None
+        print(f"{t['workers']:7d} {d:>8} {t['runs']:4d} {t['scan_s_median']:8.2f} {t['scan_s_best']:8.2f} "
+              f"{t['total_s_median']:8.2f} {t['members_per_s']:10.3f} {t['worker_s_per_member']:16.3f} "
+              f"{t['chunk_cpu_s_per_member']:13.3f} {t['utilization']:6.3f} {f2(t['scaling'], 8)} "
+              f"{f2(t['speedup'])} {f2(t['speedup_total'], 8)} {str(t['bit_equal_to_single']):>9}")
+    pairs = []
+    for r in sorted({x["round"] for x in runs}):
+        one = [x for x in runs if x["round"] == r and x["clean"] and x["workers"] == 1]
+        for x in runs:
+            if x["round"] == r and x["clean"] and x["workers"] > 1 and one:
+                pairs.append((r, x["workers"], one[0]["scan_s"] / x["scan_s"]))
+    if pairs:
+        print("same-round clean pairs, 1 worker / n workers: "
+              + ", ".join(f"run {r}: {n} workers {q:.2f}x" for r, n, q in pairs))
+    return table
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu", help="cpu or cuda (workers: one per core / per GPU)")
@@ -146,7 +213,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-single", action="store_true", help="skip the single-process run (no equality check)")
     ap.add_argument("--out-dir", default=None, help="where the HDF5 files go (default: a temporary directory)")
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--report", default=None, metavar="JSON", help="print the table of a saved --json file and exit")
     args = ap.parse_args(argv)
+    if args.report:
+        doc = json.loads(Path(args.report).read_text())
+        print(f"{doc['machine'].get('cpu_model')}, {doc['machine'].get('cpu_count')} cores; "
+              f"{doc['scene']['members']} members")
+        summarize(doc["runs"], doc["single"], doc["scene"]["members"], doc["machine"].get("device", "cpu"))
+        return 0
 
     from vibsand.distributed import cpu_count, cuda_devices_here, dask_backend
     from vibsand.runner import run_scene
@@ -265,50 +339,8 @@ def main(argv=None) -> int:
         elif r >= args.rounds:
             break
 
-    table = []
-    by_n = {}
-    for row in runs:
-        if row["clean"]:
-            by_n.setdefault(row["workers"], []).append(row)
-    dropped = [(x["workers"], x["round"]) for x in runs if not x["clean"]]
-    if dropped:
-        print(f"\nleft out of the table (other processes used cores this run needed): "
-              + ", ".join(f"{w} workers run {i}" for w, i in dropped))
-    base = statistics.median(x["scan_s"] for x in by_n[1]) if 1 in by_n else None
-    for n, rows in sorted(by_n.items()):
-        med = statistics.median(x["scan_s"] for x in rows)
-        best = min(x["scan_s"] for x in rows)
-        table.append({"workers": n, "devices": rows[0]["devices"], "runs": len(rows), "scan_s_median": med,
-                      "scan_s_best": best, "scan_s_all": sorted(x["scan_s"] for x in rows),
-                      "startup_s": statistics.median(x["startup_s"] for x in rows),
-                      "warmup_s": statistics.median(x["warmup_s"] for x in rows),
-                      "members_per_s": scene.size / med, "worker_s_per_member": med * n / scene.size,
-                      "chunk_cpu_s_per_member": statistics.median(x["chunk_cpu_s_per_member"] for x in rows),
-                      "total_s_median": statistics.median(x["total_s"] for x in rows),
-                      "speedup": base / med if base else None,
-                      "efficiency": base / med / n if base else None,
-                      "speedup_vs_single": single["seconds"] / med if single else None,
-                      "bit_equal_to_single": all(x["bit_equal_to_single"] for x in rows) if single else None})
-    print()
-    f2 = lambda x, w=9: f"{x:{w}.2f}" if x is not None else f"{'-':>{w}}"  # noqa: E731
-    hdr = (f"{'workers':>7} {'devices':>8} {'runs':>4} {'scan s':>8} {'best s':>8} {'total s':>8} {'members/s':>10} "
-           f"{'worker-s/member':>16} {'CPU-s/member':>13} {'speed-up':>9} {'(total)':>8} {'vs single':>9} "
-           f"{'effic.':>7} {'bit-equal':>9}")
-    print(hdr)
-    if single:
-        print(f"{'single':>7} {dev:>8} {1:4d} {single['seconds']:8.2f} {single['seconds']:8.2f} {'':>8} "
-              f"{single['members_per_s']:10.3f} {single['seconds'] / scene.size:16.3f} "
-              f"{single['cpu_s'] / scene.size:13.3f} {'':>9} {'':>8} {'':>9} {'':>7} {'(ref)':>9}")
-    t1 = next((t["total_s_median"] for t in table if t["workers"] == 1), None)
-    for t in table:
-        d = ",".join(sorted(set(t["devices"])))
-        t["speedup_total"] = t1 / t["total_s_median"] if t1 else None
-        print(f"{t['workers']:7d} {d:>8} {t['runs']:4d} {t['scan_s_median']:8.2f} {t['scan_s_best']:8.2f} "
-              f"{t['total_s_median']:8.2f} {t['members_per_s']:10.3f} {t['worker_s_per_member']:16.3f} "
-              f"{t['chunk_cpu_s_per_member']:13.3f} {f2(t['speedup'])} {f2(t['speedup_total'], 8)} "
-              f"{f2(t['speedup_vs_single'])} {f2(t['efficiency'], 7)} {str(t['bit_equal_to_single']):>9}")
+    table = summarize(runs, single, scene.size, dev)
     if args.json:
-        import warp  # noqa: F401  (version below)
         from importlib.metadata import version
 
         info = {"host": socket.gethostname(), "platform": platform.platform(), "cpu_count": cpu_count(),

@@ -13,8 +13,8 @@ distributed = pytest.importorskip("distributed")
 
 from vibsand.cli import main  # noqa: E402
 from vibsand.distributed import (  # noqa: E402
-    DaskBackend, claim_slot, dask_backend, default_workers, device_for_slot, make_chunks, plan_local_devices,
-    run_scene_distributed,
+    DaskBackend, claim_slot, dask_backend, default_workers, device_for_slot, guided_chunks, make_chunks,
+    plan_local_devices, run_scene_distributed,
 )
 from vibsand.errors import InputError  # noqa: E402
 from vibsand.runner import plan_batches, run_scene  # noqa: E402
@@ -100,6 +100,19 @@ def test_chunks_split_batches_but_never_cross_them():
         assert any(set(c.tolist()) <= set(b.tolist()) for b in batches)
     assert len(make_chunks(batches, 2)) == len(batches)         # enough batches: kept whole
     assert make_chunks([], 4) == []
+
+
+def test_guided_chunks_shrink_to_one_member_and_never_cross_batches():
+    todo = np.r_[0:3, 5:100]
+    batches = plan_batches(todo, 32)
+    chunks = guided_chunks(batches, 2)
+    assert np.array_equal(np.concatenate(chunks), todo)
+    for c in chunks:
+        assert any(set(c.tolist()) <= set(b.tolist()) for b in batches)
+    sizes = [c.size for c in chunks]
+    assert sizes[0] == 25 and sizes[-4:] == [1, 1, 1, 1]         # ceil(98 / 4) first, single members last
+    assert len(chunks) < 30                                     # O(workers log members), not one per member
+    assert guided_chunks([], 2) == []
 
 
 def test_device_assignment_with_a_fake_device_list():

@@ -5,9 +5,10 @@ one per GPU with a CUDA device, one thread each); ``--scheduler ADDRESS`` uses a
 docs/scale-out.md has the commands and the measurements. How it works:
 
 * **Chunks.** The members still to run are cut into the runner's fixed, aligned batches
-  (:func:`vibsand.runner.plan_batches`); a batch is split further when there are fewer than
-  ``chunks_per_worker`` pieces per worker, so that the workers stay busy until the end. A
-  chunk is always a subset of one batch, and its id is its first member index. Every member
+  (:func:`vibsand.runner.plan_batches`), and the batches into chunks: on CPUs guided ones
+  (:func:`guided_chunks`: big first, about one member at the end, so that the workers finish
+  together), on GPUs even ones, 2 per worker (:func:`make_chunks`). A chunk is always a
+  subset of one batch, and its id is its first member index. Every member
   computes the same alone or in any ensemble (the solver's guarantee), so the results do not
   depend on the chunking, the worker or the order: a sharded scan equals a single-process one
   bit for bit on the same kind of device.
@@ -45,12 +46,12 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "run_scene_distributed",
-           "make_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
+           "make_chunks", "guided_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
            "worker_cache_root", "require_dask", "cuda_devices_here"]
 
 PLUGIN_NAME = "vibsand-worker"
 TOPIC = "vibsand-progress"
-CHUNKS_PER_WORKER = {"cpu": 8, "cuda": 2}
+CHUNKS_PER_WORKER = {"cuda": 2}
 # A local cluster runs lean: no statistical profiler (a stack sample of the running task every
 # 10 ms), no GIL monitor, and slower system / memory / event-loop monitors. On a machine whose
 # every core runs a worker, their CPU is taken from the chunks (measured on 2 cores: idle
@@ -132,6 +133,29 @@ def make_chunks(batches, n_target: int) -> list:
     out = []
     for b in batches:
         out.extend(np.array_split(b, math.ceil(b.size / size)))
+    return out
+
+
+def guided_chunks(batches, n_workers: int, min_size: int = 1) -> list:
+    """Chunks that shrink towards the end of the scan (guided self-scheduling), inside batches.
+
+    Each chunk takes ceil(R / (2 n_workers)) of the R members still unassigned (at least
+    `min_size`), cut again at batch boundaries. The first chunks are big (few commits, little
+    per-chunk overhead), the last ones a member or so, so that no worker is left computing a
+    big chunk while the others idle: the tail of the scan is at most about one member long.
+    Dask hands out tasks in submission order, so the big chunks go first.
+    """
+    batches = [np.asarray(b, dtype=np.int64) for b in batches if np.asarray(b).size]
+    left = sum(b.size for b in batches)
+    k = 2 * max(1, int(n_workers))
+    out = []
+    for b in batches:
+        i = 0
+        while i < b.size:
+            size = min(b.size - i, max(int(min_size), math.ceil(left / k)))
+            out.append(b[i:i + size])
+            i += size
+            left -= size
     return out
 
 
@@ -380,7 +404,8 @@ class DaskBackend:
     """A :class:`vibsand.runner.LocalBackend` look-alike that computes chunks on a Dask cluster.
 
     client             a connected ``distributed.Client``
-    chunks_per_worker  at least this many chunks per worker (default 8 on CPU, 2 on CUDA)
+    chunks_per_worker  even chunks, at least this many per worker (default: guided chunks on CPU,
+                       2 per worker on CUDA)
     cuda_devices       fake GPU names for the workers (tests); None: each worker asks Warp
     max_resubmits      resubmissions of a chunk after the scheduler gave up on it (KilledWorker)
     """
@@ -429,9 +454,14 @@ class DaskBackend:
     def _collect(self) -> dict:
         return dict(self.client.run(_worker_info))
 
-    def n_target(self, device: str, n_workers: int) -> int:
-        per = self.chunks_per_worker or CHUNKS_PER_WORKER["cuda" if _is_cuda(device) else "cpu"]
-        return max(1, int(per) * max(1, int(n_workers)))
+    def chunks(self, batches, device: str, n_workers: int) -> list:
+        """CPU: guided chunks (big first, about a member at the end); CUDA, or chunks_per_worker
+        given: the batches split evenly into at least that many chunks per worker (a GPU chunk
+        is one launch, and a small launch takes about as long as a big one)."""
+        if self.chunks_per_worker is None and not _is_cuda(device):
+            return guided_chunks(batches, n_workers)
+        per = self.chunks_per_worker or CHUNKS_PER_WORKER["cuda"]
+        return make_chunks(batches, max(1, int(per) * max(1, int(n_workers))))
 
     def run(self, scene, batches, device, threads=1, progress=None):
         """Yield (idx, result) per chunk as chunks finish; each chunk is yielded exactly once."""
@@ -444,7 +474,7 @@ class DaskBackend:
 
         client = self.client
         n_workers = max(1, len(client.nthreads()))
-        chunks = make_chunks(batches, self.n_target(device, n_workers))
+        chunks = self.chunks(batches, device, n_workers)
         if not chunks:
             return
         run_id = uuid.uuid4().hex[:12]
