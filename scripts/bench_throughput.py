@@ -149,8 +149,12 @@ def main(argv=None):
     ap.add_argument("--peer-steps", type=int, default=20)
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
-    ap.add_argument("--json", default="bench_throughput.json")
+    ap.add_argument("--block-dims", default="0",
+                    help="comma list of tiled-kernel block sizes to time (0: the solver's default, min(N, 256))")
+    ap.add_argument("--json", default="bench_throughput.json",
+                    help="written after every record, so a run cut short keeps what it measured")
     args = ap.parse_args(argv)
+    block_dims = [int(b) for b in args.block_dims.split(",") if b != ""]
 
     cuda = args.device.startswith("cuda")
     sizes = parse_sizes(args.sizes) if args.sizes else (
@@ -173,6 +177,21 @@ def main(argv=None):
     records = []
     effect_sets = {"oscillon": Effects.oscillon(), "minimal": Effects()}
 
+    meta = dict(device=args.device, device_name=device_name(args.device), python=sys.version.split()[0],
+                host=platform.node(), time=time.strftime("%Y-%m-%dT%H:%M:%S%z"), argv=sys.argv[1:])
+    try:
+        import warp as wp
+
+        meta["warp"] = wp.__version__
+    except Exception:
+        pass
+
+    def save():
+        tmp = args.json + ".tmp"
+        with open(tmp, "w") as fh:
+            json.dump(dict(meta=meta, records=records), fh, indent=1)
+        os.replace(tmp, args.json)
+
     def run(rec_fn, *a, **k):
         try:
             rec = rec_fn(*a, **k)
@@ -180,14 +199,20 @@ def main(argv=None):
             rec = dict(impl=k.get("kernel", a[0] if a else "?"), error=f"{type(exc).__name__}: {exc}"[:300])
         records.append(rec)
         print(json.dumps(rec), flush=True)
+        save()
         return rec
 
     for prec in args.precisions.split(","):
         for es in args.effect_sets.split(","):
             for (m, n) in sizes:
                 for kern in kernels:
-                    run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern, device=args.device,
-                        periods=args.periods, rng=rng)
+                    for bd in (block_dims if kern == "tiled" else [0]):
+                        if bd and (bd > n or n % bd):
+                            continue
+                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
+                                  device=args.device, periods=args.periods, rng=rng, block_dim=bd)
+                        if kern == "tiled":
+                            rec["block_dim"] = bd or min(n, 256)
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
                         periods=args.periods, rng=rng)
@@ -238,17 +263,7 @@ def main(argv=None):
                    M=base_m, N=base_n)
         records.append(rec)
         print(json.dumps(rec), flush=True)
-
-    meta = dict(device=args.device, device_name=device_name(args.device), python=sys.version.split()[0],
-                host=platform.node(), time=time.strftime("%Y-%m-%dT%H:%M:%S%z"), argv=sys.argv[1:])
-    try:
-        import warp as wp
-
-        meta["warp"] = wp.__version__
-    except Exception:
-        pass
-    with open(args.json, "w") as fh:
-        json.dump(dict(meta=meta, records=records), fh, indent=1)
+    save()
     print_table(records, meta)
     return 0
 
@@ -264,7 +279,7 @@ def print_table(records, meta):
             continue
         eff = "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else ("minimal" if not r.get("effects") else "+".join(e[:4] for e in r["effects"]))
         mps = r.get("member_periods_per_s")
-        note = r.get("set", r.get("scan", ""))
+        note = r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
         print(f"{r['impl']:<15}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
               f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
 

@@ -1,30 +1,52 @@
 #!/usr/bin/env bash
-# One device call: install, GPU tests, then the throughput benchmark; results under $OUT.
-# usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh [quick|full]
+# GPU checks and timings, one device call per mode; full logs and JSON under $OUT.
+# usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh MODE
+#   first   install, GPU tests, CPU-vs-CUDA agreement, 16k x 512 float32 with block sizes and peers
+#   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
+#   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory
+#   quick   16k x 512 float32 oscillon against torch and jax only
+#   search  the radial/planar oscillon search at GPU size
+# Every stage has its own time limit so one slow stage cannot eat the call.
 set -uo pipefail
-mode=${1:-full}
+mode=${1:-first}
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . 2>&1 | tail -2
-nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
-python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
-python3 -m pytest -q -x tests/test_solver.py -k "cuda" 2>&1 | tail -5 | tee "$out/pytest_gpu.txt"
-if [[ $mode == quick ]]; then
-  python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32 --effect-sets oscillon \
-    --peers torch,jax --json "$out/bench_quick.json" 2>&1 | grep -v '^{' | tail -20
-elif [[ $mode == mini ]]; then
-  python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32,float64 \
-    --effect-sets oscillon,minimal --peers torch,jax --json "$out/bench_mini.json" 2>&1 | grep -v '^{' | tail -16
-  timeout 120 python3 scripts/bench_throughput.py --device cuda:0 --sizes 16384x512 --precisions float32 \
-    --effect-sets oscillon --loop-sizes none --peers torch-compile --json "$out/bench_compile.json" 2>&1 | grep -v '^{' | tail -4
-elif [[ $mode == search ]]; then
-  python3 scripts/oscillon_search.py --device cuda:0 --members ${MEMBERS:-16384} --periods ${PERIODS:-150} \
-    --vary-hysteresis --json "$out/oscillon_search.json" --npz "$out/oscillon_candidates.npz"
-else
-  b="python3 scripts/bench_throughput.py --device cuda:0"
-  $b --precisions float32 --effect-sets oscillon --peers torch,torch-compile,jax --json "$out/bench_f32.json" 2>&1 | grep -v '^{' | tail -16
-  $b --precisions float64 --effect-sets oscillon --sizes 16384x512,65536x1024 --loop-sizes none --peers torch,jax \
-     --json "$out/bench_f64.json" 2>&1 | grep -v '^{' | tail -8
-  $b --precisions float32 --effect-sets minimal --sizes 16384x512 --loop-sizes none --peers "" --per-effect --scaling \
-     --json "$out/bench_effects.json" 2>&1 | grep -v '^{' | tail -24
-fi
+b="python3 scripts/bench_throughput.py --device cuda:0"
+stage() {  # stage NAME LIMIT_S CMD... : run with a limit, keep the whole log, show its tail
+  local name=$1 lim=$2; shift 2
+  local t0=$SECONDS
+  timeout "$lim" "$@" > "$out/$name.log" 2>&1; local rc=$?
+  echo "== $name rc=$rc $((SECONDS - t0)) s"
+  grep -v '^{' "$out/$name.log" | grep -v "^Module \|^Warp CUDA\|^Warp 1\|^   CUDA\|^   Devices\|^     \"" | tail -"${TAILN:-22}"
+}
+case $mode in
+first)
+  nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
+  python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
+  TAILN=6 stage pytest_cuda 180 python3 -m pytest -q -x -p no:cacheprovider tests/test_solver.py -k cuda
+  TAILN=40 stage agreement 150 python3 scripts/cuda_agreement.py --device cuda:0 --json "$out/agreement.json"
+  stage bench_first 200 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon \
+    --block-dims 0,64,128,512 --peers torch,jax --json "$out/bench_first.json"
+  ;;
+f32)
+  stage bench_f32 330 $b --precisions float32 --effect-sets oscillon --peers "" --json "$out/bench_f32.json"
+  stage bench_compile 200 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+    --peers torch,torch-compile,jax --json "$out/bench_compile.json"
+  ;;
+rest)
+  stage bench_f64 200 $b --precisions float64 --effect-sets oscillon,minimal --sizes 16384x512,65536x1024 \
+    --loop-sizes none --peers torch,jax --json "$out/bench_f64.json"
+  TAILN=30 stage bench_effects 300 $b --precisions float32 --effect-sets minimal --sizes 16384x512 --loop-sizes none \
+    --peers "" --per-effect --scaling --json "$out/bench_effects.json"
+  ;;
+quick)
+  stage bench_quick 300 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --peers torch,jax \
+    --json "$out/bench_quick.json"
+  ;;
+search)
+  stage search 560 python3 scripts/oscillon_search.py --device cuda:0 --members "${MEMBERS:-16384}" \
+    --periods "${PERIODS:-150}" --vary-hysteresis --json "$out/oscillon_search.json" --npz "$out/oscillon_candidates.npz"
+  ;;
+*) echo "unknown mode $mode"; exit 2 ;;
+esac

@@ -43,7 +43,18 @@ def test_oscillon_search_classifies_every_member(tmp_path):
         assert sum(summary["groups"][geo]["counts"].values()) == 4
 
 
-@pytest.mark.parametrize("script", ["bench_throughput.py", "work_precision.py", "oscillon_search.py"])
+@pytest.mark.parametrize("script", ["bench_throughput.py", "work_precision.py", "oscillon_search.py", "cuda_agreement.py"])
 def test_scripts_take_a_device_flag(script, tmp_path):
     out = run_script(script, "--help", tmp_path=tmp_path)
     assert "--device" in out
+
+
+def test_cuda_agreement_script_reports_zero_difference_cpu_against_cpu(tmp_path):
+    """The comparison machinery itself: the CPU against itself must differ by exactly 0."""
+    out = run_script("cuda_agreement.py", "--device", "cpu", "--members", "2", "--cells", "16", "--periods", "1,2",
+                     "--json", "a.json", tmp_path=tmp_path)
+    rows = json.load(open(tmp_path / "a.json"))["rows"]
+    assert {(r["geometry"], r["precision"], r["kernel"]) for r in rows} == {
+        (g, p, k) for g in ("planar", "radial") for p in ("float64", "float32") for k in ("tiled", "loop")}
+    assert all(r["max_abs_h"] == 0.0 and r["max_rel_mass"] == 0.0 and r["h_scale"] > 0.5 for r in rows)
+    assert "max|dh|" in out
