@@ -295,7 +295,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             status = ST_NEGATIVE_C
         return status
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
     def init(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), hp1: wp.array2d(dtype=F),
              hp2: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64),
              seeds: wp.array(dtype=wp.int32), n: int):
@@ -470,7 +470,7 @@ def build_kernels(
             g_prev = g
             vout[m, i] = vin[m, i] + dt * rv[m, i]
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
     def advance(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         h1: wp.array2d(dtype=F), v1: wp.array2d(dtype=F),
@@ -569,7 +569,7 @@ def build_perturb(dtype=wp.float32):
     """Kernel adding mass-neutral seeded noise to h: h += a (u - mean(u)), u uniform in [-1, 1]."""
     F = dtype
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
     def perturb(h: wp.array2d(dtype=F), seeds: wp.array(dtype=wp.int32), salt: int, amp: wp.float64, n: int):
         m = wp.tid()
         state = wp.rand_init(seeds[m], salt * 7919 + 1)

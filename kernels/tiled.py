@@ -50,7 +50,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     stage_gamma = terms["stage_gamma"]
     observe = terms["observe"]
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
     def advance_tiled(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
