@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vibsand.scene import builtin_path, parse_scene  # noqa: E402
+from vibsand.store import differing_datasets  # noqa: E402
 
 
 def scene_text(grid: int, periods: int, cells: int, repeats: int, batch_size: int) -> str:
@@ -58,27 +59,8 @@ def scene_text(grid: int, periods: int, cells: int, repeats: int, batch_size: in
     return text
 
 
-def datasets(path) -> dict:
-    import h5py
-
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda n, o: out.__setitem__(n, o[...]) if isinstance(o, h5py.Dataset) else None)
-    return out
-
-
 def bit_equal(a, b) -> tuple[bool, list]:
-    da, db = datasets(a), datasets(b)
-    bad = sorted(set(da) ^ set(db))
-    for k in sorted(set(da) & set(db)):
-        x, y = da[k], db[k]
-        if x.dtype != y.dtype or x.shape != y.shape:
-            bad.append(k)
-        elif x.dtype.kind == "f":
-            if not np.array_equal(x.view(f"u{x.dtype.itemsize}"), y.view(f"u{y.dtype.itemsize}")):
-                bad.append(k)
-        elif not np.array_equal(x, y):
-            bad.append(k)
+    bad = differing_datasets(a, b)
     return not bad, bad
 
 

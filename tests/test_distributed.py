@@ -18,7 +18,8 @@ from vibsand.distributed import (  # noqa: E402
 )
 from vibsand.errors import InputError  # noqa: E402
 from vibsand.runner import plan_batches, run_scene  # noqa: E402
-from vibsand.scene import parse_scene  # noqa: E402
+from vibsand.scene import parse_scene
+from vibsand.store import differing_datasets  # noqa: E402
 
 SCAN = """
 name = "dist-scan"
@@ -50,23 +51,9 @@ last = 10
 """
 
 
-def all_datasets(path) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
-    return out
-
-
 def assert_same(a, b):
-    da, db = all_datasets(a), all_datasets(b)
-    assert da.keys() == db.keys()
-    for k in da:
-        x, y = da[k], db[k]
-        assert x.dtype == y.dtype and x.shape == y.shape, k
-        if x.dtype.kind == "f":  # bit for bit, NaN padding included
-            assert np.array_equal(x.view(f"u{x.dtype.itemsize}"), y.view(f"u{y.dtype.itemsize}")), k
-        else:
-            assert np.array_equal(x, y), k
+    """Every dataset bit for bit, NaN padding included."""
+    assert differing_datasets(a, b) == []
 
 
 @pytest.fixture(scope="module")

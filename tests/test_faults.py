@@ -24,6 +24,7 @@ from vibsand import store as store_mod
 from vibsand.cli import main
 from vibsand.runner import run_scene
 from vibsand.scene import parse_scene
+from vibsand.store import differing_datasets, read_datasets
 
 SCENE = """
 name = "faults"
@@ -57,23 +58,13 @@ N = 8  # members; 4 batches of 2
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def datasets(path) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda n, o: out.__setitem__(n, o[...]) if isinstance(o, h5py.Dataset) else None)
-    return out
-
-
 def same_bits(x, y) -> bool:
     return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
 
 
 def assert_same(ref, path):
     """Every dataset bit for bit (NaN padding included)."""
-    a, b = datasets(ref), datasets(path)
-    assert a.keys() == b.keys()
-    bad = [k for k in a if not same_bits(a[k], b[k])]
-    assert not bad, bad
+    assert differing_datasets(ref, path) == []
 
 
 def check_done_members(path, ref) -> np.ndarray:
@@ -81,7 +72,7 @@ def check_done_members(path, ref) -> np.ndarray:
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "vibsand-scan"
         done = f["members/done"][...].astype(bool)
-    a, b = datasets(ref), datasets(path)
+    a, b = read_datasets(ref), read_datasets(path)
     per_member = [k for k in a if a[k].ndim >= 1 and a[k].shape[0] == N and k != "members/done"
                   and not k.startswith("members/params") and k not in ("members/seed", "members/point",
                                                                       "members/repeat", "members/round")]

@@ -11,6 +11,7 @@ import pytest
 
 from vibsand.runner import plan_batches, run_group, run_scene
 from vibsand.scene import parse_scene
+from vibsand.store import differing_datasets
 from vibsand.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
 
 SCAN = """
@@ -43,27 +44,9 @@ last = 10
 """
 
 
-def all_datasets(path) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset):
-                out[name] = obj[...]
-        f.visititems(visit)
-    return out
-
-
 def assert_same(a, b):
-    da, db = all_datasets(a), all_datasets(b)
-    assert da.keys() == db.keys()
-    for k in da:
-        x, y = da[k], db[k]
-        assert x.dtype == y.dtype and x.shape == y.shape, k
-        if x.dtype.kind == "f":
-            # bit for bit, NaN padding included
-            assert np.array_equal(x.view(f"u{x.dtype.itemsize}"), y.view(f"u{y.dtype.itemsize}")), k
-        else:
-            assert np.array_equal(x, y), k
+    """Every dataset bit for bit, NaN padding included."""
+    assert differing_datasets(a, b) == []
 
 
 @pytest.fixture(scope="module")

@@ -158,3 +158,23 @@ def test_no_member_is_done_before_its_data(tmp_path, monkeypatch):
     monkeypatch.setattr(store_mod.Store, "write_batch", orig)
     s = run_scene(parse_scene(TEXT), out, progress=False)
     assert s.complete and s.n_done_before == 2
+
+
+def test_differing_datasets_sees_one_flipped_bit_and_nan_payloads(tmp_path):
+    import h5py
+
+    from vibsand.store import differing_datasets
+
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    x = np.array([1.0, np.nan, 3.0])
+    for p in (a, b):
+        with h5py.File(p, "w") as f:
+            f["g/x"] = x
+            f["n"] = np.arange(3)
+    assert differing_datasets(a, b) == []
+    with h5py.File(b, "r+") as f:
+        y = f["g/x"][...]
+        y.view(np.uint64)[0] ^= 1            # one ulp
+        f["g/x"][...] = y
+        f["extra"] = 0
+    assert differing_datasets(a, b) == ["extra", "g/x"]

@@ -31,7 +31,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
-           "mask_effects", "in_use"]
+           "mask_effects", "in_use", "read_datasets", "differing_datasets"]
 
 FORMAT = "vibsand-scan"
 FORMAT_VERSION = 2  # 2: members/round; a [refine] scene's member axis grows
@@ -609,3 +609,25 @@ def read_members(path) -> dict:
         out["metrics"] = {k: g["metrics"][k][...] for k in g["metrics"]}
     return out
 
+
+
+def read_datasets(path) -> dict:
+    """Every dataset of an HDF5 file as {path inside the file: numpy array}."""
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def differing_datasets(a, b) -> list:
+    """The datasets in which two files differ, compared bit for bit (NaN padding included);
+    a dataset present in one file only counts as differing. Empty: the files hold the same data."""
+    da, db = read_datasets(a), read_datasets(b)
+    bad = sorted(set(da) ^ set(db))
+    for k in sorted(set(da) & set(db)):
+        x, y = da[k], db[k]
+        if x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
+            bad.append(k)
+    return bad
