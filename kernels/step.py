@@ -364,8 +364,12 @@ def build_kernels(
     periodic: bool,
     dtype=wp.float32,
     time_order: int = 2,
+    fast_math: bool = False,
 ):
     """Return (advance, init): the per-member loop kernels for one effect set and precision.
+
+    fast_math compiles the CUDA code with approximate division, square root and exp
+    (nvcc --use_fast_math); the CPU build ignores it.
 
     time_order 2 is Heun's method (the default); 1 is forward Euler (one stage, half the
     work; with dt ~ dx^2 set by diffusion its O(dt) error is still O(dx^2)).
@@ -470,7 +474,7 @@ def build_kernels(
             g_prev = g
             vout[m, i] = vin[m, i] + dt * rv[m, i]
 
-    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})   # forward only: no adjoint code to compile
     def advance(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         h1: wp.array2d(dtype=F), v1: wp.array2d(dtype=F),

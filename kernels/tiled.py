@@ -24,8 +24,10 @@ from .step import (
 @functools.lru_cache(maxsize=None)
 def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                        contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32,
-                       n_cells: int = 256, time_order: int = 2):
+                       n_cells: int = 256, time_order: int = 2, fast_math: bool = False):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
+
+    fast_math: approximate division, sqrt and exp in the CUDA build (--use_fast_math).
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
@@ -50,7 +52,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     stage_gamma = terms["stage_gamma"]
     observe = terms["observe"]
 
-    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})   # forward only: no adjoint code to compile
     def advance_tiled(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),

@@ -49,9 +49,10 @@ def sync(device):
     wp.synchronize_device(device)
 
 
-def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0):
+def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False):
     ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
-                   device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim)
+                   device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
+                   fast_math=fast_math)
     ens.advance(1)                     # compile, load and warm up
     sync(device)
     t0 = time.perf_counter()
@@ -60,7 +61,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     wall = time.perf_counter() - t0
     steps = float(win.steps.sum())
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
-    return dict(impl=f"warp-{kernel}", M=m, N=n, precision=precision, effects=list(effects.enabled),
+    return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
                 wall_s=wall, periods=periods, steps_per_member=steps / m,
                 cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
 
@@ -151,6 +152,8 @@ def main(argv=None):
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
     ap.add_argument("--block-dims", default="0",
                     help="comma list of tiled-kernel block sizes to time (0: the solver's default, min(N, 256))")
+    ap.add_argument("--fast-math", action="store_true",
+                    help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
     ap.add_argument("--json", default="bench_throughput.json",
                     help="written after every record, so a run cut short keeps what it measured")
     args = ap.parse_args(argv)
@@ -213,6 +216,10 @@ def main(argv=None):
                                   device=args.device, periods=args.periods, rng=rng, block_dim=bd)
                         if kern == "tiled":
                             rec["block_dim"] = bd or min(n, 256)
+                    if kern == "tiled" and args.fast_math:
+                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
+                                  device=args.device, periods=args.periods, rng=rng, fast_math=True)
+                        rec["block_dim"] = min(n, 256)
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
                         periods=args.periods, rng=rng)
@@ -270,17 +277,17 @@ def main(argv=None):
 
 def print_table(records, meta):
     print(f"\n# {meta['device_name']} ({meta['device']})")
-    print(f"{'impl':<15}{'prec':<9}{'effects':<10}{'M':>7}{'N':>6}{'cell-upd/s':>12}{'mem-per/s':>11}  note")
+    print(f"{'impl':<20}{'prec':<9}{'effects':<10}{'M':>7}{'N':>6}{'cell-upd/s':>12}{'mem-per/s':>11}  note")
     for r in records:
         if "error" in r:
-            print(f"{r.get('impl', '?'):<15}error: {r['error'][:80]}")
+            print(f"{r.get('impl', '?'):<20}error: {r['error'][:80]}")
             continue
         if "cell_updates_per_s" not in r:
             continue
         eff = "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else ("minimal" if not r.get("effects") else "+".join(e[:4] for e in r["effects"]))
         mps = r.get("member_periods_per_s")
         note = r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
-        print(f"{r['impl']:<15}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
+        print(f"{r['impl']:<20}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
               f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
 
 

@@ -40,8 +40,11 @@ def _params(m: int) -> ParamTable:
 
 
 def _run(pt, geometry, precision, device, kernel, n_cells, checkpoints):
-    ens = Ensemble(pt, effects=Effects.oscillon(geometry=geometry, boundary="wall" if geometry == "radial" else "periodic"), n_cells=n_cells, ic="oscillon",
-                   precision=precision, device=device, kernel=kernel, seeds=np.arange(pt.size) + 5)
+    fast = kernel.endswith("-fastmath")
+    kernel = kernel.removesuffix("-fastmath")
+    eff = Effects.oscillon(geometry=geometry, boundary="wall" if geometry == "radial" else "periodic")
+    ens = Ensemble(pt, effects=eff, n_cells=n_cells, ic="oscillon", precision=precision, device=device,
+                   kernel=kernel, fast_math=fast, seeds=np.arange(pt.size) + 5)
     out, done = [], 0
     for p in checkpoints:
         w = ens.advance(p - done)
@@ -52,7 +55,7 @@ def _run(pt, geometry, precision, device, kernel, n_cells, checkpoints):
 
 
 def agreement(device: str, *, members: int = 8, n_cells: int = 128, checkpoints=(5, 50),
-              precisions=("float64", "float32"), geometries=("planar", "radial"), log=print):
+              precisions=("float64", "float32"), geometries=("planar", "radial"), fast_math=False, log=print):
     """Rows of {geometry, precision, kernel, periods, max_abs_h, max_rel_mass, max_abs_amp, h_scale}."""
     pt = _params(members)
     rows = []
@@ -61,7 +64,8 @@ def agreement(device: str, *, members: int = 8, n_cells: int = 128, checkpoints=
             t0 = time.perf_counter()
             ref = _run(pt, geometry, precision, "cpu", "loop", n_cells, checkpoints)
             t_cpu = time.perf_counter() - t0
-            for kernel in ("tiled", "loop"):
+            kernels = ["tiled", "loop"] + (["tiled-fastmath"] if fast_math and precision == "float32" else [])
+            for kernel in kernels:
                 t0 = time.perf_counter()
                 got = _run(pt, geometry, precision, device, kernel, n_cells, checkpoints)
                 t_dev = time.perf_counter() - t0
@@ -74,7 +78,7 @@ def agreement(device: str, *, members: int = 8, n_cells: int = 128, checkpoints=
                                max_abs_amp=float(np.max(np.abs(ag - ar))),
                                h_scale=float(np.max(np.abs(hr))), cpu_s=t_cpu, device_s=t_dev)
                     rows.append(row)
-                    log(f"{geometry:7s} {precision:8s} {kernel:6s} {p:5d} {row['max_abs_h']:11.3e} "
+                    log(f"{geometry:7s} {precision:8s} {kernel:14s} {p:5d} {row['max_abs_h']:11.3e} "
                         f"{row['max_rel_mass']:12.3e} {row['max_abs_amp']:11.3e}   "
                         + " ".join(f"{x:.0e}" for x in per_member))
     return rows
@@ -86,15 +90,16 @@ def main(argv=None) -> int:
     ap.add_argument("--members", type=int, default=8)
     ap.add_argument("--cells", type=int, default=128)
     ap.add_argument("--periods", default="5,50", help="comma list of checkpoints in drive periods")
+    ap.add_argument("--fast-math", action="store_true", help="also the float32 tiled kernel built with --use_fast_math")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     checkpoints = tuple(int(x) for x in a.periods.split(","))
     if any(c <= 0 for c in checkpoints) or list(checkpoints) != sorted(set(checkpoints)):
         print("vibsand: --periods must be increasing positive integers", file=sys.stderr)
         return 2
-    print(f"{'geometry':7s} {'prec':8s} {'kernel':6s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
+    print(f"{'geometry':7s} {'prec':8s} {'kernel':14s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
           f"{'max|d amp|':>11s}   per member max|dh|")
-    rows = agreement(a.device, members=a.members, n_cells=a.cells, checkpoints=checkpoints)
+    rows = agreement(a.device, members=a.members, n_cells=a.cells, checkpoints=checkpoints, fast_math=a.fast_math)
     if a.json:
         import warp as wp
 
