@@ -12,6 +12,7 @@ the data movement differs. The two Heun stages work in place on the stage tiles:
 On the CPU a block has one lane, which then walks all N cells: the kernel runs unchanged.
 """
 import functools
+from typing import Any
 
 import warp as wp
 
@@ -24,10 +25,16 @@ from .step import (
 @functools.lru_cache(maxsize=None)
 def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                        contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32,
-                       n_cells: int = 256, time_order: int = 2, fast_math: bool = False):
+                       n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
+                       phase_barriers: bool = True):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
 
     fast_math: approximate division, sqrt and exp in the CUDA build (--use_fast_math).
+    phase_barriers: each thread writes its cells of a shared tile without a barrier and the
+    block synchronises once per phase (stress, faces, limiter, update, average); False puts a
+    barrier after every element write (``tile_scatter_masked``), as the first version did.
+    Either way a phase only writes cells its thread owns and reads neighbours written in an
+    earlier phase, so the two give the same results.
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
@@ -51,6 +58,21 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     kicked = terms["kicked"]
     stage_gamma = terms["stage_gamma"]
     observe = terms["observe"]
+    PHASE = bool(phase_barriers)
+
+    @wp.func
+    def put(t: Any, i: int, x: Any):
+        """t[i] = x by the owning thread; with element barriers the block also synchronises."""
+        if wp.static(PHASE):
+            t[i] = x
+        else:
+            wp.tile_scatter_masked(t, i, x, True)
+
+    @wp.func
+    def barrier(t: Any):
+        """End of a phase: every write to shared tiles so far is visible to the whole block."""
+        if wp.static(PHASE):
+            wp.tile_scatter_masked(t, 0, t[0], False)   # writes nothing; only the block barrier
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})   # forward only: no adjoint code to compile
     def advance_tiled(
@@ -120,8 +142,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                             if wp.static(periodic):
                                 vl = v1_s[NCELLS - 1]
                         sig, d2 = stress(F(1.0) + h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, vf)
-                        wp.tile_scatter_masked(sig_s, i, sig, True)
-                        wp.tile_scatter_masked(d2_s, i, d2, True)
+                        put(sig_s, i, sig)
+                        put(d2_s, i, d2)
+                    barrier(th_s)
                     # face fluxes and velocity right-hand sides
                     rate = F(0.0)
                     for c in range(cpt):
@@ -142,8 +165,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                             f, total, r = face(h1_s[j], h1_s[jr], vl, v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
                                                d2_s[j], d2_s[jr], j, dx, inv_dx, gam, d1_0, p1, b0, b1, kappa)
                             rate = wp.max(rate, r)
-                        wp.tile_scatter_masked(f_s, j, f, True)
-                        wp.tile_scatter_masked(rv_s, j, total, True)
+                        put(f_s, j, f)
+                        put(rv_s, j, total)
+                    barrier(th_s)
                     if stage == 0:
                         rmax = wp.tile_extract(wp.tile_max(wp.tile(rate)), 0)
                         dt64 = safety / wp.float64(rmax)
@@ -171,7 +195,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                             if wp.static(periodic):
                                 f_left = f_s[NCELLS - 1]
                         th = outflow_fraction(f_s[i], f_left, h1_s[i], cell_volume(i, dx), dt)
-                        wp.tile_scatter_masked(th_s, i, th, True)
+                        put(th_s, i, th)
+                    barrier(th_s)
                     # forward-Euler update of the stage, in place
                     for c in range(cpt):
                         i = lane + c * bd
@@ -187,8 +212,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                                 g_left = limited_flux(f_s[NCELLS - 1], th_s[NCELLS - 1], th_s[0])
                         hn = nonnegative(h1_s[i] - dt * (g - g_left) * inv_cell_volume(i, inv_dx))
                         vn = v1_s[i] + dt * rv_s[i]
-                        wp.tile_scatter_masked(h1_s, i, hn, True)
-                        wp.tile_scatter_masked(v1_s, i, vn, True)
+                        put(h1_s, i, hn)
+                        put(v1_s, i, vn)
+                    barrier(th_s)
                 # Heun average (forward Euler: take the stage); the stage tiles restart from the new state
                 for c in range(cpt):
                     i = lane + c * bd
@@ -197,10 +223,11 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     if wp.static(time_order == 2):
                         hn = F(0.5) * (h_s[i] + h1_s[i])
                         vn = F(0.5) * (v_s[i] + v1_s[i])
-                    wp.tile_scatter_masked(h_s, i, hn, True)
-                    wp.tile_scatter_masked(v_s, i, vn, True)
-                    wp.tile_scatter_masked(h1_s, i, hn, True)
-                    wp.tile_scatter_masked(v1_s, i, vn, True)
+                    put(h_s, i, hn)
+                    put(v_s, i, vn)
+                    put(h1_s, i, hn)
+                    put(v1_s, i, vn)
+                barrier(th_s)
                 if dt64 == remaining:
                     t = te
                 else:
@@ -217,8 +244,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     vn = v_s[j]
                     if j < NF:
                         vn = kicked(v_s[j], h_s[j], h_s[jr], dx, v0)
-                    wp.tile_scatter_masked(v_s, j, vn, True)
-                    wp.tile_scatter_masked(v1_s, j, vn, True)
+                    put(v_s, j, vn)
+                    put(v1_s, j, vn)
+                barrier(th_s)
                 in_contact = 1
             elif kind == 2:
                 in_contact = 0

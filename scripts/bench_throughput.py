@@ -14,6 +14,7 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -49,10 +50,19 @@ def sync(device):
     wp.synchronize_device(device)
 
 
-def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False):
-    ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
-                   device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
-                   fast_math=fast_math)
+def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
+              element_barriers=False):
+    import vibsand.kernels.tiled as tiled
+
+    build = tiled.build_tiled_kernel
+    if element_barriers:   # the first tiled version: a block barrier after every shared-tile write
+        tiled.build_tiled_kernel = functools.partial(build, phase_barriers=False)
+    try:
+        ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
+                       device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
+                       fast_math=fast_math)
+    finally:
+        tiled.build_tiled_kernel = build
     ens.advance(1)                     # compile, load and warm up
     sync(device)
     t0 = time.perf_counter()
@@ -61,7 +71,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     wall = time.perf_counter() - t0
     steps = float(win.steps.sum())
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
-    return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
+    return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
                 wall_s=wall, periods=periods, steps_per_member=steps / m,
                 cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
 
@@ -154,6 +164,8 @@ def main(argv=None):
                     help="comma list of tiled-kernel block sizes to time (0: the solver's default, min(N, 256))")
     ap.add_argument("--fast-math", action="store_true",
                     help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
+    ap.add_argument("--element-barriers", action="store_true",
+                    help="also time the tiled kernel with a block barrier after every shared-tile write")
     ap.add_argument("--json", default="bench_throughput.json",
                     help="written after every record, so a run cut short keeps what it measured")
     args = ap.parse_args(argv)
@@ -216,6 +228,10 @@ def main(argv=None):
                                   device=args.device, periods=args.periods, rng=rng, block_dim=bd)
                         if kern == "tiled":
                             rec["block_dim"] = bd or min(n, 256)
+                    if kern == "tiled" and args.element_barriers:
+                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
+                                  device=args.device, periods=args.periods, rng=rng, element_barriers=True)
+                        rec["block_dim"] = min(n, 256)
                     if kern == "tiled" and args.fast_math:
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                                   device=args.device, periods=args.periods, rng=rng, fast_math=True)

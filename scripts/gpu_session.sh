@@ -31,7 +31,7 @@ first)
   TAILN=6 stage pytest_cuda 180 python3 -m pytest -q -x -p no:cacheprovider tests/test_solver.py -k cuda
   TAILN=40 stage agreement 150 python3 scripts/cuda_agreement.py --device cuda:0 --fast-math --json "$out/agreement.json"
   stage bench_first 200 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon \
-    --block-dims 0,64,128,512 --fast-math --peers torch,jax --json "$out/bench_first.json"
+    --block-dims 0,32,64,128,512 --fast-math --element-barriers --peers torch,jax --json "$out/bench_first.json"
   ;;
 f32)
   stage bench_f32 330 $b --precisions float32 --effect-sets oscillon --peers "" --json "$out/bench_f32.json"
