@@ -51,7 +51,7 @@ def sync(device):
 
 
 def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
-              element_barriers=False):
+              element_barriers=False, time_order=2):
     import vibsand.kernels.tiled as tiled
 
     build = tiled.build_tiled_kernel
@@ -60,7 +60,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     try:
         ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
                        device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
-                       fast_math=fast_math)
+                       fast_math=fast_math, time_order=time_order)
     finally:
         tiled.build_tiled_kernel = build
     ens.advance(1)                     # compile, load and warm up
@@ -71,7 +71,8 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     wall = time.perf_counter() - t0
     steps = float(win.steps.sum())
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
-    return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
+    return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
+                + ("-euler" if time_order == 1 else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
                 wall_s=wall, periods=periods, steps_per_member=steps / m,
                 cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
 
@@ -166,6 +167,7 @@ def main(argv=None):
                     help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
     ap.add_argument("--element-barriers", action="store_true",
                     help="also time the tiled kernel with a block barrier after every shared-tile write")
+    ap.add_argument("--euler", action="store_true", help="also time the tiled kernel with forward Euler (time_order 1)")
     ap.add_argument("--json", default="bench_throughput.json",
                     help="written after every record, so a run cut short keeps what it measured")
     args = ap.parse_args(argv)
@@ -231,6 +233,10 @@ def main(argv=None):
                     if kern == "tiled" and args.element_barriers:
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                                   device=args.device, periods=args.periods, rng=rng, element_barriers=True)
+                        rec["block_dim"] = min(n, 256)
+                    if kern == "tiled" and args.euler:
+                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
+                                  device=args.device, periods=args.periods, rng=rng, time_order=1)
                         rec["block_dim"] = min(n, 256)
                     if kern == "tiled" and args.fast_math:
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,

@@ -32,7 +32,7 @@ first)
   TAILN=8 stage bench_first 110 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
     --peers torch,jax --json "$out/bench_first.json"
   TAILN=12 stage bench_variants 130 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon \
-    --block-dims 64,512,32,128 --element-barriers --fast-math --peers "" --json "$out/bench_variants.json"
+    --block-dims 64,512,32,128 --element-barriers --fast-math --euler --peers "" --json "$out/bench_variants.json"
   TAILN=40 stage agreement 150 python3 scripts/cuda_agreement.py --device cuda:0 --fast-math --json "$out/agreement.json"
   ;;
 f32)
