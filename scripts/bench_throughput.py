@@ -170,7 +170,11 @@ def main(argv=None):
     ap.add_argument("--euler", action="store_true", help="also time the tiled kernel with forward Euler (time_order 1)")
     ap.add_argument("--json", default="bench_throughput.json",
                     help="written after every record, so a run cut short keeps what it measured")
+    ap.add_argument("--report", nargs="+", default=None, metavar="JSON",
+                    help="print saved --json files as one markdown table (with ratios to the peers) and exit")
     args = ap.parse_args(argv)
+    if args.report:
+        return print_markdown(args.report)
     block_dims = [int(b) for b in args.block_dims.split(",") if b != ""]
 
     cuda = args.device.startswith("cuda")
@@ -311,6 +315,41 @@ def print_table(records, meta):
         note = r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
         print(f"{r['impl']:<20}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
               f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
+
+
+def print_markdown(paths):
+    """One markdown table of saved runs; the ratio column divides by the fastest peer of the same
+    size and precision in the same file (so every ratio is measured in one process)."""
+    print("| implementation | precision | effects | M x N | cell-updates/s | member-periods/s | vs torch.compile | vs best peer | note |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for path in paths:
+        with open(path) as fh:
+            data = json.load(fh)
+        recs = [r for r in data["records"] if "cell_updates_per_s" in r]
+        def effects_name(r):
+            return "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else (
+                "minimal" if not r.get("effects") else "+".join(r["effects"]))
+
+        peers = {}
+        for r in recs:
+            if not r["impl"].startswith("warp"):
+                peers.setdefault((r["M"], r["N"], r["precision"], effects_name(r)), {})[r["impl"]] = r["cell_updates_per_s"]
+        for r in recs:
+            eff = effects_name(r)
+            p = peers.get((r["M"], r["N"], r["precision"], eff), {})
+            tc = p.get("torch-compile")
+            best = max(p.values()) if p else None
+            mps = r.get("member_periods_per_s")
+            rat = lambda x: f"{r['cell_updates_per_s'] / x:.2f}x" if x and r["impl"].startswith("warp") else ""  # noqa: E731
+            note = r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
+            print(f"| {r['impl']} | {r['precision']} | {eff} | {r['M']} x {r['N']} | {r['cell_updates_per_s']:.3g} | "
+                  f"{f'{mps:.3g}' if mps else ''} | {rat(tc)} | {rat(best)} | {note}{'' if r.get('ok', True) else ' NOT OK'} |")
+        for r in data["records"]:
+            if "error" in r:
+                print(f"| {r.get('impl', '?')} | error: {r['error'][:100]} | | | | | | | |")
+    meta = data.get("meta", {})
+    print(f"\n{meta.get('device_name', '?')} ({meta.get('device', '?')}), Warp {meta.get('warp', '?')}, {meta.get('time', '')}")
+    return 0
 
 
 if __name__ == "__main__":
