@@ -282,23 +282,67 @@ def main(argv=None):
             rec["scan"] = "N"
         import warp as wp
 
+        def used_bytes():
+            """Device memory in use on CUDA; this process's resident set on the CPU."""
+            if cuda:
+                d = wp.get_device(args.device)
+                return int(d.total_memory - d.free_memory)
+            with open("/proc/self/statm") as fh:
+                return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
         ens = Ensemble(member_table(base_m, base_n, rng), effects=Effects.oscillon(), n_cells=base_n,
                        device=args.device, kernel=kern, ic="oscillon")
-        walls, mem = [], []
+        ens.advance(1)
+        walls, steps = [], []
         for p in (1, 2, 4, 8):
             sync(args.device)
             t0 = time.perf_counter()
-            ens.advance(p)
+            w = ens.advance(p)
             sync(args.device)
             walls.append(time.perf_counter() - t0)
-            mem.append(wp.get_device(args.device).free_memory if cuda else 0)
-        rec = dict(impl=f"warp-{kern}", scan="periods", periods=[1, 2, 4, 8], wall_s=walls, device_free_bytes=mem,
+            steps.append(float(w.steps.sum()))
+        rec = dict(impl=f"warp-{kern}", scan="periods", periods=[1, 2, 4, 8], wall_s=walls, steps=steps,
                    M=base_m, N=base_n)
         records.append(rec)
         print(json.dumps(rec), flush=True)
+        # memory over a long run: many launch windows, the bytes in use after each
+        n_windows = 60
+        mem = []
+        for _ in range(n_windows):
+            ens.advance(1)
+            sync(args.device)
+            mem.append(used_bytes())
+        rec = dict(impl=f"warp-{kern}", scan="memory", windows=n_windows, used_bytes=mem, M=base_m, N=base_n,
+                   growth_bytes=int(mem[-1] - mem[len(mem) // 6]))
+        records.append(rec)
+        print(json.dumps(rec), flush=True)
+        # log-log slopes of the wall time: 1.0 is linear cost
+        def slope(xs, ys):
+            return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
+
+        by = lambda key: [r for r in records if r.get("scan") == key and "wall_s" in r]  # noqa: E731
+        fits = {}
+        mm = by("M")
+        if len(mm) > 1:
+            fits["M"] = slope([r["M"] for r in mm], [r["wall_s"] / (r["steps_per_member"] * r["periods"]) for r in mm])
+        nn = by("N")
+        if len(nn) > 1:
+            fits["N"] = slope([r["N"] for r in nn], [r["wall_s"] / (r["steps_per_member"] * r["periods"]) for r in nn])
+        fits["periods"] = slope([1, 2, 4, 8], walls)
+        rec = dict(impl=f"warp-{kern}", scan="fits", slopes=fits,
+                   note="log-log slope of wall time per step (M, N) and of wall time (periods)")
+        records.append(rec)
+        print(json.dumps(rec), flush=True)
+        print(f"\nscaling: wall time ~ M^{fits.get('M', float('nan')):.3f} N^{fits.get('N', float('nan')):.3f} "
+              f"periods^{fits['periods']:.3f}; memory over {n_windows} windows: {mem[0]} -> {mem[-1]} bytes in use "
+              f"(growth after the first sixth: {rec_growth(records)} bytes)")
     save()
     print_table(records, meta)
     return 0
+
+
+def rec_growth(records):
+    return next((r["growth_bytes"] for r in records if r.get("scan") == "memory"), None)
 
 
 def print_table(records, meta):
