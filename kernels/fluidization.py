@@ -11,7 +11,7 @@ import warp as wp
 
 
 @wp.func
-def fluidized_viscosity(d2: Any, eta: Any, vf: Any, v: Any):
-    """D2 (1 + eta exp(-(v/v_f)^2))."""
-    s = v / vf
+def fluidized_viscosity(d2: Any, eta: Any, inv_vf: Any, v: Any):
+    """D2 (1 + eta exp(-(v/v_f)^2)), given 1/v_f (the kernels divide once per member)."""
+    s = v * inv_vf
     return d2 * (type(d2)(1.0) + eta * wp.exp(-s * s))

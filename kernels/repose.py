@@ -12,7 +12,7 @@ import warp as wp
 
 
 @wp.func
-def repose_friction(b0: Any, b1: Any, kappa: Any, hx: Any):
-    """B0 (1 + B1 exp(-(h_x/kappa)^2))."""
-    s = hx / kappa
+def repose_friction(b0: Any, b1: Any, inv_kappa: Any, hx: Any):
+    """B0 (1 + B1 exp(-(h_x/kappa)^2)), given 1/kappa (the kernels divide once per member)."""
+    s = hx * inv_kappa
     return b0 * (type(b0)(1.0) + b1 * wp.exp(-s * s))

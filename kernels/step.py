@@ -118,19 +118,19 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             return F(1.0)
 
     @wp.func
-    def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, inv_dx: F, d2_0: F, p2: F, eta: F, vf: F):
+    def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, inv_dx: F, d2_0: F, p2: F, eta: F, inv_vf: F):
         """(D2 div v, D2) at cell i; div = (a_i v_i - a_{i-1} v_{i-1}) / W_i."""
         d2 = d2_0
         if wp.static(height_diffusion):
             d2 = height_law(d2_0, h_i, p2)
         if wp.static(fluidization):
-            d2 = fluidized_viscosity(d2, eta, vf, F(0.5) * (v_i + v_left))
+            d2 = fluidized_viscosity(d2, eta, inv_vf, F(0.5) * (v_i + v_left))
         div = (face_area(i, dx) * v_i - face_area(i - 1, dx) * v_left) * inv_cell_volume(i, inv_dx)
         return d2 * div, d2
 
     @wp.func
     def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, dx: F,
-             inv_dx: F, gam: F, d1_0: F, p1: F, b0: F, b1: F, kappa: F):
+             inv_dx: F, gam: F, d1_0: F, p1: F, b0: F, b1: F, inv_kappa: F):
         """Mass flux, velocity right-hand side and stability rate at face j.
 
         rhs_v = viscosity + friction [+ drive] [+ advection], each a named term.
@@ -144,7 +144,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         viscosity = (sig_r - sig_l) * inv_dx
         b = b0
         if wp.static(repose):
-            b = repose_friction(b0, b1, kappa, hx)
+            b = repose_friction(b0, b1, inv_kappa, hx)
         friction = -b * vj
         total = viscosity + friction
         if wp.static(contact):
@@ -412,9 +412,9 @@ def build_kernels(
         d2_0 = F(par[m, I_D2])
         b0 = F(par[m, I_B0])
         b1 = F(par[m, I_B1])
-        kappa = F(par[m, I_KAPPA])
+        inv_kappa = F(1.0) / F(par[m, I_KAPPA])   # one division per member, not per face
         eta = F(par[m, I_ETA])
-        vf = F(par[m, I_VF])
+        inv_vf = F(1.0) / F(par[m, I_VF])
         p1 = F(par[m, I_P1])
         p2 = F(par[m, I_P2])
         nf = n
@@ -423,7 +423,7 @@ def build_kernels(
             flux[m, n - 1] = F(0.0)
             rv[m, n - 1] = F(0.0)
         rate = F(0.0)
-        sig_first, d2_first = stress(F(1.0) + h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx, d2_0, p2, eta, vf)
+        sig_first, d2_first = stress(F(1.0) + h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx, d2_0, p2, eta, inv_vf)
         sig_l = sig_first
         d2_l = d2_first
         for j in range(nf):
@@ -434,12 +434,12 @@ def build_kernels(
             sig_r = sig_first
             d2_r = d2_first
             if jr != 0:
-                sig_r, d2_r = stress(F(1.0) + h[m, jr], v[m, j], v[m, jr], jr, dx, inv_dx, d2_0, p2, eta, vf)
+                sig_r, d2_r = stress(F(1.0) + h[m, jr], v[m, j], v[m, jr], jr, dx, inv_dx, d2_0, p2, eta, inv_vf)
             vr = v[m, jr]
             if wp.static(not periodic):
                 vr = v[m, j + 1]
             f, total, r = face(h[m, j], h[m, jr], left_face_velocity(v, m, j, n), v[m, j], vr,
-                               sig_l, sig_r, d2_l, d2_r, j, dx, inv_dx, gam, d1_0, p1, b0, b1, kappa)
+                               sig_l, sig_r, d2_l, d2_r, j, dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
             flux[m, j] = f
             rv[m, j] = total
             sig_l = sig_r

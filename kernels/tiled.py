@@ -102,9 +102,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         d2_0 = F(par[m, I_D2])
         b0 = F(par[m, I_B0])
         b1 = F(par[m, I_B1])
-        kappa = F(par[m, I_KAPPA])
+        inv_kappa = F(1.0) / F(par[m, I_KAPPA])   # one division per member, not per face
         eta = F(par[m, I_ETA])
-        vf = F(par[m, I_VF])
+        inv_vf = F(1.0) / F(par[m, I_VF])
         p1 = F(par[m, I_P1])
         p2 = F(par[m, I_P2])
         h_s = wp.tile_load(h[m], shape=NCELLS, storage="shared")
@@ -141,7 +141,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         else:
                             if wp.static(periodic):
                                 vl = v1_s[NCELLS - 1]
-                        sig, d2 = stress(F(1.0) + h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, vf)
+                        sig, d2 = stress(F(1.0) + h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, inv_vf)
                         put(sig_s, i, sig)
                         put(d2_s, i, d2)
                     barrier(th_s)
@@ -163,7 +163,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                                     vl = v1_s[NCELLS - 1]
                             r = F(0.0)
                             f, total, r = face(h1_s[j], h1_s[jr], vl, v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
-                                               d2_s[j], d2_s[jr], j, dx, inv_dx, gam, d1_0, p1, b0, b1, kappa)
+                                               d2_s[j], d2_s[jr], j, dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
                             rate = wp.max(rate, r)
                         put(f_s, j, f)
                         put(rv_s, j, total)
