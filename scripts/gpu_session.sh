@@ -28,12 +28,12 @@ case $mode in
 first)
   nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
   python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
-  TAILN=6 stage pytest_cuda 160 python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
-  TAILN=8 stage bench_first 150 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
-    --peers torch,jax,torch-compile --json "$out/bench_first.json"
-  TAILN=40 stage agreement 120 python3 scripts/cuda_agreement.py --device cuda:0 --fast-math --json "$out/agreement.json"
-  TAILN=12 stage bench_variants 120 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon \
-    --block-dims 64,512,32,128 --element-barriers --fast-math --euler --peers "" --json "$out/bench_variants.json"
+  TAILN=6 stage pytest_cuda 140 python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
+  TAILN=12 stage bench_first 150 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+    --element-barriers --fast-math --euler --peers torch,jax,torch-compile --json "$out/bench_first.json"
+  TAILN=40 stage agreement 100 python3 scripts/cuda_agreement.py --device cuda:0 --fast-math --json "$out/agreement.json"
+  TAILN=12 stage bench_sweep 90 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
+    --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
   ;;
 f32)
   stage bench_f32 330 $b --precisions float32 --effect-sets oscillon --peers "" --json "$out/bench_f32.json"
