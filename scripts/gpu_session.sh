@@ -31,7 +31,7 @@ first)
   TAILN=6 stage pytest_cuda 140 python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
   TAILN=12 stage bench_first 150 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
     --element-barriers --fast-math --euler --peers torch,jax,torch-compile --json "$out/bench_first.json"
-  TAILN=40 stage agreement 100 python3 scripts/cuda_agreement.py --device cuda:0 --fast-math --json "$out/agreement.json"
+  TAILN=40 stage agreement 100 python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math --json "$out/agreement.json"
   TAILN=12 stage bench_sweep 90 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
     --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
   ;;
