@@ -69,6 +69,17 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
             wp.tile_scatter_masked(t, i, x, True)
 
     @wp.func
+    def left_of(t: Any, i: int):
+        """t[i - 1]: the left neighbour of cell/face i, wrapped if periodic, 0 at a wall/axis."""
+        x = F(0.0)
+        if i > 0:
+            x = t[i - 1]
+        else:
+            if wp.static(periodic):
+                x = t[NCELLS - 1]
+        return x
+
+    @wp.func
     def barrier(t: Any):
         """End of a phase: every write to shared tiles so far is visible to the whole block."""
         if wp.static(PHASE):
@@ -135,13 +146,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     # cell stresses D2 div v
                     for c in range(cpt):
                         i = lane + c * bd
-                        vl = F(0.0)
-                        if i > 0:
-                            vl = v1_s[i - 1]
-                        else:
-                            if wp.static(periodic):
-                                vl = v1_s[NCELLS - 1]
-                        sig, d2 = stress(F(1.0) + h1_s[i], vl, v1_s[i], i, dx, inv_dx, d2_0, p2, eta, inv_vf)
+                        sig, d2 = stress(F(1.0) + h1_s[i], left_of(v1_s, i), v1_s[i], i, dx, inv_dx, d2_0, p2, eta, inv_vf)
                         put(sig_s, i, sig)
                         put(d2_s, i, d2)
                     barrier(th_s)
@@ -155,14 +160,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         f = F(0.0)
                         total = F(0.0)
                         if j < NF:
-                            vl = F(0.0)
-                            if j > 0:
-                                vl = v1_s[j - 1]
-                            else:
-                                if wp.static(periodic):
-                                    vl = v1_s[NCELLS - 1]
                             r = F(0.0)
-                            f, total, r = face(h1_s[j], h1_s[jr], vl, v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
+                            f, total, r = face(h1_s[j], h1_s[jr], left_of(v1_s, j), v1_s[j], v1_s[jr], sig_s[j], sig_s[jr],
                                                d2_s[j], d2_s[jr], j, dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
                             rate = wp.max(rate, r)
                         put(f_s, j, f)
@@ -188,13 +187,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     # positivity limiter
                     for c in range(cpt):
                         i = lane + c * bd
-                        f_left = F(0.0)
-                        if i > 0:
-                            f_left = f_s[i - 1]
-                        else:
-                            if wp.static(periodic):
-                                f_left = f_s[NCELLS - 1]
-                        th = outflow_fraction(f_s[i], f_left, h1_s[i], cell_volume(i, dx), dt)
+                        th = outflow_fraction(f_s[i], left_of(f_s, i), h1_s[i], cell_volume(i, dx), dt)
                         put(th_s, i, th)
                     barrier(th_s)
                     # forward-Euler update of the stage, in place
