@@ -82,6 +82,18 @@ ST_NEGATIVE_C = wp.constant(ST_NEGATIVE)
 ST_STALLED_C = wp.constant(ST_STALLED)
 
 
+# the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
+STEP_TERMS = ("coefficients", "cell_volume", "inv_cell_volume", "stress", "face", "outflow_fraction", "limited_flux",
+              "nonnegative", "kicked", "stage_gamma", "observe")
+FLAG_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection", "radial",
+              "periodic")
+
+
+def effect_flags(scope: dict) -> dict:
+    """The compile-time flags of build_terms picked out of a factory's arguments (``locals()``)."""
+    return {k: scope[k] for k in FLAG_NAMES}
+
+
 @functools.lru_cache(maxsize=None)
 def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                 contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32):
@@ -116,6 +128,15 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             return radial_face_area(j, dx)
         else:
             return F(1.0)
+
+    @wp.func
+    def coefficients(par: wp.array2d(dtype=wp.float64), m: int):
+        """Member m's transport coefficients in the state's precision:
+        (D1_0, D2_0, B0, B1, 1/kappa, eta, 1/v_f, p1, p2); the reciprocals are taken once per
+        member here, not once per face and stage."""
+        return (F(par[m, I_D1]), F(par[m, I_D2]), F(par[m, I_B0]), F(par[m, I_B1]),
+                F(1.0) / F(par[m, I_KAPPA]), F(par[m, I_ETA]), F(1.0) / F(par[m, I_VF]),
+                F(par[m, I_P1]), F(par[m, I_P2]))
 
     @wp.func
     def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, inv_dx: F, d2_0: F, p2: F, eta: F, inv_vf: F):
@@ -345,7 +366,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             hp1[m, i] = h[m, i]
             hp2[m, i] = h[m, i]
 
-    return dict(cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
+    return dict(coefficients=coefficients, cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
                 outflow_fraction=outflow_fraction, limited_flux=limited_flux, kicked=kicked,
                 stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative,
                 inv_cell_volume=inv_cell_volume)
@@ -377,20 +398,10 @@ def build_kernels(
     One thread advances one member; cached on the flags, so members that share an effect set
     share one compiled kernel. A flag that is False removes its term from the generated code.
     """
-    terms = build_terms(height_diffusion=height_diffusion, repose=repose, fluidization=fluidization,
-                        saturation=saturation, contact=contact, advection=advection, radial=radial,
-                        periodic=periodic, dtype=dtype)
+    terms = build_terms(**effect_flags(locals()), dtype=dtype)
     F = dtype
-    cell_volume = terms["cell_volume"]
-    inv_cell_volume = terms["inv_cell_volume"]
-    stress = terms["stress"]
-    face = terms["face"]
-    outflow_fraction = terms["outflow_fraction"]
-    limited_flux = terms["limited_flux"]
-    nonnegative = terms["nonnegative"]
-    kicked = terms["kicked"]
-    stage_gamma = terms["stage_gamma"]
-    observe = terms["observe"]
+    (coefficients, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux, nonnegative,
+     kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
 
     @wp.func
     def left_face_velocity(v: wp.array2d(dtype=F), m: int, i: int, n: int):
@@ -408,15 +419,7 @@ def build_kernels(
             gam: F):
         """Face fluxes of h and the velocity right-hand side; returns the stability rate."""
         inv_dx = F(1.0) / dx
-        d1_0 = F(par[m, I_D1])
-        d2_0 = F(par[m, I_D2])
-        b0 = F(par[m, I_B0])
-        b1 = F(par[m, I_B1])
-        inv_kappa = F(1.0) / F(par[m, I_KAPPA])   # one division per member, not per face
-        eta = F(par[m, I_ETA])
-        inv_vf = F(1.0) / F(par[m, I_VF])
-        p1 = F(par[m, I_P1])
-        p2 = F(par[m, I_P2])
+        d1_0, d2_0, b0, b1, inv_kappa, eta, inv_vf, p1, p2 = coefficients(par, m)
         nf = n
         if wp.static(not periodic):
             nf = n - 1

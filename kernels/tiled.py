@@ -17,8 +17,8 @@ from typing import Any
 import warp as wp
 
 from .step import (
-    I_B0, I_B1, I_D1, I_D2, I_ETA, I_GAMMA, I_KAPPA, I_L, I_OMEGA, I_P1, I_P2, I_VF,
-    ST_STALLED_C, build_terms,
+    I_GAMMA, I_L, I_OMEGA,
+    ST_STALLED_C, STEP_TERMS, build_terms, effect_flags,
 )
 
 
@@ -38,9 +38,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
-    terms = build_terms(height_diffusion=height_diffusion, repose=repose, fluidization=fluidization,
-                        saturation=saturation, contact=contact, advection=advection, radial=radial,
-                        periodic=periodic, dtype=dtype)
+    terms = build_terms(**effect_flags(locals()), dtype=dtype)
     F = dtype
     NCELLS = int(n_cells)
     NCELLS_F = float(n_cells)   # (casting an int closure constant in a kernel retypes it in Warp 1.19)
@@ -48,16 +46,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     if ORDER not in (1, 2):
         raise ValueError("time_order must be 1 or 2")
     NF = int(n_cells) if periodic else int(n_cells) - 1          # faces that move (a wall face stays at v = 0)
-    cell_volume = terms["cell_volume"]
-    inv_cell_volume = terms["inv_cell_volume"]
-    stress = terms["stress"]
-    face = terms["face"]
-    outflow_fraction = terms["outflow_fraction"]
-    limited_flux = terms["limited_flux"]
-    nonnegative = terms["nonnegative"]
-    kicked = terms["kicked"]
-    stage_gamma = terms["stage_gamma"]
-    observe = terms["observe"]
+    (coefficients, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux, nonnegative,
+     kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
     PHASE = bool(phase_barriers)
 
     @wp.func
@@ -109,15 +99,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         omega = par[m, I_OMEGA]
         dx = F(par[m, I_L] / wp.float64(NCELLS_F))
         inv_dx = F(1.0) / dx
-        d1_0 = F(par[m, I_D1])
-        d2_0 = F(par[m, I_D2])
-        b0 = F(par[m, I_B0])
-        b1 = F(par[m, I_B1])
-        inv_kappa = F(1.0) / F(par[m, I_KAPPA])   # one division per member, not per face
-        eta = F(par[m, I_ETA])
-        inv_vf = F(1.0) / F(par[m, I_VF])
-        p1 = F(par[m, I_P1])
-        p2 = F(par[m, I_P2])
+        d1_0, d2_0, b0, b1, inv_kappa, eta, inv_vf, p1, p2 = coefficients(par, m)
         h_s = wp.tile_load(h[m], shape=NCELLS, storage="shared")
         v_s = wp.tile_load(v[m], shape=NCELLS, storage="shared")
         h1_s = wp.tile_load(h[m], shape=NCELLS, storage="shared")
