@@ -83,7 +83,7 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 
 
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
-STEP_TERMS = ("coefficients", "cell_volume", "inv_cell_volume", "stress", "face", "outflow_fraction", "limited_flux",
+STEP_TERMS = ("coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face", "outflow_fraction", "limited_flux",
               "nonnegative", "kicked", "stage_gamma", "observe")
 FLAG_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection", "radial",
               "periodic")
@@ -128,6 +128,16 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             return radial_face_area(j, dx)
         else:
             return F(1.0)
+
+    @wp.func
+    def step_to_event(dt: wp.float64, remaining: wp.float64):
+        """Land exactly on the next event: take the rest if it fits, else at most half of it
+        (so no sliver of a step is left before the event)."""
+        if dt >= remaining:
+            return remaining
+        if dt * wp.float64(2.0) > remaining:
+            return wp.float64(0.5) * remaining
+        return dt
 
     @wp.func
     def coefficients(par: wp.array2d(dtype=wp.float64), m: int):
@@ -366,7 +376,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             hp1[m, i] = h[m, i]
             hp2[m, i] = h[m, i]
 
-    return dict(coefficients=coefficients, cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
+    return dict(coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
                 outflow_fraction=outflow_fraction, limited_flux=limited_flux, kicked=kicked,
                 stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative,
                 inv_cell_volume=inv_cell_volume)
@@ -400,8 +410,8 @@ def build_kernels(
     """
     terms = build_terms(**effect_flags(locals()), dtype=dtype)
     F = dtype
-    (coefficients, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux, nonnegative,
-     kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
+    (coefficients, step_to_event, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
+     nonnegative, kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
 
     @wp.func
     def left_face_velocity(v: wp.array2d(dtype=F), m: int, i: int, n: int):
@@ -515,10 +525,7 @@ def build_kernels(
                         t_state[m] = t
                         steps[m] = count
                         return
-                if dt64 >= remaining:
-                    dt64 = remaining
-                elif dt64 * wp.float64(2.0) > remaining:
-                    dt64 = wp.float64(0.5) * remaining
+                dt64 = step_to_event(dt64, remaining)
                 dt = F(dt64)
                 if wp.static(time_order == 1):
                     euler_stage(h, v, h, v, flux, rv, theta, m, n, dx, dt)

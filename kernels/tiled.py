@@ -46,8 +46,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     if ORDER not in (1, 2):
         raise ValueError("time_order must be 1 or 2")
     NF = int(n_cells) if periodic else int(n_cells) - 1          # faces that move (a wall face stays at v = 0)
-    (coefficients, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux, nonnegative,
-     kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
+    (coefficients, step_to_event, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
+     nonnegative, kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
     PHASE = bool(phase_barriers)
 
     @wp.func
@@ -161,10 +161,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                                     t_state[m] = t
                                     steps[m] = count
                                 return
-                        if dt64 >= remaining:
-                            dt64 = remaining
-                        elif dt64 * wp.float64(2.0) > remaining:
-                            dt64 = wp.float64(0.5) * remaining
+                        dt64 = step_to_event(dt64, remaining)
                         dt = F(dt64)
                     # positivity limiter
                     for c in range(cpt):
