@@ -2,6 +2,7 @@
 # GPU checks and timings, one device call per mode; full logs and JSON under $OUT.
 # usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh MODE
 #   first   install, GPU tests, CPU-vs-CUDA agreement, 16k x 512 float32 with block sizes and peers
+#   min     the CUDA tests, 16k x 512 float32 beside the peers, the agreement (stage limits T1-T3)
 #   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
 #   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory; one Dask worker
 #           on the GPU against the single-process run (needs dask: carry .whl, see docs/scale-out.md)
@@ -34,6 +35,14 @@ first)
   TAILN=40 stage agreement 100 python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math --json "$out/agreement.json"
   TAILN=12 stage bench_sweep 90 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
     --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
+  ;;
+min)   # what a short device budget allows: the CUDA tests, the headline number beside the peers, the agreement
+  nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
+  TAILN=6 stage pytest_cuda "${T1:-110}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
+  TAILN=10 stage bench_first "${T2:-100}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+    --peers torch,jax,torch-compile --json "$out/bench_first.json"
+  TAILN=30 stage agreement "${T3:-80}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --periods 5,50 \
+    --json "$out/agreement.json"
   ;;
 f32)
   stage bench_f32 330 $b --precisions float32 --effect-sets oscillon --peers "" --json "$out/bench_f32.json"
