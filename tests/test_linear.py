@@ -135,6 +135,10 @@ def test_gamma_c_inverts_f_on_its_rising_branch():
     c = linear.critical(B=0.14, D1=0.93, D2=0.94, omega=1.0)
     assert 1 < c.Gamma_c < ball.GAMMA_LOCK
     assert float(ball.impact_speed(c.Gamma_c)) == pytest.approx(c.f_c, abs=1e-12)
+    # the rising branch: f stays below f_c on the whole of (1, Gamma_c) and rises through it
+    below = np.linspace(1.0 + 1e-9, c.Gamma_c, 2001)[:-1]
+    assert np.all(ball.impact_speed(below) < c.f_c)
+    assert float(ball.impact_speed(c.Gamma_c * (1 + 1e-6))) > c.f_c
     f = np.array([0.5, 3.0, 6.0, 7.0])
     g = linear.gamma_for_impact_speed(f)
     np.testing.assert_allclose(ball.impact_speed(g[:3]), f[:3], atol=1e-12)

@@ -40,6 +40,17 @@ def test_cases_cover_stable_near_neutral_and_unstable():
     assert mags["unstable"] > 1.1
 
 
+def assert_converges_at_order(errs, refine, slope, *, lo, hi, floor):
+    """Every refinement by `refine` divides the error by refine**p with lo <= p <= hi, the
+    fitted slope is within the same band, and the finest error stays above `floor` (far above
+    round-off), so the slope is measured on discretisation error, not on noise."""
+    errs = np.asarray(errs, dtype=float)
+    assert np.all(errs > floor), errs
+    per_step = np.log(errs[:-1] / errs[1:]) / np.log(refine)
+    assert np.all((per_step >= lo) & (per_step <= hi)), (errs, per_step)
+    assert lo <= slope <= hi, slope
+
+
 def _dominant(mat):
     s = np.linalg.eigvals(mat)
     return s[np.argmax(np.abs(s))]
@@ -53,6 +64,8 @@ def test_error_falls_at_second_order_in_dx(geometry):
     errs = [abs(simulate_floquet(**case, geometry=geometry, n_cells=int(n))["s_simulated"] - s_theory) for n in ns]
     slope = np.polyfit(np.log(1.0 / ns), np.log(errs), 1)[0]
     assert 1.8 < slope < 2.3, (errs, slope)
+    # measured (2026-12-16): ratios 4.9, 4.2 planar and 4.7, 4.2 radial; finest error 5e-5
+    assert_converges_at_order(errs, 2.0, slope, lo=1.7, hi=2.5, floor=1e-8)
 
 
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
@@ -64,6 +77,8 @@ def test_forward_euler_error_falls_at_first_order_in_dt(geometry):
     errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
     slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
     assert 0.85 < slope < 1.2, (errs, slope)
+    # measured: ratios 2.01, 2.03 in both geometries; finest error 2e-3
+    assert_converges_at_order(errs, 2.0, slope, lo=0.9, hi=1.1, floor=1e-6)
 
 
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
@@ -77,3 +92,5 @@ def test_error_falls_at_second_order_in_dt(geometry):
     errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
     slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
     assert 1.8 < slope < 2.3, (errs, slope)
+    # measured: ratios 4.01, 4.02 in both geometries; finest error 3e-6
+    assert_converges_at_order(errs, 2.0, slope, lo=1.9, hi=2.1, floor=1e-9)
