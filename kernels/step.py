@@ -83,8 +83,8 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 
 
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
-STEP_TERMS = ("coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face", "outflow_fraction", "limited_flux",
-              "nonnegative", "kicked", "stage_gamma", "observe")
+STEP_TERMS = ("coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
+              "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
 FLAG_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection", "radial",
               "periodic")
 
@@ -326,7 +326,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             status = ST_NEGATIVE_C
         return status
 
-    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code
     def init(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), hp1: wp.array2d(dtype=F),
              hp2: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64),
              seeds: wp.array(dtype=wp.int32), n: int):
@@ -376,9 +376,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             hp1[m, i] = h[m, i]
             hp2[m, i] = h[m, i]
 
-    return dict(coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume, face_area=face_area, stress=stress, face=face,
-                outflow_fraction=outflow_fraction, limited_flux=limited_flux, kicked=kicked,
-                stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative,
+    return dict(coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume,
+                face_area=face_area, stress=stress, face=face, outflow_fraction=outflow_fraction,
+                limited_flux=limited_flux, kicked=kicked, stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative,
                 inv_cell_volume=inv_cell_volume)
 
 
@@ -436,7 +436,8 @@ def build_kernels(
             flux[m, n - 1] = F(0.0)
             rv[m, n - 1] = F(0.0)
         rate = F(0.0)
-        sig_first, d2_first = stress(F(1.0) + h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx, d2_0, p2, eta, inv_vf)
+        sig_first, d2_first = stress(F(1.0) + h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx,
+                                     d2_0, p2, eta, inv_vf)
         sig_l = sig_first
         d2_l = d2_first
         for j in range(nf):
@@ -487,7 +488,8 @@ def build_kernels(
             g_prev = g
             vout[m, i] = vin[m, i] + dt * rv[m, i]
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})   # forward only: no adjoint code to compile
+    # forward only (no adjoint code to compile); fast_math reaches the CUDA build only
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})
     def advance(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         h1: wp.array2d(dtype=F), v1: wp.array2d(dtype=F),
@@ -583,7 +585,7 @@ def build_perturb(dtype=wp.float32):
     """Kernel adding mass-neutral seeded noise to h: h += a (u - mean(u)), u uniform in [-1, 1]."""
     F = dtype
 
-    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code to compile
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code
     def perturb(h: wp.array2d(dtype=F), seeds: wp.array(dtype=wp.int32), salt: int, amp: wp.float64, n: int):
         m = wp.tid()
         state = wp.rand_init(seeds[m], salt * 7919 + 1)

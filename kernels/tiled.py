@@ -75,7 +75,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         if wp.static(PHASE):
             wp.tile_scatter_masked(t, 0, t[0], False)   # writes nothing; only the block barrier
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})   # forward only: no adjoint code to compile
+    # forward only (no adjoint code to compile); fast_math reaches the CUDA build only
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})
     def advance_tiled(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),

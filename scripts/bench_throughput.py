@@ -63,6 +63,9 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
                        fast_math=fast_math, time_order=time_order)
     finally:
         tiled.build_tiled_kernel = build
+    if element_barriers:   # fail loudly if the solver stops looking the factory up at construction
+        assert ens.tiled_kernel is build(**effects.kernel_flags(), dtype=ens.dtype, n_cells=n, time_order=time_order,
+                                         fast_math=fast_math, phase_barriers=False), "variant not built"
     ens.advance(1)                     # compile, load and warm up
     sync(device)
     t0 = time.perf_counter()
@@ -167,7 +170,9 @@ def main(argv=None):
                     help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
     ap.add_argument("--element-barriers", action="store_true",
                     help="also time the tiled kernel with a block barrier after every shared-tile write")
-    ap.add_argument("--euler", action="store_true", help="also time the tiled kernel with forward Euler (time_order 1)")
+    ap.add_argument("--euler", action="store_true",
+                    help="also time the tiled kernel with forward Euler (time_order 1; one step is one stage, "
+                         "so compare member-periods/s)")
     ap.add_argument("--json", default="bench_throughput.json",
                     help="written after every record, so a run cut short keeps what it measured")
     ap.add_argument("--report", nargs="+", default=None, metavar="JSON",
@@ -176,6 +181,8 @@ def main(argv=None):
     if args.report:
         return print_markdown(args.report)
     block_dims = [int(b) for b in args.block_dims.split(",") if b != ""]
+    variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
+                                  (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True))) if on]
 
     cuda = args.device.startswith("cuda")
     sizes = parse_sizes(args.sizes) if args.sizes else (
@@ -234,17 +241,9 @@ def main(argv=None):
                                   device=args.device, periods=args.periods, rng=rng, block_dim=bd)
                         if kern == "tiled":
                             rec["block_dim"] = bd or min(n, 256)
-                    if kern == "tiled" and args.element_barriers:
+                    for variant in (variants if kern == "tiled" else []):
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
-                                  device=args.device, periods=args.periods, rng=rng, element_barriers=True)
-                        rec["block_dim"] = min(n, 256)
-                    if kern == "tiled" and args.euler:
-                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
-                                  device=args.device, periods=args.periods, rng=rng, time_order=1)
-                        rec["block_dim"] = min(n, 256)
-                    if kern == "tiled" and args.fast_math:
-                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
-                                  device=args.device, periods=args.periods, rng=rng, fast_math=True)
+                                  device=args.device, periods=args.periods, rng=rng, **variant)
                         rec["block_dim"] = min(n, 256)
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
@@ -335,14 +334,19 @@ def main(argv=None):
         print(json.dumps(rec), flush=True)
         print(f"\nscaling: wall time ~ M^{fits.get('M', float('nan')):.3f} N^{fits.get('N', float('nan')):.3f} "
               f"periods^{fits['periods']:.3f}; memory over {n_windows} windows: {mem[0]} -> {mem[-1]} bytes in use "
-              f"(growth after the first sixth: {rec_growth(records)} bytes)")
+              f"(growth after the first sixth: {mem[-1] - mem[len(mem) // 6]} bytes)")
     save()
     print_table(records, meta)
     return 0
 
 
-def rec_growth(records):
-    return next((r["growth_bytes"] for r in records if r.get("scan") == "memory"), None)
+def effects_label(r):
+    return "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else (
+        "minimal" if not r.get("effects") else "+".join(r["effects"]))
+
+
+def note_of(r):
+    return r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
 
 
 def print_table(records, meta):
@@ -354,9 +358,9 @@ def print_table(records, meta):
             continue
         if "cell_updates_per_s" not in r:
             continue
-        eff = "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else ("minimal" if not r.get("effects") else "+".join(e[:4] for e in r["effects"]))
+        eff = effects_label(r) if effects_label(r) in ("oscillon", "minimal") else "+".join(e[:4] for e in r["effects"])
         mps = r.get("member_periods_per_s")
-        note = r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
+        note = note_of(r)
         print(f"{r['impl']:<20}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
               f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
 
@@ -370,22 +374,18 @@ def print_markdown(paths):
         with open(path) as fh:
             data = json.load(fh)
         recs = [r for r in data["records"] if "cell_updates_per_s" in r]
-        def effects_name(r):
-            return "oscillon" if len(r.get("effects", [])) == len(EFFECT_NAMES) else (
-                "minimal" if not r.get("effects") else "+".join(r["effects"]))
-
         peers = {}
         for r in recs:
             if not r["impl"].startswith("warp"):
-                peers.setdefault((r["M"], r["N"], r["precision"], effects_name(r)), {})[r["impl"]] = r["cell_updates_per_s"]
+                peers.setdefault((r["M"], r["N"], r["precision"], effects_label(r)), {})[r["impl"]] = r["cell_updates_per_s"]
         for r in recs:
-            eff = effects_name(r)
+            eff = effects_label(r)
             p = peers.get((r["M"], r["N"], r["precision"], eff), {})
             tc = p.get("torch-compile")
             best = max(p.values()) if p else None
             mps = r.get("member_periods_per_s")
             rat = lambda x: f"{r['cell_updates_per_s'] / x:.2f}x" if x and r["impl"].startswith("warp") else ""  # noqa: E731
-            note = r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
+            note = note_of(r)
             print(f"| {r['impl']} | {r['precision']} | {eff} | {r['M']} x {r['N']} | {r['cell_updates_per_s']:.3g} | "
                   f"{f'{mps:.3g}' if mps else ''} | {rat(tc)} | {rat(best)} | {note}{'' if r.get('ok', True) else ' NOT OK'} |")
         for r in data["records"]:

@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # GPU checks and timings, one device call per mode; full logs and JSON under $OUT.
 # usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh MODE
-#   first   install, GPU tests, CPU-vs-CUDA agreement, 16k x 512 float32 with block sizes and peers
-#   min     the CUDA tests, 16k x 512 float32 beside the peers, the agreement (stage limits T1-T3)
+#   first   min, plus the tiled-kernel variants at 16k x 512 and a float32 size sweep
+#   min     the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement
+#           (stage limits T1, T2, T3 seconds)
 #   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
 #   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory; one Dask worker
 #           on the GPU against the single-process run (needs dask: carry .whl, see docs/scale-out.md)
-#   quick   16k x 512 float32 oscillon against torch and jax only
 #   search  the radial/planar oscillon search at GPU size
 # Every stage has its own time limit so one slow stage cannot eat the call.
 set -uo pipefail
 mode=${1:-first}
+case $mode in first|min|f32|rest|search) ;; *) echo "unknown mode $mode (first|min|f32|rest|search)"; exit 2 ;; esac
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . 2>&1 | tail -2
@@ -25,24 +26,24 @@ stage() {  # stage NAME LIMIT_S CMD... : run with a limit, keep the whole log, s
   echo "== $name rc=$rc $((SECONDS - t0)) s"
   grep -v '^{' "$out/$name.log" | grep -v "^Module \|^Warp CUDA\|^Warp 1\|^   CUDA\|^   Devices\|^     \"" | tail -"${TAILN:-22}"
 }
-case $mode in
-first)
+core() {  # the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement; $1: extra bench variants
   nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
   python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
-  TAILN=6 stage pytest_cuda 140 python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
-  TAILN=12 stage bench_first 150 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
-    --element-barriers --fast-math --euler --peers torch,jax,torch-compile --json "$out/bench_first.json"
-  TAILN=40 stage agreement 100 python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math --json "$out/agreement.json"
+  TAILN=6 stage pytest_cuda "${T1:-140}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
+  # shellcheck disable=SC2086
+  TAILN=12 stage bench_first "${T2:-150}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+    $1 --peers torch,jax,torch-compile --json "$out/bench_first.json"
+  TAILN=40 stage agreement "${T3:-100}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math \
+    --json "$out/agreement.json"
+}
+case $mode in
+first)
+  core "--element-barriers --fast-math --euler"
   TAILN=12 stage bench_sweep 90 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
     --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
   ;;
-min)   # what a short device budget allows: the CUDA tests, the headline number beside the peers, the agreement
-  nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
-  TAILN=6 stage pytest_cuda "${T1:-110}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
-  TAILN=10 stage bench_first "${T2:-100}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
-    --peers torch,jax,torch-compile --json "$out/bench_first.json"
-  TAILN=30 stage agreement "${T3:-80}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --periods 5,50 \
-    --json "$out/agreement.json"
+min)   # what a short device budget allows (stage limits T1, T2, T3)
+  core ""
   ;;
 f32)
   stage bench_f32 330 $b --precisions float32 --effect-sets oscillon --peers "" --json "$out/bench_f32.json"
@@ -57,13 +58,8 @@ rest)
   TAILN=12 stage scaleout_1gpu 200 python3 scripts/bench_scaleout.py --device cuda --workers 1 --grid 16 --periods 100 \
     --json "$out/scaleout_1gpu.json"
   ;;
-quick)
-  stage bench_quick 300 $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --peers torch,jax \
-    --json "$out/bench_quick.json"
-  ;;
 search)
   stage search 560 python3 scripts/oscillon_search.py --device cuda:0 --members "${MEMBERS:-16384}" \
     --periods "${PERIODS:-150}" --vary-hysteresis --json "$out/oscillon_search.json" --npz "$out/oscillon_candidates.npz"
   ;;
-*) echo "unknown mode $mode"; exit 2 ;;
 esac

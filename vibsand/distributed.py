@@ -390,14 +390,13 @@ def _run_chunk(scene, run_id: str, chunk_id: int, idx):
             except Exception:  # progress is best effort
                 pass
 
-    t0, c0, wall0 = time.perf_counter(), time.thread_time(), time.time()
+    t0, c0 = time.perf_counter(), time.thread_time()
     try:
         res = compute_batch(scene, np.asarray(idx, dtype=np.int64), plug.device, 1, progress)
     except InputError as e:  # not picklable as is; the client turns it into a clean error
         raise DistributedError(f"on worker {w.address}: {e}") from None
     return {"chunk": int(chunk_id), "idx": np.asarray(idx, dtype=np.int64), "res": res, "worker": w.address,
-            "device": plug.device, "seconds": time.perf_counter() - t0, "cpu_seconds": time.thread_time() - c0,
-            "started": wall0}
+            "device": plug.device, "seconds": time.perf_counter() - t0, "cpu_seconds": time.thread_time() - c0}
 
 
 # --------------------------------------------------------------------------- client side
@@ -420,7 +419,7 @@ class DaskBackend:
         self.max_resubmits = int(max_resubmits)
         self.workers: dict = {}
         self.requested = None
-        self.stats = {"chunks": 0, "resubmitted": 0, "per_worker": {}, "timeline": []}
+        self.stats = {"chunks": 0, "resubmitted": 0, "per_worker": {}}
         self.log = log or (lambda msg: print(f"vibsand: {msg}", file=sys.stderr))
 
     # -- the backend protocol ------------------------------------------------------------
@@ -573,9 +572,6 @@ class DaskBackend:
                 pw["members"] += int(c.size)
                 pw["seconds"] += float(out["seconds"])
                 pw["cpu_seconds"] += float(out.get("cpu_seconds", 0.0))
-                # (chunk, members, worker, start, seconds, arrival at the client): wall-clock times
-                self.stats["timeline"].append((cid, int(c.size), out["worker"], out.get("started"),
-                                               float(out["seconds"]), time.time()))
                 yield c, out["res"]
             missing = set(sizes) - written
             if missing:  # pragma: no cover - as_completed returns every future
