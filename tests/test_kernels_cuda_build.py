@@ -1,0 +1,78 @@
+"""The CUDA build of the kernels, checked without a GPU.
+
+Warp ships NVRTC, so the CUDA source of every kernel variant the GPU path launches can be
+generated and compiled to PTX for Hopper (sm_90) on a machine with no driver, as in CI. A
+codegen or compile error in a CUDA-only branch (tile code, barriers, fast-math) is then caught
+before a device is ever lent, and the PTX shows where the tiled kernel keeps its state.
+"""
+from __future__ import annotations
+
+import re
+
+import pytest
+
+wp = pytest.importorskip("warp")
+
+from vibsand.kernels.step import build_kernels  # noqa: E402
+from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
+
+OSCILLON = dict(height_diffusion=True, repose=True, fluidization=True, saturation=True, contact=True,
+                advection=True)
+
+
+def _nvrtc_can_target(arch: int) -> bool:
+    wp.config.quiet = True
+    wp.init()
+    try:
+        from warp._src.context import runtime   # Warp 1.19 keeps this internal
+        return arch in set(runtime.nvrtc_supported_archs)
+    except Exception:
+        return False
+
+
+@pytest.fixture(scope="module")
+def hopper():
+    if not _nvrtc_can_target(90):
+        pytest.skip("this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+    return 90
+
+
+def _ptx(kernel, tmp_path, arch, block_dim=None) -> str:
+    if block_dim is not None:
+        kernel.module.options["block_dim"] = block_dim
+    paths = wp.compile_aot_module(kernel.module, arch=arch, module_dir=tmp_path, use_ptx=True)
+    ptx = [p for p in paths if str(p).endswith(".ptx")]
+    assert ptx, f"no PTX among {paths}"
+    return ptx[0].read_text()
+
+
+def _local_bytes(ptx: str) -> int:
+    """Bytes of per-thread local memory the PTX declares (stack frames, spilled arrays)."""
+    return sum(int(n) for n in re.findall(r"\.local \.align \d+ \.b8\s+\w+\[(\d+)\]", ptx))
+
+
+@pytest.mark.parametrize("geometry,boundary,dtype,n,fast_math", [
+    ("planar", "periodic", wp.float32, 512, False),    # the benchmark's headline case
+    ("planar", "periodic", wp.float32, 512, True),
+    ("planar", "wall", wp.float64, 256, False),
+    ("radial", "wall", wp.float32, 1024, False),
+])
+def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(hopper, tmp_path, geometry, boundary,
+                                                                          dtype, n, fast_math):
+    k = build_tiled_kernel(**OSCILLON, radial=geometry == "radial", periodic=boundary == "periodic", dtype=dtype,
+                           n_cells=n, fast_math=fast_math)
+    ptx = _ptx(k, tmp_path, hopper, block_dim=min(n, 256))
+    assert ".entry" in ptx
+    word = "f32" if dtype == wp.float32 else "f64"
+    # the layer's h, v and scratch tiles are read and written in shared memory ...
+    assert f"st.shared.{word}" in ptx and f"ld.shared.{word}" in ptx
+    assert "bar.sync" in ptx
+    # ... and nothing of size N lives in per-thread local memory
+    assert _local_bytes(ptx) < n * (4 if dtype == wp.float32 else 8)
+
+
+@pytest.mark.parametrize("dtype", [wp.float32, wp.float64])
+def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
+    advance, _init = build_kernels(**OSCILLON, radial=False, periodic=True, dtype=dtype)
+    ptx = _ptx(advance, tmp_path, hopper)
+    assert ".entry" in ptx and "ld.global" in ptx
