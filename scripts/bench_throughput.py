@@ -4,8 +4,8 @@
 Measures cell-updates/s (time steps x cells per second; one Heun step = one update of a
 cell) and member-periods/s for the Warp kernels (tiled: one block per member, state in
 shared memory; loop: one thread per member), and for peers of the same discrete step
-(vibsand.peers): NumPy on the CPU, PyTorch eager, torch.compile and JAX jit on the GPU, one
-step per call. Every number in one JSON file comes from one process on one device.
+(vibsand.peers): NumPy and JAX jit (where installed) on the CPU, PyTorch eager, torch.compile
+and JAX jit on the GPU, one step per call. Every number in one JSON file comes from one process on one device.
 
 Examples:
     python scripts/bench_throughput.py --device cpu --sizes 64x256 --peers numpy
@@ -159,7 +159,7 @@ def main(argv=None):
     ap.add_argument("--kernels", default=None, help="tiled,loop (default: tiled on CUDA, loop on CPU)")
     ap.add_argument("--loop-sizes", default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
     ap.add_argument("--periods", type=int, default=1)
-    ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: all that import)")
+    ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
     ap.add_argument("--peer-sizes", default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
     ap.add_argument("--peer-steps", type=int, default=20)
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
@@ -190,15 +190,15 @@ def main(argv=None):
     kernels = args.kernels.split(",") if args.kernels else (["tiled"] if cuda else ["loop"])
     loop_sizes = parse_sizes(args.loop_sizes) if cuda and args.loop_sizes not in (None, "", "none") else []
     peer_sizes = parse_sizes(args.peer_sizes) if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
-    if args.peers is None:
+    if args.peers is None:   # every peer that imports; on the CPU NumPy and JAX (XLA's CPU backend)
         peers = ["numpy"] if not cuda else []
-        for name, mod in (("torch", "torch"), ("torch-compile", "torch"), ("jax", "jax")):
-            if cuda:
-                try:
-                    __import__(mod)
-                    peers.append(name)
-                except ImportError:
-                    pass
+        candidates = (("torch", "torch"), ("torch-compile", "torch"), ("jax", "jax")) if cuda else (("jax", "jax"),)
+        for name, mod in candidates:
+            try:
+                __import__(mod)
+                peers.append(name)
+            except ImportError:
+                pass
     else:
         peers = [p for p in args.peers.split(",") if p]
     rng = np.random.default_rng(0)
@@ -213,6 +213,12 @@ def main(argv=None):
         meta["warp"] = wp.__version__
     except Exception:
         pass
+    meta["numpy"] = np.__version__
+    for mod in sorted({"torch" if p.startswith("torch") else p for p in peers} - {"numpy"}):
+        try:
+            meta[mod] = __import__(mod).__version__
+        except ImportError:
+            pass
 
     def save():
         tmp = args.json + ".tmp"
