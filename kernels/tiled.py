@@ -26,7 +26,7 @@ from .step import (
 def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                        contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32,
                        n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
-                       phase_barriers: bool = True):
+                       phase_barriers: bool = True, max_registers: int = 0):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
 
     fast_math: approximate division, sqrt and exp in the CUDA build (--use_fast_math).
@@ -35,6 +35,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     barrier after every element write (``tile_scatter_masked``), as the first version did.
     Either way a phase only writes cells its thread owns and reads neighbours written in an
     earlier phase, so the two give the same results.
+    max_registers: cap on the registers per thread of the CUDA build (``__maxnreg__``; 0: the
+    compiler's choice). Fewer registers let more blocks share a multiprocessor, at the price
+    of spills; the CPU build ignores it.
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
@@ -76,7 +79,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
             wp.tile_scatter_masked(t, 0, t[0], False)   # writes nothing; only the block barrier
 
     # forward only (no adjoint code to compile); fast_math reaches the CUDA build only
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)},
+               cuda_max_registers=int(max_registers) if max_registers else None)
     def advance_tiled(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),

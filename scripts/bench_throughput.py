@@ -51,7 +51,7 @@ def sync(device):
 
 
 def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
-              element_barriers=False, time_order=2):
+              element_barriers=False, time_order=2, max_registers=0):
     import vibsand.kernels.tiled as tiled
 
     build = tiled.build_tiled_kernel
@@ -60,7 +60,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     try:
         ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
                        device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
-                       fast_math=fast_math, time_order=time_order)
+                       fast_math=fast_math, time_order=time_order, max_registers=max_registers)
     finally:
         tiled.build_tiled_kernel = build
     if element_barriers:   # fail loudly if the solver stops looking the factory up at construction
@@ -75,7 +75,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     steps = float(win.steps.sum())
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
     return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
-                + ("-euler" if time_order == 1 else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
+                + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
                 wall_s=wall, periods=periods, steps_per_member=steps / m,
                 cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
 
@@ -173,6 +173,9 @@ def main(argv=None):
     ap.add_argument("--euler", action="store_true",
                     help="also time the tiled kernel with forward Euler (time_order 1; one step is one stage, "
                          "so compare member-periods/s)")
+    ap.add_argument("--max-registers", default="",
+                    help="comma list of register caps per thread; each is timed as a tiled variant at every "
+                         "--block-dims entry (CUDA __maxnreg__)")
     ap.add_argument("--json", default="bench_throughput.json",
                     help="written after every record, so a run cut short keeps what it measured")
     ap.add_argument("--report", nargs="+", default=None, metavar="JSON",
@@ -183,6 +186,8 @@ def main(argv=None):
     block_dims = [int(b) for b in args.block_dims.split(",") if b != ""]
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
                                   (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True))) if on]
+    variants += [dict(max_registers=int(r), block_dim=bd) for r in args.max_registers.split(",") if r
+                 for bd in block_dims]
 
     cuda = args.device.startswith("cuda")
     sizes = parse_sizes(args.sizes) if args.sizes else (
@@ -248,9 +253,12 @@ def main(argv=None):
                         if kern == "tiled":
                             rec["block_dim"] = bd or min(n, 256)
                     for variant in (variants if kern == "tiled" else []):
+                        bd = variant.get("block_dim", 0)
+                        if bd and (bd > n or n % bd):
+                            continue
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                                   device=args.device, periods=args.periods, rng=rng, **variant)
-                        rec["block_dim"] = min(n, 256)
+                        rec["block_dim"] = bd or min(n, 256)
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
                         periods=args.periods, rng=rng)

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # GPU checks and timings, one device call per mode; full logs and JSON under $OUT.
 # usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh MODE
-#   first   min, plus the tiled-kernel variants at 16k x 512 and a float32 size sweep
+#   first   min, plus the tiled-kernel variants at 16k x 512 (barriers, fast-math, Euler, block
+#           sizes, register caps) and a float32 size sweep
 #   min     the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement
 #           (stage limits T1, T2, T3 seconds)
 #   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
@@ -31,15 +32,15 @@ core() {  # the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA 
   python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
   TAILN=6 stage pytest_cuda "${T1:-140}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
   # shellcheck disable=SC2086
-  TAILN=12 stage bench_first "${T2:-150}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+  TAILN=24 stage bench_first "${T2:-150}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
     $1 --peers torch,jax,torch-compile --json "$out/bench_first.json"
   TAILN=40 stage agreement "${T3:-100}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math \
     --json "$out/agreement.json"
 }
 case $mode in
-first)
-  core "--element-barriers --fast-math --euler"
-  TAILN=12 stage bench_sweep 90 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
+first)   # the register caps and block sizes: scripts/cuda_resources.py shows the uncapped kernel at 8 warps/SM
+  T1=${T1:-120} T2=${T2:-240} core "--element-barriers --fast-math --euler --block-dims 0,64 --max-registers 128,96"
+  TAILN=12 stage bench_sweep 60 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
     --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
   ;;
 min)   # what a short device budget allows (stage limits T1, T2, T3)

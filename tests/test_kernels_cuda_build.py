@@ -76,3 +76,34 @@ def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
     advance, _init = build_kernels(**OSCILLON, radial=False, periodic=True, dtype=dtype)
     ptx = _ptx(advance, tmp_path, hopper)
     assert ".entry" in ptx and "ld.global" in ptx
+
+
+def _resources():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "cuda_resources.py"
+    spec = importlib.util.spec_from_file_location("cuda_resources", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_register_cap_reaches_the_cuda_build_and_costs_stack(hopper):
+    cr = _resources()
+    free = cr.compile_variant(precision="float32", cells=64, block_dim=64, max_registers=0, fast_math=False,
+                              time_order=2, arch=hopper, kernel="tiled")
+    capped = cr.compile_variant(precision="float32", cells=64, block_dim=64, max_registers=96, fast_math=False,
+                                time_order=2, arch=hopper, kernel="tiled")
+    assert free["registers"] > 96 >= capped["registers"] > 0
+    assert capped["frame_bytes"] > free["frame_bytes"]           # what the cap spills
+    assert capped["warps_per_sm"] > free["warps_per_sm"]         # what it buys
+    assert 9 * 64 * 4 <= free["tile_shared_bytes"] < 9 * 64 * 4 + 256   # nine float32 tiles of N cells
+
+
+def test_occupancy_is_set_by_the_binding_limit():
+    occ = _resources().occupancy
+    assert occ(244, 20640, 256) == dict(blocks_per_sm=1, warps_per_sm=8, limited_by="registers")
+    assert occ(32, 0, 1024) == dict(blocks_per_sm=2, warps_per_sm=64, limited_by="registers")
+    assert occ(32, 100000, 32) == dict(blocks_per_sm=2, warps_per_sm=2, limited_by="shared")
+    assert occ(16, 0, 32)["blocks_per_sm"] == 32                # at most 32 resident blocks

@@ -128,13 +128,15 @@ class Ensemble:
     time_order  2: Heun (SSP-RK2, default); 1: forward Euler (half the work per step)
     fast_math   CUDA only: approximate division, sqrt and exp (nvcc --use_fast_math), off by
                 default; results then differ from the CPU by more than the documented tolerance
+    max_registers  CUDA tiled kernel only: cap on registers per thread (0: the compiler's
+                choice); trades spills for more resident blocks per multiprocessor
     """
 
     def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
                  drive: str = "ball", precision: str = "float32", device: str = "cpu",
                  safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
                  ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
-                 block_dim: int = 0, time_order: int = 2, fast_math: bool = False):
+                 block_dim: int = 0, time_order: int = 2, fast_math: bool = False, max_registers: int = 0):
         if not isinstance(params, ParamTable):
             raise TypeError("params must be a ParamTable")
         n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
@@ -162,6 +164,7 @@ class Ensemble:
         check_choice("numerics.time_order", time_order, (1, 2))
         self.time_order = int(time_order)
         self.fast_math = bool(fast_math)
+        self.max_registers = int(check_range("numerics.max_registers", max_registers, 0, 255)) if max_registers else 0
         self.advance_kernel, self.init_kernel = build_kernels(**effects.kernel_flags(), dtype=self.dtype,
                                                               time_order=self.time_order, fast_math=self.fast_math)
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
@@ -175,7 +178,8 @@ class Ensemble:
             from .kernels.tiled import build_tiled_kernel
 
             self.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=self.dtype, n_cells=n_cells,
-                                                   time_order=self.time_order, fast_math=self.fast_math)
+                                                   time_order=self.time_order, fast_math=self.fast_math,
+                                                   max_registers=self.max_registers)
         self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
         if self.seeds.size != self.m:
             raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")

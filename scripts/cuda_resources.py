@@ -1,0 +1,178 @@
+#!/usr/bin/env python3
+"""Registers, stack and shared memory of the CUDA kernels, and the occupancy they allow.
+
+No GPU is needed: Warp's NVRTC compiles each kernel variant to a CUBIN for the chosen
+architecture, and the CUBIN's own attributes (EIATTR_REGCOUNT, EIATTR_FRAME_SIZE) give the
+registers per thread and the per-thread stack frame (locals and register spills). Shared
+memory is Warp's count of the kernel's tiles plus the CUBIN's static shared section. From
+those, the number of blocks (layers) resident on one multiprocessor follows from the limits
+of the architecture (H100 / sm_90: 65,536 registers, 228 KB shared memory, 64 warps and 32
+blocks per multiprocessor). These are facts about the compiled code, not timings: which
+variant is fastest is what bench_throughput.py measures on the card.
+
+Examples:
+    python scripts/cuda_resources.py
+    python scripts/cuda_resources.py --cells 512 --precisions float32 --max-registers 0,128,96 --json res.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import struct
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# sm_90 (H100) per-multiprocessor limits (CUDA C++ Programming Guide, compute capability 9.0)
+SM90 = dict(regs=65536, smem=233472, smem_block_reserved=1024, warps=64, blocks=32, reg_unit=256)
+EIATTR_FRAME_SIZE = 0x11
+EIATTR_REGCOUNT = 0x2F
+EIFMT_NVAL, EIFMT_HVAL, EIFMT_SVAL = 0x01, 0x03, 0x04
+
+
+def elf_sections(blob: bytes):
+    """[(name, offset, size)] of a little-endian ELF64 file (a CUBIN)."""
+    if blob[:4] != b"\x7fELF" or blob[4] != 2:
+        raise ValueError("not an ELF64 file")
+    shoff = struct.unpack_from("<Q", blob, 0x28)[0]
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", blob, 0x3A)
+    raw = [struct.unpack_from("<IIQQQQIIQQ", blob, shoff + i * shentsize) for i in range(shnum)]
+    names = raw[shstrndx][4]
+    out = []
+    for name, _typ, _flags, _addr, off, size, *_ in raw:
+        end = blob.index(b"\0", names + name)
+        out.append((blob[names + name:end].decode(), off, size))
+    return out
+
+
+def cubin_attributes(blob: bytes) -> dict:
+    """Registers per thread, stack frame bytes and static shared bytes of a one-kernel CUBIN."""
+    res = dict(registers=None, frame_bytes=None, static_shared_bytes=0)
+    for name, off, size in elf_sections(blob):
+        if name.startswith(".nv.shared."):
+            res["static_shared_bytes"] += size
+        if not name.startswith(".nv.info"):
+            continue
+        i = off
+        while i < off + size:
+            fmt, attr = blob[i], blob[i + 1]
+            if fmt == EIFMT_SVAL:
+                n = struct.unpack_from("<H", blob, i + 2)[0]
+                if n == 8 and attr in (EIATTR_REGCOUNT, EIATTR_FRAME_SIZE):
+                    value = struct.unpack_from("<I", blob, i + 8)[0]
+                    res["registers" if attr == EIATTR_REGCOUNT else "frame_bytes"] = value
+                i += 4 + n
+            elif fmt == EIFMT_HVAL:
+                i += 4
+            else:
+                i += 2
+    return res
+
+
+def occupancy(registers: int, shared_bytes: int, block_dim: int, lim=SM90) -> dict:
+    """Blocks and warps resident on one multiprocessor, and which limit binds."""
+    warps_per_block = math.ceil(block_dim / 32)
+    regs_per_warp = math.ceil(max(registers, 1) * 32 / lim["reg_unit"]) * lim["reg_unit"]
+    by = dict(registers=lim["regs"] // (regs_per_warp * warps_per_block),
+              shared=lim["smem"] // (shared_bytes + lim["smem_block_reserved"]),
+              warps=lim["warps"] // warps_per_block, blocks=lim["blocks"])
+    blocks = min(by.values())
+    return dict(blocks_per_sm=blocks, warps_per_sm=blocks * warps_per_block,
+                limited_by=min(by, key=lambda k: by[k]))
+
+
+def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers: int, fast_math: bool,
+                    time_order: int, arch: int, kernel: str) -> dict:
+    import warp as wp
+
+    from vibsand.kernels.step import build_kernels
+    from vibsand.kernels.tiled import build_tiled_kernel
+
+    flags = dict(height_diffusion=True, repose=True, fluidization=True, saturation=True, contact=True,
+                 advection=True, radial=False, periodic=True)
+    dtype = wp.float32 if precision == "float32" else wp.float64
+    if kernel == "tiled":
+        k = build_tiled_kernel(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order,
+                               max_registers=max_registers)
+        k.module.options["block_dim"] = block_dim
+    else:
+        k, _ = build_kernels(**flags, dtype=dtype, fast_math=fast_math, time_order=time_order)
+    t0 = time.perf_counter()
+    paths = wp.compile_aot_module(k.module, arch=arch, module_dir=tempfile.mkdtemp(prefix="vibsand-cubin-"),
+                                  use_ptx=False)
+    compile_s = time.perf_counter() - t0
+    cubin = [p for p in paths if Path(p).suffix == ".cubin"] or list(paths)
+    attrs = cubin_attributes(Path(cubin[0]).read_bytes())
+    tiles = int(k.adj.get_total_required_shared()) if kernel == "tiled" else 0
+    shared = tiles + attrs["static_shared_bytes"]
+    rec = dict(kernel=kernel, precision=precision, cells=cells, block_dim=block_dim if kernel == "tiled" else 128,
+               max_registers=max_registers, fast_math=fast_math, time_order=time_order, arch=arch,
+               registers=attrs["registers"], frame_bytes=attrs["frame_bytes"], tile_shared_bytes=tiles,
+               shared_bytes=shared, compile_s=round(compile_s, 2))
+    if arch == 90:
+        rec.update(occupancy(attrs["registers"], shared, rec["block_dim"]))
+    return rec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--arch", type=int, default=90, help="CUDA compute capability x10 (default 90: H100/H200)")
+    ap.add_argument("--cells", default="256,512,1024", help="comma list of grid sizes N")
+    ap.add_argument("--precisions", default="float32,float64")
+    ap.add_argument("--block-dims", default="0", help="comma list (0: the solver's default, min(N, 256))")
+    ap.add_argument("--max-registers", default="0,128", help="comma list of register caps (0: none)")
+    ap.add_argument("--fast-math", action="store_true", help="also compile each variant with --use_fast_math")
+    ap.add_argument("--euler", action="store_true", help="also compile forward Euler (time_order 1)")
+    ap.add_argument("--loop", action="store_true", help="also compile the loop kernel (one thread per member)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    try:
+        from warp._src.context import runtime
+
+        archs = set(runtime.nvrtc_supported_archs)
+    except Exception:
+        archs = set()
+    if args.arch not in archs:
+        print(f"error: --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
+              f"(NVRTC targets: {sorted(archs) or 'none'})", file=sys.stderr)
+        return 2
+    ints = lambda s: [int(x) for x in s.split(",") if x != ""]  # noqa: E731
+    records = []
+    cols = ("kernel", "precision", "cells", "block_dim", "max_registers", "fast_math", "time_order", "registers",
+            "frame_bytes", "shared_bytes", "blocks_per_sm", "warps_per_sm", "limited_by")
+    print(" ".join(f"{c:>13}" for c in cols))
+    for prec in args.precisions.split(","):
+        jobs = []
+        for n in ints(args.cells):
+            for bd in ints(args.block_dims):
+                bd = bd or min(n, 256)
+                if bd > n or n % bd:
+                    continue
+                for cap in ints(args.max_registers):
+                    for fm in ([False, True] if args.fast_math else [False]):
+                        for order in ([2, 1] if args.euler else [2]):
+                            jobs.append(dict(kernel="tiled", cells=n, block_dim=bd, max_registers=cap, fast_math=fm,
+                                             time_order=order))
+        if args.loop:
+            jobs.append(dict(kernel="loop", cells=0, block_dim=0, max_registers=0, fast_math=False, time_order=2))
+        for job in jobs:
+            rec = compile_variant(precision=prec, arch=args.arch, **job)
+            records.append(rec)
+            print(" ".join(f"{str(rec.get(c, '')):>13}" for c in cols), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(meta=dict(warp=wp.__version__, arch=args.arch,
+                                                             limits=SM90 if args.arch == 90 else None,
+                                                             time=time.strftime("%Y-%m-%dT%H:%M:%S%z")),
+                                                   records=records), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
