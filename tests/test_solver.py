@@ -281,3 +281,23 @@ def test_set_state_replaces_the_state_and_validates_it():
     assert np.array_equal(h2, h) and v2[0, -1] == 0.0 and np.all(v2[0, :-1] == 1.0)
     with pytest.raises(InputError):
         ens.set_state(-h, v)
+
+
+@pytest.mark.parametrize("bad", [-1, 8, 256, 12.5e3])
+def test_register_cap_out_of_range_is_refused_naming_the_field(bad):
+    from vibsand.errors import InputError
+
+    with pytest.raises(InputError, match="numerics.max_registers"):
+        Ensemble(ParamTable(dict(length=[10.0])), effects=Effects(), n_cells=16, drive="delta", kernel="tiled",
+                 max_registers=bad)
+
+
+def test_register_cap_leaves_the_cpu_result_unchanged():
+    """The cap is a CUDA compile option: on the CPU the tiled kernel computes the same bits."""
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0]))
+    out = []
+    for cap in (0, 96):
+        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon", kernel="tiled", max_registers=cap)
+        ens.advance(2)
+        out.append(ens.state()[0])
+    assert np.array_equal(out[0], out[1])

@@ -129,7 +129,7 @@ class Ensemble:
     fast_math   CUDA only: approximate division, sqrt and exp (nvcc --use_fast_math), off by
                 default; results then differ from the CPU by more than the documented tolerance
     max_registers  CUDA tiled kernel only: cap on registers per thread (0: the compiler's
-                choice); trades spills for more resident blocks per multiprocessor
+                choice, else 16-255); trades spills for more resident blocks per multiprocessor
     """
 
     def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
@@ -164,7 +164,7 @@ class Ensemble:
         check_choice("numerics.time_order", time_order, (1, 2))
         self.time_order = int(time_order)
         self.fast_math = bool(fast_math)
-        self.max_registers = int(check_range("numerics.max_registers", max_registers, 0, 255)) if max_registers else 0
+        self.max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
         self.advance_kernel, self.init_kernel = build_kernels(**effects.kernel_flags(), dtype=self.dtype,
                                                               time_order=self.time_order, fast_math=self.fast_math)
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
