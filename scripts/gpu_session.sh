@@ -3,8 +3,8 @@
 # usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh MODE
 #   first   min, plus the tiled-kernel variants at 16k x 512 (barriers, fast-math, Euler, block
 #           sizes, register caps) and a float32 size sweep
-#   min     the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement
-#           (stage limits T1, T2, T3 seconds)
+#   min     the CUDA tests, 16k x 512 float32 beside the peers (and a 128-register cap), the
+#           CPU-vs-CUDA agreement (stage limits T1, T2, T3 seconds)
 #   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
 #   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory; one Dask worker
 #           on the GPU against the single-process run (needs dask: carry .whl, see docs/scale-out.md)
@@ -43,8 +43,8 @@ first)   # the register caps and block sizes: scripts/cuda_resources.py shows th
   TAILN=12 stage bench_sweep 60 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
     --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
   ;;
-min)   # what a short device budget allows (stage limits T1, T2, T3)
-  core ""
+min)   # what a short device budget allows (stage limits T1, T2, T3); one register-cap variant
+  core "--max-registers 128"
   ;;
 f32)
   stage bench_f32 330 $b --precisions float32 --effect-sets oscillon --peers "" --json "$out/bench_f32.json"
