@@ -132,8 +132,16 @@ def test_critical_point_is_the_converged_minimum_of_the_neutral_curve(B, D1, D2,
 
 
 def test_gamma_c_inverts_f_on_its_rising_branch():
+    from scipy.optimize import brentq
+
     c = linear.critical(B=0.14, D1=0.93, D2=0.94, omega=1.0)
-    assert 1 < c.Gamma_c < ball.GAMMA_LOCK
+    # an independent inversion: the first grid cell of (1, Gamma_lock) where f reaches f_c,
+    # then Brent's root in that cell; Gamma_c must be that first crossing
+    grid = np.linspace(1.0 + 1e-9, ball.GAMMA_LOCK, 4001)
+    k = int(np.argmax(ball.impact_speed(grid) >= c.f_c))
+    assert k > 0, "f never reaches f_c below the locked state"
+    first = brentq(lambda g: float(ball.impact_speed(g)) - c.f_c, grid[k - 1], grid[k], xtol=1e-15, rtol=1e-15)
+    assert c.Gamma_c == pytest.approx(first, rel=1e-12)
     assert float(ball.impact_speed(c.Gamma_c)) == pytest.approx(c.f_c, abs=1e-12)
     # the rising branch: f stays below f_c on the whole of (1, Gamma_c) and rises through it
     below = np.linspace(1.0 + 1e-9, c.Gamma_c, 2001)[:-1]

@@ -51,6 +51,19 @@ def assert_converges_at_order(errs, refine, slope, *, lo, hi, floor):
     assert lo <= slope <= hi, slope
 
 
+def test_order_check_rejects_a_wrong_order_and_a_round_off_floor():
+    """The convergence assertion itself can fail: on a first-order sequence, on one step of
+    the right order hiding a stalled one, and on errors at round-off level."""
+    ok = np.array([4e-3, 1e-3, 2.5e-4])
+    assert_converges_at_order(ok, 2.0, 2.0, lo=1.9, hi=2.1, floor=1e-9)
+    for errs, floor in ((np.array([4e-3, 2e-3, 1e-3]), 1e-9),        # first order
+                        (np.array([4e-3, 2.5e-4, 2.4e-4]), 1e-9),   # slope ~2 overall, last step stalls
+                        (ok * 1e-11, 1e-9)):                        # right ratios, but noise-sized
+        slope = np.polyfit(np.log([1.0, 0.5, 0.25]), np.log(errs), 1)[0]
+        with pytest.raises(AssertionError):
+            assert_converges_at_order(errs, 2.0, slope, lo=1.9, hi=2.1, floor=floor)
+
+
 def _dominant(mat):
     s = np.linalg.eigvals(mat)
     return s[np.argmax(np.abs(s))]
@@ -63,9 +76,9 @@ def test_error_falls_at_second_order_in_dx(geometry):
     ns = np.array([32, 64, 128])
     errs = [abs(simulate_floquet(**case, geometry=geometry, n_cells=int(n))["s_simulated"] - s_theory) for n in ns]
     slope = np.polyfit(np.log(1.0 / ns), np.log(errs), 1)[0]
-    assert 1.8 < slope < 2.3, (errs, slope)
-    # measured (2026-12-16): ratios 4.9, 4.2 planar and 4.7, 4.2 radial; finest error 5e-5
-    assert_converges_at_order(errs, 2.0, slope, lo=1.7, hi=2.5, floor=1e-8)
+    # measured (2026-12-16): ratios 4.9, 4.2 planar and 4.7, 4.2 radial (p = 2.29, 2.07,
+    # 2.23, 2.07); finest error 5e-5
+    assert_converges_at_order(errs, 2.0, slope, lo=1.8, hi=2.4, floor=1e-8)
 
 
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
@@ -76,7 +89,6 @@ def test_forward_euler_error_falls_at_first_order_in_dt(geometry):
     safeties = np.array([0.8, 0.4, 0.2])
     errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
     slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
-    assert 0.85 < slope < 1.2, (errs, slope)
     # measured: ratios 2.01, 2.03 in both geometries; finest error 2e-3
     assert_converges_at_order(errs, 2.0, slope, lo=0.9, hi=1.1, floor=1e-6)
 
@@ -91,6 +103,5 @@ def test_error_falls_at_second_order_in_dt(geometry):
     safeties = np.array([0.8, 0.4, 0.2])
     errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
     slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
-    assert 1.8 < slope < 2.3, (errs, slope)
     # measured: ratios 4.01, 4.02 in both geometries; finest error 3e-6
     assert_converges_at_order(errs, 2.0, slope, lo=1.9, hi=2.1, floor=1e-9)
