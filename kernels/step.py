@@ -377,9 +377,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             hp2[m, i] = h[m, i]
 
     return dict(coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume,
-                face_area=face_area, stress=stress, face=face, outflow_fraction=outflow_fraction,
-                limited_flux=limited_flux, kicked=kicked, stage_gamma=stage_gamma, observe=observe, init=init, nonnegative=nonnegative,
-                inv_cell_volume=inv_cell_volume)
+                inv_cell_volume=inv_cell_volume, face_area=face_area, stress=stress, face=face,
+                outflow_fraction=outflow_fraction, limited_flux=limited_flux, nonnegative=nonnegative,
+                kicked=kicked, stage_gamma=stage_gamma, observe=observe, init=init)
 
 
 @functools.lru_cache(maxsize=None)

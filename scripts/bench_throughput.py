@@ -5,7 +5,8 @@ Measures cell-updates/s (time steps x cells per second; one Heun step = one upda
 cell) and member-periods/s for the Warp kernels (tiled: one block per member, state in
 shared memory; loop: one thread per member), and for peers of the same discrete step
 (vibsand.peers): NumPy and JAX jit (where installed) on the CPU, PyTorch eager, torch.compile
-and JAX jit on the GPU, one step per call. Every number in one JSON file comes from one process on one device.
+and JAX jit on the GPU, one step per call. Every number in one JSON file comes from one
+process on one device.
 
 Examples:
     python scripts/bench_throughput.py --device cpu --sizes 64x256 --peers numpy
@@ -14,7 +15,6 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 import platform
@@ -52,20 +52,15 @@ def sync(device):
 
 def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
               element_barriers=False, time_order=2, max_registers=0):
-    import vibsand.kernels.tiled as tiled
-
-    build = tiled.build_tiled_kernel
+    ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
+                   device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
+                   fast_math=fast_math, time_order=time_order, max_registers=max_registers)
     if element_barriers:   # the first tiled version: a block barrier after every shared-tile write
-        tiled.build_tiled_kernel = functools.partial(build, phase_barriers=False)
-    try:
-        ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
-                       device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
-                       fast_math=fast_math, time_order=time_order, max_registers=max_registers)
-    finally:
-        tiled.build_tiled_kernel = build
-    if element_barriers:   # fail loudly if the solver stops looking the factory up at construction
-        assert ens.tiled_kernel is build(**effects.kernel_flags(), dtype=ens.dtype, n_cells=n, time_order=time_order,
-                                         fast_math=fast_math, phase_barriers=False), "variant not built"
+        from vibsand.kernels.tiled import build_tiled_kernel
+
+        ens.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=ens.dtype, n_cells=n,
+                                              time_order=time_order, fast_math=fast_math,
+                                              max_registers=max_registers, phase_barriers=False)
     ens.advance(1)                     # compile, load and warm up
     sync(device)
     t0 = time.perf_counter()
@@ -74,8 +69,9 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     wall = time.perf_counter() - t0
     steps = float(win.steps.sum())
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
-    return dict(impl=f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
-                + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else ""), M=m, N=n, precision=precision, effects=list(effects.enabled),
+    impl = (f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
+            + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else ""))
+    return dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
                 wall_s=wall, periods=periods, steps_per_member=steps / m,
                 cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
 
@@ -335,12 +331,10 @@ def main(argv=None):
 
         by = lambda key: [r for r in records if r.get("scan") == key and "wall_s" in r]  # noqa: E731
         fits = {}
-        mm = by("M")
-        if len(mm) > 1:
-            fits["M"] = slope([r["M"] for r in mm], [r["wall_s"] / (r["steps_per_member"] * r["periods"]) for r in mm])
-        nn = by("N")
-        if len(nn) > 1:
-            fits["N"] = slope([r["N"] for r in nn], [r["wall_s"] / (r["steps_per_member"] * r["periods"]) for r in nn])
+        for key in ("M", "N"):   # wall time per step against the scanned size
+            rs = by(key)
+            if len(rs) > 1:
+                fits[key] = slope([r[key] for r in rs], [r["wall_s"] / (r["steps_per_member"] * r["periods"]) for r in rs])
         fits["periods"] = slope([1, 2, 4, 8], walls)
         rec = dict(impl=f"warp-{kern}", scan="fits", slopes=fits,
                    note="log-log slope of wall time per step (M, N) and of wall time (periods)")
@@ -372,7 +366,9 @@ def print_table(records, meta):
             continue
         if "cell_updates_per_s" not in r:
             continue
-        eff = effects_label(r) if effects_label(r) in ("oscillon", "minimal") else "+".join(e[:4] for e in r["effects"])
+        eff = effects_label(r)
+        if eff not in ("oscillon", "minimal"):
+            eff = "+".join(e[:4] for e in r["effects"])
         mps = r.get("member_periods_per_s")
         note = note_of(r)
         print(f"{r['impl']:<20}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"

@@ -83,15 +83,29 @@ def occupancy(registers: int, shared_bytes: int, block_dim: int, lim=SM90) -> di
                 limited_by=min(by, key=lambda k: by[k]))
 
 
+def nvrtc_archs() -> set:
+    """The CUDA architectures this Warp build's NVRTC can compile for (empty without NVRTC)."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    try:
+        from warp._src.context import runtime   # Warp 1.19 keeps this internal
+
+        return set(runtime.nvrtc_supported_archs)
+    except Exception:
+        return set()
+
+
 def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers: int, fast_math: bool,
                     time_order: int, arch: int, kernel: str) -> dict:
     import warp as wp
 
     from vibsand.kernels.step import build_kernels
     from vibsand.kernels.tiled import build_tiled_kernel
+    from vibsand.solver import Effects
 
-    flags = dict(height_diffusion=True, repose=True, fluidization=True, saturation=True, contact=True,
-                 advection=True, radial=False, periodic=True)
+    flags = Effects.oscillon().kernel_flags()     # the benchmark's case: planar, periodic, all six effects
     dtype = wp.float32 if precision == "float32" else wp.float64
     if kernel == "tiled":
         k = build_tiled_kernel(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order,
@@ -131,14 +145,7 @@ def main(argv=None) -> int:
 
     import warp as wp
 
-    wp.config.quiet = True
-    wp.init()
-    try:
-        from warp._src.context import runtime
-
-        archs = set(runtime.nvrtc_supported_archs)
-    except Exception:
-        archs = set()
+    archs = nvrtc_archs()
     if args.arch not in archs:
         print(f"error: --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
               f"(NVRTC targets: {sorted(archs) or 'none'})", file=sys.stderr)

@@ -15,24 +15,24 @@ wp = pytest.importorskip("warp")
 
 from vibsand.kernels.step import build_kernels  # noqa: E402
 from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
-
-OSCILLON = dict(height_diffusion=True, repose=True, fluidization=True, saturation=True, contact=True,
-                advection=True)
+from vibsand.solver import Effects  # noqa: E402
 
 
-def _nvrtc_can_target(arch: int) -> bool:
-    wp.config.quiet = True
-    wp.init()
-    try:
-        from warp._src.context import runtime   # Warp 1.19 keeps this internal
-        return arch in set(runtime.nvrtc_supported_archs)
-    except Exception:
-        return False
+def _resources():
+    """scripts/cuda_resources.py as a module (the CUBIN reader and the occupancy arithmetic)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "cuda_resources.py"
+    spec = importlib.util.spec_from_file_location("cuda_resources", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.fixture(scope="module")
 def hopper():
-    if not _nvrtc_can_target(90):
+    if 90 not in _resources().nvrtc_archs():
         pytest.skip("this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
     return 90
 
@@ -59,7 +59,7 @@ def _local_bytes(ptx: str) -> int:
 ])
 def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(hopper, tmp_path, geometry, boundary,
                                                                           dtype, n, fast_math):
-    k = build_tiled_kernel(**OSCILLON, radial=geometry == "radial", periodic=boundary == "periodic", dtype=dtype,
+    k = build_tiled_kernel(**Effects.oscillon(geometry=geometry, boundary=boundary).kernel_flags(), dtype=dtype,
                            n_cells=n, fast_math=fast_math)
     ptx = _ptx(k, tmp_path, hopper, block_dim=min(n, 256))
     assert ".entry" in ptx
@@ -73,20 +73,10 @@ def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(hopper
 
 @pytest.mark.parametrize("dtype", [wp.float32, wp.float64])
 def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
-    advance, _init = build_kernels(**OSCILLON, radial=False, periodic=True, dtype=dtype)
+    advance, _init = build_kernels(**Effects.oscillon().kernel_flags(), dtype=dtype)
     ptx = _ptx(advance, tmp_path, hopper)
     assert ".entry" in ptx and "ld.global" in ptx
 
-
-def _resources():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "cuda_resources.py"
-    spec = importlib.util.spec_from_file_location("cuda_resources", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_register_cap_reaches_the_cuda_build_and_costs_stack(hopper):

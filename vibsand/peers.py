@@ -14,28 +14,23 @@ __all__ = ["make_heun_step", "namespace"]
 
 
 def namespace(kind: str):
-    """(xp, roll, where, maximum) for 'numpy', 'torch' or 'jax'."""
+    """(xp, roll, where, maximum, minimum) for 'numpy', 'torch' or 'jax'."""
     if kind == "numpy":
-        return np, (lambda a, s: np.roll(a, s, axis=1)), np.where, np.maximum
+        return np, (lambda a, s: np.roll(a, s, axis=1)), np.where, np.maximum, np.minimum
     if kind == "torch":
         import torch
 
-        return torch, (lambda a, s: torch.roll(a, s, dims=1)), torch.where, torch.maximum
+        return torch, (lambda a, s: torch.roll(a, s, dims=1)), torch.where, torch.maximum, torch.minimum
     if kind == "jax":
         import jax.numpy as jnp
 
-        return jnp, (lambda a, s: jnp.roll(a, s, axis=1)), jnp.where, jnp.maximum
+        return jnp, (lambda a, s: jnp.roll(a, s, axis=1)), jnp.where, jnp.maximum, jnp.minimum
     raise ValueError(kind)
 
 
 def make_heun_step(kind: str, *, oscillon: bool = True):
     """Return step(h, v, p, gam, dt, dx) -> (h, v) for (M, N) arrays; p holds (M, 1) columns."""
-    xp, roll, where, maximum = namespace(kind)
-    minimum = {"numpy": np.minimum}.get(kind) or (__import__("torch").minimum if kind == "torch" else None)
-    if kind == "jax":
-        import jax.numpy as jnp
-
-        minimum = jnp.minimum
+    xp, roll, where, maximum, minimum = namespace(kind)
 
     def rhs(h, v, p, gam, dx):
         inv_dx = 1.0 / dx

@@ -99,13 +99,13 @@ def _positions(f, i):
     return (np.arange(n) + 0.5) * (length / n), n
 
 
-
-def _save(fig, path: Path, plt, rect=None) -> Path:
-    """Lay out, write at 120 dpi and close a figure; returns its path."""
+def save_figure(fig, path: Path, plt, *, rect=None, dpi=120) -> Path:
+    """Lay out, write and close a figure; returns its path (every PNG of vibsand goes through here)."""
     fig.tight_layout(**({} if rect is None else dict(rect=rect)))
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
 
 def plot_amplitude(f, i, out: Path, plt) -> Path:
     from_obs = list(f.attrs["obs_names"])
@@ -126,7 +126,7 @@ def plot_amplitude(f, i, out: Path, plt) -> Path:
     thr = json.loads(f.attrs["thresholds"])
     ax.axhline(thr["flat_amp"], color="k", ls=":", lw=0.8, label="flat threshold")
     ax.legend(fontsize=8)
-    return _save(fig, out / "amplitude.png", plt)
+    return save_figure(fig, out / "amplitude.png", plt)
 
 
 def plot_spacetime(f, i, out: Path, plt) -> Path | None:
@@ -145,7 +145,7 @@ def plot_spacetime(f, i, out: Path, plt) -> Path | None:
     ax.set_xlabel(_xlabel(f, i))
     ax.set_ylabel("t / T (stroboscopic, drive periods)")
     ax.set_title("space-time diagram of h: " + _member_label(f, i), fontsize=8)
-    return _save(fig, out / "spacetime.png", plt)
+    return save_figure(fig, out / "spacetime.png", plt)
 
 
 def plot_profiles(f, i, out: Path, plt) -> Path | None:
@@ -174,7 +174,7 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
     ax.set_ylabel("h / h0")
     ax.set_title("profiles at two consecutive periods: " + _member_label(f, i), fontsize=8)
     ax.legend(fontsize=8)
-    return _save(fig, out / "profiles.png", plt)
+    return save_figure(fig, out / "profiles.png", plt)
 
 
 def _papers_parameters(f) -> bool:
@@ -262,7 +262,7 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
     ax.set_xlabel(lab.get(xname, xname))
     ax.set_ylabel(lab.get(yname, yname) if yname is not None else "seed repeat")
     ax.set_title(f"{f.attrs['scene_name']}: verdict of {m} members (majority per point)", fontsize=9)
-    return _save(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
+    return save_figure(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
 
 
 def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
@@ -317,7 +317,7 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
     rounds = ref.get("members_per_round", [])
     ax.set_title(f"{f.attrs['scene_name']}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
                  f"(a uniform grid at this resolution: {ref.get('uniform_members', '?')})", fontsize=9)
-    return _save(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
+    return save_figure(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
 
 
 def plot_ramp(f, out: Path, plt) -> list:
@@ -346,7 +346,7 @@ def plot_ramp(f, out: Path, plt) -> list:
     ax.set_ylabel("amplitude at the end of each level [h0]")
     ax.set_title(f"{f.attrs['scene_name']}: hysteresis loop ({int(done.sum())} members)", fontsize=9)
     ax.legend(fontsize=8)
-    p1 = _save(fig, out / "hysteresis.png", plt)
+    p1 = save_figure(fig, out / "hysteresis.png", plt)
     onset = r["onset"][...][done]
     decay = r["decay"][...][done]
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -363,7 +363,7 @@ def plot_ramp(f, out: Path, plt) -> list:
     ax.set_ylabel("members")
     ax.set_title("onset Gamma (up) and decay Gamma (down)", fontsize=9)
     ax.legend(fontsize=8)
-    p2 = _save(fig, out / "onset_decay.png", plt)
+    p2 = save_figure(fig, out / "onset_decay.png", plt)
     return [p1, p2]
 
 

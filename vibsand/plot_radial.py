@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .plot import save_figure
+
 __all__ = ["surface_of_revolution", "radial_pair"]
 
 
@@ -44,10 +46,7 @@ def surface_of_revolution(r, h, path, *, title="", cmap="viridis"):
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     _surface(ax, r, h, cmap=cmap)
     ax.set_title(title or "h(r) as a surface of revolution", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, plt, dpi=110)
 
 
 def radial_pair(r, h_a, h_b, path, *, labels=("period k", "period k + 1"), title=""):
@@ -67,7 +66,4 @@ def radial_pair(r, h_a, h_b, path, *, labels=("period k", "period k + 1"), title
         ax.set_title(lab, fontsize=10)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, plt, dpi=110)
