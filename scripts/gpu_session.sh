@@ -3,8 +3,8 @@
 # usage (on the device machine, Warp on PYTHONPATH): bash scripts/gpu_session.sh MODE
 #   first   min, plus the tiled-kernel variants at 16k x 512 (barriers, fast-math, Euler, block
 #           sizes, register caps) and a float32 size sweep
-#   min     the CUDA tests, 16k x 512 float32 beside the peers (and a 128-register cap), the
-#           CPU-vs-CUDA agreement (stage limits T1, T2, T3 seconds)
+#   min     the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement, and a
+#           128-register cap beside the default (stage limits T1, T2, T3, T4 seconds)
 #   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
 #   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory; one Dask worker
 #           on the GPU against the single-process run (needs dask: carry .whl, see docs/scale-out.md)
@@ -27,23 +27,26 @@ stage() {  # stage NAME LIMIT_S CMD... : run with a limit, keep the whole log, s
   echo "== $name rc=$rc $((SECONDS - t0)) s"
   grep -v '^{' "$out/$name.log" | grep -v "^Module \|^Warp CUDA\|^Warp 1\|^   CUDA\|^   Devices\|^     \"" | tail -"${TAILN:-22}"
 }
-core() {  # the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement; $1: extra bench variants
+core() {  # the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement, then variants ($1)
   nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv | tee "$out/gpu.txt"
   python3 -c "import torch, jax; print('torch', torch.__version__, 'jax', jax.__version__, jax.devices())" 2>&1 | tail -1 | tee -a "$out/gpu.txt"
   TAILN=6 stage pytest_cuda "${T1:-140}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
-  # shellcheck disable=SC2086
-  TAILN=24 stage bench_first "${T2:-150}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
-    $1 --peers torch,jax,torch-compile --json "$out/bench_first.json"
+  # the default kernel beside the peers first, so the ratios exist even if a later stage runs out of time
+  TAILN=12 stage bench_first "${T2:-150}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+    --peers torch,jax,torch-compile --json "$out/bench_first.json"
   TAILN=40 stage agreement "${T3:-100}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math \
     --json "$out/agreement.json"
+  # shellcheck disable=SC2086
+  TAILN=14 stage bench_variants "${T4:-90}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
+    $1 --peers "" --json "$out/bench_variants.json"
 }
 case $mode in
 first)   # the register caps and block sizes: scripts/cuda_resources.py shows the uncapped kernel at 8 warps/SM
-  T1=${T1:-120} T2=${T2:-240} core "--element-barriers --fast-math --euler --block-dims 0,64 --max-registers 128,96"
-  TAILN=12 stage bench_sweep 60 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
+  T1=${T1:-120} T2=${T2:-150} T4=${T4:-150} core "--element-barriers --fast-math --euler --block-dims 0,64 --max-registers 128,96"
+  TAILN=12 stage bench_sweep 50 $b --sizes 65536x512,16384x1024,1024x512,16384x256 --precisions float32 \
     --effect-sets oscillon --loop-sizes none --peers "" --json "$out/bench_sweep.json"
   ;;
-min)   # what a short device budget allows (stage limits T1, T2, T3); one register-cap variant
+min)   # what a short device budget allows (stage limits T1, T2, T3, T4); one register-cap variant
   core "--max-registers 128"
   ;;
 f32)
