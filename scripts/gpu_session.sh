@@ -9,7 +9,7 @@
 #   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory; one Dask worker
 #           on the GPU against the single-process run (needs dask: carry .whl, see docs/scale-out.md)
 #   search  the radial/planar oscillon search at GPU size
-# Every stage has its own time limit so one slow stage cannot eat the call.
+# Every stage has its own time limit so one slow stage cannot eat the call; a limit of 0 skips it.
 set -uo pipefail
 mode=${1:-first}
 case $mode in first|min|f32|rest|search) ;; *) echo "unknown mode $mode (first|min|f32|rest|search)"; exit 2 ;; esac
@@ -22,6 +22,7 @@ fi
 b="python3 scripts/bench_throughput.py --device cuda:0"
 stage() {  # stage NAME LIMIT_S CMD... : run with a limit, keep the whole log, show its tail
   local name=$1 lim=$2; shift 2
+  if [[ $lim -le 0 ]]; then echo "== $name skipped (limit 0)"; return; fi
   local t0=$SECONDS
   timeout "$lim" "$@" > "$out/$name.log" 2>&1; local rc=$?
   echo "== $name rc=$rc $((SECONDS - t0)) s"
