@@ -4,7 +4,8 @@
 #   first   min, plus the tiled-kernel variants at 16k x 512 (barriers, fast-math, Euler, block
 #           sizes, register caps) and a float32 size sweep
 #   min     the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA agreement, and a
-#           128-register cap beside the default (stage limits T1, T2, T3, T4 seconds)
+#           128-register cap beside the default (stage limits T1, T2, T3, T4 seconds;
+#           AGREE_FLAGS= leaves the fast-math rows out of the agreement)
 #   f32     the float32 size sweep (tiled everywhere, loop at 16k x 512) with all peers
 #   rest    float64 sweep, per-effect costs, scaling in M, N, periods and memory; one Dask worker
 #           on the GPU against the single-process run (needs dask: carry .whl, see docs/scale-out.md)
@@ -35,7 +36,7 @@ core() {  # the CUDA tests, 16k x 512 float32 beside the peers, the CPU-vs-CUDA 
   # the default kernel beside the peers first, so the ratios exist even if a later stage runs out of time
   TAILN=12 stage bench_first "${T2:-150}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
     --peers torch,jax,torch-compile --json "$out/bench_first.json"
-  TAILN=40 stage agreement "${T3:-100}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 --fast-math \
+  TAILN=40 stage agreement "${T3:-100}" python3 scripts/cuda_agreement.py --device cuda:0 --cells 64 ${AGREE_FLAGS---fast-math} \
     --json "$out/agreement.json"
   # shellcheck disable=SC2086
   TAILN=14 stage bench_variants "${T4:-90}" $b --sizes 16384x512 --precisions float32 --effect-sets oscillon --loop-sizes none \
