@@ -7,6 +7,7 @@ before a device is ever lent, and the PTX shows where the tiled kernel keeps its
 """
 from __future__ import annotations
 
+import functools
 import re
 
 import pytest
@@ -18,8 +19,10 @@ from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
 from vibsand.solver import Effects  # noqa: E402
 
 
+@functools.lru_cache(maxsize=None)
 def _resources():
-    """scripts/cuda_resources.py as a module (the CUBIN reader and the occupancy arithmetic)."""
+    """scripts/cuda_resources.py as a module (the CUBIN reader and the occupancy arithmetic),
+    loaded once."""
     import importlib.util
     from pathlib import Path
 
@@ -76,7 +79,6 @@ def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
     advance, _init = build_kernels(**Effects.oscillon().kernel_flags(), dtype=dtype)
     ptx = _ptx(advance, tmp_path, hopper)
     assert ".entry" in ptx and "ld.global" in ptx
-
 
 
 def test_register_cap_reaches_the_cuda_build_and_costs_stack(hopper):

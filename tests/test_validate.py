@@ -40,28 +40,31 @@ def test_cases_cover_stable_near_neutral_and_unstable():
     assert mags["unstable"] > 1.1
 
 
-def assert_converges_at_order(errs, refine, slope, *, lo, hi, floor):
-    """Every refinement by `refine` divides the error by refine**p with lo <= p <= hi, the
-    fitted slope is within the same band, and the finest error stays above `floor` (far above
-    round-off), so the slope is measured on discretisation error, not on noise."""
-    errs = np.asarray(errs, dtype=float)
+def assert_converges_at_order(steps, errs, *, lo, hi, floor):
+    """The error against the step size (dx, or the time-step safety factor) falls at an order
+    p with lo <= p <= hi: on every refinement, and as the log-log slope fitted over the whole
+    sequence; and the finest error stays above `floor` (far above round-off), so the order is
+    measured on discretisation error, not on noise. Returns the fitted slope."""
+    steps, errs = np.asarray(steps, dtype=float), np.asarray(errs, dtype=float)
     assert np.all(errs > floor), errs
-    per_step = np.log(errs[:-1] / errs[1:]) / np.log(refine)
+    per_step = np.log(errs[:-1] / errs[1:]) / np.log(steps[:-1] / steps[1:])
     assert np.all((per_step >= lo) & (per_step <= hi)), (errs, per_step)
-    assert lo <= slope <= hi, slope
+    slope = float(np.polyfit(np.log(steps), np.log(errs), 1)[0])
+    assert lo <= slope <= hi, (errs, slope)
+    return slope
 
 
 def test_order_check_rejects_a_wrong_order_and_a_round_off_floor():
     """The convergence assertion itself can fail: on a first-order sequence, on one step of
     the right order hiding a stalled one, and on errors at round-off level."""
+    steps = [1.0, 0.5, 0.25]
     ok = np.array([4e-3, 1e-3, 2.5e-4])
-    assert_converges_at_order(ok, 2.0, 2.0, lo=1.9, hi=2.1, floor=1e-9)
-    for errs, floor in ((np.array([4e-3, 2e-3, 1e-3]), 1e-9),        # first order
-                        (np.array([4e-3, 2.5e-4, 2.4e-4]), 1e-9),   # slope ~2 overall, last step stalls
-                        (ok * 1e-11, 1e-9)):                        # right ratios, but noise-sized
-        slope = np.polyfit(np.log([1.0, 0.5, 0.25]), np.log(errs), 1)[0]
+    assert assert_converges_at_order(steps, ok, lo=1.9, hi=2.1, floor=1e-9) == pytest.approx(2.0)
+    for errs in (np.array([4e-3, 2e-3, 1e-3]),          # first order
+                 np.array([4e-3, 2.5e-4, 2.4e-4]),      # slope ~2 overall, last step stalls
+                 ok * 1e-11):                           # right ratios, but noise-sized
         with pytest.raises(AssertionError):
-            assert_converges_at_order(errs, 2.0, slope, lo=1.9, hi=2.1, floor=floor)
+            assert_converges_at_order(steps, errs, lo=1.9, hi=2.1, floor=1e-9)
 
 
 def _dominant(mat):
@@ -75,10 +78,9 @@ def test_error_falls_at_second_order_in_dx(geometry):
     s_theory = analytic_dominant(**case)
     ns = np.array([32, 64, 128])
     errs = [abs(simulate_floquet(**case, geometry=geometry, n_cells=int(n))["s_simulated"] - s_theory) for n in ns]
-    slope = np.polyfit(np.log(1.0 / ns), np.log(errs), 1)[0]
     # measured (2026-12-16): ratios 4.9, 4.2 planar and 4.7, 4.2 radial (p = 2.29, 2.07,
     # 2.23, 2.07); finest error 5e-5
-    assert_converges_at_order(errs, 2.0, slope, lo=1.8, hi=2.4, floor=1e-8)
+    assert_converges_at_order(1.0 / ns, errs, lo=1.8, hi=2.4, floor=1e-8)
 
 
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
@@ -88,9 +90,8 @@ def test_forward_euler_error_falls_at_first_order_in_dt(geometry):
     ref = _dominant(monodromy(**kw, safety=0.005))
     safeties = np.array([0.8, 0.4, 0.2])
     errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
-    slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
     # measured: ratios 2.01, 2.03 in both geometries; finest error 2e-3
-    assert_converges_at_order(errs, 2.0, slope, lo=0.9, hi=1.1, floor=1e-6)
+    assert_converges_at_order(safeties, errs, lo=0.9, hi=1.1, floor=1e-6)
 
 
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
@@ -102,6 +103,5 @@ def test_error_falls_at_second_order_in_dt(geometry):
     ref = _dominant(monodromy(**kw, safety=0.01))
     safeties = np.array([0.8, 0.4, 0.2])
     errs = [abs(_dominant(monodromy(**kw, safety=float(s))) - ref) for s in safeties]
-    slope = np.polyfit(np.log(safeties), np.log(errs), 1)[0]
     # measured: ratios 4.01, 4.02 in both geometries; finest error 3e-6
-    assert_converges_at_order(errs, 2.0, slope, lo=1.9, hi=2.1, floor=1e-9)
+    assert_converges_at_order(safeties, errs, lo=1.9, hi=2.1, floor=1e-9)
