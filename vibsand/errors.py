@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["InputError", "check_finite", "check_range", "check_choice"]
+__all__ = ["InputError", "check_finite", "check_range", "check_bounds", "check_choice"]
 
 
 class InputError(ValueError):
@@ -33,7 +33,15 @@ def check_finite(field: str, value) -> float:
 
 def check_range(field: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
     """Return float(value) if lo <(=) value <(=) hi, else raise InputError."""
-    x = check_finite(field, value)
+    return check_bounds(field, value, check_finite(field, value), lo, hi, lo_open=lo_open, hi_open=hi_open)
+
+
+def check_bounds(field: str, value, x: float, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
+    """Return x (the finite float of `value`) if lo <(=) x <(=) hi, else raise InputError.
+
+    The one place a range is compared and worded; callers convert `value` their own way
+    (a scene parser refuses booleans and strings that float() would take).
+    """
     bad = False
     if lo is not None:
         bad |= x <= lo if lo_open else x < lo

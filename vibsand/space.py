@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, check_bounds
 from .params import SPECS
 
 __all__ = [
@@ -101,18 +101,7 @@ def _to_float(where: str, x) -> float:
 
 
 def get_float(where: str, x, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
-    xf = _to_float(where, x)
-    bad = False
-    if lo is not None:
-        bad |= xf <= lo if lo_open else xf < lo
-    if hi is not None:
-        bad |= xf >= hi if hi_open else xf > hi
-    if bad:
-        left, right = ("(" if lo_open else "["), (")" if hi_open else "]")
-        los = "-inf" if lo is None else f"{lo:g}"
-        his = "inf" if hi is None else f"{hi:g}"
-        raise InputError(where, x, f"allowed range is {left}{los}, {his}{right}")
-    return xf
+    return check_bounds(where, x, _to_float(where, x), lo, hi, lo_open=lo_open, hi_open=hi_open)
 
 
 def get_bool(where: str, x) -> bool:
