@@ -148,21 +148,31 @@ def plot_spacetime(f, i, out: Path, plt) -> Path | None:
     return save_figure(fig, out / "spacetime.png", plt)
 
 
+def _last_two_snapshots(f, i, n):
+    """((h, period), (h, period)) of member i's last two complete stroboscopic snapshots, or None."""
+    if "snapshots" not in f:
+        return None
+    h = f["snapshots/h"][i][:, :n]
+    per = f["snapshots/periods"][...]
+    ok = np.flatnonzero(np.isfinite(h).all(axis=1))
+    if ok.size < 2:
+        return None
+    a, b = ok[-2], ok[-1]
+    return (h[a], int(per[a])), (h[b], int(per[b]))
+
+
 def plot_profiles(f, i, out: Path, plt) -> Path | None:
     x, n = _positions(f, i)
     fig, ax = plt.subplots(figsize=(7, 4))
-    if "snapshots" in f:
-        h = f["snapshots/h"][i][:, :n]
-        per = f["snapshots/periods"][...]
-        ok = np.flatnonzero(np.isfinite(h).all(axis=1))
-        if ok.size >= 2:
-            a, b = ok[-2], ok[-1]
-            ax.plot(x, h[a], label=f"period {per[a] + 1}")
-            ax.plot(x, h[b], label=f"period {per[b] + 1}")
-            ax.plot(x, 0.5 * (h[a] + h[b]), "k--", lw=0.8, label="mean of the two")
-            if per[b] - per[a] != 1:
-                ax.text(0.01, 0.97, f"snapshots are {per[b] - per[a]} periods apart", transform=ax.transAxes,
-                        va="top", fontsize=8)
+    last = _last_two_snapshots(f, i, n)
+    if last is not None:
+        (ha, pa), (hb, pb) = last
+        ax.plot(x, ha, label=f"period {pa + 1}")
+        ax.plot(x, hb, label=f"period {pb + 1}")
+        ax.plot(x, 0.5 * (ha + hb), "k--", lw=0.8, label="mean of the two")
+        if pb - pa != 1:
+            ax.text(0.01, 0.97, f"snapshots are {pb - pa} periods apart", transform=ax.transAxes,
+                    va="top", fontsize=8)
     if not ax.lines and "final" in f:
         hf = f["final/h"][i][:n]
         if np.isfinite(hf).any():
@@ -374,14 +384,11 @@ def plot_surface(f, i, out: Path) -> Path | None:
     from .plot_radial import radial_pair, surface_of_revolution
 
     r, n = _positions(f, i)
-    if "snapshots" in f:
-        h = f["snapshots/h"][i][:, :n]
-        per = f["snapshots/periods"][...]
-        ok = np.flatnonzero(np.isfinite(h).all(axis=1))
-        if ok.size >= 2:
-            a, b = ok[-2], ok[-1]
-            return radial_pair(r, h[a], h[b], out / "surface.png", labels=(f"period {per[a] + 1}", f"period {per[b] + 1}"),
-                               title="h(r) as a surface of revolution: " + _member_label(f, i))
+    last = _last_two_snapshots(f, i, n)
+    if last is not None:
+        (ha, pa), (hb, pb) = last
+        return radial_pair(r, ha, hb, out / "surface.png", labels=(f"period {pa + 1}", f"period {pb + 1}"),
+                           title="h(r) as a surface of revolution: " + _member_label(f, i))
     if "final" in f:
         hf = f["final/h"][i][:n]
         if np.isfinite(hf).all():
