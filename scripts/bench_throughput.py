@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
+from vibsand.solver import EFFECT_NAMES, Effects, Ensemble, default_block_dim
 
 
 def parse_sizes(text):
@@ -51,10 +51,10 @@ def sync(device):
 
 
 def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
-              element_barriers=False, time_order=2, max_registers=0):
+              element_barriers=False, time_order=2, max_registers=0, vector_math=True):
     ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
                    device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
-                   fast_math=fast_math, time_order=time_order, max_registers=max_registers)
+                   fast_math=fast_math, time_order=time_order, max_registers=max_registers, vector_math=vector_math)
     if element_barriers:   # the first tiled version: a block barrier after every shared-tile write
         from vibsand.kernels.tiled import build_tiled_kernel
 
@@ -70,7 +70,8 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     steps = float(win.steps.sum())
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
     impl = (f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
-            + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else ""))
+            + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else "")
+            + ("" if vector_math or kernel != "tiled" or str(device).startswith("cuda") else "-scalarmath"))
     return dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
                 wall_s=wall, periods=periods, steps_per_member=steps / m,
                 cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
@@ -169,6 +170,8 @@ def main(argv=None):
     ap.add_argument("--euler", action="store_true",
                     help="also time the tiled kernel with forward Euler (time_order 1; one step is one stage, "
                          "so compare member-periods/s)")
+    ap.add_argument("--scalar-math", action="store_true",
+                    help="CPU: also time the tiled kernel without libmvec's vector exp/pow (the loop kernel's bits)")
     ap.add_argument("--max-registers", default="",
                     help="comma list of register caps per thread; each is timed as a tiled variant at every "
                          "--block-dims entry (CUDA __maxnreg__)")
@@ -181,7 +184,8 @@ def main(argv=None):
         return print_markdown(args.report)
     block_dims = [int(b) for b in args.block_dims.split(",") if b != ""]
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
-                                  (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True))) if on]
+                                  (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True)),
+                                  (args.scalar_math, dict(vector_math=False))) if on]
     variants += [dict(max_registers=int(r), block_dim=bd) for r in args.max_registers.split(",") if r
                  for bd in block_dims]
 
@@ -247,14 +251,14 @@ def main(argv=None):
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                                   device=args.device, periods=args.periods, rng=rng, block_dim=bd)
                         if kern == "tiled":
-                            rec["block_dim"] = bd or min(n, 256)
+                            rec["block_dim"] = (bd or default_block_dim(n)) if cuda else 1   # the CPU: one lane
                     for variant in (variants if kern == "tiled" else []):
                         bd = variant.get("block_dim", 0)
                         if bd and (bd > n or n % bd):
                             continue
                         rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                                   device=args.device, periods=args.periods, rng=rng, **variant)
-                        rec["block_dim"] = bd or min(n, 256)
+                        rec["block_dim"] = (bd or default_block_dim(n)) if cuda else 1
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
                         periods=args.periods, rng=rng)

@@ -145,6 +145,8 @@ def main(argv=None) -> int:
 
     import warp as wp
 
+    from vibsand.solver import default_block_dim
+
     archs = nvrtc_archs()
     if args.arch not in archs:
         print(f"error: --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
@@ -159,7 +161,7 @@ def main(argv=None) -> int:
         jobs = []
         for n in ints(args.cells):
             for bd in ints(args.block_dims):
-                bd = bd or min(n, 256)
+                bd = bd or default_block_dim(n)
                 if bd > n or n % bd:
                     continue
                 for cap in ints(args.max_registers):

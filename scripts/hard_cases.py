@@ -66,6 +66,7 @@ class Case:
     initial: object = None
     strobe_phase: float = 0.0
     kernel: str = "loop"
+    vector_math: bool = True     # the CPU tiled kernel's libmvec calls (False: the loop kernel's bits)
     seeds: tuple | None = None
     drift_bound: object = "f32"
     expect: str = "ok"
@@ -300,7 +301,7 @@ def _ensemble(case: Case, index, device: str) -> Ensemble:
         initial = (h[index], v[index])
     return Ensemble(pt, effects=case.effects, n_cells=case.n_cells, seeds=seeds[index], drive=case.drive,
                     precision=case.precision, device=device, ic=case.ic, initial=initial,
-                    strobe_phase=case.strobe_phase, kernel=case.kernel)
+                    strobe_phase=case.strobe_phase, kernel=case.kernel, vector_math=case.vector_math)
 
 
 def _windows(case: Case):

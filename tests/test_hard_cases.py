@@ -92,11 +92,12 @@ def _small(case, n, periods):
 
 @pytest.mark.parametrize("name", ["slope-D0.01-sat-on", "thin-hole", "gamma-to-6", "eta-B1-10x", "kappa-0.01", "invalid-members"])
 def test_tiled_kernel_equals_the_loop_kernel_bit_for_bit_on_hard_cases(name):
-    """On the CPU a tiled block has one lane, so both kernels must agree exactly (N = 32)."""
+    """On the CPU the tiled kernel is built in its one-lane form; with scalar math it computes
+    the loop kernel's scheme exactly, invalid members and step counts included (N = 32)."""
     case = _small(next(c for c in hc.CASES if c.name == name), 32, 6)
     res = {}
     for kernel in ("loop", "tiled"):
-        ens = hc._ensemble(dataclasses.replace(case, kernel=kernel), np.arange(case.m), "cpu")
+        ens = hc._ensemble(dataclasses.replace(case, kernel=kernel, vector_math=False), np.arange(case.m), "cpu")
         obs, _ = hc._advance(ens, case)
         res[kernel] = (ens.state(), obs, ens.total_steps.copy(), ens.status.numpy().copy())
     (hl, vl), ol, sl, stl = res["loop"]

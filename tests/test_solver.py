@@ -192,13 +192,29 @@ def test_invalid_member_is_frozen_and_the_others_are_untouched():
     assert np.array_equal(w.obs[1], wa.obs[0], equal_nan=True)
 
 
+def _as_block_form(ens):
+    """Swap the CPU build's one-lane tiled kernel for the block form CUDA runs (one lane here)."""
+    from vibsand.kernels.tiled import build_tiled_kernel
+
+    ens.tiled_kernel = build_tiled_kernel(**ens.effects.kernel_flags(), dtype=ens.dtype, n_cells=ens.n,
+                                          time_order=ens.time_order)
+    ens.one_lane = False
+    return ens
+
+
+@pytest.mark.parametrize("form", ["one-lane", "block"])
 @pytest.mark.parametrize("geometry,boundary,time_order", [g + (2,) for g in GEOMETRIES] + [("planar", "periodic", 1)])
-def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary, time_order):
+def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary, time_order, form):
+    """Both forms of the tiled kernel (the CPU's vectorisable one and CUDA's block-strided one)
+    compute the loop kernel's scheme exactly, with scalar math."""
     eff = Effects.oscillon(geometry=geometry, boundary=boundary)
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
     res = {}
     for kernel in ("loop", "tiled"):
-        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, time_order=time_order)
+        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, time_order=time_order,
+                       vector_math=False)
+        if kernel == "tiled" and form == "block":
+            _as_block_form(ens)
         w = ens.advance(3, snapshot_every=2)
         res[kernel] = (ens.state(), w)
     (hl, vl), wl = res["loop"]
@@ -206,6 +222,60 @@ def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary, 
     assert np.array_equal(hl, ht) and np.array_equal(vl, vt)
     assert np.array_equal(wl.obs, wt.obs, equal_nan=True) and np.array_equal(wl.snap_h, wt.snap_h)
     assert np.array_equal(wl.steps, wt.steps)
+
+
+@pytest.mark.parametrize("precision,tol", [("float32", 1e-5), ("float64", 1e-12)])
+def test_cpu_vector_math_stays_within_roundoff_of_scalar_math(precision, tol):
+    """The one-lane tiled kernel with libmvec's vector exp/pow against the same kernel with
+    scalar libm: a few ulp per call, so h after 3 periods agrees to round-off."""
+    from vibsand.kernels.tiled import cpu_vector_math_flags
+
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
+    out = {}
+    for vm in (False, True):
+        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=64, ic="oscillon", kernel="tiled", precision=precision,
+                       vector_math=vm)
+        flags = ens.tiled_kernel.module.options.get("cpu_compiler_flags") or ""
+        assert ("-fveclib=libmvec" in flags) == (vm and cpu_vector_math_flags() is not None)
+        w = ens.advance(3)
+        assert np.all(w.status == 0)
+        out[vm] = ens.state()[0]
+    np.testing.assert_allclose(out[True], out[False], rtol=0, atol=tol)
+
+
+def test_tiled_cpu_launches_from_threads_equal_the_same_runs_in_turn():
+    """Warp's CPU tile memory is one arena per compiled module: the solver's lock must keep two
+    threads advancing the same tiled kernel from corrupting each other (it crashed without)."""
+    import threading
+
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
+    make = lambda: Ensemble(pt, effects=Effects.oscillon(), n_cells=64, ic="oscillon", kernel="tiled")  # noqa: E731
+    alone = make()
+    alone.advance(4)
+    pair = [make(), make()]
+    threads = [threading.Thread(target=e.advance, args=(4,)) for e in pair]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for e in pair:
+        assert np.array_equal(e.state()[0], alone.state()[0]) and np.array_equal(e.state()[1], alone.state()[1])
+
+
+def test_tiled_kernel_refuses_a_grid_its_tiles_cannot_hold_and_auto_falls_back():
+    from vibsand.errors import InputError
+
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5], length=[20.0]))
+    with pytest.raises(InputError, match="numerics.kernel.*tile memory"):
+        Ensemble(pt, effects=Effects.oscillon(), n_cells=8192, precision="float64", kernel="tiled")
+    assert Ensemble(pt, effects=Effects.oscillon(), n_cells=8192, precision="float64").kernel == "loop"
+
+
+@pytest.mark.parametrize("n,bd", [(8, 8), (256, 256), (384, 192), (512, 256), (1000, 250), (96, 96)])
+def test_default_block_size_divides_the_grid(n, bd):
+    from vibsand.solver import default_block_dim
+
+    assert default_block_dim(n) == bd and n % bd == 0
 
 
 def test_cpu_and_cuda_agree_to_a_stated_tolerance(device):

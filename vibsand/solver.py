@@ -14,7 +14,9 @@ order are described in ``vibsand.kernels.step``.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,6 +110,36 @@ def _wp():
     return wp
 
 
+_CPU_TILE_LOCKS: dict = {}
+_CPU_TILE_LOCKS_GUARD = threading.Lock()
+
+
+@contextlib.contextmanager
+def _launch_lock(kernel, cpu: bool):
+    """Serialise the CPU launches of one tiled kernel across threads.
+
+    Warp's x86-64 CPU build keeps the tile-memory pointer of a compiled module in a static
+    variable (warp/native/tile.h: LLVM's JIT has no thread-local storage), so two threads
+    running the same tiled module at once corrupt each other's tiles. CUDA launches need
+    no lock.
+    """
+    if not cpu:
+        yield
+        return
+    with _CPU_TILE_LOCKS_GUARD:
+        lock = _CPU_TILE_LOCKS.setdefault(kernel, threading.Lock())
+    with lock:
+        yield
+
+
+def default_block_dim(n_cells: int) -> int:
+    """Threads per block of the CUDA tiled kernel: the largest divisor of N up to 256, whole warps first."""
+    for bd in range(256, 31, -32):
+        if n_cells % bd == 0:
+            return bd
+    return max(d for d in range(1, min(n_cells, 256) + 1) if n_cells % d == 0)
+
+
 class Ensemble:
     """M layers with one effect set, advanced together on one device.
 
@@ -122,9 +154,19 @@ class Ensemble:
     ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
                 "given" (use `initial` = (h, v), each (M, N), plus noise)
     kernel      "loop" (one thread per member, state in device memory), "tiled" (one block
-                per member, state in shared memory) or "auto" (tiled on CUDA, loop on CPU);
-                both compute the same scheme from the same wp.funcs
-    block_dim   threads per block of the tiled kernel (0: min(N, 256)); N % block_dim == 0
+                per member, state in shared memory) or "auto" (tiled on CUDA where its tiles fit
+                the shared memory, else loop); both compute the same scheme from the same
+                wp.funcs. On the CPU the tiled kernel is the faster one on one core (vectorised
+                across cells), but Warp keeps a CPU tile kernel's shared memory in one process-wide
+                arena, so its launches from several threads take turns (a lock), while the loop
+                kernel's run side by side
+    block_dim   threads per block of the CUDA tiled kernel (0: the largest divisor of N up to
+                256, whole warps first); N % block_dim == 0.
+                On the CPU a block is one lane, whatever block_dim: the tiled kernel is then
+                built in its one-lane form, loops over cells that the compiler vectorises
+    vector_math CPU tiled kernel only: exp and pow in the vectorised loops from glibc's vector
+                math library (libmvec) where it exists, within a few ulp of the scalar calls
+                (default); False gives the loop kernel's results bit for bit
     time_order  2: Heun (SSP-RK2, default); 1: forward Euler (half the work per step)
     fast_math   CUDA only: approximate division, sqrt and exp (nvcc --use_fast_math), off by
                 default; results then differ from the CPU by more than the documented tolerance
@@ -136,7 +178,8 @@ class Ensemble:
                  drive: str = "ball", precision: str = "float32", device: str = "cpu",
                  safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
                  ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
-                 block_dim: int = 0, time_order: int = 2, fast_math: bool = False, max_registers: int = 0):
+                 block_dim: int = 0, time_order: int = 2, fast_math: bool = False, max_registers: int = 0,
+                 vector_math: bool = True):
         if not isinstance(params, ParamTable):
             raise TypeError("params must be a ParamTable")
         n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
@@ -168,18 +211,28 @@ class Ensemble:
         self.advance_kernel, self.init_kernel = build_kernels(**effects.kernel_flags(), dtype=self.dtype,
                                                               time_order=self.time_order, fast_math=self.fast_math)
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
-        if kernel == "auto":
-            kernel = "tiled" if str(device).startswith("cuda") else "loop"
+        from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, tile_memory_bytes
+
+        on_cuda = str(device).startswith("cuda")
+        # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
+        need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
+        room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
+        if kernel == "auto":   # the CPU keeps the loop kernel: its launches run side by side in threads
+            kernel = "tiled" if on_cuda and need <= room else "loop"
+        elif kernel == "tiled" and need > room:
+            raise InputError("numerics.kernel", kernel, f"the tiled kernel needs {need} bytes of tile memory per member "
+                             f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
         self.kernel = kernel
-        self.block_dim = int(block_dim) if block_dim else min(n_cells, 256)
+        self.block_dim = int(block_dim) if block_dim else default_block_dim(n_cells)
+        self.one_lane = kernel == "tiled" and not on_cuda
         if kernel == "tiled":
-            if n_cells % self.block_dim != 0:
+            if on_cuda and n_cells % self.block_dim != 0:
                 raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
-            from .kernels.tiled import build_tiled_kernel
 
             self.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=self.dtype, n_cells=n_cells,
                                                    time_order=self.time_order, fast_math=self.fast_math,
-                                                   max_registers=self.max_registers)
+                                                   max_registers=self.max_registers, one_lane=self.one_lane,
+                                                   vector_math=self.one_lane and bool(vector_math))
         self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
         if self.seeds.size != self.m:
             raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
@@ -275,13 +328,14 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel == "tiled":
-            wp.launch_tiled(
-                self.tiled_kernel, dim=[m],
-                inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
-                        self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                        float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
-                block_dim=self.block_dim, device=d,
-            )
+            with _launch_lock(self.tiled_kernel, self.one_lane):
+                wp.launch_tiled(
+                    self.tiled_kernel, dim=[m],
+                    inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
+                            self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
+                            float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
+                    block_dim=1 if self.one_lane else self.block_dim, device=d,
+                )
         else:
             wp.launch(
                 self.advance_kernel, dim=m,
