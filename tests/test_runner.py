@@ -131,6 +131,20 @@ def test_threads_do_not_change_results(reference, tmp_path):
     assert_same(reference, out)
 
 
+def test_the_tiled_cpu_kernel_gives_one_result_whatever_the_threads_and_batches(tmp_path):
+    """numerics.kernel = "tiled" on the CPU: its launches take turns across threads (Warp's CPU
+    tile arena), and the results do not depend on threads or batch size."""
+    scene = parse_scene(SCAN.replace("[numerics]", '[numerics]\nkernel = "tiled"'))
+    assert scene.numerics.kernel == "tiled"
+    one = tmp_path / "one.h5"
+    run_scene(scene, one, progress=False, threads=1)
+    two = tmp_path / "two.h5"
+    run_scene(scene, two, progress=False, threads=2, batch_size=12)
+    assert_same(one, two)
+    with h5py.File(one, "r") as f:
+        assert f["members/done"][...].all()
+
+
 def test_rerunning_a_finished_file_changes_nothing(reference, tmp_path):
     import shutil
 

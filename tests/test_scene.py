@@ -128,6 +128,7 @@ def test_verdict_last_defaults_to_the_run_length_when_short():
     ({"numerics__precision": "float16"}, "numerics.precision"),
     ({"numerics__device": "tpu"}, "numerics.device"),
     ({"numerics__batch_size": 0}, "numerics.batch_size"),
+    ({"numerics__kernel": "gpu"}, "numerics.kernel"),
     ({"verdict__last": 21}, "verdict.last"),
     ({"verdict__flat_amp": -1.0}, "verdict.flat_amp"),
     ({"verdict__extent_fraction": 1.5}, "verdict.extent_fraction"),

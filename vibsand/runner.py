@@ -260,7 +260,7 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
     return Ensemble(params, effects=eff, n_cells=int(s["cells"]), seeds=mem.seeds[sub], drive=s["drive"],
                     precision=s["precision"], device=device, safety=scene.numerics.safety,
                     strobe_phase=scene.record.strobe_phase, excite_threshold=scene.verdict.excite_threshold,
-                    ic=s["ic_kind"], ball_seed=scene.model["ball_seed"])
+                    ic=s["ic_kind"], ball_seed=scene.model["ball_seed"], kernel=scene.numerics.kernel)
 
 
 def _advance_all(scene, ens, progress=None) -> dict:

@@ -60,7 +60,7 @@ from .ramp import RampSpec
 from .refine import RefineSpec
 from .space import (
     STRUCTURAL, Members, SeedSpec, Space, build_members, check_keys, check_param, check_structural,
-    get_bool, get_float, get_int, get_str, parse_seeds, parse_space,
+    get_bool, get_choice, get_float, get_int, get_str, parse_seeds, parse_space,
 )
 from .verdict import Thresholds
 
@@ -98,6 +98,7 @@ class Numerics:
     periods_per_launch: int = 25
     batch_size: int = 256
     threads: int = 0
+    kernel: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -234,6 +235,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
         periods_per_launch=get_int("numerics.periods_per_launch", num.get("periods_per_launch", 25), 1, 100_000),
         batch_size=get_int("numerics.batch_size", num.get("batch_size", 256), 1, 100_000),
         threads=get_int("numerics.threads", num.get("threads", 0), 0, 1024),
+        kernel=get_choice("numerics.kernel", num.get("kernel", "auto"), ("auto", "loop", "tiled")),
     )
 
     # [initial]
