@@ -125,6 +125,13 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         return x
 
     @wp.func
+    def right_of(i: int):
+        """i + 1, wrapped to 0 past the last cell (a wall's last face carries nothing anyway)."""
+        if i == LAST:
+            return 0
+        return i + 1
+
+    @wp.func
     def barrier(t: Any):
         """End of a phase: every write to shared tiles so far is visible to the whole block."""
         if wp.static(PHASE):
@@ -262,9 +269,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     else:
                         for c in range(cpt):
                             j = lane + c * bd
-                            jr = j + 1
-                            if jr == NCELLS:
-                                jr = 0
+                            jr = right_of(j)
                             f = F(0.0)
                             total = F(0.0)
                             if j < NF:
@@ -314,9 +319,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     else:
                         for c in range(cpt):
                             i = lane + c * bd
-                            ir = i + 1
-                            if ir == NCELLS:
-                                ir = 0
+                            ir = right_of(i)
                             g_left = F(0.0)
                             if i > 0:
                                 g_left = limited_flux(f_s[i - 1], th_s[i - 1], th_s[i])
@@ -343,9 +346,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                 v0 = F(ev_val[m, e])
                 for c in range(cpt):
                     j = lane + c * bd
-                    jr = j + 1
-                    if jr == NCELLS:
-                        jr = 0
+                    jr = right_of(j)
                     vn = v_s[j]
                     if j < NF:
                         vn = kicked(v_s[j], h_s[j], h_s[jr], dx, v0)
