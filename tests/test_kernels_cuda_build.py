@@ -99,3 +99,17 @@ def test_occupancy_is_set_by_the_binding_limit():
     assert occ(32, 0, 1024) == dict(blocks_per_sm=2, warps_per_sm=64, limited_by="registers")
     assert occ(32, 100000, 32) == dict(blocks_per_sm=2, warps_per_sm=2, limited_by="shared")
     assert occ(16, 0, 32)["blocks_per_sm"] == 32                # at most 32 resident blocks
+
+
+@pytest.mark.parametrize("dtype,n,one_lane", [(wp.float32, 512, False), (wp.float64, 1024, False),
+                                              (wp.float32, 512, True)])
+def test_tile_memory_estimate_bounds_what_the_kernel_allocates(hopper, tmp_path, dtype, n, one_lane):
+    """The solver refuses (or, for auto, avoids) a tiled grid from tile_memory_bytes before any
+    build: it must cover the compiled kernel's tiles, with at most its scratch margin to spare."""
+    from vibsand.kernels.tiled import TILE_SCRATCH, tile_memory_bytes
+
+    k = build_tiled_kernel(**Effects.oscillon().kernel_flags(), dtype=dtype, n_cells=n, one_lane=one_lane)
+    _ptx(k, tmp_path, hopper, block_dim=1 if one_lane else min(n, 256))
+    used = int(k.adj.get_total_required_shared())
+    est = tile_memory_bytes(n, wp.types.type_size_in_bytes(dtype), one_lane=one_lane)
+    assert used <= est <= used + TILE_SCRATCH
