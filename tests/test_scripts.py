@@ -18,10 +18,10 @@ def run_script(name, *args, tmp_path):
 
 def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
     out = run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
-                     "--peers", "numpy", "--json", "b.json", tmp_path=tmp_path)
+                     "--kernels", "loop,tiled", "--scalar-math", "--peers", "numpy", "--json", "b.json", tmp_path=tmp_path)
     recs = json.load(open(tmp_path / "b.json"))["records"]
     impls = {r["impl"] for r in recs}
-    assert {"warp-loop", "numpy"} <= impls
+    assert {"warp-loop", "warp-tiled", "warp-tiled-scalarmath", "numpy"} <= impls
     assert all(r.get("ok", False) and r["cell_updates_per_s"] > 0 for r in recs)
     assert "cell-upd/s" in out
 
