@@ -363,10 +363,10 @@ def note_of(r):
 
 def print_table(records, meta):
     print(f"\n# {meta['device_name']} ({meta['device']})")
-    print(f"{'impl':<20}{'prec':<9}{'effects':<10}{'M':>7}{'N':>6}{'cell-upd/s':>12}{'mem-per/s':>11}  note")
+    print(f"{'impl':<26}{'prec':<9}{'effects':<10}{'M':>7}{'N':>6}{'cell-upd/s':>12}{'mem-per/s':>11}  note")
     for r in records:
         if "error" in r:
-            print(f"{r.get('impl', '?'):<20}error: {r['error'][:80]}")
+            print(f"{r.get('impl', '?'):<26}error: {r['error'][:80]}")
             continue
         if "cell_updates_per_s" not in r:
             continue
@@ -375,7 +375,7 @@ def print_table(records, meta):
             eff = "+".join(e[:4] for e in r["effects"])
         mps = r.get("member_periods_per_s")
         note = note_of(r)
-        print(f"{r['impl']:<20}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
+        print(f"{r['impl']:<26}{r['precision']:<9}{eff[:9]:<10}{r['M']:>7}{r['N']:>6}{r['cell_updates_per_s']:>12.3g}"
               f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
 
 
