@@ -258,7 +258,6 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                         fl = F(0.0)     # the last face: a wall stays at v = 0, a periodic one wraps
                         tl = F(0.0)
                         if wp.static(periodic):
-                            rl = F(0.0)
                             fl, tl, rl = face_at(h1_s, v1_s, sig_s, d2_s, LAST, 0, v1_s[LAST - 1], dx, inv_dx,
                                                  gam, d1_0, p1, b0, b1, inv_kappa)
                             r_s[LAST] = rl

@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import EFFECT_NAMES, Effects, Ensemble, default_block_dim
+from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
 
 
 def parse_sizes(text):
@@ -71,10 +71,13 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
     impl = (f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
             + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else "")
-            + ("" if vector_math or kernel != "tiled" or str(device).startswith("cuda") else "-scalarmath"))
-    return dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
-                wall_s=wall, periods=periods, steps_per_member=steps / m,
-                cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
+            + ("" if vector_math or kernel != "tiled" or ens.on_cuda else "-scalarmath"))
+    rec = dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
+               wall_s=wall, periods=periods, steps_per_member=steps / m,
+               cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
+    if kernel == "tiled":
+        rec["block_dim"] = ens.launch_block_dim
+    return rec
 
 
 def peer_inputs(kind, m, n, precision, device, rng):
@@ -231,11 +234,13 @@ def main(argv=None):
             json.dump(dict(meta=meta, records=records), fh, indent=1)
         os.replace(tmp, args.json)
 
-    def run(rec_fn, *a, **k):
+    def run(rec_fn, *a, tag=None, **k):
+        """One record, with `tag`'s fields, appended and saved before the next measurement starts."""
         try:
             rec = rec_fn(*a, **k)
         except Exception as exc:  # a failing peer must not kill the table
             rec = dict(impl=k.get("kernel", a[0] if a else "?"), error=f"{type(exc).__name__}: {exc}"[:300])
+        rec.update(tag or {})
         records.append(rec)
         print(json.dumps(rec), flush=True)
         save()
@@ -248,17 +253,14 @@ def main(argv=None):
                     for bd in (block_dims if kern == "tiled" else [0]):
                         if bd and (bd > n or n % bd):
                             continue
-                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
-                                  device=args.device, periods=args.periods, rng=rng, block_dim=bd)
-                        if kern == "tiled":
-                            rec["block_dim"] = (bd or default_block_dim(n)) if cuda else 1   # the CPU: one lane
+                        run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
+                            device=args.device, periods=args.periods, rng=rng, block_dim=bd)
                     for variant in (variants if kern == "tiled" else []):
                         bd = variant.get("block_dim", 0)
                         if bd and (bd > n or n % bd):
                             continue
-                        rec = run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
-                                  device=args.device, periods=args.periods, rng=rng, **variant)
-                        rec["block_dim"] = (bd or default_block_dim(n)) if cuda else 1
+                        run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
+                            device=args.device, periods=args.periods, rng=rng, **variant)
                 if (m, n) in loop_sizes and "loop" not in kernels:
                     run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel="loop", device=args.device,
                         periods=args.periods, rng=rng)
@@ -273,26 +275,23 @@ def main(argv=None):
         m, n = (16384, 512) if cuda else (32, 256)
         kern = kernels[0]
         for name in EFFECT_NAMES:
-            rec = run(time_warp, m, n, precision="float32", effects=Effects.from_names([name]), kernel=kern,
-                      device=args.device, periods=args.periods, rng=rng)
-            rec["set"] = f"only {name}"
+            run(time_warp, m, n, precision="float32", effects=Effects.from_names([name]), kernel=kern,
+                device=args.device, periods=args.periods, rng=rng, tag=dict(set=f"only {name}"))
         for name, neutral in (("repose", {"B1": np.zeros(m)}), ("fluidization", {"eta": np.zeros(m)})):
             for on in (True, False):
                 eff = Effects.from_names([e for e in EFFECT_NAMES if on or e != name])
-                rec = run(time_warp, m, n, precision="float32", effects=eff, kernel=kern, device=args.device,
-                          periods=args.periods, rng=rng, neutral=neutral)
-                rec["set"] = f"{name} {'compiled in, weight 0' if on else 'compiled out'}"
+                run(time_warp, m, n, precision="float32", effects=eff, kernel=kern, device=args.device,
+                    periods=args.periods, rng=rng, neutral=neutral,
+                    tag=dict(set=f"{name} {'compiled in, weight 0' if on else 'compiled out'}"))
     if args.scaling:
         kern = kernels[0]
         base_m, base_n = (16384, 512) if cuda else (16, 128)
         for m in [base_m // 4, base_m // 2, base_m, base_m * 2]:
-            rec = run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
-                      device=args.device, periods=args.periods, rng=rng)
-            rec["scan"] = "M"
+            run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
+                device=args.device, periods=args.periods, rng=rng, tag=dict(scan="M"))
         for n in [base_n // 2, base_n, base_n * 2]:
-            rec = run(time_warp, base_m, n, precision="float32", effects=Effects.oscillon(), kernel=kern,
-                      device=args.device, periods=args.periods, rng=rng)
-            rec["scan"] = "N"
+            run(time_warp, base_m, n, precision="float32", effects=Effects.oscillon(), kernel=kern,
+                device=args.device, periods=args.periods, rng=rng, tag=dict(scan="N"))
         import warp as wp
 
         def used_bytes():

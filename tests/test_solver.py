@@ -198,7 +198,6 @@ def _as_block_form(ens):
 
     ens.tiled_kernel = build_tiled_kernel(**ens.effects.kernel_flags(), dtype=ens.dtype, n_cells=ens.n,
                                           time_order=ens.time_order)
-    ens.one_lane = False
     return ens
 
 

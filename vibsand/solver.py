@@ -213,7 +213,7 @@ class Ensemble:
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
         from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, tile_memory_bytes
 
-        on_cuda = str(device).startswith("cuda")
+        self.on_cuda = on_cuda = str(device).startswith("cuda")
         # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
         need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
         room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
@@ -224,15 +224,14 @@ class Ensemble:
                              f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
         self.kernel = kernel
         self.block_dim = int(block_dim) if block_dim else default_block_dim(n_cells)
-        self.one_lane = kernel == "tiled" and not on_cuda
         if kernel == "tiled":
             if on_cuda and n_cells % self.block_dim != 0:
                 raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
 
             self.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=self.dtype, n_cells=n_cells,
                                                    time_order=self.time_order, fast_math=self.fast_math,
-                                                   max_registers=self.max_registers, one_lane=self.one_lane,
-                                                   vector_math=self.one_lane and bool(vector_math))
+                                                   max_registers=self.max_registers, one_lane=not on_cuda,
+                                                   vector_math=not on_cuda and bool(vector_math))
         self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
         if self.seeds.size != self.m:
             raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
@@ -300,6 +299,12 @@ class Ensemble:
         self.contact_state.assign(self._contact_at(self.strobe_phase))
 
     # -- time stepping -------------------------------------------------------------------
+    @property
+    def launch_block_dim(self) -> int:
+        """Threads per block the tiled kernel is launched with: block_dim on CUDA, 1 on the CPU
+        (which runs a block as one lane; a wider block only makes Warp clear its tile arena)."""
+        return self.block_dim if self.on_cuda else 1
+
     def advance(self, periods: int, *, snapshot_every: int = 0) -> Window:
         """Advance every member by `periods` drive periods in one kernel launch."""
         wp = self.wp
@@ -328,13 +333,13 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel == "tiled":
-            with _launch_lock(self.tiled_kernel, self.one_lane):
+            with _launch_lock(self.tiled_kernel, cpu=not self.on_cuda):
                 wp.launch_tiled(
                     self.tiled_kernel, dim=[m],
                     inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
                             self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
                             float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
-                    block_dim=1 if self.one_lane else self.block_dim, device=d,
+                    block_dim=self.launch_block_dim, device=d,
                 )
         else:
             wp.launch(
