@@ -38,7 +38,7 @@ import warp as wp
 
 from .advection import hybrid_viscosity, velocity_advection
 from .contact import contact_acceleration
-from .diffusion import height_law
+from .diffusion import height_law, linear_height_law
 from .fluidization import fluidized_viscosity
 from .geometry import radial_cell_volume, radial_face_area
 from .kick import kicked_velocity
@@ -86,7 +86,7 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 STEP_TERMS = ("coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
               "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
 FLAG_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection", "radial",
-              "periodic")
+              "periodic", "unit_exponents")
 
 
 def effect_flags(scope: dict) -> dict:
@@ -96,8 +96,12 @@ def effect_flags(scope: dict) -> dict:
 
 @functools.lru_cache(maxsize=None)
 def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
-                contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32):
+                contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
+                dtype=wp.float32):
     """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set.
+
+    unit_exponents: every member has p1 = p2 = 1 (the paper's D_i = D_i0 h), so the height
+    law is built without pow(); the results are those of the general law bit for bit.
 
     Shared by the per-member loop kernel (``build_kernels``) and the block-per-member tiled
     kernel (``vibsand.kernels.tiled``), so both compute the same discrete scheme.
@@ -152,7 +156,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
     def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, inv_dx: F, d2_0: F, p2: F, eta: F, inv_vf: F):
         """(D2 div v, D2) at cell i; div = (a_i v_i - a_{i-1} v_{i-1}) / W_i."""
         d2 = d2_0
-        if wp.static(height_diffusion):
+        if wp.static(height_diffusion and unit_exponents):
+            d2 = linear_height_law(d2_0, h_i)
+        if wp.static(height_diffusion and not unit_exponents):
             d2 = height_law(d2_0, h_i, p2)
         if wp.static(fluidization):
             d2 = fluidized_viscosity(d2, eta, inv_vf, F(0.5) * (v_i + v_left))
@@ -169,7 +175,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         hx = (hr - hl) * inv_dx              # hl, hr are deviations h - 1: the difference is exact
         hf = F(1.0) + F(0.5) * (hl + hr)
         d1 = d1_0
-        if wp.static(height_diffusion):
+        if wp.static(height_diffusion and unit_exponents):
+            d1 = linear_height_law(d1_0, hf)
+        if wp.static(height_diffusion and not unit_exponents):
             d1 = height_law(d1_0, hf, p1)
         flux = face_area(j, dx) * (vj * hf - d1 * hx)
         viscosity = (sig_r - sig_l) * inv_dx
@@ -393,6 +401,7 @@ def build_kernels(
     advection: bool,
     radial: bool,
     periodic: bool,
+    unit_exponents: bool = False,
     dtype=wp.float32,
     time_order: int = 2,
     fast_math: bool = False,
@@ -406,7 +415,8 @@ def build_kernels(
     work; with dt ~ dx^2 set by diffusion its O(dt) error is still O(dx^2)).
 
     One thread advances one member; cached on the flags, so members that share an effect set
-    share one compiled kernel. A flag that is False removes its term from the generated code.
+    share one compiled kernel. A flag that is False removes its term from the generated code;
+    unit_exponents (see ``build_terms``) removes the general height law's pow().
     """
     terms = build_terms(**effect_flags(locals()), dtype=dtype)
     F = dtype

@@ -61,11 +61,14 @@ def cpu_vector_math_flags():
 
 @functools.lru_cache(maxsize=None)
 def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
-                       contact: bool, advection: bool, radial: bool, periodic: bool, dtype=wp.float32,
-                       n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
+                       contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
+                       dtype=wp.float32, n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
                        phase_barriers: bool = True, max_registers: int = 0, one_lane: bool = False,
                        vector_math: bool = False):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
+
+    unit_exponents: build the height law without pow() (every member has p1 = p2 = 1; see
+    ``step.build_terms``).
 
     fast_math: approximate division, sqrt and exp in the CUDA build (--use_fast_math).
     phase_barriers: each thread writes its cells of a shared tile without a barrier and the

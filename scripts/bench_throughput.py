@@ -58,7 +58,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     if element_barriers:   # the first tiled version: a block barrier after every shared-tile write
         from vibsand.kernels.tiled import build_tiled_kernel
 
-        ens.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=ens.dtype, n_cells=n,
+        ens.tiled_kernel = build_tiled_kernel(**ens.kernel_flags, dtype=ens.dtype, n_cells=n,
                                               time_order=time_order, fast_math=fast_math,
                                               max_registers=max_registers, phase_barriers=False)
     ens.advance(1)                     # compile, load and warm up

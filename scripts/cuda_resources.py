@@ -105,7 +105,8 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
     from vibsand.kernels.tiled import build_tiled_kernel
     from vibsand.solver import Effects
 
-    flags = Effects.oscillon().kernel_flags()     # the benchmark's case: planar, periodic, all six effects
+    # the benchmark's case: planar, periodic, all six effects, the paper's p1 = p2 = 1 (no pow())
+    flags = dict(Effects.oscillon().kernel_flags(), unit_exponents=True)
     dtype = wp.float32 if precision == "float32" else wp.float64
     if kernel == "tiled":
         k = build_tiled_kernel(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order,

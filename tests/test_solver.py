@@ -170,6 +170,38 @@ def test_disabled_effect_is_absent_from_the_generated_code():
         assert len(src) < len(src_full)
 
 
+@pytest.mark.parametrize("kernel", ["loop", "tiled"])
+def test_unit_exponent_build_drops_pow_and_keeps_the_bits(kernel):
+    """With p1 = p2 = 1 for every member (the paper's law) the kernels are built without pow();
+    with scalar math they give what the general law's kernels give, bit for bit (vector math
+    may vectorise the two builds' exp calls differently: within its own tolerance, tested
+    elsewhere); one member with p != 1 keeps the general law."""
+    import warp as wp
+    from vibsand.kernels.step import build_kernels
+    from vibsand.kernels.tiled import build_tiled_kernel
+
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
+    unit = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, vector_math=False)
+    assert unit.kernel_flags["unit_exponents"]
+    general = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, vector_math=False)
+    flags = dict(general.kernel_flags, unit_exponents=False)
+    general.advance_kernel = build_kernels(**flags, dtype=general.dtype)[0]
+    if kernel == "tiled":
+        general.tiled_kernel = build_tiled_kernel(**flags, dtype=general.dtype, n_cells=32, one_lane=True)
+    src_unit = _generated_source(build_kernels(**unit.kernel_flags, dtype=wp.float32)[0])
+    src_general = _generated_source(build_kernels(**flags, dtype=wp.float32)[0])
+    assert "wp::pow(" in src_general and "wp::pow(" not in src_unit
+    wu, wg = unit.advance(3), general.advance(3)
+    assert np.all(wu.status == 0) and np.array_equal(wu.steps, wg.steps)
+    for a, b in zip(unit.state(), general.state()):
+        assert np.array_equal(a, b)
+    mixed = ParamTable(dict(PAPER_OSCILLON, p1=[1.0, 1.5], length=[20.0, 20.0]))
+    assert not Ensemble(mixed, effects=eff, n_cells=32, kernel=kernel).kernel_flags["unit_exponents"]
+    no_law = Effects.from_names([e for e in eff.enabled if e != "height_diffusion"])
+    assert not Ensemble(pt, effects=no_law, n_cells=32, kernel=kernel).kernel_flags["unit_exponents"]
+
+
 def test_invalid_member_is_frozen_and_the_others_are_untouched():
     # the limiter keeps even an unsaturated, linearly unstable layer bounded, so poison one
     # member's state with a NaN on the device: it must be frozen and reported, the other untouched
@@ -196,7 +228,7 @@ def _as_block_form(ens):
     """Swap the CPU build's one-lane tiled kernel for the block form CUDA runs (one lane here)."""
     from vibsand.kernels.tiled import build_tiled_kernel
 
-    ens.tiled_kernel = build_tiled_kernel(**ens.effects.kernel_flags(), dtype=ens.dtype, n_cells=ens.n,
+    ens.tiled_kernel = build_tiled_kernel(**ens.kernel_flags, dtype=ens.dtype, n_cells=ens.n,
                                           time_order=ens.time_order)
     return ens
 

@@ -208,7 +208,10 @@ class Ensemble:
         self.time_order = int(time_order)
         self.fast_math = bool(fast_math)
         self.max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
-        self.advance_kernel, self.init_kernel = build_kernels(**effects.kernel_flags(), dtype=self.dtype,
+        # the kernels' compile-time flags: the effect set, and whether the height law needs pow()
+        unit = effects.height_diffusion and bool(np.all(params["p1"] == 1.0) and np.all(params["p2"] == 1.0))
+        self.kernel_flags = dict(effects.kernel_flags(), unit_exponents=unit)
+        self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype,
                                                               time_order=self.time_order, fast_math=self.fast_math)
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
         from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, tile_memory_bytes
@@ -228,7 +231,7 @@ class Ensemble:
             if on_cuda and n_cells % self.block_dim != 0:
                 raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
 
-            self.tiled_kernel = build_tiled_kernel(**effects.kernel_flags(), dtype=self.dtype, n_cells=n_cells,
+            self.tiled_kernel = build_tiled_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
                                                    time_order=self.time_order, fast_math=self.fast_math,
                                                    max_registers=self.max_registers, one_lane=not on_cuda,
                                                    vector_math=not on_cuda and bool(vector_math))
