@@ -50,8 +50,13 @@ def sync(device):
     wp.synchronize_device(device)
 
 
+def median_repeat(rates):
+    """Index of the median of the repeats' rates (the lower middle one for an even count)."""
+    return int(np.argsort(rates, kind="stable")[(len(rates) - 1) // 2])
+
+
 def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
-              element_barriers=False, time_order=2, max_registers=0, vector_math=True):
+              element_barriers=False, time_order=2, max_registers=0, vector_math=True, repeats=1):
     ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
                    device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
                    fast_math=fast_math, time_order=time_order, max_registers=max_registers, vector_math=vector_math)
@@ -62,19 +67,24 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
                                               time_order=time_order, fast_math=fast_math,
                                               max_registers=max_registers, phase_barriers=False)
     ens.advance(1)                     # compile, load and warm up
-    sync(device)
-    t0 = time.perf_counter()
-    win = ens.advance(periods)
-    sync(device)
-    wall = time.perf_counter() - t0
-    steps = float(win.steps.sum())
-    ok = bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
+    walls, counts, ok = [], [], True
+    for _ in range(repeats):           # consecutive windows of the same run; the median one is reported
+        sync(device)
+        t0 = time.perf_counter()
+        win = ens.advance(periods)
+        sync(device)
+        walls.append(time.perf_counter() - t0)
+        counts.append(float(win.steps.sum()))
+        ok = ok and bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
+    k = median_repeat([c / w for c, w in zip(counts, walls)])
+    wall, steps = walls[k], counts[k]
     impl = (f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
             + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else "")
             + ("" if vector_math or kernel != "tiled" or ens.on_cuda else "-scalarmath"))
     rec = dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
                wall_s=wall, periods=periods, steps_per_member=steps / m,
-               cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok)
+               cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok,
+               repeat_walls_s=walls)
     if kernel == "tiled":
         rec["block_dim"] = ens.launch_block_dim
     return rec
@@ -105,7 +115,7 @@ def peer_inputs(kind, m, n, precision, device, rng):
     raise ValueError(kind)
 
 
-def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True):
+def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True, repeats=1):
     from vibsand.peers import make_heun_step
 
     base = "torch" if kind.startswith("torch") else kind
@@ -131,14 +141,17 @@ def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True):
         h, v = step(h, v, p, gam, dt, dx)
     done(h)
     compile_s = time.perf_counter() - t_c
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        h, v = step(h, v, p, gam, dt, dx)
-    done(h)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(repeats):           # the median of the repeats is reported
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            h, v = step(h, v, p, gam, dt, dx)
+        done(h)
+        walls.append(time.perf_counter() - t0)
+    wall = walls[median_repeat([1.0 / w for w in walls])]
     hh = np.asarray(h.cpu() if hasattr(h, "cpu") else h)
     return dict(impl=kind, M=m, N=n, precision=precision, effects=list(EFFECT_NAMES) if oscillon else [],
-                wall_s=wall, steps=steps, warmup_s=compile_s, cell_updates_per_s=steps * m * n / wall,
+                wall_s=wall, steps=steps, warmup_s=compile_s, cell_updates_per_s=steps * m * n / wall, repeat_walls_s=walls,
                 ok=bool(np.all(np.isfinite(hh))))
 
 
@@ -162,6 +175,9 @@ def main(argv=None):
     ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
     ap.add_argument("--peer-sizes", default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
     ap.add_argument("--peer-steps", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="timed repeats of every measurement, the median reported (default: 3 on the CPU, "
+                         "where short timings vary run to run; 1 on CUDA)")
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
     ap.add_argument("--block-dims", default="0",
@@ -209,6 +225,9 @@ def main(argv=None):
                 pass
     else:
         peers = [p for p in args.peers.split(",") if p]
+    repeats = args.repeats if args.repeats is not None else (1 if cuda else 3)
+    if repeats < 1:
+        ap.error(f"--repeats must be at least 1, got {repeats}")
     rng = np.random.default_rng(0)
     records = []
     effect_sets = {"oscillon": Effects.oscillon(), "minimal": Effects()}
@@ -237,7 +256,7 @@ def main(argv=None):
     def run(rec_fn, *a, tag=None, **k):
         """One record, with `tag`'s fields, appended and saved before the next measurement starts."""
         try:
-            rec = rec_fn(*a, **k)
+            rec = rec_fn(*a, repeats=repeats, **k)
         except Exception as exc:  # a failing peer must not kill the table
             rec = dict(impl=k.get("kernel", a[0] if a else "?"), error=f"{type(exc).__name__}: {exc}"[:300])
         rec.update(tag or {})

@@ -18,12 +18,20 @@ def run_script(name, *args, tmp_path):
 
 def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
     out = run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
-                     "--kernels", "loop,tiled", "--scalar-math", "--peers", "numpy", "--json", "b.json", tmp_path=tmp_path)
+                     "--kernels", "loop,tiled", "--scalar-math", "--peers", "numpy", "--repeats", "2", "--json", "b.json",
+                     tmp_path=tmp_path)
     recs = json.load(open(tmp_path / "b.json"))["records"]
     impls = {r["impl"] for r in recs}
     assert {"warp-loop", "warp-tiled", "warp-tiled-scalarmath", "numpy"} <= impls
     assert all(r.get("ok", False) and r["cell_updates_per_s"] > 0 for r in recs)
+    assert all(len(r["repeat_walls_s"]) == 2 and r["wall_s"] in r["repeat_walls_s"] for r in recs)
     assert "cell-upd/s" in out
+
+
+def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
+    cmd = [sys.executable, os.path.join(ROOT, "scripts", "bench_throughput.py"), "--repeats", "0"]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2 and "--repeats" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
