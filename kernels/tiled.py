@@ -17,10 +17,12 @@ powers in those loops go to glibc's vector math library (libmvec). The arithmeti
 the same ``wp.func`` in both forms; only the loop structure differs, and without
 ``vector_math`` the one-lane form gives the block form's results bit for bit.
 """
+import contextlib
 import ctypes
 import ctypes.util
 import functools
 import platform
+import threading
 from typing import Any
 
 import warp as wp
@@ -64,7 +66,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                        contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
                        dtype=wp.float32, n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
                        phase_barriers: bool = True, max_registers: int = 0, one_lane: bool = False,
-                       vector_math: bool = False):
+                       vector_math: bool = False, replica: int = 0):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
 
     unit_exponents: build the height law without pow() (every member has p1 = p2 = 1; see
@@ -86,8 +88,15 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     so the vectorised loops call vector exp/pow; its results differ from the scalar libm
     calls in the last bits (within a few ulp).
 
+    replica: 0 for the kernel itself, k > 0 for its k-th copy in a module of its own. Warp's
+    x86-64 CPU build keeps a tile module's shared-memory pointer in a static variable
+    (warp/native/tile.h: LLVM's JIT has no thread-local storage), so two threads must not run
+    the same tiled module at once; ``cpu_launch_copy`` hands each concurrent CPU launch its
+    own copy. The copies are the same code, so they compute the same bits.
+
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
+    build_args = dict(locals())   # every argument, so cpu_launch_copy can build copies of this kernel
     terms = build_terms(**effect_flags(locals()), dtype=dtype)
     F = dtype
     NCELLS = int(n_cells)
@@ -179,9 +188,6 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
         put(h1_s, i, hn)
         put(v1_s, i, vn)
 
-    # forward only (no adjoint code to compile); fast_math reaches the CUDA build only
-    @wp.kernel(module="unique", enable_backward=False, module_options=options,
-               cuda_max_registers=int(max_registers) if max_registers else None)
     def advance_tiled(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
@@ -387,4 +393,43 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
             contact_state[m] = in_contact
             steps[m] = count
 
-    return advance_tiled
+    if replica:   # a copy in a module of its own (its own CPU tile-memory pointer; see the docstring)
+        advance_tiled.__name__ = f"advance_tiled_r{int(replica)}"
+        advance_tiled.__qualname__ = advance_tiled.__qualname__.replace("advance_tiled", advance_tiled.__name__)
+    # forward only (no adjoint code to compile); fast_math reaches the CUDA build only
+    kernel = wp.kernel(module="unique", enable_backward=False, module_options=options,
+                       cuda_max_registers=int(max_registers) if max_registers else None)(advance_tiled)
+    kernel.vibsand_build = build_args
+    return kernel
+
+
+_COPIES_GUARD = threading.Lock()
+_FREE_COPIES: dict = {}      # build arguments without the replica -> replica numbers not in use
+_NEXT_COPY: dict = {}        # build arguments without the replica -> the next replica number to build
+
+
+@contextlib.contextmanager
+def cpu_launch_copy(kernel):
+    """A copy of a tiled kernel (from ``build_tiled_kernel``) that no other thread is launching.
+
+    Concurrent CPU launches of one tiled module would share its tile memory (see
+    ``build_tiled_kernel``'s replica); each caller here gets a replica to itself for the
+    launch, the first free one, and a new one is built when all are busy. So n threads build
+    at most n copies (each compiled once, then cached on disk like any kernel).
+    """
+    args = dict(kernel.vibsand_build)
+    args.pop("replica")
+    key = tuple(sorted(args.items(), key=lambda kv: kv[0]))
+    with _COPIES_GUARD:
+        free = _FREE_COPIES.setdefault(key, [])
+        if free:          # the lowest free one, so one thread always launches the kernel itself
+            r = min(free)
+            free.remove(r)
+        else:
+            r = _NEXT_COPY.get(key, 0)
+            _NEXT_COPY[key] = r + 1
+    try:
+        yield build_tiled_kernel(**args, replica=r)
+    finally:
+        with _COPIES_GUARD:
+            _FREE_COPIES[key].append(r)

@@ -132,8 +132,8 @@ def test_threads_do_not_change_results(reference, tmp_path):
 
 
 def test_the_tiled_cpu_kernel_gives_one_result_whatever_the_threads_and_batches(tmp_path):
-    """numerics.kernel = "tiled" on the CPU: its launches take turns across threads (Warp's CPU
-    tile arena), and the results do not depend on threads or batch size."""
+    """numerics.kernel = "tiled" on the CPU: concurrent launches run copies of the kernel (Warp's
+    CPU tile arena is per module), and the results do not depend on threads or batch size."""
     scene = parse_scene(SCAN.replace("[numerics]", '[numerics]\nkernel = "tiled"'))
     assert scene.numerics.kernel == "tiled"
     one = tmp_path / "one.h5"

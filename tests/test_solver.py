@@ -274,9 +274,10 @@ def test_cpu_vector_math_stays_within_roundoff_of_scalar_math(precision, tol):
     np.testing.assert_allclose(out[True], out[False], rtol=0, atol=tol)
 
 
-def test_tiled_cpu_launches_from_threads_equal_the_same_runs_in_turn():
-    """Warp's CPU tile memory is one arena per compiled module: the solver's lock must keep two
-    threads advancing the same tiled kernel from corrupting each other (it crashed without)."""
+def test_tiled_cpu_launches_from_threads_equal_a_run_alone():
+    """Warp's CPU tile memory is one arena per compiled module: two threads advancing the same
+    tiled kernel at once crashed; each launch now runs a copy of its own (cpu_launch_copy),
+    and the results are those of one run alone, bit for bit."""
     import threading
 
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
@@ -293,6 +294,24 @@ def test_tiled_cpu_launches_from_threads_equal_the_same_runs_in_turn():
         assert np.array_equal(e.state()[0], alone.state()[0]) and np.array_equal(e.state()[1], alone.state()[1])
 
 
+def test_concurrent_cpu_launches_get_tiled_kernel_copies_of_their_own():
+    """cpu_launch_copy: a busy copy is never handed out twice; each copy has its own module
+    (so its own CPU tile-memory pointer); a lone caller always gets the kernel itself."""
+    from vibsand.kernels.tiled import cpu_launch_copy
+
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5], length=[20.0]))
+    k0 = Ensemble(pt, effects=Effects.oscillon(), n_cells=16, kernel="tiled").tiled_kernel
+    with cpu_launch_copy(k0) as a:
+        with cpu_launch_copy(k0) as b:
+            with cpu_launch_copy(k0) as c:
+                assert a is k0
+                assert len({a.module.name, b.module.name, c.module.name}) == 3
+        with cpu_launch_copy(k0) as b2:
+            assert b2 is b             # the lowest free copy comes back
+    with cpu_launch_copy(k0) as again:
+        assert again is k0
+
+
 def test_tiled_kernel_refuses_a_grid_its_tiles_cannot_hold_and_auto_falls_back():
     from vibsand.errors import InputError
 
@@ -300,6 +319,7 @@ def test_tiled_kernel_refuses_a_grid_its_tiles_cannot_hold_and_auto_falls_back()
     with pytest.raises(InputError, match="numerics.kernel.*tile memory"):
         Ensemble(pt, effects=Effects.oscillon(), n_cells=8192, precision="float64", kernel="tiled")
     assert Ensemble(pt, effects=Effects.oscillon(), n_cells=8192, precision="float64").kernel == "loop"
+    assert Ensemble(pt, effects=Effects.oscillon(), n_cells=256).kernel == "tiled"     # where it fits
 
 
 @pytest.mark.parametrize("n,bd", [(8, 8), (256, 256), (384, 192), (512, 256), (1000, 250), (96, 96)])

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,28 +109,6 @@ def _wp():
     return wp
 
 
-_CPU_TILE_LOCKS: dict = {}
-_CPU_TILE_LOCKS_GUARD = threading.Lock()
-
-
-@contextlib.contextmanager
-def _launch_lock(kernel, cpu: bool):
-    """Serialise the CPU launches of one tiled kernel across threads.
-
-    Warp's x86-64 CPU build keeps the tile-memory pointer of a compiled module in a static
-    variable (warp/native/tile.h: LLVM's JIT has no thread-local storage), so two threads
-    running the same tiled module at once corrupt each other's tiles. CUDA launches need
-    no lock.
-    """
-    if not cpu:
-        yield
-        return
-    with _CPU_TILE_LOCKS_GUARD:
-        lock = _CPU_TILE_LOCKS.setdefault(kernel, threading.Lock())
-    with lock:
-        yield
-
-
 def default_block_dim(n_cells: int) -> int:
     """Threads per block of the CUDA tiled kernel: the largest divisor of N up to 256, whole warps first."""
     for bd in range(256, 31, -32):
@@ -154,12 +131,11 @@ class Ensemble:
     ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
                 "given" (use `initial` = (h, v), each (M, N), plus noise)
     kernel      "loop" (one thread per member, state in device memory), "tiled" (one block
-                per member, state in shared memory) or "auto" (tiled on CUDA where its tiles fit
-                the shared memory, else loop); both compute the same scheme from the same
-                wp.funcs. On the CPU the tiled kernel is the faster one on one core (vectorised
-                across cells), but Warp keeps a CPU tile kernel's shared memory in one process-wide
-                arena, so its launches from several threads take turns (a lock), while the loop
-                kernel's run side by side
+                per member, state in shared memory) or "auto" (tiled where its tiles fit the
+                block's shared memory, on CUDA, or Warp's 256 KiB CPU arena; else loop); both
+                compute the same scheme from the same wp.funcs. On the CPU the tiled kernel is
+                the faster one (vectorised across cells; docs/performance.md), and launches
+                from several threads each run a copy of it (``kernels.tiled.cpu_launch_copy``)
     block_dim   threads per block of the CUDA tiled kernel (0: the largest divisor of N up to
                 256, whole warps first); N % block_dim == 0.
                 On the CPU a block is one lane, whatever block_dim: the tiled kernel is then
@@ -220,8 +196,8 @@ class Ensemble:
         # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
         need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
         room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
-        if kernel == "auto":   # the CPU keeps the loop kernel: its launches run side by side in threads
-            kernel = "tiled" if on_cuda and need <= room else "loop"
+        if kernel == "auto":
+            kernel = "tiled" if need <= room else "loop"
         elif kernel == "tiled" and need > room:
             raise InputError("numerics.kernel", kernel, f"the tiled kernel needs {need} bytes of tile memory per member "
                              f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
@@ -336,9 +312,13 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel == "tiled":
-            with _launch_lock(self.tiled_kernel, cpu=not self.on_cuda):
+            from .kernels.tiled import cpu_launch_copy
+
+            # on the CPU each concurrent launch needs a copy of the module to itself (cpu_launch_copy)
+            with (contextlib.nullcontext(self.tiled_kernel) if self.on_cuda
+                  else cpu_launch_copy(self.tiled_kernel)) as kernel:
                 wp.launch_tiled(
-                    self.tiled_kernel, dim=[m],
+                    kernel, dim=[m],
                     inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
                             self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
                             float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
