@@ -169,7 +169,7 @@ def main(argv=None):
     ap.add_argument("--sizes", default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
     ap.add_argument("--precisions", default="float32,float64")
     ap.add_argument("--effect-sets", default="oscillon,minimal")
-    ap.add_argument("--kernels", default=None, help="tiled,loop (default: tiled on CUDA, loop on CPU)")
+    ap.add_argument("--kernels", default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
     ap.add_argument("--loop-sizes", default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
     ap.add_argument("--periods", type=int, default=1)
     ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
@@ -181,7 +181,7 @@ def main(argv=None):
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
     ap.add_argument("--block-dims", default="0",
-                    help="comma list of tiled-kernel block sizes to time (0: the solver's default, min(N, 256))")
+                    help="comma list of tiled-kernel block sizes to time (0: the solver's default, the largest divisor of N up to 256)")
     ap.add_argument("--fast-math", action="store_true",
                     help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
     ap.add_argument("--element-barriers", action="store_true",
@@ -211,7 +211,7 @@ def main(argv=None):
     cuda = args.device.startswith("cuda")
     sizes = parse_sizes(args.sizes) if args.sizes else (
         [(m, n) for m in (1024, 16384, 65536) for n in (256, 512, 1024)] if cuda else [(64, 256)])
-    kernels = args.kernels.split(",") if args.kernels else (["tiled"] if cuda else ["loop"])
+    kernels = args.kernels.split(",") if args.kernels else ["tiled"]
     loop_sizes = parse_sizes(args.loop_sizes) if cuda and args.loop_sizes not in (None, "", "none") else []
     peer_sizes = parse_sizes(args.peer_sizes) if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
     if args.peers is None:   # every peer that imports; on the CPU NumPy and JAX (XLA's CPU backend)
