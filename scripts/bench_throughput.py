@@ -304,7 +304,7 @@ def main(argv=None):
                     tag=dict(set=f"{name} {'compiled in, weight 0' if on else 'compiled out'}"))
     if args.scaling:
         kern = kernels[0]
-        base_m, base_n = (16384, 512) if cuda else (16, 128)
+        base_m, base_n = (16384, 512) if cuda else (64, 256)
         for m in [base_m // 4, base_m // 2, base_m, base_m * 2]:
             run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
                 device=args.device, periods=args.periods, rng=rng, tag=dict(scan="M"))
