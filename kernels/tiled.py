@@ -404,6 +404,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
 
 
 _COPIES_GUARD = threading.Lock()
+_BUILD_GUARD = threading.Lock()
 _FREE_COPIES: dict = {}      # build arguments without the replica -> replica numbers not in use
 _NEXT_COPY: dict = {}        # build arguments without the replica -> the next replica number to build
 
@@ -429,7 +430,9 @@ def cpu_launch_copy(kernel):
             r = _NEXT_COPY.get(key, 0)
             _NEXT_COPY[key] = r + 1
     try:
-        yield build_tiled_kernel(**args, replica=r)
+        with _BUILD_GUARD:   # building a copy defines a Warp kernel: one thread at a time
+            copy = build_tiled_kernel(**args, replica=r)
+        yield copy
     finally:
         with _COPIES_GUARD:
             _FREE_COPIES[key].append(r)
