@@ -65,7 +65,7 @@ class Case:
     ic: str = "oscillon"
     initial: object = None
     strobe_phase: float = 0.0
-    kernel: str = "loop"
+    kernel: str = "auto"          # the solver's choice: tiled where its tiles fit (CPU and CUDA), else loop
     vector_math: bool = True     # the CPU tiled kernel's libmvec calls (False: the loop kernel's bits)
     seeds: tuple | None = None
     drift_bound: object = "f32"
@@ -412,7 +412,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     ap.add_argument("--slow", action="store_true", help="the full set (10^4 periods, 4096 cells, ...): minutes")
     ap.add_argument("--only", default=None, metavar="TEXT", help="only the cases whose name contains TEXT")
-    ap.add_argument("--kernel", default=None, choices=("loop", "tiled"), help="override each case's kernel")
+    ap.add_argument("--kernel", default=None, choices=("auto", "loop", "tiled"), help="override each case's kernel (default: auto)")
     ap.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the outcomes to FILE as JSON")
     ap.add_argument("--list", action="store_true", help="list the cases and exit")
