@@ -404,9 +404,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
 
 
 _COPIES_GUARD = threading.Lock()
-_BUILD_GUARD = threading.Lock()
-_FREE_COPIES: dict = {}      # build arguments without the replica -> replica numbers not in use
-_NEXT_COPY: dict = {}        # build arguments without the replica -> the next replica number to build
+_COPIES: dict = {}      # kernel -> its copies, the kernel itself first (replica r at index r)
+_FREE: dict = {}        # kernel -> the indices of its copies no launch is using
 
 
 @contextlib.contextmanager
@@ -414,25 +413,23 @@ def cpu_launch_copy(kernel):
     """A copy of a tiled kernel (from ``build_tiled_kernel``) that no other thread is launching.
 
     Concurrent CPU launches of one tiled module would share its tile memory (see
-    ``build_tiled_kernel``'s replica); each caller here gets a replica to itself for the
-    launch, the first free one, and a new one is built when all are busy. So n threads build
-    at most n copies (each compiled once, then cached on disk like any kernel).
+    ``build_tiled_kernel``'s replica); each caller here gets a copy to itself for the launch,
+    the lowest free one (a lone caller always gets the kernel itself), and a new copy is
+    defined when all are busy. So n threads build at most n copies (each compiled at its first
+    launch, then cached on disk like any kernel).
     """
-    args = dict(kernel.vibsand_build)
-    args.pop("replica")
-    key = tuple(sorted(args.items(), key=lambda kv: kv[0]))
     with _COPIES_GUARD:
-        free = _FREE_COPIES.setdefault(key, [])
-        if free:          # the lowest free one, so one thread always launches the kernel itself
+        copies = _COPIES.setdefault(kernel, [kernel])
+        free = _FREE.setdefault(kernel, {0})
+        if free:
             r = min(free)
             free.remove(r)
-        else:
-            r = _NEXT_COPY.get(key, 0)
-            _NEXT_COPY[key] = r + 1
+        else:          # defining a Warp kernel is not thread-safe: it stays under the lock
+            r = len(copies)
+            copies.append(build_tiled_kernel(**dict(kernel.vibsand_build, replica=r)))
+        copy = copies[r]
     try:
-        with _BUILD_GUARD:   # building a copy defines a Warp kernel: one thread at a time
-            copy = build_tiled_kernel(**args, replica=r)
         yield copy
     finally:
         with _COPIES_GUARD:
-            _FREE_COPIES[key].append(r)
+            free.add(r)

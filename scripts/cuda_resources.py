@@ -103,10 +103,11 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
 
     from vibsand.kernels.step import build_kernels
     from vibsand.kernels.tiled import build_tiled_kernel
-    from vibsand.solver import Effects
+    from vibsand.params import PAPER_OSCILLON, ParamTable
+    from vibsand.solver import Effects, kernel_flags
 
-    # the benchmark's case: planar, periodic, all six effects, the paper's p1 = p2 = 1 (no pow())
-    flags = dict(Effects.oscillon().kernel_flags(), unit_exponents=True)
+    # the benchmark's case: planar, periodic, all six effects, the paper's parameters (p1 = p2 = 1)
+    flags = kernel_flags(Effects.oscillon(), ParamTable(dict(PAPER_OSCILLON)))
     dtype = wp.float32 if precision == "float32" else wp.float64
     if kernel == "tiled":
         k = build_tiled_kernel(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order,

@@ -145,6 +145,37 @@ def test_the_tiled_cpu_kernel_gives_one_result_whatever_the_threads_and_batches(
         assert f["members/done"][...].all()
 
 
+def test_a_member_s_kernel_does_not_depend_on_the_p_of_its_batch_companions(tmp_path):
+    """Members with p1 = p2 = 1 run a kernel built without pow(), which on the CPU's vectorised
+    tiled kernel differs from the general build in the last bits (N = 32, float32: 6e-8 in h);
+    the runner groups members by it, so batch size 1 and 4 give the same file bit for bit."""
+    text = """
+name = "pmix"
+periods = 3
+[model]
+cells = 32
+effects = "all"
+[parameters]
+length = 20.0
+gamma = 2.5
+[parameters.table]
+p1 = [1.0, 1.5, 1.0, 1.5]
+[initial]
+kind = "oscillon"
+ic_amp = 1.0
+noise = 0.01
+[numerics]
+batch_size = BS
+periods_per_launch = 3
+threads = 1
+"""
+    files = []
+    for bs in (1, 4):
+        files.append(tmp_path / f"b{bs}.h5")
+        run_scene(parse_scene(text.replace("BS", str(bs))), files[-1], progress=False)
+    assert_same(*files)
+
+
 def test_rerunning_a_finished_file_changes_nothing(reference, tmp_path):
     import shutil
 

@@ -220,14 +220,19 @@ def _reinjects(scene) -> bool:
 def _groups(scene, idx: np.ndarray) -> list:
     """[(key, sub-index)] of the members of a batch, in order of first appearance.
 
-    A ramp that re-injects noise also splits by the noise amplitude (``Ensemble.perturb``
-    takes one amplitude per ensemble); members are independent, so this changes no result.
+    Members are also split by ``has_unit_exponents`` (it selects the kernel build, as the
+    effect set does), and, for a ramp that re-injects noise, by the noise amplitude
+    (``Ensemble.perturb`` takes one amplitude per ensemble); members are independent, so this
+    changes no result, and no member's kernel depends on its batch companions.
     """
+    from .solver import has_unit_exponents
+
     keys = scene.members.group_keys()
+    unit = has_unit_exponents(scene.members.params)
     noise = scene.members.params["noise"] if _reinjects(scene) else None
     out = {}
     for i in idx:
-        k = (keys[i], float(noise[i])) if noise is not None else (keys[i], None)
+        k = (keys[i], bool(unit[i]), float(noise[i]) if noise is not None else None)
         out.setdefault(k, []).append(int(i))
     return [(k[0], np.asarray(v, dtype=np.int64)) for k, v in out.items()]
 

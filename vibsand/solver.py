@@ -109,6 +109,24 @@ def _wp():
     return wp
 
 
+def has_unit_exponents(params) -> np.ndarray:
+    """(M,) bool: the member's height law is the paper's linear one, p1 = p2 = 1.
+
+    Such members run kernels built without pow() (``kernel_flags``); on the CPU's vectorised
+    tiled kernel that build differs from the general one in the last bits, so members are
+    grouped by this as by their effect set (``runner``): a member's kernel, and so its bits,
+    never depends on which members share its batch.
+    """
+    return (np.asarray(params["p1"]) == 1.0) & (np.asarray(params["p2"]) == 1.0)
+
+
+def kernel_flags(effects: Effects, params) -> dict:
+    """The kernels' compile-time flags for `params` (a ParamTable) with `effects`: the effect set,
+    the geometry, and ``unit_exponents`` (every member has p1 = p2 = 1; only with height diffusion)."""
+    unit = effects.height_diffusion and bool(has_unit_exponents(params).all())
+    return dict(effects.kernel_flags(), unit_exponents=unit)
+
+
 def default_block_dim(n_cells: int) -> int:
     """Threads per block of the CUDA tiled kernel: the largest divisor of N up to 256, whole warps first."""
     for bd in range(256, 31, -32):
@@ -184,15 +202,15 @@ class Ensemble:
         self.time_order = int(time_order)
         self.fast_math = bool(fast_math)
         self.max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
-        # the kernels' compile-time flags: the effect set, and whether the height law needs pow()
-        unit = effects.height_diffusion and bool(np.all(params["p1"] == 1.0) and np.all(params["p2"] == 1.0))
-        self.kernel_flags = dict(effects.kernel_flags(), unit_exponents=unit)
+        self.kernel_flags = kernel_flags(effects, params)
         self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype,
                                                               time_order=self.time_order, fast_math=self.fast_math)
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
-        from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, tile_memory_bytes
+        from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch_copy, tile_memory_bytes
 
         self.on_cuda = on_cuda = str(device).startswith("cuda")
+        # the kernel a tiled launch runs: on the CPU a copy no other thread is launching (cpu_launch_copy)
+        self._tiled_launch = contextlib.nullcontext if on_cuda else cpu_launch_copy
         # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
         need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
         room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
@@ -312,11 +330,7 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel == "tiled":
-            from .kernels.tiled import cpu_launch_copy
-
-            # on the CPU each concurrent launch needs a copy of the module to itself (cpu_launch_copy)
-            with (contextlib.nullcontext(self.tiled_kernel) if self.on_cuda
-                  else cpu_launch_copy(self.tiled_kernel)) as kernel:
+            with self._tiled_launch(self.tiled_kernel) as kernel:
                 wp.launch_tiled(
                     kernel, dim=[m],
                     inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
