@@ -28,11 +28,21 @@ from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
 
 
 def parse_sizes(text):
+    """'MxN,MxN,...' -> [(M, N), ...], each at least 1x8; argparse's type for the size flags."""
     out = []
     for item in text.split(","):
-        m, n = item.lower().split("x")
-        out.append((int(m), int(n)))
+        try:
+            m, n = (int(x) for x in item.lower().split("x"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not MxN (members x cells, e.g. 16384x512)") from None
+        if m < 1 or n < 8:
+            raise argparse.ArgumentTypeError(f"{item!r}: members must be >= 1 and cells >= 8")
+        out.append((m, n))
     return out
+
+
+def parse_sizes_or_none(text):
+    return [] if text in ("", "none") else parse_sizes(text)
 
 
 def member_table(m, n, rng, *, neutral=None):
@@ -166,20 +176,25 @@ def device_name(device):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--sizes", default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
+    ap.add_argument("--sizes", type=parse_sizes, default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
     ap.add_argument("--precisions", default="float32,float64")
     ap.add_argument("--effect-sets", default="oscillon,minimal")
     ap.add_argument("--kernels", default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
-    ap.add_argument("--loop-sizes", default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
+    ap.add_argument("--loop-sizes", type=parse_sizes_or_none, default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
     ap.add_argument("--periods", type=int, default=1)
     ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
-    ap.add_argument("--peer-sizes", default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
+    ap.add_argument("--peer-sizes", type=parse_sizes, default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
     ap.add_argument("--peer-steps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=None,
                     help="timed repeats of every measurement, the median reported (default: 3 on the CPU, "
                          "where short timings vary run to run; 1 on CUDA)")
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
+    ap.add_argument("--scaling-size", type=parse_sizes, default=None, metavar="MxN",
+                    help="--scaling: the size the scans double and halve from (default 16384x512 on CUDA, 64x256 on CPU)")
+    ap.add_argument("--memory-windows", type=int, default=60,
+                    help="--scaling: one-period launch windows of the long run whose memory is tracked "
+                         "(default 60; the bytes in use are sampled at up to 61 points)")
     ap.add_argument("--block-dims", default="0",
                     help="comma list of tiled-kernel block sizes to time (0: the solver's default, the largest divisor of N up to 256)")
     ap.add_argument("--fast-math", action="store_true",
@@ -209,11 +224,11 @@ def main(argv=None):
                  for bd in block_dims]
 
     cuda = args.device.startswith("cuda")
-    sizes = parse_sizes(args.sizes) if args.sizes else (
+    sizes = args.sizes if args.sizes else (
         [(m, n) for m in (1024, 16384, 65536) for n in (256, 512, 1024)] if cuda else [(64, 256)])
     kernels = args.kernels.split(",") if args.kernels else ["tiled"]
-    loop_sizes = parse_sizes(args.loop_sizes) if cuda and args.loop_sizes not in (None, "", "none") else []
-    peer_sizes = parse_sizes(args.peer_sizes) if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
+    loop_sizes = args.loop_sizes if cuda else []
+    peer_sizes = args.peer_sizes if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
     if args.peers is None:   # every peer that imports; on the CPU NumPy and JAX (XLA's CPU backend)
         peers = ["numpy"] if not cuda else []
         candidates = (("torch", "torch"), ("torch-compile", "torch"), ("jax", "jax")) if cuda else (("jax", "jax"),)
@@ -228,6 +243,8 @@ def main(argv=None):
     repeats = args.repeats if args.repeats is not None else (1 if cuda else 3)
     if repeats < 1:
         ap.error(f"--repeats must be at least 1, got {repeats}")
+    if args.memory_windows < 2:
+        ap.error(f"--memory-windows must be at least 2, got {args.memory_windows}")
     rng = np.random.default_rng(0)
     records = []
     effect_sets = {"oscillon": Effects.oscillon(), "minimal": Effects()}
@@ -304,7 +321,9 @@ def main(argv=None):
                     tag=dict(set=f"{name} {'compiled in, weight 0' if on else 'compiled out'}"))
     if args.scaling:
         kern = kernels[0]
-        base_m, base_n = (16384, 512) if cuda else (64, 256)
+        base_m, base_n = args.scaling_size[0] if args.scaling_size else ((16384, 512) if cuda else (64, 256))
+        if base_m < 4 or base_n < 16:
+            ap.error(f"--scaling-size must be at least 4x16 (its scans go down to M/4 and N/2), got {base_m}x{base_n}")
         for m in [base_m // 4, base_m // 2, base_m, base_m * 2]:
             run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
                 device=args.device, periods=args.periods, rng=rng, tag=dict(scan="M"))
@@ -336,17 +355,23 @@ def main(argv=None):
                    M=base_m, N=base_n)
         records.append(rec)
         print(json.dumps(rec), flush=True)
-        # memory over a long run: many launch windows, the bytes in use after each
-        n_windows = 60
-        mem = []
-        for _ in range(n_windows):
+        # memory over a long run: many one-period launch windows, the bytes in use sampled along it.
+        # growth_bytes is over the second half (after allocator warm-up), first_half_bytes before it
+        n_windows = args.memory_windows
+        marks = set(np.unique(np.linspace(0, n_windows, min(n_windows, 60) + 1).astype(int)).tolist())
+        mem, at = [used_bytes()], [0]
+        for k in range(1, n_windows + 1):
             ens.advance(1)
-            sync(args.device)
-            mem.append(used_bytes())
-        rec = dict(impl=f"warp-{kern}", scan="memory", windows=n_windows, used_bytes=mem, M=base_m, N=base_n,
-                   growth_bytes=int(mem[-1] - mem[len(mem) // 6]))
+            if k in marks:
+                sync(args.device)
+                mem.append(used_bytes())
+                at.append(k)
+        half = int(np.searchsorted(at, n_windows // 2))
+        rec = dict(impl=f"warp-{kern}", scan="memory", windows=n_windows, used_bytes=mem, after_windows=at,
+                   M=base_m, N=base_n, growth_bytes=int(mem[-1] - mem[half]), first_half_bytes=int(mem[half] - mem[0]))
         records.append(rec)
         print(json.dumps(rec), flush=True)
+        rec_mem = rec
         # log-log slopes of the wall time: 1.0 is linear cost
         def slope(xs, ys):
             return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
@@ -364,7 +389,7 @@ def main(argv=None):
         print(json.dumps(rec), flush=True)
         print(f"\nscaling: wall time ~ M^{fits.get('M', float('nan')):.3f} N^{fits.get('N', float('nan')):.3f} "
               f"periods^{fits['periods']:.3f}; memory over {n_windows} windows: {mem[0]} -> {mem[-1]} bytes in use "
-              f"(growth after the first sixth: {mem[-1] - mem[len(mem) // 6]} bytes)")
+              f"({rec_mem['first_half_bytes']:+d} bytes over the first half, {rec_mem['growth_bytes']:+d} over the second)")
     save()
     print_table(records, meta)
     return 0

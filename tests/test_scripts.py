@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -32,6 +33,28 @@ def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
     cmd = [sys.executable, os.path.join(ROOT, "scripts", "bench_throughput.py"), "--repeats", "0"]
     res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert res.returncode == 2 and "--repeats" in res.stderr and "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("flag, value", [("--sizes", "64y256"), ("--scaling-size", "2x256"), ("--peer-sizes", "0x64"),
+                                         ("--memory-windows", "1")])
+def test_bench_throughput_refuses_bad_sizes_with_exit_2(flag, value, tmp_path):
+    cmd = [sys.executable, os.path.join(ROOT, "scripts", "bench_throughput.py"), "--scaling", flag, value]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2 and flag in res.stderr and "Traceback" not in res.stderr
+
+
+def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
+    run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
+               "--effect-sets", "oscillon", "--peers", "", "--repeats", "1", "--scaling", "--scaling-size", "8x32",
+               "--memory-windows", "7", "--json", "s.json", tmp_path=tmp_path)
+    recs = json.load(open(tmp_path / "s.json"))["records"]
+    assert sorted(r["M"] for r in recs if r.get("scan") == "M") == [2, 4, 8, 16]
+    assert sorted(r["N"] for r in recs if r.get("scan") == "N") == [16, 32, 64]
+    mem = next(r for r in recs if r.get("scan") == "memory")
+    assert mem["after_windows"] == list(range(8)) and len(mem["used_bytes"]) == 8
+    assert mem["growth_bytes"] == mem["used_bytes"][-1] - mem["used_bytes"][3]   # from window 7 // 2
+    fits = next(r for r in recs if r.get("scan") == "fits")["slopes"]
+    assert set(fits) == {"M", "N", "periods"} and all(np.isfinite(v) for v in fits.values())
 
 
 def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
