@@ -60,7 +60,7 @@ rest)
   stage bench_f64 200 $b --precisions float64 --effect-sets oscillon,minimal --sizes 16384x512,65536x1024 \
     --loop-sizes none --peers torch,jax --json "$out/bench_f64.json"
   TAILN=30 stage bench_effects 300 $b --precisions float32 --effect-sets minimal --sizes 16384x512 --loop-sizes none \
-    --peers "" --per-effect --scaling --json "$out/bench_effects.json"
+    --peers "" --per-effect --scaling --memory-windows 500 --json "$out/bench_effects.json"
   TAILN=12 stage scaleout_1gpu 200 python3 scripts/bench_scaleout.py --device cuda --workers 1 --grid 16 --periods 100 \
     --json "$out/scaleout_1gpu.json"
   ;;
