@@ -45,6 +45,46 @@ def parse_sizes_or_none(text):
     return [] if text in ("", "none") else parse_sizes(text)
 
 
+def names_of(*allowed):
+    """argparse type: a comma list of names from `allowed` (empty allowed) -> list."""
+    def parse(text):
+        names = [x for x in text.split(",") if x]
+        bad = [x for x in names if x not in allowed]
+        if bad:
+            raise argparse.ArgumentTypeError(f"{bad[0]!r} is not one of {', '.join(allowed)}")
+        return names
+    return parse
+
+
+def ints_in(lo, hi):
+    """argparse type: a comma list of integers in [lo, hi] (empty allowed) -> list."""
+    def parse(text):
+        out = []
+        for x in (x for x in text.split(",") if x):
+            try:
+                v = int(x)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{x!r} is not an integer") from None
+            if not lo <= v <= hi:
+                raise argparse.ArgumentTypeError(f"{v} is outside [{lo}, {hi}]")
+            out.append(v)
+        return out
+    return parse
+
+
+def at_least(lo):
+    """argparse type: an integer >= lo."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {v}")
+        return v
+    return parse
+
+
 def member_table(m, n, rng, *, neutral=None):
     cols = {k: np.full(m, v) for k, v in PAPER_OSCILLON.items()}
     cols["gamma"] = rng.uniform(2.3, 2.7, m)
@@ -177,25 +217,25 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--sizes", type=parse_sizes, default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
-    ap.add_argument("--precisions", default="float32,float64")
-    ap.add_argument("--effect-sets", default="oscillon,minimal")
-    ap.add_argument("--kernels", default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
+    ap.add_argument("--precisions", type=names_of("float32", "float64"), default="float32,float64")
+    ap.add_argument("--effect-sets", type=names_of("oscillon", "minimal"), default="oscillon,minimal")
+    ap.add_argument("--kernels", type=names_of("tiled", "loop", "auto"), default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
     ap.add_argument("--loop-sizes", type=parse_sizes_or_none, default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
-    ap.add_argument("--periods", type=int, default=1)
-    ap.add_argument("--peers", default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
+    ap.add_argument("--periods", type=at_least(1), default=1)
+    ap.add_argument("--peers", type=names_of("numpy", "torch", "torch-compile", "jax"), default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
     ap.add_argument("--peer-sizes", type=parse_sizes, default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
-    ap.add_argument("--peer-steps", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=None,
+    ap.add_argument("--peer-steps", type=at_least(1), default=20)
+    ap.add_argument("--repeats", type=at_least(1), default=None,
                     help="timed repeats of every measurement, the median reported (default: 3 on the CPU, "
                          "where short timings vary run to run; 1 on CUDA)")
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
     ap.add_argument("--scaling-size", type=parse_sizes, default=None, metavar="MxN",
                     help="--scaling: the size the scans double and halve from (default 16384x512 on CUDA, 64x256 on CPU)")
-    ap.add_argument("--memory-windows", type=int, default=60,
+    ap.add_argument("--memory-windows", type=at_least(2), default=60,
                     help="--scaling: one-period launch windows of the long run whose memory is tracked "
                          "(default 60; the bytes in use are sampled at up to 61 points)")
-    ap.add_argument("--block-dims", default="0",
+    ap.add_argument("--block-dims", type=ints_in(0, 1024), default="0",
                     help="comma list of tiled-kernel block sizes to time (0: the solver's default, the largest divisor of N up to 256)")
     ap.add_argument("--fast-math", action="store_true",
                     help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
@@ -206,7 +246,7 @@ def main(argv=None):
                          "so compare member-periods/s)")
     ap.add_argument("--scalar-math", action="store_true",
                     help="CPU: also time the tiled kernel without libmvec's vector exp/pow (the loop kernel's bits)")
-    ap.add_argument("--max-registers", default="",
+    ap.add_argument("--max-registers", type=ints_in(16, 255), default="",
                     help="comma list of register caps per thread; each is timed as a tiled variant at every "
                          "--block-dims entry (CUDA __maxnreg__)")
     ap.add_argument("--json", default="bench_throughput.json",
@@ -216,17 +256,23 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.report:
         return print_markdown(args.report)
-    block_dims = [int(b) for b in args.block_dims.split(",") if b != ""]
+    block_dims = args.block_dims
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
                                   (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True)),
                                   (args.scalar_math, dict(vector_math=False))) if on]
-    variants += [dict(max_registers=int(r), block_dim=bd) for r in args.max_registers.split(",") if r
+    variants += [dict(max_registers=r, block_dim=bd) for r in args.max_registers
                  for bd in block_dims]
 
     cuda = args.device.startswith("cuda")
+    # every option is checked before a peer is imported or anything is timed
+    repeats = args.repeats if args.repeats is not None else (1 if cuda else 3)
+    scaling_size = args.scaling_size[0] if args.scaling_size else ((16384, 512) if cuda else (64, 256))
+    if scaling_size[0] < 4 or scaling_size[1] < 16:
+        ap.error(f"--scaling-size must be at least 4x16 (its scans go down to M/4 and N/2), got "
+                 f"{scaling_size[0]}x{scaling_size[1]}")
     sizes = args.sizes if args.sizes else (
         [(m, n) for m in (1024, 16384, 65536) for n in (256, 512, 1024)] if cuda else [(64, 256)])
-    kernels = args.kernels.split(",") if args.kernels else ["tiled"]
+    kernels = args.kernels if args.kernels else ["tiled"]
     loop_sizes = args.loop_sizes if cuda else []
     peer_sizes = args.peer_sizes if args.peer_sizes else ([(16384, 512)] if cuda else sizes)
     if args.peers is None:   # every peer that imports; on the CPU NumPy and JAX (XLA's CPU backend)
@@ -239,12 +285,7 @@ def main(argv=None):
             except ImportError:
                 pass
     else:
-        peers = [p for p in args.peers.split(",") if p]
-    repeats = args.repeats if args.repeats is not None else (1 if cuda else 3)
-    if repeats < 1:
-        ap.error(f"--repeats must be at least 1, got {repeats}")
-    if args.memory_windows < 2:
-        ap.error(f"--memory-windows must be at least 2, got {args.memory_windows}")
+        peers = args.peers
     rng = np.random.default_rng(0)
     records = []
     effect_sets = {"oscillon": Effects.oscillon(), "minimal": Effects()}
@@ -282,8 +323,8 @@ def main(argv=None):
         save()
         return rec
 
-    for prec in args.precisions.split(","):
-        for es in args.effect_sets.split(","):
+    for prec in args.precisions:
+        for es in args.effect_sets:
             for (m, n) in sizes:
                 for kern in kernels:
                     for bd in (block_dims if kern == "tiled" else [0]):
@@ -321,9 +362,7 @@ def main(argv=None):
                     tag=dict(set=f"{name} {'compiled in, weight 0' if on else 'compiled out'}"))
     if args.scaling:
         kern = kernels[0]
-        base_m, base_n = args.scaling_size[0] if args.scaling_size else ((16384, 512) if cuda else (64, 256))
-        if base_m < 4 or base_n < 16:
-            ap.error(f"--scaling-size must be at least 4x16 (its scans go down to M/4 and N/2), got {base_m}x{base_n}")
+        base_m, base_n = scaling_size
         for m in [base_m // 4, base_m // 2, base_m, base_m * 2]:
             run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
                 device=args.device, periods=args.periods, rng=rng, tag=dict(scan="M"))
@@ -367,11 +406,11 @@ def main(argv=None):
                 mem.append(used_bytes())
                 at.append(k)
         half = int(np.searchsorted(at, n_windows // 2))
+        first_half, growth = int(mem[half] - mem[0]), int(mem[-1] - mem[half])
         rec = dict(impl=f"warp-{kern}", scan="memory", windows=n_windows, used_bytes=mem, after_windows=at,
-                   M=base_m, N=base_n, growth_bytes=int(mem[-1] - mem[half]), first_half_bytes=int(mem[half] - mem[0]))
+                   M=base_m, N=base_n, growth_bytes=growth, first_half_bytes=first_half)
         records.append(rec)
         print(json.dumps(rec), flush=True)
-        rec_mem = rec
         # log-log slopes of the wall time: 1.0 is linear cost
         def slope(xs, ys):
             return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
@@ -389,7 +428,7 @@ def main(argv=None):
         print(json.dumps(rec), flush=True)
         print(f"\nscaling: wall time ~ M^{fits.get('M', float('nan')):.3f} N^{fits.get('N', float('nan')):.3f} "
               f"periods^{fits['periods']:.3f}; memory over {n_windows} windows: {mem[0]} -> {mem[-1]} bytes in use "
-              f"({rec_mem['first_half_bytes']:+d} bytes over the first half, {rec_mem['growth_bytes']:+d} over the second)")
+              f"({first_half:+d} bytes over the first half, {growth:+d} over the second)")
     save()
     print_table(records, meta)
     return 0

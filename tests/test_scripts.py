@@ -36,11 +36,14 @@ def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize("flag, value", [("--sizes", "64y256"), ("--scaling-size", "2x256"), ("--peer-sizes", "0x64"),
-                                         ("--memory-windows", "1")])
-def test_bench_throughput_refuses_bad_sizes_with_exit_2(flag, value, tmp_path):
+                                         ("--memory-windows", "1"), ("--kernels", "foo"), ("--precisions", "float16"),
+                                         ("--effect-sets", "bogus"), ("--peers", "numpyy"), ("--block-dims", "x"),
+                                         ("--max-registers", "8"), ("--periods", "0")])
+def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(flag, value, tmp_path):
     cmd = [sys.executable, os.path.join(ROOT, "scripts", "bench_throughput.py"), "--scaling", flag, value]
     res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert res.returncode == 2 and flag in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "bench_throughput.json").exists()     # refused before anything was timed
 
 
 def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
