@@ -30,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from vibsand import argtypes  # noqa: E402
 from vibsand.scene import builtin_path, parse_scene  # noqa: E402
 from vibsand.store import differing_datasets  # noqa: E402
 
@@ -173,23 +174,23 @@ def summarize(runs, single, members, dev) -> list:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu", help="cpu or cuda (workers: one per core / per GPU)")
-    ap.add_argument("--workers", default=None, help="comma-separated worker counts (default: 1 and all cores or GPUs)")
-    ap.add_argument("--grid", type=int, default=6, help="Gamma x omega points per axis (default 6: 36 members)")
-    ap.add_argument("--periods", type=int, default=100, help="drive periods (default 100)")
-    ap.add_argument("--cells", type=int, default=256, help="cells per layer (default 256)")
-    ap.add_argument("--repeats", type=int, default=1, help="seeds per point (default 1)")
-    ap.add_argument("--batch-size", type=int, default=32, help="the scene's batch size (default 32)")
-    ap.add_argument("--chunks-per-worker", type=int, default=None, help="default: 8 on cpu, 2 on cuda")
-    ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds over the worker counts (default 1)")
-    ap.add_argument("--max-foreign", type=float, default=0.1,
+    ap.add_argument("--device", type=argtypes.device(), default="cpu", help="cpu or cuda (workers: one per core / per GPU)")
+    ap.add_argument("--workers", type=argtypes.ints_in(1, 1024, empty=False), default=None, help="comma-separated worker counts (default: 1 and all cores or GPUs)")
+    ap.add_argument("--grid", type=argtypes.int_at_least(1), default=6, help="Gamma x omega points per axis (default 6: 36 members)")
+    ap.add_argument("--periods", type=argtypes.int_at_least(1), default=100, help="drive periods (default 100)")
+    ap.add_argument("--cells", type=argtypes.int_at_least(8), default=256, help="cells per layer (default 256)")
+    ap.add_argument("--repeats", type=argtypes.int_at_least(1), default=1, help="seeds per point (default 1)")
+    ap.add_argument("--batch-size", type=argtypes.int_at_least(1), default=32, help="the scene's batch size (default 32)")
+    ap.add_argument("--chunks-per-worker", type=argtypes.int_at_least(1), default=None, help="default: 8 on cpu, 2 on cuda")
+    ap.add_argument("--rounds", type=argtypes.int_at_least(1), default=1, help="interleaved rounds over the worker counts (default 1)")
+    ap.add_argument("--max-foreign", type=argtypes.number_in(0), default=0.1,
                     help="a run is clean when other processes used at most this many cores meanwhile "
                          "(default 0.1); the table has clean runs only")
-    ap.add_argument("--clean-runs", type=int, default=0,
+    ap.add_argument("--clean-runs", type=argtypes.int_at_least(0), default=0,
                     help="instead of --rounds: repeat until every worker count has this many clean runs, waiting "
                          "for the machine to be quiet before each (for shared machines)")
-    ap.add_argument("--wait-s", type=float, default=300.0, help="longest wait for quiet before a run (default 300)")
-    ap.add_argument("--budget-s", type=float, default=1800.0, help="give up on --clean-runs after this (default 1800)")
+    ap.add_argument("--wait-s", type=argtypes.number_in(0), default=300.0, help="longest wait for quiet before a run (default 300)")
+    ap.add_argument("--budget-s", type=argtypes.number_in(0), default=1800.0, help="give up on --clean-runs after this (default 1800)")
     ap.add_argument("--keep-files", action="store_true", help="keep every run's HDF5 file (default: the single one)")
     ap.add_argument("--scheduler", default=None, help="use a running cluster for every row instead (no --workers)")
     ap.add_argument("--no-single", action="store_true", help="skip the single-process run (no equality check)")
@@ -213,7 +214,7 @@ def main(argv=None) -> int:
         print("no CUDA device here", file=sys.stderr)
         return 2
     top = len(gpus) if cuda else cpu_count()
-    counts = [int(x) for x in args.workers.split(",")] if args.workers else sorted({1, top})
+    counts = args.workers if args.workers else sorted({1, top})
     text = scene_text(args.grid, args.periods, args.cells, args.repeats, args.batch_size)
     scene = parse_scene(text, name="scaleout")
     out_dir = Path(args.out_dir or tempfile.mkdtemp(prefix="vibsand-scaleout-"))

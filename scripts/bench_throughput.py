@@ -23,66 +23,9 @@ import time
 
 import numpy as np
 
+from vibsand import argtypes
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
-
-
-def parse_sizes(text):
-    """'MxN,MxN,...' -> [(M, N), ...], each at least 1x8; argparse's type for the size flags."""
-    out = []
-    for item in text.split(","):
-        try:
-            m, n = (int(x) for x in item.lower().split("x"))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{item!r} is not MxN (members x cells, e.g. 16384x512)") from None
-        if m < 1 or n < 8:
-            raise argparse.ArgumentTypeError(f"{item!r}: members must be >= 1 and cells >= 8")
-        out.append((m, n))
-    return out
-
-
-def parse_sizes_or_none(text):
-    return [] if text in ("", "none") else parse_sizes(text)
-
-
-def names_of(*allowed):
-    """argparse type: a comma list of names from `allowed` (empty allowed) -> list."""
-    def parse(text):
-        names = [x for x in text.split(",") if x]
-        bad = [x for x in names if x not in allowed]
-        if bad:
-            raise argparse.ArgumentTypeError(f"{bad[0]!r} is not one of {', '.join(allowed)}")
-        return names
-    return parse
-
-
-def ints_in(lo, hi):
-    """argparse type: a comma list of integers in [lo, hi] (empty allowed) -> list."""
-    def parse(text):
-        out = []
-        for x in (x for x in text.split(",") if x):
-            try:
-                v = int(x)
-            except ValueError:
-                raise argparse.ArgumentTypeError(f"{x!r} is not an integer") from None
-            if not lo <= v <= hi:
-                raise argparse.ArgumentTypeError(f"{v} is outside [{lo}, {hi}]")
-            out.append(v)
-        return out
-    return parse
-
-
-def at_least(lo):
-    """argparse type: an integer >= lo."""
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {v}")
-        return v
-    return parse
 
 
 def member_table(m, n, rng, *, neutral=None):
@@ -215,27 +158,28 @@ def device_name(device):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--sizes", type=parse_sizes, default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
-    ap.add_argument("--precisions", type=names_of("float32", "float64"), default="float32,float64")
-    ap.add_argument("--effect-sets", type=names_of("oscillon", "minimal"), default="oscillon,minimal")
-    ap.add_argument("--kernels", type=names_of("tiled", "loop", "auto"), default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
-    ap.add_argument("--loop-sizes", type=parse_sizes_or_none, default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
-    ap.add_argument("--periods", type=at_least(1), default=1)
-    ap.add_argument("--peers", type=names_of("numpy", "torch", "torch-compile", "jax"), default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
-    ap.add_argument("--peer-sizes", type=parse_sizes, default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
-    ap.add_argument("--peer-steps", type=at_least(1), default=20)
-    ap.add_argument("--repeats", type=at_least(1), default=None,
+    ap.add_argument("--device", type=argtypes.device(), default="cpu")
+    ap.add_argument("--sizes", type=argtypes.sizes(), default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
+    ap.add_argument("--precisions", type=argtypes.names_of("float32", "float64"), default="float32,float64")
+    ap.add_argument("--effect-sets", type=argtypes.names_of("oscillon", "minimal"), default="oscillon,minimal")
+    ap.add_argument("--kernels", type=argtypes.names_of("tiled", "loop", "auto"), default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
+    ap.add_argument("--loop-sizes", type=argtypes.sizes_or_none(), default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
+    ap.add_argument("--periods", type=argtypes.int_at_least(1), default=1)
+    ap.add_argument("--peers", type=argtypes.names_of("numpy", "torch", "torch-compile", "jax"), default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
+    ap.add_argument("--peer-sizes", type=argtypes.sizes(), default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
+    ap.add_argument("--peer-steps", type=argtypes.int_at_least(1), default=20)
+    ap.add_argument("--repeats", type=argtypes.int_at_least(1), default=None,
                     help="timed repeats of every measurement, the median reported (default: 3 on the CPU, "
                          "where short timings vary run to run; 1 on CUDA)")
     ap.add_argument("--per-effect", action="store_true", help="time every single-effect kernel and the zero-weight variants")
     ap.add_argument("--scaling", action="store_true", help="time vs M, N and periods, and memory over a long run")
-    ap.add_argument("--scaling-size", type=parse_sizes, default=None, metavar="MxN",
-                    help="--scaling: the size the scans double and halve from (default 16384x512 on CUDA, 64x256 on CPU)")
-    ap.add_argument("--memory-windows", type=at_least(2), default=60,
+    ap.add_argument("--scaling-size", type=argtypes.sizes(4, 16), default=None, metavar="MxN",
+                    help="--scaling: the size the scans double and halve from, at least 4x16 as they go down to M/4 "
+                         "and N/2 (default 16384x512 on CUDA, 64x256 on CPU)")
+    ap.add_argument("--memory-windows", type=argtypes.int_at_least(2), default=60,
                     help="--scaling: one-period launch windows of the long run whose memory is tracked "
                          "(default 60; the bytes in use are sampled at up to 61 points)")
-    ap.add_argument("--block-dims", type=ints_in(0, 1024), default="0",
+    ap.add_argument("--block-dims", type=argtypes.ints_in(0, 1024), default="0",
                     help="comma list of tiled-kernel block sizes to time (0: the solver's default, the largest divisor of N up to 256)")
     ap.add_argument("--fast-math", action="store_true",
                     help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
@@ -246,7 +190,7 @@ def main(argv=None):
                          "so compare member-periods/s)")
     ap.add_argument("--scalar-math", action="store_true",
                     help="CPU: also time the tiled kernel without libmvec's vector exp/pow (the loop kernel's bits)")
-    ap.add_argument("--max-registers", type=ints_in(16, 255), default="",
+    ap.add_argument("--max-registers", type=argtypes.ints_in(16, 255), default="",
                     help="comma list of register caps per thread; each is timed as a tiled variant at every "
                          "--block-dims entry (CUDA __maxnreg__)")
     ap.add_argument("--json", default="bench_throughput.json",
@@ -267,9 +211,6 @@ def main(argv=None):
     # every option is checked before a peer is imported or anything is timed
     repeats = args.repeats if args.repeats is not None else (1 if cuda else 3)
     scaling_size = args.scaling_size[0] if args.scaling_size else ((16384, 512) if cuda else (64, 256))
-    if scaling_size[0] < 4 or scaling_size[1] < 16:
-        ap.error(f"--scaling-size must be at least 4x16 (its scans go down to M/4 and N/2), got "
-                 f"{scaling_size[0]}x{scaling_size[1]}")
     sizes = args.sizes if args.sizes else (
         [(m, n) for m in (1024, 16384, 65536) for n in (256, 512, 1024)] if cuda else [(64, 256)])
     kernels = args.kernels if args.kernels else ["tiled"]

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from vibsand import argtypes
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
@@ -86,17 +87,17 @@ def agreement(device: str, *, members: int = 8, n_cells: int = 128, checkpoints=
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda:0", help="the device compared with the CPU (cpu: a self-check)")
-    ap.add_argument("--members", type=int, default=8)
-    ap.add_argument("--cells", type=int, default=128)
-    ap.add_argument("--periods", default="5,50", help="comma list of checkpoints in drive periods")
+    ap.add_argument("--device", type=argtypes.device(), default="cuda:0", help="the device compared with the CPU (cpu: a self-check)")
+    ap.add_argument("--members", type=argtypes.int_at_least(1), default=8)
+    ap.add_argument("--cells", type=argtypes.int_at_least(8), default=128)
+    ap.add_argument("--periods", type=argtypes.ints_in(1, empty=False), default="5,50",
+                    help="comma list of increasing checkpoints in drive periods")
     ap.add_argument("--fast-math", action="store_true", help="also the float32 tiled kernel built with --use_fast_math")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    checkpoints = tuple(int(x) for x in a.periods.split(","))
-    if any(c <= 0 for c in checkpoints) or list(checkpoints) != sorted(set(checkpoints)):
-        print("vibsand: --periods must be increasing positive integers", file=sys.stderr)
-        return 2
+    checkpoints = tuple(a.periods)
+    if list(checkpoints) != sorted(set(checkpoints)):
+        ap.error(f"argument --periods: {','.join(map(str, checkpoints))} is not increasing")
     print(f"{'geometry':7s} {'prec':8s} {'kernel':14s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
           f"{'max|d amp|':>11s}   per member max|dh|")
     rows = agreement(a.device, members=a.members, n_cells=a.cells, checkpoints=checkpoints, fast_math=a.fast_math)

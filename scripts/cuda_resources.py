@@ -24,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from vibsand import argtypes
 
 # sm_90 (H100) per-multiprocessor limits (CUDA C++ Programming Guide, compute capability 9.0)
 SM90 = dict(regs=65536, smem=233472, smem_block_reserved=1024, warps=64, blocks=32, reg_unit=256)
@@ -134,11 +135,11 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--arch", type=int, default=90, help="CUDA compute capability x10 (default 90: H100/H200)")
-    ap.add_argument("--cells", default="256,512,1024", help="comma list of grid sizes N")
-    ap.add_argument("--precisions", default="float32,float64")
-    ap.add_argument("--block-dims", default="0", help="comma list (0: the solver's default, min(N, 256))")
-    ap.add_argument("--max-registers", default="0,128", help="comma list of register caps (0: none)")
+    ap.add_argument("--arch", type=argtypes.int_at_least(10), default=90, help="CUDA compute capability x10 (default 90: H100/H200)")
+    ap.add_argument("--cells", type=argtypes.ints_in(8, 1 << 20, empty=False), default="256,512,1024", help="comma list of grid sizes N")
+    ap.add_argument("--precisions", type=argtypes.names_of("float32", "float64", empty=False), default="float32,float64")
+    ap.add_argument("--block-dims", type=argtypes.ints_in(0, 1024, empty=False), default="0", help="comma list (0: the solver's default, min(N, 256))")
+    ap.add_argument("--max-registers", type=argtypes.ints_in(0, 255, empty=False), default="0,128", help="comma list of register caps (0: none)")
     ap.add_argument("--fast-math", action="store_true", help="also compile each variant with --use_fast_math")
     ap.add_argument("--euler", action="store_true", help="also compile forward Euler (time_order 1)")
     ap.add_argument("--loop", action="store_true", help="also compile the loop kernel (one thread per member)")
@@ -154,19 +155,18 @@ def main(argv=None) -> int:
         print(f"error: --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
               f"(NVRTC targets: {sorted(archs) or 'none'})", file=sys.stderr)
         return 2
-    ints = lambda s: [int(x) for x in s.split(",") if x != ""]  # noqa: E731
     records = []
     cols = ("kernel", "precision", "cells", "block_dim", "max_registers", "fast_math", "time_order", "registers",
             "frame_bytes", "shared_bytes", "blocks_per_sm", "warps_per_sm", "limited_by")
     print(" ".join(f"{c:>13}" for c in cols))
-    for prec in args.precisions.split(","):
+    for prec in args.precisions:
         jobs = []
-        for n in ints(args.cells):
-            for bd in ints(args.block_dims):
+        for n in args.cells:
+            for bd in args.block_dims:
                 bd = bd or default_block_dim(n)
                 if bd > n or n % bd:
                     continue
-                for cap in ints(args.max_registers):
+                for cap in args.max_registers:
                     for fm in ([False, True] if args.fast_math else [False]):
                         for order in ([2, 1] if args.euler else [2]):
                             jobs.append(dict(kernel="tiled", cells=n, block_dim=bd, max_registers=cap, fast_math=fm,

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vibsand import argtypes
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import STATUS_NAMES, Effects, Ensemble
@@ -409,7 +410,7 @@ def table(outcomes, markdown=False) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
+    ap.add_argument("--device", type=argtypes.device(), default="cpu", help="Warp device: cpu (default) or cuda:0")
     ap.add_argument("--slow", action="store_true", help="the full set (10^4 periods, 4096 cells, ...): minutes")
     ap.add_argument("--only", default=None, metavar="TEXT", help="only the cases whose name contains TEXT")
     ap.add_argument("--kernel", default=None, choices=("auto", "loop", "tiled"), help="override each case's kernel (default: auto)")

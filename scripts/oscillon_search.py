@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 
+from vibsand import argtypes
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
@@ -60,23 +61,23 @@ def classify(obs, status, length, k=10, amp_min=0.05, p2_ratio=0.2, tol=0.1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--members", type=int, default=64)
-    ap.add_argument("--periods", type=int, default=40)
-    ap.add_argument("--cells", type=int, default=256)
-    ap.add_argument("--geometry", default="planar,radial")
-    ap.add_argument("--length", type=float, default=40.0, help="planar L; the radial disk has radius L/2")
-    ap.add_argument("--gamma-range", default="1.8,3.6")
+    ap.add_argument("--device", type=argtypes.device(), default="cpu")
+    ap.add_argument("--members", type=argtypes.int_at_least(1), default=64)
+    ap.add_argument("--periods", type=argtypes.int_at_least(1), default=40)
+    ap.add_argument("--cells", type=argtypes.int_at_least(8), default=256)
+    ap.add_argument("--geometry", type=argtypes.names_of("planar", "radial", empty=False), default="planar,radial")
+    ap.add_argument("--length", type=argtypes.number_in(0, lo_open=True), default=40.0, help="planar L; the radial disk has radius L/2")
+    ap.add_argument("--gamma-range", type=argtypes.interval(0), default="1.8,3.6", help="lo,hi of the sampled Gamma")
     ap.add_argument("--vary-hysteresis", action="store_true", help="also sample B1, eta, kappa over [0.5, 2] x paper")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=argtypes.int_at_least(0), default=0)
     ap.add_argument("--json", default="oscillon_search.json")
     ap.add_argument("--npz", default="oscillon_candidates.npz")
     args = ap.parse_args(argv)
-    g_lo, g_hi = map(float, args.gamma_range.split(","))
+    g_lo, g_hi = args.gamma_range
     rng = np.random.default_rng(args.seed)
     summary = dict(args=vars(args), groups={})
     keep = {}
-    for geo in args.geometry.split(","):
+    for geo in args.geometry:
         m = args.members
         d = 7 if args.vary_hysteresis else 4
         u = lhs(rng, m, d)

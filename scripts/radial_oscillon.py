@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from vibsand import argtypes
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
@@ -73,11 +74,11 @@ def run(pt, n, periods, device, precision="float32", initial=None, snapshot_last
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--periods", type=int, default=300)
-    ap.add_argument("--cells", type=int, default=128)
-    ap.add_argument("--gamma-scan", default="2.9,3.9,0.05", help="start,stop,step of the continuation scan")
-    ap.add_argument("--scan-periods", type=int, default=200)
+    ap.add_argument("--device", type=argtypes.device(), default="cpu")
+    ap.add_argument("--periods", type=argtypes.int_at_least(1), default=300)
+    ap.add_argument("--cells", type=argtypes.int_at_least(8), default=128)
+    ap.add_argument("--gamma-scan", type=argtypes.scan(0), default="2.9,3.9,0.05", help="start,stop,step of the continuation scan")
+    ap.add_argument("--scan-periods", type=argtypes.int_at_least(1), default=200)
     ap.add_argument("--no-resolution-check", action="store_true")
     ap.add_argument("--out", default=".")
     ap.add_argument("--json", default="radial_oscillon.json")
@@ -118,7 +119,7 @@ def main(argv=None):
             print(f"continued at N={n}: oscillon={bool(al[0])} " + " ".join(f"{k}={float(x[0]):.4g}" for k, x in st1.items())
                   + f" axis h {s1[0, -2, 0]:.4f}/{s1[0, -1, 0]:.4f}", flush=True)
     # 2. continuation in Gamma at omega = 1.6
-    a, b, s = map(float, args.gamma_scan.split(","))
+    a, b, s = args.gamma_scan
     gam = np.round(np.arange(a, b + 0.5 * s, s), 4)
     m = gam.size
     ens2, obs2, _ = run(table(m, gamma=gam), args.cells, args.scan_periods, args.device,

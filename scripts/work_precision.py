@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from vibsand import argtypes
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
 from vibsand.validate import monodromy
@@ -72,9 +73,10 @@ def coarsen(h, n):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--periods", type=int, default=50)
-    ap.add_argument("--ref-cells", type=int, default=1024)
+    ap.add_argument("--device", type=argtypes.device(), default="cpu")
+    ap.add_argument("--periods", type=argtypes.int_at_least(1), default=50)
+    ap.add_argument("--ref-cells", type=argtypes.int_at_least(1024, multiple_of=512), default=1024,
+                    help="cells of the float64 reference, a multiple of the finest grid (512)")
     ap.add_argument("--quick", action="store_true", help="tiny sweep (CI smoke test)")
     ap.add_argument("--json", default="work_precision.json")
     ap.add_argument("--out", default="work_precision.png")

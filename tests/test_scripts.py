@@ -46,6 +46,28 @@ def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(f
     assert not (tmp_path / "bench_throughput.json").exists()     # refused before anything was timed
 
 
+@pytest.mark.parametrize("script, flag, value", [
+    ("bench_throughput.py", "--device", "gpu"),
+    ("bench_scaleout.py", "--workers", "1,two"), ("bench_scaleout.py", "--workers", "0"),
+    ("bench_scaleout.py", "--cells", "4"), ("bench_scaleout.py", "--max-foreign", "nan"),
+    ("cuda_agreement.py", "--periods", "5,x"), ("cuda_agreement.py", "--periods", "50,5"),
+    ("cuda_agreement.py", "--members", "0"),
+    ("cuda_resources.py", "--cells", "256,big"), ("cuda_resources.py", "--precisions", "float16"),
+    ("cuda_resources.py", "--max-registers", "300"),
+    ("hard_cases.py", "--device", "cuda0"),
+    ("oscillon_search.py", "--gamma-range", "3.6,1.8"), ("oscillon_search.py", "--geometry", "planar,sphere"),
+    ("oscillon_search.py", "--length", "0"),
+    ("radial_oscillon.py", "--gamma-scan", "2.9,3.9,0"), ("radial_oscillon.py", "--gamma-scan", "2.9,3.9"),
+    ("work_precision.py", "--ref-cells", "1000"), ("work_precision.py", "--periods", "-1"),
+])
+def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, flag, value, tmp_path):
+    cmd = [sys.executable, os.path.join(ROOT, "scripts", script), flag, value]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2, res.stderr
+    assert f"argument {flag}" in res.stderr and "Traceback" not in res.stderr
+    assert list(tmp_path.iterdir()) == []          # refused before anything was written
+
+
 def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
     run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
                "--effect-sets", "oscillon", "--peers", "", "--repeats", "1", "--scaling", "--scaling-size", "8x32",
