@@ -75,7 +75,8 @@ def run(pt, n, periods, device, precision="float32", initial=None, snapshot_last
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu")
-    ap.add_argument("--periods", type=argtypes.int_at_least(1), default=300)
+    ap.add_argument("--periods", type=argtypes.int_at_least(2), default=300,
+                    help="periods to grow the oscillon (at least 2: its last two phases are compared)")
     ap.add_argument("--cells", type=argtypes.int_at_least(8), default=128)
     ap.add_argument("--gamma-scan", type=argtypes.scan(0), default="2.9,3.9,0.05", help="start,stop,step of the continuation scan")
     ap.add_argument("--scan-periods", type=argtypes.int_at_least(1), default=200)

@@ -57,7 +57,7 @@ def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(f
     ("hard_cases.py", "--device", "cuda0"),
     ("oscillon_search.py", "--gamma-range", "3.6,1.8"), ("oscillon_search.py", "--geometry", "planar,sphere"),
     ("oscillon_search.py", "--length", "0"),
-    ("radial_oscillon.py", "--gamma-scan", "2.9,3.9,0"), ("radial_oscillon.py", "--gamma-scan", "2.9,3.9"),
+    ("radial_oscillon.py", "--gamma-scan", "2.9,3.9,0"), ("radial_oscillon.py", "--periods", "1"), ("radial_oscillon.py", "--gamma-scan", "2.9,3.9"),
     ("work_precision.py", "--ref-cells", "1000"), ("work_precision.py", "--periods", "-1"),
 ])
 def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, flag, value, tmp_path):
