@@ -200,6 +200,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.report:
         return print_markdown(args.report)
+    args.device = argtypes.require_device(ap, args.device)
     block_dims = args.block_dims
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
                                   (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True)),

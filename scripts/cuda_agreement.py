@@ -98,6 +98,7 @@ def main(argv=None) -> int:
     checkpoints = tuple(a.periods)
     if list(checkpoints) != sorted(set(checkpoints)):
         ap.error(f"argument --periods: {','.join(map(str, checkpoints))} is not increasing")
+    a.device = argtypes.require_device(ap, a.device)
     print(f"{'geometry':7s} {'prec':8s} {'kernel':14s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
           f"{'max|d amp|':>11s}   per member max|dh|")
     rows = agreement(a.device, members=a.members, n_cells=a.cells, checkpoints=checkpoints, fast_math=a.fast_math)

@@ -423,6 +423,7 @@ def main(argv=None) -> int:
         for c in sel:
             print(f"{c.name:28s} {'slow' if c.slow else 'fast'}  {c.what}")
         return 0
+    a.device = argtypes.require_device(ap, a.device)
     outs = []
     for c in sel:
         if a.kernel:

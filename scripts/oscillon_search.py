@@ -73,6 +73,7 @@ def main(argv=None):
     ap.add_argument("--json", default="oscillon_search.json")
     ap.add_argument("--npz", default="oscillon_candidates.npz")
     args = ap.parse_args(argv)
+    args.device = argtypes.require_device(ap, args.device)
     g_lo, g_hi = args.gamma_range
     rng = np.random.default_rng(args.seed)
     summary = dict(args=vars(args), groups={})

@@ -84,6 +84,7 @@ def main(argv=None):
     ap.add_argument("--out", default=".")
     ap.add_argument("--json", default="radial_oscillon.json")
     args = ap.parse_args(argv)
+    args.device = argtypes.require_device(ap, args.device)
     t0 = time.perf_counter()
     result = dict(found=FOUND, radius=RADIUS, omega=PAPER_OSCILLON["omega"], device=args.device)
     # 1. grow it, at two resolutions and both precisions

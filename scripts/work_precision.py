@@ -81,6 +81,7 @@ def main(argv=None):
     ap.add_argument("--json", default="work_precision.json")
     ap.add_argument("--out", default="work_precision.png")
     args = ap.parse_args(argv)
+    args.device = argtypes.require_device(ap, args.device)
     rows = []
     if args.quick:
         cells, safeties, orders, precs, osc_cells, periods, ref_n = [32, 64], [0.5], [2], ["float64"], [32], 2, 64

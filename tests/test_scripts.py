@@ -68,6 +68,16 @@ def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, fl
     assert list(tmp_path.iterdir()) == []          # refused before anything was written
 
 
+@pytest.mark.parametrize("script", ["bench_throughput.py", "cuda_agreement.py", "hard_cases.py", "oscillon_search.py",
+                                    "work_precision.py", "radial_oscillon.py"])
+def test_every_script_refuses_a_device_this_machine_lacks_with_exit_2(script, tmp_path):
+    cmd = [sys.executable, os.path.join(ROOT, "scripts", script), "--device", "cuda:63"]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2, res.stderr
+    assert "argument --device: 'cuda:63': no such device here; available: cpu" in res.stderr
+    assert "Traceback" not in res.stderr and list(tmp_path.iterdir()) == []
+
+
 def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
     run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
                "--effect-sets", "oscillon", "--peers", "", "--repeats", "1", "--scaling", "--scaling-size", "8x32",

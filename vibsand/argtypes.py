@@ -15,7 +15,7 @@ import argparse
 import math
 
 __all__ = ["sizes", "sizes_or_none", "names_of", "ints_in", "int_at_least", "number_in", "interval", "scan",
-           "device"]
+           "device", "require_device"]
 
 _Bad = argparse.ArgumentTypeError
 
@@ -164,3 +164,18 @@ def device():
             return d
         raise _Bad(f"{d!r}: must be cpu, cuda or cuda:N")
     return parse
+
+
+def require_device(parser: argparse.ArgumentParser, name: str, flag: str = "--device") -> str:
+    """`name` as Warp calls it ('cuda' -> 'cuda:0') if this machine has it; else parser.error.
+
+    Call it right after parse_args: a CUDA device on a machine without one is exit 2 with one
+    error line naming the flag and the devices there are, not Warp's traceback mid-run.
+    """
+    from .errors import InputError
+    from .runner import check_device
+
+    try:
+        return check_device(name, flag)
+    except InputError as e:
+        parser.error(f"argument {flag}: {e.value!r}: {e.allowed}")
