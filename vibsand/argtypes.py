@@ -1,8 +1,9 @@
 """argparse types shared by the scripts: comma lists, sizes, ranges and device names.
 
-Each function returns an argparse ``type=`` callable. A bad value raises
-``argparse.ArgumentTypeError`` with the allowed range, so argparse prints one line naming the
-flag and exits with code 2 before the script imports Warp or times anything; no traceback.
+Each function but :func:`require_device` returns an argparse ``type=`` callable. A bad value
+raises ``argparse.ArgumentTypeError`` with the allowed range, so argparse prints its usage and
+one error line naming the flag and exits with code 2 before the script computes or writes
+anything; no traceback.
 
 >>> sizes()("64x256,1024x512")
 [(64, 256), (1024, 512)]
