@@ -58,6 +58,7 @@ def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(f
     ("oscillon_search.py", "--gamma-range", "3.6,1.8"), ("oscillon_search.py", "--geometry", "planar,sphere"),
     ("oscillon_search.py", "--length", "0"),
     ("radial_oscillon.py", "--gamma-scan", "2.9,3.9,0"), ("radial_oscillon.py", "--periods", "1"), ("radial_oscillon.py", "--gamma-scan", "2.9,3.9"),
+    ("bench_ball.py", "--gamma-range", "3,9"), ("bench_ball.py", "--gammas", "0"), ("bench_ball.py", "--device", "cuda"),
     ("work_precision.py", "--ref-cells", "1000"), ("work_precision.py", "--periods", "-1"),
 ])
 def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, flag, value, tmp_path):
@@ -92,6 +93,14 @@ def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
     assert set(fits) == {"M", "N", "periods"} and all(np.isfinite(v) for v in fits.values())
 
 
+def test_bench_ball_times_every_range_and_writes_json(tmp_path):
+    out = run_script("bench_ball.py", "--gammas", "50", "--repeats", "1", "--json", "b.json", tmp_path=tmp_path)
+    rows = json.load(open(tmp_path / "b.json"))["rows"]
+    assert [r["function"] for r in rows] == ["attractor"] * 4 + ["impact_speed"]
+    assert all(r["gammas"] == 50 and r["best_s"] > 0 for r in rows)
+    assert "Gammas/s" in out
+
+
 def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
     run_script("work_precision.py", "--quick", "--json", "w.json", "--out", "w.png", tmp_path=tmp_path)
     rows = json.load(open(tmp_path / "w.json"))["rows"]
@@ -109,7 +118,8 @@ def test_oscillon_search_classifies_every_member(tmp_path):
         assert sum(summary["groups"][geo]["counts"].values()) == 4
 
 
-@pytest.mark.parametrize("script", ["bench_throughput.py", "work_precision.py", "oscillon_search.py", "cuda_agreement.py"])
+@pytest.mark.parametrize("script", ["bench_throughput.py", "work_precision.py", "oscillon_search.py", "cuda_agreement.py",
+                                    "bench_ball.py", "bench_scaleout.py", "hard_cases.py", "radial_oscillon.py"])
 def test_scripts_take_a_device_flag(script, tmp_path):
     out = run_script(script, "--help", tmp_path=tmp_path)
     assert "--device" in out
