@@ -38,6 +38,8 @@ def test_names_keep_order_and_refuse_unknown_names():
         parse("float32,float16")
     with pytest.raises(Bad, match="at least one"):
         argtypes.names_of("a", "b", empty=False)("")
+    with pytest.raises(Bad, match="'float32' is named twice"):
+        parse("float32,float64,float32")
 
 
 @given(st.lists(st.integers(-50, 50), max_size=8))

@@ -77,7 +77,7 @@ def sizes_or_none(min_members: int = 1, min_cells: int = 8):
 
 
 def names_of(*allowed: str, empty: bool = True):
-    """A comma list of names from `allowed` -> list (an empty list only where `empty`)."""
+    """A comma list of distinct names from `allowed` -> list (an empty list only where `empty`)."""
     def parse(text):
         names = _items(text)
         bad = [x for x in names if x not in allowed]
@@ -85,6 +85,9 @@ def names_of(*allowed: str, empty: bool = True):
             raise _Bad(f"{bad[0]!r} is not one of {', '.join(allowed)}")
         if not names and not empty:
             raise _Bad(f"needs at least one of {', '.join(allowed)}")
+        twice = [x for i, x in enumerate(names) if x in names[:i]]
+        if twice:
+            raise _Bad(f"{twice[0]!r} is named twice")
         return names
     return parse
 
