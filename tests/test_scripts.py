@@ -49,7 +49,7 @@ def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(f
 @pytest.mark.parametrize("script, flag, value", [
     ("bench_throughput.py", "--device", "gpu"),
     ("bench_scaleout.py", "--workers", "1,two"), ("bench_scaleout.py", "--workers", "0"),
-    ("bench_scaleout.py", "--cells", "4"), ("bench_scaleout.py", "--max-foreign", "nan"),
+    ("bench_scaleout.py", "--cells", "4"), ("bench_scaleout.py", "--periods", "3"), ("bench_scaleout.py", "--max-foreign", "nan"),
     ("cuda_agreement.py", "--periods", "5,x"), ("cuda_agreement.py", "--periods", "50,5"),
     ("cuda_agreement.py", "--members", "0"),
     ("cuda_resources.py", "--cells", "256,big"), ("cuda_resources.py", "--precisions", "float16"),
@@ -99,6 +99,42 @@ def test_bench_ball_times_every_range_and_writes_json(tmp_path):
     assert [r["function"] for r in rows] == ["attractor"] * 4 + ["impact_speed"]
     assert all(r["gammas"] == 50 and r["best_s"] > 0 for r in rows)
     assert "Gammas/s" in out
+
+
+def test_bench_scaleout_one_worker_is_bit_equal_to_the_single_process_run(tmp_path):
+    pytest.importorskip("distributed")
+    run_script("bench_scaleout.py", "--device", "cpu", "--workers", "1", "--grid", "2", "--periods", "4",
+               "--cells", "16", "--json", "s.json", tmp_path=tmp_path)
+    doc = json.load(open(tmp_path / "s.json"))
+    assert doc["scene"]["members"] == 4
+    assert [r["workers"] for r in doc["runs"]] == [1] and doc["runs"][0]["bit_equal_to_single"] is True
+
+
+def test_radial_oscillon_script_grows_and_scans_at_a_tiny_size(tmp_path):
+    run_script("radial_oscillon.py", "--periods", "2", "--cells", "32", "--no-resolution-check", "--scan-periods",
+               "1", "--gamma-scan", "2.9,3.0,0.1", "--out", ".", "--json", "r.json", tmp_path=tmp_path)
+    doc = json.load(open(tmp_path / "r.json"))
+    assert [r["gamma"] for r in doc["scan"]] == [2.9, 3.0]
+    assert (tmp_path / "radial_oscillon.png").stat().st_size > 1000
+
+
+def test_hard_cases_script_runs_one_case_and_writes_its_outcomes(tmp_path):
+    run_script("hard_cases.py", "--only", "thin-hole", "--json", "h.json", tmp_path=tmp_path)
+    outs = json.load(open(tmp_path / "h.json"))
+    assert outs and all(o["case"].startswith("thin-hole") for o in outs)
+    assert all(o["status"] == o["expected"] for o in outs)
+
+
+def test_cuda_resources_script_compiles_one_variant_for_sm90(tmp_path):
+    cmd = [sys.executable, os.path.join(ROOT, "scripts", "cuda_resources.py"), "--cells", "64", "--precisions",
+           "float32", "--max-registers", "0", "--json", "c.json"]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    if res.returncode == 2 and "cannot compile CUDA for sm_90" in res.stderr:
+        pytest.skip("this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = res.stdout
+    recs = json.load(open(tmp_path / "c.json"))["records"]
+    assert len(recs) == 1 and recs[0]["cells"] == 64 and recs[0]["registers"] > 0, out
 
 
 def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
