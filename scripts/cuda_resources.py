@@ -24,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
 from vibsand import argtypes
 
 # sm_90 (H100) per-multiprocessor limits (CUDA C++ Programming Guide, compute capability 9.0)
