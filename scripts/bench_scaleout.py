@@ -34,6 +34,7 @@ from vibsand import argtypes  # noqa: E402
 from vibsand.errors import InputError  # noqa: E402
 from vibsand.scene import builtin_path, parse_scene  # noqa: E402
 from vibsand.store import differing_datasets  # noqa: E402
+from vibsand.verdict import LAST_MIN  # noqa: E402
 
 
 def scene_text(grid: int, periods: int, cells: int, repeats: int, batch_size: int) -> str:
@@ -178,8 +179,8 @@ def main(argv=None) -> int:
     ap.add_argument("--device", type=argtypes.device(), default="cpu", help="cpu or cuda (workers: one per core / per GPU)")
     ap.add_argument("--workers", type=argtypes.ints_in(1, 1024, empty=False), default=None, help="comma-separated worker counts (default: 1 and all cores or GPUs)")
     ap.add_argument("--grid", type=argtypes.int_at_least(1), default=6, help="Gamma x omega points per axis (default 6: 36 members)")
-    ap.add_argument("--periods", type=argtypes.int_at_least(4), default=100,
-                    help="drive periods, at least 4: the verdict needs 4 (default 100)")
+    ap.add_argument("--periods", type=argtypes.int_at_least(LAST_MIN), default=100,
+                    help=f"drive periods, at least {LAST_MIN}: the verdict needs {LAST_MIN} (default 100)")
     ap.add_argument("--cells", type=argtypes.int_at_least(8), default=256, help="cells per layer (default 256)")
     ap.add_argument("--repeats", type=argtypes.int_at_least(1), default=1, help="seeds per point (default 1)")
     ap.add_argument("--batch-size", type=argtypes.int_at_least(1), default=32, help="the scene's batch size (default 32)")
@@ -211,10 +212,8 @@ def main(argv=None) -> int:
     from vibsand.runner import run_scene
 
     cuda = args.device.startswith("cuda")
+    argtypes.require_device(ap, args.device)
     gpus = cuda_devices_here() if cuda else []
-    if cuda and not gpus:
-        print("no CUDA device here", file=sys.stderr)
-        return 2
     top = len(gpus) if cuda else cpu_count()
     counts = args.workers if args.workers else sorted({1, top})
     text = scene_text(args.grid, args.periods, args.cells, args.repeats, args.batch_size)

@@ -163,7 +163,7 @@ def main(argv=None):
     ap.add_argument("--precisions", type=argtypes.names_of("float32", "float64"), default="float32,float64")
     ap.add_argument("--effect-sets", type=argtypes.names_of("oscillon", "minimal"), default="oscillon,minimal")
     ap.add_argument("--kernels", type=argtypes.names_of("tiled", "loop", "auto"), default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
-    ap.add_argument("--loop-sizes", type=argtypes.sizes_or_none(), default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
+    ap.add_argument("--loop-sizes", type=argtypes.sizes(empty=True), default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
     ap.add_argument("--periods", type=argtypes.int_at_least(1), default=1)
     ap.add_argument("--peers", type=argtypes.names_of("numpy", "torch", "torch-compile", "jax"), default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
     ap.add_argument("--peer-sizes", type=argtypes.sizes(), default=None, help="sizes for the peers (default: 16384x512 on CUDA, --sizes on CPU)")
@@ -201,12 +201,11 @@ def main(argv=None):
     if args.report:
         return print_markdown(args.report)
     args.device = argtypes.require_device(ap, args.device)
-    block_dims = args.block_dims
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
                                   (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True)),
                                   (args.scalar_math, dict(vector_math=False))) if on]
     variants += [dict(max_registers=r, block_dim=bd) for r in args.max_registers
-                 for bd in block_dims]
+                 for bd in args.block_dims]
 
     cuda = args.device.startswith("cuda")
     # every option is checked before a peer is imported or anything is timed
@@ -269,7 +268,7 @@ def main(argv=None):
         for es in args.effect_sets:
             for (m, n) in sizes:
                 for kern in kernels:
-                    for bd in (block_dims if kern == "tiled" else [0]):
+                    for bd in (args.block_dims if kern == "tiled" else [0]):
                         if bd and (bd > n or n % bd):
                             continue
                         run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,

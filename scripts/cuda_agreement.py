@@ -90,14 +90,12 @@ def main(argv=None) -> int:
     ap.add_argument("--device", type=argtypes.device(), default="cuda:0", help="the device compared with the CPU (cpu: a self-check)")
     ap.add_argument("--members", type=argtypes.int_at_least(1), default=8)
     ap.add_argument("--cells", type=argtypes.int_at_least(8), default=128)
-    ap.add_argument("--periods", type=argtypes.ints_in(1, empty=False), default="5,50",
+    ap.add_argument("--periods", type=argtypes.ints_in(1, empty=False, increasing=True), default="5,50",
                     help="comma list of increasing checkpoints in drive periods")
     ap.add_argument("--fast-math", action="store_true", help="also the float32 tiled kernel built with --use_fast_math")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     checkpoints = tuple(a.periods)
-    if list(checkpoints) != sorted(set(checkpoints)):
-        ap.error(f"argument --periods: {','.join(map(str, checkpoints))} is not increasing")
     a.device = argtypes.require_device(ap, a.device)
     print(f"{'geometry':7s} {'prec':8s} {'kernel':14s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
           f"{'max|d amp|':>11s}   per member max|dh|")

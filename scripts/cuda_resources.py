@@ -153,9 +153,8 @@ def main(argv=None) -> int:
 
     archs = nvrtc_archs()
     if args.arch not in archs:
-        print(f"error: --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
-              f"(NVRTC targets: {sorted(archs) or 'none'})", file=sys.stderr)
-        return 2
+        ap.error(f"argument --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
+                 f"(NVRTC targets: {sorted(archs) or 'none'})")
     records = []
     cols = ("kernel", "precision", "cells", "block_dim", "max_registers", "fast_math", "time_order", "registers",
             "frame_bytes", "shared_bytes", "blocks_per_sm", "warps_per_sm", "limited_by")

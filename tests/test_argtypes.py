@@ -27,7 +27,9 @@ def test_sizes_bounds_are_the_callers():
     assert argtypes.sizes(4, 16)("4x16") == [(4, 16)]
     with pytest.raises(Bad, match="members must be >= 4 and cells >= 16"):
         argtypes.sizes(4, 16)("2x256")
-    assert argtypes.sizes_or_none()("none") == [] and argtypes.sizes_or_none()("") == []
+    assert argtypes.sizes(empty=True)("none") == [] and argtypes.sizes(empty=True)("") == []
+    with pytest.raises(Bad, match="'none' is not MxN"):
+        argtypes.sizes()("none")
 
 
 def test_names_keep_order_and_refuse_unknown_names():
@@ -49,7 +51,7 @@ def test_ints_in_accepts_exactly_the_lists_inside_the_range(values):
     if all(-10 <= v <= 10 for v in values):
         assert parse(text) == values
     else:
-        with pytest.raises(Bad, match=r"outside \[-10, 10\]"):
+        with pytest.raises(Bad, match=r"allowed range is \[-10, 10\]"):
             parse(text)
 
 
@@ -59,11 +61,15 @@ def test_ints_in_refuses_non_integers_and_empty_where_asked():
     with pytest.raises(Bad):
         argtypes.ints_in(0, 10, empty=False)(" , ")
     assert argtypes.ints_in(1)("3,1000000") == [3, 1000000]      # no upper bound
+    assert argtypes.ints_in(1, increasing=True)("5,50") == [5, 50]
+    for text in ("50,5", "5,5"):
+        with pytest.raises(Bad, match="not increasing"):
+            argtypes.ints_in(1, increasing=True)(text)
 
 
 def test_int_at_least_checks_the_bound_and_the_multiple():
     assert argtypes.int_at_least(1)("7") == 7
-    with pytest.raises(Bad, match="at least 1, got 0"):
+    with pytest.raises(Bad, match=r"0: allowed range is \[1, inf\]"):
         argtypes.int_at_least(1)("0")
     assert argtypes.int_at_least(1024, multiple_of=512)("1536") == 1536
     with pytest.raises(Bad, match="multiple of 512"):
@@ -80,9 +86,9 @@ def test_numbers_refuse_non_finite_and_non_numbers(text):
 
 def test_number_in_open_and_closed_bounds():
     assert argtypes.number_in(0)("0") == 0.0
-    with pytest.raises(Bad, match="greater than 0"):
+    with pytest.raises(Bad, match=r"allowed range is \(0, inf\]"):
         argtypes.number_in(0, lo_open=True)("0")
-    with pytest.raises(Bad, match=r"outside \[0, 1\]"):
+    with pytest.raises(Bad, match=r"1.5: allowed range is \[0, 1\]"):
         argtypes.number_in(0, 1)("1.5")
 
 
@@ -100,11 +106,11 @@ def test_scan_needs_start_stop_and_a_positive_step():
             argtypes.scan(0)(text)
 
 
-def test_device_spellings():
-    for ok in ("cpu", "cuda", "cuda:0", "cuda:7"):
-        assert argtypes.device()(ok) == ok
+def test_device_spellings_follow_the_backend_rule():
+    for ok, name in (("cpu", "cpu"), ("cuda", "cuda:0"), ("cuda:0", "cuda:0"), ("cuda:7", "cuda:7")):
+        assert argtypes.device()(ok) == name
     for bad in ("gpu", "cuda:", "cuda:x", "CPU", ""):
-        with pytest.raises(Bad, match="cpu, cuda or cuda:N"):
+        with pytest.raises(Bad, match='must be "cpu", "cuda" or "cuda:N"'):
             argtypes.device()(bad)
 
 

@@ -70,7 +70,7 @@ def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, fl
 
 
 @pytest.mark.parametrize("script", ["bench_throughput.py", "cuda_agreement.py", "hard_cases.py", "oscillon_search.py",
-                                    "work_precision.py", "radial_oscillon.py"])
+                                    "work_precision.py", "radial_oscillon.py", "bench_scaleout.py"])
 def test_every_script_refuses_a_device_this_machine_lacks_with_exit_2(script, tmp_path):
     cmd = [sys.executable, os.path.join(ROOT, "scripts", script), "--device", "cuda:63"]
     res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)

@@ -13,10 +13,11 @@ anything; no traceback.
 from __future__ import annotations
 
 import argparse
-import math
 
-__all__ = ["sizes", "sizes_or_none", "names_of", "ints_in", "int_at_least", "number_in", "interval", "scan",
-           "device", "require_device"]
+from .errors import InputError, check_bounds, check_finite
+
+__all__ = ["sizes", "names_of", "ints_in", "int_at_least", "number_in", "interval", "scan", "device",
+           "require_device"]
 
 _Bad = argparse.ArgumentTypeError
 
@@ -34,27 +35,27 @@ def _int(text: str) -> int:
 
 def _float(text: str) -> float:
     try:
-        x = float(text)
-    except ValueError:
-        raise _Bad(f"{text!r} is not a number") from None
-    if not math.isfinite(x):
-        raise _Bad(f"{text!r} is not a finite number")
-    return x
+        return check_finite("value", text)
+    except InputError as e:
+        raise _Bad(f"{text!r}: {e.allowed}") from None
 
 
-def _range_text(lo, hi) -> str:
-    return f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+def _check(v, lo=None, hi=None, *, lo_open=False):
+    """v if it lies in the range; worded as every range check in vibsand (errors.check_bounds)."""
+    try:
+        return check_bounds("value", v, float(v), lo, hi, lo_open=lo_open)
+    except InputError as e:
+        raise _Bad(f"{v:g}: {e.allowed}") from None
 
 
-def _check(v, lo, hi):
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise _Bad(f"{v:g} is outside {_range_text(lo, hi)}")
-    return v
+def sizes(min_members: int = 1, min_cells: int = 8, *, empty: bool = False):
+    """'MxN,MxN,...' -> [(M, N), ...] (members x cells), each at least min_members x min_cells.
 
-
-def sizes(min_members: int = 1, min_cells: int = 8):
-    """'MxN,MxN,...' -> [(M, N), ...] (members x cells), each at least min_members x min_cells."""
+    Where `empty`, '' or 'none' -> [].
+    """
     def parse(text):
+        if empty and text.strip() in ("", "none"):
+            return []
         out = []
         for item in _items(text):
             try:
@@ -68,12 +69,6 @@ def sizes(min_members: int = 1, min_cells: int = 8):
             raise _Bad("needs at least one MxN")
         return out
     return parse
-
-
-def sizes_or_none(min_members: int = 1, min_cells: int = 8):
-    """As :func:`sizes`, but '' or 'none' -> []."""
-    inner = sizes(min_members, min_cells)
-    return lambda text: [] if text.strip() in ("", "none") else inner(text)
 
 
 def names_of(*allowed: str, empty: bool = True):
@@ -92,12 +87,15 @@ def names_of(*allowed: str, empty: bool = True):
     return parse
 
 
-def ints_in(lo=None, hi=None, *, empty: bool = True):
-    """A comma list of integers in [lo, hi] -> list (an empty list only where `empty`)."""
+def ints_in(lo=None, hi=None, *, empty: bool = True, increasing: bool = False):
+    """A comma list of integers in [lo, hi] -> list (an empty list only where `empty`; strictly
+    increasing where `increasing`)."""
     def parse(text):
-        out = [_check(_int(x), lo, hi) for x in _items(text)]
+        out = [int(_check(_int(x), lo, hi)) for x in _items(text)]
         if not out and not empty:
             raise _Bad("needs at least one integer")
+        if increasing and any(b <= a for a, b in zip(out, out[1:])):
+            raise _Bad(f"{text!r} is not increasing")
         return out
     return parse
 
@@ -105,23 +103,16 @@ def ints_in(lo=None, hi=None, *, empty: bool = True):
 def int_at_least(lo: int, *, multiple_of: int = 1):
     """An integer >= lo (and a multiple of `multiple_of`)."""
     def parse(text):
-        v = _int(text.strip())
-        if v < lo:
-            raise _Bad(f"must be at least {lo}, got {v}")
+        v = int(_check(_int(text.strip()), lo))
         if v % multiple_of:
-            raise _Bad(f"must be a multiple of {multiple_of}, got {v}")
+            raise _Bad(f"{v}: must be a multiple of {multiple_of}")
         return v
     return parse
 
 
 def number_in(lo=None, hi=None, *, lo_open: bool = False):
     """A finite real number in [lo, hi] (in (lo, hi] where lo_open)."""
-    def parse(text):
-        v = _float(text.strip())
-        if lo_open and lo is not None and v <= lo:
-            raise _Bad(f"{v:g} must be greater than {lo:g}")
-        return _check(v, lo, hi)
-    return parse
+    return lambda text: _check(_float(text.strip()), lo, hi, lo_open=lo_open)
 
 
 def interval(lo=None, hi=None):
@@ -157,16 +148,18 @@ def scan(lo=None, hi=None, *, max_points: int = 100_000):
 
 
 def device():
-    """'cpu', 'cuda' or 'cuda:N' -> the name.
+    """'cpu', 'cuda' or 'cuda:N' -> the name Warp uses ('cuda' -> 'cuda:0').
 
-    Only the spelling is checked here (the scripts import Warp later); 'cuda' stays 'cuda' so
-    that Warp picks its default CUDA device.
+    Only the spelling, by distributed.normalize_device (the rule the Dask backend applies too);
+    whether this machine has the device is :func:`require_device`'s question, asked after parsing.
     """
+    from .distributed import normalize_device
+
     def parse(text):
-        d = text.strip()
-        if d in ("cpu", "cuda") or (d.startswith("cuda:") and d[5:].isdigit()):
-            return d
-        raise _Bad(f"{d!r}: must be cpu, cuda or cuda:N")
+        try:
+            return normalize_device(text.strip())
+        except InputError as e:
+            raise _Bad(f"{text!r}: {e.allowed}") from None
     return parse
 
 
@@ -176,7 +169,6 @@ def require_device(parser: argparse.ArgumentParser, name: str, flag: str = "--de
     Call it right after parse_args: a CUDA device on a machine without one is exit 2 with one
     error line naming the flag and the devices there are, not Warp's traceback mid-run.
     """
-    from .errors import InputError
     from .runner import check_device
 
     try:

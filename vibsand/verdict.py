@@ -45,11 +45,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["VERDICTS", "INVALID", "FLAT", "OSCILLON", "SEVERAL", "EXTENDED", "Thresholds", "classify",
+__all__ = ["VERDICTS", "LAST_MIN", "INVALID", "FLAT", "OSCILLON", "SEVERAL", "EXTENDED", "Thresholds", "classify",
            "METRIC_NAMES"]
 
 VERDICTS = ("invalid", "flat", "oscillon", "several", "extended")
 INVALID, FLAT, OSCILLON, SEVERAL, EXTENDED = range(5)
+#: the fewest strobe samples a verdict is drawn from (verdict.last)
+LAST_MIN = 4
+
 METRIC_NAMES = ("amp_mean", "amp_max", "extent_frac", "n_regions", "p2_ratio", "d1_median", "steadiness")
 
 
@@ -82,7 +85,7 @@ class Thresholds:
         for k, x in d.items():
             w = f"{where}.{k}"
             if k == "last":
-                kw[k] = get_int(w, x, 4, 10**7)
+                kw[k] = get_int(w, x, LAST_MIN, 10**7)
             elif k in ("extent_fraction",):
                 kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
             elif k in ("period2_ratio",):
