@@ -10,9 +10,14 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def run_script(name, *args, tmp_path):
+def run_raw(name, *args, tmp_path):
+    """scripts/NAME ARGS in tmp_path; the CompletedProcess, whatever it returned."""
     cmd = [sys.executable, os.path.join(ROOT, "scripts", name), *args]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+
+
+def run_script(name, *args, tmp_path):
+    res = run_raw(name, *args, tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     return res.stdout
 
@@ -30,8 +35,7 @@ def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
 
 
 def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
-    cmd = [sys.executable, os.path.join(ROOT, "scripts", "bench_throughput.py"), "--repeats", "0"]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    res = run_raw("bench_throughput.py", "--repeats", "0", tmp_path=tmp_path)
     assert res.returncode == 2 and "--repeats" in res.stderr and "Traceback" not in res.stderr
 
 
@@ -40,8 +44,7 @@ def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
                                          ("--effect-sets", "bogus"), ("--peers", "numpyy"), ("--block-dims", "x"),
                                          ("--max-registers", "8"), ("--periods", "0")])
 def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(flag, value, tmp_path):
-    cmd = [sys.executable, os.path.join(ROOT, "scripts", "bench_throughput.py"), "--scaling", flag, value]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    res = run_raw("bench_throughput.py", "--scaling", flag, value, tmp_path=tmp_path)
     assert res.returncode == 2 and flag in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "bench_throughput.json").exists()     # refused before anything was timed
 
@@ -62,8 +65,7 @@ def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(f
     ("work_precision.py", "--ref-cells", "1000"), ("work_precision.py", "--periods", "-1"),
 ])
 def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, flag, value, tmp_path):
-    cmd = [sys.executable, os.path.join(ROOT, "scripts", script), flag, value]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    res = run_raw(script, flag, value, tmp_path=tmp_path)
     assert res.returncode == 2, res.stderr
     assert f"argument {flag}" in res.stderr and "Traceback" not in res.stderr
     assert list(tmp_path.iterdir()) == []          # refused before anything was written
@@ -72,8 +74,7 @@ def test_every_script_refuses_a_bad_flag_with_exit_2_and_no_traceback(script, fl
 @pytest.mark.parametrize("script", ["bench_throughput.py", "cuda_agreement.py", "hard_cases.py", "oscillon_search.py",
                                     "work_precision.py", "radial_oscillon.py", "bench_scaleout.py"])
 def test_every_script_refuses_a_device_this_machine_lacks_with_exit_2(script, tmp_path):
-    cmd = [sys.executable, os.path.join(ROOT, "scripts", script), "--device", "cuda:63"]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    res = run_raw(script, "--device", "cuda:63", tmp_path=tmp_path)
     assert res.returncode == 2, res.stderr
     assert "argument --device: 'cuda:63': no such device here; available: cpu" in res.stderr
     assert "Traceback" not in res.stderr and list(tmp_path.iterdir()) == []
@@ -126,9 +127,8 @@ def test_hard_cases_script_runs_one_case_and_writes_its_outcomes(tmp_path):
 
 
 def test_cuda_resources_script_compiles_one_variant_for_sm90(tmp_path):
-    cmd = [sys.executable, os.path.join(ROOT, "scripts", "cuda_resources.py"), "--cells", "64", "--precisions",
-           "float32", "--max-registers", "0", "--json", "c.json"]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    res = run_raw("cuda_resources.py", "--cells", "64", "--precisions", "float32", "--max-registers", "0",
+                  "--json", "c.json", tmp_path=tmp_path)
     if res.returncode == 2 and "cannot compile CUDA for sm_90" in res.stderr:
         pytest.skip("this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
     assert res.returncode == 0, res.stderr[-2000:]
