@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 
@@ -25,7 +24,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand import argtypes, ball  # noqa: E402
+from vibsand import argtypes, ball, machine  # noqa: E402
 
 DEFAULT_RANGES = [(0.0, 8.0), (2.0, 4.0), (3.3, 4.0), (6.0, 8.0)]
 
@@ -66,11 +65,8 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"{r['function']:13s} {r['gammas']:8d} {r['lo']:>4g}-{r['hi']:<5g} {r['best_s']:8.3f} "
               f"{r['gammas'] / r['best_s']:10.3g} {r['max_period']:10d} {r['no_cycle']:8d}")
-    meta = dict(python=sys.version.split()[0], numpy=np.__version__, host=platform.node(),
-                cpu=platform.processor() or platform.machine(), repeats=args.repeats,
-                time=time.strftime("%Y-%m-%dT%H:%M:%S%z"), argv=sys.argv[1:] if argv is None else list(argv))
     with open(args.json, "w") as f:
-        json.dump(dict(meta=meta, rows=rows), f, indent=1)
+        json.dump(dict(machine=machine.describe(argv=argv), repeats=args.repeats, rows=rows), f, indent=1)
     return 0
 
 

@@ -17,8 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import socket
 import statistics
 import sys
 import tempfile
@@ -30,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vibsand import argtypes  # noqa: E402
+from vibsand import argtypes, machine  # noqa: E402
 from vibsand.errors import InputError  # noqa: E402
 from vibsand.scene import builtin_path, parse_scene  # noqa: E402
 from vibsand.store import differing_datasets  # noqa: E402
@@ -328,11 +326,7 @@ def main(argv=None) -> int:
 
     table = summarize(runs, single, scene.size, dev)
     if args.json:
-        from importlib.metadata import version
-
-        info = {"host": socket.gethostname(), "platform": platform.platform(), "cpu_count": cpu_count(),
-                "cpu_model": _cpu_model(), "device": args.device, "gpus": gpus,
-                "versions": {p: version(p) for p in ("warp-lang", "dask", "distributed", "numpy", "h5py")}}
+        info = dict(machine.describe(args.device, argv=argv), gpus=gpus)
         doc = {"machine": info, "scene": {"grid": args.grid, "periods": args.periods, "cells": args.cells,
                                           "repeats": args.repeats, "members": scene.size, "text": text},
                "single": single, "table": table, "runs": runs, "max_foreign_cores": args.max_foreign,
@@ -341,16 +335,6 @@ def main(argv=None) -> int:
         Path(args.json).write_text(json.dumps(doc, indent=1, default=float))
         print(f"\nwrote {args.json}")
     return 0
-
-
-def _cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:  # pragma: no cover
-        pass
-    return platform.processor()
 
 
 if __name__ == "__main__":

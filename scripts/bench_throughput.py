@@ -17,13 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 
 import numpy as np
 
-from vibsand import argtypes
+from vibsand import argtypes, machine
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
 
@@ -148,14 +147,6 @@ def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True, re
                 ok=bool(np.all(np.isfinite(hh))))
 
 
-def device_name(device):
-    import warp as wp
-
-    wp.init()
-    d = wp.get_device(device)
-    return d.name if d.is_cuda else platform.processor() or "cpu"
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu")
@@ -231,25 +222,12 @@ def main(argv=None):
     records = []
     effect_sets = {"oscillon": Effects.oscillon(), "minimal": Effects()}
 
-    meta = dict(device=args.device, device_name=device_name(args.device), python=sys.version.split()[0],
-                host=platform.node(), time=time.strftime("%Y-%m-%dT%H:%M:%S%z"), argv=sys.argv[1:])
-    try:
-        import warp as wp
-
-        meta["warp"] = wp.__version__
-    except Exception:
-        pass
-    meta["numpy"] = np.__version__
-    for mod in sorted({"torch" if p.startswith("torch") else p for p in peers} - {"numpy"}):
-        try:
-            meta[mod] = __import__(mod).__version__
-        except ImportError:
-            pass
+    meta = machine.describe(args.device, argv=argv)
 
     def save():
         tmp = args.json + ".tmp"
         with open(tmp, "w") as fh:
-            json.dump(dict(meta=meta, records=records), fh, indent=1)
+            json.dump(dict(machine=meta, records=records), fh, indent=1)
         os.replace(tmp, args.json)
 
     def run(rec_fn, *a, tag=None, **k):
@@ -384,6 +362,17 @@ def note_of(r):
     return r.get("set", r.get("scan", f"block {r['block_dim']}" if "block_dim" in r else ""))
 
 
+def machine_of(data):
+    """The machine block of a saved --json file; files written before vibsand.machine kept it as
+    "meta" with the versions as top-level keys (docs/bench_cpu*.json)."""
+    if "machine" in data:
+        return data["machine"]
+    old = dict(data.get("meta", {}))
+    old["versions"] = {("warp-lang" if k == "warp" else k): old.pop(k)
+                       for k in ("warp", "numpy", "torch", "jax") if k in old}
+    return old
+
+
 def print_table(records, meta):
     print(f"\n# {meta['device_name']} ({meta['device']})")
     print(f"{'impl':<26}{'prec':<9}{'effects':<10}{'M':>7}{'N':>6}{'cell-upd/s':>12}{'mem-per/s':>11}  note")
@@ -428,8 +417,9 @@ def print_markdown(paths):
         for r in data["records"]:
             if "error" in r:
                 print(f"| {r.get('impl', '?')} | error: {r['error'][:100]} | | | | | | | |")
-    meta = data.get("meta", {})
-    print(f"\n{meta.get('device_name', '?')} ({meta.get('device', '?')}), Warp {meta.get('warp', '?')}, {meta.get('time', '')}")
+    meta = machine_of(data)
+    print(f"\n{meta.get('device_name', '?')} ({meta.get('device', '?')}), Warp {meta['versions'].get('warp-lang', '?')}, "
+          f"{meta.get('time', '')}")
     return 0
 
 

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes
+from vibsand import argtypes, machine
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
@@ -101,11 +101,9 @@ def main(argv=None) -> int:
           f"{'max|d amp|':>11s}   per member max|dh|")
     rows = agreement(a.device, members=a.members, n_cells=a.cells, checkpoints=checkpoints, fast_math=a.fast_math)
     if a.json:
-        import warp as wp
-
         with open(a.json, "w") as fh:
-            json.dump(dict(device=a.device, device_name=str(wp.get_device(a.device).name), warp=wp.__version__,
-                           members=a.members, cells=a.cells, gammas=list(GAMMAS), rows=rows), fh, indent=1)
+            json.dump(dict(machine=machine.describe(a.device, argv=argv), members=a.members, cells=a.cells,
+                           gammas=list(GAMMAS), rows=rows), fh, indent=1)
     return 0
 
 

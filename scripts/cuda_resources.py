@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from vibsand import argtypes
+from vibsand import argtypes, machine
 
 # sm_90 (H100) per-multiprocessor limits (CUDA C++ Programming Guide, compute capability 9.0)
 SM90 = dict(regs=65536, smem=233472, smem_block_reserved=1024, warps=64, blocks=32, reg_unit=256)
@@ -147,8 +147,6 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
-    import warp as wp
-
     from vibsand.solver import default_block_dim
 
     archs = nvrtc_archs()
@@ -178,10 +176,9 @@ def main(argv=None) -> int:
             records.append(rec)
             print(" ".join(f"{str(rec.get(c, '')):>13}" for c in cols), flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(meta=dict(warp=wp.__version__, arch=args.arch,
-                                                             limits=SM90 if args.arch == 90 else None,
-                                                             time=time.strftime("%Y-%m-%dT%H:%M:%S%z")),
-                                                   records=records), indent=1))
+        Path(args.json).write_text(json.dumps(dict(machine=machine.describe(argv=argv), arch=args.arch,
+                                                   limits=SM90 if args.arch == 90 else None, records=records),
+                                              indent=1))
     return 0
 
 

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes
+from vibsand import argtypes, machine
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
@@ -76,7 +76,7 @@ def main(argv=None):
     args.device = argtypes.require_device(ap, args.device)
     g_lo, g_hi = args.gamma_range
     rng = np.random.default_rng(args.seed)
-    summary = dict(args=vars(args), groups={})
+    summary = dict(machine=machine.describe(args.device, argv=argv), args=vars(args), groups={})
     keep = {}
     for geo in args.geometry:
         m = args.members

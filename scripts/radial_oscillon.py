@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes
+from vibsand import argtypes, machine
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
@@ -86,7 +86,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     args.device = argtypes.require_device(ap, args.device)
     t0 = time.perf_counter()
-    result = dict(found=FOUND, radius=RADIUS, omega=PAPER_OSCILLON["omega"], device=args.device)
+    result = dict(machine=machine.describe(args.device, argv=argv), found=FOUND, radius=RADIUS,
+                  omega=PAPER_OSCILLON["omega"], device=args.device)
     # 1. grow it, at two resolutions and both precisions
     variants = [(args.cells, "float32")]
     if not args.no_resolution_check:

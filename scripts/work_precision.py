@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes
+from vibsand import argtypes, machine
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
 from vibsand.validate import monodromy
@@ -112,7 +112,7 @@ def main(argv=None):
     meta = dict(device=args.device, periods=periods, ref_cells=ref_n, ref_wall_s=wref, case=CASE,
                 ref_deviation_l2=float(scale) if scale is not None else None)
     with open(args.json, "w") as fh:
-        json.dump(dict(meta=meta, rows=rows), fh, indent=1)
+        json.dump(dict(machine=machine.describe(args.device, argv=argv), meta=meta, rows=rows), fh, indent=1)
     plot(rows, args.out, meta)
     print(f"\n{'measure':<9}{'prec':<9}{'order':>6}{'safety':>7}{'cells':>6}{'wall_s':>10}{'error':>11}")
     for r in rows:

@@ -16,6 +16,17 @@ def run_raw(name, *args, tmp_path):
     return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
 
 
+def load_json(path, device=None):
+    """A script's --json file, after checking it names the machine it ran on (vibsand.machine)."""
+    from vibsand.machine import describe
+
+    doc = json.load(open(path))
+    block = doc["machine"]
+    assert set(block) >= set(describe()) and block["device"] == device and block["cpu_count"] >= 1, block
+    assert block["versions"]["numpy"] == np.__version__
+    return doc
+
+
 def run_script(name, *args, tmp_path):
     res = run_raw(name, *args, tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
@@ -26,12 +37,19 @@ def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
     out = run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
                      "--kernels", "loop,tiled", "--scalar-math", "--peers", "numpy", "--repeats", "2", "--json", "b.json",
                      tmp_path=tmp_path)
-    recs = json.load(open(tmp_path / "b.json"))["records"]
+    recs = load_json(tmp_path / "b.json", "cpu")["records"]
     impls = {r["impl"] for r in recs}
     assert {"warp-loop", "warp-tiled", "warp-tiled-scalarmath", "numpy"} <= impls
     assert all(r.get("ok", False) and r["cell_updates_per_s"] > 0 for r in recs)
     assert all(len(r["repeat_walls_s"]) == 2 and r["wall_s"] in r["repeat_walls_s"] for r in recs)
     assert "cell-upd/s" in out
+    # --report reads this file and one written before vibsand.machine (versions kept as "meta" keys)
+    import warp as wp
+
+    old = os.path.join(ROOT, "docs", "bench_cpu.json")
+    for path, warp_version in ((tmp_path / "b.json", wp.__version__), (old, json.load(open(old))["meta"]["warp"])):
+        rep = run_script("bench_throughput.py", "--report", str(path), tmp_path=tmp_path)
+        assert "| warp-loop |" in rep and f"(cpu), Warp {warp_version}," in rep, rep[-500:]
 
 
 def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
@@ -84,7 +102,7 @@ def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
     run_script("bench_throughput.py", "--device", "cpu", "--sizes", "4x32", "--precisions", "float32",
                "--effect-sets", "oscillon", "--peers", "", "--repeats", "1", "--scaling", "--scaling-size", "8x32",
                "--memory-windows", "7", "--json", "s.json", tmp_path=tmp_path)
-    recs = json.load(open(tmp_path / "s.json"))["records"]
+    recs = load_json(tmp_path / "s.json", "cpu")["records"]
     assert sorted(r["M"] for r in recs if r.get("scan") == "M") == [2, 4, 8, 16]
     assert sorted(r["N"] for r in recs if r.get("scan") == "N") == [16, 32, 64]
     mem = next(r for r in recs if r.get("scan") == "memory")
@@ -96,7 +114,7 @@ def test_bench_throughput_scaling_tracks_memory_over_the_long_run(tmp_path):
 
 def test_bench_ball_times_every_range_and_writes_json(tmp_path):
     out = run_script("bench_ball.py", "--gammas", "50", "--repeats", "1", "--json", "b.json", tmp_path=tmp_path)
-    rows = json.load(open(tmp_path / "b.json"))["rows"]
+    rows = load_json(tmp_path / "b.json")["rows"]
     assert [r["function"] for r in rows] == ["attractor"] * 4 + ["impact_speed"]
     assert all(r["gammas"] == 50 and r["best_s"] > 0 for r in rows)
     assert "Gammas/s" in out
@@ -106,7 +124,7 @@ def test_bench_scaleout_one_worker_is_bit_equal_to_the_single_process_run(tmp_pa
     pytest.importorskip("distributed")
     run_script("bench_scaleout.py", "--device", "cpu", "--workers", "1", "--grid", "2", "--periods", "4",
                "--cells", "16", "--json", "s.json", tmp_path=tmp_path)
-    doc = json.load(open(tmp_path / "s.json"))
+    doc = load_json(tmp_path / "s.json", "cpu")
     assert doc["scene"]["members"] == 4
     assert [r["workers"] for r in doc["runs"]] == [1] and doc["runs"][0]["bit_equal_to_single"] is True
 
@@ -114,7 +132,7 @@ def test_bench_scaleout_one_worker_is_bit_equal_to_the_single_process_run(tmp_pa
 def test_radial_oscillon_script_grows_and_scans_at_a_tiny_size(tmp_path):
     run_script("radial_oscillon.py", "--periods", "2", "--cells", "32", "--no-resolution-check", "--scan-periods",
                "1", "--gamma-scan", "2.9,3.0,0.1", "--out", ".", "--json", "r.json", tmp_path=tmp_path)
-    doc = json.load(open(tmp_path / "r.json"))
+    doc = load_json(tmp_path / "r.json", "cpu")
     assert [r["gamma"] for r in doc["scan"]] == [2.9, 3.0]
     assert (tmp_path / "radial_oscillon.png").stat().st_size > 1000
 
@@ -133,13 +151,13 @@ def test_cuda_resources_script_compiles_one_variant_for_sm90(tmp_path):
         pytest.skip("this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
     assert res.returncode == 0, res.stderr[-2000:]
     out = res.stdout
-    recs = json.load(open(tmp_path / "c.json"))["records"]
+    recs = load_json(tmp_path / "c.json")["records"]
     assert len(recs) == 1 and recs[0]["cells"] == 64 and recs[0]["registers"] > 0, out
 
 
 def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
     run_script("work_precision.py", "--quick", "--json", "w.json", "--out", "w.png", tmp_path=tmp_path)
-    rows = json.load(open(tmp_path / "w.json"))["rows"]
+    rows = load_json(tmp_path / "w.json", "cpu")["rows"]
     assert {r["measure"] for r in rows} == {"floquet", "oscillon"}
     fl = sorted((r["cells"], r["error"]) for r in rows if r["measure"] == "floquet")
     assert fl[1][1] < fl[0][1]            # refining the grid reduces the error
@@ -149,7 +167,7 @@ def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
 def test_oscillon_search_classifies_every_member(tmp_path):
     run_script("oscillon_search.py", "--members", "4", "--periods", "4", "--cells", "32", "--json", "s.json",
                "--npz", "s.npz", tmp_path=tmp_path)
-    summary = json.load(open(tmp_path / "s.json"))
+    summary = load_json(tmp_path / "s.json", "cpu")
     for geo in ("planar", "radial"):
         assert sum(summary["groups"][geo]["counts"].values()) == 4
 
@@ -165,7 +183,7 @@ def test_cuda_agreement_script_reports_zero_difference_cpu_against_cpu(tmp_path)
     """The comparison machinery itself: the CPU against itself must differ by exactly 0."""
     out = run_script("cuda_agreement.py", "--device", "cpu", "--members", "2", "--cells", "16", "--periods", "1,2",
                      "--json", "a.json", tmp_path=tmp_path)
-    rows = json.load(open(tmp_path / "a.json"))["rows"]
+    rows = load_json(tmp_path / "a.json", "cpu")["rows"]
     assert {(r["geometry"], r["precision"], r["kernel"]) for r in rows} == {
         (g, p, k) for g in ("planar", "radial") for p in ("float64", "float32") for k in ("tiled", "loop")}
     assert all(r["max_abs_h"] == 0.0 and r["max_rel_mass"] == 0.0 and r["h_scale"] > 0.5 for r in rows)

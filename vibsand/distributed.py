@@ -44,6 +44,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from .errors import InputError
+from .machine import cpu_count
 
 __all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "run_scene_distributed",
            "make_chunks", "guided_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
@@ -157,13 +158,6 @@ def guided_chunks(batches, n_workers: int, min_size: int = 1) -> list:
             i += size
             left -= size
     return out
-
-
-def cpu_count() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):  # pragma: no cover
-        return max(1, os.cpu_count() or 1)
 
 
 def cuda_devices_here() -> list:

@@ -346,10 +346,9 @@ def run_batch(scene, idx: np.ndarray, device: str, threads: int = 1, progress=No
 def default_threads(device: str) -> int:
     if device != "cpu":
         return 1
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):  # pragma: no cover
-        return max(1, os.cpu_count() or 1)
+    from .machine import cpu_count
+
+    return cpu_count()
 
 
 def _merge(parts: list, idx: np.ndarray, nmax: int) -> dict:
