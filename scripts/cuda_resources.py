@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from vibsand import argtypes, machine
+from vibsand import argtypes, machine, warp_setup
 
 # sm_90 (H100) per-multiprocessor limits (CUDA C++ Programming Guide, compute capability 9.0)
 SM90 = dict(regs=65536, smem=233472, smem_block_reserved=1024, warps=64, blocks=32, reg_unit=256)
@@ -87,10 +87,7 @@ def occupancy(registers: int, shared_bytes: int, block_dim: int, lim=SM90) -> di
 
 def nvrtc_archs() -> set:
     """The CUDA architectures this Warp build's NVRTC can compile for (empty without NVRTC)."""
-    import warp as wp
-
-    wp.config.quiet = True
-    wp.init()
+    warp_setup.warp()
     try:
         from warp._src.context import runtime   # Warp 1.19 keeps this internal
 

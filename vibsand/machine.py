@@ -60,10 +60,9 @@ def device_name(device: str | None) -> str:
     """The CUDA card's name for a ``cuda:N`` device (initialises Warp); the CPU model otherwise."""
     if device is None or not str(device).startswith("cuda"):
         return cpu_model()
-    import warp as wp
+    from .warp_setup import warp
 
-    wp.init()
-    return str(wp.get_device(device).name)
+    return str(warp().get_device(device).name)
 
 
 def versions(packages=PACKAGES) -> dict:

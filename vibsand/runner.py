@@ -64,13 +64,9 @@ class RunSummary:
 
 
 def _warp():
-    import warp as wp
+    from .warp_setup import warp
 
-    if hasattr(wp.config, "log_level") and hasattr(wp, "LOG_WARNING"):
-        wp.config.log_level = wp.LOG_WARNING
-    wp.config.quiet = True
-    wp.init()
-    return wp
+    return warp()
 
 
 def check_device(device: str, field: str = "--device") -> str:
@@ -81,7 +77,8 @@ def check_device(device: str, field: str = "--device") -> str:
         wp.get_device(name)
     except Exception:
         avail = [str(d) for d in wp.get_devices()]
-        raise InputError(field, device, "no such device here; available: " + ", ".join(avail)) from None
+        why = "; Warp found no CUDA driver" if name.startswith("cuda") and not wp.get_cuda_driver_version() else ""
+        raise InputError(field, device, "no such device here; available: " + ", ".join(avail) + why) from None
     return name
 
 

@@ -101,12 +101,9 @@ class Window:
 
 
 def _wp():
-    import warp as wp
+    from .warp_setup import warp
 
-    wp.config.quiet = True
-    wp.config.log_level = getattr(wp, "LOG_WARNING", getattr(wp.config, "log_level", None))
-    wp.init()
-    return wp
+    return warp()
 
 
 def has_unit_exponents(params) -> np.ndarray:

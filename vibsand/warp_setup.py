@@ -1,0 +1,70 @@
+"""Warp, imported and initialised once the way vibsand wants it: :func:`warp`.
+
+* quiet (no module-load chatter) and warnings only;
+* on a machine without an NVIDIA driver, Warp's native library prints
+  ``Warp CUDA warning: Could not find or load the NVIDIA CUDA driver. GPU execution will not be
+  available.`` to file descriptor 2 on every start, CPU runs included. That line, and only that
+  line, is dropped: everything else the native start-up writes is passed on unchanged. Asking for
+  a CUDA device on such a machine is refused with the reason instead
+  (:func:`vibsand.runner.check_device`: "no such device here; available: cpu; Warp found no
+  CUDA driver").
+
+Call :func:`warp` before any other Warp call (the device checks of every entry point do); a
+process that initialised Warp itself keeps whatever Warp printed.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import threading
+
+__all__ = ["NO_DRIVER_LINE", "warp"]
+
+#: the start of the native line dropped on machines without a CUDA driver
+NO_DRIVER_LINE = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
+
+_lock = threading.Lock()
+_done = False
+
+
+def _init_without_the_no_driver_line(wp) -> None:
+    """``wp.init()`` with fd 2 caught in a temporary file, then replayed less NO_DRIVER_LINE."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # pragma: no cover - no usable fd 2: nothing to filter
+        wp.init()
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            try:
+                sys.stderr.flush()
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+            tmp.seek(0)
+            kept = b"".join(ln for ln in tmp.read().splitlines(keepends=True) if not ln.startswith(NO_DRIVER_LINE))
+            if kept:
+                os.write(2, kept)
+
+
+def warp():
+    """The ``warp`` module, initialised (once per process; thread-safe)."""
+    global _done
+    import warp as wp
+
+    if _done:
+        return wp
+    with _lock:
+        if not _done:
+            wp.config.quiet = True
+            if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
+                wp.config.log_level = wp.LOG_WARNING
+            _init_without_the_no_driver_line(wp)
+            _done = True
+    return wp
