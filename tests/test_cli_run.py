@@ -128,11 +128,35 @@ def test_existing_output_is_kept_without_overwrite(tmp_path, capsys):
         assert f.attrs["complete"] == 1
 
 
-def test_list_and_check(capsys):
+def test_list_shows_every_builtin_scene_with_its_whole_description(capsys):
+    from vibsand.scene import builtin_names, builtin_path, parse_scene
+
     assert main(["run", "--list"]) == 0
     out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) <= 100
+    flat = " ".join(out.split())
     for name in ("default", "oscillon-map", "hysteresis", "basin", "paper-fig5", "onset-refine"):
-        assert name in out
+        assert name in builtin_names()
+        sc = parse_scene(builtin_path(name).read_text(encoding="utf-8"), name=name)
+        assert f"{name} {sc.size} members x {sc.periods} periods {' '.join(sc.description.split())}" in flat
+
+
+def test_a_closed_stdout_ends_quietly_with_the_sigpipe_code():
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)                                   # nobody reads: the first write fails with EPIPE
+    try:
+        res = subprocess.run([sys.executable, "-m", "vibsand", "run", "--list"], stdout=w, stderr=subprocess.PIPE,
+                             timeout=300)
+    finally:
+        os.close(w)
+    assert res.returncode == 141 and res.stderr == b"", res.stderr
+
+
+def test_check(capsys):
     assert main(["run", "oscillon-map", "--check"]) == 0
     assert "81 members" in capsys.readouterr().out
     assert main(["run", "onset-refine", "--check"]) == 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from . import __version__
@@ -56,6 +57,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _stdout_to_devnull() -> None:
+    """Point fd 1 at /dev/null so that the interpreter's final flush of stdout cannot fail again."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError):  # pragma: no cover - stdout without a descriptor (captured)
+        pass
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -64,6 +75,9 @@ def main(argv=None) -> int:
     except InputError as e:
         print(f"vibsand: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of stdout went away (`vibsand run --list | head`): stop quietly
+        _stdout_to_devnull()
+        return 141              # as a shell reports a process ended by SIGPIPE
     except OSError as e:  # I/O after validation: a full disk, a path that went away, ...
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         print(f"vibsand: error: {_one_line(where + (e.strerror or str(e) or type(e).__name__))}", file=sys.stderr)

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import math
+import shutil
 import sys
+import textwrap
 
 __all__ = ["register"]
 
@@ -41,9 +43,12 @@ def _cmd(args) -> int:
     if args.list:
         from .scene import builtin_path, parse_scene
 
+        width = min(100, max(60, shutil.get_terminal_size((100, 24)).columns))
         for name in builtin_names():
             sc = parse_scene(builtin_path(name).read_text(encoding="utf-8"), name=name, origin=f"builtin:{name}")
-            print(f"{name:14s} {sc.size:6d} members x {sc.periods:5d} periods  {sc.description.strip().splitlines()[0] if sc.description.strip() else ''}")
+            print(f"{name:14s} {sc.size:6d} members x {sc.periods:5d} periods")
+            print(textwrap.fill(" ".join(sc.description.split()), width, initial_indent="    ",
+                                subsequent_indent="    ", break_on_hyphens=False))
         return 0
     scene = load_scene(args.scene)
     if args.batch_size is not None and not 1 <= args.batch_size <= 100_000:
