@@ -210,10 +210,13 @@ def main(argv=None) -> int:
     from vibsand.runner import run_scene
 
     cuda = args.device.startswith("cuda")
-    argtypes.require_device(ap, args.device)
-    gpus = cuda_devices_here() if cuda else []
-    top = len(gpus) if cuda else cpu_count()
-    counts = args.workers if args.workers else sorted({1, top})
+    if args.scheduler and args.workers:
+        ap.error("argument --workers: not with --scheduler (the cluster has the workers it has)")
+    if not (args.scheduler and args.no_single):     # the single-process run is local
+        argtypes.require_device(ap, args.device)
+    gpus = cuda_devices_here() if cuda and not args.scheduler else []
+    # 0: the running cluster as it is (its workers' devices are checked through the cluster)
+    counts = [0] if args.scheduler else args.workers or sorted({1, len(gpus) if cuda else cpu_count()})
     text = scene_text(args.grid, args.periods, args.cells, args.repeats, args.batch_size)
     try:
         scene = parse_scene(text, name="scaleout")
@@ -285,7 +288,7 @@ def main(argv=None) -> int:
         total = time.perf_counter() - t0
         eq, bad = bit_equal(ref, out) if single else (None, [])
         fcores = foreign / s.seconds if foreign is not None else None
-        row = {"workers": len(devices), "round": r, "devices": devices, "startup_s": started, "warmup_s": warm_s,
+        row = {"workers": len(devices), "requested": n, "round": r, "devices": devices, "startup_s": started, "warmup_s": warm_s,
                "warmup_per_worker_s": sorted(warm.values()), "scan_s": s.seconds, "total_s": total,
                "members_per_s": scene.size / s.seconds,
                "worker_s_per_member": s.seconds * len(devices) / scene.size,
@@ -310,7 +313,7 @@ def main(argv=None) -> int:
     r = 0
     while True:
         for n in counts:
-            clean = sum(1 for x in runs if x["workers"] == n and x["clean"])
+            clean = sum(1 for x in runs if x["requested"] == n and x["clean"])
             if args.clean_runs and clean >= args.clean_runs:
                 continue
             if args.clean_runs:
@@ -318,7 +321,7 @@ def main(argv=None) -> int:
             runs.append(one_run(n, r))
         r += 1
         if args.clean_runs:
-            done = all(sum(1 for x in runs if x["workers"] == n and x["clean"]) >= args.clean_runs for n in counts)
+            done = all(sum(1 for x in runs if x["requested"] == n and x["clean"]) >= args.clean_runs for n in counts)
             if done or time.monotonic() > t_budget:
                 break
         elif r >= args.rounds:

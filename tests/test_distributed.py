@@ -325,3 +325,22 @@ def test_vibsand_device_pins_a_worker_in_cuda_runs_only(monkeypatch, tmp_path):
     else:                                                        # the pin is checked against real devices
         assert gpu.device is None and "cuda:1" in gpu.error
     assert cpu.cache_dir.startswith(str(tmp_path))
+
+
+def test_bench_scaleout_with_a_running_cluster_times_that_cluster_once_per_round(cluster, tmp_path):
+    """--scheduler: one row per round for the cluster as it is (not one per local core count), and
+    the client needs no device of its own with --no-single."""
+    import json
+    import subprocess
+    import sys
+
+    script = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "bench_scaleout.py")
+    base = [sys.executable, script, "--scheduler", cluster.scheduler_address, "--no-single", "--grid", "2",
+            "--periods", "4", "--cells", "16"]
+    res = subprocess.run(base + ["--json", "s.json"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    runs = json.load(open(tmp_path / "s.json"))["runs"]
+    assert len(runs) == 1 and runs[0]["workers"] == 2      # the cluster's 2 workers, timed once
+    assert runs[0]["requested"] == 0
+    res = subprocess.run(base + ["--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2 and "argument --workers: not with --scheduler" in res.stderr
