@@ -58,3 +58,19 @@ def test_a_cuda_device_without_a_driver_is_refused_with_the_reason():
     msg = str(e.value)
     assert "--device" in msg and "no such device here; available: cpu" in msg
     assert ("Warp found no CUDA driver" in msg) == (not wp.get_cuda_driver_version())
+
+
+def test_a_machine_with_a_driver_starts_warp_without_catching_fd_2(monkeypatch, capfd):
+    monkeypatch.setattr(warp_setup, "_cuda_driver_loadable", lambda: True)
+    line = warp_setup.NO_DRIVER_LINE + b" (as if a later check printed it)\n"
+    fake = FakeWarp(line)
+    warp_setup._start(fake)
+    assert fake.calls == 1 and capfd.readouterr().err == line.decode()
+    monkeypatch.setattr(warp_setup, "_cuda_driver_loadable", lambda: False)
+    warp_setup._start(fake)
+    assert fake.calls == 2 and capfd.readouterr().err == ""
+
+
+def test_the_driver_probe_agrees_with_warp_on_this_machine():
+    wp = warp_setup.warp()
+    assert warp_setup._cuda_driver_loadable() == bool(wp.get_cuda_driver_version())

@@ -4,10 +4,11 @@
 * on a machine without an NVIDIA driver, Warp's native library prints
   ``Warp CUDA warning: Could not find or load the NVIDIA CUDA driver. GPU execution will not be
   available.`` to file descriptor 2 on every start, CPU runs included. That line, and only that
-  line, is dropped: everything else the native start-up writes is passed on unchanged. Asking for
-  a CUDA device on such a machine is refused with the reason instead
-  (:func:`vibsand.runner.check_device`: "no such device here; available: cpu; Warp found no
-  CUDA driver").
+  line, is dropped: everything else the native start-up writes is passed on unchanged. fd 2 is
+  caught only where the driver library cannot be loaded (a GPU machine's start is untouched),
+  and only during the start. Asking for a CUDA device on such a machine is refused with the
+  reason instead (:func:`vibsand.runner.check_device`: "no such device here; available: cpu;
+  Warp found no CUDA driver").
 
 Call :func:`warp` before any other Warp call (the device checks of every entry point do); a
 process that initialised Warp itself keeps whatever Warp printed.
@@ -27,6 +28,31 @@ NO_DRIVER_LINE = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA dri
 
 _lock = threading.Lock()
 _done = False
+
+
+def _cuda_driver_loadable() -> bool:
+    """Whether Warp's native start will find the driver library (the same names it tries on Linux).
+
+    Elsewhere this answers True, so that nothing is filtered where the line's wording may differ."""
+    if not sys.platform.startswith("linux"):
+        return True
+    import ctypes
+
+    for name in ("libcuda.so", "libcuda.so.1"):
+        try:
+            ctypes.CDLL(name)
+            return True
+        except OSError:
+            pass
+    return False
+
+
+def _start(wp) -> None:
+    """``wp.init()``; filtered only where the driver is missing, so a GPU machine's start is untouched."""
+    if _cuda_driver_loadable():
+        wp.init()
+    else:
+        _init_without_the_no_driver_line(wp)
 
 
 def _init_without_the_no_driver_line(wp) -> None:
@@ -65,6 +91,6 @@ def warp():
             wp.config.quiet = True
             if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
                 wp.config.log_level = wp.LOG_WARNING
-            _init_without_the_no_driver_line(wp)
+            _start(wp)
             _done = True
     return wp
