@@ -3,7 +3,10 @@
 CPU-vs-CUDA tolerance).
 
     python3 scripts/cuda_agreement.py --device cuda:0 --json agreement.json
-    python3 scripts/cuda_agreement.py --device cpu --periods 2 --cells 32   # smoke (CPU vs CPU: 0)
+    python3 scripts/cuda_agreement.py --device cpu --periods 2 --cells 32   # smoke: CPU vs CPU
+
+(CPU against CPU the loop rows are exactly 0; the tiled rows differ by an ulp or so, the CPU
+tiled kernel's vector exp/pow, docs/accuracy.md.)
 
 The same members (the paper's oscillon physics at several Gamma, planar and radial, with a
 seeded noisy initial condition) run on the CPU with the loop kernel and on ``--device`` with

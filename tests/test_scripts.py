@@ -179,12 +179,35 @@ def test_scripts_take_a_device_flag(script, tmp_path):
     assert "--device" in out
 
 
-def test_cuda_agreement_script_reports_zero_difference_cpu_against_cpu(tmp_path):
-    """The comparison machinery itself: the CPU against itself must differ by exactly 0."""
-    out = run_script("cuda_agreement.py", "--device", "cpu", "--members", "2", "--cells", "16", "--periods", "1,2",
+def test_cuda_agreement_script_on_the_cpu_gives_0_for_loop_and_a_few_ulp_for_tiled(tmp_path):
+    """The comparison machinery itself: the CPU loop kernel against itself differs by exactly 0,
+    the CPU tiled kernel (vector exp/pow) by a few ulp at most."""
+    out = run_script("cuda_agreement.py", "--device", "cpu", "--members", "2", "--cells", "32", "--periods", "1,2",
                      "--json", "a.json", tmp_path=tmp_path)
     rows = load_json(tmp_path / "a.json", "cpu")["rows"]
     assert {(r["geometry"], r["precision"], r["kernel"]) for r in rows} == {
         (g, p, k) for g in ("planar", "radial") for p in ("float64", "float32") for k in ("tiled", "loop")}
-    assert all(r["max_abs_h"] == 0.0 and r["max_rel_mass"] == 0.0 and r["h_scale"] > 0.5 for r in rows)
+    assert all(r["h_scale"] > 0.5 for r in rows)
+    for r in rows:
+        eps = np.finfo(r["precision"]).eps
+        if r["kernel"] == "loop":
+            assert r["max_abs_h"] == 0.0 and r["max_rel_mass"] == 0.0, r
+        else:
+            assert r["max_abs_h"] <= 8 * eps * r["h_scale"] and r["max_rel_mass"] <= 8 * eps, r
     assert "max|dh|" in out
+
+
+def test_gpu_session_first_mode_runs_every_stage_at_a_tiny_size_on_the_cpu(tmp_path):
+    """The device call's script with every flag it passes, so none is found broken on the GPU machine
+    (the CUDA-test stage is left out here: it is the suite itself)."""
+    env = dict(os.environ, DEV="cpu", SIZE="4x32", SWEEP="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0")
+    res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "first"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    stages = dict(line.split()[1:3] for line in res.stdout.splitlines() if line.startswith("== ") and " rc=" in line)
+    assert stages == {"bench_first": "rc=0", "agreement": "rc=0", "bench_variants": "rc=0", "bench_sweep": "rc=0"}, \
+        res.stdout[-3000:]
+    for name in ("bench_first", "agreement", "bench_variants", "bench_sweep"):
+        load_json(tmp_path / f"{name}.json", "cpu")
+    impls = {r["impl"] for r in load_json(tmp_path / "bench_variants.json", "cpu")["records"]}
+    assert {"warp-tiled", "warp-tiled-elemsync", "warp-tiled-euler", "warp-tiled-fastmath", "warp-tiled-regs128"} <= impls
