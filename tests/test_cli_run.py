@@ -56,7 +56,11 @@ def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):
     with h5py.File(tmp_path / "o.h5", "r") as f:
         assert f["members/done"][...].all()
         np.testing.assert_array_equal(f["obs"][...], obs)
-        assert len(__import__("json").loads(f.attrs["sessions"])) == 2
+        sessions = __import__("json").loads(f.attrs["sessions"])
+    assert len(sessions) == 2
+    from vibsand.machine import cpu_model
+
+    assert all(s["device"] == "cpu" and s["device_name"] == cpu_model() and s["host"] for s in sessions)
 
 
 def test_default_output_name_is_the_scene_name(tmp_path, monkeypatch):

@@ -226,6 +226,9 @@ def test_cli_workers_gives_the_single_process_file(reference, tmp_path, capsys):
     with h5py.File(out, "r") as f:
         sess = json.loads(f.attrs["sessions"])[-1]
         assert sess["backend"] == "dask" and len(sess["workers"]) == 2
+    from vibsand.machine import cpu_model
+
+    assert all(w["device"] == "cpu" and w["device_name"] == cpu_model() for w in sess["workers"])
 
 
 def test_cli_scheduler_partial_run_resumes_single_process_to_the_same_file(cluster, reference, tmp_path, capsys):

@@ -29,3 +29,7 @@ def test_versions_lists_installed_packages_and_leaves_absent_ones_out():
 
     assert v["numpy"] == np.__version__ and "warp-lang" in v
     assert "no-such-package-vibsand" not in v
+
+
+def test_device_name_of_a_device_warp_lacks_is_none_not_an_error():
+    assert machine.device_name("cuda:63") is None

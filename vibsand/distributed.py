@@ -333,8 +333,10 @@ class VibsandWorker(_PluginBase):
             self.error = f"{type(e).__name__}: {e}"
 
     def info(self) -> dict:
-        return {"device": self.device, "slot": self.slot, "cache_dir": self.cache_dir, "error": self.error,
-                "seeded_modules": self.seeded,
+        from .machine import device_name
+
+        return {"device": self.device, "device_name": device_name(self.device) if self.device else None,
+                "slot": self.slot, "cache_dir": self.cache_dir, "error": self.error, "seeded_modules": self.seeded,
                 "pid": os.getpid(), "host": socket.gethostname()}
 
 
@@ -435,8 +437,8 @@ class DaskBackend:
 
     def session_info(self) -> dict:
         return {"backend": "dask", "scheduler": self.address,
-                "workers": [{"address": a, "host": i.get("host"), "pid": i.get("pid"), "device": i.get("device")}
-                            for a, i in sorted(self.workers.items())]}
+                "workers": [{"address": a, "host": i.get("host"), "pid": i.get("pid"), "device": i.get("device"),
+                             "device_name": i.get("device_name")} for a, i in sorted(self.workers.items())]}
 
     @property
     def address(self) -> str:

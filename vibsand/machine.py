@@ -4,21 +4,22 @@ A timing means something only next to the machine that gave it (an absolute time
 named GPU, a ratio within one run), so every benchmark script writes the same block,
 :func:`describe`, under ``"machine"`` in its JSON:
 
-========== ============================================================================
-key        value
-========== ============================================================================
-host       the host name
-platform   :func:`platform.platform` (kernel, libc)
-python     the interpreter version, e.g. ``"3.11.9"``
-cpu_model  the CPU's model name from ``/proc/cpuinfo`` (or :func:`platform.processor`)
-cpu_count  the cores this process may run on (its affinity mask, not the machine's total)
-device     the Warp device asked for (``"cpu"``, ``"cuda:0"``), or ``None``
-device_name the CUDA card's name (``"NVIDIA H100 80GB HBM3"``), or ``cpu_model`` on the CPU
-time       local time of the run, ISO 8601 with the offset
-argv       the script's arguments
-versions   ``{package: version}`` of the packages installed (absent ones are left out)
-========== ============================================================================
+=========== ================================================================================
+key         value
+=========== ================================================================================
+host        the host name
+platform    :func:`platform.platform` (kernel, libc)
+python      the interpreter version, e.g. ``"3.11.9"``
+cpu_model   the CPU's model name from ``/proc/cpuinfo`` (or :func:`platform.processor`)
+cpu_count   the cores this process may run on (its affinity mask, not the machine's total)
+device      the Warp device asked for (``"cpu"``, ``"cuda:0"``), or ``None``
+device_name the CUDA card's name (``"NVIDIA H100 80GB HBM3"``; None if absent), or ``cpu_model``
+time        local time of the run, ISO 8601 with the offset
+argv        the script's arguments
+versions    ``{package: version}`` of the packages installed (absent ones are left out)
+=========== ================================================================================
 
+The same device name goes into every HDF5 output's ``sessions`` record (docs/hdf5.md).
 Nothing here initialises Warp unless a CUDA device is named (its name needs the driver).
 """
 
@@ -56,13 +57,17 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "cpu"
 
 
-def device_name(device: str | None) -> str:
-    """The CUDA card's name for a ``cuda:N`` device (initialises Warp); the CPU model otherwise."""
+def device_name(device: str | None) -> str | None:
+    """The CUDA card's name for a ``cuda:N`` device (initialises Warp), None if Warp has no such
+    device; the CPU model otherwise. Never raises: it only describes."""
     if device is None or not str(device).startswith("cuda"):
         return cpu_model()
     from .warp_setup import warp
 
-    return str(warp().get_device(device).name)
+    try:
+        return str(warp().get_device(device).name)
+    except Exception:
+        return None
 
 
 def versions(packages=PACKAGES) -> dict:

@@ -403,11 +403,19 @@ class LocalBackend:
     batch; ``progress(x)`` adds x members to the bar. ``vibsand.distributed`` has a Dask one.
     """
 
+    device = None
+
     def check_device(self, device: str, field: str = "--device") -> str:
-        return check_device(device, field)
+        self.device = check_device(device, field)
+        return self.device
 
     def session_info(self) -> dict:
-        return {}
+        """This host and the name of the device checked last (the CUDA card, or the CPU model)."""
+        import socket
+
+        from .machine import device_name
+
+        return {"host": socket.gethostname(), "device_name": device_name(self.device)}
 
     def run(self, scene, batches, device, threads, progress=None):
         for idx in batches:
