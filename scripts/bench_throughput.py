@@ -190,6 +190,14 @@ def main(argv=None):
                     help="print saved --json files as one markdown table (with ratios to the peers) and exit")
     args = ap.parse_args(argv)
     if args.report:
+        for path in args.report:     # every file readable and of this script, before any table
+            try:
+                with open(path) as fh:
+                    doc = json.load(fh)
+            except (OSError, ValueError) as e:
+                ap.error(f"argument --report: {path}: {getattr(e, 'strerror', None) or e}")
+            if not isinstance(doc, dict) or not isinstance(doc.get("records"), list):
+                ap.error(f"argument --report: {path}: not a bench_throughput.py --json file (no 'records' list)")
         return print_markdown(args.report)
     args.device = argtypes.require_device(ap, args.device)
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),

@@ -52,6 +52,16 @@ def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
         assert "| warp-loop |" in rep and f"(cpu), Warp {warp_version}," in rep, rep[-500:]
 
 
+def test_bench_throughput_report_refuses_a_file_it_did_not_write_with_exit_2(tmp_path):
+    (tmp_path / "other.json").write_text('{"rows": []}')
+    (tmp_path / "bad.json").write_text("{")
+    for name, why in (("other.json", "not a bench_throughput.py --json file"), ("bad.json", "bad.json: "),
+                      ("missing.json", "No such file")):
+        res = run_raw("bench_throughput.py", "--report", name, tmp_path=tmp_path)
+        assert res.returncode == 2 and "argument --report" in res.stderr and why in res.stderr, res.stderr
+        assert "Traceback" not in res.stderr and res.stdout == ""
+
+
 def test_bench_throughput_refuses_zero_repeats_with_exit_2(tmp_path):
     res = run_raw("bench_throughput.py", "--repeats", "0", tmp_path=tmp_path)
     assert res.returncode == 2 and "--repeats" in res.stderr and "Traceback" not in res.stderr
