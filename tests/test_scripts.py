@@ -207,7 +207,7 @@ def test_cuda_agreement_script_on_the_cpu_gives_0_for_loop_and_a_few_ulp_for_til
     assert "max|dh|" in out
 
 
-def test_gpu_session_first_mode_runs_every_stage_at_a_tiny_size_on_the_cpu(tmp_path):
+def test_gpu_session_first_and_tune_modes_run_every_stage_at_a_tiny_size_on_the_cpu(tmp_path):
     """The device call's script with every flag it passes, so none is found broken on the GPU machine
     (the CUDA-test stage is left out here: it is the suite itself)."""
     env = dict(os.environ, DEV="cpu", SIZE="4x32", SWEEP="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0")
@@ -221,3 +221,10 @@ def test_gpu_session_first_mode_runs_every_stage_at_a_tiny_size_on_the_cpu(tmp_p
         load_json(tmp_path / f"{name}.json", "cpu")
     impls = {r["impl"] for r in load_json(tmp_path / "bench_variants.json", "cpu")["records"]}
     assert {"warp-tiled", "warp-tiled-elemsync", "warp-tiled-euler", "warp-tiled-fastmath", "warp-tiled-regs128"} <= impls
+    env["TUNE_SIZES"] = "4x32"
+    res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "tune"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0 and "== bench_tune rc=0" in res.stdout, res.stdout[-3000:]
+    recs = load_json(tmp_path / "bench_tune.json", "cpu")["records"]
+    assert {r["precision"] for r in recs} == {"float32", "float64"}
+    assert {"warp-tiled-regs64", "warp-tiled-regs96", "warp-tiled-regs128"} <= {r["impl"] for r in recs}

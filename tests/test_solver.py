@@ -346,6 +346,27 @@ def test_cpu_and_cuda_agree_to_a_stated_tolerance(device):
         np.testing.assert_allclose(o_gpu[:, :, OBS["amp"]], o_cpu[:, :, OBS["amp"]], atol=1e-9)
 
 
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_cuda_tiled_results_do_not_depend_on_block_size_or_register_cap(device, precision):
+    """The launch shape only decides which lane computes which cell (the time step's max is
+    exact in any order), and a register cap only spills: bit for bit the same layers. This is
+    what lets the default block size and cap be chosen by speed alone (docs/performance.md)."""
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.2, 2.5, 3.9], length=[20.0] * 3, ic_amp=[0.5, 1.0, 2.0],
+                         noise=[0.01] * 3))
+    ref = None
+    for bd, cap in ((0, 0), (64, 96), (128, 80), (32, 0), (256, 128)):
+        ens = Ensemble(pt, effects=eff, n_cells=256, ic="oscillon", precision=precision, device=device,
+                       kernel="tiled", block_dim=bd, max_registers=cap)
+        w = ens.advance(3)
+        got = (ens.state()[0], ens.state()[1], w.obs)
+        if ref is None:
+            ref = got
+        else:
+            for a, b in zip(ref, got):
+                assert np.array_equal(a, b, equal_nan=True), (bd, cap)
+
+
 @pytest.mark.parametrize("kernel", ["tiled", "loop"])
 def test_member_of_a_batch_equals_the_member_alone_on_cuda(device, kernel):
     eff = Effects.oscillon()
