@@ -160,7 +160,9 @@ class Ensemble:
                 (default); False gives the loop kernel's results bit for bit
     time_order  2: Heun (SSP-RK2, default); 1: forward Euler (half the work per step)
     fast_math   CUDA only: approximate division, sqrt and exp (nvcc --use_fast_math), off by
-                default; results then differ from the CPU by more than the documented tolerance
+                default; measured on an H100 in float32 it moves h from the CPU's by the same
+                ulp as the default build (1.2e-7 after 50 periods) and is 5% faster at
+                16k x 512 (docs/reliability.md, docs/performance.md); float64 not measured
     max_registers  CUDA tiled kernel only: cap on registers per thread (0: the compiler's
                 choice, else 16-255); trades spills for more resident blocks per multiprocessor
     """
