@@ -44,7 +44,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from .errors import InputError
-from .machine import cpu_count
+from .machine import cpu_count, device_name
 
 __all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "run_scene_distributed",
            "make_chunks", "guided_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
@@ -291,6 +291,7 @@ class VibsandWorker(_PluginBase):
         self.cuda_devices = None if cuda_devices is None else [str(d) for d in cuda_devices]
         self.cache_root = cache_root
         self.device = None
+        self.device_name = None
         self.slot = None
         self.cache_dir = None
         self.error = None
@@ -328,14 +329,13 @@ class VibsandWorker(_PluginBase):
             if dev != "cpu" and self.cuda_devices is None:
                 wp.set_device(dev)
             self.device = dev
+            self.device_name = device_name(dev)
             self.error = None
         except Exception as e:  # reported to the client by check_device, never a dead worker
             self.error = f"{type(e).__name__}: {e}"
 
     def info(self) -> dict:
-        from .machine import device_name
-
-        return {"device": self.device, "device_name": device_name(self.device) if self.device else None,
+        return {"device": self.device, "device_name": self.device_name,
                 "slot": self.slot, "cache_dir": self.cache_dir, "error": self.error, "seeded_modules": self.seeded,
                 "pid": os.getpid(), "host": socket.gethostname()}
 

@@ -25,6 +25,7 @@ Nothing here initialises Warp unless a CUDA device is named (its name needs the 
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import socket
@@ -45,6 +46,7 @@ def cpu_count() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+@functools.lru_cache(maxsize=1)
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo``), else :func:`platform.processor`, else the arch."""
     try:

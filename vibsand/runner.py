@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import sys
 import threading
 import time
@@ -24,7 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import machine
 from .errors import InputError
+from .warp_setup import warp as _warp  # Warp started once, quietly (vibsand.warp_setup)
 
 __all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "check_cost", "steps_per_period", "plan_batches",
            "compute_batch", "commit_batch", "LocalBackend"]
@@ -61,12 +64,6 @@ class RunSummary:
                 out.append(line)
         out.extend(self.refine or [])
         return out
-
-
-def _warp():
-    from .warp_setup import warp
-
-    return warp()
 
 
 def check_device(device: str, field: str = "--device") -> str:
@@ -343,9 +340,7 @@ def run_batch(scene, idx: np.ndarray, device: str, threads: int = 1, progress=No
 def default_threads(device: str) -> int:
     if device != "cpu":
         return 1
-    from .machine import cpu_count
-
-    return cpu_count()
+    return machine.cpu_count()
 
 
 def _merge(parts: list, idx: np.ndarray, nmax: int) -> dict:
@@ -403,19 +398,11 @@ class LocalBackend:
     batch; ``progress(x)`` adds x members to the bar. ``vibsand.distributed`` has a Dask one.
     """
 
-    device = None
-
     def check_device(self, device: str, field: str = "--device") -> str:
-        self.device = check_device(device, field)
-        return self.device
+        return check_device(device, field)
 
     def session_info(self) -> dict:
-        """This host and the name of the device checked last (the CUDA card, or the CPU model)."""
-        import socket
-
-        from .machine import device_name
-
-        return {"host": socket.gethostname(), "device_name": device_name(self.device)}
+        return {}
 
     def run(self, scene, batches, device, threads, progress=None):
         for idx in batches:
@@ -520,6 +507,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         n_before = int(done.sum())
         todo = np.flatnonzero(~done)
         store.add_session({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": dev,
+                           "device_name": machine.device_name(dev), "host": socket.gethostname(),
                            "done_at_start": n_before, "pid": os.getpid(), "command": command,
                            **backend.session_info()})
         B = _effective_batch(scene, batch_size)

@@ -23,6 +23,7 @@ import numpy as np
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
+from .warp_setup import warp as _wp  # Warp started once, quietly (vibsand.warp_setup)
 
 __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
 
@@ -98,12 +99,6 @@ class Window:
     snap_v: np.ndarray      # (M, S, N)
     status: np.ndarray      # (M,) int, 0 ok (see STATUS_NAMES)
     steps: np.ndarray       # (M,) time steps taken in this window
-
-
-def _wp():
-    from .warp_setup import warp
-
-    return warp()
 
 
 def has_unit_exponents(params) -> np.ndarray:

@@ -74,13 +74,10 @@ def mask_effects(mask: int) -> tuple:
 def _versions() -> dict:
     import h5py
 
-    try:
-        from importlib.metadata import version
-
-        warp_v = version("warp-lang")
-    except Exception:  # pragma: no cover
-        warp_v = "unknown"
     from . import __version__
+    from .machine import versions
+
+    warp_v = versions(("warp-lang",)).get("warp-lang", "unknown")
 
     return {
         "vibsand_version": __version__,
