@@ -206,7 +206,7 @@ def main(argv=None) -> int:
         summarize(doc["runs"], doc["single"], doc["scene"]["members"], doc["machine"].get("device", "cpu"))
         return 0
 
-    from vibsand.distributed import cpu_count, cuda_devices_here, dask_backend
+    from vibsand.distributed import cuda_devices_here, dask_backend
     from vibsand.runner import run_scene
 
     cuda = args.device.startswith("cuda")
@@ -216,7 +216,7 @@ def main(argv=None) -> int:
         argtypes.require_device(ap, args.device)
     gpus = cuda_devices_here() if cuda and not args.scheduler else []
     # 0: the running cluster as it is (its workers' devices are checked through the cluster)
-    counts = [0] if args.scheduler else args.workers or sorted({1, len(gpus) if cuda else cpu_count()})
+    counts = [0] if args.scheduler else args.workers or sorted({1, len(gpus) if cuda else machine.cpu_count()})
     text = scene_text(args.grid, args.periods, args.cells, args.repeats, args.batch_size)
     try:
         scene = parse_scene(text, name="scaleout")
@@ -231,7 +231,6 @@ def main(argv=None) -> int:
     single = None
     ref = out_dir / "single.h5"
     t_budget = time.monotonic() + args.budget_s
-    cpus = cpu_count()
 
     def allowed_foreign(n):
         # not even the cores a run leaves free: on this kind of VM a busy neighbour core slows a

@@ -190,15 +190,16 @@ def main(argv=None):
                     help="print saved --json files as one markdown table (with ratios to the peers) and exit")
     args = ap.parse_args(argv)
     if args.report:
+        docs = {}
         for path in args.report:     # every file readable and of this script, before any table
             try:
                 with open(path) as fh:
-                    doc = json.load(fh)
+                    docs[path] = json.load(fh)
             except (OSError, ValueError) as e:
                 ap.error(f"argument --report: {path}: {getattr(e, 'strerror', None) or e}")
-            if not isinstance(doc, dict) or not isinstance(doc.get("records"), list):
+            if not isinstance(docs[path], dict) or not isinstance(docs[path].get("records"), list):
                 ap.error(f"argument --report: {path}: not a bench_throughput.py --json file (no 'records' list)")
-        return print_markdown(args.report)
+        return print_markdown(docs)
     args.device = argtypes.require_device(ap, args.device)
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
                                   (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True)),
@@ -399,14 +400,13 @@ def print_table(records, meta):
               f"{(f'{mps:.3g}' if mps else '-'):>11}  {note}{'' if r.get('ok', True) else ' NOT OK'}")
 
 
-def print_markdown(paths):
-    """One markdown table of saved runs; the ratio column divides by the fastest peer of the same
-    size and precision in the same file (so every ratio is measured in one process)."""
+def print_markdown(docs):
+    """One markdown table of saved runs ({path: loaded --json file}); the ratio column divides by
+    the fastest peer of the same size and precision in the same file (so every ratio is measured
+    in one process). Below it, the machine of each file."""
     print("| implementation | precision | effects | M x N | cell-updates/s | member-periods/s | vs torch.compile | vs best peer | note |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for path in paths:
-        with open(path) as fh:
-            data = json.load(fh)
+    for data in docs.values():
         recs = [r for r in data["records"] if "cell_updates_per_s" in r]
         peers = {}
         for r in recs:
@@ -425,9 +425,11 @@ def print_markdown(paths):
         for r in data["records"]:
             if "error" in r:
                 print(f"| {r.get('impl', '?')} | error: {r['error'][:100]} | | | | | | | |")
-    meta = machine_of(data)
-    print(f"\n{meta.get('device_name', '?')} ({meta.get('device', '?')}), Warp {meta['versions'].get('warp-lang', '?')}, "
-          f"{meta.get('time', '')}")
+    print()
+    for path, data in docs.items():
+        mach = machine_of(data)
+        print(f"{path}: {mach.get('device_name', '?')} ({mach.get('device', '?')}), "
+              f"Warp {mach['versions'].get('warp-lang', '?')}, {mach.get('time', '')}")
     return 0
 
 

@@ -68,7 +68,7 @@ rest)
     --loop-sizes none --peers torch,jax --json "$out/bench_f64.json"
   TAILN=30 stage bench_effects 300 $b --precisions float32 --effect-sets minimal --sizes $size --loop-sizes none \
     --peers "" --per-effect --scaling --memory-windows 500 --json "$out/bench_effects.json"
-  TAILN=12 stage scaleout_1gpu 200 python3 scripts/bench_scaleout.py --device cuda --workers 1 --grid 16 --periods 100 \
+  TAILN=12 stage scaleout_1gpu 200 python3 scripts/bench_scaleout.py --device $dev --workers 1 --grid 16 --periods 100 \
     --json "$out/scaleout_1gpu.json"
   ;;
 tune)   # measured on the H100 at 16k x 512 float32: cap 96 at block 64 gave 1.8x the default (docs/performance.md)
@@ -77,7 +77,7 @@ tune)   # measured on the H100 at 16k x 512 float32: cap 96 at block 64 gave 1.8
     --loop-sizes none --block-dims 0,64,128 --max-registers 64,96,128 --peers "" --json "$out/bench_tune.json"
   ;;
 search)
-  stage search 560 python3 scripts/oscillon_search.py --device cuda:0 --members "${MEMBERS:-16384}" \
+  stage search 560 python3 scripts/oscillon_search.py --device $dev --members "${MEMBERS:-16384}" \
     --periods "${PERIODS:-150}" --vary-hysteresis --json "$out/oscillon_search.json" --npz "$out/oscillon_candidates.npz"
   ;;
 esac

@@ -87,7 +87,7 @@ def main(argv=None):
     args.device = argtypes.require_device(ap, args.device)
     t0 = time.perf_counter()
     result = dict(machine=machine.describe(args.device, argv=argv), found=FOUND, radius=RADIUS,
-                  omega=PAPER_OSCILLON["omega"], device=args.device)
+                  omega=PAPER_OSCILLON["omega"])
     # 1. grow it, at two resolutions and both precisions
     variants = [(args.cells, "float32")]
     if not args.no_resolution_check:

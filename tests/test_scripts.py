@@ -47,9 +47,10 @@ def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
     import warp as wp
 
     old = os.path.join(ROOT, "docs", "bench_cpu.json")
+    rep = run_script("bench_throughput.py", "--report", str(tmp_path / "b.json"), old, tmp_path=tmp_path)
+    assert "| warp-loop |" in rep
     for path, warp_version in ((tmp_path / "b.json", wp.__version__), (old, json.load(open(old))["meta"]["warp"])):
-        rep = run_script("bench_throughput.py", "--report", str(path), tmp_path=tmp_path)
-        assert "| warp-loop |" in rep and f"(cpu), Warp {warp_version}," in rep, rep[-500:]
+        assert f"{path}: " in rep and f"(cpu), Warp {warp_version}," in rep, rep[-500:]   # each file's machine
 
 
 def test_bench_throughput_report_refuses_a_file_it_did_not_write_with_exit_2(tmp_path):
