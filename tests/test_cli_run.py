@@ -160,7 +160,7 @@ def test_a_closed_stdout_ends_quietly_with_the_sigpipe_code():
     assert res.returncode == 141 and res.stderr == b"", res.stderr
 
 
-def test_check(capsys):
+def test_check_states_the_member_counts_without_running(capsys):
     assert main(["run", "oscillon-map", "--check"]) == 0
     assert "81 members" in capsys.readouterr().out
     assert main(["run", "onset-refine", "--check"]) == 0
