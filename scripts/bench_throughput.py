@@ -48,10 +48,11 @@ def median_repeat(rates):
 
 
 def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral=None, block_dim=0, fast_math=False,
-              element_barriers=False, time_order=2, max_registers=0, vector_math=True, repeats=1):
+              element_barriers=False, time_order=2, max_registers=0, vector_math=True, cells_per_lane=0, repeats=1):
     ens = Ensemble(member_table(m, n, rng, neutral=neutral), effects=effects, n_cells=n, precision=precision,
                    device=device, kernel=kernel, ic="oscillon", seeds=np.arange(m), block_dim=block_dim,
-                   fast_math=fast_math, time_order=time_order, max_registers=max_registers, vector_math=vector_math)
+                   fast_math=fast_math, time_order=time_order, max_registers=max_registers, vector_math=vector_math,
+                   cells_per_lane=cells_per_lane)
     if element_barriers:   # the first tiled version: a block barrier after every shared-tile write
         from vibsand.kernels.tiled import build_tiled_kernel
 
@@ -70,15 +71,18 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
         ok = ok and bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
     k = median_repeat([c / w for c, w in zip(counts, walls)])
     wall, steps = walls[k], counts[k]
-    impl = (f"warp-{kernel}" + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
+    impl = (f"warp-{kernel}" + (f"-k{ens.cells_per_lane}" if kernel == "chunked" else "")
+            + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
             + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else "")
             + ("" if vector_math or kernel != "tiled" or ens.on_cuda else "-scalarmath"))
     rec = dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
                wall_s=wall, periods=periods, steps_per_member=steps / m,
                cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok,
                repeat_walls_s=walls)
-    if kernel == "tiled":
+    if kernel in ("tiled", "chunked"):
         rec["block_dim"] = ens.launch_block_dim
+    if kernel == "chunked":
+        rec["cells_per_lane"] = ens.cells_per_lane
     return rec
 
 
@@ -147,13 +151,25 @@ def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True, re
                 ok=bool(np.all(np.isfinite(hh))))
 
 
+def splits(shape, n):
+    """Whether a block size or cells-per-lane count (0: the default) splits a grid of n cells."""
+    bd, k = shape.get("block_dim", 0), shape.get("cells_per_lane", 0)
+    return not (bd and (bd > n or n % bd)) and not (k and (k < 2 or n % k or n // k > 1024))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu")
     ap.add_argument("--sizes", type=argtypes.sizes(), default=None, help="comma list MxN (default: 1024,16384,65536 x 256,512,1024 on CUDA; 64x256 on CPU)")
     ap.add_argument("--precisions", type=argtypes.names_of("float32", "float64"), default="float32,float64")
     ap.add_argument("--effect-sets", type=argtypes.names_of("oscillon", "minimal"), default="oscillon,minimal")
-    ap.add_argument("--kernels", type=argtypes.names_of("tiled", "loop", "auto"), default=None, help="tiled,loop (default: tiled, the solver's default where its tiles fit)")
+    ap.add_argument("--kernels", type=argtypes.names_of("tiled", "chunked", "loop", "auto"), default=None,
+                    help="tiled,chunked,loop (default: tiled, the solver's default where its tiles fit; chunked: CUDA)")
+    ap.add_argument("--cpu-blocks", action="store_true",
+                    help="CPU: run blocks of many lanes as Warp's cooperative fibers (config.enable_cpu_blocks), "
+                         "so the chunked kernel runs there too: a check, far slower than the tiled kernel")
+    ap.add_argument("--cells-per-lane", type=argtypes.ints_in(0, 1024), default="0",
+                    help="comma list of the chunked kernel's cells per lane K to time (0: the solver's default)")
     ap.add_argument("--loop-sizes", type=argtypes.sizes(empty=True), default="16384x512", help="sizes at which the loop kernel is also timed on CUDA")
     ap.add_argument("--periods", type=argtypes.int_at_least(1), default=1)
     ap.add_argument("--peers", type=argtypes.names_of("numpy", "torch", "torch-compile", "jax"), default=None, help="numpy,torch,torch-compile,jax (default: those that import; numpy and jax on the CPU)")
@@ -201,6 +217,10 @@ def main(argv=None):
                 ap.error(f"argument --report: {path}: not a bench_throughput.py --json file (no 'records' list)")
         return print_markdown(docs)
     args.device = argtypes.require_device(ap, args.device)
+    if args.cpu_blocks:
+        import warp as wp
+
+        wp.config.enable_cpu_blocks = True
     variants = [kw for on, kw in ((args.element_barriers, dict(element_barriers=True)),
                                   (args.euler, dict(time_order=1)), (args.fast_math, dict(fast_math=True)),
                                   (args.scalar_math, dict(vector_math=False))) if on]
@@ -255,14 +275,18 @@ def main(argv=None):
         for es in args.effect_sets:
             for (m, n) in sizes:
                 for kern in kernels:
-                    for bd in (args.block_dims if kern == "tiled" else [0]):
-                        if bd and (bd > n or n % bd):
+                    shapes = ([dict(block_dim=bd) for bd in args.block_dims] if kern == "tiled" else
+                              [dict(cells_per_lane=k) for k in args.cells_per_lane] if kern == "chunked" else [{}])
+                    for shape in shapes:
+                        if not splits(shape, n):
                             continue
                         run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
-                            device=args.device, periods=args.periods, rng=rng, block_dim=bd)
-                    for variant in (variants if kern == "tiled" else []):
-                        bd = variant.get("block_dim", 0)
-                        if bd and (bd > n or n % bd):
+                            device=args.device, periods=args.periods, rng=rng, **shape)
+                    kvariants = variants if kern == "tiled" else [
+                        dict(max_registers=r, cells_per_lane=k) for r in args.max_registers
+                        for k in args.cells_per_lane] if kern == "chunked" else []
+                    for variant in kvariants:
+                        if not splits(variant, n):
                             continue
                         run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                             device=args.device, periods=args.periods, rng=rng, **variant)

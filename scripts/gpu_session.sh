@@ -12,13 +12,16 @@
 #   search  the radial/planar oscillon search at GPU size
 #   tune    the CUDA tests, then block size x register cap for N = 256, 512, 1024 in float32 and
 #           float64 (TUNE_SIZES), to choose the tiled kernel's CUDA default from measurements
+#   chunk   the CUDA tests (chunked kernel included), then at SIZE in float32 the chunked kernel's
+#           cells per lane x register cap beside the tiled kernel (default and block 64) and
+#           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids
 # Every stage has its own time limit so one slow stage cannot eat the call; a limit of 0 skips it.
 # DEV (default cuda:0), SIZE (16384x512), SWEEP (the first mode's sweep sizes), TUNE_SIZES and NO_INSTALL=1
 # let CI run the same stages on the CPU at a tiny size (tests/test_scripts.py), so a flag that a
 # script no longer takes is found before a device call is spent on it.
 set -uo pipefail
 mode=${1:-first}
-case $mode in first|min|f32|rest|search|tune) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune)"; exit 2 ;; esac
+case $mode in first|min|f32|rest|search|tune|chunk) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk)"; exit 2 ;; esac
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 dev=${DEV:-cuda:0} size=${SIZE:-16384x512} sweep=${SWEEP:-65536x512,16384x1024,1024x512,16384x256}
@@ -75,6 +78,24 @@ tune)   # measured on the H100 at 16k x 512 float32: cap 96 at block 64 gave 1.8
   TAILN=8 stage pytest_cuda "${T1:-140}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py -k cuda
   TAILN=80 stage bench_tune "${T2:-400}" $b --sizes $tune --precisions float32,float64 --effect-sets oscillon \
     --loop-sizes none --block-dims 0,64,128 --max-registers 64,96,128 --peers "" --json "$out/bench_tune.json"
+  ;;
+chunk)   # kernels/chunked.py: each lane's cells in registers (docs/performance.md)
+  cb=""; [[ $dev == cpu ]] && cb="--cpu-blocks"
+  TAILN=10 stage pytest_cuda "${T1:-240}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py \
+    tests/test_chunked.py -k cuda
+  TAILN=45 stage bench_chunk "${T2:-330}" $b $cb --sizes $size --precisions float32 --effect-sets oscillon \
+    --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KS:-2,4,8,16}" --block-dims 0,64 \
+    --max-registers "${CAPS:-64,96,128}" --peers torch-compile,jax --json "$out/bench_chunk.json"
+  if [[ -n ${CHUNK_F64:-} ]]; then
+    TAILN=30 stage bench_chunk_f64 "${T3:-200}" $b $cb --sizes $size --precisions float64 --effect-sets oscillon \
+      --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KS64:-2,4,8}" --block-dims 0 \
+      --max-registers "${CAPS64:-128}" --peers torch-compile,jax --json "$out/bench_chunk_f64.json"
+  fi
+  if [[ -n ${CHUNK_SIZES:-} ]]; then
+    TAILN=40 stage bench_chunk_sizes "${T4:-200}" $b $cb --sizes "$CHUNK_SIZES" --precisions float32,float64 \
+      --effect-sets oscillon,minimal --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KSZ:-0}" \
+      --block-dims 0 --peers "" --json "$out/bench_chunk_sizes.json"
+  fi
   ;;
 search)
   stage search 560 python3 scripts/oscillon_search.py --device $dev --members "${MEMBERS:-16384}" \

@@ -119,6 +119,11 @@ def kernel_flags(effects: Effects, params) -> dict:
     return dict(effects.kernel_flags(), unit_exponents=unit)
 
 
+def default_cells_per_lane(n_cells: int) -> int:
+    """Cells per lane of the chunked kernel: 4 where it divides N (whole warps from N = 128 on), else 2."""
+    return 4 if n_cells % 4 == 0 else 2
+
+
 def default_block_dim(n_cells: int) -> int:
     """Threads per block of the CUDA tiled kernel: the largest divisor of N up to 256, whole warps first."""
     for bd in range(256, 31, -32):
@@ -141,9 +146,11 @@ class Ensemble:
     ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
                 "given" (use `initial` = (h, v), each (M, N), plus noise)
     kernel      "loop" (one thread per member, state in device memory), "tiled" (one block
-                per member, state in shared memory) or "auto" (tiled where its tiles fit the
-                block's shared memory, on CUDA, or Warp's 256 KiB CPU arena; else loop); both
-                compute the same scheme from the same wp.funcs. On the CPU the tiled kernel is
+                per member, state in shared memory), "chunked" (one block per member, each
+                lane holding cells_per_lane contiguous cells in registers; CUDA, or the CPU
+                with Warp's ``config.enable_cpu_blocks`` for tests) or "auto" (tiled where its
+                tiles fit the block's shared memory, on CUDA, or Warp's 256 KiB CPU arena; else
+                loop); all compute the same scheme from the same wp.funcs. On the CPU the tiled kernel is
                 the faster one (vectorised across cells; docs/performance.md), and launches
                 from several threads each run a copy of it (``kernels.tiled.cpu_launch_copy``)
     block_dim   threads per block of the CUDA tiled kernel (0: the largest divisor of N up to
@@ -158,8 +165,10 @@ class Ensemble:
                 default; measured on an H100 in float32 it moves h from the CPU's by the same
                 ulp as the default build (1.2e-7 after 50 periods) and is 5% faster at
                 16k x 512 (docs/reliability.md, docs/performance.md); float64 not measured
-    max_registers  CUDA tiled kernel only: cap on registers per thread (0: the compiler's
+    max_registers  CUDA tiled and chunked kernels: cap on registers per thread (0: the compiler's
                 choice, else 16-255); trades spills for more resident blocks per multiprocessor
+    cells_per_lane chunked kernel only: K contiguous cells per lane (0: ``default_cells_per_lane``);
+                K >= 2 divides N, and the block has N / K <= 1024 lanes
     """
 
     def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
@@ -167,7 +176,7 @@ class Ensemble:
                  safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
                  ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
                  block_dim: int = 0, time_order: int = 2, fast_math: bool = False, max_registers: int = 0,
-                 vector_math: bool = True):
+                 vector_math: bool = True, cells_per_lane: int = 0):
         if not isinstance(params, ParamTable):
             raise TypeError("params must be a ParamTable")
         n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
@@ -199,7 +208,7 @@ class Ensemble:
         self.kernel_flags = kernel_flags(effects, params)
         self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype,
                                                               time_order=self.time_order, fast_math=self.fast_math)
-        check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled"))
+        check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled", "chunked"))
         from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch_copy, tile_memory_bytes
 
         self.on_cuda = on_cuda = str(device).startswith("cuda")
@@ -215,6 +224,8 @@ class Ensemble:
                              f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
         self.kernel = kernel
         self.block_dim = int(block_dim) if block_dim else default_block_dim(n_cells)
+        if kernel == "chunked":
+            self._build_chunked(cells_per_lane)
         if kernel == "tiled":
             if on_cuda and n_cells % self.block_dim != 0:
                 raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
@@ -265,6 +276,24 @@ class Ensemble:
         seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
         wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
 
+    def _build_chunked(self, cells_per_lane: int) -> None:
+        from .kernels.chunked import build_chunked_kernel
+
+        if not self.on_cuda and not self.wp.config.enable_cpu_blocks:
+            raise InputError("numerics.kernel", "chunked", "runs on CUDA; on the CPU only with Warp's "
+                             "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
+        n = self.n
+        k = int(cells_per_lane) if cells_per_lane else default_cells_per_lane(n)
+        if k < 2 or n % k or n // k > 1024:
+            raise InputError("numerics.cells_per_lane", k, f"must be >= 2, divide grid.cells = {n} and leave "
+                             f"at most 1024 lanes (N / K)")
+        self.cells_per_lane = k
+        self.block_dim = n // k
+        self.tiled_kernel = build_chunked_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n, cells_per_lane=k,
+                                                 time_order=self.time_order, fast_math=self.fast_math,
+                                                 max_registers=self.max_registers)
+        self._tiled_launch = contextlib.nullcontext   # (a CPU test run is single-threaded)
+
     # -- drive -------------------------------------------------------------------------
     def _make_schedule(self) -> Schedule:
         p = self.params
@@ -293,8 +322,9 @@ class Ensemble:
     @property
     def launch_block_dim(self) -> int:
         """Threads per block the tiled kernel is launched with: block_dim on CUDA, 1 on the CPU
-        (which runs a block as one lane; a wider block only makes Warp clear its tile arena)."""
-        return self.block_dim if self.on_cuda else 1
+        (which runs a block as one lane; a wider block only makes Warp clear its tile arena).
+        The chunked kernel always runs N / K lanes (on the CPU as cooperative fibers)."""
+        return self.block_dim if self.on_cuda or self.kernel == "chunked" else 1
 
     def advance(self, periods: int, *, snapshot_every: int = 0) -> Window:
         """Advance every member by `periods` drive periods in one kernel launch."""
@@ -323,7 +353,7 @@ class Ensemble:
         obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
-        if self.kernel == "tiled":
+        if self.kernel in ("tiled", "chunked"):
             with self._tiled_launch(self.tiled_kernel) as kernel:
                 wp.launch_tiled(
                     kernel, dim=[m],

@@ -1,0 +1,133 @@
+"""The chunked kernel (kernels/chunked.py): each lane's cells in registers, the same scheme.
+
+On the CPU it runs as cooperative fibers (Warp's ``config.enable_cpu_blocks``), so the lane
+logic (the chunk edges, the wrap, the walls) is checked bit for bit against the loop kernel
+here; on CUDA against the tiled kernel."""
+import numpy as np
+import pytest
+
+from vibsand.errors import InputError
+from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.solver import Effects, Ensemble
+
+GEOMETRIES = [("planar", "periodic", 2), ("planar", "wall", 2), ("radial", "wall", 2), ("planar", "periodic", 1)]
+
+
+@pytest.fixture
+def cpu_blocks():
+    """Warp's cooperative CPU blocks on for the test, off again after it."""
+    import warp as wp
+
+    before = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    yield
+    wp.config.enable_cpu_blocks = before
+
+
+def oscillon_pair():
+    return ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
+
+
+def run(pt, eff, *, kernel, periods=3, **kw):
+    ens = Ensemble(pt, effects=eff, n_cells=kw.pop("n_cells", 32), ic=kw.pop("ic", "oscillon"), kernel=kernel, **kw)
+    w = ens.advance(periods, snapshot_every=2)
+    return ens, w
+
+
+@pytest.mark.parametrize("cells_per_lane", [2, 4, 8])
+@pytest.mark.parametrize("geometry,boundary,time_order", GEOMETRIES)
+def test_chunked_kernel_equals_loop_kernel_bit_for_bit_on_cpu(cpu_blocks, geometry, boundary, time_order,
+                                                              cells_per_lane):
+    """Every lane count from 16 lanes of 2 cells to 4 lanes of 8: the chunk edges, the periodic
+    wrap and the walls give the loop kernel's layers, samples, snapshots and step counts exactly."""
+    eff = Effects.oscillon(geometry=geometry, boundary=boundary)
+    ref, wr = run(oscillon_pair(), eff, kernel="loop", time_order=time_order)
+    ens, w = run(oscillon_pair(), eff, kernel="chunked", time_order=time_order, cells_per_lane=cells_per_lane)
+    assert ens.launch_block_dim == 32 // cells_per_lane
+    for a, b in zip(ref.state(), ens.state()):
+        assert np.array_equal(a, b)
+    assert np.array_equal(wr.obs, w.obs, equal_nan=True)
+    assert np.array_equal(wr.snap_h, w.snap_h) and np.array_equal(wr.snap_v, w.snap_v)
+    assert np.array_equal(wr.steps, w.steps) and np.all(w.status == 0)
+
+
+def test_member_of_a_chunked_batch_equals_the_member_alone_bit_for_bit(cpu_blocks):
+    eff = Effects.oscillon()
+    rng = np.random.default_rng(5)
+    m = 5
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 3.5, m), omega=rng.uniform(1.2, 2.0, m),
+                         length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
+    seeds = np.arange(100, 100 + m)
+    batch, wb = run(pt, eff, kernel="chunked", seeds=seeds, precision="float32")
+    k = 3
+    alone, wa = run(pt.take([k]), eff, kernel="chunked", seeds=seeds[[k]], precision="float32")
+    assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
+    assert np.array_equal(alone.state()[1][0], batch.state()[1][k])
+    assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
+
+
+def test_chunked_invalid_member_is_frozen_and_the_other_untouched(cpu_blocks):
+    eff = Effects.oscillon()
+    n = 32
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 2.8], length=[10.0, 10.0]))
+    rng = np.random.default_rng(3)
+    h0 = 1.0 + 0.2 * rng.random((2, n))
+    v0 = 0.2 * rng.standard_normal((2, n))
+    ens = Ensemble(pt, effects=eff, n_cells=n, ic="given", initial=(h0, v0), kernel="chunked")
+    v_bad = v0.astype(np.float32)
+    v_bad[0, 7] = np.nan
+    ens.v.assign(v_bad)
+    ref = Ensemble(pt.take([1]), effects=eff, n_cells=n, ic="given", initial=(h0[1:], v0[1:]), kernel="loop")
+    w = ens.advance(5)
+    wr = ref.advance(5)
+    assert w.status[0] == 1 and w.status[1] == 0
+    assert np.all(np.isnan(w.obs[0, 1:, 1]))
+    assert np.array_equal(ens.state()[0][1], ref.state()[0][0])
+    assert np.array_equal(w.obs[1], wr.obs[0], equal_nan=True)
+
+
+def test_chunked_kernel_without_cooperative_cpu_blocks_is_refused_naming_the_field():
+    import warp as wp
+
+    assert not wp.config.enable_cpu_blocks
+    with pytest.raises(InputError, match="numerics.kernel"):
+        Ensemble(oscillon_pair(), effects=Effects.oscillon(), n_cells=32, kernel="chunked")
+
+
+@pytest.mark.parametrize("bad", [1, 3, 64, 33])
+def test_cells_per_lane_that_does_not_split_the_grid_is_refused_naming_the_field(cpu_blocks, bad):
+    with pytest.raises(InputError, match="numerics.cells_per_lane"):
+        Ensemble(oscillon_pair(), effects=Effects.oscillon(), n_cells=32, kernel="chunked", cells_per_lane=bad)
+
+
+@pytest.mark.parametrize("precision,tol", [("float64", 1e-12), ("float32", 2e-5)])
+def test_cuda_chunked_kernel_agrees_with_the_tiled_kernel(device, precision, tol):
+    """The same per-cell functions in another arrangement: on CUDA the compiler may contract
+    them differently, so agreement is to round-off (documented: 1e-12 in float64 after 5
+    periods, 2e-5 in float32), at every lane count and register cap tried."""
+    eff = Effects.oscillon()
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.2, 2.5, 3.9], length=[20.0] * 3, ic_amp=[0.5, 1.0, 2.0],
+                         noise=[0.01] * 3))
+    ref, wr = run(pt, eff, kernel="tiled", n_cells=256, periods=5, device=device, precision=precision)
+    for k, cap in ((2, 0), (4, 0), (8, 0), (16, 0), (4, 96), (8, 128)):
+        ens, w = run(pt, eff, kernel="chunked", n_cells=256, periods=5, device=device, precision=precision,
+                     cells_per_lane=k, max_registers=cap)
+        assert np.all(w.status == 0), (k, cap)
+        np.testing.assert_allclose(ens.state()[0], ref.state()[0], atol=tol, err_msg=f"K={k} cap={cap}")
+        np.testing.assert_allclose(w.obs[:, :, 1], wr.obs[:, :, 1], atol=tol, err_msg=f"K={k} cap={cap}")
+
+
+def test_member_of_a_chunked_batch_equals_the_member_alone_on_cuda(device):
+    eff = Effects.oscillon()
+    rng = np.random.default_rng(9)
+    m = 33
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 4.0, m), omega=rng.uniform(1.2, 2.0, m),
+                         length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
+    seeds = np.arange(m) + 11
+    batch, wb = run(pt, eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds, device=device)
+    for k in (0, 17, 32):
+        alone, wa = run(pt.take([k]), eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds[[k]], device=device)
+        assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
+        assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
+    again, _ = run(pt, eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds, device=device)
+    assert np.array_equal(again.state()[0], batch.state()[0])
