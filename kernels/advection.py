@@ -24,7 +24,7 @@ def hybrid_viscosity(v: Any, dx: Any, d2: Any):
 
 
 @wp.func
-def velocity_advection(v_left: Any, v: Any, v_right: Any, dx: Any, nu: Any):
-    """-v (v_right - v_left) / (2 dx) + nu (v_right - 2 v + v_left) / dx^2."""
-    inv_dx = type(dx)(1.0) / dx
-    return (-v * (v_right - v_left) * type(dx)(0.5) + nu * (v_right - type(v)(2.0) * v + v_left) * inv_dx) * inv_dx
+def velocity_advection(v_left: Any, v: Any, v_right: Any, inv_dx: Any, nu: Any):
+    """-v (v_right - v_left) / (2 dx) + nu (v_right - 2 v + v_left) / dx^2, given 1 / dx (the
+    caller has it: no division per face)."""
+    return (-v * (v_right - v_left) * type(v)(0.5) + nu * (v_right - type(v)(2.0) * v + v_left) * inv_dx) * inv_dx

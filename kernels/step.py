@@ -195,7 +195,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         nu = F(0.0)
         if wp.static(advection):
             nu = hybrid_viscosity(vj, dx, wp.min(d2_l, d2_r))
-            total = total + velocity_advection(vl, vj, vr, dx, nu)
+            total = total + velocity_advection(vl, vj, vr, inv_dx, nu)
         wave = wp.abs(vj)
         if wp.static(contact):
             wave = wave + wp.sqrt(wp.max(gam * hf, F(0.0)))
