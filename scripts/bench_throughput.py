@@ -189,7 +189,8 @@ def main(argv=None):
     ap.add_argument("--block-dims", type=argtypes.ints_in(0, 1024), default="0",
                     help="comma list of tiled-kernel block sizes to time (0: the solver's default, the largest divisor of N up to 256)")
     ap.add_argument("--fast-math", action="store_true",
-                    help="also time the tiled kernel built with approximate div/sqrt/exp (CUDA --use_fast_math)")
+                    help="also time the tiled kernel (and the chunked one at every --cells-per-lane) built with "
+                         "approximate div/sqrt/exp (CUDA --use_fast_math)")
     ap.add_argument("--element-barriers", action="store_true",
                     help="also time the tiled kernel with a block barrier after every shared-tile write")
     ap.add_argument("--euler", action="store_true",
@@ -284,7 +285,9 @@ def main(argv=None):
                             device=args.device, periods=args.periods, rng=rng, **shape)
                     kvariants = variants if kern == "tiled" else [
                         dict(max_registers=r, cells_per_lane=k) for r in args.max_registers
-                        for k in args.cells_per_lane] if kern == "chunked" else []
+                        for k in args.cells_per_lane] + [
+                        dict(fast_math=True, cells_per_lane=k) for k in args.cells_per_lane if args.fast_math
+                    ] if kern == "chunked" else []
                     for variant in kvariants:
                         if not splits(variant, n):
                             continue

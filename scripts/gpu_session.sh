@@ -13,7 +13,7 @@
 #   tune    the CUDA tests, then block size x register cap for N = 256, 512, 1024 in float32 and
 #           float64 (TUNE_SIZES), to choose the tiled kernel's CUDA default from measurements
 #   chunk   the CUDA tests (chunked kernel included), then at SIZE in float32 the chunked kernel's
-#           cells per lane x register cap beside the tiled kernel (default and block 64) and
+#           cells per lane x (register caps, fast-math) beside the tiled kernel (the same) and
 #           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids
 # Every stage has its own time limit so one slow stage cannot eat the call; a limit of 0 skips it.
 # DEV (default cuda:0), SIZE (16384x512), SWEEP (the first mode's sweep sizes), TUNE_SIZES and NO_INSTALL=1
@@ -84,8 +84,8 @@ chunk)   # kernels/chunked.py: each lane's cells in registers (docs/performance.
   TAILN=10 stage pytest_cuda "${T1:-240}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py \
     tests/test_chunked.py -k cuda
   TAILN=45 stage bench_chunk "${T2:-330}" $b $cb --sizes $size --precisions float32 --effect-sets oscillon \
-    --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KS:-2,4,8,16}" --block-dims 0,64 \
-    --max-registers "${CAPS:-64,96,128}" --peers torch-compile,jax --json "$out/bench_chunk.json"
+    --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KS:-2,4,8,16}" --block-dims 0 \
+    --max-registers "${CAPS:-64,96,128}" --fast-math --peers torch-compile,jax --json "$out/bench_chunk.json"
   if [[ -n ${CHUNK_F64:-} ]]; then
     TAILN=30 stage bench_chunk_f64 "${T3:-200}" $b $cb --sizes $size --precisions float64 --effect-sets oscillon \
       --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KS64:-2,4,8}" --block-dims 0 \
