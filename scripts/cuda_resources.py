@@ -100,6 +100,7 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
                     time_order: int, arch: int, kernel: str) -> dict:
     import warp as wp
 
+    from vibsand.kernels.chunked import build_chunked_kernel
     from vibsand.kernels.step import build_kernels
     from vibsand.kernels.tiled import build_tiled_kernel
     from vibsand.params import PAPER_OSCILLON, ParamTable
@@ -112,6 +113,10 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
         k = build_tiled_kernel(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order,
                                max_registers=max_registers)
         k.module.options["block_dim"] = block_dim
+    elif kernel == "chunked":      # block_dim is the cells per lane K here; the block has N / K lanes
+        k = build_chunked_kernel(**flags, dtype=dtype, n_cells=cells, cells_per_lane=block_dim, fast_math=fast_math,
+                                 time_order=time_order, max_registers=max_registers)
+        k.module.options["block_dim"] = cells // block_dim
     else:
         k, _ = build_kernels(**flags, dtype=dtype, fast_math=fast_math, time_order=time_order)
     t0 = time.perf_counter()
@@ -120,12 +125,15 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
     compile_s = time.perf_counter() - t0
     cubin = [p for p in paths if Path(p).suffix == ".cubin"] or list(paths)
     attrs = cubin_attributes(Path(cubin[0]).read_bytes())
-    tiles = int(k.adj.get_total_required_shared()) if kernel == "tiled" else 0
+    tiles = int(k.adj.get_total_required_shared()) if kernel != "loop" else 0
     shared = tiles + attrs["static_shared_bytes"]
-    rec = dict(kernel=kernel, precision=precision, cells=cells, block_dim=block_dim if kernel == "tiled" else 128,
+    lanes = dict(tiled=block_dim, chunked=cells // max(block_dim, 1)).get(kernel, 128)
+    rec = dict(kernel=kernel, precision=precision, cells=cells, block_dim=lanes,
                max_registers=max_registers, fast_math=fast_math, time_order=time_order, arch=arch,
                registers=attrs["registers"], frame_bytes=attrs["frame_bytes"], tile_shared_bytes=tiles,
                shared_bytes=shared, compile_s=round(compile_s, 2))
+    if kernel == "chunked":
+        rec["cells_per_lane"] = block_dim
     if arch == 90:
         rec.update(occupancy(attrs["registers"], shared, rec["block_dim"]))
     return rec
@@ -141,6 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fast-math", action="store_true", help="also compile each variant with --use_fast_math")
     ap.add_argument("--euler", action="store_true", help="also compile forward Euler (time_order 1)")
     ap.add_argument("--loop", action="store_true", help="also compile the loop kernel (one thread per member)")
+    ap.add_argument("--chunked", type=argtypes.ints_in(2, 1024), default="",
+                    help="also compile the chunked kernel with these cells per lane K (comma list; N / K lanes)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
@@ -151,7 +161,7 @@ def main(argv=None) -> int:
         ap.error(f"argument --arch: this Warp build cannot compile CUDA for sm_{args.arch} "
                  f"(NVRTC targets: {sorted(archs) or 'none'})")
     records = []
-    cols = ("kernel", "precision", "cells", "block_dim", "max_registers", "fast_math", "time_order", "registers",
+    cols = ("kernel", "precision", "cells", "block_dim", "cells_per_lane", "max_registers", "fast_math", "time_order", "registers",
             "frame_bytes", "shared_bytes", "blocks_per_sm", "warps_per_sm", "limited_by")
     print(" ".join(f"{c:>13}" for c in cols))
     for prec in args.precisions:
@@ -166,6 +176,11 @@ def main(argv=None) -> int:
                         for order in ([2, 1] if args.euler else [2]):
                             jobs.append(dict(kernel="tiled", cells=n, block_dim=bd, max_registers=cap, fast_math=fm,
                                              time_order=order))
+        for n in args.cells:
+            for k in args.chunked:
+                if n % k == 0 and n // k <= 1024:
+                    jobs += [dict(kernel="chunked", cells=n, block_dim=k, max_registers=cap, fast_math=False,
+                                  time_order=2) for cap in args.max_registers]
         if args.loop:
             jobs.append(dict(kernel="loop", cells=0, block_dim=0, max_registers=0, fast_math=False, time_order=2))
         for job in jobs:
