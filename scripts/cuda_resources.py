@@ -97,7 +97,8 @@ def nvrtc_archs() -> set:
 
 
 def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers: int, fast_math: bool,
-                    time_order: int, arch: int, kernel: str) -> dict:
+                    time_order: int, arch: int, kernel: str, keep_cubin: bool = False) -> dict:
+    """Compile one kernel variant for `arch` and read its resources; keep_cubin: add the CUBIN's path."""
     import warp as wp
 
     from vibsand.kernels.chunked import build_chunked_kernel
@@ -134,6 +135,8 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
                shared_bytes=shared, compile_s=round(compile_s, 2))
     if kernel == "chunked":
         rec["cells_per_lane"] = block_dim
+    if keep_cubin:
+        rec["cubin"] = str(cubin[0])
     if arch == 90:
         rec.update(occupancy(attrs["registers"], shared, rec["block_dim"]))
     return rec

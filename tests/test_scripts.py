@@ -85,7 +85,7 @@ def test_bench_throughput_refuses_bad_sizes_with_exit_2_before_timing_anything(f
     ("cuda_agreement.py", "--periods", "5,x"), ("cuda_agreement.py", "--periods", "50,5"),
     ("cuda_agreement.py", "--members", "0"),
     ("cuda_resources.py", "--cells", "256,big"), ("cuda_resources.py", "--precisions", "float16"),
-    ("cuda_resources.py", "--max-registers", "300"),
+    ("cuda_resources.py", "--max-registers", "300"), ("cuda_sass.py", "--k-pair", "8,4"),
     ("hard_cases.py", "--device", "cuda0"),
     ("oscillon_search.py", "--gamma-range", "3.6,1.8"), ("oscillon_search.py", "--geometry", "planar,sphere"),
     ("oscillon_search.py", "--length", "0"),
@@ -164,6 +164,24 @@ def test_cuda_resources_script_compiles_one_variant_for_sm90(tmp_path):
     out = res.stdout
     recs = load_json(tmp_path / "c.json")["records"]
     assert len(recs) == 1 and recs[0]["cells"] == 64 and recs[0]["registers"] > 0, out
+
+
+def test_cuda_sass_counts_the_instructions_one_cell_adds_and_the_bound_they_set(tmp_path):
+    """The chunked kernel compiled at K = 2 and 4 for sm_90 and disassembled: fast math takes
+    fewer instructions per cell and stage than IEEE math, and the bound is the card's issue
+    slots over two stages of them."""
+    res = run_raw("cuda_sass.py", "--cells", "64", "--k-pair", "2,4", "--precisions", "float32", "--json", "s.json",
+                  tmp_path=tmp_path)
+    if res.returncode == 2 and ("cannot compile for sm_90" in res.stderr or "nvdisasm not found" in res.stderr):
+        pytest.skip(res.stderr.strip())
+    assert res.returncode == 0, res.stderr[-2000:]
+    doc = load_json(tmp_path / "s.json")
+    ieee, fast = sorted(doc["rows"], key=lambda r: r["fast_math"])
+    assert 50 < fast["instructions_per_cell_stage"] < ieee["instructions_per_cell_stage"] < 1000
+    card = doc["card"]
+    slots = card["sms"] * card["schedulers"] * card["lanes"] * card["clock_hz"]
+    assert ieee["issue_bound_cell_updates_per_s"] == pytest.approx(slots / (2 * ieee["instructions_per_cell_stage"]))
+    assert ieee["by_opcode"]["MUFU"] > 0          # the exponentials and square roots are there
 
 
 def test_work_precision_quick_writes_table_json_and_plot(tmp_path):
