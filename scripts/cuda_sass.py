@@ -1,23 +1,32 @@
 #!/usr/bin/env python3
 """Machine instructions per cell and stage in the compiled CUDA code, and the bound they set.
 
-No GPU is needed. The chunked kernel unrolls each lane's K cells, so compiling it at two
-values of K (K1 < K2) and disassembling both CUBINs (NVIDIA's nvdisasm, from the
-``nvidia-cuda-nvdisasm`` wheel: ``pip install vibsand[sass]``) gives, by difference, the
-instructions one more cell adds to the code of one time step: the per-cell work of both
-Heun stages divided by 2 is the count per cell and stage. Everything that does not scale
-with K (the time bookkeeping, the events, the observables) cancels. The count is static:
-it includes the compare-and-branch around the slow paths of IEEE division and square root,
-not the slow paths themselves (they are out of line), so it is close to what one cell costs
-on the fast path.
+No GPU is needed. The chunked kernel unrolls each lane's K cells and its time-stepping
+stages, so the code of one stage at one cell can be isolated by compiling four variants,
+K1 < K2 cells per lane times forward Euler (one stage) or Heun (two), disassembling the
+CUBINs (NVIDIA's nvdisasm, from the ``nvidia-cuda-nvdisasm`` wheel: ``pip install
+vibsand[sass]``) and taking the mixed difference
+
+    per cell and stage = [n(K2, Heun) - n(K1, Heun) - n(K2, Euler) + n(K1, Euler)] / (K2 - K1)
+
+Everything that does not scale with both K and the stage count cancels: the time
+bookkeeping, the per-cell code of the events (kick, samples, window loads and stores) and
+the observables. The count is static: it includes the compare-and-branch around the slow
+paths of IEEE division and square root, not the slow paths themselves (they are out of
+line), so it is what one cell costs on the fast path.
 
 From it, an upper bound on the throughput: a multiprocessor issues at most one instruction
 per cycle per scheduler for 32 lanes, so
 
-    cell-updates/s <= SMs x schedulers x 32 x clock / (instructions per cell-update)
+    cell-updates/s <= SMs x schedulers x 32 x clock / (2 x instructions per cell and stage)
 
 with the card's specification (H100 SXM: 132 SMs, 4 schedulers each, 1.98 GHz boost), as if
-every slot were used. A rate above it needs fewer instructions per cell, not a better kernel.
+every slot were used and the Heun average and the per-step work were free; the second bound
+counts only the floating-point instructions (and the special-function unit's), every
+integer, move and branch instruction free. The integer and move counts move with the pair of
+K (the compiler arranges the unrolled cells differently); the floating-point count is the
+arithmetic of the scheme and barely does. A rate above these bounds needs fewer
+instructions per cell, not a better kernel.
 
 Example:
     python scripts/cuda_sass.py --json docs/cuda_sass.json
@@ -68,8 +77,8 @@ def opcode_counts(nvdisasm: str, cubin: str) -> collections.Counter:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cells", type=argtypes.int_at_least(16), default=512, help="grid size N (default 512)")
-    ap.add_argument("--k-pair", type=argtypes.ints_in(2, 64, empty=False, increasing=True), default="4,8",
-                    help="the two cells-per-lane counts K1,K2 to difference (default 4,8)")
+    ap.add_argument("--k-pair", type=argtypes.ints_in(2, 64, empty=False, increasing=True), default="2,4",
+                    help="the two cells-per-lane counts K1,K2 to difference (default 2,4: no spills in either precision)")
     ap.add_argument("--precisions", type=argtypes.names_of("float32", "float64", empty=False), default="float32,float64")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
@@ -85,29 +94,34 @@ def main(argv=None) -> int:
         return 2
     k1, k2 = args.k_pair
     rows = []
-    print(f"{'precision':>9} {'fast_math':>9} {'instr/cell-stage':>16} {'FP32':>6} {'FP64':>6} {'MUFU':>5} "
-          f"{'bound (cell-updates/s)':>22}")
+    slots = H100_SXM["sms"] * H100_SXM["schedulers"] * H100_SXM["lanes"] * H100_SXM["clock_hz"]
+    print(f"{'precision':>9} {'fast_math':>9} {'all/cell-stage':>14} {'float/cell-stage':>16} {'MUFU':>5} "
+          f"{'bound, all':>11} {'bound, float only':>17}")
     for prec in args.precisions:
         for fm in (False, True):
-            counts = {}
+            n = {}
             for k in (k1, k2):
-                rec = compile_variant(precision=prec, cells=args.cells, block_dim=k, max_registers=0, fast_math=fm,
-                                      time_order=2, arch=90, kernel="chunked", keep_cubin=True)
-                counts[k] = opcode_counts(nvdisasm, rec["cubin"])
-            per = {op: (counts[k2][op] - counts[k1][op]) / ((k2 - k1) * 2) for op in set(counts[k1]) | set(counts[k2])}
+                for order in (1, 2):
+                    rec = compile_variant(precision=prec, cells=args.cells, block_dim=k, max_registers=0, fast_math=fm,
+                                          time_order=order, arch=90, kernel="chunked", keep_cubin=True)
+                    n[k, order] = opcode_counts(nvdisasm, rec["cubin"])
+            ops = set().union(*n.values())
+            per = {op: (n[k2, 2][op] - n[k1, 2][op] - n[k2, 1][op] + n[k1, 1][op]) / (k2 - k1) for op in ops}
             per = {op: round(x, 3) for op, x in sorted(per.items()) if x}
             total = sum(per.values())
-            fp32 = sum(x for op, x in per.items() if op[0] == "F" and op not in ("FCHK",) or op.startswith("HF"))
-            fp64 = sum(x for op, x in per.items() if op.startswith("D"))
-            mufu = per.get("MUFU", 0.0)
-            slots = H100_SXM["sms"] * H100_SXM["schedulers"] * H100_SXM["lanes"] * H100_SXM["clock_hz"]
-            bound = slots / (2 * total) if total > 0 else float("nan")
+            # floating point: the FP32 and FP64 pipes' opcodes and the special-function unit (MUFU)
+            fp = sum(x for op, x in per.items() if (op[0] in "FD" or op.startswith("HF")) and op != "FCHK") + \
+                per.get("MUFU", 0.0)
             rows.append(dict(precision=prec, fast_math=fm, cells=args.cells, k_pair=[k1, k2],
-                             instructions_per_cell_stage=round(total, 2), fp32=round(fp32, 2), fp64=round(fp64, 2),
-                             mufu=mufu, by_opcode=per, issue_bound_cell_updates_per_s=bound))
-            print(f"{prec:>9} {str(fm):>9} {total:16.1f} {fp32:6.1f} {fp64:6.1f} {mufu:5.1f} {bound:22.3g}", flush=True)
+                             instructions_per_cell_stage=round(total, 2), float_per_cell_stage=round(fp, 2),
+                             mufu=per.get("MUFU", 0.0), by_opcode=per,
+                             issue_bound_cell_updates_per_s=slots / (2 * total),
+                             float_issue_bound_cell_updates_per_s=slots / (2 * fp)))
+            print(f"{prec:>9} {str(fm):>9} {total:14.1f} {fp:16.1f} {per.get('MUFU', 0.0):5.1f} "
+                  f"{slots / (2 * total):11.3g} {slots / (2 * fp):17.3g}", flush=True)
     print(f"bound: {H100_SXM['sms']} SMs x {H100_SXM['schedulers']} schedulers x 32 lanes x "
-          f"{H100_SXM['clock_hz'] / 1e9:.2f} GHz (H100 SXM specification) / (2 stages x instructions per cell-stage)")
+          f"{H100_SXM['clock_hz'] / 1e9:.2f} GHz (H100 SXM specification) / (2 stages x instructions per cell and "
+          f"stage); 'float only' counts every integer, move and branch instruction as free")
     if args.json:
         Path(args.json).write_text(json.dumps(dict(machine=machine.describe(argv=argv), card=H100_SXM, rows=rows),
                                               indent=1))

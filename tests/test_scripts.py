@@ -177,10 +177,11 @@ def test_cuda_sass_counts_the_instructions_one_cell_adds_and_the_bound_they_set(
     assert res.returncode == 0, res.stderr[-2000:]
     doc = load_json(tmp_path / "s.json")
     ieee, fast = sorted(doc["rows"], key=lambda r: r["fast_math"])
-    assert 50 < fast["instructions_per_cell_stage"] < ieee["instructions_per_cell_stage"] < 1000
+    assert 30 < fast["float_per_cell_stage"] < ieee["float_per_cell_stage"] < 1000
     card = doc["card"]
     slots = card["sms"] * card["schedulers"] * card["lanes"] * card["clock_hz"]
     assert ieee["issue_bound_cell_updates_per_s"] == pytest.approx(slots / (2 * ieee["instructions_per_cell_stage"]))
+    assert ieee["float_issue_bound_cell_updates_per_s"] == pytest.approx(slots / (2 * ieee["float_per_cell_stage"]))
     assert ieee["by_opcode"]["MUFU"] > 0          # the exponentials and square roots are there
 
 
