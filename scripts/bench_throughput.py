@@ -303,26 +303,27 @@ def main(argv=None):
                     run(time_peer, peer, m, n, precision=prec, device=args.device if peer != "numpy" else "cpu",
                         rng=rng, steps=args.peer_steps if peer != "numpy" or not cuda else 2,
                         oscillon=(es == "oscillon"))
+    # the per-effect and scaling scans time the first kernel, the chunked one at the first --cells-per-lane
+    kern = kernels[0]
+    shape = dict(cells_per_lane=args.cells_per_lane[0]) if kern == "chunked" else {}
     if args.per_effect:
         m, n = (16384, 512) if cuda else (32, 256)
-        kern = kernels[0]
         for name in EFFECT_NAMES:
-            run(time_warp, m, n, precision="float32", effects=Effects.from_names([name]), kernel=kern,
+            run(time_warp, m, n, precision="float32", effects=Effects.from_names([name]), kernel=kern, **shape,
                 device=args.device, periods=args.periods, rng=rng, tag=dict(set=f"only {name}"))
         for name, neutral in (("repose", {"B1": np.zeros(m)}), ("fluidization", {"eta": np.zeros(m)})):
             for on in (True, False):
                 eff = Effects.from_names([e for e in EFFECT_NAMES if on or e != name])
-                run(time_warp, m, n, precision="float32", effects=eff, kernel=kern, device=args.device,
+                run(time_warp, m, n, precision="float32", effects=eff, kernel=kern, device=args.device, **shape,
                     periods=args.periods, rng=rng, neutral=neutral,
                     tag=dict(set=f"{name} {'compiled in, weight 0' if on else 'compiled out'}"))
     if args.scaling:
-        kern = kernels[0]
         base_m, base_n = scaling_size
         for m in [base_m // 4, base_m // 2, base_m, base_m * 2]:
-            run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern,
+            run(time_warp, m, base_n, precision="float32", effects=Effects.oscillon(), kernel=kern, **shape,
                 device=args.device, periods=args.periods, rng=rng, tag=dict(scan="M"))
         for n in [base_n // 2, base_n, base_n * 2]:
-            run(time_warp, base_m, n, precision="float32", effects=Effects.oscillon(), kernel=kern,
+            run(time_warp, base_m, n, precision="float32", effects=Effects.oscillon(), kernel=kern, **shape,
                 device=args.device, periods=args.periods, rng=rng, tag=dict(scan="N"))
         import warp as wp
 
@@ -335,7 +336,7 @@ def main(argv=None):
                 return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
         ens = Ensemble(member_table(base_m, base_n, rng), effects=Effects.oscillon(), n_cells=base_n,
-                       device=args.device, kernel=kern, ic="oscillon")
+                       device=args.device, kernel=kern, ic="oscillon", **shape)
         ens.advance(1)
         walls, steps = [], []
         for p in (1, 2, 4, 8):
