@@ -21,8 +21,6 @@ resident on a multiprocessor is set by the registers per lane alone: about 7K va
 (h, v, the stage's h, v, the fluxes, the velocity right-hand sides, the limiter fractions).
 """
 import functools
-from typing import Any
-
 import warp as wp
 
 from .step import (
@@ -30,7 +28,6 @@ from .step import (
     ST_STALLED_C, STEP_TERMS, build_terms, effect_flags,
 )
 
-N_EXCHANGE = 8       # shared tiles of B values: h/v/h/v at the stage's chunk edges, 3 flux edges, the kick's h
 
 
 def chunk_lanes(n_cells: int, cells_per_lane: int) -> int:
@@ -61,19 +58,17 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
     K = int(cells_per_lane)
     B = chunk_lanes(NCELLS, K)
     KM1 = K - 1          # closure constants: Warp unrolls range() over plain names only
+    KM2 = K - 2
     LASTL = B - 1
     ORDER = int(time_order)
     if ORDER not in (1, 2):
         raise ValueError("time_order must be 1 or 2")
     VecK = wp.types.vector(length=K, dtype=F)
+    Edge1 = wp.types.vector(length=5, dtype=F)    # exchange 1: h, v at a chunk's first cell/face, v, h at its last; gamma
+    Edge2 = wp.types.vector(length=3, dtype=F)    # exchange 2: the fluxes at a chunk's first, last, last-but-one face
     (coefficients, step_to_event, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
      nonnegative, kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
     options = {"fast_math": bool(fast_math), "max_unroll": max(16, K)}
-
-    @wp.func
-    def barrier(t: Any):
-        """Every write to the exchange tiles so far is visible to the whole block."""
-        wp.tile_scatter_masked(t, 0, t[0], False)   # writes nothing; only the block barrier
 
     @wp.func
     def left_lane(lane: int):
@@ -126,14 +121,11 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
         f = VecK()       # face fluxes, velocity right-hand sides, limiter fractions
         rv = VecK()
         th = VecK()
-        x_h0 = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # the stage's h at each chunk's first cell
-        x_v0 = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # ... v at its first face
-        x_vl = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # ... v at its last face
-        x_hl = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # ... h at its last cell
-        x_f0 = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # flux at the first face
-        x_fl = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # ... at the last face
-        x_fl2 = wp.tile_zeros(shape=B, dtype=F, storage="shared")  # ... at the last face but one
-        x_hk = wp.tile_zeros(shape=B, dtype=F, storage="shared")   # h at the first cell, for the kick
+        # one entry per lane; writing a shared tile's element synchronises the block (Warp's
+        # tile_element_assign), so each exchange is one write of a vector and that one barrier
+        x1 = wp.tile_zeros(shape=B, dtype=Edge1, storage="shared")
+        x2 = wp.tile_zeros(shape=B, dtype=Edge2, storage="shared")
+        xk = wp.tile_zeros(shape=B, dtype=F, storage="shared")     # h at each chunk's first cell, for the kick
         dt_floor = floor_frac * wp.float64(6.283185307179586) / omega
         t = t_state[m]
         in_contact = contact_state[m]
@@ -150,17 +142,20 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                     ts = t
                     if stage == 1:
                         ts = t + dt64
-                    gam = stage_gamma(gamma_p, omega, ts, in_contact)
+                    # the drive (a float64 sin) by the block's first warp only; lane 0's reaches all lanes
+                    # through exchange 1
+                    gam = F(0.0)
+                    if lane < 32:
+                        gam = stage_gamma(gamma_p, omega, ts, in_contact)
                     # exchange 1: the stage's values at the chunk edges
-                    x_h0[lane] = h1[0]
-                    x_v0[lane] = v1[0]
-                    x_vl[lane] = v1[KM1]
-                    x_hl[lane] = h1[KM1]
-                    barrier(x_h0)
-                    h_r = x_h0[rgt]           # cell c0 + K
-                    v_r = x_v0[rgt]           # face c0 + K
-                    v_l = x_vl[lft]           # face c0 - 1
-                    h_l = x_hl[lft]           # cell c0 - 1
+                    x1[lane] = Edge1(h1[0], v1[0], v1[KM1], h1[KM1], gam)
+                    e_r = x1[rgt]
+                    e_l = x1[lft]
+                    gam = x1[0][4]
+                    h_r = e_r[0]              # cell c0 + K
+                    v_r = e_r[1]              # face c0 + K
+                    v_l = e_l[2]              # face c0 - 1
+                    h_l = e_l[3]              # cell c0 - 1
                     if wall_left:
                         v_l = F(0.0)
                     # stresses (sliding: cell k and k + 1 for face k) and faces
@@ -206,13 +201,10 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                         dt64 = step_to_event(dt64, remaining)
                         dt = F(dt64)
                     # exchange 2: the fluxes at the chunk edges
-                    x_f0[lane] = f[0]
-                    x_fl[lane] = f[KM1]
-                    x_fl2[lane] = f[KM1 - 1]
-                    barrier(x_f0)
-                    f_r = x_f0[rgt]           # face c0 + K
-                    f_l = x_fl[lft]           # face c0 - 1
-                    f_ll = x_fl2[lft]         # face c0 - 2
+                    x2[lane] = Edge2(f[0], f[KM1], f[KM2])
+                    f_r = x2[rgt][0]          # face c0 + K
+                    f_l = x2[lft][1]          # face c0 - 1
+                    f_ll = x2[lft][2]         # face c0 - 2
                     if wall_left:
                         f_l = F(0.0)
                     # positivity limiter: this chunk's cells, and the neighbours' edge cells
@@ -249,9 +241,8 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
             kind = ev_kind[m, e]
             if kind == 1:
                 v0 = F(ev_val[m, e])
-                x_hk[lane] = hs[0]
-                barrier(x_hk)
-                h_rk = x_hk[rgt]
+                xk[lane] = hs[0]
+                h_rk = xk[rgt]
                 for k in range(KM1):
                     vs[k] = kicked(vs[k], hs[k], hs[k + 1], dx, v0)
                 if not wall_right:
