@@ -82,6 +82,22 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
             return 0
         return lane + 1
 
+    @wp.func
+    def store_chunk(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, c0: int, hs: VecK, vs: VecK):
+        """This lane's cells of the state to device memory."""
+        for k in range(K):
+            h[m, c0 + k] = hs[k]
+            v[m, c0 + k] = vs[k]
+
+    @wp.func
+    def freeze(status: wp.array(dtype=wp.int32), t_state: wp.array(dtype=wp.float64), steps: wp.array(dtype=wp.int32),
+               m: int, lane: int, code: int, t: wp.float64, count: int):
+        """Member m stops with status `code` at time t after `count` steps (lane 0 writes it)."""
+        if lane == 0:
+            status[m] = code
+            t_state[m] = t
+            steps[m] = count
+
     def advance_chunked(
         h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
         hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
@@ -190,13 +206,8 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                         dt64 = safety / wp.float64(rmax)
                         if not (dt64 > dt_floor):
                             if remaining > dt_floor:
-                                for k in range(K):
-                                    h[m, c0 + k] = hs[k]
-                                    v[m, c0 + k] = vs[k]
-                                if lane == 0:
-                                    status[m] = ST_STALLED_C
-                                    t_state[m] = t
-                                    steps[m] = count
+                                store_chunk(h, v, m, c0, hs, vs)
+                                freeze(status, t_state, steps, m, lane, ST_STALLED_C, t, count)
                                 return
                         dt64 = step_to_event(dt64, remaining)
                         dt = F(dt64)
@@ -254,9 +265,8 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                 in_contact = 1
             elif kind == 3:
                 snap = int(ev_val[m, e])
+                store_chunk(h, v, m, c0, hs, vs)
                 for k in range(K):
-                    h[m, c0 + k] = hs[k]
-                    v[m, c0 + k] = vs[k]
                     if snap >= 0:
                         snap_h[m, snap, c0 + k] = F(wp.float64(hs[k]) + wp.float64(1.0))
                         snap_v[m, snap, c0 + k] = vs[k]
@@ -266,18 +276,13 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                     bad = observe(h, v, hp1, hp2, obs, ev_slot[m, e], m, NCELLS, dx, thr, t)
                 worst = wp.tile_extract(wp.tile_max(wp.tile(bad)), 0)
                 if worst != 0:
-                    if lane == 0:
-                        status[m] = worst
-                        t_state[m] = t
-                        steps[m] = count
+                    freeze(status, t_state, steps, m, lane, worst, t, count)
                     return
                 # reload the state just stored: it is then not live across the serial observe above
                 for k in range(K):
                     hs[k] = h[m, c0 + k]
                     vs[k] = v[m, c0 + k]
-        for k in range(K):
-            h[m, c0 + k] = hs[k]
-            v[m, c0 + k] = vs[k]
+        store_chunk(h, v, m, c0, hs, vs)
         if lane == 0:
             t_state[m] = t
             contact_state[m] = in_contact
