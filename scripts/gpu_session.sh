@@ -14,7 +14,8 @@
 #           float64 (TUNE_SIZES), to choose the tiled kernel's CUDA default from measurements
 #   chunk   the CUDA tests (chunked kernel included), then at SIZE in float32 the chunked kernel's
 #           cells per lane x (register caps, fast-math) beside the tiled kernel (the same) and
-#           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids
+#           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids; PYTESTS
+#           the test files of the CUDA stage (KS, CAPS, KS64, CAPS64, KSZ: the variants)
 # Every stage has its own time limit so one slow stage cannot eat the call; a limit of 0 skips it.
 # DEV (default cuda:0), SIZE (16384x512), SWEEP (the first mode's sweep sizes), TUNE_SIZES and NO_INSTALL=1
 # let CI run the same stages on the CPU at a tiny size (tests/test_scripts.py), so a flag that a
@@ -81,8 +82,9 @@ tune)   # measured on the H100 at 16k x 512 float32: cap 96 at block 64 gave 1.8
   ;;
 chunk)   # kernels/chunked.py: each lane's cells in registers (docs/performance.md)
   cb=""; [[ $dev == cpu ]] && cb="--cpu-blocks"
-  TAILN=10 stage pytest_cuda "${T1:-240}" python3 -m pytest -q -rfE -p no:cacheprovider tests/test_solver.py \
-    tests/test_chunked.py -k cuda
+  # shellcheck disable=SC2086
+  TAILN=10 stage pytest_cuda "${T1:-240}" python3 -m pytest -q -rfE -p no:cacheprovider \
+    ${PYTESTS:-tests/test_solver.py tests/test_chunked.py} -k cuda
   TAILN=45 stage bench_chunk "${T2:-330}" $b $cb --sizes $size --precisions float32 --effect-sets oscillon \
     --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KS:-2,4,8,16}" --block-dims 0 \
     --max-registers "${CAPS:-64,96,128}" --fast-math --peers torch-compile,jax --json "$out/bench_chunk.json"
