@@ -248,3 +248,21 @@ def test_gpu_session_first_and_tune_modes_run_every_stage_at_a_tiny_size_on_the_
     recs = load_json(tmp_path / "bench_tune.json", "cpu")["records"]
     assert {r["precision"] for r in recs} == {"float32", "float64"}
     assert {"warp-tiled-regs64", "warp-tiled-regs96", "warp-tiled-regs128"} <= {r["impl"] for r in recs}
+
+
+def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cpu(tmp_path):
+    """The chunk mode's flags, with Warp's cooperative CPU blocks standing in for CUDA."""
+    env = dict(os.environ, DEV="cpu", SIZE="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0", KS="2,4", CAPS="96",
+               CHUNK_F64="1", KS64="4", CAPS64="128", CHUNK_SIZES="4x32", KSZ="4")
+    res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "chunk"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    for stage in ("bench_chunk", "bench_chunk_f64", "bench_chunk_sizes"):
+        assert f"== {stage} rc=0" in res.stdout, res.stdout[-3000:]
+    recs = load_json(tmp_path / "bench_chunk.json", "cpu")["records"]
+    impls = {r["impl"] for r in recs if r.get("ok")}
+    assert {"warp-chunked-k2", "warp-chunked-k4", "warp-chunked-k4-regs96", "warp-chunked-k4-fastmath",
+            "warp-tiled"} <= impls, impls
+    assert {r["block_dim"] for r in recs if r["impl"] == "warp-chunked-k2"} == {16}
+    f64 = load_json(tmp_path / "bench_chunk_f64.json", "cpu")["records"]
+    assert {"warp-chunked-k4", "warp-chunked-k4-regs128"} <= {r["impl"] for r in f64 if r.get("ok")}
