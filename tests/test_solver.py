@@ -1,5 +1,6 @@
 """The batched planar/radial solver: agreement with its NumPy reference, conservation,
 positivity, batching and determinism, and effects compiled out of the kernel."""
+import functools
 import glob
 import os
 
@@ -253,6 +254,42 @@ def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary, 
     assert np.array_equal(hl, ht) and np.array_equal(vl, vt)
     assert np.array_equal(wl.obs, wt.obs, equal_nan=True) and np.array_equal(wl.snap_h, wt.snap_h)
     assert np.array_equal(wl.steps, wt.steps)
+
+
+@pytest.mark.parametrize("lanes", [4, 8])
+@pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
+def test_tiled_block_form_with_many_lanes_equals_loop_kernel_on_cpu(geometry, boundary, lanes, monkeypatch):
+    """CUDA's block form with 4 and 8 lanes, each owning the cells lane, lane + B, ..., run on
+    the CPU as Warp's cooperative fibers (config.enable_cpu_blocks): the loop kernel's bits."""
+    import warp as wp
+
+    eff = Effects.oscillon(geometry=geometry, boundary=boundary)
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
+    ref = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel="loop")
+    wr = ref.advance(3, snapshot_every=2)
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    monkeypatch.setattr(Ensemble, "launch_block_dim", property(lambda ens: lanes))   # the CPU default is one lane
+    ens = _as_block_form(Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel="tiled", vector_math=False))
+    w = ens.advance(3, snapshot_every=2)
+    assert np.array_equal(ref.state()[0], ens.state()[0]) and np.array_equal(ref.state()[1], ens.state()[1])
+    assert np.array_equal(wr.obs, w.obs, equal_nan=True) and np.array_equal(wr.snap_h, w.snap_h)
+    assert np.array_equal(wr.steps, w.steps)
+    seen = wp.zeros(lanes, dtype=wp.int32, device="cpu")   # and the launch did run `lanes` lanes
+    wp.launch_tiled(_lane_probe(), dim=[1], inputs=[seen], block_dim=lanes, device="cpu")
+    assert seen.numpy().tolist() == [lanes] * lanes
+
+
+@functools.lru_cache(maxsize=None)
+def _lane_probe():
+    """A kernel whose every lane writes the block size it sees."""
+    import warp as wp
+
+    @wp.kernel(enable_backward=False)
+    def probe(seen: wp.array(dtype=wp.int32)):
+        _m, lane = wp.tid()
+        seen[lane] = wp.block_dim()
+
+    return probe
 
 
 @pytest.mark.parametrize("precision,tol", [("float32", 1e-5), ("float64", 1e-12)])
