@@ -30,11 +30,15 @@ from .step import (
 
 
 
+MAX_LANES = 1024      # threads per block (CUDA's limit, and Warp's for cooperative CPU blocks)
+
+
 def chunk_lanes(n_cells: int, cells_per_lane: int) -> int:
-    """Lanes (threads per block) of the chunked kernel for N cells, K per lane; ValueError if K does not fit."""
+    """Lanes (threads per block) of the chunked kernel for N cells, K per lane; ValueError if K does not
+    split the grid (K >= 2, N % K == 0, N / K <= MAX_LANES)."""
     k = int(cells_per_lane)
-    if k < 2 or n_cells % k != 0:
-        raise ValueError(f"cells_per_lane must be >= 2 and divide the grid's {n_cells} cells, got {k}")
+    if k < 2 or n_cells % k != 0 or n_cells // k > MAX_LANES:
+        raise ValueError(f"must be >= 2, divide grid.cells = {n_cells} and leave at most {MAX_LANES} lanes (N / K)")
     return n_cells // k
 
 
@@ -116,6 +120,8 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                 steps[m] = 0
             return
         c0 = lane * K                 # this lane's first cell
+        c_next = (c0 + K) % NCELLS    # the next chunk's first cell and the previous chunk's last (wrapped)
+        c_prev = (c0 + NCELLS - 1) % NCELLS
         lft = left_lane(lane)
         rgt = right_lane(lane)
         # a wall closes the layer: no face left of cell 0, and face N-1 stays at v = 0
@@ -190,7 +196,7 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                         s_a = s_b
                         d_a = d_b
                     # the last face: its right cell is the next chunk's first (wrapped if periodic)
-                    s_b, d_b = stress(F(1.0) + h_r, v1[KM1], v_r, (c0 + K) % NCELLS, dx, inv_dx, d2_0, p2, eta,
+                    s_b, d_b = stress(F(1.0) + h_r, v1[KM1], v_r, c_next, dx, inv_dx, d2_0, p2, eta,
                                       inv_vf)
                     fk, tk, rk = face(h1[KM1], h_r, v_prev, v1[KM1], v_r, s_a, s_b, d_a, d_b, c0 + KM1,
                                       dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
@@ -222,10 +228,10 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                     th[0] = outflow_fraction(f[0], f_l, h1[0], cell_volume(c0, dx), dt)
                     for k in range(1, K):
                         th[k] = outflow_fraction(f[k], f[k - 1], h1[k], cell_volume(c0 + k, dx), dt)
-                    th_r = outflow_fraction(f_r, f[KM1], h_r, cell_volume((c0 + K) % NCELLS, dx), dt)
+                    th_r = outflow_fraction(f_r, f[KM1], h_r, cell_volume(c_next, dx), dt)
                     g_l = F(0.0)
                     if not wall_left:
-                        th_l = outflow_fraction(f_l, f_ll, h_l, cell_volume((c0 + NCELLS - 1) % NCELLS, dx), dt)
+                        th_l = outflow_fraction(f_l, f_ll, h_l, cell_volume(c_prev, dx), dt)
                         g_l = limited_flux(f_l, th_l, th[0])
                     # forward-Euler update of the stage
                     for k in range(KM1):
@@ -290,5 +296,4 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
 
     kernel = wp.kernel(module="unique", enable_backward=False, module_options=options, grid_stride=False,
                        cuda_max_registers=int(max_registers) if max_registers else None)(advance_chunked)
-    kernel.vibsand_lanes = B
     return kernel

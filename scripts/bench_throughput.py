@@ -153,8 +153,15 @@ def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True, re
 
 def splits(shape, n):
     """Whether a block size or cells-per-lane count (0: the default) splits a grid of n cells."""
+    from vibsand.kernels.chunked import chunk_lanes
+
     bd, k = shape.get("block_dim", 0), shape.get("cells_per_lane", 0)
-    return not (bd and (bd > n or n % bd)) and not (k and (k < 2 or n % k or n // k > 1024))
+    if bd and (bd > n or n % bd):
+        return False
+    try:
+        return not k or chunk_lanes(n, k) > 0
+    except ValueError:
+        return False
 
 
 def main(argv=None):

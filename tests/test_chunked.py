@@ -28,6 +28,13 @@ def oscillon_pair():
     return ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
 
 
+def random_members(m, *, seed, gamma):
+    """m members of the paper's oscillon physics with seeded random Gamma, omega and IC amplitude."""
+    rng = np.random.default_rng(seed)
+    return ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(*gamma, m), omega=rng.uniform(1.2, 2.0, m),
+                           length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
+
+
 def run(pt, eff, *, kernel, periods=3, **kw):
     ens = Ensemble(pt, effects=eff, n_cells=kw.pop("n_cells", 32), ic=kw.pop("ic", "oscillon"), kernel=kernel, **kw)
     w = ens.advance(periods, snapshot_every=2)
@@ -53,10 +60,8 @@ def test_chunked_kernel_equals_loop_kernel_bit_for_bit_on_cpu(cpu_blocks, geomet
 
 def test_member_of_a_chunked_batch_equals_the_member_alone_bit_for_bit(cpu_blocks):
     eff = Effects.oscillon()
-    rng = np.random.default_rng(5)
     m = 5
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 3.5, m), omega=rng.uniform(1.2, 2.0, m),
-                         length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
+    pt = random_members(m, seed=5, gamma=(2.0, 3.5))
     seeds = np.arange(100, 100 + m)
     batch, wb = run(pt, eff, kernel="chunked", seeds=seeds, precision="float32")
     k = 3
@@ -119,10 +124,8 @@ def test_cuda_chunked_kernel_agrees_with_the_tiled_kernel(device, precision, tol
 
 def test_member_of_a_chunked_batch_equals_the_member_alone_on_cuda(device):
     eff = Effects.oscillon()
-    rng = np.random.default_rng(9)
     m = 33
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 4.0, m), omega=rng.uniform(1.2, 2.0, m),
-                         length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
+    pt = random_members(m, seed=9, gamma=(2.0, 4.0))
     seeds = np.arange(m) + 11
     batch, wb = run(pt, eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds, device=device)
     for k in (0, 17, 32):

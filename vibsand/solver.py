@@ -277,18 +277,18 @@ class Ensemble:
         wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
 
     def _build_chunked(self, cells_per_lane: int) -> None:
-        from .kernels.chunked import build_chunked_kernel
+        from .kernels.chunked import build_chunked_kernel, chunk_lanes
 
         if not self.on_cuda and not self.wp.config.enable_cpu_blocks:
             raise InputError("numerics.kernel", "chunked", "runs on CUDA; on the CPU only with Warp's "
                              "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
         n = self.n
         k = int(cells_per_lane) if cells_per_lane else default_cells_per_lane(n)
-        if k < 2 or n % k or n // k > 1024:
-            raise InputError("numerics.cells_per_lane", k, f"must be >= 2, divide grid.cells = {n} and leave "
-                             f"at most 1024 lanes (N / K)")
+        try:
+            self.block_dim = chunk_lanes(n, k)
+        except ValueError as e:
+            raise InputError("numerics.cells_per_lane", k, str(e)) from None
         self.cells_per_lane = k
-        self.block_dim = n // k
         self.tiled_kernel = build_chunked_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n, cells_per_lane=k,
                                                  time_order=self.time_order, fast_math=self.fast_math,
                                                  max_registers=self.max_registers)
