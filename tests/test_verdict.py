@@ -143,3 +143,10 @@ def test_a_weak_extended_wave_is_not_localized():
     assert abs(Thresholds().localized_amp_value - 0.1414) < 1e-4
     # a strong localized state is still an oscillon
     assert run(series(1.0, extent=6.0))[0][0] == OSCILLON
+
+
+def test_a_radial_oscillon_with_its_compensating_ring_is_one_oscillon():
+    # a mass-conserving radial state: central lobe and a ring of the other sign, 2 regions
+    obs = np.stack([series(1.0, extent=5.0, n_regions=n) for n in (2, 3, 2)])
+    code, _ = classify(obs, np.zeros(3, dtype=int), np.full(3, L), Thresholds(), radial=[True, True, False])
+    assert list(code) == [OSCILLON, SEVERAL, SEVERAL]

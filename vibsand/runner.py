@@ -425,7 +425,8 @@ def _verdicts(scene, store, idx, res):
         dev = np.abs(mass - m0) / np.abs(m0)
         drift = np.max(np.where(np.isfinite(dev), dev, -np.inf), axis=1)
         drift = np.where(np.isfinite(drift), drift, np.nan)
-    code, metrics = classify(last, res["status"], domain, scene.verdict, hmin_all=hmin_all)
+    radial = np.array([g == "radial" for g in mem.structural["geometry"][idx]], dtype=bool)
+    code, metrics = classify(last, res["status"], domain, scene.verdict, hmin_all=hmin_all, radial=radial)
     metrics["hmin_min"] = np.where(np.isfinite(hmin_all), hmin_all, np.nan)
     metrics["mass_drift"] = drift
     return code, metrics

@@ -20,9 +20,9 @@ and the classes, tested in this order (``VERDICTS``; codes are the tuple index):
     flat      amp_max < flat_amp
     oscillon  localized (extent_frac < extent_fraction and amp_max >= localized_amp),
               period-2 (d1_median > d1_min and p2_ratio < period2_ratio), steady
-              (steadiness < steady_tol) and n_regions == 1
-    several   localized, period-2, steady and n_regions >= 2 (several oscillons; their total
-              extent is below the fraction, so each is localized)
+              (steadiness < steady_tol) and n_regions <= one_regions (1 planar, 2 radial)
+    several   localized, period-2, steady and n_regions > one_regions (several oscillons; their
+              total extent is below the fraction, so each is localized)
     extended  everything else (an extended pattern, or a localized state that is not steady
               or not period-2; the metrics above tell which)
 
@@ -103,13 +103,18 @@ class Thresholds:
         return d
 
 
-def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None):
+#: regions that one oscillon may count in its most compact phase (see the module docstring)
+ONE_REGIONS = {"planar": 1, "radial": 2}
+
+
+def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None, radial=False):
     """Verdict codes (M,) int8 and metrics {name: (M,) float64}.
 
     obs       (M, K, NOBS) the last K samples of each member (columns OBS_NAMES)
     status    (M,) solver status (0 = ok)
     domain    (M,) domain size: L (planar) or R (radial), in h0
     hmin_all  optional (M,) minimum of hmin over the whole run
+    radial    (M,) bool or one bool: radial members (one oscillon may count ONE_REGIONS["radial"])
     """
     from .kernels.observe import OBS
 
@@ -151,8 +156,10 @@ def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None):
     steady = steadiness < thr.steady_tol
     osc_like = localized & period2 & steady
     code = np.full(m, EXTENDED, dtype=np.int8)
-    code[osc_like & (n_regions >= 2)] = SEVERAL
-    code[osc_like & (n_regions == 1)] = OSCILLON
+    one = np.where(np.broadcast_to(np.asarray(radial, dtype=bool), (m,)), ONE_REGIONS["radial"],
+                   ONE_REGIONS["planar"])
+    code[osc_like & (n_regions > one)] = SEVERAL
+    code[osc_like & (n_regions >= 1) & (n_regions <= one)] = OSCILLON
     code[flat] = FLAT
     code[invalid] = INVALID
     nan = np.nan
