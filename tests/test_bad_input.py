@@ -325,6 +325,14 @@ SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
     ({"parameters.length": 0.001}, "parameters.length = 0.001"),     # ~1e10 time steps per period: refused
     ({"parameters.D1": 1e10}, "parameters.D1 = 10000000000.0"),
     ({"parameters.grid": DEL, "parameters.omega": 1e-8}, "parameters.omega = 1e-08"),
+    ({"initial.kind": "state"}, "initial.file = None"),
+    ({"initial.kind": "state", "initial.file": "no-such.h5"}, "initial.file = 'no-such.h5'"),
+    ({"initial.file": "radial-oscillon"}, "initial.file = 'radial-oscillon'"),
+    ({"initial.kind": "state", "initial.file": "radial-oscillon"}, "model.geometry = 'planar'"),
+    ({"initial.kind": "state", "initial.file": "radial-oscillon", "initial.member": 3, "model.geometry": "radial"},
+     "initial.member = 3"),
+    ({"initial.kind": "state", "initial.file": "radial-oscillon", "initial.select": "flat", "model.geometry": "radial"},
+     "initial.select = 'flat'"),
 ]
 
 

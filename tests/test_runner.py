@@ -1,4 +1,5 @@
 """The run driver: batches, groups, threads, resume bit for bit, kill-and-resume, verdicts and ramps."""
+import json
 import os
 import signal
 import subprocess
@@ -268,3 +269,82 @@ def test_tiny_hysteresis_ramp_has_onset_above_decay(tmp_path):
         mid = round(float(decay) + 0.1, 6)
         assert dn[mid] > 10 * up[mid]
         assert f["ramp/stats/onset_mean"][0] == onset and f["ramp/stats/n"][0] == 1
+
+
+# --------------------------------------------------------------------------- kind = "state"
+STATE_RUN = """
+name = "from-state"
+periods = 6
+[model]
+geometry = "radial"
+cells = 128
+[parameters]
+gamma = 3.115026
+B1 = 13.668741
+eta = 3.186249
+kappa = 0.180653
+length = 20.0
+[parameters.grid]
+cells = [96, 128]
+noise = [0.0, 0.01]
+[initial]
+kind = "state"
+file = "FILE"
+member = 0
+[numerics]
+periods_per_launch = 4
+threads = 1
+[verdict]
+last = 4
+"""
+
+
+def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_for_bit(tmp_path):
+    from vibsand.params import SPECS, ParamTable
+    from vibsand.solver import Effects, Ensemble
+    from vibsand.states import load_state, remap
+
+    out = tmp_path / "s.h5"
+    sc = parse_scene(STATE_RUN.replace("FILE", "radial-oscillon"))
+    run_scene(sc, out, progress=False)
+    st = load_state("radial-oscillon")
+    with h5py.File(out, "r") as f:
+        for i in range(sc.size):
+            n = int(sc.members.structural["cells"][i])
+            h0, v0 = remap(st.h, st.v, length=20.0, geometry="radial", cells=n)
+            ens = Ensemble(ParamTable({k: sc.members.params[k][i:i + 1] for k in SPECS}),
+                           effects=Effects.oscillon(geometry="radial", boundary="wall"), n_cells=n,
+                           seeds=sc.members.seeds[i:i + 1], ic="given", initial=(h0[None], v0[None]))
+            obs = np.concatenate([ens.advance(k).obs for k in (4, 2)], axis=1)
+            h, v = ens.state()
+            assert f["obs"][i].tobytes() == obs[0].tobytes()
+            assert f["final/h"][i, :n].tobytes() == h[0].tobytes()
+            assert f["final/v"][i, :n].tobytes() == v[0].tobytes()
+            assert f["members/ic_kind"][i] == b"state"
+        s = json.loads(f.attrs["sessions"])[0]["initial_state"]
+        assert s == {"source": "builtin:radial-oscillon", "member": 0, "digest": st.digest}
+
+
+def test_resuming_with_a_changed_state_file_is_refused_and_the_same_one_resumes_bit_for_bit(tmp_path):
+    import shutil
+
+    from vibsand.errors import InputError
+    from vibsand.states import builtin_state_path
+
+    src = tmp_path / "osc.h5"
+    shutil.copy(builtin_state_path("radial-oscillon"), src)
+    text = STATE_RUN.replace("FILE", str(src)).replace("[numerics]", "[numerics]\nbatch_size = 1")
+    ref, out = tmp_path / "ref.h5", tmp_path / "out.h5"
+    run_scene(parse_scene(text), ref, progress=False)
+    run_scene(parse_scene(text), out, progress=False, max_batches=2)
+    with h5py.File(src, "r+") as f:  # the state behind initial.file changes between the runs
+        h00 = f["final/h"][0, 0]
+        f["final/h"][0, 0] = h00 + 1e-3
+    with pytest.raises(InputError) as e:
+        run_scene(parse_scene(text), out, progress=False)
+    assert e.value.field == "initial.file"
+    with h5py.File(src, "r+") as f:
+        f["final/h"][0, 0] = h00
+    s = run_scene(parse_scene(text), out, progress=False)
+    assert s.complete and s.n_done_before == 2
+    assert_same(ref, out)

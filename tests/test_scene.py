@@ -305,3 +305,56 @@ def test_extreme_values_are_refused_not_crashed():
             scene_from_dict(tiny(parameters__gamma=val))
         with pytest.raises(InputError):
             scene_from_dict(tiny(model__cells=val))
+
+
+# --------------------------------------------------------------------------- kind = "state"
+STATE_SCENE = """
+name = "from-state"
+periods = 4
+[model]
+geometry = "radial"
+cells = 64
+[initial]
+kind = "state"
+file = "radial-oscillon"
+select = "oscillon"
+"""
+
+
+def test_a_state_scene_carries_the_selected_stored_state():
+    sc = parse_scene(STATE_SCENE)
+    assert sc.state is not None and sc.state.source == "builtin:radial-oscillon"
+    assert sc.state.verdict == "oscillon" and sc.state.cells == 128
+    assert set(sc.members.structural["ic_kind"]) == {"state"}
+    assert parse_scene(STATE_SCENE.replace("[initial]", "[initial]\nnoise = 0.0")).state.digest == sc.state.digest
+
+
+def test_a_state_file_is_found_relative_to_the_scene_file(tmp_path):
+    import shutil
+
+    from vibsand.states import builtin_state_path
+
+    (tmp_path / "sub").mkdir()
+    shutil.copy(builtin_state_path("radial-oscillon"), tmp_path / "sub" / "osc.h5")
+    p = tmp_path / "scene.toml"
+    p.write_text(STATE_SCENE.replace('"radial-oscillon"', '"sub/osc.h5"'))
+    sc = load_scene(str(p))
+    assert sc.state.source == str(tmp_path / "sub" / "osc.h5")
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ('file = "radial-oscillon"', 'file = "no-such.h5"', "initial.file"),
+    ('file = "radial-oscillon"', "file = 3", "initial.file"),
+    ('file = "radial-oscillon"\n', "", "initial.file"),
+    ('select = "oscillon"', "member = 1", "initial.member"),
+    ('select = "oscillon"', "member = -1", "initial.member"),
+    ('select = "oscillon"', 'select = "flat"', "initial.select"),
+    ('select = "oscillon"', 'select = "round"', "initial.select"),
+    ('select = "oscillon"', 'select = "oscillon"\nmember = 0', "initial.select"),
+    ('kind = "state"', 'kind = "flat"', "initial.file"),
+    ('geometry = "radial"', 'geometry = "planar"', "model.geometry"),
+])
+def test_bad_state_fields_are_named(old, new, field):
+    with pytest.raises(InputError) as e:
+        parse_scene(STATE_SCENE.replace(old, new))
+    assert e.value.field == field

@@ -364,7 +364,7 @@ def run_oscillon(geometry: str, periods: int, ic: dict | None = None, *, resolve
     snap = np.concatenate(snaps, axis=1)[0]
     thr = Thresholds()
     K = min(thr.last, periods)
-    code, met = classify(obs[:, -K:], status, params["length"], thr)
+    code, met = classify(obs[:, -K:], status, params["length"], thr, radial=geometry == "radial")
     amp = obs[0, :, OBS["amp"]]
     res = {
         "geometry": geometry, "cells": n, "length": float(params["length"][0]), "periods": periods, "ic": ic,
@@ -646,7 +646,7 @@ def ic_search(geometry: str, periods: int) -> dict:
     obs = np.concatenate(obs, axis=1)
     thr = Thresholds()
     K = min(thr.last, periods)
-    code, met = classify(obs[:, -K:], w.status, params["length"], thr)
+    code, met = classify(obs[:, -K:], w.status, params["length"], thr, radial=geometry == "radial")
     names = [VERDICTS[int(c)] for c in code]
     amp_end = obs[:, -1, OBS["amp"]]
     counts = {v: names.count(v) for v in VERDICTS if names.count(v)}

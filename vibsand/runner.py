@@ -149,6 +149,8 @@ def _rate_terms(scene):
     on = {e: np.array([e in x for x in eff]) for e in ("fluidization", "contact", "repose")}
     geo = np.where(np.array([g == "radial" for g in st["geometry"]]), 4.0 / 3.0, 1.0)
     v = np.where(np.array([k == "oscillon" for k in st["ic_kind"]]), p["ic_amp"], 0.0)
+    if scene.state is not None:
+        v = np.where(np.array([k == "state" for k in st["ic_kind"]]), float(np.max(np.abs(scene.state.v))), v)
     with np.errstate(all="ignore"):
         inv_dx = np.asarray(st["cells"], dtype=np.float64) / p["length"]
         d = np.maximum(p["D1"], p["D2"] * np.where(on["fluidization"], 1.0 + p["eta"], 1.0))
@@ -256,10 +258,49 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
     mem = scene.members
     params = ParamTable({k: mem.params[k][sub] for k in SPECS})
     eff = Effects.from_names(s["effects"], geometry=s["geometry"], boundary=s["boundary"])
+    ic, initial = s["ic_kind"], None
+    if ic == "state":
+        ic, initial = "given", state_initial(scene, sub, int(s["cells"]), s["boundary"])
     return Ensemble(params, effects=eff, n_cells=int(s["cells"]), seeds=mem.seeds[sub], drive=s["drive"],
                     precision=s["precision"], device=device, safety=scene.numerics.safety,
                     strobe_phase=scene.record.strobe_phase, excite_threshold=scene.verdict.excite_threshold,
-                    ic=s["ic_kind"], ball_seed=scene.model["ball_seed"], kernel=scene.numerics.kernel)
+                    ic=ic, initial=initial, ball_seed=scene.model["ball_seed"], kernel=scene.numerics.kernel)
+
+
+def state_initial(scene, sub: np.ndarray, cells: int, boundary: str):
+    """(h, v), each (len(sub), cells): the scene's stored state remapped to each member's grid
+    (``vibsand.states.remap``: its cells and its domain length); the kernel adds the member's noise."""
+    from .states import remap
+
+    st = scene.state
+    lengths = scene.members.params["length"][sub]
+    cache = {}
+    h = np.empty((sub.size, cells))
+    v = np.empty((sub.size, cells))
+    for j, L in enumerate(lengths):
+        key = float(L)
+        if key not in cache:
+            cache[key] = remap(st.h, st.v, length=st.length, geometry=st.geometry, boundary=boundary, cells=cells,
+                               length_to=key)
+        h[j], v[j] = cache[key]
+    return h, v
+
+
+def _check_state(scene, store, resumed: bool) -> dict:
+    """The session record of the scene's stored state; on a resume, InputError if the state differs from
+    the one the file was started with (a changed file behind initial.file)."""
+    if scene.state is None:
+        return {}
+    st = scene.state
+    rec = {"source": st.source, "member": st.member, "digest": st.digest}
+    if resumed:
+        for old in json.loads(store.f.attrs.get("sessions", "[]")):
+            prev = old.get("initial_state")
+            if prev and prev.get("digest") != st.digest:
+                raise InputError("initial.file", st.source, f"the state (member {st.member}) differs from the one "
+                                 f"this output was started with ({prev.get('source')}, member {prev.get('member')}): "
+                                 "restore it, or pass --overwrite to start again")
+    return {"initial_state": rec}
 
 
 def _advance_all(scene, ens, progress=None) -> dict:
@@ -504,13 +545,14 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
 
             ref = Refiner(scene, store)
             scene = ref.scene
+        state_info = _check_state(scene, store, resumed)
         done = store.done()
         n_before = int(done.sum())
         todo = np.flatnonzero(~done)
         store.add_session({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": dev,
                            "device_name": machine.device_name(dev), "host": socket.gethostname(),
                            "done_at_start": n_before, "pid": os.getpid(), "command": command,
-                           **backend.session_info()})
+                           **state_info, **backend.session_info()})
         B = _effective_batch(scene, batch_size)
         bar = None
         lock = threading.Lock()

@@ -21,7 +21,11 @@ The schema (every key optional unless marked; docs/scenes.md has the full refere
     [seeds]                   # base = 0, repeats = 1, mode = "member" | "repeat"
 
     [initial]
-    kind = "oscillon"         # "flat" | "oscillon"
+    kind = "oscillon"         # "flat" | "oscillon" | "state"
+    file = "run.h5"           # kind = "state": a vibsand output (relative to the scene's folder)
+                              # or a built-in state name (vibsand.states), and either
+    member = 0                # ... the member whose final state starts every member, or
+    select = "oscillon"       # ... the first member with this verdict
     ic_amp = 1.0              # base values of ic_amp, ic_width, ic_depth, ic_center, noise
                               # (ordinary parameter columns: they may vary in the space instead)
 
@@ -76,6 +80,8 @@ SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "initial", "record",
             "numerics", "verdict", "ramp", "refine")
 IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
+#: [initial] keys of kind = "state"
+STATE_KEYS = ("file", "member", "select")
 MAX_PERIODS = 10**8
 #: smallest omega of a scene member: below it the drive period 2 pi/omega, the kicks f/omega and the run's
 #: times overflow float64 (SPECS allows any omega > 0; such a member ran "ok" with non-finite samples)
@@ -118,6 +124,8 @@ class Scene:
     ramp: RampSpec | None
     members: Members
     refine: RefineSpec | None = None
+    #: kind = "state": the stored state every such member starts from (vibsand.states.StoredState)
+    state: object = None
 
     @property
     def size(self) -> int:
@@ -240,7 +248,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
 
     # [initial]
     ini = d.get("initial", {})
-    check_keys("initial", ini, ("kind",) + IC_PARAMS)
+    check_keys("initial", ini, ("kind",) + STATE_KEYS + IC_PARAMS)
     ic_kind = check_structural("initial.kind", "ic_kind", ini.get("kind", "flat"))
     ic_base = {k: check_param(f"initial.{k}", k, ini[k]) for k in IC_PARAMS if k in ini}
 
@@ -300,6 +308,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
     }
     members = build_members(base, space, seeds, defaults)
     _cross_check(members, space, ramp)
+    state = _initial_state(ini, members, space, origin)
 
     # [refine]
     refine = None
@@ -310,7 +319,45 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
         refine = RefineSpec.from_dict(d["refine"], space, raw_grid if isinstance(raw_grid, dict) else {}, "refine")
     return Scene(text=text, name=name, description=description, origin=origin, periods=periods, model=model,
                  base=base, space=space, seeds=seeds, record=record, numerics=numerics, verdict=verdict,
-                 ramp=ramp, members=members, refine=refine)
+                 ramp=ramp, members=members, refine=refine, state=state)
+
+
+def _scene_dir(origin: str):
+    """The folder a scene's relative paths start from: its file's (built-in: the scene folder)."""
+    if origin.startswith("builtin:"):
+        return SCENE_DIR
+    if origin.startswith("<"):
+        return None
+    return Path(origin).parent
+
+
+def _initial_state(ini: dict, members: Members, space: Space, origin: str):
+    """The stored state of kind = "state" members (None if there are none), loaded and cross-checked."""
+    uses = [i for i, k in enumerate(members.structural["ic_kind"]) if k == "state"]
+    if not uses:
+        for k in STATE_KEYS:
+            if k in ini:
+                raise InputError(f"initial.{k}", ini[k], 'only with kind = "state" (an initial condition from a '
+                                 "stored state)")
+        return None
+    from .states import SELECTABLE, load_state
+
+    if "file" not in ini:
+        raise InputError("initial.file", None, 'missing: kind = "state" needs a vibsand output or a built-in '
+                         "state name to start from")
+    file = get_str("initial.file", ini["file"])
+    if "member" in ini and "select" in ini:
+        raise InputError("initial.select", ini["select"], "give either initial.member or initial.select, not both")
+    member = get_int("initial.member", ini["member"], 0, None) if "member" in ini else None
+    select = get_choice("initial.select", ini["select"], SELECTABLE) if "select" in ini else None
+    state = load_state(file, member=member, select=select, base_dir=_scene_dir(origin))
+    geo = members.structural["geometry"]
+    for i in uses:
+        if geo[i] != state.geometry:
+            raise InputError(_where(members, space, "geometry", i), geo[i], f"member {i} starts from the "
+                             f"{state.geometry} state {file} (member {state.member}): use geometry = "
+                             f'"{state.geometry}"')
+    return state
 
 
 def _where(members: Members, space: Space, name: str, i: int) -> str:

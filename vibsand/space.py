@@ -168,7 +168,7 @@ def check_structural(where: str, name: str, x):
     if name == "precision":
         return get_choice(where, x, ("float32", "float64"))
     if name == "ic_kind":
-        return get_choice(where, x, ("flat", "oscillon"))
+        return get_choice(where, x, ("flat", "oscillon", "state"))
     raise KeyError(name)  # pragma: no cover
 
 
