@@ -35,7 +35,7 @@ def _one_line(s) -> str:
 
 
 # modules that provide register(subparsers); order is the order in --help
-_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot", "vibsand.cli_reproduce"]
+_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot", "vibsand.cli_shoot", "vibsand.cli_reproduce"]
 
 
 def build_parser() -> argparse.ArgumentParser:

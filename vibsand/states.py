@@ -42,6 +42,8 @@ __all__ = ["StoredState", "load_state", "remap", "builtin_state_names", "builtin
 STATE_DIR = Path(__file__).resolve().parent / "builtin_states"
 #: verdicts ``select`` may ask for (vibsand.verdict.VERDICTS)
 SELECTABLE = ("invalid", "flat", "oscillon", "several", "extended")
+#: file formats with the member layout of a run's output (vibsand.orbit_io)
+STATE_FORMATS = ("vibsand-scan", "vibsand-states", "vibsand-branch")
 _FIELDS = {"file": "initial.file", "member": "initial.member", "select": "initial.select"}
 
 
@@ -143,8 +145,9 @@ def load_state(path, *, member: int | None = None, select: str | None = None, fi
     except (OSError, ValueError) as e:
         raise InputError(fl["file"], str(path), f"is not a readable HDF5 file ({e})") from None
     with f:
-        if _text(f.attrs.get("format", "")) != "vibsand-scan":
-            raise InputError(fl["file"], str(path), "is not a vibsand run output (format 'vibsand-scan')")
+        if _text(f.attrs.get("format", "")) not in STATE_FORMATS:
+            raise InputError(fl["file"], str(path), "is not a file of states (a vibsand run, shoot or branch output: "
+                             "format " + ", ".join(f"'{x}'" for x in STATE_FORMATS) + ")")
         if "final" not in f or "h" not in f["final"]:
             raise InputError(fl["file"], str(path), "holds no final states (/final): it was run with "
                              "record.final_state = false")
