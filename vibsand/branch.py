@@ -144,7 +144,7 @@ class _Continuation:
         prev = np.inf
         for _ in range(max_iter):
             u, lam = x[:n], x[n]
-            if (u[: self.orbit.cells] < 0).any():
+            if not self.orbit.admissible(u):
                 return None
             try:
                 F = self.residual(u, lam)

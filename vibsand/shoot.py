@@ -136,21 +136,30 @@ class Orbit:
                              "is not autonomous; shooting needs a period-1 drive (1 <= Gamma <= 3.7242 or "
                              "Gamma < 1)")
 
+    def mass_weights(self) -> np.ndarray:
+        """w (n,): M(u) = w . u is the conserved mass (planar dx, radial r dr per cell; 0 on v)."""
+        n = self.cells
+        dx = self.params.get("length", SPECS["length"].default) / n
+        if self.effects.geometry == "radial":
+            cell = (np.arange(n) + 0.5) * dx * dx
+        else:
+            cell = np.full(n, dx)
+        return np.concatenate([cell, np.zeros(self.size - n)])
+
+    def admissible(self, u) -> bool:
+        """u is a state the solver accepts: finite, h >= 0."""
+        u = np.asarray(u)
+        return bool(np.isfinite(u).all() and (u[: self.cells] >= 0).all())
+
     def amplitude(self, u) -> np.ndarray:
         """max h - min h of u (the stroboscopic amplitude)."""
         h, _ = self.unpack(u)
         return h.max(-1) - h.min(-1)
 
 
-def mass_weights(orbit: Orbit) -> np.ndarray:
+def mass_weights(orbit) -> np.ndarray:
     """w (n,): M(u) = w . u is the conserved mass (planar dx, radial r dr per cell; 0 on v)."""
-    n = orbit.cells
-    dx = orbit.params.get("length", SPECS["length"].default) / n
-    if orbit.effects.geometry == "radial":
-        cell = (np.arange(n) + 0.5) * dx * dx
-    else:
-        cell = np.full(n, dx)
-    return np.concatenate([cell, np.zeros(orbit.size - n)])
+    return orbit.mass_weights()
 
 
 def jacobian(orbit: Orbit, u, *, param: str | None = None, eps: float = FD_EPS):
@@ -224,7 +233,7 @@ class Floquet:
     multipliers: np.ndarray
     neutral: complex
     right: np.ndarray       # (n, k) leading right eigenvectors (columns), k = min(n - 1, 8)
-    left: np.ndarray        # (n, k) the matching left eigenvectors, normalised left^H right = 1
+    left: np.ndarray        # (n, k) the matching left eigenvectors l (l^T DP = s l^T), normalised l^T r = 1
 
     @property
     def max_multiplier(self) -> float:
@@ -253,7 +262,7 @@ def floquet(orbit: Orbit, DP: np.ndarray) -> Floquet:
     for j in range(k):
         i = int(np.argmin(np.abs(lvals - vals[j])))
         lj = Q @ lvecs[:, i]
-        left[:, j] = lj / np.conj(np.vdot(lj, right[:, j]))
+        left[:, j] = lj / (lj @ right[:, j])
     neutral = complex(np.trace(DP) - np.trace(R))
     return Floquet(multipliers=vals, neutral=neutral, right=right, left=left)
 
@@ -316,8 +325,7 @@ def newton(orbit: Orbit, u0, *, tol: float = 1e-10, max_iter: int = 12, progress
         A = np.vstack([J - np.eye(u.size), w[None, :]])
         step = np.linalg.lstsq(A, np.concatenate([-F, [0.0]]), rcond=None)[0]
         u = u + step
-        h, _ = orbit.unpack(u)
-        if (h < 0).any() or not np.isfinite(u).all():
+        if not orbit.admissible(u):
             res.floquet = floquet(orbit, J)
             res.reason = "a Newton step left the admissible states (h < 0 or non-finite)"
             break

@@ -1,0 +1,137 @@
+"""vibsand.shoot: Newton's method on the stroboscopic map, and the Floquet multipliers."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from vibsand import linear
+from vibsand.orbit_io import write_shoot
+from vibsand.shoot import Orbit, jacobian, newton
+from vibsand.solver import Effects
+from vibsand.states import load_state
+
+
+@pytest.fixture(scope="module")
+def oscillon():
+    """The shipped radial oscillon as a 2-period orbit, and its converged Newton result."""
+    st = load_state("radial-oscillon")
+    orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive)
+    return orb, orb.pack(st.h, st.v), newton(orb, orb.pack(st.h, st.v))
+
+
+def test_flat_layer_multipliers_equal_eq13_for_the_domains_modes():
+    """The flat layer is a fixed point of the delta-kicked map; the Jacobian's multipliers are
+    eq13's for every mode of the domain, at the staggered scheme's wavenumber 2 sin(q dx/2)/dx
+    (the exact symbol of its centred differences), to 1e-6."""
+    q, n, omega = 0.5, 32, 1.0
+    length = 2 * (2 * np.pi / q)                      # two wavelengths: modes k q/2, k = 1..
+    prm = dict(omega=omega, D1=2.1, D2=0.12, B0=0.08, v0=6.0, length=length, gamma=0.0)
+    orb = Orbit(prm, Effects(), n, periods=1, drive="delta", safety=0.025)
+    res = newton(orb, orb.pack(np.ones(n), np.zeros(n)))
+    assert res.converged and res.iterations == 0 and res.residuals[0] == 0.0
+    s = res.floquet.multipliers
+    dx = length / n
+    for k in (1, 2, 3, 4):
+        qk = 2 * np.pi * k / length
+        q_scheme = 2 * np.sin(qk * dx / 2) / dx
+        for theory in linear.multipliers(q_scheme, 6.0, 0.08, 2.1, 0.12, 2 * np.pi / omega):
+            # each mode is there twice (cos and sin): both copies match
+            close = np.sort(np.abs(s - theory))[:2]
+            assert close.max() < 1e-6, (k, theory, close)
+    assert abs(res.floquet.neutral - 1.0) < 1e-6
+
+
+def test_newton_converges_quadratically_at_constant_mass(oscillon):
+    """From the oscillon moved by a mass-neutral perturbation of 1e-3, Newton's residuals fall
+    quadratically to <= 1e-10 and it returns to the same periodic state."""
+    orb, u_star, ref = oscillon
+    assert ref.converged
+    rng = np.random.default_rng(7)
+    d = rng.standard_normal(orb.size)
+    w = orb.mass_weights()
+    d -= (w @ d) / (w @ w) * w                        # keep the mass: the same member of the family
+    u0 = ref.u + 1e-3 * d / np.abs(d).max()
+    res = newton(orb, u0)
+    r = res.residuals
+    assert res.converged and r[-1] <= 1e-10 and len(r) <= 5
+    for a, b in zip(r[:-2], r[1:-1]):                # quadratic: r_{k+1} <= C r_k^2 while above round-off
+        assert b <= 50 * a * a, r
+    assert np.abs(res.u - ref.u).max() / np.abs(ref.u).max() < 1e-8
+
+
+def test_radial_oscillon_is_stable_and_a_perturbation_decays_at_the_leading_multiplier(oscillon):
+    """The largest non-neutral |s| is below 1, and a small perturbation along the leading Floquet
+    vector, time-stepped, shrinks at that multiplier (its left-vector projection), to 1e-3."""
+    orb, _, res = oscillon
+    fl = res.floquet
+    assert fl.stable and fl.max_multiplier < 1.0 and abs(fl.neutral - 1.0) < 1e-6
+    s0, right, left = fl.multipliers[0], fl.right[:, 0], fl.left[:, 0]
+    x = res.u + 1e-6 * np.real(right)
+    c = [left @ (x - res.u)]
+    for _ in range(3):
+        x = orb.flow(x[None])[0][0]
+        c.append(left @ (x - res.u))
+    # l^T x_k = s0^k l^T x_0 to linear order: the left vector isolates the mode
+    ratios = [c[k + 1] / c[k] for k in range(3)]
+    for ratio in ratios:
+        assert abs(ratio - s0) / abs(s0) < 1e-3, (ratios, s0)
+
+
+def test_jacobian_columns_equal_the_difference_of_separate_runs(oscillon):
+    """Column j of the one-launch Jacobian is exactly (P(u + e_j eps) - P(u)) / eps computed by
+    two separate launches: batching changes no bit."""
+    orb, u, _ = oscillon
+    pu, J, _, _ = jacobian(orb, u)
+    for j in (0, 77, orb.cells + 5):
+        du = 1.5e-8 * max(1.0, abs(u[j]))
+        e = u.copy()
+        e[j] += du
+        pj = orb.flow(e[None])[0][0]
+        p0 = orb.flow(u[None])[0][0]
+        assert np.array_equal(p0, pu)
+        assert np.array_equal((pj - p0) / du, J[:, j])
+
+
+def test_shoot_file_is_a_state_file(oscillon, tmp_path):
+    """A shoot output reads back through load_state with the converged state's bits."""
+    orb, _, res = oscillon
+    out = tmp_path / "s.h5"
+    write_shoot(out, orb, res, "oscillon")
+    st = load_state(str(out))
+    assert st.verdict == "oscillon" and st.cells == orb.cells and st.effects == orb.effects
+    assert np.array_equal(orb.pack(st.h, st.v), res.u)
+    assert all(st.params[k] == v for k, v in orb.params.items())
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_shoot_cli_json_has_the_documented_keys():
+    p = _cli("shoot", "radial-oscillon", "--member", "0", "--json", "-q")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    for key in ("converged", "iterations", "residuals", "multipliers", "neutral", "max_multiplier", "stable",
+                "amplitude"):
+        assert key in out
+    assert out["converged"] and out["stable"] and 0 < out["max_multiplier"] < 1
+    assert all(len(m) == 2 for m in out["multipliers"])
+
+
+@pytest.mark.parametrize("args, field", [
+    (("shoot", "radial-oscillon", "--member", "3"), "--member"),
+    (("shoot", "no-such-file.h5"), "FILE.h5"),
+    (("shoot", "radial-oscillon", "--periods", "0"), "--periods"),
+    (("continue", "radial-oscillon", "--param", "length", "--to", "3", "-o", "x.h5"), "--param"),
+    (("continue", "radial-oscillon", "--param", "gamma", "--to", "3.9", "-o", "x.h5"), "--to"),
+])
+def test_bad_shoot_input_is_one_line_naming_the_field(args, field, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=300)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"vibsand: error: {field} ") and "Traceback" not in p.stderr
