@@ -32,6 +32,12 @@ def _cmd(args) -> int:
     if Path(args.file).is_file() and in_use(args.file):
         raise InputError("file", args.file, "is open for writing in another process (a run still going?): plot it "
                          "when the run has ended, or stopped (it resumes later)")
+    if _format(args.file) == "vibsand-branch":   # a branch of `vibsand continue`
+        from .plot_branch import plot_branch
+
+        out = args.output or str(Path(args.file).with_name(Path(args.file).stem + "-plots"))
+        print(plot_branch(args.file, out))
+        return 0
     from .params import SPECS
 
     for name, opt in ((args.x, "--x"), (args.y, "--y")):  # before any figure is drawn (plot_map checks late)
@@ -41,3 +47,15 @@ def _cmd(args) -> int:
     for p in plot_file(args.file, args.output, member=args.member, x=args.x, y=args.y):
         print(p)
     return 0
+
+
+def _format(path) -> str:
+    """The file's format attribute ('' where it has none or is not HDF5; plot_file then says why)."""
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format", "")
+    except (OSError, ValueError):
+        return ""
+    return fmt.decode() if isinstance(fmt, bytes) else str(fmt)
