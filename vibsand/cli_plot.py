@@ -16,6 +16,9 @@ def register(sub) -> None:
                    help="member for the space-time, profile and amplitude plots (default: the first oscillon)")
     p.add_argument("--x", default=None, help="parameter on the map's x axis (default: omega, or the first varying)")
     p.add_argument("--y", default=None, help="parameter on the map's y axis (default: gamma, or the second varying)")
+    p.add_argument("--branch", action="append", default=[], metavar="BRANCH.h5",
+                   help="mark the folds and other bifurcations of a continuation branch (`vibsand continue`) on "
+                        "the map; repeatable")
     p.set_defaults(func=_cmd)
 
 
@@ -38,6 +41,6 @@ def _cmd(args) -> int:
         if name is not None and name not in SPECS:
             raise InputError(opt, name, "not a parameter; known: " + ", ".join(sorted(SPECS)))
 
-    for p in plot_file(args.file, args.output, member=args.member, x=args.x, y=args.y):
+    for p in plot_file(args.file, args.output, member=args.member, x=args.x, y=args.y, branches=args.branch):
         print(p)
     return 0

@@ -17,6 +17,15 @@ For scans (more than one parameter point):
                      An adaptively refined map ([refine]) is drawn on its finest lattice, each
                      pixel coloured by the nearest member point, the points on top
 
+Oscillons (``vibsand.plot_oscillon``):
+
+    oscillon.png     the member is an oscillon: its two phases, the amplitude of each phase
+                     over the periods, the space-time diagram of one phase
+    basin.png        a scene varying only the initial condition: the fraction of the seeds
+                     that fall into the oscillon, per point and overall
+    map.png          with ``--branch BRANCH.h5`` (``vibsand continue``): the branch's folds and
+                     other bifurcations marked on the map
+
 For ramp scenes:
 
     hysteresis.png   amplitude at the end of each Gamma level, up and down (each member thin,
@@ -214,7 +223,8 @@ def _map_axes(f, xname, yname):
     return xname, yname
 
 
-def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
+def plot_map(f, out: Path, plt, xname=None, yname=None, overlay=None) -> Path | None:
+    """The verdict map; `overlay(ax, xname, yname)` draws on top (the --branch bifurcations)."""
     g = f["members/params"]
     m = f["members/verdict"].shape[0]
     if np.unique(f["members/point"][...]).size < 2:
@@ -265,6 +275,8 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
         px, py = (1.6, 2.5) if xname == "omega" else (2.5, 1.6)
         ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", ls="", label="paper's oscillon (Fig. 5)")
         ax.legend(loc="upper right", fontsize=8)
+    if overlay is not None:
+        overlay(ax, xname, yname)
     present = sorted(set(major[has].ravel().tolist()))
     handles = [Patch(facecolor=VERDICT_COLORS[labels[k]], edgecolor="k", label=labels[k]) for k in present]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
@@ -396,8 +408,14 @@ def plot_surface(f, i, out: Path) -> Path | None:
     return None
 
 
-def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = None, y: str | None = None) -> list:
-    """Write the figures of one output file into `outdir`; return their paths."""
+def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = None, y: str | None = None,
+              branches=()) -> list:
+    """Write the figures of one output file into `outdir`; return their paths.
+
+    `branches`: branch files (``vibsand continue``) whose bifurcations are marked on the map."""
+    from .plot_oscillon import mark_state, overlay_branches, plot_basin, plot_oscillon, read_branch
+
+    brs = [read_branch(b) for b in branches]
     f = _open(path)
     try:
         m = int(f["members/verdict"].shape[0])
@@ -406,6 +424,14 @@ def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = N
         done = f["members/done"][...].astype(bool)
         if not done.any():
             raise InputError("file", str(path), "has no finished member yet (run or resume it first)")
+        if brs:
+            if np.unique(f["members/point"][...]).size < 2:
+                raise InputError("--branch", brs[0]["path"], f"{path} has no parameter map to mark it on")
+            xs, ys = _map_axes(f, x, y)
+            for br in brs:  # before any figure is drawn
+                if br["param"] not in (xs, ys):
+                    raise InputError("--branch", br["path"], f"continues {br['param']}, which is not an axis of "
+                                     f"the map ({xs} x {ys}); choose the axes with --x/--y")
         out = Path(outdir) if outdir is not None else Path(path).with_name(Path(path).stem + "-plots")
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -413,8 +439,13 @@ def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = N
             raise InputError("-o", str(out), f"cannot create the directory: {e.strerror or e}") from None
         plt = _mpl()
         i = _pick_member(f) if member is None else member
+
+        def over(ax, xn, yn):  # a state-seeded map marks its state; --branch adds the bifurcations
+            mark_state(ax, f, xn, yn)
+            overlay_branches(ax, brs, xn, yn)
         paths = [plot_amplitude(f, i, out, plt), plot_spacetime(f, i, out, plt), plot_profiles(f, i, out, plt),
-                 plot_surface(f, i, out), plot_map(f, out, plt, x, y)]
+                 plot_surface(f, i, out), plot_oscillon(f, i, out, plt), plot_map(f, out, plt, x, y, over),
+                 plot_basin(f, out, plt)]
         paths += plot_ramp(f, out, plt)
         return [p for p in paths if p is not None]
     finally:
