@@ -266,3 +266,16 @@ def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cp
     assert {r["block_dim"] for r in recs if r["impl"] == "warp-chunked-k2"} == {16}
     f64 = load_json(tmp_path / "bench_chunk_f64.json", "cpu")["records"]
     assert {"warp-chunked-k4", "warp-chunked-k4-regs128"} <= {r["impl"] for r in f64 if r.get("ok")}
+
+
+def test_make_states_remakes_the_shipped_radial_oscillon_bit_for_bit(tmp_path):
+    import h5py
+
+    from vibsand.states import builtin_state_path
+
+    out = run_script("make_states.py", "--out", str(tmp_path), tmp_path=tmp_path)
+    assert "verdict oscillon" in out
+    with h5py.File(tmp_path / "radial-oscillon.h5", "r") as a, h5py.File(builtin_state_path("radial-oscillon"), "r") as b:
+        for name in ("final/h", "final/v", "final/t", "obs"):
+            assert a[name][...].tobytes() == b[name][...].tobytes(), name
+        assert a.attrs["scene_text"] == b.attrs["scene_text"]
