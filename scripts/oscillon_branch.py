@@ -81,26 +81,7 @@ def scan(st, u, gammas, periods, device):
     return [dict(gamma=float(g), verdict=VERDICTS[int(c)], amp=float(a)) for g, c, a in zip(gammas, code, met["amp_max"])]
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", type=argtypes.device(), default="cpu")
-    ap.add_argument("--grow", type=argtypes.int_at_least(25), default=200, help="periods grown from the IC")
-    ap.add_argument("--long", type=argtypes.int_at_least(25), default=400, help="periods of the long time-stepping check")
-    ap.add_argument("--down-points", type=argtypes.int_at_least(2), default=40)
-    ap.add_argument("--scan-step", type=float, default=0.01)
-    ap.add_argument("--scan-periods", type=argtypes.int_at_least(75), default=500)
-    ap.add_argument("--skip-up", action="store_true", help="no continuation up to the drive's period doubling")
-    ap.add_argument("--out", default=".")
-    ap.add_argument("--json", default="oscillon_branch.json")
-    args = ap.parse_args(argv)
-    args.device = argtypes.require_device(ap, args.device)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    res = dict(machine=machine.describe(args.device, argv=argv))
-    t0 = time.perf_counter()
-    st = load_state("radial-oscillon")
-    orb = Orbit(st.params, st.effects, st.cells, periods=2, device=args.device)
-    # 1. grow, then Newton
+def stages_1_to_4(args, st, orb, res, out, t0):
     h, v = grow(st, args.grow, args.device)
     u_grown = orb.pack(h, v)
     nw = newton(orb, u_grown, progress=lambda i, r: print(f"Newton iteration {i}: relative residual {r:.3e}", flush=True))
@@ -115,10 +96,7 @@ def main(argv=None):
     res["stable_check"] = leading_rate(orb, nw.u, nw.floquet)
     print("stable state, leading multiplier vs time stepping:", res["stable_check"], flush=True)
     # 2./3. the branch down round the fold (and back up the unstable part), then up
-    def progress(p):
-        print(f"  gamma {p.lam:.5f} amp {p.amplitude:.4f} max|s| {p.floquet.max_multiplier:.4f} "
-              f"{'stable' if p.stable else 'unstable'} ({time.perf_counter() - t0:.0f} s)", flush=True)
-
+    progress = progress_printer(t0)
     down = continue_branch(orb, nw.u, "gamma", 2.9, ds=0.02, max_points=args.down_points, progress=progress)
     write_branch(out / "oscillon_branch_down.h5", orb, down, ["oscillon"] * len(down.points),
                  source="radial-oscillon")
@@ -145,6 +123,64 @@ def main(argv=None):
                            last_decaying=max([g for g in dead if not alive or g < min(alive)], default=None),
                            first_surviving=min(alive, default=None), fold=folds[0])
         print("time-stepping scan:", res["scan"], flush=True)
+    res["_newton"] = nw
+
+
+def progress_printer(t0):
+    def progress(p):
+        print(f"  gamma {p.lam:.5f} amp {p.amplitude:.4f} max|s| {p.floquet.max_multiplier:.4f} "
+              f"{'stable' if p.stable else 'unstable'} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return progress
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", type=argtypes.device(), default="cpu")
+    ap.add_argument("--grow", type=argtypes.int_at_least(25), default=200, help="periods grown from the IC")
+    ap.add_argument("--long", type=argtypes.int_at_least(25), default=400, help="periods of the long time-stepping check")
+    ap.add_argument("--down-points", type=argtypes.int_at_least(2), default=40)
+    ap.add_argument("--scan-step", type=float, default=0.01)
+    ap.add_argument("--scan-periods", type=argtypes.int_at_least(75), default=500)
+    ap.add_argument("--skip-up", action="store_true", help="no continuation up to the drive's period doubling")
+    ap.add_argument("--fold-b1", type=argtypes.scan(0), default=None, metavar="START,STOP,STEP",
+                    help="B1 values at which to locate the low-Gamma fold (the fold line over an existence map)")
+    ap.add_argument("--fold-start", type=float, default=3.1, help="Gamma where each fold search starts")
+    ap.add_argument("--only-folds", action="store_true", help="only the fold line (stage 5)")
+    ap.add_argument("--out", default=".")
+    ap.add_argument("--json", default="oscillon_branch.json")
+    args = ap.parse_args(argv)
+    args.device = argtypes.require_device(ap, args.device)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = dict(machine=machine.describe(args.device, argv=argv))
+    t0 = time.perf_counter()
+    st = load_state("radial-oscillon")
+    orb = Orbit(st.params, st.effects, st.cells, periods=2, device=args.device)
+    if args.only_folds:
+        nw = newton(orb, orb.pack(st.h, st.v))
+    else:
+        stages_1_to_4(args, st, orb, res, out, t0)
+        nw = res.pop("_newton")
+    # 5. the fold line: at each B1, Newton at --fold-start, then down in Gamma to the first fold
+    if args.fold_b1:
+        line = []
+        progress = progress_printer(t0)
+        a, b, step = args.fold_b1
+        for b1 in np.round(np.arange(a, b + 0.5 * step, step), 6):
+            ob = Orbit({**st.params, "B1": b1, "gamma": args.fold_start}, st.effects, st.cells, periods=2,
+                       device=args.device)
+            start = newton(ob, nw.u)
+            if not start.converged:
+                line.append(dict(B1=float(b1), fold=None, reason=start.reason))
+                continue
+            fb = continue_branch(ob, start.u, "gamma", 2.5, ds=0.02, max_points=40, stop_after=("fold",),
+                                 progress=progress)
+            write_branch(out / f"fold_B1_{b1:g}.h5", ob, fb, ["oscillon"] * len(fb.points), source="radial-oscillon")
+            f = [b["param"] for b in fb.bifurcations if b["kind"] == "fold"]
+            line.append(dict(B1=float(b1), fold=f[0] if f else None, points=len(fb.points), wall_s=fb.wall_s,
+                             reason=fb.stop_reason))
+            print(f"B1 = {b1:g}: fold at Gamma = {line[-1]['fold']}", flush=True)
+        res["fold_line"] = line
     res["wall_s"] = time.perf_counter() - t0
     with open(args.json, "w") as fh:
         json.dump(res, fh, indent=1)

@@ -195,13 +195,15 @@ def _tests(p: Point) -> dict:
 
 def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02, ds_min: float = 1e-4,
                     ds_max: float = 0.1, max_points: int = 200, tol: float = 1e-9, bisections: int = 8,
-                    newton_tol: float = 1e-10, progress=None) -> Branch:
+                    newton_tol: float = 1e-10, stop_after: tuple = (), progress=None) -> Branch:
     """Follow the periodic state u0 of `orbit` in `param` towards `to`.
 
     The start is first converged by ``vibsand.shoot.newton``. ds is the first arclength step,
     adapted between ds_min and ds_max (halved when the corrector fails, grown by 1.5 after an
     easy point). Stops when `param` passes `to`, after max_points points, at the drive's period
-    doubling (param gamma), or where the corrector fails at ds_min (the reason is recorded).
+    doubling (param gamma), after the first bifurcation of a kind in `stop_after` (e.g.
+    ("fold",) to locate one fold), or where the corrector fails at ds_min (the reason is
+    recorded).
     """
     if param not in CONTINUABLE:
         raise InputError("--param", param, "must be one of " + ", ".join(CONTINUABLE))
@@ -253,6 +255,10 @@ def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02
                                         amplitude=0.5 * (p.amplitude + q.amplitude), multiplier=float("nan")))
         br.points.append(q)
         _report(progress, q)
+        hit = [b["kind"] for b in br.bifurcations if b["kind"] in stop_after]
+        if hit:
+            br.stop_reason = f"stopped after the first {hit[0]}"
+            break
         if (q.lam - to) * direction >= 0:
             br.stop_reason = f"{param} reached {to:g}"
             break

@@ -36,7 +36,8 @@ _STR = "S16"
 def write_states(path, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None = None, extra=None) -> None:
     """Write the member layout for states U (K, n) of `orbits` (one Orbit per row), atomically.
 
-    verdicts: (K,) verdict names. extra(f): a callback that adds the file's own groups.
+    verdicts: (K,) verdict names (a name outside vibsand.verdict.VERDICTS, e.g. "not run", is stored
+    as -1). extra(f): a callback that adds the file's own groups.
     """
     import h5py
 
@@ -77,7 +78,7 @@ def write_states(path, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None =
             g.create_dataset("seed", data=np.zeros(k, dtype=np.int64))
             g.create_dataset("done", data=np.ones(k, dtype=np.uint8))
             g.create_dataset("status", data=np.zeros(k, dtype=np.int32))
-            codes = np.array([VERDICTS.index(v) for v in verdicts], dtype=np.int8)
+            codes = np.array([VERDICTS.index(v) if v in VERDICTS else -1 for v in verdicts], dtype=np.int8)
             g.create_dataset("verdict", data=codes).attrs["names"] = list(VERDICTS)
             gf = f.create_group("final")
             h, v = zip(*(o.unpack(u) for o, u in zip(orbits, U)))
