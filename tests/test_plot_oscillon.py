@@ -69,7 +69,7 @@ def existence(tmp_path_factory):
 
 
 def fake_branch(path, *, param="gamma", folds=(3.04,), base=None, fmt="vibsand-branch"):
-    base = dict({k: s.default for k, s in SPECS.items()}, gamma=3.115026, B1=13.668741, **(base or {}))
+    base = {**{k: s.default for k, s in SPECS.items()}, "gamma": 3.115026, "B1": 13.668741, **(base or {})}
     with h5py.File(path, "w") as f:
         f.attrs["format"] = fmt
         f.attrs["param"] = param
@@ -106,6 +106,12 @@ def test_the_map_marks_each_fold_at_its_value_and_the_base_point(existence, tmp_
     fig2, ax2 = plt.subplots()
     overlay_branches(ax2, [br], "B1", "gamma")  # the axes swapped: the fold moves with its parameter
     assert (float(ax2.lines[0].get_xdata()[0]), float(ax2.lines[0].get_ydata()[0])) == (13.668741, 3.04)
+    fig3, ax3 = plt.subplots()  # continuations at two B1: their low and high folds make two fold lines
+    b2 = read_branch(fake_branch(tmp_path / "b2.h5", folds=(3.1, 3.65), base={"B1": 13.8}))
+    assert overlay_branches(ax3, [br, b2], "gamma", "B1") == 4
+    lines = [line for line in ax3.lines if len(line.get_xdata()) == 2]
+    assert sorted((tuple(line.get_xdata()), tuple(line.get_ydata())) for line in lines) == [
+        ((3.04, 3.1), (13.668741, 13.8)), ((3.71, 3.65), (13.668741, 13.8))]
     plt.close("all")
     paths = plot_file(existence, tmp_path / "q", branches=[tmp_path / "b.h5"])
     assert "map.png" in {p.name for p in paths}

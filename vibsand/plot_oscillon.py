@@ -15,7 +15,9 @@
 ``amplitude``, ``stable``, group ``bifurcations`` with ``param`` and ``kind``) and
 ``overlay_branches(ax, branches, xname, yname)`` marks its bifurcations on a map whose axes
 are xname, yname: a bifurcation at parameter value p sits at p on the axis of the branch's
-``param`` and at the branch's ``base_params`` value on the other axis.
+``param`` and at the branch's ``base_params`` value on the other axis. With several branches of
+one parameter (continuations at several values of the other axis), their k-th folds (in
+increasing parameter value) are joined by a dashed fold line.
 """
 from __future__ import annotations
 
@@ -232,7 +234,33 @@ def overlay_branches(ax, branches, xname, yname) -> int:
                         textcoords="offset points", fontsize=7,
                         bbox=dict(boxstyle="round,pad=0.2", fc="w", ec="0.5", alpha=0.85))
             count += 1
+    _fold_lines(ax, branches, xname, yname)
     return count
+
+
+def _fold_lines(ax, branches, xname, yname) -> None:
+    """Join the k-th fold of each branch (same parameter, different base points) by a dashed line."""
+    by_param = {}
+    for br in branches:
+        other = yname if br["param"] == xname else xname
+        if other is None:
+            continue
+        folds = sorted(v for v, kind in br["bifurcations"] if kind == "fold")
+        by_param.setdefault((br["param"], other), []).append((br["base_params"][other], folds))
+    labelled = False
+    for (param, other), rows in by_param.items():
+        if len(rows) < 2:
+            continue
+        for k in range(max(len(f) for _, f in rows)):
+            pts = sorted((o, f[k]) for o, f in rows if len(f) > k)
+            if len(pts) < 2:
+                continue
+            o, v = np.array(pts).T
+            xs, ys = (v, o) if param == xname else (o, v)
+            ax.plot(xs, ys, "k--", lw=1.5, zorder=3, label=None if labelled else "fold line (continuation)")
+            labelled = True
+    if labelled:
+        ax.legend(loc="upper right", fontsize=8)
 
 
 # --------------------------------------------------------------------------- the seed state
