@@ -181,3 +181,17 @@ def test_remap_to_a_larger_domain_pads_with_the_outer_layer():
     assert np.allclose(h1[40:], 1.0) and np.all(v1[33:] == 0.0)
     # the overlap keeps its mass
     assert abs(_mass(h1[:32], 8.0, "radial") - _mass(h, 8.0, "radial")) < 1e-12
+
+
+def test_the_state_s_parameter_table_restarts_it_exactly(tiny):
+    from vibsand.solver import Ensemble
+
+    st = load_state(tiny, member=1)
+    t = st.table(2, noise=0.0)
+    assert t.size == 2 and float(t["v0"][1]) == 1.5 and float(t["noise"][0]) == 0.0
+    h, v = st.remapped(st.cells)
+    assert h is st.h and v is st.v
+    ens = Ensemble(t, effects=st.effects, n_cells=st.cells, drive=st.drive, precision=st.precision, ic="given",
+                   initial=(np.stack([h, h]), np.stack([v, v])))
+    h0, v0 = ens.state()
+    assert np.array_equal(h0[0], st.h.astype(np.float32)) and np.array_equal(v0[1], st.v.astype(np.float32))

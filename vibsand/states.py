@@ -82,6 +82,14 @@ class StoredState:
     def boundary(self) -> str:
         return self.effects.boundary
 
+    def table(self, m: int = 1, **columns):
+        """A ParamTable of `m` rows of this state's parameters (`columns` override, e.g. gamma=[...])."""
+        from .params import ParamTable
+
+        cols = {k: np.full(m, v) for k, v in self.params.items()}
+        cols.update({k: np.broadcast_to(np.asarray(v, dtype=np.float64), (m,)).copy() for k, v in columns.items()})
+        return ParamTable(cols)
+
     def remapped(self, cells: int, length: float | None = None):
         """(h, v) of this state on a grid of `cells` cells (and domain `length`), see :func:`remap`."""
         return remap(self.h, self.v, length=self.length, geometry=self.geometry, boundary=self.boundary,
