@@ -205,6 +205,8 @@ BAD = [
     (["plot", "{dir}/done.h5", "--member", "first"], "argument --member: invalid int"),
     (["plot", "{dir}/done.h5", "--x", "bogus"], "--x = 'bogus'"),
     (["plot", "{dir}/done.h5", "--y", "temperature"], "--y = 'temperature'"),
+    (["plot", "{dir}/done.h5", "--branch", "{dir}/text.txt"], "--branch = '{dir}/text.txt'"),
+    (["plot", "{dir}/done.h5", "--branch", "{dir}/done.h5"], "--branch = '{dir}/done.h5'"),
     # --- reproduce
     (["reproduce", "--out", "{dir}/text.txt"], "--out = '{dir}/text.txt'"),
     (["reproduce", "--out", "{dir}/text.txt/figs"], "--out = '{dir}/text.txt/figs'"),
