@@ -42,6 +42,10 @@ def test_run_without_a_scene_runs_the_default_scene(tmp_path):
         assert f.attrs["scene_name"] == "default" and f.attrs["scene_origin"] == "builtin:default"
         assert f["members/done"][...].all() and f.attrs["complete"] == 1
         assert "snapshots" in f and np.isfinite(f["snapshots/h"][...]).all()
+        # the first run shows the point: the seeded initial condition grows the radial oscillon, the flat start
+        # beside it stays flat
+        assert list(f["members/verdict"][...]) == [2, 1]
+        assert [x.decode() for x in f["members/ic_kind"][...]] == ["oscillon", "flat"]
 
 
 def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):

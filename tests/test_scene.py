@@ -358,3 +358,23 @@ def test_bad_state_fields_are_named(old, new, field):
     with pytest.raises(InputError) as e:
         parse_scene(STATE_SCENE.replace(old, new))
     assert e.value.field == field
+
+
+def test_the_oscillon_scenes_are_at_the_known_radial_oscillon():
+    known = dict(gamma=3.115026, B1=13.668741, eta=3.186249, kappa=0.180653, omega=1.6, length=20.0)
+    ic = dict(ic_amp=2.173701, ic_width=1.827341, ic_depth=0.247601, noise=0.01)
+    for name in ("radial-oscillon", "default", "radial-basin", "radial-existence"):
+        sc = load_scene(name)
+        p = sc.members.params
+        fixed = {k: v for k, v in known.items() if k not in sc.members.varying}
+        assert all(np.all(p[k] == v) for k, v in fixed.items()), name
+        assert set(sc.members.structural["geometry"]) == {"radial"} and set(sc.members.structural["cells"]) == {128}
+    ro = load_scene("radial-oscillon")
+    assert all(ro.members.params[k][0] == v for k, v in ic.items()) and list(ro.members.seeds) == [368]
+    ex = load_scene("radial-existence")
+    assert ex.state is not None and ex.state.source == "builtin:radial-oscillon"
+    g, b = ex.members.params["gamma"], ex.members.params["B1"]
+    assert g.min() < 3.05 and g.max() > 3.70 and b.min() < 13.668741 < b.max()
+    basin = load_scene("radial-basin")
+    pts = set(zip(basin.members.params["ic_amp"], basin.members.params["ic_width"], basin.members.params["ic_depth"]))
+    assert (2.173701, 1.827341, 0.247601) in pts and 368 in set(basin.members.seeds)
