@@ -12,6 +12,11 @@
 #   search  the radial/planar oscillon search at GPU size
 #   tune    the CUDA tests, then block size x register cap for N = 256, 512, 1024 in float32 and
 #           float64 (TUNE_SIZES), to choose the tiled kernel's CUDA default from measurements
+#   oscillons  the oscillon tools at GPU size: one Jacobian of the radial oscillon as one launch
+#           (scripts/bench_shoot.py), the oscillon-map scene at GRID x GRID (default 128 x 128 =
+#           16,384 members) and the radial-existence scene at GRID x GRID seeded with the oscillon
+#           state, each one `vibsand run` end to end (timed; the files stay on the machine),
+#           then the planar-search scene with SEARCH members
 #   chunk   the CUDA tests (chunked kernel included), then at SIZE in float32 the chunked kernel's
 #           cells per lane x (register caps, fast-math) beside the tiled kernel (the same) and
 #           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids; PYTESTS
@@ -22,7 +27,7 @@
 # script no longer takes is found before a device call is spent on it.
 set -uo pipefail
 mode=${1:-first}
-case $mode in first|min|f32|rest|search|tune|chunk) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk)"; exit 2 ;; esac
+case $mode in first|min|f32|rest|search|tune|chunk|oscillons) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk|oscillons)"; exit 2 ;; esac
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 dev=${DEV:-cuda:0} size=${SIZE:-16384x512} sweep=${SWEEP:-65536x512,16384x1024,1024x512,16384x256}
@@ -98,6 +103,31 @@ chunk)   # kernels/chunked.py: each lane's cells in registers (docs/performance.
       --effect-sets oscillon,minimal --loop-sizes none --kernels chunked,tiled --cells-per-lane "${KSZ:-0}" \
       --block-dims 0 --peers "" --json "$out/bench_chunk_sizes.json"
   fi
+  ;;
+oscillons)   # docs/oscillons.md, docs/performance.md
+  grid=${GRID:-128} work=${WORK:-/tmp/vibsand-oscillons}; mkdir -p "$work"
+  TAILN=8 stage bench_shoot "${T1:-120}" python3 scripts/bench_shoot.py --device $dev --json "$out/bench_shoot.json"
+  sed -e "s/num = 9 }/num = $grid }/" -e 's/batch_size = 32/batch_size = 16384/' -e 's/^name = .*/name = "oscillon-map-gpu"/' \
+    vibsand/scenes/oscillon-map.toml > "$work/oscillon-map-gpu.toml"
+  sed -e "s/num = 19 }/num = $grid }/" -e 's/batch_size = 64/batch_size = 16384/' -e 's/^name = .*/name = "radial-existence-gpu"/' \
+    vibsand/scenes/radial-existence.toml > "$work/radial-existence-gpu.toml"
+  TAILN=12 stage map_e2e "${T2:-200}" /usr/bin/time -v vibsand run "$work/oscillon-map-gpu.toml" -o "$work/map.h5" \
+    --device $dev --overwrite
+  TAILN=12 stage existence_e2e "${T3:-200}" /usr/bin/time -v vibsand run "$work/radial-existence-gpu.toml" \
+    -o "$work/existence.h5" --device $dev --overwrite
+  python3 - "$work/existence.h5" "$out/existence_counts.json" <<'PY' 2>&1 | tail -3
+import json, sys, h5py, numpy as np
+with h5py.File(sys.argv[1], "r") as f:
+    v = f["members/verdict"][()]; names = list(f.attrs["verdict_names"])
+    json.dump({str(n): int((v == k).sum()) for k, n in enumerate(names)}, open(sys.argv[2], "w"))
+print(open(sys.argv[2]).read())
+PY
+  [[ -f "$work/existence.h5" ]] && vibsand plot "$work/existence.h5" -o "$out/existence-plots" > /dev/null 2>&1
+  ls "$out/existence-plots" 2>/dev/null | head
+  sed -e "s/samples = 256/samples = ${SEARCH:-16384}/" -e 's/batch_size = 64/batch_size = 16384/' \
+    -e 's/^name = .*/name = "planar-search-gpu"/' vibsand/scenes/planar-search.toml > "$work/planar-search-gpu.toml"
+  TAILN=12 stage planar_search "${T4:-150}" vibsand run "$work/planar-search-gpu.toml" -o "$work/planar.h5" \
+    --device $dev --overwrite
   ;;
 search)
   stage search 560 python3 scripts/oscillon_search.py --device $dev --members "${MEMBERS:-16384}" \
