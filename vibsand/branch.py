@@ -235,6 +235,15 @@ def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02
     # the step in the weighted norm: scale the user's step (in param units) to the metric
     h = ds
     while len(br.points) < max_points:
+        if param == "gamma" and p.lam + h * p.tangent[-1] > GAMMA_PD:
+            # the one-period map ends at the drive's period doubling: land just short of it, then stop
+            if GAMMA_PD - p.lam < 1e-4:
+                br.bifurcations.append(dict(param=GAMMA_PD, kind="drive-period-doubling", s=p.s,
+                                            amplitude=p.amplitude, multiplier=p.floquet.max_multiplier))
+                br.stop_reason = (f"Gamma reached sqrt(4 + pi^2) = {GAMMA_PD:.4f}, where the ball's motion "
+                                  "period-doubles: beyond it the one-period stroboscopic map is not the drive's period")
+                break
+            h = (GAMMA_PD - 5e-5 - p.lam) / p.tangent[-1]
         q = c.step(p, h, m0)
         if q is None:
             h *= 0.5
