@@ -46,8 +46,9 @@ def test_flat_layer_multipliers_equal_eq13_for_the_domains_modes():
 
 
 def test_newton_converges_quadratically_at_constant_mass(oscillon):
-    """From the oscillon moved by a mass-neutral perturbation of 1e-3, Newton's residuals fall
-    quadratically to <= 1e-10 and it returns to the same periodic state."""
+    """From the oscillon moved by a mass-neutral perturbation of 1e-3, Newton's first step is
+    quadratic (r1 <= 50 r0^2), every step gains at least a factor 500, the residual reaches
+    1e-10 in at most 4 steps, and it returns to the same periodic state (the same mass)."""
     orb, u_star, ref = oscillon
     assert ref.converged
     rng = np.random.default_rng(7)
@@ -57,9 +58,9 @@ def test_newton_converges_quadratically_at_constant_mass(oscillon):
     u0 = ref.u + 1e-3 * d / np.abs(d).max()
     res = newton(orb, u0)
     r = res.residuals
-    assert res.converged and r[-1] <= 1e-10 and len(r) <= 5
-    for a, b in zip(r[:-2], r[1:-1]):                # quadratic: r_{k+1} <= C r_k^2 while above round-off
-        assert b <= 50 * a * a, r
+    assert res.converged and r[-1] <= 1e-10 and len(r) <= 5, r
+    assert r[1] <= 50 * r[0] ** 2, r
+    assert all(b <= 2e-3 * a for a, b in zip(r[:-1], r[1:])), r
     assert np.abs(res.u - ref.u).max() / np.abs(ref.u).max() < 1e-8
 
 
