@@ -136,3 +136,22 @@ def test_bad_shoot_input_is_one_line_naming_the_field(args, field, tmp_path):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"vibsand: error: {field} ") and "Traceback" not in p.stderr
+
+
+def test_continue_cli_writes_a_branch_that_plot_draws(tmp_path):
+    """`vibsand continue` prints the documented JSON keys, writes a branch file whose points are
+    states, and `vibsand plot` draws it."""
+    out = tmp_path / "b.h5"
+    p = _cli("continue", "radial-oscillon", "--param", "gamma", "--to", "3.2", "--max-points", "3", "-o", str(out),
+             "--json", "-q")
+    assert p.returncode == 0, p.stderr
+    j = json.loads(p.stdout)
+    for key in ("param", "values", "amplitude", "stable", "bifurcations"):
+        assert key in j
+    assert j["param"] == "gamma" and len(j["values"]) == 3 and j["values"][0] < j["values"][1] < j["values"][2]
+    assert all(j["stable"])
+    st = load_state(str(out), member=2)
+    assert st.params["gamma"] == j["values"][2]
+    q = _cli("plot", str(out), "-o", str(tmp_path / "plots"))
+    assert q.returncode == 0, q.stderr
+    assert (tmp_path / "plots" / "branch.png").stat().st_size > 10000
