@@ -244,11 +244,17 @@ def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02
                                   "period-doubles: beyond it the one-period stroboscopic map is not the drive's period")
                 break
             h = (GAMMA_PD - 5e-5 - p.lam) / p.tangent[-1]
-        q = c.step(p, h, m0)
+        try:
+            q = c.step(p, h, m0)
+        except InputError as e:      # the map is not differentiable at the new point: a smaller step
+            q, last_error = None, str(e)
+        else:
+            last_error = ""
         if q is None:
             h *= 0.5
             if h < ds_min:
-                br.stop_reason = f"the corrector failed at the smallest step ({ds_min:g}) after {param} = {p.lam:.6g}"
+                br.stop_reason = (f"the corrector failed at the smallest step ({ds_min:g}) after {param} = {p.lam:.6g}"
+                                  + (f" ({last_error})" if last_error else ""))
                 break
             continue
         if param == "gamma" and q.lam > GAMMA_PD:
@@ -298,7 +304,10 @@ def _locate(c: _Continuation, br: Branch, p: Point, q: Point, m0: float, bisecti
         best = q
         for _ in range(bisections):
             mid = 0.5 * (lo + hi)
-            m = c.step(p, mid, m0)
+            try:
+                m = c.step(p, mid, m0)
+            except InputError:
+                m = None
             if m is None:
                 break
             if _tests(m)[kind] == tp[kind]:

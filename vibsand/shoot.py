@@ -209,6 +209,18 @@ def jacobian(orbit: Orbit, u, *, param: str | None = None, eps: float = FD_EPS):
             fwd = (PU[1 + i] - PU[0]) / h_all[i]
             bwd = (PU[0] - P2[r_]) / h_all[i]
             scale = max(np.linalg.norm(fwd), np.linalg.norm(bwd), 1e-300)
+            if i == n and pcol is not None and status[1 + i] == 0 and status2[r_] == 0 and \
+                    np.linalg.norm(fwd - bwd) > 1e-3 * scale:
+                # the parameter column: where P hardly depends on it (the locked ball's kicks do not
+                # depend on Gamma) a step-count change dominates eps-sized quotients; a central
+                # difference over 1000 eps makes that error 1000 times smaller. The column only
+                # steers the predictor and the chord corrector, which solve P(u) = u exactly.
+                wide = 1e3 * dp
+                Pw, _, stw = orbit.flow(np.vstack([u, u]), params={param: [p0 + wide, p0 - wide]})
+                launches += 1
+                if (stw == 0).all():
+                    PU[1 + i] = PU[0] + 0.5 * (Pw[0] - Pw[1]) / wide * h_all[i]
+                    continue
             if status[1 + i] != 0 or status2[r_] != 0 or np.linalg.norm(fwd - bwd) > 1e-3 * scale:
                 raise InputError("shoot", f"column {int(i)}", "the map is not differentiable there: both "
                                  "one-sided perturbations change the number of time steps and disagree")
