@@ -158,7 +158,10 @@ CHILD = textwrap.dedent(r'''
         def mark_done(self, idx):
             n["m"] = n.get("m", 0) + 1
             if n["m"] == k:
-                self.f["members/done"][st._rows(np.asarray(idx, dtype=np.int64))] = 1
+                sl = st._rows(np.asarray(idx, dtype=np.int64))
+                from vibsand.verify import digests
+                self.f["members/digest"][sl] = digests(self.f, sl)   # as mark_done: digests, then flags
+                self.f["members/done"][sl] = 1
                 die()
             return orig(self, idx)
         st.Store.mark_done = mark_done

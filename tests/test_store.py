@@ -47,11 +47,19 @@ def done_file(tmp_path_factory):
 def test_layout_matches_docs(done_file):
     m, p = 3, 12
     with h5py.File(done_file, "r") as f:
-        assert f.attrs["format"] == "vibsand-scan" and f.attrs["format_version"] == 2
+        assert f.attrs["format"] == "vibsand-scan" and f.attrs["format_version"] == 3
         assert list(f.attrs["obs_names"]) == list(OBS_NAMES)
         obs = f["obs"]
         assert obs.shape == (m, p, NOBS) and obs.dtype == np.float64
         assert obs.chunks == (1, p, NOBS) and obs.compression == "gzip"
+        import h5py as _h5
+
+        def chunked(name, obj):
+            if isinstance(obj, _h5.Dataset) and obj.chunks is not None:
+                assert obj.fletcher32, name            # every chunked dataset carries a checksum
+        f.visititems(chunked)
+        assert f["members/digest"].shape == (m,) and f["members/digest"].dtype == np.uint64
+        assert (f["members/digest"][...] != 0).all()   # every done member has its digest
         assert f["snapshots/h"].shape == (m, p, 32) and f["snapshots/h"].compression == "gzip"
         assert f["snapshots/h"].dtype == np.float32
         assert f["final/h"].shape == (m, 32) and f["final/t"].shape == (m,)

@@ -35,7 +35,8 @@ def _one_line(s) -> str:
 
 
 # modules that provide register(subparsers); order is the order in --help
-_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot", "vibsand.cli_reproduce"]
+_COMMAND_MODULES = ["vibsand.cli_theory", "vibsand.cli_units", "vibsand.cli_run", "vibsand.cli_plot", "vibsand.cli_reproduce",
+                    "vibsand.cli_verify"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,6 +68,19 @@ def _stdout_to_devnull() -> None:
         pass
 
 
+def _limits_note() -> str:
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return ""
+    out = []
+    for lim, name in ((resource.RLIMIT_AS, "ulimit -v"), (resource.RLIMIT_DATA, "ulimit -d")):
+        soft = resource.getrlimit(lim)[0]
+        if soft != resource.RLIM_INFINITY:
+            out.append(f"{name} = {soft // 1024} KiB")
+    return f" (process limit {', '.join(out)})" if out else ""
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -85,6 +99,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("vibsand: interrupted", file=sys.stderr)
         return 130
+    except MemoryError as e:  # an allocation beyond the memory (or ulimit -v / -d) left: one line
+        print(f"vibsand: error: out of memory{': ' + _one_line(e) if str(e) else ''}"
+              f"{_limits_note()}; members finished so far are kept: rerun to resume", file=sys.stderr)
+        return 1
     return int(rc or 0)
 
 

@@ -48,6 +48,7 @@ class RunSummary:
     verdict_counts: dict = field(default_factory=dict)
     ramp: dict | None = None
     refine: list | None = None  # lines about the refinement rounds
+    notes: list = field(default_factory=list)  # a rebuild from the journal, members rerun after a failed check
 
     def lines(self) -> list:
         out = []
@@ -63,6 +64,7 @@ class RunSummary:
             for line in self.ramp.get("lines", []):
                 out.append(line)
         out.extend(self.refine or [])
+        out.extend(self.notes)
         return out
 
 
@@ -102,11 +104,49 @@ def _per_member_bytes(scene) -> int:
 
 
 def _memory_cap() -> int:
-    """A quarter of this machine's memory: the most one member's run buffers may take."""
+    """The most one member's run buffers may take: see :func:`_memory_limit`."""
+    return _memory_limit()[0]
+
+
+#: a batch's buffers exist several times over at the end of a batch (the results, their merge, the
+#: journal's compressed copy, the read-back for the digests): a process limit is divided by this
+_LIMIT_SHARE = 4
+
+
+def _proc_status_bytes(field: str):
     try:
-        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")) // 4
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _memory_limit() -> tuple:
+    """(bytes, why): a quarter of this machine's memory, or less where RLIMIT_AS (``ulimit -v``, counted
+    against the address space this process already maps) or RLIMIT_DATA (``ulimit -d``, against its data
+    segment) leaves less: a share of what is left under the limit."""
+    try:
+        cap = int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")) // 4
     except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        return 4 << 30
+        cap = 4 << 30
+    why = "a quarter of this machine's memory"
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return cap, why
+    for lim, status, name in ((resource.RLIMIT_AS, "VmSize", "the address-space limit (ulimit -v)"),
+                              (resource.RLIMIT_DATA, "VmData", "the data-segment limit (ulimit -d)")):
+        soft = resource.getrlimit(lim)[0]
+        if soft == resource.RLIM_INFINITY:
+            continue
+        used = _proc_status_bytes(status) or 0
+        room = max(0, int(soft) - used) // _LIMIT_SHARE
+        if room < cap:
+            cap, why = room, f"what {name} of {soft / 1e6:.4g} MB leaves this process, shared by a batch's copies"
+    return cap, why
 
 
 def check_memory(scene) -> None:
@@ -119,7 +159,7 @@ def check_memory(scene) -> None:
     """
     from .kernels.observe import NOBS
 
-    need, cap = _per_member_bytes(scene), _memory_cap()
+    need, (cap, why) = _per_member_bytes(scene), _memory_limit()
     if need <= cap:
         return
     obs = scene.periods * NOBS * 8
@@ -131,7 +171,7 @@ def check_memory(scene) -> None:
         field, value, fix = "periods", scene.periods, "lower periods (or split the run into several scenes)"
     raise InputError(field, value, f"one member's results would take {need / 1e9:.3g} GB of memory during the run "
                      f"(observables of every period, snapshots, state), more than {cap / 1e9:.3g} GB "
-                     f"(a quarter of this machine's memory): {fix}")
+                     f"({why}): {fix}")
 
 
 #: a member whose initial state needs more time steps than this per drive period is refused (about a day per
@@ -203,7 +243,7 @@ def check_cost(scene) -> None:
 
 def _effective_batch(scene, batch_size: int | None) -> int:
     b = int(batch_size or scene.numerics.batch_size)
-    cap = max(1, BATCH_BYTES // _per_member_bytes(scene))
+    cap = max(1, min(BATCH_BYTES, _memory_cap()) // _per_member_bytes(scene))
     return max(1, min(b, cap))
 
 
@@ -379,14 +419,59 @@ def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> d
 
 
 def commit_batch(scene, store, idx, res) -> None:
-    """Write the results of members `idx`, make them durable, add verdicts, then mark them done."""
+    """Make the results of members `idx` durable in the journal (their own file), then write them into the
+    HDF5 file, make them durable there, add verdicts, and only then mark them done (vibsand.journal)."""
     idx = np.asarray(idx, dtype=np.int64)
-    store.write_batch(idx, res)
-    store.sync()
     code, metrics = _verdicts(scene, store, idx, res)
     ramp = _ramp_results(scene, res) if scene.ramp is not None else None
+    if getattr(store, "journal", None) is not None:
+        from .store import StoreError
+
+        try:
+            store.journal.write(scene, idx, res, code, metrics, ramp)
+        except OSError as e:
+            from .store import _reason
+
+            raise StoreError(f"writing the journal {store.journal.dir} failed: {_reason(e)}") from None
+    _write(store, idx, res, code, metrics, ramp)
+
+
+def _write(store, idx, res, code, metrics, ramp) -> None:
+    store.write_batch(idx, res)
+    store.sync()
     store.write_results(idx, code, metrics, ramp)
     store.mark_done(idx)
+
+
+def replay_journal(scene, store, todo: np.ndarray) -> np.ndarray:
+    """Write into the HDF5 file every journal batch of members in `todo` (members finished by an earlier
+    run whose HDF5 write did not complete); returns the members still to compute."""
+    j = getattr(store, "journal", None)
+    todo = np.asarray(todo, dtype=np.int64)
+    if j is None or not todo.size:
+        return todo
+    left = np.ones(todo.size, dtype=bool)
+    pos = {int(i): k for k, i in enumerate(todo)}
+    n = 0
+    for i0, i1, path in j.entries():
+        if not any(i in pos and left[pos[i]] for i in range(i0, i1)):
+            continue
+        got = j.load(scene, path)
+        if got is None:  # another scene's, or damaged: drop it
+            j.discard(path)
+            continue
+        idx, res, code, metrics, ramp = got
+        keep = np.array([int(i) in pos and left[pos[int(i)]] for i in idx])
+        if not keep.any():
+            continue
+        sel = lambda d: None if d is None else {k: np.asarray(v)[keep] for k, v in d.items()}  # noqa: E731
+        _write(store, idx[keep], sel(res), np.asarray(code)[keep], sel(metrics), sel(ramp))
+        for i in idx[keep]:
+            left[pos[int(i)]] = False
+        n += int(keep.sum())
+    if n:
+        store.notes.append(f"{n} member(s) taken from the journal {j.dir.name}")
+    return todo[left]
 
 
 class LocalBackend:
@@ -414,7 +499,7 @@ def _verdicts(scene, store, idx, res):
     from .verdict import classify
 
     P, K = scene.periods, scene.verdict.last
-    last = store.read_obs(idx, P - K, P)  # the verdict is a function of the stored data
+    last = np.asarray(res["obs"])[:, P - K:P]  # float64 as stored: the same bits the file holds
     mem = scene.members
     domain = mem.params["length"][idx]
     with np.errstate(all="ignore"):
@@ -469,6 +554,8 @@ def _finish(scene, store):
             lines.append(f"... {len(stats['points']) - 20} more points in ramp/stats")
         ramp = {"lines": lines}
     store.finalize(attrs, stats)
+    if getattr(store, "journal", None) is not None:  # every member is in the complete, fsync'ed file
+        store.journal.remove()
     return counts, ramp
 
 
@@ -529,6 +616,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         left = None if max_batches is None else int(max_batches)
         try:
             while True:
+                todo = replay_journal(scene, store, todo)
                 batches = plan_batches(todo, B)
                 if left is not None:
                     batches = batches[:left]
@@ -561,6 +649,6 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         secs = time.perf_counter() - t0
         return RunSummary(path=str(out), n_members=scene.size, n_done_before=n_before, n_run=n_run,
                           complete=complete, seconds=secs, resumed=resumed, device=dev, verdict_counts=counts,
-                          ramp=ramp, refine=ref.lines() if ref is not None else None)
+                          ramp=ramp, refine=ref.lines() if ref is not None else None, notes=list(store.notes))
     finally:
         store.close()

@@ -34,9 +34,9 @@ __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "re
            "mask_effects", "in_use", "read_datasets", "differing_datasets"]
 
 FORMAT = "vibsand-scan"
-FORMAT_VERSION = 2  # 2: members/round; a [refine] scene's member axis grows
+FORMAT_VERSION = 3  # 2: members/round; a [refine] scene's member axis grows. 3: members/digest, Fletcher-32
 _STR = "S16"
-_GZIP = dict(compression="gzip", compression_opts=4, shuffle=True)
+_GZIP = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
 #: free space kept beyond what a write adds (HDF5 metadata, chunk index, session records)
 RESERVE_BYTES = 1 << 20
 #: errno values that mean "the device cannot take the data", not "the path is wrong"
@@ -108,6 +108,52 @@ class Store:
     def __init__(self, f, path: Path):
         self.f = f
         self.path = Path(path)
+        self.lock = None      # the OutputLock held for the run (vibsand.outpath)
+        self.journal = None   # the run's vibsand.journal.Journal
+        self.notes = []       # lines for the run summary (a rebuild, members rerun after a failed check)
+        self.poisoned = False
+        self._ident = None
+        self._ident = self._file_identity()
+
+    # -- identity: the open file is the one at the path ------------------------------------------
+    def _file_identity(self):
+        try:
+            st = os.fstat(self.f.id.get_vfd_handle())
+        except Exception:  # pragma: no cover - a driver without a descriptor
+            return None
+        return st.st_dev, st.st_ino
+
+    def check_identity(self, scene_text: str | None = None) -> None:
+        """StoreError unless the path still names the open file (same device and inode) and, if given,
+        the file's scene text is `scene_text`."""
+        if self._ident is None:
+            return
+        try:
+            st = os.stat(self.path)
+            now = (st.st_dev, st.st_ino)
+        except OSError:
+            now = None
+        if now != self._ident:
+            raise StoreError(f"{self.path} was " + ("removed" if now is None else "replaced") + " by another "
+                             "program while this run was writing it: stopped; the members this run finished are "
+                             f"in {self.journal.dir if self.journal else 'its journal'}")
+        if scene_text is not None and self.f.attrs.get("scene_text", None) != scene_text:
+            raise StoreError(f"{self.path} now holds another scene's file: stopped")
+
+    def _poison(self) -> None:
+        """After HDF5 failed inside a write or flush, keep it off the file for good: its descriptor now
+        points at /dev/null, so nothing HDF5 still holds (close, dealloc) can reach the file. The file
+        stays as the last successful flush left it; the journal has every finished member."""
+        if self.poisoned:
+            return
+        self.poisoned = True
+        try:
+            fd = self.f.id.get_vfd_handle()
+            null = os.open(os.devnull, os.O_RDWR)
+            os.dup2(null, fd)
+            os.close(null)
+        except Exception:  # pragma: no cover
+            pass
 
     # -- creation ------------------------------------------------------------------------
     @classmethod
@@ -217,6 +263,7 @@ class Store:
             f.flush()
             f.close()
             _fsync(tmp)
+            made = os.stat(tmp)
             os.replace(tmp, path)
         except InputError:
             raise
@@ -232,7 +279,13 @@ class Store:
             if _errno_of(e) in _FULL:  # the disk, not the path: an I/O error (exit 1), nothing left behind
                 raise StoreError(f"creating {path} failed: {_reason(e)}", resumable=False) from None
             raise InputError("output", str(path), f"cannot be written: {_reason(e)}") from None
-        return cls.open(path)
+        st = cls.open(path)
+        if st._ident is not None and st._ident != (made.st_dev, made.st_ino):  # pragma: no cover - needs a rival
+            st.close()                                                           # program that ignores the lock
+            raise StoreError(f"{path} was replaced by another program right after this run created it: stopped",
+                             resumable=False)
+        st.check_identity(scene.text)
+        return st
 
     @classmethod
     def open(cls, path) -> "Store":
@@ -331,9 +384,12 @@ class Store:
 
     # -- writing -------------------------------------------------------------------------
     def _w(self, fn):
+        if self.poisoned:
+            raise StoreError(f"writing {self.path} failed earlier in this run")
         try:
             return fn()
         except (OSError, RuntimeError) as e:
+            self._poison()
             raise StoreError(f"writing {self.path} failed: {_reason(e)}") from None
 
     def _reserve(self, nbytes: int = 0) -> None:
@@ -347,12 +403,18 @@ class Store:
         if free is not None and free < need:
             raise StoreError(f"writing {self.path} stopped before the disk is full: the next write needs up to "
                              f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})")
+        room = _fsize_room(self.path)
+        if room is not None and room < need:
+            raise StoreError(f"writing {self.path} stopped before the file-size limit: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
+                             f"({os.strerror(_errno.EFBIG)})")
 
     def write_batch(self, idx: np.ndarray, res: dict) -> None:
         """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
         idx = np.asarray(idx, dtype=np.int64)
         sl = _rows(idx)
         f = self.f
+        self.check_identity()
         self._reserve(sum(np.asarray(v).nbytes for v in res.values()))
 
         def put(name, val):
@@ -391,9 +453,14 @@ class Store:
         self.sync()
 
     def mark_done(self, idx) -> None:
+        """Set the members' digests (of their rows as the file holds them, vibsand.verify) and done flags."""
+        from .verify import digests
+
         sl = _rows(np.asarray(idx, dtype=np.int64))
 
         def write():
+            if "members/digest" in self.f:
+                self.f["members/digest"][sl] = digests(self.f, sl)
             self.f["members/done"][sl] = 1
 
         self._w(write)
@@ -430,11 +497,48 @@ class Store:
         sl = _rows(np.asarray(idx, dtype=np.int64))
         return self.f["obs"][sl, p0:p1, :]
 
+    def recheck(self) -> None:
+        """Check every done member (vibsand.verify); mark the failures not done, and say so in `notes`."""
+        from .verify import check_file, failed_members
+
+        try:
+            _, _, fails, _ = check_file(self.f)
+        except (OSError, RuntimeError, KeyError, ValueError) as e:
+            raise InputError("output", str(self.path), f"exists but cannot be read ({_reason(e)}); pass --overwrite "
+                             "to replace it") from None
+        bad = failed_members(fails)
+        if any(x[0] is None for x in fails):
+            raise InputError("output", str(self.path), "fails its check: " + "; ".join(x.line() for x in fails[:3])
+                             + "; pass --overwrite to replace it")
+        if bad.size:
+            self.mark_not_done(bad)
+            self.notes.append(f"{bad.size} member(s) failed their check and run again: "
+                              + ", ".join(map(str, bad[:10].tolist())) + (" ..." if bad.size > 10 else ""))
+
+    def mark_not_done(self, idx) -> None:
+        """Members that failed a check: not done, so that the run computes them again."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if not idx.size:
+            return
+        self._reserve()
+
+        def write():
+            self.f["members/done"][_rows(idx)] = 0
+            if self.f.attrs["complete"]:
+                self.f.attrs["complete"] = 0
+                self.f.attrs["finished_utc"] = ""
+
+        self._w(write)
+        self.sync()
+
     def close(self) -> None:
         try:
             self.f.close()
         except Exception:
             pass
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
 
 
 class _Maker:
@@ -451,7 +555,7 @@ class _Maker:
     def small(self, g, name, data):
         if not self.grow:
             return g.create_dataset(name, data=data)
-        return g.create_dataset(name, data=data, maxshape=(None,), chunks=(4096,))
+        return g.create_dataset(name, data=data, maxshape=(None,), chunks=(4096,), fletcher32=True)
 
 
 def _group_codes(mem) -> np.ndarray:
@@ -482,6 +586,7 @@ def _member_rows(mem, groups, round_: int = 0) -> dict:
         "status": np.full(m, -1, dtype=np.int32),
         "steps": np.zeros(m, dtype=np.int64),
         "verdict": np.full(m, -1, dtype=np.int8),
+        "digest": np.zeros(m, dtype=np.uint64),
     })
     return rows
 
@@ -529,6 +634,23 @@ def _errno_of(e):
     return int(m.group(1)) if m else None
 
 
+def _fsize_room(path):
+    """Bytes the file at `path` may still grow by under this process's RLIMIT_FSIZE (None: unlimited)."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        size = 0
+    return int(soft) - int(size)
+
+
 def _free_bytes(path):
     """Bytes an unprivileged writer may still add on the device of `path` (None: unknown)."""
     try:
@@ -541,20 +663,38 @@ def _free_bytes(path):
 
 
 def open_output(path, scene, device: str, *, overwrite: bool = False, command: str = "") -> tuple[Store, bool]:
-    """Create the output, or reopen it to resume. Returns (store, resumed).
+    """Create the output, or reopen it to resume. Returns (store, resumed); the store holds the output's
+    lock (vibsand.outpath.OutputLock) and its journal (vibsand.journal) until it is closed.
 
-    An existing file is resumed only if it was written by the same scene text on the same
-    device; anything else is an InputError unless ``overwrite``.
+    An existing file is resumed only if it was written by the same scene text on the same device; anything
+    else is an InputError unless ``overwrite``. An existing file that no longer opens is rebuilt from its
+    journal when the journal holds batches of this scene and device. A resumed file is checked member by
+    member (vibsand.verify): members that fail are marked not done, so that the run computes them again.
     """
-    import h5py
+    from .journal import Journal
+    from .outpath import OutputLock, check_kind
 
     path = Path(path)
-    if path.is_dir():
-        raise InputError("output", str(path), "is a directory")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise InputError("output", str(path), f"cannot be created: directory {parent} does not exist")
-    if path.exists() and in_use(path):  # never resume into, or replace, a file another run is writing
+    check_kind(path, overwrite)            # a FIFO, a device, a directory: refused before anything is made
+    lock = OutputLock(path).acquire()      # one writer per output, from here to the end of the run
+    try:
+        check_kind(path, overwrite)        # again, now that no other vibsand run can change it
+        journal = Journal(path, scene.text, device)
+        store, resumed = _open_locked(path, parent, scene, device, overwrite, command, journal)
+    except BaseException:
+        lock.release()
+        raise
+    store.lock, store.journal = lock, journal
+    return store, resumed
+
+
+def _open_locked(path, parent, scene, device, overwrite, command, journal):
+    import h5py
+
+    if path.exists() and in_use(path):  # never resume into, or replace, a file another program is writing
         raise InputError("output", str(path), "is open in another process (a run on it still going?): wait for "
                          "it to end or choose another -o" + ("; --overwrite does not replace a file in use"
                                                              if overwrite else ""))
@@ -566,6 +706,10 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
                 dev = f.attrs.get("device", None)
                 n = int(f.attrs.get("n_members", -1))
         except (OSError, ValueError) as e:
+            if journal.matches(scene):  # the file died inside a write: rebuild it, the journal replays into it
+                st = Store.create(path, scene, device, command=command)
+                st.notes.append(f"rebuilt {path} from its journal (the file no longer opened: {_reason(e)})")
+                return st, True
             raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({_reason(e)}); "
                              "pass --overwrite to replace it") from None
         if fmt != FORMAT:
@@ -578,10 +722,20 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
                              "(results are bit-for-bit per device) or pass --overwrite")
         if n < scene.size or (n != scene.size and scene.refine is None):  # pragma: no cover - same text
             raise InputError("output", str(path), "member count differs from the scene")
-        return Store.open(path), True
+        st = Store.open(path)
+        try:
+            st.check_identity(scene.text)
+            st.recheck()
+        except BaseException:
+            st.close()
+            raise
+        return st, True
     if path.exists() and overwrite and not os.access(path, os.W_OK) and not os.access(parent, os.W_OK):
         raise InputError("output", str(path), "cannot be replaced: permission denied")
-    return Store.create(path, scene, device, command=command), False
+    st = Store.create(path, scene, device, command=command)
+    if overwrite:
+        journal.remove()  # the batches of the file just replaced
+    return st, False
 
 
 def in_use(path) -> bool:

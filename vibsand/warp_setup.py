@@ -21,7 +21,12 @@ import sys
 import tempfile
 import threading
 
-__all__ = ["NO_DRIVER_LINE", "warp"]
+__all__ = ["NO_DRIVER_LINE", "warp", "WarpStartError"]
+
+
+class WarpStartError(OSError):
+    """Warp could not be imported or started (a missing library, too little memory under ulimit -v, ...):
+    the command line ends with one line naming the cause, exit 1."""
 
 #: the start of the native line dropped on machines without a CUDA driver
 NO_DRIVER_LINE = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
@@ -82,7 +87,12 @@ def _init_without_the_no_driver_line(wp) -> None:
 def warp():
     """The ``warp`` module, initialised (once per process; thread-safe)."""
     global _done
-    import warp as wp
+    try:
+        import warp as wp
+    except MemoryError:
+        raise WarpStartError("Warp could not be loaded: out of memory") from None
+    except Exception as e:  # noqa: BLE001 - an import that fails inside Warp's native start
+        raise WarpStartError(f"Warp could not be loaded: {_why(e)}") from None
 
     if _done:
         return wp
@@ -91,6 +101,15 @@ def warp():
             wp.config.quiet = True
             if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
                 wp.config.log_level = wp.LOG_WARNING
-            _start(wp)
+            try:
+                _start(wp)
+            except MemoryError:
+                raise WarpStartError("Warp could not be started: out of memory") from None
+            except Exception as e:  # noqa: BLE001
+                raise WarpStartError(f"Warp could not be started: {_why(e)}") from None
             _done = True
     return wp
+
+
+def _why(e) -> str:
+    return f"{type(e).__name__}: " + " ".join(str(e).split())
