@@ -415,7 +415,26 @@ def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> d
     backends that run batches elsewhere (``vibsand.distributed``) and hand the results back.
     """
     idx = np.asarray(idx, dtype=np.int64)
-    return _merge(run_batch(scene, idx, device, threads, progress), idx, scene.max_cells)
+    try:
+        return _merge(run_batch(scene, idx, device, threads, progress), idx, scene.max_cells)
+    except (MemoryError, InputError, KeyboardInterrupt):
+        raise
+    except Exception as e:  # noqa: BLE001 - only what Warp itself raised is turned into one line
+        if not _raised_in_warp(e):
+            raise
+        from .warp_setup import WarpStartError, _why
+
+        raise WarpStartError(f"building or running the Warp kernels on {device} failed: {_why(e)}") from None
+
+
+def _raised_in_warp(e) -> bool:
+    """Did the exception come from inside the warp package (a kernel build or module load failing)?"""
+    tb = e.__traceback__
+    last = None
+    while tb is not None:
+        last = tb.tb_frame.f_code.co_filename
+        tb = tb.tb_next
+    return last is not None and f"{os.sep}warp{os.sep}" in last
 
 
 def commit_batch(scene, store, idx, res) -> None:

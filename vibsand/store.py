@@ -39,6 +39,8 @@ _STR = "S16"
 _GZIP = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
 #: free space kept beyond what a write adds (HDF5 metadata, chunk index, session records)
 RESERVE_BYTES = 1 << 20
+#: the same under a file-size limit (ulimit -f), where the growth of the file itself is measured
+FSIZE_RESERVE_BYTES = 64 << 10
 #: errno values that mean "the device cannot take the data", not "the path is wrong"
 _FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
 
@@ -114,6 +116,20 @@ class Store:
         self.poisoned = False
         self._ident = None
         self._ident = self._file_identity()
+        self._held = []
+        self.hold()
+        self._growth = None   # bytes the file grew per raw byte written, measured on the last batch
+        self._batch0 = None
+
+    def hold(self) -> None:
+        """Keep one open handle on every dataset for the life of the store: HDF5 then writes a dataset's
+        cached chunks at a flush, where a failure raises and stops the run, and never when a temporary
+        handle is closed, where h5py can only print the error and go on (measured under ulimit -f)."""
+        import h5py
+
+        held = []
+        self.f.visititems(lambda n, o: held.append(o) if isinstance(o, h5py.Dataset) else None)
+        self._held = held
 
     # -- identity: the open file is the one at the path ------------------------------------------
     def _file_identity(self):
@@ -404,7 +420,11 @@ class Store:
             raise StoreError(f"writing {self.path} stopped before the disk is full: the next write needs up to "
                              f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})")
         room = _fsize_room(self.path)
-        if room is not None and room < need:
+        if room is None:
+            return
+        ratio = 1.1 if self._growth is None else min(1.1, 2.0 * self._growth)  # twice the measured compression
+        need = int(ratio * nbytes) + FSIZE_RESERVE_BYTES
+        if room < need:
             raise StoreError(f"writing {self.path} stopped before the file-size limit: the next write needs up to "
                              f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
                              f"({os.strerror(_errno.EFBIG)})")
@@ -415,7 +435,9 @@ class Store:
         sl = _rows(idx)
         f = self.f
         self.check_identity()
-        self._reserve(sum(np.asarray(v).nbytes for v in res.values()))
+        raw = sum(np.asarray(v).nbytes for v in res.values())
+        self._reserve(raw)
+        self._batch0 = (_size(self.path), raw)
 
         def put(name, val):
             f[name][sl] = val
@@ -465,6 +487,9 @@ class Store:
 
         self._w(write)
         self.sync()
+        if self._batch0 is not None and self._batch0[1] > 0:  # how much the file grew for this batch
+            self._growth = max(0.0, (_size(self.path) - self._batch0[0]) / self._batch0[1])
+            self._batch0 = None
 
     def sync(self) -> None:
         def do():
@@ -497,24 +522,6 @@ class Store:
         sl = _rows(np.asarray(idx, dtype=np.int64))
         return self.f["obs"][sl, p0:p1, :]
 
-    def recheck(self) -> None:
-        """Check every done member (vibsand.verify); mark the failures not done, and say so in `notes`."""
-        from .verify import check_file, failed_members
-
-        try:
-            _, _, fails, _ = check_file(self.f)
-        except (OSError, RuntimeError, KeyError, ValueError) as e:
-            raise InputError("output", str(self.path), f"exists but cannot be read ({_reason(e)}); pass --overwrite "
-                             "to replace it") from None
-        bad = failed_members(fails)
-        if any(x[0] is None for x in fails):
-            raise InputError("output", str(self.path), "fails its check: " + "; ".join(x.line() for x in fails[:3])
-                             + "; pass --overwrite to replace it")
-        if bad.size:
-            self.mark_not_done(bad)
-            self.notes.append(f"{bad.size} member(s) failed their check and run again: "
-                              + ", ".join(map(str, bad[:10].tolist())) + (" ..." if bad.size > 10 else ""))
-
     def mark_not_done(self, idx) -> None:
         """Members that failed a check: not done, so that the run computes them again."""
         idx = np.asarray(idx, dtype=np.int64)
@@ -532,6 +539,7 @@ class Store:
         self.sync()
 
     def close(self) -> None:
+        self._held = []
         try:
             self.f.close()
         except Exception:
@@ -634,6 +642,13 @@ def _errno_of(e):
     return int(m.group(1)) if m else None
 
 
+def _size(path) -> int:
+    try:
+        return os.stat(path).st_size
+    except OSError:
+        return 0
+
+
 def _fsize_room(path):
     """Bytes the file at `path` may still grow by under this process's RLIMIT_FSIZE (None: unlimited)."""
     try:
@@ -699,19 +714,33 @@ def _open_locked(path, parent, scene, device, overwrite, command, journal):
                          "it to end or choose another -o" + ("; --overwrite does not replace a file in use"
                                                              if overwrite else ""))
     if path.exists() and not overwrite:
+        from .verify import check_file, failed_members
+
+        fails, damage = [], None
         try:
             with h5py.File(path, "r") as f:
-                fmt = f.attrs.get("format", None)
-                text = f.attrs.get("scene_text", None)
-                dev = f.attrs.get("device", None)
-                n = int(f.attrs.get("n_members", -1))
-        except (OSError, ValueError) as e:
+                attrs = {k: f.attrs[k] for k in f.attrs}   # every attribute must read, not only these
+                fmt = attrs.get("format", None)
+                text = attrs.get("scene_text", None)
+                dev = attrs.get("device", None)
+                n = int(attrs.get("n_members", -1))
+                if fmt == FORMAT and text == scene.text and dev == device:
+                    _, _, fails, _ = check_file(f)
+                    bad = [x for x in fails if x[0] is None]
+                    if bad:
+                        damage = "; ".join(x.line() for x in bad[:3])
+        except (OSError, ValueError, RuntimeError, KeyError) as e:
+            fmt, damage = None, _reason(e)
+        if damage is not None:
             if journal.matches(scene):  # the file died inside a write: rebuild it, the journal replays into it
                 st = Store.create(path, scene, device, command=command)
-                st.notes.append(f"rebuilt {path} from its journal (the file no longer opened: {_reason(e)})")
+                st.notes.append(f"rebuilt {path} from its journal (the old file was damaged: {damage})")
                 return st, True
-            raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({_reason(e)}); "
-                             "pass --overwrite to replace it") from None
+            if fmt is None:
+                raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({damage}); "
+                                 "pass --overwrite to replace it") from None
+            raise InputError("output", str(path), f"exists but is damaged ({damage}) and has no journal to rebuild "
+                             "it from; pass --overwrite to replace it")
         if fmt != FORMAT:
             raise InputError("output", str(path), "exists and is not a vibsand output; pass --overwrite to replace it")
         if text != scene.text:
@@ -725,7 +754,11 @@ def _open_locked(path, parent, scene, device, overwrite, command, journal):
         st = Store.open(path)
         try:
             st.check_identity(scene.text)
-            st.recheck()
+            bad = failed_members(fails)
+            if bad.size:
+                st.mark_not_done(bad)
+                st.notes.append(f"{bad.size} member(s) failed their check and run again: "
+                                + ", ".join(map(str, bad[:10].tolist())) + (" ..." if bad.size > 10 else ""))
         except BaseException:
             st.close()
             raise

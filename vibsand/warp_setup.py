@@ -112,4 +112,15 @@ def warp():
 
 
 def _why(e) -> str:
-    return f"{type(e).__name__}: " + " ".join(str(e).split())
+    """The exception in one line, and the process's memory limits where there are any (a library that does not
+    load under ``ulimit -v`` says only that it failed)."""
+    out = f"{type(e).__name__}: " + " ".join(str(e).split())
+    try:
+        import resource
+
+        lims = [f"{name} = {soft // 1024} KiB" for lim, name in ((resource.RLIMIT_AS, "ulimit -v"),
+                                                                  (resource.RLIMIT_DATA, "ulimit -d"))
+                for soft in (resource.getrlimit(lim)[0],) if soft != resource.RLIM_INFINITY]
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
+        lims = []
+    return out + (f" (process limit {', '.join(lims)}: too little memory to load it?)" if lims else "")
