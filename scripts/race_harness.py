@@ -181,7 +181,7 @@ def main(argv=None) -> int:
           + f"; A won {wins['a']}, B won {wins['b']}; the loser was refused by the lock in {lost_race}, by the "
           f"finished file's scene text in {counts.get('ok', 0) - lost_race}")
     if args.json:
-        doc = {"machine": describe("cpu"), "trials": n, "counts": counts, "wins": wins, "refused_by_lock": lost_race,
+        doc = {"machine": describe("cpu", argv=argv), "trials": n, "counts": counts, "wins": wins, "refused_by_lock": lost_race,
                "jitter_ms": args.jitter_ms, "hdf5_locking": args.hdf5_locking, "records": trials}
         Path(args.json).write_text(json.dumps(doc, indent=1))
     return 0 if counts.get("ok", 0) == n else 1

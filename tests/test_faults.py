@@ -555,3 +555,148 @@ def test_a_file_another_process_is_writing_is_never_resumed_or_replaced(scene_fi
         holder.kill()
         holder.wait()
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0   # once it is closed: resumes
+
+
+# --------------------------------------------------------------- a file-size limit (ulimit -f)
+FSIZE_SCENE = SCENE.replace("periods = 12", "periods = 100").replace("snapshot_every = 2", "snapshot_every = 1") \
+    .replace("repeats = 2", "repeats = 6").replace("periods_per_launch = 6", "periods_per_launch = 50") \
+    .replace("last = 6", "last = 20")
+N_FSIZE = 24
+
+
+@pytest.fixture(scope="module")
+def fsize_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fsize")
+    sf = d / "fsize.toml"
+    sf.write_text(FSIZE_SCENE)
+    ref = d / "ref.h5"
+    run_scene(parse_scene(FSIZE_SCENE, name="fsize", origin=str(sf)), ref, progress=False)
+    return sf, ref
+
+
+def _run_limited(sf, out, limit):
+    import resource
+
+    def pre():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # so that write() returns EFBIG (Python ignores it too)
+
+    return subprocess.run([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
+                          preexec_fn=pre, capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"))
+
+
+@pytest.mark.parametrize("fraction", [0.65, 0.72, 0.8, 0.87, 0.95])
+def test_a_file_size_limit_is_one_line_exit_1_and_the_file_opens_and_resumes_bit_for_bit(fraction, fsize_files,
+                                                                                          tmp_path):
+    """`ulimit -f` at five points of the run: each stops before HDF5 meets EFBIG ("stopped before the
+    file-size limit", reported like a full disk), the file opens with the members done so far, and the
+    resume without the limit equals the uninterrupted run."""
+    sf, ref = fsize_files
+    out = tmp_path / "f.h5"
+    r = _run_limited(sf, out, int(fraction * ref.stat().st_size))
+    assert r.returncode == 1, r.stderr[-2000:]
+    line = one_error_line(r.stderr)
+    assert "stopped before the file-size limit" in line and "File too large" in line and "rerun to resume" in line
+    with h5py.File(out, "r") as f:
+        n_done = int(f["members/done"][...].sum())
+        assert f.attrs["complete"] == 0
+    assert 0 < n_done < N_FSIZE
+    s = run_scene(parse_scene(FSIZE_SCENE, name="fsize", origin=str(sf)), out, progress=False)
+    assert s.complete and s.n_done_before == n_done
+    assert_same(ref, out)
+    print(f"limit {fraction:.0%} of {ref.stat().st_size} bytes: {n_done} of {N_FSIZE} done; {s.notes}")
+
+
+# ------------------------------------------------------------------------ memory limits, Warp
+def _run_as_limited(args, kib):
+    import resource
+
+    def pre():
+        resource.setrlimit(resource.RLIMIT_AS, (kib * 1024, kib * 1024))
+
+    return subprocess.run([sys.executable, "-m", "vibsand", *args], preexec_fn=pre, capture_output=True, text=True,
+                          timeout=300)
+
+
+LONG = """
+name = "long"
+periods = 2000000
+[model]
+cells = 16
+effects = ["saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 10.0
+[numerics]
+threads = 1
+"""
+
+
+@pytest.mark.parametrize("kib", [200_000, 300_000, 600_000, 900_000])
+def test_an_address_space_limit_ends_in_one_line_without_a_traceback(kib, tmp_path):
+    """`ulimit -v` from too little for Warp to load to enough for Warp but not for 2e6 periods of observables:
+    one `vibsand: error:` line naming the cause (Warp's start, or the memory check naming ulimit -v)."""
+    sf = tmp_path / "long.toml"
+    sf.write_text(LONG)
+    r = _run_as_limited(["run", str(sf), "-o", str(tmp_path / "l.h5"), "--no-progress"], kib)
+    assert r.returncode in (1, 2), r.stderr[-2000:]
+    line = one_error_line(r.stderr)
+    assert ("Warp could not be" in line and "ulimit -v" in line) or \
+        (line.startswith("vibsand: error: periods = 2000000:") and "address-space limit (ulimit -v)" in line), line
+    assert not (tmp_path / "l.h5").exists()
+
+
+def test_the_memory_check_counts_the_address_space_limit(monkeypatch):
+    import resource
+
+    from vibsand import runner
+    from vibsand.errors import InputError
+
+    sc = parse_scene(LONG)
+    runner.check_memory(sc)                            # fits this machine's memory
+    used = runner._proc_status_bytes("VmSize")
+    real = resource.getrlimit
+
+    def getrlimit(which):
+        if which == resource.RLIMIT_AS:
+            return (used + (200 << 20), resource.RLIM_INFINITY)
+        return real(which)
+
+    monkeypatch.setattr(resource, "getrlimit", getrlimit)
+    with pytest.raises(InputError) as e:
+        runner.check_memory(sc)
+    assert e.value.field == "periods" and "ulimit -v" in str(e.value)
+
+
+def test_a_memory_error_during_the_run_is_one_line(scene_file, tmp_path, monkeypatch, capsys):
+    from vibsand import runner
+
+    def oom(*a, **kw):
+        raise MemoryError("Unable to allocate 1.2 GiB for an array with shape (1000, 2000000, 11)")
+
+    monkeypatch.setattr(runner, "compute_batch", oom)
+    assert main(["run", str(scene_file), "-o", str(tmp_path / "m.h5"), "--no-progress"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert line.startswith("vibsand: error: out of memory: Unable to allocate") and "rerun to resume" in line
+
+
+KERNEL_CHILD = textwrap.dedent(r'''
+    import sys, tempfile
+    import warp as wp
+    wp.config.kernel_cache_dir = tempfile.mkdtemp()    # nothing cached: every kernel must be built
+    import warp._src.build as b
+    def fail(*a, **kw):
+        raise Exception("CPU kernel build failed with error code 1")
+    b.build_cpu = fail
+    from vibsand.cli import main
+    sys.exit(main(sys.argv[1:]))
+''')
+
+
+def test_a_kernel_that_fails_to_build_is_one_line(scene_file, tmp_path):
+    r = subprocess.run([sys.executable, "-c", KERNEL_CHILD, "run", str(scene_file), "-o", str(tmp_path / "k.h5"),
+                        "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1, r.stderr[-3000:]
+    line = one_error_line(r.stderr)
+    assert "building or running the Warp kernels on cpu failed" in line and "build failed" in line, line

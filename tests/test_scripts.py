@@ -266,3 +266,15 @@ def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cp
     assert {r["block_dim"] for r in recs if r["impl"] == "warp-chunked-k2"} == {16}
     f64 = load_json(tmp_path / "bench_chunk_f64.json", "cpu")["records"]
     assert {"warp-chunked-k4", "warp-chunked-k4-regs128"} <= {r["impl"] for r in f64 if r.get("ok")}
+
+
+def test_race_harness_two_runs_on_one_output_never_mix(tmp_path):
+    """Two runs of different scenes on one output at the same instant, 2 trials: one wins, the other is
+    refused with one line, and the file equals the winner's uninterrupted run (scripts/race_harness.py)."""
+    res = run_raw("race_harness.py", "--trials", "2", "--time-limit", "300", "--workdir", str(tmp_path / "w"),
+                  "--json", "race.json", tmp_path=tmp_path)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    doc = load_json(tmp_path / "race.json", "cpu")
+    assert doc["trials"] == 2 and doc["counts"] == {"ok": 2}
+    for rec in doc["records"]:
+        assert rec["winner"] in ("a", "b") and sorted(rec["rc"].values()) == [0, 2]

@@ -59,6 +59,10 @@ class JournalError(OSError):
     pass
 
 
+def _fsync_fd(fd) -> None:
+    os.fsync(fd)
+
+
 def _fsync_dir(d: Path) -> None:
     fd = os.open(d, os.O_RDONLY | os.O_DIRECTORY)
     try:
@@ -97,7 +101,7 @@ class Journal:
                 while view:
                     n = os.write(fd, view)
                     view = view[n:]
-                os.fsync(fd)
+                _fsync_fd(fd)
             finally:
                 os.close(fd)
             os.replace(tmp, final)

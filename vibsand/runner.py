@@ -428,13 +428,13 @@ def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> d
 
 
 def _raised_in_warp(e) -> bool:
-    """Did the exception come from inside the warp package (a kernel build or module load failing)?"""
+    """Was the exception raised from within a call into the warp package (a kernel build, a module load)?"""
     tb = e.__traceback__
-    last = None
     while tb is not None:
-        last = tb.tb_frame.f_code.co_filename
+        if f"{os.sep}warp{os.sep}" in tb.tb_frame.f_code.co_filename:
+            return True
         tb = tb.tb_next
-    return last is not None and f"{os.sep}warp{os.sep}" in last
+    return False
 
 
 def commit_batch(scene, store, idx, res) -> None:

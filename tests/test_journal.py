@@ -1,0 +1,180 @@
+"""The journal: every committed batch in its own immutable file before the HDF5 file sees it, so that a
+finished member survives an HDF5 file that dies inside a write (EFBIG, ENOSPC, EIO, a crash in a flush).
+
+Each case ends with a resume whose file equals the uninterrupted run bit for bit.
+"""
+import errno
+import os
+import resource
+import signal
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+from vibsand import store as store_mod
+from vibsand.cli import main
+from vibsand.journal import Journal, journal_path
+from vibsand.runner import run_scene
+from vibsand.scene import parse_scene
+from vibsand.store import differing_datasets
+
+SCENE = """
+name = "journal"
+periods = 200
+[model]
+cells = 32
+effects = ["saturation", "advection"]
+drive = "delta"
+[parameters]
+length = 20.0
+D1 = 0.3
+D2 = 0.3
+[parameters.table]
+v0 = [0.2, 0.9, 1.5, 1.5]
+B0 = [0.1, 0.1, 0.1, 1e14]
+[seeds]
+repeats = 2
+[initial]
+noise = 0.01
+[record]
+snapshots = true
+snapshot_every = 1
+[numerics]
+batch_size = 2
+periods_per_launch = 100
+threads = 1
+[verdict]
+last = 20
+"""
+N = 8
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("journal")
+    sf = d / "j.toml"
+    sf.write_text(SCENE)
+    ref = d / "ref.h5"
+    run_scene(parse_scene(SCENE, name="journal", origin=str(sf)), ref, progress=False)
+    return sf, ref
+
+
+def resume(sf, out):
+    return run_scene(parse_scene(SCENE, name="journal", origin=str(sf)), out, progress=False)
+
+
+def one_error_line(err: str) -> str:
+    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("vibsand: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+def test_the_journal_holds_each_committed_batch_and_is_removed_when_the_file_is_complete(files, tmp_path):
+    sf, ref = files
+    out = tmp_path / "o.h5"
+    assert main(["run", str(sf), "-o", str(out), "--no-progress", "--max-batches", "2"]) == 0
+    j = Journal(out, SCENE, "cpu")
+    assert [(a, b) for a, b, _ in j.entries()] == [(0, 2), (2, 4)]
+    idx, res, verdict, metrics, _ = j.load(parse_scene(SCENE, name="journal", origin=str(sf)), j.entries()[1][2])
+    with h5py.File(ref, "r") as f:          # the journal holds the reference's bits
+        assert idx.tolist() == [2, 3]
+        assert res["obs"].tobytes() == f["obs"][2:4].tobytes()
+        assert verdict.tobytes() == f["members/verdict"][2:4].tobytes()
+    s = resume(sf, out)
+    assert s.complete and not journal_path(out).exists()
+    assert differing_datasets(ref, out) == []
+
+
+def test_an_output_that_no_longer_opens_is_rebuilt_from_its_journal(files, tmp_path, capsys):
+    sf, ref = files
+    out = tmp_path / "o.h5"
+    assert main(["run", str(sf), "-o", str(out), "--no-progress", "--max-batches", "3"]) == 0
+    data = out.read_bytes()
+    out.write_bytes(data[: len(data) // 2])          # as HDF5 leaves a file that died inside a flush
+    with pytest.raises(OSError):
+        h5py.File(out, "r")
+    capsys.readouterr()
+    assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert f"rebuilt {out} from its journal" in text and "6 member(s) taken from the journal" in text
+    assert "2 run now" in text                        # only the members no batch file held were computed
+    assert differing_datasets(ref, out) == []
+
+
+def test_a_journal_batch_of_another_scene_is_ignored_and_removed(files, tmp_path):
+    sf, ref = files
+    out = tmp_path / "o.h5"
+    other = SCENE.replace("v0 = [0.2,", "v0 = [0.3,")
+    osf = tmp_path / "other.toml"
+    osf.write_text(other)
+    assert main(["run", str(osf), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
+    os.unlink(out)                                    # the other scene's journal stays behind
+    assert len(Journal(out, other, "cpu").entries()) == 1
+    s = resume(sf, out)
+    assert s.complete and s.n_run == N and not s.notes
+    assert differing_datasets(ref, out) == []
+
+
+def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tmp_path, monkeypatch, capsys):
+    sf, ref = files
+    out = tmp_path / "o.h5"
+    import vibsand.journal as jm
+
+    calls = {"n": 0}
+    real = jm.os.fsync
+
+    def fsync(fd):
+        calls["n"] += 1
+        if calls["n"] == 3:                          # the third batch's journal file
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
+
+    monkeypatch.setattr(jm, "_fsync_fd", fsync)
+    assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert "writing the journal" in line and "No space left on device" in line and "rerun to resume" in line
+    assert not [p for p in journal_path(out).iterdir() if p.name.startswith(".tmp-")]   # no half batch file
+    with h5py.File(out, "r") as f:
+        assert f["members/done"][...].tolist() == [1, 1, 1, 1, 0, 0, 0, 0]
+    monkeypatch.undo()
+    assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 0
+    assert differing_datasets(ref, out) == []
+
+
+# An HDF5 file that meets EFBIG inside a flush: the store's size check is switched off in the child, so the
+# write reaches HDF5 and fails there (as a disk that another program fills, or an EIO, would).
+CHILD = textwrap.dedent('''
+    import sys
+    import vibsand.store as st
+    st._fsize_room = lambda path: None
+    from vibsand.cli import main
+    sys.exit(main())
+''')
+
+
+@pytest.mark.parametrize("fraction", [0.45, 0.8])
+def test_efbig_inside_an_hdf5_flush_loses_no_finished_member(fraction, files, tmp_path):
+    sf, ref = files
+    out = tmp_path / "o.h5"
+    limit = int(fraction * ref.stat().st_size)
+
+    def pre():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    r = subprocess.run([sys.executable, "-c", CHILD, "run", str(sf), "-o", str(out), "--no-progress"],
+                       preexec_fn=pre, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"))
+    assert r.returncode == 1, r.stderr[-2000:]
+    line = one_error_line(r.stderr)
+    assert "File too large" in line and "rerun to resume" in line
+    n_journal = sum(b - a for a, b, _ in Journal(out, SCENE, "cpu").entries())
+    assert 0 < n_journal < N
+    s = resume(sf, out)
+    assert s.complete and s.n_run == N - n_journal     # every member the journal held was kept
+    assert differing_datasets(ref, out) == []
