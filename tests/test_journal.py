@@ -178,3 +178,63 @@ def test_efbig_inside_an_hdf5_flush_loses_no_finished_member(fraction, files, tm
     s = resume(sf, out)
     assert s.complete and s.n_run == N - n_journal     # every member the journal held was kept
     assert differing_datasets(ref, out) == []
+
+
+NOSPACE_CHILD = textwrap.dedent('''
+    import os, sys
+    import vibsand.journal as jn
+    import vibsand.store as st
+    st._free_bytes = lambda path: None     # no free-space check: ENOSPC reaches HDF5
+    k = int(sys.argv.pop(1))
+    n = {"w": 0}
+    orig = jn.Journal.write
+    def write(self, *a, **kw):             # another program fills the disk right after batch k's journal file
+        r = orig(self, *a, **kw)
+        n["w"] += 1
+        if n["w"] == k:
+            fd = os.open(os.path.join(os.path.dirname(str(self.dir)), "filler"), os.O_WRONLY | os.O_CREAT)
+            try:
+                while os.write(fd, b"x" * 512):
+                    pass
+            except OSError:
+                pass
+            os.close(fd)
+        return r
+    jn.Journal.write = write
+    from vibsand.cli import main
+    sys.exit(main())
+''')
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_a_disk_filled_by_another_program_inside_an_hdf5_write_loses_no_finished_member(k, files, tmp_path):
+    """A tmpfs (root only) that another program fills right after batch k's journal file: HDF5 meets ENOSPC
+    in that batch's write or flush. The run ends with one line, exit 1; once there is space again, the
+    resume keeps every member the journal held and equals the uninterrupted run."""
+    import shutil as sh
+
+    if os.geteuid() != 0 or not sh.which("mount"):
+        pytest.skip("needs root and mount(8) for a size-limited tmpfs")
+    sf, ref = files
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        out = mnt / "o.h5"
+        r = subprocess.run([sys.executable, "-c", NOSPACE_CHILD, str(k), "run", str(sf), "-o", str(out),
+                            "--no-progress"], capture_output=True, text=True, timeout=300,
+                           env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"))
+        assert r.returncode == 1, r.stderr[-2000:]
+        line = one_error_line(r.stderr)
+        assert f"writing {out} failed: No space left on device" in line and "rerun to resume" in line
+        n_journal = sum(b - a for a, b, _ in Journal(out, SCENE, "cpu").entries())
+        assert n_journal == 2 * k
+        os.unlink(mnt / "filler")
+        s = resume(sf, out)
+        assert s.complete and s.n_run == N - n_journal
+        assert differing_datasets(ref, out) == []
+        print(f"filled after batch {k}: {n_journal} members in the journal; {line}; resume notes {s.notes}")
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
