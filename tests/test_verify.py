@@ -131,3 +131,15 @@ def test_verify_refuses_a_file_that_is_not_a_vibsand_output(tmp_path, capsys):
     assert main(["verify", str(p)]) == 2
     assert "is not a vibsand output" in capsys.readouterr().err
     assert main(["verify", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_verify_refuses_a_file_that_a_run_is_writing(files, tmp_path, capsys):
+    from vibsand.outpath import OutputLock
+
+    _, ref = files
+    out = tmp_path / "live.h5"
+    shutil.copy(ref, out)
+    with OutputLock(out):
+        assert main(["verify", str(out)]) == 2
+        assert "is being written by a vibsand run" in capsys.readouterr().err
+    assert main(["verify", str(out)]) == 0

@@ -32,9 +32,15 @@ def _report(path) -> tuple:
     from .store import FORMAT, _reason
     from .verify import check_file
 
+    from .outpath import held_by
+
     st = check_kind(path, overwrite=False)
     if st is None:
         raise InputError("file", str(path), "does not exist")
+    pid = held_by(path)
+    if pid is not None:
+        raise InputError("file", str(path), "is being written by a vibsand run" + (f" (pid {pid})" if pid else "")
+                         + ": verify it when the run has ended")
     try:
         f = h5py.File(path, "r")
     except (OSError, ValueError) as e:

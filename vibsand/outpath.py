@@ -21,7 +21,7 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["OutputLock", "check_kind", "lock_path", "kind_name"]
+__all__ = ["OutputLock", "check_kind", "lock_path", "kind_name", "held_by"]
 
 _KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a directory"))
@@ -136,6 +136,30 @@ class OutputLock:
 
     def __exit__(self, *exc):
         self.release()
+
+
+def held_by(path) -> int | None:
+    """The pid of the vibsand run that holds the output's lock (0 if unknown), or None when none does.
+    Only looks: the lock file is neither created nor locked for longer than the test."""
+    import fcntl
+
+    try:
+        fd = os.open(lock_path(path), os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError as e:
+            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                return _read_pid(fd) or 0
+            return None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
 
 
 def _read_pid(fd) -> int | None:

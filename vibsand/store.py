@@ -130,6 +130,7 @@ class Store:
         held = []
         self.f.visititems(lambda n, o: held.append(o) if isinstance(o, h5py.Dataset) else None)
         self._held = held
+        self._digest_ds = None
 
     # -- identity: the open file is the one at the path ------------------------------------------
     def _file_identity(self):
@@ -385,6 +386,7 @@ class Store:
         self._w(write)
         self.sync()
         self.set_refine(round_, refine_json, n_members=m1)
+        self._digest_ds = None  # the member axis grew: list the datasets again
 
     def set_refine(self, round_: int, refine_json: str, n_members: int | None = None) -> None:
         self._reserve()
@@ -480,9 +482,14 @@ class Store:
 
         sl = _rows(np.asarray(idx, dtype=np.int64))
 
+        if self._digest_ds is None:
+            from .verify import digest_datasets
+
+            self._digest_ds = digest_datasets(self.f)
+
         def write():
             if "members/digest" in self.f:
-                self.f["members/digest"][sl] = digests(self.f, sl)
+                self.f["members/digest"][sl] = digests(self.f, sl, self._digest_ds)
             self.f["members/done"][sl] = 1
 
         self._w(write)
