@@ -192,6 +192,12 @@ BAD = [
     (["run", "{dir}/scene.toml", "-o", "{dir}/o.h5", "--workers", "2", "--scheduler", "tcp://x:1"], "--workers = 2"),
     (["run", "{dir}/scene.toml", "--check", "--batch-size", "0"], "--batch-size = 0"),
     (["run", "{dir}/scene.toml", "--bogus"], "unrecognized arguments: --bogus"),
+    # --- verify
+    (["verify", "{dir}/no-such.h5"], "file = '{dir}/no-such.h5': does not exist"),
+    (["verify", "{dir}"], "file = '{dir}': is a directory"),
+    (["verify", "{dir}/text.txt"], "file = '{dir}/text.txt': is not a readable HDF5 file"),
+    (["verify", "{dir}/foreign.h5"], "file = '{dir}/foreign.h5': is not a vibsand output"),
+    (["verify", "{dir}/done.h5", "--bogus"], "unrecognized arguments: --bogus"),
     # --- plot
     (["plot", "{dir}/no-such.h5"], "file = '{dir}/no-such.h5'"),
     (["plot", "{dir}"], "file = '{dir}'"),
@@ -260,8 +266,8 @@ def test_every_option_of_every_subcommand_has_a_bad_input_row():
     for argv, _ in BAD:
         path = " ".join(argv[:2]) if argv[:1] == ["theory"] else " ".join(argv[:1])
         covered |= {(path, {"-o": "--output"}.get(a, a)) for a in argv if a.startswith("-")}
-        if argv[:1] in (["run"], ["plot"]) and len(argv) > 1 and not argv[1].startswith("-"):
-            covered.add((path, {"run": "scene", "plot": "file"}[argv[0]]))
+        if argv[:1] in (["run"], ["plot"], ["verify"]) and len(argv) > 1 and not argv[1].startswith("-"):
+            covered.add((path, {"run": "scene", "plot": "file", "verify": "file"}[argv[0]]))
     missing = [po for po in _options() if po not in covered]
     assert not missing, missing
 

@@ -34,7 +34,7 @@ def _report(path) -> tuple:
 
     from .outpath import held_by
 
-    st = check_kind(path, overwrite=False)
+    st = check_kind(path, overwrite=False, field="file")
     if st is None:
         raise InputError("file", str(path), "does not exist")
     pid = held_by(path)
@@ -44,7 +44,12 @@ def _report(path) -> tuple:
     try:
         f = h5py.File(path, "r")
     except (OSError, ValueError) as e:
-        return [f"{path}: does not open ({_reason(e)})"], -1, None
+        from .journal import journal_path
+
+        if not journal_path(path).is_dir():
+            raise InputError("file", str(path), f"is not a readable HDF5 file ({_reason(e)})") from None
+        return [f"{path}: does not open ({_reason(e)}); its journal {journal_path(path)} holds the finished "
+                "batches"], -1, None
     with f:
         if f.attrs.get("format", None) != FORMAT:
             raise InputError("file", str(path), "is not a vibsand output")
@@ -74,8 +79,6 @@ def _cmd(args) -> int:
         return 0 if n_bad == 0 else 1
     from .journal import journal_path
 
-    if info is None and not journal_path(path).is_dir():
-        raise InputError("file", str(path), "does not open and has no journal to rebuild it from: nothing to repair")
     if info is None:
         raise InputError("file", str(path), "does not open: rerun its `vibsand run` command, which rebuilds it from "
                          f"its journal {journal_path(path)}")

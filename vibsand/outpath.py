@@ -40,7 +40,7 @@ def kind_name(mode: int) -> str | None:
     return None
 
 
-def check_kind(path, overwrite: bool) -> os.stat_result | None:
+def check_kind(path, overwrite: bool, field: str = "output") -> os.stat_result | None:
     """The lstat of the output path (None: absent); InputError for anything but a regular file or,
     with --overwrite, a symbolic link (which is then replaced, never followed)."""
     path = Path(path)
@@ -49,15 +49,15 @@ def check_kind(path, overwrite: bool) -> os.stat_result | None:
     except FileNotFoundError:
         return None
     except OSError as e:
-        raise InputError("output", str(path), f"cannot be examined: {e.strerror}") from None
+        raise InputError(field, str(path), f"cannot be examined: {e.strerror}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise InputError("output", str(path), "is a directory")
+        raise InputError(field, str(path), "is a directory")
     what = kind_name(st.st_mode)
     if what is not None:
-        raise InputError("output", str(path), f"is {what}, not a regular file: vibsand writes only regular files "
+        raise InputError(field, str(path), f"is {what}, not a regular file: vibsand writes only regular files "
                          "and never replaces anything else, not even with --overwrite")
     if stat.S_ISLNK(st.st_mode) and not overwrite:
-        raise InputError("output", str(path), "is a symbolic link: vibsand does not write through links; give the "
+        raise InputError(field, str(path), "is a symbolic link: vibsand does not write through links; give the "
                          "target's own path, or pass --overwrite to replace the link itself (its target is left "
                          "alone)")
     return st
