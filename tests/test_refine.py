@@ -342,3 +342,22 @@ def tomllib_dumps(d) -> str:
     for k, v in tables:
         emit(k, copy.deepcopy(v))
     return "\n".join(lines) + "\n"
+
+
+def test_a_refined_file_that_no_longer_opens_is_rebuilt_from_its_journal(refined, tmp_path):
+    """A refined run stopped in a later round, its file then truncated (as HDF5 leaves a file that died
+    inside a flush): the resume rebuilds round 0, replans the rounds from the journal's verdicts, takes
+    every journalled member from the journal, and equals the uninterrupted run bit for bit."""
+    from test_runner import assert_same
+
+    ref, _ = refined
+    out = tmp_path / "part.h5"
+    sc = parse_scene(SCENE)
+    s = run_scene(sc, out, progress=False, max_batches=4)
+    with h5py.File(out, "r") as f:
+        assert int(f["members/round"][...].max()) >= 1    # the run reached a refinement round
+    data = out.read_bytes()
+    out.write_bytes(data[: len(data) // 2])
+    s = run_scene(sc, out, progress=False)
+    assert s.complete and any(n.startswith(f"rebuilt {out} from its journal") for n in s.notes), s.notes
+    assert_same(ref, out)
