@@ -279,3 +279,15 @@ def test_make_states_remakes_the_shipped_radial_oscillon_bit_for_bit(tmp_path):
         for name in ("final/h", "final/v", "final/t", "obs"):
             assert a[name][...].tobytes() == b[name][...].tobytes(), name
         assert a.attrs["scene_text"] == b.attrs["scene_text"]
+
+
+def test_race_harness_two_runs_on_one_output_never_mix(tmp_path):
+    """Two runs of different scenes on one output at the same instant, 2 trials: one wins, the other is
+    refused with one line, and the file equals the winner's uninterrupted run (scripts/race_harness.py)."""
+    res = run_raw("race_harness.py", "--trials", "2", "--time-limit", "300", "--workdir", str(tmp_path / "w"),
+                  "--json", "race.json", tmp_path=tmp_path)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    doc = load_json(tmp_path / "race.json", "cpu")
+    assert doc["trials"] == 2 and doc["counts"] == {"ok": 2}
+    for rec in doc["records"]:
+        assert rec["winner"] in ("a", "b") and sorted(rec["rc"].values()) == [0, 2]

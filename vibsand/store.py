@@ -34,11 +34,13 @@ __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "re
            "mask_effects", "in_use", "read_datasets", "differing_datasets"]
 
 FORMAT = "vibsand-scan"
-FORMAT_VERSION = 2  # 2: members/round; a [refine] scene's member axis grows
+FORMAT_VERSION = 3  # 2: members/round; a [refine] scene's member axis grows. 3: members/digest, Fletcher-32
 _STR = "S16"
-_GZIP = dict(compression="gzip", compression_opts=4, shuffle=True)
+_GZIP = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
 #: free space kept beyond what a write adds (HDF5 metadata, chunk index, session records)
 RESERVE_BYTES = 1 << 20
+#: the same under a file-size limit (ulimit -f), where the growth of the file itself is measured
+FSIZE_RESERVE_BYTES = 64 << 10
 #: errno values that mean "the device cannot take the data", not "the path is wrong"
 _FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
 
@@ -108,6 +110,67 @@ class Store:
     def __init__(self, f, path: Path):
         self.f = f
         self.path = Path(path)
+        self.lock = None      # the OutputLock held for the run (vibsand.outpath)
+        self.journal = None   # the run's vibsand.journal.Journal
+        self.notes = []       # lines for the run summary (a rebuild, members rerun after a failed check)
+        self.poisoned = False
+        self._ident = None
+        self._ident = self._file_identity()
+        self._held = []
+        self.hold()
+        self._growth = None   # bytes the file grew per raw byte written, measured on the last batch
+        self._batch0 = None
+
+    def hold(self) -> None:
+        """Keep one open handle on every dataset for the life of the store: HDF5 then writes a dataset's
+        cached chunks at a flush, where a failure raises and stops the run, and never when a temporary
+        handle is closed, where h5py can only print the error and go on (measured under ulimit -f)."""
+        import h5py
+
+        held = []
+        self.f.visititems(lambda n, o: held.append(o) if isinstance(o, h5py.Dataset) else None)
+        self._held = held
+        self._digest_ds = None
+
+    # -- identity: the open file is the one at the path ------------------------------------------
+    def _file_identity(self):
+        try:
+            st = os.fstat(self.f.id.get_vfd_handle())
+        except Exception:  # pragma: no cover - a driver without a descriptor
+            return None
+        return st.st_dev, st.st_ino
+
+    def check_identity(self, scene_text: str | None = None) -> None:
+        """StoreError unless the path still names the open file (same device and inode) and, if given,
+        the file's scene text is `scene_text`."""
+        if self._ident is None:
+            return
+        try:
+            st = os.stat(self.path)
+            now = (st.st_dev, st.st_ino)
+        except OSError:
+            now = None
+        if now != self._ident:
+            raise StoreError(f"{self.path} was " + ("removed" if now is None else "replaced") + " by another "
+                             "program while this run was writing it: stopped; the members this run finished are "
+                             f"in {self.journal.dir if self.journal else 'its journal'}")
+        if scene_text is not None and self.f.attrs.get("scene_text", None) != scene_text:
+            raise StoreError(f"{self.path} now holds another scene's file: stopped")
+
+    def _poison(self) -> None:
+        """After HDF5 failed inside a write or flush, keep it off the file for good: its descriptor now
+        points at /dev/null, so nothing HDF5 still holds (close, dealloc) can reach the file. The file
+        stays as the last successful flush left it; the journal has every finished member."""
+        if self.poisoned:
+            return
+        self.poisoned = True
+        try:
+            fd = self.f.id.get_vfd_handle()
+            null = os.open(os.devnull, os.O_RDWR)
+            os.dup2(null, fd)
+            os.close(null)
+        except Exception:  # pragma: no cover
+            pass
 
     # -- creation ------------------------------------------------------------------------
     @classmethod
@@ -217,6 +280,7 @@ class Store:
             f.flush()
             f.close()
             _fsync(tmp)
+            made = os.stat(tmp)
             os.replace(tmp, path)
         except InputError:
             raise
@@ -232,7 +296,13 @@ class Store:
             if _errno_of(e) in _FULL:  # the disk, not the path: an I/O error (exit 1), nothing left behind
                 raise StoreError(f"creating {path} failed: {_reason(e)}", resumable=False) from None
             raise InputError("output", str(path), f"cannot be written: {_reason(e)}") from None
-        return cls.open(path)
+        st = cls.open(path)
+        if st._ident is not None and st._ident != (made.st_dev, made.st_ino):  # pragma: no cover - needs a rival
+            st.close()                                                           # program that ignores the lock
+            raise StoreError(f"{path} was replaced by another program right after this run created it: stopped",
+                             resumable=False)
+        st.check_identity(scene.text)
+        return st
 
     @classmethod
     def open(cls, path) -> "Store":
@@ -316,6 +386,7 @@ class Store:
         self._w(write)
         self.sync()
         self.set_refine(round_, refine_json, n_members=m1)
+        self._digest_ds = None  # the member axis grew: list the datasets again
 
     def set_refine(self, round_: int, refine_json: str, n_members: int | None = None) -> None:
         self._reserve()
@@ -331,9 +402,12 @@ class Store:
 
     # -- writing -------------------------------------------------------------------------
     def _w(self, fn):
+        if self.poisoned:
+            raise StoreError(f"writing {self.path} failed earlier in this run")
         try:
             return fn()
         except (OSError, RuntimeError) as e:
+            self._poison()
             raise StoreError(f"writing {self.path} failed: {_reason(e)}") from None
 
     def _reserve(self, nbytes: int = 0) -> None:
@@ -347,13 +421,25 @@ class Store:
         if free is not None and free < need:
             raise StoreError(f"writing {self.path} stopped before the disk is full: the next write needs up to "
                              f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})")
+        room = _fsize_room(self.path)
+        if room is None:
+            return
+        ratio = 1.1 if self._growth is None else min(1.1, 2.0 * self._growth)  # twice the measured compression
+        need = int(ratio * nbytes) + FSIZE_RESERVE_BYTES
+        if room < need:
+            raise StoreError(f"writing {self.path} stopped before the file-size limit: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
+                             f"({os.strerror(_errno.EFBIG)})")
 
     def write_batch(self, idx: np.ndarray, res: dict) -> None:
         """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
         idx = np.asarray(idx, dtype=np.int64)
         sl = _rows(idx)
         f = self.f
-        self._reserve(sum(np.asarray(v).nbytes for v in res.values()))
+        self.check_identity()
+        raw = sum(np.asarray(v).nbytes for v in res.values())
+        self._reserve(raw)
+        self._batch0 = (_size(self.path), raw)
 
         def put(name, val):
             f[name][sl] = val
@@ -391,13 +477,26 @@ class Store:
         self.sync()
 
     def mark_done(self, idx) -> None:
+        """Set the members' digests (of their rows as the file holds them, vibsand.verify) and done flags."""
+        from .verify import digests
+
         sl = _rows(np.asarray(idx, dtype=np.int64))
 
+        if self._digest_ds is None:
+            from .verify import digest_datasets
+
+            self._digest_ds = digest_datasets(self.f)
+
         def write():
+            if "members/digest" in self.f:
+                self.f["members/digest"][sl] = digests(self.f, sl, self._digest_ds)
             self.f["members/done"][sl] = 1
 
         self._w(write)
         self.sync()
+        if self._batch0 is not None and self._batch0[1] > 0:  # how much the file grew for this batch
+            self._growth = max(0.0, (_size(self.path) - self._batch0[0]) / self._batch0[1])
+            self._batch0 = None
 
     def sync(self) -> None:
         def do():
@@ -430,11 +529,31 @@ class Store:
         sl = _rows(np.asarray(idx, dtype=np.int64))
         return self.f["obs"][sl, p0:p1, :]
 
+    def mark_not_done(self, idx) -> None:
+        """Members that failed a check: not done, so that the run computes them again."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if not idx.size:
+            return
+        self._reserve()
+
+        def write():
+            self.f["members/done"][_rows(idx)] = 0
+            if self.f.attrs["complete"]:
+                self.f.attrs["complete"] = 0
+                self.f.attrs["finished_utc"] = ""
+
+        self._w(write)
+        self.sync()
+
     def close(self) -> None:
+        self._held = []
         try:
             self.f.close()
         except Exception:
             pass
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
 
 
 class _Maker:
@@ -451,7 +570,7 @@ class _Maker:
     def small(self, g, name, data):
         if not self.grow:
             return g.create_dataset(name, data=data)
-        return g.create_dataset(name, data=data, maxshape=(None,), chunks=(4096,))
+        return g.create_dataset(name, data=data, maxshape=(None,), chunks=(4096,), fletcher32=True)
 
 
 def _group_codes(mem) -> np.ndarray:
@@ -482,6 +601,7 @@ def _member_rows(mem, groups, round_: int = 0) -> dict:
         "status": np.full(m, -1, dtype=np.int32),
         "steps": np.zeros(m, dtype=np.int64),
         "verdict": np.full(m, -1, dtype=np.int8),
+        "digest": np.zeros(m, dtype=np.uint64),
     })
     return rows
 
@@ -529,6 +649,30 @@ def _errno_of(e):
     return int(m.group(1)) if m else None
 
 
+def _size(path) -> int:
+    try:
+        return os.stat(path).st_size
+    except OSError:
+        return 0
+
+
+def _fsize_room(path):
+    """Bytes the file at `path` may still grow by under this process's RLIMIT_FSIZE (None: unlimited)."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        size = 0
+    return int(soft) - int(size)
+
+
 def _free_bytes(path):
     """Bytes an unprivileged writer may still add on the device of `path` (None: unknown)."""
     try:
@@ -541,33 +685,69 @@ def _free_bytes(path):
 
 
 def open_output(path, scene, device: str, *, overwrite: bool = False, command: str = "") -> tuple[Store, bool]:
-    """Create the output, or reopen it to resume. Returns (store, resumed).
+    """Create the output, or reopen it to resume. Returns (store, resumed); the store holds the output's
+    lock (vibsand.outpath.OutputLock) and its journal (vibsand.journal) until it is closed.
 
-    An existing file is resumed only if it was written by the same scene text on the same
-    device; anything else is an InputError unless ``overwrite``.
+    An existing file is resumed only if it was written by the same scene text on the same device; anything
+    else is an InputError unless ``overwrite``. An existing file that no longer opens is rebuilt from its
+    journal when the journal holds batches of this scene and device. A resumed file is checked member by
+    member (vibsand.verify): members that fail are marked not done, so that the run computes them again.
     """
-    import h5py
+    from .journal import Journal
+    from .outpath import OutputLock, check_kind
 
     path = Path(path)
-    if path.is_dir():
-        raise InputError("output", str(path), "is a directory")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise InputError("output", str(path), f"cannot be created: directory {parent} does not exist")
-    if path.exists() and in_use(path):  # never resume into, or replace, a file another run is writing
+    check_kind(path, overwrite)            # a FIFO, a device, a directory: refused before anything is made
+    lock = OutputLock(path).acquire()      # one writer per output, from here to the end of the run
+    try:
+        check_kind(path, overwrite)        # again, now that no other vibsand run can change it
+        journal = Journal(path, scene.text, device)
+        store, resumed = _open_locked(path, parent, scene, device, overwrite, command, journal)
+    except BaseException:
+        lock.release()
+        raise
+    store.lock, store.journal = lock, journal
+    return store, resumed
+
+
+def _open_locked(path, parent, scene, device, overwrite, command, journal):
+    import h5py
+
+    if path.exists() and in_use(path):  # never resume into, or replace, a file another program is writing
         raise InputError("output", str(path), "is open in another process (a run on it still going?): wait for "
                          "it to end or choose another -o" + ("; --overwrite does not replace a file in use"
                                                              if overwrite else ""))
     if path.exists() and not overwrite:
+        from .verify import check_file, failed_members
+
+        fails, damage = [], None
         try:
             with h5py.File(path, "r") as f:
-                fmt = f.attrs.get("format", None)
-                text = f.attrs.get("scene_text", None)
-                dev = f.attrs.get("device", None)
-                n = int(f.attrs.get("n_members", -1))
-        except (OSError, ValueError) as e:
-            raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({_reason(e)}); "
-                             "pass --overwrite to replace it") from None
+                attrs = {k: f.attrs[k] for k in f.attrs}   # every attribute must read, not only these
+                fmt = attrs.get("format", None)
+                text = attrs.get("scene_text", None)
+                dev = attrs.get("device", None)
+                n = int(attrs.get("n_members", -1))
+                if fmt == FORMAT and text == scene.text and dev == device:
+                    _, _, fails, _ = check_file(f)
+                    bad = [x for x in fails if x[0] is None]
+                    if bad:
+                        damage = "; ".join(x.line() for x in bad[:3])
+        except (OSError, ValueError, RuntimeError, KeyError) as e:
+            fmt, damage = None, _reason(e)
+        if damage is not None:
+            if journal.matches(scene):  # the file died inside a write: rebuild it, the journal replays into it
+                st = Store.create(path, scene, device, command=command)
+                st.notes.append(f"rebuilt {path} from its journal (the old file was damaged: {damage})")
+                return st, True
+            if fmt is None:
+                raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({damage}); "
+                                 "pass --overwrite to replace it") from None
+            raise InputError("output", str(path), f"exists but is damaged ({damage}) and has no journal to rebuild "
+                             "it from; pass --overwrite to replace it")
         if fmt != FORMAT:
             raise InputError("output", str(path), "exists and is not a vibsand output; pass --overwrite to replace it")
         if text != scene.text:
@@ -578,10 +758,24 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
                              "(results are bit-for-bit per device) or pass --overwrite")
         if n < scene.size or (n != scene.size and scene.refine is None):  # pragma: no cover - same text
             raise InputError("output", str(path), "member count differs from the scene")
-        return Store.open(path), True
+        st = Store.open(path)
+        try:
+            st.check_identity(scene.text)
+            bad = failed_members(fails)
+            if bad.size:
+                st.mark_not_done(bad)
+                st.notes.append(f"{bad.size} member(s) failed their check and run again: "
+                                + ", ".join(map(str, bad[:10].tolist())) + (" ..." if bad.size > 10 else ""))
+        except BaseException:
+            st.close()
+            raise
+        return st, True
     if path.exists() and overwrite and not os.access(path, os.W_OK) and not os.access(parent, os.W_OK):
         raise InputError("output", str(path), "cannot be replaced: permission denied")
-    return Store.create(path, scene, device, command=command), False
+    st = Store.create(path, scene, device, command=command)
+    if overwrite:
+        journal.remove()  # the batches of the file just replaced
+    return st, False
 
 
 def in_use(path) -> bool:
