@@ -1,4 +1,4 @@
-"""Self-advection of the horizontal velocity (MODEL.md, eq1b's v v_x).
+"""Self-advection of the horizontal velocity (docs/model.md, the momentum equation's v v_x).
 
     -v v_x  ~  -v_j (v_{j+1} - v_{j-1}) / (2 dx)
                + nu_j (v_{j+1} - 2 v_j + v_{j-1}) / dx^2      (effect ``advection`` on)

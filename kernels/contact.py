@@ -1,4 +1,4 @@
-"""Contact acceleration while the layer rests on the plate (MODEL.md, "The drive").
+"""Contact acceleration while the layer rests on the plate (docs/model.md, "The drive").
 
 Between landing and take-off the layer moves with the plate z_p = A sin(omega t), so its
 acceleration relative to free fall, in units of g, is

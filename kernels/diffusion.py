@@ -1,4 +1,4 @@
-"""Height-dependent diffusion (MODEL.md, coefficient laws; paper e:dhat2 with epsilon = 0).
+"""Height-dependent diffusion (docs/model.md, "The effects").
 
     D_i(h) = D_i0 * h^p_i        (effect ``height_diffusion`` on; the paper's oscillon: p = 1)
     D_i(h) = D_i0 * h            (p_1 = p_2 = 1 for every member: the kernels are built

@@ -1,4 +1,4 @@
-"""Fluidization: velocity-dependent viscosity (MODEL.md; paper eq. fluid).
+"""Fluidization: velocity-dependent viscosity (docs/model.md, "The effects").
 
     D2(v) = D2_0 * (1 + eta * exp(-(v / v_f)^2))        (effect ``fluidization`` on)
     D2    = D2_0                                        (effect off)

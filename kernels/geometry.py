@@ -1,4 +1,4 @@
-"""Planar and radial (axisymmetric) finite-volume geometry (MODEL.md, "Radial layers").
+"""Planar and radial (axisymmetric) finite-volume geometry (docs/model.md, "Equations").
 
 Cells i = 0..N-1 of width dx, centres x_i = (i + 1/2) dx; faces j = 0..N-1, face j being
 the right face of cell j at x = (j + 1) dx. h lives at cell centres, v at faces.

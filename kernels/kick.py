@@ -1,4 +1,4 @@
-"""The impact: an exact delta kick (MODEL.md, "The drive").
+"""The impact: an exact delta kick (docs/model.md, "The drive").
 
 gamma(t) contains v0 * delta(t - t_j) at each landing t_j. Integrating eq1b across the
 shock (h is continuous) gives the exact jump

@@ -1,5 +1,5 @@
-"""In-kernel observables, sampled stroboscopically once per drive period (MODEL.md, "What a
-scan needs to read off each layer"). Full fields never need to leave the device.
+"""In-kernel observables, sampled stroboscopically once per drive period (docs/model.md, "What
+is read off each layer"). Full fields never need to leave the device.
 
 Columns of one sample (``OBS_NAMES``), with hbar the mean height:
 

@@ -1,4 +1,4 @@
-"""Angle-of-repose friction (MODEL.md; paper eq. repose).
+"""Angle-of-repose friction (docs/model.md, "The effects").
 
     B(h_x) = B0 * (1 + B1 * exp(-(h_x / kappa)^2))      (effect ``repose`` on)
     B      = B0                                         (effect off)

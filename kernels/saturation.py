@@ -1,4 +1,4 @@
-"""Slope saturation of the impact drive (MODEL.md, eq1b).
+"""Slope saturation of the impact drive (docs/model.md, "Equations").
 
 The drive acts on the slope through
 

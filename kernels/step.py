@@ -1,6 +1,6 @@
 """The batched time stepper: a kernel factory keyed on the scene's effect set.
 
-Equations (MODEL.md eq1a, eq1b; radial form with r-weights, see ``geometry.py``):
+Equations (docs/model.md, "Equations"; radial form with r-weights, see ``geometry.py``):
 
     h_t + div(v h)            = div(D1 grad h)
     v_t + [v v_x]             = -gamma(t) S(h_x) - B v + (D2 div v)_x

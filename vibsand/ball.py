@@ -1,6 +1,6 @@
 """The drive: a completely inelastic ball on a sinusoidally vibrated plate.
 
-Conventions (MODEL.md, "The drive"): phase phi = omega t in radians, plate y_p = Gamma sin(phi)
+Conventions (docs/model.md, "The drive"): phase phi = omega t in radians, plate y_p = Gamma sin(phi)
 in units of g / omega_bar^2, velocities in g / omega_bar. The ball takes off when Gamma sin(phi)
 rises through 1 (plate accelerating downwards faster than g), flies the parabola
 

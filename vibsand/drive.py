@@ -4,9 +4,9 @@ A member's drive is either
 
 * ``"ball"``: the attractor of the completely inelastic ball (``vibsand.ball``) at the
   member's Gamma: kicks of strength v0 = f/omega at each landing, contact from landing to
-  the next take-off (MODEL.md, "The drive"); or
+  the next take-off (docs/model.md, "The drive"); or
 * ``"delta"``: the linear theory's drive, one kick of strength v0 (parameter column
-  ``v0``) per period at t = j T, no contact phase (MODEL.md eq8).
+  ``v0``) per period at t = j T, no contact phase (docs/model.md, "The drive").
 
 Times are in tau = sqrt(h0/g), phases are omega t. A launch window covers drive periods
 [p0, p1) of each member, i.e. times [(p0 + phi_s) T, (p1 + phi_s) T] with phi_s the

@@ -1,4 +1,4 @@
-"""Linear Floquet theory of the flat layer (MODEL.md "Linear theory"; the paper's eq7-eq13).
+"""Linear Floquet theory of the flat layer (docs/model.md, "Linear theory of the flat layer").
 
 Linearised about h = 1, v = 0 and driven by delta shocks of strength v0 once per period T, a
 mode exp(iqx) relaxes between shocks with sigma1 = -D1 q^2 and sigma2 = -B - D2 q^2 and jumps

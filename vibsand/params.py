@@ -1,6 +1,6 @@
 """Per-member parameters: names, defaults, units and allowed ranges, validated at construction.
 
-All quantities are dimensionless (MODEL.md, "Units"): lengths in h0, times in
+All quantities are dimensionless (docs/model.md, "Units"): lengths in h0, times in
 tau = sqrt(h0/g), velocities in sqrt(g h0), diffusivities in h0^2/tau, rates in 1/tau.
 
 A :class:`ParamTable` holds one column per parameter, each of shape (M,), the ensemble axis
@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ParamSpec", "SPECS", "ParamTable", "LayerParams", "PAPER_OSCILLON"]
+__all__ = ["ParamSpec", "SPECS", "SYMBOLS", "ParamTable", "LayerParams", "PAPER_OSCILLON", "markdown_table"]
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,24 @@ SPECS: dict[str, ParamSpec] = {
     ]
 }
 
-#: The paper's Fig. 5 oscillon (MODEL.md, "Nonlinear regimes").
+#: the symbol of each parameter in docs/model.md's equations
+SYMBOLS = {
+    "gamma": "Gamma", "omega": "omega", "D1": "D1_0", "D2": "D2_0", "B0": "B0", "B1": "B1", "kappa": "kappa",
+    "eta": "eta", "v_f": "v_f", "p1": "p1", "p2": "p2", "length": "L (R)", "v0": "v0", "ic_amp": "a",
+    "ic_width": "w", "ic_depth": "d", "ic_center": "x_c / L", "noise": "epsilon",
+}
+
+
+def markdown_table() -> str:
+    """The parameter table of docs/model.md, generated from SPECS (tests/test_params.py keeps them equal)."""
+    rows = ["| name | symbol | meaning | unit | default | allowed |", "|---|---|---|---|---|---|"]
+    for name, s in SPECS.items():
+        allowed = s.allowed().replace("allowed range is ", "")
+        rows.append(f"| `{name}` | {SYMBOLS[name]} | {s.doc} | {s.unit} | {s.default:g} | {allowed} |")
+    return "\n".join(rows)
+
+
+#: The paper's Fig. 5 oscillon (docs/model.md, "The paper's oscillon").
 PAPER_OSCILLON = dict(gamma=2.5, omega=1.6, D1=0.376, D2=0.08, B0=0.1, B1=19.0, kappa=0.2, eta=6.0, v_f=0.4, p1=1.0, p2=1.0)
 
 

@@ -1,6 +1,6 @@
 """Regenerate the paper's figures from the model alone: `vibsand reproduce [--out DIR] [--quick]`.
 
-Every figure uses the paper's parameters (MODEL.md; Eggers & Riecke, Figs. 1-6) and the
+Every figure uses the paper's parameters (docs/model.md; Eggers & Riecke, Figs. 1-6) and the
 project's own machinery, nothing fitted here:
 
     fig1.png        f(Gamma), the impact speed of the completely inelastic ball

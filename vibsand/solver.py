@@ -140,7 +140,7 @@ class Ensemble:
     n_cells     N, cells per layer
     seeds       (M,) int seeds of the initial-condition noise (default: member index)
     drive       "ball" (kicks and contact from the inelastic-ball attractor at Gamma) or
-                "delta" (kick v0 once per period at t = j T, MODEL.md eq8)
+                "delta" (kick v0 once per period at t = j T, docs/model.md, "The drive")
     precision   "float32" or "float64" for h and v (time is always float64)
     safety      time-step safety factor in (0, 1]: dt = safety * (stability limit)
     ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or

@@ -1,4 +1,4 @@
-"""Laboratory units <-> the model's dimensionless units (MODEL.md "Units").
+"""Laboratory units <-> the model's dimensionless units (docs/model.md, "Units").
 
 Length unit h0 (the filling height), time unit sqrt(h0/g), velocity unit sqrt(g h0). A drive at
 frequency f (Hz) has the dimensionless angular frequency omega = 2 pi f sqrt(h0/g); a pattern of

@@ -1,4 +1,4 @@
-"""Direct checks of the solver against the linear Floquet theory (MODEL.md, "Linear theory").
+"""Direct checks of the solver against the linear Floquet theory (docs/model.md, "Linear theory").
 
 ``simulate_floquet`` measures the one-period monodromy of a single linear mode with the
 production kernels: delta kicks only (drive = "delta", a kick v0 at t = j T), constant
