@@ -86,7 +86,7 @@ def main(argv=None) -> int:
         ap.error(f"argument --k-pair: give two counts that divide --cells {args.cells}")
     nvdisasm = find_nvdisasm()
     if nvdisasm is None:
-        print("error: nvdisasm not found (pip install nvidia-cuda-nvdisasm, or put the CUDA toolkit's on PATH)",
+        print("error: nvdisasm not found (pip install 'vibsand[sass]' or nvidia-cuda-nvdisasm, or put the CUDA toolkit's on PATH)",
               file=sys.stderr)
         return 2
     if 90 not in nvrtc_archs():

@@ -684,6 +684,8 @@ def cli_run(args, scene, out: str, command: str) -> int:
     workers = args.workers
     if isinstance(workers, str) and workers != "auto":
         workers = parse_workers(workers)
+    if args.scheduler is not None and workers not in (None, "auto", 0):  # a usage error, with or without dask
+        raise InputError("--workers", workers, "give either --workers (a local cluster) or --scheduler (a running one)")
     require_dask("--scheduler" if args.scheduler else "--workers", args.scheduler or workers)
     from .runner import run_scene
 
