@@ -1,5 +1,6 @@
 """`vibsand run`: the default scene works out of the box, bad input exits 2 with one line and
 no traceback before any compute, an existing output is kept without --overwrite."""
+import re
 import subprocess
 import sys
 
@@ -166,3 +167,33 @@ def test_check_states_the_member_counts_without_running(capsys):
     assert main(["run", "onset-refine", "--check"]) == 0
     out = capsys.readouterr().out
     assert "49 members" in out and "uniform grid at that spacing would have 18721 members" in out
+
+
+@pytest.mark.heavy
+def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members(tmp_path):
+    """With an empty Warp kernel cache the run says what it compiles and where the cache is; the
+    bar counts finished members as whole numbers; a second run (cache full) and a --no-progress
+    run say nothing of compiling, and --no-progress writes nothing to stderr at all."""
+    import os
+
+    scene = tmp_path / "s.toml"
+    scene.write_text(GOOD.replace("[numerics]", "[numerics]\nbatch_size = 1"))
+    cache = tmp_path / "cache"
+    env = dict(os.environ, WARP_CACHE_PATH=str(cache))
+
+    def run(*extra):
+        return subprocess.run([sys.executable, "-m", "vibsand", "run", str(scene), "-o", str(tmp_path / "o.h5"),
+                               "--overwrite", *extra], capture_output=True, text=True, env=env, timeout=600)
+
+    first = run()
+    assert first.returncode == 0, first.stderr
+    notes = [ln for ln in first.stderr.replace("\r", "\n").splitlines() if "compiling Warp kernels" in ln]
+    assert notes and all("first run only" in n and str(cache) in n for n in notes), first.stderr
+    assert "compiled in" in first.stderr
+    counts = re.findall(r"\| (\S+)/2 members done", first.stderr)
+    assert counts and all(c in ("0", "1", "2") for c in counts), first.stderr
+    assert counts[-1] == "2"
+    again = run()
+    assert again.returncode == 0 and "compiling" not in again.stderr, again.stderr
+    quiet = run("--no-progress")
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import machine
+from . import compile_note, machine
 from .errors import InputError
 from .warp_setup import warp as _warp  # Warp started once, quietly (vibsand.warp_setup)
 
@@ -472,6 +472,36 @@ def _finish(scene, store):
     return counts, ramp
 
 
+def _progress_bar(scene, n_before: int):
+    """The run's bar: the fraction of the work done (member-periods) with its ETA, and the whole
+    members finished so far (written to the file), e.g. ``default:  40%|####  | 2/6 members done [00:12<00:18]``."""
+    from tqdm import tqdm
+
+    class _Bar(tqdm):
+        done = 0
+
+        @property
+        def format_dict(self):
+            d = super().format_dict
+            d["done"] = self.done
+            return d
+
+    bar = _Bar(total=scene.size, initial=n_before, unit="member", file=sys.stderr, dynamic_ncols=True,
+               smoothing=0.1, desc=scene.name,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {done}/{total_fmt} members done "
+                          "[{elapsed}<{remaining}]")
+    bar.done = n_before
+    bar.refresh()
+    return bar
+
+
+def _note(line: str) -> None:
+    """A line above the progress bar (compile notes)."""
+    from tqdm import tqdm
+
+    tqdm.write(f"vibsand: {line}", file=sys.stderr)
+
+
 def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False, batch_size: int | None = None,
               progress: bool = True, max_batches: int | None = None, threads: int | None = None,
               command: str = "", backend=None) -> RunSummary:
@@ -514,17 +544,13 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         bar = None
         lock = threading.Lock()
         if progress and (todo.size or (ref is not None and not store.complete)):
-            from tqdm import tqdm
-
-            bar = tqdm(total=scene.size, initial=n_before, unit="member", file=sys.stderr, dynamic_ncols=True,
-                       smoothing=0.1, desc=scene.name,
-                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total_fmt} members "
-                                  "[{elapsed}<{remaining}, {rate_fmt}]")
+            bar = _progress_bar(scene, n_before)
         def upd(x):
             with lock:
                 bar.update(x)
 
         upd = upd if bar is not None else None
+        quiet_before = compile_note.listen(_note if bar is not None else None)
         n_run = 0
         left = None if max_batches is None else int(max_batches)
         try:
@@ -538,6 +564,10 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
                     for idx, res in work:
                         commit_batch(scene, store, idx, res)
                         n_run += np.asarray(idx).size
+                        if bar is not None:
+                            with lock:
+                                bar.done = n_before + n_run
+                                bar.refresh()
                 finally:
                     if hasattr(work, "close"):  # a generator backend cancels what is still running
                         work.close()
@@ -552,6 +582,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
                 if left is not None and left <= 0:
                     break
         finally:
+            compile_note.listen(quiet_before)
             if bar is not None:
                 bar.close()
         complete = bool(store.done().all()) and (ref is None or ref.finished)

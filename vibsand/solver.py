@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compile_note import compiling
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
@@ -274,7 +275,14 @@ class Ensemble:
             self.h.assign((h0 - 1.0).astype(self.np_dtype))
             self.v.assign(v0.astype(self.np_dtype))
         seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
-        wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
+        with compiling(self.init_kernel, d, f"initial state and loop step ({self._build_label()})"):
+            wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
+
+    def _build_label(self) -> str:
+        """What a kernel build is for, in a few words (for the compile note)."""
+        e = self.effects
+        eff = ", ".join(e.enabled) or "no effects"
+        return f"{e.geometry} {e.boundary}, {eff}, {self.n} cells, {self.precision}"
 
     def _build_chunked(self, cells_per_lane: int) -> None:
         from .kernels.chunked import build_chunked_kernel, chunk_lanes
@@ -354,7 +362,8 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel in ("tiled", "chunked"):
-            with self._tiled_launch(self.tiled_kernel) as kernel:
+            with self._tiled_launch(self.tiled_kernel) as kernel, \
+                    compiling(kernel, d, f"{self.kernel} step ({self._build_label()})", self.launch_block_dim):
                 wp.launch_tiled(
                     kernel, dim=[m],
                     inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
@@ -363,14 +372,15 @@ class Ensemble:
                     block_dim=self.launch_block_dim, device=d,
                 )
         else:
-            wp.launch(
-                self.advance_kernel, dim=m,
-                inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
-                        self.par, self.t_state, self.contact_state, self.status, self.steps,
-                        ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                        n, float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
-                device=d,
-            )
+            with compiling(self.advance_kernel, d, f"loop step ({self._build_label()})"):
+                wp.launch(
+                    self.advance_kernel, dim=m,
+                    inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
+                            self.par, self.t_state, self.contact_state, self.status, self.steps,
+                            ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
+                            n, float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
+                    device=d,
+                )
         self.period = p1
         steps = self.steps.numpy().astype(np.int64)
         self.total_steps += steps
