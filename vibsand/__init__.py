@@ -5,4 +5,12 @@ Subpackages: ``vibsand.ball`` (the inelastic-ball drive), ``vibsand.linear`` (Fl
 (Warp, matplotlib, h5py) are imported lazily so that the theory commands start fast.
 """
 __version__ = "0.1.0"
-__all__ = ["__version__"]
+__all__ = ["__version__", "open"]
+
+
+def open(path):  # noqa: A001 - vibsand.open(path), like xarray.open_dataset
+    """The vibsand HDF5 file at `path` as an ``xarray.Dataset`` of its members (needs xarray:
+    ``pip install 'vibsand[xarray]'``); see :func:`vibsand.layout.open` and docs/hdf5.md."""
+    from .layout import open as _open
+
+    return _open(path)

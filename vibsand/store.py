@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .layout import label
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
            "mask_effects", "in_use", "read_datasets", "differing_datasets"]
@@ -214,6 +215,7 @@ class Store:
                 gr.create_dataset("flat", data=np.zeros((m, r.n_levels), dtype=np.uint8))
                 gr.create_dataset("onset", data=np.full(m, np.nan))
                 gr.create_dataset("decay", data=np.full(m, np.nan))
+            label(f)  # dimension scales, coordinates and units for netCDF readers (vibsand.layout)
             f.flush()
             f.close()
             _fsync(tmp)
@@ -421,6 +423,7 @@ class Store:
                 f.attrs[k] = v
             f.attrs["finished_utc"] = _now()
             f.attrs["complete"] = 1
+            label(f)  # the member axis may have grown ([refine]), ramp/stats is new (vibsand.layout)
 
         self._w(write)
         self.sync()
