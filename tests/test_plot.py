@@ -104,3 +104,38 @@ last = 5
     assert "spacetime.png" not in names  # no snapshots were stored
     for p in paths:
         assert is_png(p)
+
+
+SCAN1D = SCAN.replace("omega = [1.4, 1.6]\n", "").replace("v0 = [0.5, 1.5]", "v0 = [0.2, 0.5, 1.5]") + \
+    "[seeds]\nrepeats = 2\n"
+
+
+def test_scan_with_one_varying_parameter_is_drawn_against_it_not_as_a_map_over_seeds(tmp_path):
+    out = tmp_path / "s1.h5"
+    run_scene(parse_scene(SCAN1D), out, progress=False)
+    names = {p.name for p in plot_file(out, tmp_path / "figs")}
+    assert "scan.png" in names and "map.png" not in names
+    assert is_png(tmp_path / "figs" / "scan.png")
+
+
+def test_verdict_legend_lists_every_verdict_present_with_its_count():
+    from vibsand.plot import _verdict_handles
+
+    labels = ["invalid", "flat", "oscillon", "several", "extended"]
+    handles = _verdict_handles(labels, [1, 1, 1, 4, 2])     # oscillon is a minority at its point
+    assert [h.get_label() for h in handles] == ["flat (3)", "oscillon (1)", "extended (1)"]
+
+
+def test_nearly_flat_profiles_are_drawn_as_deviation_from_their_level_with_the_scale_named():
+    import numpy as np
+
+    from vibsand.plot import _profile_scale
+
+    x = np.linspace(0, 1, 50)
+    h = 0.97 + 3e-4 * np.sin(2 * np.pi * x)
+    off, fac, label = _profile_scale([h])
+    shown = (h - off) * fac
+    assert off == pytest.approx(0.97, abs=1e-6) and "1e-4" in label
+    assert 1 <= np.ptp(shown) < 10            # the axis shows numbers of order one, no offset needed
+    off, fac, label = _profile_scale([1 + 0.5 * np.sin(2 * np.pi * x)])
+    assert (off, fac, label) == (0.0, 1.0, "h / h0")

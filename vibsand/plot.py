@@ -11,6 +11,9 @@ pattern, else member 0):
 
 For scans (more than one parameter point):
 
+    scan.png         one varying parameter: the verdict's observables (maximum amplitude,
+                     period-2 ratio, excited extent) of every member against it, coloured by
+                     verdict, with the thresholds
     map.png          the existence map: the two varying parameters (gamma and omega when both
                      vary; ``--x/--y`` choose) coloured by the majority verdict of the members
                      at each point; the paper's oscillon (Gamma 2.5, omega 1.6) is marked.
@@ -68,6 +71,10 @@ def _member_label(f, i: int) -> str:
     parts = [f"member {i}"]
     delta = f["members/drive"][i].decode() == "delta"
     for name in (("v0", "omega") if delta else ("gamma", "omega")):
+        if name == "gamma" and "ramp" in f:   # members/params/gamma is only the ramp's first level
+            lv = f["ramp/gamma"][...]
+            parts.append(f"Gamma ramped {lv[0]:.4g} -> {lv.max():.4g} -> {lv[-1]:.4g}")
+            continue
         parts.append(f"{'Gamma' if name == 'gamma' else name} = {g[name][i]:.4g}")
     varying = [str(v) for v in f.attrs.get("varying", [])]
     for name in varying:
@@ -115,9 +122,10 @@ def plot_amplitude(f, i, out: Path, plt) -> Path:
     m = f["obs"].shape[0]
     if 1 < m <= 64:
         allamp = f["obs"][:, :, from_obs.index("amp")]
-        for j in range(m):
-            if j != i:
-                ax.plot(k, np.maximum(allamp[j], 1e-14), color="0.8", lw=0.5)
+        others = [j for j in range(m) if j != i]
+        for j in others:
+            ax.plot(k, np.maximum(allamp[j], 1e-14), color="0.8", lw=0.5,
+                    label=f"the other {len(others)} members" if j == others[0] else None)
     ax.plot(k, np.maximum(a, 1e-14), color="C3", lw=1.2, label=f"member {i}")
     ax.set_yscale("log")
     ax.set_xlabel("drive period")
@@ -161,28 +169,63 @@ def _last_two_snapshots(f, i, n):
     return (h[a], int(per[a])), (h[b], int(per[b]))
 
 
+def _profile_scale(curves):
+    """How to draw h: (offset, factor, y label). Profiles that vary by 5% or more are drawn as h; nearly
+    flat ones as h minus their mean level, in units of a power of ten, so that the axis needs no offset
+    and its label states the scale."""
+    spread = max(float(np.nanmax(c) - np.nanmin(c)) for c in curves)
+    level = float(np.nanmean(np.concatenate(curves)))
+    if not np.isfinite(spread) or spread >= 0.05 * max(level, 1e-300):
+        return 0.0, 1.0, "h / h0"
+    k = int(np.floor(np.log10(spread)))
+    return level, 10.0 ** (-k), f"(h - {level:.6g}) / 1e{k}  [h0]"
+
+
 def plot_profiles(f, i, out: Path, plt) -> Path | None:
     x, n = _positions(f, i)
     fig, ax = plt.subplots(figsize=(7, 4))
     last = _last_two_snapshots(f, i, n)
+    curves, labels, styles, kind = [], [], [], None
     if last is not None:
         (ha, pa), (hb, pb) = last
-        ax.plot(x, ha, label=f"period {pa + 1}")
-        ax.plot(x, hb, label=f"period {pb + 1}")
-        ax.plot(x, 0.5 * (ha + hb), "k--", lw=0.8, label="mean of the two")
+        ha, hb = ha.astype(np.float64), hb.astype(np.float64)
+        curves = [ha, hb, 0.5 * (ha + hb)]
+        labels = [f"period {pa + 1}", f"period {pb + 1}", "mean of the two"]
+        styles = [dict(), dict(), dict(color="k", ls="--", lw=0.8)]
         if pb - pa != 1:
             ax.text(0.01, 0.97, f"snapshots are {pb - pa} periods apart", transform=ax.transAxes,
                     va="top", fontsize=8)
-    if not ax.lines and "final" in f:
-        hf = f["final/h"][i][:n]
+        kind = "snapshots"
+    elif "final" in f:
+        hf = f["final/h"][i][:n].astype(np.float64)
         if np.isfinite(hf).any():
-            ax.plot(x, hf, label="final state (no snapshots stored)")
-    if not ax.lines:
+            curves, labels, styles = [hf], ["final state (no snapshots stored)"], [dict()]
+        kind = "final"
+    if not curves:
         plt.close(fig)
         return None
+    ds = f["snapshots/h"] if kind == "snapshots" else f["final/h"]
+    eps = float(np.finfo(ds.dtype).eps) if ds.dtype.kind == "f" else 0.0
+    spread = max(float(np.nanmax(c) - np.nanmin(c)) for c in curves)
+    if spread <= 64 * eps * max(abs(float(np.nanmean(curves[0]))), 1.0):
+        # flat to within the stored precision: what is left is rounding of h, not a profile
+        level = float(np.nanmean(np.concatenate(curves)))
+        for c, lab, st in zip(curves, labels, styles):
+            ax.plot(x, np.full_like(x, float(np.nanmean(c))), label=lab, **st)
+        ax.set_ylim(level - 0.1, level + 0.1)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.set_ylabel("h / h0")
+        ax.text(0.02, 0.04, f"flat to the precision of the stored {ds.dtype} h: max h - min h = {spread:.2g}\n"
+                f"(under 64 rounding steps); each profile is drawn at its mean", transform=ax.transAxes, fontsize=8)
+    else:
+        off, fac, ylab = _profile_scale(curves)
+        for c, lab, st in zip(curves, labels, styles):
+            ax.plot(x, (c - off) * fac, label=lab, **st)
+        ax.set_ylabel(ylab)
+        ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_xlabel(_xlabel(f, i))
-    ax.set_ylabel("h / h0")
-    ax.set_title("profiles at two consecutive periods: " + _member_label(f, i), fontsize=8)
+    what = "profiles at two consecutive periods" if kind == "snapshots" else "final profile"
+    ax.set_title(f"{what}: " + _member_label(f, i), fontsize=8)
     ax.legend(fontsize=8)
     return save_figure(fig, out / "profiles.png", plt)
 
@@ -222,6 +265,8 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
     xname, yname = _map_axes(f, xname, yname)
     if xname is None:
         return None
+    if yname is None:
+        return plot_scan(f, out, plt, xname)
     if "refine" in f.attrs and yname is not None:
         ref = json.loads(f.attrs["refine"] or "{}")
         if {xname, yname} <= set(ref.get("parameters", [])) and int(f["members/round"][...].max()) > 0:
@@ -230,7 +275,7 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
     v = f["members/verdict"][...].astype(int)
     done = f["members/done"][...].astype(bool)
     x = g[xname][...]
-    y = g[yname][...] if yname is not None else f["members/repeat"][...].astype(float)
+    y = g[yname][...]
     xs, xi = np.unique(x, return_inverse=True)
     ys, yi = np.unique(y, return_inverse=True)
     ncat = len(names) + 1
@@ -240,7 +285,6 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
     has = counts.sum(axis=2) > 0
     major = np.where(has, counts.argmax(axis=2), len(names))
     from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
 
     labels = names + ["not run"]
     cmap = ListedColormap([VERDICT_COLORS.get(n, "#ffffff") for n in labels])
@@ -254,6 +298,10 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
         return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
 
     ax.pcolormesh(edges(xs), edges(ys), major, cmap=cmap, norm=norm, shading="flat", edgecolors="w", linewidth=0.3)
+    if xs.size <= 12:          # few values: tick each one, at its cell's centre
+        ax.set_xticks(xs)
+    if ys.size <= 12:
+        ax.set_yticks(ys)
     reps = counts.sum(axis=2)
     if reps.max() > 1 and xs.size * ys.size <= 400:
         osc = counts[:, :, 2] + counts[:, :, 3]
@@ -265,21 +313,89 @@ def plot_map(f, out: Path, plt, xname=None, yname=None) -> Path | None:
         px, py = (1.6, 2.5) if xname == "omega" else (2.5, 1.6)
         ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", ls="", label="paper's oscillon (Fig. 5)")
         ax.legend(loc="upper right", fontsize=8)
-    present = sorted(set(major[has].ravel().tolist()))
-    handles = [Patch(facecolor=VERDICT_COLORS[labels[k]], edgecolor="k", label=labels[k]) for k in present]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
-    lab = {"gamma": "Gamma", "omega": "omega"}
-    ax.set_xlabel(lab.get(xname, xname))
-    ax.set_ylabel(lab.get(yname, yname) if yname is not None else "seed repeat")
-    ax.set_title(f"{f.attrs['scene_name']}: verdict of {m} members (majority per point)", fontsize=9)
+    fig.legend(handles=_verdict_handles(labels, cat), loc="lower center", ncol=4, fontsize=8)
+    ax.set_xlabel(_axis_label(f, xname))
+    ax.set_ylabel(_axis_label(f, yname))
+    mixed = int(((counts > 0).sum(axis=2) > 1).sum())
+    note = f"; {mixed} points with mixed verdicts (counts: oscillons / members)" if mixed else ""
+    ax.set_title(f"{f.attrs['scene_name']}: verdict of {m} members (majority per point{note})", fontsize=9)
     return save_figure(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
+
+
+def _axis_label(f, name) -> str:
+    """A parameter's axis label with its unit, e.g. 'Gamma', 'ic_width  [h0]'."""
+    sym = {"gamma": "Gamma", "omega": "omega"}.get(name, name)
+    unit = ""
+    ds = f["members/params"].get(name)
+    if ds is not None:
+        u = ds.attrs.get("unit", "1")
+        unit = u.decode() if isinstance(u, bytes) else str(u)
+    return sym if unit in ("", "1") else f"{sym}  [{unit}]"
+
+
+def _verdict_handles(labels, codes):
+    """Legend patches for every verdict that occurs among `codes` (indices into labels), with counts."""
+    from matplotlib.patches import Patch
+
+
+    codes = np.asarray(codes).ravel()
+    out = []
+    for k, name in enumerate(labels):
+        n = int((codes == k).sum())
+        if n:
+            out.append(Patch(facecolor=VERDICT_COLORS.get(name, "#ffffff"), edgecolor="k", label=f"{name} ({n})"))
+    return out
+
+
+def plot_scan(f, out: Path, plt, xname) -> Path | None:
+    """A scan with one varying parameter: per member, the observables the verdict reads against that
+    parameter, coloured by verdict (seed repeats side by side at the same abscissa)."""
+    g = f["members/params"]
+    names = list(f.attrs["verdict_names"])
+    done = f["members/done"][...].astype(bool)
+    v = f["members/verdict"][...].astype(int)
+    x = g[xname][...]
+    met = f["members/metrics"]
+    thr = json.loads(f.attrs["thresholds"])
+    panels = [
+        ("amp_max", "max amplitude max h - min h  [h0]", True, "flat_amp"),
+        ("p2_ratio", "period-2 ratio: median d2 / median d1", True, "period2_ratio"),
+        ("extent_frac", "excited extent / domain size", False, "extent_fraction"),
+    ]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 7.5), sharex=True)
+    for ax, (key, label, log, line) in zip(axes, panels):
+        if key not in met:
+            ax.set_visible(False)
+            continue
+        y = met[key][...]
+        for k, name in enumerate(names):
+            sel = done & (v == k) & np.isfinite(y)
+            if log:
+                sel &= y > 0
+            if sel.any():
+                ax.plot(x[sel], y[sel], "o", ms=5, mfc=VERDICT_COLORS[name], mec="k", mew=0.5, ls="")
+        if thr.get(line) is not None:
+            ax.axhline(thr[line], color="k", ls=":", lw=0.8)
+            ax.text(0.99, thr[line], f"{line} ", transform=ax.get_yaxis_transform(), ha="right", va="bottom",
+                    fontsize=7)
+        if log and np.any(done & np.isfinite(y) & (y > 0)):
+            ax.set_yscale("log")
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel(_axis_label(f, xname))
+    fig.legend(handles=_verdict_handles(names, v[done]), loc="lower center", ncol=5, fontsize=8)
+    reps = int(f["members/repeat"][...].max()) + 1
+    m = int(done.sum())
+    axes[0].set_title(f"{f.attrs['scene_name']}: {m} members over {xname}"
+                      + (f", {reps} seeds per point" if reps > 1 else "")
+                      + f" (verdict from the last {thr.get('last', '?')} periods)", fontsize=9)
+    return save_figure(fig, out / "scan.png", plt, rect=(0, 0.05, 1, 1))
 
 
 def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
     """An adaptive map: every point of the finest lattice coloured by the verdict of the
     nearest member point (in units of the finest spacing), the member points on top."""
     from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
     from scipy.spatial import cKDTree
 
     g = f["members/params"]
@@ -318,12 +434,9 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
         if x0 <= px <= x1 and y0 <= py <= y1:
             ax.plot([px], [py], marker="*", ms=14, mfc="none", mec="k", ls="", label="paper's oscillon (Fig. 5)")
     ax.legend(loc="upper right", fontsize=8)
-    present = sorted(set(lab.tolist()))
-    handles = [Patch(facecolor=VERDICT_COLORS[names[k]], edgecolor="k", label=names[k]) for k in present]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
-    lbl = {"gamma": "Gamma", "omega": "omega"}
-    ax.set_xlabel(lbl.get(xname, xname))
-    ax.set_ylabel(lbl.get(yname, yname))
+    fig.legend(handles=_verdict_handles(names, v), loc="lower center", ncol=4, fontsize=8)
+    ax.set_xlabel(_axis_label(f, xname))
+    ax.set_ylabel(_axis_label(f, yname))
     rounds = ref.get("members_per_round", [])
     ax.set_title(f"{f.attrs['scene_name']}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
                  f"(a uniform grid at this resolution: {ref.get('uniform_members', '?')})", fontsize=9)
