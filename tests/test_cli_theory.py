@@ -164,3 +164,27 @@ def test_theory_command_answers_within_two_seconds_including_start_up(argv):
         best = min(best, time.perf_counter() - t0)
         assert r.returncode == 0, r.stderr
     assert best < 2.0
+
+
+@pytest.mark.parametrize("argv", [
+    ["theory", "bounce", "--gamma", "4.0"],
+    ["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
+    ["theory", "neutral", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1", "--n", "5"],
+    ["theory", "floquet", "--q", "0.5", "--v0", "6", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
+])
+def test_theory_json_names_the_unit_of_every_numeric_field(argv, capsys):
+    def check(obj):
+        numeric = {k for k, v in obj.items() if k != "units" and not isinstance(v, (bool, dict, str))
+                   and v is not None}
+        assert numeric <= set(obj["units"]), numeric - set(obj["units"])
+        for v in obj.values():
+            if isinstance(v, dict) and v is not obj["units"]:
+                check(v)
+
+    check(_json(argv, capsys))
+
+
+def test_theory_accepts_the_scene_name_B0_for_the_bottom_friction(capsys):
+    a = _json(["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], capsys)
+    b = _json(["theory", "critical", "--B0", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], capsys)
+    assert a == b and a["B"] == 0.08

@@ -65,14 +65,42 @@ def register(subparsers) -> None:
 
 
 def _coef_args(p) -> None:
-    p.add_argument("--B", type=float, required=True, help="bottom friction B >= 0")
-    p.add_argument("--D1", type=float, required=True, help="diffusion D1 > 0")
-    p.add_argument("--D2", type=float, required=True, help="viscosity D2 > 0")
-    p.add_argument("--omega", type=float, required=True, help="dimensionless frequency omega > 0")
+    p.add_argument("--B", "--B0", dest="B", type=float, required=True,
+                   help="bottom friction B >= 0 [1/tau]: a scene's B0 (the linear theory of the flat layer has no "
+                        "repose term, so B1 and kappa do not enter; --B0 is the same option)")
+    p.add_argument("--D1", type=float, required=True,
+                   help="height diffusion D1 > 0 [h0^2/tau] (a scene's D1; constant: h = 1 in the flat layer)")
+    p.add_argument("--D2", type=float, required=True,
+                   help="viscosity D2 > 0 [h0^2/tau] (a scene's D2; with fluidization on, a layer at rest has "
+                        "D2 (1 + eta))")
+    p.add_argument("--omega", type=float, required=True, help="dimensionless frequency omega > 0 (w sqrt(h0/g))")
+
+
+#: units of the fields of the theory commands' JSON (docs/model.md, "Units"); "1": dimensionless
+UNITS = {
+    "gamma": "1", "Gamma_c": "1", "period": "drive periods", "span": "drive periods", "n_flights": "1",
+    "impact_speeds": "g/omega_bar", "f_mean": "g/omega_bar", "f": "g/omega_bar", "f_c": "g/omega_bar",
+    "takeoff_phases": "rad", "landing_phases": "rad",
+    "q": "1/h0", "q_c": "1/h0", "Q2_c": "1", "wavelength": "h0", "v0": "sqrt(g h0)", "v0_c": "sqrt(g h0)",
+    "v0_neutral": "sqrt(g h0)", "beta": "1", "delta": "1", "B": "1/tau", "D1": "h0^2/tau", "D2": "h0^2/tau",
+    "omega": "1", "T": "tau", "s": "1", "dominant": "1", "abs_dominant": "1", "s_simulated": "1",
+    "rel_error": "1",
+}
+
+
+def _with_units(obj):
+    """A JSON object with a "units" entry naming the unit of each of its numeric fields (nested too)."""
+    if not isinstance(obj, dict):
+        return obj
+    out = {k: _with_units(v) for k, v in obj.items()}
+    units = {k: UNITS[k] for k in obj if k in UNITS}
+    if units:
+        out["units"] = units
+    return out
 
 
 def _dump(obj) -> None:
-    print(json.dumps(obj, indent=2, allow_nan=False))
+    print(json.dumps(_with_units(obj), indent=2, allow_nan=False))
 
 
 def _num(x):
