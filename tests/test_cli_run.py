@@ -169,6 +169,15 @@ def test_check_states_the_member_counts_without_running(capsys):
     assert "49 members" in out and "uniform grid at that spacing would have 18721 members" in out
 
 
+
+def test_check_refuses_a_device_that_does_not_exist_before_anything_runs(tmp_path, capsys):
+    assert main(["run", "--check", "--device", "cuda:99"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vibsand: error: --device = 'cuda:99': no such device here") and err.count("\n") == 1
+    assert main(["run", "--check", "--device", "cpu"]) == 0
+    assert "device cpu" in capsys.readouterr().out
+
+
 @pytest.mark.heavy
 def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members(tmp_path):
     """With an empty Warp kernel cache the run says what it compiles and where the cache is; the

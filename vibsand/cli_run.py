@@ -63,14 +63,17 @@ def _cmd(args) -> int:
         raise InputError("--device", args.device, "must be a Warp device name such as cpu or cuda:0")
     out = args.output or f"{scene.name}.h5"
     if args.check:
-        from .runner import check_cost, check_memory
+        from .runner import check_cost, check_device, check_memory
 
+        dev = args.device or scene.numerics.device
+        if args.workers is None and args.scheduler is None:   # a cluster's devices are its workers'
+            dev = check_device(dev, "numerics.device" if args.device is None else "--device")
         check_memory(scene)
         check_cost(scene)
         groups = len(set(scene.members.group_keys()))
         print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
               f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
-              f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}")
+              f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}; device {dev}")
         if scene.refine is not None:
             from .refine import Lattice
 
