@@ -64,6 +64,16 @@ RADIAL_RADIUS, RADIAL_CELLS = 20.0, 128   # the same grid spacing as the planar 
 SEARCH = dict(ic_amp=(1.0, 2.0, 4.0, 8.0), ic_width=(1.0, 2.0, 4.0), ic_depth=(0.0, 0.3, 0.6))
 
 
+
+def _plain_log_ticks(axis) -> None:
+    """Ticks of a log axis spanning a decade or two at 1, 2, 3, 5 x 10^k, labelled as plain numbers
+    (0.6, 2, 30) instead of matplotlib's 6 x 10^-1 labels, which overlap on such short axes."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
 def umbanhowar_swinney_wavelength(omega):
     """lambda / h0 = 1 + 1.1 (f*)^-1.32 with f* = omega / (2 pi) (Umbanhowar & Swinney's fit)."""
     fs = np.asarray(omega, dtype=np.float64) / TWO_PI
@@ -155,6 +165,7 @@ def fig2(out: Path, quick: bool, say) -> dict:
     ax.plot(ew, eg, "ks", ms=8, mfc="none", mew=1.5,
             label="experiment (Bizon et al., $h_0$ = 2.98 mm): 2.7 at $\\omega$ = 1, 2.3 at $\\omega$ = 4")
     ax.set_xscale("log")
+    _plain_log_ticks(ax.xaxis)
     ax.set_xlabel(r"$\omega = \bar\omega \sqrt{h_0/g}$")
     ax.set_ylabel(r"$\Gamma_c$ (linear onset of subharmonic waves)")
     ax.set_title("Fig. 2: neutral curves of the paper's three fits (linear Floquet theory)", fontsize=10)
@@ -200,6 +211,8 @@ def fig3(out: Path, quick: bool, say) -> dict:
     for a in (a1, a2):
         a.set_xscale("log")
         a.set_yscale("log")
+        _plain_log_ticks(a.xaxis)
+        _plain_log_ticks(a.yaxis)
         a.legend(fontsize=7.5)
     a1.set_xlabel(r"$\omega$")
     a1.set_ylabel(r"critical wavenumber $q_c$ [$1/h_0$]")
