@@ -15,7 +15,7 @@ def register(sub) -> None:
     )
     p.add_argument("--out", default="vibsand-reproduce", metavar="DIR",
                    help="output directory for fig1.png ... fig6.png, fig_radial.png, reproduce.json "
-                        "(default: ./vibsand-reproduce; `--out docs/img` regenerates the README gallery)")
+                        "(default: ./vibsand-reproduce; `--out docs/img` regenerates docs/gallery.md's pictures)")
     p.add_argument("--quick", action="store_true",
                    help="CI mode: 2 hysteresis seeds, 60-period oscillon runs, no initial-condition search")
     p.set_defaults(func=_cmd)
@@ -34,5 +34,13 @@ def _cmd(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise InputError("--out", str(out), f"cannot create the directory: {e.strerror or e}") from None
-    reproduce(out, quick=args.quick, say=lambda s: print(s, flush=True))
+    import sys
+
+    from . import compile_note
+
+    before = compile_note.listen(lambda line: print(f"vibsand: {line}", file=sys.stderr, flush=True))
+    try:
+        reproduce(out, quick=args.quick, say=lambda s: print(s, flush=True))
+    finally:
+        compile_note.listen(before)
     return 0
