@@ -227,10 +227,13 @@ def test_cuda_agreement_script_on_the_cpu_gives_0_for_loop_and_a_few_ulp_for_til
     assert "max|dh|" in out
 
 
+#: the script calls `python3`: the interpreter running these tests, also from a venv not activated
+_PATH = os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")
+
 def test_gpu_session_first_and_tune_modes_run_every_stage_at_a_tiny_size_on_the_cpu(tmp_path):
     """The device call's script with every flag it passes, so none is found broken on the GPU machine
     (the CUDA-test stage is left out here: it is the suite itself)."""
-    env = dict(os.environ, DEV="cpu", SIZE="4x32", SWEEP="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0")
+    env = dict(os.environ, PATH=_PATH, DEV="cpu", SIZE="4x32", SWEEP="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0")
     res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "first"], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
@@ -252,7 +255,7 @@ def test_gpu_session_first_and_tune_modes_run_every_stage_at_a_tiny_size_on_the_
 
 def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cpu(tmp_path):
     """The chunk mode's flags, with Warp's cooperative CPU blocks standing in for CUDA."""
-    env = dict(os.environ, DEV="cpu", SIZE="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0", KS="2,4", CAPS="96",
+    env = dict(os.environ, PATH=_PATH, DEV="cpu", SIZE="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0", KS="2,4", CAPS="96",
                CHUNK_F64="1", KS64="4", CAPS64="128", CHUNK_SIZES="4x32", KSZ="4")
     res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "chunk"], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=900)
