@@ -110,6 +110,9 @@ BAD = [
     (["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12"], "the following arguments are required: --omega"),
     (["theory", "critical", "--B", "-1", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = -1.0"),
     (["theory", "critical", "--B", "nan", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = nan"),
+    (["theory", "critical", "--B0", "-1", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = -1.0"),
+    (["theory", "neutral", "--B0", "-1", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = -1.0"),
+    (FLQ + ["--B0", "inf", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = inf"),
     (["theory", "critical", "--B", "0.08", "--D1", "0", "--D2", "0.12", "--omega", "1"], "D1 = 0.0"),
     (["theory", "critical", "--B", "0.08", "--D1", "inf", "--D2", "0.12", "--omega", "1"], "D1 = inf"),
     (["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "-0.1", "--omega", "1"], "D2 = -0.1"),
@@ -547,6 +550,7 @@ def run_cost(sc) -> float:
 
 @settings(max_examples=int(os.environ.get("VIBSAND_FUZZ_EXAMPLES", "250")), deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@pytest.mark.heavy
 @given(scene_bytes())
 def test_malformed_and_extreme_scene_files_at_vibsand_run(raw):
     """Only three outcomes: a completed run (exit 0), a clean InputError naming its field (exit 2, one line,

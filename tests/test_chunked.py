@@ -10,6 +10,8 @@ from vibsand.errors import InputError
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 GEOMETRIES = [("planar", "periodic", 2), ("planar", "wall", 2), ("radial", "wall", 2), ("planar", "periodic", 1)]
 
 

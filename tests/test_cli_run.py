@@ -35,6 +35,7 @@ def vibsand(*args, cwd=None):
                           timeout=300)
 
 
+@pytest.mark.heavy
 def test_run_without_a_scene_runs_the_default_scene(tmp_path):
     r = vibsand("run", "-o", "def.h5", "--no-progress", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -45,6 +46,7 @@ def test_run_without_a_scene_runs_the_default_scene(tmp_path):
         assert "snapshots" in f and np.isfinite(f["snapshots/h"][...]).all()
 
 
+@pytest.mark.heavy
 def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text(GOOD)

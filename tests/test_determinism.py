@@ -141,6 +141,7 @@ def test_rerun_in_a_fresh_ensemble_is_bit_identical_including_chaotic_drives():
     assert np.array_equal(h1, h2) and np.array_equal(v1, v2) and np.array_equal(o1, o2, equal_nan=True)
 
 
+@pytest.mark.heavy
 def test_the_time_step_floor_does_not_depend_on_the_other_members():
     """Regression (fixed in c8566d9): the floor was 1e-12 * 2 pi / min(omega) over the batch."""
     # member 0: a short period (omega = 100) and a stiff diffusion, dt ~ 1e-6: fine alone
@@ -158,6 +159,7 @@ def test_the_time_step_floor_does_not_depend_on_the_other_members():
 
 
 # -- the drive of a member does not depend on its batch ----------------------------------
+@pytest.mark.heavy
 def test_a_members_drive_does_not_depend_on_the_other_gammas_of_the_batch():
     """ball.attractor's vectorised path converges batch-wise (its last bits depend on the other
     Gammas of the call), so the solver's schedules solve each distinct Gamma alone."""

@@ -21,6 +21,8 @@ from vibsand.runner import plan_batches, run_scene  # noqa: E402
 from vibsand.scene import parse_scene
 from vibsand.store import differing_datasets  # noqa: E402
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 SCAN = """
 name = "dist-scan"
 periods = 40

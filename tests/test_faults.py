@@ -26,6 +26,8 @@ from vibsand.runner import run_scene
 from vibsand.scene import parse_scene
 from vibsand.store import differing_datasets, read_datasets
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 SCENE = """
 name = "faults"
 periods = 12

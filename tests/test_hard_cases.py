@@ -17,6 +17,8 @@ import pytest
 from vibsand.drive import EV_KICK, EV_TAKEOFF, ball_schedule, window_events
 from vibsand.params import ParamTable
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 _path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "hard_cases.py"
 _spec = importlib.util.spec_from_file_location("vibsand_hard_cases", _path)
 hc = importlib.util.module_from_spec(_spec)

@@ -18,6 +18,8 @@ from vibsand.kernels.step import build_kernels  # noqa: E402
 from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
 from vibsand.solver import Effects  # noqa: E402
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 
 @functools.lru_cache(maxsize=None)
 def _resources():

@@ -67,6 +67,7 @@ def test_bad_plot_inputs_exit_2(scan, tmp_path, capsys):
     assert err.count("vibsand: error:") == 3 and "Traceback" not in err
 
 
+@pytest.mark.heavy
 def test_ramp_file_gets_the_loop_and_histograms(tmp_path):
     text = """
 name = "plotramp"

@@ -28,6 +28,7 @@ def axis_value(r, h):
     return h[0] - b * r0 * r0
 
 
+@pytest.mark.heavy
 def test_central_value_converges_at_second_order_under_refinement():
     ns = [32, 64, 128, 256]
     centre = [axis_value(*run_bump(n)) for n in ns]

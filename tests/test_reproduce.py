@@ -21,6 +21,8 @@ from vibsand.reproduce import (
 )
 from vibsand.verdict import Thresholds
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 FIGURES = ("fig1.png", "fig2.png", "fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig_radial.png")
 QUICK_LIMIT_S = 180.0
 

@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

@@ -154,6 +154,7 @@ def _generated_source(kernel):
     return open(sorted(files, key=os.path.getmtime)[-1]).read()
 
 
+@pytest.mark.heavy
 def test_disabled_effect_is_absent_from_the_generated_code():
     from vibsand.kernels.step import build_kernels
     import warp as wp

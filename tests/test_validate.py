@@ -72,6 +72,7 @@ def _dominant(mat):
     return s[np.argmax(np.abs(s))]
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
 def test_error_falls_at_second_order_in_dx(geometry):
     case = CASES["unstable"]
