@@ -64,7 +64,7 @@ def test_fig2_gamma_c_matches_linear_theory_and_the_experiment(quick):
             assert abs(got[key] - EXPERIMENT_ONSET[w]) < 0.25
             assert f"{ref:.4f}" in text
         assert got["max_dev_experiment"] < 0.25
-    # the README's table: fit 1 gives 2.615 at omega = 1 and 2.323 at omega = 4
+    # docs/gallery.md's table: fit 1 gives 2.615 at omega = 1 and 2.323 at omega = 4
     assert fits[0]["gamma_c_omega1"] == pytest.approx(2.61535586633, abs=1e-9)
     assert fits[0]["gamma_c_omega4"] == pytest.approx(2.32279745159, abs=1e-9)
     assert experiment_gamma_c(1.0) == pytest.approx(2.7) and experiment_gamma_c(4.0) == pytest.approx(2.3)
