@@ -89,6 +89,12 @@ class Effects:
         return flags
 
 
+def _copy_note(kernel) -> str:
+    """', copy 2 for a second thread' for a per-thread copy of a tiled CPU kernel (kernels.tiled.cpu_launch_copy)."""
+    r = int(getattr(kernel, "vibsand_build", {}).get("replica", 0) or 0)
+    return f", copy {r + 1} for thread {r + 1}" if r else ""
+
+
 @dataclass
 class Window:
     """Result of one launch window of K periods (arrays with the ensemble axis first)."""
@@ -363,7 +369,8 @@ class Ensemble:
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel in ("tiled", "chunked"):
             with self._tiled_launch(self.tiled_kernel) as kernel, \
-                    compiling(kernel, d, f"{self.kernel} step ({self._build_label()})", self.launch_block_dim):
+                    compiling(kernel, d, f"{self.kernel} step ({self._build_label()}){_copy_note(kernel)}",
+                              self.launch_block_dim):
                 wp.launch_tiled(
                     kernel, dim=[m],
                     inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
