@@ -1,5 +1,6 @@
 """`vibsand run`: the default scene works out of the box, bad input exits 2 with one line and
 no traceback before any compute, an existing output is kept without --overwrite."""
+import re
 import subprocess
 import sys
 
@@ -34,6 +35,7 @@ def vibsand(*args, cwd=None):
                           timeout=300)
 
 
+@pytest.mark.heavy
 def test_run_without_a_scene_runs_the_default_scene(tmp_path):
     r = vibsand("run", "-o", "def.h5", "--no-progress", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -48,6 +50,7 @@ def test_run_without_a_scene_runs_the_default_scene(tmp_path):
         assert [x.decode() for x in f["members/ic_kind"][...]] == ["oscillon", "flat"]
 
 
+@pytest.mark.heavy
 def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text(GOOD)
@@ -170,3 +173,42 @@ def test_check_states_the_member_counts_without_running(capsys):
     assert main(["run", "onset-refine", "--check"]) == 0
     out = capsys.readouterr().out
     assert "49 members" in out and "uniform grid at that spacing would have 18721 members" in out
+
+
+
+def test_check_refuses_a_device_that_does_not_exist_before_anything_runs(tmp_path, capsys):
+    assert main(["run", "--check", "--device", "cuda:99"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vibsand: error: --device = 'cuda:99': no such device here") and err.count("\n") == 1
+    assert main(["run", "--check", "--device", "cpu"]) == 0
+    assert "device cpu" in capsys.readouterr().out
+
+
+@pytest.mark.heavy
+def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members(tmp_path):
+    """With an empty Warp kernel cache the run says what it compiles and where the cache is; the
+    bar counts finished members as whole numbers; a second run (cache full) and a --no-progress
+    run say nothing of compiling, and --no-progress writes nothing to stderr at all."""
+    import os
+
+    scene = tmp_path / "s.toml"
+    scene.write_text(GOOD.replace("[numerics]", "[numerics]\nbatch_size = 1"))
+    cache = tmp_path / "cache"
+    env = dict(os.environ, WARP_CACHE_PATH=str(cache))
+
+    def run(*extra):
+        return subprocess.run([sys.executable, "-m", "vibsand", "run", str(scene), "-o", str(tmp_path / "o.h5"),
+                               "--overwrite", *extra], capture_output=True, text=True, env=env, timeout=600)
+
+    first = run()
+    assert first.returncode == 0, first.stderr
+    notes = [ln for ln in first.stderr.replace("\r", "\n").splitlines() if "compiling Warp kernels" in ln]
+    assert notes and all("first run only" in n and str(cache) in n for n in notes), first.stderr
+    assert "compiled in" in first.stderr
+    counts = re.findall(r"\| (\S+)/2 members done", first.stderr)
+    assert counts and all(c in ("0", "1", "2") for c in counts), first.stderr
+    assert counts[-1] == "2"
+    again = run()
+    assert again.returncode == 0 and "compiling" not in again.stderr, again.stderr
+    quiet = run("--no-progress")
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr

@@ -5,7 +5,6 @@ import json
 import math
 import subprocess
 import sys
-import time
 import types
 
 import pytest
@@ -157,10 +156,39 @@ def test_bad_input_in_a_subprocess_has_no_traceback(argv, field):
     ["theory", "floquet", "--q", "0.5", "--v0", "6"] + FIT,
 ])
 def test_theory_command_answers_within_two_seconds_including_start_up(argv):
+    """Measured as the CPU time the command takes (user + system, start-up included), the better of
+    two runs: on a machine whose cores other jobs share, the wall time also counts their work."""
+    import resource
+
     best = math.inf
-    for _ in range(2):                       # the better of two runs: robust to a busy machine
-        t0 = time.perf_counter()
+    for _ in range(2):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         r = subprocess.run([sys.executable, "-m", "vibsand"] + argv, capture_output=True, text=True, timeout=60)
-        best = min(best, time.perf_counter() - t0)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        best = min(best, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
         assert r.returncode == 0, r.stderr
     assert best < 2.0
+
+
+@pytest.mark.parametrize("argv", [
+    ["theory", "bounce", "--gamma", "4.0"],
+    ["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
+    ["theory", "neutral", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1", "--n", "5"],
+    ["theory", "floquet", "--q", "0.5", "--v0", "6", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
+])
+def test_theory_json_names_the_unit_of_every_numeric_field(argv, capsys):
+    def check(obj):
+        numeric = {k for k, v in obj.items() if k != "units" and not isinstance(v, (bool, dict, str))
+                   and v is not None}
+        assert numeric <= set(obj["units"]), numeric - set(obj["units"])
+        for v in obj.values():
+            if isinstance(v, dict) and v is not obj["units"]:
+                check(v)
+
+    check(_json(argv, capsys))
+
+
+def test_theory_accepts_the_scene_name_B0_for_the_bottom_friction(capsys):
+    a = _json(["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], capsys)
+    b = _json(["theory", "critical", "--B0", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], capsys)
+    assert a == b and a["B"] == 0.08

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compile_note import compiling
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
@@ -88,6 +89,12 @@ class Effects:
         return flags
 
 
+def _copy_note(kernel) -> str:
+    """', copy 2 for a second thread' for a per-thread copy of a tiled CPU kernel (kernels.tiled.cpu_launch_copy)."""
+    r = int(getattr(kernel, "vibsand_build", {}).get("replica", 0) or 0)
+    return f", copy {r + 1} for thread {r + 1}" if r else ""
+
+
 @dataclass
 class Window:
     """Result of one launch window of K periods (arrays with the ensemble axis first)."""
@@ -140,7 +147,7 @@ class Ensemble:
     n_cells     N, cells per layer
     seeds       (M,) int seeds of the initial-condition noise (default: member index)
     drive       "ball" (kicks and contact from the inelastic-ball attractor at Gamma) or
-                "delta" (kick v0 once per period at t = j T, MODEL.md eq8)
+                "delta" (kick v0 once per period at t = j T, docs/model.md, "The drive")
     precision   "float32" or "float64" for h and v (time is always float64)
     safety      time-step safety factor in (0, 1]: dt = safety * (stability limit)
     ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
@@ -274,7 +281,14 @@ class Ensemble:
             self.h.assign((h0 - 1.0).astype(self.np_dtype))
             self.v.assign(v0.astype(self.np_dtype))
         seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
-        wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
+        with compiling(self.init_kernel, d, f"initial state and loop step ({self._build_label()})"):
+            wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
+
+    def _build_label(self) -> str:
+        """What a kernel build is for, in a few words (for the compile note)."""
+        e = self.effects
+        eff = ", ".join(e.enabled) or "no effects"
+        return f"{e.geometry} {e.boundary}, {eff}, {self.n} cells, {self.precision}"
 
     def _build_chunked(self, cells_per_lane: int) -> None:
         from .kernels.chunked import build_chunked_kernel, chunk_lanes
@@ -354,7 +368,9 @@ class Ensemble:
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         if self.kernel in ("tiled", "chunked"):
-            with self._tiled_launch(self.tiled_kernel) as kernel:
+            with self._tiled_launch(self.tiled_kernel) as kernel, \
+                    compiling(kernel, d, f"{self.kernel} step ({self._build_label()}){_copy_note(kernel)}",
+                              self.launch_block_dim):
                 wp.launch_tiled(
                     kernel, dim=[m],
                     inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
@@ -363,14 +379,15 @@ class Ensemble:
                     block_dim=self.launch_block_dim, device=d,
                 )
         else:
-            wp.launch(
-                self.advance_kernel, dim=m,
-                inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
-                        self.par, self.t_state, self.contact_state, self.status, self.steps,
-                        ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                        n, float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
-                device=d,
-            )
+            with compiling(self.advance_kernel, d, f"loop step ({self._build_label()})"):
+                wp.launch(
+                    self.advance_kernel, dim=m,
+                    inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
+                            self.par, self.t_state, self.contact_state, self.status, self.steps,
+                            ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
+                            n, float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
+                    device=d,
+                )
         self.period = p1
         steps = self.steps.numpy().astype(np.int64)
         self.total_steps += steps
