@@ -201,6 +201,38 @@ BAD = [
     (["verify", "{dir}/text.txt"], "file = '{dir}/text.txt': is not a readable HDF5 file"),
     (["verify", "{dir}/foreign.h5"], "file = '{dir}/foreign.h5': is not a vibsand output"),
     (["verify", "{dir}/done.h5", "--bogus"], "unrecognized arguments: --bogus"),
+    # --- shoot
+    (["shoot", "{dir}/no-such.h5"], "FILE.h5 = '{dir}/no-such.h5'"),
+    (["shoot", "{dir}/text.txt"], "FILE.h5 = '{dir}/text.txt'"),
+    (["shoot", "{dir}/done.h5", "--member", "5"], "--member = 5"),
+    (["shoot", "{dir}/done.h5", "--select", "oscillon"], "--select = 'oscillon'"),
+    (["shoot", "{dir}/done.h5", "--select", "wobbly"], "--select = 'wobbly'"),
+    (["shoot", "{dir}/done.h5", "--periods", "0"], "--periods = 0"),
+    (["shoot", "{dir}/done.h5", "--device", "cuda:7"], "--device = 'cuda:7'"),
+    (["shoot", "{dir}/done.h5", "--tol", "0"], "--tol = 0.0"),
+    (["shoot", "{dir}/done.h5", "--max-iter", "-1"], "--max-iter = -1"),
+    (["shoot", "{dir}/done.h5", "-o", "{dir}/text.txt/s.h5"], "-o = '{dir}/text.txt/s.h5'"),
+    (["shoot", "{dir}/done.h5", "-o", "{dir}"], "-o = '{dir}'"),
+    # --- continue
+    (["continue", "{dir}/no-such.h5", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"], "FILE.h5 = '{dir}/no-such.h5'"),
+    (["continue", "{dir}/done.h5", "--member", "9", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"], "--member = 9"),
+    (["continue", "{dir}/done.h5", "--select", "oscillon", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
+     "--select = 'oscillon'"),
+    (["continue", "{dir}/done.h5", "--periods", "65", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
+     "--periods = 65"),
+    (["continue", "{dir}/done.h5", "--device", "cuda:7", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
+     "--device = 'cuda:7'"),
+    (["continue", "{dir}/done.h5", "--param", "length", "--to", "1", "-o", "{dir}/b.h5"], "--param = 'length'"),
+    (["continue", "{dir}/done.h5", "--param", "gamma", "--to", "3.9", "-o", "{dir}/b.h5"], "--to = 3.9"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "-1", "-o", "{dir}/b.h5"], "--to = -1.0"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--step", "0", "-o", "{dir}/b.h5"], "--step = 0.0"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--max-step", "0.001", "-o", "{dir}/b.h5"],
+     "--max-step = 0.001"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--max-points", "1", "-o", "{dir}/b.h5"],
+     "--max-points = 1"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "-o", "{dir}/text.txt/b.h5"],
+     "-o = '{dir}/text.txt/b.h5'"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1"], "the following arguments are required: -o"),
     # --- plot
     (["plot", "{dir}/no-such.h5"], "file = '{dir}/no-such.h5'"),
     (["plot", "{dir}"], "file = '{dir}'"),
@@ -271,8 +303,10 @@ def test_every_option_of_every_subcommand_has_a_bad_input_row():
     for argv, _ in BAD:
         path = " ".join(argv[:2]) if argv[:1] == ["theory"] else " ".join(argv[:1])
         covered |= {(path, {"-o": "--output"}.get(a, a)) for a in argv if a.startswith("-")}
-        if argv[:1] in (["run"], ["plot"], ["verify"]) and len(argv) > 1 and not argv[1].startswith("-"):
-            covered.add((path, {"run": "scene", "plot": "file", "verify": "file"}[argv[0]]))
+        if argv[:1] in (["run"], ["plot"], ["verify"], ["shoot"], ["continue"]) and len(argv) > 1 \
+                and not argv[1].startswith("-"):
+            covered.add((path, {"run": "scene", "plot": "file", "verify": "file", "shoot": "file",
+                                "continue": "file"}[argv[0]]))
     missing = [po for po in _options() if po not in covered]
     assert not missing, missing
 

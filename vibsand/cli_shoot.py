@@ -11,6 +11,7 @@ layout in ``vibsand.orbit_io``.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -54,12 +55,28 @@ def _source_args(p) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
 
 
+def _check_output(path) -> None:
+    """-o must name a regular file (or nothing) in an existing folder: checked before any compute."""
+    from pathlib import Path
+
+    from .outpath import check_kind
+
+    p = Path(path)
+    check_kind(p, overwrite=True, field="-o")
+    if not p.parent.is_dir():
+        raise InputError("-o", str(path), "its folder does not exist")
+    if not os.access(p.parent, os.W_OK):
+        raise InputError("-o", str(path), "its folder is not writable")
+
+
 def _orbit(args):
     from .runner import check_device
     from .shoot import Orbit
     from .states import load_state
 
     check_range("--periods", args.periods, 1, 64)
+    if args.output:
+        _check_output(args.output)
     device = check_device(args.device)
     st = load_state(args.file, member=args.member, select=args.select,
                     fields={"file": "FILE.h5", "member": "--member", "select": "--select"})
@@ -97,8 +114,9 @@ def cmd_shoot(args) -> int:
     from .orbit_io import write_shoot
     from .shoot import newton
 
-    st, orbit, u0 = _orbit(args)
     check_range("--max-iter", args.max_iter, 0, 100)
+    check_range("--tol", args.tol, 0.0, 1.0, lo_open=True)
+    st, orbit, u0 = _orbit(args)
     _say(args, f"shooting: {st.source} member {st.member} ({st.effects.geometry}, {orbit.cells} cells, "
                f"{orbit.size} unknowns), period {orbit.periods}; one Jacobian = one launch of {orbit.size + 1} members")
     t0 = time.perf_counter()
@@ -136,8 +154,18 @@ def cmd_continue(args) -> int:
     if args.param not in CONTINUABLE:
         raise InputError("--param", args.param, "must be one of " + ", ".join(CONTINUABLE))
     check_range("--max-points", args.max_points, 2, 100000)
+    check_range("--step", args.step, 0.0, 1.0, lo_open=True)
     check_range("--max-step", args.max_step, args.step, 1.0)
+    if args.param == "gamma":
+        from .ball import GAMMA_PD
+
+        check_range("--to", args.to, 1.0, GAMMA_PD)
+    else:
+        check_range("--to", args.to, 0.0, None)
     st, orbit, u0 = _orbit(args)
+    from .params import SPECS
+
+    SPECS[args.param].check(args.to, "--to: ")
     _say(args, f"continuing {st.source} member {st.member} in {args.param} from {orbit.params[args.param]:g} "
                f"towards {args.to:g} (p = {orbit.periods}, {orbit.size} unknowns)")
     t0 = time.perf_counter()
