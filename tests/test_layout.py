@@ -73,8 +73,8 @@ def test_default_scene_opens_in_xarray_with_member_period_and_x_coordinates(defa
 def test_vibsand_open_gives_members_params_verdicts_and_observables(default_file):
     ds = vibsand.open(default_file)
     m = ds.sizes["member"]
-    assert m == 6 and ds["gamma"].dims == ("member",) and ds["gamma"].attrs["units"] == "1"
-    assert set(ds["verdict"].values) <= {"invalid", "flat", "oscillon", "several", "extended"}
+    assert m == load_scene(None).members.size and ds["gamma"].dims == ("member",) and ds["gamma"].attrs["units"] == "1"
+    assert list(ds["verdict"].values) == ["oscillon", "flat"]     # the default scene: the oscillon beside a flat start
     assert all(isinstance(v, str) for v in ds["verdict"].values)
     assert ds["amp"].dims == ("member", "period") and ds["amp"].attrs["units"] == "h0"
     np.testing.assert_array_equal(ds["amp"].values, ds["obs"].sel(observable="amp").values)

@@ -73,7 +73,8 @@ def _scale(parent, name, values, units, long_name, dtype=None):
                 return _scale(parent, name, values, units, long_name, dtype)
         ds[...] = values
     else:
-        kw = {"maxshape": (None,), "chunks": (max(1, min(4096, values.shape[0] or 1)),)} if name == "member" else {}
+        kw = ({"maxshape": (None,), "chunks": (max(1, min(4096, values.shape[0] or 1)),), "fletcher32": True}
+              if name == "member" else {})   # chunked: it grows with a [refine] member axis; checksummed like every chunked dataset
         ds = parent.create_dataset(name, data=values, dtype=dtype, **kw)
     ds.attrs["units"] = units
     ds.attrs["long_name"] = long_name

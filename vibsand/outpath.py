@@ -10,7 +10,7 @@
   devices, sockets and directories are refused before anything opens them (``os.lstat`` only: a FIFO
   is never opened, so a run cannot hang on it), with ``--overwrite`` too. A symbolic link is never
   written through: without ``--overwrite`` it is refused, with ``--overwrite`` the link itself is
-  replaced by the new file and its target is left alone.
+  replaced by the new file and the file it points to is left alone.
 """
 from __future__ import annotations
 
@@ -58,8 +58,8 @@ def check_kind(path, overwrite: bool, field: str = "output") -> os.stat_result |
                          "and never replaces anything else, not even with --overwrite")
     if stat.S_ISLNK(st.st_mode) and not overwrite:
         raise InputError(field, str(path), "is a symbolic link: vibsand does not write through links; give the "
-                         "target's own path, or pass --overwrite to replace the link itself (its target is left "
-                         "alone)")
+                         "path of the file it points to, or pass --overwrite to replace the link itself (the file "
+                         "it points to is left alone)")
     return st
 
 
