@@ -81,6 +81,7 @@ def test_gamma_continuation_stops_where_the_drive_period_doubles():
     assert br.bifurcations[-1]["kind"] == "drive-period-doubling" and "sqrt(4 + pi^2)" in br.stop_reason
 
 
+@pytest.mark.heavy
 def test_branch_file_round_trip_and_each_point_is_a_state(tmp_path):
     """write_branch/read_branch keep the branch; load_state(member=k) gives point k's state."""
     st = load_state("radial-oscillon")

@@ -14,6 +14,8 @@ from vibsand.shoot import Orbit, jacobian, newton
 from vibsand.solver import Effects
 from vibsand.states import load_state
 
+pytestmark = pytest.mark.heavy  # Newton on the oscillon and CLI runs: left out by -m "not heavy"
+
 
 @pytest.fixture(scope="module")
 def oscillon():
