@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import sys
-import time
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
@@ -27,15 +26,6 @@ import numpy as np  # noqa: E402
 from vibsand import argtypes, ball, machine  # noqa: E402
 
 DEFAULT_RANGES = [(0.0, 8.0), (2.0, 4.0), (3.3, 4.0), (6.0, 8.0)]
-
-
-def best_of(fn, k):
-    t = []
-    for _ in range(k):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return min(t)
 
 
 def main(argv=None) -> int:
@@ -55,13 +45,13 @@ def main(argv=None) -> int:
           f"{'no cycle':>8s}")
     for lo, hi in ranges:
         g = np.random.default_rng(0).uniform(lo, hi, n)
-        t = best_of(lambda: ball.attractor(g), args.repeats)
+        t = machine.best_of(lambda: ball.attractor(g), args.repeats)
         at = ball.attractor(g)
         rows.append(dict(function="attractor", gammas=n, lo=lo, hi=hi, best_s=t, max_period=int(at.period.max()),
                          no_cycle=int(at.chaotic.sum())))
     g = np.random.default_rng(0).uniform(0.0, ball.GAMMA_MAX, n)
     rows.append(dict(function="impact_speed", gammas=n, lo=0.0, hi=ball.GAMMA_MAX,
-                     best_s=best_of(lambda: ball.impact_speed(g), args.repeats), max_period=1, no_cycle=0))
+                     best_s=machine.best_of(lambda: ball.impact_speed(g), args.repeats), max_period=1, no_cycle=0))
     for r in rows:
         print(f"{r['function']:13s} {r['gammas']:8d} {r['lo']:>4g}-{r['hi']:<5g} {r['best_s']:8.3f} "
               f"{r['gammas'] / r['best_s']:10.3g} {r['max_period']:10d} {r['no_cycle']:8d}")

@@ -21,7 +21,6 @@ import argparse
 import json
 import os
 import sys
-import time
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
@@ -33,15 +32,6 @@ from vibsand.params import ParamTable  # noqa: E402
 from vibsand.reference import run_reference  # noqa: E402
 from vibsand.shoot import Orbit, jacobian  # noqa: E402
 from vibsand.states import load_state  # noqa: E402
-
-
-def best_of(fn, k):
-    t = []
-    for _ in range(k):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return min(t)
 
 
 def main(argv=None):
@@ -57,12 +47,12 @@ def main(argv=None):
     u = orb.pack(st.h, st.v)
     n = orb.size
     jacobian(orb, u)                                   # compile and warm up
-    t_launch = best_of(lambda: jacobian(orb, u), args.repeats)
+    t_launch = machine.best_of(lambda: jacobian(orb, u), args.repeats)
     k = min(args.sample, n + 1)
-    t_sep = best_of(lambda: [orb.flow(u[None]) for _ in range(k)], args.repeats) * (n + 1) / k
+    t_sep = machine.best_of(lambda: [orb.flow(u[None]) for _ in range(k)], args.repeats) * (n + 1) / k
     prm = ParamTable({name: np.full(k, x) for name, x in orb.params.items()})
     h, v = orb.unpack(np.repeat(u[None], k, 0))
-    t_np = best_of(lambda: run_reference(prm, effects=orb.effects, n_cells=orb.cells, initial=(h, v), periods=2),
+    t_np = machine.best_of(lambda: run_reference(prm, effects=orb.effects, n_cells=orb.cells, initial=(h, v), periods=2),
                    1) * (n + 1) / k
     rows = [("launch", "one launch of n + 1 members", t_launch), ("separate", f"n + 1 one-member launches ({k} timed)", t_sep),
             ("numpy", f"NumPy reference, n + 1 members ({k} timed)", t_np)]

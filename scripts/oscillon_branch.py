@@ -41,10 +41,7 @@ def grow(st, periods, device):
     prm = dict(st.params)
     ens = Ensemble(ParamTable({k: np.array([v]) for k, v in prm.items()}), effects=st.effects, n_cells=st.cells,
                    precision="float32", device=device, ic="oscillon", seeds=[368])
-    for _ in range(periods // 25):
-        ens.advance(25)
-    if periods % 25:
-        ens.advance(periods % 25)
+    ens.run(periods)
     h, v = ens.state()
     return h[0].astype(np.float64), v[0].astype(np.float64)
 
@@ -73,10 +70,7 @@ def scan(st, u, gammas, periods, device):
     cols["noise"] = np.zeros(m)
     ens = Ensemble(ParamTable(cols), effects=st.effects, n_cells=st.cells, precision="float64", device=device,
                    ic="given", initial=(np.repeat(h[None], m, 0), np.repeat(v[None], m, 0)))
-    obs = []
-    for _ in range(periods // 25):
-        obs.append(ens.advance(25).obs)
-    obs = np.concatenate(obs, axis=1)
+    obs = ens.run(periods).obs
     code, met = classify(obs[:, -50:], ens.status.numpy(), cols["length"], Thresholds(), radial=True)
     return [dict(gamma=float(g), verdict=VERDICTS[int(c)], amp=float(a)) for g, c, a in zip(gammas, code, met["amp_max"])]
 

@@ -57,7 +57,7 @@ def main(argv=None):
     ens = Ensemble(ParamTable({k: np.array([x]) for k, x in orb.params.items()}), effects=orb.effects,
                    n_cells=orb.cells, precision="float64", device=args.device, ic="given",
                    initial=(st.h[None], st.v[None]))
-    obs = np.concatenate([ens.advance(25).obs for _ in range(args.periods // 25)], axis=1)
+    obs = ens.run(args.periods).obs
     code, met = classify(obs[:, -50:], ens.status.numpy(), orb.params["length"], Thresholds())
     amp = obs[0, :, 1]
     res["time_stepping"] = dict(periods=obs.shape[1], verdict=VERDICTS[int(code[0])], amp_first=float(amp[0]),

@@ -296,3 +296,29 @@ def test_race_harness_two_runs_on_one_output_never_mix(tmp_path):
     assert doc["trials"] == 2 and doc["counts"] == {"ok": 2}
     for rec in doc["records"]:
         assert rec["winner"] in ("a", "b") and sorted(rec["rc"].values()) == [0, 2]
+
+
+@pytest.mark.heavy
+def test_bench_shoot_times_the_one_launch_jacobian_beside_separate_launches_and_numpy(tmp_path):
+    out = run_script("bench_shoot.py", "--repeats", "1", "--sample", "1", "--json", "s.json", tmp_path=tmp_path)
+    doc = load_json(tmp_path / "s.json", "cpu")
+    assert [r["form"] for r in doc["rows"]] == ["launch", "separate", "numpy"] and doc["unknowns"] == 255
+    assert all(r["seconds"] > 0 for r in doc["rows"]) and "launch" in out
+
+
+@pytest.mark.heavy
+def test_oscillon_branch_script_at_a_tiny_size(tmp_path):
+    run_script("oscillon_branch.py", "--grow", "25", "--long", "25", "--down-points", "2", "--skip-up",
+               "--out", str(tmp_path), "--json", "o.json", tmp_path=tmp_path)
+    doc = load_json(tmp_path / "o.json", "cpu")
+    assert doc["newton"]["converged"] and doc["newton"]["residuals"][-1] <= 1e-10
+    assert doc["branch_down"]["points"] == 2 and doc["stable_check"]["rel_error"] < 1e-3
+    assert (tmp_path / "oscillon_branch_down.h5").exists()
+
+
+@pytest.mark.heavy
+def test_planar_question_script_lays_the_radial_oscillon_out_as_a_planar_layer(tmp_path):
+    run_script("planar_question.py", "--periods", "50", "--json", "p.json", tmp_path=tmp_path)
+    doc = load_json(tmp_path / "p.json", "cpu")
+    assert doc["state"] == "radial-oscillon-as-planar" and doc["time_stepping"]["periods"] == 50
+    assert doc["time_stepping"]["amp_last"] < doc["time_stepping"]["amp_first"]   # it decays

@@ -481,3 +481,20 @@ def test_register_cap_leaves_the_cpu_result_unchanged():
         ens.advance(2)
         out.append(ens.state()[0])
     assert np.array_equal(out[0], out[1])
+
+
+def test_run_equals_its_launches_concatenated_bit_for_bit():
+    """Ensemble.run(P, periods_per_launch=k) is the same launches as advance(k) by hand, bit for bit."""
+    from vibsand.params import PAPER_OSCILLON, ParamTable
+    from vibsand.solver import Effects, Ensemble
+
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=np.array([2.4, 2.6]), length=np.full(2, 20.0), ic_amp=np.full(2, 1.0),
+                         noise=np.full(2, 0.01)))
+    mk = lambda: Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon")  # noqa: E731
+    a = mk().run(7, periods_per_launch=3, snapshot_every=2)
+    e = mk()
+    ws = [e.advance(3, snapshot_every=2), e.advance(3, snapshot_every=2), e.advance(1, snapshot_every=2)]
+    assert np.array_equal(a.periods, np.arange(7)) and a.obs.shape[:2] == (2, 7)
+    assert a.obs.tobytes() == np.concatenate([w.obs for w in ws], axis=1).tobytes()
+    assert a.snap_h.tobytes() == np.concatenate([w.snap_h for w in ws], axis=1).tobytes()
+    assert np.array_equal(a.snap_periods, [1, 3, 5]) and np.array_equal(a.steps, sum(w.steps for w in ws))

@@ -32,7 +32,7 @@ import socket
 import sys
 import time
 
-__all__ = ["PACKAGES", "cpu_count", "cpu_model", "describe", "device_name", "versions"]
+__all__ = ["PACKAGES", "best_of", "cpu_count", "cpu_model", "describe", "device_name", "versions"]
 
 #: the packages a description lists when installed: the solver's own and every peer's
 PACKAGES = ("vibsand", "warp-lang", "numpy", "h5py", "dask", "distributed", "torch", "jax", "scipy")
@@ -102,3 +102,15 @@ def describe(device: str | None = None, *, argv=None, packages=PACKAGES) -> dict
         "argv": list(sys.argv[1:] if argv is None else argv),
         "versions": versions(packages),
     }
+
+
+def best_of(fn, repeats: int) -> float:
+    """The shortest of `repeats` wall times of fn() [s] (the benchmarks' timing rule)."""
+    import time as _time
+
+    best = float("inf")
+    for _ in range(int(repeats)):
+        t0 = _time.perf_counter()
+        fn()
+        best = min(best, _time.perf_counter() - t0)
+    return best

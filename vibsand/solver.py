@@ -397,6 +397,23 @@ class Ensemble:
             status=self.status.numpy().copy(), steps=steps,
         )
 
+    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0) -> Window:
+        """Advance `periods` drive periods in launches of at most `periods_per_launch`, and return
+        them as one Window (observations and snapshots concatenated along the period axis, the
+        last status, the steps summed). The launch windows are part of the result's bits, as a
+        scene's ``numerics.periods_per_launch`` is."""
+        periods = int(periods)
+        if periods < 1:
+            raise InputError("periods", periods, "must be >= 1")
+        k = int(check_range("periods_per_launch", periods_per_launch, 1, None))
+        wins = []
+        while sum(w.periods.size for w in wins) < periods:
+            wins.append(self.advance(min(k, periods - sum(w.periods.size for w in wins)), snapshot_every=snapshot_every))
+        cat = lambda name: np.concatenate([getattr(w, name) for w in wins], axis=1)  # noqa: E731
+        return Window(periods=np.concatenate([w.periods for w in wins]), obs=cat("obs"),
+                      snap_periods=np.concatenate([w.snap_periods for w in wins]), snap_h=cat("snap_h"),
+                      snap_v=cat("snap_v"), status=wins[-1].status, steps=np.sum([w.steps for w in wins], axis=0))
+
     def set_state(self, h, v) -> None:
         """Replace every member's (h, v), each (M, N); validated like ic = 'given'."""
         h = np.asarray(h, dtype=np.float64)
