@@ -307,9 +307,9 @@ class ShootResult:
 def newton(orbit: Orbit, u0, *, tol: float = 1e-10, max_iter: int = 12, progress=None) -> ShootResult:
     """Newton's method for P^p(u) = u at constant mass, from u0 (n,), in float64.
 
-    Stops when the relative residual ||P^p(u) - u|| / ||u|| is at most `tol` (after at least
-    one Newton step is not required: a state that already satisfies it is returned with its
-    multipliers). The multipliers are those of the Jacobian at the last iterate.
+    Stops when the relative residual ||P^p(u) - u|| / ||u|| is at most `tol`; a start that
+    already satisfies it takes no step and is returned with its multipliers. The multipliers
+    are those of the Jacobian at the last iterate. Each iteration is one Jacobian launch.
     """
     import time
 
