@@ -24,7 +24,7 @@ import functools
 import warp as wp
 
 from .step import (
-    I_GAMMA, I_L, I_OMEGA,
+    EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_L, I_OMEGA,
     ST_STALLED_C, STEP_TERMS, build_terms, effect_flags,
 )
 
@@ -256,7 +256,7 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                     t = t + dt64
                 count = count + 1
             kind = ev_kind[m, e]
-            if kind == 1:
+            if kind == EV_KICK_C:
                 v0 = F(ev_val[m, e])
                 xk[lane] = hs[0]
                 h_rk = xk[rgt]
@@ -265,11 +265,9 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
                 if not wall_right:
                     vs[KM1] = kicked(vs[KM1], hs[KM1], h_rk, dx, v0)
                 in_contact = 1
-            elif kind == 2:
+            elif kind == EV_TAKEOFF_C:
                 in_contact = 0
-            elif kind == 4:
-                in_contact = 1
-            elif kind == 3:
+            elif kind == EV_STROBE_C:
                 snap = int(ev_val[m, e])
                 store_chunk(h, v, m, c0, hs, vs)
                 for k in range(K):

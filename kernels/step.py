@@ -45,20 +45,13 @@ from .kick import kicked_velocity
 from .observe import NOBS
 from .repose import repose_friction
 from .saturation import saturated_slope
+from ..params import PARAM_COLUMNS
+from ..vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 
-# columns of the per-member parameter table par[M, NPAR] (float64)
-PARAM_NAMES = (
-    "gamma", "omega", "D1", "D2", "B0", "B1", "kappa", "eta", "v_f", "p1", "p2", "length",
-    "v0", "ic_kind", "ic_amp", "ic_width", "ic_depth", "ic_center", "noise",
-)
+# columns of the per-member parameter table par[M, NPAR] (float64), derived from params.SPECS
+PARAM_NAMES = PARAM_COLUMNS
 NPAR = len(PARAM_NAMES)
 P = {name: k for k, name in enumerate(PARAM_NAMES)}
-
-# event kinds
-EV_KICK = 1      # impact: kick with strength ev_val, layer lands (contact starts)
-EV_TAKEOFF = 2   # take-off: contact ends
-EV_STROBE = 3    # stroboscopic sample into obs slot ev_slot; snapshot slot int(ev_val) (-1: none)
-EV_LAND = 4      # contact starts without a kick (used to start a window mid-contact)
 
 # member status
 ST_OK = 0
@@ -66,11 +59,9 @@ ST_NONFINITE = 1
 ST_NEGATIVE = 2
 ST_STALLED = 3
 
-# IC kinds
-IC_FLAT = 0
-IC_OSCILLON = 1
-IC_GIVEN = 2     # the host uploaded h, v: only the seeded noise is added
-
+# event and IC kinds (vibsand.vocabulary) as the kernels compare against them
+EV_KICK_C, EV_TAKEOFF_C, EV_STROBE_C = wp.constant(EV_KICK), wp.constant(EV_TAKEOFF), wp.constant(EV_STROBE)
+IC_OSCILLON_C, IC_GIVEN_C = wp.constant(IC_OSCILLON), wp.constant(IC_GIVEN)
 _P = {k: wp.constant(v) for k, v in P.items()}
 I_GAMMA, I_OMEGA, I_D1, I_D2 = _P["gamma"], _P["omega"], _P["D1"], _P["D2"]
 I_B0, I_B1, I_KAPPA, I_ETA, I_VF = _P["B0"], _P["B1"], _P["kappa"], _P["eta"], _P["v_f"]
@@ -354,10 +345,10 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         for i in range(n):
             hi = wp.float64(1.0)
             vi = wp.float64(0.0)
-            if kind == 2:
+            if kind == IC_GIVEN_C:
                 hi = wp.float64(h[m, i]) + wp.float64(1.0)
                 vi = wp.float64(v[m, i])
-            if kind == 1:
+            if kind == IC_OSCILLON_C:
                 xcell = (wp.float64(i) + wp.float64(0.5)) * dx - xc
                 xface = (wp.float64(i) + wp.float64(1.0)) * dx - xc
                 if wp.static(periodic):
@@ -555,7 +546,7 @@ def build_kernels(
                     t = t + dt64
                 count = count + 1
             kind = ev_kind[m, e]
-            if kind == 1:
+            if kind == EV_KICK_C:
                 v0 = F(ev_val[m, e])
                 nf = n
                 if wp.static(not periodic):
@@ -566,11 +557,9 @@ def build_kernels(
                         jr = 0
                     v[m, j] = kicked(v[m, j], h[m, j], h[m, jr], dx, v0)
                 in_contact = 1
-            elif kind == 2:
+            elif kind == EV_TAKEOFF_C:
                 in_contact = 0
-            elif kind == 4:
-                in_contact = 1
-            elif kind == 3:
+            elif kind == EV_STROBE_C:
                 slot = ev_slot[m, e]
                 bad = observe(h, v, hp1, hp2, obs, slot, m, n, dx, thr, t)
                 snap = int(ev_val[m, e])

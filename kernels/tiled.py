@@ -28,7 +28,7 @@ from typing import Any
 import warp as wp
 
 from .step import (
-    I_GAMMA, I_L, I_OMEGA,
+    EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_L, I_OMEGA,
     ST_STALLED_C, STEP_TERMS, build_terms, effect_flags,
 )
 
@@ -350,7 +350,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     t = t + dt64
                 count = count + 1
             kind = ev_kind[m, e]
-            if kind == 1:
+            if kind == EV_KICK_C:
                 v0 = F(ev_val[m, e])
                 for c in range(cpt):
                     j = lane + c * bd
@@ -362,11 +362,9 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                     put(v1_s, j, vn)
                 barrier(th_s)
                 in_contact = 1
-            elif kind == 2:
+            elif kind == EV_TAKEOFF_C:
                 in_contact = 0
-            elif kind == 4:
-                in_contact = 1
-            elif kind == 3:
+            elif kind == EV_STROBE_C:
                 wp.tile_store(h[m], h_s)
                 wp.tile_store(v[m], v_s)
                 snap = int(ev_val[m, e])

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 
 from .errors import InputError, check_bounds, check_finite
+from .vocabulary import normalize_device
 
 __all__ = ["sizes", "names_of", "ints_in", "int_at_least", "number_in", "interval", "scan", "device",
            "require_device"]
@@ -150,10 +151,9 @@ def scan(lo=None, hi=None, *, max_points: int = 100_000):
 def device():
     """'cpu', 'cuda' or 'cuda:N' -> the name Warp uses ('cuda' -> 'cuda:0').
 
-    Only the spelling, by distributed.normalize_device (the rule the Dask backend applies too);
+    Only the spelling, by vocabulary.normalize_device (the rule the Dask backend applies too);
     whether this machine has the device is :func:`require_device`'s question, asked after parsing.
     """
-    from .distributed import normalize_device
 
     def parse(text):
         try:

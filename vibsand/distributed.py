@@ -45,6 +45,7 @@ import numpy as np
 
 from .errors import InputError
 from .machine import cpu_count, device_name
+from .vocabulary import is_cuda, normalize_device
 
 __all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "run_scene_distributed",
            "make_chunks", "guided_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
@@ -79,25 +80,9 @@ def require_dask(field: str = "--workers", value=None):
 
 
 # --------------------------------------------------------------------------- planning (pure)
-def _is_cuda(device: str) -> bool:
-    return str(device) == "cuda" or str(device).startswith("cuda:")
-
-
-def normalize_device(device: str, field: str = "--device") -> str:
-    """The device name recorded in the file: ``cpu`` or ``cuda:N`` (``cuda`` -> ``cuda:0``)."""
-    d = str(device)
-    if d == "cpu":
-        return d
-    if d == "cuda":
-        return "cuda:0"
-    if d.startswith("cuda:") and d[5:].isdigit():
-        return d
-    raise InputError(field, device, 'must be "cpu", "cuda" or "cuda:N"')
-
-
 def default_workers(device: str, n_cpus: int, cuda_devices) -> int:
     """Workers of a local cluster when --workers gives no number: one per core, or one per GPU."""
-    if _is_cuda(device):
+    if is_cuda(device):
         if not cuda_devices:
             raise InputError("--device", device, "no CUDA device here; use --device cpu")
         return len(cuda_devices)
@@ -106,7 +91,7 @@ def default_workers(device: str, n_cpus: int, cuda_devices) -> int:
 
 def device_for_slot(requested: str, slot: int, cuda_devices) -> str:
     """The device of the worker in host slot `slot`: cpu, or the slot's GPU (round robin)."""
-    if not _is_cuda(requested):
+    if not is_cuda(requested):
         return "cpu"
     devs = list(cuda_devices)
     if not devs:
@@ -317,7 +302,7 @@ class VibsandWorker(_PluginBase):
 
             wp = _warp()
             self.cache_dir = str(wp.config.kernel_cache_dir)
-            pinned = os.environ.get("VIBSAND_DEVICE") if _is_cuda(self.requested) else None
+            pinned = os.environ.get("VIBSAND_DEVICE") if is_cuda(self.requested) else None
             if pinned:
                 dev = normalize_device(pinned, "VIBSAND_DEVICE")
             else:
@@ -454,7 +439,7 @@ class DaskBackend:
         """CPU: guided chunks (big first, about a member at the end); CUDA, or chunks_per_worker
         given: the batches split evenly into at least that many chunks per worker (a GPU chunk
         is one launch, and a small launch takes about as long as a big one)."""
-        if self.chunks_per_worker is None and not _is_cuda(device):
+        if self.chunks_per_worker is None and not is_cuda(device):
             return guided_chunks(batches, n_workers)
         per = self.chunks_per_worker or CHUNKS_PER_WORKER["cuda"]
         return make_chunks(batches, max(1, int(per) * max(1, int(n_workers))))
@@ -618,14 +603,14 @@ def dask_backend(device: str = "cpu", *, workers=None, scheduler: str | None = N
             raise InputError("--scheduler", scheduler, f"no worker joined within {timeout:g} s") from None
     else:
         dev = normalize_device(device)
-        gpus = (cuda_devices if cuda_devices is not None else cuda_devices_here()) if _is_cuda(dev) else []
+        gpus = (cuda_devices if cuda_devices is not None else cuda_devices_here()) if is_cuda(dev) else []
         if workers in (None, "auto", 0):
             n = default_workers(dev, cpu_count(), gpus)
         else:
             n = int(workers)
             if not 1 <= n <= 1024:
                 raise InputError("--workers", workers, "allowed range is [1, 1024]")
-            if _is_cuda(dev) and not gpus:
+            if is_cuda(dev) and not gpus:
                 raise InputError("--device", device, "no CUDA device here; use --device cpu")
         # no dashboard; the scheduler's small HTTP server (health, metrics) on a free port
         import dask

@@ -20,10 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF
+
 __all__ = ["Schedule", "Events", "ball_schedule", "delta_schedule"]
 
 TWO_PI = 2.0 * np.pi
-EV_KICK, EV_TAKEOFF, EV_STROBE = 1, 2, 3
 _PRIO_LUT = np.array([3, 1, 2, 0])  # indexed by kind: sample 0, kick 1, take-off 2
 
 

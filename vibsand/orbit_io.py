@@ -43,7 +43,7 @@ def write_states(path, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None =
 
     from .store import effect_mask
     from .verdict import VERDICTS
-    from .solver import EFFECT_NAMES, STATUS_NAMES
+    from .vocabulary import EFFECT_NAMES, STATUS_NAMES
 
     path = Path(path)
     U = np.atleast_2d(np.asarray(U, dtype=np.float64))

@@ -83,6 +83,11 @@ SPECS: dict[str, ParamSpec] = {
     ]
 }
 
+#: the columns of the kernels' per-member parameter table par[M, NPAR] (vibsand.kernels.step):
+#: every parameter in SPECS order, with the IC kind's integer code (vocabulary.IC_KINDS) in
+#: front of the IC parameters
+PARAM_COLUMNS = (*tuple(SPECS)[:tuple(SPECS).index("ic_amp")], "ic_kind", *tuple(SPECS)[tuple(SPECS).index("ic_amp"):])
+
 #: the symbol of each parameter in docs/model.md's equations
 SYMBOLS = {
     "gamma": "Gamma", "omega": "omega", "D1": "D1_0", "D2": "D2_0", "B0": "B0", "B1": "B1", "kappa": "kappa",

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .drive import EV_KICK, EV_STROBE, EV_TAKEOFF, Schedule, ball_schedule, delta_schedule, window_events
+from .vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF
+from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .params import ParamTable
 from .solver import DEFAULT_SAFETY, Effects
 

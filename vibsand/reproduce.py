@@ -453,7 +453,8 @@ def resolve_two_periods(params, eff, n, h, v, p0: int, per_period: int, schedule
     trajectory sampled within the period; the extra output instants split some time steps, so
     the two differ by the time-discretisation error (printed: about 1e-8 after two periods).
     """
-    from .drive import EV_KICK, EV_TAKEOFF, window_events
+    from .drive import window_events
+    from .vocabulary import EV_KICK, EV_TAKEOFF
     from .reference import ReferenceLayer
 
     row = {k: float(params[k][0]) for k in params.columns}

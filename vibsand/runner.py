@@ -27,6 +27,7 @@ import numpy as np
 
 from . import compile_note, machine
 from .errors import InputError
+from .vocabulary import canonical_device
 from .warp_setup import warp as _warp  # Warp started once, quietly (vibsand.warp_setup)
 
 __all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "check_cost", "steps_per_period", "plan_batches",
@@ -71,7 +72,7 @@ class RunSummary:
 def check_device(device: str, field: str = "--device") -> str:
     """Normalise and check a Warp device name (InputError if it does not exist)."""
     wp = _warp()
-    name = "cuda:0" if device == "cuda" else device
+    name = canonical_device(device)
     try:
         wp.get_device(name)
     except Exception:

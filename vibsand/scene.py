@@ -67,6 +67,7 @@ from .space import (
     get_bool, get_choice, get_float, get_int, get_str, parse_seeds, parse_space,
 )
 from .verdict import Thresholds
+from .vocabulary import check_device_spelling
 
 try:
     import tomllib
@@ -200,12 +201,7 @@ def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Sc
 
 # --------------------------------------------------------------------------- validation
 def _device(where: str, x) -> str:
-    s = get_str(where, x)
-    if s in ("cpu", "cuda"):
-        return s
-    if s.startswith("cuda:") and s[5:].isdigit() and len(s) < 12:
-        return s
-    raise InputError(where, s, 'must be "cpu", "cuda" or "cuda:N"')
+    return check_device_spelling(where, get_str(where, x))
 
 
 def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<dict>") -> Scene:

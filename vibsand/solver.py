@@ -24,13 +24,11 @@ from .compile_note import compiling
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
+from .vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
 from .warp_setup import warp as _wp  # Warp started once, quietly (vibsand.warp_setup)
 
 __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
 
-EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
-STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
-IC_KINDS = {"flat": 0, "oscillon": 1, "given": 2}
 #: the default time-step safety factor (chosen in docs/accuracy.md)
 DEFAULT_SAFETY = 0.8
 #: a time step shorter than this fraction of the member's drive period is a collapse (status 3)

@@ -36,6 +36,7 @@ import numpy as np
 
 from .errors import InputError, check_bounds
 from .params import SPECS
+from .vocabulary import EFFECT_NAMES
 
 __all__ = [
     "STRUCTURAL", "EFFECT_NAMES", "Space", "Members", "parse_space", "parse_seeds", "SeedSpec",
@@ -43,8 +44,6 @@ __all__ = [
     "check_structural", "MAX_MEMBERS",
 ]
 
-#: effect names, as in vibsand.solver.EFFECT_NAMES (kept here so parsing needs no Warp)
-EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
 #: per-member settings that select a different kernel or ensemble: members differing in one are
 #: grouped into separate ensembles by the runner
 STRUCTURAL = ("cells", "effects", "geometry", "boundary", "drive", "precision", "ic_kind")

@@ -30,6 +30,7 @@ import numpy as np
 
 from .errors import InputError
 from .layout import label
+from .vocabulary import EFFECT_NAMES, STATUS_NAMES
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
            "mask_effects", "in_use", "read_datasets", "differing_datasets"]
@@ -63,14 +64,10 @@ def _now() -> str:
 
 
 def effect_mask(effects) -> int:
-    from .space import EFFECT_NAMES
-
     return int(sum(1 << k for k, n in enumerate(EFFECT_NAMES) if n in effects))
 
 
 def mask_effects(mask: int) -> tuple:
-    from .space import EFFECT_NAMES
-
     return tuple(n for k, n in enumerate(EFFECT_NAMES) if int(mask) >> k & 1)
 
 
@@ -180,8 +177,7 @@ class Store:
 
         from .kernels.observe import NOBS, OBS_NAMES
         from .params import SPECS
-        from .solver import STATUS_NAMES
-        from .space import EFFECT_NAMES, STRUCTURAL
+        from .space import STRUCTURAL
         from .verdict import METRIC_NAMES, VERDICTS
 
         path = Path(path)

@@ -1,0 +1,66 @@
+"""The names the whole package shares, each defined once: effects, event kinds, IC kinds, devices.
+
+The scene parser, the solver, the store, the NumPy reference and the Warp kernels
+(``vibsand.kernels``) all import these from here, so adding an effect or an event kind is one
+edit. This module imports nothing beyond the standard library and ``vibsand.errors``, so any
+module may import it without a cycle and without starting Warp. The parameter columns of the
+kernels' per-member table are derived from ``vibsand.params.SPECS`` (``PARAM_COLUMNS`` there).
+"""
+from __future__ import annotations
+
+from .errors import InputError
+
+__all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
+           "IC_OSCILLON", "IC_GIVEN", "STATUS_NAMES", "DEVICE_SPELLING", "is_cuda", "check_device_spelling",
+           "canonical_device", "normalize_device"]
+
+#: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
+#: each has its term in vibsand/kernels/<module>.py and in vibsand/reference.py, and a row in
+#: docs/model.md's effect table (tests/test_vocabulary.py checks all four)
+EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
+
+#: the kinds of drive event a launch window hands the kernels (vibsand.drive builds them)
+EV_KICK = 1      # impact: kick with strength ev_val, the layer lands (contact starts)
+EV_TAKEOFF = 2   # take-off: contact ends
+EV_STROBE = 3    # stroboscopic sample into obs slot ev_slot; snapshot slot int(ev_val) (-1: none)
+EVENT_KINDS = {"kick": EV_KICK, "takeoff": EV_TAKEOFF, "strobe": EV_STROBE}
+
+#: the initial conditions, as the integer code in the ic_kind column of the parameter table
+IC_FLAT = 0
+IC_OSCILLON = 1
+IC_GIVEN = 2     # the host uploaded h, v: only the seeded noise is added
+IC_KINDS = {"flat": IC_FLAT, "oscillon": IC_OSCILLON, "given": IC_GIVEN}
+
+#: a member's status code (the kernels' ST_* constants) and its name
+STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
+
+#: how a device is spelled in a scene or on the command line
+DEVICE_SPELLING = 'must be "cpu", "cuda" or "cuda:N"'
+
+
+def is_cuda(device) -> bool:
+    """True for "cuda" and "cuda:N" (any suffix after the colon)."""
+    return str(device) == "cuda" or str(device).startswith("cuda:")
+
+
+def check_device_spelling(field: str, device: str) -> str:
+    """`device` as written ("cpu", "cuda" or "cuda:N", N at most 6 digits); InputError otherwise."""
+    s = device
+    if s in ("cpu", "cuda"):
+        return s
+    if s.startswith("cuda:") and s[5:].isdigit() and len(s) < 12:
+        return s
+    raise InputError(field, s, DEVICE_SPELLING)
+
+
+def canonical_device(device):
+    """The name Warp and the file use: ``cuda`` means ``cuda:0``; any other name is kept."""
+    return "cuda:0" if device == "cuda" else device
+
+
+def normalize_device(device, field: str = "--device") -> str:
+    """The device name recorded in the file: ``cpu`` or ``cuda:N`` (``cuda`` -> ``cuda:0``)."""
+    d = canonical_device(str(device))
+    if d == "cpu" or (d.startswith("cuda:") and d[5:].isdigit()):
+        return d
+    raise InputError(field, device, DEVICE_SPELLING)
