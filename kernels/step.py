@@ -46,7 +46,7 @@ from .observe import NOBS
 from .repose import repose_friction
 from .saturation import saturated_slope
 from ..params import PARAM_COLUMNS
-from ..vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
+from ..vocabulary import EFFECT_NAMES, EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 
 # columns of the per-member parameter table par[M, NPAR] (float64), derived from params.SPECS
 PARAM_NAMES = PARAM_COLUMNS
@@ -76,8 +76,7 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
 STEP_TERMS = ("coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
               "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
-FLAG_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection", "radial",
-              "periodic", "unit_exponents")
+FLAG_NAMES = (*EFFECT_NAMES, "radial", "periodic", "unit_exponents")
 
 
 def effect_flags(scope: dict) -> dict:
