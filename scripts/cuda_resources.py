@@ -87,13 +87,7 @@ def occupancy(registers: int, shared_bytes: int, block_dim: int, lim=SM90) -> di
 
 def nvrtc_archs() -> set:
     """The CUDA architectures this Warp build's NVRTC can compile for (empty without NVRTC)."""
-    warp_setup.warp()
-    try:
-        from warp._src.context import runtime   # Warp 1.19 keeps this internal
-
-        return set(runtime.nvrtc_supported_archs)
-    except Exception:
-        return set()
+    return warp_setup.nvrtc_archs()
 
 
 def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers: int, fast_math: bool,

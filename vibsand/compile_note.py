@@ -11,8 +11,6 @@ does nothing, so library use and quiet runs stay quiet.
 from __future__ import annotations
 
 import contextlib
-import glob
-import os
 import threading
 import time
 
@@ -38,27 +36,10 @@ def cache_dir() -> str:
 
 
 def _needs_compile(kernel, device, block_dim) -> bool:
-    """Whether launching `kernel` on `device` will compile: not loaded there, and no binary in the cache.
+    """Whether launching `kernel` on `device` will compile (asked of Warp's internals by warp_setup)."""
+    from .warp_setup import needs_compile
 
-    Uses Warp's module identifier (the cache folder's name); where that cannot be asked, answers
-    False (say nothing rather than something wrong)."""
-    from .warp_setup import warp
-
-    wp = warp()
-    try:
-        mod = kernel.module
-        dev = wp.get_device(device)
-        if any(key[0] == dev.context for key in getattr(mod, "execs", {})):
-            return False
-        ext = ("*.o",) if dev.is_cpu else ("*.cubin", "*.ptx")
-        root = str(wp.config.kernel_cache_dir)
-        for bd in {None, 1, block_dim}:
-            folder = os.path.join(root, mod.get_module_identifier(bd))
-            if any(glob.glob(os.path.join(folder, e)) for e in ext):
-                return False
-        return True
-    except Exception:  # pragma: no cover - another Warp version's internals: stay silent
-        return False
+    return needs_compile(kernel, device, block_dim)
 
 
 @contextlib.contextmanager

@@ -146,7 +146,7 @@ def guided_chunks(batches, n_workers: int, min_size: int = 1) -> list:
 
 
 def cuda_devices_here() -> list:
-    from .runner import _warp
+    from .warp_setup import warp as _warp
 
     wp = _warp()
     return [str(d) for d in wp.get_cuda_devices()]
@@ -202,12 +202,9 @@ def main_cache_dir() -> str | None:
     ver = _warp_version()
     if _MAIN_CACHE_ENV:
         return os.path.join(os.path.realpath(_MAIN_CACHE_ENV), ver)
-    try:
-        from warp._src.thirdparty import appdirs
+    from .warp_setup import default_cache_dir
 
-        return appdirs.user_cache_dir(appname="warp", appauthor="NVIDIA", version=ver)
-    except Exception:  # pragma: no cover - another Warp layout: no seeding
-        return None
+    return default_cache_dir(ver)
 
 
 def seed_cache(dst: str, src: str | None) -> int:
@@ -298,7 +295,7 @@ class VibsandWorker(_PluginBase):
             else:  # Warp already runs here: switch its cache (it is read at every module load)
                 wp.config.kernel_cache_dir = os.path.join(slot_dir, _warp_version())
                 os.makedirs(wp.config.kernel_cache_dir, exist_ok=True)
-            from .runner import _warp
+            from .warp_setup import warp as _warp
 
             wp = _warp()
             self.cache_dir = str(wp.config.kernel_cache_dir)
@@ -326,12 +323,9 @@ class VibsandWorker(_PluginBase):
 
 
 def _warp_initialized() -> bool:
-    try:
-        import warp._src.context as ctx
+    from .warp_setup import initialized
 
-        return getattr(ctx, "runtime", None) is not None
-    except Exception:  # pragma: no cover
-        return False
+    return initialized()
 
 
 def _worker_info(dask_worker=None) -> dict:

@@ -4,7 +4,7 @@ Every figure uses the paper's parameters (docs/model.md; Eggers & Riecke, Figs. 
 project's own machinery, nothing fitted here:
 
     fig1.png        f(Gamma), the impact speed of the completely inelastic ball
-                    (``vibsand.cli_theory.bounce_figure``, the same picture as `theory bounce --plot`)
+                    (``vibsand.plot_ball.bounce_figure``, the same picture as `theory bounce --plot`)
     fig2.png        neutral curves Gamma_c(omega) of the paper's three fits (D_i = d_i / omega),
                     with the onset of Bizon et al. (2.7 at omega = 1, 2.3 at omega = 4)
     fig3.png        dispersion q_c(omega) of the three fits beside Umbanhowar & Swinney's fit
@@ -105,7 +105,7 @@ def _num(x):
 # ----------------------------------------------------------------------------------- Fig. 1
 def fig1(out: Path, quick: bool, say) -> dict:
     from . import ball
-    from .cli_theory import bounce_figure
+    from .plot_ball import bounce_figure
 
     plt = _plt()
     fig = bounce_figure(0.8, 8.0, 600 if quick else 2000)

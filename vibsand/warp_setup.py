@@ -12,6 +12,9 @@
 
 Call :func:`warp` before any other Warp call (the device checks of every entry point do); a
 process that initialised Warp itself keeps whatever Warp printed.
+
+This is also the one module that reads Warp's private API (:func:`initialized`,
+:func:`default_cache_dir`, :func:`needs_compile`, :func:`nvrtc_archs`); tests/test_imports.py keeps it so.
 """
 
 from __future__ import annotations
@@ -124,3 +127,62 @@ def _why(e) -> str:
     except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
         lims = []
     return out + (f" (process limit {', '.join(lims)}: too little memory to load it?)" if lims else "")
+
+
+# --------------------------------------------------------------------------- Warp's internals
+# Everything below reads Warp's private API (``warp._src``, a module's loaded executables, its
+# cache identifier); this is the one module of vibsand that does, so a Warp upgrade that moves
+# them is one module to fix. Each answers a safe default where the internals are not there.
+def initialized() -> bool:
+    """Whether Warp's runtime is started in this process (without starting it)."""
+    try:
+        import warp._src.context as ctx
+
+        return getattr(ctx, "runtime", None) is not None
+    except Exception:  # pragma: no cover
+        return False
+
+
+def default_cache_dir(version: str) -> str | None:
+    """Warp's default kernel cache for Warp `version` (no WARP_CACHE_PATH), or None if it cannot be asked."""
+    try:
+        from warp._src.thirdparty import appdirs
+
+        return appdirs.user_cache_dir(appname="warp", appauthor="NVIDIA", version=version)
+    except Exception:  # pragma: no cover - another Warp layout: no seeding
+        return None
+
+
+def needs_compile(kernel, device, block_dim) -> bool:
+    """Whether launching `kernel` on `device` will compile: not loaded there, and no binary in the cache.
+
+    Uses Warp's module identifier (the cache folder's name); where that cannot be asked, answers
+    False (say nothing rather than something wrong)."""
+    import glob
+
+    wp = warp()
+    try:
+        mod = kernel.module
+        dev = wp.get_device(device)
+        if any(key[0] == dev.context for key in getattr(mod, "execs", {})):
+            return False
+        ext = ("*.o",) if dev.is_cpu else ("*.cubin", "*.ptx")
+        root = str(wp.config.kernel_cache_dir)
+        for bd in {None, 1, block_dim}:
+            folder = os.path.join(root, mod.get_module_identifier(bd))
+            if any(glob.glob(os.path.join(folder, e)) for e in ext):
+                return False
+        return True
+    except Exception:  # pragma: no cover - another Warp version's internals: stay silent
+        return False
+
+
+def nvrtc_archs() -> set:
+    """The CUDA architectures this Warp build's NVRTC can compile for (empty without NVRTC)."""
+    warp()
+    try:
+        from warp._src.context import runtime   # Warp 1.19 keeps this internal
+
+        return set(runtime.nvrtc_supported_archs)
+    except Exception:
+        return set()

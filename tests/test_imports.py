@@ -1,0 +1,156 @@
+"""Dependencies point one way: an AST walk over vibsand/ and kernels/ (no module is imported).
+
+* no library module imports a command-line module (vibsand/cli*.py), at any level;
+* the store needs no solver: nothing it imports, at any level and transitively, is the
+  solver, the runner or a kernel factory;
+* the module-level imports among vibsand's modules have no cycle (a function-level import may
+  close one: that is how the few deliberate back references are written);
+* Warp's private API (``warp._src``, a module's loaded executables and cache identifier) is
+  read in vibsand/warp_setup.py only, by the library and the scripts alike.
+
+Function-level imports stay allowed: most are deliberate, so that ``vibsand --help`` and
+``vibsand theory`` start without numpy-heavy modules, Warp, h5py or matplotlib.
+"""
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _modules() -> dict:
+    """dotted name -> path, kernels/ as vibsand.kernels (how it is installed)."""
+    out = {}
+    for pkg, folder in (("vibsand", ROOT / "vibsand"), ("vibsand.kernels", ROOT / "kernels")):
+        for p in sorted(folder.glob("*.py")):
+            out[pkg if p.stem == "__init__" else f"{pkg}.{p.stem}"] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path):
+    """(target, at module level?, line) for every import in the file; targets as dotted names."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    top = set()
+    for node in tree.body:  # a module-level try/if (optional dependency) counts as module level
+        top.update(id(n) for n in ast.walk(node)) if isinstance(node, (ast.Try, ast.If)) else top.add(id(node))
+    pkg = name if path.stem == "__init__" else name.rsplit(".", 1)[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, id(node) in top, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = pkg.split(".")
+                base = ".".join(parts[:len(parts) - (node.level - 1)])
+                target = base + ("." + node.module if node.module else "")
+            else:
+                target = node.module
+            for a in node.names:
+                sub = f"{target}.{a.name}"
+                yield (sub if sub in MODULES else target), id(node) in top, node.lineno
+
+
+IMPORTS = {name: list(_imports(name, path)) for name, path in MODULES.items()}
+
+
+def _is_cli(name: str) -> bool:
+    return name == "vibsand.cli" or name.startswith("vibsand.cli_") or name == "vibsand.__main__"
+
+
+def _internal(target: str) -> str | None:
+    """The vibsand module an import target names, or None for a third-party one."""
+    while target and target not in MODULES:
+        target = target.rpartition(".")[0]
+    return target or None
+
+
+def test_the_walk_sees_the_package():
+    """Guards the other tests against passing on an empty walk."""
+    assert {"vibsand.solver", "vibsand.store", "vibsand.kernels.step", "vibsand.cli_theory"} <= set(MODULES)
+    assert ("vibsand.vocabulary", True) in {(t, top) for t, top, _ in IMPORTS["vibsand.kernels.step"]}
+
+
+def test_no_library_module_imports_a_cli_module():
+    bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {t}"
+           for m, imps in IMPORTS.items() if not _is_cli(m)
+           for t, _, line in imps if _internal(t) and _is_cli(_internal(t))]
+    assert bad == [], "library modules depend on the command line:\n" + "\n".join(bad)
+
+
+def _closure(start: str, *, module_level_only: bool) -> set:
+    seen, todo = set(), [start]
+    while todo:
+        for t, top, _ in IMPORTS[todo.pop()]:
+            m = _internal(t)
+            if m and m not in seen and (top or not module_level_only):
+                seen.add(m)
+                todo.append(m)
+    return seen
+
+
+@pytest.mark.parametrize("solver_side", ["vibsand.solver", "vibsand.runner", "vibsand.kernels.step",
+                                         "vibsand.kernels.tiled", "vibsand.kernels.chunked"])
+def test_the_store_needs_no_solver(solver_side):
+    assert solver_side not in _closure("vibsand.store", module_level_only=False)
+
+
+def test_module_level_imports_have_no_cycle():
+    graph = {m: {_internal(t) for t, top, _ in imps if top and _internal(t)} - {m} for m, imps in IMPORTS.items()}
+    # a package's __init__ is imported before its submodules: an edge to the package is no edge back
+    state, cycles = {}, []
+
+    def visit(m, stack):
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(graph.get(m, ())):
+            if t in MODULES and MODULES[t].stem == "__init__" and m.startswith(t + "."):
+                continue
+            if state.get(t) == 1:
+                cycles.append(" -> ".join(stack[stack.index(t):] + [t]))
+            elif not state.get(t):
+                visit(t, stack)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if not state.get(m):
+            visit(m, [])
+    assert cycles == [], "module-level import cycles:\n" + "\n".join(cycles)
+
+
+_PRIVATE_WARP = re.compile(r"warp\._src|\bwp\.context\b|\bwarp\.context\b|\.execs\b|get_module_identifier")
+
+
+@pytest.mark.parametrize("folder", ["vibsand", "kernels", "scripts"])
+def test_warp_private_api_only_in_warp_setup(folder):
+    bad = []
+    for p in sorted((ROOT / folder).glob("*.py")):
+        if p == ROOT / "vibsand" / "warp_setup.py":
+            continue
+        for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+            code = line.split("#", 1)[0]
+            if _PRIVATE_WARP.search(code):
+                bad.append(f"{p.relative_to(ROOT)}:{k}: {line.strip()}")
+    assert bad == [], "Warp's private API outside vibsand/warp_setup.py:\n" + "\n".join(bad)
+
+
+def test_warp_setup_is_where_the_private_api_is_read():
+    """The adapter really holds what the other modules no longer touch."""
+    src = (ROOT / "vibsand" / "warp_setup.py").read_text(encoding="utf-8")
+    assert "warp._src" in src and "get_module_identifier" in src
+
+
+def test_no_module_reaches_into_another_for_its_warp():
+    """Warp is started through warp_setup.warp, not through another module's private alias."""
+    bad = []
+    for m, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module != "warp_setup":
+                bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"
+                        for a in node.names if a.name in ("_warp", "_wp")]
+    assert bad == [], "\n".join(bad)
