@@ -10,7 +10,7 @@ import pytest
 
 from vibsand import vocabulary
 from vibsand.errors import InputError
-from vibsand.params import PARAM_COLUMNS, SPECS
+from vibsand.params import IC_PARAMS, PARAM_COLUMNS, SPECS
 from vibsand.vocabulary import EFFECT_NAMES, EVENT_KINDS, IC_KINDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,6 +98,13 @@ def test_parameter_columns_are_the_specs_and_the_ic_kind():
     # the kernels read the IC parameters after the kind; the physical ones keep SPECS' order
     assert [c for c in PARAM_COLUMNS if c != "ic_kind"] == list(SPECS)
     assert PARAM_COLUMNS.index("ic_kind") == PARAM_COLUMNS.index("ic_amp") - 1
+    assert tuple(SPECS)[-len(IC_PARAMS):] == IC_PARAMS == PARAM_COLUMNS[-len(IC_PARAMS):]
+
+
+def test_the_ic_parameters_are_defined_once():
+    from vibsand import plot_oscillon, scene
+
+    assert scene.IC_PARAMS is plot_oscillon.IC_NAMES is IC_PARAMS
 
 
 def test_every_drive_event_kind_is_generated():

@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ParamSpec", "SPECS", "SYMBOLS", "ParamTable", "LayerParams", "PAPER_OSCILLON", "markdown_table"]
+__all__ = ["ParamSpec", "SPECS", "IC_PARAMS", "PARAM_COLUMNS", "SYMBOLS", "ParamTable", "LayerParams", "PAPER_OSCILLON", "markdown_table"]
 
 
 @dataclass(frozen=True)
@@ -83,10 +83,13 @@ SPECS: dict[str, ParamSpec] = {
     ]
 }
 
+#: the parameters of the initial condition (a scene's [initial] table): the last ones of SPECS
+IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
+
 #: the columns of the kernels' per-member parameter table par[M, NPAR] (vibsand.kernels.step):
 #: every parameter in SPECS order, with the IC kind's integer code (vocabulary.IC_KINDS) in
 #: front of the IC parameters
-PARAM_COLUMNS = (*tuple(SPECS)[:tuple(SPECS).index("ic_amp")], "ic_kind", *tuple(SPECS)[tuple(SPECS).index("ic_amp"):])
+PARAM_COLUMNS = (*tuple(SPECS)[:len(SPECS) - len(IC_PARAMS)], "ic_kind", *IC_PARAMS)
 
 #: the symbol of each parameter in docs/model.md's equations
 SYMBOLS = {

@@ -26,13 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .params import IC_PARAMS
 
 __all__ = ["plot_oscillon", "plot_basin", "read_branch", "overlay_branches", "mark_state", "state_params", "IC_NAMES",
            "BRANCH_FORMAT"]
 
 BRANCH_FORMAT = "vibsand-branch"
 #: the parameters of the initial condition (a basin scene varies only these, and seeds)
-IC_NAMES = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
+IC_NAMES = IC_PARAMS
 _LABEL = {"gamma": "Gamma", "omega": "omega", "ic_amp": "inward speed ic_amp", "ic_width": "width ic_width",
           "ic_depth": "thinning ic_depth"}
 _MARK = {"fold": "X", "period-doubling": "D", "drive-change": "s"}

@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .params import SPECS
+from .params import IC_PARAMS, SPECS
 from .ramp import RampSpec
 from .refine import RefineSpec
 from .space import (
@@ -80,7 +80,6 @@ __all__ = ["Scene", "Record", "Numerics", "load_scene", "parse_scene", "scene_fr
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "initial", "record",
             "numerics", "verdict", "ramp", "refine")
-IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
 #: [initial] keys of kind = "state"
 STATE_KEYS = ("file", "member", "select")
 MAX_PERIODS = 10**8
