@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .params import SPECS
+from .params import IC_PARAMS, SPECS
 from .ramp import RampSpec
 from .refine import RefineSpec
 from .space import (
@@ -67,6 +67,7 @@ from .space import (
     get_bool, get_choice, get_float, get_int, get_str, parse_seeds, parse_space,
 )
 from .verdict import Thresholds
+from .vocabulary import check_device_spelling
 
 try:
     import tomllib
@@ -79,7 +80,6 @@ __all__ = ["Scene", "Record", "Numerics", "load_scene", "parse_scene", "scene_fr
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "initial", "record",
             "numerics", "verdict", "ramp", "refine")
-IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
 #: [initial] keys of kind = "state"
 STATE_KEYS = ("file", "member", "select")
 MAX_PERIODS = 10**8
@@ -200,12 +200,7 @@ def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Sc
 
 # --------------------------------------------------------------------------- validation
 def _device(where: str, x) -> str:
-    s = get_str(where, x)
-    if s in ("cpu", "cuda"):
-        return s
-    if s.startswith("cuda:") and s[5:].isdigit() and len(s) < 12:
-        return s
-    raise InputError(where, s, 'must be "cpu", "cuda" or "cuda:N"')
+    return check_device_spelling(where, get_str(where, x))
 
 
 def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<dict>") -> Scene:
