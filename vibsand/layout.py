@@ -57,7 +57,7 @@ def x_coordinate(f):
         dx = float(lengths[0]) / n
         return name, (i + 0.5) * dx, (i + 1.0) * dx, "h0", f"cell centre {name} (faces: {name}_face)"
     return (name, (i + 0.5) / n, (i + 1.0) / n, "L",
-            f"cell centre as a fraction of each member's length L (members/params/length); lengths or grids differ")
+            "cell centre as a fraction of each member's length L (members/params/length); lengths or grids differ")
 
 
 def _scale(parent, name, values, units, long_name, dtype=None):

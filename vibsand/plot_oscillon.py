@@ -106,7 +106,6 @@ def basin_axes(f) -> list:
 def plot_basin(f, out: Path, plt) -> Path | None:
     from matplotlib.colors import Normalize
 
-    from .plot import save_figure
 
     axes_ = basin_axes(f)
     if not axes_:

@@ -251,7 +251,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
     base, space = parse_space(d.get("parameters", {}), "parameters")
     for k in ic_base:
         if k in base or k in space.names:
-            raise InputError(f"initial.{k}", ini[k], f"given twice: also in [parameters]; give it once")
+            raise InputError(f"initial.{k}", ini[k], "given twice: also in [parameters]; give it once")
     base.update(ic_base)
     seeds = parse_seeds(d.get("seeds", {}), "seeds")
 

@@ -177,7 +177,6 @@ class Store:
 
         from .kernels.observe import NOBS, OBS_NAMES
         from .params import SPECS
-        from .space import STRUCTURAL
         from .verdict import METRIC_NAMES, VERDICTS
 
         path = Path(path)
