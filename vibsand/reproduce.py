@@ -358,12 +358,11 @@ def run_oscillon(geometry: str, periods: int, ic: dict | None = None, *, resolve
 
     def run(k):
         nonlocal status
-        while k > 0:
-            w = ens.advance(min(launch, k), snapshot_every=1)
+        if k > 0:
+            w = ens.run(k, periods_per_launch=launch, snapshot_every=1)
             obs.append(w.obs)
             snaps.append(w.snap_h)
             status = w.status
-            k -= min(launch, k)
 
     if resolve_start is not None:
         r0 = int(min(max(resolve_start, 0), max(periods - 2, 0)))
@@ -650,14 +649,8 @@ def ic_search(geometry: str, periods: int) -> dict:
           "ic_center": 0.5, "noise": 0.0}
     params = _oscillon_params(geometry, ic, m)
     ens = Ensemble(params, effects=_effects(geometry), n_cells=_cells(geometry), precision="float64", ic="oscillon")
-    obs = []
-    p = 0
-    while p < periods:
-        k = min(25, periods - p)
-        w = ens.advance(k)
-        obs.append(w.obs)
-        p += k
-    obs = np.concatenate(obs, axis=1)
+    w = ens.run(periods, periods_per_launch=25)
+    obs = w.obs
     thr = Thresholds()
     K = min(thr.last, periods)
     code, met = classify(obs[:, -K:], w.status, params["length"], thr, radial=geometry == "radial")
