@@ -82,6 +82,17 @@ def test_lhs_has_one_sample_per_stratum_per_dimension(n):
         assert sorted(strata.tolist()) == list(range(n)), name
 
 
+def test_latin_hypercube_puts_one_point_in_every_stratum_of_every_axis_and_follows_the_generator():
+    from vibsand.space import latin_hypercube
+
+    u = latin_hypercube(np.random.default_rng(3), 50, 4)
+    assert u.shape == (50, 4) and np.all((u >= 0) & (u < 1))
+    for j in range(4):
+        assert sorted(np.floor(u[:, j] * 50).astype(int).tolist()) == list(range(50))
+    assert np.array_equal(u, latin_hypercube(np.random.default_rng(3), 50, 4))
+    assert not np.array_equal(u, latin_hypercube(np.random.default_rng(4), 50, 4))
+
+
 def test_lhs_is_not_uniform_sampling():
     # uniform sampling of 64 points virtually never fills all 64 strata: the LHS test above can fail
     m = members({"random": {"method": "uniform", "samples": 64, "seed": 11, "eta": [1.0, 5.0]}})

@@ -41,7 +41,7 @@ from .vocabulary import EFFECT_NAMES
 __all__ = [
     "STRUCTURAL", "EFFECT_NAMES", "Space", "Members", "parse_space", "parse_seeds", "SeedSpec",
     "check_keys", "get_int", "get_float", "get_bool", "get_choice", "get_str", "check_param",
-    "check_structural", "MAX_MEMBERS",
+    "check_structural", "MAX_MEMBERS", "latin_hypercube",
 ]
 
 #: per-member settings that select a different kernel or ensemble: members differing in one are
@@ -221,12 +221,7 @@ class Space:
         n = self.samples
         if self.method in ("uniform", "loguniform"):
             return rng.random((n, d))
-        # Latin hypercube: one sample per stratum [k/n, (k+1)/n) of every axis
-        u = np.empty((n, d))
-        for j in range(d):
-            perm = rng.permutation(n)
-            u[:, j] = (perm + rng.random(n)) / n
-        return u
+        return latin_hypercube(rng, n, d)
 
     def random_values(self) -> dict:
         """{name: (samples,) values} of the random part."""
@@ -498,3 +493,14 @@ def build_members(base: dict, space: Space, seeds: SeedSpec, structural: dict) -
     if s.size and int(s.max()) >= _MAX_SEED:
         raise InputError("seeds.base", seeds.base, f"seeds base + {int(s.max()) - seeds.base} exceed 2^31 - 1")
     return Members(params=params, seeds=s, point=point, repeat=repeat, structural=st, varying=space.names)
+
+
+def latin_hypercube(rng: np.random.Generator, n: int, d: int) -> np.ndarray:
+    """(n, d) points in [0, 1)^d, one in each stratum [k/n, (k+1)/n) of every axis, at a uniform
+    random position in it; the axes' strata paired by independent permutations. Draws, per
+    axis in turn, one permutation then n uniforms from `rng` (``method = "lhs"`` uses it)."""
+    u = np.empty((n, d))
+    for j in range(d):
+        perm = rng.permutation(n)
+        u[:, j] = (perm + rng.random(n)) / n
+    return u
