@@ -4,14 +4,19 @@
 Latin-hypercube samples over Gamma, the initial condition (inward velocity amplitude,
 width, central thinning) and, optionally, the hysteresis parameters (B1, eta, kappa) as
 factors around the paper's Fig. 5 values; planar and/or radial layers; the full physics
-with the inelastic-ball drive. Each member is classified from its in-kernel observables
-over the last K periods:
+with the inelastic-ball drive. Each member is classified by `vibsand.verdict.classify` (the
+scenes' verdict, default `Thresholds`, radial layers with ``radial=True``) from its in-kernel
+observables over the last K = 10 periods: invalid, flat, oscillon, several or extended (see
+vibsand/verdict.py). The samples are `vibsand.space.latin_hypercube`'s, the scenes'
+``method = "lhs"``.
 
-    oscillon   amp > amp_min, period-2 (d2 < p2_ratio * d1), one excited region whose
-               extent is below half the domain, steady amplitude (relative spread < tol)
-    extended   amp > amp_min and not localized
-    flat       amp <= amp_min
-    invalid    the kernel froze the member (non-finite or negative h)
+Changed meanings: before, the script had its own classifier (amp > 0.05, mean d2 < 0.2 mean d1,
+one region, extent < L/2, std/mean of amp < 0.1; no ``localized_amp`` guard, no "several") and
+its own Latin hypercube, so a seed's samples and verdicts differ from runs made before. The
+per-member metrics in the JSON are now `vibsand.verdict.METRIC_NAMES` (amp_mean, amp_max,
+extent_frac, n_regions, p2_ratio, d1_median, steadiness) instead of amp, d1, d2, extent,
+regions, spread; ``counts`` has one key per verdict, and ``amp_final_quantiles`` are quantiles
+of amp_mean.
 
 Writes a JSON summary (counts per class and the parameters of every non-flat member) and,
 for the best candidates, their final stroboscopic profiles as .npz.
@@ -28,35 +33,21 @@ import time
 import numpy as np
 
 from vibsand import argtypes, machine
-from vibsand.kernels.observe import OBS
+from vibsand import verdict
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
+from vibsand.space import latin_hypercube
+from vibsand.verdict import Thresholds
+
+#: periods at the end of the run the verdict looks at
+K = 10
 
 
-def lhs(rng, m, d):
-    """Latin hypercube in [0, 1)^d: one sample per stratum per dimension."""
-    u = (rng.random((m, d)) + np.arange(m)[:, None]) / m
-    for k in range(d):
-        u[:, k] = u[rng.permutation(m), k]
-    return u
-
-
-def classify(obs, status, length, k=10, amp_min=0.05, p2_ratio=0.2, tol=0.1):
-    last = obs[:, -k:, :]
-    amp = last[:, :, OBS["amp"]]
-    d1 = last[:, :, OBS["d1"]].mean(axis=1)
-    d2 = last[:, :, OBS["d2"]].mean(axis=1)
-    ext = last[:, :, OBS["extent"]].max(axis=1)
-    regions = last[:, :, OBS["n_regions"]].max(axis=1)
-    amp_mean = amp.mean(axis=1)
-    spread = amp.std(axis=1) / np.maximum(amp_mean, 1e-30)
-    verdict = np.full(obs.shape[0], "flat", dtype=object)
-    active = amp_mean > amp_min
-    osc = active & (d2 < p2_ratio * d1) & (regions == 1) & (ext < 0.5 * length) & (spread < tol)
-    verdict[active] = "extended"
-    verdict[osc] = "oscillon"
-    verdict[status != 0] = "invalid"
-    return verdict, dict(amp=amp_mean, d1=d1, d2=d2, extent=ext, regions=regions, spread=spread)
+def classify(obs, status, length, radial):
+    """Verdict names (M,) and metrics of `vibsand.verdict.classify` over the last K periods."""
+    thr = Thresholds(last=K)
+    code, metrics = verdict.classify(obs[:, -min(K, obs.shape[1]):], status, length, thr, radial=radial)
+    return np.array(verdict.VERDICTS, dtype=object)[code], metrics
 
 
 def main(argv=None):
@@ -81,7 +72,7 @@ def main(argv=None):
     for geo in args.geometry:
         m = args.members
         d = 7 if args.vary_hysteresis else 4
-        u = lhs(rng, m, d)
+        u = latin_hypercube(rng, m, d)
         length = args.length if geo == "planar" else args.length / 2
         cols = {k: np.full(m, v) for k, v in PAPER_OSCILLON.items()}
         cols["gamma"] = g_lo + (g_hi - g_lo) * u[:, 0]
@@ -97,29 +88,22 @@ def main(argv=None):
         t0 = time.perf_counter()
         ens = Ensemble(pt, effects=eff, n_cells=args.cells, device=args.device, ic="oscillon",
                        seeds=np.arange(m) + 1000 * args.seed)
-        obs = []
-        chunk = 25
-        done = 0
-        while done < args.periods:
-            k = min(chunk, args.periods - done)
-            w = ens.advance(k)
-            obs.append(w.obs)
-            done += k
-        obs = np.concatenate(obs, axis=1)
+        w = ens.run(args.periods, periods_per_launch=25)
+        obs = w.obs
         wall = time.perf_counter() - t0
-        verdict, stats = classify(obs, w.status, length)
-        counts = {v: int(np.sum(verdict == v)) for v in ("flat", "extended", "oscillon", "invalid")}
-        nonflat = np.flatnonzero(verdict != "flat")
+        names, stats = classify(obs, w.status, length, radial=geo == "radial")
+        counts = {v: int(np.sum(names == v)) for v in verdict.VERDICTS}
+        nonflat = np.flatnonzero(names != "flat")
         members = []
         for i in nonflat:
-            members.append(dict(index=int(i), verdict=str(verdict[i]),
+            members.append(dict(index=int(i), verdict=str(names[i]),
                                 **{k: float(pt[k][i]) for k in ("gamma", "ic_amp", "ic_width", "ic_depth", "B1", "eta", "kappa")},
                                 **{k: float(v[i]) for k, v in stats.items()}))
         summary["groups"][geo] = dict(counts=counts, wall_s=wall, steps=int(ens.total_steps.sum()),
                                       cells=args.cells, members=members[:2000],
-                                      amp_final_quantiles=np.quantile(stats["amp"], [0.5, 0.9, 0.99, 1.0]).tolist())
+                                      amp_final_quantiles=np.quantile(stats["amp_mean"], [0.5, 0.9, 0.99, 1.0]).tolist())
         h, v = ens.state()
-        best = nonflat[np.argsort(-stats["amp"][nonflat])][:16] if nonflat.size else np.array([], dtype=int)
+        best = nonflat[np.argsort(-stats["amp_mean"][nonflat])][:16] if nonflat.size else np.array([], dtype=int)
         keep[f"{geo}_index"] = best
         keep[f"{geo}_h"] = h[best]
         keep[f"{geo}_obs"] = obs[best]
