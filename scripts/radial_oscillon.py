@@ -13,6 +13,13 @@ instead of 6, kappa ~ 0.12-0.18 instead of 0.2) and Gamma ~ 3.1. This script
    and records where it survives (localized, period-2, steady) and where it decays;
 3. draws the two phases (profiles and surfaces of revolution) and the space-time diagram in r.
 
+"Oscillon" (JSON ``alive`` and ``survives``) is the verdict of `vibsand.verdict.classify` for
+radial layers over the last 20 periods (default `Thresholds` otherwise: localized with the
+``localized_amp`` guard, period 2, steady, at most two excited regions). The metrics next to it
+are `vibsand.verdict.METRIC_NAMES` (amp_mean, amp_max, extent_frac, n_regions, p2_ratio,
+d1_median, steadiness). Before, the script had its own criteria (amp > 0.1, extent < R/2,
+d2 < 0.2 d1, spread of the one-phase amplitude < 5%) and wrote amp, d1, d2, extent, spread.
+
     python scripts/radial_oscillon.py --device cpu --out docs/img --json docs/radial_oscillon.json
 """
 from __future__ import annotations
@@ -25,13 +32,16 @@ import time
 import numpy as np
 
 from vibsand import argtypes, machine
-from vibsand.kernels.observe import OBS
+from vibsand import verdict
 from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
+from vibsand.verdict import Thresholds
 
 #: search member 368 (seed 368) of the run described above
 FOUND = dict(gamma=3.115026, B1=13.668741, eta=3.186249, kappa=0.180653, ic_amp=2.173701, ic_width=1.827341, ic_depth=0.247601)
 RADIUS = 20.0
+#: periods per launch (the launch windows are part of the result's bits)
+LAUNCH = 25
 
 
 def table(m, **over):
@@ -42,34 +52,32 @@ def table(m, **over):
     return ParamTable(cols)
 
 
-def classify(obs, k=20):
-    o = obs[:, -k:]
-    amp = o[:, :, OBS["amp"]].mean(1)
-    d1 = o[:, :, OBS["d1"]].mean(1)
-    d2 = o[:, :, OBS["d2"]].mean(1)
-    ext = o[:, :, OBS["extent"]].max(1)
-    even = o[:, 1::2, OBS["amp"]]                     # one phase of the period-2 cycle
-    spread = even.std(1) / np.maximum(even.mean(1), 1e-30)
-    alive = (amp > 0.1) & (ext < 0.5 * RADIUS) & (d2 < 0.2 * d1) & (spread < 0.05)
-    return alive, dict(amp=amp, d1=d1, d2=d2, extent=ext, spread=spread)
+def classify(obs, status, k=20):
+    """(alive (M,) bool, metrics) of `vibsand.verdict.classify` over the last k periods of radial
+    members: alive where the verdict is "oscillon" (localized, period 2, steady)."""
+    thr = Thresholds(last=k)
+    code, metrics = verdict.classify(obs[:, -min(k, obs.shape[1]):], status, RADIUS, thr, radial=True)
+    return code == verdict.OSCILLON, metrics
 
 
 def run(pt, n, periods, device, precision="float32", initial=None, snapshot_last=0, seeds=None):
+    """(ensemble, obs, snap_h or None, status): `periods` periods in launches of 25, snapshots
+    every period in the launches that reach the last `snapshot_last` periods."""
     eff = Effects.oscillon(geometry="radial", boundary="wall")
     kw = dict(ic="given", initial=initial) if initial is not None else dict(ic="oscillon")
     ens = Ensemble(pt, effects=eff, n_cells=n, device=device, precision=precision,
                    seeds=seeds if seeds is not None else np.full(pt.size, 368), **kw)
-    obs, snaps = [], []
-    done = 0
-    while done < periods:
-        k = min(25, periods - done)
-        want = done + k > periods - snapshot_last
-        w = ens.advance(k, snapshot_every=1 if want else 0)
+    # launches of 25 from period 0; the first one ending after periods - snapshot_last starts at q
+    q = LAUNCH * (max(periods - snapshot_last, 0) // LAUNCH) if snapshot_last > 0 else periods
+    obs, snaps = [], None
+    if q > 0:
+        w = ens.run(q, periods_per_launch=LAUNCH)
         obs.append(w.obs)
-        if want:
-            snaps.append(w.snap_h)
-        done += k
-    return ens, np.concatenate(obs, axis=1), (np.concatenate(snaps, axis=1) if snaps else None)
+    if q < periods:
+        w = ens.run(periods - q, periods_per_launch=LAUNCH, snapshot_every=1)
+        obs.append(w.obs)
+        snaps = w.snap_h
+    return ens, np.concatenate(obs, axis=1), snaps, w.status
 
 
 def main(argv=None):
@@ -94,8 +102,8 @@ def main(argv=None):
         variants += [(args.cells, "float64"), (2 * args.cells, "float32")]
     grown = {}
     for n, prec in variants:
-        ens, obs, snaps = run(table(1), n, args.periods, args.device, prec, snapshot_last=60)
-        alive, st = classify(obs)
+        ens, obs, snaps, status = run(table(1), n, args.periods, args.device, prec, snapshot_last=60)
+        alive, st = classify(obs, status)
         grown[(n, prec)] = (ens, obs, snaps)
         result[f"grow_N{n}_{prec}"] = dict(alive=bool(alive[0]), **{k: float(v[0]) for k, v in st.items()},
                                          centre_h_phases=[float(snaps[0, -2, 0]), float(snaps[0, -1, 0])])
@@ -115,8 +123,8 @@ def main(argv=None):
             h1 = np.interp(r1, r0, h[0])
             h1 *= np.sum(h[0] * r0) * (RADIUS / n0) / (np.sum(h1 * r1) * (RADIUS / n))
             v1 = np.interp(rf1, rf0, np.concatenate([[0.0], v[0]]))
-            _, o1, s1 = run(table(1), n, 150, args.device, initial=(h1[None], v1[None]), snapshot_last=2)
-            al, st1 = classify(o1)
+            _, o1, s1, status1 = run(table(1), n, 150, args.device, initial=(h1[None], v1[None]), snapshot_last=2)
+            al, st1 = classify(o1, status1)
             result[f"continued_N{n}"] = dict(alive=bool(al[0]), **{k: float(x[0]) for k, x in st1.items()},
                                             centre_h_phases=[float(s1[0, -2, 0]), float(s1[0, -1, 0])])
             print(f"continued at N={n}: oscillon={bool(al[0])} " + " ".join(f"{k}={float(x[0]):.4g}" for k, x in st1.items())
@@ -125,16 +133,16 @@ def main(argv=None):
     a, b, s = args.gamma_scan
     gam = np.round(np.arange(a, b + 0.5 * s, s), 4)
     m = gam.size
-    ens2, obs2, _ = run(table(m, gamma=gam), args.cells, args.scan_periods, args.device,
-                        initial=(np.repeat(h, m, 0), np.repeat(v, m, 0)))
-    alive, st = classify(obs2)
+    ens2, obs2, _, status2 = run(table(m, gamma=gam), args.cells, args.scan_periods, args.device,
+                                 initial=(np.repeat(h, m, 0), np.repeat(v, m, 0)))
+    alive, st = classify(obs2, status2)
     result["scan"] = [dict(gamma=float(g), survives=bool(al), **{k: float(x[i]) for k, x in st.items()})
                       for i, (g, al) in enumerate(zip(gam, alive))]
     surv = gam[alive]
     result["survives_gamma"] = [float(surv.min()), float(surv.max())] if surv.size else None
     for r in result["scan"]:
-        print(f"Gamma {r['gamma']:.3f}: {'survives' if r['survives'] else 'decays/changes'} amp={r['amp']:.3g} "
-              f"extent={r['extent']:.3g} d2/d1={r['d2'] / max(r['d1'], 1e-30):.2g}", flush=True)
+        print(f"Gamma {r['gamma']:.3f}: {'survives' if r['survives'] else 'decays/changes'} amp={r['amp_mean']:.3g} "
+              f"extent/R={r['extent_frac']:.3g} d2/d1={r['p2_ratio']:.2g}", flush=True)
     print(f"survives for Gamma in {result['survives_gamma']} (scan step {s})", flush=True)
     result["wall_s"] = time.perf_counter() - t0
     # 3. pictures
@@ -172,8 +180,8 @@ def main(argv=None):
     radial_pair(r, sh[-2], sh[-1], out / "radial_oscillon_surface.png", labels=("peak phase", "crater phase"),
                 title="radial oscillon as a surface of revolution")
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot(gam, st["amp"], "o-")
-    ax.plot(gam[alive], st["amp"][alive], "o", color="C3", label="survives: localized, period 2, steady")
+    ax.plot(gam, st["amp_mean"], "o-")
+    ax.plot(gam[alive], st["amp_mean"][alive], "o", color="C3", label="survives: localized, period 2, steady")
     ax.set_xlabel("Gamma (omega = 1.6)")
     ax.set_ylabel("amplitude after continuation")
     ax.set_yscale("symlog", linthresh=1e-3)

@@ -66,8 +66,8 @@ def test_a_radial_oscillon_forms_and_is_localized_period_two_and_steady():
     spec = importlib.util.spec_from_file_location("radial_oscillon", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    ens, obs, snaps = mod.run(mod.table(1), 128, 150, "cpu", snapshot_last=2)
-    alive, st = mod.classify(obs)
+    ens, obs, snaps, status = mod.run(mod.table(1), 128, 150, "cpu", snapshot_last=2)
+    alive, st = mod.classify(obs, status)
     assert alive[0], st
     last = obs[0, -10:]
     assert np.all(last[:, OBS["extent"]] < 0.35 * mod.RADIUS)          # localized
