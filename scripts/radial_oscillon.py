@@ -33,13 +33,13 @@ import numpy as np
 
 from vibsand import argtypes, machine
 from vibsand import verdict
-from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.params import PAPER_OSCILLON, RADIAL_OSCILLON, ParamTable
 from vibsand.solver import Effects, Ensemble
 from vibsand.verdict import Thresholds
 
-#: search member 368 (seed 368) of the run described above
-FOUND = dict(gamma=3.115026, B1=13.668741, eta=3.186249, kappa=0.180653, ic_amp=2.173701, ic_width=1.827341, ic_depth=0.247601)
-RADIUS = 20.0
+#: search member 368 (seed 368) of the run described above (vibsand.params.RADIAL_OSCILLON)
+FOUND = {k: RADIAL_OSCILLON[k] for k in ("gamma", "B1", "eta", "kappa", "ic_amp", "ic_width", "ic_depth")}
+RADIUS = RADIAL_OSCILLON["length"]
 #: periods per launch (the launch windows are part of the result's bits)
 LAUNCH = 25
 
@@ -47,7 +47,7 @@ LAUNCH = 25
 def table(m, **over):
     cols = {k: np.full(m, v) for k, v in PAPER_OSCILLON.items()}
     cols.update({k: np.full(m, v) for k, v in FOUND.items()})
-    cols.update(length=np.full(m, RADIUS), noise=np.full(m, 0.01))
+    cols.update(length=np.full(m, RADIUS), noise=np.full(m, RADIAL_OSCILLON["noise"]))
     cols.update({k: np.asarray(v, dtype=float) * np.ones(m) for k, v in over.items()})
     return ParamTable(cols)
 

@@ -55,22 +55,22 @@ def test_radial_mode_needs_a_wall_not_a_periodic_boundary():
 
 
 def test_a_radial_oscillon_forms_and_is_localized_period_two_and_steady():
-    """The ensemble search's radial oscillon (scripts/radial_oscillon.py, FOUND) grows from
-    its seeded initial condition: localized, period 2, steady, and thinner inside on average."""
-    import importlib.util
-    import os
-
+    """The ensemble search's radial oscillon (vibsand.params.RADIAL_OSCILLON) grows from its
+    seeded initial condition: localized, period 2, steady, and thinner inside on average."""
     from vibsand.kernels.observe import OBS
+    from vibsand.params import RADIAL_OSCILLON
+    from vibsand.verdict import OSCILLON, Thresholds, classify
 
-    path = os.path.join(os.path.dirname(__file__), "..", "scripts", "radial_oscillon.py")
-    spec = importlib.util.spec_from_file_location("radial_oscillon", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    ens, obs, snaps, status = mod.run(mod.table(1), 128, 150, "cpu", snapshot_last=2)
-    alive, st = mod.classify(obs, status)
-    assert alive[0], st
+    pt = ParamTable({k: np.full(1, v) for k, v in RADIAL_OSCILLON.items()})
+    ens = Ensemble(pt, effects=Effects.oscillon(geometry="radial", boundary="wall"), n_cells=128, device="cpu",
+                   precision="float32", seeds=np.full(1, 368), ic="oscillon")
+    grow = ens.run(125)
+    tail = ens.run(25, snapshot_every=1)                               # the last launch, snapshots every period
+    obs, snaps, radius = np.concatenate([grow.obs, tail.obs], axis=1), tail.snap_h, RADIAL_OSCILLON["length"]
+    code, st = classify(obs[:, -20:], tail.status, radius, Thresholds(last=20), radial=True)
+    assert code[0] == OSCILLON, st
     last = obs[0, -10:]
-    assert np.all(last[:, OBS["extent"]] < 0.35 * mod.RADIUS)          # localized
+    assert np.all(last[:, OBS["extent"]] < 0.35 * radius)              # localized
     assert np.all(last[:, OBS["d2"]] < 1e-3 * last[:, OBS["d1"]])      # period 2, steady
     peak, crater = sorted(snaps[0, -2:, 0])[::-1]
     assert peak > 1.3 and crater < 0.7                                 # the two phases at the axis

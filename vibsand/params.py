@@ -18,7 +18,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ParamSpec", "SPECS", "IC_PARAMS", "PARAM_COLUMNS", "SYMBOLS", "ParamTable", "LayerParams", "PAPER_OSCILLON", "markdown_table"]
+__all__ = ["ParamSpec", "SPECS", "IC_PARAMS", "PARAM_COLUMNS", "SYMBOLS", "ParamTable", "LayerParams", "PAPER_OSCILLON", "RADIAL_OSCILLON",
+           "markdown_table"]
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,12 @@ def markdown_table() -> str:
 
 #: The paper's Fig. 5 oscillon (docs/model.md, "The paper's oscillon").
 PAPER_OSCILLON = dict(gamma=2.5, omega=1.6, D1=0.376, D2=0.08, B0=0.1, B1=19.0, kappa=0.2, eta=6.0, v_f=0.4, p1=1.0, p2=1.0)
+
+#: The radial oscillon of docs/radial-oscillon.md: member 368 (noise seed 368) of the ensemble
+#: search, weaker hysteresis than PAPER_OSCILLON, in a disk of radius 20 h0, grown from the
+#: ``oscillon`` initial condition with its ic_* values.
+RADIAL_OSCILLON = dict(PAPER_OSCILLON, gamma=3.115026, B1=13.668741, eta=3.186249, kappa=0.180653, ic_amp=2.173701,
+                       ic_width=1.827341, ic_depth=0.247601, length=20.0, noise=0.01)
 
 
 @dataclass(frozen=True)
