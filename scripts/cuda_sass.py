@@ -45,9 +45,9 @@ import sys
 from pathlib import Path
 
 from vibsand import argtypes, machine
+from vibsand.cuda_build import compile_variant
+from vibsand.warp_setup import nvrtc_archs
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from cuda_resources import compile_variant, nvrtc_archs  # noqa: E402
 
 H100_SXM = dict(sms=132, schedulers=4, lanes=32, clock_hz=1.98e9)   # NVIDIA's specification
 OPCODE = re.compile(r"/\*[0-9a-f]{4,}\*/\s+(?:@!?U?P\w+\s+)?([A-Z][A-Z0-9_]*)")

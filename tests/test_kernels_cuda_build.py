@@ -7,37 +7,24 @@ before a device is ever lent, and the PTX shows where the tiled kernel keeps its
 """
 from __future__ import annotations
 
-import functools
 import re
 
 import pytest
 
 wp = pytest.importorskip("warp")
 
+from vibsand.cuda_build import compile_variant, occupancy  # noqa: E402
 from vibsand.kernels.step import build_kernels  # noqa: E402
 from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
 from vibsand.solver import Effects  # noqa: E402
+from vibsand.warp_setup import nvrtc_archs  # noqa: E402
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
 
-@functools.lru_cache(maxsize=None)
-def _resources():
-    """scripts/cuda_resources.py as a module (the CUBIN reader and the occupancy arithmetic),
-    loaded once."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "cuda_resources.py"
-    spec = importlib.util.spec_from_file_location("cuda_resources", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def hopper():
-    if 90 not in _resources().nvrtc_archs():
+    if 90 not in nvrtc_archs():
         pytest.skip("this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
     return 90
 
@@ -84,10 +71,9 @@ def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
 
 
 def test_register_cap_reaches_the_cuda_build_and_costs_stack(hopper):
-    cr = _resources()
-    free = cr.compile_variant(precision="float32", cells=64, block_dim=64, max_registers=0, fast_math=False,
+    free = compile_variant(precision="float32", cells=64, block_dim=64, max_registers=0, fast_math=False,
                               time_order=2, arch=hopper, kernel="tiled")
-    capped = cr.compile_variant(precision="float32", cells=64, block_dim=64, max_registers=96, fast_math=False,
+    capped = compile_variant(precision="float32", cells=64, block_dim=64, max_registers=96, fast_math=False,
                                 time_order=2, arch=hopper, kernel="tiled")
     assert free["registers"] > 96 >= capped["registers"] > 0
     assert capped["frame_bytes"] > free["frame_bytes"]           # what the cap spills
@@ -96,7 +82,7 @@ def test_register_cap_reaches_the_cuda_build_and_costs_stack(hopper):
 
 
 def test_occupancy_is_set_by_the_binding_limit():
-    occ = _resources().occupancy
+    occ = occupancy
     assert occ(244, 20640, 256) == dict(blocks_per_sm=1, warps_per_sm=8, limited_by="registers")
     assert occ(32, 0, 1024) == dict(blocks_per_sm=2, warps_per_sm=64, limited_by="registers")
     assert occ(32, 100000, 32) == dict(blocks_per_sm=2, warps_per_sm=2, limited_by="shared")
