@@ -498,3 +498,16 @@ def test_run_equals_its_launches_concatenated_bit_for_bit():
     assert a.obs.tobytes() == np.concatenate([w.obs for w in ws], axis=1).tobytes()
     assert a.snap_h.tobytes() == np.concatenate([w.snap_h for w in ws], axis=1).tobytes()
     assert np.array_equal(a.snap_periods, [1, 3, 5]) and np.array_equal(a.steps, sum(w.steps for w in ws))
+
+
+def test_run_reports_the_periods_done_after_each_launch_and_its_bits_do_not_depend_on_it():
+    from vibsand.params import PAPER_OSCILLON, ParamTable
+    from vibsand.solver import Effects, Ensemble
+
+    pt = ParamTable(dict(PAPER_OSCILLON, length=np.full(1, 20.0), ic_amp=np.full(1, 1.0), noise=np.full(1, 0.01)))
+    mk = lambda: Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon")  # noqa: E731
+    seen = []
+    a = mk().run(7, periods_per_launch=3, progress=seen.append)
+    assert seen == [3, 6, 7]
+    assert a.obs.tobytes() == mk().run(7, periods_per_launch=3).obs.tobytes()
+

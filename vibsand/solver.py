@@ -395,18 +395,22 @@ class Ensemble:
             status=self.status.numpy().copy(), steps=steps,
         )
 
-    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0) -> Window:
+    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None) -> Window:
         """Advance `periods` drive periods in launches of at most `periods_per_launch`, and return
         them as one Window (observations and snapshots concatenated along the period axis, the
         last status, the steps summed). The launch windows are part of the result's bits, as a
-        scene's ``numerics.periods_per_launch`` is."""
+        scene's ``numerics.periods_per_launch`` is. `progress`, if given, is called after each
+        launch with the periods done so far in this run."""
         periods = int(periods)
         if periods < 1:
             raise InputError("periods", periods, "must be >= 1")
         k = int(check_range("periods_per_launch", periods_per_launch, 1, None))
-        wins = []
-        while sum(w.periods.size for w in wins) < periods:
-            wins.append(self.advance(min(k, periods - sum(w.periods.size for w in wins)), snapshot_every=snapshot_every))
+        wins, done = [], 0
+        while done < periods:
+            wins.append(self.advance(min(k, periods - done), snapshot_every=snapshot_every))
+            done += wins[-1].periods.size
+            if progress is not None:
+                progress(done)
         cat = lambda name: np.concatenate([getattr(w, name) for w in wins], axis=1)  # noqa: E731
         return Window(periods=np.concatenate([w.periods for w in wins]), obs=cat("obs"),
                       snap_periods=np.concatenate([w.snap_periods for w in wins]), snap_h=cat("snap_h"),
