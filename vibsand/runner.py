@@ -290,6 +290,18 @@ def _windows(scene):
     return out
 
 
+def _segments(scene):
+    """[(p0, p1, level)]: the stretches of _windows(scene) at one Gamma (the whole run, or
+    one ramp level each), whose launches Ensemble.run makes again from p0."""
+    out = []
+    for p0, p1, lev in _windows(scene):
+        if out and out[-1][2] == lev:
+            out[-1] = (out[-1][0], p1, lev)
+        else:
+            out.append((p0, p1, lev))
+    return out
+
+
 def _make_ensemble(scene, key, sub: np.ndarray, device: str):
     from .params import SPECS, ParamTable
     from .solver import Effects, Ensemble
@@ -358,13 +370,21 @@ def _advance_all(scene, ens, progress=None) -> dict:
     level = 0
     status = np.zeros(m, dtype=np.int32)
     noise = float(ens.params["noise"][0]) if _reinjects(scene) else 0.0
-    for p0, p1, lev in _windows(scene):
+    for p0, p1, lev in _segments(scene):
         if lev > level:
             ens.set_gamma(np.full(m, scene.ramp.gammas[lev]))
             if noise > 0:  # the same seeded noise again, a new draw per level (vibsand.ramp)
                 ens.perturb(noise, salt=lev)
             level = lev
-        win = ens.advance(p1 - p0, snapshot_every=every)
+        reported = [0]
+
+        def tick(done, reported=reported):
+            progress(m * (done - reported[0]) / P)
+            reported[0] = done
+
+        # the launches of _windows(scene) within this segment, one Window
+        win = ens.run(p1 - p0, periods_per_launch=scene.numerics.periods_per_launch, snapshot_every=every,
+                      progress=None if progress is None else tick)
         obs[:, p0:p1] = win.obs
         if S:
             ns = win.snap_h.shape[1]
@@ -379,8 +399,6 @@ def _advance_all(scene, ens, progress=None) -> dict:
                 snap_v[:, k_snap:k_snap + ns] = vs
                 k_snap += ns
         status = win.status.astype(np.int32)
-        if progress is not None:
-            progress(m * (p1 - p0) / P)
     h, v = ens.state()
     res = {"obs": obs, "status": status, "steps": ens.total_steps.astype(np.int64),
            "final_h": h, "final_v": v, "final_t": ens.time}
