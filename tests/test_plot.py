@@ -137,6 +137,8 @@ def test_nearly_flat_profiles_are_drawn_as_deviation_from_their_level_with_the_s
     off, fac, label = _profile_scale([h])
     shown = (h - off) * fac
     assert off == pytest.approx(0.97, abs=1e-6) and "1e-4" in label
-    assert 1 <= np.ptp(shown) < 10            # the axis shows numbers of order one, no offset needed
+    # spread 6e-4 -> scale 1e-4: the axis shows the deviation as +-3 (in 1e-4 h0), centred on 0
+    assert fac == 1e4 and np.ptp(shown) == pytest.approx(6.0, rel=1e-3)
+    assert np.abs(shown).max() == pytest.approx(3.0, rel=1e-3) and abs(shown.mean()) < 1e-9
     off, fac, label = _profile_scale([1 + 0.5 * np.sin(2 * np.pi * x)])
     assert (off, fac, label) == (0.0, 1.0, "h / h0")

@@ -41,3 +41,15 @@ def test_readme_and_docs_name_nothing_of_the_environment_they_were_built_in():
             if pat.search(line):
                 bad.append(f"{p.relative_to(ROOT)}:{k}: {line.strip()[:100]}")
     assert not bad, "\n".join(bad)
+
+
+def test_ci_run_stops_at_the_first_command_that_fails(tmp_path):
+    """A failure anywhere in the install-and-run line ends .ci/run with it: the test line never runs."""
+    script = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    first, second = readme_commands()
+    script = script.replace(first, "true && false && touch ran-first").replace(second, "touch ran-second")
+    (tmp_path / ".ci").mkdir()
+    (tmp_path / ".ci" / "run").write_text(script, encoding="utf-8")
+    out = subprocess.run(["bash", str(tmp_path / ".ci" / "run")], cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode != 0
+    assert not (tmp_path / "ran-first").exists() and not (tmp_path / "ran-second").exists()
