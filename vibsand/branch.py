@@ -99,10 +99,15 @@ def _weights(n: int) -> np.ndarray:
     return np.r_[np.full(n, 1.0 / n), 1.0]
 
 
+def _bordered(J, Jp, w) -> np.ndarray:
+    """[[DP - I, dP/dlam], [w^T, 0]]: the linearised branch equations with the mass row."""
+    n = J.shape[0]
+    return np.block([[J - np.eye(n), Jp[:, None]], [w[None, :], np.zeros((1, 1))]])
+
+
 def _tangent(J, Jp, w, prev=None, direction=1.0):
     n = J.shape[0]
-    A = np.block([[J - np.eye(n), Jp[:, None]], [w[None, :], np.zeros((1, 1))]])
-    t = np.linalg.svd(A)[2][-1]
+    t = np.linalg.svd(_bordered(J, Jp, w))[2][-1]
     t = t / np.sqrt(np.sum(_weights(n) * t * t))
     if prev is not None:
         if np.sum(_weights(n) * t * prev) < 0:
@@ -141,6 +146,8 @@ class _Continuation:
         n = x_pred.size - 1
         x = x_pred.copy()
         wt = _weights(n) * t
+        # the chord matrix is the same every iteration: factor it once (full column rank n + 1)
+        q, rr = np.linalg.qr(np.vstack([A, wt[None, :]]))
         prev = np.inf
         for _ in range(max_iter):
             u, lam = x[:n], x[n]
@@ -159,7 +166,7 @@ class _Continuation:
                 return None
             prev = r
             rhs = -np.concatenate([F, [self.w @ u - m0], [wt @ (x - x_pred)]])
-            x = x + np.linalg.lstsq(np.vstack([A, wt[None, :]]), rhs, rcond=None)[0]
+            x = x + np.linalg.solve(rr, q.T @ rhs)
         return None
 
     def point(self, x, r, prev_t, s):
@@ -170,7 +177,7 @@ class _Continuation:
         orb = self.orbit_at(lam)
         pt = Point(lam=float(lam), u=u.copy(), tangent=t, floquet=floquet(orb, J), residual=r,
                    amplitude=float(orb.amplitude(u)), s=s)
-        pt.bordered = np.block([[J - np.eye(n), Jp[:, None]], [self.w[None, :], np.zeros((1, 1))]])
+        pt.bordered = _bordered(J, Jp, self.w)
         return pt
 
     def step(self, p: Point, ds: float, m0: float):
@@ -226,9 +233,8 @@ def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02
     u = start.u
     J, Jp, r = c.linearise(u, lam0)
     t = _tangent(J, Jp, c.w, direction=direction)
-    n = u.size
     p = Point(lam=lam0, u=u, tangent=t, floquet=floquet(orbit, J), residual=r, amplitude=float(orbit.amplitude(u)))
-    p.bordered = np.block([[J - np.eye(n), Jp[:, None]], [c.w[None, :], np.zeros((1, 1))]])
+    p.bordered = _bordered(J, Jp, c.w)
     m0 = float(c.w @ u)
     br.points.append(p)
     _report(progress, p)

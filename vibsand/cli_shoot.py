@@ -90,29 +90,9 @@ def _say(args, msg: str) -> None:
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
 
 
-def state_verdicts(orbit, U, *, param=None, values=None, periods: int = 8) -> list:
-    """The verdicts (vibsand.verdict) of the states U (K, n), each run `periods` periods from
-    itself in one launch (with `param` set to `values` per row, for a branch)."""
-    from .params import ParamTable
-    from .solver import Ensemble
-    from .verdict import VERDICTS, Thresholds, classify
-
-    U = np.atleast_2d(U)
-    k = U.shape[0]
-    cols = {name: np.full(k, x) for name, x in orbit.params.items()}
-    if param is not None:
-        cols[param] = np.asarray(values, dtype=np.float64)
-    h, v = orbit.unpack(U)
-    ens = Ensemble(ParamTable(cols), effects=orbit.effects, n_cells=orbit.cells, drive=orbit.drive,
-                   precision="float64", device=orbit.device, ic="given", initial=(h, v))
-    w = ens.advance(max(periods, 4))
-    code, _ = classify(w.obs, w.status, cols["length"], Thresholds(), radial=orbit.effects.geometry == "radial")
-    return [VERDICTS[int(c)] for c in code]
-
-
 def cmd_shoot(args) -> int:
     from .orbit_io import write_shoot
-    from .shoot import newton
+    from .shoot import newton, state_verdicts
 
     check_range("--max-iter", args.max_iter, 0, 100)
     check_range("--tol", args.tol, 0.0, 1.0, lo_open=True)
@@ -150,6 +130,7 @@ def _fmt(s) -> str:
 def cmd_continue(args) -> int:
     from .branch import CONTINUABLE, continue_branch
     from .orbit_io import write_branch
+    from .shoot import state_verdicts
 
     if args.param not in CONTINUABLE:
         raise InputError("--param", args.param, "must be one of " + ", ".join(CONTINUABLE))

@@ -122,6 +122,8 @@ def write_shoot(path, orbit, result, verdict: str, *, top: int = 16, source: str
 
 def write_branch(path, orbit, branch, verdicts, *, top: int = 16, source: str = "") -> None:
     """Every point of a ``vibsand.branch.Branch`` as a member, with the branch's datasets."""
+    import h5py
+
     pts = branch.points
     orbits = [orbit.with_param(branch.param, p.lam) for p in pts]
     k = max(1, min(top, min(p.floquet.multipliers.size for p in pts)))
@@ -142,7 +144,7 @@ def write_branch(path, orbit, branch, verdicts, *, top: int = 16, source: str = 
         bif = branch.bifurcations
         g.create_dataset("param", data=np.array([b["param"] for b in bif], dtype=np.float64))
         g.create_dataset("kind", data=np.array([b["kind"] for b in bif], dtype=object),
-                         dtype=__import__("h5py").string_dtype())
+                         dtype=h5py.string_dtype())
         g.create_dataset("amplitude", data=np.array([b["amplitude"] for b in bif], dtype=np.float64))
         mult = [b["multiplier"] if isinstance(b["multiplier"], list) else [np.nan, np.nan] for b in bif]
         g.create_dataset("multiplier", data=np.array(mult, dtype=np.float64).reshape(len(bif), 2))

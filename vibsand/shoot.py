@@ -39,8 +39,9 @@ import numpy as np
 from .errors import InputError, check_range
 from .params import SPECS, ParamTable
 from .solver import DEFAULT_SAFETY, Effects, Ensemble, STATUS_NAMES
+from .verdict import VERDICTS, Thresholds, classify
 
-__all__ = ["Orbit", "ShootResult", "Floquet", "floquet", "newton", "mass_weights"]
+__all__ = ["Orbit", "ShootResult", "Floquet", "floquet", "newton", "mass_weights", "jacobian", "state_verdicts"]
 
 #: relative size of a finite-difference perturbation: sqrt(float64 epsilon), scaled by max(1, |u_j|)
 FD_EPS = 1.5e-8
@@ -107,21 +108,27 @@ class Orbit:
         return h, v
 
     # -- the map -----------------------------------------------------------------------
-    def flow(self, U, *, params=None, periods=None):
-        """Advance the states U (K, n) by `periods` (default p) drive periods, in one launch.
+    def ensemble(self, U, *, params=None) -> Ensemble:
+        """An Ensemble (float64, no noise) started from the states U (K, n), one member a row.
 
         params: optional dict of (K,) columns overriding the orbit's parameters per row
-        (a continuation's parameter column). Returns (P(U) (K, n), steps (K,), status (K,)).
-        """
+        (a continuation's parameter column, a branch's values)."""
         U = np.atleast_2d(np.asarray(U, dtype=np.float64))
         k = U.shape[0]
         cols = {name: np.full(k, val) for name, val in self.params.items()}
         for name, col in (params or {}).items():
             cols[name] = np.broadcast_to(np.asarray(col, dtype=np.float64), (k,)).copy()
         h, v = self.unpack(U)
-        ens = Ensemble(ParamTable(cols), effects=self.effects, n_cells=self.cells, drive=self.drive,
-                       precision="float64", device=self.device, safety=self.safety,
-                       strobe_phase=self.strobe_phase, ic="given", initial=(h, v), ball_seed=self.ball_seed)
+        return Ensemble(ParamTable(cols), effects=self.effects, n_cells=self.cells, drive=self.drive,
+                        precision="float64", device=self.device, safety=self.safety,
+                        strobe_phase=self.strobe_phase, ic="given", initial=(h, v), ball_seed=self.ball_seed)
+
+    def flow(self, U, *, params=None, periods=None):
+        """Advance the states U (K, n) by `periods` (default p) drive periods, in one launch.
+
+        Returns (P(U) (K, n), steps (K,), status (K,)); `params` as in ``ensemble``.
+        """
+        ens = self.ensemble(U, params=params)
         self._check_drive(ens)
         ens.advance(int(periods or self.periods))
         h1, v1 = ens.state()
@@ -189,7 +196,7 @@ def jacobian(orbit: Orbit, u, *, param: str | None = None, eps: float = FD_EPS):
     if redo.size:
         U2 = U[1 + redo].copy()
         cols = None
-        for r_, i in zip(range(redo.size), redo):
+        for r_, i in enumerate(redo):
             if i < n:
                 U2[r_, i] = u[i] - du[i]
         if pcol is not None:
@@ -345,3 +352,13 @@ def newton(orbit: Orbit, u0, *, tol: float = 1e-10, max_iter: int = 12, progress
     res.u = u
     res.amplitude = float(orbit.amplitude(u))
     return res
+
+
+def state_verdicts(orbit, U, *, param=None, values=None, periods: int = 8) -> list:
+    """The verdicts (vibsand.verdict) of the states U (K, n), each run `periods` periods from
+    itself in one launch (with `param` set to `values` per row, for a branch)."""
+    U = np.atleast_2d(U)
+    ens = orbit.ensemble(U, params={param: values} if param is not None else None)
+    w = ens.advance(max(periods, 4))
+    code, _ = classify(w.obs, w.status, ens.params["length"], Thresholds(), radial=orbit.effects.geometry == "radial")
+    return [VERDICTS[int(c)] for c in code]
