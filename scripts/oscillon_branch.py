@@ -63,15 +63,10 @@ def leading_rate(orb, u, fl, j=0, eps=1e-6, maps=3):
 def scan(st, u, gammas, periods, device):
     """Time-step the state at each Gamma (float64); the verdicts over the last 50 periods."""
     m = len(gammas)
-    orb = Orbit(st.params, st.effects, st.cells)
-    h, v = orb.unpack(u)
-    cols = {k: np.full(m, x) for k, x in st.params.items()}
-    cols["gamma"] = np.asarray(gammas, dtype=float)
-    cols["noise"] = np.zeros(m)
-    ens = Ensemble(ParamTable(cols), effects=st.effects, n_cells=st.cells, precision="float64", device=device,
-                   ic="given", initial=(np.repeat(h[None], m, 0), np.repeat(v[None], m, 0)))
+    orb = Orbit(st.params, st.effects, st.cells, device=device)
+    ens = orb.ensemble(np.repeat(np.asarray(u)[None], m, 0), params={"gamma": gammas})
     obs = ens.run(periods).obs
-    code, met = classify(obs[:, -50:], ens.status.numpy(), cols["length"], Thresholds(), radial=True)
+    code, met = classify(obs[:, -50:], ens.status.numpy(), ens.params["length"], Thresholds(), radial=True)
     return [dict(gamma=float(g), verdict=VERDICTS[int(c)], amp=float(a)) for g, c, a in zip(gammas, code, met["amp_max"])]
 
 

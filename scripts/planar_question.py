@@ -20,13 +20,11 @@ import json
 import sys
 import time
 
-import numpy as np
 
 from vibsand import argtypes, machine
 from vibsand.orbit_io import write_states
-from vibsand.params import ParamTable
 from vibsand.shoot import Orbit, newton
-from vibsand.solver import Effects, Ensemble
+from vibsand.solver import Effects
 from vibsand.states import STATE_DIR, load_state
 from vibsand.verdict import VERDICTS, Thresholds, classify
 
@@ -54,9 +52,7 @@ def main(argv=None):
                      verdicts=["not run"],
                      attrs=dict(source="builtin:radial-oscillon as a planar layer (scripts/planar_question.py)"))
     res = dict(machine=machine.describe(args.device, argv=argv), state=NAME)
-    ens = Ensemble(ParamTable({k: np.array([x]) for k, x in orb.params.items()}), effects=orb.effects,
-                   n_cells=orb.cells, precision="float64", device=args.device, ic="given",
-                   initial=(st.h[None], st.v[None]))
+    ens = orb.ensemble(u)
     obs = ens.run(args.periods).obs
     code, met = classify(obs[:, -50:], ens.status.numpy(), orb.params["length"], Thresholds())
     amp = obs[0, :, 1]
