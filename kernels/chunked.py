@@ -21,12 +21,13 @@ resident on a multiprocessor is set by the registers per lane alone: about 7K va
 (h, v, the stage's h, v, the fluxes, the velocity right-hand sides, the limiter fractions).
 """
 import functools
+from typing import Any
+
 import warp as wp
 
-from .step import (
-    EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_L, I_OMEGA,
-    ST_STALLED_C, STEP_TERMS, build_terms, effect_flags,
-)
+from .integrator import Form, build_advance
+from .step import STEP_TERMS, build_terms, effect_flags
+from ..tableau import TIME_ORDERS
 
 
 
@@ -55,24 +56,36 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
     the tiled kernel's one-lane form; this one runs there only to be tested.
     fast_math and max_registers as for the tiled kernel (CUDA build only).
     """
-    terms = build_terms(**effect_flags(locals()), dtype=dtype)
+    flags = effect_flags(locals())
+    form = build_chunk_form(flags=flags, dtype=dtype, n_cells=n_cells, cells_per_lane=cells_per_lane)
+    if int(time_order) not in TIME_ORDERS:
+        raise ValueError(f"time_order must be one of {TIME_ORDERS}")
+    options = {"fast_math": bool(fast_math), "max_unroll": max(16, int(cells_per_lane))}
+    return build_advance(form, flags=flags, dtype=dtype, time_order=time_order, module_options=options,
+                         max_registers=max_registers, name="advance_chunked", grid_stride=False)
+
+
+def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -> Form:
+    """The chunks form (``integrator.Form``): lane l keeps cells l K ... l K + K - 1 in registers."""
+    terms = build_terms(**effect_flags(flags), dtype=dtype)
+    (_, _, _, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
+     nonnegative, kicked, stage_gamma, _) = (terms[k] for k in STEP_TERMS)
     F = dtype
+    Co = terms["Coefficients"]
+    periodic = bool(flags["periodic"])
     NCELLS = int(n_cells)
-    NCELLS_F = float(n_cells)
     K = int(cells_per_lane)
     B = chunk_lanes(NCELLS, K)
     KM1 = K - 1          # closure constants: Warp unrolls range() over plain names only
     KM2 = K - 2
     LASTL = B - 1
-    ORDER = int(time_order)
-    if ORDER not in (1, 2):
-        raise ValueError("time_order must be 1 or 2")
     VecK = wp.types.vector(length=K, dtype=F)
     Edge1 = wp.types.vector(length=5, dtype=F)    # exchange 1: h, v at a chunk's first cell/face, v, h at its last; gamma
     Edge2 = wp.types.vector(length=3, dtype=F)    # exchange 2: the fluxes at a chunk's first, last, last-but-one face
-    (coefficients, step_to_event, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
-     nonnegative, kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
-    options = {"fast_math": bool(fast_math), "max_unroll": max(16, K)}
+
+    @wp.func
+    def lanes():
+        return B
 
     @wp.func
     def left_lane(lane: int):
@@ -87,211 +100,184 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
         return lane + 1
 
     @wp.func
-    def store_chunk(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, c0: int, hs: VecK, vs: VecK):
+    def wall_left(lane: int):
+        """A wall closes the layer: no face left of cell 0."""
+        if wp.static(periodic):
+            return False
+        else:
+            return lane == 0
+
+    @wp.func
+    def wall_right(lane: int):
+        """A wall closes the layer: face N-1 stays at v = 0."""
+        if wp.static(periodic):
+            return False
+        else:
+            return lane == LASTL
+
+    @wp.func
+    def load(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, lane: int, hs: wp.ref[VecK], vs: wp.ref[VecK]):
+        """This lane's cells of the state from device memory."""
+        c0 = lane * K
+        for k in range(K):
+            hs[k] = h[m, c0 + k]
+            vs[k] = v[m, c0 + k]
+
+    @wp.func
+    def begin(hs: VecK, vs: VecK, h1: wp.ref[VecK], v1: wp.ref[VecK]):
+        """The stage starts from the state (set here, so it is not live between steps)."""
+        for k in range(K):
+            h1[k] = hs[k]
+            v1[k] = vs[k]
+
+    @wp.func
+    def faces(hs: VecK, vs: VecK, h1: VecK, v1: VecK, f: wp.ref[VecK], rv: wp.ref[VecK], th: VecK,
+              x1: wp.tile[Edge1, B], x2: wp.tile[Edge2, B], xk: wp.tile[F, B], lane: int, bd: int, gamma_p: wp.float64, omega: wp.float64,
+              ts: wp.float64, in_contact: int, co: Co):
+        """Exchange 1 (the stage's values at the chunk edges), then this chunk's stresses (sliding:
+        cell k and k + 1 for face k) and faces; returns the lane's largest stability rate."""
+        c0 = lane * K
+        # the drive (a float64 sin) by the block's first warp only; lane 0's reaches all lanes in exchange 1
+        gam = F(0.0)
+        if lane < 32:
+            gam = stage_gamma(gamma_p, omega, ts, in_contact)
+        x1[lane] = Edge1(h1[0], v1[0], v1[KM1], h1[KM1], gam)
+        e_r = x1[right_lane(lane)]
+        e_l = x1[left_lane(lane)]
+        gam = x1[0][4]
+        h_r = e_r[0]              # cell c0 + K
+        v_r = e_r[1]              # face c0 + K
+        v_l = e_l[2]              # face c0 - 1
+        if wall_left(lane):
+            v_l = F(0.0)
+        s_a, d_a = stress(F(1.0) + h1[0], v_l, v1[0], c0, co)
+        rate = F(0.0)
+        v_prev = v_l
+        for k in range(KM1):
+            s_b, d_b = stress(F(1.0) + h1[k + 1], v1[k], v1[k + 1], c0 + k + 1, co)
+            fk, tk, rk = face(h1[k], h1[k + 1], v_prev, v1[k], v1[k + 1], s_a, s_b, d_a, d_b, c0 + k, gam, co)
+            f[k] = fk
+            rv[k] = tk
+            rate = wp.max(rate, rk)
+            v_prev = v1[k]
+            s_a = s_b
+            d_a = d_b
+        # the last face: its right cell is the next chunk's first (wrapped if periodic)
+        s_b, d_b = stress(F(1.0) + h_r, v1[KM1], v_r, (c0 + K) % NCELLS, co)
+        fk, tk, rk = face(h1[KM1], h_r, v_prev, v1[KM1], v_r, s_a, s_b, d_a, d_b, c0 + KM1, gam, co)
+        if wall_right(lane):
+            fk = F(0.0)
+            tk = F(0.0)
+        else:
+            rate = wp.max(rate, rk)
+        f[KM1] = fk
+        rv[KM1] = tk
+        return rate
+
+    @wp.func
+    def update(hs: VecK, vs: VecK, h1: wp.ref[VecK], v1: wp.ref[VecK], f: VecK, rv: VecK, th: wp.ref[VecK],
+               x1: wp.tile[Edge1, B], x2: wp.tile[Edge2, B], xk: wp.tile[F, B], lane: int, bd: int, dt: F, co: Co):
+        """Exchange 2 (the fluxes at the chunk edges), the limiter of this chunk's cells and of the
+        neighbours' edge cells (recomputed, not waited for), then the forward-Euler update."""
+        c0 = lane * K
+        lft = left_lane(lane)
+        rgt = right_lane(lane)
+        h_r = x1[rgt][0]          # the neighbours' edge cells from exchange 1 (read before exchange 2)
+        h_l = x1[lft][3]
+        x2[lane] = Edge2(f[0], f[KM1], f[KM2])
+        f_r = x2[rgt][0]          # face c0 + K
+        f_l = x2[lft][1]          # face c0 - 1
+        f_ll = x2[lft][2]         # face c0 - 2
+        wl = wall_left(lane)
+        if wl:
+            f_l = F(0.0)
+        th[0] = outflow_fraction(f[0], f_l, h1[0], cell_volume(c0, co.dx), dt)
+        for k in range(1, K):
+            th[k] = outflow_fraction(f[k], f[k - 1], h1[k], cell_volume(c0 + k, co.dx), dt)
+        th_r = outflow_fraction(f_r, f[KM1], h_r, cell_volume((c0 + K) % NCELLS, co.dx), dt)
+        g_l = F(0.0)
+        if not wl:
+            th_l = outflow_fraction(f_l, f_ll, h_l, cell_volume((c0 + NCELLS - 1) % NCELLS, co.dx), dt)
+            g_l = limited_flux(f_l, th_l, th[0])
+        for k in range(KM1):
+            g = limited_flux(f[k], th[k], th[k + 1])
+            h1[k] = nonnegative(h1[k] - dt * (g - g_l) * inv_cell_volume(c0 + k, co.inv_dx))
+            v1[k] = v1[k] + dt * rv[k]
+            g_l = g
+        g = limited_flux(f[KM1], th[KM1], th_r)
+        h1[KM1] = nonnegative(h1[KM1] - dt * (g - g_l) * inv_cell_volume(c0 + KM1, co.inv_dx))
+        v1[KM1] = v1[KM1] + dt * rv[KM1]
+
+    def blend(a: float, commit: bool):
+        """The func u_s <- a u^n + (1 - a) u_s over this lane's cells (and u^n <- u_s if commit), or None."""
+        A = float(a)
+        B_ = 1.0 - A
+        if A == 0.0 and not commit:
+            return None
+        SAME = A == B_
+        KEEP = A == 0.0
+
+        def blend_lane(hs: wp.ref[VecK], vs: wp.ref[VecK], h1: wp.ref[VecK], v1: wp.ref[VecK], lane: int, bd: int):
+            for k in range(K):
+                hn = h1[k]
+                vn = v1[k]
+                if wp.static(not KEEP):
+                    if wp.static(SAME):
+                        hn = F(A) * (hs[k] + h1[k])
+                        vn = F(A) * (vs[k] + v1[k])
+                    else:
+                        hn = F(A) * hs[k] + F(B_) * h1[k]
+                        vn = F(A) * vs[k] + F(B_) * v1[k]
+                if wp.static(commit):
+                    hs[k] = hn
+                    vs[k] = vn
+                h1[k] = hn
+                v1[k] = vn
+
+        # a name of its own per blend, so the funcs of two stages never stand in for each other
+        tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")
+        blend_lane.__name__ = blend_lane.__qualname__ = f"blend_lane_{tag}"
+        return wp.func(blend_lane)
+
+    @wp.func
+    def kick(hs: VecK, vs: wp.ref[VecK], h1: VecK, v1: VecK, xk: wp.tile[F, B], lane: int, bd: int, v0: F, co: Co):
+        """The impact at this chunk's faces; the last needs h at the next chunk's first cell."""
+        xk[lane] = hs[0]
+        h_rk = xk[right_lane(lane)]
+        for k in range(KM1):
+            vs[k] = kicked(vs[k], hs[k], hs[k + 1], co.dx, v0)
+        if not wall_right(lane):
+            vs[KM1] = kicked(vs[KM1], hs[KM1], h_rk, co.dx, v0)
+
+    @wp.func
+    def block_max(x: Any):
+        return wp.tile_extract(wp.tile_max(wp.tile(x)), 0)
+
+    @wp.func
+    def save(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, lane: int, bd: int, hs: VecK, vs: VecK):
         """This lane's cells of the state to device memory."""
+        c0 = lane * K
         for k in range(K):
             h[m, c0 + k] = hs[k]
             v[m, c0 + k] = vs[k]
 
     @wp.func
-    def freeze(status: wp.array(dtype=wp.int32), t_state: wp.array(dtype=wp.float64), steps: wp.array(dtype=wp.int32),
-               m: int, lane: int, code: int, t: wp.float64, count: int):
-        """Member m stops with status `code` at time t after `count` steps (lane 0 writes it)."""
-        if lane == 0:
-            status[m] = code
-            t_state[m] = t
-            steps[m] = count
-
-    def advance_chunked(
-        h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
-        hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
-        par: wp.array2d(dtype=wp.float64),
-        t_state: wp.array(dtype=wp.float64), contact_state: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32), steps: wp.array(dtype=wp.int32),
-        ev_t: wp.array2d(dtype=wp.float64), ev_kind: wp.array2d(dtype=wp.int32),
-        ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
-        n_ev: wp.array(dtype=wp.int32),
-        obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
-        safety: wp.float64, thr: wp.float64, floor_frac: wp.float64,
-    ):
-        m, lane = wp.tid()
-        if status[m] != 0:
-            if lane == 0:
-                steps[m] = 0
-            return
-        c0 = lane * K                 # this lane's first cell
-        c_next = (c0 + K) % NCELLS    # the next chunk's first cell and the previous chunk's last (wrapped)
-        c_prev = (c0 + NCELLS - 1) % NCELLS
-        lft = left_lane(lane)
-        rgt = right_lane(lane)
-        # a wall closes the layer: no face left of cell 0, and face N-1 stays at v = 0
-        wall_left = False
-        wall_right = False
-        if wp.static(not periodic):
-            wall_left = lane == 0
-            wall_right = lane == LASTL
-        gamma_p = par[m, I_GAMMA]
-        omega = par[m, I_OMEGA]
-        dx = F(par[m, I_L] / wp.float64(NCELLS_F))
-        inv_dx = F(1.0) / dx
-        d1_0, d2_0, b0, b1, inv_kappa, eta, inv_vf, p1, p2 = coefficients(par, m)
-        hs = VecK()      # the state at the step's start
-        vs = VecK()
+    def snapshot(snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F), m: int, lane: int, bd: int, snap: int,
+                 hs: VecK, vs: VecK):
+        c0 = lane * K
         for k in range(K):
-            hs[k] = h[m, c0 + k]
-            vs[k] = v[m, c0 + k]
-        f = VecK()       # face fluxes, velocity right-hand sides, limiter fractions
-        rv = VecK()
-        th = VecK()
-        # one entry per lane; writing a shared tile's element synchronises the block (Warp's
-        # tile_element_assign), so each exchange is one write of a vector and that one barrier
-        x1 = wp.tile_zeros(shape=B, dtype=Edge1, storage="shared")
-        x2 = wp.tile_zeros(shape=B, dtype=Edge2, storage="shared")
-        xk = wp.tile_zeros(shape=B, dtype=F, storage="shared")     # h at each chunk's first cell, for the kick
-        dt_floor = floor_frac * wp.float64(6.283185307179586) / omega
-        t = t_state[m]
-        in_contact = contact_state[m]
-        count = int(0)
-        for e in range(n_ev[m]):
-            te = ev_t[m, e]
-            while t < te:
-                remaining = te - t
-                h1 = hs      # the stage starts from the state (set here, so it is not live between steps)
-                v1 = vs
-                dt64 = wp.float64(0.0)
-                dt = F(0.0)
-                for stage in range(ORDER):
-                    ts = t
-                    if stage == 1:
-                        ts = t + dt64
-                    # the drive (a float64 sin) by the block's first warp only; lane 0's reaches all lanes
-                    # through exchange 1
-                    gam = F(0.0)
-                    if lane < 32:
-                        gam = stage_gamma(gamma_p, omega, ts, in_contact)
-                    # exchange 1: the stage's values at the chunk edges
-                    x1[lane] = Edge1(h1[0], v1[0], v1[KM1], h1[KM1], gam)
-                    e_r = x1[rgt]
-                    e_l = x1[lft]
-                    gam = x1[0][4]
-                    h_r = e_r[0]              # cell c0 + K
-                    v_r = e_r[1]              # face c0 + K
-                    v_l = e_l[2]              # face c0 - 1
-                    h_l = e_l[3]              # cell c0 - 1
-                    if wall_left:
-                        v_l = F(0.0)
-                    # stresses (sliding: cell k and k + 1 for face k) and faces
-                    s_a, d_a = stress(F(1.0) + h1[0], v_l, v1[0], c0, dx, inv_dx, d2_0, p2, eta, inv_vf)
-                    rate = F(0.0)
-                    v_prev = v_l
-                    for k in range(KM1):
-                        s_b, d_b = stress(F(1.0) + h1[k + 1], v1[k], v1[k + 1], c0 + k + 1, dx, inv_dx, d2_0, p2,
-                                          eta, inv_vf)
-                        fk, tk, rk = face(h1[k], h1[k + 1], v_prev, v1[k], v1[k + 1], s_a, s_b, d_a, d_b, c0 + k,
-                                          dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
-                        f[k] = fk
-                        rv[k] = tk
-                        rate = wp.max(rate, rk)
-                        v_prev = v1[k]
-                        s_a = s_b
-                        d_a = d_b
-                    # the last face: its right cell is the next chunk's first (wrapped if periodic)
-                    s_b, d_b = stress(F(1.0) + h_r, v1[KM1], v_r, c_next, dx, inv_dx, d2_0, p2, eta,
-                                      inv_vf)
-                    fk, tk, rk = face(h1[KM1], h_r, v_prev, v1[KM1], v_r, s_a, s_b, d_a, d_b, c0 + KM1,
-                                      dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
-                    if wall_right:
-                        fk = F(0.0)
-                        tk = F(0.0)
-                    else:
-                        rate = wp.max(rate, rk)
-                    f[KM1] = fk
-                    rv[KM1] = tk
-                    if stage == 0:
-                        rmax = wp.tile_extract(wp.tile_max(wp.tile(rate)), 0)
-                        dt64 = safety / wp.float64(rmax)
-                        if not (dt64 > dt_floor):
-                            if remaining > dt_floor:
-                                store_chunk(h, v, m, c0, hs, vs)
-                                freeze(status, t_state, steps, m, lane, ST_STALLED_C, t, count)
-                                return
-                        dt64 = step_to_event(dt64, remaining)
-                        dt = F(dt64)
-                    # exchange 2: the fluxes at the chunk edges
-                    x2[lane] = Edge2(f[0], f[KM1], f[KM2])
-                    f_r = x2[rgt][0]          # face c0 + K
-                    f_l = x2[lft][1]          # face c0 - 1
-                    f_ll = x2[lft][2]         # face c0 - 2
-                    if wall_left:
-                        f_l = F(0.0)
-                    # positivity limiter: this chunk's cells, and the neighbours' edge cells
-                    th[0] = outflow_fraction(f[0], f_l, h1[0], cell_volume(c0, dx), dt)
-                    for k in range(1, K):
-                        th[k] = outflow_fraction(f[k], f[k - 1], h1[k], cell_volume(c0 + k, dx), dt)
-                    th_r = outflow_fraction(f_r, f[KM1], h_r, cell_volume(c_next, dx), dt)
-                    g_l = F(0.0)
-                    if not wall_left:
-                        th_l = outflow_fraction(f_l, f_ll, h_l, cell_volume(c_prev, dx), dt)
-                        g_l = limited_flux(f_l, th_l, th[0])
-                    # forward-Euler update of the stage
-                    for k in range(KM1):
-                        g = limited_flux(f[k], th[k], th[k + 1])
-                        h1[k] = nonnegative(h1[k] - dt * (g - g_l) * inv_cell_volume(c0 + k, inv_dx))
-                        v1[k] = v1[k] + dt * rv[k]
-                        g_l = g
-                    g = limited_flux(f[KM1], th[KM1], th_r)
-                    h1[KM1] = nonnegative(h1[KM1] - dt * (g - g_l) * inv_cell_volume(c0 + KM1, inv_dx))
-                    v1[KM1] = v1[KM1] + dt * rv[KM1]
-                # Heun average (forward Euler: take the stage); the stage restarts from the new state
-                for k in range(K):
-                    if wp.static(ORDER == 2):
-                        hs[k] = F(0.5) * (hs[k] + h1[k])
-                        vs[k] = F(0.5) * (vs[k] + v1[k])
-                    else:
-                        hs[k] = h1[k]
-                        vs[k] = v1[k]
-                if dt64 == remaining:
-                    t = te
-                else:
-                    t = t + dt64
-                count = count + 1
-            kind = ev_kind[m, e]
-            if kind == EV_KICK_C:
-                v0 = F(ev_val[m, e])
-                xk[lane] = hs[0]
-                h_rk = xk[rgt]
-                for k in range(KM1):
-                    vs[k] = kicked(vs[k], hs[k], hs[k + 1], dx, v0)
-                if not wall_right:
-                    vs[KM1] = kicked(vs[KM1], hs[KM1], h_rk, dx, v0)
-                in_contact = 1
-            elif kind == EV_TAKEOFF_C:
-                in_contact = 0
-            elif kind == EV_STROBE_C:
-                snap = int(ev_val[m, e])
-                store_chunk(h, v, m, c0, hs, vs)
-                for k in range(K):
-                    if snap >= 0:
-                        snap_h[m, snap, c0 + k] = F(wp.float64(hs[k]) + wp.float64(1.0))
-                        snap_v[m, snap, c0 + k] = vs[k]
-                wp.tile_sum(wp.tile(lane))      # barrier: the stores are visible to lane 0
-                bad = int(0)
-                if lane == 0:
-                    bad = observe(h, v, hp1, hp2, obs, ev_slot[m, e], m, NCELLS, dx, thr, t)
-                worst = wp.tile_extract(wp.tile_max(wp.tile(bad)), 0)
-                if worst != 0:
-                    freeze(status, t_state, steps, m, lane, worst, t, count)
-                    return
-                # reload the state just stored: it is then not live across the serial observe above
-                for k in range(K):
-                    hs[k] = h[m, c0 + k]
-                    vs[k] = v[m, c0 + k]
-        store_chunk(h, v, m, c0, hs, vs)
-        if lane == 0:
-            t_state[m] = t
-            contact_state[m] = in_contact
-            steps[m] = count
+            snap_h[m, snap, c0 + k] = F(wp.float64(hs[k]) + wp.float64(1.0))
+            snap_v[m, snap, c0 + k] = vs[k]
 
-    kernel = wp.kernel(module="unique", enable_backward=False, module_options=options, grid_stride=False,
-                       cuda_max_registers=int(max_registers) if max_registers else None)(advance_chunked)
-    return kernel
+    @wp.func
+    def sync(lane: int):
+        wp.tile_sum(wp.tile(lane))
+
+    @wp.func
+    def reload(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, lane: int, hs: wp.ref[VecK], vs: wp.ref[VecK]):
+        """The state just stored, back: it is then not live across the serial observe."""
+        load(h, v, m, lane, hs, vs)
+
+    return Form(storage="chunks", n_cells=NCELLS, lanes=lanes, faces=faces, update=update, blend=blend, kick=kick,
+                block_max=block_max, save=save, snapshot=snapshot, sync=sync, begin=begin, reload=reload, load=load,
+                chunk_types=(VecK, Edge1, Edge2, B))

@@ -74,7 +74,7 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 
 
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
-STEP_TERMS = ("coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
+STEP_TERMS = ("Coefficients", "coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
               "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
 FLAG_NAMES = (*EFFECT_NAMES, "radial", "periodic", "unit_exponents")
 
@@ -133,47 +133,71 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             return wp.float64(0.5) * remaining
         return dt
 
-    @wp.func
-    def coefficients(par: wp.array2d(dtype=wp.float64), m: int):
-        """Member m's transport coefficients in the state's precision:
-        (D1_0, D2_0, B0, B1, 1/kappa, eta, 1/v_f, p1, p2); the reciprocals are taken once per
-        member here, not once per face and stage."""
-        return (F(par[m, I_D1]), F(par[m, I_D2]), F(par[m, I_B0]), F(par[m, I_B1]),
-                F(1.0) / F(par[m, I_KAPPA]), F(par[m, I_ETA]), F(1.0) / F(par[m, I_VF]),
-                F(par[m, I_P1]), F(par[m, I_P2]))
+    @wp.struct
+    class Coefficients:
+        """Member m's grid spacing and transport coefficients in the state's precision; the
+        reciprocals are taken once per member here, not once per face and stage."""
+        dx: F
+        inv_dx: F
+        d1_0: F
+        d2_0: F
+        b0: F
+        b1: F
+        inv_kappa: F
+        eta: F
+        inv_vf: F
+        p1: F
+        p2: F
 
     @wp.func
-    def stress(h_i: F, v_left: F, v_i: F, i: int, dx: F, inv_dx: F, d2_0: F, p2: F, eta: F, inv_vf: F):
+    def coefficients(par: wp.array2d(dtype=wp.float64), m: int, n_cells: wp.float64):
+        """Member m's ``Coefficients`` on a grid of n_cells cells."""
+        co = Coefficients()
+        co.dx = F(par[m, I_L] / n_cells)
+        co.inv_dx = F(1.0) / co.dx
+        co.d1_0 = F(par[m, I_D1])
+        co.d2_0 = F(par[m, I_D2])
+        co.b0 = F(par[m, I_B0])
+        co.b1 = F(par[m, I_B1])
+        co.inv_kappa = F(1.0) / F(par[m, I_KAPPA])
+        co.eta = F(par[m, I_ETA])
+        co.inv_vf = F(1.0) / F(par[m, I_VF])
+        co.p1 = F(par[m, I_P1])
+        co.p2 = F(par[m, I_P2])
+        return co
+
+    @wp.func
+    def stress(h_i: F, v_left: F, v_i: F, i: int, co: Coefficients):
         """(D2 div v, D2) at cell i; div = (a_i v_i - a_{i-1} v_{i-1}) / W_i."""
-        d2 = d2_0
+        d2 = co.d2_0
         if wp.static(height_diffusion and unit_exponents):
-            d2 = linear_height_law(d2_0, h_i)
+            d2 = linear_height_law(co.d2_0, h_i)
         if wp.static(height_diffusion and not unit_exponents):
-            d2 = height_law(d2_0, h_i, p2)
+            d2 = height_law(co.d2_0, h_i, co.p2)
         if wp.static(fluidization):
-            d2 = fluidized_viscosity(d2, eta, inv_vf, F(0.5) * (v_i + v_left))
-        div = (face_area(i, dx) * v_i - face_area(i - 1, dx) * v_left) * inv_cell_volume(i, inv_dx)
+            d2 = fluidized_viscosity(d2, co.eta, co.inv_vf, F(0.5) * (v_i + v_left))
+        div = (face_area(i, co.dx) * v_i - face_area(i - 1, co.dx) * v_left) * inv_cell_volume(i, co.inv_dx)
         return d2 * div, d2
 
     @wp.func
-    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, dx: F,
-             inv_dx: F, gam: F, d1_0: F, p1: F, b0: F, b1: F, inv_kappa: F):
+    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, gam: F,
+             co: Coefficients):
         """Mass flux, velocity right-hand side and stability rate at face j.
 
         rhs_v = viscosity + friction [+ drive] [+ advection], each a named term.
         """
-        hx = (hr - hl) * inv_dx              # hl, hr are deviations h - 1: the difference is exact
+        hx = (hr - hl) * co.inv_dx              # hl, hr are deviations h - 1: the difference is exact
         hf = F(1.0) + F(0.5) * (hl + hr)
-        d1 = d1_0
+        d1 = co.d1_0
         if wp.static(height_diffusion and unit_exponents):
-            d1 = linear_height_law(d1_0, hf)
+            d1 = linear_height_law(co.d1_0, hf)
         if wp.static(height_diffusion and not unit_exponents):
-            d1 = height_law(d1_0, hf, p1)
-        flux = face_area(j, dx) * (vj * hf - d1 * hx)
-        viscosity = (sig_r - sig_l) * inv_dx
-        b = b0
+            d1 = height_law(co.d1_0, hf, co.p1)
+        flux = face_area(j, co.dx) * (vj * hf - d1 * hx)
+        viscosity = (sig_r - sig_l) * co.inv_dx
+        b = co.b0
         if wp.static(repose):
-            b = repose_friction(b0, b1, inv_kappa, hx)
+            b = repose_friction(co.b0, co.b1, co.inv_kappa, hx)
         friction = -b * vj
         total = viscosity + friction
         if wp.static(contact):
@@ -184,12 +208,12 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             total = total + drive
         nu = F(0.0)
         if wp.static(advection):
-            nu = hybrid_viscosity(vj, dx, wp.min(d2_l, d2_r))
-            total = total + velocity_advection(vl, vj, vr, inv_dx, nu)
+            nu = hybrid_viscosity(vj, co.dx, wp.min(d2_l, d2_r))
+            total = total + velocity_advection(vl, vj, vr, co.inv_dx, nu)
         wave = wp.abs(vj)
         if wp.static(contact):
             wave = wave + wp.sqrt(wp.max(gam * hf, F(0.0)))
-        rate = F(2.0 * GEO) * (wp.max(d1, d2_r) + nu) * inv_dx * inv_dx + wave * inv_dx + b
+        rate = F(2.0 * GEO) * (wp.max(d1, d2_r) + nu) * co.inv_dx * co.inv_dx + wave * co.inv_dx + b
         return flux, total, rate
 
     @wp.func
@@ -374,208 +398,10 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
             hp1[m, i] = h[m, i]
             hp2[m, i] = h[m, i]
 
-    return dict(coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume,
+    return dict(Coefficients=Coefficients, coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume,
                 inv_cell_volume=inv_cell_volume, face_area=face_area, stress=stress, face=face,
                 outflow_fraction=outflow_fraction, limited_flux=limited_flux, nonnegative=nonnegative,
                 kicked=kicked, stage_gamma=stage_gamma, observe=observe, init=init)
-
-
-@functools.lru_cache(maxsize=None)
-def build_kernels(
-    *,
-    height_diffusion: bool,
-    repose: bool,
-    fluidization: bool,
-    saturation: bool,
-    contact: bool,
-    advection: bool,
-    radial: bool,
-    periodic: bool,
-    unit_exponents: bool = False,
-    dtype=wp.float32,
-    time_order: int = 2,
-    fast_math: bool = False,
-):
-    """Return (advance, init): the per-member loop kernels for one effect set and precision.
-
-    fast_math compiles the CUDA code with approximate division, square root and exp
-    (nvcc --use_fast_math); the CPU build ignores it.
-
-    time_order 2 is Heun's method (the default); 1 is forward Euler (one stage, half the
-    work; with dt ~ dx^2 set by diffusion its O(dt) error is still O(dx^2)).
-
-    One thread advances one member; cached on the flags, so members that share an effect set
-    share one compiled kernel. A flag that is False removes its term from the generated code;
-    unit_exponents (see ``build_terms``) removes the general height law's pow().
-    """
-    terms = build_terms(**effect_flags(locals()), dtype=dtype)
-    F = dtype
-    (coefficients, step_to_event, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
-     nonnegative, kicked, stage_gamma, observe) = (terms[k] for k in STEP_TERMS)
-
-    @wp.func
-    def left_face_velocity(v: wp.array2d(dtype=F), m: int, i: int, n: int):
-        """v at the left face of cell i (face i-1): wraps if periodic, 0 at a wall/axis."""
-        if i > 0:
-            return v[m, i - 1]
-        if wp.static(periodic):
-            return v[m, n - 1]
-        else:
-            return F(0.0)
-
-    @wp.func
-    def rhs(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), flux: wp.array2d(dtype=F),
-            rv: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64), m: int, n: int, dx: F,
-            gam: F):
-        """Face fluxes of h and the velocity right-hand side; returns the stability rate."""
-        inv_dx = F(1.0) / dx
-        d1_0, d2_0, b0, b1, inv_kappa, eta, inv_vf, p1, p2 = coefficients(par, m)
-        nf = n
-        if wp.static(not periodic):
-            nf = n - 1
-            flux[m, n - 1] = F(0.0)
-            rv[m, n - 1] = F(0.0)
-        rate = F(0.0)
-        sig_first, d2_first = stress(F(1.0) + h[m, 0], left_face_velocity(v, m, 0, n), v[m, 0], 0, dx, inv_dx,
-                                     d2_0, p2, eta, inv_vf)
-        sig_l = sig_first
-        d2_l = d2_first
-        for j in range(nf):
-            jr = j + 1
-            if wp.static(periodic):
-                if jr == n:
-                    jr = 0
-            sig_r = sig_first
-            d2_r = d2_first
-            if jr != 0:
-                sig_r, d2_r = stress(F(1.0) + h[m, jr], v[m, j], v[m, jr], jr, dx, inv_dx, d2_0, p2, eta, inv_vf)
-            vr = v[m, jr]
-            if wp.static(not periodic):
-                vr = v[m, j + 1]
-            f, total, r = face(h[m, j], h[m, jr], left_face_velocity(v, m, j, n), v[m, j], vr,
-                               sig_l, sig_r, d2_l, d2_r, j, dx, inv_dx, gam, d1_0, p1, b0, b1, inv_kappa)
-            flux[m, j] = f
-            rv[m, j] = total
-            sig_l = sig_r
-            d2_l = d2_r
-            rate = wp.max(rate, r)
-        return rate
-
-    @wp.func
-    def euler_stage(hin: wp.array2d(dtype=F), vin: wp.array2d(dtype=F), hout: wp.array2d(dtype=F),
-                    vout: wp.array2d(dtype=F), flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F),
-                    theta: wp.array2d(dtype=F), m: int, n: int, dx: F, dt: F):
-        """hout = hin - dt div(limited flux), vout = vin + dt rv (in place allowed)."""
-        inv_dx = F(1.0) / dx
-        # positivity limiter: scale the outflow of a cell that would otherwise empty
-        for i in range(n):
-            f_left = F(0.0)
-            if i > 0:
-                f_left = flux[m, i - 1]
-            else:
-                if wp.static(periodic):
-                    f_left = flux[m, n - 1]
-            theta[m, i] = outflow_fraction(flux[m, i], f_left, hin[m, i], cell_volume(i, dx), dt)
-        g_prev = F(0.0)
-        if wp.static(periodic):
-            g_prev = limited_flux(flux[m, n - 1], theta[m, n - 1], theta[m, 0])
-        for i in range(n):
-            ir = i + 1
-            if ir == n:
-                ir = 0
-            g = limited_flux(flux[m, i], theta[m, i], theta[m, ir])
-            hout[m, i] = nonnegative(hin[m, i] - dt * (g - g_prev) * inv_cell_volume(i, inv_dx))
-            g_prev = g
-            vout[m, i] = vin[m, i] + dt * rv[m, i]
-
-    # forward only (no adjoint code to compile); fast_math reaches the CUDA build only
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": bool(fast_math)})
-    def advance(
-        h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
-        h1: wp.array2d(dtype=F), v1: wp.array2d(dtype=F),
-        flux: wp.array2d(dtype=F), rv: wp.array2d(dtype=F), theta: wp.array2d(dtype=F),
-        hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
-        par: wp.array2d(dtype=wp.float64),
-        t_state: wp.array(dtype=wp.float64), contact_state: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32), steps: wp.array(dtype=wp.int32),
-        ev_t: wp.array2d(dtype=wp.float64), ev_kind: wp.array2d(dtype=wp.int32),
-        ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
-        n_ev: wp.array(dtype=wp.int32),
-        obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
-        n: int, safety: wp.float64, thr: wp.float64, floor_frac: wp.float64,
-    ):
-        m = wp.tid()
-        steps[m] = 0
-        if status[m] != 0:
-            return
-        dx = F(par[m, I_L] / wp.float64(n))
-        # a step below this fraction of the member's own period counts as a collapse
-        dt_floor = floor_frac * wp.float64(6.283185307179586) / par[m, I_OMEGA]
-        t = t_state[m]
-        in_contact = contact_state[m]
-        count = int(0)
-        for e in range(n_ev[m]):
-            te = ev_t[m, e]
-            while t < te:
-                gam = stage_gamma(par[m, I_GAMMA], par[m, I_OMEGA], t, in_contact)
-                rate = rhs(h, v, flux, rv, par, m, n, dx, gam)
-                dt64 = safety / wp.float64(rate)
-                remaining = te - t
-                if not (dt64 > dt_floor):
-                    if remaining > dt_floor:
-                        status[m] = ST_STALLED_C
-                        t_state[m] = t
-                        steps[m] = count
-                        return
-                dt64 = step_to_event(dt64, remaining)
-                dt = F(dt64)
-                if wp.static(time_order == 1):
-                    euler_stage(h, v, h, v, flux, rv, theta, m, n, dx, dt)
-                else:
-                    euler_stage(h, v, h1, v1, flux, rv, theta, m, n, dx, dt)
-                    gam2 = stage_gamma(par[m, I_GAMMA], par[m, I_OMEGA], t + dt64, in_contact)
-                    rhs(h1, v1, flux, rv, par, m, n, dx, gam2)
-                    euler_stage(h1, v1, h1, v1, flux, rv, theta, m, n, dx, dt)
-                    for i in range(n):
-                        h[m, i] = F(0.5) * (h[m, i] + h1[m, i])
-                        v[m, i] = F(0.5) * (v[m, i] + v1[m, i])
-                if dt64 == remaining:
-                    t = te
-                else:
-                    t = t + dt64
-                count = count + 1
-            kind = ev_kind[m, e]
-            if kind == EV_KICK_C:
-                v0 = F(ev_val[m, e])
-                nf = n
-                if wp.static(not periodic):
-                    nf = n - 1
-                for j in range(nf):
-                    jr = j + 1
-                    if jr == n:
-                        jr = 0
-                    v[m, j] = kicked(v[m, j], h[m, j], h[m, jr], dx, v0)
-                in_contact = 1
-            elif kind == EV_TAKEOFF_C:
-                in_contact = 0
-            elif kind == EV_STROBE_C:
-                slot = ev_slot[m, e]
-                bad = observe(h, v, hp1, hp2, obs, slot, m, n, dx, thr, t)
-                snap = int(ev_val[m, e])
-                if snap >= 0:
-                    for i in range(n):
-                        snap_h[m, snap, i] = F(wp.float64(h[m, i]) + wp.float64(1.0))
-                        snap_v[m, snap, i] = v[m, i]
-                if bad != 0:
-                    status[m] = bad
-                    t_state[m] = t
-                    steps[m] = count
-                    return
-        t_state[m] = t
-        contact_state[m] = in_contact
-        steps[m] = count
-
-    return advance, terms["init"]
 
 
 @functools.lru_cache(maxsize=None)

@@ -156,7 +156,7 @@ def _generated_source(kernel):
 
 @pytest.mark.heavy
 def test_disabled_effect_is_absent_from_the_generated_code():
-    from vibsand.kernels.step import build_kernels
+    from vibsand.kernels.loop import build_kernels
     import warp as wp
 
     full = Effects.oscillon().kernel_flags()
@@ -179,7 +179,7 @@ def test_unit_exponent_build_drops_pow_and_keeps_the_bits(kernel):
     may vectorise the two builds' exp calls differently: within its own tolerance, tested
     elsewhere); one member with p != 1 keeps the general law."""
     import warp as wp
-    from vibsand.kernels.step import build_kernels
+    from vibsand.kernels.loop import build_kernels
     from vibsand.kernels.tiled import build_tiled_kernel
 
     eff = Effects.oscillon()
@@ -188,7 +188,7 @@ def test_unit_exponent_build_drops_pow_and_keeps_the_bits(kernel):
     assert unit.kernel_flags["unit_exponents"]
     general = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, vector_math=False)
     flags = dict(general.kernel_flags, unit_exponents=False)
-    general.advance_kernel = build_kernels(**flags, dtype=general.dtype)[0]
+    general.advance_kernel = build_kernels(**flags, dtype=general.dtype, n_cells=32)[0]
     if kernel == "tiled":
         general.tiled_kernel = build_tiled_kernel(**flags, dtype=general.dtype, n_cells=32, one_lane=True)
     src_unit = _generated_source(build_kernels(**unit.kernel_flags, dtype=wp.float32)[0])

@@ -81,7 +81,7 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
     import warp as wp
 
     from .kernels.chunked import build_chunked_kernel
-    from .kernels.step import build_kernels
+    from .kernels.loop import build_kernels
     from .kernels.tiled import build_tiled_kernel
     from .params import PAPER_OSCILLON, ParamTable
     from .solver import Effects, kernel_flags
@@ -98,7 +98,7 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
                                  time_order=time_order, max_registers=max_registers)
         k.module.options["block_dim"] = cells // block_dim
     else:
-        k, _ = build_kernels(**flags, dtype=dtype, fast_math=fast_math, time_order=time_order)
+        k, _ = build_kernels(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order)
     t0 = time.perf_counter()
     paths = wp.compile_aot_module(k.module, arch=arch, module_dir=tempfile.mkdtemp(prefix="vibsand-cubin-"),
                                   use_ptx=False)

@@ -24,6 +24,7 @@ from .compile_note import compiling
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
+from .tableau import TIME_ORDERS
 from .vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
 from .warp_setup import warp as _wp  # Warp started once, quietly (vibsand.warp_setup)
 
@@ -165,7 +166,8 @@ class Ensemble:
     vector_math CPU tiled kernel only: exp and pow in the vectorised loops from glibc's vector
                 math library (libmvec) where it exists, within a few ulp of the scalar calls
                 (default); False gives the loop kernel's results bit for bit
-    time_order  2: Heun (SSP-RK2, default); 1: forward Euler (half the work per step)
+    time_order  the scheme of ``vibsand.tableau``: 2 Heun (SSP-RK2, default); 1 forward Euler (half
+                the work per step); 3 SSP-RK3 (three stages, third order in dt)
     fast_math   CUDA only: approximate division, sqrt and exp (nvcc --use_fast_math), off by
                 default; measured on an H100 in float32 it moves h from the CPU's by the same
                 ulp as the default build (1.2e-7 after 50 periods) and is 5% faster at
@@ -194,7 +196,9 @@ class Ensemble:
         if drive == "delta" and effects.contact:
             raise InputError("effects", "contact", "the delta drive has no contact phase; drop 'contact' or use drive = 'ball'")
         wp = _wp()
-        from .kernels.step import NPAR, P, build_kernels
+        from .kernels.integrator import N_SCRATCH
+        from .kernels.loop import build_kernels
+        from .kernels.step import NPAR, P
 
         self.wp = wp
         self.params = params
@@ -206,12 +210,12 @@ class Ensemble:
         self.drive = drive
         self.dtype = wp.float32 if precision == "float32" else wp.float64
         self.np_dtype = np.float32 if precision == "float32" else np.float64
-        check_choice("numerics.time_order", time_order, (1, 2))
+        check_choice("numerics.time_order", time_order, TIME_ORDERS)
         self.time_order = int(time_order)
         self.fast_math = bool(fast_math)
         self.max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
         self.kernel_flags = kernel_flags(effects, params)
-        self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype,
+        self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
                                                               time_order=self.time_order, fast_math=self.fast_math)
         check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled", "chunked"))
         from .kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch_copy, tile_memory_bytes
@@ -257,8 +261,8 @@ class Ensemble:
         d, m, n, F = device, self.m, n_cells, self.dtype
         z = lambda: wp.zeros((m, n), dtype=F, device=d)  # noqa: E731
         self.h, self.v, self.hp1, self.hp2 = z(), z(), z(), z()
-        if self.kernel == "loop":   # scratch of the loop kernel; the tiled one keeps it on chip
-            self.h1, self.v1, self.flux, self.rv, self.theta = z(), z(), z(), z(), z()
+        # scratch rows of the loop kernel; the tiled and chunked ones keep theirs on chip
+        self.scratch = wp.zeros((m, N_SCRATCH, n) if self.kernel == "loop" else (1, 1, 1), dtype=F, device=d)
         self.par = wp.array(par, dtype=wp.float64, device=d)
         period_T = 2.0 * np.pi / params["omega"]
         self.t_state = wp.array(self.strobe_phase * period_T, dtype=wp.float64, device=d)
@@ -365,27 +369,17 @@ class Ensemble:
         obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
+        inputs = [self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state, self.status,
+                  self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, self.scratch,
+                  float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION]
         if self.kernel in ("tiled", "chunked"):
             with self._tiled_launch(self.tiled_kernel) as kernel, \
                     compiling(kernel, d, f"{self.kernel} step ({self._build_label()}){_copy_note(kernel)}",
                               self.launch_block_dim):
-                wp.launch_tiled(
-                    kernel, dim=[m],
-                    inputs=[self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state,
-                            self.status, self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                            float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
-                    block_dim=self.launch_block_dim, device=d,
-                )
+                wp.launch_tiled(kernel, dim=[m], inputs=inputs, block_dim=self.launch_block_dim, device=d)
         else:
             with compiling(self.advance_kernel, d, f"loop step ({self._build_label()})"):
-                wp.launch(
-                    self.advance_kernel, dim=m,
-                    inputs=[self.h, self.v, self.h1, self.v1, self.flux, self.rv, self.theta, self.hp1, self.hp2,
-                            self.par, self.t_state, self.contact_state, self.status, self.steps,
-                            ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v,
-                            n, float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION],
-                    device=d,
-                )
+                wp.launch(self.advance_kernel, dim=(m, 1), inputs=inputs, device=d)
         self.period = p1
         steps = self.steps.numpy().astype(np.int64)
         self.total_steps += steps
