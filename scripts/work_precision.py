@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Work-precision: error against wall time for every numerical choice the user has.
 
-Choices: resolution (cells), the time-step safety factor, the time order (Heun = 2,
-forward Euler = 1) and the precision (float32 / float64). Two measures of error:
+Choices: resolution (cells), the time-step safety factor, the time scheme (``--orders``:
+forward Euler = 1, Heun = 2, SSP-RK3 = 3; vibsand.tableau) and the precision (float32 /
+float64). Two measures of error:
 
 * floquet: the dominant Floquet multiplier of one planar mode against eq13 (exact);
 * oscillon: h after P periods (default 50) of the paper's oscillon parameters and initial
@@ -77,6 +78,8 @@ def main(argv=None):
     ap.add_argument("--periods", type=argtypes.int_at_least(1), default=50)
     ap.add_argument("--ref-cells", type=argtypes.int_at_least(1024, multiple_of=512), default=1024,
                     help="cells of the float64 reference, a multiple of the finest grid (512)")
+    ap.add_argument("--orders", type=argtypes.ints_in(1, 3, empty=False), default=[1, 2, 3],
+                    help="time orders to sweep (1 Euler, 2 Heun, 3 SSP-RK3)")
     ap.add_argument("--quick", action="store_true", help="tiny sweep (CI smoke test)")
     ap.add_argument("--json", default="work_precision.json")
     ap.add_argument("--out", default="work_precision.png")
@@ -86,7 +89,7 @@ def main(argv=None):
     if args.quick:
         cells, safeties, orders, precs, osc_cells, periods, ref_n = [32, 64], [0.5], [2], ["float64"], [32], 2, 64
     else:
-        cells, safeties, orders, precs = [32, 64, 128, 256], [0.9, 0.5, 0.25], [1, 2], ["float32", "float64"]
+        cells, safeties, orders, precs = [32, 64, 128, 256], [0.9, 0.5, 0.25], args.orders, ["float32", "float64"]
         osc_cells, periods, ref_n = [64, 128, 256, 512], args.periods, args.ref_cells
     for prec in precs:
         for order in orders:
@@ -128,7 +131,8 @@ def plot(rows, path, meta):
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     markers = {0.9: "o", 0.5: "s", 0.25: "^"}
-    colors = {("float64", 2): "C0", ("float64", 1): "C1", ("float32", 2): "C2", ("float32", 1): "C3"}
+    colors = {("float64", 2): "C0", ("float64", 1): "C1", ("float64", 3): "C4",
+              ("float32", 2): "C2", ("float32", 1): "C3", ("float32", 3): "C5"}
     for ax, measure, title in ((axes[0], "floquet", "Floquet multiplier (rel. error vs eq13)"),
                                (axes[1], "oscillon", f"oscillon h after {meta['periods']} periods (vs {meta['ref_cells']}-cell float64)")):
         for (prec, order), col in colors.items():

@@ -116,7 +116,7 @@ def test_every_drive_event_kind_is_generated():
     seen |= set(np.unique(window_events(sched, 0, 3, takeoffs=True).kind).tolist())
     seen |= set(np.unique(window_events(delta_schedule(np.array([1.6]), np.array([0.5])), 0, 3).kind).tolist())
     assert seen == set(EVENT_KINDS.values())
-    for path in ("kernels/step.py", "kernels/tiled.py", "kernels/chunked.py"):
+    for path in ("kernels/step.py", "kernels/integrator.py", "kernels/walk.py", "kernels/tiled.py", "kernels/chunked.py"):
         src = (ROOT / path).read_text(encoding="utf-8")
         assert not re.search(r"kind == \d", src), f"{path} compares an event or IC kind against a literal"
 
