@@ -2,15 +2,20 @@
 
 Used by the benchmarks to time peers of the *same* scheme side by side with the Warp
 kernels: planar periodic layers, staggered finite volumes, the positivity-limited mass
-flux, Heun (SSP-RK2), one fixed time step per member, all oscillon effects with the contact
-acceleration held at a constant gamma for the step. The per-step stability estimate and
+flux, the SSP Runge-Kutta schemes of ``vibsand.tableau`` (Heun by default) stepped by the
+stage loop the NumPy reference uses (``vibsand.numpy_step``), one fixed time step per
+member, all oscillon effects with the contact acceleration held at a constant gamma for
+the step. The per-step stability estimate and
 the event logic of the production kernel are left out (they only favour the peers).
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["make_heun_step", "namespace"]
+from .numpy_step import ssp_step
+from .tableau import tableau
+
+__all__ = ["make_heun_step", "make_step", "namespace"]
 
 
 def namespace(kind: str):
@@ -28,9 +33,14 @@ def namespace(kind: str):
     raise ValueError(kind)
 
 
-def make_heun_step(kind: str, *, oscillon: bool = True):
-    """Return step(h, v, p, gam, dt, dx) -> (h, v) for (M, N) arrays; p holds (M, 1) columns."""
+def make_step(kind: str, *, oscillon: bool = True, time_order: int = 2):
+    """Return step(h, v, p, gam, dt, dx) -> (h, v) for (M, N) arrays; p holds (M, 1) columns.
+
+    One step of the ``vibsand.tableau`` scheme of `time_order` (1 forward Euler, 2 Heun,
+    3 SSP-RK3) through the stage loop of ``vibsand.numpy_step``; gam is held for every stage.
+    """
     xp, roll, where, maximum, minimum = namespace(kind)
+    tab = tableau(time_order)
 
     def rhs(h, v, p, gam, dx):
         inv_dx = 1.0 / dx
@@ -66,10 +76,12 @@ def make_heun_step(kind: str, *, oscillon: bool = True):
         return hn, v + dt * rv
 
     def step(h, v, p, gam, dt, dx):
-        f, r = rhs(h, v, p, gam, dx)
-        h1, v1 = euler(h, v, f, r, dt, dx)
-        f, r = rhs(h1, v1, p, gam, dx)
-        h2, v2 = euler(h1, v1, f, r, dt, dx)
-        return 0.5 * (h + h2), 0.5 * (v + v2)
+        return ssp_step(tab, (h, v), 0.0, dt, lambda u, ts: rhs(u[0], u[1], p, gam, dx),
+                        lambda u, r, dt: euler(u[0], u[1], r[0], r[1], dt, dx))
 
     return step
+
+
+def make_heun_step(kind: str, *, oscillon: bool = True):
+    """make_step with Heun (time_order 2), the scheme the production kernels run by default."""
+    return make_step(kind, oscillon=oscillon, time_order=2)

@@ -2,8 +2,10 @@
 
 Written for clarity, not speed: one member at a time, vectorised over cells. The tests run
 both on the same input and compare (float64: to near round-off). It mirrors the kernel term
-by term: staggered finite volumes, positivity-limited fluxes, Heun (SSP-RK2) steps with
-per-member adaptive dt, exact kicks at the event instants and the in-kernel observables.
+by term: staggered finite volumes, positivity-limited fluxes, the SSP Runge-Kutta step of
+``vibsand.tableau`` (time_order 1 forward Euler, 2 Heun, 3 SSP-RK3; the stage loop of
+``vibsand.numpy_step``) with per-member adaptive dt chosen from the first stage's stability
+rate, exact kicks at the event instants and the in-kernel observables.
 """
 from __future__ import annotations
 
@@ -11,8 +13,10 @@ import numpy as np
 
 from .vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
+from .numpy_step import ssp_step
 from .params import ParamTable
 from .solver import DEFAULT_SAFETY, Effects
+from .tableau import tableau
 
 __all__ = ["ReferenceLayer", "run_reference"]
 
@@ -22,7 +26,8 @@ class ReferenceLayer:
 
     def __init__(self, params: dict, effects: Effects, n: int, safety: float = DEFAULT_SAFETY, excite_threshold: float = 0.05,
                  time_order: int = 2):
-        self.time_order = time_order
+        self.tableau = tableau(time_order)
+        self.time_order = self.tableau.order
         self.p = {k: float(v) for k, v in params.items()}
         self.fx = effects
         self.n = n
@@ -125,6 +130,13 @@ class ReferenceLayer:
 
     def step_to(self, h, v, t, te, in_contact, dt_floor):
         steps = 0
+
+        def stage_rhs(u, ts):
+            return self.rhs(u[0], u[1], self.gamma(ts, in_contact))[:2]
+
+        def stage_euler(u, rates, dt):
+            return self.euler(u[0], u[1], rates[0], rates[1], dt)
+
         while t < te:
             flux, rv, rate = self.rhs(h, v, self.gamma(t, in_contact))
             dt = self.safety / rate
@@ -135,13 +147,7 @@ class ReferenceLayer:
                 dt = remaining
             elif 2.0 * dt > remaining:
                 dt = 0.5 * remaining
-            h1, v1 = self.euler(h, v, flux, rv, dt)
-            if self.time_order == 1:
-                h, v = h1, v1
-            else:
-                flux, rv, _ = self.rhs(h1, v1, self.gamma(t + dt, in_contact))
-                h2, v2 = self.euler(h1, v1, flux, rv, dt)
-                h, v = 0.5 * (h + h2), 0.5 * (v + v2)
+            h, v = ssp_step(self.tableau, (h, v), t, dt, stage_rhs, stage_euler, rates0=(flux, rv))
             t = te if dt == remaining else t + dt
             steps += 1
         return h, v, t, steps
