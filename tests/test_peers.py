@@ -2,7 +2,8 @@
 
 A throughput ratio means something only if the peer does the same work: one Heun step of the
 peer must equal one step of the NumPy reference of the kernels' scheme (vibsand.reference) to
-round-off, and the PyTorch and JAX peers, where installed, must equal the NumPy peer.
+round-off (for every scheme of vibsand.tableau), and the PyTorch and JAX peers, where
+installed, must equal the NumPy peer.
 """
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 
 from vibsand.params import PAPER_OSCILLON
-from vibsand.peers import make_heun_step
+from vibsand.numpy_step import ssp_step
+from vibsand.peers import make_heun_step, make_step
 from vibsand.reference import ReferenceLayer
 from vibsand.solver import Effects
 
@@ -52,6 +54,21 @@ def test_numpy_peer_step_equals_the_reference_scheme_to_roundoff(rng):
     assert limited, "the limiter never acted: the test would not see a peer without it"
 
 
+@pytest.mark.parametrize("time_order", [1, 3])
+def test_numpy_peer_euler_and_rk3_steps_equal_the_reference_scheme_to_roundoff(rng, time_order):
+    h, v = _layers(rng)
+    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0     # the limiter acts
+    dx, gam, dt = LENGTH / N, 0.7, 2e-3
+    hp, vp = make_step("numpy", time_order=time_order)(h, v, _columns(h.shape[0]), gam, dt, dx)
+    ref = ReferenceLayer(dict(PAPER_OSCILLON, length=LENGTH), Effects.oscillon(), N, time_order=time_order)
+    for k in range(h.shape[0]):
+        hr, vr = ssp_step(ref.tableau, (h[k], v[k]), 0.0, dt, lambda u, ts: ref.rhs(u[0], u[1], gam)[:2],
+                          lambda u, r, dt: ref.euler(u[0], u[1], r[0], r[1], dt))
+        np.testing.assert_allclose(hp[k], hr, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(vp[k], vr, rtol=0, atol=1e-14)
+    assert np.max(np.abs(hp - h)) > 1e-4
+
+
 def _peer(kind):
     if kind == "torch":
         torch = pytest.importorskip("torch")
@@ -63,13 +80,14 @@ def _peer(kind):
     return (lambda a: jnp.asarray(a)), (lambda a: np.asarray(a))
 
 
+@pytest.mark.parametrize("time_order", [2, 3])
 @pytest.mark.parametrize("kind", ["torch", "jax"])
-def test_gpu_peers_compute_the_numpy_peer_step(rng, kind):
+def test_gpu_peers_compute_the_numpy_peer_step(rng, kind, time_order):
     to, back = _peer(kind)
     h, v = _layers(rng)
     cols = _columns(h.shape[0])
     dx, gam, dt = LENGTH / N, 0.7, 2e-3
-    hn, vn = make_heun_step("numpy")(h, v, cols, gam, dt, dx)
-    hk, vk = make_heun_step(kind)(to(h), to(v), {k: to(a) for k, a in cols.items()}, gam, dt, dx)
+    hn, vn = make_step("numpy", time_order=time_order)(h, v, cols, gam, dt, dx)
+    hk, vk = make_step(kind, time_order=time_order)(to(h), to(v), {k: to(a) for k, a in cols.items()}, gam, dt, dx)
     np.testing.assert_allclose(back(hk), hn, rtol=0, atol=1e-13)
     np.testing.assert_allclose(back(vk), vn, rtol=0, atol=1e-13)
