@@ -33,6 +33,7 @@ import numpy as np
 from vibsand import argtypes
 from vibsand.kernels.observe import OBS
 from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.recorders import Recorder
 from vibsand.solver import STATUS_NAMES, Effects, Ensemble
 
 __all__ = ["Case", "Outcome", "CASES", "run_case", "cases", "plateau", "thinned", "main"]
@@ -305,26 +306,22 @@ def _ensemble(case: Case, index, device: str) -> Ensemble:
                     strobe_phase=case.strobe_phase, kernel=case.kernel, vector_math=case.vector_math)
 
 
-def _windows(case: Case):
-    w = case.window or case.periods
-    done = 0
-    while done < case.periods:
-        k = min(w, case.periods - done)
-        yield k
-        done += k
+class _Frozen(Recorder):
+    """After each window: did every member that was invalid before it take no step in it?"""
+
+    def __init__(self, m: int):
+        self.ok, self.bad_before = True, np.zeros(m, dtype=bool)
+
+    def record(self, ensemble, window, done):
+        self.ok &= bool(np.all(window.steps[self.bad_before] == 0))   # an invalid member never steps again
+        self.bad_before = window.status != 0
 
 
 def _advance(ens: Ensemble, case: Case):
     """Run the case; returns (obs (M, P, NOBS), frozen_ok)."""
-    obs = []
-    frozen_ok = True
-    bad_before = np.zeros(ens.m, dtype=bool)
-    for k in _windows(case):
-        w = ens.advance(k)
-        frozen_ok &= bool(np.all(w.steps[bad_before] == 0))   # an invalid member never steps again
-        bad_before = w.status != 0
-        obs.append(w.obs)
-    return np.concatenate(obs, axis=1), frozen_ok
+    frozen = _Frozen(ens.m)
+    w = ens.run(case.periods, periods_per_launch=case.window or case.periods, recorders=[frozen])
+    return w.obs, frozen.ok
 
 
 def _load(ens: Ensemble, device: str):

@@ -24,6 +24,7 @@ from .compile_note import compiling
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
+from .recorders import ProgressRecorder, WindowRecorder, check_recorders
 from .vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
 from .warp_setup import warp as _wp  # Warp started once, quietly (vibsand.warp_setup)
 
@@ -395,26 +396,32 @@ class Ensemble:
             status=self.status.numpy().copy(), steps=steps,
         )
 
-    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None) -> Window:
+    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None,
+            recorders=()) -> Window:
         """Advance `periods` drive periods in launches of at most `periods_per_launch`, and return
         them as one Window (observations and snapshots concatenated along the period axis, the
         last status, the steps summed). The launch windows are part of the result's bits, as a
         scene's ``numerics.periods_per_launch`` is. `progress`, if given, is called after each
-        launch with the periods done so far in this run."""
+        launch with the periods done so far in this run. `recorders` (vibsand.recorders) are
+        called after each launch, after `progress`, with the ensemble, the window and the periods
+        done; they only read, so the result does not depend on them."""
         periods = int(periods)
         if periods < 1:
             raise InputError("periods", periods, "must be >= 1")
         k = int(check_range("periods_per_launch", periods_per_launch, 1, None))
-        wins, done = [], 0
+        wins = WindowRecorder()
+        recs = [wins] + ([ProgressRecorder(progress)] if progress is not None else []) + check_recorders(recorders)
+        for r in recs:
+            getattr(r, "start", lambda e, p: None)(self, periods)
+        done = 0
         while done < periods:
-            wins.append(self.advance(min(k, periods - done), snapshot_every=snapshot_every))
-            done += wins[-1].periods.size
-            if progress is not None:
-                progress(done)
-        cat = lambda name: np.concatenate([getattr(w, name) for w in wins], axis=1)  # noqa: E731
-        return Window(periods=np.concatenate([w.periods for w in wins]), obs=cat("obs"),
-                      snap_periods=np.concatenate([w.snap_periods for w in wins]), snap_h=cat("snap_h"),
-                      snap_v=cat("snap_v"), status=wins[-1].status, steps=np.sum([w.steps for w in wins], axis=0))
+            w = self.advance(min(k, periods - done), snapshot_every=snapshot_every)
+            done += w.periods.size
+            for r in recs:
+                r.record(self, w, done)
+        for r in recs:
+            getattr(r, "finish", lambda e: None)(self)
+        return wins.window()
 
     def set_state(self, h, v) -> None:
         """Replace every member's (h, v), each (M, N); validated like ic = 'given'."""
