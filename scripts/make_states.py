@@ -52,10 +52,10 @@ def main(argv=None) -> int:
     s = run_scene(parse_scene(state_scene_text(args.periods), name="radial-oscillon-state",
                               origin="scripts/make_states.py"), out, overwrite=True, progress=False)
     wall = time.perf_counter() - t0
-    import h5py
+    from vibsand.store import ScanFile
 
-    with h5py.File(out, "r") as f:
-        o = f["obs"][0, -50:]
+    with ScanFile.open(out) as f:
+        o = f.obs(i=0)[-50:]
     ratio = float(np.max(o[:, OBS["d2"]]) / np.min(o[:, OBS["d1"]]))
     st = load_state(out, member=0)
     print(f"{out}: verdict {st.verdict}, amplitude {o[-1, OBS['amp']]:.6f}, max d2 / min d1 over the last 50 "

@@ -77,7 +77,7 @@ def classify(out: Path, results: dict, refs: dict, texts: dict) -> tuple:
     """(outcome, detail) of one trial; outcome 'ok' when one run won cleanly and the other was refused."""
     import h5py
 
-    from vibsand.store import differing_datasets
+    from vibsand.store import ScanFile, differing_datasets
 
     rcs = {k: r[0] for k, r in results.items()}
     winners = [k for k, rc in rcs.items() if rc == 0]
@@ -92,8 +92,8 @@ def classify(out: Path, results: dict, refs: dict, texts: dict) -> tuple:
     if rc_l != 2 or not one:
         return "loser_not_refused_cleanly", f"rc {rc_l}: {err_l[-300:]}"
     try:
-        with h5py.File(out, "r") as f:
-            text, complete = f.attrs["scene_text"], int(f.attrs["complete"])
+        with ScanFile(h5py.File(out, "r")) as f:
+            text, complete = f.scene_text, int(f.complete)
     except OSError as e:
         return "file_does_not_open", str(e)
     if text != texts[w]:

@@ -30,12 +30,12 @@ def _cmd(args) -> int:
 
     if Path(args.file).is_dir():
         raise InputError("file", args.file, "is a directory, not a vibsand output file")
-    from .store import in_use
+    from .store import BRANCH_FORMAT, in_use
 
     if Path(args.file).is_file() and in_use(args.file):
         raise InputError("file", args.file, "is open for writing in another process (a run still going?): plot it "
                          "when the run has ended, or stopped (it resumes later)")
-    if _format(args.file) == "vibsand-branch":   # a branch of `vibsand continue`
+    if _format(args.file) == BRANCH_FORMAT:   # a branch of `vibsand continue`
         from .plot_branch import plot_branch
 
         out = args.output or str(Path(args.file).with_name(Path(args.file).stem + "-plots"))
@@ -57,8 +57,9 @@ def _format(path) -> str:
     try:
         import h5py
 
+        from .store import file_format
+
         with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format", "")
+            return file_format(f)
     except (OSError, ValueError):
         return ""
-    return fmt.decode() if isinstance(fmt, bytes) else str(fmt)

@@ -29,7 +29,7 @@ def _report(path) -> tuple:
 
     from .errors import InputError
     from .outpath import check_kind
-    from .store import FORMAT, _reason
+    from .store import FORMAT, ScanFile, _reason, file_format
     from .verify import check_file
 
     from .outpath import held_by
@@ -51,9 +51,11 @@ def _report(path) -> tuple:
         return [f"{path}: does not open ({_reason(e)}); its journal {journal_path(path)} holds the finished "
                 "batches"], -1, None
     with f:
-        if f.attrs.get("format", None) != FORMAT:
+        if file_format(f) != FORMAT:
             raise InputError("file", str(path), "is not a vibsand output")
-        info = {k: f.attrs.get(k) for k in ("scene_text", "scene_name", "scene_origin", "device")}
+        sf = ScanFile(f)
+        info = {"scene_text": sf.scene_text, "scene_name": sf.scene_name, "scene_origin": sf.scene_origin,
+                "device": sf.device}
         try:
             m, done, fails, has = check_file(f)
         except (OSError, RuntimeError, KeyError, ValueError) as e:

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .store import ScanFile
 
 __all__ = ["plot_file", "VERDICT_COLORS"]
 
@@ -60,44 +61,32 @@ def _mpl():
 
 
 def _open(path):
-    import h5py
-
-    p = Path(path)
-    if not p.exists():
-        raise InputError("file", str(path), "does not exist")
-    try:
-        f = h5py.File(p, "r")
-    except (OSError, ValueError) as e:
-        raise InputError("file", str(path), f"is not a readable HDF5 file ({e})") from None
-    if f.attrs.get("format", None) != "vibsand-scan":
-        f.close()
-        raise InputError("file", str(path), "is not a vibsand output (no format = 'vibsand-scan' attribute)")
-    return f
+    return ScanFile.open(path)
 
 
 def _member_label(f, i: int) -> str:
-    g = f["members/params"]
+    g = f.params_group()
     parts = [f"member {i}"]
-    delta = f["members/drive"][i].decode() == "delta"
+    delta = f.drive(i) == "delta"
     for name in (("v0", "omega") if delta else ("gamma", "omega")):
-        if name == "gamma" and "ramp" in f:   # members/params/gamma is only the ramp's first level
-            lv = f["ramp/gamma"][...]
+        if name == "gamma" and f.has_ramp:   # members/params/gamma is only the ramp's first level
+            lv = f.ramp("gamma")
             parts.append(f"Gamma ramped {lv[0]:.4g} -> {lv.max():.4g} -> {lv[-1]:.4g}")
             continue
         parts.append(f"{'Gamma' if name == 'gamma' else name} = {g[name][i]:.4g}")
-    varying = [str(v) for v in f.attrs.get("varying", [])]
+    varying = f.varying
     for name in varying:
         if name in g and name not in ("gamma", "omega", "v0"):
             parts.append(f"{name} = {g[name][i]:.4g}")
-    parts.append(f"seed {int(f['members/seed'][i])}")
-    v = int(f["members/verdict"][i])
-    names = list(f.attrs["verdict_names"])
+    parts.append(f"seed {f.seed(i)}")
+    v = int(f.verdicts(i))
+    names = f.verdict_names
     parts.append(names[v] if 0 <= v < len(names) else "not done")
     return ", ".join(parts)
 
 
 def _pick_member(f) -> int:
-    v = f["members/verdict"][...]
+    v = f.verdicts()
     for code in (2, 3, 4):
         hit = np.flatnonzero(v == code)
         if hit.size:
@@ -106,12 +95,12 @@ def _pick_member(f) -> int:
 
 
 def _xlabel(f, i) -> str:
-    return "r / h0" if f["members/geometry"][i].decode() == "radial" else "x / h0"
+    return "r / h0" if f.geometry(i) == "radial" else "x / h0"
 
 
 def _positions(f, i):
-    n = int(f["members/cells"][i])
-    length = float(f["members/params/length"][i])
+    n = f.cells(i)
+    length = float(f.param("length", i))
     return (np.arange(n) + 0.5) * (length / n), n
 
 
@@ -124,13 +113,12 @@ def save_figure(fig, path: Path, plt, *, rect=None, dpi=120) -> Path:
 
 
 def plot_amplitude(f, i, out: Path, plt) -> Path:
-    from_obs = list(f.attrs["obs_names"])
-    a = f["obs"][i, :, from_obs.index("amp")]
+    a = f.obs("amp", i)
     k = np.arange(a.size)
     fig, ax = plt.subplots(figsize=(7, 4))
-    m = f["obs"].shape[0]
+    m = f.rows
     if 1 < m <= 64:
-        allamp = f["obs"][:, :, from_obs.index("amp")]
+        allamp = f.obs("amp")
         others = [j for j in range(m) if j != i]
         for j in others:
             ax.plot(k, np.maximum(allamp[j], 1e-14), color="0.8", lw=0.5,
@@ -140,18 +128,18 @@ def plot_amplitude(f, i, out: Path, plt) -> Path:
     ax.set_xlabel("drive period")
     ax.set_ylabel("amplitude max h - min h  [h0]")
     ax.set_title(_member_label(f, i), fontsize=8)
-    thr = json.loads(f.attrs["thresholds"])
+    thr = f.thresholds
     ax.axhline(thr["flat_amp"], color="k", ls=":", lw=0.8, label="flat threshold")
     ax.legend(fontsize=8)
     return save_figure(fig, out / "amplitude.png", plt)
 
 
 def plot_spacetime(f, i, out: Path, plt) -> Path | None:
-    if "snapshots" not in f:
+    if not f.has_snapshots:
         return None
     x, n = _positions(f, i)
-    h = f["snapshots/h"][i][:, :n]
-    per = f["snapshots/periods"][...]
+    h = f.snapshot_h(i)[:, :n]
+    per = f.snapshot_periods()
     if not np.isfinite(h).any():
         return None
     fig, ax = plt.subplots(figsize=(7, 6))
@@ -167,10 +155,10 @@ def plot_spacetime(f, i, out: Path, plt) -> Path | None:
 
 def _last_two_snapshots(f, i, n):
     """((h, period), (h, period)) of member i's last two complete stroboscopic snapshots, or None."""
-    if "snapshots" not in f:
+    if not f.has_snapshots:
         return None
-    h = f["snapshots/h"][i][:, :n]
-    per = f["snapshots/periods"][...]
+    h = f.snapshot_h(i)[:, :n]
+    per = f.snapshot_periods()
     ok = np.flatnonzero(np.isfinite(h).all(axis=1))
     if ok.size < 2:
         return None
@@ -205,16 +193,16 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
             ax.text(0.01, 0.97, f"snapshots are {pb - pa} periods apart", transform=ax.transAxes,
                     va="top", fontsize=8)
         kind = "snapshots"
-    elif "final" in f:
-        hf = f["final/h"][i][:n].astype(np.float64)
+    elif f.has_final:
+        hf = f.final_h(i)[:n].astype(np.float64)
         if np.isfinite(hf).any():
             curves, labels, styles = [hf], ["final state (no snapshots stored)"], [dict()]
         kind = "final"
     if not curves:
         plt.close(fig)
         return None
-    ds = f["snapshots/h"] if kind == "snapshots" else f["final/h"]
-    eps = float(np.finfo(ds.dtype).eps) if ds.dtype.kind == "f" else 0.0
+    dtype = f.state_dtype(kind == "snapshots")
+    eps = float(np.finfo(dtype).eps) if dtype.kind == "f" else 0.0
     spread = max(float(np.nanmax(c) - np.nanmin(c)) for c in curves)
     if spread <= 64 * eps * max(abs(float(np.nanmean(curves[0]))), 1.0):
         # flat to within the stored precision: what is left is rounding of h, not a profile
@@ -224,7 +212,7 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
         ax.set_ylim(level - 0.1, level + 0.1)
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.set_ylabel("h / h0")
-        ax.text(0.02, 0.04, f"flat to the precision of the stored {ds.dtype} h: max h - min h = {spread:.2g}\n"
+        ax.text(0.02, 0.04, f"flat to the precision of the stored {dtype} h: max h - min h = {spread:.2g}\n"
                 f"(under 64 rounding steps); each profile is drawn at its mean", transform=ax.transAxes, fontsize=8)
     else:
         off, fac, ylab = _profile_scale(curves)
@@ -243,13 +231,13 @@ def _papers_parameters(f) -> bool:
     """Do the members have the paper's Fig. 5 transport coefficients (so its point belongs on the map)?"""
     from .params import PAPER_OSCILLON
 
-    g = f["members/params"]
+    g = f.params_group()
     return all(np.allclose(g[k][...], PAPER_OSCILLON[k]) for k in ("D1", "D2", "B0", "B1", "kappa", "eta", "v_f"))
 
 
 def _map_axes(f, xname, yname):
-    g = f["members/params"]
-    varying = [str(v) for v in f.attrs.get("varying", [])]
+    g = f.params_group()
+    varying = f.varying
     numeric = [v for v in varying if v in g and np.unique(g[v][...]).size > 1]
     for name, opt in ((xname, "--x"), (yname, "--y")):
         if name is not None and name not in g:
@@ -268,22 +256,22 @@ def _map_axes(f, xname, yname):
 
 def plot_map(f, out: Path, plt, xname=None, yname=None, overlay=None) -> Path | None:
     """The verdict map; `overlay(ax, xname, yname)` draws on top (the --branch bifurcations)."""
-    g = f["members/params"]
-    m = f["members/verdict"].shape[0]
-    if np.unique(f["members/point"][...]).size < 2:
+    g = f.params_group()
+    m = f.rows
+    if np.unique(f.points()).size < 2:
         return None
     xname, yname = _map_axes(f, xname, yname)
     if xname is None:
         return None
     if yname is None:
         return plot_scan(f, out, plt, xname)
-    if "refine" in f.attrs and yname is not None:
-        ref = json.loads(f.attrs["refine"] or "{}")
-        if {xname, yname} <= set(ref.get("parameters", [])) and int(f["members/round"][...].max()) > 0:
+    ref = f.refine
+    if ref is not None and yname is not None:
+        if {xname, yname} <= set(ref.get("parameters", [])) and int(f.rounds().max()) > 0:
             return plot_refined_map(f, out, plt, xname, yname, ref)
-    names = list(f.attrs["verdict_names"])
-    v = f["members/verdict"][...].astype(int)
-    done = f["members/done"][...].astype(bool)
+    names = f.verdict_names
+    v = f.verdicts().astype(int)
+    done = f.done()
     x = g[xname][...]
     y = g[yname][...]
     xs, xi = np.unique(x, return_inverse=True)
@@ -330,7 +318,7 @@ def plot_map(f, out: Path, plt, xname=None, yname=None, overlay=None) -> Path | 
     ax.set_ylabel(_axis_label(f, yname))
     mixed = int(((counts > 0).sum(axis=2) > 1).sum())
     note = f"; {mixed} points with mixed verdicts (counts: oscillons / members)" if mixed else ""
-    ax.set_title(f"{f.attrs['scene_name']}: verdict of {m} members (majority per point{note})", fontsize=9)
+    ax.set_title(f"{f.scene_name}: verdict of {m} members (majority per point{note})", fontsize=9)
     return save_figure(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
 
 
@@ -338,10 +326,8 @@ def _axis_label(f, name) -> str:
     """A parameter's axis label with its unit, e.g. 'Gamma', 'ic_width  [h0]'."""
     sym = {"gamma": "Gamma", "omega": "omega"}.get(name, name)
     unit = ""
-    ds = f["members/params"].get(name)
-    if ds is not None:
-        u = ds.attrs.get("unit", "1")
-        unit = u.decode() if isinstance(u, bytes) else str(u)
+    if f.has_param(name):
+        unit = f.param_unit(name)
     return sym if unit in ("", "1") else f"{sym}  [{unit}]"
 
 
@@ -362,13 +348,13 @@ def _verdict_handles(labels, codes):
 def plot_scan(f, out: Path, plt, xname) -> Path | None:
     """A scan with one varying parameter: per member, the observables the verdict reads against that
     parameter, coloured by verdict (seed repeats side by side at the same abscissa)."""
-    g = f["members/params"]
-    names = list(f.attrs["verdict_names"])
-    done = f["members/done"][...].astype(bool)
-    v = f["members/verdict"][...].astype(int)
+    g = f.params_group()
+    names = f.verdict_names
+    done = f.done()
+    v = f.verdicts().astype(int)
     x = g[xname][...]
-    met = f["members/metrics"]
-    thr = json.loads(f.attrs["thresholds"])
+    met = f.metrics_group()
+    thr = f.thresholds
     panels = [
         ("amp_max", "max amplitude max h - min h  [h0]", True, "flat_amp"),
         ("p2_ratio", "period-2 ratio: median d2 / median d1", True, "period2_ratio"),
@@ -396,9 +382,9 @@ def plot_scan(f, out: Path, plt, xname) -> Path | None:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel(_axis_label(f, xname))
     fig.legend(handles=_verdict_handles(names, v[done]), loc="lower center", ncol=5, fontsize=8)
-    reps = int(f["members/repeat"][...].max()) + 1
+    reps = int(f.repeats().max()) + 1
     m = int(done.sum())
-    axes[0].set_title(f"{f.attrs['scene_name']}: {m} members over {xname}"
+    axes[0].set_title(f"{f.scene_name}: {m} members over {xname}"
                       + (f", {reps} seeds per point" if reps > 1 else "")
                       + f" (verdict from the last {thr.get('last', '?')} periods)", fontsize=9)
     return save_figure(fig, out / "scan.png", plt, rect=(0, 0.05, 1, 1))
@@ -410,11 +396,11 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from scipy.spatial import cKDTree
 
-    g = f["members/params"]
-    names = list(f.attrs["verdict_names"])
-    done = f["members/done"][...].astype(bool)
-    v = f["members/verdict"][...].astype(int)
-    x, y, rnd = g[xname][...][done], g[yname][...][done], f["members/round"][...][done]
+    g = f.params_group()
+    names = f.verdict_names
+    done = f.done()
+    v = f.verdicts().astype(int)
+    x, y, rnd = g[xname][...][done], g[yname][...][done], f.rounds()[done]
     v = v[done]
     pts, inv = np.unique(np.stack([x, y], axis=1), axis=0, return_inverse=True)
     inv = np.asarray(inv).ravel()
@@ -450,19 +436,18 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
     ax.set_xlabel(_axis_label(f, xname))
     ax.set_ylabel(_axis_label(f, yname))
     rounds = ref.get("members_per_round", [])
-    ax.set_title(f"{f.attrs['scene_name']}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
+    ax.set_title(f"{f.scene_name}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
                  f"(a uniform grid at this resolution: {ref.get('uniform_members', '?')})", fontsize=9)
     return save_figure(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
 
 
 def plot_ramp(f, out: Path, plt) -> list:
-    if "ramp" not in f:
+    if not f.has_ramp:
         return []
-    r = f["ramp"]
-    g = r["gamma"][...]
-    d = r["direction"][...]
-    amp = r["amp"][...]
-    done = f["members/done"][...].astype(bool)
+    g = f.ramp("gamma")
+    d = f.ramp("direction")
+    amp = f.ramp("amp")
+    done = f.done()
     up = d > 0
     top = np.flatnonzero(up)[-1]
     dn = np.concatenate([[top], np.flatnonzero(d < 0)])
@@ -475,15 +460,15 @@ def plot_ramp(f, out: Path, plt) -> list:
             mean = np.nanmean(amp[done], axis=0)
         ax.plot(g[up], mean[up], "-o", color="C3", ms=3, label="Gamma up (mean)")
         ax.plot(g[dn], mean[dn], "-s", color="C0", ms=3, label="Gamma down (mean)")
-    thr = json.loads(f.attrs["thresholds"])
+    thr = f.thresholds
     ax.axhline(thr["flat_amp"], color="k", ls=":", lw=0.8, label="flat threshold")
     ax.set_xlabel("Gamma")
     ax.set_ylabel("amplitude at the end of each level [h0]")
-    ax.set_title(f"{f.attrs['scene_name']}: hysteresis loop ({int(done.sum())} members)", fontsize=9)
+    ax.set_title(f"{f.scene_name}: hysteresis loop ({int(done.sum())} members)", fontsize=9)
     ax.legend(fontsize=8)
     p1 = save_figure(fig, out / "hysteresis.png", plt)
-    onset = r["onset"][...][done]
-    decay = r["decay"][...][done]
+    onset = f.ramp("onset")[done]
+    decay = f.ramp("decay")[done]
     fig, ax = plt.subplots(figsize=(7, 4))
     levels = np.unique(g)
     step = np.min(np.diff(levels)) if levels.size > 1 else 0.1
@@ -504,7 +489,7 @@ def plot_ramp(f, out: Path, plt) -> list:
 
 def plot_surface(f, i, out: Path) -> Path | None:
     """Radial members: the last two stroboscopic profiles (or the final state) as surfaces of revolution."""
-    if f["members/geometry"][i].decode() != "radial":
+    if f.geometry(i) != "radial":
         return None
     from .plot_radial import radial_pair, surface_of_revolution
 
@@ -514,8 +499,8 @@ def plot_surface(f, i, out: Path) -> Path | None:
         (ha, pa), (hb, pb) = last
         return radial_pair(r, ha, hb, out / "surface.png", labels=(f"period {pa + 1}", f"period {pb + 1}"),
                            title="h(r) as a surface of revolution: " + _member_label(f, i))
-    if "final" in f:
-        hf = f["final/h"][i][:n]
+    if f.has_final:
+        hf = f.final_h(i)[:n]
         if np.isfinite(hf).all():
             return surface_of_revolution(r, hf, out / "surface.png", title="final h(r): " + _member_label(f, i))
     return None
@@ -531,14 +516,14 @@ def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = N
     brs = [read_branch(b) for b in branches]
     f = _open(path)
     try:
-        m = int(f["members/verdict"].shape[0])
+        m = f.rows
         if member is not None and not (0 <= member < m):
             raise InputError("--member", member, f"allowed range is [0, {m - 1}]")
-        done = f["members/done"][...].astype(bool)
+        done = f.done()
         if not done.any():
             raise InputError("file", str(path), "has no finished member yet (run or resume it first)")
         if brs:
-            if np.unique(f["members/point"][...]).size < 2:
+            if np.unique(f.points()).size < 2:
                 raise InputError("--branch", brs[0]["path"], f"{path} has no parameter map to mark it on")
             xs, ys = _map_axes(f, x, y)
             for br in brs:  # before any figure is drawn

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .orbit_io import read_branch
+from .store import BRANCH_FORMAT, ScanFile
 
 __all__ = ["plot_branch"]
 
@@ -29,18 +30,16 @@ def _runs(mask):
 
 
 def plot_branch(path, outdir) -> Path:
-    import h5py
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     b = read_branch(path)
-    with h5py.File(path, "r") as f:
-        h = f["final/h"][()]
-        geometry = f["members/geometry"][0]
-        geometry = geometry.decode() if isinstance(geometry, bytes) else str(geometry)
-        length = float(f["members/params/length"][0])
+    with ScanFile.open(path, field="branch", formats=(BRANCH_FORMAT,)) as f:
+        h = f.final_h()
+        geometry = f.geometry(0)
+        length = float(f.param("length", 0))
     x, amp, stable = b["values"], b["amplitude"], b["stable"]
     name = b["param"]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))

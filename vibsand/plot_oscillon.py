@@ -27,11 +27,11 @@ import numpy as np
 
 from .errors import InputError
 from .params import IC_PARAMS
+from .store import BRANCH_FORMAT, ScanFile, read_branch_file
 
 __all__ = ["plot_oscillon", "plot_basin", "read_branch", "overlay_branches", "mark_state", "state_params", "IC_NAMES",
            "BRANCH_FORMAT"]
 
-BRANCH_FORMAT = "vibsand-branch"
 #: the parameters of the initial condition (a basin scene varies only these, and seeds)
 IC_NAMES = IC_PARAMS
 _LABEL = {"gamma": "Gamma", "omega": "omega", "ic_amp": "inward speed ic_amp", "ic_width": "width ic_width",
@@ -39,28 +39,23 @@ _LABEL = {"gamma": "Gamma", "omega": "omega", "ic_amp": "inward speed ic_amp", "
 _MARK = {"fold": "X", "period-doubling": "D", "drive-change": "s"}
 
 
-def _text(x) -> str:
-    return x.decode() if isinstance(x, bytes) else str(x)
-
-
 # --------------------------------------------------------------------------- oscillon.png
 def plot_oscillon(f, i, out: Path, plt) -> Path | None:
     from .plot import _last_two_snapshots, _member_label, _positions, _xlabel, save_figure
 
-    names = [_text(x) for x in f.attrs["verdict_names"]]
-    code = int(f["members/verdict"][i])
-    if not (0 <= code < len(names)) or names[code] not in ("oscillon", "several") or "snapshots" not in f:
+    names = f.verdict_names
+    code = int(f.verdicts(i))
+    if not (0 <= code < len(names)) or names[code] not in ("oscillon", "several") or not f.has_snapshots:
         return None
     x, n = _positions(f, i)
     last = _last_two_snapshots(f, i, n)
     if last is None:
         return None
     (ha, pa), (hb, pb) = last
-    cols = [_text(c) for c in f.attrs["obs_names"]]
-    amp = f["obs"][i, :, cols.index("amp")]
+    amp = f.obs("amp", i)
     k = np.arange(amp.size) + 1
-    sh = f["snapshots/h"][i][:, :n]
-    sp = f["snapshots/periods"][...] + 1
+    sh = f.snapshot_h(i)[:, :n]
+    sp = f.snapshot_periods() + 1
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.3), gridspec_kw=dict(width_ratios=[1.2, 1.0, 1.1]))
     ax = axes[0]
     ax.plot(x, ha, label=f"period {pa + 1}")
@@ -89,15 +84,15 @@ def plot_oscillon(f, i, out: Path, plt) -> Path | None:
     ax.set_xlabel(_xlabel(f, i))
     ax.set_ylabel("t / T (every other period)")
     ax.set_title(f"stroboscopic space-time diagram, the phase of period {pb + 1}", fontsize=9)
-    fig.suptitle(f"{_text(f.attrs['scene_name'])}: " + _member_label(f, i), fontsize=10)
+    fig.suptitle(f"{f.scene_name}: " + _member_label(f, i), fontsize=10)
     return save_figure(fig, out / "oscillon.png", plt, rect=(0, 0, 1, 0.95))
 
 
 # --------------------------------------------------------------------------- basin.png
 def basin_axes(f) -> list:
     """The varying initial-condition axes of a basin scene (empty if the scene varies anything else)."""
-    g = f["members/params"]
-    varying = [_text(v) for v in f.attrs.get("varying", [])]
+    g = f.params_group()
+    varying = f.varying
     if not varying or any(v not in IC_NAMES for v in varying):
         return []
     return [v for v in varying if np.unique(g[v][...]).size > 1]
@@ -110,10 +105,10 @@ def plot_basin(f, out: Path, plt) -> Path | None:
     axes_ = basin_axes(f)
     if not axes_:
         return None
-    g = f["members/params"]
-    names = [_text(x) for x in f.attrs["verdict_names"]]
-    done = f["members/done"][...].astype(bool)
-    osc = (f["members/verdict"][...] == names.index("oscillon")) & done
+    g = f.params_group()
+    names = f.verdict_names
+    done = f.done()
+    osc = (f.verdicts() == names.index("oscillon")) & done
     xname = axes_[0]
     yname = axes_[1] if len(axes_) > 1 else None
     zname = axes_[2] if len(axes_) > 2 else None
@@ -151,7 +146,7 @@ def plot_basin(f, out: Path, plt) -> Path | None:
         ax.set_title(f"{sub}{hit.sum()}/{cnt.sum()} into the oscillon", fontsize=9)
     fig.colorbar(im, ax=axs[0, :].tolist(), label="fraction of the seeds in the oscillon", shrink=0.9)
     n_all, n_osc = int(done.sum()), int(osc.sum())
-    fig.suptitle(f"{_text(f.attrs['scene_name'])}: basin of the oscillon, {n_osc} of {n_all} initial conditions "
+    fig.suptitle(f"{f.scene_name}: basin of the oscillon, {n_osc} of {n_all} initial conditions "
                  f"({100.0 * n_osc / max(n_all, 1):.1f}%) fall into it", fontsize=10)
     fig.savefig(out / "basin.png", dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -160,15 +155,13 @@ def plot_basin(f, out: Path, plt) -> Path | None:
 
 def basin_fractions(path) -> dict:
     """{"overall": fraction, "points": [(params..., hits, members)]} of a basin output (for reports)."""
-    import h5py
-
-    with h5py.File(path, "r") as f:
+    with ScanFile.open(path) as f:
         axes_ = basin_axes(f)
-        g = f["members/params"]
-        names = [_text(x) for x in f.attrs["verdict_names"]]
-        done = f["members/done"][...].astype(bool)
-        osc = (f["members/verdict"][...] == names.index("oscillon")) & done
-        pt = f["members/point"][...]
+        g = f.params_group()
+        names = f.verdict_names
+        done = f.done()
+        osc = (f.verdicts() == names.index("oscillon")) & done
+        pt = f.points()
         rows = []
         for p in np.unique(pt[done]):
             sel = (pt == p) & done
@@ -180,32 +173,22 @@ def basin_fractions(path) -> dict:
 # --------------------------------------------------------------------------- branches
 def read_branch(path, field: str = "--branch") -> dict:
     """A continuation branch file as {param, base_params, values, amplitude, stable, bifurcations}."""
-    import h5py
-
     from .params import SPECS
 
     p = Path(path)
     if not p.is_file():
         raise InputError(field, str(path), "no such file (a branch file written by `vibsand continue`)")
-    try:
-        f = h5py.File(p, "r")
-    except (OSError, ValueError) as e:
-        raise InputError(field, str(path), f"is not a readable HDF5 file ({e})") from None
-    with f:
-        if _text(f.attrs.get("format", "")) != BRANCH_FORMAT:
-            raise InputError(field, str(path), f"is not a branch file (format = '{BRANCH_FORMAT}', from "
-                             "`vibsand continue`)")
+    with ScanFile.open(p, field=field, formats=(BRANCH_FORMAT,), wrong=f"is not a branch file (format = "
+                       f"'{BRANCH_FORMAT}', from `vibsand continue`)") as f:
         try:
-            param = _text(f.attrs["param"])
-            base = {k: float(f["base_params"][k][()]) for k in f["base_params"]}
-            out = dict(param=param, base_params=base, path=str(path),
-                       values=np.asarray(f["values"][...], dtype=np.float64),
-                       amplitude=np.asarray(f["amplitude"][...], dtype=np.float64),
-                       stable=np.asarray(f["stable"][...]).astype(bool))
-            bif = f["bifurcations"]
-            out["bifurcations"] = [(float(a), _text(b)) for a, b in zip(bif["param"][...], bif["kind"][...])]
+            b = read_branch_file(f.f)
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(field, str(path), f"is an incomplete branch file ({e})") from None
+    param = b["param"]
+    out = dict(param=param, base_params=b["base_params"], path=str(path),
+               values=np.asarray(b["values"], dtype=np.float64), amplitude=np.asarray(b["amplitude"], dtype=np.float64),
+               stable=np.asarray(b["stable"]).astype(bool),
+               bifurcations=[(float(x["param"]), x["kind"]) for x in b["bifurcations"]])
     if param not in SPECS:
         raise InputError(field, str(path), f"continues '{param}', which is not a parameter")
     return out
@@ -267,7 +250,7 @@ def _fold_lines(ax, branches, xname, yname) -> None:
 def state_params(f) -> dict | None:
     """The parameters of the stored state a ``kind = "state"`` output started from (None if it did
     not, or the state can no longer be read: a plot does not fail for a moved file)."""
-    if not any(_text(k) == "state" for k in f["members/ic_kind"][...]):
+    if not any(k == "state" for k in f.ic_kinds()):
         return None
     try:
         import tomllib
@@ -277,8 +260,8 @@ def state_params(f) -> dict | None:
     from .states import load_state
 
     try:
-        ini = tomllib.loads(_text(f.attrs["scene_text"])).get("initial", {})
-        origin = _text(f.attrs.get("scene_origin", ""))
+        ini = tomllib.loads(f.scene_text).get("initial", {})
+        origin = f.scene_origin
         base = SCENE_DIR if origin.startswith("builtin:") else (None if origin.startswith("<") else Path(origin).parent)
         st = load_state(ini["file"], member=ini.get("member"), select=ini.get("select"), base_dir=base)
     except (InputError, KeyError, OSError, ValueError, tomllib.TOMLDecodeError):

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .store import ScanFile
 
 __all__ = ["RefineSpec", "Lattice", "Refiner", "point_labels", "plan_round", "replay", "crossings", "mixed_leaves",
            "new_members", "MAX_LEVELS"]
@@ -456,10 +457,10 @@ class Refiner:
             self.group_of.setdefault(k, len(self.group_of))
         self.resolved = False
         self.finished = False
-        f = store.f
-        self.round = int(f.attrs.get("refine_round", 0))
-        n_file = int(f.attrs["n_members"])
-        verdict = f["members/verdict"][...]
+        f = ScanFile(store.f)
+        self.round = f.refine_round
+        n_file = f.n_members
+        verdict = f.verdicts()
         r_done = 0
         for r in range(1, self.round + 1):
             nc, nk, _ = replay(self.lat, self.ctx, self.K, self.rnd, self.labels(verdict), r)
@@ -469,7 +470,7 @@ class Refiner:
             raise InputError("output", str(store.path), "its refinement rounds do not replay from its verdicts "
                              "(another vibsand version?); pass --overwrite or choose another -o")
         for name in self.spec.parameters:
-            if not np.array_equal(self.members.params[name], f[f"members/params/{name}"][...]):
+            if not np.array_equal(self.members.params[name], f.param(name)):
                 raise InputError("output", str(store.path), f"refined {name} values differ from the replay of its "
                                  "rounds; pass --overwrite or choose another -o")
         self.scene = dataclasses.replace(scene, members=self.members)
@@ -498,7 +499,7 @@ class Refiner:
         """Plan and append the next round with new members (True), or finish (False)."""
         import dataclasses
 
-        lab = self.labels(store.f["members/verdict"][...])
+        lab = self.labels(ScanFile(store.f).verdicts())
         while True:
             r = self.round + 1
             if r > self.spec.rounds:

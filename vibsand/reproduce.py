@@ -202,7 +202,7 @@ def fig3(out: Path, quick: bool, say) -> dict:
                             "us_wavelength_omega4": us4, "rms_log_ratio_1_4": rms, "q_c": q.tolist()})
         say(f"  {k + 1:>6d}  {q1:>8.4f}  {q4:>8.4f}  {TWO_PI / q1:>9.3f}  {TWO_PI / q4:>9.3f}  {us1:>7.3f}  "
             f"{us4:>7.3f}  {rms:>26.3f}")
-    best = int(np.argmin([f["rms_log_ratio_1_4"] for f in res["fits"]]))
+    best = int(np.argmin([fit["rms_log_ratio_1_4"] for fit in res["fits"]]))
     res["closest_fit"] = best + 1
     say(f"  closest to Umbanhowar & Swinney over 1 <= omega <= 4: fit {best + 1} "
         f"(delta = {FITS[best][3] / FITS[best][2]:.3g}; the paper found delta = 0.057 best)")
@@ -248,22 +248,20 @@ def hysteresis_scene(quick: bool):
 
 
 def fig4(out: Path, quick: bool, say, workdir: Path) -> dict:
-    import h5py
-
     from . import linear
     from .runner import run_scene
+    from .store import ScanFile
 
     plt = _plt()
     scene = hysteresis_scene(quick)
     path = workdir / "fig4-hysteresis.h5"
     summ = run_scene(scene, path, overwrite=True, progress=False, command="vibsand reproduce (fig. 4)")
-    with h5py.File(path, "r") as f:
-        r = f["ramp"]
-        g = r["gamma"][...]
-        d = r["direction"][...]
-        amp = r["amp"][...]
-        onset = r["onset"][...]
-        decay = r["decay"][...]
+    with ScanFile.open(path) as f:
+        g = f.ramp("gamma")
+        d = f.ramp("direction")
+        amp = f.ramp("amp")
+        onset = f.ramp("onset")
+        decay = f.ramp("decay")
     p = HYSTERESIS
     # linear onset of the flat layer (v = 0: D2 = D2_0 (1 + eta)) and of fully fluidized waves (D2 = D2_0)
     lin_flat = linear.critical(B=p["B0"], D1=p["D1"], D2=p["D2"] * (1 + p["eta"]), omega=p["omega"]).Gamma_c

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import compile_note, machine
 from .errors import InputError
+from .store import ScanFile
 from .vocabulary import canonical_device
 from .warp_setup import warp as _warp  # Warp started once, quietly (vibsand.warp_setup)
 
@@ -347,7 +348,7 @@ def _check_state(scene, store, resumed: bool) -> dict:
     st = scene.state
     rec = {"source": st.source, "member": st.member, "digest": st.digest}
     if resumed:
-        for old in json.loads(store.f.attrs.get("sessions", "[]")):
+        for old in ScanFile(store.f).sessions:
             prev = old.get("initial_state")
             if prev and prev.get("digest") != st.digest:
                 raise InputError("initial.file", st.source, f"the state (member {st.member}) differs from the one "
@@ -612,8 +613,8 @@ def _finish(scene, store):
     """Whole-file results once every member is done: verdict counts, ramp statistics."""
     from .verdict import VERDICTS
 
-    f = store.f
-    v = f["members/verdict"][...]
+    f = ScanFile(store.f)
+    v = f.verdicts()
     counts = {name: int((v == k).sum()) for k, name in enumerate(VERDICTS)}
     attrs = {"verdict_counts": json.dumps(counts)}
     ramp = None
@@ -621,9 +622,9 @@ def _finish(scene, store):
     if scene.ramp is not None:
         from .ramp import seed_stats
 
-        onset = f["ramp/onset"][...]
-        decay = f["ramp/decay"][...]
-        point = f["members/point"][...]
+        onset = f.ramp("onset")
+        decay = f.ramp("decay")
+        point = f.points()
         stats = seed_stats(onset, decay, point, scene.ramp.gammas)
         lines = []
         for j, p in enumerate(stats["points"][:20]):

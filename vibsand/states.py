@@ -35,6 +35,8 @@ import numpy as np
 
 from .errors import InputError
 from .params import SPECS
+from .store import STATE_FORMATS as _STATE_FORMATS
+from .store import ScanFile, file_format
 
 __all__ = ["StoredState", "load_state", "remap", "builtin_state_names", "builtin_state_path", "STATE_DIR",
            "SELECTABLE"]
@@ -43,7 +45,7 @@ STATE_DIR = Path(__file__).resolve().parent / "builtin_states"
 #: verdicts ``select`` may ask for (vibsand.verdict.VERDICTS)
 SELECTABLE = ("invalid", "flat", "oscillon", "several", "extended")
 #: file formats with the member layout of a run's output (vibsand.orbit_io)
-STATE_FORMATS = ("vibsand-scan", "vibsand-states", "vibsand-branch")
+STATE_FORMATS = _STATE_FORMATS
 _FIELDS = {"file": "initial.file", "member": "initial.member", "select": "initial.select"}
 
 
@@ -126,10 +128,6 @@ def _resolve(path, field: str, base_dir=None) -> tuple[Path, str]:
     return p, str(p)
 
 
-def _text(x) -> str:
-    return x.decode() if isinstance(x, bytes) else str(x)
-
-
 def load_state(path, *, member: int | None = None, select: str | None = None, fields: dict | None = None,
                base_dir=None) -> StoredState:
     """The final state of one member of the vibsand output `path` (or a built-in state name).
@@ -153,17 +151,17 @@ def load_state(path, *, member: int | None = None, select: str | None = None, fi
     except (OSError, ValueError) as e:
         raise InputError(fl["file"], str(path), f"is not a readable HDF5 file ({e})") from None
     with f:
-        if _text(f.attrs.get("format", "")) not in STATE_FORMATS:
+        if file_format(f) not in STATE_FORMATS:
             raise InputError(fl["file"], str(path), "is not a file of states (a vibsand run, shoot or branch output: "
                              "format " + ", ".join(f"'{x}'" for x in STATE_FORMATS) + ")")
-        if "final" not in f or "h" not in f["final"]:
+        f = ScanFile(f)
+        if not f.has_final:
             raise InputError(fl["file"], str(path), "holds no final states (/final): it was run with "
                              "record.final_state = false")
-        g = f["members"]
-        n = int(f.attrs.get("n_members", g["cells"].shape[0]))
-        names = [_text(x) for x in f.attrs.get("verdict_names", SELECTABLE)]
-        vcode = g["verdict"][:n]
-        done = g["done"][:n].astype(bool)
+        n = f.n_members
+        names = f.verdict_names or list(SELECTABLE)
+        vcode = f.verdicts()[:n]
+        done = f.done()[:n]
         if select is not None:
             hits = np.flatnonzero(done & (vcode == names.index(select)))
             if not hits.size:
@@ -177,21 +175,20 @@ def load_state(path, *, member: int | None = None, select: str | None = None, fi
                 raise InputError(fl["member"], k, f"allowed range is [0, {n - 1}] ({path} has {n} members)")
             if not done[k]:
                 raise InputError(fl["member"], k, f"member {k} of {path} has not run yet (resume that run first)")
-        from .store import mask_effects
         from .solver import Effects
 
-        cells = int(g["cells"][k])
-        geometry, boundary = _text(g["geometry"][k]), _text(g["boundary"][k])
-        effects = Effects.from_names(mask_effects(int(g["effects"][k])), geometry=geometry, boundary=boundary)
-        params = {name: float(g["params"][name][k]) for name in SPECS if name in g["params"]}
+        cells = f.cells(k)
+        geometry, boundary = f.geometry(k), f.boundary(k)
+        effects = Effects.from_names(f.effects(k), geometry=geometry, boundary=boundary)
+        params = {name: float(f.param(name, k)) for name in SPECS if f.has_param(name)}
         for name, spec in SPECS.items():  # a file from before a parameter existed: its default
             params.setdefault(name, spec.default)
-        h = np.asarray(f["final/h"][k, :cells], dtype=np.float64)
-        v = np.asarray(f["final/v"][k, :cells], dtype=np.float64)
-        t = float(f["final/t"][k])
+        h = np.asarray(f.final_h(k)[:cells], dtype=np.float64)
+        v = np.asarray(f.final_v(k)[:cells], dtype=np.float64)
+        t = f.final_t(k)
         code = int(vcode[k])
         verdict = names[code] if 0 <= code < len(names) else "not run"
-        drive, precision = _text(g["drive"][k]), _text(g["precision"][k])
+        drive, precision = f.drive(k), f.precision(k)
     if not (np.isfinite(h).all() and np.isfinite(v).all() and np.isfinite(t)) or (h < 0).any():
         raise InputError(fl["member"] if select is None else fl["select"], k if select is None else select,
                          f"member {k} of {path} has no usable final state (non-finite or negative h: "

@@ -29,11 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .layout import label
 from .vocabulary import EFFECT_NAMES, STATUS_NAMES
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
-           "mask_effects", "in_use", "read_datasets", "differing_datasets"]
+           "mask_effects", "in_use", "read_datasets", "differing_datasets", "label", "open_xarray", "x_coordinate"]
 
 FORMAT = "vibsand-scan"
 FORMAT_VERSION = 3  # 2: members/round; a [refine] scene's member axis grows. 3: members/digest, Fletcher-32
@@ -45,6 +44,272 @@ RESERVE_BYTES = 1 << 20
 FSIZE_RESERVE_BYTES = 64 << 10
 #: errno values that mean "the device cannot take the data", not "the path is wrong"
 _FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
+
+
+#: the done flags and digests of the members (vibsand.verify)
+DONE = "members/done"
+DIGEST = "members/digest"
+_DIGEST_RAMP = ("ramp/amp", "ramp/flat", "ramp/onset", "ramp/decay")
+_DIGEST_SKIP = (DONE, DIGEST)
+
+
+def digest_datasets(f) -> list:
+    """The datasets a member's digest covers (member axis first), sorted by their path."""
+    import h5py
+
+    m = int(f.attrs["n_members"])
+    out = []
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset) and obj.ndim >= 1 and obj.shape[0] == m:
+            out.append(obj)
+
+    f["members"].visititems(lambda n, o: visit("members/" + n, o))
+    for name in ("obs", "snapshots/h", "snapshots/v", "final/h", "final/v", "final/t") + _DIGEST_RAMP:
+        if name in f:
+            visit(name, f[name])
+    return sorted((d for d in out if d.name.lstrip("/") not in _DIGEST_SKIP), key=lambda d: d.name)
+
+
+#: the other vibsand files with the member layout: `vibsand shoot` and `vibsand continue` (vibsand.orbit_io)
+STATES_FORMAT = "vibsand-states"
+BRANCH_FORMAT = "vibsand-branch"
+#: every format whose members a state can be loaded from (vibsand.states)
+STATE_FORMATS = (FORMAT, STATES_FORMAT, BRANCH_FORMAT)
+
+
+def file_format(f) -> str:
+    """The ``format`` attribute of an open file ("" where it has none)."""
+    return _dec(f.attrs.get("format", ""))
+
+
+class ScanFile:
+    """A vibsand file read by name (the figures, the runner, refinement, ``vibsand verify``): every path
+    and attribute name these readers use is spelled here, in the module that writes them (docs/hdf5.md).
+    Works on run outputs and on the files of states of `vibsand shoot` / `vibsand continue`."""
+
+    def __init__(self, f):
+        self.f = f
+
+    @classmethod
+    def open(cls, path, *, field: str = "file", formats=(FORMAT,), wrong: str | None = None) -> "ScanFile":
+        """Open `path` read-only; InputError naming `field` unless it is an HDF5 file of one of `formats`
+        (`wrong`: the message for another format)."""
+        import h5py
+
+        p = Path(path)
+        if not p.exists():
+            raise InputError(field, str(path), "does not exist")
+        try:
+            f = h5py.File(p, "r")
+        except (OSError, ValueError) as e:
+            raise InputError(field, str(path), f"is not a readable HDF5 file ({e})") from None
+        if file_format(f) not in formats:
+            f.close()
+            raise InputError(field, str(path), wrong if wrong is not None else
+                             "is not a vibsand output (no format = 'vibsand-scan' attribute)"
+                             if formats == (FORMAT,) else "is not a file of " + ", ".join(f"'{x}'" for x in formats))
+        return cls(f)
+
+    def close(self) -> None:
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- root attributes
+    @property
+    def format(self) -> str:
+        return file_format(self.f)
+
+    def _attr(self, name, default=None):
+        v = self.f.attrs.get(name, default)
+        return _dec(v) if isinstance(v, (bytes, str)) else v
+
+    @property
+    def scene_name(self) -> str:
+        return self._attr("scene_name", "")
+
+    @property
+    def scene_text(self) -> str:
+        return self._attr("scene_text", "")
+
+    @property
+    def scene_origin(self) -> str:
+        return self._attr("scene_origin", "")
+
+    @property
+    def device(self) -> str:
+        return self._attr("device", "")
+
+    @property
+    def n_members(self) -> int:
+        return int(self.f.attrs["n_members"]) if "n_members" in self.f.attrs else self.rows
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.f.attrs["complete"])
+
+    @property
+    def refine_round(self) -> int:
+        return int(self.f.attrs.get("refine_round", 0))
+
+    @property
+    def refine(self):
+        """The ``refine`` attribute as a dict; None for a scene without [refine]."""
+        return json.loads(self.f.attrs["refine"] or "{}") if "refine" in self.f.attrs else None
+
+    @property
+    def verdict_names(self) -> list:
+        return [_dec(x) for x in self.f.attrs.get("verdict_names", [])]
+
+    @property
+    def obs_names(self) -> list:
+        return [_dec(x) for x in self.f.attrs["obs_names"]]
+
+    @property
+    def varying(self) -> list:
+        return [_dec(v) for v in self.f.attrs.get("varying", [])]
+
+    @property
+    def thresholds(self) -> dict:
+        return json.loads(self.f.attrs["thresholds"])
+
+    @property
+    def sessions(self) -> list:
+        return json.loads(self.f.attrs.get("sessions", "[]"))
+
+    # -- members
+    def _m(self, name, i=None):
+        ds = self.f["members"][name]
+        return ds[...] if i is None else ds[i]
+
+    def _s(self, name, i):
+        return _dec(self.f["members"][name][i])
+
+    @property
+    def rows(self) -> int:
+        """Rows of the member arrays (n_members, or more in the middle of a refinement round)."""
+        return int(self.f["members/verdict"].shape[0])
+
+    def verdicts(self, i=None):
+        return self._m("verdict", i)
+
+    def done(self) -> np.ndarray:
+        return self._m("done").astype(bool)
+
+    def points(self):
+        return self._m("point")
+
+    def repeats(self):
+        return self._m("repeat")
+
+    def rounds(self):
+        return self._m("round")
+
+    def seed(self, i) -> int:
+        return int(self._m("seed", i))
+
+    def cells(self, i) -> int:
+        return int(self._m("cells", i))
+
+    def effects(self, i) -> tuple:
+        return mask_effects(int(self._m("effects", i)))
+
+    def geometry(self, i) -> str:
+        return self._s("geometry", i)
+
+    def boundary(self, i) -> str:
+        return self._s("boundary", i)
+
+    def drive(self, i) -> str:
+        return self._s("drive", i)
+
+    def precision(self, i) -> str:
+        return self._s("precision", i)
+
+    def ic_kinds(self) -> list:
+        return [_dec(k) for k in self._m("ic_kind")]
+
+    def params_group(self):
+        """The group of the parameter datasets (one per parameter of vibsand.params.SPECS, by its name)."""
+        return self.f["members/params"]
+
+    def metrics_group(self):
+        """The group of the verdict metrics (by metric name)."""
+        return self.f["members/metrics"]
+
+    def param_names(self) -> list:
+        return list(self.f["members/params"])
+
+    def has_param(self, name) -> bool:
+        return name in self.f["members/params"]
+
+    def param(self, name, i=None):
+        ds = self.f["members/params"][name]
+        return ds[...] if i is None else ds[i]
+
+    def param_unit(self, name) -> str:
+        ds = self.f["members/params"].get(name)
+        return "1" if ds is None else _dec(ds.attrs.get("unit", "1"))
+
+    def has_metric(self, name) -> bool:
+        return name in self.f["members/metrics"]
+
+    def metric(self, name):
+        return self.f["members/metrics"][name][...]
+
+    # -- observables, snapshots, final state, ramp
+    def obs(self, col=None, i=None):
+        """obs (M, P, NOBS), or one member's (i), or one column by name (col)."""
+        ds = self.f["obs"]
+        sel = (slice(None) if i is None else i, slice(None))
+        if col is not None:
+            return ds[sel + (self.obs_names.index(col),)]
+        return ds[sel]
+
+    @property
+    def has_snapshots(self) -> bool:
+        return "snapshots" in self.f
+
+    def snapshot_h(self, i):
+        return self.f["snapshots/h"][i]
+
+    def snapshot_periods(self):
+        return self.f["snapshots/periods"][...]
+
+    @property
+    def has_final(self) -> bool:
+        return "final" in self.f and "h" in self.f["final"]
+
+    def final_h(self, i=None):
+        return self.f["final/h"][()] if i is None else self.f["final/h"][i]
+
+    def final_v(self, i):
+        return self.f["final/v"][i]
+
+    def final_t(self, i) -> float:
+        return float(self.f["final/t"][i])
+
+    def state_dtype(self, snapshots: bool):
+        """The stored dtype of h in the snapshots (True) or the final state."""
+        return self.f["snapshots/h" if snapshots else "final/h"].dtype
+
+    @property
+    def has_ramp(self) -> bool:
+        return "ramp" in self.f
+
+    def ramp(self, name):
+        """A ramp dataset: ``gamma``, ``direction``, ``level_start``, ``amp``, ``flat``, ``onset``, ``decay``."""
+        if name not in _RAMP_DATASETS:
+            raise KeyError(f"ramp/{name} is not a ramp dataset ({', '.join(_RAMP_DATASETS)})")
+        return self.f["ramp"][name][...]
+
+
+_RAMP_DATASETS = ("gamma", "direction", "level_start", "amp", "flat", "onset", "decay")
 
 
 class StoreError(OSError):
@@ -480,8 +745,6 @@ class Store:
         sl = _rows(np.asarray(idx, dtype=np.int64))
 
         if self._digest_ds is None:
-            from .verify import digest_datasets
-
             self._digest_ds = digest_datasets(self.f)
 
         def write():
@@ -820,3 +1083,334 @@ def differing_datasets(a, b) -> list:
         if x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
             bad.append(k)
     return bad
+
+
+# ------------------------------------------------------------------ labels for netCDF readers, vibsand.open
+# (vibsand.layout re-exports these; what they add is described there and in docs/hdf5.md)
+def _dec(x):
+    return x.decode() if isinstance(x, bytes) else str(x)
+
+
+def x_coordinate(f):
+    """(name, centres, faces, units, long_name) of the grid axis of file `f` (h5py File or Group root)."""
+    g = f["members"]
+    n = None
+    for name in ("snapshots/h", "final/h"):
+        if name in f:
+            n = f[name].shape[-1]
+            break
+    if n is None:
+        n = int(np.max(g["cells"][...])) if g["cells"].shape[0] else 0
+    geo = {_dec(s) for s in g["geometry"][...]} if "geometry" in g else {"planar"}
+    name = "r" if geo == {"radial"} else "x"
+    lengths = np.unique(g["params/length"][...]) if g["params/length"].shape[0] else np.array([1.0])
+    cells = np.unique(g["cells"][...]) if g["cells"].shape[0] else np.array([n])
+    i = np.arange(n, dtype=np.float64)
+    if lengths.size == 1 and cells.size == 1 and int(cells[0]) == n:
+        dx = float(lengths[0]) / n
+        return name, (i + 0.5) * dx, (i + 1.0) * dx, "h0", f"cell centre {name} (faces: {name}_face)"
+    return (name, (i + 0.5) / n, (i + 1.0) / n, "L",
+            "cell centre as a fraction of each member's length L (members/params/length); lengths or grids differ")
+
+
+def _scale(parent, name, values, units, long_name, dtype=None):
+    """Create or refresh the coordinate variable parent/name (a dimension scale)."""
+    values = np.asarray(values) if dtype is None else np.asarray(values, dtype=dtype)
+    if name in parent:
+        ds = parent[name]
+        if ds.shape != values.shape:
+            if ds.maxshape[0] is None:
+                ds.resize(values.shape)
+            else:
+                del parent[name]
+                return _scale(parent, name, values, units, long_name, dtype)
+        ds[...] = values
+    else:
+        kw = ({"maxshape": (None,), "chunks": (max(1, min(4096, values.shape[0] or 1)),), "fletcher32": True}
+              if name == "member" else {})   # chunked: it grows with a [refine] member axis; checksummed like every chunked dataset
+        ds = parent.create_dataset(name, data=values, dtype=dtype, **kw)
+    ds.attrs["units"] = units
+    ds.attrs["long_name"] = long_name
+    if not ds.is_scale:
+        ds.make_scale(name)
+    return ds
+
+
+def _attach(ds, *scales, units=None, long_name=None):
+    for k, sc in enumerate(scales):
+        if sc is None or ds.shape[k] != sc.shape[0]:
+            continue
+        if not ds.dims[k] or not any(s == sc for s in ds.dims[k].values()):
+            for old in list(ds.dims[k].values()):
+                ds.dims[k].detach_scale(old)
+            ds.dims[k].attach_scale(sc)
+    if units is not None:
+        ds.attrs["units"] = units
+    if long_name is not None:
+        ds.attrs["long_name"] = long_name
+
+
+def label(f) -> None:
+    """Add dimension scales, coordinates and units to the open (writable) vibsand file `f`."""
+    g = f["members"]
+    m = int(g["done"].shape[0])
+    member = _scale(f, "member", np.arange(m, dtype=np.int64), "1", "member index")
+    period = _scale(f, "period", np.arange(f["obs"].shape[1], dtype=np.int64), "1",
+                    "drive period k; its sample is taken at t = (k + 1 + strobe_phase) T")
+    names = [_dec(s) for s in f["obs"].attrs.get("columns", f.attrs.get("obs_names", []))]
+    observable = _scale(f, "observable", _fixed(names), "1", "observable (column of obs)")
+    observable.attrs["_Encoding"] = "utf-8"
+    units = [_dec(u) for u in f["obs"].attrs.get("units", [])]
+    if len(units) == len(names):
+        ou = _scale_free(f, "observable_units", _fixed(units))
+        ou.attrs["_Encoding"] = "utf-8"
+        _attach(ou, observable, long_name="units of each observable")
+    _attach(f["obs"], member, period, observable, long_name="stroboscopic observables, one sample per period")
+    if "periods" in f:
+        _attach(f["periods"], period, units="1", long_name="drive period index k (same as /period)")
+    xname, xc, xf, xu, xl = x_coordinate(f)
+    x = _scale(f, xname, xc, xu, xl)
+    xface = _scale(f, f"{xname}_face", xf, xu, f"face position {xname} (where v lives)")
+    from .params import SPECS
+
+    for name, ds in g["params"].items():
+        _attach(ds, member, units=_dec(ds.attrs.get("unit", SPECS[name].unit if name in SPECS else "1")),
+                long_name=_dec(ds.attrs.get("doc", name)))
+    for name, ds in g.items():
+        if hasattr(ds, "shape"):
+            _attach(ds, member, units="1")
+            if ds.dtype.kind == "S":
+                ds.attrs["_Encoding"] = "utf-8"
+    for name, ds in g["metrics"].items():
+        _attach(ds, member, units="h0" if name in ("hmin_min",) else "1")
+    if "snapshots" in f:
+        s = f["snapshots"]
+        sp = _scale(s, "period", s["periods"][...], "1", "drive period of each snapshot")
+        _attach(s["periods"], sp, units="1", long_name="drive period of each snapshot (same as period)")
+        _attach(s["h"], member, sp, x, units="h0", long_name="layer thickness h at the cell centres")
+        _attach(s["v"], member, sp, xface, units="sqrt(g h0)", long_name="velocity v at the faces")
+    if "final" in f:
+        fi = f["final"]
+        _attach(fi["h"], member, x, units="h0", long_name="layer thickness h at the end of the run")
+        _attach(fi["v"], member, xface, units="sqrt(g h0)", long_name="velocity v at the end of the run")
+        _attach(fi["t"], member, units="tau", long_name="time at the end of the run")
+    if "ramp" in f:
+        r = f["ramp"]
+        lev = _scale(r, "level", np.arange(r["gamma"].shape[0], dtype=np.int64), "1", "ramp level, in order")
+        for name in ("gamma", "direction", "level_start"):
+            _attach(r[name], lev, units="1")
+        _attach(r["amp"], member, lev, units="h0", long_name="mean amplitude over the end of each level")
+        _attach(r["flat"], member, lev, units="1", long_name="1 where the member was flat at the level")
+        _attach(r["onset"], member, units="1", long_name="Gamma where waves appeared (NaN: none)")
+        _attach(r["decay"], member, units="1", long_name="Gamma where waves died (NaN: none)")
+        if "stats" in r:
+            st = r["stats"]
+            npt = st["points"].shape[0]
+            pt = _scale(st, "point", np.arange(npt, dtype=np.int64), "1", "parameter point (index into points)")
+            sl = _scale(st, "level", np.arange(st["levels"].shape[0], dtype=np.int64), "1", "histogram level") \
+                if "levels" in st else None
+            for name, ds in st.items():
+                if name in ("point", "level"):
+                    continue
+                if name == "levels":
+                    _attach(ds, sl, units="1")
+                elif ds.ndim == 2:
+                    _attach(ds, pt, sl, units="1")
+                elif ds.ndim == 1 and ds.shape[0] == npt:
+                    _attach(ds, pt, units="1")
+
+
+def _scale_free(parent, name, values):
+    if name in parent:
+        del parent[name]
+    return parent.create_dataset(name, data=values)
+
+
+def _fixed(strings) -> np.ndarray:
+    """Fixed-width UTF-8 bytes (compared bit for bit like any dataset; ``_Encoding`` makes them str in xarray)."""
+    b = [str(x).encode() for x in strings]
+    return np.array(b, dtype=f"S{max([len(x) for x in b] + [1])}")
+
+
+def open_xarray(path):
+    """An ``xarray.Dataset`` of the members of the vibsand file at `path`.
+
+    Dimensions member, period, observable, x (or r) and x_face; variables: every parameter
+    (``gamma``, ``omega``, ...), ``verdict`` (str) and ``verdict_code``, the structural settings
+    (``geometry``, ``effects``, ...: str), ``seed``, ``point``, ``repeat``, ``status``, ``done``,
+    the verdict metrics (``metric_<name>``), ``obs`` (member, period, observable) and one
+    variable per observable (``amp``, ``d1``, ...: (member, period)), and ``h``, ``v`` (the final
+    state) where the file has them. Units are in each variable's ``units`` attribute; the
+    file's attributes (scene, provenance) are the Dataset's. Reads everything into memory.
+    """
+    import h5py
+    import xarray as xr
+
+    from .errors import InputError
+
+    try:
+        f = h5py.File(path, "r")
+    except (OSError, ValueError) as e:
+        raise InputError("file", str(path), f"is not a readable HDF5 file ({' '.join(str(e).split())})") from None
+    with f:
+        if _dec(f.attrs.get("format", "")) != "vibsand-scan":
+            raise InputError("file", str(path), "is not a vibsand output (no format = 'vibsand-scan' attribute)")
+        g = f["members"]
+        m = int(f.attrs["n_members"])
+        names = [_dec(s) for s in f["obs"].attrs.get("columns", f.attrs.get("obs_names", []))]
+        units = [_dec(u) for u in f["obs"].attrs.get("units", [])] or ["1"] * len(names)
+        verdicts = [_dec(s) for s in f.attrs.get("verdict_names", [])]
+        obs = f["obs"][:m]
+        P = obs.shape[1]
+        xname, xc, xf, xu, xl = x_coordinate(f)
+        coords = {
+            "member": ("member", np.arange(m), {"units": "1", "long_name": "member index"}),
+            "period": ("period", np.arange(P), {"units": "1", "long_name": "drive period k"}),
+            "observable": ("observable", np.array(names, dtype=object), {"units": "1"}),
+            xname: (xname, xc, {"units": xu, "long_name": xl}),
+            f"{xname}_face": (f"{xname}_face", xf, {"units": xu, "long_name": f"face position {xname}"}),
+        }
+        data = {}
+        for name, ds in g["params"].items():
+            data[name] = ("member", ds[:m], {"units": _dec(ds.attrs.get("unit", "1")),
+                                             "long_name": _dec(ds.attrs.get("doc", name))})
+        code = g["verdict"][:m].astype(np.int64)
+        data["verdict_code"] = ("member", code, {"units": "1", "names": ", ".join(verdicts),
+                                                 "long_name": "verdict code (-1: not run)"})
+        data["verdict"] = ("member", np.array([verdicts[c] if 0 <= c < len(verdicts) else "not run" for c in code],
+                                              dtype=object), {"long_name": "verdict"})
+        for name, ds in g.items():
+            if not hasattr(ds, "shape") or name == "verdict" or name == "member":
+                continue
+            a = ds[:m]
+            if a.dtype.kind == "S":
+                a = np.array([_dec(s) for s in a], dtype=object)
+            data[name] = ("member", a, {"units": "1"})
+        if "effects" in g:
+            data["effects"] = ("member", np.array([",".join(mask_effects(int(k))) for k in g["effects"][:m]],
+                                                  dtype=object), {"long_name": "effects compiled in"})
+        for name, ds in g["metrics"].items():
+            data[f"metric_{name}"] = ("member", ds[:m], {"units": "1", "long_name": f"verdict metric {name}"})
+        data["obs"] = (("member", "period", "observable"), obs, {"long_name": "stroboscopic observables"})
+        for k, (name, u) in enumerate(zip(names, units)):
+            key = name if name not in data and name not in coords else f"obs_{name}"
+            data[key] = (("member", "period"), obs[:, :, k], {"units": u, "long_name": f"observable {name}"})
+        if "final" in f:
+            n = xc.size
+            data["h"] = (("member", xname), f["final/h"][:m, :n], {"units": "h0", "long_name": "final h"})
+            data["v"] = (("member", f"{xname}_face"), f["final/v"][:m, :n],
+                         {"units": "sqrt(g h0)", "long_name": "final v"})
+        attrs = {}
+        for k, v in f.attrs.items():
+            if isinstance(v, bytes):
+                v = v.decode()
+            elif isinstance(v, np.ndarray) and v.dtype.kind in "OS":
+                v = [_dec(s) for s in v]
+            elif isinstance(v, np.generic):
+                v = v.item()
+            attrs[k] = v
+    return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
+
+
+# ------------------------------------------------------------------ files of states (vibsand.orbit_io)
+def write_states_file(f, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None = None) -> None:
+    """The member layout for states U (K, n) of `orbits` into the new, open h5py File `f` (vibsand.orbit_io)."""
+    from .params import SPECS
+    from .verdict import VERDICTS
+
+    U = np.atleast_2d(np.asarray(U, dtype=np.float64))
+    k = U.shape[0]
+    n = orbits[0].cells
+    a = f.attrs
+    a["format"] = fmt
+    a["format_version"] = 1
+    a["n_members"] = k
+    a["verdict_names"] = list(VERDICTS)
+    a["effect_names"] = list(EFFECT_NAMES)
+    a["status_names"] = json.dumps({str(c): v for c, v in STATUS_NAMES.items()})
+    a["strobe_phase"] = orbits[0].strobe_phase
+    for key, val in (attrs or {}).items():
+        a[key] = val
+    g = f.create_group("members")
+    gp = g.create_group("params")
+    for name, spec in SPECS.items():
+        d = gp.create_dataset(name, data=np.array([o.params.get(name, spec.default) for o in orbits]))
+        d.attrs["unit"] = spec.unit
+        d.attrs["doc"] = spec.doc
+    o0 = orbits[0]
+    g.create_dataset("cells", data=np.full(k, n, dtype=np.int32))
+    g.create_dataset("effects", data=np.full(k, effect_mask(o0.effects.enabled), dtype=np.int32)).attrs["bits"] = \
+        list(EFFECT_NAMES)
+    for name, val in (("geometry", o0.effects.geometry), ("boundary", o0.effects.boundary),
+                      ("drive", o0.drive), ("precision", "float64"), ("ic_kind", "given")):
+        g.create_dataset(name, data=np.array([val.encode()] * k, dtype=_STR))
+    g.create_dataset("seed", data=np.zeros(k, dtype=np.int64))
+    g.create_dataset("done", data=np.ones(k, dtype=np.uint8))
+    g.create_dataset("status", data=np.zeros(k, dtype=np.int32))
+    codes = np.array([VERDICTS.index(v) if v in VERDICTS else -1 for v in verdicts], dtype=np.int8)
+    g.create_dataset("verdict", data=codes).attrs["names"] = list(VERDICTS)
+    gf = f.create_group("final")
+    h, v = zip(*(o.unpack(u) for o, u in zip(orbits, U)))
+    gf.create_dataset("h", data=np.array(h))
+    gf.create_dataset("v", data=np.array(v))
+    gf.create_dataset("t", data=np.broadcast_to(np.asarray(t, dtype=np.float64), (k,)))
+
+
+def _pairs(z) -> np.ndarray:
+    z = np.asarray(z, dtype=complex)
+    return np.stack([z.real, z.imag], axis=-1)
+
+
+def put_shoot(f, orbit, result, top: int) -> None:
+    """The group ``/shoot`` of a shoot file: residuals, multipliers, neutral, and the Newton run's attributes."""
+    fl = result.floquet
+    g = f.create_group("shoot")
+    g.create_dataset("residuals", data=np.asarray(result.residuals, dtype=np.float64))
+    g.create_dataset("multipliers", data=_pairs(fl.multipliers[:top]))
+    g.create_dataset("neutral", data=_pairs([fl.neutral])[0])
+    for key, val in dict(converged=int(result.converged), iterations=int(result.iterations),
+                         max_multiplier=fl.max_multiplier, stable=int(fl.stable), amplitude=result.amplitude,
+                         periods=orbit.periods, reason=result.reason).items():
+        g.attrs[key] = val
+
+
+def put_branch(f, orbit, branch, k: int) -> None:
+    """A branch file's own datasets (values, amplitude, stable, multipliers, base_params, bifurcations)."""
+    import h5py
+
+    pts = branch.points
+    f.attrs["param"] = branch.param
+    f.attrs["stop_reason"] = branch.stop_reason
+    f.create_dataset("values", data=branch.values).attrs["param"] = branch.param
+    f.create_dataset("amplitude", data=branch.amplitude)
+    f.create_dataset("stable", data=branch.stable.astype(np.uint8))
+    f.create_dataset("max_multiplier", data=np.array([p.floquet.max_multiplier for p in pts]))
+    f.create_dataset("multipliers", data=np.array([_pairs(p.floquet.multipliers[:k]) for p in pts]))
+    f.create_dataset("arclength", data=np.array([p.s for p in pts]))
+    gb = f.create_group("base_params")
+    for name, val in orbit.params.items():
+        gb.create_dataset(name, data=float(val))
+    g = f.create_group("bifurcations")
+    bif = branch.bifurcations
+    g.create_dataset("param", data=np.array([b["param"] for b in bif], dtype=np.float64))
+    g.create_dataset("kind", data=np.array([b["kind"] for b in bif], dtype=object),
+                     dtype=h5py.string_dtype())
+    g.create_dataset("amplitude", data=np.array([b["amplitude"] for b in bif], dtype=np.float64))
+    mult = [b["multiplier"] if isinstance(b["multiplier"], list) else [np.nan, np.nan] for b in bif]
+    g.create_dataset("multiplier", data=np.array(mult, dtype=np.float64).reshape(len(bif), 2))
+
+
+def read_branch_file(f) -> dict:
+    """A branch file's datasets: param, values, amplitude, stable, max_multiplier, bifurcations
+    (list of {param, kind, amplitude}), base_params, stop_reason
+    (max_multiplier and the bifurcations' amplitude: None and NaN where a file lacks them)."""
+    g = f["bifurcations"]
+    kinds = [_dec(k) for k in g["kind"][()]]
+    bp = g["param"][()]
+    ba = g["amplitude"][()] if "amplitude" in g else np.full(len(kinds), np.nan)
+    return dict(param=_dec(f.attrs["param"]), values=f["values"][()], amplitude=f["amplitude"][()],
+                stable=f["stable"][()].astype(bool),
+                max_multiplier=f["max_multiplier"][()] if "max_multiplier" in f else None,
+                base_params={k: float(f["base_params"][k][()]) for k in f["base_params"]},
+                stop_reason=_dec(f.attrs.get("stop_reason", "")),
+                bifurcations=[dict(param=float(p), kind=k, amplitude=float(a)) for p, k, a in zip(bp, kinds, ba)])

@@ -22,11 +22,11 @@ import hashlib
 
 import numpy as np
 
+from .store import DIGEST, DONE, ScanFile, _reason, digest_datasets
+
 __all__ = ["digest_datasets", "digests", "check_file", "Failure"]
 
 BLOCK = 256  # members read per dataset call
-_RAMP = ("ramp/amp", "ramp/flat", "ramp/onset", "ramp/decay")
-_SKIP = ("members/done", "members/digest")
 
 
 class Failure(tuple):
@@ -40,30 +40,6 @@ class Failure(tuple):
     def line(self) -> str:
         m, d, r = self
         return f"member {m}: {d}: {r}" if m is not None else f"{d}: {r}"
-
-
-def digest_datasets(f) -> list:
-    """The datasets a member's digest covers (member axis first), sorted by their path."""
-    import h5py
-
-    m = int(f.attrs["n_members"])
-    out = []
-
-    def visit(name, obj):
-        if isinstance(obj, h5py.Dataset) and obj.ndim >= 1 and obj.shape[0] == m:
-            out.append(obj)
-
-    f["members"].visititems(lambda n, o: visit("members/" + n, o))
-    for name in ("obs", "snapshots/h", "snapshots/v", "final/h", "final/v", "final/t") + _RAMP:
-        if name in f:
-            visit(name, f[name])
-    return sorted((d for d in out if d.name.lstrip("/") not in _SKIP), key=lambda d: d.name)
-
-
-def _reason(e) -> str:
-    from .store import _reason as r
-
-    return r(e)
 
 
 def digests(f, sel, datasets=None) -> np.ndarray:
@@ -83,17 +59,17 @@ def digests(f, sel, datasets=None) -> np.ndarray:
 
 def check_file(f) -> tuple:
     """(n_members, n_done, failures, has_digest) of an open vibsand file; failures: [Failure]."""
-    m = int(f.attrs["n_members"])
+    m = ScanFile(f).n_members
     fails = []
     try:
-        done = f["members/done"][...].astype(bool)
+        done = f[DONE][...].astype(bool)
     except Exception as e:  # noqa: BLE001 - a damaged flag array: nothing can be trusted
-        return m, 0, [Failure(None, "members/done", _reason(e))], "members/digest" in f
-    has = "members/digest" in f
+        return m, 0, [Failure(None, DONE, _reason(e))], DIGEST in f
+    has = DIGEST in f
     try:
-        stored = f["members/digest"][...] if has else None
+        stored = f[DIGEST][...] if has else None
     except Exception as e:  # noqa: BLE001
-        fails.append(Failure(None, "members/digest", _reason(e)))
+        fails.append(Failure(None, DIGEST, _reason(e)))
         stored, has = None, False
     dsets = digest_datasets(f)
     bad = set()
@@ -127,7 +103,7 @@ def check_file(f) -> tuple:
             for j in range(b1 - b0):
                 i = b0 + j
                 if done[i] and not dead[j] and int.from_bytes(hs[j].digest(), "little") != int(stored[i]):
-                    fails.append(Failure(i, "members/digest", "the member's data differs from its digest"))
+                    fails.append(Failure(i, DIGEST, "the member's data differs from its digest"))
                     bad.add(i)
     return m, int(done.sum()), fails, has
 
