@@ -33,6 +33,8 @@ def register(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--check", action="store_true", help="validate the scene, print what would run, run nothing")
     p.add_argument("--list", action="store_true", help="list the built-in scenes and exit")
+    p.add_argument("--schema", action="store_true",
+                   help="print the JSON Schema of a scene file (for editors; docs/scenes.md) and exit")
     p.set_defaults(func=_cmd)
 
 
@@ -40,6 +42,11 @@ def _cmd(args) -> int:
     from .errors import InputError
     from .scene import builtin_names, load_scene
 
+    if args.schema:
+        from .schema import schema_text
+
+        sys.stdout.write(schema_text())
+        return 0
     if args.list:
         from .scene import builtin_path, parse_scene
 

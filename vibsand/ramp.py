@@ -67,52 +67,52 @@ class RampSpec:
 
     @classmethod
     def from_dict(cls, d, where: str = "ramp") -> "RampSpec":
-        from .space import check_keys, get_bool, get_choice, get_float, get_int
+        from .schema import RampTable, validate
 
-        check_keys(where, d, ("mode", "gamma_min", "gamma_max", "step", "levels", "dwell", "rate",
-                              "update_every", "down", "reinject_noise"))
-        mode = get_choice(f"{where}.mode", d.get("mode", "steps"), ("steps", "continuous"))
-        for k in ("gamma_min", "gamma_max"):
-            if k not in d:
-                raise InputError(f"{where}.{k}", None, "missing")
-        g0 = get_float(f"{where}.gamma_min", d["gamma_min"], 0.0, 8.0)
-        g1 = get_float(f"{where}.gamma_max", d["gamma_max"], 0.0, 8.0)
+        return cls.from_table(validate(RampTable, d, where), where)
+
+    @classmethod
+    def from_table(cls, t, where: str = "ramp") -> "RampSpec":
+        """The ramp of a validated ``[ramp]`` table (vibsand.schema.RampTable): its levels and dwell."""
+        g0, g1 = t.gamma_min, t.gamma_max
         if not g1 > g0:
-            raise InputError(f"{where}.gamma_max", d["gamma_max"], f"must be greater than gamma_min = {d['gamma_min']!r}")
-        down = get_bool(f"{where}.down", d.get("down", True))
-        reinject = get_bool(f"{where}.reinject_noise", d.get("reinject_noise", True))
+            raise InputError(f"{where}.gamma_max", g1, f"must be greater than gamma_min = {g0!r}")
         span = g1 - g0
-        if mode == "steps":
+        if t.mode == "steps":
             for k in ("rate", "update_every"):
-                if k in d:
-                    raise InputError(f"{where}.{k}", d[k], 'only for mode = "continuous"')
-            if "dwell" not in d:
+                if t.given(k):
+                    raise InputError(f"{where}.{k}", getattr(t, k), 'only for mode = "continuous"')
+            if not t.given("dwell"):
                 raise InputError(f"{where}.dwell", None, "missing: periods held at each level")
-            dwell = get_int(f"{where}.dwell", d["dwell"], 1, 10**7)
-            if ("step" in d) == ("levels" in d):
-                raise InputError(f"{where}.step", d.get("step"), "give exactly one of step (Gamma spacing) or levels (count)")
-            if "step" in d:
-                step = get_float(f"{where}.step", d["step"], 0.0, span, lo_open=True)
-                ratio = span / step
+            dwell = t.dwell
+            if t.given("step") == t.given("levels"):
+                raise InputError(f"{where}.step", t.step, "give exactly one of step (Gamma spacing) or levels (count)")
+            if t.given("step"):
+                if t.step > span:
+                    raise InputError(f"{where}.step", t.step, f"allowed range is (0, {span:g}] (gamma_max - gamma_min)")
+                ratio = span / t.step
                 if ratio > MAX_LEVELS:
-                    raise InputError(f"{where}.step", d["step"], f"gives more than {MAX_LEVELS} levels")
+                    raise InputError(f"{where}.step", t.step, f"gives more than {MAX_LEVELS} levels")
                 n = int(round(ratio)) + 1
             else:
-                n = get_int(f"{where}.levels", d["levels"], 2, MAX_LEVELS)
+                n = t.levels
         else:
             for k in ("step", "levels", "dwell"):
-                if k in d:
-                    raise InputError(f"{where}.{k}", d[k], 'only for mode = "steps" (continuous uses rate and update_every)')
-            if "rate" not in d:
+                if t.given(k):
+                    raise InputError(f"{where}.{k}", getattr(t, k), 'only for mode = "steps" (continuous uses rate '
+                                     "and update_every)")
+            if not t.given("rate"):
                 raise InputError(f"{where}.rate", None, "missing: dGamma per drive period")
-            rate = get_float(f"{where}.rate", d["rate"], 0.0, span, lo_open=True)
-            dwell = get_int(f"{where}.update_every", d.get("update_every", 5), 1, 10**6)
-            step = rate * dwell
+            if t.rate > span:
+                raise InputError(f"{where}.rate", t.rate, f"allowed range is (0, {span:g}] (gamma_max - gamma_min)")
+            dwell = t.update_every
+            step = t.rate * dwell
             if step > span:
-                raise InputError(f"{where}.rate", d["rate"], "rate * update_every exceeds gamma_max - gamma_min")
+                raise InputError(f"{where}.rate", t.rate, "rate * update_every exceeds gamma_max - gamma_min")
             if span / step > MAX_LEVELS:
-                raise InputError(f"{where}.rate", d["rate"], f"gives more than {MAX_LEVELS} levels")
+                raise InputError(f"{where}.rate", t.rate, f"gives more than {MAX_LEVELS} levels")
             n = int(round(span / step)) + 1
+        down, reinject = t.down, t.reinject_noise
         up = np.linspace(g0, g1, n)
         up[0], up[-1] = g0, g1
         levels = list(up)
@@ -122,7 +122,7 @@ class RampSpec:
             dirs += [-1] * (n - 1)
         if len(levels) * dwell > 10**8:
             raise InputError(where, f"{len(levels)} levels x {dwell} periods", "a ramp of more than 1e8 periods")
-        return cls(mode=mode, gamma_min=g0, gamma_max=g1, dwell=dwell, down=down,
+        return cls(mode=t.mode, gamma_min=g0, gamma_max=g1, dwell=dwell, down=down,
                    gammas=tuple(float(g) for g in levels), direction=tuple(dirs), reinject_noise=reinject)
 
 

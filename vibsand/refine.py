@@ -75,22 +75,23 @@ class RefineSpec:
 
     @classmethod
     def from_dict(cls, d, space, raw_grid: dict, where: str = "refine") -> "RefineSpec":
-        from .space import STRUCTURAL, check_keys, get_float, get_int, get_str
-        from .verdict import VERDICTS
+        from .schema import RefineTable, validate
 
-        check_keys(where, d, ("parameters", "tolerance", "rounds", "region", "max_members"))
+        return cls.from_table(validate(RefineTable, d, where), space, raw_grid, where)
+
+    @classmethod
+    def from_table(cls, t, space, raw_grid: dict, where: str = "refine") -> "RefineSpec":
+        """The refinement of a validated ``[refine]`` table (vibsand.schema.RefineTable) over `space`'s grid."""
+        from .space import STRUCTURAL
+
         grid = dict(space.grid)
         if not grid:
             raise InputError(where, "(no grid)", "refinement needs a [parameters.grid] to start from")
         numeric = [n for n, v in space.grid if n not in STRUCTURAL and len(v) >= 2]
-        if "parameters" in d:
-            p = d["parameters"]
-            if not isinstance(p, list) or not p:
-                raise InputError(f"{where}.parameters", p, "must be a non-empty list of grid axis names")
+        if t.given("parameters"):
             names = []
-            for k, n in enumerate(p):
+            for k, n in enumerate(t.parameters):
                 w = f"{where}.parameters[{k}]"
-                n = get_str(w, n)
                 if n not in grid:
                     raise InputError(w, n, "not an axis of [parameters.grid]; grid axes: " + ", ".join(grid))
                 if n in STRUCTURAL:
@@ -112,40 +113,20 @@ class RefineSpec:
             if not ((dv > 0).all() or (dv < 0).all()):
                 raise InputError(f"parameters.grid.{n}", list(grid[n]) if len(grid[n]) <= 8 else f"<{len(v)} values>",
                                  "a refined axis must be strictly increasing or decreasing")
-        if "tolerance" not in d:
-            raise InputError(f"{where}.tolerance", None, "missing: the boundary resolution, a number or {axis = number}")
-        t = d["tolerance"]
-        if isinstance(t, dict):
-            check_keys(f"{where}.tolerance", t, names)
+        if isinstance(t.tolerance, dict):
+            for k, x in t.tolerance.items():
+                if k not in names:
+                    raise InputError(f"{where}.tolerance.{k}", x, "unknown key; allowed: " + ", ".join(names))
             for n in names:
-                if n not in t:
+                if n not in t.tolerance:
                     raise InputError(f"{where}.tolerance.{n}", None, "missing (give a tolerance for every refined axis)")
-            tol = tuple(get_float(f"{where}.tolerance.{n}", t[n], 0.0, None, lo_open=True) for n in names)
+            tol = tuple(t.tolerance[n] for n in names)
         else:
-            x = get_float(f"{where}.tolerance", t, 0.0, None, lo_open=True)
-            tol = tuple(x for _ in names)
-        rounds = get_int(f"{where}.rounds", d.get("rounds", DEFAULT_ROUNDS), 1, 4 * MAX_LEVELS)
-        region = None
-        if "region" in d:
-            r = d["region"]
-            if isinstance(r, str):
-                if r != "any":
-                    raise InputError(f"{where}.region", r, 'must be "any" or a list of verdicts: ' + ", ".join(VERDICTS))
-            elif isinstance(r, list) and r:
-                for k, x in enumerate(r):
-                    if x not in VERDICTS:
-                        raise InputError(f"{where}.region[{k}]", x, "unknown verdict; known: " + ", ".join(VERDICTS))
-                region = tuple(v for v in VERDICTS if v in r)
-                if len(region) == len(VERDICTS):
-                    raise InputError(f"{where}.region", r, "names every verdict: the region would have no boundary")
-            else:
-                raise InputError(f"{where}.region", r, 'must be "any" or a non-empty list of verdicts')
-        from .space import MAX_MEMBERS
-
-        maxm = get_int(f"{where}.max_members", d.get("max_members", DEFAULT_MAX_MEMBERS), 1, MAX_MEMBERS)
+            tol = tuple(t.tolerance for _ in names)
         # a {start, stop, num, log = true} axis interpolates geometrically between its values
         log = tuple(bool(isinstance(raw_grid.get(n), dict) and raw_grid[n].get("log", False)) for n in names)
-        return cls(parameters=tuple(names), tolerance=tol, rounds=rounds, region=region, max_members=maxm, log=log)
+        return cls(parameters=tuple(names), tolerance=tol, rounds=t.rounds, region=t.region,
+                   max_members=t.max_members, log=log)
 
     def as_dict(self) -> dict:
         return {"parameters": list(self.parameters), "tolerance": list(self.tolerance), "rounds": self.rounds,

@@ -317,7 +317,8 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
     return Ensemble(params, effects=eff, n_cells=int(s["cells"]), seeds=mem.seeds[sub], drive=s["drive"],
                     precision=s["precision"], device=device, safety=scene.numerics.safety,
                     strobe_phase=scene.record.strobe_phase, excite_threshold=scene.verdict.excite_threshold,
-                    ic=ic, initial=initial, ball_seed=scene.model["ball_seed"], kernel=scene.numerics.kernel)
+                    ic=ic, initial=initial, ball_seed=scene.model["ball_seed"], kernel=scene.numerics.kernel,
+                    time_order=scene.numerics.time_order)
 
 
 def state_initial(scene, sub: np.ndarray, cells: int, boundary: str):

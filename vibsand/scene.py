@@ -62,49 +62,26 @@ from .errors import InputError
 from .params import IC_PARAMS, SPECS
 from .ramp import RampSpec
 from .refine import RefineSpec
-from .space import (
-    STRUCTURAL, Members, SeedSpec, Space, build_members, check_keys, check_param, check_structural,
-    get_bool, get_choice, get_float, get_int, get_str, parse_seeds, parse_space,
-)
+from .schema import MAX_PERIODS, InitialTable, Numerics, Record, SceneTable, check_name, validate
+from .space import STRUCTURAL, Members, SeedSpec, Space, build_members, seeds_from, space_from
 from .verdict import Thresholds
-from .vocabulary import check_device_spelling
 
 try:
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["Scene", "Record", "Numerics", "load_scene", "parse_scene", "scene_from_dict", "builtin_names",
+__all__ = ["Scene", "Record", "Numerics", "SceneTable", "load_scene", "parse_scene", "scene_from_dict", "builtin_names",
            "builtin_path", "resolve_source"]
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
-TOP_KEYS = ("name", "description", "periods", "model", "parameters", "seeds", "initial", "record",
-            "numerics", "verdict", "ramp", "refine")
+#: the scene's JSON Schema, for editors (vibsand.schema.schema_text(); `vibsand run --schema` prints it)
+SCHEMA_FILE = Path(__file__).resolve().parent / "scene.schema.json"
 #: [initial] keys of kind = "state"
-STATE_KEYS = ("file", "member", "select")
-MAX_PERIODS = 10**8
+STATE_KEYS = InitialTable.STATE_KEYS
 #: smallest omega of a scene member: below it the drive period 2 pi/omega, the kicks f/omega and the run's
 #: times overflow float64 (SPECS allows any omega > 0; such a member ran "ok" with non-finite samples)
 OMEGA_MIN = 1e-100
-
-
-@dataclass(frozen=True)
-class Record:
-    strobe_phase: float = 0.0
-    snapshots: bool = False
-    snapshot_every: int = 1
-    final_state: bool = True
-
-
-@dataclass(frozen=True)
-class Numerics:
-    precision: str = "float32"
-    safety: float = 0.8
-    device: str = "cpu"
-    periods_per_launch: int = 25
-    batch_size: int = 256
-    threads: int = 0
-    kernel: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -199,97 +176,52 @@ def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Sc
 
 
 # --------------------------------------------------------------------------- validation
-def _device(where: str, x) -> str:
-    return check_device_spelling(where, get_str(where, x))
+def _fields(cls, table) -> dict:
+    return {f.name: getattr(table, f.name) for f in dataclasses.fields(cls)}
 
 
 def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<dict>") -> Scene:
     """Validate a parsed scene table; return a :class:`Scene` or raise InputError."""
-    check_keys("", d, TOP_KEYS)
-    name = get_str("name", d["name"]) if "name" in d else name
-    if not name or len(name) > 200:
-        raise InputError("name", name, "must be a non-empty string of at most 200 characters")
-    if ("/" in name or "\\" in name or name.startswith(".") or name != name.strip()
-            or any(ord(c) < 32 or ord(c) == 127 for c in name)):
-        # the default output is <name>.h5 in the working directory
-        raise InputError("name", name, "must be usable as a file name: no / or \\, no control characters, "
-                         "no leading '.' and no leading or trailing spaces")
-    description = get_str("description", d.get("description", ""))
+    t = validate(SceneTable, d)          # every key, type and range (vibsand.schema)
+    name = t.name if t.given("name") else check_name("name", name)
+    mdl = t.model
+    model = {k: getattr(mdl, k) for k in ("geometry", "boundary", "cells", "effects", "drive", "ball_seed")}
+    numerics = Numerics(**_fields(Numerics, t.numerics))
 
-    # [model]
-    mdl = d.get("model", {})
-    check_keys("model", mdl, ("geometry", "boundary", "cells", "effects", "drive", "ball_seed"))
-    model = {
-        "geometry": check_structural("model.geometry", "geometry", mdl.get("geometry", "planar")),
-        "boundary": check_structural("model.boundary", "boundary", mdl["boundary"]) if "boundary" in mdl else None,
-        "cells": check_structural("model.cells", "cells", mdl.get("cells", 128)),
-        "effects": check_structural("model.effects", "effects", mdl.get("effects", "all")),
-        "drive": check_structural("model.drive", "drive", mdl.get("drive", "ball")),
-        "ball_seed": get_int("model.ball_seed", mdl.get("ball_seed", 0), 0, 2**31 - 1),
-    }
-
-    # [numerics]
-    num = d.get("numerics", {})
-    check_keys("numerics", num, [f.name for f in dataclasses.fields(Numerics)])
-    numerics = Numerics(
-        precision=check_structural("numerics.precision", "precision", num.get("precision", "float32")),
-        safety=get_float("numerics.safety", num.get("safety", 0.8), 0.0, 1.0, lo_open=True),
-        device=_device("numerics.device", num.get("device", "cpu")),
-        periods_per_launch=get_int("numerics.periods_per_launch", num.get("periods_per_launch", 25), 1, 100_000),
-        batch_size=get_int("numerics.batch_size", num.get("batch_size", 256), 1, 100_000),
-        threads=get_int("numerics.threads", num.get("threads", 0), 0, 1024),
-        kernel=get_choice("numerics.kernel", num.get("kernel", "auto"), ("auto", "loop", "tiled")),
-    )
-
-    # [initial]
-    ini = d.get("initial", {})
-    check_keys("initial", ini, ("kind",) + STATE_KEYS + IC_PARAMS)
-    ic_kind = check_structural("initial.kind", "ic_kind", ini.get("kind", "flat"))
-    ic_base = {k: check_param(f"initial.{k}", k, ini[k]) for k in IC_PARAMS if k in ini}
-
-    # [parameters]
-    base, space = parse_space(d.get("parameters", {}), "parameters")
+    # [initial] and [parameters]
+    ini = t.initial
+    ic_base = {k: getattr(ini, k) for k in IC_PARAMS if ini.given(k)}
+    base, space = space_from(t.parameters, "parameters")
     for k in ic_base:
         if k in base or k in space.names:
-            raise InputError(f"initial.{k}", ini[k], "given twice: also in [parameters]; give it once")
+            raise InputError(f"initial.{k}", d["initial"][k], "given twice: also in [parameters]; give it once")
     base.update(ic_base)
-    seeds = parse_seeds(d.get("seeds", {}), "seeds")
+    seeds = seeds_from(t.seeds)
 
     # [ramp] and the run length
-    ramp = RampSpec.from_dict(d["ramp"], "ramp") if "ramp" in d else None
+    ramp = RampSpec.from_table(t.ramp, "ramp") if t.ramp is not None else None
     if ramp is not None:
         if "gamma" in space.names:
             raise InputError("parameters.gamma", "(varying)", "a [ramp] scene sets Gamma itself; do not vary it")
         if "gamma" in base:
             raise InputError("parameters.gamma", base["gamma"], "a [ramp] scene sets Gamma itself (from ramp.gamma_min)")
         base["gamma"] = ramp.gamma_min
-        if "periods" in d:
-            p = get_int("periods", d["periods"], 1, MAX_PERIODS)
-            if p != ramp.periods:
-                raise InputError("periods", p, f"the ramp runs {ramp.n_levels} levels x {ramp.dwell} periods = "
-                                 f"{ramp.periods}; leave periods out or make it equal")
+        if t.given("periods") and t.periods != ramp.periods:
+            raise InputError("periods", t.periods, f"the ramp runs {ramp.n_levels} levels x {ramp.dwell} periods = "
+                             f"{ramp.periods}; leave periods out or make it equal")
         periods = ramp.periods
     else:
-        if "periods" not in d:
+        if not t.given("periods"):
             raise InputError("periods", None, "missing: the run length in drive periods")
-        periods = get_int("periods", d["periods"], 1, MAX_PERIODS)
+        periods = t.periods
 
-    # [record]
-    rec = d.get("record", {})
-    check_keys("record", rec, [f.name for f in dataclasses.fields(Record)])
-    record = Record(
-        strobe_phase=get_float("record.strobe_phase", rec.get("strobe_phase", 0.0), 0.0, 1.0, hi_open=True),
-        snapshots=get_bool("record.snapshots", rec.get("snapshots", False)),
-        snapshot_every=get_int("record.snapshot_every", rec.get("snapshot_every", 1), 1, MAX_PERIODS),
-        final_state=get_bool("record.final_state", rec.get("final_state", True)),
-    )
+    record = Record(**_fields(Record, t.record))
     if record.snapshots and record.snapshot_every > periods:
         raise InputError("record.snapshot_every", record.snapshot_every, f"exceeds the run length ({periods} periods): no snapshot would be taken")
 
     # [verdict]
-    vd = d.get("verdict", {})
-    verdict = Thresholds.from_dict(vd, "verdict")
-    if "last" in vd:
+    verdict = Thresholds.from_table(t.verdict)
+    if t.verdict.given("last"):
         if verdict.last > periods:
             raise InputError("verdict.last", verdict.last, f"exceeds the run length ({periods} periods)")
     else:
@@ -299,7 +231,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
     defaults = {
         "cells": model["cells"], "effects": model["effects"], "geometry": model["geometry"],
         "boundary": model["boundary"], "drive": model["drive"], "precision": numerics.precision,
-        "ic_kind": ic_kind,
+        "ic_kind": ini.kind,
     }
     members = build_members(base, space, seeds, defaults)
     _cross_check(members, space, ramp)
@@ -307,12 +239,12 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
 
     # [refine]
     refine = None
-    if "refine" in d:
+    if t.refine is not None:
         if ramp is not None:
             raise InputError("refine", "(with [ramp])", "a ramp scene has no verdict map to refine; drop one of them")
         raw_grid = d.get("parameters", {}).get("grid", {})
-        refine = RefineSpec.from_dict(d["refine"], space, raw_grid if isinstance(raw_grid, dict) else {}, "refine")
-    return Scene(text=text, name=name, description=description, origin=origin, periods=periods, model=model,
+        refine = RefineSpec.from_table(t.refine, space, raw_grid, "refine")
+    return Scene(text=text, name=name, description=t.description, origin=origin, periods=periods, model=model,
                  base=base, space=space, seeds=seeds, record=record, numerics=numerics, verdict=verdict,
                  ramp=ramp, members=members, refine=refine, state=state)
 
@@ -326,25 +258,24 @@ def _scene_dir(origin: str):
     return Path(origin).parent
 
 
-def _initial_state(ini: dict, members: Members, space: Space, origin: str):
+def _initial_state(ini: InitialTable, members: Members, space: Space, origin: str):
     """The stored state of kind = "state" members (None if there are none), loaded and cross-checked."""
     uses = [i for i, k in enumerate(members.structural["ic_kind"]) if k == "state"]
     if not uses:
         for k in STATE_KEYS:
-            if k in ini:
-                raise InputError(f"initial.{k}", ini[k], 'only with kind = "state" (an initial condition from a '
-                                 "stored state)")
+            if ini.given(k):
+                raise InputError(f"initial.{k}", getattr(ini, k), 'only with kind = "state" (an initial condition '
+                                 "from a stored state)")
         return None
-    from .states import SELECTABLE, load_state
+    from .states import load_state
 
-    if "file" not in ini:
+    if not ini.given("file"):
         raise InputError("initial.file", None, 'missing: kind = "state" needs a vibsand output or a built-in '
                          "state name to start from")
-    file = get_str("initial.file", ini["file"])
-    if "member" in ini and "select" in ini:
-        raise InputError("initial.select", ini["select"], "give either initial.member or initial.select, not both")
-    member = get_int("initial.member", ini["member"], 0, None) if "member" in ini else None
-    select = get_choice("initial.select", ini["select"], SELECTABLE) if "select" in ini else None
+    file = ini.file
+    if ini.given("member") and ini.given("select"):
+        raise InputError("initial.select", ini.select, "give either initial.member or initial.select, not both")
+    member, select = ini.member, ini.select
     state = load_state(file, member=member, select=select, base_dir=_scene_dir(origin))
     geo = members.structural["geometry"]
     for i in uses:

@@ -24,8 +24,9 @@ order (the first factor varies slowest, seed repeats fastest):
   member i the noise seed b + i, ``mode = "repeat"`` gives repeat j the seed b + j at every
   point (common random numbers across the parameter points).
 
-Every value is checked against ``vibsand.params.SPECS`` with the dotted field named in the
-error (``parameters.grid.gamma[2]``), before any member is built.
+The tables are declared in :mod:`vibsand.schema` (every value checked against
+``vibsand.params.SPECS``, the dotted field named in the error: ``parameters.grid.gamma[2]``);
+this module turns a validated table into members.
 """
 from __future__ import annotations
 
@@ -34,141 +35,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError, check_bounds
+from .errors import InputError
 from .params import SPECS
-from .vocabulary import EFFECT_NAMES
+from .schema import MAX_MEMBERS, MAX_SEED, STRUCTURAL, ParametersTable, SeedSpec, SeedsTable, validate
 
-__all__ = [
-    "STRUCTURAL", "EFFECT_NAMES", "Space", "Members", "parse_space", "parse_seeds", "SeedSpec",
-    "check_keys", "get_int", "get_float", "get_bool", "get_choice", "get_str", "check_param",
-    "check_structural", "MAX_MEMBERS", "latin_hypercube",
-]
-
-#: per-member settings that select a different kernel or ensemble: members differing in one are
-#: grouped into separate ensembles by the runner
-STRUCTURAL = ("cells", "effects", "geometry", "boundary", "drive", "precision", "ic_kind")
-MAX_MEMBERS = 2_000_000
-MAX_AXIS = 1_000_000
-_MAX_SEED = 2**31
-
-
-# --------------------------------------------------------------------------- typed getters
-def _is_num(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _show(x):
-    """A short rendering of a bad value for an error message."""
-    if isinstance(x, (dict, list)):
-        s = repr(x)
-        return s if len(s) <= 60 else s[:57] + "..."
-    return x
-
-
-def check_keys(where: str, d, allowed) -> dict:
-    """`d` must be a table whose keys are all in `allowed`."""
-    if not isinstance(d, dict):
-        raise InputError(where or "scene", _show(d), "must be a table")
-    for k in d:
-        if k not in allowed:
-            name = f"{where}.{k}" if where else str(k)
-            raise InputError(name, _show(d[k]), "unknown key; allowed: " + ", ".join(allowed))
-    return d
-
-
-def get_int(where: str, x, lo: int | None = None, hi: int | None = None) -> int:
-    if isinstance(x, bool) or not isinstance(x, int):
-        if isinstance(x, float) and math.isfinite(x) and x == int(x):
-            x = int(x)
-        else:
-            raise InputError(where, _show(x), "must be an integer")
-    if (lo is not None and x < lo) or (hi is not None and x > hi):
-        raise InputError(where, x, f"allowed range is [{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]")
-    return int(x)
-
-
-def _to_float(where: str, x) -> float:
-    if not _is_num(x):
-        raise InputError(where, _show(x), "must be a real number")
-    try:
-        xf = float(x)
-    except OverflowError:
-        raise InputError(where, _show(x), "must be a finite number") from None
-    if not math.isfinite(xf):
-        raise InputError(where, x, "must be a finite number")
-    return xf
-
-
-def get_float(where: str, x, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
-    return check_bounds(where, x, _to_float(where, x), lo, hi, lo_open=lo_open, hi_open=hi_open)
-
-
-def get_bool(where: str, x) -> bool:
-    if not isinstance(x, bool):
-        raise InputError(where, _show(x), "must be true or false")
-    return x
-
-
-def get_str(where: str, x) -> str:
-    if not isinstance(x, str):
-        raise InputError(where, _show(x), "must be a string")
-    return x
-
-
-def get_choice(where: str, x, choices) -> str:
-    if not isinstance(x, str) or x not in choices:
-        raise InputError(where, _show(x), "must be one of " + ", ".join(f'"{c}"' for c in choices))
-    return x
-
-
-def check_param(where: str, name: str, x) -> float:
-    """A value of parameter `name` (vibsand.params.SPECS), with the dotted field `where`."""
-    spec = SPECS[name]
-    xf = _to_float(where, x)
-    a = np.array([xf])
-    try:
-        spec.check(a)
-    except InputError as e:
-        raise InputError(where, x, e.allowed) from None
-    return xf
-
-
-def _effects_value(where: str, x) -> tuple:
-    if isinstance(x, str):
-        if x == "all":
-            return EFFECT_NAMES
-        if x == "none":
-            return ()
-        raise InputError(where, x, 'must be "all", "none" or a list of effect names: ' + ", ".join(EFFECT_NAMES))
-    if not isinstance(x, list):
-        raise InputError(where, _show(x), 'must be "all", "none" or a list of effect names')
-    seen = []
-    for k, n in enumerate(x):
-        if not isinstance(n, str) or n not in EFFECT_NAMES:
-            raise InputError(f"{where}[{k}]", _show(n), "unknown effect; known: " + ", ".join(EFFECT_NAMES))
-        if n in seen:
-            raise InputError(f"{where}[{k}]", n, "effect listed twice")
-        seen.append(n)
-    return tuple(n for n in EFFECT_NAMES if n in seen)  # canonical order
-
-
-def check_structural(where: str, name: str, x):
-    """Validate one structural value (a scene [model]/[numerics]/[initial] setting)."""
-    if name == "cells":
-        return get_int(where, x, 8, 1 << 20)
-    if name == "effects":
-        return _effects_value(where, x)
-    if name == "geometry":
-        return get_choice(where, x, ("planar", "radial"))
-    if name == "boundary":
-        return get_choice(where, x, ("periodic", "wall"))
-    if name == "drive":
-        return get_choice(where, x, ("ball", "delta"))
-    if name == "precision":
-        return get_choice(where, x, ("float32", "float64"))
-    if name == "ic_kind":
-        return get_choice(where, x, ("flat", "oscillon", "state"))
-    raise KeyError(name)  # pragma: no cover
+__all__ = ["STRUCTURAL", "Space", "Members", "parse_space", "space_from", "parse_seeds", "seeds_from", "SeedSpec",
+           "MAX_MEMBERS", "latin_hypercube", "build_members"]
 
 
 # --------------------------------------------------------------------------- the space
@@ -267,169 +139,33 @@ def _as_column(name: str, vals) -> np.ndarray:
     return np.asarray(vals, dtype=np.float64)
 
 
-def _grid_axis(where: str, name: str, spec) -> tuple:
-    if isinstance(spec, dict):
-        if name in STRUCTURAL:
-            raise InputError(where, _show(spec), f"'{name}' takes a list of values")
-        check_keys(where, spec, ("start", "stop", "num", "log"))
-        for k in ("start", "stop", "num"):
-            if k not in spec:
-                raise InputError(f"{where}.{k}", None, "missing (a range is {start, stop, num, log = false})")
-        log = get_bool(f"{where}.log", spec.get("log", False))
-        a = check_param(f"{where}.start", name, spec["start"])
-        b = check_param(f"{where}.stop", name, spec["stop"])
-        num = get_int(f"{where}.num", spec["num"], 1, MAX_AXIS)
-        if log:
-            if a <= 0:
-                raise InputError(f"{where}.start", spec["start"], "must be > 0 for log = true")
-            if b <= 0:
-                raise InputError(f"{where}.stop", spec["stop"], "must be > 0 for log = true")
-            vals = np.geomspace(a, b, num)
-        else:
-            vals = np.linspace(a, b, num)
-        vals[0], vals[-1] = a, b  # exact end points
-        return tuple(float(v) for v in vals)
-    if not isinstance(spec, list):
-        raise InputError(where, _show(spec), "must be a list of values or {start, stop, num, log}")
-    if not spec:
-        raise InputError(where, spec, "must have at least one value")
-    if len(spec) > MAX_AXIS:
-        raise InputError(where, f"<{len(spec)} values>", f"at most {MAX_AXIS} values")
-    if name in STRUCTURAL:
-        return tuple(check_structural(f"{where}[{k}]", name, x) for k, x in enumerate(spec))
-    return tuple(check_param(f"{where}[{k}]", name, x) for k, x in enumerate(spec))
-
-
-def _check_name(where: str, name: str, allow_structural: bool):
-    if name in SPECS:
-        return
-    if name in STRUCTURAL:
-        if allow_structural:
-            return
-        raise InputError(where, name, "a structural setting cannot be sampled at random; use a grid or a table")
-    known = list(SPECS) + (list(STRUCTURAL) if allow_structural else [])
-    raise InputError(where, name, "unknown parameter; known: " + ", ".join(known))
-
-
-def parse_space(d: dict, where: str = "parameters") -> tuple[dict, Space]:
+def parse_space(d, where: str = "parameters") -> tuple[dict, Space]:
     """Split a ``[parameters]`` table into (base values {name: float}, Space)."""
-    check_keys(where, d, tuple(SPECS) + ("grid", "table", "random"))
-    base = {}
-    for name, x in d.items():
-        if name in ("grid", "table", "random"):
-            continue
-        base[name] = check_param(f"{where}.{name}", name, x)
-    used = {}
+    return space_from(validate(ParametersTable, d, where), where)
 
-    def claim(name, w):
-        if name in base:
-            raise InputError(w, name, f"given both as a base value ({where}.{name}) and as a varying axis; give it once")
-        if name in used:
-            raise InputError(w, name, f"varies already in {used[name]}; give every axis once")
-        used[name] = w
 
-    grid = []
-    if "grid" in d:
-        g = d["grid"]
-        if not isinstance(g, dict):
-            raise InputError(f"{where}.grid", _show(g), "must be a table of axes")
-        for name, spec in g.items():
-            w = f"{where}.grid.{name}"
-            _check_name(w, name, True)
-            claim(name, f"{where}.grid")
-            grid.append((name, _grid_axis(w, name, spec)))
-    table = []
-    if "table" in d:
-        t = d["table"]
-        if not isinstance(t, dict):
-            raise InputError(f"{where}.table", _show(t), "must be a table of equal-length columns")
-        n_rows = None
-        for name, col in t.items():
-            w = f"{where}.table.{name}"
-            _check_name(w, name, True)
-            claim(name, f"{where}.table")
-            if not isinstance(col, list) or not col:
-                raise InputError(w, _show(col), "must be a non-empty list (one value per row)")
-            if len(col) > MAX_AXIS:
-                raise InputError(w, f"<{len(col)} values>", f"at most {MAX_AXIS} rows")
-            if n_rows is None:
-                n_rows = len(col)
-            elif len(col) != n_rows:
-                raise InputError(w, f"<{len(col)} values>", f"every table column needs the same number of rows ({n_rows})")
-            if name in STRUCTURAL:
-                vals = tuple(check_structural(f"{w}[{k}]", name, x) for k, x in enumerate(col))
-            else:
-                vals = tuple(check_param(f"{w}[{k}]", name, x) for k, x in enumerate(col))
-            table.append((name, vals))
+def space_from(t: ParametersTable, where: str = "parameters") -> tuple[dict, Space]:
+    """(base values {name: float}, Space) of a validated ``[parameters]`` table."""
+    grid = [(n, getattr(t.grid, n)) for n in t.grid.keys] if t.grid is not None else []
+    table = [(n, getattr(t.table, n)) for n in t.table.keys] if t.table is not None else []
     method, samples, seed, axes = None, 0, 0, []
-    if "random" in d:
-        r = d["random"]
-        w0 = f"{where}.random"
-        if not isinstance(r, dict):
-            raise InputError(w0, _show(r), "must be a table")
-        for k in r:
-            if k in ("method", "samples", "seed"):
-                continue
-            _check_name(f"{w0}.{k}", k, False)
-        if "method" not in r:
-            raise InputError(f"{w0}.method", None, 'missing: "uniform", "loguniform" or "lhs"')
-        method = get_choice(f"{w0}.method", r["method"], ("uniform", "loguniform", "lhs"))
-        if "samples" not in r:
-            raise InputError(f"{w0}.samples", None, "missing: the number of samples")
-        samples = get_int(f"{w0}.samples", r["samples"], 1, MAX_MEMBERS)
-        seed = get_int(f"{w0}.seed", r.get("seed", 0), 0, 2**63 - 1)
-        for name, spec in r.items():
-            if name in ("method", "samples", "seed"):
-                continue
-            w = f"{w0}.{name}"
-            claim(name, w0)
-            log = method == "loguniform"
-            if isinstance(spec, dict):
-                check_keys(w, spec, ("lo", "hi", "log"))
-                for k in ("lo", "hi"):
-                    if k not in spec:
-                        raise InputError(f"{w}.{k}", None, "missing (a range is [lo, hi] or {lo, hi, log})")
-                lo_x, hi_x = spec["lo"], spec["hi"]
-                wl, wh = f"{w}.lo", f"{w}.hi"
-                if "log" in spec:
-                    log = get_bool(f"{w}.log", spec["log"])
-                    if method == "loguniform" and not log:
-                        raise InputError(f"{w}.log", False, 'method "loguniform" samples every axis in log x')
-            elif isinstance(spec, list) and len(spec) == 2:
-                lo_x, hi_x = spec
-                wl, wh = f"{w}[0]", f"{w}[1]"
-            else:
-                raise InputError(w, _show(spec), "must be a range [lo, hi] or {lo, hi, log}")
-            lo = check_param(wl, name, lo_x)
-            hi = check_param(wh, name, hi_x)
-            if not lo < hi:
-                raise InputError(wh, hi_x, f"must be greater than lo = {lo_x!r}")
-            if log and lo <= 0:
-                raise InputError(wl, lo_x, "must be > 0 for log sampling")
-            axes.append(RandomAxis(name, lo, hi, log))
-        if not axes:
-            raise InputError(w0, _show(r), "names no parameter to sample")
+    if t.random is not None:
+        r = t.random
+        method, samples, seed = r.method, r.samples, r.seed
+        axes = [RandomAxis(n, getattr(r, n).lo, getattr(r, n).hi, r.log(n)) for n in r.axes]
     space = Space(grid=tuple(grid), table=tuple(table), method=method, samples=samples, seed=seed,
                   random=tuple(axes))
     if space.n_points > MAX_MEMBERS:
         raise InputError(where, f"{space.n_points} points", f"at most {MAX_MEMBERS} members per scene")
-    return base, space
-
-
-@dataclass(frozen=True)
-class SeedSpec:
-    base: int = 0
-    repeats: int = 1
-    mode: str = "member"
+    return t.base, space
 
 
 def parse_seeds(d, where: str = "seeds") -> SeedSpec:
-    check_keys(where, d, ("base", "repeats", "mode"))
-    return SeedSpec(
-        base=get_int(f"{where}.base", d.get("base", 0), 0, _MAX_SEED - 1),
-        repeats=get_int(f"{where}.repeats", d.get("repeats", 1), 1, MAX_MEMBERS),
-        mode=get_choice(f"{where}.mode", d.get("mode", "member"), ("member", "repeat")),
-    )
+    return seeds_from(validate(SeedsTable, d, where))
+
+
+def seeds_from(t: SeedsTable) -> SeedSpec:
+    return SeedSpec(base=t.base, repeats=t.repeats, mode=t.mode)
 
 
 # --------------------------------------------------------------------------- the members
@@ -490,7 +226,7 @@ def build_members(base: dict, space: Space, seeds: SeedSpec, structural: dict) -
         s = seeds.base + np.arange(m, dtype=np.int64)
     else:
         s = seeds.base + repeat
-    if s.size and int(s.max()) >= _MAX_SEED:
+    if s.size and int(s.max()) >= MAX_SEED:
         raise InputError("seeds.base", seeds.base, f"seeds base + {int(s.max()) - seeds.base} exceed 2^31 - 1")
     return Members(params=params, seeds=s, point=point, repeat=repeat, structural=st, varying=space.names)
 

@@ -77,24 +77,14 @@ class Thresholds:
 
     @classmethod
     def from_dict(cls, d, where: str = "verdict") -> "Thresholds":
-        from .space import check_keys, get_float, get_int
+        from .schema import VerdictTable, validate
 
-        names = [f.name for f in fields(cls)]
-        check_keys(where, d, names)
-        kw = {}
-        for k, x in d.items():
-            w = f"{where}.{k}"
-            if k == "last":
-                kw[k] = get_int(w, x, LAST_MIN, 10**7)
-            elif k in ("extent_fraction",):
-                kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
-            elif k in ("period2_ratio",):
-                kw[k] = get_float(w, x, 0.0, 1.0, lo_open=True)
-            elif k in ("d1_min", "localized_amp"):
-                kw[k] = get_float(w, x, 0.0, None)
-            else:  # flat_amp, excite_threshold, steady_tol
-                kw[k] = get_float(w, x, 0.0, None, lo_open=True)
-        return cls(**kw)
+        return cls.from_table(validate(VerdictTable, d, where))
+
+    @classmethod
+    def from_table(cls, t) -> "Thresholds":
+        """The thresholds of a validated ``[verdict]`` table (vibsand.schema.VerdictTable declares the ranges)."""
+        return cls(**{k: getattr(t, k) for k in t.keys})
 
     def as_dict(self) -> dict:
         """Every threshold as used (localized_amp resolved to its value)."""

@@ -1,4 +1,5 @@
-"""The names the whole package shares, each defined once: effects, event kinds, IC kinds, devices.
+"""The names the whole package shares, each defined once: effects, event kinds, IC kinds, devices,
+and the spellings of a scene's structural settings (geometry, boundary, drive, precision).
 
 The scene parser, the solver, the store, the NumPy reference and the Warp kernels
 (``vibsand.kernels``) all import these from here, so adding an effect or an event kind is one
@@ -8,10 +9,13 @@ kernels' per-member table are derived from ``vibsand.params.SPECS`` (``PARAM_COL
 """
 from __future__ import annotations
 
+import re
+
 from .errors import InputError
 
 __all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
-           "IC_OSCILLON", "IC_GIVEN", "STATUS_NAMES", "DEVICE_SPELLING", "is_cuda", "check_device_spelling",
+           "IC_OSCILLON", "IC_GIVEN", "SCENE_IC_KINDS", "GEOMETRIES", "BOUNDARIES", "DRIVES", "PRECISIONS",
+           "STATUS_NAMES", "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda", "check_device_spelling",
            "canonical_device", "normalize_device"]
 
 #: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
@@ -30,12 +34,22 @@ IC_FLAT = 0
 IC_OSCILLON = 1
 IC_GIVEN = 2     # the host uploaded h, v: only the seeded noise is added
 IC_KINDS = {"flat": IC_FLAT, "oscillon": IC_OSCILLON, "given": IC_GIVEN}
+#: a scene's initial.kind: "state" starts from a stored state (the kernels' IC_GIVEN)
+SCENE_IC_KINDS = ("flat", "oscillon", "state")
+
+#: a scene's structural settings (model.geometry, model.boundary, model.drive, numerics.precision)
+GEOMETRIES = ("planar", "radial")
+BOUNDARIES = ("periodic", "wall")
+DRIVES = ("ball", "delta")
+PRECISIONS = ("float32", "float64")
 
 #: a member's status code (the kernels' ST_* constants) and its name
 STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
 
 #: how a device is spelled in a scene or on the command line
 DEVICE_SPELLING = 'must be "cpu", "cuda" or "cuda:N"'
+#: the same as a regular expression (N: at most 6 digits), as the scene's JSON Schema gives it
+DEVICE_PATTERN = "^(cpu|cuda|cuda:[0-9]{1,6})$"
 
 
 def is_cuda(device) -> bool:
@@ -45,12 +59,9 @@ def is_cuda(device) -> bool:
 
 def check_device_spelling(field: str, device: str) -> str:
     """`device` as written ("cpu", "cuda" or "cuda:N", N at most 6 digits); InputError otherwise."""
-    s = device
-    if s in ("cpu", "cuda"):
-        return s
-    if s.startswith("cuda:") and s[5:].isdigit() and len(s) < 12:
-        return s
-    raise InputError(field, s, DEVICE_SPELLING)
+    if re.fullmatch(DEVICE_PATTERN, device):
+        return device
+    raise InputError(field, device, DEVICE_SPELLING)
 
 
 def canonical_device(device):
