@@ -83,10 +83,10 @@ def test_scene_schema_refuses_an_unregistered_effect_naming_the_known_ones():
 
 
 def test_the_package_uses_the_one_definition():
-    from vibsand import drive, solver, space, store
+    from vibsand import drive, schema, solver, store
     from vibsand.kernels import step
 
-    assert solver.EFFECT_NAMES is space.EFFECT_NAMES is store.EFFECT_NAMES is EFFECT_NAMES
+    assert solver.EFFECT_NAMES is schema.EFFECT_NAMES is store.EFFECT_NAMES is EFFECT_NAMES
     assert solver.IC_KINDS is IC_KINDS
     assert (drive.EV_KICK, drive.EV_TAKEOFF, drive.EV_STROBE) == tuple(EVENT_KINDS.values())
     assert step.PARAM_NAMES is PARAM_COLUMNS

@@ -37,10 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .schema import RAMP_MAX_LEVELS as MAX_LEVELS
+from .schema import RampTable, validate
 
 __all__ = ["RampSpec", "step_summary", "onset_decay", "seed_stats"]
 
-MAX_LEVELS = 100_000
 
 
 @dataclass(frozen=True)
@@ -67,8 +68,6 @@ class RampSpec:
 
     @classmethod
     def from_dict(cls, d, where: str = "ramp") -> "RampSpec":
-        from .schema import RampTable, validate
-
         return cls.from_table(validate(RampTable, d, where), where)
 
     @classmethod

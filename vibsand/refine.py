@@ -54,14 +54,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .schema import REFINE_MAX_LEVELS as MAX_LEVELS
+from .schema import REFINE_MAX_MEMBERS as DEFAULT_MAX_MEMBERS
+from .schema import REFINE_ROUNDS as DEFAULT_ROUNDS
+from .schema import RefineTable, validate
 
 __all__ = ["RefineSpec", "Lattice", "Refiner", "point_labels", "plan_round", "replay", "crossings", "mixed_leaves",
            "new_members", "MAX_LEVELS"]
-
-#: the largest number of halvings of one axis (2^30 lattice steps per grid gap)
-MAX_LEVELS = 30
-DEFAULT_ROUNDS = 10
-DEFAULT_MAX_MEMBERS = 100_000
 
 
 @dataclass(frozen=True)
@@ -75,8 +74,6 @@ class RefineSpec:
 
     @classmethod
     def from_dict(cls, d, space, raw_grid: dict, where: str = "refine") -> "RefineSpec":
-        from .schema import RefineTable, validate
-
         return cls.from_table(validate(RefineTable, d, where), space, raw_grid, where)
 
     @classmethod

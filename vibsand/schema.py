@@ -19,7 +19,7 @@ by the code that builds the scene objects (:mod:`vibsand.space`, :mod:`vibsand.s
 """
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
@@ -28,21 +28,16 @@ from pydantic import create_model, model_validator
 
 from .errors import InputError, check_bounds
 from .params import IC_PARAMS, SPECS
-from .ramp import MAX_LEVELS as RAMP_MAX_LEVELS
-from .refine import DEFAULT_MAX_MEMBERS as REFINE_MAX_MEMBERS
-from .refine import DEFAULT_ROUNDS as REFINE_ROUNDS
-from .refine import MAX_LEVELS as REFINE_MAX_LEVELS
-from .states import SELECTABLE
 from .tableau import TABLEAUS, TIME_ORDERS
-from .verdict import LAST_MIN, VERDICTS, Thresholds
 from .vocabulary import (
-    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, PRECISIONS, SCENE_IC_KINDS, check_device_spelling,
+    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, PRECISIONS, SCENE_IC_KINDS, VERDICTS,
+    check_device_spelling,
 )
 
 __all__ = [
     "STRUCTURAL", "MAX_MEMBERS", "MAX_AXIS", "MAX_SEED", "MAX_PERIODS", "Record", "Numerics", "SeedSpec",
     "SceneTable", "ParametersTable", "RampTable", "RefineTable", "VerdictTable", "SeedsTable", "validate",
-    "scene_json_schema", "schema_text", "check_keys", "get_int", "get_float", "get_bool", "get_choice", "get_str",
+    "scene_json_schema", "schema_text", "Thresholds", "LAST_MIN", "check_keys", "get_int", "get_float", "get_bool", "get_choice", "get_str",
     "check_param", "check_structural", "check_name",
 ]
 
@@ -55,6 +50,14 @@ MAX_SEED = 2**31
 MAX_PERIODS = 10**8
 CELLS = (8, 1 << 20)
 KERNELS = ("auto", "loop", "tiled")
+#: the fewest strobe samples a verdict is drawn from (verdict.last)
+LAST_MIN = 4
+#: the most levels of a Gamma ramp (vibsand.ramp)
+RAMP_MAX_LEVELS = 100_000
+#: the most halvings of one grid gap in a refinement (2^30 lattice steps; vibsand.refine)
+REFINE_MAX_LEVELS = 30
+REFINE_ROUNDS = 10
+REFINE_MAX_MEMBERS = 100_000
 
 #: stands for the dotted path of the value being checked; validate() puts the path in
 HERE = "\x00"
@@ -86,6 +89,41 @@ class SeedSpec:
     base: int = 0
     repeats: int = 1
     mode: str = "member"
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Verdict thresholds (scene table ``[verdict]``); see vibsand.verdict's module docstring."""
+
+    last: int = 50                 # K: periods at the end of the run the verdict looks at (capped at the run length)
+    flat_amp: float = 0.1          # amp = max h - min h below this over the last K periods: flat
+    excite_threshold: float = 0.05  # |h - mean h| above this: the cell is excited (kernel-side)
+    extent_fraction: float = 0.5   # localized: excited extent below this fraction of the domain
+    period2_ratio: float = 0.2     # period-2: median d2 / median d1 below this
+    d1_min: float = 1e-3           # ... and median d1 above this (else the motion is static)
+    steady_tol: float = 0.1        # steady: |amp_k - amp_{k-2}| / mean amp below this
+    localized_amp: float | None = None  # localized needs amp_max >= this (None: 2 sqrt(2) excite_threshold)
+
+    @property
+    def localized_amp_value(self) -> float:
+        if self.localized_amp is not None:
+            return float(self.localized_amp)
+        return 2.0 * np.sqrt(2.0) * self.excite_threshold
+
+    @classmethod
+    def from_dict(cls, d, where: str = "verdict") -> "Thresholds":
+        return cls.from_table(validate(VerdictTable, d, where))
+
+    @classmethod
+    def from_table(cls, t) -> "Thresholds":
+        """The thresholds of a validated ``[verdict]`` table (VerdictTable declares their ranges)."""
+        return cls(**{k: getattr(t, k) for k in t.keys})
+
+    def as_dict(self) -> dict:
+        """Every threshold as used (localized_amp resolved to its value)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["localized_amp"] = self.localized_amp_value
+        return d
 
 
 # --------------------------------------------------------------------------- the value checks
@@ -245,7 +283,10 @@ def Choice(choices):
 
 Bool = _type(lambda x: get_bool(HERE, x), {"type": "boolean"})
 Str = _type(lambda x: get_str(HERE, x), {"type": "string"})
-Name = _type(lambda x: check_name(HERE, get_str(HERE, x)), {"type": "string", "minLength": 1, "maxLength": 200})
+#: check_name's rules as a regular expression (no lookaround: editors' regex engines differ)
+NAME_PATTERN = r"^[^./\\\s\x00-\x1f\x7f]([^/\\\x00-\x1f\x7f]*[^/\\\s\x00-\x1f\x7f])?$"
+Name = _type(lambda x: check_name(HERE, get_str(HERE, x)),
+             {"type": "string", "minLength": 1, "maxLength": 200, "pattern": NAME_PATTERN})
 Device = _type(lambda x: check_device_spelling(HERE, get_str(HERE, x)), {"type": "string", "pattern": DEVICE_PATTERN})
 TimeOrder = _type(lambda x: _int_choice(HERE, x, TIME_ORDERS), {"enum": list(TIME_ORDERS)})
 
@@ -560,7 +601,7 @@ _Initial = create_model(
     kind=(Structural("ic_kind"), _dflt("flat", '"flat", "oscillon" or "state" (a stored state)', validate_default=True)),
     file=(Str, _opt('kind = "state": a vibsand output (relative to the scene\'s folder) or a built-in state name')),
     member=(Int(0), _opt('kind = "state": the member whose final state starts every member')),
-    select=(Choice(SELECTABLE), _opt('kind = "state": the first member with this verdict')),
+    select=(Choice(VERDICTS), _opt('kind = "state": the first member with this verdict')),
     **{n: (Param(n), _dflt(SPECS[n].default)) for n in IC_PARAMS})
 
 

@@ -35,13 +35,14 @@ import numpy as np
 
 from .errors import InputError
 from .params import SPECS
+from .vocabulary import VERDICTS
 
 __all__ = ["StoredState", "load_state", "remap", "builtin_state_names", "builtin_state_path", "STATE_DIR",
            "SELECTABLE"]
 
 STATE_DIR = Path(__file__).resolve().parent / "builtin_states"
-#: verdicts ``select`` may ask for (vibsand.verdict.VERDICTS)
-SELECTABLE = ("invalid", "flat", "oscillon", "several", "extended")
+#: verdicts ``select`` may ask for
+SELECTABLE = VERDICTS
 #: file formats with the member layout of a run's output (vibsand.orbit_io)
 STATE_FORMATS = ("vibsand-scan", "vibsand-states", "vibsand-branch")
 _FIELDS = {"file": "initial.file", "member": "initial.member", "select": "initial.select"}

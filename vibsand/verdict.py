@@ -41,56 +41,17 @@ member is "extended".
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-
 import numpy as np
+
+from .schema import LAST_MIN, Thresholds
+from .vocabulary import VERDICTS
 
 __all__ = ["VERDICTS", "LAST_MIN", "INVALID", "FLAT", "OSCILLON", "SEVERAL", "EXTENDED", "Thresholds", "classify",
            "METRIC_NAMES"]
 
-VERDICTS = ("invalid", "flat", "oscillon", "several", "extended")
 INVALID, FLAT, OSCILLON, SEVERAL, EXTENDED = range(5)
-#: the fewest strobe samples a verdict is drawn from (verdict.last)
-LAST_MIN = 4
 
 METRIC_NAMES = ("amp_mean", "amp_max", "extent_frac", "n_regions", "p2_ratio", "d1_median", "steadiness")
-
-
-@dataclass(frozen=True)
-class Thresholds:
-    """Verdict thresholds (scene table ``[verdict]``); see the module docstring."""
-
-    last: int = 50                 # K: periods at the end of the run the verdict looks at (capped at the run length)
-    flat_amp: float = 0.1          # amp = max h - min h below this over the last K periods: flat
-    excite_threshold: float = 0.05  # |h - mean h| above this: the cell is excited (kernel-side)
-    extent_fraction: float = 0.5   # localized: excited extent below this fraction of the domain
-    period2_ratio: float = 0.2     # period-2: median d2 / median d1 below this
-    d1_min: float = 1e-3           # ... and median d1 above this (else the motion is static)
-    steady_tol: float = 0.1        # steady: |amp_k - amp_{k-2}| / mean amp below this
-    localized_amp: float | None = None  # localized needs amp_max >= this (None: 2 sqrt(2) excite_threshold)
-
-    @property
-    def localized_amp_value(self) -> float:
-        if self.localized_amp is not None:
-            return float(self.localized_amp)
-        return 2.0 * np.sqrt(2.0) * self.excite_threshold
-
-    @classmethod
-    def from_dict(cls, d, where: str = "verdict") -> "Thresholds":
-        from .schema import VerdictTable, validate
-
-        return cls.from_table(validate(VerdictTable, d, where))
-
-    @classmethod
-    def from_table(cls, t) -> "Thresholds":
-        """The thresholds of a validated ``[verdict]`` table (vibsand.schema.VerdictTable declares the ranges)."""
-        return cls(**{k: getattr(t, k) for k in t.keys})
-
-    def as_dict(self) -> dict:
-        """Every threshold as used (localized_amp resolved to its value)."""
-        d = {f.name: getattr(self, f.name) for f in fields(self)}
-        d["localized_amp"] = self.localized_amp_value
-        return d
 
 
 #: regions that one oscillon may count in its most compact phase (see the module docstring)

@@ -15,7 +15,7 @@ from .errors import InputError
 
 __all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
            "IC_OSCILLON", "IC_GIVEN", "SCENE_IC_KINDS", "GEOMETRIES", "BOUNDARIES", "DRIVES", "PRECISIONS",
-           "STATUS_NAMES", "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda", "check_device_spelling",
+           "STATUS_NAMES", "VERDICTS", "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda", "check_device_spelling",
            "canonical_device", "normalize_device"]
 
 #: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
@@ -45,6 +45,9 @@ PRECISIONS = ("float32", "float64")
 
 #: a member's status code (the kernels' ST_* constants) and its name
 STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
+
+#: the verdict classes of a member (vibsand.verdict), its verdict code being the index
+VERDICTS = ("invalid", "flat", "oscillon", "several", "extended")
 
 #: how a device is spelled in a scene or on the command line
 DEVICE_SPELLING = 'must be "cpu", "cuda" or "cuda:N"'
