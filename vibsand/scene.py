@@ -42,11 +42,16 @@ The schema (every key optional unless marked; docs/scenes.md has the full refere
     periods_per_launch = 25   # drive periods per kernel launch
     batch_size = 256          # members per batch (a batch is written and marked done at once)
     threads = 0               # ensembles advancing concurrently (0: one per CPU core on cpu, 1 on cuda)
+    kernel = "auto"           # "auto" | "loop" | "tiled"
+    time_order = 2            # time scheme, one of vibsand.tableau.TIME_ORDERS
 
     [verdict]                 # thresholds, see vibsand.verdict.Thresholds
     [ramp]                    # Gamma ramp, see vibsand.ramp.RampSpec
     [refine]                  # adaptive refinement of a grid map, see vibsand.refine.RefineSpec
 
+The tables, keys, types, defaults and ranges are declared once, in :mod:`vibsand.schema`
+(pydantic models that also give the JSON Schema ``vibsand/scene.schema.json``); this module
+builds the scene objects from the validated tables and checks what ties tables together.
 Errors are :class:`vibsand.errors.InputError` naming the dotted field
 (``parameters.grid.gamma[2]``), the value and what is allowed.
 """

@@ -195,8 +195,8 @@ def get_choice(where: str, x, choices) -> str:
 
 
 def _int_choice(where: str, x, choices) -> int:
-    if isinstance(x, bool) or not isinstance(x, int) or x not in choices:
-        raise InputError(where, _show(x), "must be one of " + ", ".join(map(str, choices)))
+    if get_int(where, x) not in choices:
+        raise InputError(where, x, "must be one of " + ", ".join(map(str, choices)))
     return int(x)
 
 
