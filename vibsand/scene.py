@@ -67,7 +67,7 @@ from .errors import InputError
 from .params import IC_PARAMS, SPECS
 from .ramp import RampSpec
 from .refine import RefineSpec
-from .schema import MAX_PERIODS, InitialTable, Numerics, Record, SceneTable, check_name, validate
+from .schema import InitialTable, Numerics, Record, SceneTable, check_name, validate
 from .space import STRUCTURAL, Members, SeedSpec, Space, build_members, seeds_from, space_from
 from .verdict import Thresholds
 
