@@ -37,13 +37,14 @@ from .errors import InputError
 from .params import SPECS
 from .store import STATE_FORMATS as _STATE_FORMATS
 from .store import ScanFile, file_format
+from .vocabulary import VERDICTS
 
 __all__ = ["StoredState", "load_state", "remap", "builtin_state_names", "builtin_state_path", "STATE_DIR",
            "SELECTABLE"]
 
 STATE_DIR = Path(__file__).resolve().parent / "builtin_states"
-#: verdicts ``select`` may ask for (vibsand.verdict.VERDICTS)
-SELECTABLE = ("invalid", "flat", "oscillon", "several", "extended")
+#: verdicts ``select`` may ask for
+SELECTABLE = VERDICTS
 #: file formats with the member layout of a run's output (vibsand.orbit_io)
 STATE_FORMATS = _STATE_FORMATS
 _FIELDS = {"file": "initial.file", "member": "initial.member", "select": "initial.select"}
