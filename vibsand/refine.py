@@ -54,11 +54,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .store import ScanFile
 from .schema import REFINE_MAX_LEVELS as MAX_LEVELS
 from .schema import REFINE_MAX_MEMBERS as DEFAULT_MAX_MEMBERS
 from .schema import REFINE_ROUNDS as DEFAULT_ROUNDS
 from .schema import RefineTable, validate
+from .store import ScanFile
 
 __all__ = ["RefineSpec", "Lattice", "Refiner", "point_labels", "plan_round", "replay", "crossings", "mixed_leaves",
            "new_members", "MAX_LEVELS"]
