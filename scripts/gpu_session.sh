@@ -21,13 +21,16 @@
 #           cells per lane x (register caps, fast-math) beside the tiled kernel (the same) and
 #           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids; PYTESTS
 #           the test files of the CUDA stage (KS, CAPS, KS64, CAPS64, KSZ: the variants)
+#   compare  the CUDA tests of the current tree, then at SIZE in float32 the chunked (KS, default 4,8,16) and
+#           tiled kernels of the current tree and of an older one (OLD, default .old: a copy of an earlier
+#           commit, e.g. `git archive REV | tar -x -C .old`) in one call, beside torch.compile
 # Every stage has its own time limit so one slow stage cannot eat the call; a limit of 0 skips it.
 # DEV (default cuda:0), SIZE (16384x512), SWEEP (the first mode's sweep sizes), TUNE_SIZES and NO_INSTALL=1
 # let CI run the same stages on the CPU at a tiny size (tests/test_scripts.py), so a flag that a
 # script no longer takes is found before a device call is spent on it.
 set -uo pipefail
 mode=${1:-first}
-case $mode in first|min|f32|rest|search|tune|chunk|oscillons) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk|oscillons)"; exit 2 ;; esac
+case $mode in first|min|f32|rest|search|tune|chunk|oscillons|compare) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk|oscillons|compare)"; exit 2 ;; esac
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 dev=${DEV:-cuda:0} size=${SIZE:-16384x512} sweep=${SWEEP:-65536x512,16384x1024,1024x512,16384x256}
@@ -128,6 +131,23 @@ PY
     -e 's/^name = .*/name = "planar-search-gpu"/' vibsand/scenes/planar-search.toml > "$work/planar-search-gpu.toml"
   TAILN=12 stage planar_search "${T4:-150}" vibsand run "$work/planar-search-gpu.toml" -o "$work/planar.h5" \
     --device $dev --overwrite
+  ;;
+compare)   # the same benchmark of two trees on one card in one call
+  old=${OLD:-.old}; cb=""; [[ $dev == cpu ]] && cb="--cpu-blocks"
+  TAILN=10 stage pytest_cuda "${T1:-150}" python3 -m pytest -q -rfE -p no:cacheprovider \
+    ${PYTESTS:-tests/test_solver.py tests/test_chunked.py tests/test_integrator.py} -k "cuda or CUDA"
+  bench_args="--sizes $size --precisions float32 --effect-sets oscillon --loop-sizes none --kernels chunked,tiled \
+    --cells-per-lane ${KS:-4,8,16} --block-dims 0 $cb"
+  # shellcheck disable=SC2086
+  TAILN=20 stage bench_new "${T2:-150}" $b $bench_args --peers torch-compile --json "$out/bench_new.json"
+  if [[ -d $old ]]; then   # the older tree in a venv of its own (its editable install shadows the current one)
+    python3 -m venv --system-site-packages /tmp/oldenv > /dev/null 2>&1
+    /tmp/oldenv/bin/python -m pip install -q --no-deps --no-build-isolation --no-index -e "$old" 2>&1 | tail -2
+    (cd "$old" && /tmp/oldenv/bin/python -c "import vibsand.kernels as k; print('older tree:', k.__file__)")
+    # shellcheck disable=SC2086
+    (cd "$old" && TAILN=20 stage bench_old "${T3:-150}" /tmp/oldenv/bin/python scripts/bench_throughput.py --device $dev \
+      $bench_args --peers "" --json "$out/bench_old.json")
+  fi
   ;;
 search)
   stage search 560 python3 scripts/oscillon_search.py --device $dev --members "${MEMBERS:-16384}" \
