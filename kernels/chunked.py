@@ -46,7 +46,7 @@ def chunk_lanes(n_cells: int, cells_per_lane: int) -> int:
 @functools.lru_cache(maxsize=None)
 def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                          contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
-                         dtype=wp.float32, n_cells: int = 512, cells_per_lane: int = 16, time_order: int = 2,
+                         terms: tuple = (), dtype=wp.float32, n_cells: int = 512, cells_per_lane: int = 16, time_order: int = 2,
                          fast_math: bool = False, max_registers: int = 0):
     """The chunked ``advance`` kernel for one effect set, precision, grid size N and K = cells_per_lane.
 

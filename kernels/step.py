@@ -46,6 +46,7 @@ from .observe import NOBS
 from .repose import repose_friction
 from .saturation import saturated_slope
 from ..params import PARAM_COLUMNS
+from ..terms import kernel_func
 from ..vocabulary import EFFECT_NAMES, EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 
 # columns of the per-member parameter table par[M, NPAR] (float64), derived from params.SPECS
@@ -76,7 +77,7 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
 STEP_TERMS = ("Coefficients", "coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
               "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
-FLAG_NAMES = (*EFFECT_NAMES, "radial", "periodic", "unit_exponents")
+FLAG_NAMES = (*EFFECT_NAMES, "radial", "periodic", "unit_exponents", "terms")
 
 
 def effect_flags(scope: dict) -> dict:
@@ -87,11 +88,12 @@ def effect_flags(scope: dict) -> dict:
 @functools.lru_cache(maxsize=None)
 def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
                 contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
-                dtype=wp.float32):
+                terms: tuple = (), dtype=wp.float32):
     """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set.
 
     unit_exponents: every member has p1 = p2 = 1 (the paper's D_i = D_i0 h), so the height
     law is built without pow(); the results are those of the general law bit for bit.
+    terms: names of registered velocity terms (``vibsand.terms``) added to rhs_v at every face.
 
     Shared by the per-member loop kernel (``build_kernels``) and the block-per-member tiled
     kernel (``vibsand.kernels.tiled``), so both compute the same discrete scheme.
@@ -99,7 +101,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
     if radial and periodic:
         raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")
     F = dtype
-    GEO = 4.0 / 3.0 if radial else 1.0   # the radial grad-div operator is stiffer at the axis
+    GEO = 4.0 / 3.0 if radial else 1.0
+    EXTRA = tuple(kernel_func(name) for name in terms)    # registered velocity terms, in order
+    NEXTRA = len(EXTRA)   # the radial grad-div operator is stiffer at the axis
 
     @wp.func
     def cell_volume(i: int, dx: F):
@@ -184,7 +188,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
              co: Coefficients):
         """Mass flux, velocity right-hand side and stability rate at face j.
 
-        rhs_v = viscosity + friction [+ drive] [+ advection], each a named term.
+        rhs_v = viscosity + friction [+ drive] [+ advection] [+ registered terms], each a named term.
         """
         hx = (hr - hl) * co.inv_dx              # hl, hr are deviations h - 1: the difference is exact
         hf = F(1.0) + F(0.5) * (hl + hr)
@@ -210,6 +214,9 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         if wp.static(advection):
             nu = hybrid_viscosity(vj, co.dx, wp.min(d2_l, d2_r))
             total = total + velocity_advection(vl, vj, vr, co.inv_dx, nu)
+        if wp.static(NEXTRA > 0):
+            for k in range(NEXTRA):
+                total = total + wp.static(EXTRA[k])(vj, hx, hf, gam, co)
         wave = wp.abs(vj)
         if wp.static(contact):
             wave = wave + wp.sqrt(wp.max(gam * hf, F(0.0)))

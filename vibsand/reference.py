@@ -16,6 +16,7 @@ from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .numpy_step import ssp_step
 from .params import ParamTable
 from .solver import DEFAULT_SAFETY, Effects
+from .terms import velocity_term
 from .tableau import tableau
 
 __all__ = ["ReferenceLayer", "run_reference"]
@@ -93,6 +94,8 @@ class ReferenceLayer:
             vr = v[jr] if self.periodic else np.append(v[1:], 0.0)
             nu = np.maximum(0.5 * np.abs(v) * dx - np.minimum(d2, d2[jr]), 0.0)   # hybrid differencing
             total = total + (-v * (vr - vl) * 0.5 + nu * (vr - 2.0 * v + vl) / dx) / dx
+        for name in fx.terms:           # registered velocity terms (vibsand.terms)
+            total = total + velocity_term(name).numpy(v, hx, hf, gam, p)
         wave = np.abs(v)
         if fx.contact:
             wave = wave + np.sqrt(np.maximum(gam * hf, 0.0))

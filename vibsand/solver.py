@@ -25,6 +25,7 @@ from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
 from .tableau import TIME_ORDERS
+from .terms import registered as registered_terms
 from .vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
 from .warp_setup import warp as _wp  # Warp started once, quietly (vibsand.warp_setup)
 
@@ -47,6 +48,7 @@ class Effects:
     contact           gamma = 1 - Gamma sin(omega t) between landing and take-off
     advection         the v v_x term
     geometry          "planar" or "radial"; boundary "periodic" or "wall" (radial: wall)
+    terms             names of registered velocity terms (``vibsand.terms``), each added to v_t
     """
 
     height_diffusion: bool = False
@@ -57,12 +59,18 @@ class Effects:
     advection: bool = False
     geometry: str = "planar"
     boundary: str = "periodic"
+    terms: tuple = ()
 
     def __post_init__(self):
         check_choice("geometry", self.geometry, ("planar", "radial"))
         check_choice("boundary", self.boundary, ("periodic", "wall"))
         if self.geometry == "radial" and self.boundary != "wall":
             raise InputError("boundary", self.boundary, "a radial layer has an axis and an outer wall: use 'wall'")
+        object.__setattr__(self, "terms", tuple(self.terms))
+        for name in self.terms:
+            if name not in registered_terms():
+                raise InputError("effects.terms", name, "not a registered velocity term; registered: "
+                                 + (", ".join(registered_terms()) or "none"))
 
     @classmethod
     def from_names(cls, names, *, geometry="planar", boundary="periodic") -> "Effects":
@@ -79,12 +87,14 @@ class Effects:
 
     @property
     def enabled(self) -> tuple:
+        """The built-in effects switched on (the store's effect bits); registered terms: ``terms``."""
         return tuple(n for n in EFFECT_NAMES if getattr(self, n))
 
     def kernel_flags(self) -> dict:
         flags = {n: bool(getattr(self, n)) for n in EFFECT_NAMES}
         flags["radial"] = self.geometry == "radial"
         flags["periodic"] = self.boundary == "periodic"
+        flags["terms"] = self.terms
         return flags
 
 
@@ -289,7 +299,7 @@ class Ensemble:
     def _build_label(self) -> str:
         """What a kernel build is for, in a few words (for the compile note)."""
         e = self.effects
-        eff = ", ".join(e.enabled) or "no effects"
+        eff = ", ".join(e.enabled + e.terms) or "no effects"
         return f"{e.geometry} {e.boundary}, {eff}, {self.n} cells, {self.precision}"
 
     def _build_chunked(self, cells_per_lane: int) -> None:
