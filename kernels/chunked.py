@@ -83,23 +83,23 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
     Edge1 = wp.types.vector(length=5, dtype=F)    # exchange 1: h, v at a chunk's first cell/face, v, h at its last; gamma
     Edge2 = wp.types.vector(length=3, dtype=F)    # exchange 2: the fluxes at a chunk's first, last, last-but-one face
 
-    @wp.func
+    @wp.func(inline=True)
     def lanes():
         return B
 
-    @wp.func
+    @wp.func(inline=True)
     def left_lane(lane: int):
         if lane == 0:
             return LASTL
         return lane - 1
 
-    @wp.func
+    @wp.func(inline=True)
     def right_lane(lane: int):
         if lane == LASTL:
             return 0
         return lane + 1
 
-    @wp.func
+    @wp.func(inline=True)
     def wall_left(lane: int):
         """A wall closes the layer: no face left of cell 0."""
         if wp.static(periodic):
@@ -107,7 +107,7 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
         else:
             return lane == 0
 
-    @wp.func
+    @wp.func(inline=True)
     def wall_right(lane: int):
         """A wall closes the layer: face N-1 stays at v = 0."""
         if wp.static(periodic):
@@ -115,7 +115,7 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
         else:
             return lane == LASTL
 
-    @wp.func
+    @wp.func(inline=True)
     def load(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, lane: int, hs: wp.ref[VecK], vs: wp.ref[VecK]):
         """This lane's cells of the state from device memory."""
         c0 = lane * K
@@ -123,14 +123,14 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
             hs[k] = h[m, c0 + k]
             vs[k] = v[m, c0 + k]
 
-    @wp.func
+    @wp.func(inline=True)
     def begin(hs: VecK, vs: VecK, h1: wp.ref[VecK], v1: wp.ref[VecK]):
         """The stage starts from the state (set here, so it is not live between steps)."""
         for k in range(K):
             h1[k] = hs[k]
             v1[k] = vs[k]
 
-    @wp.func
+    @wp.func(inline=True)
     def faces(hs: VecK, vs: VecK, h1: VecK, v1: VecK, f: wp.ref[VecK], rv: wp.ref[VecK], th: VecK,
               x1: wp.tile[Edge1, B], x2: wp.tile[Edge2, B], xk: wp.tile[F, B], lane: int, bd: int, gamma_p: wp.float64, omega: wp.float64,
               ts: wp.float64, in_contact: int, co: Co):
@@ -174,7 +174,7 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
         rv[KM1] = tk
         return rate
 
-    @wp.func
+    @wp.func(inline=True)
     def update(hs: VecK, vs: VecK, h1: wp.ref[VecK], v1: wp.ref[VecK], f: VecK, rv: VecK, th: wp.ref[VecK],
                x1: wp.tile[Edge1, B], x2: wp.tile[Edge2, B], xk: wp.tile[F, B], lane: int, bd: int, dt: F, co: Co):
         """Exchange 2 (the fluxes at the chunk edges), the limiter of this chunk's cells and of the
@@ -237,9 +237,9 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
         # a name of its own per blend, so the funcs of two stages never stand in for each other
         tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")
         blend_lane.__name__ = blend_lane.__qualname__ = f"blend_lane_{tag}"
-        return wp.func(blend_lane)
+        return wp.func(inline=True)(blend_lane)
 
-    @wp.func
+    @wp.func(inline=True)
     def kick(hs: VecK, vs: wp.ref[VecK], h1: VecK, v1: VecK, xk: wp.tile[F, B], lane: int, bd: int, v0: F, co: Co):
         """The impact at this chunk's faces; the last needs h at the next chunk's first cell."""
         xk[lane] = hs[0]
@@ -249,11 +249,11 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
         if not wall_right(lane):
             vs[KM1] = kicked(vs[KM1], hs[KM1], h_rk, co.dx, v0)
 
-    @wp.func
+    @wp.func(inline=True)
     def block_max(x: Any):
         return wp.tile_extract(wp.tile_max(wp.tile(x)), 0)
 
-    @wp.func
+    @wp.func(inline=True)
     def save(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, lane: int, bd: int, hs: VecK, vs: VecK):
         """This lane's cells of the state to device memory."""
         c0 = lane * K
@@ -261,7 +261,7 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
             h[m, c0 + k] = hs[k]
             v[m, c0 + k] = vs[k]
 
-    @wp.func
+    @wp.func(inline=True)
     def snapshot(snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F), m: int, lane: int, bd: int, snap: int,
                  hs: VecK, vs: VecK):
         c0 = lane * K
@@ -269,11 +269,11 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
             snap_h[m, snap, c0 + k] = F(wp.float64(hs[k]) + wp.float64(1.0))
             snap_v[m, snap, c0 + k] = vs[k]
 
-    @wp.func
+    @wp.func(inline=True)
     def sync(lane: int):
         wp.tile_sum(wp.tile(lane))
 
-    @wp.func
+    @wp.func(inline=True)
     def reload(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), m: int, lane: int, hs: wp.ref[VecK], vs: wp.ref[VecK]):
         """The state just stored, back: it is then not live across the serial observe."""
         load(h, v, m, lane, hs, vs)

@@ -153,7 +153,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
         p1: F
         p2: F
 
-    @wp.func
+    @wp.func(inline=True)
     def coefficients(par: wp.array2d(dtype=wp.float64), m: int, n_cells: wp.float64):
         """Member m's ``Coefficients`` on a grid of n_cells cells."""
         co = Coefficients()

@@ -48,7 +48,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
     if ONE_LANE and NCELLS < 2:
         raise ValueError("the one-lane form needs at least 2 cells")
 
-    @wp.func
+    @wp.func(inline=True)
     def lanes():
         if wp.static(ONE_LANE):
             return 1
@@ -108,7 +108,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
         put(h1, i, nonnegative(h1[i] - dt * (g - g_left) * inv_cell_volume(i, inv_dx)))
         put(v1, i, v1[i] + dt * rv[i])
 
-    @wp.func
+    @wp.func(inline=True)
     def faces(hs: Any, vs: Any, h1: Any, v1: Any, f: Any, rv: Any, th: Any, sig: Any, d2: Any, r: Any,
               lane: int, bd: int, gamma_p: wp.float64, omega: wp.float64, ts: wp.float64, in_contact: int, co: Any):
         """Cell stresses (into sig, d2), face fluxes f and velocity right-hand sides rv of the stage
@@ -158,7 +158,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
             barrier(th)
         return rate
 
-    @wp.func
+    @wp.func(inline=True)
     def update(hs: Any, vs: Any, h1: Any, v1: Any, f: Any, rv: Any, th: Any, sig: Any, d2: Any, r: Any,
                lane: int, bd: int, dt: Any, co: Any):
         """The positivity limiter's fractions th, then the forward-Euler update of h1, v1 in place."""
@@ -232,7 +232,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
 
         # a name of its own per blend, so the funcs of two stages never stand in for each other
         blend_cells.__name__ = blend_cells.__qualname__ = f"blend_cells_{tag}"
-        return wp.func(blend_cells)
+        return wp.func(inline=True)(blend_cells)
 
     @wp.func
     def kick_at(hs: Any, vs: Any, v1: Any, j: int, v0: Any, co: Any):
@@ -242,7 +242,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
         put(vs, j, vn)
         put(v1, j, vn)
 
-    @wp.func
+    @wp.func(inline=True)
     def kick(hs: Any, vs: Any, h1: Any, v1: Any, sc: Any, lane: int, bd: int, v0: Any, co: Any):
         """The impact v -> v - v0 S(h_x) at every moving face, in the state and the stage state."""
         if wp.static(ONE_LANE):
@@ -253,14 +253,14 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
                 kick_at(hs, vs, v1, lane + c * bd, v0, co)
             barrier(h1)
 
-    @wp.func
+    @wp.func(inline=True)
     def block_max(x: Any):
         if wp.static(ONE_LANE):
             return x
         else:
             return wp.tile_extract(wp.tile_max(wp.tile(x)), 0)
 
-    @wp.func
+    @wp.func(inline=True)
     def save(h: Any, v: Any, m: int, lane: int, bd: int, hs: Any, vs: Any):
         """The state to device memory (rows: it is there already)."""
         if wp.static(not ROWS):
@@ -272,7 +272,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
         snap_h[m, snap, i] = F(wp.float64(hs[i]) + wp.float64(1.0))
         snap_v[m, snap, i] = vs[i]
 
-    @wp.func
+    @wp.func(inline=True)
     def snapshot(snap_h: Any, snap_v: Any, m: int, lane: int, bd: int, snap: int, hs: Any, vs: Any):
         if wp.static(ONE_LANE):
             for i in range(NCELLS):
@@ -281,7 +281,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
             for c in range(NCELLS // bd):
                 snapshot_at(snap_h, snap_v, m, snap, lane + c * bd, hs, vs)
 
-    @wp.func
+    @wp.func(inline=True)
     def sync(lane: int):
         if wp.static(not ONE_LANE):
             wp.tile_sum(wp.tile(lane))
