@@ -140,13 +140,17 @@ compare)   # the same benchmark of two trees on one card in one call
     --cells-per-lane ${KS:-4,8,16} --block-dims 0 $cb"
   # shellcheck disable=SC2086
   TAILN=20 stage bench_new "${T2:-150}" $b $bench_args --peers torch-compile --json "$out/bench_new.json"
-  if [[ -d $old ]]; then   # the older tree in a venv of its own (its editable install shadows the current one)
-    python3 -m venv --system-site-packages /tmp/oldenv > /dev/null 2>&1
-    /tmp/oldenv/bin/python -m pip install -q --no-deps --no-build-isolation --no-index -e "$old" 2>&1 | tail -2
-    (cd "$old" && /tmp/oldenv/bin/python -c "import vibsand.kernels as k; print('older tree:', k.__file__)")
+  if [[ -d $old ]]; then   # the older tree: a copy of its package first on the path, site's .pth files (the
+    # current tree's editable install) skipped with -S, the site-packages named instead
+    rm -rf /tmp/oldsite && mkdir -p /tmp/oldsite && cp -r "$old/vibsand" /tmp/oldsite/ && cp -r "$old/kernels" /tmp/oldsite/vibsand/
+    oldpath=/tmp/oldsite:$(python3 -c 'import site; print(":".join(site.getsitepackages()))'):${PYTHONPATH:-}
+    (cd /tmp && PYTHONPATH=$oldpath python3 -S -c "import vibsand.kernels as k; print('older tree:', k.__file__)")
     # shellcheck disable=SC2086
-    (cd "$old" && TAILN=20 stage bench_old "${T3:-150}" /tmp/oldenv/bin/python scripts/bench_throughput.py --device $dev \
-      $bench_args --peers "" --json "$out/bench_old.json")
+    PYTHONPATH=$oldpath TAILN=20 stage bench_old "${T3:-150}" python3 -S "$old/scripts/bench_throughput.py" --device $dev \
+      $bench_args --peers torch-compile --json "$out/bench_old.json"
+    # the current tree once more after the older one, so drift in the card's clocks shows
+    # shellcheck disable=SC2086
+    TAILN=20 stage bench_new2 "${T4:-150}" $b $bench_args --peers torch-compile --json "$out/bench_new2.json"
   fi
   ;;
 search)
