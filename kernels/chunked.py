@@ -25,7 +25,7 @@ from typing import Any
 
 import warp as wp
 
-from .integrator import Form, build_advance
+from .integrator import Form, build_advance, stage_mix
 from .step import STEP_TERMS, build_terms, effect_flags
 from ..tableau import TIME_ORDERS
 
@@ -210,34 +210,22 @@ def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -
 
     def blend(a: float, commit: bool):
         """The func u_s <- a u^n + (1 - a) u_s over this lane's cells (and u^n <- u_s if commit), or None."""
-        A = float(a)
-        B_ = 1.0 - A
-        if A == 0.0 and not commit:
+        mix, tag = stage_mix(F, a, commit)
+        if mix is None:
             return None
-        SAME = A == B_
-        KEEP = A == 0.0
+        COMMIT = bool(commit)
 
         def blend_lane(hs: wp.ref[VecK], vs: wp.ref[VecK], h1: wp.ref[VecK], v1: wp.ref[VecK], lane: int, bd: int):
             for k in range(K):
-                hn = h1[k]
-                vn = v1[k]
-                if wp.static(not KEEP):
-                    if wp.static(SAME):
-                        hn = F(A) * (hs[k] + h1[k])
-                        vn = F(A) * (vs[k] + v1[k])
-                    else:
-                        hn = F(A) * hs[k] + F(B_) * h1[k]
-                        vn = F(A) * vs[k] + F(B_) * v1[k]
-                if wp.static(commit):
+                hn = mix(hs[k], h1[k])
+                vn = mix(vs[k], v1[k])
+                if wp.static(COMMIT):
                     hs[k] = hn
                     vs[k] = vn
                 h1[k] = hn
                 v1[k] = vn
 
-        # a name of its own per blend, so the funcs of two stages never stand in for each other
-        tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")
-        blend_lane.__name__ = blend_lane.__qualname__ = f"blend_lane_{tag}"
-        return wp.func(inline=True)(blend_lane)
+        return wp.func(inline=True, name=f"blend_lane_{tag}")(blend_lane)
 
     @wp.func(inline=True)
     def kick(hs: VecK, vs: wp.ref[VecK], h1: VecK, v1: VecK, xk: wp.tile[F, B], lane: int, bd: int, v0: F, co: Co):

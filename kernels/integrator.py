@@ -74,6 +74,32 @@ class Form:
     chunk_types: tuple = ()
 
 
+def stage_mix(dtype, a: float, commit: bool):
+    """(the wp.func mix(u0, ue) -> a u0 + (1 - a) ue, a unique tag), or (None, tag) where the blend
+    does nothing (a = 0 and not the last stage). Equal weights are applied as a (u0 + ue), so
+    Heun's average keeps the bits of 0.5 (u0 + ue); a = 0 gives ue itself."""
+    F = dtype
+    A = float(a)
+    B = 1.0 - A
+    tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")
+    if A == 0.0 and not commit:
+        return None, tag
+    SAME = A == B
+    KEEP = A == 0.0
+
+    def mix(u0: Any, ue: Any):
+        x = ue
+        if wp.static(not KEEP):
+            if wp.static(SAME):
+                x = F(A) * (u0 + ue)
+            else:
+                x = F(A) * u0 + F(B) * ue
+        return x
+
+    # a name of its own per blend, so the funcs of two stages never stand in for each other
+    return wp.func(inline=True, name=f"stage_mix_{tag}")(mix), tag
+
+
 def build_advance(form: Form, *, flags: dict, dtype, time_order: int, module_options: dict,
                   max_registers: int = 0, name: str = "advance", grid_stride: bool = True):
     """The ``advance`` kernel of one form: the stage and event loop, written once.

@@ -17,7 +17,7 @@ from typing import Any
 
 import warp as wp
 
-from .integrator import Form
+from .integrator import Form, stage_mix
 from .step import STEP_TERMS, build_terms, effect_flags
 
 
@@ -193,33 +193,21 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
 
     def blend(a: float, commit: bool):
         """The func u_s <- a u^n + (1 - a) u_s at every cell (and u^n <- u_s if commit), or None."""
-        A = float(a)
-        B = 1.0 - A
-        if A == 0.0 and not commit:
+        mix, tag = stage_mix(F, a, commit)
+        if mix is None:
             return None
-        SAME = A == B
-        KEEP = A == 0.0
+        COMMIT = bool(commit)
 
         def blend_at(hs: Any, vs: Any, h1: Any, v1: Any, i: int):
-            hn = h1[i]
-            vn = v1[i]
-            if wp.static(not KEEP):
-                if wp.static(SAME):
-                    hn = F(A) * (hs[i] + h1[i])
-                    vn = F(A) * (vs[i] + v1[i])
-                else:
-                    hn = F(A) * hs[i] + F(B) * h1[i]
-                    vn = F(A) * vs[i] + F(B) * v1[i]
-            if wp.static(commit):
+            hn = mix(hs[i], h1[i])
+            vn = mix(vs[i], v1[i])
+            if wp.static(COMMIT):
                 put(hs, i, hn)
                 put(vs, i, vn)
             put(h1, i, hn)
             put(v1, i, vn)
 
-        # a name of its own per blend, so the funcs of two stages never stand in for each other
-        tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")
-        blend_at.__name__ = blend_at.__qualname__ = f"blend_at_{tag}"
-        at = wp.func(blend_at)
+        at = wp.func(blend_at, name=f"blend_at_{tag}")
 
         def blend_cells(hs: Any, vs: Any, h1: Any, v1: Any, lane: int, bd: int):
             if wp.static(ONE_LANE):
@@ -230,9 +218,7 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
                     at(hs, vs, h1, v1, lane + c * bd)
                 barrier(h1)
 
-        # a name of its own per blend, so the funcs of two stages never stand in for each other
-        blend_cells.__name__ = blend_cells.__qualname__ = f"blend_cells_{tag}"
-        return wp.func(inline=True)(blend_cells)
+        return wp.func(inline=True, name=f"blend_cells_{tag}")(blend_cells)
 
     @wp.func
     def kick_at(hs: Any, vs: Any, v1: Any, j: int, v0: Any, co: Any):
