@@ -77,14 +77,15 @@ class Form:
 def stage_mix(dtype, a: float, commit: bool):
     """(the wp.func mix(u0, ue) -> a u0 + (1 - a) ue, a unique tag), or (None, tag) where the blend
     does nothing (a = 0 and not the last stage). Equal weights are applied as a (u0 + ue), so
-    Heun's average keeps the bits of 0.5 (u0 + ue); a = 0 gives ue itself."""
+    Heun's average keeps the bits of 0.5 (u0 + ue); a = 0 gives ue itself; other weights as
+    ue + a (u0 - ue), so the weights sum to 1 in any precision (in float32 the rounded 1/3 and
+    2/3 of SSP-RK3 do not, and a u0 + (1 - a) ue drifts); ``vibsand.numpy_step.blend`` is the same."""
     F = dtype
     A = float(a)
-    B = 1.0 - A
     tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")
     if A == 0.0 and not commit:
         return None, tag
-    SAME = A == B
+    SAME = A == 1.0 - A
     KEEP = A == 0.0
 
     def mix(u0: Any, ue: Any):
@@ -93,7 +94,7 @@ def stage_mix(dtype, a: float, commit: bool):
             if wp.static(SAME):
                 x = F(A) * (u0 + ue)
             else:
-                x = F(A) * u0 + F(B) * ue
+                x = ue + F(A) * (u0 - ue)
         return x
 
     # a name of its own per blend, so the funcs of two stages never stand in for each other

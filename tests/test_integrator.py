@@ -82,3 +82,22 @@ def test_each_kernel_scheme_converges_in_dt_with_the_order_of_its_tableau():
         assert steps[-1] > 1.8 * steps[-2] > 3.2 * steps[0]          # dt halves with the safety factor
         assert errs[-1] > 1e5 * np.finfo(float).eps                  # a time error, far above round-off
         assert np.all(np.abs(observed - tab.order) < 0.3), (tab.name, observed)
+
+
+@pytest.mark.heavy
+def test_ssp_rk3_in_float32_stays_as_close_to_float64_as_heun():
+    """The blend ue + a (u0 - ue) keeps its weights summing to 1 in float32 (the rounded 1/3 and
+    2/3 of a u0 + (1 - a) ue do not, and the layer drifts: 40x the error after 50 periods)."""
+    from vibsand.params import PAPER_OSCILLON
+
+    pt = ParamTable(dict(PAPER_OSCILLON, length=[40.0], ic_amp=[1.0], ic_width=[2.0], ic_depth=[0.5]))
+
+    def final(order, precision):
+        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=256, precision=precision, safety=0.5,
+                       time_order=order, ic="oscillon", vector_math=False)
+        ens.advance(30)
+        return ens.state()[0][0].astype(np.float64)
+
+    drift = {order: np.max(np.abs(final(order, "float32") - final(order, "float64"))) for order in (2, 3)}
+    print("float32 - float64 after 30 periods:", drift)
+    assert drift[3] < 3.0 * drift[2]

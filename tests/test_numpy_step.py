@@ -29,7 +29,7 @@ def test_blend_of_equal_weights_is_the_half_sum_and_zero_weight_keeps_the_euler_
     u0, ue = (rng.standard_normal(7),), (rng.standard_normal(7),)
     assert _same_bits(blend(0.5, u0, ue)[0], 0.5 * (u0[0] + ue[0]))
     assert blend(0.0, u0, ue)[0] is ue[0]
-    assert _same_bits(blend(0.75, u0, ue)[0], 0.75 * u0[0] + 0.25 * ue[0])
+    assert _same_bits(blend(0.75, u0, ue)[0], ue[0] + 0.75 * (u0[0] - ue[0]))
 
 
 def test_the_stage_loop_evaluates_each_stage_at_its_tableau_time():
@@ -163,10 +163,10 @@ def test_numpy_peer_schemes_are_their_euler_stage_composed_by_hand_bit_for_bit(o
     h2, v2 = E(h1, v1)
     heun = (0.5 * (h + h2), 0.5 * (v + v2))
     ha, va = E(h1, v1)
-    ha, va = 0.75 * h + 0.25 * ha, 0.75 * v + 0.25 * va
+    ha, va = ha + 0.75 * (h - ha), va + 0.75 * (v - va)
     hb, vb = E(ha, va)
     third = 1.0 / 3.0
-    rk3 = (third * h + (1.0 - third) * hb, third * v + (1.0 - third) * vb)
+    rk3 = (hb + third * (h - hb), vb + third * (v - vb))
     for order, want in ((2, heun), (3, rk3)):
         got = make_step("numpy", oscillon=oscillon, time_order=order)(h, v, cols, gam, dt, dx)
         assert _same_bits(got[0], want[0]) and _same_bits(got[1], want[1]), order
