@@ -136,3 +136,14 @@ def test_member_of_a_chunked_batch_equals_the_member_alone_on_cuda(device):
         assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
     again, _ = run(pt, eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds, device=device)
     assert np.array_equal(again.state()[0], batch.state()[0])
+
+
+@pytest.mark.parametrize("n,k", [(512, 16), (256, 8), (1024, 16), (128, 4), (64, 2), (32, 2), (48, 2), (96, 2),
+                                 (2048, 16), (31, 0), (4096, 16), (6, 2)])
+def test_default_cells_per_lane_is_the_widest_chunk_that_leaves_a_whole_warp(n, k):
+    from vibsand.solver import default_cells_per_lane
+
+    got = default_cells_per_lane(n)
+    assert got == k
+    if got:
+        assert n % got == 0 and n // got <= 1024

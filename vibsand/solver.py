@@ -137,8 +137,13 @@ def kernel_flags(effects: Effects, params) -> dict:
 
 
 def default_cells_per_lane(n_cells: int) -> int:
-    """Cells per lane of the chunked kernel: 4 where it divides N (whole warps from N = 128 on), else 2."""
-    return 4 if n_cells % 4 == 0 else 2
+    """Cells per lane K of the chunked kernel: the largest of 16, 8, 4, 2 that divides N and leaves
+    at least 32 lanes (a whole warp per member), else the smallest that divides N; 0 where none
+    does (N odd, or more than 1024 lanes). Measured at N = 512 in float32 on an H100 and an H200
+    (docs/performance.md): K = 16 (one warp) fastest, then 8, then 4."""
+    ks = [k for k in (16, 8, 4, 2) if n_cells % k == 0 and n_cells // k <= 1024]
+    wide = [k for k in ks if n_cells // k >= 32]
+    return wide[0] if wide else (ks[-1] if ks else 0)
 
 
 def default_block_dim(n_cells: int) -> int:
@@ -165,9 +170,10 @@ class Ensemble:
     kernel      "loop" (one thread per member, state in device memory), "tiled" (one block
                 per member, state in shared memory), "chunked" (one block per member, each
                 lane holding cells_per_lane contiguous cells in registers; CUDA, or the CPU
-                with Warp's ``config.enable_cpu_blocks`` for tests) or "auto" (tiled where its
-                tiles fit the block's shared memory, on CUDA, or Warp's 256 KiB CPU arena; else
-                loop); all compute the same scheme from the same wp.funcs. On the CPU the tiled kernel is
+                with Warp's ``config.enable_cpu_blocks`` for tests) or "auto" (on CUDA chunked
+                wherever N is even, the fastest there, about 2x tiled; otherwise tiled where
+                its tiles fit the block's shared memory or Warp's 256 KiB CPU arena; else loop);
+                all compute the same scheme from the same wp.funcs. On the CPU the tiled kernel is
                 the faster one (vectorised across cells; docs/performance.md), and launches
                 from several threads each run a copy of it (``kernels.tiled.cpu_launch_copy``)
     block_dim   threads per block of the CUDA tiled kernel (0: the largest divisor of N up to
@@ -238,7 +244,10 @@ class Ensemble:
         need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
         room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
         if kernel == "auto":
-            kernel = "tiled" if need <= room else "loop"
+            if on_cuda and default_cells_per_lane(n_cells):
+                kernel = "chunked"
+            else:
+                kernel = "tiled" if need <= room else "loop"
         elif kernel == "tiled" and need > room:
             raise InputError("numerics.kernel", kernel, f"the tiled kernel needs {need} bytes of tile memory per member "
                              f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
