@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from vibsand.errors import error_line
+
 SCENE = """
 name = "race-{tag}"
 periods = 8
@@ -67,12 +69,6 @@ sys.exit(main(sys.argv[2:]))
 """
 
 
-def _one_error_line(err: str):
-    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
-    ok = len(lines) == 1 and lines[0].startswith("vibsand: error: ") and "Traceback" not in err
-    return ok, (lines[0] if lines else "")
-
-
 def classify(out: Path, results: dict, refs: dict, texts: dict) -> tuple:
     """(outcome, detail) of one trial; outcome 'ok' when one run won cleanly and the other was refused."""
     import h5py
@@ -88,7 +84,7 @@ def classify(out: Path, results: dict, refs: dict, texts: dict) -> tuple:
     w = winners[0]
     loser = "b" if w == "a" else "a"
     rc_l, err_l = results[loser]
-    one, line = _one_error_line(err_l)
+    one, line = error_line(err_l)
     if rc_l != 2 or not one:
         return "loser_not_refused_cleanly", f"rc {rc_l}: {err_l[-300:]}"
     try:

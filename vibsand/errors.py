@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["InputError", "check_finite", "check_range", "check_bounds", "check_choice"]
+__all__ = ["InputError", "check_finite", "check_range", "check_bounds", "check_choice", "error_line"]
 
 
 class InputError(ValueError):
@@ -60,3 +60,11 @@ def check_choice(field: str, value, choices) -> str:
     if value not in choices:
         raise InputError(field, value, "must be one of " + ", ".join(map(str, choices)))
     return value
+
+
+def error_line(stderr: str) -> tuple[bool, str]:
+    """(clean, line) of a failed `vibsand` command's stderr, Warp's own start-up lines ("Warp ...") aside: clean
+    when what is left is one ``vibsand: error: ...`` line and no traceback; line is its first line ("" if none)."""
+    lines = [x for x in stderr.splitlines() if x.strip() and not x.startswith("Warp ")]
+    clean = len(lines) == 1 and lines[0].startswith("vibsand: error: ") and "Traceback" not in stderr
+    return clean, (lines[0] if lines else "")

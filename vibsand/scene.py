@@ -53,6 +53,9 @@ Errors are :class:`vibsand.errors.InputError` naming the dotted field
 from __future__ import annotations
 
 import dataclasses
+import datetime
+import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -196,6 +199,44 @@ def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Sc
     except tomllib.TOMLDecodeError as e:
         raise InputError("scene", origin, f"is not valid TOML: {e}") from None
     return scene_from_dict(d, text=text, name=name, origin=origin)
+
+
+def scene_text(d: dict) -> str:
+    """The TOML text of a scene table (what :func:`scene_from_dict` takes), for writing a generated scene to a
+    file: ``tomllib.loads(scene_text(d)) == d`` for tables of str, int, float, bool, datetime, lists and tables.
+    None values are left out (TOML has no null); tables become ``[a.b]`` sections, tables in lists inline ones."""
+    return _toml_table(d, ())
+
+
+def _toml_key(k) -> str:
+    k = str(k)
+    return k if k and all(c.isalnum() and c.isascii() or c in "_-" for c in k) else json.dumps(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)                       # ASCII with \\u escapes: a valid TOML basic string
+    if isinstance(v, datetime.datetime):
+        return v.isoformat()
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v if x is not None) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def _toml_table(d: dict, path: tuple) -> str:
+    out = ["[" + ".".join(_toml_key(p) for p in path) + "]"] if path else []
+    out += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items() if v is not None and not isinstance(v, dict)]
+    out += [_toml_table(v, path + (k,)) for k, v in d.items() if isinstance(v, dict)]
+    return "\n".join(out) + ("\n" if not path else "")
 
 
 # --------------------------------------------------------------------------- validation
