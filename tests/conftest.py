@@ -1,5 +1,6 @@
-"""Shared fixtures: a seeded rng, a CUDA `device` fixture that skips without CUDA, the Agg
-backend for matplotlib, and the `slow` marker (run those with --runslow)."""
+"""Shared fixtures: a seeded rng, a CUDA `device` fixture that skips without CUDA, Warp's cooperative CPU
+blocks for the chunked kernel, a scene-file factory (tests/support.py has the scene texts and helpers),
+the Agg backend for matplotlib, and the `slow` marker (run those with --runslow)."""
 from __future__ import annotations
 
 import os
@@ -8,6 +9,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np
 import pytest
+
+import support
 
 
 def pytest_addoption(parser):
@@ -37,7 +40,7 @@ def rng():
     return np.random.default_rng(20261214)
 
 
-def _cuda_available() -> bool:
+def cuda_available() -> bool:
     try:
         import warp as wp
 
@@ -51,6 +54,24 @@ def _cuda_available() -> bool:
 @pytest.fixture
 def device():
     """The CUDA device name; the test skips cleanly where no CUDA device exists (CI)."""
-    if not _cuda_available():
+    if not cuda_available():
         pytest.skip("no CUDA device")
     return "cuda:0"
+
+
+@pytest.fixture
+def cpu_blocks(monkeypatch):
+    """Warp's cooperative CPU blocks on for the test (the chunked kernel needs them on the CPU), off after it."""
+    import warp as wp
+
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    """A factory: ``scene_file(text)`` or ``scene_file(**over)`` (support.scene's overrides of support.BASE)
+    writes the scene to tmp_path/STEM.toml and returns its path."""
+    def write(scene_toml: str | None = None, *, stem: str = "scene", **over):
+        return support.write_scene(tmp_path, support.text(**over) if scene_toml is None else scene_toml, stem)
+
+    return write

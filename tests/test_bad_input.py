@@ -23,34 +23,17 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from support import scene
 from test_scene import value as garbage  # the parser tests' recursive garbage (tests/ is on sys.path)
 from vibsand.cli import build_parser, main
 from vibsand.errors import InputError
 from vibsand.params import SPECS as _SPECS
-from vibsand.scene import load_scene
+from vibsand.scene import load_scene, scene_text
 
-GOOD = """
-name = "bad-input"
-periods = 4
-[model]
-cells = 16
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-v0 = 0.5
-D1 = 0.3
-D2 = 0.3
-length = 10.0
-[parameters.grid]
-omega = [1.5, 2.0]
-[initial]
-noise = 0.01
-[numerics]
-periods_per_launch = 2
-threads = 1
-[verdict]
-last = 4
-"""
+GOOD_SCENE = scene(name="bad-input", periods=4, model__cells=16, record=None, verdict__last=4,
+                   parameters={"v0": 0.5, "D1": 0.3, "D2": 0.3, "length": 10.0, "grid": {"omega": [1.5, 2.0]}},
+                   numerics={"periods_per_launch": 2, "threads": 1})
+GOOD = scene_text(GOOD_SCENE)
 
 
 @pytest.fixture(scope="module")
@@ -339,7 +322,7 @@ def test_extreme_but_valid_theory_input_answers_without_warnings(capsys):
 
 
 # ------------------------------------------------------------ scene fields the scene tests do not try
-DEL = object()
+DEL = None   # support.scene removes a key given None
 SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
     ({"name": "a/b"}, "name = 'a/b'"),
     ({"name": "../up"}, "name = '../up'"),
@@ -384,21 +367,11 @@ SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
 @pytest.mark.parametrize("patch,start", SCENE_BAD, ids=[s for _, s in SCENE_BAD])
 def test_bad_scene_field_exits_2_naming_it(patch, start, tmp_path, capsys, monkeypatch):
     import vibsand.solver
-    from vibsand.scene import tomllib
 
     monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("an ensemble was built"))
-    d = tomllib.loads(GOOD)
-    for dotted, val in patch.items():
-        *path, key = dotted.split(".")
-        t = d
-        for part in path:
-            t = t.setdefault(part, {})
-        if val is DEL:
-            t.pop(key, None)
-        else:
-            t[key] = val
+    d = scene(GOOD_SCENE, **{dotted.replace(".", "__"): val for dotted, val in patch.items()})
     sf = tmp_path / "s.toml"
-    sf.write_text(to_toml(d))
+    sf.write_text(scene_text(d))
     rc, out, lines = cli(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress"], capsys)
     assert rc == 2 and len(lines) == 1, (rc, lines, sf.read_text())
     assert lines[0].startswith("vibsand: error: " + start), lines[0]
@@ -531,39 +504,9 @@ def mutated(draw):
     return d
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)                       # ASCII with \\u escapes: a valid TOML basic string
-    if isinstance(v, datetime.datetime):
-        return v.isoformat()
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v if x is not None) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
-    raise TypeError(type(v))
-
-
-def to_toml(d, path=()) -> str:
-    """A TOML writer for what the strategies make (None values are dropped: TOML has no null)."""
-    head = [f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in d.items()
-            if v is not None and not isinstance(v, dict)]
-    out = ["[" + ".".join(json.dumps(str(p)) for p in path) + "]"] if path else []
-    out += head
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.append(to_toml(v, path + (k,)))
-    return "\n".join(out)
-
-
 @st.composite
 def scene_bytes(draw):
-    text = to_toml(draw(mutated())).encode("ascii")
+    text = scene_text(draw(mutated())).encode("ascii")
     how = draw(st.sampled_from(["as is"] * 12 + ["truncate", "garble", "not utf-8", "duplicate a line"]))
     if how == "truncate":
         text = text[: draw(st.integers(0, len(text)))]

@@ -8,26 +8,13 @@ import h5py
 import numpy as np
 import pytest
 
+from support import scene
 from vibsand.cli import main
+from vibsand.scene import scene_text
 
-GOOD = """
-name = "cli"
-periods = 10
-[model]
-cells = 32
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-v0 = 0.3
-D1 = 0.3
-D2 = 0.3
-[parameters.grid]
-omega = [1.5, 2.0]
-[numerics]
-periods_per_launch = 5
-[verdict]
-last = 5
-"""
+CLI = scene(name="cli", periods=10, parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"omega": [1.5, 2.0]}},
+            initial=None, record=None, numerics={"periods_per_launch": 5}, verdict__last=5)
+GOOD = scene_text(CLI)
 
 
 def vibsand(*args, cwd=None):
@@ -51,14 +38,13 @@ def test_run_without_a_scene_runs_the_default_scene(tmp_path):
 
 
 @pytest.mark.heavy
-def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):
-    scene = tmp_path / "s.toml"
-    scene.write_text(GOOD)
-    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
+def test_run_scene_file_then_rerun_recomputes_nothing(scene_file, tmp_path, capsys):
+    sf = scene_file(GOOD, stem="s")
+    assert main(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
     assert "2 run now" in capsys.readouterr().out
     with h5py.File(tmp_path / "o.h5", "r") as f:
         obs = f["obs"][...]
-    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
+    assert main(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress"]) == 0
     assert "0 run now" in capsys.readouterr().out
     with h5py.File(tmp_path / "o.h5", "r") as f:
         assert f["members/done"][...].all()
@@ -70,24 +56,22 @@ def test_run_scene_file_then_rerun_recomputes_nothing(tmp_path, capsys):
     assert all(s["device"] == "cpu" and s["device_name"] == cpu_model() and s["host"] for s in sessions)
 
 
-def test_default_output_name_is_the_scene_name(tmp_path, monkeypatch):
-    scene = tmp_path / "s.toml"
-    scene.write_text(GOOD)
+def test_default_output_name_is_the_scene_name(scene_file, tmp_path, monkeypatch):
+    sf = scene_file(GOOD, stem="s")
     monkeypatch.chdir(tmp_path)
-    assert main(["run", str(scene), "--no-progress"]) == 0
+    assert main(["run", str(sf), "--no-progress"]) == 0
     assert (tmp_path / "cli.h5").exists()
 
 
 @pytest.mark.parametrize("text,field", [
-    (GOOD.replace("omega = [1.5, 2.0]", "omega = [1.5, 2.0, 0.0]"), "parameters.grid.omega[2]"),
-    (GOOD.replace("cells = 32", "cells = 3"), "model.cells"),
-    (GOOD.replace("periods = 10", "periods = 10\nperiod = 3"), "period"),
+    (scene_text(scene(CLI, parameters__grid__omega=[1.5, 2.0, 0.0])), "parameters.grid.omega[2]"),
+    (scene_text(scene(CLI, model__cells=3)), "model.cells"),
+    (scene_text(scene(CLI, period=3)), "period"),
     (GOOD + "\n[[broken\n", "scene"),
 ])
-def test_bad_scene_exits_2_with_one_line_naming_the_field(tmp_path, text, field):
-    scene = tmp_path / "bad.toml"
-    scene.write_text(text)
-    r = vibsand("run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress")
+def test_bad_scene_exits_2_with_one_line_naming_the_field(scene_file, tmp_path, text, field):
+    sf = scene_file(text, stem="bad")
+    r = vibsand("run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress")
     assert r.returncode == 2
     lines = [x for x in r.stderr.splitlines() if x.startswith("vibsand:")]
     assert len(lines) == 1 and lines[0].startswith(f"vibsand: error: {field}")
@@ -95,16 +79,16 @@ def test_bad_scene_exits_2_with_one_line_naming_the_field(tmp_path, text, field)
     assert not (tmp_path / "o.h5").exists()   # nothing created: refused before any compute
 
 
-def test_bad_scene_is_refused_before_any_compute(tmp_path, monkeypatch):
+def test_bad_scene_is_refused_before_any_compute(scene_file, tmp_path, monkeypatch):
     import vibsand.solver
 
     def boom(*a, **k):
         raise AssertionError("an ensemble was built for a bad scene")
 
     monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", boom)
-    scene = tmp_path / "bad.toml"
-    scene.write_text(GOOD.replace("effects = [", "effects = [\"contact\", "))  # delta drive + contact
-    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5")]) == 2
+    sf = scene_file(scene_text(scene(CLI, model__effects=["contact", "saturation", "advection"])),
+                    stem="bad")  # delta drive + contact
+    assert main(["run", str(sf), "-o", str(tmp_path / "o.h5")]) == 2
 
 
 @pytest.mark.parametrize("args,field", [
@@ -113,10 +97,9 @@ def test_bad_scene_is_refused_before_any_compute(tmp_path, monkeypatch):
     (["--max-batches", "-1"], "--max-batches"),
     (["--device", "cuda:7"], "--device"),
 ])
-def test_bad_options_exit_2(tmp_path, capsys, args, field):
-    scene = tmp_path / "s.toml"
-    scene.write_text(GOOD)
-    assert main(["run", str(scene), "-o", str(tmp_path / "o.h5"), "--no-progress", *args]) == 2
+def test_bad_options_exit_2(scene_file, tmp_path, capsys, args, field):
+    sf = scene_file(GOOD, stem="s")
+    assert main(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress", *args]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"vibsand: error: {field}") and err.count("\n") == 1
     assert not (tmp_path / "o.h5").exists()
@@ -127,14 +110,13 @@ def test_unknown_builtin_name_exits_2(capsys):
     assert "built-in" in capsys.readouterr().err
 
 
-def test_existing_output_is_kept_without_overwrite(tmp_path, capsys):
-    scene = tmp_path / "s.toml"
-    scene.write_text(GOOD)
+def test_existing_output_is_kept_without_overwrite(scene_file, tmp_path, capsys):
+    sf = scene_file(GOOD, stem="s")
     out = tmp_path / "o.h5"
     out.write_bytes(b"important")
-    assert main(["run", str(scene), "-o", str(out), "--no-progress"]) == 2
+    assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 2
     assert out.read_bytes() == b"important"
-    assert main(["run", str(scene), "-o", str(out), "--no-progress", "--overwrite"]) == 0
+    assert main(["run", str(sf), "-o", str(out), "--no-progress", "--overwrite"]) == 0
     with h5py.File(out, "r") as f:
         assert f.attrs["complete"] == 1
 
@@ -185,19 +167,18 @@ def test_check_refuses_a_device_that_does_not_exist_before_anything_runs(tmp_pat
 
 
 @pytest.mark.heavy
-def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members(tmp_path):
+def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members(scene_file, tmp_path):
     """With an empty Warp kernel cache the run says what it compiles and where the cache is; the
     bar counts finished members as whole numbers; a second run (cache full) and a --no-progress
     run say nothing of compiling, and --no-progress writes nothing to stderr at all."""
     import os
 
-    scene = tmp_path / "s.toml"
-    scene.write_text(GOOD.replace("[numerics]", "[numerics]\nbatch_size = 1"))
+    sf = scene_file(scene_text(scene(CLI, numerics__batch_size=1)), stem="s")
     cache = tmp_path / "cache"
     env = dict(os.environ, WARP_CACHE_PATH=str(cache))
 
     def run(*extra):
-        return subprocess.run([sys.executable, "-m", "vibsand", "run", str(scene), "-o", str(tmp_path / "o.h5"),
+        return subprocess.run([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(tmp_path / "o.h5"),
                                "--overwrite", *extra], capture_output=True, text=True, env=env, timeout=600)
 
     first = run()

@@ -11,6 +11,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
+from support import HD_BASE, assert_same, text, write_scene  # noqa: E402
 from vibsand.cli import main  # noqa: E402
 from vibsand.distributed import (  # noqa: E402
     DaskBackend, claim_slot, dask_backend, default_workers, device_for_slot, guided_chunks, make_chunks,
@@ -19,43 +20,13 @@ from vibsand.distributed import (  # noqa: E402
 from vibsand.errors import InputError  # noqa: E402
 from vibsand.runner import plan_batches, run_scene  # noqa: E402
 from vibsand.scene import parse_scene
-from vibsand.store import differing_datasets  # noqa: E402
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
-SCAN = """
-name = "dist-scan"
-periods = 40
-[model]
-cells = 32
-effects = ["height_diffusion", "saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-[parameters.table]
-v0 = [0.5, 1.5, 1.5, 2.0]
-B0 = [0.1, 0.1, 1e14, 0.2]     # the third row's time step collapses at once: frozen, invalid
-[parameters.grid]
-cells = [32, 40]
-[initial]
-noise = 0.01
-[seeds]
-repeats = 2
-[record]
-snapshots = true
-snapshot_every = 4
-[numerics]
-batch_size = 5
-periods_per_launch = 10
-threads = 1
-[verdict]
-last = 10
-"""
-
-
-def assert_same(a, b):
-    """Every dataset bit for bit, NaN padding included."""
-    assert differing_datasets(a, b) == []
+# the third row's time step collapses at once: frozen, invalid
+SCAN = text(HD_BASE, name="dist-scan", periods=40, seeds={"repeats": 2}, verdict__last=10, record__snapshot_every=4,
+            parameters__table={"v0": [0.5, 1.5, 1.5, 2.0], "B0": [0.1, 0.1, 1e14, 0.2]},
+            parameters__grid={"cells": [32, 40]}, numerics={"batch_size": 5, "periods_per_launch": 10, "threads": 1})
 
 
 @pytest.fixture(scope="module")
@@ -215,8 +186,7 @@ def test_worker_killed_mid_scan_after_resume_still_gives_the_single_process_resu
 
 # --------------------------------------------------------------------------- command line
 def test_cli_workers_gives_the_single_process_file(reference, tmp_path, capsys):
-    scene = tmp_path / "dist-scan.toml"
-    scene.write_text(SCAN)
+    scene = write_scene(tmp_path, SCAN, "dist-scan")
     out = tmp_path / "cli.h5"
     rc = main(["run", str(scene), "-o", str(out), "--workers", "2", "--no-progress"])
     assert rc == 0
@@ -234,8 +204,7 @@ def test_cli_workers_gives_the_single_process_file(reference, tmp_path, capsys):
 
 
 def test_cli_scheduler_partial_run_resumes_single_process_to_the_same_file(cluster, reference, tmp_path, capsys):
-    scene = tmp_path / "dist-scan.toml"
-    scene.write_text(SCAN)
+    scene = write_scene(tmp_path, SCAN, "dist-scan")
     out = tmp_path / "sched.h5"
     rc = main(["run", str(scene), "-o", str(out), "--scheduler", cluster.scheduler_address, "--max-batches", "2",
                "--no-progress"])

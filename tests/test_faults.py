@@ -7,7 +7,6 @@ bit for bit. A full disk and an unwritable path end `vibsand run` with one line 
 disk, exit 2 for the path) and leave the file resumable. docs/reliability.md ("Faults") has the table.
 """
 import errno
-import hashlib
 import os
 import shutil
 import signal
@@ -20,53 +19,24 @@ import h5py
 import numpy as np
 import pytest
 
+from support import (
+    FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference, sha, text, write_scene,
+)
 from vibsand import store as store_mod
 from vibsand.cli import main
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
-from vibsand.store import differing_datasets, read_datasets
+from vibsand.scene import parse_scene, scene_text
+from vibsand.store import read_datasets
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
-SCENE = """
-name = "faults"
-periods = 12
-[model]
-cells = 32
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-D1 = 0.3
-D2 = 0.3
-[parameters.table]
-v0 = [0.2, 0.9, 1.5, 1.5]
-B0 = [0.1, 0.1, 0.1, 1e14]     # the last row's time step collapses at once: frozen, NaN observables
-[seeds]
-repeats = 2
-[initial]
-noise = 0.01
-[record]
-snapshots = true
-snapshot_every = 2
-[numerics]
-batch_size = 2
-periods_per_launch = 6
-threads = 1
-[verdict]
-last = 6
-"""
+FAULTS = scene(name="faults", parameters__table=FROZEN_LAST, seeds={"repeats": 2})
+SCENE = scene_text(FAULTS)
 N = 8  # members; 4 batches of 2
 
 
 # ---------------------------------------------------------------------------------------- helpers
 def same_bits(x, y) -> bool:
     return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
-
-
-def assert_same(ref, path):
-    """Every dataset bit for bit (NaN padding included)."""
-    assert differing_datasets(ref, path) == []
 
 
 def check_done_members(path, ref) -> np.ndarray:
@@ -84,34 +54,21 @@ def check_done_members(path, ref) -> np.ndarray:
     return done
 
 
-def sha(path) -> str:
-    return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
-def one_error_line(err: str) -> str:
-    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("vibsand: error: ") and "Traceback" not in err
-    return lines[0]
-
-
 @pytest.fixture(scope="module")
 def scene_file(tmp_path_factory):
-    p = tmp_path_factory.mktemp("scene") / "faults.toml"
-    p.write_text(SCENE)
-    return p
+    return write_scene(tmp_path_factory.mktemp("scene"), SCENE, "faults")
 
 
 @pytest.fixture(scope="module")
 def reference(scene_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "ref.h5"
-    s = run_scene(parse_scene(SCENE, name="faults", origin=str(scene_file)), out, progress=False)
+    s = run_text(SCENE, out, origin=scene_file)
     assert s.complete and s.n_run == N
     return out
 
 
 def resume(scene_file, out):
-    return run_scene(parse_scene(SCENE, name="faults", origin=str(scene_file)), out, progress=False)
+    return run_text(SCENE, out, origin=scene_file)
 
 
 # ------------------------------------------------------------------------- SIGKILL at a chosen point
@@ -257,11 +214,10 @@ def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, referen
     """SIGKILL from outside at uniformly random instants (runs of 1-member batches, so that a good share
     of the kills land in a write or a flush); every file opens, resumes, equals the reference."""
     rng = np.random.default_rng(7)
-    text = SCENE.replace("batch_size = 2", "batch_size = 1")
-    sf = tmp_path / "b1.toml"
-    sf.write_text(text)
+    text = scene_text(scene(FAULTS, numerics__batch_size=1))
+    sf = write_scene(tmp_path, text, "b1")
     ref = tmp_path / "b1-ref.h5"
-    run_scene(parse_scene(text, name="b1", origin=str(sf)), ref, progress=False)
+    run_text(text, ref, origin=sf)
     env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
 
     def start(out):
@@ -284,7 +240,7 @@ def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, referen
         p.wait()
         with h5py.File(out, "r") as f:
             counts.append(int(f["members/done"][...].sum()))
-        s = run_scene(parse_scene(text, name="b1", origin=str(sf)), out, progress=False)
+        s = run_text(text, out, origin=sf)
         assert s.complete
         assert_same(ref, out)
     print(f"run {span:.2f} s after its file appears; members done at the {len(counts)} kills: {sorted(counts)}")
@@ -320,7 +276,7 @@ def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_f
         return orig_setitem(self, key, val)
 
     monkeypatch.setattr(h5py.Dataset, "__setitem__", setitem)
-    s = run_scene(parse_scene(SCENE), tmp_path / "order.h5", progress=False)
+    s = run_text(SCENE, tmp_path / "order.h5")
     assert s.complete
     batches = [m for n, m in log if n == "write_batch"]
     assert batches == [(0, 1), (2, 3), (4, 5), (6, 7)]
@@ -407,8 +363,8 @@ def _umount(where):
     subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
 
-BIG = SCENE.replace("periods = 12", "periods = 400").replace("snapshot_every = 2", "snapshot_every = 1") \
-    .replace("periods_per_launch = 6", "periods_per_launch = 100").replace("last = 6", "last = 20")
+BIG = scene_text(scene(FAULTS, periods=400, record__snapshot_every=1, numerics__periods_per_launch=100,
+                       verdict__last=20))
 
 
 def test_a_real_full_disk_is_one_line_exit_1_and_the_file_resumes_when_space_is_back(tmp_path, capsys):
@@ -418,10 +374,7 @@ def test_a_real_full_disk_is_one_line_exit_1_and_the_file_resumes_when_space_is_
     mnt = tmp_path / "mnt"
     _root_mount(mnt, "size=1500k")
     try:
-        sf = tmp_path / "big.toml"
-        sf.write_text(BIG)
-        ref = tmp_path / "ref.h5"
-        run_scene(parse_scene(BIG, name="big", origin=str(sf)), ref, progress=False)
+        sf, ref = scene_and_reference(tmp_path, BIG, "big")
         out = mnt / "big.h5"
         assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 1
         line = one_error_line(capsys.readouterr().err)
@@ -492,7 +445,7 @@ def _other_scene_file(reference, tmp_path):
     p = tmp_path / "other.h5"
     shutil.copy(reference, p)
     with h5py.File(p, "r+") as f:
-        f.attrs["scene_text"] = SCENE.replace("v0 = [0.2,", "v0 = [0.3,")
+        f.attrs["scene_text"] = scene_text(scene(FAULTS, parameters__table__v0=[0.3, 0.9, 1.5, 1.5]))
     return p
 
 
@@ -560,20 +513,15 @@ def test_a_file_another_process_is_writing_is_never_resumed_or_replaced(scene_fi
 
 
 # --------------------------------------------------------------- a file-size limit (ulimit -f)
-FSIZE_SCENE = SCENE.replace("periods = 12", "periods = 100").replace("snapshot_every = 2", "snapshot_every = 1") \
-    .replace("repeats = 2", "repeats = 6").replace("periods_per_launch = 6", "periods_per_launch = 50") \
-    .replace("last = 6", "last = 20")
+FSIZE_SCENE = scene_text(scene(FAULTS, periods=100, record__snapshot_every=1, seeds__repeats=6,
+                               numerics__periods_per_launch=50, verdict__last=20))
 N_FSIZE = 24
 
 
 @pytest.fixture(scope="module")
 def fsize_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("fsize")
-    sf = d / "fsize.toml"
-    sf.write_text(FSIZE_SCENE)
-    ref = d / "ref.h5"
-    run_scene(parse_scene(FSIZE_SCENE, name="fsize", origin=str(sf)), ref, progress=False)
-    return sf, ref
+    return scene_and_reference(d, FSIZE_SCENE, "fsize")
 
 
 def _run_limited(sf, out, limit):
@@ -604,7 +552,7 @@ def test_a_file_size_limit_is_one_line_exit_1_and_the_file_opens_and_resumes_bit
         n_done = int(f["members/done"][...].sum())
         assert f.attrs["complete"] == 0
     assert 0 < n_done < N_FSIZE
-    s = run_scene(parse_scene(FSIZE_SCENE, name="fsize", origin=str(sf)), out, progress=False)
+    s = run_text(FSIZE_SCENE, out, origin=sf)
     assert s.complete and s.n_done_before == n_done
     assert_same(ref, out)
     print(f"limit {fraction:.0%} of {ref.stat().st_size} bytes: {n_done} of {N_FSIZE} done; {s.notes}")
@@ -621,18 +569,8 @@ def _run_as_limited(args, kib):
                           timeout=300)
 
 
-LONG = """
-name = "long"
-periods = 2000000
-[model]
-cells = 16
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 10.0
-[numerics]
-threads = 1
-"""
+LONG = text(name="long", periods=2000000, model__cells=16, parameters={"length": 10.0}, initial=None, record=None,
+            numerics={"threads": 1}, verdict=None)
 
 
 @pytest.mark.parametrize("kib", [200_000, 300_000, 600_000, 900_000])

@@ -15,63 +15,26 @@ import h5py
 import numpy as np
 import pytest
 
+from support import FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference
 from vibsand import store as store_mod
 from vibsand.cli import main
 from vibsand.journal import Journal, journal_path
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
-from vibsand.store import differing_datasets
+from vibsand.scene import parse_scene, scene_text
 
-SCENE = """
-name = "journal"
-periods = 200
-[model]
-cells = 32
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-D1 = 0.3
-D2 = 0.3
-[parameters.table]
-v0 = [0.2, 0.9, 1.5, 1.5]
-B0 = [0.1, 0.1, 0.1, 1e14]
-[seeds]
-repeats = 2
-[initial]
-noise = 0.01
-[record]
-snapshots = true
-snapshot_every = 1
-[numerics]
-batch_size = 2
-periods_per_launch = 100
-threads = 1
-[verdict]
-last = 20
-"""
+# every batch's snapshots and samples of 100 periods: a journal entry of some size
+JOURNAL = scene(name="journal", periods=200, parameters__table=FROZEN_LAST, seeds={"repeats": 2},
+                record__snapshot_every=1, numerics__periods_per_launch=100, verdict__last=20)
+SCENE = scene_text(JOURNAL)
 N = 8
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
-    d = tmp_path_factory.mktemp("journal")
-    sf = d / "j.toml"
-    sf.write_text(SCENE)
-    ref = d / "ref.h5"
-    run_scene(parse_scene(SCENE, name="journal", origin=str(sf)), ref, progress=False)
-    return sf, ref
+    return scene_and_reference(tmp_path_factory.mktemp("journal"), SCENE, "j")
 
 
 def resume(sf, out):
-    return run_scene(parse_scene(SCENE, name="journal", origin=str(sf)), out, progress=False)
-
-
-def one_error_line(err: str) -> str:
-    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("vibsand: error: ") and "Traceback" not in err
-    return lines[0]
+    return run_text(SCENE, out, origin=sf)
 
 
 def test_the_journal_holds_each_committed_batch_and_is_removed_when_the_file_is_complete(files, tmp_path):
@@ -87,7 +50,7 @@ def test_the_journal_holds_each_committed_batch_and_is_removed_when_the_file_is_
         assert verdict.tobytes() == f["members/verdict"][2:4].tobytes()
     s = resume(sf, out)
     assert s.complete and not journal_path(out).exists()
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 def test_an_output_that_no_longer_opens_is_rebuilt_from_its_journal(files, tmp_path, capsys):
@@ -103,13 +66,13 @@ def test_an_output_that_no_longer_opens_is_rebuilt_from_its_journal(files, tmp_p
     text = capsys.readouterr().out
     assert f"rebuilt {out} from its journal" in text and "6 member(s) taken from the journal" in text
     assert "2 run now" in text                        # only the members no batch file held were computed
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 def test_a_journal_batch_of_another_scene_is_ignored_and_removed(files, tmp_path):
     sf, ref = files
     out = tmp_path / "o.h5"
-    other = SCENE.replace("v0 = [0.2,", "v0 = [0.3,")
+    other = scene_text(scene(JOURNAL, parameters__table__v0=[0.3, 0.9, 1.5, 1.5]))
     osf = tmp_path / "other.toml"
     osf.write_text(other)
     assert main(["run", str(osf), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
@@ -117,7 +80,7 @@ def test_a_journal_batch_of_another_scene_is_ignored_and_removed(files, tmp_path
     assert len(Journal(out, other, "cpu").entries()) == 1
     s = resume(sf, out)
     assert s.complete and s.n_run == N and not s.notes
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tmp_path, monkeypatch, capsys):
@@ -143,7 +106,7 @@ def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tm
         assert f["members/done"][...].tolist() == [1, 1, 1, 1, 0, 0, 0, 0]
     monkeypatch.undo()
     assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 0
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 # An HDF5 file that meets EFBIG inside a flush: the store's size check is switched off in the child, so the
@@ -177,7 +140,7 @@ def test_efbig_inside_an_hdf5_flush_loses_no_finished_member(fraction, files, tm
     assert 0 < n_journal < N
     s = resume(sf, out)
     assert s.complete and s.n_run == N - n_journal     # every member the journal held was kept
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 NOSPACE_CHILD = textwrap.dedent('''
@@ -234,7 +197,7 @@ def test_a_disk_filled_by_another_program_inside_an_hdf5_write_loses_no_finished
         os.unlink(mnt / "filler")
         s = resume(sf, out)
         assert s.complete and s.n_run == N - n_journal
-        assert differing_datasets(ref, out) == []
+        assert_same(ref, out)
         print(f"filled after batch {k}: {n_journal} members in the journal; {line}; resume notes {s.notes}")
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)

@@ -9,32 +9,9 @@ xr = pytest.importorskip("xarray", reason="needs the [xarray] extra (xarray, h5n
 pytest.importorskip("h5netcdf", reason="needs the [xarray] extra (xarray, h5netcdf)")
 
 import vibsand  # noqa: E402
+from support import run_text, text  # noqa: E402
 from vibsand.runner import run_scene  # noqa: E402
-from vibsand.scene import load_scene, parse_scene  # noqa: E402
-
-SMALL = """
-name = "small"
-periods = 8
-[model]
-geometry = "{geometry}"
-boundary = "{boundary}"
-cells = 16
-effects = ["saturation"]
-drive = "delta"
-[parameters]
-v0 = 0.3
-D1 = 0.3
-D2 = 0.3
-[parameters.grid]
-length = {lengths}
-[numerics]
-periods_per_launch = 4
-[verdict]
-last = 4
-[record]
-snapshots = true
-snapshot_every = 2
-"""
+from vibsand.scene import load_scene  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +21,13 @@ def default_file(tmp_path_factory):
     return out
 
 
-def small(tmp_path, geometry="planar", boundary="periodic", lengths="[40.0]"):
+def small(tmp_path, geometry="planar", boundary="periodic", lengths=(40.0,)):
+    """Members of one effect on 16 cells, one a length, snapshots every 2 periods."""
     out = tmp_path / f"{geometry}.h5"
-    run_scene(parse_scene(SMALL.format(geometry=geometry, boundary=boundary, lengths=lengths)), out, progress=False)
+    run_text(text(name="small", periods=8, model={"geometry": geometry, "boundary": boundary, "cells": 16,
+                                                  "effects": ["saturation"], "drive": "delta"},
+                  parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"length": list(lengths)}}, initial=None,
+                  numerics={"periods_per_launch": 4}, verdict__last=4), out)
     return out
 
 
@@ -94,13 +75,13 @@ def test_structural_strings_come_back_as_str(tmp_path):
 
 
 def test_radial_layers_have_an_r_coordinate(tmp_path):
-    with xr.open_dataset(small(tmp_path, "radial", "wall", "[20.0]"), engine="h5netcdf") as ds:
+    with xr.open_dataset(small(tmp_path, "radial", "wall", (20.0,)), engine="h5netcdf") as ds:
         assert "r" in ds.dims and "x" not in ds.dims
         np.testing.assert_allclose(ds["r"].values[:2], [20 / 32, 3 * 20 / 32])
 
 
 def test_members_of_different_lengths_get_x_as_a_fraction_of_their_length(tmp_path):
-    out = small(tmp_path, lengths="[20.0, 40.0]")
+    out = small(tmp_path, lengths=(20.0, 40.0))
     with xr.open_dataset(out, engine="h5netcdf") as ds:
         assert ds["x"].attrs["units"] == "L"
         np.testing.assert_allclose(ds["x"].values[[0, -1]], [0.5 / 16, 15.5 / 16])

@@ -12,41 +12,19 @@ import sys
 
 import pytest
 
+from support import one_error_line, text
 from vibsand.cli import main
 from vibsand.outpath import OutputLock, lock_path
 
-SCENE = """
-name = "outpath"
-periods = 4
-[model]
-cells = 16
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 10.0
-[parameters.grid]
-v0 = [0.2, 0.9]
-[numerics]
-batch_size = 1
-periods_per_launch = 4
-threads = 1
-[verdict]
-last = 4
-"""
+SCENE = text(name="outpath", periods=4, model__cells=16, parameters={"length": 10.0, "grid": {"v0": [0.2, 0.9]}},
+             initial=None, record=None, numerics={"batch_size": 1, "periods_per_launch": 4, "threads": 1},
+             verdict__last=4)
 
 
 @pytest.fixture
-def scene_file(tmp_path):
-    p = tmp_path / "s.toml"
-    p.write_text(SCENE)
-    return p
-
-
-def one_error_line(err: str) -> str:
-    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("vibsand: error: ") and "Traceback" not in err
-    return lines[0]
+def scene_file(scene_file):
+    """This file's scene, written (conftest's scene_file factory)."""
+    return scene_file(SCENE, stem="s")
 
 
 def run_cli(*args, timeout=120):

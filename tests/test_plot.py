@@ -1,34 +1,16 @@
 """`vibsand plot` writes the documented PNGs for a single run, a scan and a ramp."""
 import pytest
 
+from support import HD_BASE, scene
 from vibsand.cli import main
 from vibsand.errors import InputError
 from vibsand.plot import plot_file
 from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
+from vibsand.scene import parse_scene, scene_text
 
-SCAN = """
-name = "plotscan"
-periods = 12
-[model]
-cells = 32
-effects = ["height_diffusion", "saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-[parameters.grid]
-v0 = [0.5, 1.5]
-omega = [1.4, 1.6]
-[initial]
-noise = 0.01
-[record]
-snapshots = true
-[numerics]
-periods_per_launch = 6
-threads = 1
-[verdict]
-last = 6
-"""
+PLOT = scene(HD_BASE, name="plotscan", parameters__grid={"v0": [0.5, 1.5], "omega": [1.4, 1.6]},
+             record={"snapshots": True}, numerics={"periods_per_launch": 6, "threads": 1})
+SCAN = scene_text(PLOT)
 
 
 def is_png(p):
@@ -107,8 +89,7 @@ last = 5
         assert is_png(p)
 
 
-SCAN1D = SCAN.replace("omega = [1.4, 1.6]\n", "").replace("v0 = [0.5, 1.5]", "v0 = [0.2, 0.5, 1.5]") + \
-    "[seeds]\nrepeats = 2\n"
+SCAN1D = scene_text(scene(PLOT, parameters__grid={"v0": [0.2, 0.5, 1.5]}, seeds={"repeats": 2}))
 
 
 def test_scan_with_one_varying_parameter_is_drawn_against_it_not_as_a_map_over_seeds(tmp_path):

@@ -3,68 +3,28 @@ import h5py
 import numpy as np
 import pytest
 
+from support import HD_BASE, RADIAL, run_text, text
 from vibsand.cli import main
 from vibsand.errors import InputError
 from vibsand.params import SPECS
 from vibsand.plot import plot_file
 from vibsand.plot_oscillon import basin_fractions, overlay_branches, read_branch
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
 
-MAP = """
-name = "tiny-existence"
-periods = 10
-[model]
-geometry = "radial"
-cells = 128
-[parameters]
-length = 20.0
-kappa = 0.180653
-eta = 3.186249
-[parameters.grid]
-gamma = [3.0, 3.115026]
-B1 = [13.668741, 14.0]
-[initial]
-kind = "state"
-file = "radial-oscillon"
-[record]
-snapshots = true
-[numerics]
-threads = 1
-[verdict]
-last = 8
-"""
-
-BASIN = """
-name = "tiny-basin"
-periods = 6
-[model]
-geometry = "radial"
-cells = 32
-effects = ["height_diffusion", "saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 10.0
-v0 = 1.0
-[parameters.grid]
-ic_amp = [0.0, 2.0]
-ic_width = [1.0, 2.0]
-[seeds]
-repeats = 2
-[initial]
-kind = "oscillon"
-noise = 0.01
-[numerics]
-threads = 1
-[verdict]
-last = 4
-"""
+# a 2 x 2 map around the radial oscillon, started from it
+MAP = text(name="tiny-existence", periods=10, model={"geometry": "radial", "cells": 128}, initial={"kind": "state",
+           "file": "radial-oscillon"}, record={"snapshots": True}, numerics={"threads": 1}, verdict__last=8,
+           parameters={"length": 20.0, "kappa": RADIAL["kappa"], "eta": RADIAL["eta"],
+                       "grid": {"gamma": [3.0, RADIAL["gamma"]], "B1": [RADIAL["B1"], 14.0]}})
+# seeded bumps of two sizes and widths, two seeds each
+BASIN = text(HD_BASE, name="tiny-basin", periods=6, model__geometry="radial", seeds={"repeats": 2},
+             parameters={"length": 10.0, "v0": 1.0, "grid": {"ic_amp": [0.0, 2.0], "ic_width": [1.0, 2.0]}},
+             initial__kind="oscillon", record=None, numerics={"threads": 1}, verdict__last=4)
 
 
 @pytest.fixture(scope="module")
 def existence(tmp_path_factory):
     out = tmp_path_factory.mktemp("ex") / "map.h5"
-    run_scene(parse_scene(MAP), out, progress=False)
+    run_text(MAP, out)
     return out
 
 
@@ -142,7 +102,7 @@ def test_an_incomplete_branch_file_is_an_input_error(tmp_path):
 
 def test_basin_fractions_count_the_oscillon_verdicts_per_point(tmp_path):
     out = tmp_path / "basin.h5"
-    run_scene(parse_scene(BASIN), out, progress=False)
+    run_text(BASIN, out)
     with h5py.File(out, "r") as f:  # make some members oscillons: the fractions must follow the verdicts
         v = f["members/verdict"][...]
     v2 = v.copy()

@@ -5,43 +5,20 @@ import h5py
 import numpy as np
 import pytest
 
+from support import scene
 from vibsand.errors import InputError
 from vibsand.kernels.observe import OBS
 from vibsand.ramp import RampSpec, onset_decay, seed_stats, step_summary
 from vibsand.runner import run_group, run_scene
-from vibsand.scene import parse_scene
+from vibsand.scene import parse_scene, scene_text
 
-STABLE = """
-name = "stable-ramp"
-[model]
-cells = 32
-effects = ["saturation", "advection"]
-drive = "ball"
-[parameters]
-omega = 1.6
-D1 = 0.37
-D2 = 0.37
-B0 = 0.45
-length = 20.0
-[parameters.grid]
-noise = [0.004, 0.01]
-[initial]
-kind = "flat"
-[seeds]
-repeats = 2
-[ramp]
-gamma_min = 1.6
-gamma_max = 2.0
-step = 0.2
-dwell = 12
-down = false
-[numerics]
-precision = "float64"
-periods_per_launch = 6
-threads = 1
-[verdict]
-last = 6
-"""
+# the ball drive below onset: every level must decay back to the noise
+RAMP = scene(name="stable-ramp", periods=None, model__drive="ball", initial={"kind": "flat"}, seeds={"repeats": 2},
+             parameters={"omega": 1.6, "D1": 0.37, "D2": 0.37, "B0": 0.45, "length": 20.0,
+                         "grid": {"noise": [0.004, 0.01]}}, record=None, verdict__last=6,
+             ramp={"gamma_min": 1.6, "gamma_max": 2.0, "step": 0.2, "dwell": 12, "down": False},
+             numerics={"precision": "float64", "periods_per_launch": 6, "threads": 1})
+STABLE = scene_text(RAMP)
 
 
 def test_reinject_noise_defaults_on_and_is_validated():
@@ -68,7 +45,7 @@ def test_every_level_starts_from_the_seeded_noise_again(tmp_path):
     """Below onset the noise decays within a level; with re-injection the first sample of
     every level is back at the noise's level (per member amplitude), without it it is not."""
     amp, noise, starts = _level_start_amp(STABLE, tmp_path, "on")
-    off, _, _ = _level_start_amp(STABLE.replace("down = false", "down = false\nreinject_noise = false"), tmp_path,
+    off, _, _ = _level_start_amp(scene_text(scene(RAMP, ramp__reinject_noise=False)), tmp_path,
                                  "off")
     assert starts.size == 3
     for lev in (1, 2):

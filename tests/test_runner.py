@@ -10,44 +10,16 @@ import h5py
 import numpy as np
 import pytest
 
+from support import HD_BASE, RADIAL, assert_same, scene, scene_and_reference, text
 from vibsand.runner import plan_batches, run_group, run_scene
-from vibsand.scene import parse_scene
-from vibsand.store import differing_datasets
+from vibsand.scene import parse_scene, scene_text
 from vibsand.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
 
-SCAN = """
-name = "scan"
-periods = 30
-[model]
-cells = 32
-effects = ["height_diffusion", "saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-[parameters.table]
-v0 = [0.5, 1.5, 1.5]
-B0 = [0.1, 0.1, 1e14]     # the last row's time step collapses at once: frozen, invalid
-[parameters.grid]
-cells = [32, 40]
-[initial]
-noise = 0.01
-[seeds]
-repeats = 2
-[record]
-snapshots = true
-snapshot_every = 3
-[numerics]
-batch_size = 3
-periods_per_launch = 10
-threads = 1
-[verdict]
-last = 10
-"""
-
-
-def assert_same(a, b):
-    """Every dataset bit for bit, NaN padding included."""
-    assert differing_datasets(a, b) == []
+# the last row's time step collapses at once: frozen, invalid
+SCAN_D = scene(HD_BASE, name="scan", periods=30, seeds={"repeats": 2}, verdict__last=10, record__snapshot_every=3,
+               parameters__table={"v0": [0.5, 1.5, 1.5], "B0": [0.1, 0.1, 1e14]}, parameters__grid={"cells": [32, 40]},
+               numerics={"batch_size": 3, "periods_per_launch": 10, "threads": 1})
+SCAN = scene_text(SCAN_D)
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +107,7 @@ def test_threads_do_not_change_results(reference, tmp_path):
 def test_the_tiled_cpu_kernel_gives_one_result_whatever_the_threads_and_batches(tmp_path):
     """numerics.kernel = "tiled" on the CPU: concurrent launches run copies of the kernel (Warp's
     CPU tile arena is per module), and the results do not depend on threads or batch size."""
-    scene = parse_scene(SCAN.replace("[numerics]", '[numerics]\nkernel = "tiled"'))
+    scene = parse_scene(scene_text(scene(SCAN_D, numerics__kernel="tiled")))
     assert scene.numerics.kernel == "tiled"
     one = tmp_path / "one.h5"
     run_scene(scene, one, progress=False, threads=1)
@@ -189,14 +161,11 @@ def test_rerunning_a_finished_file_changes_nothing(reference, tmp_path):
 
 def test_kill_with_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     # a slower scene so the kill lands mid-run; a member per batch, flushed after each
-    text = SCAN.replace("periods = 30", "periods = 600").replace("batch_size = 3", "batch_size = 1")
-    scene = tmp_path / "slow.toml"
-    scene.write_text(text)
-    ref = tmp_path / "ref.h5"
-    run_scene(parse_scene(text, name="slow"), ref, progress=False)
+    text = scene_text(scene(SCAN_D, periods=600, numerics__batch_size=1))
+    sf, ref = scene_and_reference(tmp_path, text, "slow")
     out = tmp_path / "killed.h5"
     env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
-    cmd = [sys.executable, "-m", "vibsand", "run", str(scene), "-o", str(out), "--no-progress"]
+    cmd = [sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     done = 0
     t0 = time.time()
@@ -272,31 +241,12 @@ def test_tiny_hysteresis_ramp_has_onset_above_decay(tmp_path):
 
 
 # --------------------------------------------------------------------------- kind = "state"
-STATE_RUN = """
-name = "from-state"
-periods = 6
-[model]
-geometry = "radial"
-cells = 128
-[parameters]
-gamma = 3.115026
-B1 = 13.668741
-eta = 3.186249
-kappa = 0.180653
-length = 20.0
-[parameters.grid]
-cells = [96, 128]
-noise = [0.0, 0.01]
-[initial]
-kind = "state"
-file = "FILE"
-member = 0
-[numerics]
-periods_per_launch = 4
-threads = 1
-[verdict]
-last = 4
-"""
+def state_run(file: str, **over) -> str:
+    """Two grids and two noise levels started from member 0 of the state `file`."""
+    return text(name="from-state", periods=6, model={"geometry": "radial", "cells": 128}, record=None,
+                parameters={**RADIAL, "length": 20.0, "grid": {"cells": [96, 128], "noise": [0.0, 0.01]}},
+                initial={"kind": "state", "file": file, "member": 0}, numerics={"periods_per_launch": 4, "threads": 1},
+                verdict__last=4, **over)
 
 
 def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_for_bit(tmp_path):
@@ -305,7 +255,7 @@ def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_fo
     from vibsand.states import load_state, remap
 
     out = tmp_path / "s.h5"
-    sc = parse_scene(STATE_RUN.replace("FILE", "radial-oscillon"))
+    sc = parse_scene(state_run("radial-oscillon"))
     run_scene(sc, out, progress=False)
     st = load_state("radial-oscillon")
     with h5py.File(out, "r") as f:
@@ -333,7 +283,7 @@ def test_resuming_with_a_changed_state_file_is_refused_and_the_same_one_resumes_
 
     src = tmp_path / "osc.h5"
     shutil.copy(builtin_state_path("radial-oscillon"), src)
-    text = STATE_RUN.replace("FILE", str(src)).replace("[numerics]", "[numerics]\nbatch_size = 1")
+    text = state_run(str(src), numerics__batch_size=1)
     ref, out = tmp_path / "ref.h5", tmp_path / "out.h5"
     run_scene(parse_scene(text), ref, progress=False)
     run_scene(parse_scene(text), out, progress=False, max_batches=2)

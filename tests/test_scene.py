@@ -9,47 +9,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from support import HD_BASE, scene
 from vibsand.errors import InputError
-from vibsand.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict
+from vibsand.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict, scene_text
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib
-
-TINY = """
-name = "tiny"
-periods = 20
-[model]
-cells = 32
-effects = ["height_diffusion", "saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-[parameters.grid]
-v0 = [0.5, 1.5]
-[initial]
-noise = 0.01
-[record]
-snapshots = true
-snapshot_every = 2
-[numerics]
-batch_size = 1
-periods_per_launch = 10
-[verdict]
-last = 10
-"""
+TINY_D = scene(HD_BASE, name="tiny", periods=20, parameters__grid={"v0": [0.5, 1.5]},
+               numerics={"batch_size": 1, "periods_per_launch": 10}, verdict__last=10)
+TINY = scene_text(TINY_D)
 
 
 def tiny(**patch) -> dict:
-    d = tomllib.loads(TINY)
-    for dotted, val in patch.items():
-        *path, key = dotted.split("__")
-        t = d
-        for p in path:
-            t = t.setdefault(p, {})
-        t[key] = val
-    return d
+    return scene(TINY_D, **patch)
 
 
 def test_every_builtin_scene_is_valid():
@@ -239,7 +209,7 @@ def _paths(d, prefix=()):
 
 @st.composite
 def mutated_scene(draw):
-    d = tomllib.loads(TINY)
+    d = tiny()
     if draw(st.booleans()):
         d["ramp"] = {"gamma_min": 2.0, "gamma_max": 2.5, "step": 0.25, "dwell": 5}
         d["model"]["drive"] = "ball"

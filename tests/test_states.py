@@ -3,40 +3,19 @@ import h5py
 import numpy as np
 import pytest
 
+from support import HD, run_text, text
 from vibsand.errors import InputError
 from vibsand.params import SPECS
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
 from vibsand.states import builtin_state_names, load_state, remap
 
-TINY = """
-name = "tiny"
-periods = 6
-[model]
-geometry = "GEOM"
-cells = 16
-effects = ["height_diffusion", "saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 10.0
-[parameters.table]
-v0 = [0.0, 1.5]
-[initial]
-noise = 0.05
-[record]
-final_state = FINAL
-[numerics]
-threads = 1
-[verdict]
-last = 4
-"""
-
-
-def _tiny(path, geometry="radial", final="true"):
-    text = TINY.replace("GEOM", geometry).replace("FINAL", final)
+def _tiny(path, geometry="radial", final=True):
+    """Two members, still and kicked, of 16 cells for 6 periods."""
+    model = {"geometry": geometry, "cells": 16, "effects": HD, "drive": "delta"}
     if geometry == "planar":
-        text = text.replace('drive = "delta"', 'drive = "delta"\nboundary = "wall"')
-    run_scene(parse_scene(text), path, progress=False)
+        model["boundary"] = "wall"
+    run_text(text(name="tiny", periods=6, model=model, parameters={"length": 10.0, "table": {"v0": [0.0, 1.5]}},
+                  initial={"noise": 0.05}, record={"final_state": final}, numerics={"threads": 1}, verdict__last=4),
+             path)
     return path
 
 
@@ -97,7 +76,7 @@ def test_bad_state_requests_name_the_field(tiny, kw, field):
 
 
 def test_a_file_without_final_states_is_refused(tmp_path):
-    p = _tiny(tmp_path / "nofinal.h5", final="false")
+    p = _tiny(tmp_path / "nofinal.h5", final=False)
     with pytest.raises(InputError, match="final") as e:
         load_state(p)
     assert e.value.field == "initial.file"

@@ -4,43 +4,22 @@ import h5py
 import numpy as np
 import pytest
 
+from support import run_text, scene
 from vibsand.errors import InputError
 from vibsand.kernels.observe import NOBS, OBS_NAMES
 from vibsand.params import SPECS
 from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
+from vibsand.scene import parse_scene, scene_text
 from vibsand.store import effect_mask, mask_effects, open_output
 
-TEXT = """
-name = "store"
-periods = 12
-[model]
-cells = 32
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-D1 = 0.3
-D2 = 0.3
-[parameters.grid]
-v0 = [0.2, 0.4, 0.6]
-[initial]
-noise = 0.01
-[record]
-snapshots = true
-[numerics]
-batch_size = 2
-periods_per_launch = 6
-threads = 1
-[verdict]
-last = 6
-"""
+STORE = scene(name="store", parameters__grid={"v0": [0.2, 0.4, 0.6]}, record__snapshot_every=None)
+TEXT = scene_text(STORE)
 
 
 @pytest.fixture(scope="module")
 def done_file(tmp_path_factory):
     out = tmp_path_factory.mktemp("store") / "out.h5"
-    run_scene(parse_scene(TEXT), out, progress=False)
+    run_text(TEXT, out)
     return out
 
 
@@ -86,7 +65,7 @@ def test_effect_mask_roundtrip():
 
 def test_existing_output_of_another_scene_is_refused_and_untouched(done_file):
     before = done_file.read_bytes()
-    other = parse_scene(TEXT.replace("v0 = [0.2, 0.4, 0.6]", "v0 = [0.2, 0.4, 0.7]"))
+    other = parse_scene(scene_text(scene(STORE, parameters__grid__v0=[0.2, 0.4, 0.7])))
     with pytest.raises(InputError) as e:
         run_scene(other, done_file, progress=False)
     assert "different scene" in str(e.value) and "--overwrite" in str(e.value)
@@ -98,7 +77,7 @@ def test_overwrite_replaces(done_file, tmp_path):
 
     out = tmp_path / "o.h5"
     shutil.copy(done_file, out)
-    other = parse_scene(TEXT.replace("v0 = [0.2, 0.4, 0.6]", "v0 = [0.2, 0.4]"))
+    other = parse_scene(scene_text(scene(STORE, parameters__grid__v0=[0.2, 0.4])))
     s = run_scene(other, out, progress=False, overwrite=True)
     assert s.complete and s.n_run == 2
     with h5py.File(out, "r") as f:

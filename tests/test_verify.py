@@ -6,46 +6,15 @@ import h5py
 import numpy as np
 import pytest
 
+from support import assert_same, scene_and_reference, text
 from vibsand.cli import main
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene
-from vibsand.store import differing_datasets
 
-SCENE = """
-name = "verify"
-periods = 12
-[model]
-cells = 32
-effects = ["saturation", "advection"]
-drive = "delta"
-[parameters]
-length = 20.0
-D1 = 0.3
-D2 = 0.3
-[parameters.grid]
-v0 = [0.2, 0.5, 0.9, 1.5, 1.8, 2.2]
-[initial]
-noise = 0.01
-[record]
-snapshots = true
-snapshot_every = 2
-[numerics]
-batch_size = 2
-periods_per_launch = 6
-threads = 1
-[verdict]
-last = 6
-"""
+SCENE = text(name="verify", parameters__grid={"v0": [0.2, 0.5, 0.9, 1.5, 1.8, 2.2]})
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
-    d = tmp_path_factory.mktemp("verify")
-    sf = d / "v.toml"
-    sf.write_text(SCENE)
-    ref = d / "ref.h5"
-    run_scene(parse_scene(SCENE, name="verify", origin=str(sf)), ref, progress=False)
-    return sf, ref
+    return scene_and_reference(tmp_path_factory.mktemp("verify"), SCENE, "v")
 
 
 def _chunk_offset(path, name, member):
@@ -86,7 +55,7 @@ def test_verify_names_the_member_whose_chunk_was_overwritten_and_repair_restores
     assert main(["verify", str(out), "--repair", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "1 member(s) failed their check and run again: 3" in text and "1 run now" in text
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
     with h5py.File(out, "r") as f:
         assert f.attrs["complete"] == 1
 
@@ -107,7 +76,7 @@ def test_verify_sees_a_changed_byte_in_an_unfiltered_array_by_its_digest(files, 
     assert "member 4: members/digest: the member's data differs from its digest" in capsys.readouterr().out
     assert main(["verify", str(out), "--repair", "--no-progress"]) == 0
     capsys.readouterr()
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 def test_a_resume_reruns_a_damaged_member_of_a_partly_written_file(files, tmp_path, capsys):
@@ -121,7 +90,7 @@ def test_a_resume_reruns_a_damaged_member_of_a_partly_written_file(files, tmp_pa
     assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "1 member(s) failed their check and run again: 1" in text and "complete" in text
-    assert differing_datasets(ref, out) == []
+    assert_same(ref, out)
 
 
 def test_verify_refuses_a_file_that_is_not_a_vibsand_output(tmp_path, capsys):
