@@ -1,29 +1,21 @@
 """Hard cases of the batched solver (issue 7, item 1; table in docs/reliability.md).
 
-The catalogue lives in scripts/hard_cases.py (also runnable on its own, with --device).
+The catalogue lives in vibsand.hard_cases (scripts/hard_cases.py runs it on its own, with --device).
 Every case is a small batch pushed to an extreme; each member must either end ok (no
 NaN/Inf, h >= 0, mass drift under the case's stated bound) or end in a clean per-member
 invalid status that leaves the other members bit for bit what the batch without it
 computes. CI runs the fast set; --runslow adds the long ones (10^4 periods, 4096 cells).
 """
 import dataclasses
-import importlib.util
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 
+from vibsand import hard_cases as hc
 from vibsand.drive import EV_KICK, EV_TAKEOFF, ball_schedule, window_events
 from vibsand.params import ParamTable
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
-
-_path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "hard_cases.py"
-_spec = importlib.util.spec_from_file_location("vibsand_hard_cases", _path)
-hc = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = hc          # dataclasses look their module up there
-_spec.loader.exec_module(hc)
 
 FAST = [c for c in hc.CASES if not c.slow]
 SLOW = [c for c in hc.CASES if c.slow]
@@ -88,7 +80,7 @@ def _small(case, n, periods):
     if case.group == "slopes":
         length = 0.5        # dx = 0.0156 at N = 32: a slope of 50 needs a jump of 0.78 per cell
         cols = dict(case.params, length=[length] * case.m)
-        kw.update(params=cols, initial=lambda n_: hc._stack(*[(hc.plateau(length, n_, 0.3, 1.7, s), np.zeros(n_)) for s in (1, 10, 50)]))
+        kw.update(params=cols, initial=lambda n_: hc.stack(*[(hc.plateau(length, n_, 0.3, 1.7, s), np.zeros(n_)) for s in (1, 10, 50)]))
     return dataclasses.replace(case, **kw)
 
 
@@ -99,8 +91,8 @@ def test_tiled_kernel_equals_the_loop_kernel_bit_for_bit_on_hard_cases(name):
     case = _small(next(c for c in hc.CASES if c.name == name), 32, 6)
     res = {}
     for kernel in ("loop", "tiled"):
-        ens = hc._ensemble(dataclasses.replace(case, kernel=kernel, vector_math=False), np.arange(case.m), "cpu")
-        obs, _ = hc._advance(ens, case)
+        ens = hc.case_ensemble(dataclasses.replace(case, kernel=kernel, vector_math=False), np.arange(case.m), "cpu")
+        obs, _ = hc.advance_case(ens, case)
         res[kernel] = (ens.state(), obs, ens.total_steps.copy(), ens.status.numpy().copy())
     (hl, vl), ol, sl, stl = res["loop"]
     (ht, vt), ot, st, stt = res["tiled"]
