@@ -1,5 +1,6 @@
 """What many test files share: scene texts made from one small base scene, the scene-and-reference setup of
-the store, journal and fault tests, and the checks of a file's bits and of a failed command's stderr.
+the store, journal and fault tests, the checks of a file's bits and of a failed command's stderr, and
+whether CUDA is there.
 
 conftest.py makes fixtures of them; a test file imports this module for what it needs at import time
 (its scene texts)."""
@@ -31,6 +32,15 @@ BASE = {
 
 #: BASE with height diffusion and the model's default D1, D2: the scans of the runner, plot and scene tests.
 HD_BASE = {**copy.deepcopy(BASE), "model": {**BASE["model"], "effects": HD}, "parameters": {"length": 20.0}}
+
+#: A hysteresis ramp's layer (the ball drive, fluidization and contact, float64); each test adds its [ramp].
+HYSTERESIS = {
+    "name": "hysteresis",
+    "model": {"cells": 32, "effects": ["fluidization", "saturation", "contact", "advection"], "drive": "ball"},
+    "parameters": {"omega": 1.62105, "D1": 0.37, "D2": 0.37, "B0": 0.45, "eta": 0.5, "v_f": 0.2, "length": 14.0},
+    "initial": {"noise": 0.01},
+    "numerics": {"precision": "float64"},
+}
 
 #: Four rows whose last one's time step collapses at once (B0 = 1e14): frozen, invalid, NaN observables.
 FROZEN_LAST = {"v0": [0.2, 0.9, 1.5, 1.5], "B0": [0.1, 0.1, 0.1, 1e14]}
@@ -87,6 +97,17 @@ def assert_same(a, b):
 
 def sha(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def cuda_available() -> bool:
+    try:
+        import warp as wp
+
+        wp.config.quiet = True
+        wp.init()
+        return wp.get_cuda_device_count() > 0
+    except Exception:
+        return False
 
 
 def one_error_line(err: str) -> str:

@@ -1,7 +1,7 @@
 """`vibsand plot` writes the documented PNGs for a single run, a scan and a ramp."""
 import pytest
 
-from support import HD_BASE, scene
+from support import HD_BASE, HYSTERESIS, scene, text
 from vibsand.cli import main
 from vibsand.errors import InputError
 from vibsand.plot import plot_file
@@ -51,36 +51,10 @@ def test_bad_plot_inputs_exit_2(scan, tmp_path, capsys):
 
 @pytest.mark.heavy
 def test_ramp_file_gets_the_loop_and_histograms(tmp_path):
-    text = """
-name = "plotramp"
-[model]
-cells = 32
-effects = ["fluidization", "saturation", "contact", "advection"]
-[parameters]
-omega = 1.62105
-D1 = 0.37
-D2 = 0.37
-B0 = 0.45
-eta = 0.5
-v_f = 0.2
-length = 14.0
-[initial]
-noise = 0.01
-[seeds]
-repeats = 2
-[ramp]
-gamma_min = 2.4
-gamma_max = 3.0
-step = 0.3
-dwell = 5
-[numerics]
-precision = "float64"
-periods_per_launch = 5
-[verdict]
-last = 5
-"""
+    ramp = text(HYSTERESIS, name="plotramp", seeds={"repeats": 2}, numerics__periods_per_launch=5, verdict={"last": 5},
+                ramp={"gamma_min": 2.4, "gamma_max": 3.0, "step": 0.3, "dwell": 5})
     out = tmp_path / "ramp.h5"
-    run_scene(parse_scene(text), out, progress=False)
+    run_scene(parse_scene(ramp), out, progress=False)
     paths = plot_file(out, tmp_path / "figs")
     names = {p.name for p in paths}
     assert {"hysteresis.png", "onset_decay.png", "amplitude.png"} <= names

@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from support import HD_BASE, RADIAL, assert_same, scene, scene_and_reference, text
+from support import HD_BASE, HYSTERESIS, RADIAL, assert_same, scene, scene_and_reference, text
 from vibsand.runner import plan_batches, run_group, run_scene
 from vibsand.scene import parse_scene, scene_text
 from vibsand.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
@@ -193,33 +193,8 @@ def test_kill_with_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     assert_same(ref, out)
 
 
-RAMP = """
-name = "tiny-hysteresis"
-[model]
-cells = 48
-effects = ["fluidization", "saturation", "contact", "advection"]
-drive = "ball"
-[parameters]
-omega = 1.62105
-D1 = 0.37
-D2 = 0.37
-B0 = 0.45
-eta = 0.5
-v_f = 0.2
-length = 14.0
-[initial]
-noise = 0.01
-[ramp]
-gamma_min = 2.2
-gamma_max = 3.2
-step = 0.1
-dwell = 30
-[numerics]
-precision = "float64"
-periods_per_launch = 15
-[verdict]
-last = 20
-"""
+RAMP = text(HYSTERESIS, name="tiny-hysteresis", model__cells=48, numerics__periods_per_launch=15, verdict={"last": 20},
+            ramp={"gamma_min": 2.2, "gamma_max": 3.2, "step": 0.1, "dwell": 30})
 
 
 def test_tiny_hysteresis_ramp_has_onset_above_decay(tmp_path):
