@@ -40,21 +40,10 @@ def rng():
     return np.random.default_rng(20261214)
 
 
-def cuda_available() -> bool:
-    try:
-        import warp as wp
-
-        wp.config.quiet = True
-        wp.init()
-        return wp.get_cuda_device_count() > 0
-    except Exception:
-        return False
-
-
 @pytest.fixture
 def device():
     """The CUDA device name; the test skips cleanly where no CUDA device exists (CI)."""
-    if not cuda_available():
+    if not support.cuda_available():
         pytest.skip("no CUDA device")
     return "cuda:0"
 

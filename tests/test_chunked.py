@@ -2,7 +2,8 @@
 
 On the CPU it runs as cooperative fibers (Warp's ``config.enable_cpu_blocks``), so the lane
 logic (the chunk edges, the wrap, the walls) is checked bit for bit against the loop kernel
-here; on CUDA against the tiled kernel."""
+here; on CUDA against the tiled kernel. A batch member equal to itself alone and an invalid member
+frozen, on every device and in both precisions, are in tests/test_contract.py."""
 import numpy as np
 import pytest
 
@@ -15,26 +16,8 @@ pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes:
 GEOMETRIES = [("planar", "periodic", 2), ("planar", "wall", 2), ("radial", "wall", 2), ("planar", "periodic", 1)]
 
 
-@pytest.fixture
-def cpu_blocks():
-    """Warp's cooperative CPU blocks on for the test, off again after it."""
-    import warp as wp
-
-    before = wp.config.enable_cpu_blocks
-    wp.config.enable_cpu_blocks = True
-    yield
-    wp.config.enable_cpu_blocks = before
-
-
 def oscillon_pair():
     return ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
-
-
-def random_members(m, *, seed, gamma):
-    """m members of the paper's oscillon physics with seeded random Gamma, omega and IC amplitude."""
-    rng = np.random.default_rng(seed)
-    return ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(*gamma, m), omega=rng.uniform(1.2, 2.0, m),
-                           length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
 
 
 def run(pt, eff, *, kernel, periods=3, **kw):
@@ -58,39 +41,6 @@ def test_chunked_kernel_equals_loop_kernel_bit_for_bit_on_cpu(cpu_blocks, geomet
     assert np.array_equal(wr.obs, w.obs, equal_nan=True)
     assert np.array_equal(wr.snap_h, w.snap_h) and np.array_equal(wr.snap_v, w.snap_v)
     assert np.array_equal(wr.steps, w.steps) and np.all(w.status == 0)
-
-
-def test_member_of_a_chunked_batch_equals_the_member_alone_bit_for_bit(cpu_blocks):
-    eff = Effects.oscillon()
-    m = 5
-    pt = random_members(m, seed=5, gamma=(2.0, 3.5))
-    seeds = np.arange(100, 100 + m)
-    batch, wb = run(pt, eff, kernel="chunked", seeds=seeds, precision="float32")
-    k = 3
-    alone, wa = run(pt.take([k]), eff, kernel="chunked", seeds=seeds[[k]], precision="float32")
-    assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
-    assert np.array_equal(alone.state()[1][0], batch.state()[1][k])
-    assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
-
-
-def test_chunked_invalid_member_is_frozen_and_the_other_untouched(cpu_blocks):
-    eff = Effects.oscillon()
-    n = 32
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 2.8], length=[10.0, 10.0]))
-    rng = np.random.default_rng(3)
-    h0 = 1.0 + 0.2 * rng.random((2, n))
-    v0 = 0.2 * rng.standard_normal((2, n))
-    ens = Ensemble(pt, effects=eff, n_cells=n, ic="given", initial=(h0, v0), kernel="chunked")
-    v_bad = v0.astype(np.float32)
-    v_bad[0, 7] = np.nan
-    ens.v.assign(v_bad)
-    ref = Ensemble(pt.take([1]), effects=eff, n_cells=n, ic="given", initial=(h0[1:], v0[1:]), kernel="loop")
-    w = ens.advance(5)
-    wr = ref.advance(5)
-    assert w.status[0] == 1 and w.status[1] == 0
-    assert np.all(np.isnan(w.obs[0, 1:, 1]))
-    assert np.array_equal(ens.state()[0][1], ref.state()[0][0])
-    assert np.array_equal(w.obs[1], wr.obs[0], equal_nan=True)
 
 
 def test_chunked_kernel_without_cooperative_cpu_blocks_is_refused_naming_the_field():
@@ -124,15 +74,3 @@ def test_cuda_chunked_kernel_agrees_with_the_tiled_kernel(device, precision, tol
         np.testing.assert_allclose(w.obs[:, :, 1], wr.obs[:, :, 1], atol=tol, err_msg=f"K={k} cap={cap}")
 
 
-def test_member_of_a_chunked_batch_equals_the_member_alone_on_cuda(device):
-    eff = Effects.oscillon()
-    m = 33
-    pt = random_members(m, seed=9, gamma=(2.0, 4.0))
-    seeds = np.arange(m) + 11
-    batch, wb = run(pt, eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds, device=device)
-    for k in (0, 17, 32):
-        alone, wa = run(pt.take([k]), eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds[[k]], device=device)
-        assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
-        assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
-    again, _ = run(pt, eff, kernel="chunked", n_cells=256, periods=4, seeds=seeds, device=device)
-    assert np.array_equal(again.state()[0], batch.state()[0])

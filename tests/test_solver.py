@@ -1,5 +1,6 @@
 """The batched planar/radial solver: agreement with its NumPy reference, conservation,
-positivity, batching and determinism, and effects compiled out of the kernel."""
+positivity, determinism, and effects compiled out of the kernel. (What every kernel promises on
+every device and in both precisions, batching and invalid members too, is tests/test_contract.py.)"""
 import functools
 import glob
 import os
@@ -39,8 +40,10 @@ def test_kernel_matches_numpy_reference_in_float64(geometry, boundary, nonlinear
     np.testing.assert_allclose(win.obs, obs, rtol=1e-7, atol=1e-8)
 
 
-@pytest.mark.parametrize("time_order", [2, 1])
-def test_kernel_matches_reference_with_the_ball_drive_and_contact(time_order):
+def test_forward_euler_matches_reference_with_the_ball_drive_and_contact():
+    """The first-order scheme (time_order = 1); the default second-order one is checked against the reference
+    for every kernel, device and precision in tests/test_contract.py."""
+    time_order = 1
     eff = Effects.oscillon()
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], omega=[1.6, 1.2], length=[20.0, 20.0], ic_amp=[0.5, 0.5], ic_width=[2.0, 2.0], ic_depth=[0.2, 0.2]))
     ens = Ensemble(pt, effects=eff, n_cells=32, precision="float64", ic="oscillon", time_order=time_order)
@@ -91,31 +94,12 @@ def test_h_never_negative_with_the_paper_oscillon_parameters():
     assert np.all(h >= 0.0) and np.all(np.isfinite(h))
 
 
-@pytest.mark.parametrize("precision", ["float32", "float64"])
-def test_member_of_a_batch_equals_the_same_layer_run_alone_bit_for_bit(precision):
-    eff = Effects.oscillon()
-    rng = np.random.default_rng(5)
-    m = 5
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 3.0, m), omega=rng.uniform(1.2, 2.0, m), length=np.full(m, 20.0),
-                         ic_amp=rng.uniform(0.2, 1.0, m), ic_width=np.full(m, 2.0), noise=np.full(m, 0.02)))
-    seeds = np.arange(100, 100 + m)
-    batch = Ensemble(pt, effects=eff, n_cells=48, precision=precision, ic="oscillon", seeds=seeds)
-    wb = batch.advance(6)
-    hb, vb = batch.state()
-    k = 3
-    alone = Ensemble(pt.take([k]), effects=eff, n_cells=48, precision=precision, ic="oscillon", seeds=seeds[[k]])
-    wa = alone.advance(6)
-    ha, va = alone.state()
-    assert np.array_equal(ha[0], hb[k]) and np.array_equal(va[0], vb[k])
-    assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
-
-
 def test_rerun_is_bit_identical():
     eff = Effects.oscillon()
     pt = ParamTable(dict(PAPER_OSCILLON, length=[20.0, 20.0], noise=[0.05, 0.05], ic_amp=[0.5, 0.8]))
 
     def once():
-        ens = Ensemble(pt, effects=eff, n_cells=48, ic="oscillon", seeds=[7, 8])
+        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", seeds=[7, 8])
         w = ens.advance(5)
         return ens.state(), w.obs
 
@@ -135,9 +119,9 @@ def test_seed_changes_the_noise_and_is_reproducible():
 def test_windows_of_different_length_give_the_same_result():
     eff = Effects.oscillon()
     pt = ParamTable(dict(PAPER_OSCILLON, length=[20.0], ic_amp=[0.6]))
-    a = Ensemble(pt, effects=eff, n_cells=48, ic="oscillon")
+    a = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon")
     oa = a.advance(6).obs
-    b = Ensemble(pt, effects=eff, n_cells=48, ic="oscillon")
+    b = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon")
     ob = np.concatenate([b.advance(2).obs, b.advance(4).obs], axis=1)
     assert np.array_equal(a.state()[0], b.state()[0])
     assert np.array_equal(oa, ob, equal_nan=True)
@@ -202,28 +186,6 @@ def test_unit_exponent_build_drops_pow_and_keeps_the_bits(kernel):
     assert not Ensemble(mixed, effects=eff, n_cells=32, kernel=kernel).kernel_flags["unit_exponents"]
     no_law = Effects.from_names([e for e in eff.enabled if e != "height_diffusion"])
     assert not Ensemble(pt, effects=no_law, n_cells=32, kernel=kernel).kernel_flags["unit_exponents"]
-
-
-def test_invalid_member_is_frozen_and_the_others_are_untouched():
-    # the limiter keeps even an unsaturated, linearly unstable layer bounded, so poison one
-    # member's state with a NaN on the device: it must be frozen and reported, the other untouched
-    eff = Effects.oscillon()
-    n = 32
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 2.8], length=[10.0, 10.0]))
-    rng = np.random.default_rng(3)
-    h0 = 1.0 + 0.2 * rng.random((2, n))
-    v0 = 0.2 * rng.standard_normal((2, n))
-    ens = Ensemble(pt, effects=eff, n_cells=n, ic="given", initial=(h0, v0), precision="float32")
-    v_bad = v0.astype(np.float32)
-    v_bad[0, 7] = np.nan
-    ens.v.assign(v_bad)
-    alone = Ensemble(pt.take([1]), effects=eff, n_cells=n, ic="given", initial=(h0[1:], v0[1:]), precision="float32")
-    w = ens.advance(5)
-    wa = alone.advance(5)
-    assert w.status[0] != 0 and w.status[1] == 0
-    assert np.all(np.isnan(w.obs[0, 1:, 1]))            # frozen: no later samples
-    assert np.array_equal(ens.state()[0][1], alone.state()[0][0])
-    assert np.array_equal(w.obs[1], wa.obs[0], equal_nan=True)
 
 
 def _as_block_form(ens):
@@ -367,23 +329,6 @@ def test_default_block_size_divides_the_grid(n, bd):
     assert default_block_dim(n) == bd and n % bd == 0
 
 
-def test_cpu_and_cuda_agree_to_a_stated_tolerance(device):
-    """float64 on both: the same scheme, differing only by the order of a few float ops and
-    libm vs CUDA math; documented tolerance 1e-9 absolute on h after 5 periods."""
-    eff = Effects.oscillon()
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9, 2.2], length=[20.0] * 3, ic_amp=[1.0, 2.0, 0.5], noise=[0.01] * 3))
-    out = {}
-    for dev, kernel in (("cpu", "loop"), (device, "tiled"), (device, "loop")):
-        ens = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", precision="float64", device=dev, kernel=kernel)
-        w = ens.advance(5)
-        out[dev, kernel] = (ens.state()[0], w.obs)
-    h_cpu, o_cpu = out["cpu", "loop"]
-    for key in ((device, "tiled"), (device, "loop")):
-        h_gpu, o_gpu = out[key]
-        np.testing.assert_allclose(h_gpu, h_cpu, atol=1e-9)
-        np.testing.assert_allclose(o_gpu[:, :, OBS["amp"]], o_cpu[:, :, OBS["amp"]], atol=1e-9)
-
-
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_cuda_tiled_results_do_not_depend_on_block_size_or_register_cap(device, precision):
     """The launch shape only decides which lane computes which cell (the time step's max is
@@ -403,27 +348,6 @@ def test_cuda_tiled_results_do_not_depend_on_block_size_or_register_cap(device, 
         else:
             for a, b in zip(ref, got):
                 assert np.array_equal(a, b, equal_nan=True), (bd, cap)
-
-
-@pytest.mark.parametrize("kernel", ["tiled", "loop"])
-def test_member_of_a_batch_equals_the_member_alone_on_cuda(device, kernel):
-    eff = Effects.oscillon()
-    rng = np.random.default_rng(9)
-    m = 33
-    pt = ParamTable(dict(PAPER_OSCILLON, gamma=rng.uniform(2.0, 4.0, m), omega=rng.uniform(1.2, 2.0, m),
-                         length=np.full(m, 20.0), ic_amp=rng.uniform(0.2, 1.5, m), noise=np.full(m, 0.02)))
-    seeds = np.arange(m) + 11
-    batch = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", seeds=seeds, device=device, kernel=kernel)
-    wb = batch.advance(4)
-    for k in (0, 17, 32):
-        alone = Ensemble(pt.take([k]), effects=eff, n_cells=64, ic="oscillon", seeds=seeds[[k]], device=device, kernel=kernel)
-        wa = alone.advance(4)
-        assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
-        assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
-    again = Ensemble(pt, effects=eff, n_cells=64, ic="oscillon", seeds=seeds, device=device, kernel=kernel)
-    again.advance(4)
-    assert np.array_equal(again.state()[0], batch.state()[0])
-
 
 
 def test_non_finite_or_negative_initial_state_is_rejected_before_compute():

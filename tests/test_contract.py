@@ -1,0 +1,146 @@
+"""What every kernel promises, written once and run for each kernel ("loop", "tiled", "chunked") on each
+device (cpu, and cuda:0, skipped cleanly without CUDA) in each precision (float32, float64):
+
+* an invalid member is frozen and reported, and the other members are untouched;
+* a member of a batch equals the same member run alone, bit for bit, and a rerun is bit-identical;
+* the kernel agrees with the NumPy reference (vibsand.reference.run_reference) to round-off;
+* on CUDA, the kernel agrees with the CPU's loop kernel to the stated tolerance.
+
+Every case runs the paper's oscillon physics on N = 32 cells (the chunked kernel on the CPU as Warp's
+cooperative fibers), so that its builds are those the other solver tests compile too: a Warp build,
+not the few periods run, is what a case costs.
+"""
+import numpy as np
+import pytest
+
+from support import cuda_available
+from vibsand.kernels.observe import OBS
+from vibsand.params import PAPER_OSCILLON, ParamTable
+from vibsand.reference import run_reference
+from vibsand.solver import Effects, Ensemble
+
+pytestmark = pytest.mark.heavy  # compiles kernels: left out by -m "not heavy"
+
+KERNELS = ["loop", "tiled", "chunked"]
+DEVICES = ["cpu", "cuda:0"]
+PRECISIONS = ["float32", "float64"]
+N = 32
+# |h_CUDA - h_CPU| after 5 periods (docs/reliability.md): 1e-9 in float64; in float32 the chunked
+# kernel's stated agreement with the tiled one on CUDA, 2e-5 (measured: one ulp, 1.2e-7)
+CUDA_TOL = {"float64": 1e-9, "float32": 2e-5}
+# |h - h_reference| after 3 periods on the CPU: the same operations in another order, and float32's
+# rounding against the float64 reference (measured: 3e-16 and 3.4e-8)
+REF_TOL = {"float64": 1e-10, "float32": 1e-6}
+
+
+@pytest.fixture(params=DEVICES)
+def device(request):
+    if request.param.startswith("cuda") and not cuda_available():
+        pytest.skip("no CUDA device")
+    return request.param
+
+
+@pytest.fixture(params=KERNELS)
+def kernel(request, device, monkeypatch):
+    if request.param == "chunked" and device == "cpu":
+        import warp as wp
+
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)   # the chunked kernel's lanes as CPU fibers
+    return request.param
+
+
+@pytest.fixture(params=PRECISIONS)
+def precision(request):
+    return request.param
+
+
+def oscillon(**cols):
+    """The paper's oscillon physics with `cols` (equal-length lists) varying over the members."""
+    m = len(next(iter(cols.values())))
+    return ParamTable(dict(PAPER_OSCILLON, **{"length": [20.0] * m, **cols}))
+
+
+def random_members(m, *, seed):
+    rng = np.random.default_rng(seed)
+    return oscillon(gamma=rng.uniform(2.0, 4.0, m), omega=rng.uniform(1.2, 2.0, m), ic_amp=rng.uniform(0.2, 1.5, m),
+                    noise=np.full(m, 0.02))
+
+
+def ensemble(pt, kernel, device, precision, **kw):
+    return Ensemble(pt, effects=Effects.oscillon(), n_cells=N, ic=kw.pop("ic", "oscillon"), kernel=kernel,
+                    device=device, precision=precision, **kw)
+
+
+def test_an_invalid_member_is_frozen_and_the_others_are_untouched(kernel, device, precision):
+    # the limiter keeps even an unsaturated, linearly unstable layer bounded, so poison one
+    # member's state with a NaN on the device: it must be frozen and reported, the other untouched
+    pt = oscillon(gamma=[2.5, 2.8], length=[10.0, 10.0])
+    rng = np.random.default_rng(3)
+    h0 = 1.0 + 0.2 * rng.random((2, N))
+    v0 = 0.2 * rng.standard_normal((2, N))
+    ens = ensemble(pt, kernel, device, precision, ic="given", initial=(h0, v0))
+    assert ens.kernel == kernel
+    v_bad = v0.astype(ens.np_dtype)
+    v_bad[0, 7] = np.nan
+    ens.v.assign(v_bad)
+    alone = ensemble(pt.take([1]), kernel, device, precision, ic="given", initial=(h0[1:], v0[1:]))
+    w = ens.advance(5)
+    wa = alone.advance(5)
+    assert w.status[0] != 0 and w.status[1] == 0
+    assert np.all(np.isnan(w.obs[0, 1:, 1]))            # frozen: no later samples
+    assert np.array_equal(ens.state()[0][1], alone.state()[0][0])
+    assert np.array_equal(w.obs[1], wa.obs[0], equal_nan=True)
+
+
+def test_a_member_of_a_batch_equals_the_member_alone_bit_for_bit(kernel, device, precision):
+    """33 members (more than a warp): the first, a middle and the last one, each run alone; and the
+    whole batch again."""
+    m = 33
+    pt = random_members(m, seed=9)
+    seeds = np.arange(m) + 11
+    batch = ensemble(pt, kernel, device, precision, seeds=seeds)
+    wb = batch.advance(4)
+    for k in (0, 17, 32):
+        alone = ensemble(pt.take([k]), kernel, device, precision, seeds=seeds[[k]])
+        wa = alone.advance(4)
+        assert np.array_equal(alone.state()[0][0], batch.state()[0][k])
+        assert np.array_equal(alone.state()[1][0], batch.state()[1][k])
+        assert np.array_equal(wa.obs[0], wb.obs[k], equal_nan=True)
+    again = ensemble(pt, kernel, device, precision, seeds=seeds)
+    assert np.array_equal(again.advance(4).obs, wb.obs, equal_nan=True)
+    assert np.array_equal(again.state()[0], batch.state()[0])
+
+
+def test_the_kernel_agrees_with_the_numpy_reference(kernel, device, precision):
+    """The ball drive and contact: the same steps, and h and the samples to round-off (plus the CPU-CUDA
+    tolerance on CUDA)."""
+    pt = oscillon(gamma=[2.5, 3.9], omega=[1.6, 1.2], ic_amp=[0.5, 0.5], ic_width=[2.0, 2.0], ic_depth=[0.2, 0.2])
+    ens = ensemble(pt, kernel, device, precision)
+    h0, v0 = ens.state()
+    win = ens.advance(3)
+    h, v = ens.state()
+    obs, hr, vr, steps = run_reference(pt, effects=Effects.oscillon(), n_cells=N, initial=(h0, v0), periods=3)
+    tol = REF_TOL[precision] + (CUDA_TOL[precision] if device != "cpu" else 0.0)
+    np.testing.assert_array_equal(win.steps, steps)
+    np.testing.assert_allclose(h, hr, rtol=0, atol=tol)
+    np.testing.assert_allclose(v, vr, rtol=0, atol=10 * tol)
+    # a periodic layer's centre is a place modulo its length: a flat layer's may sit at 0 or at L
+    c, length = OBS["center"], pt["length"][:, None]
+    got = win.obs.copy()
+    got[:, :, c] = obs[:, :, c] + (got[:, :, c] - obs[:, :, c] + length / 2) % length - length / 2
+    np.testing.assert_allclose(got, obs, rtol=100 * tol, atol=tol)
+
+
+@pytest.mark.parametrize("cuda_kernel", KERNELS)
+def test_cuda_agrees_with_the_cpu_loop_kernel_to_the_stated_tolerance(cuda_kernel, precision):
+    """Differing only by the order of a few float ops and libm vs CUDA math: h and the amplitude
+    after 5 periods within CUDA_TOL of the CPU's loop kernel."""
+    if not cuda_available():
+        pytest.skip("no CUDA device")
+    pt = oscillon(gamma=[2.5, 3.9, 2.2], ic_amp=[1.0, 2.0, 0.5], noise=[0.01] * 3)
+    cpu = ensemble(pt, "loop", "cpu", precision)
+    o_cpu = cpu.advance(5).obs
+    gpu = ensemble(pt, cuda_kernel, "cuda:0", precision)
+    o_gpu = gpu.advance(5).obs
+    np.testing.assert_allclose(gpu.state()[0], cpu.state()[0], rtol=0, atol=CUDA_TOL[precision])
+    np.testing.assert_allclose(o_gpu[:, :, OBS["amp"]], o_cpu[:, :, OBS["amp"]], rtol=0, atol=CUDA_TOL[precision])
