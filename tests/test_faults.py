@@ -291,6 +291,18 @@ def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_f
 
 
 # ------------------------------------------------------------------------------------ a full disk
+def stops_then_resumes(scene_file, reference, out, capsys, undo, *says, done):
+    """`vibsand run` ends with exit 1 and one error line that says each of `says`, the file holds its `done`
+    members bit for bit, and once `undo()` lifts the fault a rerun resumes it to the uninterrupted run."""
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert all(x in line for x in says), line
+    assert int(check_done_members(out, reference).sum()) == done
+    undo()
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
+    assert_same(reference, out)
+
+
 def _enospc(*a, **kw):
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
@@ -309,14 +321,8 @@ def test_disk_full_at_a_flush_is_one_line_exit_1_and_the_file_resumes(scene_file
         return orig(path)
 
     monkeypatch.setattr(store_mod, "_fsync", fsync)
-    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
-    line = one_error_line(capsys.readouterr().err)
-    assert "No space left on device" in line and "rerun to resume" in line
-    done = check_done_members(out, reference)
-    assert int(done.sum()) == 2
-    monkeypatch.setattr(store_mod, "_fsync", orig)
-    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
-    assert_same(reference, out)
+    stops_then_resumes(scene_file, reference, out, capsys, lambda: monkeypatch.setattr(store_mod, "_fsync", orig),
+                       "No space left on device", "rerun to resume", done=2)
 
 
 def test_too_little_free_space_stops_before_writing(scene_file, reference, tmp_path, monkeypatch, capsys):
@@ -329,14 +335,8 @@ def test_too_little_free_space_stops_before_writing(scene_file, reference, tmp_p
         return 10**12 if calls["n"] <= 5 else 10**6
 
     monkeypatch.setattr(store_mod, "_free_bytes", free)
-    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
-    line = one_error_line(capsys.readouterr().err)
-    assert "stopped before the disk is full" in line and "MB are free" in line
-    done = check_done_members(out, reference)
-    assert int(done.sum()) == 4
-    monkeypatch.undo()
-    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
-    assert_same(reference, out)
+    stops_then_resumes(scene_file, reference, out, capsys, monkeypatch.undo, "stopped before the disk is full",
+                       "MB are free", done=4)
 
 
 def test_disk_full_while_creating_is_exit_1_and_keeps_an_existing_file(scene_file, tmp_path, monkeypatch, capsys):
