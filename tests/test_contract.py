@@ -19,9 +19,9 @@ from vibsand.params import PAPER_OSCILLON, ParamTable
 from vibsand.reference import run_reference
 from vibsand.solver import Effects, Ensemble
 
-pytestmark = pytest.mark.heavy  # compiles kernels: left out by -m "not heavy"
-
 KERNELS = ["loop", "tiled", "chunked"]
+# the chunked kernel's builds are test_chunked.py's (heavy): its cases are left out by -m "not heavy" too
+KERNEL_PARAMS = ["loop", "tiled", pytest.param("chunked", marks=pytest.mark.heavy)]
 DEVICES = ["cpu", "cuda:0"]
 PRECISIONS = ["float32", "float64"]
 N = 32
@@ -40,7 +40,7 @@ def device(request):
     return request.param
 
 
-@pytest.fixture(params=KERNELS)
+@pytest.fixture(params=KERNEL_PARAMS)
 def kernel(request, device, monkeypatch):
     if request.param == "chunked" and device == "cpu":
         import warp as wp
@@ -131,7 +131,7 @@ def test_the_kernel_agrees_with_the_numpy_reference(kernel, device, precision):
     np.testing.assert_allclose(got, obs, rtol=100 * tol, atol=tol)
 
 
-@pytest.mark.parametrize("cuda_kernel", KERNELS)
+@pytest.mark.parametrize("cuda_kernel", KERNEL_PARAMS)
 def test_cuda_agrees_with_the_cpu_loop_kernel_to_the_stated_tolerance(cuda_kernel, precision):
     """Differing only by the order of a few float ops and libm vs CUDA math: h and the amplitude
     after 5 periods within CUDA_TOL of the CPU's loop kernel."""

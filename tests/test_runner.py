@@ -107,12 +107,12 @@ def test_threads_do_not_change_results(reference, tmp_path):
 def test_the_tiled_cpu_kernel_gives_one_result_whatever_the_threads_and_batches(tmp_path):
     """numerics.kernel = "tiled" on the CPU: concurrent launches run copies of the kernel (Warp's
     CPU tile arena is per module), and the results do not depend on threads or batch size."""
-    scene = parse_scene(scene_text(scene(SCAN_D, numerics__kernel="tiled")))
-    assert scene.numerics.kernel == "tiled"
+    sc = parse_scene(scene_text(scene(SCAN_D, numerics__kernel="tiled")))
+    assert sc.numerics.kernel == "tiled"
     one = tmp_path / "one.h5"
-    run_scene(scene, one, progress=False, threads=1)
+    run_scene(sc, one, progress=False, threads=1)
     two = tmp_path / "two.h5"
-    run_scene(scene, two, progress=False, threads=2, batch_size=12)
+    run_scene(sc, two, progress=False, threads=2, batch_size=12)
     assert_same(one, two)
     with h5py.File(one, "r") as f:
         assert f["members/done"][...].all()
