@@ -24,7 +24,9 @@ from .compile_note import compiling
 from .drive import Schedule, ball_schedule, delta_schedule, window_events
 from .errors import InputError, check_choice, check_range
 from .params import ParamTable
+from .recorders import ProgressRecorder, WindowRecorder, check_recorders
 from .tableau import TIME_ORDERS
+from .terms import registered as registered_terms
 from .vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
 from .warp_setup import warp as _wp  # Warp started once, quietly (vibsand.warp_setup)
 
@@ -47,6 +49,7 @@ class Effects:
     contact           gamma = 1 - Gamma sin(omega t) between landing and take-off
     advection         the v v_x term
     geometry          "planar" or "radial"; boundary "periodic" or "wall" (radial: wall)
+    terms             names of registered velocity terms (``vibsand.terms``), each added to v_t
     """
 
     height_diffusion: bool = False
@@ -57,12 +60,18 @@ class Effects:
     advection: bool = False
     geometry: str = "planar"
     boundary: str = "periodic"
+    terms: tuple = ()
 
     def __post_init__(self):
         check_choice("geometry", self.geometry, ("planar", "radial"))
         check_choice("boundary", self.boundary, ("periodic", "wall"))
         if self.geometry == "radial" and self.boundary != "wall":
             raise InputError("boundary", self.boundary, "a radial layer has an axis and an outer wall: use 'wall'")
+        object.__setattr__(self, "terms", tuple(self.terms))
+        for name in self.terms:
+            if name not in registered_terms():
+                raise InputError("effects.terms", name, "not a registered velocity term; registered: "
+                                 + (", ".join(registered_terms()) or "none"))
 
     @classmethod
     def from_names(cls, names, *, geometry="planar", boundary="periodic") -> "Effects":
@@ -79,12 +88,14 @@ class Effects:
 
     @property
     def enabled(self) -> tuple:
+        """The built-in effects switched on (the store's effect bits); registered terms: ``terms``."""
         return tuple(n for n in EFFECT_NAMES if getattr(self, n))
 
     def kernel_flags(self) -> dict:
         flags = {n: bool(getattr(self, n)) for n in EFFECT_NAMES}
         flags["radial"] = self.geometry == "radial"
         flags["periodic"] = self.boundary == "periodic"
+        flags["terms"] = self.terms
         return flags
 
 
@@ -289,7 +300,7 @@ class Ensemble:
     def _build_label(self) -> str:
         """What a kernel build is for, in a few words (for the compile note)."""
         e = self.effects
-        eff = ", ".join(e.enabled) or "no effects"
+        eff = ", ".join(e.enabled + e.terms) or "no effects"
         return f"{e.geometry} {e.boundary}, {eff}, {self.n} cells, {self.precision}"
 
     def _build_chunked(self, cells_per_lane: int) -> None:
@@ -389,26 +400,32 @@ class Ensemble:
             status=self.status.numpy().copy(), steps=steps,
         )
 
-    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None) -> Window:
+    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None,
+            recorders=()) -> Window:
         """Advance `periods` drive periods in launches of at most `periods_per_launch`, and return
         them as one Window (observations and snapshots concatenated along the period axis, the
         last status, the steps summed). The launch windows are part of the result's bits, as a
         scene's ``numerics.periods_per_launch`` is. `progress`, if given, is called after each
-        launch with the periods done so far in this run."""
+        launch with the periods done so far in this run. `recorders` (vibsand.recorders) are
+        called after each launch, after `progress`, with the ensemble, the window and the periods
+        done; they only read, so the result does not depend on them."""
         periods = int(periods)
         if periods < 1:
             raise InputError("periods", periods, "must be >= 1")
         k = int(check_range("periods_per_launch", periods_per_launch, 1, None))
-        wins, done = [], 0
+        wins = WindowRecorder()
+        recs = [wins] + ([ProgressRecorder(progress)] if progress is not None else []) + check_recorders(recorders)
+        for r in recs:
+            getattr(r, "start", lambda e, p: None)(self, periods)
+        done = 0
         while done < periods:
-            wins.append(self.advance(min(k, periods - done), snapshot_every=snapshot_every))
-            done += wins[-1].periods.size
-            if progress is not None:
-                progress(done)
-        cat = lambda name: np.concatenate([getattr(w, name) for w in wins], axis=1)  # noqa: E731
-        return Window(periods=np.concatenate([w.periods for w in wins]), obs=cat("obs"),
-                      snap_periods=np.concatenate([w.snap_periods for w in wins]), snap_h=cat("snap_h"),
-                      snap_v=cat("snap_v"), status=wins[-1].status, steps=np.sum([w.steps for w in wins], axis=0))
+            w = self.advance(min(k, periods - done), snapshot_every=snapshot_every)
+            done += w.periods.size
+            for r in recs:
+                r.record(self, w, done)
+        for r in recs:
+            getattr(r, "finish", lambda e: None)(self)
+        return wins.window()
 
     def set_state(self, h, v) -> None:
         """Replace every member's (h, v), each (M, N); validated like ic = 'given'."""
