@@ -27,7 +27,7 @@ import warp as wp
 
 from .integrator import Form, build_advance, stage_mix
 from .step import STEP_TERMS, build_terms, effect_flags
-from ..tableau import TIME_ORDERS
+from ..sim.tableau import TIME_ORDERS
 
 
 

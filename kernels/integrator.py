@@ -1,8 +1,8 @@
 """The one time integrator: the stage and event loop that every kernel form runs.
 
 A launch advances each member through its own list of events (impacts, take-offs and
-stroboscopic samples, from ``vibsand.drive``). Between two events it takes adaptive steps,
-each an explicit SSP Runge-Kutta step in Shu-Osher form read from ``vibsand.tableau``:
+stroboscopic samples, from ``vibsand.theory.drive``). Between two events it takes adaptive steps,
+each an explicit SSP Runge-Kutta step in Shu-Osher form read from ``vibsand.sim.tableau``:
 
     u_0 = u^n;   u_{s+1} = a_s u^n + (1 - a_s) E_s(u_s),   E_s(u) = u + dt L(u, t^n + c_s dt)
 
@@ -40,7 +40,7 @@ import warp as wp
 from .step import (
     EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_OMEGA, ST_STALLED_C, build_terms, effect_flags,
 )
-from ..tableau import tableau
+from ..sim.tableau import tableau
 
 STORAGE = ("rows", "tiles", "chunks")
 N_SCRATCH = 8     # rows of the "rows" form's per-member scratch: h1, v1, flux, rhs_v, theta, sigma, D2, rates
@@ -79,7 +79,7 @@ def stage_mix(dtype, a: float, commit: bool):
     does nothing (a = 0 and not the last stage). Equal weights are applied as a (u0 + ue), so
     Heun's average keeps the bits of 0.5 (u0 + ue); a = 0 gives ue itself; other weights as
     ue + a (u0 - ue), so the weights sum to 1 in any precision (in float32 the rounded 1/3 and
-    2/3 of SSP-RK3 do not, and a u0 + (1 - a) ue drifts); ``vibsand.numpy_step.blend`` is the same."""
+    2/3 of SSP-RK3 do not, and a u0 + (1 - a) ue drifts); ``vibsand.sim.numpy_step.blend`` is the same."""
     F = dtype
     A = float(a)
     tag = f"{'commit' if commit else 'stage'}_{A:.17g}".replace(".", "p").replace("-", "m")

@@ -12,7 +12,7 @@ import warp as wp
 from .integrator import build_advance
 from .step import build_terms, effect_flags
 from .walk import build_walk_form
-from ..tableau import TIME_ORDERS
+from ..sim.tableau import TIME_ORDERS
 
 
 @functools.lru_cache(maxsize=None)
@@ -21,7 +21,7 @@ def build_kernels(*, height_diffusion: bool, repose: bool, fluidization: bool, s
                   dtype=wp.float32, n_cells: int = 256, time_order: int = 2, fast_math: bool = False):
     """Return (advance, init): the per-member loop kernels for one effect set, precision and grid size N.
 
-    time_order: the scheme of ``vibsand.tableau`` (1 forward Euler, 2 Heun, 3 SSP-RK3).
+    time_order: the scheme of ``vibsand.sim.tableau`` (1 forward Euler, 2 Heun, 3 SSP-RK3).
     fast_math compiles the CUDA code with approximate division, square root and exp
     (nvcc --use_fast_math); the CPU build ignores it. unit_exponents (see
     ``step.build_terms``) removes the general height law's pow(). A flag that is False

@@ -45,8 +45,8 @@ from .kick import kicked_velocity
 from .observe import NOBS
 from .repose import repose_friction
 from .saturation import saturated_slope
-from ..params import PARAM_COLUMNS
-from ..terms import kernel_func
+from ..sim.params import PARAM_COLUMNS
+from ..sim.terms import kernel_func
 from ..vocabulary import EFFECT_NAMES, EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 
 # columns of the per-member parameter table par[M, NPAR] (float64), derived from params.SPECS
@@ -93,7 +93,7 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
 
     unit_exponents: every member has p1 = p2 = 1 (the paper's D_i = D_i0 h), so the height
     law is built without pow(); the results are those of the general law bit for bit.
-    terms: names of registered velocity terms (``vibsand.terms``) added to rhs_v at every face.
+    terms: names of registered velocity terms (``vibsand.sim.terms``) added to rhs_v at every face.
 
     Shared by the per-member loop kernel (``build_kernels``) and the block-per-member tiled
     kernel (``vibsand.kernels.tiled``), so both compute the same discrete scheme.

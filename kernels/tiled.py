@@ -29,7 +29,7 @@ import warp as wp
 from .integrator import build_advance
 from .step import effect_flags
 from .walk import build_walk_form
-from ..tableau import TIME_ORDERS
+from ..sim.tableau import TIME_ORDERS
 
 
 N_TILES = 9                 # h, v, h1, v1, flux, rhs_v, theta, sigma, D2 (the one-lane form adds the face rates)

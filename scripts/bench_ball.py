@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark: the inelastic ball's attractor (vibsand.ball) for many Gammas on one CPU core.
+"""Benchmark: the inelastic ball's attractor (vibsand.theory.ball) for many Gammas on one CPU core.
 
 Times ``ball.attractor`` (every flight of the attracting cycle, landings solved to rounding)
 and ``ball.impact_speed`` (the period-1 f) for uniformly random Gammas, the best of
@@ -23,7 +23,9 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand import argtypes, ball, machine  # noqa: E402
+from vibsand import machine  # noqa: E402
+from vibsand.cli import argtypes
+from vibsand.theory import ball
 
 DEFAULT_RANGES = [(0.0, 8.0), (2.0, 4.0), (3.3, 4.0), (6.0, 8.0)]
 

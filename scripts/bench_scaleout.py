@@ -28,11 +28,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vibsand import argtypes, machine  # noqa: E402
+from vibsand import machine  # noqa: E402
+from vibsand.cli import argtypes
 from vibsand.errors import InputError  # noqa: E402
-from vibsand.scene import builtin_path, parse_scene  # noqa: E402
-from vibsand.store import differing_datasets  # noqa: E402
-from vibsand.verdict import LAST_MIN  # noqa: E402
+from vibsand.scan.scene import builtin_path, parse_scene  # noqa: E402
+from vibsand.io.store import differing_datasets  # noqa: E402
+from vibsand.scan.verdict import LAST_MIN  # noqa: E402
 
 
 def scene_text(grid: int, periods: int, cells: int, repeats: int, batch_size: int) -> str:
@@ -67,9 +68,9 @@ def bit_equal(a, b) -> tuple[bool, list]:
 
 def _warm(scene_text_, name, device, dask_worker=None):
     """On a worker: load every kernel of the scan (one member per ensemble group, one period)."""
-    from vibsand.distributed import PLUGIN_NAME
-    from vibsand.runner import _make_ensemble
-    from vibsand.scene import parse_scene as ps
+    from vibsand.scan.distributed import PLUGIN_NAME
+    from vibsand.scan.runner import _make_ensemble
+    from vibsand.scan.scene import parse_scene as ps
 
     sc = ps(scene_text_, name=name)
     dev = dask_worker.plugins[PLUGIN_NAME].device
@@ -206,8 +207,8 @@ def main(argv=None) -> int:
         summarize(doc["runs"], doc["single"], doc["scene"]["members"], doc["machine"].get("device", "cpu"))
         return 0
 
-    from vibsand.distributed import cuda_devices_here, dask_backend
-    from vibsand.runner import run_scene
+    from vibsand.scan.distributed import cuda_devices_here, dask_backend
+    from vibsand.scan.runner import run_scene
 
     cuda = args.device.startswith("cuda")
     if args.scheduler and args.workers:

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark: one Jacobian of the p-period map as one ensemble launch (vibsand.shoot.jacobian).
+"""Benchmark: one Jacobian of the p-period map as one ensemble launch (vibsand.orbit.shoot.jacobian).
 
 For the shipped radial oscillon (R = 20, N = 128 cells, n = 2N - 1 = 255 unknowns, float64,
 p = 2 periods, every effect), times, best of --repeats, in one process:
@@ -7,7 +7,7 @@ p = 2 periods, every effect), times, best of --repeats, in one process:
     launch      the Jacobian as ONE launch of n + 1 = 256 members (what `vibsand shoot` does)
     separate    the same columns as n + 1 launches of one member each (no batching): --sample of
                 them timed, scaled to n + 1
-    numpy       the NumPy reference of the same discrete scheme (vibsand.reference), --sample
+    numpy       the NumPy reference of the same discrete scheme (vibsand.sim.reference), --sample
                 members timed, scaled to n + 1 (its members run one after another)
 
 and prints a table and writes JSON. BLAS and OpenMP are held to one thread; the CPU kernels
@@ -27,11 +27,12 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand import argtypes, machine  # noqa: E402
-from vibsand.params import ParamTable  # noqa: E402
-from vibsand.reference import run_reference  # noqa: E402
-from vibsand.shoot import Orbit, jacobian  # noqa: E402
-from vibsand.states import load_state  # noqa: E402
+from vibsand import machine  # noqa: E402
+from vibsand.cli import argtypes
+from vibsand.sim.params import ParamTable  # noqa: E402
+from vibsand.sim.reference import run_reference  # noqa: E402
+from vibsand.orbit.shoot import Orbit, jacobian  # noqa: E402
+from vibsand.io.states import load_state  # noqa: E402
 
 
 def main(argv=None):

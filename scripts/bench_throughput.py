@@ -4,7 +4,7 @@
 Measures cell-updates/s (time steps x cells per second; one Heun step = one update of a
 cell) and member-periods/s for the Warp kernels (tiled: one block per member, state in
 shared memory; loop: one thread per member), and for peers of the same discrete step
-(vibsand.peers): NumPy and JAX jit (where installed) on the CPU, PyTorch eager, torch.compile
+(vibsand.sim.peers): NumPy and JAX jit (where installed) on the CPU, PyTorch eager, torch.compile
 and JAX jit on the GPU, one step per call. Every number in one JSON file comes from one
 process on one device.
 
@@ -22,9 +22,10 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes, machine
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import EFFECT_NAMES, Effects, Ensemble
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import EFFECT_NAMES, Effects, Ensemble
 
 
 def member_table(m, n, rng, *, neutral=None):
@@ -112,7 +113,7 @@ def peer_inputs(kind, m, n, precision, device, rng):
 
 
 def time_peer(kind, m, n, *, precision, device, rng, steps=20, oscillon=True, repeats=1):
-    from vibsand.peers import make_heun_step
+    from vibsand.sim.peers import make_heun_step
 
     base = "torch" if kind.startswith("torch") else kind
     step = make_heun_step(base, oscillon=oscillon)
@@ -407,7 +408,7 @@ def note_of(r):
 
 
 def machine_of(data):
-    """The machine block of a saved --json file; files written before vibsand.machine kept it as
+    """The machine block of a saved --json file; files written before vibsand.sim.machine kept it as
     "meta" with the versions as top-level keys (docs/bench_cpu*.json)."""
     if "machine" in data:
         return data["machine"]

@@ -27,10 +27,11 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes, machine
+from vibsand.cli import argtypes
+from vibsand.sim import machine
 from vibsand.kernels.observe import OBS
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import Effects, Ensemble
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
 
 __all__ = ["agreement", "main"]
 

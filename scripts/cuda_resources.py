@@ -9,7 +9,7 @@ those, the number of blocks (layers) resident on one multiprocessor follows from
 of the architecture (H100 / sm_90: 65,536 registers, 228 KB shared memory, 64 warps and 32
 blocks per multiprocessor). These are facts about the compiled code, not timings: which
 variant is fastest is what bench_throughput.py measures on the card. The CUBIN reader and the
-occupancy arithmetic are vibsand.cuda_build's.
+occupancy arithmetic are vibsand.sim.cuda_build's.
 
 Examples:
     python scripts/cuda_resources.py
@@ -22,9 +22,10 @@ import json
 import sys
 from pathlib import Path
 
-from vibsand import argtypes, machine
-from vibsand.cuda_build import SM90, compile_variant
-from vibsand.warp_setup import nvrtc_archs
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.sim.cuda_build import SM90, compile_variant
+from vibsand.sim.warp_setup import nvrtc_archs
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
-    from vibsand.solver import default_block_dim
+    from vibsand.sim.solver import default_block_dim
 
     archs = nvrtc_archs()
     if args.arch not in archs:

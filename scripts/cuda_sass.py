@@ -44,9 +44,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from vibsand import argtypes, machine
-from vibsand.cuda_build import compile_variant
-from vibsand.warp_setup import nvrtc_archs
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.sim.cuda_build import compile_variant
+from vibsand.sim.warp_setup import nvrtc_archs
 
 
 H100_SXM = dict(sms=132, schedulers=4, lanes=32, clock_hz=1.98e9)   # NVIDIA's specification

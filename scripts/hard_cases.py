@@ -16,7 +16,7 @@ repose, long float32 runs, fine grids). For each member it records the outcome:
   the member is frozen, and every other member of the same batch is bit for bit what the
   same batch without the invalid members computes (checked by rerunning it).
 
-The catalogue and its runner are vibsand.hard_cases; ``tests/test_hard_cases.py`` runs the same
+The catalogue and its runner are vibsand.sim.hard_cases; ``tests/test_hard_cases.py`` runs the same
 catalogue under pytest (fast set in CI, the full set with --runslow).
 """
 from __future__ import annotations
@@ -26,8 +26,8 @@ import dataclasses
 import json
 import sys
 
-from vibsand import argtypes
-from vibsand.hard_cases import cases, run_case, table
+from vibsand.cli import argtypes
+from vibsand.sim.hard_cases import cases, run_case, table
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)

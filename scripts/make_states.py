@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Make the built-in states (vibsand/builtin_states/*.h5, package data; vibsand.states).
+"""Make the built-in states (vibsand/builtin_states/*.h5, package data; vibsand.io.states).
 
 radial-oscillon: the built-in scene ``radial-oscillon`` (the oscillon of
 docs/radial-oscillon.md grown from its seeded initial condition) run in float64 for 300
@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vibsand import argtypes
+from vibsand.cli import argtypes
 from vibsand.kernels.observe import OBS
-from vibsand.runner import run_scene
-from vibsand.scene import builtin_path, parse_scene
-from vibsand.states import STATE_DIR, load_state
+from vibsand.scan.runner import run_scene
+from vibsand.scan.scene import builtin_path, parse_scene
+from vibsand.io.states import STATE_DIR, load_state
 
 
 def _replace_once(text: str, old: str, new: str) -> str:
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     s = run_scene(parse_scene(state_scene_text(args.periods), name="radial-oscillon-state",
                               origin="scripts/make_states.py"), out, overwrite=True, progress=False)
     wall = time.perf_counter() - t0
-    from vibsand.store import ScanFile
+    from vibsand.io.store import ScanFile
 
     with ScanFile.open(out) as f:
         o = f.obs(i=0)[-50:]

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The radial oscillon as an exact periodic state: Newton, stability checks, its Gamma branch.
 
-A thin example over vibsand.shoot and vibsand.branch (docs/oscillons.md has the results):
+A thin example over vibsand.orbit.shoot and vibsand.orbit.branch (docs/oscillons.md has the results):
 
 1. grow the oscillon from its seeded initial condition for --grow periods (float32, as the
    default scene does), then converge it with Newton in float64 (residuals printed);
@@ -26,14 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from vibsand import argtypes, machine
-from vibsand.branch import continue_branch
-from vibsand.orbit_io import write_branch
-from vibsand.params import ParamTable
-from vibsand.shoot import Orbit, newton
-from vibsand.solver import Ensemble
-from vibsand.states import load_state
-from vibsand.verdict import VERDICTS, Thresholds, classify
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.orbit.branch import continue_branch
+from vibsand.io.orbit_io import write_branch
+from vibsand.sim.params import ParamTable
+from vibsand.orbit.shoot import Orbit, newton
+from vibsand.sim.solver import Ensemble
+from vibsand.io.states import load_state
+from vibsand.scan.verdict import VERDICTS, Thresholds, classify
 
 
 def grow(st, periods, device):

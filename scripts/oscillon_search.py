@@ -4,16 +4,16 @@
 Latin-hypercube samples over Gamma, the initial condition (inward velocity amplitude,
 width, central thinning) and, optionally, the hysteresis parameters (B1, eta, kappa) as
 factors around the paper's Fig. 5 values; planar and/or radial layers; the full physics
-with the inelastic-ball drive. Each member is classified by `vibsand.verdict.classify` (the
+with the inelastic-ball drive. Each member is classified by `vibsand.scan.verdict.classify` (the
 scenes' verdict, default `Thresholds`, radial layers with ``radial=True``) from its in-kernel
 observables over the last K = 10 periods: invalid, flat, oscillon, several or extended (see
-vibsand/verdict.py). The samples are `vibsand.space.latin_hypercube`'s, the scenes'
+vibsand/scan/verdict.py). The samples are `vibsand.scan.space.latin_hypercube`'s, the scenes'
 ``method = "lhs"``.
 
 Changed meanings: before, the script had its own classifier (amp > 0.05, mean d2 < 0.2 mean d1,
 one region, extent < L/2, std/mean of amp < 0.1; no ``localized_amp`` guard, no "several") and
 its own Latin hypercube, so a seed's samples and verdicts differ from runs made before. The
-per-member metrics in the JSON are now `vibsand.verdict.METRIC_NAMES` (amp_mean, amp_max,
+per-member metrics in the JSON are now `vibsand.scan.verdict.METRIC_NAMES` (amp_mean, amp_max,
 extent_frac, n_regions, p2_ratio, d1_median, steadiness) instead of amp, d1, d2, extent,
 regions, spread; ``counts`` has one key per verdict, and ``amp_final_quantiles`` are quantiles
 of amp_mean.
@@ -32,19 +32,20 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes, machine
-from vibsand import verdict
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import Effects, Ensemble
-from vibsand.space import latin_hypercube
-from vibsand.verdict import Thresholds
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.scan import verdict
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
+from vibsand.scan.space import latin_hypercube
+from vibsand.scan.verdict import Thresholds
 
 #: periods at the end of the run the verdict looks at
 K = 10
 
 
 def classify(obs, status, length, radial):
-    """Verdict names (M,) and metrics of `vibsand.verdict.classify` over the last K periods."""
+    """Verdict names (M,) and metrics of `vibsand.scan.verdict.classify` over the last K periods."""
     thr = Thresholds(last=K)
     code, metrics = verdict.classify(obs[:, -min(K, obs.shape[1]):], status, length, thr, radial=radial)
     return np.array(verdict.VERDICTS, dtype=object)[code], metrics

@@ -7,7 +7,7 @@
    plane). It is an initial condition, not a solution of the planar problem.
 2. Time-steps it at the radial oscillon's own parameters for --periods periods and reports the
    verdict and the amplitude; if the end state is periodic, converges it with Newton
-   (``vibsand.shoot``) and reports its multipliers.
+   (``vibsand.orbit.shoot``) and reports its multipliers.
 The hypercube search over the hysteresis and transport parameters is the built-in scene
 ``planar-search`` (`vibsand run planar-search`), seeded with this state.
 
@@ -21,12 +21,13 @@ import sys
 import time
 
 
-from vibsand import argtypes, machine
-from vibsand.orbit_io import write_states
-from vibsand.shoot import Orbit, newton
-from vibsand.solver import Effects
-from vibsand.states import STATE_DIR, load_state
-from vibsand.verdict import VERDICTS, Thresholds, classify
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.io.orbit_io import write_states
+from vibsand.orbit.shoot import Orbit, newton
+from vibsand.sim.solver import Effects
+from vibsand.io.states import STATE_DIR, load_state
+from vibsand.scan.verdict import VERDICTS, Thresholds, classify
 
 NAME = "radial-oscillon-as-planar"
 

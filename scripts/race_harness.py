@@ -6,7 +6,7 @@ then wait for one shared start instant (plus an optional random offset, --jitter
 `vibsand run SCENE -o OUT` on the same fresh OUT. A trial passes when exactly one run exits 0 and
 the other exits 2 with one `vibsand: error:` line, and the file is complete, holds the winner's
 scene text, and equals that scene's uninterrupted run dataset for dataset, bit for bit
-(vibsand.store.differing_datasets). Anything else is counted by kind: both exited 0, a mixed file
+(vibsand.io.store.differing_datasets). Anything else is counted by kind: both exited 0, a mixed file
 (datasets of one scene under the other's text, or of neither), a file that does not open, ...
 
 HDF5's own file locking is switched off in the children by default (--hdf5-locking on keeps it), so
@@ -60,8 +60,8 @@ last = 4
 
 CHILD = r"""
 import sys, time
-from vibsand.cli import main
-import vibsand.runner, vibsand.store, vibsand.solver   # the slow imports happen before the start instant
+from vibsand.cli.main import main
+import vibsand.scan.runner, vibsand.io.store, vibsand.sim.solver   # the slow imports happen before the start instant
 t = float(sys.argv[1])
 while time.time() < t:
     time.sleep(max(0.0, min(0.01, t - time.time())))
@@ -73,7 +73,7 @@ def classify(out: Path, results: dict, refs: dict, texts: dict) -> tuple:
     """(outcome, detail) of one trial; outcome 'ok' when one run won cleanly and the other was refused."""
     import h5py
 
-    from vibsand.store import ScanFile, differing_datasets
+    from vibsand.io.store import ScanFile, differing_datasets
 
     rcs = {k: r[0] for k, r in results.items()}
     winners = [k for k, rc in rcs.items() if rc == 0]
@@ -117,9 +117,9 @@ def main(argv=None) -> int:
     if not 1 <= args.trials <= 10000:
         print(f"race_harness: error: --trials = {args.trials}: allowed range is [1, 10000]", file=sys.stderr)
         return 2
-    from vibsand.machine import describe
-    from vibsand.runner import run_scene
-    from vibsand.scene import parse_scene
+    from vibsand.sim.machine import describe
+    from vibsand.scan.runner import run_scene
+    from vibsand.scan.scene import parse_scene
 
     rng = random.Random(args.seed)
     work = Path(args.workdir or tempfile.mkdtemp(prefix="race-"))

@@ -13,10 +13,10 @@ instead of 6, kappa ~ 0.12-0.18 instead of 0.2) and Gamma ~ 3.1. This script
    and records where it survives (localized, period-2, steady) and where it decays;
 3. draws the two phases (profiles and surfaces of revolution) and the space-time diagram in r.
 
-"Oscillon" (JSON ``alive`` and ``survives``) is the verdict of `vibsand.verdict.classify` for
+"Oscillon" (JSON ``alive`` and ``survives``) is the verdict of `vibsand.scan.verdict.classify` for
 radial layers over the last 20 periods (default `Thresholds` otherwise: localized with the
 ``localized_amp`` guard, period 2, steady, at most two excited regions). The metrics next to it
-are `vibsand.verdict.METRIC_NAMES` (amp_mean, amp_max, extent_frac, n_regions, p2_ratio,
+are `vibsand.scan.verdict.METRIC_NAMES` (amp_mean, amp_max, extent_frac, n_regions, p2_ratio,
 d1_median, steadiness). Before, the script had its own criteria (amp > 0.1, extent < R/2,
 d2 < 0.2 d1, spread of the one-phase amplitude < 5%) and wrote amp, d1, d2, extent, spread.
 
@@ -31,13 +31,14 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes, machine
-from vibsand import verdict
-from vibsand.params import PAPER_OSCILLON, RADIAL_OSCILLON, ParamTable
-from vibsand.solver import Effects, Ensemble
-from vibsand.verdict import Thresholds
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.scan import verdict
+from vibsand.sim.params import PAPER_OSCILLON, RADIAL_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
+from vibsand.scan.verdict import Thresholds
 
-#: search member 368 (seed 368) of the run described above (vibsand.params.RADIAL_OSCILLON)
+#: search member 368 (seed 368) of the run described above (vibsand.sim.params.RADIAL_OSCILLON)
 FOUND = {k: RADIAL_OSCILLON[k] for k in ("gamma", "B1", "eta", "kappa", "ic_amp", "ic_width", "ic_depth")}
 RADIUS = RADIAL_OSCILLON["length"]
 #: periods per launch (the launch windows are part of the result's bits)
@@ -53,7 +54,7 @@ def table(m, **over):
 
 
 def classify(obs, status, k=20):
-    """(alive (M,) bool, metrics) of `vibsand.verdict.classify` over the last k periods of radial
+    """(alive (M,) bool, metrics) of `vibsand.scan.verdict.classify` over the last k periods of radial
     members: alive where the verdict is "oscillon" (localized, period 2, steady)."""
     thr = Thresholds(last=k)
     code, metrics = verdict.classify(obs[:, -min(k, obs.shape[1]):], status, RADIUS, thr, radial=True)
@@ -153,7 +154,7 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vibsand.plot_radial import radial_pair
+    from vibsand.viz.radial import radial_pair
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,7 @@
 """Work-precision: error against wall time for every numerical choice the user has.
 
 Choices: resolution (cells), the time-step safety factor, the time scheme (``--orders``:
-forward Euler = 1, Heun = 2, SSP-RK3 = 3; vibsand.tableau) and the precision (float32 /
+forward Euler = 1, Heun = 2, SSP-RK3 = 3; vibsand.sim.tableau) and the precision (float32 /
 float64). Two measures of error:
 
 * floquet: the dominant Floquet multiplier of one planar mode against eq13 (exact);
@@ -25,16 +25,17 @@ import time
 
 import numpy as np
 
-from vibsand import argtypes, machine
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import Effects, Ensemble
-from vibsand.validate import monodromy
+from vibsand.cli import argtypes
+from vibsand.sim import machine
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
+from vibsand.sim.validate import monodromy
 
 CASE = dict(q=0.9, v0=2.05, B=0.14, D1=0.37, D2=0.37, omega=1.6)   # near-neutral mode
 
 
 def analytic_dominant(q, v0, B, D1, D2, omega):
-    from vibsand.linear import multipliers
+    from vibsand.theory.linear import multipliers
 
     T = 2 * np.pi / omega
     s = np.asarray(multipliers(q, v0, B, D1, D2, T), dtype=complex).ravel()

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vibsand import argtypes
+from vibsand.cli import argtypes
 
 Bad = argparse.ArgumentTypeError
 

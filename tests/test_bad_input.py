@@ -25,10 +25,10 @@ from hypothesis import strategies as st
 
 from support import scene
 from test_scene import value as garbage  # the parser tests' recursive garbage (tests/ is on sys.path)
-from vibsand.cli import build_parser, main
+from vibsand.cli.main import build_parser, main
 from vibsand.errors import InputError
-from vibsand.params import SPECS as _SPECS
-from vibsand.scene import load_scene, scene_text
+from vibsand.sim.params import SPECS as _SPECS
+from vibsand.scan.scene import load_scene, scene_text
 
 GOOD_SCENE = scene(name="bad-input", periods=4, model__cells=16, record=None, verdict__last=4,
                    parameters={"v0": 0.5, "D1": 0.3, "D2": 0.3, "length": 10.0, "grid": {"omega": [1.5, 2.0]}},
@@ -52,7 +52,7 @@ def files(tmp_path_factory):
 
 
 def cli(argv, capsys):
-    """(exit code, stdout, stderr lines) of vibsand.cli.main in this process, argparse exits included."""
+    """(exit code, stdout, stderr lines) of vibsand.cli.main.main in this process, argparse exits included."""
     try:
         rc = main(argv)
     except SystemExit as e:
@@ -252,9 +252,9 @@ def _listing(d):
 
 @pytest.mark.parametrize("argv,start", BAD, ids=[" ".join(a)[:60] or "(none)" for a, _ in BAD])
 def test_bad_option_exits_2_with_one_line_naming_it_before_any_compute(argv, start, files, capsys, monkeypatch):
-    import vibsand.solver
+    import vibsand.sim.solver
 
-    monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("an ensemble was built"))
+    monkeypatch.setattr(vibsand.sim.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("an ensemble was built"))
     argv = [_fill(a, files) for a in argv]
     before = _listing(files)
     rc, out, lines = cli(argv, capsys)
@@ -366,9 +366,9 @@ SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
 
 @pytest.mark.parametrize("patch,start", SCENE_BAD, ids=[s for _, s in SCENE_BAD])
 def test_bad_scene_field_exits_2_naming_it(patch, start, tmp_path, capsys, monkeypatch):
-    import vibsand.solver
+    import vibsand.sim.solver
 
-    monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("an ensemble was built"))
+    monkeypatch.setattr(vibsand.sim.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("an ensemble was built"))
     d = scene(GOOD_SCENE, **{dotted.replace(".", "__"): val for dotted, val in patch.items()})
     sf = tmp_path / "s.toml"
     sf.write_text(scene_text(d))
@@ -379,8 +379,8 @@ def test_bad_scene_field_exits_2_naming_it(patch, start, tmp_path, capsys, monke
 
 
 def test_builtin_scenes_pass_the_run_time_checks():
-    from vibsand.runner import check_cost, check_memory, steps_per_period
-    from vibsand.scene import builtin_names
+    from vibsand.scan.runner import check_cost, check_memory, steps_per_period
+    from vibsand.scan.scene import builtin_names
 
     for name in builtin_names():
         sc = load_scene(name)

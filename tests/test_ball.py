@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from vibsand import ball
+from vibsand.theory import ball
 from vibsand.errors import InputError
 
 TWO_PI = 2 * math.pi

@@ -1,4 +1,4 @@
-"""vibsand.branch: pseudo-arclength continuation, fold and period-doubling location."""
+"""vibsand.orbit.branch: pseudo-arclength continuation, fold and period-doubling location."""
 from __future__ import annotations
 
 import dataclasses
@@ -6,12 +6,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vibsand.ball import GAMMA_PD
-from vibsand.branch import Branch, Point, continue_branch
-from vibsand.orbit_io import read_branch, write_branch
-from vibsand.shoot import Orbit, floquet, newton
-from vibsand.solver import Effects
-from vibsand.states import load_state
+from vibsand.theory.ball import GAMMA_PD
+from vibsand.orbit.branch import Branch, Point, continue_branch
+from vibsand.io.orbit_io import read_branch, write_branch
+from vibsand.orbit.shoot import Orbit, floquet, newton
+from vibsand.sim.solver import Effects
+from vibsand.io.states import load_state
 
 
 @dataclasses.dataclass(frozen=True)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from support import scene
-from vibsand.cli import main
-from vibsand.scene import scene_text
+from vibsand.cli.main import main
+from vibsand.scan.scene import scene_text
 
 CLI = scene(name="cli", periods=10, parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"omega": [1.5, 2.0]}},
             initial=None, record=None, numerics={"periods_per_launch": 5}, verdict__last=5)
@@ -51,7 +51,7 @@ def test_run_scene_file_then_rerun_recomputes_nothing(scene_file, tmp_path, caps
         np.testing.assert_array_equal(f["obs"][...], obs)
         sessions = __import__("json").loads(f.attrs["sessions"])
     assert len(sessions) == 2
-    from vibsand.machine import cpu_model
+    from vibsand.sim.machine import cpu_model
 
     assert all(s["device"] == "cpu" and s["device_name"] == cpu_model() and s["host"] for s in sessions)
 
@@ -80,12 +80,12 @@ def test_bad_scene_exits_2_with_one_line_naming_the_field(scene_file, tmp_path, 
 
 
 def test_bad_scene_is_refused_before_any_compute(scene_file, tmp_path, monkeypatch):
-    import vibsand.solver
+    import vibsand.sim.solver
 
     def boom(*a, **k):
         raise AssertionError("an ensemble was built for a bad scene")
 
-    monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", boom)
+    monkeypatch.setattr(vibsand.sim.solver.Ensemble, "__init__", boom)
     sf = scene_file(scene_text(scene(CLI, model__effects=["contact", "saturation", "advection"])),
                     stem="bad")  # delta drive + contact
     assert main(["run", str(sf), "-o", str(tmp_path / "o.h5")]) == 2
@@ -122,7 +122,7 @@ def test_existing_output_is_kept_without_overwrite(scene_file, tmp_path, capsys)
 
 
 def test_list_shows_every_builtin_scene_with_its_whole_description(capsys):
-    from vibsand.scene import builtin_names, builtin_path, parse_scene
+    from vibsand.scan.scene import builtin_names, builtin_path, parse_scene
 
     assert main(["run", "--list"]) == 0
     out = capsys.readouterr().out

@@ -9,7 +9,9 @@ import types
 
 import pytest
 
-from vibsand import ball, cli, linear
+from vibsand.theory import ball
+from vibsand.cli import main as cli
+from vibsand.theory import linear
 
 TWO_PI = 2 * math.pi
 FIT = ["--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"]
@@ -97,9 +99,9 @@ def test_floquet_simulate_calls_the_validator_and_reports_the_error(monkeypatch,
         calls.update(kw)
         return {"s_simulated": complex(-1.1, 0.0), "n_cells": 64}
 
-    fake = types.ModuleType("vibsand.validate")
+    fake = types.ModuleType("vibsand.sim.validate")
     fake.simulate_floquet = simulate_floquet
-    monkeypatch.setitem(sys.modules, "vibsand.validate", fake)
+    monkeypatch.setitem(sys.modules, "vibsand.sim.validate", fake)
     out = _json(["theory", "floquet", "--q", "0.5", "--v0", "6"] + FIT + ["--simulate", "--geometry", "radial"], capsys)
     assert calls == dict(q=0.5, v0=6.0, B=0.08, D1=2.1, D2=0.12, omega=1.0, geometry="radial", device="cpu")
     dom = complex(*out["dominant"])
@@ -108,7 +110,7 @@ def test_floquet_simulate_calls_the_validator_and_reports_the_error(monkeypatch,
 
 
 def test_floquet_simulate_without_the_simulator_is_a_clean_error(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "vibsand.validate", None)   # makes the import fail
+    monkeypatch.setitem(sys.modules, "vibsand.sim.validate", None)   # makes the import fail
     assert cli.main(["theory", "floquet", "--q", "0.5", "--v0", "6"] + FIT + ["--simulate"]) == 2
     err = capsys.readouterr().err
     assert "not available" in err and "Traceback" not in err

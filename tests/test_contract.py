@@ -3,7 +3,7 @@ device (cpu, and cuda:0, skipped cleanly without CUDA) in each precision (float3
 
 * an invalid member is frozen and reported, and the other members are untouched;
 * a member of a batch equals the same member run alone, bit for bit, and a rerun is bit-identical;
-* the kernel agrees with the NumPy reference (vibsand.reference.run_reference) to round-off;
+* the kernel agrees with the NumPy reference (vibsand.sim.reference.run_reference) to round-off;
 * on CUDA, the kernel agrees with the CPU's loop kernel to the stated tolerance.
 
 Every case runs the paper's oscillon physics on N = 32 cells (the chunked kernel on the CPU as Warp's
@@ -15,9 +15,9 @@ import pytest
 
 from support import cuda_available
 from vibsand.kernels.observe import OBS
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.reference import run_reference
-from vibsand.solver import Effects, Ensemble
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.reference import run_reference
+from vibsand.sim.solver import Effects, Ensemble
 
 KERNELS = ["loop", "tiled", "chunked"]
 # the chunked kernel's builds are test_chunked.py's (heavy): its cases are left out by -m "not heavy" too

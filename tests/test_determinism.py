@@ -12,8 +12,8 @@ the last test proves it (docs/reliability.md).
 import numpy as np
 import pytest
 
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import Effects, Ensemble
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
 
 M = 8
 N = 32
@@ -163,7 +163,7 @@ def test_the_time_step_floor_does_not_depend_on_the_other_members():
 def test_a_members_drive_does_not_depend_on_the_other_gammas_of_the_batch():
     """ball.attractor's vectorised path converges batch-wise (its last bits depend on the other
     Gammas of the call), so the solver's schedules solve each distinct Gamma alone."""
-    from vibsand.drive import ball_schedule
+    from vibsand.theory.drive import ball_schedule
 
     a = ball_schedule(np.array([3.5]), np.array([1.6]))
     b = ball_schedule(np.array([3.5, 3.6]), np.array([1.6, 1.6]))

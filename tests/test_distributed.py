@@ -12,14 +12,14 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from support import HD_BASE, assert_same, text, write_scene  # noqa: E402
-from vibsand.cli import main  # noqa: E402
-from vibsand.distributed import (  # noqa: E402
+from vibsand.cli.main import main  # noqa: E402
+from vibsand.scan.distributed import (  # noqa: E402
     DaskBackend, claim_slot, dask_backend, default_workers, device_for_slot, guided_chunks, make_chunks,
     plan_local_devices, run_scene_distributed,
 )
 from vibsand.errors import InputError  # noqa: E402
-from vibsand.runner import plan_batches, run_scene  # noqa: E402
-from vibsand.scene import parse_scene
+from vibsand.scan.runner import plan_batches, run_scene  # noqa: E402
+from vibsand.scan.scene import parse_scene
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
@@ -198,7 +198,7 @@ def test_cli_workers_gives_the_single_process_file(reference, tmp_path, capsys):
     with h5py.File(out, "r") as f:
         sess = json.loads(f.attrs["sessions"])[-1]
         assert sess["backend"] == "dask" and len(sess["workers"]) == 2
-    from vibsand.machine import cpu_model
+    from vibsand.sim.machine import cpu_model
 
     assert all(w["device"] == "cpu" and w["device_name"] == cpu_model() for w in sess["workers"])
 
@@ -262,7 +262,7 @@ def test_cli_workers_without_dask_is_a_clean_exit_2(monkeypatch, tmp_path, capsy
 
 
 def test_a_new_worker_cache_is_seeded_with_finished_modules_only(tmp_path):
-    from vibsand.distributed import seed_cache
+    from vibsand.scan.distributed import seed_cache
 
     src, dst = tmp_path / "main", tmp_path / "slot"
     (src / "wp_mod_abc").mkdir(parents=True)
@@ -284,7 +284,7 @@ def test_a_new_worker_cache_is_seeded_with_finished_modules_only(tmp_path):
 def test_vibsand_device_pins_a_worker_in_cuda_runs_only(monkeypatch, tmp_path):
     import warp as wp
 
-    from vibsand.distributed import VibsandWorker
+    from vibsand.scan.distributed import VibsandWorker
 
     monkeypatch.setattr(wp.config, "kernel_cache_dir", wp.config.kernel_cache_dir)  # restored after
     monkeypatch.delenv("WARP_CACHE_PATH", raising=False)

@@ -22,10 +22,10 @@ import pytest
 from support import (
     FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference, sha, text, write_scene,
 )
-from vibsand import store as store_mod
-from vibsand.cli import main
-from vibsand.scene import parse_scene, scene_text
-from vibsand.store import read_datasets
+from vibsand.io import store as store_mod
+from vibsand.cli.main import main
+from vibsand.scan.scene import parse_scene, scene_text
+from vibsand.io.store import read_datasets
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
@@ -77,9 +77,9 @@ def resume(scene_file, out):
 CHILD = textwrap.dedent(r'''
     import os, signal, sys, time
     import numpy as np
-    import vibsand.runner as rn
-    import vibsand.store as st
-    from vibsand.cli import main
+    import vibsand.scan.runner as rn
+    import vibsand.io.store as st
+    from vibsand.cli.main import main
 
     point, k, marker = sys.argv[1], int(sys.argv[2]), sys.argv[3]
     n = {}
@@ -118,7 +118,7 @@ CHILD = textwrap.dedent(r'''
             n["m"] = n.get("m", 0) + 1
             if n["m"] == k:
                 sl = st._rows(np.asarray(idx, dtype=np.int64))
-                from vibsand.verify import digests
+                from vibsand.io.verify import digests
                 self.f["members/digest"][sl] = digests(self.f, sl)   # as mark_done: digests, then flags
                 self.f["members/done"][sl] = 1
                 die()
@@ -406,14 +406,14 @@ def test_a_real_full_disk_at_creation_leaves_nothing(tmp_path, capsys, scene_fil
 @pytest.mark.parametrize("where", ["missing_dir", "through_a_file", "is_a_dir", "read_only_fs"])
 def test_an_unwritable_output_path_is_exit_2_with_one_line_before_any_compute(where, scene_file, tmp_path, capsys,
                                                                              monkeypatch):
-    import vibsand.solver
+    import vibsand.sim.solver
 
     (tmp_path / "afile").write_text("x")
     if where == "read_only_fs":
         _root_mount(tmp_path / "ro", "size=64k,ro")
     path = {"missing_dir": tmp_path / "no" / "such" / "o.h5", "through_a_file": tmp_path / "afile" / "o.h5",
             "is_a_dir": tmp_path, "read_only_fs": tmp_path / "ro" / "o.h5"}[where]
-    monkeypatch.setattr(vibsand.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("computed"))
+    monkeypatch.setattr(vibsand.sim.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("computed"))
     try:
         assert main(["run", str(scene_file), "-o", str(path), "--no-progress"]) == 2
         line = one_error_line(capsys.readouterr().err)
@@ -590,7 +590,7 @@ def test_an_address_space_limit_ends_in_one_line_without_a_traceback(kib, tmp_pa
 def test_the_memory_check_counts_the_address_space_limit(monkeypatch):
     import resource
 
-    from vibsand import runner
+    from vibsand.scan import runner
     from vibsand.errors import InputError
 
     sc = parse_scene(LONG)
@@ -610,7 +610,7 @@ def test_the_memory_check_counts_the_address_space_limit(monkeypatch):
 
 
 def test_a_memory_error_during_the_run_is_one_line(scene_file, tmp_path, monkeypatch, capsys):
-    from vibsand import runner
+    from vibsand.scan import runner
 
     def oom(*a, **kw):
         raise MemoryError("Unable to allocate 1.2 GiB for an array with shape (1000, 2000000, 11)")
@@ -629,7 +629,7 @@ KERNEL_CHILD = textwrap.dedent(r'''
     def fail(*a, **kw):
         raise Exception("CPU kernel build failed with error code 1")
     b.build_cpu = fail
-    from vibsand.cli import main
+    from vibsand.cli.main import main
     sys.exit(main(sys.argv[1:]))
 ''')
 

@@ -1,6 +1,6 @@
 """Hard cases of the batched solver (issue 7, item 1; table in docs/reliability.md).
 
-The catalogue lives in vibsand.hard_cases (scripts/hard_cases.py runs it on its own, with --device).
+The catalogue lives in vibsand.sim.hard_cases (scripts/hard_cases.py runs it on its own, with --device).
 Every case is a small batch pushed to an extreme; each member must either end ok (no
 NaN/Inf, h >= 0, mass drift under the case's stated bound) or end in a clean per-member
 invalid status that leaves the other members bit for bit what the batch without it
@@ -11,9 +11,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vibsand import hard_cases as hc
-from vibsand.drive import EV_KICK, EV_TAKEOFF, ball_schedule, window_events
-from vibsand.params import ParamTable
+from vibsand.sim import hard_cases as hc
+from vibsand.theory.drive import EV_KICK, EV_TAKEOFF, ball_schedule, window_events
+from vibsand.sim.params import ParamTable
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 

@@ -1,12 +1,12 @@
 """Dependencies point one way: an AST walk over vibsand/ and kernels/ (no module is imported).
 
-* no library module imports a command-line module (vibsand/cli*.py), at any level;
+* no library module imports a command-line module (vibsand/cli/), at any level;
 * the store needs no solver: nothing it imports, at any level and transitively, is the
   solver, the runner or a kernel factory;
 * the module-level imports among vibsand's modules have no cycle (a function-level import may
   close one: that is how the few deliberate back references are written);
 * Warp's private API (``warp._src``, a module's loaded executables and cache identifier) is
-  read in vibsand/warp_setup.py only, by the library and the scripts alike.
+  read in vibsand/sim/warp_setup.py only, by the library and the scripts alike.
 
 Function-level imports stay allowed: most are deliberate, so that ``vibsand --help`` and
 ``vibsand theory`` start without numpy-heavy modules, Warp, h5py or matplotlib.
@@ -24,8 +24,9 @@ def _modules() -> dict:
     """dotted name -> path, kernels/ as vibsand.kernels (how it is installed)."""
     out = {}
     for pkg, folder in (("vibsand", ROOT / "vibsand"), ("vibsand.kernels", ROOT / "kernels")):
-        for p in sorted(folder.glob("*.py")):
-            out[pkg if p.stem == "__init__" else f"{pkg}.{p.stem}"] = p
+        for p in sorted(folder.rglob("*.py")):
+            parts = [pkg, *p.relative_to(folder).with_suffix("").parts]
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
     return out
 
 
@@ -59,7 +60,7 @@ IMPORTS = {name: list(_imports(name, path)) for name, path in MODULES.items()}
 
 
 def _is_cli(name: str) -> bool:
-    return name == "vibsand.cli" or name.startswith("vibsand.cli_") or name == "vibsand.__main__"
+    return name == "vibsand.cli" or name.startswith("vibsand.cli.") or name == "vibsand.__main__"
 
 
 def _internal(target: str) -> str | None:
@@ -71,7 +72,8 @@ def _internal(target: str) -> str | None:
 
 def test_the_walk_sees_the_package():
     """Guards the other tests against passing on an empty walk."""
-    assert {"vibsand.solver", "vibsand.store", "vibsand.kernels.step", "vibsand.cli_theory"} <= set(MODULES)
+    assert {"vibsand.sim.solver", "vibsand.io.store", "vibsand.kernels.step", "vibsand.cli.theory"} <= set(MODULES)
+    assert {"vibsand.sim", "vibsand.scan", "vibsand.io", "vibsand.viz", "vibsand.cli", "vibsand.theory"} <= set(MODULES)
     assert ("vibsand.vocabulary", True) in {(t, top) for t, top, _ in IMPORTS["vibsand.kernels.step"]}
 
 
@@ -93,10 +95,10 @@ def _closure(start: str, *, module_level_only: bool) -> set:
     return seen
 
 
-@pytest.mark.parametrize("solver_side", ["vibsand.solver", "vibsand.runner", "vibsand.kernels.step",
+@pytest.mark.parametrize("solver_side", ["vibsand.sim.solver", "vibsand.scan.runner", "vibsand.kernels.step",
                                          "vibsand.kernels.tiled", "vibsand.kernels.chunked"])
 def test_the_store_needs_no_solver(solver_side):
-    assert solver_side not in _closure("vibsand.store", module_level_only=False)
+    assert solver_side not in _closure("vibsand.io.store", module_level_only=False)
 
 
 def test_module_level_imports_have_no_cycle():
@@ -129,19 +131,19 @@ _PRIVATE_WARP = re.compile(r"warp\._src|\bwp\.context\b|\bwarp\.context\b|\.exec
 @pytest.mark.parametrize("folder", ["vibsand", "kernels", "scripts"])
 def test_warp_private_api_only_in_warp_setup(folder):
     bad = []
-    for p in sorted((ROOT / folder).glob("*.py")):
-        if p == ROOT / "vibsand" / "warp_setup.py":
+    for p in sorted((ROOT / folder).rglob("*.py")):
+        if p == ROOT / "vibsand" / "sim" / "warp_setup.py":
             continue
         for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
             code = line.split("#", 1)[0]
             if _PRIVATE_WARP.search(code):
                 bad.append(f"{p.relative_to(ROOT)}:{k}: {line.strip()}")
-    assert bad == [], "Warp's private API outside vibsand/warp_setup.py:\n" + "\n".join(bad)
+    assert bad == [], "Warp's private API outside vibsand/sim/warp_setup.py:\n" + "\n".join(bad)
 
 
 def test_warp_setup_is_where_the_private_api_is_read():
     """The adapter really holds what the other modules no longer touch."""
-    src = (ROOT / "vibsand" / "warp_setup.py").read_text(encoding="utf-8")
+    src = (ROOT / "vibsand" / "sim" / "warp_setup.py").read_text(encoding="utf-8")
     assert "warp._src" in src and "get_module_identifier" in src
 
 

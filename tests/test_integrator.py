@@ -1,7 +1,7 @@
 """The one integrator (kernels/integrator.py) and the tableau it reads.
 
 * the stage and event loop is written once in Warp and once in NumPy;
-* every scheme of vibsand.tableau runs in every kernel form and matches the NumPy reference;
+* every scheme of vibsand.sim.tableau runs in every kernel form and matches the NumPy reference;
 * each scheme converges in dt with the order its tableau claims, measured on the kernels.
 """
 import re
@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vibsand.params import ParamTable
-from vibsand.reference import run_reference
-from vibsand.solver import Effects, Ensemble
-from vibsand.tableau import TABLEAUS
+from vibsand.sim.params import ParamTable
+from vibsand.sim.reference import run_reference
+from vibsand.sim.solver import Effects, Ensemble
+from vibsand.sim.tableau import TABLEAUS
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOOTH = Effects(height_diffusion=True, fluidization=True, advection=True)   # no contact, no stiff repose
@@ -25,7 +25,7 @@ def test_the_stage_and_event_loop_is_written_once_in_warp_and_once_in_numpy():
         return [p.name for p in paths for _ in re.finditer(pattern, p.read_text(encoding="utf-8"), flags=re.M)]
 
     kernels = sorted((ROOT / "kernels").glob("*.py"))
-    numpy_side = sorted((ROOT / "vibsand").glob("*.py"))
+    numpy_side = sorted((ROOT / "vibsand").rglob("*.py"))
     event_loop, stage_loop = r"^\s+while t < te", r"^\s+for \w+ in range\((NST|tab\.stages)\)"
     assert places(kernels, event_loop) == ["integrator.py"]
     assert places(kernels, stage_loop) == ["integrator.py"]
@@ -88,7 +88,7 @@ def test_each_kernel_scheme_converges_in_dt_with_the_order_of_its_tableau():
 def test_ssp_rk3_in_float32_stays_as_close_to_float64_as_heun():
     """The blend ue + a (u0 - ue) keeps its weights summing to 1 in float32 (the rounded 1/3 and
     2/3 of a u0 + (1 - a) ue do not, and the layer drifts: 40x the error after 50 periods)."""
-    from vibsand.params import PAPER_OSCILLON
+    from vibsand.sim.params import PAPER_OSCILLON
 
     pt = ParamTable(dict(PAPER_OSCILLON, length=[40.0], ic_amp=[1.0], ic_width=[2.0], ic_depth=[0.5]))
 

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from support import FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference
-from vibsand import store as store_mod
-from vibsand.cli import main
-from vibsand.journal import Journal, journal_path
-from vibsand.scene import parse_scene, scene_text
+from vibsand.io import store as store_mod
+from vibsand.cli.main import main
+from vibsand.io.journal import Journal, journal_path
+from vibsand.scan.scene import parse_scene, scene_text
 
 # every batch's snapshots and samples of 100 periods: a journal entry of some size
 JOURNAL = scene(name="journal", periods=200, parameters__table=FROZEN_LAST, seeds={"repeats": 2},
@@ -86,7 +86,7 @@ def test_a_journal_batch_of_another_scene_is_ignored_and_removed(files, tmp_path
 def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tmp_path, monkeypatch, capsys):
     sf, ref = files
     out = tmp_path / "o.h5"
-    import vibsand.journal as jm
+    import vibsand.io.journal as jm
 
     calls = {"n": 0}
     real = jm.os.fsync
@@ -113,9 +113,9 @@ def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tm
 # write reaches HDF5 and fails there (as a disk that another program fills, or an EIO, would).
 CHILD = textwrap.dedent('''
     import sys
-    import vibsand.store as st
+    import vibsand.io.store as st
     st._fsize_room = lambda path: None
-    from vibsand.cli import main
+    from vibsand.cli.main import main
     sys.exit(main())
 ''')
 
@@ -145,8 +145,8 @@ def test_efbig_inside_an_hdf5_flush_loses_no_finished_member(fraction, files, tm
 
 NOSPACE_CHILD = textwrap.dedent('''
     import os, sys
-    import vibsand.journal as jn
-    import vibsand.store as st
+    import vibsand.io.journal as jn
+    import vibsand.io.store as st
     st._free_bytes = lambda path: None     # no free-space check: ENOSPC reaches HDF5
     k = int(sys.argv.pop(1))
     n = {"w": 0}
@@ -164,7 +164,7 @@ NOSPACE_CHILD = textwrap.dedent('''
             os.close(fd)
         return r
     jn.Journal.write = write
-    from vibsand.cli import main
+    from vibsand.cli.main import main
     sys.exit(main())
 ''')
 

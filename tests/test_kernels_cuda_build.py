@@ -13,11 +13,11 @@ import pytest
 
 wp = pytest.importorskip("warp")
 
-from vibsand.cuda_build import compile_variant, occupancy  # noqa: E402
+from vibsand.sim.cuda_build import compile_variant, occupancy  # noqa: E402
 from vibsand.kernels.loop import build_kernels  # noqa: E402
 from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
-from vibsand.solver import Effects  # noqa: E402
-from vibsand.warp_setup import nvrtc_archs  # noqa: E402
+from vibsand.sim.solver import Effects  # noqa: E402
+from vibsand.sim.warp_setup import nvrtc_archs  # noqa: E402
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 

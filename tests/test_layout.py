@@ -1,4 +1,4 @@
-"""vibsand.layout: a run's HDF5 file opens in xarray with named dimensions, coordinates, units
+"""vibsand.io.layout: a run's HDF5 file opens in xarray with named dimensions, coordinates, units
 and str strings, through the h5netcdf engine and through vibsand.open."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ pytest.importorskip("h5netcdf", reason="needs the [xarray] extra (xarray, h5netc
 
 import vibsand  # noqa: E402
 from support import run_text, text  # noqa: E402
-from vibsand.runner import run_scene  # noqa: E402
-from vibsand.scene import load_scene  # noqa: E402
+from vibsand.scan.runner import run_scene  # noqa: E402
+from vibsand.scan.scene import load_scene  # noqa: E402
 
 
 @pytest.fixture(scope="module")

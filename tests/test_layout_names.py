@@ -1,10 +1,10 @@
-"""The HDF5 layout is spelled in one module: vibsand/store.py (an AST walk, nothing is imported).
+"""The HDF5 layout is spelled in one module: vibsand/io/store.py (an AST walk, nothing is imported).
 
 Outside it, in vibsand/ and scripts/, no code names a group, dataset or attribute of a vibsand
 file: no string literal that is a path into the layout (``"members/verdict"``,
 ``f"members/params/{name}"``), no h5py object indexed or tested by a literal (``f["obs"]``,
 ``"final" in f``, ``g.get("h")``), no attribute read or written by a literal (``f.attrs["x"]``),
-and no dataset or group created by a literal name. They read through ``vibsand.store.ScanFile``
+and no dataset or group created by a literal name. They read through ``vibsand.io.store.ScanFile``
 and the store's writers instead (docs/hdf5.md describes the layout).
 """
 import ast
@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OWNER = ROOT / "vibsand" / "store.py"
+OWNER = ROOT / "vibsand" / "io" / "store.py"
 #: a path into the layout: a group of the file, a slash and a name
 PATH = re.compile(r"^/?(members|snapshots|final|ramp|shoot|bifurcations|base_params)/[A-Za-z_]{2,}")
 H5_CALLS = {"create_dataset", "create_group", "require_dataset", "require_group", "get"}
@@ -80,12 +80,12 @@ def violations(source: str) -> list:
     return out
 
 
-FILES = sorted(p for p in list((ROOT / "vibsand").glob("*.py")) + list((ROOT / "scripts").glob("*.py")) if p != OWNER)
+FILES = sorted(p for p in list((ROOT / "vibsand").rglob("*.py")) + list((ROOT / "scripts").glob("*.py")) if p != OWNER)
 
 
 def test_the_walk_sees_the_readers_of_the_file():
     names = {p.name for p in FILES}
-    assert {"plot.py", "plot_oscillon.py", "runner.py", "layout.py", "orbit_io.py", "verify.py", "states.py"} <= names
+    assert {"plot.py", "oscillon.py", "runner.py", "layout.py", "orbit_io.py", "verify.py", "states.py"} <= names
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
@@ -122,7 +122,7 @@ def plot(f, i):
 def test_the_check_passes_code_that_reads_through_the_store():
     src = '''
 """Docs may name members/verdict."""
-from vibsand.store import ScanFile
+from vibsand.io.store import ScanFile
 
 def read(path, res, rate):
     with ScanFile.open(path) as sf:

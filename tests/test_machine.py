@@ -1,8 +1,8 @@
-"""vibsand.machine: the one description of a machine that every benchmark's JSON carries."""
+"""vibsand.sim.machine: the one description of a machine that every benchmark's JSON carries."""
 import json
 import os
 
-from vibsand import machine
+from vibsand.sim import machine
 
 KEYS = {"host", "platform", "python", "cpu_model", "cpu_count", "device", "device_name", "time", "argv", "versions"}
 

@@ -1,4 +1,4 @@
-"""The one stage loop (vibsand.numpy_step) runs the schemes of vibsand.tableau.
+"""The one stage loop (vibsand.sim.numpy_step) runs the schemes of vibsand.sim.tableau.
 
 * Heun through the loop is bit for bit the hand-written Heun the NumPy reference and the
   peers ran before the loop existed (0.5 (u + E(E(u))), dt from the first stage's rate);
@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vibsand.numpy_step import blend, ssp_step
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.peers import make_heun_step, make_step
-from vibsand.reference import ReferenceLayer, run_reference
-from vibsand.solver import Effects
-from vibsand.tableau import TABLEAUS
+from vibsand.sim.numpy_step import blend, ssp_step
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.peers import make_heun_step, make_step
+from vibsand.sim.reference import ReferenceLayer, run_reference
+from vibsand.sim.solver import Effects
+from vibsand.sim.tableau import TABLEAUS
 
 
 def _same_bits(a, b):

@@ -13,8 +13,8 @@ import sys
 import pytest
 
 from support import one_error_line, text
-from vibsand.cli import main
-from vibsand.outpath import OutputLock, lock_path
+from vibsand.cli.main import main
+from vibsand.io.outpath import OutputLock, lock_path
 
 SCENE = text(name="outpath", periods=4, model__cells=16, parameters={"length": 10.0, "grid": {"v0": [0.2, 0.9]}},
              initial=None, record=None, numerics={"batch_size": 1, "periods_per_launch": 4, "threads": 1},

@@ -1,10 +1,10 @@
-"""vibsand.params: docs/model.md's parameter table is the one SPECS generates."""
+"""vibsand.sim.params: docs/model.md's parameter table is the one SPECS generates."""
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-from vibsand.params import SPECS, SYMBOLS, markdown_table
+from vibsand.sim.params import SPECS, SYMBOLS, markdown_table
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -14,7 +14,7 @@ def test_model_md_parameter_table_is_generated_from_specs():
     m = re.search(r"<!-- BEGIN parameter table[^>]*-->\n(.*?)\n<!-- END parameter table -->", text, re.S)
     assert m, "docs/model.md has no BEGIN/END parameter table markers"
     assert m.group(1).strip() == markdown_table().strip(), \
-        "docs/model.md's parameter table differs from SPECS: regenerate it with vibsand.params.markdown_table()"
+        "docs/model.md's parameter table differs from SPECS: regenerate it with vibsand.sim.params.markdown_table()"
 
 
 def test_parameter_table_has_a_row_with_symbol_unit_and_default_for_every_spec():

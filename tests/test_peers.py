@@ -1,8 +1,8 @@
-"""The benchmark's peers compute the solver's discrete step (vibsand.peers).
+"""The benchmark's peers compute the solver's discrete step (vibsand.sim.peers).
 
 A throughput ratio means something only if the peer does the same work: one Heun step of the
-peer must equal one step of the NumPy reference of the kernels' scheme (vibsand.reference) to
-round-off (for every scheme of vibsand.tableau), and the PyTorch and JAX peers, where
+peer must equal one step of the NumPy reference of the kernels' scheme (vibsand.sim.reference) to
+round-off (for every scheme of vibsand.sim.tableau), and the PyTorch and JAX peers, where
 installed, must equal the NumPy peer.
 """
 from __future__ import annotations
@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vibsand.params import PAPER_OSCILLON
-from vibsand.numpy_step import ssp_step
-from vibsand.peers import make_heun_step, make_step
-from vibsand.reference import ReferenceLayer
-from vibsand.solver import Effects
+from vibsand.sim.params import PAPER_OSCILLON
+from vibsand.sim.numpy_step import ssp_step
+from vibsand.sim.peers import make_heun_step, make_step
+from vibsand.sim.reference import ReferenceLayer
+from vibsand.sim.solver import Effects
 
 N = 64
 LENGTH = 10.0

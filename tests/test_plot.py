@@ -2,11 +2,11 @@
 import pytest
 
 from support import HD_BASE, HYSTERESIS, scene, text
-from vibsand.cli import main
+from vibsand.cli.main import main
 from vibsand.errors import InputError
-from vibsand.plot import plot_file
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene, scene_text
+from vibsand.viz.plot import plot_file
+from vibsand.scan.runner import run_scene
+from vibsand.scan.scene import parse_scene, scene_text
 
 PLOT = scene(HD_BASE, name="plotscan", parameters__grid={"v0": [0.5, 1.5], "omega": [1.4, 1.6]},
              record={"snapshots": True}, numerics={"periods_per_launch": 6, "threads": 1})
@@ -75,7 +75,7 @@ def test_scan_with_one_varying_parameter_is_drawn_against_it_not_as_a_map_over_s
 
 
 def test_verdict_legend_lists_every_verdict_present_with_its_count():
-    from vibsand.plot import _verdict_handles
+    from vibsand.viz.plot import _verdict_handles
 
     labels = ["invalid", "flat", "oscillon", "several", "extended"]
     handles = _verdict_handles(labels, [1, 1, 1, 4, 2])     # oscillon is a minority at its point
@@ -85,7 +85,7 @@ def test_verdict_legend_lists_every_verdict_present_with_its_count():
 def test_nearly_flat_profiles_are_drawn_as_deviation_from_their_level_with_the_scale_named():
     import numpy as np
 
-    from vibsand.plot import _profile_scale
+    from vibsand.viz.plot import _profile_scale
 
     x = np.linspace(0, 1, 50)
     h = 0.97 + 3e-4 * np.sin(2 * np.pi * x)

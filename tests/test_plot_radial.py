@@ -1,7 +1,7 @@
 """The surface-of-revolution rendering of radial layers writes a picture of the profile."""
 import numpy as np
 
-from vibsand.plot_radial import radial_pair, surface_of_revolution
+from vibsand.viz.radial import radial_pair, surface_of_revolution
 
 
 def test_surface_of_revolution_writes_a_png(tmp_path):
@@ -15,7 +15,7 @@ def test_surface_of_revolution_writes_a_png(tmp_path):
 
 
 def test_vibsand_plot_draws_the_surface_for_a_radial_member(tmp_path):
-    from vibsand.cli import main
+    from vibsand.cli.main import main
 
     scene = tmp_path / "rad.toml"
     scene.write_text("""name = "radial-smoke"

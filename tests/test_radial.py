@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.solver import Effects, Ensemble
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
 
 RADIAL = Effects.oscillon(geometry="radial", boundary="wall")
 
@@ -55,11 +55,11 @@ def test_radial_mode_needs_a_wall_not_a_periodic_boundary():
 
 
 def test_a_radial_oscillon_forms_and_is_localized_period_two_and_steady():
-    """The ensemble search's radial oscillon (vibsand.params.RADIAL_OSCILLON) grows from its
+    """The ensemble search's radial oscillon (vibsand.sim.params.RADIAL_OSCILLON) grows from its
     seeded initial condition: localized, period 2, steady, and thinner inside on average."""
     from vibsand.kernels.observe import OBS
-    from vibsand.params import RADIAL_OSCILLON
-    from vibsand.verdict import OSCILLON, Thresholds, classify
+    from vibsand.sim.params import RADIAL_OSCILLON
+    from vibsand.scan.verdict import OSCILLON, Thresholds, classify
 
     pt = ParamTable({k: np.full(1, v) for k, v in RADIAL_OSCILLON.items()})
     ens = Ensemble(pt, effects=Effects.oscillon(geometry="radial", boundary="wall"), n_cells=128, device="cpu",

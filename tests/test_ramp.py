@@ -8,9 +8,9 @@ import pytest
 from support import scene
 from vibsand.errors import InputError
 from vibsand.kernels.observe import OBS
-from vibsand.ramp import RampSpec, onset_decay, seed_stats, step_summary
-from vibsand.runner import run_group, run_scene
-from vibsand.scene import parse_scene, scene_text
+from vibsand.scan.ramp import RampSpec, onset_decay, seed_stats, step_summary
+from vibsand.scan.runner import run_group, run_scene
+from vibsand.scan.scene import parse_scene, scene_text
 
 # the ball drive below onset: every level must decay back to the noise
 RAMP = scene(name="stable-ramp", periods=None, model__drive="ball", initial={"kind": "flat"}, seeds={"repeats": 2},

@@ -1,11 +1,11 @@
-"""Ensemble.run's recorders (vibsand.recorders): called after every launch window, they get the bits run returns."""
+"""Ensemble.run's recorders (vibsand.sim.recorders): called after every launch window, they get the bits run returns."""
 import numpy as np
 import pytest
 
 from vibsand.errors import InputError
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.recorders import ObsRecorder, ProgressRecorder, Recorder, SnapshotRecorder, StateRecorder
-from vibsand.solver import Effects, Ensemble
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.recorders import ObsRecorder, ProgressRecorder, Recorder, SnapshotRecorder, StateRecorder
+from vibsand.sim.solver import Effects, Ensemble
 
 
 def _mk():

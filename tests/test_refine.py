@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from vibsand.errors import InputError
-from vibsand.refine import Lattice, RefineSpec, crossings, mixed_leaves, point_labels, replay
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene, scene_from_dict
-from vibsand.space import Space
+from vibsand.scan.refine import Lattice, RefineSpec, crossings, mixed_leaves, point_labels, replay
+from vibsand.scan.runner import run_scene
+from vibsand.scan.scene import parse_scene, scene_from_dict
+from vibsand.scan.space import Space
 
 try:
     import tomllib
@@ -227,7 +227,7 @@ def test_refined_members_land_in_the_same_file(refined):
 def test_the_refined_boundary_sits_at_the_linear_onset(refined):
     """Delta drive, no fluidization: a layer below the linear threshold v0_c(omega) of its
     periodic domain's modes stays flat, one well above it makes waves."""
-    from vibsand.linear import neutral_v0
+    from vibsand.theory.linear import neutral_v0
 
     out, _ = refined
     with h5py.File(out, "r") as f:
@@ -262,8 +262,8 @@ def test_refined_run_resumes_bit_for_bit(refined, tmp_path):
 def test_a_crash_inside_an_append_is_rolled_back(refined, tmp_path, monkeypatch):
     from test_runner import assert_same
 
-    from vibsand import store as store_mod
-    from vibsand.store import StoreError
+    from vibsand.io import store as store_mod
+    from vibsand.io.store import StoreError
 
     ref, _ = refined
     out = tmp_path / "crash.h5"
@@ -286,7 +286,7 @@ def test_a_crash_inside_an_append_is_rolled_back(refined, tmp_path, monkeypatch)
 
 
 def test_refined_map_plot(refined, tmp_path):
-    from vibsand.plot import plot_file
+    from vibsand.viz.plot import plot_file
 
     out, _ = refined
     paths = plot_file(out, tmp_path / "figs")

@@ -15,11 +15,12 @@ import time
 import numpy as np
 import pytest
 
-from vibsand import cli, linear
-from vibsand.reproduce import (
+from vibsand.cli import main as cli
+from vibsand.theory import linear
+from vibsand.scan.reproduce import (
     EXPERIMENT_ONSET, FITS, HYSTERESIS, experiment_gamma_c, hysteresis_scene, umbanhowar_swinney_wavelength,
 )
-from vibsand.verdict import Thresholds
+from vibsand.scan.verdict import Thresholds
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 

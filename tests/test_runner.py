@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from support import HD_BASE, HYSTERESIS, RADIAL, assert_same, scene, scene_and_reference, text
-from vibsand.runner import plan_batches, run_group, run_scene
-from vibsand.scene import parse_scene, scene_text
-from vibsand.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
+from vibsand.scan.runner import plan_batches, run_group, run_scene
+from vibsand.scan.scene import parse_scene, scene_text
+from vibsand.scan.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
 
 # the last row's time step collapses at once: frozen, invalid
 SCAN_D = scene(HD_BASE, name="scan", periods=30, seeds={"repeats": 2}, verdict__last=10, record__snapshot_every=3,
@@ -225,9 +225,9 @@ def state_run(file: str, **over) -> str:
 
 
 def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_for_bit(tmp_path):
-    from vibsand.params import SPECS, ParamTable
-    from vibsand.solver import Effects, Ensemble
-    from vibsand.states import load_state, remap
+    from vibsand.sim.params import SPECS, ParamTable
+    from vibsand.sim.solver import Effects, Ensemble
+    from vibsand.io.states import load_state, remap
 
     out = tmp_path / "s.h5"
     sc = parse_scene(state_run("radial-oscillon"))
@@ -254,7 +254,7 @@ def test_resuming_with_a_changed_state_file_is_refused_and_the_same_one_resumes_
     import shutil
 
     from vibsand.errors import InputError
-    from vibsand.states import builtin_state_path
+    from vibsand.io.states import builtin_state_path
 
     src = tmp_path / "osc.h5"
     shutil.copy(builtin_state_path("radial-oscillon"), src)

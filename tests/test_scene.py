@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from support import HD_BASE, scene
 from vibsand.errors import InputError
-from vibsand.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict, scene_text
+from vibsand.scan.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict, scene_text
 
 TINY_D = scene(HD_BASE, name="tiny", periods=20, parameters__grid={"v0": [0.5, 1.5]},
                numerics={"batch_size": 1, "periods_per_launch": 10}, verdict__last=10)
@@ -302,7 +302,7 @@ def test_a_state_scene_carries_the_selected_stored_state():
 def test_a_state_file_is_found_relative_to_the_scene_file(tmp_path):
     import shutil
 
-    from vibsand.states import builtin_state_path
+    from vibsand.io.states import builtin_state_path
 
     (tmp_path / "sub").mkdir()
     shutil.copy(builtin_state_path("radial-oscillon"), tmp_path / "sub" / "osc.h5")

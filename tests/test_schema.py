@@ -6,13 +6,13 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from vibsand.cli import main
+from vibsand.cli.main import main
 from vibsand.errors import InputError
-from vibsand.params import SPECS
-from vibsand.scene import SCHEMA_FILE, builtin_names, builtin_path, scene_from_dict, tomllib
-from vibsand.schema import scene_json_schema, schema_text
-from vibsand.tableau import TIME_ORDERS
-from vibsand.verdict import VERDICTS
+from vibsand.sim.params import SPECS
+from vibsand.scan.scene import SCHEMA_FILE, builtin_names, builtin_path, scene_from_dict, tomllib
+from vibsand.scan.schema import scene_json_schema, schema_text
+from vibsand.sim.tableau import TIME_ORDERS
+from vibsand.scan.verdict import VERDICTS
 from vibsand.vocabulary import EFFECT_NAMES, SCENE_IC_KINDS
 
 ROOT = Path(__file__).resolve().parents[1]

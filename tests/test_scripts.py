@@ -19,8 +19,8 @@ def run_raw(name, *args, tmp_path):
 
 
 def load_json(path, device=None):
-    """A script's --json file, after checking it names the machine it ran on (vibsand.machine)."""
-    from vibsand.machine import describe
+    """A script's --json file, after checking it names the machine it ran on (vibsand.sim.machine)."""
+    from vibsand.sim.machine import describe
 
     doc = json.load(open(path))
     block = doc["machine"]
@@ -45,7 +45,7 @@ def test_bench_throughput_runs_warp_and_numpy_side_by_side(tmp_path):
     assert all(r.get("ok", False) and r["cell_updates_per_s"] > 0 for r in recs)
     assert all(len(r["repeat_walls_s"]) == 2 and r["wall_s"] in r["repeat_walls_s"] for r in recs)
     assert "cell-upd/s" in out
-    # --report reads this file and one written before vibsand.machine (versions kept as "meta" keys)
+    # --report reads this file and one written before vibsand.sim.machine (versions kept as "meta" keys)
     import warp as wp
 
     old = os.path.join(ROOT, "docs", "bench_cpu.json")
@@ -276,7 +276,7 @@ def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cp
 def test_make_states_remakes_the_shipped_radial_oscillon_bit_for_bit(tmp_path):
     import h5py
 
-    from vibsand.states import builtin_state_path
+    from vibsand.io.states import builtin_state_path
 
     out = run_script("make_states.py", "--out", str(tmp_path), tmp_path=tmp_path)
     assert "verdict oscillon" in out

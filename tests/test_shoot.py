@@ -1,4 +1,4 @@
-"""vibsand.shoot: Newton's method on the stroboscopic map, and the Floquet multipliers."""
+"""vibsand.orbit.shoot: Newton's method on the stroboscopic map, and the Floquet multipliers."""
 from __future__ import annotations
 
 import json
@@ -8,11 +8,11 @@ import sys
 import numpy as np
 import pytest
 
-from vibsand import linear
-from vibsand.orbit_io import write_shoot
-from vibsand.shoot import Orbit, jacobian, newton
-from vibsand.solver import Effects
-from vibsand.states import load_state
+from vibsand.theory import linear
+from vibsand.io.orbit_io import write_shoot
+from vibsand.orbit.shoot import Orbit, jacobian, newton
+from vibsand.sim.solver import Effects
+from vibsand.io.states import load_state
 
 pytestmark = pytest.mark.heavy  # Newton on the oscillon and CLI runs: left out by -m "not heavy"
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from vibsand.kernels.observe import OBS
-from vibsand.params import PAPER_OSCILLON, ParamTable
-from vibsand.reference import run_reference
-from vibsand.solver import Effects, Ensemble
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.reference import run_reference
+from vibsand.sim.solver import Effects, Ensemble
 
 NONLINEAR = dict(height_diffusion=True, repose=True, fluidization=True, saturation=True, advection=True)
 GEOMETRIES = [("planar", "periodic"), ("planar", "wall"), ("radial", "wall")]
@@ -324,7 +324,7 @@ def test_tiled_kernel_refuses_a_grid_its_tiles_cannot_hold_and_auto_falls_back()
 
 @pytest.mark.parametrize("n,bd", [(8, 8), (256, 256), (384, 192), (512, 256), (1000, 250), (96, 96)])
 def test_default_block_size_divides_the_grid(n, bd):
-    from vibsand.solver import default_block_dim
+    from vibsand.sim.solver import default_block_dim
 
     assert default_block_dim(n) == bd and n % bd == 0
 
@@ -409,8 +409,8 @@ def test_register_cap_leaves_the_cpu_result_unchanged():
 
 def test_run_equals_its_launches_concatenated_bit_for_bit():
     """Ensemble.run(P, periods_per_launch=k) is the same launches as advance(k) by hand, bit for bit."""
-    from vibsand.params import PAPER_OSCILLON, ParamTable
-    from vibsand.solver import Effects, Ensemble
+    from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+    from vibsand.sim.solver import Effects, Ensemble
 
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=np.array([2.4, 2.6]), length=np.full(2, 20.0), ic_amp=np.full(2, 1.0),
                          noise=np.full(2, 0.01)))
@@ -425,8 +425,8 @@ def test_run_equals_its_launches_concatenated_bit_for_bit():
 
 
 def test_run_reports_the_periods_done_after_each_launch_and_its_bits_do_not_depend_on_it():
-    from vibsand.params import PAPER_OSCILLON, ParamTable
-    from vibsand.solver import Effects, Ensemble
+    from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+    from vibsand.sim.solver import Effects, Ensemble
 
     pt = ParamTable(dict(PAPER_OSCILLON, length=np.full(1, 20.0), ic_amp=np.full(1, 1.0), noise=np.full(1, 0.01)))
     mk = lambda: Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon")  # noqa: E731

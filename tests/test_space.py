@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from vibsand.errors import InputError
-from vibsand.params import SPECS
-from vibsand.space import SeedSpec, build_members, parse_seeds, parse_space
+from vibsand.sim.params import SPECS
+from vibsand.scan.space import SeedSpec, build_members, parse_seeds, parse_space
 
 STRUCT = {"cells": 32, "effects": (), "geometry": "planar", "boundary": "periodic", "drive": "delta",
           "precision": "float32", "ic_kind": "flat"}
@@ -83,7 +83,7 @@ def test_lhs_has_one_sample_per_stratum_per_dimension(n):
 
 
 def test_latin_hypercube_puts_one_point_in_every_stratum_of_every_axis_and_follows_the_generator():
-    from vibsand.space import latin_hypercube
+    from vibsand.scan.space import latin_hypercube
 
     u = latin_hypercube(np.random.default_rng(3), 50, 4)
     assert u.shape == (50, 4) and np.all((u >= 0) & (u < 1))

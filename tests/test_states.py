@@ -5,8 +5,8 @@ import pytest
 
 from support import HD, run_text, text
 from vibsand.errors import InputError
-from vibsand.params import SPECS
-from vibsand.states import builtin_state_names, load_state, remap
+from vibsand.sim.params import SPECS
+from vibsand.io.states import builtin_state_names, load_state, remap
 
 def _tiny(path, geometry="radial", final=True):
     """Two members, still and kicked, of 16 cells for 6 periods."""
@@ -163,7 +163,7 @@ def test_remap_to_a_larger_domain_pads_with_the_outer_layer():
 
 
 def test_the_state_s_parameter_table_restarts_it_exactly(tiny):
-    from vibsand.solver import Ensemble
+    from vibsand.sim.solver import Ensemble
 
     st = load_state(tiny, member=1)
     t = st.table(2, noise=0.0)

@@ -7,10 +7,10 @@ import pytest
 from support import run_text, scene
 from vibsand.errors import InputError
 from vibsand.kernels.observe import NOBS, OBS_NAMES
-from vibsand.params import SPECS
-from vibsand.runner import run_scene
-from vibsand.scene import parse_scene, scene_text
-from vibsand.store import effect_mask, mask_effects, open_output
+from vibsand.sim.params import SPECS
+from vibsand.scan.runner import run_scene
+from vibsand.scan.scene import parse_scene, scene_text
+from vibsand.io.store import effect_mask, mask_effects, open_output
 
 STORE = scene(name="store", parameters__grid={"v0": [0.2, 0.4, 0.6]}, record__snapshot_every=None)
 TEXT = scene_text(STORE)
@@ -123,8 +123,8 @@ def test_unwritable_paths_are_clean_errors(tmp_path, where):
 
 def test_no_member_is_done_before_its_data(tmp_path, monkeypatch):
     """Fail the write of the second batch: the first batch stays done, the second is not."""
-    from vibsand import store as store_mod
-    from vibsand.store import StoreError
+    from vibsand.io import store as store_mod
+    from vibsand.io.store import StoreError
 
     calls = {"n": 0}
     orig = store_mod.Store.write_batch
@@ -150,7 +150,7 @@ def test_no_member_is_done_before_its_data(tmp_path, monkeypatch):
 def test_differing_datasets_sees_one_flipped_bit_and_nan_payloads(tmp_path):
     import h5py
 
-    from vibsand.store import differing_datasets
+    from vibsand.io.store import differing_datasets
 
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
     x = np.array([1.0, np.nan, 3.0])

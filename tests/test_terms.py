@@ -14,10 +14,10 @@ import pytest
 import warp as wp
 
 from vibsand.errors import InputError
-from vibsand.params import ParamTable
-from vibsand.reference import run_reference
-from vibsand.solver import Effects, Ensemble
-from vibsand.terms import VelocityTerm, register, registered, unregister
+from vibsand.sim.params import ParamTable
+from vibsand.sim.reference import run_reference
+from vibsand.sim.solver import Effects, Ensemble
+from vibsand.sim.terms import VelocityTerm, register, registered, unregister
 
 ROOT = Path(__file__).resolve().parents[1]
 

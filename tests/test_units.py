@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from vibsand import cli, units
+from vibsand.cli import main as cli
+from vibsand.theory import units
 from vibsand.errors import InputError
 
 

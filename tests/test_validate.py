@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from vibsand.validate import monodromy, simulate_floquet
+from vibsand.sim.validate import monodromy, simulate_floquet
 
 
 def analytic_dominant(q, v0, B, D1, D2, omega):
-    """eq13 of the paper, written out here independently of vibsand.linear."""
+    """eq13 of the paper, written out here independently of vibsand.theory.linear."""
     T = 2 * np.pi / omega
     g1, g2 = -D1 * q * q, -B - D2 * q * q
     s1, s2 = np.exp(g1 * T), np.exp(g2 * T)

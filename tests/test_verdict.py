@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vibsand.kernels.observe import NOBS, OBS
-from vibsand.verdict import EXTENDED, FLAT, INVALID, OSCILLON, SEVERAL, Thresholds, classify
+from vibsand.scan.verdict import EXTENDED, FLAT, INVALID, OSCILLON, SEVERAL, Thresholds, classify
 
 K, L = 40, 40.0
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from support import assert_same, scene_and_reference, text
-from vibsand.cli import main
+from vibsand.cli.main import main
 
 SCENE = text(name="verify", parameters__grid={"v0": [0.2, 0.5, 0.9, 1.5, 1.8, 2.2]})
 
@@ -103,7 +103,7 @@ def test_verify_refuses_a_file_that_is_not_a_vibsand_output(tmp_path, capsys):
 
 
 def test_verify_refuses_a_file_that_a_run_is_writing(files, tmp_path, capsys):
-    from vibsand.outpath import OutputLock
+    from vibsand.io.outpath import OutputLock
 
     _, ref = files
     out = tmp_path / "live.h5"

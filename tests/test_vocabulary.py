@@ -10,7 +10,7 @@ import pytest
 
 from vibsand import vocabulary
 from vibsand.errors import InputError
-from vibsand.params import IC_PARAMS, PARAM_COLUMNS, SPECS
+from vibsand.sim.params import IC_PARAMS, PARAM_COLUMNS, SPECS
 from vibsand.vocabulary import EFFECT_NAMES, EVENT_KINDS, IC_KINDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,7 +42,7 @@ def test_effect_has_its_kernel_module_and_a_compile_time_switch(name):
 
 
 def _reference_outputs(effects):
-    from vibsand.reference import ReferenceLayer
+    from vibsand.sim.reference import ReferenceLayer
 
     n = 32
     params = {k: s.default for k, s in SPECS.items()}
@@ -58,7 +58,7 @@ def _reference_outputs(effects):
 
 @pytest.mark.parametrize("name", EFFECT_NAMES)
 def test_turning_an_effect_off_changes_the_numpy_reference(name):
-    from vibsand.solver import Effects
+    from vibsand.sim.solver import Effects
 
     on = _reference_outputs(Effects.from_names(EFFECT_NAMES))
     off = _reference_outputs(Effects.from_names([e for e in EFFECT_NAMES if e != name]))
@@ -67,14 +67,14 @@ def test_turning_an_effect_off_changes_the_numpy_reference(name):
 
 @pytest.mark.parametrize("name", EFFECT_NAMES)
 def test_scene_schema_accepts_each_registered_effect(name):
-    from vibsand.scene import parse_scene
+    from vibsand.scan.scene import parse_scene
 
     sc = parse_scene(f'name = "one"\nperiods = 4\n[model]\ncells = 16\neffects = ["{name}"]\n')
     assert sc.members.structural["effects"][0] == (name,)
 
 
 def test_scene_schema_refuses_an_unregistered_effect_naming_the_known_ones():
-    from vibsand.scene import parse_scene
+    from vibsand.scan.scene import parse_scene
 
     with pytest.raises(InputError) as e:
         parse_scene('name = "one"\nperiods = 4\n[model]\ncells = 16\neffects = ["gravity"]\n')
@@ -83,7 +83,10 @@ def test_scene_schema_refuses_an_unregistered_effect_naming_the_known_ones():
 
 
 def test_the_package_uses_the_one_definition():
-    from vibsand import drive, schema, solver, store
+    from vibsand.theory import drive
+    from vibsand.scan import schema
+    from vibsand.sim import solver
+    from vibsand.io import store
     from vibsand.kernels import step
 
     assert solver.EFFECT_NAMES is schema.EFFECT_NAMES is store.EFFECT_NAMES is EFFECT_NAMES
@@ -102,14 +105,15 @@ def test_parameter_columns_are_the_specs_and_the_ic_kind():
 
 
 def test_the_ic_parameters_are_defined_once():
-    from vibsand import plot_oscillon, scene
+    from vibsand.viz import oscillon as plot_oscillon
+    from vibsand.scan import scene
 
     assert scene.IC_PARAMS is plot_oscillon.IC_NAMES is IC_PARAMS
 
 
 def test_every_drive_event_kind_is_generated():
     """No kernel branch for an event kind nothing generates (the old kind 4, EV_LAND)."""
-    from vibsand.drive import delta_schedule, ball_schedule, window_events
+    from vibsand.theory.drive import delta_schedule, ball_schedule, window_events
 
     seen = set()
     sched = ball_schedule(np.array([3.0]), np.array([1.6]))

@@ -1,13 +1,13 @@
-"""vibsand.warp_setup: Warp starts quietly, and a CPU run does not print a missing-driver warning."""
+"""vibsand.sim.warp_setup: Warp starts quietly, and a CPU run does not print a missing-driver warning."""
 import os
 import subprocess
 import sys
 
 import pytest
 
-from vibsand import warp_setup
+from vibsand.sim import warp_setup
 from vibsand.errors import InputError
-from vibsand.runner import check_device
+from vibsand.scan.runner import check_device
 
 
 class FakeWarp:
@@ -45,7 +45,7 @@ def test_fd_2_is_restored_after_a_failing_start(capfd):
 
 
 def test_starting_vibsand_prints_nothing_about_a_missing_driver():
-    code = "from vibsand.warp_setup import warp; wp = warp(); wp.get_device('cpu')"
+    code = "from vibsand.sim.warp_setup import warp; wp = warp(); wp.get_device('cpu')"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert warp_setup.NO_DRIVER_LINE not in res.stderr and res.stderr.strip() == b"", res.stderr

@@ -5,13 +5,13 @@ The scene parser, the solver, the store, the NumPy reference and the Warp kernel
 (``vibsand.kernels``) all import these from here, so adding an effect or an event kind is one
 edit. This module imports nothing beyond the standard library and ``vibsand.errors``, so any
 module may import it without a cycle and without starting Warp. The parameter columns of the
-kernels' per-member table are derived from ``vibsand.params.SPECS`` (``PARAM_COLUMNS`` there).
+kernels' per-member table are derived from ``vibsand.sim.params.SPECS`` (``PARAM_COLUMNS`` there).
 """
 from __future__ import annotations
 
 import re
 
-from .errors import InputError
+from vibsand.errors import InputError
 
 __all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
            "IC_OSCILLON", "IC_GIVEN", "SCENE_IC_KINDS", "GEOMETRIES", "BOUNDARIES", "DRIVES", "PRECISIONS",
@@ -19,11 +19,11 @@ __all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", 
            "canonical_device", "normalize_device"]
 
 #: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
-#: each has its term in vibsand/kernels/<module>.py and in vibsand/reference.py, and a row in
+#: each has its term in vibsand/kernels/<module>.py and in vibsand/sim/reference.py, and a row in
 #: docs/model.md's effect table (tests/test_vocabulary.py checks all four)
 EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
 
-#: the kinds of drive event a launch window hands the kernels (vibsand.drive builds them)
+#: the kinds of drive event a launch window hands the kernels (vibsand.theory.drive builds them)
 EV_KICK = 1      # impact: kick with strength ev_val, the layer lands (contact starts)
 EV_TAKEOFF = 2   # take-off: contact ends
 EV_STROBE = 3    # stroboscopic sample into obs slot ev_slot; snapshot slot int(ev_val) (-1: none)
@@ -46,7 +46,7 @@ PRECISIONS = ("float32", "float64")
 #: a member's status code (the kernels' ST_* constants) and its name
 STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collapsed"}
 
-#: the verdict classes of a member (vibsand.verdict), its verdict code being the index
+#: the verdict classes of a member (vibsand.scan.verdict), its verdict code being the index
 VERDICTS = ("invalid", "flat", "oscillon", "several", "extended")
 
 #: how a device is spelled in a scene or on the command line

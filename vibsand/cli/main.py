@@ -1,0 +1,110 @@
+"""The `vibsand` command line: one entry point, one subcommand per job.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``; heavy imports
+happen inside the command functions so that `vibsand --help` and the theory commands
+start quickly. Any :class:`vibsand.errors.InputError` ends the program with one line on
+stderr and exit code 2, and so does a malformed command line (argparse's own errors, kept to one
+line); an I/O error (:class:`OSError`: a full disk, a file that cannot be written) ends it with
+one line and exit code 1. No traceback either way.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from vibsand import __version__
+from vibsand.errors import InputError
+
+__all__ = ["main", "build_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (``vibsand: error: ...``, exit code 2), like InputError.
+
+    Sub-parsers are made with the class of their parent, so every subcommand inherits it.
+    """
+
+    def error(self, message):
+        self.exit(2, f"vibsand: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _one_line(s) -> str:
+    return " ".join(str(s).split())
+
+
+# modules that provide register(subparsers); order is the order in --help
+_COMMAND_MODULES = ["vibsand.cli.theory", "vibsand.cli.units", "vibsand.cli.run", "vibsand.cli.plot", "vibsand.cli.shoot",
+                    "vibsand.cli.reproduce", "vibsand.cli.verify"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="vibsand",
+        description="Batched ensemble simulator for the Eggers-Riecke continuum model of vibrated sand.",
+    )
+    p.add_argument("--version", action="version", version=f"vibsand {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in _COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:  # a command module not written yet
+            if e.name == name:
+                continue
+            raise
+        mod.register(sub)
+    return p
+
+
+def _stdout_to_devnull() -> None:
+    """Point fd 1 at /dev/null so that the interpreter's final flush of stdout cannot fail again."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError):  # pragma: no cover - stdout without a descriptor (captured)
+        pass
+
+
+def _limits_note() -> str:
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return ""
+    out = []
+    for lim, name in ((resource.RLIMIT_AS, "ulimit -v"), (resource.RLIMIT_DATA, "ulimit -d")):
+        soft = resource.getrlimit(lim)[0]
+        if soft != resource.RLIM_INFINITY:
+            out.append(f"{name} = {soft // 1024} KiB")
+    return f" (process limit {', '.join(out)})" if out else ""
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except InputError as e:
+        print(f"vibsand: error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # the reader of stdout went away (`vibsand run --list | head`): stop quietly
+        _stdout_to_devnull()
+        return 141              # as a shell reports a process ended by SIGPIPE
+    except OSError as e:  # I/O after validation: a full disk, a path that went away, ...
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"vibsand: error: {_one_line(where + (e.strerror or str(e) or type(e).__name__))}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("vibsand: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError as e:  # an allocation beyond the memory (or ulimit -v / -d) left: one line
+        print(f"vibsand: error: out of memory{': ' + _one_line(e) if str(e) else ''}"
+              f"{_limits_note()}; members finished so far are kept: rerun to resume", file=sys.stderr)
+        return 1
+    return int(rc or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

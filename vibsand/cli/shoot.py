@@ -1,0 +1,170 @@
+"""`vibsand shoot` and `vibsand continue`: periodic states, their stability and their branches.
+
+    vibsand shoot FILE.h5 --member K [--periods 2] [-o OUT.h5] [--json]
+    vibsand continue FILE.h5 --member K --param NAME --to VALUE [--step DS] -o BRANCH.h5 [--json]
+
+FILE.h5 is any file of states: a `vibsand run` output (the member's final state), a shoot
+output, a branch file (one member per branch point), or a built-in state name such as
+``radial-oscillon``. The method is in ``vibsand.orbit.shoot`` and ``vibsand.orbit.branch``; the output
+layout in ``vibsand.io.orbit_io``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from vibsand.errors import InputError, check_range
+
+
+def register(sub) -> None:
+    common = dict(formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p = sub.add_parser("shoot", help="Newton's method for a periodic state, and its Floquet multipliers",
+                       description="Converge the periodic state of the p-period stroboscopic map from a stored "
+                                   "state (Newton's method in float64, the Jacobian as one ensemble launch), and "
+                                   "report its Floquet multipliers and stability.", **common)
+    _source_args(p)
+    p.add_argument("--tol", type=float, default=1e-10, help="relative residual ||P^p(u) - u|| / ||u|| (default 1e-10)")
+    p.add_argument("--max-iter", type=int, default=12, help="Newton iterations at most (default 12)")
+    p.add_argument("-o", "--output", default=None, help="write the periodic state and its multipliers (HDF5)")
+    p.set_defaults(func=cmd_shoot)
+    c = sub.add_parser("continue", help="pseudo-arclength continuation of a periodic state in one parameter",
+                       description="Follow a periodic state in one parameter (around folds), with its stability, "
+                                   "and locate folds and period doublings.", **common)
+    _source_args(c)
+    c.add_argument("--param", required=True, help="the parameter: gamma, omega, D1, D2, B0, B1, kappa, eta, v_f, p1, p2")
+    c.add_argument("--to", type=float, required=True, help="continue until the parameter reaches this value")
+    c.add_argument("--step", type=float, default=0.02, help="first arclength step (default 0.02)")
+    c.add_argument("--max-step", type=float, default=0.1, help="largest arclength step (default 0.1)")
+    c.add_argument("--max-points", type=int, default=200, help="branch points at most (default 200)")
+    c.add_argument("-o", "--output", required=True, help="branch file (HDF5; `vibsand plot` draws it)")
+    c.set_defaults(func=cmd_continue)
+
+
+def _source_args(p) -> None:
+    p.add_argument("file", metavar="FILE.h5", help="a file of states (run output, shoot or branch file) or a built-in "
+                                                  "state name (radial-oscillon)")
+    p.add_argument("--member", type=int, default=None, help="the member whose final state starts (default 0)")
+    p.add_argument("--select", default=None, help="instead of --member: the first member with this verdict, e.g. oscillon")
+    p.add_argument("--periods", type=int, default=2, help="p, drive periods of the orbit (default 2)")
+    p.add_argument("--device", default="cpu", help="Warp device of the launches (default cpu)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+
+
+def _check_output(path) -> None:
+    """-o must name a regular file (or nothing) in an existing folder: checked before any compute."""
+    from pathlib import Path
+
+    from vibsand.io.outpath import check_kind
+
+    p = Path(path)
+    check_kind(p, overwrite=True, field="-o")
+    if not p.parent.is_dir():
+        raise InputError("-o", str(path), "its folder does not exist")
+    if not os.access(p.parent, os.W_OK):
+        raise InputError("-o", str(path), "its folder is not writable")
+
+
+def _orbit(args):
+    from vibsand.scan.runner import check_device
+    from vibsand.orbit.shoot import Orbit
+    from vibsand.io.states import load_state
+
+    check_range("--periods", args.periods, 1, 64)
+    if args.output:
+        _check_output(args.output)
+    device = check_device(args.device)
+    st = load_state(args.file, member=args.member, select=args.select,
+                    fields={"file": "FILE.h5", "member": "--member", "select": "--select"})
+    orbit = Orbit(st.params, st.effects, st.cells, periods=args.periods, drive=st.drive, device=device)
+    u0 = orbit.pack(st.h, st.v)
+    return st, orbit, u0
+
+
+def _say(args, msg: str) -> None:
+    if not args.quiet:
+        print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
+
+
+def cmd_shoot(args) -> int:
+    from vibsand.io.orbit_io import write_shoot
+    from vibsand.orbit.shoot import newton, state_verdicts
+
+    check_range("--max-iter", args.max_iter, 0, 100)
+    check_range("--tol", args.tol, 0.0, 1.0, lo_open=True)
+    st, orbit, u0 = _orbit(args)
+    _say(args, f"shooting: {st.source} member {st.member} ({st.effects.geometry}, {orbit.cells} cells, "
+               f"{orbit.size} unknowns), period {orbit.periods}; one Jacobian = one launch of {orbit.size + 1} members")
+    t0 = time.perf_counter()
+    res = newton(orbit, u0, tol=args.tol, max_iter=args.max_iter,
+                 progress=lambda i, r: _say(args, f"  iteration {i}: relative residual {r:.3e}"))
+    wall = time.perf_counter() - t0
+    verdict = state_verdicts(orbit, res.u)[0]
+    out = res.to_json(orbit)
+    out.update(verdict=verdict, wall_s=wall, jacobian_s=res.jacobian_s, source=st.source, member=st.member)
+    if args.output:
+        write_shoot(args.output, orbit, res, verdict, source=f"{st.source} member {st.member}")
+        out["output"] = args.output
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        fl = res.floquet
+        print(("converged" if res.converged else "NOT converged: " + res.reason)
+              + f" after {res.iterations} Newton steps ({wall:.1f} s); amplitude {res.amplitude:.6g}, verdict {verdict}")
+        print(f"neutral multiplier (mass) {fl.neutral.real:.8f}")
+        print("leading multipliers of the constant-mass map: " + ", ".join(_fmt(s) for s in fl.multipliers[:6]))
+        print(f"largest |s| = {fl.max_multiplier:.6f}: " + ("stable" if fl.stable else "unstable"))
+        if args.output:
+            print(f"wrote {args.output}")
+    return 0 if res.converged else 1
+
+
+def _fmt(s) -> str:
+    return f"{s.real:+.6f}" + (f"{s.imag:+.6f}i" if abs(s.imag) > 0 else "")
+
+
+def cmd_continue(args) -> int:
+    from vibsand.orbit.branch import CONTINUABLE, continue_branch
+    from vibsand.io.orbit_io import write_branch
+    from vibsand.orbit.shoot import state_verdicts
+
+    if args.param not in CONTINUABLE:
+        raise InputError("--param", args.param, "must be one of " + ", ".join(CONTINUABLE))
+    check_range("--max-points", args.max_points, 2, 100000)
+    check_range("--step", args.step, 0.0, 1.0, lo_open=True)
+    check_range("--max-step", args.max_step, args.step, 1.0)
+    if args.param == "gamma":
+        from vibsand.theory.ball import GAMMA_PD
+
+        check_range("--to", args.to, 1.0, GAMMA_PD)
+    else:
+        check_range("--to", args.to, 0.0, None)
+    st, orbit, u0 = _orbit(args)
+    from vibsand.sim.params import SPECS
+
+    SPECS[args.param].check(args.to, "--to: ")
+    _say(args, f"continuing {st.source} member {st.member} in {args.param} from {orbit.params[args.param]:g} "
+               f"towards {args.to:g} (p = {orbit.periods}, {orbit.size} unknowns)")
+    t0 = time.perf_counter()
+
+    def progress(p):
+        _say(args, f"  {args.param} = {p.lam:.6f}  amplitude {p.amplitude:.5f}  max |s| {p.floquet.max_multiplier:.4f}"
+                   f"  {'stable' if p.stable else 'unstable'}  ({time.perf_counter() - t0:.0f} s)")
+
+    br = continue_branch(orbit, u0, args.param, args.to, ds=args.step, ds_max=args.max_step,
+                         max_points=args.max_points, progress=progress)
+    verdicts = state_verdicts(orbit, np.array([p.u for p in br.points]), param=args.param, values=br.values)
+    write_branch(args.output, orbit, br, verdicts, source=f"{st.source} member {st.member}")
+    out = br.to_json()
+    out.update(output=args.output, verdicts=verdicts)
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        for b in br.bifurcations:
+            print(f"{b['kind']} at {args.param} = {b['param']:.6f} (amplitude {b['amplitude']:.4f})")
+        print(f"{len(br.points)} points in {br.wall_s:.0f} s; stopped: {br.stop_reason}; wrote {args.output}")
+    return 0

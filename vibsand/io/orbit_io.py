@@ -1,0 +1,79 @@
+"""Files of periodic states: the output of `vibsand shoot` and `vibsand continue`.
+
+Both write the member layout of a run's output (docs/hdf5.md: ``/members`` with every
+parameter, the grid and structural settings, a verdict, and ``/final/h``, ``/final/v``,
+``/final/t``), so that ``vibsand.io.states.load_state`` (and with it ``[initial] kind =
+"state"``, `vibsand shoot` and `vibsand continue`) reads a converged state or any point of
+a branch exactly as it reads a member of a run. On top of it:
+
+* a shoot file (root attr ``format = "vibsand-states"``) has one member, the periodic state,
+  and the group ``/shoot``: ``residuals`` (iterations + 1,), ``multipliers`` (k, 2) as
+  [re, im] sorted by |s|, ``neutral`` (2,), and attrs ``converged``, ``iterations``,
+  ``max_multiplier``, ``stable``, ``amplitude``, ``periods``, ``reason``;
+* a branch file (``format = "vibsand-branch"``) has one member per branch point and, at the
+  root, ``values`` (K,) of the continued parameter (attr ``param``), ``amplitude`` (K,),
+  ``stable`` (K,) uint8, ``max_multiplier`` (K,), ``multipliers`` (K, k, 2), ``arclength``
+  (K,), the group ``base_params`` (one scalar per parameter of the starting state) and the
+  group ``bifurcations`` with ``param`` (B,) and ``kind`` (B,) str (``vibsand.orbit.branch.
+  BIFURCATION_KINDS``), ``amplitude`` (B,) and ``multiplier`` (B, 2).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from vibsand.errors import InputError
+from vibsand.io.store import BRANCH_FORMAT, STATES_FORMAT, ScanFile, put_branch, put_shoot, read_branch_file, write_states_file
+
+__all__ = ["write_states", "write_shoot", "write_branch", "read_branch"]
+
+
+def write_states(path, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None = None, extra=None) -> None:
+    """Write the member layout for states U (K, n) of `orbits` (one Orbit per row), atomically.
+
+    verdicts: (K,) verdict names (a name outside vibsand.scan.verdict.VERDICTS, e.g. "not run", is stored
+    as -1). extra(f): a callback that adds the file's own groups (vibsand.io.store.put_shoot, put_branch).
+    """
+    import h5py
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with h5py.File(tmp, "w") as f:
+            write_states_file(f, fmt=fmt, orbits=orbits, U=U, t=t, verdicts=verdicts, attrs=attrs)
+            if extra is not None:
+                extra(f)
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise InputError("-o", str(path), f"cannot be written: {e.strerror or e}") from None
+
+
+def write_shoot(path, orbit, result, verdict: str, *, top: int = 16, source: str = "") -> None:
+    """One converged (or last) state of ``vibsand.orbit.shoot.newton`` and its multipliers."""
+    t = (1.0 + orbit.strobe_phase) * 2.0 * np.pi / orbit.params["omega"]
+    write_states(path, fmt=STATES_FORMAT, orbits=[orbit], U=result.u[None], t=t, verdicts=[verdict],
+                 attrs=dict(source=source, periods=orbit.periods), extra=lambda f: put_shoot(f, orbit, result, top))
+
+
+def write_branch(path, orbit, branch, verdicts, *, top: int = 16, source: str = "") -> None:
+    """Every point of a ``vibsand.orbit.branch.Branch`` as a member, with the branch's datasets."""
+    pts = branch.points
+    orbits = [orbit.with_param(branch.param, p.lam) for p in pts]
+    k = max(1, min(top, min(p.floquet.multipliers.size for p in pts)))
+    t = (1.0 + orbit.strobe_phase) * 2.0 * np.pi / np.array([o.params["omega"] for o in orbits])
+    write_states(path, fmt=BRANCH_FORMAT, orbits=orbits, U=np.array([p.u for p in pts]), t=t, verdicts=verdicts,
+                 attrs=dict(source=source, periods=orbit.periods), extra=lambda f: put_branch(f, orbit, branch, k))
+
+
+def read_branch(path) -> dict:
+    """A branch file's datasets: param, values, amplitude, stable, max_multiplier, bifurcations
+    (list of {param, kind, amplitude}), base_params, stop_reason."""
+    with ScanFile.open(path, field="branch", formats=(BRANCH_FORMAT,),
+                       wrong="is not a branch file of `vibsand continue` (format 'vibsand-branch')") as f:
+        return read_branch_file(f.f)

@@ -1,0 +1,1416 @@
+"""The HDF5 output of a run: created whole at the start, filled batch by batch, resumable.
+
+The layout is documented in docs/hdf5.md. How the file stays usable when the process dies:
+
+* it is created complete (every dataset at full size) in a temporary file that is renamed
+  into place, so a file at the output path is always a whole vibsand file;
+* big per-member arrays (observables, snapshots, final state) are chunked one member per
+  chunk and compressed: each chunk is written once, when its member's batch ends;
+* small per-member arrays (status, verdict, done, ...) are contiguous and overwritten in
+  place;
+* the metadata cache does not evict, so metadata reaches the disk only at a flush; after
+  every batch the data is flushed and fsync'ed, then the batch's ``done`` flags are set and
+  flushed and fsync'ed again. A member is marked done only after its data is durable;
+* HDF5 that runs out of disk space in the middle of a write or flush leaves a file that no
+  longer opens (measured: "addr overflow" on open, docs/reliability.md), so every write that can
+  grow the file first checks that the device has room for it plus ``RESERVE_BYTES``, and stops
+  with a :class:`StoreError` before writing anything otherwise.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import errno as _errno
+import json
+import os
+import platform
+import re
+from pathlib import Path
+
+import numpy as np
+
+from vibsand.errors import InputError
+from vibsand.vocabulary import EFFECT_NAMES, STATUS_NAMES
+
+__all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
+           "mask_effects", "in_use", "read_datasets", "differing_datasets", "label", "open_xarray", "x_coordinate"]
+
+FORMAT = "vibsand-scan"
+FORMAT_VERSION = 3  # 2: members/round; a [refine] scene's member axis grows. 3: members/digest, Fletcher-32
+_STR = "S16"
+_GZIP = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
+#: free space kept beyond what a write adds (HDF5 metadata, chunk index, session records)
+RESERVE_BYTES = 1 << 20
+#: the same under a file-size limit (ulimit -f), where the growth of the file itself is measured
+FSIZE_RESERVE_BYTES = 64 << 10
+#: errno values that mean "the device cannot take the data", not "the path is wrong"
+_FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
+
+
+#: the done flags and digests of the members (vibsand.io.verify)
+DONE = "members/done"
+DIGEST = "members/digest"
+_DIGEST_RAMP = ("ramp/amp", "ramp/flat", "ramp/onset", "ramp/decay")
+_DIGEST_SKIP = (DONE, DIGEST)
+
+
+def digest_datasets(f) -> list:
+    """The datasets a member's digest covers (member axis first), sorted by their path."""
+    import h5py
+
+    m = int(f.attrs["n_members"])
+    out = []
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset) and obj.ndim >= 1 and obj.shape[0] == m:
+            out.append(obj)
+
+    f["members"].visititems(lambda n, o: visit("members/" + n, o))
+    for name in ("obs", "snapshots/h", "snapshots/v", "final/h", "final/v", "final/t") + _DIGEST_RAMP:
+        if name in f:
+            visit(name, f[name])
+    return sorted((d for d in out if d.name.lstrip("/") not in _DIGEST_SKIP), key=lambda d: d.name)
+
+
+#: the other vibsand files with the member layout: `vibsand shoot` and `vibsand continue` (vibsand.io.orbit_io)
+STATES_FORMAT = "vibsand-states"
+BRANCH_FORMAT = "vibsand-branch"
+#: every format whose members a state can be loaded from (vibsand.io.states)
+STATE_FORMATS = (FORMAT, STATES_FORMAT, BRANCH_FORMAT)
+
+
+def file_format(f) -> str:
+    """The ``format`` attribute of an open file ("" where it has none)."""
+    return _dec(f.attrs.get("format", ""))
+
+
+class ScanFile:
+    """A vibsand file read by name (the figures, the runner, refinement, ``vibsand verify``): every path
+    and attribute name these readers use is spelled here, in the module that writes them (docs/hdf5.md).
+    Works on run outputs and on the files of states of `vibsand shoot` / `vibsand continue`."""
+
+    def __init__(self, f):
+        self.f = f
+
+    @classmethod
+    def open(cls, path, *, field: str = "file", formats=(FORMAT,), wrong: str | None = None) -> "ScanFile":
+        """Open `path` read-only; InputError naming `field` unless it is an HDF5 file of one of `formats`
+        (`wrong`: the message for another format)."""
+        import h5py
+
+        p = Path(path)
+        if not p.exists():
+            raise InputError(field, str(path), "does not exist")
+        try:
+            f = h5py.File(p, "r")
+        except (OSError, ValueError) as e:
+            raise InputError(field, str(path), f"is not a readable HDF5 file ({e})") from None
+        if file_format(f) not in formats:
+            f.close()
+            raise InputError(field, str(path), wrong if wrong is not None else
+                             "is not a vibsand output (no format = 'vibsand-scan' attribute)"
+                             if formats == (FORMAT,) else "is not a file of " + ", ".join(f"'{x}'" for x in formats))
+        return cls(f)
+
+    def close(self) -> None:
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- root attributes
+    @property
+    def format(self) -> str:
+        return file_format(self.f)
+
+    def _attr(self, name, default=None):
+        v = self.f.attrs.get(name, default)
+        return _dec(v) if isinstance(v, (bytes, str)) else v
+
+    @property
+    def scene_name(self) -> str:
+        return self._attr("scene_name", "")
+
+    @property
+    def scene_text(self) -> str:
+        return self._attr("scene_text", "")
+
+    @property
+    def scene_origin(self) -> str:
+        return self._attr("scene_origin", "")
+
+    @property
+    def device(self) -> str:
+        return self._attr("device", "")
+
+    @property
+    def n_members(self) -> int:
+        return int(self.f.attrs["n_members"]) if "n_members" in self.f.attrs else self.rows
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.f.attrs["complete"])
+
+    @property
+    def refine_round(self) -> int:
+        return int(self.f.attrs.get("refine_round", 0))
+
+    @property
+    def refine(self):
+        """The ``refine`` attribute as a dict; None for a scene without [refine]."""
+        return json.loads(self.f.attrs["refine"] or "{}") if "refine" in self.f.attrs else None
+
+    @property
+    def verdict_names(self) -> list:
+        return [_dec(x) for x in self.f.attrs.get("verdict_names", [])]
+
+    @property
+    def obs_names(self) -> list:
+        return [_dec(x) for x in self.f.attrs["obs_names"]]
+
+    @property
+    def varying(self) -> list:
+        return [_dec(v) for v in self.f.attrs.get("varying", [])]
+
+    @property
+    def thresholds(self) -> dict:
+        return json.loads(self.f.attrs["thresholds"])
+
+    @property
+    def sessions(self) -> list:
+        return json.loads(self.f.attrs.get("sessions", "[]"))
+
+    # -- members
+    def _m(self, name, i=None):
+        ds = self.f["members"][name]
+        return ds[...] if i is None else ds[i]
+
+    def _s(self, name, i):
+        return _dec(self.f["members"][name][i])
+
+    @property
+    def rows(self) -> int:
+        """Rows of the member arrays (n_members, or more in the middle of a refinement round)."""
+        return int(self.f["members/verdict"].shape[0])
+
+    def verdicts(self, i=None):
+        return self._m("verdict", i)
+
+    def done(self) -> np.ndarray:
+        return self._m("done").astype(bool)
+
+    def points(self):
+        return self._m("point")
+
+    def repeats(self):
+        return self._m("repeat")
+
+    def rounds(self):
+        return self._m("round")
+
+    def seed(self, i) -> int:
+        return int(self._m("seed", i))
+
+    def cells(self, i) -> int:
+        return int(self._m("cells", i))
+
+    def effects(self, i) -> tuple:
+        return mask_effects(int(self._m("effects", i)))
+
+    def geometry(self, i) -> str:
+        return self._s("geometry", i)
+
+    def boundary(self, i) -> str:
+        return self._s("boundary", i)
+
+    def drive(self, i) -> str:
+        return self._s("drive", i)
+
+    def precision(self, i) -> str:
+        return self._s("precision", i)
+
+    def ic_kinds(self) -> list:
+        return [_dec(k) for k in self._m("ic_kind")]
+
+    def params_group(self):
+        """The group of the parameter datasets (one per parameter of vibsand.sim.params.SPECS, by its name)."""
+        return self.f["members/params"]
+
+    def metrics_group(self):
+        """The group of the verdict metrics (by metric name)."""
+        return self.f["members/metrics"]
+
+    def param_names(self) -> list:
+        return list(self.f["members/params"])
+
+    def has_param(self, name) -> bool:
+        return name in self.f["members/params"]
+
+    def param(self, name, i=None):
+        ds = self.f["members/params"][name]
+        return ds[...] if i is None else ds[i]
+
+    def param_unit(self, name) -> str:
+        ds = self.f["members/params"].get(name)
+        return "1" if ds is None else _dec(ds.attrs.get("unit", "1"))
+
+    def has_metric(self, name) -> bool:
+        return name in self.f["members/metrics"]
+
+    def metric(self, name):
+        return self.f["members/metrics"][name][...]
+
+    # -- observables, snapshots, final state, ramp
+    def obs(self, col=None, i=None):
+        """obs (M, P, NOBS), or one member's (i), or one column by name (col)."""
+        ds = self.f["obs"]
+        sel = (slice(None) if i is None else i, slice(None))
+        if col is not None:
+            return ds[sel + (self.obs_names.index(col),)]
+        return ds[sel]
+
+    @property
+    def has_snapshots(self) -> bool:
+        return "snapshots" in self.f
+
+    def snapshot_h(self, i):
+        return self.f["snapshots/h"][i]
+
+    def snapshot_periods(self):
+        return self.f["snapshots/periods"][...]
+
+    @property
+    def has_final(self) -> bool:
+        return "final" in self.f and "h" in self.f["final"]
+
+    def final_h(self, i=None):
+        return self.f["final/h"][()] if i is None else self.f["final/h"][i]
+
+    def final_v(self, i):
+        return self.f["final/v"][i]
+
+    def final_t(self, i) -> float:
+        return float(self.f["final/t"][i])
+
+    def state_dtype(self, snapshots: bool):
+        """The stored dtype of h in the snapshots (True) or the final state."""
+        return self.f["snapshots/h" if snapshots else "final/h"].dtype
+
+    @property
+    def has_ramp(self) -> bool:
+        return "ramp" in self.f
+
+    def ramp(self, name):
+        """A ramp dataset: ``gamma``, ``direction``, ``level_start``, ``amp``, ``flat``, ``onset``, ``decay``."""
+        if name not in _RAMP_DATASETS:
+            raise KeyError(f"ramp/{name} is not a ramp dataset ({', '.join(_RAMP_DATASETS)})")
+        return self.f["ramp"][name][...]
+
+
+_RAMP_DATASETS = ("gamma", "direction", "level_start", "amp", "flat", "onset", "decay")
+
+
+class StoreError(OSError):
+    """Writing the output failed (disk full, file gone, ...): not an input error.
+
+    ``resumable``: the output exists and keeps the members finished so far (False when the file
+    could not even be created).
+    """
+
+    def __init__(self, message: str, resumable: bool = True):
+        super().__init__(message)
+        self.resumable = resumable
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def effect_mask(effects) -> int:
+    return int(sum(1 << k for k, n in enumerate(EFFECT_NAMES) if n in effects))
+
+
+def mask_effects(mask: int) -> tuple:
+    return tuple(n for k, n in enumerate(EFFECT_NAMES) if int(mask) >> k & 1)
+
+
+def _versions() -> dict:
+    import h5py
+
+    from vibsand import __version__
+    from vibsand.sim.machine import versions
+
+    warp_v = versions(("warp-lang",)).get("warp-lang", "unknown")
+
+    return {
+        "vibsand_version": __version__,
+        "warp_version": warp_v,
+        "numpy_version": np.__version__,
+        "h5py_version": h5py.__version__,
+        "hdf5_version": h5py.version.hdf5_version,
+        "python_version": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def _no_evictions(f) -> None:
+    try:
+        c = f.id.get_mdc_config()
+        c.incr_mode = 0
+        c.decr_mode = 0
+        c.flash_incr_mode = 0
+        c.evictions_enabled = False
+        f.id.set_mdc_config(c)
+    except Exception:  # pragma: no cover - older HDF5: keep the default cache
+        pass
+
+
+class Store:
+    """An open output file. Use :func:`open_output` to create or resume one."""
+
+    def __init__(self, f, path: Path):
+        self.f = f
+        self.path = Path(path)
+        self.lock = None      # the OutputLock held for the run (vibsand.io.outpath)
+        self.journal = None   # the run's vibsand.io.journal.Journal
+        self.notes = []       # lines for the run summary (a rebuild, members rerun after a failed check)
+        self.poisoned = False
+        self._ident = None
+        self._ident = self._file_identity()
+        self._held = []
+        self.hold()
+        self._growth = None   # bytes the file grew per raw byte written, measured on the last batch
+        self._batch0 = None
+
+    def hold(self) -> None:
+        """Keep one open handle on every dataset for the life of the store: HDF5 then writes a dataset's
+        cached chunks at a flush, where a failure raises and stops the run, and never when a temporary
+        handle is closed, where h5py can only print the error and go on (measured under ulimit -f)."""
+        import h5py
+
+        held = []
+        self.f.visititems(lambda n, o: held.append(o) if isinstance(o, h5py.Dataset) else None)
+        self._held = held
+        self._digest_ds = None
+
+    # -- identity: the open file is the one at the path ------------------------------------------
+    def _file_identity(self):
+        try:
+            st = os.fstat(self.f.id.get_vfd_handle())
+        except Exception:  # pragma: no cover - a driver without a descriptor
+            return None
+        return st.st_dev, st.st_ino
+
+    def check_identity(self, scene_text: str | None = None) -> None:
+        """StoreError unless the path still names the open file (same device and inode) and, if given,
+        the file's scene text is `scene_text`."""
+        if self._ident is None:
+            return
+        try:
+            st = os.stat(self.path)
+            now = (st.st_dev, st.st_ino)
+        except OSError:
+            now = None
+        if now != self._ident:
+            raise StoreError(f"{self.path} was " + ("removed" if now is None else "replaced") + " by another "
+                             "program while this run was writing it: stopped; the members this run finished are "
+                             f"in {self.journal.dir if self.journal else 'its journal'}")
+        if scene_text is not None and self.f.attrs.get("scene_text", None) != scene_text:
+            raise StoreError(f"{self.path} now holds another scene's file: stopped")
+
+    def _poison(self) -> None:
+        """After HDF5 failed inside a write or flush, keep it off the file for good: its descriptor now
+        points at /dev/null, so nothing HDF5 still holds (close, dealloc) can reach the file. The file
+        stays as the last successful flush left it; the journal has every finished member."""
+        if self.poisoned:
+            return
+        self.poisoned = True
+        try:
+            fd = self.f.id.get_vfd_handle()
+            null = os.open(os.devnull, os.O_RDWR)
+            os.dup2(null, fd)
+            os.close(null)
+        except Exception:  # pragma: no cover
+            pass
+
+    # -- creation ------------------------------------------------------------------------
+    @classmethod
+    def create(cls, path, scene, device: str, *, command: str = "") -> "Store":
+        import h5py
+
+        from vibsand.kernels.observe import NOBS, OBS_NAMES
+        from vibsand.sim.params import SPECS
+        from vibsand.scan.verdict import METRIC_NAMES, VERDICTS
+
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        mem = scene.members
+        m, p = mem.size, scene.periods
+        nmax = scene.max_cells
+        s = scene.n_snapshots
+        item = np.float64 if "float64" in set(mem.structural["precision"]) else np.float32
+        grow = getattr(scene, "refine", None) is not None
+        mk = _Maker(grow, m)
+        try:
+            f = h5py.File(tmp, "w")
+        except (OSError, ValueError) as e:
+            raise InputError("output", str(path), f"cannot be created: {_reason(e)}") from None
+        try:
+            a = f.attrs
+            a["format"] = FORMAT
+            a["format_version"] = FORMAT_VERSION
+            for k, v in _versions().items():
+                a[k] = v
+            a["device"] = device
+            a["scene_name"] = scene.name
+            a["scene_origin"] = scene.origin
+            a["scene_text"] = scene.text
+            a["scene_description"] = scene.description
+            a["created_utc"] = _now()
+            a["finished_utc"] = ""
+            a["complete"] = 0
+            a["command"] = command
+            a["n_members"] = m
+            a["periods"] = p
+            a["n_snapshots"] = s
+            a["strobe_phase"] = scene.record.strobe_phase
+            a["snapshot_every"] = scene.record.snapshot_every if s else 0
+            a["obs_names"] = list(OBS_NAMES)
+            a["verdict_names"] = list(VERDICTS)
+            a["effect_names"] = list(EFFECT_NAMES)
+            a["status_names"] = json.dumps({str(k): v for k, v in STATUS_NAMES.items()})
+            a["thresholds"] = json.dumps(scene.verdict.as_dict())
+            a["varying"] = list(mem.varying)
+            a["sessions"] = "[]"
+            g = f.create_group("members")
+            gp = g.create_group("params")
+            for name, spec in SPECS.items():
+                d = gp.create_dataset(name, data=mem.params[name], chunks=(min(m, 65536),),
+                                      **mk.grow_kw(1, (m,)), **_GZIP)
+                d.attrs["unit"] = spec.unit
+                d.attrs["doc"] = spec.doc
+            rows = _member_rows(mem, _group_codes(mem))
+            for name, val in rows.items():
+                d = mk.small(g, name, val)
+                if name == "effects":
+                    d.attrs["bits"] = list(EFFECT_NAMES)
+                if name == "verdict":
+                    d.attrs["names"] = list(VERDICTS)
+            gm = g.create_group("metrics")
+            for name in METRIC_NAMES + ("hmin_min", "mass_drift"):
+                mk.small(gm, name, np.full(m, np.nan))
+            if grow:
+                a["refine"] = "{}"
+                a["refine_round"] = 0
+            pc = min(p, 8192)
+            d = f.create_dataset("obs", shape=(m, p, NOBS), dtype=np.float64, chunks=(1, pc, NOBS),
+                                 fillvalue=np.nan, **mk.grow_kw(3, (m, p, NOBS)), **_GZIP)
+            d.attrs["columns"] = list(OBS_NAMES)
+            d.attrs["units"] = ["tau", "h0", "h0^2 (planar) / h0^3 (radial: int h r dr)", "h0", "h0", "h0", "h0",
+                                "h0", "h0", "1", "sqrt(g h0)"]
+            f.create_dataset("periods", data=np.arange(p, dtype=np.int64))
+            if s:
+                gs = f.create_group("snapshots")
+                every = scene.record.snapshot_every
+                gs.create_dataset("periods", data=np.arange(every - 1, p, every, dtype=np.int64)[:s])
+                sc = max(1, min(s, (1 << 20) // (nmax * np.dtype(item).itemsize)))
+                for name in ("h", "v"):
+                    gs.create_dataset(name, shape=(m, s, nmax), dtype=item, chunks=(1, sc, nmax), fillvalue=np.nan,
+                                      **mk.grow_kw(3, (m, s, nmax)), **_GZIP)
+            if scene.record.final_state:
+                gf = f.create_group("final")
+                for name in ("h", "v"):
+                    gf.create_dataset(name, shape=(m, nmax), dtype=item, chunks=(1, nmax), fillvalue=np.nan,
+                                      **mk.grow_kw(2, (m, nmax)), **_GZIP)
+                mk.small(gf, "t", np.full(m, np.nan))
+            if scene.ramp is not None:
+                r = scene.ramp
+                gr = f.create_group("ramp")
+                gr.attrs["mode"] = r.mode
+                gr.attrs["dwell"] = r.dwell
+                gr.attrs["reinject_noise"] = int(getattr(r, "reinject_noise", False))
+                gr.create_dataset("gamma", data=np.asarray(r.gammas))
+                gr.create_dataset("direction", data=np.asarray(r.direction, dtype=np.int8))
+                gr.create_dataset("level_start", data=r.level_starts())
+                gr.create_dataset("amp", data=np.full((m, r.n_levels), np.nan))
+                gr.create_dataset("flat", data=np.zeros((m, r.n_levels), dtype=np.uint8))
+                gr.create_dataset("onset", data=np.full(m, np.nan))
+                gr.create_dataset("decay", data=np.full(m, np.nan))
+            label(f)  # dimension scales, coordinates and units for netCDF readers (vibsand.io.layout)
+            f.flush()
+            f.close()
+            _fsync(tmp)
+            made = os.stat(tmp)
+            os.replace(tmp, path)
+        except InputError:
+            raise
+        except (OSError, RuntimeError, ValueError) as e:
+            try:
+                f.close()
+            except Exception:
+                pass
+            try:
+                os.unlink(tmp)
+            except (OSError, ValueError):
+                pass
+            if _errno_of(e) in _FULL:  # the disk, not the path: an I/O error (exit 1), nothing left behind
+                raise StoreError(f"creating {path} failed: {_reason(e)}", resumable=False) from None
+            raise InputError("output", str(path), f"cannot be written: {_reason(e)}") from None
+        st = cls.open(path)
+        if st._ident is not None and st._ident != (made.st_dev, made.st_ino):  # pragma: no cover - needs a rival
+            st.close()                                                           # program that ignores the lock
+            raise StoreError(f"{path} was replaced by another program right after this run created it: stopped",
+                             resumable=False)
+        st.check_identity(scene.text)
+        return st
+
+    @classmethod
+    def open(cls, path) -> "Store":
+        import h5py
+
+        try:
+            f = h5py.File(path, "r+")
+        except (OSError, ValueError) as e:
+            raise InputError("output", str(path), f"exists but cannot be opened for writing ({_reason(e)}); "
+                             "pass --overwrite to replace it") from None
+        _no_evictions(f)
+        st = cls(f, path)
+        if "refine" in f.attrs:
+            st._truncate()
+        return st
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def n_members(self) -> int:
+        return int(self.f.attrs["n_members"])
+
+    def done(self) -> np.ndarray:
+        return self.f["members/done"][...].astype(bool)
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.f.attrs["complete"])
+
+    def add_session(self, info: dict) -> None:
+        s = json.loads(self.f.attrs.get("sessions", "[]"))
+        s.append(info)
+        self._reserve()
+        self._w(lambda: self.f.attrs.__setitem__("sessions", json.dumps(s)))
+
+    # -- refinement: the member axis grows ---------------------------------------------------
+    def member_datasets(self) -> list:
+        """Every dataset with the member axis first (resized together by append_members)."""
+        import h5py
+
+        f, out = self.f, []
+        f["members"].visititems(lambda n, o: out.append(o) if isinstance(o, h5py.Dataset) else None)
+        for name in ("obs", "snapshots/h", "snapshots/v", "final/h", "final/v", "final/t"):
+            if name in f:
+                out.append(f[name])
+        return out
+
+    def _truncate(self) -> None:
+        """Drop rows beyond n_members (an append that died before its commit)."""
+        m = self.n_members
+        for ds in self.member_datasets():
+            if ds.shape[0] > m:
+                self._w(lambda ds=ds: ds.resize(m, axis=0))
+
+    def append_members(self, mem, round_: int, groups, refine_json: str, m0: int) -> None:
+        """Add the members of refinement round `round_` (rows m0.., not run), then commit the
+        new n_members; a crash before the commit leaves rows that the next open drops."""
+        from vibsand.sim.params import SPECS
+
+        f = self.f
+        k = mem.size
+        m1 = m0 + k
+        if m0 != self.n_members:
+            raise ValueError(f"append at {m0}, but the file has {self.n_members} members")
+
+        def write():
+            for ds in self.member_datasets():
+                ds.resize(m1, axis=0)
+            sl = slice(m0, m1)
+            for name in SPECS:
+                f[f"members/params/{name}"][sl] = mem.params[name]
+            for name, val in _member_rows(mem, groups, round_).items():
+                f[f"members/{name}"][sl] = val
+            for name in f["members/metrics"]:
+                f[f"members/metrics/{name}"][sl] = np.nan
+            if "final/t" in f:
+                f["final/t"][sl] = np.nan
+
+        row = sum(ds.dtype.itemsize * int(np.prod(ds.shape[1:], dtype=np.int64)) for ds in self.member_datasets()
+                  if ds.name.startswith("/members") or ds.name == "/final/t")
+        self._reserve(k * row)
+        self._w(write)
+        self.sync()
+        self.set_refine(round_, refine_json, n_members=m1)
+        self._digest_ds = None  # the member axis grew: list the datasets again
+
+    def set_refine(self, round_: int, refine_json: str, n_members: int | None = None) -> None:
+        self._reserve()
+
+        def write():
+            if n_members is not None:
+                self.f.attrs["n_members"] = n_members
+            self.f.attrs["refine_round"] = round_
+            self.f.attrs["refine"] = refine_json
+
+        self._w(write)
+        self.sync()
+
+    # -- writing -------------------------------------------------------------------------
+    def _w(self, fn):
+        if self.poisoned:
+            raise StoreError(f"writing {self.path} failed earlier in this run")
+        try:
+            return fn()
+        except (OSError, RuntimeError) as e:
+            self._poison()
+            raise StoreError(f"writing {self.path} failed: {_reason(e)}") from None
+
+    def _reserve(self, nbytes: int = 0) -> None:
+        """StoreError unless the device has room for `nbytes` (uncompressed) plus RESERVE_BYTES.
+
+        Called before anything is written, so a full disk stops the run with the file as it was at
+        the last flush: it still opens, and a rerun resumes it once there is space.
+        """
+        free = _free_bytes(self.path)
+        need = int(1.1 * nbytes) + RESERVE_BYTES
+        if free is not None and free < need:
+            raise StoreError(f"writing {self.path} stopped before the disk is full: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})")
+        room = _fsize_room(self.path)
+        if room is None:
+            return
+        ratio = 1.1 if self._growth is None else min(1.1, 2.0 * self._growth)  # twice the measured compression
+        need = int(ratio * nbytes) + FSIZE_RESERVE_BYTES
+        if room < need:
+            raise StoreError(f"writing {self.path} stopped before the file-size limit: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
+                             f"({os.strerror(_errno.EFBIG)})")
+
+    def write_batch(self, idx: np.ndarray, res: dict) -> None:
+        """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
+        idx = np.asarray(idx, dtype=np.int64)
+        sl = _rows(idx)
+        f = self.f
+        self.check_identity()
+        raw = sum(np.asarray(v).nbytes for v in res.values())
+        self._reserve(raw)
+        self._batch0 = (_size(self.path), raw)
+
+        def put(name, val):
+            f[name][sl] = val
+
+        def write():
+            put("obs", res["obs"])
+            if "snap_h" in res and "snapshots" in f:
+                n = res["snap_h"].shape[-1]
+                put_pad(f["snapshots/h"], sl, res["snap_h"], n)
+                put_pad(f["snapshots/v"], sl, res["snap_v"], n)
+            if "final_h" in res and "final" in f:
+                n = res["final_h"].shape[-1]
+                put_pad(f["final/h"], sl, res["final_h"], n)
+                put_pad(f["final/v"], sl, res["final_v"], n)
+                put("final/t", res["final_t"])
+            put("members/status", res["status"])
+            put("members/steps", res["steps"])
+
+        self._w(write)
+
+    def write_results(self, idx, verdict, metrics: dict, ramp: dict | None = None) -> None:
+        sl = _rows(np.asarray(idx, dtype=np.int64))
+        f = self.f
+        self._reserve()
+
+        def write():
+            f["members/verdict"][sl] = verdict
+            for k, v in metrics.items():
+                f[f"members/metrics/{k}"][sl] = v
+            if ramp is not None and "ramp" in f:
+                for k, v in ramp.items():
+                    f[f"ramp/{k}"][sl] = v
+
+        self._w(write)
+        self.sync()
+
+    def mark_done(self, idx) -> None:
+        """Set the members' digests (of their rows as the file holds them, vibsand.io.verify) and done flags."""
+        from vibsand.io.verify import digests
+
+        sl = _rows(np.asarray(idx, dtype=np.int64))
+
+        if self._digest_ds is None:
+            self._digest_ds = digest_datasets(self.f)
+
+        def write():
+            if "members/digest" in self.f:
+                self.f["members/digest"][sl] = digests(self.f, sl, self._digest_ds)
+            self.f["members/done"][sl] = 1
+
+        self._w(write)
+        self.sync()
+        if self._batch0 is not None and self._batch0[1] > 0:  # how much the file grew for this batch
+            self._growth = max(0.0, (_size(self.path) - self._batch0[0]) / self._batch0[1])
+            self._batch0 = None
+
+    def sync(self) -> None:
+        def do():
+            self.f.flush()
+            _fsync(self.path)
+
+        self._w(do)
+
+    def finalize(self, extra_attrs: dict | None = None, ramp_stats: dict | None = None) -> None:
+        f = self.f
+        self._reserve(sum(np.asarray(v).nbytes for v in (ramp_stats or {}).values()))
+
+        def write():
+            if ramp_stats is not None and "ramp" in f:
+                if "stats" in f["ramp"]:
+                    del f["ramp/stats"]
+                g = f["ramp"].create_group("stats")
+                for k, v in ramp_stats.items():
+                    g.create_dataset(k, data=np.asarray(v))
+            for k, v in (extra_attrs or {}).items():
+                f.attrs[k] = v
+            f.attrs["finished_utc"] = _now()
+            f.attrs["complete"] = 1
+            label(f)  # the member axis may have grown ([refine]), ramp/stats is new (vibsand.io.layout)
+
+        self._w(write)
+        self.sync()
+
+    # -- reading -------------------------------------------------------------------------
+    def read_obs(self, idx, p0: int, p1: int) -> np.ndarray:
+        sl = _rows(np.asarray(idx, dtype=np.int64))
+        return self.f["obs"][sl, p0:p1, :]
+
+    def mark_not_done(self, idx) -> None:
+        """Members that failed a check: not done, so that the run computes them again."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if not idx.size:
+            return
+        self._reserve()
+
+        def write():
+            self.f["members/done"][_rows(idx)] = 0
+            if self.f.attrs["complete"]:
+                self.f.attrs["complete"] = 0
+                self.f.attrs["finished_utc"] = ""
+
+        self._w(write)
+        self.sync()
+
+    def close(self) -> None:
+        self._held = []
+        try:
+            self.f.close()
+        except Exception:
+            pass
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+
+class _Maker:
+    """Dataset creation: fixed size (contiguous small arrays), or resizable along the member
+    axis for a [refine] scene (chunked, so HDF5 can grow it)."""
+
+    def __init__(self, grow: bool, m: int):
+        self.grow, self.m = grow, m
+
+    def grow_kw(self, ndim: int, shape=None) -> dict:
+        """maxshape for a chunked dataset: unlimited members, the other axes as created."""
+        return {"maxshape": (None,) + tuple(shape[1:])} if self.grow else {}
+
+    def small(self, g, name, data):
+        if not self.grow:
+            return g.create_dataset(name, data=data)
+        return g.create_dataset(name, data=data, maxshape=(None,), chunks=(4096,), fletcher32=True)
+
+
+def _group_codes(mem) -> np.ndarray:
+    uniq = {}
+    return np.array([uniq.setdefault(k, len(uniq)) for k in mem.group_keys()], dtype=np.int32)
+
+
+def _member_rows(mem, groups, round_: int = 0) -> dict:
+    """The small per-member arrays of new (not yet run) members."""
+    from vibsand.scan.space import STRUCTURAL
+
+    m = mem.size
+    st = mem.structural
+    rows = {
+        "seed": mem.seeds.astype(np.int64),
+        "point": mem.point.astype(np.int64),
+        "repeat": mem.repeat.astype(np.int64),
+        "round": np.full(m, round_, dtype=np.int32),
+        "cells": np.asarray(st["cells"], dtype=np.int32),
+        "effects": np.array([effect_mask(e) for e in st["effects"]], dtype=np.int32),
+    }
+    for name in STRUCTURAL:
+        if name not in ("cells", "effects"):
+            rows[name] = np.array([str(x).encode() for x in st[name]], dtype=_STR)
+    rows.update({
+        "group": np.asarray(groups, dtype=np.int32),
+        "done": np.zeros(m, dtype=np.uint8),
+        "status": np.full(m, -1, dtype=np.int32),
+        "steps": np.zeros(m, dtype=np.int64),
+        "verdict": np.full(m, -1, dtype=np.int8),
+        "digest": np.zeros(m, dtype=np.uint64),
+    })
+    return rows
+
+
+def put_pad(ds, sl, val, n):
+    """Write val (..., n) into the first n columns of ds (members narrower than the widest)."""
+    if n == ds.shape[-1]:
+        ds[sl] = val
+    else:
+        ds[(sl,) + (slice(None),) * (ds.ndim - 2) + (slice(0, n),)] = val
+
+
+def _rows(idx: np.ndarray):
+    """A slice when idx is a contiguous run, else the index array (h5py needs it increasing)."""
+    if idx.size and idx[-1] - idx[0] + 1 == idx.size and (np.diff(idx) == 1).all():
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    if idx.size > 1 and not (np.diff(idx) > 0).all():
+        raise ValueError("row indices must be increasing")
+    return idx
+
+
+def _fsync(path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _reason(e) -> str:
+    """One line: HDF5's own 'error message' (e.g. 'No space left on device') and what it was doing."""
+    s = getattr(e, "strerror", None) or str(e) or type(e).__name__
+    m = re.search(r"error message = '([^']*)'", s)
+    if m:
+        head = s.split("(", 1)[0].strip()
+        s = f"{m.group(1)} ({head})" if head else m.group(1)
+    return " ".join(s.split())
+
+
+def _errno_of(e):
+    """The errno of an OSError, or the one HDF5 names in its message ('errno = 28')."""
+    if getattr(e, "errno", None):
+        return e.errno
+    m = re.search(r"errno = (\d+)", str(e))
+    return int(m.group(1)) if m else None
+
+
+def _size(path) -> int:
+    try:
+        return os.stat(path).st_size
+    except OSError:
+        return 0
+
+
+def _fsize_room(path):
+    """Bytes the file at `path` may still grow by under this process's RLIMIT_FSIZE (None: unlimited)."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        size = 0
+    return int(soft) - int(size)
+
+
+def _free_bytes(path):
+    """Bytes an unprivileged writer may still add on the device of `path` (None: unknown)."""
+    try:
+        st = os.statvfs(Path(path).parent if str(Path(path).parent) else ".")
+    except (OSError, AttributeError, ValueError):
+        return None
+    if not st.f_blocks:  # a filesystem that reports no size (some FUSE and network mounts): unknown
+        return None
+    return int(st.f_bavail) * int(st.f_frsize)
+
+
+def open_output(path, scene, device: str, *, overwrite: bool = False, command: str = "") -> tuple[Store, bool]:
+    """Create the output, or reopen it to resume. Returns (store, resumed); the store holds the output's
+    lock (vibsand.io.outpath.OutputLock) and its journal (vibsand.io.journal) until it is closed.
+
+    An existing file is resumed only if it was written by the same scene text on the same device; anything
+    else is an InputError unless ``overwrite``. An existing file that no longer opens is rebuilt from its
+    journal when the journal holds batches of this scene and device. A resumed file is checked member by
+    member (vibsand.io.verify): members that fail are marked not done, so that the run computes them again.
+    """
+    from vibsand.io.journal import Journal
+    from vibsand.io.outpath import OutputLock, check_kind
+
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise InputError("output", str(path), f"cannot be created: directory {parent} does not exist")
+    check_kind(path, overwrite)            # a FIFO, a device, a directory: refused before anything is made
+    lock = OutputLock(path).acquire()      # one writer per output, from here to the end of the run
+    try:
+        check_kind(path, overwrite)        # again, now that no other vibsand run can change it
+        journal = Journal(path, scene.text, device)
+        store, resumed = _open_locked(path, parent, scene, device, overwrite, command, journal)
+    except BaseException:
+        lock.release()
+        raise
+    store.lock, store.journal = lock, journal
+    return store, resumed
+
+
+def _open_locked(path, parent, scene, device, overwrite, command, journal):
+    import h5py
+
+    if path.exists() and in_use(path):  # never resume into, or replace, a file another program is writing
+        raise InputError("output", str(path), "is open in another process (a run on it still going?): wait for "
+                         "it to end or choose another -o" + ("; --overwrite does not replace a file in use"
+                                                             if overwrite else ""))
+    if path.exists() and not overwrite:
+        from vibsand.io.verify import check_file, failed_members
+
+        fails, damage = [], None
+        try:
+            with h5py.File(path, "r") as f:
+                attrs = {k: f.attrs[k] for k in f.attrs}   # every attribute must read, not only these
+                fmt = attrs.get("format", None)
+                text = attrs.get("scene_text", None)
+                dev = attrs.get("device", None)
+                n = int(attrs.get("n_members", -1))
+                if fmt == FORMAT and text == scene.text and dev == device:
+                    _, _, fails, _ = check_file(f)
+                    bad = [x for x in fails if x[0] is None]
+                    if bad:
+                        damage = "; ".join(x.line() for x in bad[:3])
+        except (OSError, ValueError, RuntimeError, KeyError) as e:
+            fmt, damage = None, _reason(e)
+        if damage is not None:
+            if journal.matches(scene):  # the file died inside a write: rebuild it, the journal replays into it
+                st = Store.create(path, scene, device, command=command)
+                st.notes.append(f"rebuilt {path} from its journal (the old file was damaged: {damage})")
+                return st, True
+            if fmt is None:
+                raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({damage}); "
+                                 "pass --overwrite to replace it") from None
+            raise InputError("output", str(path), f"exists but is damaged ({damage}) and has no journal to rebuild "
+                             "it from; pass --overwrite to replace it")
+        if fmt != FORMAT:
+            raise InputError("output", str(path), "exists and is not a vibsand output; pass --overwrite to replace it")
+        if text != scene.text:
+            raise InputError("output", str(path), "exists and was written by a different scene text; pass --overwrite "
+                             "to replace it or choose another -o")
+        if dev != device:
+            raise InputError("--device", device, f"{path} was started on {dev}; resume on the same device "
+                             "(results are bit-for-bit per device) or pass --overwrite")
+        if n < scene.size or (n != scene.size and scene.refine is None):  # pragma: no cover - same text
+            raise InputError("output", str(path), "member count differs from the scene")
+        st = Store.open(path)
+        try:
+            st.check_identity(scene.text)
+            bad = failed_members(fails)
+            if bad.size:
+                st.mark_not_done(bad)
+                st.notes.append(f"{bad.size} member(s) failed their check and run again: "
+                                + ", ".join(map(str, bad[:10].tolist())) + (" ..." if bad.size > 10 else ""))
+        except BaseException:
+            st.close()
+            raise
+        return st, True
+    if path.exists() and overwrite and not os.access(path, os.W_OK) and not os.access(parent, os.W_OK):
+        raise InputError("output", str(path), "cannot be replaced: permission denied")
+    st = Store.create(path, scene, device, command=command)
+    if overwrite:
+        journal.remove()  # the batches of the file just replaced
+    return st, False
+
+
+def in_use(path) -> bool:
+    """Is the HDF5 file at `path` held open for writing by another process (HDF5's file lock)?"""
+    import h5py
+
+    try:
+        h5py.File(path, "r").close()
+    except (OSError, ValueError) as e:
+        return _errno_of(e) in (_errno.EAGAIN, _errno.EWOULDBLOCK)
+    return False
+
+
+def read_members(path) -> dict:
+    """A small dict view of a finished file's member table (for plots and tests)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        g = f["members"]
+        out = {k: g[k][...] for k in g if isinstance(g[k], h5py.Dataset)}
+        out["params"] = {k: g["params"][k][...] for k in g["params"]}
+        out["metrics"] = {k: g["metrics"][k][...] for k in g["metrics"]}
+    return out
+
+
+
+def read_datasets(path) -> dict:
+    """Every dataset of an HDF5 file as {path inside the file: numpy array}."""
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def differing_datasets(a, b) -> list:
+    """The datasets in which two files differ, compared bit for bit (NaN padding included);
+    a dataset present in one file only counts as differing. Empty: the files hold the same data."""
+    da, db = read_datasets(a), read_datasets(b)
+    bad = sorted(set(da) ^ set(db))
+    for k in sorted(set(da) & set(db)):
+        x, y = da[k], db[k]
+        if x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
+            bad.append(k)
+    return bad
+
+
+# ------------------------------------------------------------------ labels for netCDF readers, vibsand.open
+# (vibsand.io.layout re-exports these; what they add is described there and in docs/hdf5.md)
+def _dec(x):
+    return x.decode() if isinstance(x, bytes) else str(x)
+
+
+def x_coordinate(f):
+    """(name, centres, faces, units, long_name) of the grid axis of file `f` (h5py File or Group root)."""
+    g = f["members"]
+    n = None
+    for name in ("snapshots/h", "final/h"):
+        if name in f:
+            n = f[name].shape[-1]
+            break
+    if n is None:
+        n = int(np.max(g["cells"][...])) if g["cells"].shape[0] else 0
+    geo = {_dec(s) for s in g["geometry"][...]} if "geometry" in g else {"planar"}
+    name = "r" if geo == {"radial"} else "x"
+    lengths = np.unique(g["params/length"][...]) if g["params/length"].shape[0] else np.array([1.0])
+    cells = np.unique(g["cells"][...]) if g["cells"].shape[0] else np.array([n])
+    i = np.arange(n, dtype=np.float64)
+    if lengths.size == 1 and cells.size == 1 and int(cells[0]) == n:
+        dx = float(lengths[0]) / n
+        return name, (i + 0.5) * dx, (i + 1.0) * dx, "h0", f"cell centre {name} (faces: {name}_face)"
+    return (name, (i + 0.5) / n, (i + 1.0) / n, "L",
+            "cell centre as a fraction of each member's length L (members/params/length); lengths or grids differ")
+
+
+def _scale(parent, name, values, units, long_name, dtype=None):
+    """Create or refresh the coordinate variable parent/name (a dimension scale)."""
+    values = np.asarray(values) if dtype is None else np.asarray(values, dtype=dtype)
+    if name in parent:
+        ds = parent[name]
+        if ds.shape != values.shape:
+            if ds.maxshape[0] is None:
+                ds.resize(values.shape)
+            else:
+                del parent[name]
+                return _scale(parent, name, values, units, long_name, dtype)
+        ds[...] = values
+    else:
+        kw = ({"maxshape": (None,), "chunks": (max(1, min(4096, values.shape[0] or 1)),), "fletcher32": True}
+              if name == "member" else {})   # chunked: it grows with a [refine] member axis; checksummed like every chunked dataset
+        ds = parent.create_dataset(name, data=values, dtype=dtype, **kw)
+    ds.attrs["units"] = units
+    ds.attrs["long_name"] = long_name
+    if not ds.is_scale:
+        ds.make_scale(name)
+    return ds
+
+
+def _attach(ds, *scales, units=None, long_name=None):
+    for k, sc in enumerate(scales):
+        if sc is None or ds.shape[k] != sc.shape[0]:
+            continue
+        if not ds.dims[k] or not any(s == sc for s in ds.dims[k].values()):
+            for old in list(ds.dims[k].values()):
+                ds.dims[k].detach_scale(old)
+            ds.dims[k].attach_scale(sc)
+    if units is not None:
+        ds.attrs["units"] = units
+    if long_name is not None:
+        ds.attrs["long_name"] = long_name
+
+
+def label(f) -> None:
+    """Add dimension scales, coordinates and units to the open (writable) vibsand file `f`."""
+    g = f["members"]
+    m = int(g["done"].shape[0])
+    member = _scale(f, "member", np.arange(m, dtype=np.int64), "1", "member index")
+    period = _scale(f, "period", np.arange(f["obs"].shape[1], dtype=np.int64), "1",
+                    "drive period k; its sample is taken at t = (k + 1 + strobe_phase) T")
+    names = [_dec(s) for s in f["obs"].attrs.get("columns", f.attrs.get("obs_names", []))]
+    observable = _scale(f, "observable", _fixed(names), "1", "observable (column of obs)")
+    observable.attrs["_Encoding"] = "utf-8"
+    units = [_dec(u) for u in f["obs"].attrs.get("units", [])]
+    if len(units) == len(names):
+        ou = _scale_free(f, "observable_units", _fixed(units))
+        ou.attrs["_Encoding"] = "utf-8"
+        _attach(ou, observable, long_name="units of each observable")
+    _attach(f["obs"], member, period, observable, long_name="stroboscopic observables, one sample per period")
+    if "periods" in f:
+        _attach(f["periods"], period, units="1", long_name="drive period index k (same as /period)")
+    xname, xc, xf, xu, xl = x_coordinate(f)
+    x = _scale(f, xname, xc, xu, xl)
+    xface = _scale(f, f"{xname}_face", xf, xu, f"face position {xname} (where v lives)")
+    from vibsand.sim.params import SPECS
+
+    for name, ds in g["params"].items():
+        _attach(ds, member, units=_dec(ds.attrs.get("unit", SPECS[name].unit if name in SPECS else "1")),
+                long_name=_dec(ds.attrs.get("doc", name)))
+    for name, ds in g.items():
+        if hasattr(ds, "shape"):
+            _attach(ds, member, units="1")
+            if ds.dtype.kind == "S":
+                ds.attrs["_Encoding"] = "utf-8"
+    for name, ds in g["metrics"].items():
+        _attach(ds, member, units="h0" if name in ("hmin_min",) else "1")
+    if "snapshots" in f:
+        s = f["snapshots"]
+        sp = _scale(s, "period", s["periods"][...], "1", "drive period of each snapshot")
+        _attach(s["periods"], sp, units="1", long_name="drive period of each snapshot (same as period)")
+        _attach(s["h"], member, sp, x, units="h0", long_name="layer thickness h at the cell centres")
+        _attach(s["v"], member, sp, xface, units="sqrt(g h0)", long_name="velocity v at the faces")
+    if "final" in f:
+        fi = f["final"]
+        _attach(fi["h"], member, x, units="h0", long_name="layer thickness h at the end of the run")
+        _attach(fi["v"], member, xface, units="sqrt(g h0)", long_name="velocity v at the end of the run")
+        _attach(fi["t"], member, units="tau", long_name="time at the end of the run")
+    if "ramp" in f:
+        r = f["ramp"]
+        lev = _scale(r, "level", np.arange(r["gamma"].shape[0], dtype=np.int64), "1", "ramp level, in order")
+        for name in ("gamma", "direction", "level_start"):
+            _attach(r[name], lev, units="1")
+        _attach(r["amp"], member, lev, units="h0", long_name="mean amplitude over the end of each level")
+        _attach(r["flat"], member, lev, units="1", long_name="1 where the member was flat at the level")
+        _attach(r["onset"], member, units="1", long_name="Gamma where waves appeared (NaN: none)")
+        _attach(r["decay"], member, units="1", long_name="Gamma where waves died (NaN: none)")
+        if "stats" in r:
+            st = r["stats"]
+            npt = st["points"].shape[0]
+            pt = _scale(st, "point", np.arange(npt, dtype=np.int64), "1", "parameter point (index into points)")
+            sl = _scale(st, "level", np.arange(st["levels"].shape[0], dtype=np.int64), "1", "histogram level") \
+                if "levels" in st else None
+            for name, ds in st.items():
+                if name in ("point", "level"):
+                    continue
+                if name == "levels":
+                    _attach(ds, sl, units="1")
+                elif ds.ndim == 2:
+                    _attach(ds, pt, sl, units="1")
+                elif ds.ndim == 1 and ds.shape[0] == npt:
+                    _attach(ds, pt, units="1")
+
+
+def _scale_free(parent, name, values):
+    if name in parent:
+        del parent[name]
+    return parent.create_dataset(name, data=values)
+
+
+def _fixed(strings) -> np.ndarray:
+    """Fixed-width UTF-8 bytes (compared bit for bit like any dataset; ``_Encoding`` makes them str in xarray)."""
+    b = [str(x).encode() for x in strings]
+    return np.array(b, dtype=f"S{max([len(x) for x in b] + [1])}")
+
+
+def open_xarray(path):
+    """An ``xarray.Dataset`` of the members of the vibsand file at `path`.
+
+    Dimensions member, period, observable, x (or r) and x_face; variables: every parameter
+    (``gamma``, ``omega``, ...), ``verdict`` (str) and ``verdict_code``, the structural settings
+    (``geometry``, ``effects``, ...: str), ``seed``, ``point``, ``repeat``, ``status``, ``done``,
+    the verdict metrics (``metric_<name>``), ``obs`` (member, period, observable) and one
+    variable per observable (``amp``, ``d1``, ...: (member, period)), and ``h``, ``v`` (the final
+    state) where the file has them. Units are in each variable's ``units`` attribute; the
+    file's attributes (scene, provenance) are the Dataset's. Reads everything into memory.
+    """
+    import h5py
+    import xarray as xr
+
+    from vibsand.errors import InputError
+
+    try:
+        f = h5py.File(path, "r")
+    except (OSError, ValueError) as e:
+        raise InputError("file", str(path), f"is not a readable HDF5 file ({' '.join(str(e).split())})") from None
+    with f:
+        if _dec(f.attrs.get("format", "")) != "vibsand-scan":
+            raise InputError("file", str(path), "is not a vibsand output (no format = 'vibsand-scan' attribute)")
+        g = f["members"]
+        m = int(f.attrs["n_members"])
+        names = [_dec(s) for s in f["obs"].attrs.get("columns", f.attrs.get("obs_names", []))]
+        units = [_dec(u) for u in f["obs"].attrs.get("units", [])] or ["1"] * len(names)
+        verdicts = [_dec(s) for s in f.attrs.get("verdict_names", [])]
+        obs = f["obs"][:m]
+        P = obs.shape[1]
+        xname, xc, xf, xu, xl = x_coordinate(f)
+        coords = {
+            "member": ("member", np.arange(m), {"units": "1", "long_name": "member index"}),
+            "period": ("period", np.arange(P), {"units": "1", "long_name": "drive period k"}),
+            "observable": ("observable", np.array(names, dtype=object), {"units": "1"}),
+            xname: (xname, xc, {"units": xu, "long_name": xl}),
+            f"{xname}_face": (f"{xname}_face", xf, {"units": xu, "long_name": f"face position {xname}"}),
+        }
+        data = {}
+        for name, ds in g["params"].items():
+            data[name] = ("member", ds[:m], {"units": _dec(ds.attrs.get("unit", "1")),
+                                             "long_name": _dec(ds.attrs.get("doc", name))})
+        code = g["verdict"][:m].astype(np.int64)
+        data["verdict_code"] = ("member", code, {"units": "1", "names": ", ".join(verdicts),
+                                                 "long_name": "verdict code (-1: not run)"})
+        data["verdict"] = ("member", np.array([verdicts[c] if 0 <= c < len(verdicts) else "not run" for c in code],
+                                              dtype=object), {"long_name": "verdict"})
+        for name, ds in g.items():
+            if not hasattr(ds, "shape") or name == "verdict" or name == "member":
+                continue
+            a = ds[:m]
+            if a.dtype.kind == "S":
+                a = np.array([_dec(s) for s in a], dtype=object)
+            data[name] = ("member", a, {"units": "1"})
+        if "effects" in g:
+            data["effects"] = ("member", np.array([",".join(mask_effects(int(k))) for k in g["effects"][:m]],
+                                                  dtype=object), {"long_name": "effects compiled in"})
+        for name, ds in g["metrics"].items():
+            data[f"metric_{name}"] = ("member", ds[:m], {"units": "1", "long_name": f"verdict metric {name}"})
+        data["obs"] = (("member", "period", "observable"), obs, {"long_name": "stroboscopic observables"})
+        for k, (name, u) in enumerate(zip(names, units)):
+            key = name if name not in data and name not in coords else f"obs_{name}"
+            data[key] = (("member", "period"), obs[:, :, k], {"units": u, "long_name": f"observable {name}"})
+        if "final" in f:
+            n = xc.size
+            data["h"] = (("member", xname), f["final/h"][:m, :n], {"units": "h0", "long_name": "final h"})
+            data["v"] = (("member", f"{xname}_face"), f["final/v"][:m, :n],
+                         {"units": "sqrt(g h0)", "long_name": "final v"})
+        attrs = {}
+        for k, v in f.attrs.items():
+            if isinstance(v, bytes):
+                v = v.decode()
+            elif isinstance(v, np.ndarray) and v.dtype.kind in "OS":
+                v = [_dec(s) for s in v]
+            elif isinstance(v, np.generic):
+                v = v.item()
+            attrs[k] = v
+    return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
+
+
+# ------------------------------------------------------------------ files of states (vibsand.io.orbit_io)
+def write_states_file(f, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None = None) -> None:
+    """The member layout for states U (K, n) of `orbits` into the new, open h5py File `f` (vibsand.io.orbit_io)."""
+    from vibsand.sim.params import SPECS
+    from vibsand.scan.verdict import VERDICTS
+
+    U = np.atleast_2d(np.asarray(U, dtype=np.float64))
+    k = U.shape[0]
+    n = orbits[0].cells
+    a = f.attrs
+    a["format"] = fmt
+    a["format_version"] = 1
+    a["n_members"] = k
+    a["verdict_names"] = list(VERDICTS)
+    a["effect_names"] = list(EFFECT_NAMES)
+    a["status_names"] = json.dumps({str(c): v for c, v in STATUS_NAMES.items()})
+    a["strobe_phase"] = orbits[0].strobe_phase
+    for key, val in (attrs or {}).items():
+        a[key] = val
+    g = f.create_group("members")
+    gp = g.create_group("params")
+    for name, spec in SPECS.items():
+        d = gp.create_dataset(name, data=np.array([o.params.get(name, spec.default) for o in orbits]))
+        d.attrs["unit"] = spec.unit
+        d.attrs["doc"] = spec.doc
+    o0 = orbits[0]
+    g.create_dataset("cells", data=np.full(k, n, dtype=np.int32))
+    g.create_dataset("effects", data=np.full(k, effect_mask(o0.effects.enabled), dtype=np.int32)).attrs["bits"] = \
+        list(EFFECT_NAMES)
+    for name, val in (("geometry", o0.effects.geometry), ("boundary", o0.effects.boundary),
+                      ("drive", o0.drive), ("precision", "float64"), ("ic_kind", "given")):
+        g.create_dataset(name, data=np.array([val.encode()] * k, dtype=_STR))
+    g.create_dataset("seed", data=np.zeros(k, dtype=np.int64))
+    g.create_dataset("done", data=np.ones(k, dtype=np.uint8))
+    g.create_dataset("status", data=np.zeros(k, dtype=np.int32))
+    codes = np.array([VERDICTS.index(v) if v in VERDICTS else -1 for v in verdicts], dtype=np.int8)
+    g.create_dataset("verdict", data=codes).attrs["names"] = list(VERDICTS)
+    gf = f.create_group("final")
+    h, v = zip(*(o.unpack(u) for o, u in zip(orbits, U)))
+    gf.create_dataset("h", data=np.array(h))
+    gf.create_dataset("v", data=np.array(v))
+    gf.create_dataset("t", data=np.broadcast_to(np.asarray(t, dtype=np.float64), (k,)))
+
+
+def _pairs(z) -> np.ndarray:
+    z = np.asarray(z, dtype=complex)
+    return np.stack([z.real, z.imag], axis=-1)
+
+
+def put_shoot(f, orbit, result, top: int) -> None:
+    """The group ``/shoot`` of a shoot file: residuals, multipliers, neutral, and the Newton run's attributes."""
+    fl = result.floquet
+    g = f.create_group("shoot")
+    g.create_dataset("residuals", data=np.asarray(result.residuals, dtype=np.float64))
+    g.create_dataset("multipliers", data=_pairs(fl.multipliers[:top]))
+    g.create_dataset("neutral", data=_pairs([fl.neutral])[0])
+    for key, val in dict(converged=int(result.converged), iterations=int(result.iterations),
+                         max_multiplier=fl.max_multiplier, stable=int(fl.stable), amplitude=result.amplitude,
+                         periods=orbit.periods, reason=result.reason).items():
+        g.attrs[key] = val
+
+
+def put_branch(f, orbit, branch, k: int) -> None:
+    """A branch file's own datasets (values, amplitude, stable, multipliers, base_params, bifurcations)."""
+    import h5py
+
+    pts = branch.points
+    f.attrs["param"] = branch.param
+    f.attrs["stop_reason"] = branch.stop_reason
+    f.create_dataset("values", data=branch.values).attrs["param"] = branch.param
+    f.create_dataset("amplitude", data=branch.amplitude)
+    f.create_dataset("stable", data=branch.stable.astype(np.uint8))
+    f.create_dataset("max_multiplier", data=np.array([p.floquet.max_multiplier for p in pts]))
+    f.create_dataset("multipliers", data=np.array([_pairs(p.floquet.multipliers[:k]) for p in pts]))
+    f.create_dataset("arclength", data=np.array([p.s for p in pts]))
+    gb = f.create_group("base_params")
+    for name, val in orbit.params.items():
+        gb.create_dataset(name, data=float(val))
+    g = f.create_group("bifurcations")
+    bif = branch.bifurcations
+    g.create_dataset("param", data=np.array([b["param"] for b in bif], dtype=np.float64))
+    g.create_dataset("kind", data=np.array([b["kind"] for b in bif], dtype=object),
+                     dtype=h5py.string_dtype())
+    g.create_dataset("amplitude", data=np.array([b["amplitude"] for b in bif], dtype=np.float64))
+    mult = [b["multiplier"] if isinstance(b["multiplier"], list) else [np.nan, np.nan] for b in bif]
+    g.create_dataset("multiplier", data=np.array(mult, dtype=np.float64).reshape(len(bif), 2))
+
+
+def read_branch_file(f) -> dict:
+    """A branch file's datasets: param, values, amplitude, stable, max_multiplier, bifurcations
+    (list of {param, kind, amplitude}), base_params, stop_reason
+    (max_multiplier and the bifurcations' amplitude: None and NaN where a file lacks them)."""
+    g = f["bifurcations"]
+    kinds = [_dec(k) for k in g["kind"][()]]
+    bp = g["param"][()]
+    ba = g["amplitude"][()] if "amplitude" in g else np.full(len(kinds), np.nan)
+    return dict(param=_dec(f.attrs["param"]), values=f["values"][()], amplitude=f["amplitude"][()],
+                stable=f["stable"][()].astype(bool),
+                max_multiplier=f["max_multiplier"][()] if "max_multiplier" in f else None,
+                base_params={k: float(f["base_params"][k][()]) for k in f["base_params"]},
+                stop_reason=_dec(f.attrs.get("stop_reason", "")),
+                bifurcations=[dict(param=float(p), kind=k, amplitude=float(a)) for p, k, a in zip(bp, kinds, ba)])

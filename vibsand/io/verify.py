@@ -1,0 +1,113 @@
+"""Checking a vibsand file member by member: ``vibsand verify FILE [--repair]``.
+
+Two checks, both on the bytes as stored:
+
+* every chunked dataset carries HDF5's Fletcher-32 filter, so a damaged chunk fails to read
+  ("checksum" / "filter returned failure"); the big per-member arrays have one member per chunk,
+  so the failure names the member;
+* ``members/digest`` holds, for every member marked done, a 64-bit BLAKE2b digest of that member's
+  row in every dataset with the member axis first (``members/*`` less ``done`` and ``digest``,
+  ``members/params/*``, ``members/metrics/*``, ``obs``, ``snapshots/h``, ``snapshots/v``,
+  ``final/*``, ``ramp/amp``, ``ramp/flat``, ``ramp/onset``, ``ramp/decay``), in name order. It is
+  computed from the file when the member is marked done; a changed byte anywhere in the member's
+  rows (the contiguous small arrays too, which have no filter) changes it.
+
+A member fails when it is marked done and one of its rows does not read or its digest differs.
+A resume (``vibsand run`` on the file) and ``vibsand verify --repair`` mark failed members not done
+and run them again.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from vibsand.io.store import DIGEST, DONE, ScanFile, _reason, digest_datasets
+
+__all__ = ["digest_datasets", "digests", "check_file", "Failure"]
+
+BLOCK = 256  # members read per dataset call
+
+
+class Failure(tuple):
+    """(member, dataset, reason)."""
+
+    __slots__ = ()
+
+    def __new__(cls, member, dataset, reason):
+        return super().__new__(cls, (member, dataset, reason))
+
+    def line(self) -> str:
+        m, d, r = self
+        return f"member {m}: {d}: {r}" if m is not None else f"{d}: {r}"
+
+
+def digests(f, sel, datasets=None) -> np.ndarray:
+    """(k,) uint64 digests of the members in `sel` (a slice or increasing index array): raises on a read
+    failure (use :func:`check_file` to locate one)."""
+    datasets = digest_datasets(f) if datasets is None else datasets
+    rows = [np.asarray(ds[sel]) for ds in datasets]
+    k = rows[0].shape[0] if rows else 0
+    out = np.empty(k, dtype=np.uint64)
+    for j in range(k):
+        h = hashlib.blake2b(digest_size=8)
+        for r in rows:
+            h.update(np.ascontiguousarray(r[j]).tobytes())
+        out[j] = int.from_bytes(h.digest(), "little")
+    return out
+
+
+def check_file(f) -> tuple:
+    """(n_members, n_done, failures, has_digest) of an open vibsand file; failures: [Failure]."""
+    m = ScanFile(f).n_members
+    fails = []
+    try:
+        done = f[DONE][...].astype(bool)
+    except Exception as e:  # noqa: BLE001 - a damaged flag array: nothing can be trusted
+        return m, 0, [Failure(None, DONE, _reason(e))], DIGEST in f
+    has = DIGEST in f
+    try:
+        stored = f[DIGEST][...] if has else None
+    except Exception as e:  # noqa: BLE001
+        fails.append(Failure(None, DIGEST, _reason(e)))
+        stored, has = None, False
+    dsets = digest_datasets(f)
+    bad = set()
+    for b0 in range(0, m, BLOCK):
+        b1 = min(m, b0 + BLOCK)
+        if not done[b0:b1].any():
+            continue
+        hs = [hashlib.blake2b(digest_size=8) for _ in range(b1 - b0)]
+        dead = np.zeros(b1 - b0, dtype=bool)
+        for ds in dsets:
+            try:
+                rows = np.asarray(ds[b0:b1])
+            except Exception:  # noqa: BLE001 - find the members whose chunk fails
+                rows = None
+            for j in range(b1 - b0):
+                if dead[j]:
+                    continue
+                if rows is not None:
+                    r = rows[j]
+                else:
+                    try:
+                        r = np.asarray(ds[b0 + j])
+                    except Exception as e:  # noqa: BLE001
+                        dead[j] = True
+                        if done[b0 + j]:
+                            fails.append(Failure(b0 + j, ds.name.lstrip("/"), f"does not read ({_reason(e)})"))
+                            bad.add(b0 + j)
+                        continue
+                hs[j].update(np.ascontiguousarray(r).tobytes())
+        if stored is not None:
+            for j in range(b1 - b0):
+                i = b0 + j
+                if done[i] and not dead[j] and int.from_bytes(hs[j].digest(), "little") != int(stored[i]):
+                    fails.append(Failure(i, DIGEST, "the member's data differs from its digest"))
+                    bad.add(i)
+    return m, int(done.sum()), fails, has
+
+
+def failed_members(fails) -> np.ndarray:
+    """The member indices among `fails` (file-wide failures excluded)."""
+    return np.array(sorted({f[0] for f in fails if f[0] is not None}), dtype=np.int64)

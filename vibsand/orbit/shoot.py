@@ -1,0 +1,364 @@
+"""Periodic states of the stroboscopic map, their Floquet multipliers, and Newton's method.
+
+A layer sampled once per drive period at the strobe phase defines the stroboscopic map
+P: u -> u(t + T), with u = (h at the cell centres, v at the faces) the discrete state of
+``vibsand.sim.solver`` (at a wall the last face's v is 0 and is left out of u). An oscillon of
+period p is a fixed point of P^p:
+
+    F(u) = P^p(u) - u = 0.
+
+Newton's method solves it in float64 with the Jacobian DP^p by forward differences, and
+every column of that Jacobian is a member of ONE ensemble launch: the n perturbed states
+u + eps_j e_j and the base state u advance together (n + 1 members; n = 2N - 1 at a wall,
+2N periodic). The map is the production scheme itself (adaptive time steps, the ball's
+kicks and contact phase): a converged state is exactly what long time stepping reaches.
+
+Mass. The scheme conserves M(u) = w . u (w: the cells' volumes on the h entries, 0 on v) to
+round-off, so w^T DP^p = w^T: DP^p has the multiplier 1 with left vector w, F's Jacobian is
+singular, and the periodic states form a one-parameter family labelled by their mass. Newton
+fixes the mass with the constraint w . du = 0, solving the consistent overdetermined system
+[J; w^T] du = [-F; 0] in the least-squares sense (J has full rank on the constraint plane).
+The multipliers reported as the state's stability are those of DP^p restricted to the
+invariant subspace w . x = 0 (Q^T DP^p Q with Q an orthonormal basis of it); the one left
+over, trace(DP^p) - trace(Q^T DP^p Q), is the ``neutral`` multiplier of the mass direction
+(1 up to the finite-difference error). A planar periodic layer has a second neutral
+direction, translation; it stays among the multipliers (close to 1) and is reported as such.
+
+Step counts. Adaptive time steps make P piecewise smooth: where a perturbation changes a
+member's number of steps, its difference quotient is not a derivative. Every column is
+checked against the base member's step count and retaken with the opposite sign where they
+differ (``jacobian``).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vibsand.errors import InputError, check_range
+from vibsand.sim.params import SPECS, ParamTable
+from vibsand.sim.solver import DEFAULT_SAFETY, Effects, Ensemble, STATUS_NAMES
+from vibsand.scan.verdict import VERDICTS, Thresholds, classify
+
+__all__ = ["Orbit", "ShootResult", "Floquet", "floquet", "newton", "mass_weights", "jacobian", "state_verdicts"]
+
+#: relative size of a finite-difference perturbation: sqrt(float64 epsilon), scaled by max(1, |u_j|)
+FD_EPS = 1.5e-8
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """One layer's periodic-orbit problem: the map P^p of its scheme.
+
+    params      dict of scalars (any vibsand.sim.params.SPECS name; the rest take defaults)
+    effects     Effects (effect set, geometry, boundary)
+    cells       N, cells of the layer
+    periods     p, drive periods of the orbit (2 for the oscillon's peak-crater cycle)
+    drive       "ball" or "delta"; safety, strobe_phase, ball_seed as in Ensemble
+    device      Warp device of the launches
+    """
+
+    params: dict
+    effects: Effects
+    cells: int
+    periods: int = 2
+    drive: str = "ball"
+    safety: float = DEFAULT_SAFETY
+    strobe_phase: float = 0.0
+    ball_seed: int = 0
+    device: str = "cpu"
+
+    def __post_init__(self):
+        p = {k: float(v) for k, v in self.params.items()}
+        p["noise"] = 0.0                       # the map is deterministic: no seeded noise
+        ParamTable({k: np.array([v]) for k, v in p.items()})   # validated like any member
+        object.__setattr__(self, "params", p)
+        check_range("--periods", self.periods, 1, 64)
+        object.__setattr__(self, "periods", int(self.periods))
+        check_range("grid.cells", self.cells, 8, 1 << 16)
+
+    @property
+    def wall(self) -> bool:
+        return self.effects.boundary == "wall"
+
+    @property
+    def size(self) -> int:
+        """n, the length of the state vector u."""
+        return 2 * self.cells - (1 if self.wall else 0)
+
+    def with_param(self, name: str, value: float) -> "Orbit":
+        return dataclasses.replace(self, params={**self.params, name: float(value)})
+
+    # -- state vectors -----------------------------------------------------------------
+    def pack(self, h, v) -> np.ndarray:
+        """u from (h, v), each (..., N): (..., n)."""
+        h = np.asarray(h, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        nv = self.cells - 1 if self.wall else self.cells
+        return np.concatenate([h, v[..., :nv]], axis=-1)
+
+    def unpack(self, u):
+        """(h, v), each (..., N), from u (..., n); v at the wall face is 0."""
+        u = np.asarray(u, dtype=np.float64)
+        n = self.cells
+        h = u[..., :n]
+        v = np.zeros(u.shape[:-1] + (n,))
+        v[..., : u.shape[-1] - n] = u[..., n:]
+        return h, v
+
+    # -- the map -----------------------------------------------------------------------
+    def ensemble(self, U, *, params=None) -> Ensemble:
+        """An Ensemble (float64, no noise) started from the states U (K, n), one member a row.
+
+        params: optional dict of (K,) columns overriding the orbit's parameters per row
+        (a continuation's parameter column, a branch's values)."""
+        U = np.atleast_2d(np.asarray(U, dtype=np.float64))
+        k = U.shape[0]
+        cols = {name: np.full(k, val) for name, val in self.params.items()}
+        for name, col in (params or {}).items():
+            cols[name] = np.broadcast_to(np.asarray(col, dtype=np.float64), (k,)).copy()
+        h, v = self.unpack(U)
+        return Ensemble(ParamTable(cols), effects=self.effects, n_cells=self.cells, drive=self.drive,
+                        precision="float64", device=self.device, safety=self.safety,
+                        strobe_phase=self.strobe_phase, ic="given", initial=(h, v), ball_seed=self.ball_seed)
+
+    def flow(self, U, *, params=None, periods=None):
+        """Advance the states U (K, n) by `periods` (default p) drive periods, in one launch.
+
+        Returns (P(U) (K, n), steps (K,), status (K,)); `params` as in ``ensemble``.
+        """
+        ens = self.ensemble(U, params=params)
+        self._check_drive(ens)
+        ens.advance(int(periods or self.periods))
+        h1, v1 = ens.state()
+        return self.pack(h1, v1), ens.total_steps.copy(), ens.status.numpy().copy()
+
+    def _check_drive(self, ens: Ensemble) -> None:
+        span = np.asarray(ens.schedule.span)
+        if (span > 1).any() or np.asarray(ens.schedule.chaotic).any():
+            g = float(np.asarray(ens.params["gamma"])[int(np.argmax(span))])
+            raise InputError("gamma", g, "the ball's motion is not period 1 there (it repeats after "
+                             f"{int(span.max())} periods or not at all): the stroboscopic map of one drive period "
+                             "is not autonomous; shooting needs a period-1 drive (1 <= Gamma <= 3.7242 or "
+                             "Gamma < 1)")
+
+    def mass_weights(self) -> np.ndarray:
+        """w (n,): M(u) = w . u is the conserved mass (planar dx, radial r dr per cell; 0 on v)."""
+        n = self.cells
+        dx = self.params.get("length", SPECS["length"].default) / n
+        if self.effects.geometry == "radial":
+            cell = (np.arange(n) + 0.5) * dx * dx
+        else:
+            cell = np.full(n, dx)
+        return np.concatenate([cell, np.zeros(self.size - n)])
+
+    def admissible(self, u) -> bool:
+        """u is a state the solver accepts: finite, h >= 0."""
+        u = np.asarray(u)
+        return bool(np.isfinite(u).all() and (u[: self.cells] >= 0).all())
+
+    def amplitude(self, u) -> np.ndarray:
+        """max h - min h of u (the stroboscopic amplitude)."""
+        h, _ = self.unpack(u)
+        return h.max(-1) - h.min(-1)
+
+
+def mass_weights(orbit) -> np.ndarray:
+    """w (n,): M(u) = w . u is the conserved mass (planar dx, radial r dr per cell; 0 on v)."""
+    return orbit.mass_weights()
+
+
+def jacobian(orbit: Orbit, u, *, param: str | None = None, eps: float = FD_EPS):
+    """(P^p(u), DP^p(u), dP^p/dparam or None, launches): the map and its derivatives at u.
+
+    One launch of n + 1 members (n + 2 with `param`): the base state and one forward
+    difference per column. A column whose member took a different number of time steps
+    than the base member (the perturbation crossed a step-count change) is retaken with
+    the opposite sign in a second, small launch.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    n = u.size
+    du = eps * np.maximum(1.0, np.abs(u))
+    U = np.repeat(u[None], n + 1, axis=0)
+    U[np.arange(1, n + 1), np.arange(n)] += du
+    pcol = None
+    if param is not None:
+        p0 = orbit.params[param]
+        dp = eps * max(1.0, abs(p0))
+        U = np.vstack([U, u[None]])
+        pcol = {param: np.r_[np.full(n + 1, p0), p0 + dp]}
+    PU, steps, status = orbit.flow(U, params=pcol)
+    _raise_on_status(status[0], "the base state")
+    sign = np.ones(PU.shape[0] - 1)
+    redo = np.flatnonzero((steps[1:] != steps[0]) | (status[1:] != 0))
+    launches = 1
+    if redo.size:
+        U2 = U[1 + redo].copy()
+        cols = None
+        for r_, i in enumerate(redo):
+            if i < n:
+                U2[r_, i] = u[i] - du[i]
+        if pcol is not None:
+            cols = {param: np.where(redo == n, p0 - dp, p0)}
+        P2, steps2, status2 = orbit.flow(U2, params=cols)
+        launches += 1
+        h_all = np.r_[du, dp if pcol is not None else 0.0]
+        for r_, i in enumerate(redo):
+            if steps2[r_] == steps[0] and status2[r_] == 0:
+                PU[1 + i] = P2[r_]
+                sign[i] = -1.0
+                continue
+            # both one-sided members changed their step count. A sliver step (an event pair a
+            # rounding error apart, as the locked ball's landing and take-off) changes the count
+            # but not the map: then the two one-sided quotients agree, and their mean is the
+            # central difference. A real jump makes them differ by jump / eps.
+            fwd = (PU[1 + i] - PU[0]) / h_all[i]
+            bwd = (PU[0] - P2[r_]) / h_all[i]
+            scale = max(np.linalg.norm(fwd), np.linalg.norm(bwd), 1e-300)
+            if i == n and pcol is not None and status[1 + i] == 0 and status2[r_] == 0 and \
+                    np.linalg.norm(fwd - bwd) > 1e-3 * scale:
+                # the parameter column: where P hardly depends on it (the locked ball's kicks do not
+                # depend on Gamma) a step-count change dominates eps-sized quotients; a central
+                # difference over 1000 eps makes that error 1000 times smaller. The column only
+                # steers the predictor and the chord corrector, which solve P(u) = u exactly.
+                wide = 1e3 * dp
+                Pw, _, stw = orbit.flow(np.vstack([u, u]), params={param: [p0 + wide, p0 - wide]})
+                launches += 1
+                if (stw == 0).all():
+                    PU[1 + i] = PU[0] + 0.5 * (Pw[0] - Pw[1]) / wide * h_all[i]
+                    continue
+            if status[1 + i] != 0 or status2[r_] != 0 or np.linalg.norm(fwd - bwd) > 1e-3 * scale:
+                raise InputError("shoot", f"column {int(i)}", "the map is not differentiable there: both "
+                                 "one-sided perturbations change the number of time steps and disagree")
+            PU[1 + i] = PU[0] + 0.5 * (fwd + bwd) * h_all[i]
+    J = (PU[1:n + 1] - PU[0]).T / (sign[:n] * du)[None, :]
+    Jp = None
+    if param is not None:
+        Jp = (PU[n + 1] - PU[0]) / (sign[n] * dp)
+    return PU[0], J, Jp, launches
+
+
+def _raise_on_status(status: int, what: str) -> None:
+    if status != 0:
+        raise InputError("shoot", what, f"the solver stopped it ({STATUS_NAMES.get(int(status), status)})")
+
+
+@dataclass(frozen=True)
+class Floquet:
+    """Multipliers of DP^p: `multipliers` (restricted to constant mass, sorted by |s| down),
+    `neutral` (the mass direction's), and the leading right and left vectors in u-space."""
+
+    multipliers: np.ndarray
+    neutral: complex
+    right: np.ndarray       # (n, k) leading right eigenvectors (columns), k = min(n - 1, 8)
+    left: np.ndarray        # (n, k) the matching left eigenvectors l (l^T DP = s l^T), normalised l^T r = 1
+
+    @property
+    def max_multiplier(self) -> float:
+        return float(np.abs(self.multipliers[0]))
+
+    @property
+    def stable(self) -> bool:
+        return self.max_multiplier < 1.0
+
+
+def floquet(orbit: Orbit, DP: np.ndarray) -> Floquet:
+    """The Floquet multipliers of the p-period map from its Jacobian DP (n, n)."""
+    w = mass_weights(orbit)
+    n = DP.shape[0]
+    # Q: an orthonormal basis of {x : w . x = 0}, the subspace DP leaves invariant (the QR of
+    # [w, I] has w's direction first and its orthogonal complement after it)
+    Q = np.linalg.qr(np.column_stack([w, np.eye(n)]))[0][:, 1:n]
+    R = Q.T @ DP @ Q
+    vals, vecs = np.linalg.eig(R)
+    order = np.argsort(-np.abs(vals), kind="stable")
+    vals, vecs = vals[order], vecs[:, order]
+    k = min(n - 1, 8)
+    right = Q @ vecs[:, :k]
+    lvals, lvecs = np.linalg.eig(R.T)
+    left = np.zeros((n, k), dtype=complex)
+    for j in range(k):
+        i = int(np.argmin(np.abs(lvals - vals[j])))
+        lj = Q @ lvecs[:, i]
+        left[:, j] = lj / (lj @ right[:, j])
+    neutral = complex(np.trace(DP) - np.trace(R))
+    return Floquet(multipliers=vals, neutral=neutral, right=right, left=left)
+
+
+@dataclass
+class ShootResult:
+    """The outcome of Newton's method on F(u) = P^p(u) - u (see the module docstring)."""
+
+    u: np.ndarray
+    converged: bool
+    iterations: int
+    residuals: list = field(default_factory=list)   # ||F(u_k)|| / ||u_k|| before step k
+    floquet: Floquet | None = None
+    amplitude: float = float("nan")
+    jacobian_s: list = field(default_factory=list)  # wall time of each Jacobian launch [s]
+    reason: str = ""
+
+    def to_json(self, orbit: Orbit, top: int = 8) -> dict:
+        fl = self.floquet
+        return dict(
+            converged=bool(self.converged), iterations=int(self.iterations),
+            residuals=[float(r) for r in self.residuals],
+            multipliers=[[float(s.real), float(s.imag)] for s in fl.multipliers[:top]],
+            neutral=[float(fl.neutral.real), float(fl.neutral.imag)],
+            max_multiplier=fl.max_multiplier, stable=bool(fl.stable), amplitude=float(self.amplitude),
+            periods=orbit.periods, cells=orbit.cells, state_size=orbit.size, reason=self.reason,
+        )
+
+
+def newton(orbit: Orbit, u0, *, tol: float = 1e-10, max_iter: int = 12, progress=None) -> ShootResult:
+    """Newton's method for P^p(u) = u at constant mass, from u0 (n,), in float64.
+
+    Stops when the relative residual ||P^p(u) - u|| / ||u|| is at most `tol`; a start that
+    already satisfies it takes no step and is returned with its multipliers. The multipliers
+    are those of the Jacobian at the last iterate. Each iteration is one Jacobian launch.
+    """
+    import time
+
+    check_range("--tol", tol, 0.0, 1.0, lo_open=True)
+    u = np.asarray(u0, dtype=np.float64).copy()
+    w = mass_weights(orbit)
+    res = ShootResult(u=u, converged=False, iterations=0)
+    for it in range(int(max_iter) + 1):
+        t0 = time.perf_counter()
+        Pu, J, _, _ = jacobian(orbit, u)
+        res.jacobian_s.append(time.perf_counter() - t0)
+        F = Pu - u
+        r = float(np.linalg.norm(F) / np.linalg.norm(u))
+        res.residuals.append(r)
+        if progress:
+            progress(it, r)
+        if r <= tol:
+            res.converged = True
+            res.floquet = floquet(orbit, J)
+            break
+        if it == max_iter:
+            res.floquet = floquet(orbit, J)
+            res.reason = f"no convergence in {max_iter} iterations (last relative residual {r:.3g})"
+            break
+        A = np.vstack([J - np.eye(u.size), w[None, :]])
+        step = np.linalg.lstsq(A, np.concatenate([-F, [0.0]]), rcond=None)[0]
+        u = u + step
+        if not orbit.admissible(u):
+            res.floquet = floquet(orbit, J)
+            res.reason = "a Newton step left the admissible states (h < 0 or non-finite)"
+            break
+        res.iterations = it + 1
+    res.u = u
+    res.amplitude = float(orbit.amplitude(u))
+    return res
+
+
+def state_verdicts(orbit, U, *, param=None, values=None, periods: int = 8) -> list:
+    """The verdicts (vibsand.scan.verdict) of the states U (K, n), each run `periods` periods from
+    itself in one launch (with `param` set to `values` per row, for a branch)."""
+    U = np.atleast_2d(U)
+    ens = orbit.ensemble(U, params={param: values} if param is not None else None)
+    w = ens.advance(max(periods, 4))
+    code, _ = classify(w.obs, w.status, ens.params["length"], Thresholds(), radial=orbit.effects.geometry == "radial")
+    return [VERDICTS[int(c)] for c in code]

@@ -1,0 +1,488 @@
+"""The batched solver: M independent layers sharing one effect set, on one Warp device.
+
+Usage::
+
+    from vibsand.sim.solver import Effects, Ensemble
+    from vibsand.sim.params import ParamTable
+    ens = Ensemble(ParamTable({"gamma": [2.5, 2.6]}), effects=Effects.oscillon(), n_cells=256)
+    win = ens.advance(10)          # 10 drive periods in one launch
+    win.obs[:, :, OBS["amp"]]      # (M, 10) stroboscopic amplitudes
+
+State arrays carry the ensemble axis first: h and v are (M, N) (h at cell centres, v at the
+faces; see ``vibsand.kernels.geometry``), observations are (M, K, NOBS). The scheme and its
+order are described in ``vibsand.kernels.step``.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from vibsand.sim.compile_note import compiling
+from vibsand.theory.drive import Schedule, ball_schedule, delta_schedule, window_events
+from vibsand.errors import InputError, check_choice, check_range
+from vibsand.sim.params import ParamTable
+from vibsand.sim.recorders import ProgressRecorder, WindowRecorder, check_recorders
+from vibsand.sim.tableau import TIME_ORDERS
+from vibsand.sim.terms import registered as registered_terms
+from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
+from vibsand.sim.warp_setup import warp as _wp  # Warp started once, quietly (vibsand.sim.warp_setup)
+
+__all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
+
+#: the default time-step safety factor (chosen in docs/accuracy.md)
+DEFAULT_SAFETY = 0.8
+#: a time step shorter than this fraction of the member's drive period is a collapse (status 3)
+DT_FLOOR_FRACTION = 1e-12
+
+
+@dataclass(frozen=True)
+class Effects:
+    """The effect set of a scene: which physics the generated kernel contains.
+
+    height_diffusion  D_i = D_i0 h^p_i                  (else D_i = D_i0)
+    repose            B = B0 (1 + B1 exp(-(h_x/kappa)^2)) (else B = B0)
+    fluidization      D2 *= 1 + eta exp(-(v/v_f)^2)
+    saturation        drive through h_x / sqrt(1 + h_x^2) (else h_x)
+    contact           gamma = 1 - Gamma sin(omega t) between landing and take-off
+    advection         the v v_x term
+    geometry          "planar" or "radial"; boundary "periodic" or "wall" (radial: wall)
+    terms             names of registered velocity terms (``vibsand.sim.terms``), each added to v_t
+    """
+
+    height_diffusion: bool = False
+    repose: bool = False
+    fluidization: bool = False
+    saturation: bool = False
+    contact: bool = False
+    advection: bool = False
+    geometry: str = "planar"
+    boundary: str = "periodic"
+    terms: tuple = ()
+
+    def __post_init__(self):
+        check_choice("geometry", self.geometry, ("planar", "radial"))
+        check_choice("boundary", self.boundary, ("periodic", "wall"))
+        if self.geometry == "radial" and self.boundary != "wall":
+            raise InputError("boundary", self.boundary, "a radial layer has an axis and an outer wall: use 'wall'")
+        object.__setattr__(self, "terms", tuple(self.terms))
+        for name in self.terms:
+            if name not in registered_terms():
+                raise InputError("effects.terms", name, "not a registered velocity term; registered: "
+                                 + (", ".join(registered_terms()) or "none"))
+
+    @classmethod
+    def from_names(cls, names, *, geometry="planar", boundary="periodic") -> "Effects":
+        names = list(names)
+        for n in names:
+            if n not in EFFECT_NAMES:
+                raise InputError("effects", n, "unknown effect; known: " + ", ".join(EFFECT_NAMES))
+        return cls(**{n: True for n in names}, geometry=geometry, boundary=boundary)
+
+    @classmethod
+    def oscillon(cls, *, geometry="planar", boundary="periodic") -> "Effects":
+        """All effects on: the paper's nonlinear runs (Fig. 5/6)."""
+        return cls.from_names(EFFECT_NAMES, geometry=geometry, boundary=boundary)
+
+    @property
+    def enabled(self) -> tuple:
+        """The built-in effects switched on (the store's effect bits); registered terms: ``terms``."""
+        return tuple(n for n in EFFECT_NAMES if getattr(self, n))
+
+    def kernel_flags(self) -> dict:
+        flags = {n: bool(getattr(self, n)) for n in EFFECT_NAMES}
+        flags["radial"] = self.geometry == "radial"
+        flags["periodic"] = self.boundary == "periodic"
+        flags["terms"] = self.terms
+        return flags
+
+
+def _copy_note(kernel) -> str:
+    """', copy 2 for a second thread' for a per-thread copy of a tiled CPU kernel (kernels.tiled.cpu_launch_copy)."""
+    r = int(getattr(kernel, "vibsand_build", {}).get("replica", 0) or 0)
+    return f", copy {r + 1} for thread {r + 1}" if r else ""
+
+
+@dataclass
+class Window:
+    """Result of one launch window of K periods (arrays with the ensemble axis first)."""
+
+    periods: np.ndarray     # (K,) period index k; sample k taken at t = (k + 1 + phi_s) T
+    obs: np.ndarray         # (M, K, NOBS) float64, columns vibsand.kernels.observe.OBS_NAMES
+    snap_periods: np.ndarray  # (S,) period indices of the snapshots
+    snap_h: np.ndarray      # (M, S, N)
+    snap_v: np.ndarray      # (M, S, N)
+    status: np.ndarray      # (M,) int, 0 ok (see STATUS_NAMES)
+    steps: np.ndarray       # (M,) time steps taken in this window
+
+
+def has_unit_exponents(params) -> np.ndarray:
+    """(M,) bool: the member's height law is the paper's linear one, p1 = p2 = 1.
+
+    Such members run kernels built without pow() (``kernel_flags``); on the CPU's vectorised
+    tiled kernel that build differs from the general one in the last bits, so members are
+    grouped by this as by their effect set (``runner``): a member's kernel, and so its bits,
+    never depends on which members share its batch.
+    """
+    return (np.asarray(params["p1"]) == 1.0) & (np.asarray(params["p2"]) == 1.0)
+
+
+def kernel_flags(effects: Effects, params) -> dict:
+    """The kernels' compile-time flags for `params` (a ParamTable) with `effects`: the effect set,
+    the geometry, and ``unit_exponents`` (every member has p1 = p2 = 1; only with height diffusion)."""
+    unit = effects.height_diffusion and bool(has_unit_exponents(params).all())
+    return dict(effects.kernel_flags(), unit_exponents=unit)
+
+
+def default_cells_per_lane(n_cells: int) -> int:
+    """Cells per lane K of the chunked kernel: the largest of 16, 8, 4, 2 that divides N and leaves
+    at least 32 lanes (a whole warp per member), else the smallest that divides N; 0 where none
+    does (N odd, or more than 1024 lanes). Measured at N = 512 in float32 on an H100 and an H200
+    (docs/performance.md): K = 16 (one warp) fastest, then 8, then 4."""
+    ks = [k for k in (16, 8, 4, 2) if n_cells % k == 0 and n_cells // k <= 1024]
+    wide = [k for k in ks if n_cells // k >= 32]
+    return wide[0] if wide else (ks[-1] if ks else 0)
+
+
+def default_block_dim(n_cells: int) -> int:
+    """Threads per block of the CUDA tiled kernel: the largest divisor of N up to 256, whole warps first."""
+    for bd in range(256, 31, -32):
+        if n_cells % bd == 0:
+            return bd
+    return max(d for d in range(1, min(n_cells, 256) + 1) if n_cells % d == 0)
+
+
+class Ensemble:
+    """M layers with one effect set, advanced together on one device.
+
+    params      ParamTable, one row per member (see vibsand.sim.params.SPECS for units/ranges)
+    effects     Effects (compile-time switches of the kernel)
+    n_cells     N, cells per layer
+    seeds       (M,) int seeds of the initial-condition noise (default: member index)
+    drive       "ball" (kicks and contact from the inelastic-ball attractor at Gamma) or
+                "delta" (kick v0 once per period at t = j T, docs/model.md, "The drive")
+    precision   "float32" or "float64" for h and v (time is always float64)
+    safety      time-step safety factor in (0, 1]: dt = safety * (stability limit)
+    ic          "flat" (h = 1 + noise), "oscillon" (inward velocity, thinned centre) or
+                "given" (use `initial` = (h, v), each (M, N), plus noise)
+    kernel      "loop" (one thread per member, state in device memory), "tiled" (one block
+                per member, state in shared memory), "chunked" (one block per member, each
+                lane holding cells_per_lane contiguous cells in registers; CUDA, or the CPU
+                with Warp's ``config.enable_cpu_blocks`` for tests) or "auto" (on CUDA chunked
+                wherever N is even, the fastest there, about 2x tiled; otherwise tiled where
+                its tiles fit the block's shared memory or Warp's 256 KiB CPU arena; else loop);
+                all compute the same scheme from the same wp.funcs. On the CPU the tiled kernel is
+                the faster one (vectorised across cells; docs/performance.md), and launches
+                from several threads each run a copy of it (``kernels.tiled.cpu_launch_copy``)
+    block_dim   threads per block of the CUDA tiled kernel (0: the largest divisor of N up to
+                256, whole warps first); N % block_dim == 0.
+                On the CPU a block is one lane, whatever block_dim: the tiled kernel is then
+                built in its one-lane form, loops over cells that the compiler vectorises
+    vector_math CPU tiled kernel only: exp and pow in the vectorised loops from glibc's vector
+                math library (libmvec) where it exists, within a few ulp of the scalar calls
+                (default); False gives the loop kernel's results bit for bit
+    time_order  the scheme of ``vibsand.sim.tableau``: 2 Heun (SSP-RK2, default); 1 forward Euler (half
+                the work per step); 3 SSP-RK3 (three stages, third order in dt)
+    fast_math   CUDA only: approximate division, sqrt and exp (nvcc --use_fast_math), off by
+                default; measured on an H100 in float32 it moves h from the CPU's by the same
+                ulp as the default build (1.2e-7 after 50 periods) and is 5% faster at
+                16k x 512 (docs/reliability.md, docs/performance.md); float64 not measured
+    max_registers  CUDA tiled and chunked kernels: cap on registers per thread (0: the compiler's
+                choice, else 16-255); trades spills for more resident blocks per multiprocessor
+    cells_per_lane chunked kernel only: K contiguous cells per lane (0: ``default_cells_per_lane``);
+                K >= 2 divides N, and the block has N / K <= 1024 lanes
+    """
+
+    def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
+                 drive: str = "ball", precision: str = "float32", device: str = "cpu",
+                 safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
+                 ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
+                 block_dim: int = 0, time_order: int = 2, fast_math: bool = False, max_registers: int = 0,
+                 vector_math: bool = True, cells_per_lane: int = 0):
+        if not isinstance(params, ParamTable):
+            raise TypeError("params must be a ParamTable")
+        n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
+        self.safety = check_range("numerics.safety", safety, 0.0, 1.0, lo_open=True)
+        self.strobe_phase = check_range("record.strobe_phase", strobe_phase, 0.0, 1.0, hi_open=True)
+        self.excite_threshold = check_range("verdict.excite_threshold", excite_threshold, 0.0, None, lo_open=True)
+        check_choice("numerics.precision", precision, ("float32", "float64"))
+        check_choice("drive", drive, ("ball", "delta"))
+        check_choice("initial.kind", ic, tuple(IC_KINDS))
+        if drive == "delta" and effects.contact:
+            raise InputError("effects", "contact", "the delta drive has no contact phase; drop 'contact' or use drive = 'ball'")
+        wp = _wp()
+        from vibsand.kernels.integrator import N_SCRATCH
+        from vibsand.kernels.loop import build_kernels
+        from vibsand.kernels.step import NPAR, P
+
+        self.wp = wp
+        self.params = params
+        self.effects = effects
+        self.n = n_cells
+        self.m = params.size
+        self.device = device
+        self.precision = precision
+        self.drive = drive
+        self.dtype = wp.float32 if precision == "float32" else wp.float64
+        self.np_dtype = np.float32 if precision == "float32" else np.float64
+        check_choice("numerics.time_order", time_order, TIME_ORDERS)
+        self.time_order = int(time_order)
+        self.fast_math = bool(fast_math)
+        self.max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
+        self.kernel_flags = kernel_flags(effects, params)
+        self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
+                                                              time_order=self.time_order, fast_math=self.fast_math)
+        check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled", "chunked"))
+        from vibsand.kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch_copy, tile_memory_bytes
+
+        self.on_cuda = on_cuda = str(device).startswith("cuda")
+        # the kernel a tiled launch runs: on the CPU a copy no other thread is launching (cpu_launch_copy)
+        self._tiled_launch = contextlib.nullcontext if on_cuda else cpu_launch_copy
+        # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
+        need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
+        room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
+        if kernel == "auto":
+            if on_cuda and default_cells_per_lane(n_cells):
+                kernel = "chunked"
+            else:
+                kernel = "tiled" if need <= room else "loop"
+        elif kernel == "tiled" and need > room:
+            raise InputError("numerics.kernel", kernel, f"the tiled kernel needs {need} bytes of tile memory per member "
+                             f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
+        self.kernel = kernel
+        self.block_dim = int(block_dim) if block_dim else default_block_dim(n_cells)
+        if kernel == "chunked":
+            self._build_chunked(cells_per_lane)
+        if kernel == "tiled":
+            if on_cuda and n_cells % self.block_dim != 0:
+                raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
+
+            self.tiled_kernel = build_tiled_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
+                                                   time_order=self.time_order, fast_math=self.fast_math,
+                                                   max_registers=self.max_registers, one_lane=not on_cuda,
+                                                   vector_math=not on_cuda and bool(vector_math))
+        self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
+        if self.seeds.size != self.m:
+            raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
+        if (self.seeds < 0).any() or (self.seeds >= 2**31).any():
+            raise InputError("seeds", int(self.seeds[(self.seeds < 0) | (self.seeds >= 2**31)][0]), "allowed range is [0, 2^31)")
+        par = np.zeros((self.m, NPAR), dtype=np.float64)
+        for name, col in P.items():
+            if name == "ic_kind":
+                par[:, col] = IC_KINDS[ic]
+            else:
+                par[:, col] = params[name]
+        self._par_host = par
+        self.ball_seed = ball_seed
+        self.schedule = self._make_schedule()
+        self.period = 0
+        d, m, n, F = device, self.m, n_cells, self.dtype
+        z = lambda: wp.zeros((m, n), dtype=F, device=d)  # noqa: E731
+        self.h, self.v, self.hp1, self.hp2 = z(), z(), z(), z()
+        # scratch rows of the loop kernel; the tiled and chunked ones keep theirs on chip
+        self.scratch = wp.zeros((m, N_SCRATCH, n) if self.kernel == "loop" else (1, 1, 1), dtype=F, device=d)
+        self.par = wp.array(par, dtype=wp.float64, device=d)
+        period_T = 2.0 * np.pi / params["omega"]
+        self.t_state = wp.array(self.strobe_phase * period_T, dtype=wp.float64, device=d)
+        self.contact_state = wp.array(self._contact_at(self.strobe_phase), dtype=wp.int32, device=d)
+        self.status = wp.zeros(m, dtype=wp.int32, device=d)
+        self.steps = wp.zeros(m, dtype=wp.int32, device=d)
+        self.total_steps = np.zeros(m, dtype=np.int64)
+        if ic == "given":
+            if initial is None:
+                raise InputError("initial", None, "ic = 'given' needs initial = (h, v), each (M, N)")
+            h0, v0 = (np.asarray(a, dtype=np.float64) for a in initial)
+            if h0.shape != (m, n) or v0.shape != (m, n):
+                raise InputError("initial", h0.shape, f"h and v must be ({m}, {n})")
+            if not (np.all(np.isfinite(h0)) and np.all(np.isfinite(v0))):
+                raise InputError("initial", "non-finite values", "h and v must be finite")
+            if np.any(h0 < 0):
+                raise InputError("initial.h", float(h0.min()), "h must be >= 0")
+            self.h.assign((h0 - 1.0).astype(self.np_dtype))
+            self.v.assign(v0.astype(self.np_dtype))
+        seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
+        with compiling(self.init_kernel, d, f"initial state and loop step ({self._build_label()})"):
+            wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
+
+    def _build_label(self) -> str:
+        """What a kernel build is for, in a few words (for the compile note)."""
+        e = self.effects
+        eff = ", ".join(e.enabled + e.terms) or "no effects"
+        return f"{e.geometry} {e.boundary}, {eff}, {self.n} cells, {self.precision}"
+
+    def _build_chunked(self, cells_per_lane: int) -> None:
+        from vibsand.kernels.chunked import build_chunked_kernel, chunk_lanes
+
+        if not self.on_cuda and not self.wp.config.enable_cpu_blocks:
+            raise InputError("numerics.kernel", "chunked", "runs on CUDA; on the CPU only with Warp's "
+                             "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
+        n = self.n
+        k = int(cells_per_lane) if cells_per_lane else default_cells_per_lane(n)
+        try:
+            self.block_dim = chunk_lanes(n, k)
+        except ValueError as e:
+            raise InputError("numerics.cells_per_lane", k, str(e)) from None
+        self.cells_per_lane = k
+        self.tiled_kernel = build_chunked_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n, cells_per_lane=k,
+                                                 time_order=self.time_order, fast_math=self.fast_math,
+                                                 max_registers=self.max_registers)
+        self._tiled_launch = contextlib.nullcontext   # (a CPU test run is single-threaded)
+
+    # -- drive -------------------------------------------------------------------------
+    def _make_schedule(self) -> Schedule:
+        p = self.params
+        if self.drive == "delta":
+            return delta_schedule(p["v0"], p["omega"])
+        return ball_schedule(p["gamma"], p["omega"], seed=self.ball_seed)
+
+    def _contact_at(self, frac: float) -> np.ndarray:
+        phase = np.full(self.m, 2.0 * np.pi * (self.period + frac))
+        return (~self.schedule.in_flight(phase)).astype(np.int32)
+
+    def set_gamma(self, gamma) -> None:
+        """Change each member's Gamma (ramps); the new drive starts with the next window."""
+        from vibsand.sim.params import SPECS
+
+        g = SPECS["gamma"].check(np.broadcast_to(np.asarray(gamma, dtype=np.float64), (self.m,)), "")
+        self.params = self.params.with_columns(gamma=g)
+        from vibsand.kernels.step import P
+
+        self._par_host[:, P["gamma"]] = g
+        self.par.assign(self._par_host)
+        self.schedule = self._make_schedule()
+        self.contact_state.assign(self._contact_at(self.strobe_phase))
+
+    # -- time stepping -------------------------------------------------------------------
+    @property
+    def launch_block_dim(self) -> int:
+        """Threads per block the tiled kernel is launched with: block_dim on CUDA, 1 on the CPU
+        (which runs a block as one lane; a wider block only makes Warp clear its tile arena).
+        The chunked kernel always runs N / K lanes (on the CPU as cooperative fibers)."""
+        return self.block_dim if self.on_cuda or self.kernel == "chunked" else 1
+
+    def advance(self, periods: int, *, snapshot_every: int = 0) -> Window:
+        """Advance every member by `periods` drive periods in one kernel launch."""
+        wp = self.wp
+        periods = int(periods)
+        if periods < 1:
+            raise InputError("periods", periods, "must be >= 1")
+        p0, p1 = self.period, self.period + periods
+        ks = np.arange(p0, p1)
+        if snapshot_every and snapshot_every > 0:
+            take = ((ks + 1) % int(snapshot_every)) == 0
+        else:
+            take = np.zeros(periods, dtype=bool)
+        slots = np.where(take, np.cumsum(take) - 1, -1)
+        n_snap = int(take.sum())
+        ev = window_events(self.schedule, p0, p1, strobe_phase=self.strobe_phase,
+                           snapshot_slots=slots, takeoffs=self.effects.contact)
+        d, m, n = self.device, self.m, self.n
+        ev_t = wp.array(ev.t, dtype=wp.float64, device=d)
+        ev_kind = wp.array(ev.kind, dtype=wp.int32, device=d)
+        ev_val = wp.array(ev.val, dtype=wp.float64, device=d)
+        ev_slot = wp.array(ev.slot, dtype=wp.int32, device=d)
+        n_ev = wp.array(ev.count, dtype=wp.int32, device=d)
+        from vibsand.kernels.observe import NOBS
+
+        obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
+        snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
+        snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
+        inputs = [self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state, self.status,
+                  self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, self.scratch,
+                  float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION]
+        if self.kernel in ("tiled", "chunked"):
+            with self._tiled_launch(self.tiled_kernel) as kernel, \
+                    compiling(kernel, d, f"{self.kernel} step ({self._build_label()}){_copy_note(kernel)}",
+                              self.launch_block_dim):
+                wp.launch_tiled(kernel, dim=[m], inputs=inputs, block_dim=self.launch_block_dim, device=d)
+        else:
+            with compiling(self.advance_kernel, d, f"loop step ({self._build_label()})"):
+                wp.launch(self.advance_kernel, dim=(m, 1), inputs=inputs, device=d)
+        self.period = p1
+        steps = self.steps.numpy().astype(np.int64)
+        self.total_steps += steps
+        return Window(
+            periods=ks, obs=obs.numpy(), snap_periods=ks[take],
+            snap_h=snap_h.numpy()[:, :n_snap], snap_v=snap_v.numpy()[:, :n_snap],
+            status=self.status.numpy().copy(), steps=steps,
+        )
+
+    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None,
+            recorders=()) -> Window:
+        """Advance `periods` drive periods in launches of at most `periods_per_launch`, and return
+        them as one Window (observations and snapshots concatenated along the period axis, the
+        last status, the steps summed). The launch windows are part of the result's bits, as a
+        scene's ``numerics.periods_per_launch`` is. `progress`, if given, is called after each
+        launch with the periods done so far in this run. `recorders` (vibsand.sim.recorders) are
+        called after each launch, after `progress`, with the ensemble, the window and the periods
+        done; they only read, so the result does not depend on them."""
+        periods = int(periods)
+        if periods < 1:
+            raise InputError("periods", periods, "must be >= 1")
+        k = int(check_range("periods_per_launch", periods_per_launch, 1, None))
+        wins = WindowRecorder()
+        recs = [wins] + ([ProgressRecorder(progress)] if progress is not None else []) + check_recorders(recorders)
+        for r in recs:
+            getattr(r, "start", lambda e, p: None)(self, periods)
+        done = 0
+        while done < periods:
+            w = self.advance(min(k, periods - done), snapshot_every=snapshot_every)
+            done += w.periods.size
+            for r in recs:
+                r.record(self, w, done)
+        for r in recs:
+            getattr(r, "finish", lambda e: None)(self)
+        return wins.window()
+
+    def set_state(self, h, v) -> None:
+        """Replace every member's (h, v), each (M, N); validated like ic = 'given'."""
+        h = np.asarray(h, dtype=np.float64)
+        v = np.array(v, dtype=np.float64)
+        if h.shape != (self.m, self.n) or v.shape != (self.m, self.n):
+            raise InputError("state", h.shape, f"h and v must be ({self.m}, {self.n})")
+        if not (np.all(np.isfinite(h)) and np.all(np.isfinite(v))) or np.any(h < 0):
+            raise InputError("state", "non-finite or negative values", "h must be finite and >= 0, v finite")
+        if self.effects.boundary == "wall":
+            v[:, -1] = 0.0
+        self.h.assign((h - 1.0).astype(self.np_dtype))
+        self.v.assign(v.astype(self.np_dtype))
+
+    def perturb(self, noise: float, *, salt: int = 1) -> None:
+        """Add seeded uniform noise of amplitude `noise` to h (mass-neutral), per member.
+
+        Drawn with Warp's counter-based RNG from (seed, salt), so a ramp can re-inject the
+        same noise at every level (salt = level index) deterministically.
+        """
+        from vibsand.kernels.step import build_perturb
+
+        wp = self.wp
+        noise = check_range("noise", noise, 0.0, 1.0, hi_open=True)
+        kern = build_perturb(self.dtype)
+        seeds = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=self.device)
+        wp.launch(kern, dim=self.m, inputs=[self.h, seeds, int(salt), float(noise), self.n], device=self.device)
+
+    def state(self):
+        """(h, v) as numpy arrays, each (M, N) (the device holds dh = h - 1)."""
+        return (self.h.numpy().astype(np.float64) + 1.0).astype(self.np_dtype), self.v.numpy().copy()
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.t_state.numpy().copy()
+
+    @property
+    def grid_spacing(self) -> np.ndarray:
+        return self.params["length"] / self.n
+
+
+def cell_centres(length: float, n: int) -> np.ndarray:
+    return (np.arange(n) + 0.5) * (length / n)
+
+
+def face_positions(length: float, n: int) -> np.ndarray:
+    return (np.arange(n) + 1.0) * (length / n)
+
+
+def replace(effects: Effects, **kw) -> Effects:
+    return dataclasses.replace(effects, **kw)

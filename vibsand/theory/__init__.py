@@ -1,0 +1,1 @@
+"""What needs no PDE: the bouncing-ball drive, the linear (Floquet) theory, units."""
