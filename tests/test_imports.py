@@ -156,3 +156,23 @@ def test_no_module_reaches_into_another_for_its_warp():
                 bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"
                         for a in node.names if a.name in ("_warp", "_wp")]
     assert bad == [], "\n".join(bad)
+
+
+# the layers of docs/architecture.md, lowest first; kernels and sim share one: the kernels read
+# sim's Warp-free definitions (params, tableau, terms) and the solver builds kernels in functions
+LAYERS = {"errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5, "scan": 6,
+          "orbit": 7, "cli": 8, "__main__": 9, "": 0}   # "": the package itself (its __init__ imports nothing)
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    return LAYERS[parts[1] if len(parts) > 1 else ""]
+
+
+def test_module_level_imports_point_down_the_layers():
+    code_packages = {p.parent.name for p in (ROOT / "vibsand").glob("*/*.py")} - {"scenes", "builtin_states"}
+    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary"} == code_packages | {"kernels"}
+    bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
+           for m, imps in IMPORTS.items() for t, top, line in imps
+           if top and _internal(t) and _layer(_internal(t)) > _layer(m)]
+    assert bad == [], "module-level imports that climb a layer:\n" + "\n".join(bad)

@@ -15,8 +15,8 @@ from vibsand.errors import InputError
 
 __all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
            "IC_OSCILLON", "IC_GIVEN", "SCENE_IC_KINDS", "GEOMETRIES", "BOUNDARIES", "DRIVES", "PRECISIONS",
-           "STATUS_NAMES", "VERDICTS", "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda", "check_device_spelling",
-           "canonical_device", "normalize_device"]
+           "STATUS_NAMES", "VERDICTS", "METRIC_NAMES", "STRUCTURAL", "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda",
+           "check_device_spelling", "canonical_device", "normalize_device"]
 
 #: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
 #: each has its term in vibsand/kernels/<module>.py and in vibsand/sim/reference.py, and a row in
@@ -48,6 +48,12 @@ STATUS_NAMES = {0: "ok", 1: "non-finite", 2: "negative h", 3: "time step collaps
 
 #: the verdict classes of a member (vibsand.scan.verdict), its verdict code being the index
 VERDICTS = ("invalid", "flat", "oscillon", "several", "extended")
+#: the per-member numbers a verdict is read from, in the store's order (vibsand.scan.verdict)
+METRIC_NAMES = ("amp_mean", "amp_max", "extent_frac", "n_regions", "p2_ratio", "d1_median", "steadiness")
+
+#: per-member settings that select a different kernel or ensemble: members differing in one are
+#: grouped into separate ensembles by the runner
+STRUCTURAL = ("cells", "effects", "geometry", "boundary", "drive", "precision", "ic_kind")
 
 #: how a device is spelled in a scene or on the command line
 DEVICE_SPELLING = 'must be "cpu", "cuda" or "cuda:N"'

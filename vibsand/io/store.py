@@ -442,7 +442,7 @@ class Store:
 
         from vibsand.kernels.observe import NOBS, OBS_NAMES
         from vibsand.sim.params import SPECS
-        from vibsand.scan.verdict import METRIC_NAMES, VERDICTS
+        from vibsand.vocabulary import METRIC_NAMES, VERDICTS
 
         path = Path(path)
         tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
@@ -841,7 +841,7 @@ def _group_codes(mem) -> np.ndarray:
 
 def _member_rows(mem, groups, round_: int = 0) -> dict:
     """The small per-member arrays of new (not yet run) members."""
-    from vibsand.scan.space import STRUCTURAL
+    from vibsand.vocabulary import STRUCTURAL
 
     m = mem.size
     st = mem.structural
@@ -1316,7 +1316,7 @@ def open_xarray(path):
 def write_states_file(f, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None = None) -> None:
     """The member layout for states U (K, n) of `orbits` into the new, open h5py File `f` (vibsand.io.orbit_io)."""
     from vibsand.sim.params import SPECS
-    from vibsand.scan.verdict import VERDICTS
+    from vibsand.vocabulary import VERDICTS
 
     U = np.atleast_2d(np.asarray(U, dtype=np.float64))
     k = U.shape[0]

@@ -30,7 +30,7 @@ from vibsand.errors import InputError, check_bounds
 from vibsand.sim.params import IC_PARAMS, SPECS
 from vibsand.sim.tableau import TABLEAUS, TIME_ORDERS
 from vibsand.vocabulary import (
-    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, PRECISIONS, SCENE_IC_KINDS, VERDICTS,
+    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, PRECISIONS, SCENE_IC_KINDS, STRUCTURAL, VERDICTS,
     check_device_spelling,
 )
 
@@ -41,9 +41,6 @@ __all__ = [
     "check_param", "check_structural", "check_name",
 ]
 
-#: per-member settings that select a different kernel or ensemble: members differing in one are
-#: grouped into separate ensembles by the runner
-STRUCTURAL = ("cells", "effects", "geometry", "boundary", "drive", "precision", "ic_kind")
 MAX_MEMBERS = 2_000_000
 MAX_AXIS = 1_000_000
 MAX_SEED = 2**31

@@ -44,14 +44,13 @@ from __future__ import annotations
 import numpy as np
 
 from vibsand.scan.schema import LAST_MIN, Thresholds
-from vibsand.vocabulary import VERDICTS
+from vibsand.vocabulary import METRIC_NAMES, VERDICTS
 
 __all__ = ["VERDICTS", "LAST_MIN", "INVALID", "FLAT", "OSCILLON", "SEVERAL", "EXTENDED", "Thresholds", "classify",
            "METRIC_NAMES"]
 
 INVALID, FLAT, OSCILLON, SEVERAL, EXTENDED = range(5)
 
-METRIC_NAMES = ("amp_mean", "amp_max", "extent_frac", "n_regions", "p2_ratio", "d1_median", "steadiness")
 
 
 #: regions that one oscillon may count in its most compact phase (see the module docstring)
