@@ -23,7 +23,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand import machine  # noqa: E402
+from vibsand.sim import machine  # noqa: E402
 from vibsand.cli import argtypes
 from vibsand.theory import ball
 

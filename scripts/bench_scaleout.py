@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vibsand import machine  # noqa: E402
+from vibsand.sim import machine  # noqa: E402
 from vibsand.cli import argtypes
 from vibsand.errors import InputError  # noqa: E402
 from vibsand.scan.scene import builtin_path, parse_scene  # noqa: E402

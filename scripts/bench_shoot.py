@@ -27,7 +27,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand import machine  # noqa: E402
+from vibsand.sim import machine  # noqa: E402
 from vibsand.cli import argtypes
 from vibsand.sim.params import ParamTable  # noqa: E402
 from vibsand.sim.reference import run_reference  # noqa: E402
