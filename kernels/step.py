@@ -12,8 +12,9 @@ Discretisation (the order is 2 in dx and 2 in dt for smooth solutions):
 * staggered finite volumes: h at cell centres, v at faces; the mass flux
   F_j = a_j (v_j (h_j + h_{j+1})/2 - D1(h_face) (h_{j+1} - h_j)/dx) is conservative, so
   sum_i W_i h_i changes only by round-off;
-* time: Heun's method (SSP-RK2), two forward-Euler stages averaged (``time_order=2``,
-  the default), or forward Euler (``time_order=1``: first order in dt);
+* time: an SSP Runge-Kutta scheme of ``vibsand.sim.tableau`` in Shu-Osher form, run by the
+  one integrator of ``integrator.py``: Heun (SSP-RK2, ``time_order=2``, the default), forward
+  Euler (``time_order=1``: first order in dt) or SSP-RK3 (``time_order=3``);
 * positivity: each forward-Euler stage scales the outgoing fluxes of a cell by
   theta_i = min(1, W_i h_i / (dt * outflow_i)), so h >= 0 for any dt and the limiter is
   inactive (second order kept) wherever the layer is not about to be emptied;
@@ -27,9 +28,11 @@ slopes then keep their full relative precision (in float32 a layer stored as h ~
 them to rounding every step). The functions below take deviations unless a parameter is
 named h (the physical height).
 
-One thread advances one layer over a whole launch window of many drive periods (many steps
-per launch); members never interact, so a member of a batch computes exactly what it would
-compute alone. Disabled effects are removed at code generation by ``wp.static``.
+This module holds the scheme's pieces (``build_terms``: the per-cell and per-face funcs every
+kernel form calls), the seeded initial condition and the mass-neutral perturbation; the kernel
+forms are ``loop.py``, ``tiled.py`` and ``chunked.py`` around ``integrator.py``. Members never
+interact, so a member of a batch computes exactly what it would compute alone. Disabled
+effects are removed at code generation by ``wp.static``.
 """
 
 import functools
@@ -42,7 +45,6 @@ from .diffusion import height_law, linear_height_law
 from .fluidization import fluidized_viscosity
 from .geometry import radial_cell_volume, radial_face_area
 from .kick import kicked_velocity
-from .observe import NOBS
 from .repose import repose_friction
 from .saturation import saturated_slope
 from ..sim.params import PARAM_COLUMNS
@@ -95,8 +97,8 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
     law is built without pow(); the results are those of the general law bit for bit.
     terms: names of registered velocity terms (``vibsand.sim.terms``) added to rhs_v at every face.
 
-    Shared by the per-member loop kernel (``build_kernels``) and the block-per-member tiled
-    kernel (``vibsand.kernels.tiled``), so both compute the same discrete scheme.
+    Shared by every kernel form (``walk.py`` for the loop and tiled kernels, ``chunked.py``),
+    called with the same arguments, so all compute the same discrete scheme.
     """
     if radial and periodic:
         raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")

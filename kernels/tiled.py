@@ -5,7 +5,8 @@ flux buffers live in shared-memory tiles, each thread owns the cells lane, lane 
 (B = block size), and the stencil reads neighbours from shared memory, so device memory is
 touched only at the window's start and end and at the stroboscopic samples. The per-cell
 and per-face arithmetic comes from ``step.build_terms`` (identical to the loop kernel); only
-the data movement differs. The two Heun stages work in place on the stage tiles:
+the data movement differs. The stages (``integrator.py``, from ``vibsand.sim.tableau``) work
+in place on the stage tiles; for Heun:
 
     h1 <- h;  h1 <- h1 + dt L(h1)  (stage 1);  h1 <- h1 + dt L(h1)  (stage 2);  h <- (h + h1)/2
 

@@ -10,7 +10,6 @@ from vibsand.theory.ball import GAMMA_PD
 from vibsand.orbit.branch import Branch, Point, continue_branch
 from vibsand.io.orbit_io import read_branch, write_branch
 from vibsand.orbit.shoot import Orbit, floquet, newton
-from vibsand.sim.solver import Effects
 from vibsand.io.states import load_state
 
 

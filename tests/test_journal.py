@@ -12,11 +12,9 @@ import sys
 import textwrap
 
 import h5py
-import numpy as np
 import pytest
 
 from support import FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference
-from vibsand.io import store as store_mod
 from vibsand.cli.main import main
 from vibsand.io.journal import Journal, journal_path
 from vibsand.scan.scene import parse_scene, scene_text

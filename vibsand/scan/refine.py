@@ -55,8 +55,6 @@ import numpy as np
 
 from vibsand.errors import InputError
 from vibsand.scan.schema import REFINE_MAX_LEVELS as MAX_LEVELS
-from vibsand.scan.schema import REFINE_MAX_MEMBERS as DEFAULT_MAX_MEMBERS
-from vibsand.scan.schema import REFINE_ROUNDS as DEFAULT_ROUNDS
 from vibsand.scan.schema import RefineTable, validate
 from vibsand.io.store import ScanFile
 

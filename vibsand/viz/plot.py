@@ -37,7 +37,6 @@ For ramp scenes:
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
