@@ -85,7 +85,7 @@ FILES = sorted(p for p in list((ROOT / "vibsand").rglob("*.py")) + list((ROOT / 
 
 def test_the_walk_sees_the_readers_of_the_file():
     names = {p.name for p in FILES}
-    assert {"plot.py", "oscillon.py", "runner.py", "layout.py", "orbit_io.py", "verify.py", "states.py"} <= names
+    assert {"plot.py", "oscillon.py", "runner.py", "orbit_io.py", "verify.py", "states.py"} <= names
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: f"{p.parent.name}/{p.name}")

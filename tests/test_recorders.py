@@ -4,7 +4,7 @@ import pytest
 
 from vibsand.errors import InputError
 from vibsand.sim.params import PAPER_OSCILLON, ParamTable
-from vibsand.sim.recorders import ObsRecorder, ProgressRecorder, Recorder, SnapshotRecorder, StateRecorder
+from vibsand.sim.recorders import ProgressRecorder, Recorder, StateRecorder, WindowRecorder
 from vibsand.sim.solver import Effects, Ensemble
 
 
@@ -14,14 +14,15 @@ def _mk():
     return Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon")
 
 
-def test_obs_and_snapshot_recorders_hold_the_bits_run_returns():
-    obs, snaps = ObsRecorder(), SnapshotRecorder()
-    a = _mk().run(7, periods_per_launch=3, snapshot_every=2, recorders=[obs, snaps])
+def test_run_returns_what_its_window_recorder_holds_and_recorders_change_no_bit():
+    win = WindowRecorder()
+    a = _mk().run(7, periods_per_launch=3, snapshot_every=2, recorders=[win])
     b = _mk().run(7, periods_per_launch=3, snapshot_every=2)   # without recorders: the same bits
     assert a.obs.tobytes() == b.obs.tobytes() and a.snap_h.tobytes() == b.snap_h.tobytes()
-    assert np.array_equal(obs.periods, np.arange(7)) and obs.obs.tobytes() == a.obs.tobytes()
-    assert np.array_equal(snaps.periods, a.snap_periods) and np.array_equal(snaps.periods, [1, 3, 5])
-    assert snaps.h.tobytes() == a.snap_h.tobytes() and snaps.v.tobytes() == a.snap_v.tobytes()
+    w = win.window()
+    assert np.array_equal(w.periods, np.arange(7)) and w.obs.tobytes() == a.obs.tobytes()
+    assert np.array_equal(w.snap_periods, [1, 3, 5]) and w.snap_v.tobytes() == a.snap_v.tobytes()
+    assert np.array_equal(w.steps, a.steps) and [x.periods.size for x in win.windows] == [3, 3, 1]
 
 
 def test_a_custom_recorder_sees_every_window_with_the_ensemble_at_its_end():

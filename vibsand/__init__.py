@@ -10,7 +10,7 @@ __all__ = ["__version__", "open"]
 
 def open(path):  # noqa: A001 - vibsand.open(path), like xarray.open_dataset
     """The vibsand HDF5 file at `path` as an ``xarray.Dataset`` of its members (needs xarray:
-    ``pip install 'vibsand[xarray]'``); see :func:`vibsand.io.layout.open` and docs/hdf5.md."""
-    from vibsand.io.layout import open as _open
+    ``pip install 'vibsand[xarray]'``); see :func:`vibsand.io.store.open_xarray` and docs/hdf5.md."""
+    from vibsand.io.store import open_xarray as _open
 
     return _open(path)

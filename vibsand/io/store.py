@@ -538,7 +538,7 @@ class Store:
                 gr.create_dataset("flat", data=np.zeros((m, r.n_levels), dtype=np.uint8))
                 gr.create_dataset("onset", data=np.full(m, np.nan))
                 gr.create_dataset("decay", data=np.full(m, np.nan))
-            label(f)  # dimension scales, coordinates and units for netCDF readers (vibsand.io.layout)
+            label(f)  # dimension scales, coordinates and units for netCDF readers (see label)
             f.flush()
             f.close()
             _fsync(tmp)
@@ -780,7 +780,7 @@ class Store:
                 f.attrs[k] = v
             f.attrs["finished_utc"] = _now()
             f.attrs["complete"] = 1
-            label(f)  # the member axis may have grown ([refine]), ramp/stats is new (vibsand.io.layout)
+            label(f)  # the member axis may have grown ([refine]), ramp/stats is new
 
         self._w(write)
         self.sync()
@@ -1086,7 +1086,33 @@ def differing_datasets(a, b) -> list:
 
 
 # ------------------------------------------------------------------ labels for netCDF readers, vibsand.open
-# (vibsand.io.layout re-exports these; what they add is described there and in docs/hdf5.md)
+# Named dimensions, coordinates and units for a vibsand HDF5 file, and :func:`open_xarray` (``vibsand.open``) into xarray.
+#
+# :func:`label` takes an open, writable h5py File of the layout docs/hdf5.md describes and adds
+# what netCDF-4 readers need to see it as data (the datasets themselves are left as they are):
+#
+# * coordinate variables, each an HDF5 dimension scale: ``/member`` (M,), ``/period`` (P,),
+#   ``/observable`` (NOBS,) the observable names, ``/x`` or ``/r`` (N,) the cell centres and
+#   ``/x_face`` or ``/r_face`` (N,) the faces where v lives, ``/snapshots/period`` (S,) the
+#   period of each snapshot, ``/ramp/level`` (L,), ``/ramp/stats/point`` and
+#   ``/ramp/stats/level``;
+# * every dataset's axes attached to those scales, so ``obs`` is (member, period, observable),
+#   ``snapshots/h`` (member, period, x), ``final/v`` (member, x_face), ``members/*`` (member);
+# * ``units`` (and ``long_name``) attributes, and ``_Encoding = "utf-8"`` on the fixed-width
+#   string datasets so that they come back as str.
+#
+# Then ``xarray.open_dataset(path, engine="h5netcdf")`` gives named dimensions with
+# coordinates (``group="members"``, ``"snapshots"``, ... for the groups). The store calls
+# :func:`label` when it creates a file and again when it finishes one (the member axis of a
+# ``[refine]`` scene grows in between, and ``ramp/stats`` is written at the end).
+#
+# The x coordinate is in h0 where every member has the same length and cells; otherwise (a
+# scan over the domain length or the grid) it is the cell centre as a fraction of each
+# member's own length (``units = "L"``), and ``members/params/length`` gives L.
+#
+# :func:`open_xarray` (``vibsand.open``) reads any vibsand file (also one written before these labels existed) into
+# one ``xarray.Dataset`` of the members: parameters, verdicts, metrics, observables, and the
+# final state.
 def _dec(x):
     return x.decode() if isinstance(x, bytes) else str(x)
 

@@ -319,8 +319,7 @@ def advance_case(ens: Ensemble, case: Case):
 
 
 def _load(ens: Ensemble, device: str):
-    kern = ens.tiled_kernel if ens.kernel == "tiled" else ens.advance_kernel
-    kern.module.load(ens.wp.get_device(device))
+    ens.step_kernel.module.load(ens.wp.get_device(device))
 
 
 def run_case(case: Case, device: str = "cpu", *, check_untouched: bool = True):

@@ -9,14 +9,14 @@ A recorder only reads: what the ensemble computes does not depend on the recorde
 
 ::
 
-    obs, snaps = ObsRecorder(), SnapshotRecorder()
-    ens.run(200, periods_per_launch=25, snapshot_every=10, recorders=[obs, snaps])
-    obs.obs            # (M, 200, NOBS), the same bits as run(...).obs
-    snaps.h            # (M, 20, N)
+    states = StateRecorder(at=[100, 200])
+    win = ens.run(200, periods_per_launch=25, recorders=[states])
+    states.states      # [(100, h, v, last_obs), (200, h, v, last_obs)]
 
-Recorders here: :class:`WindowRecorder` (everything, concatenated: what ``run`` returns),
-:class:`ObsRecorder`, :class:`SnapshotRecorder`, :class:`StateRecorder` (the state at chosen
-periods), :class:`ProgressRecorder` (a callback of the periods done: ``run``'s ``progress``).
+Recorders here: :class:`WindowRecorder` (everything, concatenated: what ``run`` returns, so the
+observables and snapshots need no recorder of their own), :class:`StateRecorder` (the state
+at chosen periods), :class:`ProgressRecorder` (a callback of the periods done: ``run``'s
+``progress``).
 """
 from __future__ import annotations
 
@@ -26,8 +26,7 @@ import numpy as np
 
 from vibsand.errors import InputError
 
-__all__ = ["Recorder", "WindowRecorder", "ObsRecorder", "SnapshotRecorder", "StateRecorder", "ProgressRecorder",
-           "check_recorders"]
+__all__ = ["Recorder", "WindowRecorder", "StateRecorder", "ProgressRecorder", "check_recorders"]
 
 
 class Recorder:
@@ -81,55 +80,6 @@ class WindowRecorder(Recorder):
                        snap_periods=np.concatenate([w.snap_periods for w in ws]), snap_h=_cat([w.snap_h for w in ws]),
                        snap_v=_cat([w.snap_v for w in ws]), status=ws[-1].status,
                        steps=np.sum([w.steps for w in ws], axis=0))
-
-
-class ObsRecorder(Recorder):
-    """The stroboscopic observables: ``periods`` (P,) and ``obs`` (M, P, NOBS), concatenated."""
-
-    def __init__(self):
-        self._periods, self._obs = [], []
-
-    def start(self, ensemble, periods):
-        self._periods, self._obs = [], []
-
-    def record(self, ensemble, window, done):
-        self._periods.append(window.periods)
-        self._obs.append(window.obs)
-
-    @property
-    def periods(self) -> np.ndarray:
-        return np.concatenate(self._periods)
-
-    @property
-    def obs(self) -> np.ndarray:
-        return _cat(self._obs)
-
-
-class SnapshotRecorder(Recorder):
-    """The snapshots (``run(..., snapshot_every=k)``): ``periods`` (S,), ``h`` and ``v`` (M, S, N)."""
-
-    def __init__(self):
-        self._p, self._h, self._v = [], [], []
-
-    def start(self, ensemble, periods):
-        self._p, self._h, self._v = [], [], []
-
-    def record(self, ensemble, window, done):
-        self._p.append(window.snap_periods)
-        self._h.append(window.snap_h)
-        self._v.append(window.snap_v)
-
-    @property
-    def periods(self) -> np.ndarray:
-        return np.concatenate(self._p)
-
-    @property
-    def h(self) -> np.ndarray:
-        return _cat(self._h)
-
-    @property
-    def v(self) -> np.ndarray:
-        return _cat(self._v)
 
 
 class StateRecorder(Recorder):

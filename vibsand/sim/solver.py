@@ -356,6 +356,11 @@ class Ensemble:
 
     # -- time stepping -------------------------------------------------------------------
     @property
+    def step_kernel(self):
+        """The advance kernel a launch runs: the chunked or tiled kernel, else the loop kernel."""
+        return self.tiled_kernel if self.kernel in ("tiled", "chunked") else self.advance_kernel
+
+    @property
     def launch_block_dim(self) -> int:
         """Threads per block the tiled kernel is launched with: block_dim on CUDA, 1 on the CPU
         (which runs a block as one lane; a wider block only makes Warp clear its tile arena).

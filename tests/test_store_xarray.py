@@ -1,4 +1,4 @@
-"""vibsand.io.layout: a run's HDF5 file opens in xarray with named dimensions, coordinates, units
+"""vibsand.io.store: a run's HDF5 file opens in xarray with named dimensions, coordinates, units
 and str strings, through the h5netcdf engine and through vibsand.open."""
 from __future__ import annotations
 
