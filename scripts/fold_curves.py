@@ -55,6 +55,8 @@ def main(argv=None) -> int:
     ap.add_argument("--min-step", type=float, default=2e-3, help="the smallest arclength step: a curve whose Newton "
                                                                  "fails there ends (near a cusp: extrapolated)")
     ap.add_argument("--landings", default="B1=13.6,13.7", help="X values to solve the fold at exactly, X=v,v;...")
+    ap.add_argument("--search-to", type=float, default=None, help="where the first parameter's continuation "
+                    "looks for the fold if Newton finds none at once (default: SEARCH)")
     ap.add_argument("--device", default="cpu", type=argtypes.device())
     ap.add_argument("--fold-file", default=None, metavar="PLANE=FILE",
                     help="write the curve of PLANE (both directions joined) as a fold file, e.g. B1=folds.h5")
@@ -98,14 +100,17 @@ def main(argv=None) -> int:
     landings = _values_by_name(args.landings)
     par = args.param
     search_to, par_range = SEARCH[par]
+    search_to = search_to if args.search_to is None else args.search_to
     out = dict(machine=machine.describe(args.device), state=args.state, cells=cells, safety=orbit.safety, param=par,
                planes={})
     # the oscillon's fold in par (the low-Gamma fold), once: its state (at mid-flight) starts every plane's curves
-    (p0, *_), orb = start(orbit, u, par, args.planes.split(",")[0], search_to=search_to,
+    planes = [p for p in args.planes.split(",") if p]
+    # the fold in par alone needs no plane; its second parameter is then only carried along
+    (p0, *_), orb = start(orbit, u, par, (planes or [next(x for x in ("B1", "gamma") if x != par)])[0], search_to=search_to,
                           progress=lambda p: print(f"  (to the fold) {par} = {p.lam:.6f}", flush=True))
     print(f"fold at {par} = {p0.a:.6f} in {time.perf_counter() - t0:.0f} s", flush=True)
     out["fold"] = p0.a
-    for x in [p for p in args.planes.split(",") if p]:
+    for x in planes:
         lo, hi = ranges[x]
         plane = dict(start=[p0.a, float(orb.params[x])], branches=[])
         curves = []
