@@ -30,6 +30,18 @@ def reference(tmp_path_factory):
     return out
 
 
+def test_a_run_s_time_split_adds_up_to_its_wall_time_and_is_printed(tmp_path):
+    """kernel, host and HDF5 seconds: each positive, summing to the run's wall time; one line in the summary."""
+    s = run_scene(parse_scene(SCAN), tmp_path / "t.h5", progress=False)
+    sp = s.split
+    assert set(sp) == {"kernel", "host", "HDF5"} and all(v > 0 for v in sp.values()), sp
+    assert sum(sp.values()) == pytest.approx(s.seconds, rel=1e-9)
+    assert sp["kernel"] < s.seconds and sp["HDF5"] < s.seconds
+    assert any(line.startswith("time: kernel ") and " HDF5 " in line for line in s.lines())
+    # a run with nothing left to do has no split to give
+    assert run_scene(parse_scene(SCAN), tmp_path / "t.h5", progress=False).split is None
+
+
 def test_plan_batches_are_aligned_blocks():
     b = plan_batches(np.array([0, 1, 2, 5, 6, 7, 8, 9]), 4)
     assert [list(x) for x in b] == [[0, 1, 2], [5, 6, 7], [8, 9]]

@@ -33,7 +33,7 @@ from vibsand.vocabulary import canonical_device
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
 
 __all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "check_cost", "steps_per_period", "plan_batches",
-           "compute_batch", "commit_batch", "LocalBackend"]
+           "compute_batch", "commit_batch", "LocalBackend", "TimeSplit"]
 
 BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
 
@@ -52,6 +52,7 @@ class RunSummary:
     ramp: dict | None = None
     refine: list | None = None  # lines about the refinement rounds
     notes: list = field(default_factory=list)  # a rebuild from the journal, members rerun after a failed check
+    split: dict | None = None  # seconds of this run in kernel, host and HDF5 (:class:`TimeSplit`)
 
     def lines(self) -> list:
         out = []
@@ -61,6 +62,8 @@ class RunSummary:
                    f"({rate:.2f} members/s) on {self.device}; {state}")
         if self.resumed:
             out.append(f"resumed: {self.n_done_before} members were already done")
+        if self.split:
+            out.append("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.split.items()))
         if self.verdict_counts:
             out.append("verdicts: " + ", ".join(f"{k} {v}" for k, v in self.verdict_counts.items()))
         if self.ramp:
@@ -69,6 +72,28 @@ class RunSummary:
         out.extend(self.refine or [])
         out.extend(self.notes)
         return out
+
+
+@dataclass
+class TimeSplit:
+    """Where a run's wall time went, in seconds.
+
+    ``kernel``: inside the ensembles' launches, from the first launch of a window to its
+    observables on the host (``Ensemble.run``; with several CPU threads, their sum divided by
+    the number of threads); ``HDF5``: the journal, the file's writes and syncs, and the last
+    pass that completes the file; ``host``: the rest (ensembles and initial states built,
+    results gathered, verdicts).
+    """
+
+    kernel: float = 0.0
+    io: float = 0.0
+
+    def as_dict(self, wall: float) -> dict:
+        return {"kernel": self.kernel, "host": max(0.0, wall - self.kernel - self.io), "HDF5": self.io}
+
+
+#: the key of a batch's result that carries its kernel seconds (summed over its shards; no array)
+KERNEL_SECONDS = "_kernel_seconds"
 
 
 def check_device(device: str, field: str = "--device") -> str:
@@ -380,6 +405,7 @@ def _advance_all(scene, ens, progress=None) -> dict:
     level = 0
     status = np.zeros(m, dtype=np.int32)
     noise = float(ens.params["noise"][0]) if _reinjects(scene) else 0.0
+    kernel_s = 0.0
     for p0, p1, lev in _segments(scene):
         if lev > level:
             ens.set_gamma(np.full(m, scene.ramp.gammas[lev]))
@@ -393,8 +419,10 @@ def _advance_all(scene, ens, progress=None) -> dict:
             reported[0] = done
 
         # the launches of _windows(scene) within this segment, one Window
+        tk = time.perf_counter()
         win = ens.run(p1 - p0, periods_per_launch=scene.numerics.periods_per_launch, snapshot_every=every,
                       progress=None if progress is None else tick)
+        kernel_s += time.perf_counter() - tk
         obs[:, p0:p1] = win.obs
         if S:
             ns = win.snap_h.shape[1]
@@ -411,7 +439,7 @@ def _advance_all(scene, ens, progress=None) -> dict:
         status = win.status.astype(np.int32)
     h, v = ens.state()
     res = {"obs": obs, "status": status, "steps": ens.total_steps.astype(np.int64),
-           "final_h": h, "final_v": v, "final_t": ens.time}
+           "final_h": h, "final_v": v, "final_t": ens.time, KERNEL_SECONDS: kernel_s}
     if S:
         res["snap_h"], res["snap_v"] = snap_h, snap_v
     return res
@@ -486,7 +514,12 @@ def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> d
     """
     idx = np.asarray(idx, dtype=np.int64)
     try:
-        return _merge(run_batch(scene, idx, device, threads, progress), idx, scene.max_cells)
+        parts = run_batch(scene, idx, device, threads, progress)
+        out = _merge(parts, idx, scene.max_cells)
+        # shards on several threads run their launches side by side: their wall time, not their sum
+        side_by_side = 1 if threads <= 1 else min(threads, len(parts))
+        out[KERNEL_SECONDS] = sum(float(r.get(KERNEL_SECONDS, 0.0)) for _, r in parts) / side_by_side
+        return out
     except (MemoryError, InputError, KeyboardInterrupt):
         raise
     except Exception as e:  # noqa: BLE001 - only what Warp itself raised is turned into one line
@@ -507,12 +540,25 @@ def _raised_in_warp(e) -> bool:
     return False
 
 
-def commit_batch(scene, store, idx, res) -> None:
+def commit_batch(scene, store, idx, res, split: TimeSplit | None = None) -> None:
     """Make the results of members `idx` durable in the journal (their own file), then write them into the
-    HDF5 file, make them durable there, add verdicts, and only then mark them done (vibsand.io.journal)."""
+    HDF5 file, make them durable there, add verdicts, and only then mark them done (vibsand.io.journal).
+    The seconds spent writing are added to `split.io`, the batch's kernel seconds to `split.kernel`."""
     idx = np.asarray(idx, dtype=np.int64)
+    kernel_s = float(res.pop(KERNEL_SECONDS, 0.0))
+    if split is not None:
+        split.kernel += kernel_s
     code, metrics = _verdicts(scene, store, idx, res)
     ramp = _ramp_results(scene, res) if scene.ramp is not None else None
+    t_io = time.perf_counter()
+    try:
+        _durable(scene, store, idx, res, code, metrics, ramp)
+    finally:
+        if split is not None:
+            split.io += time.perf_counter() - t_io
+
+
+def _durable(scene, store, idx, res, code, metrics, ramp) -> None:
     if getattr(store, "journal", None) is not None:
         from vibsand.io.store import StoreError
 
@@ -703,6 +749,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
     check_cost(scene)
     store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
     t0 = time.perf_counter()
+    split = TimeSplit()
     try:
         ref = None
         if scene.refine is not None:  # the members of every refinement round already in the file
@@ -733,7 +780,9 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         left = None if max_batches is None else int(max_batches)
         try:
             while True:
+                t_io = time.perf_counter()
                 todo = replay_journal(scene, store, todo)
+                split.io += time.perf_counter() - t_io
                 batches = plan_batches(todo, B)
                 if left is not None:
                     batches = batches[:left]
@@ -741,7 +790,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
                 work = backend.run(scene, batches, dev, n_threads, upd)
                 try:
                     for idx, res in work:
-                        commit_batch(scene, store, idx, res)
+                        commit_batch(scene, store, idx, res, split)
                         n_run += np.asarray(idx).size
                         if bar is not None:
                             with lock:
@@ -767,10 +816,15 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
         complete = bool(store.done().all()) and (ref is None or ref.finished)
         counts, ramp = {}, None
         if complete:
+            t_io = time.perf_counter()
             counts, ramp = _finish(scene, store)
+            split.io += time.perf_counter() - t_io
         secs = time.perf_counter() - t0
+        # kernel seconds from other processes (a Dask cluster) overlap: no split for those
+        local = isinstance(backend, LocalBackend)
         return RunSummary(path=str(out), n_members=scene.size, n_done_before=n_before, n_run=n_run,
                           complete=complete, seconds=secs, resumed=resumed, device=dev, verdict_counts=counts,
-                          ramp=ramp, refine=ref.lines() if ref is not None else None, notes=list(store.notes))
+                          ramp=ramp, refine=ref.lines() if ref is not None else None, notes=list(store.notes),
+                          split=split.as_dict(secs) if local and n_run else None)
     finally:
         store.close()
