@@ -90,6 +90,16 @@ def test_the_cli_overlays_branches_and_refuses_bad_ones_in_one_line(existence, t
     assert not (tmp_path / "o2").exists()  # refused before any figure
 
 
+def test_a_built_in_fold_curve_is_drawn_by_its_name():
+    """--branch radial-oscillon-folds (a built-in state, no file of that name here) is the shipped fold
+    curve; a name that is neither a file nor a built-in state is refused by name."""
+    c = read_branch("radial-oscillon-folds")
+    assert c["kind"] == "curve" and (c["param"], c["param2"]) == ("gamma", "B1") and len(c["curve"]) > 3
+    with pytest.raises(InputError) as e:
+        read_branch("radial-oscillon-foldz")
+    assert e.value.field == "--branch" and "built-in" in str(e.value)
+
+
 def test_an_incomplete_branch_file_is_an_input_error(tmp_path):
     p = tmp_path / "x.h5"
     with h5py.File(p, "w") as f:

@@ -17,8 +17,9 @@ def register(sub) -> None:
     p.add_argument("--x", default=None, help="parameter on the map's x axis (default: omega, or the first varying)")
     p.add_argument("--y", default=None, help="parameter on the map's y axis (default: gamma, or the second varying)")
     p.add_argument("--branch", action="append", default=[], metavar="BRANCH.h5",
-                   help="mark the folds and other bifurcations of a continuation branch (`vibsand continue`) on "
-                        "the map; repeatable")
+                   help="mark the folds and other bifurcations of a continuation branch, or draw a fold curve "
+                        "(`vibsand continue [--fold]`; a file or a built-in state such as radial-oscillon-folds) "
+                        "on the map; repeatable")
     p.set_defaults(func=_cmd)
 
 
