@@ -22,7 +22,11 @@
 #           torch.compile and JAX; CHUNK_F64=1 adds float64 and CHUNK_SIZES the other grids; PYTESTS
 #           the test files of the CUDA stage (KS, CAPS, KS64, CAPS64, KSZ: the variants)
 #   folds   the radial oscillon's fold curves in five planes with time-stepping checks and its fold file, then the
-#           fold at 256 and 512 cells (FOLD_CELLS) and at half the time-step safety (scripts/fold_curves.py)
+#           fold at 256 and 512 cells (FOLD_CELLS) and at half the time-step safety (at FOLD_HALF_CELLS cells, default
+#           0: the stored 128) (scripts/fold_curves.py)
+#   region  the lowest oscillon's region in (Gamma, omega) at REGION_CELLS (default 256) cells and its fold at 512,
+#           and the radial-region scene at GRID x GRID (default 128 x 128) seeded from the fold curve, end to end with
+#           its time split (kernel, host, HDF5), its boundary against the fold curve and its plots
 #   compare  the CUDA tests of the current tree, then at SIZE in float32 the chunked (KS, default 4,8,16) and
 #           tiled kernels of the current tree and of an older one (OLD, default .old: a copy of an earlier
 #           commit, e.g. `git archive REV | tar -x -C .old`) in one call, beside torch.compile
@@ -39,7 +43,7 @@
 # script no longer takes is found before a device call is spent on it.
 set -uo pipefail
 mode=${1:-first}
-case $mode in first|min|f32|rest|search|tune|chunk|oscillons|compare|profile|folds) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk|oscillons|compare|profile|folds)"; exit 2 ;; esac
+case $mode in first|min|f32|rest|search|tune|chunk|oscillons|compare|profile|folds|region) ;; *) echo "unknown mode $mode (first|min|f32|rest|search|tune|chunk|oscillons|compare|profile|folds|region)"; exit 2 ;; esac
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 dev=${DEV:-cuda:0} size=${SIZE:-16384x512} sweep=${SWEEP:-65536x512,16384x1024,1024x512,16384x256}
@@ -151,8 +155,31 @@ folds)   # docs/oscillons.md "Fold curves": the radial oscillon's fold curves, c
     TAILN=3 stage "fold_cells_$c" "${T2:-100}" python3 scripts/fold_curves.py --device $dev --planes "" --cells "$c" \
       --json "$out/fold_cells_$c.json"
   done
-  TAILN=3 stage fold_half_safety "${T3:-60}" python3 scripts/fold_curves.py --device $dev --planes "" --safety 0.4 \
-    --json "$out/fold_half_safety.json"
+  for c in ${FOLD_HALF_CELLS:-0}; do   # half the time-step safety, at these cell counts (0: as stored)
+    TAILN=3 stage "fold_half_safety_$c" "${T3:-60}" python3 scripts/fold_curves.py --device $dev --planes "" --safety 0.4 \
+      --cells "$c" --json "$out/fold_half_safety_$c.json"
+  done
+  ;;
+region)   # docs/oscillons.md: the region at its lowest parameters in (Gamma, omega), and the seeded map at GPU size
+  rc=${REGION_CELLS:-256} grid=${GRID:-128} work=${WORK:-/tmp/vibsand-region}; mkdir -p "$work"
+  # the curve in (Gamma, omega) of the lowest oscillon (radial-oscillon-low), its fold below the stored state
+  TAILN=6 stage "low_omega_$rc" "${T1:-320}" python3 scripts/fold_curves.py --device $dev --state radial-oscillon-low \
+    --search-to 2.4 --cells "$rc" --planes omega --max-points "${FOLD_POINTS:-25}" \
+    --fold-file "omega=$out/low-omega-folds-$rc.h5" --json "$out/low_omega_$rc.json" --out "$out" --figure "low_omega_$rc.png"
+  # radial-region at GRID x GRID members in one batch, seeded from the whole fold curve, end to end; its time split
+  sed -e "s/num = 17 }/num = $grid }/" -e "s/num = 21 }/num = $grid }/" -e 's/batch_size = 64/batch_size = 16384/' \
+    -e 's/^name = .*/name = "radial-region-gpu"/' vibsand/scenes/radial-region.toml > "$work/radial-region-gpu.toml"
+  TAILN=8 stage region_e2e "${T2:-150}" /usr/bin/time -v vibsand run "$work/radial-region-gpu.toml" -o "$work/region.h5" \
+    --device $dev --overwrite --no-progress
+  if [[ -f $work/region.h5 ]]; then
+    TAILN=4 stage region_check 60 python3 scripts/region_check.py "$work/region.h5" radial-oscillon-folds \
+      --json "$out/region_check_gpu.json"
+    vibsand plot "$work/region.h5" --branch radial-oscillon-folds -o "$out/region-plots" > /dev/null 2>&1
+    ls "$out/region-plots" 2>/dev/null | head
+  fi
+  # the lowest oscillon's fold at 512 cells: how far the REGION_CELLS fold is from the finest grid
+  TAILN=3 stage low_fold_512 "${T3:-140}" python3 scripts/fold_curves.py --device $dev --state radial-oscillon-low \
+    --search-to 2.4 --planes "" --cells 512 --json "$out/low_fold_512.json"
   ;;
 compare)   # the same benchmark of two trees on one card in one call
   old=${OLD:-.old}; cb=""; [[ $dev == cpu ]] && cb="--cpu-blocks"

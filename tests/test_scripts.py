@@ -275,6 +275,21 @@ def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cp
     assert {"warp-chunked-k4", "warp-chunked-k4-regs128"} <= {r["impl"] for r in f64 if r.get("ok")}
 
 
+def test_gpu_session_region_mode_runs_the_seeded_map_end_to_end_with_its_time_split_on_the_cpu(tmp_path):
+    """The region mode's map stage at 3 x 3 members (its fold-curve stages skipped): the scene it derives from
+    radial-region runs, prints its kernel / host / HDF5 split, and the boundary check and plots follow."""
+    env = dict(os.environ, PATH=_PATH, DEV="cpu", GRID="3", T1="0", T3="0", NO_INSTALL="1", OUT=str(tmp_path),
+               WORK=str(tmp_path / "work"))
+    res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "region"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "== region_e2e rc=0" in res.stdout and "== region_check rc=0" in res.stdout, res.stdout[-3000:]
+    log = (tmp_path / "region_e2e.log").read_text()
+    assert "9 members, 9 run now" in log and "time: kernel " in log, log[:2000]
+    assert json.loads((tmp_path / "region_check_gpu.json").read_text())["param2"] == "B1"
+    assert (tmp_path / "region-plots" / "map.png").is_file()
+
+
 def test_gpu_session_profile_mode_runs_its_launches_and_benchmark_on_the_cpu_without_ncu(tmp_path):
     """The profile mode's flags: without Nsight Compute (the CPU) each kernel's target runs alone and says
     so, its archive comes back, and the benchmark beside it runs the chunked and tiled kernels."""
