@@ -73,7 +73,8 @@ def _cusp_start():
 
 def test_fold_curve_of_the_cusp_normal_form_matches_its_closed_form_and_finds_the_cusp():
     """Every point of the computed curve lies on |a| = 2 (b/3)^(3/2) to 1e-6; the curve runs through
-    the cusp at (0, 0), found to 1e-6, and out along the other branch (a > 0); a multiplier sits at +1."""
+    the cusp at (0, 0), found to 1e-6, and out along the other branch (a > 0); a multiplier sits at +1 (to
+    the distance between the point and the iterate whose linearisation it keeps)."""
     m, u0 = _cusp_start()
     cur = fold_curve(m, u0, "a", "b", -1.0, ds=0.05, ds_max=0.1, max_points=80, bounds={"b": (-1.0, 1.2)},
                      tol=1e-10, xtol=1e-8)
@@ -85,8 +86,8 @@ def test_fold_curve_of_the_cusp_normal_form_matches_its_closed_form_and_finds_th
     assert len(cur.cusps) == 1
     cusp = cur.cusps[0]
     assert abs(cusp["param"]) < 1e-6 and abs(cusp["param2"]) < 1e-6, cusp
-    for p in cur.points:
-        assert abs(p.critical_multiplier[0] - 1.0) < 1e-6
+    for p in cur.points:   # the multipliers are the last iterate's, within one Newton increment of the point
+        assert p.increment <= 1e-5 and abs(p.critical_multiplier[0] - 1.0) <= 1e-9 + 5 * p.increment, p
 
 
 def test_the_mass_is_kept_along_the_curve():
@@ -162,7 +163,7 @@ def oscillon_fold():
 def test_oscillon_fold_curve_passes_through_the_one_parameter_folds(oscillon_fold):
     """The fold curve in (Gamma, B1) through the radial oscillon passes the folds that one-parameter
     continuations in Gamma found at B1 = 13.6, 13.669 and 13.7 (2.99790, 3.03631, 3.05728), to 1e-4,
-    at no more than 3 launches a point on average over the way there."""
+    at no more than 2.5 launches a point on average over the way there (3 with the start's and retries')."""
     _, orbit, first = oscillon_fold
     p0 = first[0]
     assert abs(p0.a - 3.03631) < 1e-4
@@ -172,7 +173,10 @@ def test_oscillon_fold_curve_passes_through_the_one_parameter_folds(oscillon_fol
         (land,) = cur.landings
         assert land.b == at and abs(land.a - want) < 1e-4, (land.a, want)
         pts = [p for p in cur.points[1:]]
-        assert sum(p.newton for p in pts) / len(pts) <= 3.0, [p.newton for p in pts]
+        # the contraction test ends a point's Newton after two launches where the curve is smooth; with the
+        # start's and every retry's launches, the whole curve's average stays within 3
+        assert sum(p.newton for p in pts) / len(pts) <= 2.5, [p.newton for p in pts]
+        assert cur.launches_per_point <= 3.0, (cur.launches, len(cur.points))
 
 
 @pytest.mark.heavy

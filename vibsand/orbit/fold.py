@@ -78,6 +78,8 @@ class FoldPoint:
     s: float = 0.0                # arclength from the start
     tangent: np.ndarray | None = field(default=None, repr=False)
     newton: int = 0               # Newton iterations (= launches) this point took
+    increment: float = 0.0        # the weighted size of the last Newton increment: floquet and residual
+    #                               are those of the iterate this far from the point (u is the point's)
 
     @property
     def stable(self) -> bool:
@@ -259,6 +261,8 @@ class _Tracker:
     def __init__(self, sysm: _System, B, C, vdir, tol: float, xtol: float, max_iter: int, chord: bool = True):
         self.s, self.B, self.C, self.vdir, self.chord = sysm, B, C, vdir, chord
         self.tol, self.xtol, self.max_iter = tol, xtol, max_iter
+        self.theta = np.nan
+        self.increment = 0.0         # the weighted size of the accepted point's last increment
 
     def newton(self, X0, *, fix_b: bool = False, arc=None):
         """Converge X from X0: with b fixed (``fix_b``), or on the hyperplane arc = (t, X_pred, metric).
@@ -267,6 +271,7 @@ class _Tracker:
         X = X0.copy()
         prev = prev_step = np.inf
         second = None
+        self.theta = np.nan          # the contraction of the last two increments, for the caller's next step
         for it in range(1, self.max_iter + 1):
             try:
                 ev = self.s.evaluate(X, self.B, self.C, self.vdir, second=second)
@@ -291,8 +296,22 @@ class _Tracker:
             # that the finite-difference Jacobian's error sets (the state along the null vector is
             # only known to that)
             floor = it >= 3 and step <= 10 * self.xtol and step >= 0.5 * prev_step
-            if (step <= self.xtol or floor) and r <= self.tol:
+            # or, from the second iteration on, the contraction says X + dX is within xtol and tol: Newton
+            # here converges linearly (a chord in the second derivatives, a finite-difference Jacobian), at
+            # the rate theta of the last two increments, so X + dX lies within theta / (1 - theta) |dX| of the
+            # solution and its residual is about theta_r r (Deuflhard, Newton Methods for Nonlinear Problems,
+            # 2004, sec. 2.1); this saves the launch that would only confirm it
+            th, th_r = step / prev_step, r / prev
+            self.theta = th if it >= 2 else np.nan
+            contracted = (it >= 2 and th < 0.5 and th / (1.0 - th) * step <= self.xtol and th_r < 0.5
+                          and th_r * r <= self.tol)
+            if ((step <= self.xtol or floor) and r <= self.tol) or contracted:
+                self.increment = step
                 return X + dX, ev, it
+            # diverging, or contracting too slowly to come within the floor (10 xtol) in the iterations left:
+            # give up now, and the caller retries a shorter step, rather than spend those launches
+            if it >= 2 and (th >= 1.0 or step * th ** (self.max_iter - it) > 10 * self.xtol):
+                return None
             prev, prev_step = r, step
             X = X + dX
         return None
@@ -314,12 +333,13 @@ def _tangent(ev: _Eval, wt, prev=None, direction=None, index=None):
     return t
 
 
-def _point(sysm: _System, X, ev: _Eval, s: float, it: int) -> FoldPoint:
+def _point(tr: _Tracker, X, ev: _Eval, s: float, it: int) -> FoldPoint:
+    sysm = tr.s
     n = sysm.n
     u, a, b = X[:n], float(X[n + 1]), float(X[n + 2])
     orb = sysm.orbit_at(a, b)
     return FoldPoint(a=a, b=b, u=u.copy(), floquet=floquet(orb, ev.J), residual=ev.residual, sigma=float(ev.H[n + 1]),
-                     c2=ev.c2, amplitude=float(orb.amplitude(u)), s=s, newton=it)
+                     c2=ev.c2, amplitude=float(orb.amplitude(u)), s=s, newton=it, increment=tr.increment)
 
 
 def locate(orbit, u0, param: str, param2: str, *, kind: str = "fold", a0: float | None = None,
@@ -347,7 +367,7 @@ def locate(orbit, u0, param: str, param2: str, *, kind: str = "fold", a0: float 
                          f"--param {param} --to VALUE -o BRANCH.h5, then the branch file)")
     X, ev, it = out
     tr.accept(ev)
-    return _point(sysm, X, ev, 0.0, it), X, ev, tr
+    return _point(tr, X, ev, 0.0, it), X, ev, tr
 
 
 def fold_curve(orbit, u0, param: str, param2: str, to2: float, *, kind: str = "fold", a0: float | None = None,
@@ -397,7 +417,9 @@ def fold_curve(orbit, u0, param: str, param2: str, to2: float, *, kind: str = "f
         Xpred = _predict(hist, p.s + h) if len(hist) >= 3 else Xp + h * p.tangent
         out = tr.newton(Xpred, arc=(p.tangent, Xpred, wt))
         if out is None:
-            h *= 0.5
+            # the contraction grows about as h^2: aim the retry at theta = 0.1 (between a tenth and half the step)
+            th = tr.theta
+            h *= float(np.clip(np.sqrt(0.1 / th), 0.1, 0.5)) if np.isfinite(th) and th > 0 else 0.5
             if h < ds_min:
                 cur.stopped = f"Newton failed at the smallest step ({ds_min:g}) after {param2} = {p.b:.6g}"
                 if kind == "fold":
@@ -406,7 +428,7 @@ def fold_curve(orbit, u0, param: str, param2: str, to2: float, *, kind: str = "f
             continue
         Xq, evq, it = out
         tr.accept(evq)
-        q = _point(sysm, Xq, evq, p.s + h, it)
+        q = _point(tr, Xq, evq, p.s + h, it)
         q.tangent = _tangent(evq, wt, prev=p.tangent)
         if kind == "fold" and np.sign(q.c2) != np.sign(p.c2) and p.c2 != 0.0:
             _cusp(cur, tr, p, Xp, q, wt, cusp_tol)
@@ -458,7 +480,7 @@ def _cusp(cur: FoldCurve, tr: _Tracker, p: FoldPoint, Xp, q: FoldPoint, wt, cusp
         if out is None:
             break
         Xm, evm, it = out
-        m = _point(tr.s, Xm, evm, p.s + s, it)
+        m = _point(tr, Xm, evm, p.s + s, it)
         best = (s, m)
         if abs(evm.c2) == 0.0 or min(abs(s - lo), abs(hi - s)) < cusp_tol:
             break
@@ -498,7 +520,7 @@ def _land(cur: FoldCurve, tr: _Tracker, Xp, p: FoldPoint, Xq, q: FoldPoint, targ
     tr.B, tr.C, tr.vdir = B, C, vdir
     if out is not None:
         X, ev, it = out
-        cur.landings.append(_point(tr.s, X, ev, p.s + f * (q.s - p.s), it))
+        cur.landings.append(_point(tr, X, ev, p.s + f * (q.s - p.s), it))
 
 
 def _report(progress, p: FoldPoint) -> None:
