@@ -110,6 +110,8 @@ def main(argv=None) -> int:
                           progress=lambda p: print(f"  (to the fold) {par} = {p.lam:.6f}", flush=True))
     print(f"fold at {par} = {p0.a:.6f} in {time.perf_counter() - t0:.0f} s", flush=True)
     out["fold"] = p0.a
+    if args.json:             # the fold alone (--planes ""), and the start of a longer run
+        Path(args.json).write_text(json.dumps(out, indent=1))
     for x in planes:
         lo, hi = ranges[x]
         plane = dict(start=[p0.a, float(orb.params[x])], branches=[])

@@ -174,8 +174,9 @@ region)   # docs/oscillons.md: the region at its lowest parameters in (Gamma, om
   if [[ -f $work/region.h5 ]]; then
     TAILN=4 stage region_check 60 python3 scripts/region_check.py "$work/region.h5" radial-oscillon-folds \
       --json "$out/region_check_gpu.json"
-    vibsand plot "$work/region.h5" --branch radial-oscillon-folds -o "$out/region-plots" > /dev/null 2>&1
-    ls "$out/region-plots" 2>/dev/null | head
+    vibsand plot "$work/region.h5" --branch radial-oscillon-folds -o "$work/region-plots" > /dev/null 2>&1
+    ls "$work/region-plots" 2>/dev/null | head
+    tar -czf "$out/region-plots.tgz" -C "$work" region-plots 2>/dev/null   # one file: the figures come back
   fi
   # the lowest oscillon's fold at 512 cells: how far the REGION_CELLS fold is from the finest grid
   TAILN=3 stage low_fold_512 "${T3:-140}" python3 scripts/fold_curves.py --device $dev --state radial-oscillon-low \

@@ -287,7 +287,10 @@ def test_gpu_session_region_mode_runs_the_seeded_map_end_to_end_with_its_time_sp
     log = (tmp_path / "region_e2e.log").read_text()
     assert "9 members, 9 run now" in log and "time: kernel " in log, log[:2000]
     assert json.loads((tmp_path / "region_check_gpu.json").read_text())["param2"] == "B1"
-    assert (tmp_path / "region-plots" / "map.png").is_file()
+    import tarfile
+
+    with tarfile.open(tmp_path / "region-plots.tgz") as tf:
+        assert "region-plots/map.png" in tf.getnames()
 
 
 def test_gpu_session_profile_mode_runs_its_launches_and_benchmark_on_the_cpu_without_ncu(tmp_path):
