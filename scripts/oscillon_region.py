@@ -27,6 +27,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("folds", nargs="*", help="fold files in (gamma, omega)")
     ap.add_argument("--curves", default=None, help="a scripts/fold_curves.py JSON: its omega plane is drawn too")
+    ap.add_argument("--checks", default=None, help="a `scripts/fold_curves.py --check-from` JSON of the fold files: "
+                    "each checked point marked by the verdict 0.02 inside the region")
+    ap.add_argument("--label", default="", help="the fold files' legend label (default: their parameters)")
     ap.add_argument("--out", default="oscillon_region.png")
     ap.add_argument("--title", default="")
     args = ap.parse_args(argv)
@@ -42,11 +45,12 @@ def main(argv=None) -> int:
     for k, path in enumerate(args.folds):
         curve = read_fold(path)
         if {curve["param"], curve["param2"]} != {"gamma", "omega"}:
-            raise SystemExit(f"{path}: a curve in ({curve['param']}, {curve['param2']}), not in (gamma, omega)")
+            ap.error(f"{path}: a curve in ({curve['param']}, {curve['param2']}), not in (gamma, omega)")
         g, w = (curve["values"], curve["values2"]) if curve["param"] == "gamma" else (curve["values2"], curve["values"])
         order = np.argsort(w)
         bp = curve["base_params"]
-        lab = f"fold curve (B1 {bp['B1']:.3g}, eta {bp['eta']:.3g}, kappa {bp['kappa']:.3g}, v_f {bp['v_f']:.3g})"
+        lab = args.label or (f"fold curve (B1 {bp['B1']:.3g}, eta {bp['eta']:.3g}, kappa {bp['kappa']:.3g}, "
+                             f"v_f {bp['v_f']:.3g})")
         ax.plot(w[order], g[order], ".-", color=f"C{3 + k}", lw=2, ms=4, label=lab)
         ax.fill_between(w[order], g[order], 3.7242, color=f"C{3 + k}", alpha=0.12)
     if args.curves:
@@ -55,11 +59,25 @@ def main(argv=None) -> int:
         doc = json.load(open(args.curves))
         pl = doc["planes"].get("omega")
         if pl is None:
-            raise SystemExit(f"{args.curves}: no omega plane")
+            ap.error(f"{args.curves}: no omega plane")
         c = np.array(sorted([p for b in pl["branches"] for p in b["curve"]], key=lambda p: p[1]))
         ax.plot(c[:, 1], c[:, 0], ".-", color="C0", lw=2, ms=4, label="fold curve at the oscillon's own parameters "
-                                                                       "(eta 3.19)")
+                                                                       f"(eta 3.19), {doc['cells']} cells")
         ax.fill_between(c[:, 1], c[:, 0], 3.7242, color="C0", alpha=0.10)
+    if args.checks:
+        import json
+
+        rows = json.load(open(args.checks))["checks"]
+        # inside the region: 0.02 above the fold in Gamma, or 0.02 below it in omega where the curve runs up
+        inside = [(r["fold"], r["above"] if r["across"] == "gamma" else r["below"]) for r in rows]
+        osc = np.array([f for f, v in inside if v == "oscillon"]).reshape(-1, 2)
+        other = [(f, v) for f, v in inside if v != "oscillon"]
+        ax.plot(osc[:, 1], osc[:, 0], "o", color="k", ms=5, label="oscillon verdict 0.02 inside (500 periods)")
+        if other:
+            o = np.array([f for f, _ in other])
+            names = sorted({v for _, v in other})
+            ax.plot(o[:, 1], o[:, 0], "o", mfc="none", color="k", ms=5,
+                    label=f"{' / '.join(names)} verdict 0.02 inside (500 periods)")
     ax.axhline(3.7242, color="k", lw=0.8)
     ax.text(1.02, 3.68, "the ball period-doubles (Gamma = 3.7242)", fontsize=7)
     ax.set_xlabel("omega (drive frequency, units of sqrt(g / h0))")

@@ -453,6 +453,28 @@ def test_fold_curves_script_locates_the_fold_follows_a_plane_checks_it_and_write
     assert f["param2"] == "B1" and f["values"].size == 3
 
 
+def test_fold_curves_script_with_no_planes_locates_the_fold_alone_and_writes_it(tmp_path):
+    """--planes "" (the grid-convergence runs): the fold, no curve, and the JSON that says so."""
+    run_script("fold_curves.py", "--planes", "", "--json", "f.json", tmp_path=tmp_path)
+    doc = load_json(tmp_path / "f.json", device="cpu")
+    assert abs(doc["fold"] - 3.03631) < 1e-4 and doc["planes"] == {} and doc["cells"] == 128
+
+
+def test_oscillon_region_script_draws_the_shipped_curves_with_their_checked_verdicts(tmp_path):
+    """docs/img/oscillon_region.png's command on its shipped data; a fold file in another plane is refused."""
+    docs = os.path.join(ROOT, "docs")
+    run_script("oscillon_region.py", os.path.join(docs, "gpu", "h100_low_omega_folds_256.h5"), "--checks",
+               os.path.join(docs, "low_omega_checks.json"), "--curves", os.path.join(docs, "fold_curves.json"),
+               "--out", "r.png", tmp_path=tmp_path)
+    assert (tmp_path / "r.png").stat().st_size > 10_000
+    from vibsand.io.states import builtin_state_path
+
+    res = run_raw("oscillon_region.py", str(builtin_state_path("radial-oscillon-folds")), "--out", "x.png",
+                  tmp_path=tmp_path)
+    assert res.returncode == 2 and "not in (gamma, omega)" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "x.png").exists()
+
+
 def test_low_oscillon_script_converges_the_state_above_the_lowest_fold(tmp_path):
     run_script("low_oscillon.py", "radial-oscillon-folds", "--periods", "40", "--phases", "2", "--up", "0.02",
                "--state", "s.h5", "--json", "low.json", tmp_path=tmp_path)
