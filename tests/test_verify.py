@@ -359,3 +359,44 @@ def test_the_corruption_campaign_accepts_no_changed_data_and_repairs_every_case(
     # heap that made HDF5 loop for ever (H5HG__cache_heap_deserialize, HDF5 2.0.0) would show here as a hang
     assert unrepaired == [], unrepaired
     assert all(r["repair"] == 0 for r in rows if r["verify"] != 0), [r for r in rows if r["repair"] != 0]
+
+
+def test_metadata_on_which_hdf5_loops_is_damage_that_verify_names_and_repair_rebuilds(tmp_path):
+    """tests/data/heap_loop.h5: a finished run file of this module's scene with 64 bytes flipped at offset 4989 (the
+    corruption campaign's damage), on which HDF5 loops for ever reading the root group's first attribute. Before:
+    `vibsand verify` never returned (the campaign's one hang). Now: exit 1 within the deadline, one line; --repair
+    rebuilds it from its rescue block equal to a fresh run of its scene."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from vibsand.io.rescue import read as read_rescue
+    from vibsand.io.store import differing_datasets
+    from vibsand.scan.runner import run_scene
+    from vibsand.scan.scene import parse_scene
+
+    data = Path(__file__).parent / "data" / "heap_loop.h5"
+    work = tmp_path / "w.h5"
+    shutil.copy(data, work)
+    child = ("import sys; import vibsand.io.verify as vv; vv.LAYOUT_TIMEOUT_S = 5; from vibsand.cli.main import main; "
+             "raise SystemExit(main(sys.argv[1:]))")
+
+    def bounded(argv, limit=150.0):   # a loop inside HDF5 holds the GIL: only another process can fail the test
+        try:
+            res = subprocess.run([sys.executable, "-c", child, *argv], capture_output=True, text=True, timeout=limit)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"vibsand {' '.join(argv)} did not return within {limit} s")
+        assert "Traceback" not in res.stderr, res.stderr[-2000:]
+        return res.returncode, res.stdout
+
+    rc, out = bounded(["verify", str(work)])
+    assert rc == 1 and out.strip().splitlines() == [f"{work}: its metadata does not read within 5 s (HDF5 loops on "
+                                                    "damaged metadata); its rescue block holds its scene: --repair "
+                                                    "rebuilds it from that"], out
+    rc, out = bounded(["verify", str(work), "--repair", "--no-progress"])
+    assert rc == 0 and out.strip().splitlines()[-1].endswith("every done member passes"), out
+    state, info = read_rescue(data)
+    assert state == "ok"
+    run_scene(parse_scene(info["scene_text"], name=info["scene_name"], origin=info["scene_origin"]),
+              tmp_path / "ref.h5", progress=False)
+    assert differing_datasets(tmp_path / "ref.h5", work) == []

@@ -39,7 +39,7 @@ def _report(path) -> tuple:
     from vibsand.io.outpath import check_input, check_kind, held_by
     from vibsand.io.rescue import read as read_rescue
     from vibsand.io.store import FORMAT, LAYOUT, ScanFile, _reason, file_format, missing_objects
-    from vibsand.io.verify import RESCUE, check_file, check_rescue
+    from vibsand.io.verify import LAYOUT_TIMEOUT_S, RESCUE, check_file, check_rescue, metadata_hangs
 
     if os.path.lexists(path) and not os.path.islink(path):
         check_input(path, "file")   # a FIFO or a device: refused in the words of an input
@@ -63,6 +63,14 @@ def _report(path) -> tuple:
             raise InputError("file", str(path), f"is not a readable HDF5 file ({_reason(e)})") from None
         return [f"{path}: does not open ({_reason(e)}); its journal {journal_path(path)} holds the finished "
                 "batches"], -1, None
+    if metadata_hangs(f):   # HDF5 would loop for ever on its first attribute: like a file that does not open
+        f.close()
+        state, rescued = read_rescue(path)
+        line = f"{path}: its metadata does not read within {LAYOUT_TIMEOUT_S} s (HDF5 loops on damaged metadata)"
+        if state == "ok":
+            return [line + "; its rescue block holds its scene: --repair rebuilds it from that"], -1, \
+                dict(rescued, file_wide=True, unopened=True)
+        return [line], -1, None
     info, layout, rescued = None, False, None
     try:
         with f:
@@ -165,7 +173,8 @@ def _cmd(args) -> int:
 
         with OutputLock(path, field="file"):
             kept, dropped = rebuild_keeping_members(path, scene, str(info["device"]),
-                                                    command=f"vibsand verify --repair {path}")
+                                                    command=f"vibsand verify --repair {path}",
+                                                    read_old=not info.get("unopened"))
         if info.get("unopened"):
             from vibsand.io.journal import Journal
 

@@ -1166,7 +1166,7 @@ def scene_rows_differ(f, scene) -> list:
     return bad
 
 
-def rebuild_keeping_members(path, scene, device: str, *, command: str = "") -> tuple[int, int]:
+def rebuild_keeping_members(path, scene, device: str, *, command: str = "", read_old: bool = True) -> tuple[int, int]:
     """Rebuild the run file at `path` from its scene (coordinates, attributes, dimension scales and structure as at
     creation) and copy into it every done member whose rows read and match their digest; returns (kept, dropped).
 
@@ -1174,8 +1174,8 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "") -> t
     recomputed for the members kept. Written under a temporary name beside the file and renamed over it (the
     caller holds the output's lock). A file HDF5 no longer opens (its superblock or root-group metadata damaged)
     is rebuilt with no member kept (`scene` then comes from its rescue block, vibsand.io.rescue; the journal's
-    members are replayed by the resume that follows). InputError where it cannot be done: a [refine] file, or a
-    file whose members no longer match its scene text."""
+    members are replayed by the resume that follows); so is one whose metadata makes HDF5 loop (`read_old` False).
+    InputError where it cannot be done: a [refine] file, or a file whose members no longer match its scene text."""
     import h5py
 
     from vibsand.io.writer import move_into_place
@@ -1185,8 +1185,8 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "") -> t
         raise InputError("file", str(path), "is a [refine] scan: its layout cannot be rebuilt from the scene; rerun "
                          "its `vibsand run` with --overwrite")
     before = os.lstat(path)
-    try:
-        old = h5py.File(path, "r")
+    try:   # read_old False: the file's metadata makes HDF5 loop (vibsand.io.verify.metadata_hangs): not opened
+        old = h5py.File(path, "r") if read_old else None
     except (OSError, ValueError):
         old = None   # nothing of it can be read: every member comes from the journal or runs again
     tmp = path.with_name(f".{path.name}.rebuild-{os.getpid()}")
@@ -1204,7 +1204,6 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "") -> t
         # new file has its own creation time, the given command and no sessions before this one
         st = Store.create(tmp, scene, device, command=command)
         new = st.f
-        from vibsand.io.verify import digests
         from vibsand.sim.params import SPECS
 
         import hashlib

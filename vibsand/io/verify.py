@@ -33,7 +33,8 @@ import numpy as np
 
 from vibsand.io.store import DIGEST, DONE, LAYOUT, ScanFile, _reason, digest_datasets, layout_digest
 
-__all__ = ["digest_datasets", "digests", "check_file", "check_layout", "check_rescue", "Failure", "RESCUE"]
+__all__ = ["digest_datasets", "digests", "check_file", "check_layout", "check_rescue", "metadata_hangs", "Failure",
+           "RESCUE"]
 
 #: the name failures of the rescue block are reported under
 RESCUE = "rescue block"
@@ -118,6 +119,34 @@ def _guarded(fn, f, timeout: float) -> str:
     if msg.startswith("="):
         return msg[1:]
     raise RuntimeError(msg[1:] or "the child reading the metadata died")
+
+
+def _read_all_attributes(f) -> str:
+    """Read every attribute of every object of `f` (the root's too); the count, as a str (for ``_guarded``)."""
+    n = [0]
+
+    def visit(_name, obj):
+        for k in obj.attrs:
+            obj.attrs[k]
+            n[0] += 1
+
+    visit("/", f)
+    f.visititems(visit)
+    return str(n[0])
+
+
+def metadata_hangs(f, timeout: float | None = None) -> bool:
+    """Does reading the attributes of `f` (an open h5py.File) fail to finish within `timeout` seconds (default
+    LAYOUT_TIMEOUT_S)? Some damaged metadata (a global heap, an attribute message) makes HDF5 loop for ever on the
+    first read, which nothing in this process could then stop; the reads run in a forked child with a deadline.
+    A read that fails quickly is not a hang (False): the caller's own reads then report it."""
+    try:
+        _guarded(_read_all_attributes, f, LAYOUT_TIMEOUT_S if timeout is None else timeout)
+    except TimeoutError:
+        return True
+    except Exception:  # noqa: BLE001 - damaged but not looping: the caller reads it and says what failed
+        return False
+    return False
 
 
 def _layout_verdict(f) -> str:
