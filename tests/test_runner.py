@@ -319,3 +319,29 @@ def test_select_nearest_starts_each_member_from_the_stored_state_nearest_its_par
     with h5py.File(out, "r") as f:
         s = json.loads(f.attrs["sessions"])[0]["initial_state"]
     assert s["member"] == "nearest" and s["source"] == str(src)
+
+
+def test_select_nearest_over_a_file_of_one_state_starts_every_member_from_it(tmp_path):
+    """A states file of one state (scripts/inside_seeds.py can write one) has no parameter axis to measure
+    nearness in: every member starts from that state (it raised StopIteration inside the runner)."""
+    from vibsand.io.orbit_io import write_states
+    from vibsand.orbit.shoot import Orbit
+    from vibsand.scan.runner import state_initial
+    from vibsand.sim.params import RADIAL_OSCILLON
+    from vibsand.sim.solver import Effects
+
+    eff = Effects.oscillon(geometry="radial", boundary="wall")
+    orb = Orbit({**RADIAL_OSCILLON, "gamma": 3.0, "length": 20.0}, eff, 32)
+    r = (np.arange(32) + 0.5) * 20.0 / 32
+    U = orb.pack(1 + 0.2 * np.exp(-r ** 2 / 8), np.zeros(32))[None]
+    src = tmp_path / "one.h5"
+    write_states(src, fmt="vibsand-states", orbits=[orb], U=U, t=0.0, verdicts=["not run"])
+    txt = text(name="one", periods=4, model={"geometry": "radial", "cells": 32}, record=None,
+               parameters={**{k: v for k, v in RADIAL.items() if k != "gamma"}, "length": 20.0,
+                           "grid": {"gamma": [2.92, 3.04]}},
+               initial={"kind": "state", "file": str(src), "select": "nearest"},
+               numerics={"periods_per_launch": 4, "threads": 1}, verdict__last=4)
+    sc = parse_scene(txt)
+    h, _ = state_initial(sc, np.arange(2), 32, "wall")
+    assert all(np.array_equal(row, U[0, :32]) for row in h)
+    assert run_scene(sc, tmp_path / "out.h5", progress=False).complete

@@ -475,6 +475,22 @@ def test_oscillon_region_script_draws_the_shipped_curves_with_their_checked_verd
     assert not (tmp_path / "x.png").exists()
 
 
+def test_inside_seeds_script_keeps_a_stable_state_above_a_fold_and_refuses_bad_members(tmp_path):
+    """Point 5 of the built-in fold curve (Gamma 2.9018, B1 13.357): its branch continued up gives a stable
+    state above the fold, written as a states file whose one state a scene can start from."""
+    run_script("inside_seeds.py", "radial-oscillon-folds", "-o", "s.h5", "--members", "5", "--json", "s.json",
+               tmp_path=tmp_path)
+    doc = json.loads((tmp_path / "s.json").read_text())
+    (row,) = doc["points"]
+    assert doc["seeds"] == 1 and row["seed"] > row["fold"][0] + doc["offset"] / 3
+    from vibsand.io.states import load_states
+
+    st = load_states(str(tmp_path / "s.h5"))
+    assert len(st.states) == 1 and st.states[0].params["gamma"] == pytest.approx(row["seed"])
+    res = run_raw("inside_seeds.py", "radial-oscillon-folds", "-o", "x.h5", "--members", "99", tmp_path=tmp_path)
+    assert res.returncode == 2 and "--members" in res.stderr and not (tmp_path / "x.h5").exists()
+
+
 def test_low_oscillon_script_converges_the_state_above_the_lowest_fold(tmp_path):
     run_script("low_oscillon.py", "radial-oscillon-folds", "--periods", "40", "--phases", "2", "--up", "0.02",
                "--state", "s.h5", "--json", "low.json", tmp_path=tmp_path)

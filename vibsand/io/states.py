@@ -135,11 +135,11 @@ class StateSet:
     def v(self) -> np.ndarray:
         return np.concatenate([s.v for s in self.states])
 
-    def nearest(self, params: dict) -> np.ndarray:
-        """The index of the nearest state for each row of `params` ({name: (M,) array})."""
-        m = len(next(iter(params.values())))
+    def nearest(self, params: dict, m: int | None = None) -> np.ndarray:
+        """The index of the nearest state for each of the M rows of `params` ({name: (M,) array} over ``axes``;
+        `m` gives M where there are no axes, a file of one state or of states that differ in nothing)."""
         if not self.axes:
-            return np.zeros(m, dtype=np.int64)
+            return np.zeros(int(m if m is not None else len(next(iter(params.values())))), dtype=np.int64)
         P = np.array([[s.params[a] for a in self.axes] for s in self.states])           # (K, A)
         Q = np.column_stack([np.asarray(params[a], dtype=np.float64) for a in self.axes])  # (M, A)
         sc = np.asarray(self.scales)

@@ -358,7 +358,7 @@ def state_initial(scene, sub: np.ndarray, cells: int, boundary: str):
     st = scene.state
     lengths = scene.members.params["length"][sub]
     if isinstance(st, StateSet):      # select = "nearest": each member its nearest stored state
-        states, pick = st.states, st.nearest({a: scene.members.params[a][sub] for a in st.axes})
+        states, pick = st.states, st.nearest({a: scene.members.params[a][sub] for a in st.axes}, m=sub.size)
     else:
         states, pick = (st,), np.zeros(sub.size, dtype=np.int64)
     cache = {}
