@@ -184,10 +184,10 @@ def check_file(path: str, k: int, periods: int, offset: float, device: str) -> l
     -+ offset in Gamma on the part that runs across the rows of X, -+ offset in X (the curve's second
     parameter) on the part that runs up in Gamma at constant X."""
     from vibsand.io.orbit_io import read_fold
-    from vibsand.io.states import builtin_state_names, builtin_state_path
+    from vibsand.io.states import resolve
     from vibsand.orbit.shoot import state_verdicts
 
-    src = builtin_state_path(path) if path in builtin_state_names() else Path(path)
+    src = resolve(path, "--check-from")
     fold = read_fold(src)
     x = fold["param2"]
     xs = fold["values2"]

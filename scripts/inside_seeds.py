@@ -22,7 +22,7 @@ import numpy as np
 from vibsand.cli import argtypes
 from vibsand.errors import InputError
 from vibsand.io.orbit_io import read_fold, write_states
-from vibsand.io.states import builtin_state_names, builtin_state_path, load_state
+from vibsand.io.states import load_state, resolve
 from vibsand.io.store import STATES_FORMAT
 from vibsand.orbit.branch import continue_branch
 from vibsand.orbit.shoot import Orbit
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    src = str(builtin_state_path(args.folds)) if args.folds in builtin_state_names() else args.folds
+    src = str(resolve(args.folds, "folds"))
     fold = read_fold(src)
     if fold["param"] != "gamma":
         ap.error(f"{args.folds}: a curve in ({fold['param']}, {fold['param2']}); the seeds are continued in gamma")

@@ -27,7 +27,7 @@ import numpy as np
 
 from vibsand.cli import argtypes
 from vibsand.io.orbit_io import read_fold, write_branch, write_shoot
-from vibsand.io.states import builtin_state_names, builtin_state_path, load_state
+from vibsand.io.states import load_state, resolve
 from vibsand.orbit.branch import continue_branch
 from vibsand.orbit.fold import MID_FLIGHT
 from vibsand.orbit.shoot import Orbit, newton, state_verdicts
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     argtypes.require_device(ap, args.device)
     t0 = time.perf_counter()
-    path = builtin_state_path(args.folds) if args.folds in builtin_state_names() else Path(args.folds)
+    path = resolve(args.folds, "folds")
     fold = read_fold(path)
     c2 = np.abs(fold["c2"])
     ok = np.flatnonzero(c2 >= args.c2_min * c2.max())

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.io.orbit_io import read_fold
-from vibsand.io.states import builtin_state_names, builtin_state_path
+from vibsand.io.states import resolve
 from vibsand.io.store import ScanFile
 
 
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     ap.add_argument("folds", help="the fold file of the curve in (gamma, X), or a built-in state name")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    path = builtin_state_path(args.folds) if args.folds in builtin_state_names() else Path(args.folds)
+    path = resolve(args.folds, "folds")
     fold = read_fold(path)
     x = fold["param2"]
     with ScanFile.open(args.map) as f:

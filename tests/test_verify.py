@@ -390,9 +390,10 @@ def test_metadata_on_which_hdf5_loops_is_damage_that_verify_names_and_repair_reb
         return res.returncode, res.stdout
 
     rc, out = bounded(["verify", str(work)])
-    assert rc == 1 and out.strip().splitlines() == [f"{work}: its metadata does not read within 5 s (HDF5 loops on "
-                                                    "damaged metadata); its rescue block holds its scene: --repair "
-                                                    "rebuilds it from that"], out
+    assert rc == 1 and out.strip().splitlines() == [f"{work}: does not open (its metadata does not read within 5 s: "
+                                                    "HDF5 loops on it); its rescue block holds its scene: --repair "
+                                                    "rebuilds it from that scene (no journal: its members run "
+                                                    "again)"], out
     rc, out = bounded(["verify", str(work), "--repair", "--no-progress"])
     assert rc == 0 and out.strip().splitlines()[-1].endswith("every done member passes"), out
     state, info = read_rescue(data)

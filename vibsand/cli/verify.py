@@ -52,6 +52,9 @@ def _report(path) -> tuple:
                          + ": verify it when the run has ended")
     try:
         f = h5py.File(path, "r")
+        if metadata_hangs(f):   # HDF5 would loop for ever on its first attribute: a file that does not open
+            f.close()
+            raise OSError(f"its metadata does not read within {LAYOUT_TIMEOUT_S} s: HDF5 loops on it")
     except (OSError, ValueError) as e:
         state, rescued = read_rescue(path)
         if state == "ok":   # the metadata no longer parses, the scene survives in the rescue block
@@ -63,14 +66,6 @@ def _report(path) -> tuple:
             raise InputError("file", str(path), f"is not a readable HDF5 file ({_reason(e)})") from None
         return [f"{path}: does not open ({_reason(e)}); its journal {journal_path(path)} holds the finished "
                 "batches"], -1, None
-    if metadata_hangs(f):   # HDF5 would loop for ever on its first attribute: like a file that does not open
-        f.close()
-        state, rescued = read_rescue(path)
-        line = f"{path}: its metadata does not read within {LAYOUT_TIMEOUT_S} s (HDF5 loops on damaged metadata)"
-        if state == "ok":
-            return [line + "; its rescue block holds its scene: --repair rebuilds it from that"], -1, \
-                dict(rescued, file_wide=True, unopened=True)
-        return [line], -1, None
     info, layout, rescued = None, False, None
     try:
         with f:

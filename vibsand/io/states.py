@@ -40,7 +40,7 @@ from vibsand.io.store import ScanFile, file_format, require_complete
 from vibsand.vocabulary import VERDICTS
 
 __all__ = ["StoredState", "StateSet", "load_state", "load_states", "remap", "builtin_state_names",
-           "builtin_state_path", "STATE_DIR", "SELECTABLE", "NEAREST"]
+           "builtin_state_path", "STATE_DIR", "SELECTABLE", "NEAREST", "resolve"]
 
 STATE_DIR = Path(__file__).resolve().parents[1] / "builtin_states"
 #: verdicts ``select`` may ask for
@@ -181,6 +181,12 @@ def builtin_state_names() -> list:
 
 def builtin_state_path(name: str) -> Path:
     return STATE_DIR / f"{name}.h5"
+
+
+def resolve(path, field: str = "file", base_dir=None) -> Path:
+    """The file behind `path`, a vibsand file or a built-in state name (fold curves and branches too); InputError
+    naming `field` where it is neither, a directory, or not a regular file."""
+    return _resolve(path, field, base_dir)[0]
 
 
 def _resolve(path, field: str, base_dir=None) -> tuple[Path, str]:

@@ -402,7 +402,8 @@ def _cross_check(members: Members, space: Space, ramp) -> None:
     from vibsand.sim.metric import check_alpha
 
     planar = np.array([g != "radial" for g in geo])
-    check_alpha(members.params["alpha"][planar], "planar", _param_field(space, "alpha"))
+    # radial members' alpha set to 1 here, so that the member named is the scene's own index
+    check_alpha(np.where(planar, members.params["alpha"], 1.0), "planar", _param_field(space, "alpha"))
     om = members.params["omega"]
     if (om < OMEGA_MIN).any():
         i = int(np.flatnonzero(om < OMEGA_MIN)[0])

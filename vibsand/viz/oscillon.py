@@ -173,15 +173,10 @@ def basin_fractions(path) -> dict:
 # --------------------------------------------------------------------------- branches
 def read_branch(path, field: str = "--branch") -> dict:
     """A continuation branch file as {param, base_params, values, amplitude, stable, bifurcations}."""
-    from vibsand.io.states import builtin_state_names, builtin_state_path
+    from vibsand.io.states import resolve
     from vibsand.sim.params import SPECS
 
-    p = Path(path)
-    if not p.exists() and str(path) in builtin_state_names():  # a built-in fold curve or branch
-        p = builtin_state_path(str(path))
-    if not p.exists():
-        raise InputError(field, str(path), "no such file (a branch file written by `vibsand continue`) and no "
-                         "built-in state of that name")
+    p = resolve(path, field)   # a file, or a built-in fold curve or branch by name
     with ScanFile.open(p, field=field, formats=(BRANCH_FORMAT, FOLD_FORMAT), wrong=f"is not a branch file (format = "
                        f"'{BRANCH_FORMAT}', from `vibsand continue`, or '{FOLD_FORMAT}', from `vibsand continue "
                        "--fold`)", complete=False) as f:
