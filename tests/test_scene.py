@@ -393,3 +393,13 @@ def test_the_alpha_fold_scene_survives_above_the_fold_in_alpha_and_decays_below(
     assert sc.state.params["alpha"] == pytest.approx(0.950157, abs=1e-6)
     got = _verdicts_by(dataclasses.replace(sc, periods=150), tmp_path / "alpha.h5", "alpha")
     assert got == {0.9701484: "oscillon", 0.9301484: "flat"}, got
+
+
+def test_alpha_on_a_planar_member_names_that_member_s_own_index():
+    """A table of radial and planar members: alpha != 1 on the planar one is refused naming its index in the
+    scene (member 2), not its index among the planar members (0)."""
+    txt = ('name = "mix"\nperiods = 4\n[model]\ncells = 16\n[parameters]\nlength = 20.0\n[parameters.table]\n'
+           'geometry = ["radial", "radial", "planar"]\nalpha = [0.5, 0.7, 0.8]\n')
+    with pytest.raises(InputError) as e:
+        parse_scene(txt)
+    assert e.value.field == "parameters.table.alpha" and "(member 2)" in str(e.value), str(e.value)
