@@ -61,6 +61,22 @@ def test_fold_is_located_on_a_map_whose_fold_is_known():
     assert all(abs(p.u[1] - 1.0) < 1e-12 for p in br.points)  # the mass never moved
 
 
+def test_a_branch_started_at_its_fold_follows_the_side_its_orientation_picks():
+    """From the fold x = 0, lam = 1 of x -> x + (lam - 1 - x^2)/2 itself (converged: Newton's matrix is
+    singular there), the first tangent is the null vector (1, 0): oriented along +x the branch is the stable
+    x = +sqrt(lam - 1), along -x the unstable x = -sqrt(lam - 1); both reach lam = 1.04."""
+    toy = ToyMap({"B1": 1.0}, lambda x, lam: x + 0.5 * (lam - 1.0 - x * x))
+    for sign in (1.0, -1.0):
+        br = continue_branch(toy, np.array([0.0, 1.0]), "B1", 1.04, ds=0.05, max_points=20, converged=True,
+                             orient=np.array([sign, 0.0]))
+        x = np.array([p.u[0] for p in br.points])
+        assert br.stop_reason == "B1 reached 1.04" and np.allclose(x * x, br.values - 1.0, atol=1e-8)
+        assert (np.sign(x[1:]) == sign).all() and len(x) >= 3
+        assert br.stable[1:].all() if sign > 0 else not br.stable[1:].any()
+    with pytest.raises(ValueError, match="orient"):
+        continue_branch(toy, np.array([0.0, 1.0]), "B1", 1.04, converged=True, orient=np.array([1.0]))
+
+
 def test_period_doubling_is_located_on_a_map_whose_flip_is_known():
     """x -> -(1 + lam) x + x^3 keeps x = 0 with the multiplier -(1 + lam): it passes -1 at lam = 0."""
     toy = ToyMap({"B1": -0.4}, lambda x, lam: -(1.0 + lam) * x + x ** 3)

@@ -108,11 +108,13 @@ def _bordered(J, Jp, w) -> np.ndarray:
 
 
 def _tangent(J, Jp, w, prev=None, direction=1.0):
+    """The branch's unit tangent (weighted norm), signed along `prev` (a tangent, or a state-space
+    direction of length n) or, without one, so that the parameter moves in `direction`."""
     n = J.shape[0]
     t = np.linalg.svd(_bordered(J, Jp, w))[2][-1]
     t = t / np.sqrt(np.sum(_weights(n) * t * t))
     if prev is not None:
-        if np.sum(_weights(n) * t * prev) < 0:
+        if np.sum((_weights(n) * t)[:prev.size] * prev) < 0:
             t = -t
     elif t[-1] * direction < 0:
         t = -t
@@ -204,10 +206,16 @@ def _tests(p: Point) -> dict:
 
 def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02, ds_min: float = 1e-4,
                     ds_max: float = 0.1, max_points: int = 200, tol: float = 1e-9, bisections: int = 8,
-                    newton_tol: float = 1e-10, stop_after: tuple = (), progress=None) -> Branch:
+                    newton_tol: float = 1e-10, stop_after: tuple = (), progress=None, converged: bool = False,
+                    orient=None) -> Branch:
     """Follow the periodic state u0 of `orbit` in `param` towards `to`.
 
-    The start is first converged by ``vibsand.orbit.shoot.newton``. ds is the first arclength step,
+    The start is first converged by ``vibsand.orbit.shoot.newton``, unless `converged` says u0 is a
+    periodic state already (a fold curve's point: at a fold Newton's matrix is singular, so Newton
+    converges slowly there, while the arclength corrector does not). The first tangent moves `param`
+    towards `to`, or, given `orient` (a state-space direction, length n), has a positive weighted
+    product with it: at a fold the tangent is the null vector, and its sign picks the side of the
+    branch to follow. ds is the first arclength step,
     adapted between ds_min and ds_max (halved when the corrector fails, grown by 1.5 after an
     easy point). Stops when `param` passes `to`, after max_points points, at the drive's period
     doubling (param gamma), after the first bifurcation of a kind in `stop_after` (e.g.
@@ -228,14 +236,20 @@ def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02
     direction = np.sign(to - lam0)
     c = _Continuation(orbit, param, tol, progress)
     br = Branch(param=param)
-    start = newton(orbit, u0, tol=newton_tol)
-    c.jacobians += len(start.residuals)
-    if not start.converged:
-        raise InputError("start", "not converged", "Newton's method found no periodic state near the stored "
-                         "one: " + start.reason)
-    u = start.u
+    if converged:
+        u = np.asarray(u0, dtype=np.float64)
+    else:
+        start = newton(orbit, u0, tol=newton_tol)
+        c.jacobians += len(start.residuals)
+        if not start.converged:
+            raise InputError("start", "not converged", "Newton's method found no periodic state near the stored "
+                             "one: " + start.reason)
+        u = start.u
     J, Jp, r = c.linearise(u, lam0)
-    t = _tangent(J, Jp, c.w, direction=direction)
+    orient = None if orient is None else np.asarray(orient, dtype=np.float64)
+    if orient is not None and orient.shape != u.shape:
+        raise ValueError(f"orient: shape {orient.shape}, the state's is {u.shape}")
+    t = _tangent(J, Jp, c.w, prev=orient, direction=direction)
     p = Point(lam=lam0, u=u, tangent=t, floquet=floquet(orbit, J), residual=r, amplitude=float(orbit.amplitude(u)))
     p.bordered = _bordered(J, Jp, c.w)
     m0 = float(c.w @ u)
