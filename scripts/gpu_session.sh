@@ -26,7 +26,9 @@
 #           0: the stored 128) (scripts/fold_curves.py)
 #   region  the lowest oscillon's region in (Gamma, omega) at REGION_CELLS (default 256) cells and its fold at 512,
 #           and the radial-region scene at GRID x GRID (default 128 x 128) seeded from the fold curve, end to end with
-#           its time split (kernel, host, HDF5), its boundary against the fold curve and its plots
+#           its time split (kernel, host, HDF5), its boundary against the fold curve (CHECK_FOLDS) and its plots;
+#           with SEED_FOLDS (a fold file) the scene starts from the stable states just inside that curve
+#           (scripts/inside_seeds.py, stage limit T4; SEED_MEMBERS: only these points), written to $OUT
 #   compare  the CUDA tests of the current tree, then at SIZE in float32 the chunked (KS, default 4,8,16) and
 #           tiled kernels of the current tree and of an older one (OLD, default .old: a copy of an earlier
 #           commit, e.g. `git archive REV | tar -x -C .old`) in one call, beside torch.compile
@@ -166,15 +168,26 @@ region)   # docs/oscillons.md: the region at its lowest parameters in (Gamma, om
   TAILN=6 stage "low_omega_$rc" "${T1:-320}" python3 scripts/fold_curves.py --device $dev --state radial-oscillon-low \
     --search-to 2.4 --cells "$rc" --planes omega --max-points "${FOLD_POINTS:-25}" \
     --fold-file "omega=$out/low-omega-folds-$rc.h5" --json "$out/low_omega_$rc.json" --out "$out" --figure "low_omega_$rc.png"
-  # radial-region at GRID x GRID members in one batch, seeded from the whole fold curve, end to end; its time split
+  # seeds just inside a fold file (SEED_FOLDS, e.g. docs/data/radial_oscillon_folds_dense.h5): the scene starts from them
+  seeds=""
+  if [[ -n ${SEED_FOLDS:-} ]]; then
+    TAILN=6 stage inside_seeds "${T4:-300}" python3 scripts/inside_seeds.py "$SEED_FOLDS" -o "$out/inside-seeds.h5" \
+      --keep-folds --device $dev --overwrite --json "$out/inside_seeds.json" ${SEED_MEMBERS:+--members "$SEED_MEMBERS"}
+    [[ -f $out/inside-seeds.h5 ]] && seeds=$(realpath "$out/inside-seeds.h5")
+  fi
+  # radial-region at GRID x GRID members in one batch, seeded from the whole fold curve (or the seeds), end to end;
+  # its time split
   sed -e "s/num = 17 }/num = $grid }/" -e "s/num = 21 }/num = $grid }/" -e 's/batch_size = 64/batch_size = 16384/' \
-    -e 's/^name = .*/name = "radial-region-gpu"/' vibsand/scenes/radial-region.toml > "$work/radial-region-gpu.toml"
+    -e 's/^name = .*/name = "radial-region-gpu"/' ${seeds:+-e "s|^file = .*|file = \"$seeds\"|"} \
+    vibsand/scenes/radial-region.toml > "$work/radial-region-gpu.toml"
+  grep '^file' "$work/radial-region-gpu.toml"
+  checkf=${CHECK_FOLDS:-radial-oscillon-folds}
   TAILN=8 stage region_e2e "${T2:-150}" /usr/bin/time -v vibsand run "$work/radial-region-gpu.toml" -o "$work/region.h5" \
     --device $dev --overwrite --no-progress
   if [[ -f $work/region.h5 ]]; then
-    TAILN=4 stage region_check 60 python3 scripts/region_check.py "$work/region.h5" radial-oscillon-folds \
+    TAILN=4 stage region_check 60 python3 scripts/region_check.py "$work/region.h5" "$checkf" \
       --json "$out/region_check_gpu.json"
-    vibsand plot "$work/region.h5" --branch radial-oscillon-folds -o "$work/region-plots" > /dev/null 2>&1
+    vibsand plot "$work/region.h5" --branch "$checkf" -o "$work/region-plots" > /dev/null 2>&1
     ls "$work/region-plots" 2>/dev/null | head
     tar -czf "$out/region-plots.tgz" -C "$work" region-plots 2>/dev/null   # one file: the figures come back
   fi

@@ -3,19 +3,24 @@
 
 A thin example over vibsand.orbit.branch and vibsand.io.orbit_io (docs/oscillons.md, "Existence and
 basin maps, and the fold line"): each point of a fold file (`vibsand continue --fold`, or
-`scripts/fold_curves.py --fold-file`) is continued in Gamma from its fold by --offset, and the last
-stable state of that short branch, above the fold by at least a third of the offset, is kept (a
-continuation that runs up the unstable side keeps none). The kept states go into one states file, so
-that a scene can start each member from the one nearest its own parameters (`[initial] kind = "state"`,
-`select = "nearest"`): a fold state put at a Gamma above its own fold can miss the branch, a state of
-the branch itself does not.
+`scripts/fold_curves.py --fold-file`) is continued in Gamma from its fold by --offset, at the
+mid-flight strobe phase the fold was solved at (vibsand.orbit.fold.MID_FLIGHT), starting from the fold
+state itself (no Newton at the fold, where its matrix is singular). At a fold the branch's tangent is
+the null vector, and its sign picks one of the two sides: where the first side's last state is not
+stable, the other side is followed. The last stable state, above the fold by at least a third of the
+offset, is carried to phase 0 and kept; with --keep-folds a point with none keeps its fold state
+(where the curve runs along Gamma, its fold is one in the other parameter, and a branch in Gamma from
+it runs along the curve). The kept states go into one states file, so that a scene can start each
+member from the one nearest its own parameters (`[initial] kind = "state"`, `select = "nearest"`): a
+fold state put at a Gamma above its own fold can miss the branch, a state of the branch itself does not.
 
-    python scripts/inside_seeds.py FOLDS.h5 -o seeds.h5 [--offset 0.012] [--members 0,3,5]
+    python scripts/inside_seeds.py FOLDS.h5 -o seeds.h5 [--offset 0.012] [--members 0,3,5] [--keep-folds]
 """
 from __future__ import annotations
 
 import argparse
 import json
+import time
 
 import numpy as np
 
@@ -25,7 +30,28 @@ from vibsand.io.orbit_io import read_fold, write_states
 from vibsand.io.states import load_state, resolve
 from vibsand.io.store import STATES_FORMAT
 from vibsand.orbit.branch import continue_branch
+from vibsand.orbit.fold import MID_FLIGHT
 from vibsand.orbit.shoot import Orbit
+from vibsand.sim import machine
+
+
+def stable_side(orb, u, g0, offset):
+    """The last stable state of the branch in Gamma from the fold state u of `orb` (at its strobe phase),
+    above g0 + offset / 3: (gamma, state, the branch's stop reason, sides tried), or (None, None, ...)."""
+    orient, reasons = None, []
+    for side in (1, 2):
+        try:
+            br = continue_branch(orb, u, "gamma", g0 + offset, ds=offset / 4, ds_max=offset / 2.4, max_points=12,
+                                 converged=True, orient=orient)
+        except InputError as e:      # the map is not differentiable at the fold state: no branch from it
+            reasons.append(str(e))
+            break
+        reasons.append(br.stop_reason)
+        pts = [p for p in br.points if p.lam > g0 + offset / 3 and p.stable]
+        if pts:
+            return pts[-1].lam, pts[-1].u, "; ".join(reasons), side
+        orient = -br.points[0].tangent[:-1]     # the other side of the fold
+    return None, None, "; ".join(reasons), side
 
 
 def main(argv=None) -> int:
@@ -35,9 +61,13 @@ def main(argv=None) -> int:
     ap.add_argument("--offset", type=argtypes.number_in(0.0, 0.5, lo_open=True), default=0.012,
                     help="how far above each fold in Gamma to continue (default 0.012)")
     ap.add_argument("--members", default="", help="only these points of the fold file, K,K,... (default all)")
+    ap.add_argument("--keep-folds", action="store_true",
+                    help="keep a point's fold state where no stable state above it was found")
+    ap.add_argument("--device", default="cpu", type=argtypes.device())
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    argtypes.require_device(ap, args.device)
     src = str(resolve(args.folds, "folds"))
     fold = read_fold(src)
     if fold["param"] != "gamma":
@@ -50,25 +80,28 @@ def main(argv=None) -> int:
     if not all(0 <= k < n for k in ks):
         ap.error(f"--members: the fold file has points 0..{n - 1}")
     orbits, U, rows = [], [], []
+    t0 = time.perf_counter()
     for k in ks:
         st = load_state(src, member=k)
-        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive)
+        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive, device=args.device)
         g0 = st.params["gamma"]
         row = {"member": k, "fold": [g0, st.params[fold["param2"]]], "seed": None}
-        try:
-            br = continue_branch(orb, orb.pack(st.h, st.v), "gamma", g0 + args.offset, ds=args.offset / 4,
-                                 ds_max=args.offset / 2.4, max_points=12)
-            pts = [p for p in br.points if p.lam > g0 + args.offset / 3 and p.stable]
-            row["stop"] = br.stop_reason
-        except InputError as e:   # the start does not converge at its own Gamma: no seed from it
-            pts, row["stop"] = [], str(e)
-        if pts:
-            p = pts[-1]
-            orbits.append(orb.with_param("gamma", p.lam))
-            U.append(p.u)
-            row["seed"] = p.lam
+        u = orb.pack(st.h, st.v)
+        um, orb_m = orb.shift(u[None], MID_FLIGHT)
+        g, us, row["stop"], row["sides"] = stable_side(orb_m, um[0], g0, args.offset)
+        if g is not None:
+            back, orb_g = orb_m.with_param("gamma", g).shift(us[None], orb.strobe_phase)
+            orbits.append(orb_g)
+            U.append(back[0])
+            row["seed"] = g
+        elif args.keep_folds:
+            orbits.append(orb)
+            U.append(u)
+            row["seed"] = "fold"
         print(f"point {k}: fold at gamma {g0:.5f}, {fold['param2']} {row['fold'][1]:.5g}: "
-              + (f"seed at {row['seed']:.5f}" if pts else f"no stable state above it ({row['stop']})"), flush=True)
+              + (f"seed at {g:.5f} (side {row['sides']})" if g is not None else
+                 f"no stable state above it ({row['stop']})" + ("; its fold state kept" if args.keep_folds else "")),
+              flush=True)
         rows.append(row)
     if not U:
         print("no seed found: nothing written")
@@ -76,10 +109,12 @@ def main(argv=None) -> int:
     t = np.array([2.0 * np.pi / o.params["omega"] for o in orbits])   # phase 0, as every state file holds them
     write_states(args.output, fmt=STATES_FORMAT, orbits=orbits, U=np.array(U), t=t, verdicts=["not run"] * len(U),
                  overwrite=args.overwrite, attrs={"source": src})
-    print(f"wrote {args.output}: {len(U)} seeds from {len(ks)} fold points")
+    found = sum(isinstance(r["seed"], float) for r in rows)
+    print(f"wrote {args.output}: {len(U)} seeds from {len(ks)} fold points ({found} stable states above their fold)")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"folds": src, "offset": args.offset, "points": rows, "seeds": len(U)}, fh, indent=1)
+            json.dump({"machine": machine.describe(args.device), "folds": src, "offset": args.offset, "points": rows,
+                   "seeds": len(U), "stable_above": found, "wall_s": time.perf_counter() - t0}, fh, indent=1)
     return 0
 
 

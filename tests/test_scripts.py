@@ -276,17 +276,23 @@ def test_gpu_session_chunk_mode_runs_the_chunked_kernel_in_every_stage_on_the_cp
 
 
 def test_gpu_session_region_mode_runs_the_seeded_map_end_to_end_with_its_time_split_on_the_cpu(tmp_path):
-    """The region mode's map stage at 3 x 3 members (its fold-curve stages skipped): the scene it derives from
-    radial-region runs, prints its kernel / host / HDF5 split, and the boundary check and plots follow."""
+    """The region mode's map stage at 3 x 3 members (its fold-curve stages skipped), seeded from the stable state
+    just inside one point of the built-in fold curve: the scene it derives from radial-region starts from that
+    seed file, runs, prints its kernel / host / HDF5 split, and the boundary check against the dense curve and
+    the plots follow."""
     env = dict(os.environ, PATH=_PATH, DEV="cpu", GRID="3", T1="0", T3="0", NO_INSTALL="1", OUT=str(tmp_path),
-               WORK=str(tmp_path / "work"))
+               WORK=str(tmp_path / "work"), SEED_FOLDS="radial-oscillon-folds", SEED_MEMBERS="5",
+               CHECK_FOLDS=os.path.join(ROOT, "docs", "data", "radial_oscillon_folds_dense.h5"))
     res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "region"], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "== region_e2e rc=0" in res.stdout and "== region_check rc=0" in res.stdout, res.stdout[-3000:]
     log = (tmp_path / "region_e2e.log").read_text()
     assert "9 members, 9 run now" in log and "time: kernel " in log, log[:2000]
-    assert json.loads((tmp_path / "region_check_gpu.json").read_text())["param2"] == "B1"
+    seeds = json.loads((tmp_path / "inside_seeds.json").read_text())
+    assert seeds["stable_above"] == 1 and f'file = "{tmp_path / "inside-seeds.h5"}"' in res.stdout
+    check = json.loads((tmp_path / "region_check_gpu.json").read_text())
+    assert check["param2"] == "B1" and check["folds"].endswith("radial_oscillon_folds_dense.h5")
     import tarfile
 
     with tarfile.open(tmp_path / "region-plots.tgz") as tf:
