@@ -506,3 +506,22 @@ def test_low_oscillon_script_converges_the_state_above_the_lowest_fold(tmp_path)
     from vibsand.io.states import load_state
 
     assert load_state(str(tmp_path / "s.h5")).params["gamma"] == pytest.approx(doc["gamma"])
+
+
+def test_fold_grid_script_tabulates_the_shipped_grid_study_and_fits_its_limit(tmp_path):
+    """docs/img/fold_grid.png's command on its shipped files: the radial oscillon's folds at 8 cell counts,
+    the extrapolation fitted over N >= 256 below the finest fold; a file that is not a fold file: exit 2."""
+    import glob
+
+    files = sorted(glob.glob(os.path.join(ROOT, "docs", "gpu", "fold_grid", "*.json")))
+    run_script("fold_grid.py", *files, "--json", "g.json", "--figure", "g.png", tmp_path=tmp_path)
+    doc = json.loads((tmp_path / "g.json").read_text())
+    (osc,) = [s for s in doc["series"] if s["state"] == "radial-oscillon"]
+    cells = [p["cells"] for p in osc["points"]]
+    assert cells == sorted(cells) and len(cells) == 8 and osc["fit"]["points"] == 5
+    finest = osc["points"][-1]["fold"]
+    assert 0 < finest - osc["fit"]["F_inf"] < 0.005 and osc["fit"]["p"] > 0.5
+    assert (tmp_path / "g.png").stat().st_size > 10_000
+    (tmp_path / "bad.json").write_text("{}")
+    res = run_raw("fold_grid.py", str(tmp_path / "bad.json"), tmp_path=tmp_path)
+    assert res.returncode == 2 and "not a fold file" in res.stderr and "Traceback" not in res.stderr
