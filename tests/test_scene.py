@@ -351,13 +351,14 @@ def test_the_oscillon_scenes_are_at_the_known_radial_oscillon():
 
 
 def test_the_region_scene_is_seeded_from_the_whole_fold_curve():
-    """radial-region starts each member from the built-in fold curve's state nearest its (Gamma, B1):
-    the seed is a StateSet over those two axes, and its grid spans the curve's part across the rows."""
+    """radial-region starts each member from the built-in seeds just inside the fold curve nearest its
+    (Gamma, B1): the seed is a StateSet over those two axes, and its grid spans the curve's part across
+    the rows."""
     from vibsand.io.states import StateSet
 
     sc = load_scene("radial-region")
     assert isinstance(sc.state, StateSet) and set(sc.state.axes) == {"gamma", "B1"}
-    assert sc.state.source == "builtin:radial-oscillon-folds" and len(sc.state.states) >= 10
+    assert sc.state.source == "builtin:radial-oscillon-inside" and len(sc.state.states) >= 100
     g = np.array([s.params["gamma"] for s in sc.state.states])
     b = np.array([s.params["B1"] for s in sc.state.states])
     p = sc.members.params
