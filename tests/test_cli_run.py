@@ -193,3 +193,18 @@ def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members
     assert again.returncode == 0 and "compiling" not in again.stderr, again.stderr
     quiet = run("--no-progress")
     assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+
+
+def test_a_scene_may_ask_for_every_kernel_form_the_solver_accepts(scene_file, tmp_path, capsys):
+    """numerics.kernel takes "chunked" as the solver does (the scene's list once lacked it); on a CPU without
+    Warp's CPU blocks the run is refused with the solver's one line naming numerics.kernel, before any file."""
+    from vibsand.scan.scene import scene_from_dict
+    from vibsand.vocabulary import KERNEL_CHOICES
+
+    for form in ("auto", "loop", "tiled", "chunked"):
+        assert form in KERNEL_CHOICES and scene_from_dict(scene(CLI, numerics__kernel=form)).numerics.kernel == form
+    sf = scene_file(scene_text(scene(CLI, numerics__kernel="chunked")), stem="chunked")
+    assert main(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress", "--device", "cpu"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vibsand: error: numerics.kernel") and "runs on CUDA" in err and err.count("\n") == 1
+    assert not (tmp_path / "o.h5").exists()   # refused before the output is opened

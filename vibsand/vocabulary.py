@@ -15,7 +15,8 @@ from vibsand.errors import InputError
 
 __all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
            "IC_OSCILLON", "IC_GIVEN", "SCENE_IC_KINDS", "GEOMETRIES", "BOUNDARIES", "DRIVES", "PRECISIONS",
-           "STATUS_NAMES", "VERDICTS", "METRIC_NAMES", "CONTINUABLE", "CURVE_PARAMS", "STRUCTURAL", "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda",
+           "STATUS_NAMES", "VERDICTS", "METRIC_NAMES", "CONTINUABLE", "CURVE_PARAMS", "STRUCTURAL", "KERNEL_FORMS", "KERNEL_CHOICES",
+           "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda",
            "check_device_spelling", "canonical_device", "normalize_device"]
 
 #: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
@@ -60,6 +61,11 @@ CONTINUABLE = ("gamma", "omega", "D1", "D2", "B0", "B1", "kappa", "eta", "v_f", 
 CURVE_PARAMS = ("gamma", "omega", "B1", "eta", "kappa", "v_f", "D1", "D2", "B0", "alpha")
 
 STRUCTURAL = ("cells", "effects", "geometry", "boundary", "drive", "precision", "ic_kind")
+
+#: the kernel forms (vibsand.kernels: loop.py, tiled.py, chunked.py) and a scene's numerics.kernel choices;
+#: "auto" is chunked on CUDA where its cells per lane fit, else tiled where its tiles fit, else loop
+KERNEL_FORMS = ("loop", "tiled", "chunked")
+KERNEL_CHOICES = ("auto",) + KERNEL_FORMS
 
 #: how a device is spelled in a scene or on the command line
 DEVICE_SPELLING = 'must be "cpu", "cuda" or "cuda:N"'

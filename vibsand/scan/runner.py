@@ -29,6 +29,7 @@ from vibsand.sim import compile_note
 from vibsand.sim import machine
 from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
+from vibsand.sim.solver import check_kernel_form
 from vibsand.vocabulary import canonical_device
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
 
@@ -747,6 +748,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
     n_threads = int(threads or scene.numerics.threads or default_threads(dev))
     check_memory(scene)
     check_cost(scene)
+    check_kernel_form(scene.numerics.kernel, dev)
     store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
     t0 = time.perf_counter()
     split = TimeSplit()

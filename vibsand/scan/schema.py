@@ -30,8 +30,8 @@ from vibsand.errors import InputError, check_bounds
 from vibsand.sim.params import IC_PARAMS, SPECS
 from vibsand.sim.tableau import TABLEAUS, TIME_ORDERS
 from vibsand.vocabulary import (
-    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, PRECISIONS, SCENE_IC_KINDS, STRUCTURAL, VERDICTS,
-    check_device_spelling,
+    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, KERNEL_CHOICES, PRECISIONS, SCENE_IC_KINDS, STRUCTURAL,
+    VERDICTS, check_device_spelling,
 )
 
 __all__ = [
@@ -46,7 +46,7 @@ MAX_AXIS = 1_000_000
 MAX_SEED = 2**31
 MAX_PERIODS = 10**8
 CELLS = (8, 1 << 20)
-KERNELS = ("auto", "loop", "tiled")
+KERNELS = KERNEL_CHOICES
 #: the fewest strobe samples a verdict is drawn from (verdict.last)
 LAST_MIN = 4
 #: the most levels of a Gamma ramp (vibsand.scan.ramp)
@@ -588,7 +588,8 @@ class NumericsTable(Table):
     batch_size: Int(1, 100_000) = _dflt(Numerics.batch_size, "members per batch (results do not depend on it)")
     threads: Int(0, 1024) = _dflt(Numerics.threads, "ensembles advancing at once (0: one per CPU core on cpu, "
                                   "1 on cuda)")
-    kernel: Choice(KERNELS) = _dflt(Numerics.kernel, "the kernel form (auto: tiled where its tiles fit)")
+    kernel: Choice(KERNELS) = _dflt(Numerics.kernel, "the kernel form (auto: chunked on CUDA where its "
+                                                   "cells per lane fit, else tiled where its tiles fit, else loop)")
     time_order: TimeOrder = _dflt(Numerics.time_order, "the time scheme: " + ", ".join(
         f"{k} {t.name}" for k, t in TABLEAUS.items()))
 

@@ -27,10 +27,10 @@ from vibsand.sim.params import ParamTable
 from vibsand.sim.recorders import ProgressRecorder, WindowRecorder, check_recorders
 from vibsand.sim.tableau import TIME_ORDERS
 from vibsand.sim.terms import registered as registered_terms
-from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES
+from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, KERNEL_CHOICES, STATUS_NAMES
 from vibsand.sim.warp_setup import warp as _wp  # Warp started once, quietly (vibsand.sim.warp_setup)
 
-__all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
+__all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES", "check_kernel_form"]
 
 #: the default time-step safety factor (chosen in docs/accuracy.md)
 DEFAULT_SAFETY = 0.8
@@ -153,6 +153,17 @@ def kernel_flags(effects: Effects, params) -> dict:
     return dict(effects.kernel_flags(), unit_exponents=unit, alpha_metric=bool(metric.any()))
 
 
+def check_kernel_form(kernel: str, device: str) -> str:
+    """numerics.kernel against the device it is to run on (InputError naming numerics.kernel): one of
+    KERNEL_CHOICES, and "chunked" only on CUDA or with Warp's config.enable_cpu_blocks (the tests' CPU
+    form). The runner asks it before it opens an output, the ensemble again when it builds."""
+    check_choice("numerics.kernel", kernel, KERNEL_CHOICES)
+    if kernel == "chunked" and not str(device).startswith("cuda") and not _wp().config.enable_cpu_blocks:
+        raise InputError("numerics.kernel", "chunked", "runs on CUDA; on the CPU only with Warp's "
+                         "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
+    return kernel
+
+
 def default_cells_per_lane(n_cells: int) -> int:
     """Cells per lane K of the chunked kernel: the largest of 16, 8, 4, 2 that divides N and leaves
     at least 32 lanes (a whole warp per member), else the smallest that divides N; 0 where none
@@ -251,7 +262,7 @@ class Ensemble:
         self.kernel_flags = kernel_flags(effects, params)
         self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
                                                               time_order=self.time_order, fast_math=self.fast_math)
-        check_choice("numerics.kernel", kernel, ("auto", "loop", "tiled", "chunked"))
+        check_kernel_form(kernel, device)
         from vibsand.kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch_copy, tile_memory_bytes
 
         self.on_cuda = on_cuda = str(device).startswith("cuda")
@@ -332,9 +343,6 @@ class Ensemble:
     def _build_chunked(self, cells_per_lane: int) -> None:
         from vibsand.kernels.chunked import build_chunked_kernel, chunk_lanes
 
-        if not self.on_cuda and not self.wp.config.enable_cpu_blocks:
-            raise InputError("numerics.kernel", "chunked", "runs on CUDA; on the CPU only with Warp's "
-                             "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
         n = self.n
         k = int(cells_per_lane) if cells_per_lane else default_cells_per_lane(n)
         try:
