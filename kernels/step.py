@@ -57,8 +57,7 @@ PARAM_NAMES = PARAM_COLUMNS
 NPAR = len(PARAM_NAMES)
 P = {name: k for k, name in enumerate(PARAM_NAMES)}
 
-# member status
-ST_OK = 0
+# member status (0: running or finished well; vibsand.vocabulary.STATUS_NAMES)
 ST_NONFINITE = 1
 ST_NEGATIVE = 2
 ST_STALLED = 3

@@ -55,10 +55,6 @@ def members_key(scene, idx) -> str:
     return h.hexdigest()
 
 
-class JournalError(OSError):
-    pass
-
-
 def _fsync_fd(fd) -> None:
     os.fsync(fd)
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from vibsand.theory.ball import GAMMA_LOCK, GAMMA_PD
 from vibsand.errors import InputError, check_range
-from vibsand.orbit.shoot import Floquet, Orbit, floquet, jacobian, mass_weights, newton
+from vibsand.orbit.shoot import Floquet, Orbit, floquet, jacobian, newton
 from vibsand.sim.metric import check_param
 from vibsand.vocabulary import CONTINUABLE
 
@@ -127,7 +127,7 @@ class _Continuation:
         self.param = param
         self.tol = tol
         self.progress = progress
-        self.w = mass_weights(orbit)
+        self.w = orbit.mass_weights()
         self.jacobians = 0
 
     def orbit_at(self, lam):

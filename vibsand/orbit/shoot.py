@@ -42,7 +42,7 @@ from vibsand.sim.params import SPECS, ParamTable
 from vibsand.sim.solver import DEFAULT_SAFETY, Effects, Ensemble, STATUS_NAMES
 from vibsand.scan.verdict import VERDICTS, Thresholds, classify
 
-__all__ = ["Orbit", "ShootResult", "Floquet", "Linearisation", "floquet", "newton", "mass_weights", "jacobian",
+__all__ = ["Orbit", "ShootResult", "Floquet", "Linearisation", "floquet", "newton", "jacobian",
            "linearise", "state_verdicts"]
 
 #: relative size of a finite-difference perturbation: sqrt(float64 epsilon), scaled by max(1, |u_j|)
@@ -181,11 +181,6 @@ class Orbit:
         """max h - min h of u (the stroboscopic amplitude)."""
         h, _ = self.unpack(u)
         return h.max(-1) - h.min(-1)
-
-
-def mass_weights(orbit) -> np.ndarray:
-    """w (n,): M(u) = w . u is the conserved mass (planar dx, radial r dr per cell; 0 on v)."""
-    return orbit.mass_weights()
 
 
 def jacobian(orbit: Orbit, u, *, param: str | None = None, eps: float = FD_EPS):
@@ -350,7 +345,7 @@ class Floquet:
 
 def floquet(orbit: Orbit, DP: np.ndarray) -> Floquet:
     """The Floquet multipliers of the p-period map from its Jacobian DP (n, n)."""
-    w = mass_weights(orbit)
+    w = orbit.mass_weights()
     n = DP.shape[0]
     # Q: an orthonormal basis of {x : w . x = 0}, the subspace DP leaves invariant (the QR of
     # [w, I] has w's direction first and its orthogonal complement after it)
@@ -407,7 +402,7 @@ def newton(orbit: Orbit, u0, *, tol: float = 1e-10, max_iter: int = 12, progress
 
     check_range("--tol", tol, 0.0, 1.0, lo_open=True)
     u = np.asarray(u0, dtype=np.float64).copy()
-    w = mass_weights(orbit)
+    w = orbit.mass_weights()
     res = ShootResult(u=u, converged=False, iterations=0)
     for it in range(int(max_iter) + 1):
         t0 = time.perf_counter()

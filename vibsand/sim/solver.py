@@ -15,7 +15,6 @@ order are described in ``vibsand.kernels.step``.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -528,19 +527,3 @@ class Ensemble:
     @property
     def time(self) -> np.ndarray:
         return self.t_state.numpy().copy()
-
-    @property
-    def grid_spacing(self) -> np.ndarray:
-        return self.params["length"] / self.n
-
-
-def cell_centres(length: float, n: int) -> np.ndarray:
-    return (np.arange(n) + 0.5) * (length / n)
-
-
-def face_positions(length: float, n: int) -> np.ndarray:
-    return (np.arange(n) + 1.0) * (length / n)
-
-
-def replace(effects: Effects, **kw) -> Effects:
-    return dataclasses.replace(effects, **kw)
