@@ -160,8 +160,9 @@ def test_no_module_reaches_into_another_for_its_warp():
 
 # the layers of docs/architecture.md, lowest first; kernels and sim share one: the kernels read
 # sim's Warp-free definitions (params, tableau, terms) and the solver builds kernels in functions
-LAYERS = {"errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5, "scan": 6,
-          "orbit": 7, "cli": 8, "__main__": 9, "": 0}   # "": the package itself (its __init__ imports nothing)
+LAYERS = {"_version": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5,
+          "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
+# "": the package itself, whose __init__ exports the Python interface (vibsand.api): no module imports it
 
 
 def _layer(module: str) -> int:
@@ -171,7 +172,7 @@ def _layer(module: str) -> int:
 
 def test_module_level_imports_point_down_the_layers():
     code_packages = {p.parent.name for p in (ROOT / "vibsand").glob("*/*.py")} - {"scenes", "builtin_states"}
-    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary"} == code_packages | {"kernels"}
+    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "api"} == code_packages | {"kernels"}
     bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
            for m, imps in IMPORTS.items() for t, top, line in imps
            if top and _internal(t) and _layer(_internal(t)) > _layer(m)]

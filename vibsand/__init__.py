@@ -3,14 +3,13 @@
 Subpackages: ``vibsand.theory.ball`` (the inelastic-ball drive), ``vibsand.theory.linear`` (Floquet theory),
 ``vibsand.kernels`` (Warp kernels), ``vibsand.sim.solver`` (the batched solver). Heavy modules
 (Warp, matplotlib, h5py) are imported lazily so that the theory commands start fast.
+
+The Python interface (``vibsand.api``; each function is a command of ``vibsand``'s command line):
+``run(scene, out=None, **overrides)`` -> xarray.Dataset, ``load_scene``, ``shoot(source)`` -> Shot,
+``continue_branch(source, param, to)`` -> Branch, ``fold_curve(source, param, param2, to2)`` ->
+FoldCurve, ``plot(path)`` -> Plots and ``open(path)`` -> xarray.Dataset.
 """
-__version__ = "0.1.0"
-__all__ = ["__version__", "open"]
+from vibsand._version import __version__
+__all__ = ["__version__", "run", "load_scene", "shoot", "continue_branch", "fold_curve", "plot", "open"]
 
-
-def open(path):  # noqa: A001 - vibsand.open(path), like xarray.open_dataset
-    """The vibsand HDF5 file at `path` as an ``xarray.Dataset`` of its members (needs xarray:
-    ``pip install 'vibsand[xarray]'``); see :func:`vibsand.io.store.open_xarray` and docs/hdf5.md."""
-    from vibsand.io.store import open_xarray as _open
-
-    return _open(path)
+from vibsand.api import continue_branch, fold_curve, load_scene, open, plot, run, shoot  # noqa: A004

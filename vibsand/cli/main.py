@@ -14,7 +14,7 @@ import importlib
 import os
 import sys
 
-from vibsand import __version__
+from vibsand._version import __version__
 from vibsand.errors import InputError
 
 __all__ = ["main", "build_parser"]

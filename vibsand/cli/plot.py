@@ -24,54 +24,9 @@ def register(sub) -> None:
 
 
 def _cmd(args) -> int:
-    import os
-    from pathlib import Path
+    """`vibsand plot`: vibsand.plot, its figures' paths printed."""
+    from vibsand.api import plot
 
-    from vibsand.errors import InputError
-    from vibsand.viz.plot import plot_file
-
-    if Path(args.file).is_dir():
-        raise InputError("file", args.file, "is a directory, not a vibsand output file")
-    if Path(args.file).exists() or os.path.islink(args.file):
-        from vibsand.io.outpath import check_input
-
-        check_input(args.file, "file")   # a FIFO or a device: refused before HDF5 opens (and blocks on) it
-    from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, in_use
-
-    if Path(args.file).is_file() and in_use(args.file):
-        raise InputError("file", args.file, "is open for writing in another process (a run still going?): plot it "
-                         "when the run has ended, or stopped (it resumes later)")
-    if _format(args.file) == BRANCH_FORMAT:   # a branch of `vibsand continue`
-        from vibsand.viz.branch import plot_branch
-
-        out = args.output or str(Path(args.file).with_name(Path(args.file).stem + "-plots"))
-        print(plot_branch(args.file, out))
-        return 0
-    if _format(args.file) == FOLD_FORMAT:     # a fold curve of `vibsand continue --fold`
-        from vibsand.viz.branch import plot_fold
-
-        out = args.output or str(Path(args.file).with_name(Path(args.file).stem + "-plots"))
-        print(plot_fold(args.file, out))
-        return 0
-    from vibsand.sim.params import SPECS
-
-    for name, opt in ((args.x, "--x"), (args.y, "--y")):  # before any figure is drawn (plot_map checks late)
-        if name is not None and name not in SPECS:
-            raise InputError(opt, name, "not a parameter; known: " + ", ".join(sorted(SPECS)))
-
-    for p in plot_file(args.file, args.output, member=args.member, x=args.x, y=args.y, branches=args.branch):
+    for p in plot(args.file, args.output, member=args.member, x=args.x, y=args.y, branch=args.branch or ()):
         print(p)
     return 0
-
-
-def _format(path) -> str:
-    """The file's format attribute ('' where it has none or is not HDF5; plot_file then says why)."""
-    try:
-        import h5py
-
-        from vibsand.io.store import file_format
-
-        with h5py.File(path, "r") as f:
-            return file_format(f)
-    except (OSError, ValueError):
-        return ""

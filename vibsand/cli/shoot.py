@@ -15,15 +15,10 @@ member's state, which must lie near one.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
-import os
 import sys
-import time
 
-import numpy as np
-
-from vibsand.errors import InputError, check_range
+from vibsand.errors import InputError
 
 
 def register(sub) -> None:
@@ -58,13 +53,17 @@ def register(sub) -> None:
 
 
 def _continuable():
-    from vibsand.vocabulary import CONTINUABLE   # not vibsand.orbit.branch: `vibsand --help` stays light
+    from vibsand.vocabulary import (
+        CONTINUABLE,  # not vibsand.orbit.branch: `vibsand --help` stays light
+    )
 
     return CONTINUABLE
 
 
 def _curve_params():
-    from vibsand.vocabulary import CURVE_PARAMS   # not vibsand.orbit.fold: `vibsand --help` stays light
+    from vibsand.vocabulary import (
+        CURVE_PARAMS,  # not vibsand.orbit.fold: `vibsand --help` stays light
+    )
 
     return CURVE_PARAMS
 
@@ -82,84 +81,35 @@ def _source_args(p) -> None:
                                                             "never a file another process is writing)")
 
 
-def _claim(args):
-    """The -o file claimed before any compute (vibsand.io.writer.Claim: its lock held until the file is written;
-    an odd name, an existing file without --overwrite, the input itself or a file being written: refused)."""
-    from vibsand.io.writer import Claim
-
-    if args.output is None:
-        return None
-    src = args.file if args.file and os.path.exists(args.file) else None
-    return Claim(args.output, overwrite=args.overwrite, field="-o", sources=[src]).acquire()
-
-
-def _with_claim(args, body) -> int:
-    """body(args, claim) with the -o file claimed first (``_claim``) and released after, however it ends."""
-    claim = _claim(args)
-    try:
-        return body(args, claim)
-    finally:
-        if claim is not None:
-            claim.release()
-
-
-def _orbit(args):
-    from vibsand.scan.runner import check_device
-    from vibsand.orbit.shoot import Orbit
-    from vibsand.io.states import load_state
-
-    device = check_device(args.device)
-    st = load_state(args.file, member=args.member, select=args.select,
-                    fields={"file": "FILE.h5", "member": "--member", "select": "--select"})
-    from vibsand.sim.metric import check_param
-
-    for opt in ("param", "param2"):     # before any compute (a fold is located before fold_curve checks)
-        check_param(getattr(args, opt, None), st.effects.geometry, f"--{opt}")
-    orbit = Orbit(st.params, st.effects, st.cells, periods=args.periods, drive=st.drive, device=device)
-    u0 = orbit.pack(st.h, st.v)
-    return st, orbit, u0
-
-
 def _say(args, msg: str) -> None:
     if not args.quiet:
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
 
 
+def _source(args):
+    """The shared arguments of vibsand.shoot / continue_branch / fold_curve from the parsed options."""
+    return dict(member=args.member, select=args.select, periods=args.periods, device=args.device,
+                out=args.output, overwrite=args.overwrite, log=lambda m: _say(args, m))
+
+
 def cmd_shoot(args) -> int:
-    check_range("--max-iter", args.max_iter, 0, 100)
-    check_range("--tol", args.tol, 0.0, 1.0, lo_open=True)
-    check_range("--periods", args.periods, 1, 64)
-    return _with_claim(args, _shoot)
+    """`vibsand shoot`: vibsand.shoot, printed."""
+    from vibsand.api import shoot
 
-
-def _shoot(args, claim) -> int:
-    from vibsand.io.orbit_io import write_shoot
-    from vibsand.orbit.shoot import newton, state_verdicts
-
-    st, orbit, u0 = _orbit(args)
-    _say(args, f"shooting: {st.source} member {st.member} ({st.effects.geometry}, {orbit.cells} cells, "
-               f"{orbit.size} unknowns), period {orbit.periods}; one Jacobian = one launch of {orbit.size + 1} members")
-    t0 = time.perf_counter()
-    res = newton(orbit, u0, tol=args.tol, max_iter=args.max_iter,
-                 progress=lambda i, r: _say(args, f"  iteration {i}: relative residual {r:.3e}"))
-    wall = time.perf_counter() - t0
-    verdict = state_verdicts(orbit, res.u)[0]
-    out = res.to_json(orbit)
-    out.update(verdict=verdict, wall_s=wall, jacobian_s=res.jacobian_s, source=st.source, member=st.member)
-    if claim is not None:
-        write_shoot(args.output, orbit, res, verdict, source=f"{st.source} member {st.member}", claim=claim)
-        out["output"] = args.output
+    shot = shoot(args.file, tol=args.tol, max_iter=args.max_iter, **_source(args))
+    res = shot.result
     if args.json:
-        print(json.dumps(out, indent=1))
+        print(json.dumps(shot.to_json(), indent=1))
     else:
         fl = res.floquet
         print(("converged" if res.converged else "NOT converged: " + res.reason)
-              + f" after {res.iterations} Newton steps ({wall:.1f} s); amplitude {res.amplitude:.6g}, verdict {verdict}")
+              + f" after {res.iterations} Newton steps ({shot.wall_s:.1f} s); amplitude {res.amplitude:.6g}, "
+              f"verdict {shot.verdict}")
         print(f"neutral multiplier (mass) {fl.neutral.real:.8f}")
         print("leading multipliers of the constant-mass map: " + ", ".join(_fmt(s) for s in fl.multipliers[:6]))
         print(f"largest |s| = {fl.max_multiplier:.6f}: " + ("stable" if fl.stable else "unstable"))
-        if claim is not None:
-            print(f"wrote {args.output}")
+        if shot.output is not None:
+            print(f"wrote {shot.output}")
     return 0 if res.converged else 1
 
 
@@ -168,143 +118,39 @@ def _fmt(s) -> str:
 
 
 def cmd_continue(args) -> int:
-    from vibsand.vocabulary import CONTINUABLE
+    """`vibsand continue`: vibsand.continue_branch (or, with --fold, vibsand.fold_curve), printed."""
+    from vibsand.api import continue_branch
 
     if args.fold is not None:
         return cmd_fold(args)
-    if args.param not in CONTINUABLE:
-        raise InputError("--param", args.param, "must be one of " + ", ".join(CONTINUABLE))
     if args.to is None:
         raise InputError("--to", "missing", "continue needs --to VALUE (or --fold with --param2 and --to2)")
     if args.output is None:
         raise InputError("-o", "missing", "continue needs -o BRANCH.h5")
-    check_range("--max-points", args.max_points, 2, 100000)
-    check_range("--step", args.step, 0.0, 1.0, lo_open=True)
-    check_range("--max-step", args.max_step, args.step, 1.0)
-    if args.param == "gamma":
-        from vibsand.theory.ball import GAMMA_PD
-
-        check_range("--to", args.to, 1.0, GAMMA_PD)
-    else:
-        check_range("--to", args.to, 0.0, None)
-    check_range("--periods", args.periods, 1, 64)
-    from vibsand.sim.params import SPECS
-
-    SPECS[args.param].check(args.to, "--to: ")
-    return _with_claim(args, _continue)
-
-
-def _continue(args, claim) -> int:
-    from vibsand.orbit.branch import continue_branch
-    from vibsand.io.orbit_io import write_branch
-    from vibsand.orbit.shoot import state_verdicts
-
-    st, orbit, u0 = _orbit(args)
-    _say(args, f"continuing {st.source} member {st.member} in {args.param} from {orbit.params[args.param]:g} "
-               f"towards {args.to:g} (p = {orbit.periods}, {orbit.size} unknowns)")
-    t0 = time.perf_counter()
-
-    def progress(p):
-        _say(args, f"  {args.param} = {p.lam:.6f}  amplitude {p.amplitude:.5f}  max |s| {p.floquet.max_multiplier:.4f}"
-                   f"  {'stable' if p.stable else 'unstable'}  ({time.perf_counter() - t0:.0f} s)")
-
-    br = continue_branch(orbit, u0, args.param, args.to, ds=args.step, ds_max=args.max_step,
-                         max_points=args.max_points, progress=progress)
-    verdicts = state_verdicts(orbit, np.array([p.u for p in br.points]), param=args.param, values=br.values)
-    write_branch(args.output, orbit, br, verdicts, source=f"{st.source} member {st.member}", claim=claim)
+    br = continue_branch(args.file, args.param, args.to, step=args.step, max_step=args.max_step,
+                         max_points=args.max_points, **_source(args))
     out = br.to_json()
-    out.update(output=args.output, verdicts=verdicts)
+    out.update(output=br.output, verdicts=br.verdicts)
     if args.json:
         print(json.dumps(out, indent=1))
     else:
         for b in br.bifurcations:
             print(f"{b['kind']} at {args.param} = {b['param']:.6f} (amplitude {b['amplitude']:.4f})")
-        print(f"{len(br.points)} points in {br.wall_s:.0f} s; stopped: {br.stop_reason}; wrote {args.output}")
+        print(f"{len(br.points)} points in {br.wall_s:.0f} s; stopped: {br.stop_reason}; wrote {br.output}")
     return 0
 
 
 def cmd_fold(args) -> int:
-    """`vibsand continue --fold`: a curve of folds (or period doublings) in (--param, --param2)."""
-    from vibsand.theory.ball import GAMMA_PD
-    from vibsand.vocabulary import CURVE_PARAMS
-    from vibsand.sim.params import SPECS
+    """`vibsand continue --fold`: a curve of folds (or period doublings) in (--param, --param2), printed."""
+    from vibsand.api import fold_curve
 
-    for name, val in (("--param", args.param), ("--param2", args.param2)):
-        if val not in CURVE_PARAMS:
-            raise InputError(name, val, "must be one of " + ", ".join(CURVE_PARAMS))
-    if args.param2 == args.param:
-        raise InputError("--param2", args.param2, "must differ from --param")
-    if args.to2 is None:
-        raise InputError("--to2", "missing", "--fold needs --to2 VALUE (where --param2 should go)")
-    SPECS[args.param2].check(args.to2, "--to2: ")
-    if args.param2 == "gamma":
-        check_range("--to2", args.to2, 1.0, GAMMA_PD)
-    check_range("--max-points", args.max_points, 2, 100000)
-    check_range("--step", args.step, 0.0, 1.0, lo_open=True)
-    check_range("--max-step", args.max_step, args.step, 1.0)
-    check_range("--min-step", args.min_step, 0.0, args.step, lo_open=True)
-    check_range("--periods", args.periods, 1, 64)
-    return _with_claim(args, _fold)
-
-
-def _fold(args, claim) -> int:
-    from vibsand.theory.ball import GAMMA_PD
-    from vibsand.io.orbit_io import read_branch, write_fold
-    from vibsand.io.store import BRANCH_FORMAT
-    from vibsand.io.states import builtin_state_names
-    from vibsand.orbit.fold import fold_curve, states_at
-    from vibsand.orbit.fold import start as fold_start
-    from vibsand.orbit.shoot import state_verdicts
-    from vibsand.sim.params import SPECS
-
-    a0 = None
-    src = args.file
-    is_branch = src not in builtin_state_names() and os.path.isfile(src) and _is_format(src, BRANCH_FORMAT)
-    if is_branch and args.member is None and args.select is None:
-        b = read_branch(src)
-        if b["param"] != args.param:
-            raise InputError("--param", args.param, f"the branch {src} is continued in {b['param']}: its folds lie "
-                             f"in {b['param']}, so --param must be {b['param']}")
-        folds = [x["param"] for x in b["bifurcations"] if x["kind"] == args.fold]
-        if not folds:
-            raise InputError("FILE.h5", src, f"the branch has no {args.fold}: pass --member K of a state near one")
-        a0 = float(folds[0])
-        args.member = int(np.argmin(np.abs(np.asarray(b["values"]) - a0)))
-    st, orbit0, u0 = _orbit(args)
-    if args.param2 not in orbit0.params or args.param not in orbit0.params:
-        raise InputError("--param2", args.param2, "the state has no value of it")
-    phase0 = orbit0.strobe_phase
-    bounds = {}
-    for name in (args.param, args.param2):
-        spec = SPECS[name]
-        lo, hi = (1.0, GAMMA_PD) if name == "gamma" else (spec.lo if spec.lo is not None else -np.inf,
-                                                         spec.hi if spec.hi is not None else np.inf)
-        bounds[name] = (lo, hi)
-    _say(args, f"fold curve: {st.source} member {st.member} in ({args.param}, {args.param2}) towards "
-               f"{args.param2} = {args.to2:g} ({orbit0.size} unknowns; one launch of 2 (n + 3) = {2 * (orbit0.size + 3)} "
-               f"members per Newton step with fresh second derivatives, n + 3 otherwise)")
-    t0 = time.perf_counter()
-
-    def progress(p):
-        _say(args, f"  {args.param} = {p.a:.6f}  {args.param2} = {p.b:.6f}  amplitude {p.amplitude:.5f}  "
-                   f"Newton {p.newton}  ({time.perf_counter() - t0:.0f} s)")
-
-    first, orbit = fold_start(orbit0, u0, args.param, args.param2, kind=args.fold, a0=a0, search_to=args.to,
-                              progress=lambda p: _say(args, f"  (to the first {args.fold}) {args.param} = {p.lam:.6f}"))
-    cur = fold_curve(orbit, None, args.param, args.param2, args.to2, kind=args.fold, ds=args.step,
-                     ds_min=args.min_step, ds_max=args.max_step, max_points=args.max_points, bounds=bounds,
-                     start=first, progress=progress)
-    cols = {args.param: np.array([p.a for p in cur.points]), args.param2: np.array([p.b for p in cur.points])}
-    U = states_at(orbit, cur, phase0)     # at the source's strobe phase, as every state file holds them
-    orbit = dataclasses.replace(orbit, strobe_phase=phase0)
-    verdicts = state_verdicts(orbit, U, params=cols)
-    for p, u in zip(cur.points, U):       # the amplitude at the stored states' phase, as a branch file has it
-        p.amplitude = float(orbit.amplitude(u))
+    cur = fold_curve(args.file, args.param, args.param2, args.to2, kind=args.fold, search_to=args.to,
+                     step=args.step, max_step=args.max_step, min_step=args.min_step, max_points=args.max_points,
+                     **_source(args))
     out = cur.to_json()
-    out.update(verdicts=verdicts, source=st.source, member=st.member)
-    if claim is not None:
-        write_fold(args.output, orbit, cur, U, verdicts, source=f"{st.source} member {st.member}", claim=claim)
-        out["output"] = args.output
+    out.update(verdicts=cur.verdicts, source=cur.source, member=cur.member)
+    if cur.output is not None:
+        out["output"] = cur.output
     if args.json:
         print(json.dumps(out, indent=1))
     else:
@@ -312,17 +158,5 @@ def _fold(args, claim) -> int:
             print(f"cusp at {args.param} = {c['param']:.6f}, {args.param2} = {c['param2']:.6f}"
                   + (" (extrapolated: the curve ended before it)" if c.get("extrapolated") else ""))
         print(f"{len(cur.points)} points, {cur.launches} launches ({cur.launches_per_point:.2f} a point) in "
-              f"{cur.wall_s:.0f} s; stopped: {cur.stopped}" + (f"; wrote {args.output}" if args.output else ""))
+              f"{cur.wall_s:.0f} s; stopped: {cur.stopped}" + (f"; wrote {cur.output}" if cur.output else ""))
     return 0
-
-
-def _is_format(path, fmt: str) -> bool:
-    import h5py
-
-    from vibsand.io.store import file_format
-
-    try:
-        with h5py.File(path, "r") as f:
-            return file_format(f) == fmt
-    except OSError:
-        return False

@@ -483,7 +483,7 @@ def mask_effects(mask: int) -> tuple:
 def _versions() -> dict:
     import h5py
 
-    from vibsand import __version__
+    from vibsand._version import __version__
     from vibsand.sim.machine import versions
 
     warp_v = versions(("warp-lang",)).get("warp-lang", "unknown")
@@ -1682,6 +1682,9 @@ def open_xarray(path):
             elif isinstance(v, np.generic):
                 v = v.item()
             attrs[k] = v
+    # the verdicts first: a Dataset's repr shows its first and last few variables only
+    first = ("verdict", "verdict_code")
+    data = {**{k: data[k] for k in first if k in data}, **{k: v for k, v in data.items() if k not in first}}
     return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
 
 

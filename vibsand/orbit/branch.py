@@ -64,8 +64,12 @@ class Point:
         return self.floquet.stable
 
 
-@dataclass
+@dataclass(repr=False)
 class Branch:
+    """A branch of periodic states in one parameter: its points in arclength order, the bifurcations
+    located between them and why it ended; `verdicts` (one per point) and `output` (the file written)
+    where ``vibsand.continue_branch`` filled them."""
+
     param: str
     points: list = field(default_factory=list)
     bifurcations: list = field(default_factory=list)   # dicts: param, kind, s, amplitude, multiplier (and the
@@ -73,6 +77,16 @@ class Branch:
     stop_reason: str = ""
     jacobians: int = 0
     wall_s: float = 0.0
+    verdicts: list = field(default_factory=list)
+    output: str | None = None
+
+    def __repr__(self) -> str:
+        v = self.values
+        span = f"{self.param} {v[0]:.6g} -> {v[-1]:.6g}" if v.size else "no points"
+        stab = f", {int(self.stable.sum())} stable" if v.size else ""
+        bif = ", ".join(f"{b['kind']} at {b['param']:.6g}" for b in self.bifurcations) or "no bifurcations"
+        return (f"Branch({len(self.points)} points, {span}{stab}; {bif}; stopped: {self.stop_reason}; "
+                f"{self.jacobians} Jacobians in {self.wall_s:.1f} s)")
 
     @property
     def values(self) -> np.ndarray:

@@ -93,9 +93,10 @@ class FoldPoint:
         return complex(s[int(np.argmin(np.abs(s - 1.0)))]), complex(s[int(np.argmin(np.abs(s + 1.0)))])
 
 
-@dataclass
+@dataclass(repr=False)
 class FoldCurve:
-    """A curve of folds (or period doublings) in the plane (param, param2)."""
+    """A curve of folds (or period doublings) in the plane (param, param2); `verdicts`, `states` (K, n) at
+    the source's strobe phase, `source`, `member` and `output` where ``vibsand.fold_curve`` filled them."""
 
     kind: str
     param: str
@@ -106,6 +107,18 @@ class FoldCurve:
     stopped: str = ""
     launches: int = 0
     wall_s: float = 0.0
+    verdicts: list = field(default_factory=list)
+    states: np.ndarray | None = None
+    source: str = ""
+    member: int | None = None
+    output: str | None = None
+
+    def __repr__(self) -> str:
+        c = self.curve
+        span = (f"({self.param}, {self.param2}) from ({c[0, 0]:.6g}, {c[0, 1]:.6g}) to ({c[-1, 0]:.6g}, "
+                f"{c[-1, 1]:.6g})") if len(c) else "no points"
+        return (f"FoldCurve({self.kind}, {len(self.points)} points {span}; {len(self.cusps)} cusps; "
+                f"stopped: {self.stopped}; {self.launches_per_point:.2f} launches a point)")
 
     @property
     def curve(self) -> np.ndarray:
