@@ -10,6 +10,7 @@ import math
 import sys
 
 from vibsand.errors import InputError, check_choice, check_range
+from vibsand.viz.backend import pyplot
 
 __all__ = ["register"]
 
@@ -267,9 +268,7 @@ def neutral_figure(q, v0, gam, c):
     """The neutral curve v0_c(q) and Gamma_c(q), with the critical point marked."""
     import numpy as np
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, constrained_layout=True)
     a1.plot(q, v0, "-", color="k", lw=1.2)

@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vibsand.viz.backend import pyplot
+
 __all__ = ["reproduce", "FITS", "EXPERIMENT_ONSET", "HYSTERESIS", "OSCILLON", "OSCILLON_IC",
            "umbanhowar_swinney_wavelength", "experiment_gamma_c"]
 
@@ -87,12 +89,7 @@ def experiment_gamma_c(omega):
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _num(x):

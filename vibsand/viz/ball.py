@@ -6,6 +6,8 @@ command line and by ``vibsand.scan.reproduce``; matplotlib is imported on the fi
 """
 from __future__ import annotations
 
+from vibsand.viz.backend import pyplot
+
 __all__ = ["bounce_figure"]
 
 
@@ -14,9 +16,7 @@ def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000,
     """f over Gamma like the paper's Fig. 1: every impact speed of each attractor as a dot."""
     import numpy as np
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from vibsand.theory import ball
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from vibsand.io.orbit_io import read_branch
 from vibsand.io.store import BRANCH_FORMAT, ScanFile
+from vibsand.viz.backend import pyplot
 
 __all__ = ["plot_branch", "plot_fold"]
 
@@ -30,10 +31,7 @@ def _runs(mask):
 
 
 def plot_branch(path, outdir) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     b = read_branch(path)
     with ScanFile.open(path, field="branch", formats=(BRANCH_FORMAT,)) as f:
@@ -97,10 +95,7 @@ def _save(fig, plt, outdir, name: str) -> Path:
 def plot_fold(path, outdir) -> Path:
     """The figure of a fold file (`vibsand continue --fold`): the curve in (param, param2) with its
     cusps, and the amplitude and largest non-neutral |multiplier| along it. Written as fold.png."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from vibsand.io.orbit_io import read_fold
 

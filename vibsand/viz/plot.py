@@ -43,6 +43,7 @@ import numpy as np
 
 from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
+from vibsand.viz.backend import pyplot
 
 __all__ = ["plot_file", "VERDICT_COLORS"]
 
@@ -51,12 +52,7 @@ VERDICT_COLORS = {"invalid": "#222222", "flat": "#d9d9d9", "oscillon": "#d62728"
 
 
 def _mpl():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _open(path):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vibsand.viz.backend import pyplot
 from vibsand.viz.plot import save_figure
 
 __all__ = ["surface_of_revolution", "radial_pair"]
@@ -37,10 +38,7 @@ def _surface(ax, r, h, *, n_angles=96, vmin=None, vmax=None, cmap="viridis"):
 
 def surface_of_revolution(r, h, path, *, title="", cmap="viridis"):
     """Render h(r) (cell centres r) as a surface of revolution into the PNG `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig = plt.figure(figsize=(6.4, 5.2))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
@@ -51,10 +49,7 @@ def surface_of_revolution(r, h, path, *, title="", cmap="viridis"):
 
 def radial_pair(r, h_a, h_b, path, *, labels=("period k", "period k + 1"), title=""):
     """Two consecutive stroboscopic profiles as surfaces on a common colour and z scale."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     lo = float(min(np.min(h_a), np.min(h_b)))
     hi = float(max(np.max(h_a), np.max(h_b)))
