@@ -119,7 +119,7 @@ def run(scene=None, out=None, *, overwrite: bool = False, device: str | None = N
                             progress=progress, max_batches=max_batches, threads=threads,
                             command=f"vibsand.run({sc.origin!r})")
         ds = open(path)
-    ds.attrs["run_summary"] = "\n".join(summary.lines())
+    ds.attrs.update(run_summary="\n".join(summary.lines()))   # an attribute of the Dataset, not of the file
     return ds
 
 
@@ -150,6 +150,7 @@ class Shot:
 
     @property
     def converged(self) -> bool:
+        """True where Newton reached the tolerance."""
         return bool(self.result.converged)
 
     @property
@@ -159,6 +160,7 @@ class Shot:
 
     @property
     def stable(self) -> bool:
+        """True where every non-neutral Floquet multiplier lies inside the unit circle."""
         return bool(self.result.floquet is not None and self.result.floquet.stable)
 
     @property
@@ -171,6 +173,7 @@ class Shot:
         return self.orbit.unpack(self.u)
 
     def to_json(self) -> dict:
+        """What `vibsand shoot --json` prints: convergence, multipliers, verdict, timings, source."""
         out = self.result.to_json(self.orbit)
         out.update(verdict=self.verdict, wall_s=self.wall_s, jacobian_s=self.result.jacobian_s, source=self.source,
                    member=self.member)

@@ -83,10 +83,12 @@ class StoredState:
 
     @property
     def geometry(self) -> str:
+        """"planar" or "radial", the state's geometry."""
         return self.effects.geometry
 
     @property
     def boundary(self) -> str:
+        """"periodic" or "wall", the state's boundary."""
         return self.effects.boundary
 
     def table(self, m: int = 1, **columns):
@@ -121,18 +123,22 @@ class StateSet:
 
     @property
     def geometry(self) -> str:
+        """The states' common geometry."""
         return self.states[0].geometry
 
     @property
     def member(self) -> str:
+        """The member label a session records for a set: "nearest"."""
         return NEAREST
 
     @property
     def digest(self) -> str:
+        """One SHA-256 digest over every state's own digest (a resume checks it)."""
         return hashlib.sha256("".join(s.digest for s in self.states).encode()).hexdigest()
 
     @property
     def v(self) -> np.ndarray:
+        """The states' velocities, concatenated (for a digest or a check of all of them)."""
         return np.concatenate([s.v for s in self.states])
 
     def nearest(self, params: dict, m: int | None = None) -> np.ndarray:
@@ -176,10 +182,12 @@ def load_states(path, *, fields: dict | None = None, base_dir=None) -> StateSet:
 
 # --------------------------------------------------------------------------- built-in states
 def builtin_state_names() -> list:
+    """The names of the built-in states (vibsand/builtin_states/*.h5), sorted."""
     return sorted(p.stem for p in STATE_DIR.glob("*.h5"))
 
 
 def builtin_state_path(name: str) -> Path:
+    """The path of the built-in state `name` (whether or not it exists)."""
     return STATE_DIR / f"{name}.h5"
 
 

@@ -61,6 +61,7 @@ class Point:
 
     @property
     def stable(self) -> bool:
+        """True where every non-neutral Floquet multiplier lies inside the unit circle."""
         return self.floquet.stable
 
 
@@ -90,17 +91,21 @@ class Branch:
 
     @property
     def values(self) -> np.ndarray:
+        """The continued parameter at every point (K,)."""
         return np.array([p.lam for p in self.points])
 
     @property
     def amplitude(self) -> np.ndarray:
+        """The state's amplitude max h - min h at every point (K,)."""
         return np.array([p.amplitude for p in self.points])
 
     @property
     def stable(self) -> np.ndarray:
+        """The stability of every point (K,) bool."""
         return np.array([p.stable for p in self.points])
 
     def to_json(self) -> dict:
+        """The branch as JSON-ready numbers: values, amplitudes, stability, bifurcations, why it stopped."""
         return dict(param=self.param, values=self.values.tolist(), amplitude=self.amplitude.tolist(),
                     stable=[bool(s) for s in self.stable],
                     max_multiplier=[p.floquet.max_multiplier for p in self.points],

@@ -83,6 +83,7 @@ class FoldPoint:
 
     @property
     def stable(self) -> bool:
+        """The stability of the point's state apart from the critical multiplier (as on a branch)."""
         return self.floquet.stable
 
     @property
@@ -139,9 +140,11 @@ class FoldCurve:
 
     @property
     def launches_per_point(self) -> float:
+        """Jacobian launches the curve took per point (Newton steps and tangents together)."""
         return self.launches / max(1, len(self.points))
 
     def to_json(self) -> dict:
+        """The curve as JSON-ready numbers: its points (param, param2), cusps, why it stopped, launches."""
         return dict(kind=self.kind, param=self.param, param2=self.param2, curve=self.curve.tolist(),
                     states=len(self.points),
                     cusps=[[c["param"], c["param2"]] for c in self.cusps],

@@ -83,6 +83,7 @@ class Orbit:
 
     @property
     def wall(self) -> bool:
+        """True for a layer with walls (the last face velocity is fixed at 0, not an unknown)."""
         return self.effects.boundary == "wall"
 
     @property
@@ -91,6 +92,7 @@ class Orbit:
         return 2 * self.cells - (1 if self.wall else 0)
 
     def with_param(self, name: str, value: float) -> "Orbit":
+        """The same orbit with one parameter changed (`name` = `value`)."""
         return dataclasses.replace(self, params={**self.params, name: float(value)})
 
     # -- state vectors -----------------------------------------------------------------
@@ -336,10 +338,12 @@ class Floquet:
 
     @property
     def max_multiplier(self) -> float:
+        """|s| of the largest non-neutral multiplier."""
         return float(np.abs(self.multipliers[0]))
 
     @property
     def stable(self) -> bool:
+        """True where the largest non-neutral multiplier lies inside the unit circle."""
         return self.max_multiplier < 1.0
 
 
@@ -380,6 +384,7 @@ class ShootResult:
     reason: str = ""
 
     def to_json(self, orbit: Orbit, top: int = 8) -> dict:
+        """The result as JSON-ready numbers: convergence, residuals, amplitude and the `top` leading multipliers."""
         fl = self.floquet
         return dict(
             converged=bool(self.converged), iterations=int(self.iterations),

@@ -56,6 +56,7 @@ class RunSummary:
     split: dict | None = None  # seconds of this run in kernel, host and HDF5 (:class:`TimeSplit`)
 
     def lines(self) -> list:
+        """The lines `vibsand run` prints for the run: members, time, its split and the verdicts."""
         out = []
         rate = self.n_run / self.seconds if self.seconds > 0 else float("nan")
         state = "complete" if self.complete else "incomplete (rerun the same command to resume)"
@@ -90,6 +91,7 @@ class TimeSplit:
     io: float = 0.0
 
     def as_dict(self, wall: float) -> dict:
+        """{kernel, host, HDF5} seconds, host being the wall time less the other two."""
         return {"kernel": self.kernel, "host": max(0.0, wall - self.kernel - self.io), "HDF5": self.io}
 
 
@@ -477,6 +479,7 @@ def run_batch(scene, idx: np.ndarray, device: str, threads: int = 1, progress=No
 
 
 def default_threads(device: str) -> int:
+    """Ensembles advancing at once by default: one per CPU core on the CPU, one on CUDA."""
     if device != "cpu":
         return 1
     return machine.cpu_count()
@@ -620,12 +623,15 @@ class LocalBackend:
     """
 
     def check_device(self, device: str, field: str = "--device") -> str:
+        """The device name normalised and checked on this machine (InputError if absent)."""
         return check_device(device, field)
 
     def session_info(self) -> dict:
+        """Nothing to add to the session record for a run in this process."""
         return {}
 
     def run(self, scene, batches, device, threads, progress=None):
+        """(batch indices, result) for each batch, computed in this process in turn."""
         for idx in batches:
             yield idx, compute_batch(scene, idx, device, threads, progress)
 

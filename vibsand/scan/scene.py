@@ -114,14 +114,17 @@ class Scene:
 
     @property
     def size(self) -> int:
+        """The number of members."""
         return self.members.size
 
     @property
     def n_snapshots(self) -> int:
+        """The snapshots each member records (0 without [record] snapshots)."""
         return self.periods // self.record.snapshot_every if self.record.snapshots else 0
 
     @property
     def max_cells(self) -> int:
+        """The largest cell count among the members."""
         return int(max(self.members.structural["cells"]))
 
     def output_bytes(self) -> int:
@@ -139,10 +142,12 @@ class Scene:
 
 # --------------------------------------------------------------------------- sources
 def builtin_names() -> list:
+    """The names of the built-in scenes (vibsand/scenes/*.toml), sorted."""
     return sorted(p.stem for p in SCENE_DIR.glob("*.toml"))
 
 
 def builtin_path(name: str) -> Path:
+    """The TOML file of the built-in scene `name`."""
     return SCENE_DIR / f"{name}.toml"
 
 
@@ -170,6 +175,7 @@ def resolve_source(source: str | None) -> tuple[str, str, str]:
 
 
 def load_scene(source: str | None = None) -> Scene:
+    """A validated Scene from a built-in name or a TOML path (None: the default scene)."""
     text, origin, name = resolve_source(source)
     return parse_scene(text, name=name, origin=origin)
 
@@ -196,6 +202,7 @@ def _depth(d) -> int:
 
 
 def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Scene:
+    """A validated Scene from TOML text (`origin` names it in errors and resolves relative paths)."""
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -34,6 +34,7 @@ class ParamSpec:
     doc: str
 
     def allowed(self) -> str:
+        """The allowed range as text, e.g. "(0, inf)"."""
         left = "(" if self.lo_open else "["
         right = ")" if self.hi_open else "]"
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
@@ -55,6 +56,7 @@ class ParamSpec:
         return min(ends) if ends else float("inf")
 
     def check(self, values, where: str = "") -> np.ndarray:
+        """`values` as a float64 array, or InputError naming the parameter, the first bad value and the range."""
         a = np.asarray(values, dtype=np.float64)
         label = where + self.name
         bad = ~np.isfinite(a)
@@ -163,6 +165,7 @@ class ParamTable:
 
     @property
     def size(self) -> int:
+        """The number of rows M."""
         return int(next(iter(self.columns.values())).size)
 
     def __len__(self):
@@ -172,15 +175,18 @@ class ParamTable:
         return self.columns[name]
 
     def take(self, index) -> "ParamTable":
+        """The rows `index` as a new table."""
         return ParamTable({k: np.asarray(v)[index] for k, v in self.columns.items()})
 
     def with_columns(self, **cols) -> "ParamTable":
+        """A new table with the given columns replaced or added."""
         new = dict(self.columns)
         new.update(cols)
         return ParamTable(new)
 
     @staticmethod
     def concat(tables) -> "ParamTable":
+        """The rows of several tables one after another."""
         return ParamTable({k: np.concatenate([t[k] for t in tables]) for k in SPECS})
 
 
@@ -221,4 +227,5 @@ class LayerParams:
             object.__setattr__(self, f.name, x)
 
     def table(self) -> ParamTable:
+        """A one-row ParamTable of this layer's parameters."""
         return ParamTable({f.name: np.array([getattr(self, f.name)]) for f in dataclasses.fields(self)})

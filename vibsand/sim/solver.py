@@ -74,6 +74,7 @@ class Effects:
 
     @classmethod
     def from_names(cls, names, *, geometry="planar", boundary="periodic") -> "Effects":
+        """Effects with the named built-in effects on (InputError for an unknown name)."""
         names = list(names)
         for n in names:
             if n not in EFFECT_NAMES:
@@ -91,6 +92,7 @@ class Effects:
         return tuple(n for n in EFFECT_NAMES if getattr(self, n))
 
     def kernel_flags(self) -> dict:
+        """The flags a kernel builder takes: one per effect, radial, periodic and the registered terms."""
         flags = {n: bool(getattr(self, n)) for n in EFFECT_NAMES}
         flags["radial"] = self.geometry == "radial"
         flags["periodic"] = self.boundary == "periodic"
@@ -526,4 +528,5 @@ class Ensemble:
 
     @property
     def time(self) -> np.ndarray:
+        """The members' times t (M,), float64."""
         return self.t_state.numpy().copy()
