@@ -27,6 +27,8 @@ import threading
 
 import warp as wp
 
+from vibsand.sim.warp_setup import cpu_replica
+
 from .integrator import build_advance
 from .step import effect_flags
 from .walk import build_walk_form
@@ -66,7 +68,7 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
                        contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
                        alpha_metric: bool = False, terms: tuple = (), dtype=wp.float32, n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
                        phase_barriers: bool = True, max_registers: int = 0, one_lane: bool = False,
-                       vector_math: bool = False, replica: int = 0):
+                       vector_math: bool = False):
     """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
 
     unit_exponents: build the height law without pow() (every member has p1 = p2 = 1; see
@@ -88,15 +90,14 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     so the vectorised loops call vector exp/pow; its results differ from the scalar libm
     calls in the last bits (within a few ulp).
 
-    replica: 0 for the kernel itself, k > 0 for its k-th copy in a module of its own. Warp's
-    x86-64 CPU build keeps a tile module's shared-memory pointer in a static variable
+    Warp's x86-64 CPU build keeps a tile module's shared-memory pointer in a static variable
     (warp/native/tile.h: LLVM's JIT has no thread-local storage), so two threads must not run
-    the same tiled module at once; ``cpu_launch_copy`` hands each concurrent CPU launch its
-    own copy. The copies are the same code, so they compute the same bits.
+    the same loaded tiled module at once; ``cpu_launch_copy`` hands each concurrent CPU launch
+    its own executable of the one compiled module (the same code, so the same bits).
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
-    build_args = dict(locals())   # every argument, so cpu_launch_copy can build copies of this kernel
+    build_args = dict(locals())   # every argument (what the kernel was built for)
     if int(time_order) not in TIME_ORDERS:
         raise ValueError(f"time_order must be one of {TIME_ORDERS}")
     flags = effect_flags(locals())
@@ -106,10 +107,8 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
     vflags = cpu_vector_math_flags() if (one_lane and vector_math) else None
     if vflags:
         options["cpu_compiler_flags"] = vflags
-    # a copy in a module of its own (its own CPU tile-memory pointer; see the docstring)
-    name = f"advance_tiled_r{int(replica)}" if replica else "advance_tiled"
     kernel = build_advance(form, flags=flags, dtype=dtype, time_order=time_order, module_options=options,
-                           max_registers=max_registers, name=name)
+                           max_registers=max_registers, name="advance_tiled")
     kernel.vibsand_build = build_args
     return kernel
 
@@ -120,24 +119,24 @@ _FREE: dict = {}        # kernel -> the indices of its copies no launch is using
 
 
 @contextlib.contextmanager
-def cpu_launch_copy(kernel):
-    """A copy of a tiled kernel (from ``build_tiled_kernel``) that no other thread is launching.
+def cpu_launch_copy(kernel, block_dim: int = 1):
+    """An executable of a tiled kernel (from ``build_tiled_kernel``) that no other thread is launching.
 
-    Concurrent CPU launches of one tiled module would share its tile memory (see
-    ``build_tiled_kernel``'s replica); each caller here gets a copy to itself for the launch,
-    the lowest free one (a lone caller always gets the kernel itself), and a new copy is
-    defined when all are busy. So n threads build at most n copies (each compiled at its first
-    launch, then cached on disk like any kernel).
+    Concurrent CPU launches of one loaded tiled module would share its tile memory (see
+    ``build_tiled_kernel``); each caller here gets an executable to itself for the launch, the
+    lowest free one (a lone caller always gets the kernel itself), and a new one is loaded when all
+    are busy: the same compiled object loaded again (``vibsand.sim.warp_setup.cpu_replica``), so n
+    threads load the module n times but compile it once.
     """
     with _COPIES_GUARD:
-        copies = _COPIES.setdefault(kernel, [kernel])
-        free = _FREE.setdefault(kernel, {0})
+        copies = _COPIES.setdefault((kernel, block_dim), [kernel])
+        free = _FREE.setdefault((kernel, block_dim), {0})
         if free:
             r = min(free)
             free.remove(r)
-        else:          # defining a Warp kernel is not thread-safe: it stays under the lock
+        else:          # loading a Warp module is not thread-safe: it stays under the lock
             r = len(copies)
-            copies.append(build_tiled_kernel(**dict(kernel.vibsand_build, replica=r)))
+            copies.append(cpu_replica(kernel, r, block_dim))
         copy = copies[r]
     try:
         yield copy

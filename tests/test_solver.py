@@ -295,17 +295,25 @@ def test_tiled_cpu_launches_from_threads_equal_a_run_alone():
 
 
 def test_concurrent_cpu_launches_get_tiled_kernel_copies_of_their_own():
-    """cpu_launch_copy: a busy copy is never handed out twice; each copy has its own module
-    (so its own CPU tile-memory pointer); a lone caller always gets the kernel itself."""
+    """cpu_launch_copy: a busy copy is never handed out twice; each copy is a module of its own
+    (so its own CPU tile-memory pointer) loaded from the one compiled binary (no second compile: no new
+    folder in Warp's kernel cache); a lone caller always gets the kernel itself."""
+    import os
+
+    import warp as wp
+
     from vibsand.kernels.tiled import cpu_launch_copy
 
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5], length=[20.0]))
     k0 = Ensemble(pt, effects=Effects.oscillon(), n_cells=16, kernel="tiled").tiled_kernel
+    cache = lambda: set(os.listdir(wp.config.kernel_cache_dir))  # noqa: E731
     with cpu_launch_copy(k0) as a:
+        before = cache()
         with cpu_launch_copy(k0) as b:
             with cpu_launch_copy(k0) as c:
                 assert a is k0
                 assert len({a.module.name, b.module.name, c.module.name}) == 3
+                assert cache() == before and any(k0.module.get_module_identifier(1) in n for n in before)
         with cpu_launch_copy(k0) as b2:
             assert b2 is b             # the lowest free copy comes back
     with cpu_launch_copy(k0) as again:

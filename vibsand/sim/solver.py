@@ -100,10 +100,10 @@ class Effects:
         return flags
 
 
-def _copy_note(kernel) -> str:
-    """', copy 2 for a second thread' for a per-thread copy of a tiled CPU kernel (kernels.tiled.cpu_launch_copy)."""
-    r = int(getattr(kernel, "vibsand_build", {}).get("replica", 0) or 0)
-    return f", copy {r + 1} for thread {r + 1}" if r else ""
+@contextlib.contextmanager
+def _no_copy(kernel, block_dim=None):
+    """The kernel itself (CUDA launches, and the chunked kernel's single-threaded CPU tests)."""
+    yield kernel
 
 
 @dataclass
@@ -268,7 +268,7 @@ class Ensemble:
 
         self.on_cuda = on_cuda = str(device).startswith("cuda")
         # the kernel a tiled launch runs: on the CPU a copy no other thread is launching (cpu_launch_copy)
-        self._tiled_launch = contextlib.nullcontext if on_cuda else cpu_launch_copy
+        self._tiled_launch = _no_copy if on_cuda else cpu_launch_copy
         # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
         need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
         room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
@@ -354,7 +354,7 @@ class Ensemble:
         self.tiled_kernel = build_chunked_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n, cells_per_lane=k,
                                                  time_order=self.time_order, fast_math=self.fast_math,
                                                  max_registers=self.max_registers)
-        self._tiled_launch = contextlib.nullcontext   # (a CPU test run is single-threaded)
+        self._tiled_launch = _no_copy   # (a CPU test run is single-threaded)
 
     # -- drive -------------------------------------------------------------------------
     def _make_schedule(self) -> Schedule:
@@ -411,10 +411,12 @@ class Ensemble:
                   self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, self.scratch,
                   float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION]
         if self.kernel in ("tiled", "chunked"):
-            with self._tiled_launch(self.tiled_kernel) as kernel, \
-                    compiling(kernel, d, f"{self.kernel} step ({self._build_label()}){_copy_note(kernel)}",
-                              self.launch_block_dim):
-                wp.launch_tiled(kernel, dim=[m], inputs=inputs, block_dim=self.launch_block_dim, device=d)
+            bd = self.launch_block_dim
+            # the compile note first: on the CPU the first thread's copy is the kernel itself, loaded (and
+            # compiled, once) inside cpu_launch_copy; a busy kernel's copies load the same binary
+            with compiling(self.tiled_kernel, d, f"{self.kernel} step ({self._build_label()})", bd), \
+                    self._tiled_launch(self.tiled_kernel, bd) as kernel:
+                wp.launch_tiled(kernel, dim=[m], inputs=inputs, block_dim=bd, device=d)
         else:
             with compiling(self.advance_kernel, d, f"loop step ({self._build_label()})"):
                 wp.launch(self.advance_kernel, dim=(m, 1), inputs=inputs, device=d)

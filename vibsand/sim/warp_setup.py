@@ -14,7 +14,8 @@ Call :func:`warp` before any other Warp call (the device checks of every entry p
 process that initialised Warp itself keeps whatever Warp printed.
 
 This is also the one module that reads Warp's private API (:func:`initialized`,
-:func:`default_cache_dir`, :func:`needs_compile`, :func:`nvrtc_archs`); tests/test_imports.py keeps it so.
+:func:`default_cache_dir`, :func:`needs_compile`, :func:`cpu_replica`, :func:`nvrtc_archs`); tests/test_imports.py
+keeps it so.
 """
 
 from __future__ import annotations
@@ -175,6 +176,33 @@ def needs_compile(kernel, device, block_dim) -> bool:
         return True
     except Exception:  # pragma: no cover - another Warp version's internals: stay silent
         return False
+
+
+def cpu_replica(kernel, index: int, block_dim: int = 1):
+    """A second executable of `kernel`'s compiled CPU module: the same object file, loaded again under a
+    name of its own, so that it has its own statics (the tile memory pointer of a tiled kernel, which
+    Warp's x86-64 CPU build keeps in a static), without a second compile. The kernel is loaded first
+    (compiled if its binary is not cached). Returns a kernel object that launches that executable: a
+    copy of `kernel` whose module is a copy of `kernel`'s with only the new executable in it.
+
+    Warp has no public call for this; it uses Module.load's binary_path, which loads a given binary
+    without compiling, and ModuleExec's symbol table (Warp 1.19)."""
+    import copy
+
+    wp = warp()
+    dev = wp.get_device("cpu")
+    mod = kernel.module
+    primary = mod.load(dev, block_dim)
+    meta = os.path.join(os.path.dirname(primary.binary_path), mod._get_meta_name(block_dim=block_dim))
+    twin = copy.copy(mod)
+    twin.execs = {}
+    twin.name = f"{mod.name}_replica{int(index)}"    # the loaded object's handle is named after the module
+    twin_kernel = copy.copy(kernel)
+    twin_kernel.module = twin
+    ex = twin.load(dev, block_dim, binary_path=primary.binary_path, meta_path=meta)
+    ex.kernel_names[twin_kernel] = primary.get_kernel_mangled_name(kernel)   # the same symbols as the kernel's
+    twin_kernel.vibsand_replica = int(index)
+    return twin_kernel
 
 
 def nvrtc_archs() -> set:
