@@ -2,7 +2,7 @@
 
     import vibsand
     ds = vibsand.run("default")                       # a scene (name, path, dict) -> xarray.Dataset
-    ds = vibsand.run("radial-region", "region.h5", cells=64, parameters={"B0": 0.12})
+    ds = vibsand.run("radial-region", "region.h5", periods=100, numerics={"precision": "float64"})
     shot = vibsand.shoot("radial-oscillon")           # Newton: the periodic state and its multipliers
     br = vibsand.continue_branch(shot, "gamma", 3.0)  # its branch in one parameter
     fc = vibsand.fold_curve("radial-oscillon", "gamma", "B1", 13.5, search_to=2.9)
