@@ -1,12 +1,12 @@
-"""The public functions of vibsand/ carry docstrings: a count that may only fall (a ratchet towards 0)."""
+"""Every public function and method of vibsand/ carries a docstring (the count was ratcheted to 0)."""
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "vibsand"
-#: public functions and methods of vibsand/ without a docstring today; lower it when you add some, never raise it
-MAX_MISSING = 151
+#: public functions and methods of vibsand/ without a docstring: none
+MAX_MISSING = 0
 
 
 def undocumented() -> list:

@@ -22,6 +22,7 @@ class InputError(ValueError):
 
 
 def check_finite(field: str, value) -> float:
+    """`value` as a finite float, or InputError naming `field`."""
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -57,6 +58,7 @@ def check_bounds(field: str, value, x: float, lo=None, hi=None, *, lo_open=False
 
 
 def check_choice(field: str, value, choices) -> str:
+    """`value` if it is one of `choices`, else InputError naming `field` and the choices."""
     if value not in choices:
         raise InputError(field, value, "must be one of " + ", ".join(map(str, choices)))
     return value

@@ -41,6 +41,7 @@ _COMMAND_MODULES = ["vibsand.cli.theory", "vibsand.cli.units", "vibsand.cli.run"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `vibsand` argument parser with every command's subparser."""
     p = _Parser(
         prog="vibsand",
         description="Batched ensemble simulator for the Eggers-Riecke continuum model of vibrated sand.",
@@ -151,6 +152,7 @@ def _call(fn, args):
 
 
 def main(argv=None) -> int:
+    """Run the command line with `argv` (None: sys.argv); returns the exit status (2 for bad input)."""
     _tolerant_streams()
     parser = build_parser()
     args = parser.parse_args(argv)

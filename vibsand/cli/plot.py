@@ -5,6 +5,7 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
+    """Add the `plot` command's parser to the subparsers `sub`."""
     p = sub.add_parser(
         "plot",
         help="draw the figures of a run's HDF5 file (space-time, profiles, amplitude, map, hysteresis)",

@@ -5,6 +5,7 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
+    """Add the `reproduce` command's parser to the subparsers `sub`."""
     p = sub.add_parser(
         "reproduce",
         help="regenerate the paper's figures 1-6 and the radial oscillon, printing each figure's key numbers",

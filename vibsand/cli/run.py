@@ -10,6 +10,7 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
+    """Add the `run` command's parser to the subparsers `sub`."""
     p = sub.add_parser(
         "run",
         help="run a scene (built-in name or TOML file) and write an HDF5 file",

@@ -22,6 +22,7 @@ from vibsand.errors import InputError
 
 
 def register(sub) -> None:
+    """Add the `shoot` and `continue` commands' parsers to the subparsers `sub`."""
     common = dict(formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p = sub.add_parser("shoot", help="Newton's method for a periodic state, and its Floquet multipliers",
                        description="Converge the periodic state of the p-period stroboscopic map from a stored "

@@ -16,6 +16,7 @@ __all__ = ["register"]
 
 
 def register(subparsers) -> None:
+    """Add the `theory` command and its subcommands to `subparsers`."""
     p = subparsers.add_parser("theory", help="inelastic-ball drive and linear Floquet theory (CPU, fast)",
                               description="The drive f(Gamma) and the linear theory of the flat layer.")
     sub = p.add_subparsers(dest="theory_command", metavar="THEORY_COMMAND")

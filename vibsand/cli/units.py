@@ -22,6 +22,7 @@ _LABELS = [
 
 
 def register(subparsers) -> None:
+    """Add the `units` command's parser to `subparsers`."""
     p = subparsers.add_parser(
         "units",
         help="convert h0 [mm], f [Hz], wavelength [mm] to and from omega, q, lambda/h0",

@@ -10,6 +10,7 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
+    """Add the `verify` command's parser to the subparsers `sub`."""
     p = sub.add_parser(
         "verify",
         help="check every member of a run's HDF5 file (checksums, digests); --repair reruns the failures",

@@ -32,11 +32,13 @@ _NAME = re.compile(r"^members-(\d{10})-(\d{10})\.npz$")
 
 
 def journal_path(path) -> Path:
+    """The journal file beside the output `path` (``<name>.journal``)."""
     path = Path(path)
     return path.with_name(path.name + ".journal")
 
 
 def scene_key(scene_text: str, device: str) -> str:
+    """SHA-256 of the scene's text and the device: what a journal's entries are valid for."""
     return hashlib.sha256(f"{device}\0{scene_text}".encode()).hexdigest()
 
 
@@ -150,6 +152,7 @@ class Journal:
         return sum(i1 - i0 for i0, i1, _ in self.entries())
 
     def discard(self, path: Path) -> None:
+        """Remove the journal file `path`, if it is there."""
         try:
             path.unlink()
         except OSError:

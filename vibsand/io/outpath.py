@@ -32,6 +32,7 @@ _KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character de
 
 
 def lock_path(path) -> Path:
+    """The lock file beside the output `path` (``<name>.lock``)."""
     path = Path(path)
     return path.with_name(path.name + ".lock")
 
@@ -131,6 +132,7 @@ class OutputLock:
         self.fd = None
 
     def acquire(self) -> "OutputLock":
+        """Take the lock (InputError naming the field where another process holds it); returns self."""
         import fcntl
 
         for _ in range(20):
@@ -178,6 +180,7 @@ class OutputLock:
                          "removing it?")  # pragma: no cover - 20 lost races in a row
 
     def release(self) -> None:
+        """Release the lock (nothing where it is not held)."""
         if self.fd is None:
             return
         fd, self.fd = self.fd, None

@@ -249,6 +249,7 @@ class ScanFile:
         return cls(f)
 
     def close(self) -> None:
+        """Close the file."""
         self.f.close()
 
     def stable_points(self):
@@ -267,6 +268,7 @@ class ScanFile:
     # -- root attributes
     @property
     def format(self) -> str:
+        """The file's format attribute ("vibsand-scan", a states, branch or fold format)."""
         return file_format(self.f)
 
     def _attr(self, name, default=None):
@@ -275,30 +277,37 @@ class ScanFile:
 
     @property
     def scene_name(self) -> str:
+        """The name of the scene the file was run from."""
         return self._attr("scene_name", "")
 
     @property
     def scene_text(self) -> str:
+        """The scene's TOML text as run."""
         return self._attr("scene_text", "")
 
     @property
     def scene_origin(self) -> str:
+        """Where the scene came from ("builtin:NAME" or its path)."""
         return self._attr("scene_origin", "")
 
     @property
     def device(self) -> str:
+        """The device the file's first session ran on."""
         return self._attr("device", "")
 
     @property
     def n_members(self) -> int:
+        """The number of members."""
         return int(self.f.attrs["n_members"]) if "n_members" in self.f.attrs else self.rows
 
     @property
     def complete(self) -> bool:
+        """True once every member is done and the file was finalised."""
         return bool(self.f.attrs["complete"])
 
     @property
     def refine_round(self) -> int:
+        """The refinement round the file has reached (0 without [refine])."""
         return int(self.f.attrs.get("refine_round", 0))
 
     @property
@@ -308,22 +317,27 @@ class ScanFile:
 
     @property
     def verdict_names(self) -> list:
+        """The verdict names, by verdict code."""
         return [_dec(x) for x in self.f.attrs.get("verdict_names", [])]
 
     @property
     def obs_names(self) -> list:
+        """The names of the observable columns of ``obs``."""
         return [_dec(x) for x in self.f.attrs["obs_names"]]
 
     @property
     def varying(self) -> list:
+        """The parameters that vary between members."""
         return [_dec(v) for v in self.f.attrs.get("varying", [])]
 
     @property
     def thresholds(self) -> dict:
+        """The verdict thresholds the file's verdicts were drawn with."""
         return json.loads(self.f.attrs["thresholds"])
 
     @property
     def sessions(self) -> list:
+        """The sessions that wrote the file, oldest first (device, host, command, times, ...)."""
         return json.loads(self.f.attrs.get("sessions", "[]"))
 
     # -- members
@@ -340,42 +354,55 @@ class ScanFile:
         return int(self.f["members/verdict"].shape[0])
 
     def verdicts(self, i=None):
+        """The verdict codes (M,), or member i's."""
         return self._m("verdict", i)
 
     def done(self) -> np.ndarray:
+        """Which members are done (M,) bool."""
         return self._m("done").astype(bool)
 
     def points(self):
+        """Each member's parameter point index (M,)."""
         return self._m("point")
 
     def repeats(self):
+        """Each member's repeat (seed) index at its point (M,)."""
         return self._m("repeat")
 
     def rounds(self):
+        """The refinement round each member was added in (M,)."""
         return self._m("round")
 
     def seed(self, i) -> int:
+        """Member i's seed."""
         return int(self._m("seed", i))
 
     def cells(self, i) -> int:
+        """Member i's cell count."""
         return int(self._m("cells", i))
 
     def effects(self, i) -> tuple:
+        """The effects member i ran with (names)."""
         return mask_effects(int(self._m("effects", i)))
 
     def geometry(self, i) -> str:
+        """Member i's geometry ("planar" or "radial")."""
         return self._s("geometry", i)
 
     def boundary(self, i) -> str:
+        """Member i's boundary ("periodic" or "wall")."""
         return self._s("boundary", i)
 
     def drive(self, i) -> str:
+        """Member i's drive ("ball" or "delta")."""
         return self._s("drive", i)
 
     def precision(self, i) -> str:
+        """Member i's precision ("float32" or "float64")."""
         return self._s("precision", i)
 
     def ic_kinds(self) -> list:
+        """Each member's initial-condition kind (M,)."""
         return [_dec(k) for k in self._m("ic_kind")]
 
     def params_group(self):
@@ -387,23 +414,29 @@ class ScanFile:
         return self.f["members/metrics"]
 
     def param_names(self) -> list:
+        """The names of the stored parameters."""
         return list(self.f["members/params"])
 
     def has_param(self, name) -> bool:
+        """Whether the file stores the parameter `name`."""
         return name in self.f["members/params"]
 
     def param(self, name, i=None):
+        """Parameter `name` of every member (M,), or of member i."""
         ds = self.f["members/params"][name]
         return ds[...] if i is None else ds[i]
 
     def param_unit(self, name) -> str:
+        """The unit of parameter `name` ("1" where none is stored)."""
         ds = self.f["members/params"].get(name)
         return "1" if ds is None else _dec(ds.attrs.get("unit", "1"))
 
     def has_metric(self, name) -> bool:
+        """Whether the file stores the verdict metric `name`."""
         return name in self.f["members/metrics"]
 
     def metric(self, name):
+        """Verdict metric `name` of every member (M,)."""
         return self.f["members/metrics"][name][...]
 
     # -- observables, snapshots, final state, ramp
@@ -417,25 +450,32 @@ class ScanFile:
 
     @property
     def has_snapshots(self) -> bool:
+        """Whether the file holds snapshots of h."""
         return "snapshots" in self.f
 
     def snapshot_h(self, i):
+        """Member i's snapshots of h (S, N)."""
         return self.f["snapshots/h"][i]
 
     def snapshot_periods(self):
+        """The periods the snapshots were taken at (S,)."""
         return self.f["snapshots/periods"][...]
 
     @property
     def has_final(self) -> bool:
+        """Whether the file holds the members' final states."""
         return "final" in self.f and "h" in self.f["final"]
 
     def final_h(self, i=None):
+        """The final h of every member (M, N), or of member i (N,)."""
         return self.f["final/h"][()] if i is None else self.f["final/h"][i]
 
     def final_v(self, i):
+        """Member i's final v (N,)."""
         return self.f["final/v"][i]
 
     def final_t(self, i) -> float:
+        """Member i's final time."""
         return float(self.f["final/t"][i])
 
     def state_dtype(self, snapshots: bool):
@@ -444,6 +484,7 @@ class ScanFile:
 
     @property
     def has_ramp(self) -> bool:
+        """Whether the file holds a Gamma ramp's results."""
         return "ramp" in self.f
 
     def ramp(self, name):
@@ -473,10 +514,12 @@ def _now() -> str:
 
 
 def effect_mask(effects) -> int:
+    """The effect names as the store's bit mask (bit k: EFFECT_NAMES[k])."""
     return int(sum(1 << k for k, n in enumerate(EFFECT_NAMES) if n in effects))
 
 
 def mask_effects(mask: int) -> tuple:
+    """The effect names of a bit mask (the inverse of :func:`effect_mask`)."""
     return tuple(n for k, n in enumerate(EFFECT_NAMES) if int(mask) >> k & 1)
 
 
@@ -583,6 +626,7 @@ class Store:
     # -- creation ------------------------------------------------------------------------
     @classmethod
     def create(cls, path, scene, device: str, *, command: str = "") -> "Store":
+        """A new output file for `scene` on `device`, built in memory and put in place whole."""
         from vibsand.io.writer import build_image, publish
         from vibsand.kernels.observe import NOBS, OBS_NAMES
         from vibsand.sim.params import SPECS
@@ -732,16 +776,20 @@ class Store:
     # -- state ---------------------------------------------------------------------------
     @property
     def n_members(self) -> int:
+        """The number of members."""
         return int(self.f.attrs["n_members"])
 
     def done(self) -> np.ndarray:
+        """Which members are done (M,) bool."""
         return self.f["members/done"][...].astype(bool)
 
     @property
     def complete(self) -> bool:
+        """True once the file was finalised."""
         return bool(self.f.attrs["complete"])
 
     def add_session(self, info: dict) -> None:
+        """Append one session record (device, host, command, ...) to the file's ``sessions``."""
         s = json.loads(self.f.attrs.get("sessions", "[]"))
         s.append(info)
         self._reserve()
@@ -799,6 +847,7 @@ class Store:
         self._digest_ds = None  # the member axis grew: list the datasets again
 
     def set_refine(self, round_: int, refine_json: str, n_members: int | None = None) -> None:
+        """Record the refinement round reached (and the grown member count)."""
         self._reserve()
 
         def write():
@@ -880,6 +929,7 @@ class Store:
         self._w(write)
 
     def write_results(self, idx, verdict, metrics: dict, ramp: dict | None = None) -> None:
+        """Write the verdicts and metrics (and ramp results) of the members `idx` and mark them done."""
         sl = _rows(np.asarray(idx, dtype=np.int64))
         f = self.f
         self._reserve()
@@ -916,6 +966,7 @@ class Store:
             self._batch0 = None
 
     def sync(self) -> None:
+        """Flush the file and fsync it (a crash after this keeps what was written)."""
         def do():
             self.f.flush()
             _fsync(self.path)
@@ -923,6 +974,7 @@ class Store:
         self._w(do)
 
     def finalize(self, extra_attrs: dict | None = None, ramp_stats: dict | None = None) -> None:
+        """Mark the file complete (with `extra_attrs` and the ramp's statistics), then sync it."""
         f = self.f
         self._reserve(sum(np.asarray(v).nbytes for v in (ramp_stats or {}).values()))
 
@@ -945,6 +997,7 @@ class Store:
 
     # -- reading -------------------------------------------------------------------------
     def read_obs(self, idx, p0: int, p1: int) -> np.ndarray:
+        """The observables of the members `idx` over periods p0 to p1 (K, p1 - p0, NOBS)."""
         sl = _rows(np.asarray(idx, dtype=np.int64))
         return self.f["obs"][sl, p0:p1, :]
 
@@ -965,6 +1018,7 @@ class Store:
         self.sync()
 
     def close(self) -> None:
+        """Close the file (an error in closing it is not raised) and release its locks."""
         self._held = []
         try:
             self.f.close()

@@ -51,6 +51,7 @@ class Failure(tuple):
         return super().__new__(cls, (member, dataset, reason))
 
     def line(self) -> str:
+        """The failure as one line: member, dataset, reason."""
         m, d, r = self
         return f"member {m}: {d}: {r}" if m is not None else f"{d}: {r}"
 

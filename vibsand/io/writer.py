@@ -196,6 +196,8 @@ class Claim:
         self.expect = None    # (dev, ino) of what is at the path (None: nothing), checked again before the rename
 
     def acquire(self) -> "Claim":
+        """Claim the output before any compute (refused: an odd name, an input, an existing file without
+        overwrite, a file another process writes); returns self."""
         from vibsand.io.outpath import OutputLock, check_kind
 
         path = self.path = check_name(self.path, self.field)
@@ -267,6 +269,7 @@ class Claim:
         return publish(self.path, image, field=self.field, expect=self.expect)
 
     def release(self) -> None:
+        """Give the claim up (its locks released)."""
         if self._fd is not None:
             fd, self._fd = self._fd, None
             os.close(fd)

@@ -146,6 +146,7 @@ def guided_chunks(batches, n_workers: int, min_size: int = 1) -> list:
 
 
 def cuda_devices_here() -> list:
+    """The CUDA devices of this process's machine ("cuda:0", ...); [] without any."""
     from vibsand.sim.warp_setup import warp as _warp
 
     wp = _warp()
@@ -280,6 +281,7 @@ class VibsandWorker(_PluginBase):
         self.seeded = 0
 
     def setup(self, worker=None):
+        """On a worker's start: its slot on the host and a kernel cache of its own, then Warp started on its device."""
         try:
             root = self.cache_root or worker_cache_root()
             self.slot = _process_slot(root)
@@ -317,6 +319,7 @@ class VibsandWorker(_PluginBase):
             self.error = f"{type(e).__name__}: {e}"
 
     def info(self) -> dict:
+        """What the worker reports to the session record: device, slot, cache, host, pid, error."""
         return {"device": self.device, "device_name": self.device_name,
                 "slot": self.slot, "cache_dir": self.cache_dir, "error": self.error, "seeded_modules": self.seeded,
                 "pid": os.getpid(), "host": socket.gethostname()}
@@ -399,6 +402,7 @@ class DaskBackend:
 
     # -- the backend protocol ------------------------------------------------------------
     def check_device(self, device: str, field: str = "--device") -> str:
+        """The device name normalised, and the worker plugin registered for it (each worker checks it there)."""
         name = normalize_device(device, field)
         if self.requested != name:
             plugin = VibsandWorker(name, cuda_devices=self.cuda_devices, cache_root=self.cache_root)
@@ -415,12 +419,14 @@ class DaskBackend:
         return name
 
     def session_info(self) -> dict:
+        """The session record's backend entry: the scheduler and each worker's host, pid and device."""
         return {"backend": "dask", "scheduler": self.address,
                 "workers": [{"address": a, "host": i.get("host"), "pid": i.get("pid"), "device": i.get("device"),
                              "device_name": i.get("device_name")} for a, i in sorted(self.workers.items())]}
 
     @property
     def address(self) -> str:
+        """The scheduler's address ("?" where it cannot be asked)."""
         try:
             return str(self.client.scheduler.address)
         except Exception:  # pragma: no cover

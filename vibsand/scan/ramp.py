@@ -57,17 +57,21 @@ class RampSpec:
 
     @property
     def n_levels(self) -> int:
+        """The number of Gamma levels (up and down)."""
         return len(self.gammas)
 
     @property
     def periods(self) -> int:
+        """The ramp's length in drive periods: levels x dwell."""
         return self.n_levels * self.dwell
 
     def level_starts(self) -> np.ndarray:
+        """The period at which each level starts (n_levels,)."""
         return np.arange(self.n_levels, dtype=np.int64) * self.dwell
 
     @classmethod
     def from_dict(cls, d, where: str = "ramp") -> "RampSpec":
+        """The ramp of a ``[ramp]`` table (validated here)."""
         return cls.from_table(validate(RampTable, d, where), where)
 
     @classmethod

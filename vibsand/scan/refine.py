@@ -73,6 +73,7 @@ class RefineSpec:
 
     @classmethod
     def from_dict(cls, d, space, raw_grid: dict, where: str = "refine") -> "RefineSpec":
+        """The refinement of a ``[refine]`` table (validated here) over `space`'s grid."""
         return cls.from_table(validate(RefineTable, d, where), space, raw_grid, where)
 
     @classmethod
@@ -125,6 +126,7 @@ class RefineSpec:
                    max_members=t.max_members, log=log)
 
     def as_dict(self) -> dict:
+        """The refinement's settings as JSON-ready values."""
         return {"parameters": list(self.parameters), "tolerance": list(self.tolerance), "rounds": self.rounds,
                 "region": "any" if self.region is None else list(self.region), "max_members": self.max_members}
 
@@ -151,6 +153,7 @@ class Lattice:
 
     # -- coordinates -------------------------------------------------------------------
     def scale(self, a: int) -> int:
+        """2^R_a: the lattice steps between two values of axis a's base grid."""
         return 1 << self.levels[a]
 
     def extent(self, a: int) -> int:
@@ -400,6 +403,7 @@ def new_members(scene, lat: Lattice, nc, nk, first_point: int, first_member: int
 
 
 def concat_members(a, b):
+    """The members of `a` followed by those of `b`."""
     from vibsand.scan.space import STRUCTURAL, Members
 
     return Members(params={k: np.concatenate([a.params[k], b.params[k]]) for k in a.params},
@@ -511,10 +515,12 @@ class Refiner:
         return any(level < self.lat.R for level in left)
 
     def summary(self) -> str:
+        """The refinement so far as JSON text: members per round, the final spacing, resolved or not."""
         n_ctx = int(np.unique(self.ctx[self.rnd == 0]).size)
         return summary_json(self.lat, n_ctx, self.base.seeds.repeats, self.per_round, self.resolved, self.finished)
 
     def lines(self) -> list:
+        """The lines `vibsand run` prints about the refinement."""
         d = json.loads(self.summary())
         sp = ", ".join(f"{n} {s:.4g}" for n, s in zip(d["parameters"], d["final_spacing"]))
         state = "resolved" if d["resolved"] else "NOT resolved (rounds or max_members reached)"

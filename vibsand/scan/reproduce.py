@@ -101,6 +101,7 @@ def _num(x):
 
 # ----------------------------------------------------------------------------------- Fig. 1
 def fig1(out: Path, quick: bool, say) -> dict:
+    """Fig. 1: the inelastic ball's impact speed f(Gamma); its key numbers."""
     from vibsand.theory import ball
     from vibsand.viz.ball import bounce_figure
 
@@ -133,6 +134,7 @@ def _gamma_c_curve(omega, B, d1, d2):
 
 
 def fig2(out: Path, quick: bool, say) -> dict:
+    """Fig. 2: the neutral curves of the paper's three fits against the experimental onset; their numbers."""
     from vibsand.theory import linear
 
     plt = _plt()
@@ -175,6 +177,7 @@ def fig2(out: Path, quick: bool, say) -> dict:
 
 # ----------------------------------------------------------------------------------- Fig. 3
 def fig3(out: Path, quick: bool, say) -> dict:
+    """Fig. 3: the critical wavelength against omega beside Umbanhowar & Swinney's; its numbers."""
     from vibsand.theory import linear
 
     plt = _plt()
@@ -245,6 +248,7 @@ def hysteresis_scene(quick: bool):
 
 
 def fig4(out: Path, quick: bool, say, workdir: Path) -> dict:
+    """Fig. 4: the hysteresis loop of a Gamma ramp (a scene run in `workdir`); its onset and decay."""
     from vibsand.theory import linear
     from vibsand.scan.runner import run_scene
     from vibsand.io.store import ScanFile
@@ -663,6 +667,7 @@ def ic_search(geometry: str, periods: int) -> dict:
 
 
 def oscillon_figures(out: Path, quick: bool, say) -> dict:
+    """Figs. 5 and 6: the paper's oscillon setup, planar and radial, run and described."""
     periods = 60 if quick else 200
     res = {}
     say(f"Fig. 5, 6  the paper's oscillon setup (Gamma 2.5, omega 1.6, every effect), float64, {periods} periods")

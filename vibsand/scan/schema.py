@@ -103,12 +103,15 @@ class Thresholds:
 
     @property
     def localized_amp_value(self) -> float:
+        """The least amp_max of an "oscillon" or "several" verdict (default 2 sqrt(2) x excite_threshold: below it
+        the extent cannot tell a localized state from a weak extended wave)."""
         if self.localized_amp is not None:
             return float(self.localized_amp)
         return 2.0 * np.sqrt(2.0) * self.excite_threshold
 
     @classmethod
     def from_dict(cls, d, where: str = "verdict") -> "Thresholds":
+        """The thresholds of a ``[verdict]`` table (validated here)."""
         return cls.from_table(validate(VerdictTable, d, where))
 
     @classmethod
@@ -147,6 +150,7 @@ def check_keys(where: str, d, allowed, unknown: str = "unknown key; allowed: ") 
 
 
 def get_int(where: str, x, lo: int | None = None, hi: int | None = None) -> int:
+    """`x` as an int within [lo, hi] (an integral float is accepted), or InputError naming `where`."""
     if isinstance(x, bool) or not isinstance(x, int):
         if isinstance(x, float) and math.isfinite(x) and x == int(x):
             x = int(x)
@@ -170,22 +174,26 @@ def _to_float(where: str, x) -> float:
 
 
 def get_float(where: str, x, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
+    """`x` as a float within the bounds, or InputError naming `where`."""
     return check_bounds(where, x, _to_float(where, x), lo, hi, lo_open=lo_open, hi_open=hi_open)
 
 
 def get_bool(where: str, x) -> bool:
+    """`x` if it is a bool, or InputError naming `where`."""
     if not isinstance(x, bool):
         raise InputError(where, _show(x), "must be true or false")
     return x
 
 
 def get_str(where: str, x) -> str:
+    """`x` if it is a str, or InputError naming `where`."""
     if not isinstance(x, str):
         raise InputError(where, _show(x), "must be a string")
     return x
 
 
 def get_choice(where: str, x, choices) -> str:
+    """`x` if it is one of `choices`, or InputError naming `where` and the choices."""
     if not isinstance(x, str) or x not in choices:
         raise InputError(where, _show(x), "must be one of " + ", ".join(f'"{c}"' for c in choices))
     return x
@@ -266,15 +274,18 @@ def _num_schema(kind: str, lo=None, hi=None, lo_open=False, hi_open=False, **ext
 
 
 def Int(lo: int | None = None, hi: int | None = None):
+    """A schema type: an integer within [lo, hi], with its JSON Schema."""
     return _type(lambda x: get_int(HERE, x, lo, hi), _num_schema("integer", lo, hi))
 
 
 def Float(lo=None, hi=None, *, lo_open=False, hi_open=False):
+    """A schema type: a number within the bounds, with its JSON Schema."""
     return _type(lambda x: get_float(HERE, x, lo, hi, lo_open=lo_open, hi_open=hi_open),
                  _num_schema("number", lo, hi, lo_open, hi_open))
 
 
 def Choice(choices):
+    """A schema type: one of `choices`, with its JSON Schema."""
     return _type(lambda x: get_choice(HERE, x, choices), {"enum": list(choices)})
 
 
@@ -311,6 +322,7 @@ def _structural_schema(name: str) -> dict:
 
 
 def Structural(name: str):
+    """A schema type: a value of the structural setting `name` (cells, effects, ...)."""
     return _type(lambda x: check_structural(HERE, name, x), _structural_schema(name))
 
 
@@ -363,6 +375,7 @@ def _grid_axis(where: str, name: str, spec) -> tuple:
 
 
 def GridAxis(name: str):
+    """A schema type: a grid axis of `name`: a list of values, or {start, stop, num[, log]}."""
     schema = _list_schema(name)
     if name not in STRUCTURAL:
         p = _param_schema(name)
@@ -375,6 +388,7 @@ def GridAxis(name: str):
 
 
 def Column(name: str):
+    """A schema type: a table column of `name`, one value per row."""
     return _type(lambda x: _values(HERE, name, x, "one value per row"), _list_schema(name))
 
 
@@ -410,6 +424,7 @@ def _range(where: str, name: str, spec) -> Range:
 
 
 def RandomRange(name: str):
+    """A schema type: the range [lo, hi] (and log) a random axis of `name` is sampled in."""
     p = _param_schema(name)
     schema = {"anyOf": [{"type": "array", "items": p, "minItems": 2, "maxItems": 2},
                         {"type": "object", "additionalProperties": False, "required": ["lo", "hi"],
@@ -454,6 +469,7 @@ class Table(BaseModel):
         """Rules between keys of the table, once every key is valid (InputErrors at HERE...)."""
 
     def given(self, key: str) -> bool:
+        """Whether `key` was written in the table (not only defaulted)."""
         return key in self.model_fields_set
 
     @property
@@ -480,6 +496,7 @@ class ColumnsTable(_Columns):
     __doc__ = _Columns.__doc__
 
     def check(self):
+        """Every column has the same number of rows (InputError otherwise)."""
         n_rows = None
         for name in self.keys:
             col = getattr(self, name)
@@ -514,13 +531,16 @@ class RandomTable(_Random):
 
     @property
     def axes(self) -> list:
+        """The sampled parameters (the keys that are not settings)."""
         return [k for k in self.keys if k not in self.SETTINGS]
 
     def log(self, name: str) -> bool:
+        """Whether the axis `name` is sampled in log x."""
         r = getattr(self, name)
         return self.method == "loguniform" if r.log is None else r.log
 
     def check(self):
+        """Every axis has lo < hi, a log axis lo > 0, and at least one axis is named (InputError otherwise)."""
         for name in self.axes:
             r, w = getattr(self, name), f"{HERE}.{name}"
             if self.method == "loguniform" and r.log is False:
@@ -552,6 +572,7 @@ class ParametersTable(_Parameters):
         return {n: getattr(self, n) for n in self.keys if n not in self.VARYING}
 
     def check(self):
+        """No parameter given twice across the base values, grid, table and random parts."""
         base, used = self.base, {}
         for part in self.VARYING:
             t = getattr(self, part)

@@ -70,18 +70,22 @@ class Space:
 
     @property
     def n_grid(self) -> int:
+        """The number of grid points (1 without a grid)."""
         return math.prod(len(v) for _, v in self.grid) if self.grid else 1
 
     @property
     def n_table(self) -> int:
+        """The number of table rows (1 without a table)."""
         return len(self.table[0][1]) if self.table else 1
 
     @property
     def n_random(self) -> int:
+        """The number of random samples (1 without [parameters.random])."""
         return self.samples if self.random else 1
 
     @property
     def n_points(self) -> int:
+        """The number of parameter points: grid x table x random."""
         return self.n_grid * self.n_table * self.n_random
 
     def unit_samples(self) -> np.ndarray:
@@ -161,10 +165,12 @@ def space_from(t: ParametersTable, where: str = "parameters") -> tuple[dict, Spa
 
 
 def parse_seeds(d, where: str = "seeds") -> SeedSpec:
+    """The seeds of a ``[seeds]`` table (validated here)."""
     return seeds_from(validate(SeedsTable, d, where))
 
 
 def seeds_from(t: SeedsTable) -> SeedSpec:
+    """The seeds of a validated ``[seeds]`` table."""
     return SeedSpec(base=t.base, repeats=t.repeats, mode=t.mode)
 
 
@@ -190,6 +196,7 @@ class Members:
 
     @property
     def size(self) -> int:
+        """The number of members M."""
         return int(self.seeds.size)
 
     def group_keys(self) -> list:

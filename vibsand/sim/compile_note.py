@@ -30,6 +30,7 @@ def listen(fn):
 
 
 def cache_dir() -> str:
+    """Warp's kernel cache folder, as the compile note names it."""
     from vibsand.sim.warp_setup import warp
 
     return str(warp().config.kernel_cache_dir)

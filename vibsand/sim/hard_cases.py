@@ -70,6 +70,7 @@ class Case:
 
     @property
     def m(self) -> int:
+        """The number of members the case runs."""
         return ParamTable(self.params).size
 
 
@@ -90,6 +91,7 @@ class Outcome:
 
     @property
     def passed(self) -> bool:
+        """Whether the outcome is what the case expects."""
         if self.expected == "ok" and self.status != "ok":
             return False
         if self.expected == "invalid" and self.status == "ok":
@@ -283,6 +285,7 @@ CASES = _catalogue()
 
 
 def cases(*, slow: bool = False, only: str | None = None):
+    """The hard cases to run: the slow ones only with `slow`, and only those whose name contains `only`."""
     return [c for c in CASES if (slow or not c.slow) and (only is None or only in c.name)]
 
 
@@ -387,6 +390,7 @@ HEAD = ["case", "member", "status", "mass drift", "bound", "min h", "max |v|", "
 
 
 def table(outcomes, markdown=False) -> str:
+    """The outcomes as a text table (or Markdown with `markdown`)."""
     rows = [HEAD] + [_fmt(o) for o in outcomes]
     if markdown:
         lines = ["| " + " | ".join(r) + " |" for r in rows]

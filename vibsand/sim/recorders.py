@@ -66,9 +66,11 @@ class WindowRecorder(Recorder):
         self.windows = []
 
     def start(self, ensemble, periods):
+        """Start a run: no windows yet."""
         self.windows = []
 
     def record(self, ensemble, window, done):
+        """Keep the launch window."""
         self.windows.append(window)
 
     def window(self):
@@ -92,9 +94,11 @@ class StateRecorder(Recorder):
         self.states = []
 
     def start(self, ensemble, periods):
+        """Start a run: no states yet."""
         self.states = []
 
     def record(self, ensemble, window, done):
+        """Keep (periods done, h, v, last observables) where `done` is one of the periods asked for."""
         if self.at is None or done in self.at:
             h, v = ensemble.state()
             self.states.append((done, h, v, window.obs[:, -1]))
@@ -109,4 +113,5 @@ class ProgressRecorder(Recorder):
         self.callback = callback
 
     def record(self, ensemble, window, done):
+        """Report the periods done to the callback."""
         self.callback(done)

@@ -66,6 +66,7 @@ class ReferenceLayer:
         return d2
 
     def rhs(self, h, v, gam):
+        """The right-hand side at (h, v) under the acceleration gam: mass fluxes and velocity rates."""
         p, fx, dx = self.p, self.fx, self.dx
         jr = self.jr
         hx = (h[jr] - h) / dx
@@ -103,6 +104,8 @@ class ReferenceLayer:
         return flux, total, float(np.max(r[act]))
 
     def euler(self, h, v, flux, rv, dt):
+        """One forward-Euler update of (h, v) over dt: the face fluxes scaled down where a cell would give more
+        than it holds (so h stays >= 0), as the kernel does, and v moved by its rates rv."""
         left_flux = np.roll(flux, 1)
         if not self.periodic:
             left_flux[0] = 0.0
@@ -119,16 +122,19 @@ class ReferenceLayer:
         return hn, v + dt * rv
 
     def gamma(self, t, in_contact):
+        """The drive's acceleration gamma(t): 1 - Gamma sin(omega t) in contact, 0 in flight."""
         if self.fx.contact and in_contact:
             return 1.0 - self.p["gamma"] * np.sin(self.p["omega"] * t)
         return 0.0
 
     def kick(self, h, v, v0):
+        """The exact impact kick v -> v - v0 S(h_x) at every active face."""
         hx = (h[self.jr] - h) / self.dx
         slope = hx / np.sqrt(1.0 + hx * hx) if self.fx.saturation else hx
         return np.where(self.active, v - v0 * slope, v)
 
     def step_to(self, h, v, t, te, in_contact, dt_floor):
+        """Advance (h, v) from t to the event time te by the time scheme: (h, v, t, steps taken)."""
         steps = 0
 
         def stage_rhs(u, ts):
@@ -153,6 +159,7 @@ class ReferenceLayer:
         return h, v, t, steps
 
     def observe(self, h, v, hp1, hp2, t):
+        """The layer's observables at time t, as the kernel computes them (OBS_NAMES)."""
         w = self.vol
         mass = float(np.sum(w * h))
         vol = float(np.sum(w))

@@ -49,6 +49,7 @@ class Tableau:
 
     @property
     def stages(self) -> int:
+        """The number of stages."""
         return len(self.a)
 
     def blend(self, s: int) -> tuple[float, float]:

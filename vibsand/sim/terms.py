@@ -66,6 +66,7 @@ def register(term: VelocityTerm) -> VelocityTerm:
 
 
 def unregister(name: str) -> None:
+    """Remove the velocity term `name` from the registry (nothing if it is not there)."""
     _TERMS.pop(name, None)
 
 
@@ -75,6 +76,7 @@ def registered() -> tuple:
 
 
 def velocity_term(name: str) -> VelocityTerm:
+    """The registered velocity term `name` (KeyError naming the registered ones otherwise)."""
     try:
         return _TERMS[name]
     except KeyError:

@@ -299,13 +299,16 @@ class Critical:
 
     @property
     def beta(self) -> float:
+        """beta = B T, the friction over one drive period."""
         return self.B * TWO_PI / self.omega
 
     @property
     def delta(self) -> float:
+        """delta = D2 / D1."""
         return self.D2 / self.D1
 
     def as_dict(self) -> dict:
+        """The critical point as a dict, beta and delta included."""
         d = asdict(self)
         d["beta"] = self.beta
         d["delta"] = self.delta

@@ -31,6 +31,7 @@ def _runs(mask):
 
 
 def plot_branch(path, outdir) -> Path:
+    """branch.png in `outdir`: a branch file's amplitude and largest multiplier along its parameter; its path."""
     plt = pyplot()
 
     b = read_branch(path)

@@ -41,6 +41,8 @@ _MARK = {"fold": "X", "period-doubling": "D", "drive-change": "s"}
 
 # --------------------------------------------------------------------------- oscillon.png
 def plot_oscillon(f, i, out: Path, plt) -> Path | None:
+    """oscillon.png: an oscillon member's two phases and its summary; None for a member whose verdict is
+    not "oscillon" or "several", or without snapshots."""
     from vibsand.viz.plot import _last_two_snapshots, _member_label, _positions, _xlabel, save_figure
 
     names = f.verdict_names
@@ -99,6 +101,7 @@ def basin_axes(f) -> list:
 
 
 def plot_basin(f, out: Path, plt) -> Path | None:
+    """basin.png: the oscillon fraction over the initial-condition axes of a basin scene; None otherwise."""
     from matplotlib.colors import Normalize
 
 

@@ -108,6 +108,7 @@ def save_figure(fig, path: Path, plt, *, rect=None, dpi=120) -> Path:
 
 
 def plot_amplitude(f, i, out: Path, plt) -> Path:
+    """amplitude.png: member i's amplitude over the periods; returns its path."""
     a = f.obs("amp", i)
     k = np.arange(a.size)
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -130,6 +131,7 @@ def plot_amplitude(f, i, out: Path, plt) -> Path:
 
 
 def plot_spacetime(f, i, out: Path, plt) -> Path | None:
+    """spacetime.png: member i's stroboscopic h over x (or r) and the periods; None without snapshots."""
     if not f.has_snapshots:
         return None
     x, n = _positions(f, i)
@@ -174,6 +176,7 @@ def _profile_scale(curves):
 
 
 def plot_profiles(f, i, out: Path, plt) -> Path | None:
+    """profiles.png: member i's last two stroboscopic profiles (or its final state); None without either."""
     x, n = _positions(f, i)
     fig, ax = plt.subplots(figsize=(7, 4))
     last = _last_two_snapshots(f, i, n)
@@ -437,6 +440,8 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
 
 
 def plot_ramp(f, out: Path, plt) -> list:
+    """hysteresis.png (each level's final amplitude against Gamma) and the onset and decay histogram of a
+    Gamma ramp; [] without a ramp."""
     if not f.has_ramp:
         return []
     g = f.ramp("gamma")
