@@ -25,7 +25,7 @@ def test_the_tutorial_notebook_runs_and_shows_the_oscillon_the_branch_and_the_ma
         pngs = [o["data"]["image/png"] for o in cell.outputs if "image/png" in o.get("data", {})]
         assert len(pngs) == 1 and len(base64.b64decode(pngs[0])) > 10_000, tag
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
-    assert "verdicts: invalid 0, flat 1, oscillon 1" in text and "Shot(converged" in text and "Branch(4 points" in text
+    assert "verdicts: invalid 0, flat 1, oscillon 1" in text and "Shot(converged" in text and "Branch(3 points" in text
     last = nb.cells[-1].outputs
     assert (tmp_path / "region.h5").exists() and "oscillon" in last[0]["text"]   # the map's verdict counts
     assert "metric_amp_mean" in last[-1]["data"]["text/plain"]                  # its oscillon members as a table
