@@ -9,7 +9,6 @@ writer for every output") has the table.
 import ast
 import hashlib
 import os
-import signal
 import subprocess
 import sys
 import textwrap
@@ -23,7 +22,7 @@ import pytest
 from support import HD, one_error_line, run_text, text
 from vibsand.cli.main import main
 from vibsand.errors import InputError
-from vibsand.io.outpath import OutputLock, lock_path
+from vibsand.io.outpath import OutputLock
 from vibsand.io.writer import Claim, check_name
 
 pytestmark = pytest.mark.heavy  # runs scenes and shoots: left out by -m "not heavy"

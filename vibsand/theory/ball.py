@@ -719,7 +719,7 @@ def _sample(gam, a, k, th, rt, ids, seqs, period, span, chaotic, sample_periods)
     n = gam.size
     k_start = k.copy()
     extra = 16
-    TH, KK, TA, FF, RR = [], [], [], [], []
+    TH = []
     idx = np.arange(n)
     kk, tt, rr = k.copy(), th.copy(), rt.copy()
     while idx.size:
