@@ -110,17 +110,19 @@ def run(scene=None, out=None, *, overwrite: bool = False, device: str | None = N
     existing one replaced only with overwrite=True. Without `out` the run goes to a temporary file that
     is read into memory and removed. device, batch_size, threads, max_batches as ``vibsand run``'s
     options. The Dataset's attribute ``run_summary`` holds the lines ``vibsand run`` prints."""
+    import contextlib
+
+    from vibsand.io.store import open_xarray
     from vibsand.scan.runner import run_scene
 
     sc = load_scene(scene, **overrides)
-    with tempfile.TemporaryDirectory(prefix="vibsand-run-") as tmp:
-        path = Path(out) if out is not None else Path(tmp) / f"{sc.name}.h5"
+    with contextlib.ExitStack() as stack:     # a temporary folder only where no output is given
+        where = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="vibsand-run-"))) if out is None else None
+        path = Path(out) if out is not None else where / f"{sc.name}.h5"
         summary = run_scene(sc, str(path), device=device, overwrite=overwrite, batch_size=batch_size,
                             progress=progress, max_batches=max_batches, threads=threads,
                             command=f"vibsand.run({sc.origin!r})")
-        ds = open(path)
-    ds.attrs.update(run_summary="\n".join(summary.lines()))   # an attribute of the Dataset, not of the file
-    return ds
+        return open_xarray(path, extra_attrs={"run_summary": "\n".join(summary.lines())})
 
 
 def open(path):  # noqa: A001 - vibsand.open(path), like xarray.open_dataset

@@ -1659,7 +1659,7 @@ def _fixed(strings) -> np.ndarray:
     return np.array(b, dtype=f"S{max([len(x) for x in b] + [1])}")
 
 
-def open_xarray(path):
+def open_xarray(path, extra_attrs: dict | None = None):
     """An ``xarray.Dataset`` of the members of the vibsand file at `path`.
 
     Dimensions member, period, observable, x (or r) and x_face; variables: every parameter
@@ -1669,6 +1669,8 @@ def open_xarray(path):
     variable per observable (``amp``, ``d1``, ...: (member, period)), and ``h``, ``v`` (the final
     state) where the file has them. Units are in each variable's ``units`` attribute; the
     file's attributes (scene, provenance) are the Dataset's. Reads everything into memory.
+    `extra_attrs` are added to the Dataset's attributes (not to the file:
+    ``vibsand.run`` adds its ``run_summary``).
     """
     import h5py
     import xarray as xr
@@ -1739,7 +1741,7 @@ def open_xarray(path):
     # the verdicts first: a Dataset's repr shows its first and last few variables only
     first = ("verdict", "verdict_code")
     data = {**{k: data[k] for k in first if k in data}, **{k: v for k, v in data.items() if k not in first}}
-    return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
+    return xr.Dataset(data_vars=data, coords=coords, attrs={**attrs, **(extra_attrs or {})})
 
 
 # ------------------------------------------------------------------ files of states (vibsand.io.orbit_io)
