@@ -164,27 +164,46 @@ def run_geometry(pt, geometry, kernel, device, precision, periods=6):
     return ens, win
 
 
-def test_alpha_zero_is_the_planar_wall_layer_bit_for_bit(kernel, device, precision):
+# On CUDA the GPU compiler fuses multiply-adds differently in the alpha build and the planar one: after 6 periods
+# on an NVIDIA H100 80GB HBM3 (float64) |dh| 2.2e-16 (chunked; 0 loop, tiled), |dv| 1.2e-18 (|v| <= 2.7e-4), the
+# samples 2.3e-14, the steps equal; float32 gave equal bits there. The bounds: (h, v, samples), float32 scaled
+# by the ratio of the two precisions' epsilons.
+ALPHA_ZERO_CUDA_TOL = {"float64": (1e-15, 1e-16, 1e-13), "float32": (5e-7, 5e-8, 5e-5)}
+
+
+def test_alpha_zero_is_the_planar_wall_layer_bit_for_bit_on_the_cpu_and_to_round_off_on_cuda(kernel, device, precision):
     """alpha = 0 in a radial layer: the same steps, states and samples as a planar layer on [0, R] with
-    walls whose IC is centred at x = 0."""
+    walls whose IC is centred at x = 0 (on the CPU bit for bit; on CUDA the same steps and the rest within
+    ALPHA_ZERO_CUDA_TOL, a few units in the last place)."""
     a, wa = run_geometry(radial_members(alpha=0.0), "radial", kernel, device, precision)
     b, wb = run_geometry(radial_members(), "planar", kernel, device, precision)
     assert a.kernel_flags["alpha_metric"] and not b.kernel_flags["radial"]
-    assert np.array_equal(a.state()[0], b.state()[0]) and np.array_equal(a.state()[1], b.state()[1])
-    assert np.array_equal(wa.obs, wb.obs, equal_nan=True)
     assert np.array_equal(wa.steps, wb.steps)
+    (ha, va), (hb, vb) = a.state(), b.state()
+    if device == "cpu":
+        assert np.array_equal(ha, hb) and np.array_equal(va, vb)
+        assert np.array_equal(wa.obs, wb.obs, equal_nan=True)
+        return
+    th, tv, to = ALPHA_ZERO_CUDA_TOL[precision]
+    np.testing.assert_allclose(ha, hb, rtol=0, atol=th)
+    np.testing.assert_allclose(va, vb, rtol=0, atol=tv)
+    assert np.array_equal(np.isnan(wa.obs), np.isnan(wb.obs))
+    np.testing.assert_allclose(np.nan_to_num(wa.obs), np.nan_to_num(wb.obs), rtol=0, atol=to)
 
 
-# |h_alpha-build - h_disk| after 6 periods at alpha = 1 (measured on the CPU: 4.6e-14, 6.0e-8)
+# |h_alpha-build - h_disk| after 6 periods at alpha = 1 (measured on the CPU: 4.6e-14, 6.0e-8; on an NVIDIA
+# H100 80GB HBM3 4.6e-14 in float64, and in float32 0 (loop, tiled) and 6.0e-8 (chunked))
 ALPHA_ONE_TOL = {"float64": 1e-12, "float32": 1e-6}
 
 
 def test_the_alpha_build_at_alpha_one_is_the_disk_kernel_to_round_off(kernel, device, precision):
     """Members with alpha = 1 run the disk's own kernel (no pow()); beside a member with alpha = 0.5 they
-    run the alpha build, whose pow() changes last bits only: the same steps, h within ALPHA_ONE_TOL."""
+    run the alpha build, whose pow() changes last bits only: the same steps, h within ALPHA_ONE_TOL (on the
+    CPU not equal, which shows the other build ran; on CUDA float32 it may give the disk's bits)."""
     a, wa = run_geometry(radial_members(), "radial", kernel, device, precision)
     b, wb = run_geometry(radial_members(alpha=[1.0, 1.0, 0.5]), "radial", kernel, device, precision)
     assert not a.kernel_flags["alpha_metric"] and b.kernel_flags["alpha_metric"]
     assert np.array_equal(wa.steps[:2], wb.steps[:2])
     diff = np.abs(a.state()[0][:2] - b.state()[0][:2]).max()
-    assert 0 < diff < ALPHA_ONE_TOL[precision]
+    assert diff < ALPHA_ONE_TOL[precision]
+    assert diff > 0 or (device != "cpu" and precision == "float32")
