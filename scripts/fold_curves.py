@@ -90,7 +90,8 @@ def main(argv=None) -> int:
         h, v = st.remapped(args.cells)
         cells = args.cells
     kw = {} if args.safety is None else dict(safety=args.safety)
-    orbit = Orbit(st.params, st.effects, cells, periods=2, drive=st.drive, device=args.device, **kw)
+    orbit = Orbit(st.params, st.effects, cells, periods=2, drive=st.drive, device=args.device,
+                  strobe_phase=st.phase, **kw)
     u = orbit.pack(h, v)
     if cells != st.cells or args.safety is not None:
         res = newton(orbit, u)
@@ -199,7 +200,8 @@ def check_file(path: str, k: int, periods: int, offset: float, device: str) -> l
     orbit = None
     for i in pick:
         st = load_state(str(src), member=int(i))
-        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive, device=device)
+        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive, device=device,
+                    strobe_phase=st.phase)
         orbit = orbit or orb
         step = (offset, 0.0) if not upright[i] else (0.0, offset)
         for sgn in (-1.0, 1.0):

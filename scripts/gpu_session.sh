@@ -28,7 +28,8 @@
 #           and the radial-region scene at GRID x GRID (default 128 x 128) seeded from the fold curve, end to end with
 #           its time split (kernel, host, HDF5), its boundary against the fold curve (CHECK_FOLDS) and its plots;
 #           with SEED_FOLDS (a fold file) the scene starts from the stable states just inside that curve
-#           (scripts/inside_seeds.py, stage limit T4; SEED_MEMBERS: only these points), written to $OUT
+#           (scripts/inside_seeds.py, stage limit T4; SEED_MEMBERS: only these points), written to $OUT;
+#           REGION_GAMMA=START,STOP another Gamma range of the map
 #   compare  the CUDA tests of the current tree, then at SIZE in float32 the chunked (KS, default 4,8,16) and
 #           tiled kernels of the current tree and of an older one (OLD, default .old: a copy of an earlier
 #           commit, e.g. `git archive REV | tar -x -C .old`) in one call, beside torch.compile
@@ -177,7 +178,9 @@ region)   # docs/oscillons.md: the region at its lowest parameters in (Gamma, om
   fi
   # radial-region at GRID x GRID members in one batch, seeded from the whole fold curve (or the seeds), end to end;
   # its time split
-  sed -e "s/num = 17 }/num = $grid }/" -e "s/num = 21 }/num = $grid }/" -e 's/batch_size = 64/batch_size = 16384/' \
+  # REGION_GAMMA=START,STOP: another Gamma range (e.g. 2.5,3.72: the whole fold curve)
+  gsub=""; [[ -n ${REGION_GAMMA:-} ]] && gsub="s/^gamma = .*/gamma = { start = ${REGION_GAMMA%,*}, stop = ${REGION_GAMMA#*,}, num = 17 }/"
+  sed -e "${gsub:-s/^//}" -e "s/num = 17 }/num = $grid }/" -e "s/num = 21 }/num = $grid }/" -e 's/batch_size = 64/batch_size = 16384/' \
     -e 's/^name = .*/name = "radial-region-gpu"/' ${seeds:+-e "s|^file = .*|file = \"$seeds\"|"} \
     vibsand/scenes/radial-region.toml > "$work/radial-region-gpu.toml"
   grep '^file' "$work/radial-region-gpu.toml"

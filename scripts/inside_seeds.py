@@ -8,11 +8,15 @@ mid-flight strobe phase the fold was solved at (vibsand.orbit.fold.MID_FLIGHT), 
 state itself (no Newton at the fold, where its matrix is singular). At a fold the branch's tangent is
 the null vector, and its sign picks one of the two sides: where the first side's last state is not
 stable, the other side is followed. The last stable state, above the fold by at least a third of the
-offset, is carried to phase 0 and kept; with --keep-folds a point with none keeps its fold state
+offset, is kept at that mid-flight phase; with --keep-folds a point with none keeps its fold state
 (where the curve runs along Gamma, its fold is one in the other parameter, and a branch in Gamma from
 it runs along the curve). The kept states go into one states file, so that a scene can start each
 member from the one nearest its own parameters (`[initial] kind = "state"`, `select = "nearest"`): a
 fold state put at a Gamma above its own fold can miss the branch, a state of the branch itself does not.
+The states stay at mid-flight because a scene samples at phase 0, and near Gamma 2.975 the ball lands
+at phase 0: a state stored there is from before the landing on one side of that Gamma and after it on
+the other. A scene carries each member's seed from mid-flight to its own phase under its own
+parameters (vibsand.scan.runner.carry_to_phase), landing included.
 
     python scripts/inside_seeds.py FOLDS.h5 -o seeds.h5 [--offset 0.012] [--members 0,3,5] [--keep-folds]
 """
@@ -83,20 +87,20 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for k in ks:
         st = load_state(src, member=k)
-        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive, device=args.device)
+        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive, device=args.device,
+                    strobe_phase=st.phase)
         g0 = st.params["gamma"]
         row = {"member": k, "fold": [g0, st.params[fold["param2"]]], "seed": None}
         u = orb.pack(st.h, st.v)
         um, orb_m = orb.shift(u[None], MID_FLIGHT)
         g, us, row["stop"], row["sides"] = stable_side(orb_m, um[0], g0, args.offset)
         if g is not None:
-            back, orb_g = orb_m.with_param("gamma", g).shift(us[None], orb.strobe_phase)
-            orbits.append(orb_g)
-            U.append(back[0])
+            orbits.append(orb_m.with_param("gamma", g))
+            U.append(us)
             row["seed"] = g
         elif args.keep_folds:
-            orbits.append(orb)
-            U.append(u)
+            orbits.append(orb_m)
+            U.append(um[0])
             row["seed"] = "fold"
         print(f"point {k}: fold at gamma {g0:.5f}, {fold['param2']} {row['fold'][1]:.5g}: "
               + (f"seed at {g:.5f} (side {row['sides']})" if g is not None else
@@ -106,7 +110,7 @@ def main(argv=None) -> int:
     if not U:
         print("no seed found: nothing written")
         return 1
-    t = np.array([2.0 * np.pi / o.params["omega"] for o in orbits])   # phase 0, as every state file holds them
+    t = np.array([(1.0 + MID_FLIGHT) * 2.0 * np.pi / o.params["omega"] for o in orbits])   # at mid-flight
     write_states(args.output, fmt=STATES_FORMAT, orbits=orbits, U=np.array(U), t=t, verdicts=["not run"] * len(U),
                  overwrite=args.overwrite, attrs={"source": src})
     found = sum(isinstance(r["seed"], float) for r in rows)

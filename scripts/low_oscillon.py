@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     g_fold = float(fold["values"][k])
     print(f"fold point {k}: gamma = {g_fold:.5f}, {fold['param2']} = {fold['values2'][k]:.5f}", flush=True)
     base = Orbit({**st.params, "gamma": g_fold + args.offset}, st.effects, st.cells, periods=2, drive=st.drive,
-                 device=args.device)
+                 device=args.device, strobe_phase=st.phase)
     u = base.pack(st.h, st.v)
     ens = base.ensemble(u[None])
     ens.advance(args.periods)

@@ -345,3 +345,47 @@ def test_select_nearest_over_a_file_of_one_state_starts_every_member_from_it(tmp
     h, _ = state_initial(sc, np.arange(2), 32, "wall")
     assert all(np.array_equal(row, U[0, :32]) for row in h)
     assert run_scene(sc, tmp_path / "out.h5", progress=False).complete
+
+
+def test_a_state_stored_at_mid_flight_is_carried_to_the_scene_s_phase_under_each_member_s_parameters(tmp_path):
+    """The built-in radial oscillon (a periodic state at phase 0) carried to mid-flight and stored there: its
+    StoredState.phase is 0.5, and a phase-0 scene starts each member from it advanced the other half period under
+    that member's own Gamma (vibsand.scan.runner.carry_to_phase): at the state's own Gamma that is the orbit one
+    period on (it is period 2: the other half of the oscillon's cycle), at another Gamma what Orbit.shift gives there, while the stored
+    mid-flight state itself is far from both; the run completes."""
+    from vibsand.io.orbit_io import write_states
+    from vibsand.io.states import load_state
+    from vibsand.orbit.shoot import Orbit
+    from vibsand.scan.runner import state_initial
+
+    st = load_state("radial-oscillon")
+    assert st.phase == 0.0
+    orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive)
+    um, om = orb.shift(orb.pack(st.h, st.v)[None], 0.5)
+    src = tmp_path / "mid.h5"
+    write_states(src, fmt="vibsand-states", orbits=[om], U=um, t=1.5 * 2 * np.pi / st.params["omega"],
+                 verdicts=["not run"])
+    mid = load_state(str(src))
+    assert mid.phase == 0.5
+    gammas = [st.params["gamma"], 3.2]
+    txt = text(name="mid", periods=4, model={"geometry": "radial", "boundary": "wall", "cells": st.cells,
+                                             "effects": "all", "drive": "ball"},
+               record=None, parameters={**{k: v for k, v in RADIAL.items() if k != "gamma"}, "length": 20.0,
+                                        "grid": {"gamma": gammas}},
+               initial={"kind": "state", "file": str(src), "member": 0, "noise": 0.0},
+               numerics={"periods_per_launch": 4, "threads": 1, "precision": "float64"}, verdict__last=4)
+    sc = parse_scene(txt)
+    h, v = state_initial(sc, np.arange(2), st.cells, "wall", effects=st.effects, drive="ball")
+    g = sc.members.params["gamma"]
+    own = int(np.argmin(np.abs(g - st.params["gamma"])))
+    p1, _, _ = orb.flow(orb.pack(st.h, st.v)[None], periods=1)    # a period-2 orbit: half of it on
+    h1, v1 = orb.unpack(p1)
+    np.testing.assert_allclose(h[own], h1[0], rtol=0, atol=1e-7)    # measured 6.4e-9 (the window cut at 0.5)
+    np.testing.assert_allclose(v[own], v1[0], rtol=0, atol=1e-7)
+    assert np.abs(mid.h - h1[0]).max() > 1e-2          # without the carry the member would start far off
+    other = 1 - own
+    there, _ = om.with_param("gamma", float(g[other])).shift(um, 0.0)
+    hs, vs = orb.unpack(there)
+    np.testing.assert_allclose(h[other], hs[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(v[other], vs[0], rtol=0, atol=1e-12)
+    assert run_scene(sc, tmp_path / "out.h5", progress=False).complete

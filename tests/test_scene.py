@@ -404,3 +404,29 @@ def test_alpha_on_a_planar_member_names_that_member_s_own_index():
     with pytest.raises(InputError) as e:
         parse_scene(txt)
     assert e.value.field == "parameters.table.alpha" and "(member 2)" in str(e.value), str(e.value)
+
+
+def test_the_region_scene_s_seeds_cross_the_landing_at_phase_zero_and_still_find_the_branch(tmp_path):
+    """Near Gamma 2.975 the ball lands at phase 0. The member of radial-region's whole-curve map at (2.9707,
+    13.5276), 0.006 above the fold (2.9648), takes the seed at (2.9782, 13.5263), beyond that landing: stored
+    at phase 0 it decayed (the one row of 111 off by more than a grid step); stored at mid-flight and carried
+    to phase 0 under the member's own Gamma, it stays an oscillon, and the member at 2.9611 below the fold
+    decays."""
+    import tomllib
+    from importlib.resources import files
+
+    from vibsand.scan.runner import run_scene
+
+    d = tomllib.loads(files("vibsand").joinpath("scenes/radial-region.toml").read_text())
+    assert {s.phase for s in load_scene("radial-region").state.states} == {0.5}
+    d["parameters"]["grid"] = {"gamma": [2.9611024, 2.9707087]}
+    d["parameters"]["B1"] = 11.5 + 103 * 2.5 / 127
+    d["numerics"]["threads"] = 1
+    d["name"] = "landing-row"
+    s = run_scene(parse_scene(scene_text(d)), tmp_path / "row.h5", progress=False)
+    assert s.complete
+    import vibsand
+
+    ds = vibsand.open(tmp_path / "row.h5")
+    got = dict(zip(np.round(ds.gamma.values, 4), ds.verdict.values))
+    assert got == {2.9611: "flat", 2.9707: "oscillon"}, got

@@ -222,7 +222,8 @@ def _start(source, member, select, periods: int, device: str, params=()):
                     fields={"file": "FILE.h5", "member": "--member", "select": "--select"})
     for opt, name in params:     # before any compute (a fold is located before fold_curve checks)
         check_param(name, st.effects.geometry, opt)
-    orbit = Orbit(st.params, st.effects, st.cells, periods=periods, drive=st.drive, device=dev)
+    orbit = Orbit(st.params, st.effects, st.cells, periods=periods, drive=st.drive, device=dev,
+                  strobe_phase=st.phase)
     return st, orbit, orbit.pack(st.h, st.v)
 
 

@@ -40,7 +40,7 @@ from vibsand.io.store import ScanFile, file_format, require_complete
 from vibsand.vocabulary import VERDICTS
 
 __all__ = ["StoredState", "StateSet", "load_state", "load_states", "remap", "builtin_state_names",
-           "builtin_state_path", "STATE_DIR", "SELECTABLE", "NEAREST", "resolve"]
+           "builtin_state_path", "STATE_DIR", "SELECTABLE", "NEAREST", "resolve", "phase_of"]
 
 STATE_DIR = Path(__file__).resolve().parents[1] / "builtin_states"
 #: verdicts ``select`` may ask for
@@ -85,6 +85,13 @@ class StoredState:
     def geometry(self) -> str:
         """"planar" or "radial", the state's geometry."""
         return self.effects.geometry
+
+    @property
+    def phase(self) -> float:
+        """The drive phase the state lies at, a fraction of a period in [0, 1): t omega / 2 pi modulo 1
+        (a run's final state lies at its scene's ``record.strobe_phase``; a shoot, branch or fold file's at
+        its orbit's strobe phase)."""
+        return phase_of(self.t, self.params["omega"])
 
     @property
     def boundary(self) -> str:
@@ -151,6 +158,12 @@ class StateSet:
         sc = np.asarray(self.scales)
         d = (((Q[:, None, :] - P[None, :, :]) / sc) ** 2).sum(-1)
         return np.argmin(d, axis=1)
+
+
+def phase_of(t: float, omega: float) -> float:
+    """The drive phase of the time t [tau] at the frequency omega, a fraction of a period in [0, 1), rounded to
+    1e-9 (a stored time is (k + phase) 2 pi / omega up to round-off)."""
+    return round(float(t) * float(omega) / (2.0 * np.pi) % 1.0, 9) % 1.0
 
 
 def load_states(path, *, fields: dict | None = None, base_dir=None) -> StateSet:

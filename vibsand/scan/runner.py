@@ -343,7 +343,8 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
     eff = Effects.from_names(s["effects"], geometry=s["geometry"], boundary=s["boundary"])
     ic, initial = s["ic_kind"], None
     if ic == "state":
-        ic, initial = "given", state_initial(scene, sub, int(s["cells"]), s["boundary"])
+        ic, initial = "given", state_initial(scene, sub, int(s["cells"]), s["boundary"], effects=eff,
+                                             drive=s["drive"], device=device)
     return Ensemble(params, effects=eff, n_cells=int(s["cells"]), seeds=mem.seeds[sub], drive=s["drive"],
                     precision=s["precision"], device=device, safety=scene.numerics.safety,
                     strobe_phase=scene.record.strobe_phase, excite_threshold=scene.verdict.excite_threshold,
@@ -351,12 +352,19 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
                     time_order=scene.numerics.time_order)
 
 
-def state_initial(scene, sub: np.ndarray, cells: int, boundary: str):
+def state_initial(scene, sub: np.ndarray, cells: int, boundary: str, *, effects=None, drive: str = "ball",
+                  device: str = "cpu"):
     """(h, v), each (len(sub), cells): the scene's stored state remapped to each member's grid
-    (``vibsand.io.states.remap``: its cells and its domain length); the kernel adds the member's noise."""
-    from vibsand.io.states import remap
+    (``vibsand.io.states.remap``: its cells and its domain length) and carried to the scene's strobe phase;
+    the kernel adds the member's noise.
 
-    from vibsand.io.states import StateSet
+    A state stored at another drive phase (``StoredState.phase``: a file of states at mid-flight, or a run
+    sampled at another ``record.strobe_phase``) is first advanced from its phase to the scene's under each
+    member's own parameters (float64, no noise; one launch, :func:`carry_to_phase`), so that whatever the
+    drive does in between (a landing, a take-off) happens at the member's own Gamma. `effects` and `drive`
+    (the members' effect set and drive) are needed only then.
+    """
+    from vibsand.io.states import StateSet, remap
 
     st = scene.state
     lengths = scene.members.params["length"][sub]
@@ -374,7 +382,32 @@ def state_initial(scene, sub: np.ndarray, cells: int, boundary: str):
             cache[key] = remap(s.h, s.v, length=s.length, geometry=s.geometry, boundary=boundary, cells=cells,
                                length_to=key[0], alpha=s.params.get("alpha", 1.0))
         h[j], v[j] = cache[key]
+    phase = np.array([states[int(k)].phase for k in pick])
+    to = float(scene.record.strobe_phase)
+    for ph in np.unique(phase[phase != to]):
+        rows = np.flatnonzero(phase == ph)
+        if effects is None:
+            raise ValueError("state_initial: a state stored at another phase needs the members' effects")
+        h[rows], v[rows] = carry_to_phase(scene, sub[rows], h[rows], v[rows], float(ph), to, cells=cells,
+                                          effects=effects, drive=drive, device=device)
     return h, v
+
+
+def carry_to_phase(scene, sub: np.ndarray, h: np.ndarray, v: np.ndarray, phase: float, to: float, *, cells: int,
+                   effects, drive: str, device: str):
+    """(h, v) (K, cells) at the drive phase `phase` advanced to the next instant at phase `to` (fractions of a
+    period), each row under the parameters of the scene's member sub[row] with its noise off: one launch of
+    ``Ensemble.advance_fraction`` in float64 (as ``vibsand.orbit.shoot.Orbit.shift`` does for an orbit)."""
+    from vibsand.sim.params import SPECS, ParamTable
+    from vibsand.sim.solver import Ensemble
+
+    cols = {k: np.asarray(scene.members.params[k][sub], dtype=np.float64).copy() for k in SPECS}
+    cols["noise"] = np.zeros(len(sub))
+    ens = Ensemble(ParamTable(cols), effects=effects, n_cells=cells, drive=drive, precision="float64",
+                   device=device, safety=scene.numerics.safety, strobe_phase=phase, ic="given", initial=(h, v),
+                   ball_seed=scene.model["ball_seed"])
+    ens.advance_fraction((to - phase) % 1.0)
+    return ens.state()
 
 
 def _check_state(scene, store, resumed: bool) -> dict:
