@@ -460,10 +460,17 @@ def test_fold_curves_script_locates_the_fold_follows_a_plane_checks_it_and_write
 
 
 def test_fold_curves_script_with_no_planes_locates_the_fold_alone_and_writes_it(tmp_path):
-    """--planes "" (the grid-convergence runs): the fold, no curve, and the JSON that says so."""
-    run_script("fold_curves.py", "--planes", "", "--json", "f.json", tmp_path=tmp_path)
+    """--planes "" (the grid-convergence runs): the fold, no curve, and the JSON that says so. Started from a
+    state at a fold (point 0 of the built-in fold curve) it is located again where the curve has it, without the
+    continuation down to it that the test above runs."""
+    from vibsand.io.orbit_io import read_fold
+    from vibsand.io.states import builtin_state_path
+
+    run_script("fold_curves.py", "--state", "radial-oscillon-folds", "--planes", "", "--json", "f.json",
+               tmp_path=tmp_path)
     doc = load_json(tmp_path / "f.json", device="cpu")
-    assert abs(doc["fold"] - 3.03631) < 1e-4 and doc["planes"] == {} and doc["cells"] == 128
+    want = float(read_fold(builtin_state_path("radial-oscillon-folds"))["values"][0])
+    assert abs(doc["fold"] - want) < 1e-6 and doc["planes"] == {} and doc["cells"] == 128
 
 
 def test_oscillon_region_script_draws_the_shipped_curves_with_their_checked_verdicts(tmp_path):

@@ -104,7 +104,8 @@ def test_a_cold_kernel_cache_prints_none_of_warp_s_compile_noise(tmp_path):
     """`vibsand run` and `vibsand shoot` with an empty WARP_CACHE_PATH (every kernel compiled): neither stdout nor
     stderr holds Warp's "Module ... load on device ... took ..." lines or its init banner (warp_setup sets
     wp.config.quiet and a warning log level before Warp starts; vibsand's own "compiling Warp kernels" note goes with the progress bar).
-    The control, the same run with Warp's quiet switched off, prints them: the check sees them where they are."""
+    The control, the same run with Warp's quiet switched off (in the cache the first run filled: Warp names cached
+    loads too), prints them: the check sees them where they are."""
     from support import HD, text
 
     sf = tmp_path / "cold.toml"
@@ -125,5 +126,6 @@ def test_a_cold_kernel_cache_prints_none_of_warp_s_compile_noise(tmp_path):
     r = cli("cache", "shoot", str(tmp_path / "r.h5"), "--max-iter", "0", "--periods", "1", "-o",
             str(tmp_path / "s.h5"), ok=(0, 1))   # 1: not converged in 0 iterations; the file is written
     assert _noise(r.stdout + r.stderr) == [], r.stdout + r.stderr
-    r = cli("control", "run", str(sf), "-o", str(tmp_path / "c.h5"), "--no-progress", code=NOISY)
+    # the control in the same (now warm) cache: Warp's chatter names cached loads too, and no third build is paid
+    r = cli("cache", "run", str(sf), "-o", str(tmp_path / "c.h5"), "--no-progress", code=NOISY)
     assert any("Module " in ln for ln in _noise(r.stdout + r.stderr)), r.stdout + r.stderr
