@@ -26,8 +26,8 @@ from typing import Any
 import warp as wp
 
 from .integrator import Form, build_advance, stage_mix
-from .step import STEP_TERMS, build_terms, effect_flags
-from ..sim.tableau import TIME_ORDERS
+from .spec import Flags, KernelSpec
+from .step import STEP_TERMS, build_terms
 
 
 
@@ -44,11 +44,9 @@ def chunk_lanes(n_cells: int, cells_per_lane: int) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
-                         contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
-                         alpha_metric: bool = False, terms: tuple = (), dtype=wp.float32, n_cells: int = 512, cells_per_lane: int = 16, time_order: int = 2,
-                         fast_math: bool = False, max_registers: int = 0):
-    """The chunked ``advance`` kernel for one effect set, precision, grid size N and K = cells_per_lane.
+def build_chunked_kernel(spec: KernelSpec):
+    """The chunked ``advance`` kernel for one ``KernelSpec``: its effect set, precision, grid size N, time
+    scheme and K = ``cells_per_lane`` (>= 2; the tiled form's options are not read).
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=N // K, ...)`` and the arguments of
     ``tiled.build_tiled_kernel``'s kernel. On the CPU it needs ``wp.config.enable_cpu_blocks``
@@ -56,23 +54,20 @@ def build_chunked_kernel(*, height_diffusion: bool, repose: bool, fluidization: 
     the tiled kernel's one-lane form; this one runs there only to be tested.
     fast_math and max_registers as for the tiled kernel (CUDA build only).
     """
-    flags = effect_flags(locals())
-    form = build_chunk_form(flags=flags, dtype=dtype, n_cells=n_cells, cells_per_lane=cells_per_lane)
-    if int(time_order) not in TIME_ORDERS:
-        raise ValueError(f"time_order must be one of {TIME_ORDERS}")
-    options = {"fast_math": bool(fast_math), "max_unroll": max(16, int(cells_per_lane))}
-    return build_advance(form, flags=flags, dtype=dtype, time_order=time_order, module_options=options,
-                         max_registers=max_registers, name="advance_chunked", grid_stride=False)
+    form = build_chunk_form(flags=spec.flags, dtype=spec.dtype, n_cells=spec.n_cells, cells_per_lane=spec.cells_per_lane)
+    options = {"fast_math": spec.fast_math, "max_unroll": max(16, spec.cells_per_lane)}
+    return build_advance(form, flags=spec.flags, dtype=spec.dtype, time_order=spec.time_order, module_options=options,
+                         max_registers=spec.max_registers, name="advance_chunked", grid_stride=False)
 
 
-def build_chunk_form(*, flags: dict, dtype, n_cells: int, cells_per_lane: int) -> Form:
+def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) -> Form:
     """The chunks form (``integrator.Form``): lane l keeps cells l K ... l K + K - 1 in registers."""
-    terms = build_terms(**effect_flags(flags), dtype=dtype)
+    terms = build_terms(flags, dtype)
     (_, _, _, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
      nonnegative, kicked, stage_gamma, _) = (terms[k] for k in STEP_TERMS)
     F = dtype
     Co = terms["Coefficients"]
-    periodic = bool(flags["periodic"])
+    periodic = flags.periodic
     NCELLS = int(n_cells)
     K = int(cells_per_lane)
     B = chunk_lanes(NCELLS, K)

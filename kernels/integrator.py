@@ -38,8 +38,9 @@ from typing import Any, Callable
 import warp as wp
 
 from .step import (
-    EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_OMEGA, ST_STALLED_C, build_terms, effect_flags,
+    EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_OMEGA, ST_STALLED_C, build_terms,
 )
+from .spec import Flags
 from ..sim.tableau import tableau
 
 STORAGE = ("rows", "tiles", "chunks")
@@ -101,11 +102,11 @@ def stage_mix(dtype, a: float, commit: bool):
     return wp.func(inline=True, name=f"stage_mix_{tag}")(mix), tag
 
 
-def build_advance(form: Form, *, flags: dict, dtype, time_order: int, module_options: dict,
+def build_advance(form: Form, *, flags: Flags, dtype, time_order: int, module_options: dict,
                   max_registers: int = 0, name: str = "advance", grid_stride: bool = True):
     """The ``advance`` kernel of one form: the stage and event loop, written once.
 
-    flags: the effect flags of ``step.build_terms``; time_order selects the tableau. Launch
+    flags: the ``spec.Flags`` of ``step.build_terms``; time_order selects the tableau. Launch
     "rows" with ``wp.launch(dim=(M, 1))``, the others with ``wp.launch_tiled(dim=[M],
     block_dim=...)``, with the arguments (h, v, hp1, hp2, par, t_state, contact_state,
     status, steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, scratch,
@@ -114,7 +115,7 @@ def build_advance(form: Form, *, flags: dict, dtype, time_order: int, module_opt
     if form.storage not in STORAGE:
         raise ValueError(f"storage must be one of {STORAGE}")
     tab = tableau(time_order)
-    terms = build_terms(**effect_flags(flags), dtype=dtype)
+    terms = build_terms(flags, dtype)
     F = dtype
     coefficients, step_to_event, observe = terms["coefficients"], terms["step_to_event"], terms["observe"]
     ROWS, TILES = form.storage == "rows", form.storage == "tiles"

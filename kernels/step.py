@@ -48,9 +48,10 @@ from .geometry import metric_cell_volume, metric_face_area, radial_cell_volume, 
 from .kick import kicked_velocity
 from .repose import repose_friction
 from .saturation import saturated_slope
+from .spec import FLAG_NAMES, Flags
 from ..sim.params import PARAM_COLUMNS
 from ..sim.terms import kernel_func
-from ..vocabulary import EFFECT_NAMES, EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
+from ..vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 
 # columns of the per-member parameter table par[M, NPAR] (float64), derived from params.SPECS
 PARAM_NAMES = PARAM_COLUMNS
@@ -79,19 +80,10 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
 STEP_TERMS = ("Coefficients", "coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
               "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
-FLAG_NAMES = (*EFFECT_NAMES, "radial", "periodic", "unit_exponents", "alpha_metric", "terms")
-
-
-def effect_flags(scope: dict) -> dict:
-    """The compile-time flags of build_terms picked out of a factory's arguments (``locals()``)."""
-    return {k: scope[k] for k in FLAG_NAMES}
-
-
 @functools.lru_cache(maxsize=None)
-def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
-                contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
-                alpha_metric: bool = False, terms: tuple = (), dtype=wp.float32):
-    """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set.
+def build_terms(flags: Flags, dtype=wp.float32):
+    """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set
+    (``spec.Flags``; a False flag's term is absent from the generated code).
 
     unit_exponents: every member has p1 = p2 = 1 (the paper's D_i = D_i0 h), so the height
     law is built without pow(); the results are those of the general law bit for bit.
@@ -102,10 +94,10 @@ def build_terms(*, height_diffusion: bool, repose: bool, fluidization: bool, sat
     Shared by every kernel form (``walk.py`` for the loop and tiled kernels, ``chunked.py``),
     called with the same arguments, so all compute the same discrete scheme.
     """
-    if radial and periodic:
-        raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")
-    if alpha_metric and not radial:
-        raise ValueError("alpha_metric is the radial layer's metric exponent; a planar layer has none")
+    if not isinstance(flags, Flags):
+        raise TypeError("build_terms takes a spec.Flags")
+    (height_diffusion, repose, fluidization, saturation, contact, advection, radial, periodic, unit_exponents,
+     alpha_metric, terms) = (getattr(flags, n) for n in FLAG_NAMES)
     F = dtype
     GEO = 4.0 / 3.0 if radial else 1.0   # alpha_metric: (3 + alpha) / 3 per member (co.geo2 = 2 GEO)
     METRIC = bool(alpha_metric)

@@ -30,9 +30,8 @@ import warp as wp
 from vibsand.sim.warp_setup import cpu_replica
 
 from .integrator import build_advance
-from .step import effect_flags
+from .spec import KernelSpec
 from .walk import build_walk_form
-from ..sim.tableau import TIME_ORDERS
 
 
 N_TILES = 9                 # h, v, h1, v1, flux, rhs_v, theta, sigma, D2 (the one-lane form adds the face rates)
@@ -64,12 +63,9 @@ def cpu_vector_math_flags():
 
 
 @functools.lru_cache(maxsize=None)
-def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bool, saturation: bool,
-                       contact: bool, advection: bool, radial: bool, periodic: bool, unit_exponents: bool = False,
-                       alpha_metric: bool = False, terms: tuple = (), dtype=wp.float32, n_cells: int = 256, time_order: int = 2, fast_math: bool = False,
-                       phase_barriers: bool = True, max_registers: int = 0, one_lane: bool = False,
-                       vector_math: bool = False):
-    """The block-per-member ``advance`` kernel for one effect set, precision and grid size N.
+def build_tiled_kernel(spec: KernelSpec):
+    """The block-per-member ``advance`` kernel for one ``KernelSpec``: its effect set, precision, grid size N,
+    time scheme and these options (``cells_per_lane`` is not read):
 
     unit_exponents: build the height law without pow() (every member has p1 = p2 = 1; see
     ``step.build_terms``).
@@ -97,19 +93,15 @@ def build_tiled_kernel(*, height_diffusion: bool, repose: bool, fluidization: bo
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
-    build_args = dict(locals())   # every argument (what the kernel was built for)
-    if int(time_order) not in TIME_ORDERS:
-        raise ValueError(f"time_order must be one of {TIME_ORDERS}")
-    flags = effect_flags(locals())
-    form = build_walk_form(flags=flags, dtype=dtype, n_cells=n_cells, storage="tiles", one_lane=one_lane,
-                           phase_barriers=phase_barriers)
-    options = {"fast_math": bool(fast_math)}
-    vflags = cpu_vector_math_flags() if (one_lane and vector_math) else None
+    form = build_walk_form(flags=spec.flags, dtype=spec.dtype, n_cells=spec.n_cells, storage="tiles",
+                           one_lane=spec.one_lane, phase_barriers=spec.phase_barriers)
+    options = {"fast_math": spec.fast_math}
+    vflags = cpu_vector_math_flags() if (spec.one_lane and spec.vector_math) else None
     if vflags:
         options["cpu_compiler_flags"] = vflags
-    kernel = build_advance(form, flags=flags, dtype=dtype, time_order=time_order, module_options=options,
-                           max_registers=max_registers, name="advance_tiled")
-    kernel.vibsand_build = build_args
+    kernel = build_advance(form, flags=spec.flags, dtype=spec.dtype, time_order=spec.time_order, module_options=options,
+                           max_registers=spec.max_registers, name="advance_tiled")
+    kernel.vibsand_build = spec          # what the kernel was built for
     return kernel
 
 

@@ -18,10 +18,11 @@ from typing import Any
 import warp as wp
 
 from .integrator import Form, stage_mix
-from .step import STEP_TERMS, build_terms, effect_flags
+from .spec import Flags
+from .step import STEP_TERMS, build_terms
 
 
-def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane: bool,
+def build_walk_form(*, flags: Flags, dtype, n_cells: int, storage: str, one_lane: bool,
                     phase_barriers: bool = True) -> Form:
     """The rows or tiles form for one effect set, precision and grid size N.
 
@@ -34,11 +35,11 @@ def build_walk_form(*, flags: dict, dtype, n_cells: int, storage: str, one_lane:
         raise ValueError("storage must be 'rows' or 'tiles'")
     if storage == "rows" and not one_lane:
         raise ValueError("the rows form is walked by one lane")
-    terms = build_terms(**effect_flags(flags), dtype=dtype)
+    terms = build_terms(flags, dtype)
     (_, _, _, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
      nonnegative, kicked, stage_gamma, _) = (terms[k] for k in STEP_TERMS)
     F = dtype
-    periodic = bool(flags["periodic"])
+    periodic = flags.periodic
     NCELLS = int(n_cells)
     LAST = NCELLS - 1     # closure constants: Warp emits a counted loop only for range() over plain names
     NF = NCELLS if periodic else NCELLS - 1          # faces that move (a wall face stays at v = 0)

@@ -25,6 +25,7 @@ import numpy as np
 from vibsand.cli import argtypes
 from vibsand.sim import machine
 from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.forms import FORMS
 from vibsand.sim.solver import EFFECT_NAMES, Effects, Ensemble
 
 
@@ -57,9 +58,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
     if element_barriers:   # the first tiled version: a block barrier after every shared-tile write
         from vibsand.kernels.tiled import build_tiled_kernel
 
-        ens.tiled_kernel = build_tiled_kernel(**ens.kernel_flags, dtype=ens.dtype, n_cells=n,
-                                              time_order=time_order, fast_math=fast_math,
-                                              max_registers=max_registers, phase_barriers=False)
+        ens.step_kernel = build_tiled_kernel(ens.spec.but(phase_barriers=False, one_lane=False, vector_math=False))
     ens.advance(1)                     # compile, load and warm up
     walls, counts, ok = [], [], True
     for _ in range(repeats):           # consecutive windows of the same run; the median one is reported
@@ -72,17 +71,17 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
         ok = ok and bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
     k = median_repeat([c / w for c, w in zip(counts, walls)])
     wall, steps = walls[k], counts[k]
-    impl = (f"warp-{kernel}" + (f"-k{ens.cells_per_lane}" if kernel == "chunked" else "")
+    impl = (f"warp-{kernel}" + (f"-k{ens.cells_per_lane}" if ens.cells_per_lane else "")
             + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
             + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else "")
-            + ("" if vector_math or kernel != "tiled" or ens.on_cuda else "-scalarmath"))
+            + ("-scalarmath" if ens.spec.one_lane and not ens.spec.vector_math else ""))
     rec = dict(impl=impl, M=m, N=n, precision=precision, effects=list(effects.enabled),
                wall_s=wall, periods=periods, steps_per_member=steps / m,
                cell_updates_per_s=steps * n / wall, member_periods_per_s=m * periods / wall, ok=ok,
                repeat_walls_s=walls)
-    if kernel in ("tiled", "chunked"):
+    if ens.kernel_form.blocks:
         rec["block_dim"] = ens.launch_block_dim
-    if kernel == "chunked":
+    if ens.cells_per_lane:
         rec["cells_per_lane"] = ens.cells_per_lane
     return rec
 
@@ -284,18 +283,19 @@ def main(argv=None):
         for es in args.effect_sets:
             for (m, n) in sizes:
                 for kern in kernels:
-                    shapes = ([dict(block_dim=bd) for bd in args.block_dims] if kern == "tiled" else
-                              [dict(cells_per_lane=k) for k in args.cells_per_lane] if kern == "chunked" else [{}])
+                    opt = FORMS[kern].shape_option      # the form's launch shape and its sweep
+                    sweep = {"block_dim": args.block_dims, "cells_per_lane": args.cells_per_lane}
+                    shapes = [{opt: x} for x in sweep[opt]] if opt else [{}]
                     for shape in shapes:
                         if not splits(shape, n):
                             continue
                         run(time_warp, m, n, precision=prec, effects=effect_sets[es], kernel=kern,
                             device=args.device, periods=args.periods, rng=rng, **shape)
-                    kvariants = variants if kern == "tiled" else [
+                    kvariants = variants if opt == "block_dim" else [
                         dict(max_registers=r, cells_per_lane=k) for r in args.max_registers
                         for k in args.cells_per_lane] + [
                         dict(fast_math=True, cells_per_lane=k) for k in args.cells_per_lane if args.fast_math
-                    ] if kern == "chunked" else []
+                    ] if opt == "cells_per_lane" else []
                     for variant in kvariants:
                         if not splits(variant, n):
                             continue
@@ -313,7 +313,7 @@ def main(argv=None):
                         oscillon=(es == "oscillon"))
     # the per-effect and scaling scans time the first kernel, the chunked one at the first --cells-per-lane
     kern = kernels[0]
-    shape = dict(cells_per_lane=args.cells_per_lane[0]) if kern == "chunked" else {}
+    shape = dict(cells_per_lane=args.cells_per_lane[0]) if FORMS[kern].shape_option == "cells_per_lane" else {}
     if args.per_effect:
         m, n = (16384, 512) if cuda else (32, 256)
         for name in EFFECT_NAMES:

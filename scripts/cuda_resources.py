@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
-    from vibsand.sim.solver import default_block_dim
+    from vibsand.sim.forms import default_block_dim
 
     archs = nvrtc_archs()
     if args.arch not in archs:

@@ -605,15 +605,11 @@ def sassmap(args) -> int:
         print("nvdisasm not found: pip install 'vibsand[sass]'", file=sys.stderr)
         return 2
     m, n = args.size
-    if args.kernel == "chunked":
-        from vibsand.sim.solver import default_cells_per_lane
+    from vibsand.sim.forms import FORMS
 
-        k = args.cells_per_lane or default_cells_per_lane(n)
-        job = dict(kernel="chunked", block_dim=k)
-    else:
-        from vibsand.sim.solver import default_block_dim
-
-        job = dict(kernel="tiled", block_dim=args.block_dim or default_block_dim(n))
+    form = FORMS[args.kernel] if FORMS[args.kernel].blocks else FORMS["tiled"]
+    given = args.cells_per_lane if form.shape_option == "cells_per_lane" else args.block_dim
+    job = dict(kernel=form.name, block_dim=given or form.default_shape(n))    # chunked: block_dim carries K
     rec = compile_variant(precision=args.precision, cells=n, max_registers=args.max_registers, fast_math=False,
                           time_order=2, arch=90, keep_cubin=True, **job)
     text = subprocess.run([nvdisasm, "-gi", "-c", rec["cubin"]], capture_output=True, text=True, check=True).stdout

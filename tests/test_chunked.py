@@ -77,7 +77,7 @@ def test_cuda_chunked_kernel_agrees_with_the_tiled_kernel(device, precision, tol
 @pytest.mark.parametrize("n,k", [(512, 16), (256, 8), (1024, 16), (128, 4), (64, 2), (32, 2), (48, 2), (96, 2),
                                  (2048, 16), (31, 0), (4096, 16), (6, 2)])
 def test_default_cells_per_lane_is_the_widest_chunk_that_leaves_a_whole_warp(n, k):
-    from vibsand.sim.solver import default_cells_per_lane
+    from vibsand.sim.forms import default_cells_per_lane
 
     got = default_cells_per_lane(n)
     assert got == k

@@ -15,6 +15,7 @@ wp = pytest.importorskip("warp")
 
 from vibsand.sim.cuda_build import compile_variant, occupancy  # noqa: E402
 from vibsand.kernels.loop import build_kernels  # noqa: E402
+from vibsand.kernels.spec import KernelSpec  # noqa: E402
 from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
 from vibsand.sim.solver import Effects  # noqa: E402
 from vibsand.sim.warp_setup import nvrtc_archs  # noqa: E402
@@ -51,8 +52,8 @@ def _local_bytes(ptx: str) -> int:
 ])
 def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(hopper, tmp_path, geometry, boundary,
                                                                           dtype, n, fast_math):
-    k = build_tiled_kernel(**Effects.oscillon(geometry=geometry, boundary=boundary).kernel_flags(), dtype=dtype,
-                           n_cells=n, fast_math=fast_math)
+    k = build_tiled_kernel(KernelSpec(Effects.oscillon(geometry=geometry, boundary=boundary).kernel_flags(),
+                                      dtype=dtype, n_cells=n, fast_math=fast_math))
     ptx = _ptx(k, tmp_path, hopper, block_dim=min(n, 256))
     assert ".entry" in ptx
     word = "f32" if dtype == wp.float32 else "f64"
@@ -65,7 +66,7 @@ def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(hopper
 
 @pytest.mark.parametrize("dtype", [wp.float32, wp.float64])
 def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
-    advance, _init = build_kernels(**Effects.oscillon().kernel_flags(), dtype=dtype)
+    advance, _init = build_kernels(KernelSpec(Effects.oscillon().kernel_flags(), dtype=dtype))
     ptx = _ptx(advance, tmp_path, hopper)
     assert ".entry" in ptx and "ld.global" in ptx
 
@@ -96,7 +97,7 @@ def test_tile_memory_estimate_bounds_what_the_kernel_allocates(hopper, tmp_path,
     build: it must cover the compiled kernel's tiles, with at most its scratch margin to spare."""
     from vibsand.kernels.tiled import TILE_SCRATCH, tile_memory_bytes
 
-    k = build_tiled_kernel(**Effects.oscillon().kernel_flags(), dtype=dtype, n_cells=n, one_lane=one_lane)
+    k = build_tiled_kernel(KernelSpec(Effects.oscillon().kernel_flags(), dtype=dtype, n_cells=n, one_lane=one_lane))
     _ptx(k, tmp_path, hopper, block_dim=1 if one_lane else min(n, 256))
     used = int(k.adj.get_total_required_shared())
     est = tile_memory_bytes(n, wp.types.type_size_in_bytes(dtype), one_lane=one_lane)

@@ -141,17 +141,16 @@ def _generated_source(kernel):
 @pytest.mark.heavy
 def test_disabled_effect_is_absent_from_the_generated_code():
     from vibsand.kernels.loop import build_kernels
-    import warp as wp
+    from vibsand.kernels.spec import KernelSpec
 
     full = Effects.oscillon().kernel_flags()
-    src_full = _generated_source(build_kernels(**full, dtype=wp.float32)[0])
+    src_full = _generated_source(build_kernels(KernelSpec(full))[0])
     assert "repose_friction" in src_full and "fluidized_viscosity" in src_full
     for effect, marker in [("repose", "repose_friction"), ("fluidization", "fluidized_viscosity"),
                            ("saturation", "saturated_slope"), ("advection", "velocity_advection"),
                            ("contact", "contact_acceleration"), ("height_diffusion", "height_law")]:
         assert marker in src_full
-        flags = dict(full, **{effect: False})
-        src = _generated_source(build_kernels(**flags, dtype=wp.float32)[0])
+        src = _generated_source(build_kernels(KernelSpec(full.but(**{effect: False})))[0])
         assert marker not in src, effect
         assert len(src) < len(src_full)
 
@@ -162,21 +161,17 @@ def test_unit_exponent_build_drops_pow_and_keeps_the_bits(kernel):
     with scalar math they give what the general law's kernels give, bit for bit (vector math
     may vectorise the two builds' exp calls differently: within its own tolerance, tested
     elsewhere); one member with p != 1 keeps the general law."""
-    import warp as wp
     from vibsand.kernels.loop import build_kernels
-    from vibsand.kernels.tiled import build_tiled_kernel
 
     eff = Effects.oscillon()
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
     unit = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, vector_math=False)
     assert unit.kernel_flags["unit_exponents"]
     general = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, vector_math=False)
-    flags = dict(general.kernel_flags, unit_exponents=False)
-    general.advance_kernel = build_kernels(**flags, dtype=general.dtype, n_cells=32)[0]
-    if kernel == "tiled":
-        general.tiled_kernel = build_tiled_kernel(**flags, dtype=general.dtype, n_cells=32, one_lane=True)
-    src_unit = _generated_source(build_kernels(**unit.kernel_flags, dtype=wp.float32)[0])
-    src_general = _generated_source(build_kernels(**flags, dtype=wp.float32)[0])
+    spec = general.spec.but(flags=general.spec.flags.but(unit_exponents=False))
+    general.step_kernel = general.kernel_form.build(spec)
+    src_unit = _generated_source(build_kernels(unit.spec)[0])
+    src_general = _generated_source(build_kernels(spec)[0])
     assert "wp::pow(" in src_general and "wp::pow(" not in src_unit
     wu, wg = unit.advance(3), general.advance(3)
     assert np.all(wu.status == 0) and np.array_equal(wu.steps, wg.steps)
@@ -192,8 +187,7 @@ def _as_block_form(ens):
     """Swap the CPU build's one-lane tiled kernel for the block form CUDA runs (one lane here)."""
     from vibsand.kernels.tiled import build_tiled_kernel
 
-    ens.tiled_kernel = build_tiled_kernel(**ens.kernel_flags, dtype=ens.dtype, n_cells=ens.n,
-                                          time_order=ens.time_order)
+    ens.step_kernel = build_tiled_kernel(ens.spec.but(one_lane=False, vector_math=False))
     return ens
 
 
@@ -266,7 +260,7 @@ def test_cpu_vector_math_stays_within_roundoff_of_scalar_math(precision, tol):
     for vm in (False, True):
         ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=64, ic="oscillon", kernel="tiled", precision=precision,
                        vector_math=vm)
-        flags = ens.tiled_kernel.module.options.get("cpu_compiler_flags") or ""
+        flags = ens.step_kernel.module.options.get("cpu_compiler_flags") or ""
         assert ("-fveclib=libmvec" in flags) == (vm and cpu_vector_math_flags() is not None)
         w = ens.advance(3)
         assert np.all(w.status == 0)
@@ -305,7 +299,7 @@ def test_concurrent_cpu_launches_get_tiled_kernel_copies_of_their_own():
     from vibsand.kernels.tiled import cpu_launch_copy
 
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5], length=[20.0]))
-    k0 = Ensemble(pt, effects=Effects.oscillon(), n_cells=16, kernel="tiled").tiled_kernel
+    k0 = Ensemble(pt, effects=Effects.oscillon(), n_cells=16, kernel="tiled").step_kernel
     cache = lambda: set(os.listdir(wp.config.kernel_cache_dir))  # noqa: E731
     with cpu_launch_copy(k0) as a:
         before = cache()
@@ -332,7 +326,7 @@ def test_tiled_kernel_refuses_a_grid_its_tiles_cannot_hold_and_auto_falls_back()
 
 @pytest.mark.parametrize("n,bd", [(8, 8), (256, 256), (384, 192), (512, 256), (1000, 250), (96, 96)])
 def test_default_block_size_divides_the_grid(n, bd):
-    from vibsand.sim.solver import default_block_dim
+    from vibsand.sim.forms import default_block_dim
 
     assert default_block_dim(n) == bd and n % bd == 0
 

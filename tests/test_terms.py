@@ -67,10 +67,11 @@ def test_a_term_added_by_the_recipe_reaches_the_kernels_and_the_reference(drag, 
 
 def test_a_term_is_in_the_generated_code_only_where_its_effect_set_enables_it(drag):
     from vibsand.kernels.loop import build_kernels
+    from vibsand.kernels.spec import KernelSpec
 
     flags = Effects(advection=True).kernel_flags()
-    on = build_kernels(**dict(flags, terms=("quadratic_drag",)), dtype=wp.float64, n_cells=16)[0]
-    off = build_kernels(**flags, dtype=wp.float64, n_cells=16)[0]
+    on = build_kernels(KernelSpec(flags.but(terms=("quadratic_drag",)), dtype=wp.float64, n_cells=16))[0]
+    off = build_kernels(KernelSpec(flags, dtype=wp.float64, n_cells=16))[0]
     assert "quadratic_drag" in _generated(on) and "quadratic_drag" not in _generated(off)
 
 

@@ -35,8 +35,7 @@ def test_effect_has_its_kernel_module_and_a_compile_time_switch(name):
     src = inspect.getsource(step)
     stem = Path(module).stem
     assert re.search(rf"^from \.{stem} import ", src, flags=re.M), f"kernels/step.py does not import {module}"
-    assert name in inspect.signature(step.build_terms).parameters
-    assert name in step.FLAG_NAMES
+    assert name in step.FLAG_NAMES and hasattr(step.Flags(), name)
     body = inspect.getsource(step.build_terms)
     assert re.search(rf"wp\.static\([^)]*\b{name}\b", body), f"build_terms never switches on {name}"
 

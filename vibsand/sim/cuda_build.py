@@ -80,40 +80,36 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
     """Compile one kernel variant for `arch` and read its resources; keep_cubin: add the CUBIN's path."""
     import warp as wp
 
-    from vibsand.kernels.chunked import build_chunked_kernel
-    from vibsand.kernels.loop import build_kernels
-    from vibsand.kernels.tiled import build_tiled_kernel
+    from vibsand.kernels.spec import KernelSpec
+    from vibsand.sim.forms import FORMS
     from vibsand.sim.params import PAPER_OSCILLON, ParamTable
     from vibsand.sim.solver import Effects, kernel_flags
 
     # the benchmark's case: planar, periodic, all six effects, the paper's parameters (p1 = p2 = 1)
     flags = kernel_flags(Effects.oscillon(), ParamTable(dict(PAPER_OSCILLON)))
     dtype = wp.float32 if precision == "float32" else wp.float64
-    if kernel == "tiled":
-        k = build_tiled_kernel(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order,
-                               max_registers=max_registers)
-        k.module.options["block_dim"] = block_dim
-    elif kernel == "chunked":      # block_dim is the cells per lane K here; the block has N / K lanes
-        k = build_chunked_kernel(**flags, dtype=dtype, n_cells=cells, cells_per_lane=block_dim, fast_math=fast_math,
-                                 time_order=time_order, max_registers=max_registers)
-        k.module.options["block_dim"] = cells // block_dim
-    else:
-        k, _ = build_kernels(**flags, dtype=dtype, n_cells=cells, fast_math=fast_math, time_order=time_order)
+    form = FORMS[kernel]
+    # block_dim is the threads per block of the tiled form and the cells per lane K of the chunked one
+    spec = form.spec(KernelSpec(flags, dtype=dtype, n_cells=cells, time_order=time_order, fast_math=fast_math,
+                                max_registers=max_registers), on_cuda=True, cells_per_lane=block_dim)
+    k = form.build(spec)
+    lanes = form.lanes(spec, on_cuda=True, block_dim=block_dim) if form.blocks else 128
+    if form.blocks:
+        k.module.options["block_dim"] = lanes
     t0 = time.perf_counter()
     paths = wp.compile_aot_module(k.module, arch=arch, module_dir=tempfile.mkdtemp(prefix="vibsand-cubin-"),
                                   use_ptx=False)
     compile_s = time.perf_counter() - t0
     cubin = [p for p in paths if Path(p).suffix == ".cubin"] or list(paths)
     attrs = cubin_attributes(Path(cubin[0]).read_bytes())
-    tiles = int(k.adj.get_total_required_shared()) if kernel != "loop" else 0
+    tiles = int(k.adj.get_total_required_shared()) if form.blocks else 0
     shared = tiles + attrs["static_shared_bytes"]
-    lanes = dict(tiled=block_dim, chunked=cells // max(block_dim, 1)).get(kernel, 128)
     rec = dict(kernel=kernel, precision=precision, cells=cells, block_dim=lanes,
                max_registers=max_registers, fast_math=fast_math, time_order=time_order, arch=arch,
                registers=attrs["registers"], frame_bytes=attrs["frame_bytes"], tile_shared_bytes=tiles,
                shared_bytes=shared, compile_s=round(compile_s, 2))
-    if kernel == "chunked":
-        rec["cells_per_lane"] = block_dim
+    if spec.cells_per_lane:
+        rec["cells_per_lane"] = spec.cells_per_lane
     if keep_cubin:
         rec["cubin"] = str(cubin[0])
     if arch == 90:

@@ -14,7 +14,6 @@ order are described in ``vibsand.kernels.step``.
 """
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +25,7 @@ from vibsand.sim.params import ParamTable
 from vibsand.sim.recorders import ProgressRecorder, WindowRecorder, check_recorders
 from vibsand.sim.tableau import TIME_ORDERS
 from vibsand.sim.terms import registered as registered_terms
-from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, KERNEL_CHOICES, STATUS_NAMES
+from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES, is_cuda
 from vibsand.sim.warp_setup import warp as _wp  # Warp started once, quietly (vibsand.sim.warp_setup)
 
 __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES", "check_kernel_form"]
@@ -91,19 +90,13 @@ class Effects:
         """The built-in effects switched on (the store's effect bits); registered terms: ``terms``."""
         return tuple(n for n in EFFECT_NAMES if getattr(self, n))
 
-    def kernel_flags(self) -> dict:
-        """The flags a kernel builder takes: one per effect, radial, periodic and the registered terms."""
-        flags = {n: bool(getattr(self, n)) for n in EFFECT_NAMES}
-        flags["radial"] = self.geometry == "radial"
-        flags["periodic"] = self.boundary == "periodic"
-        flags["terms"] = self.terms
-        return flags
+    def kernel_flags(self):
+        """The kernels' ``Flags`` (``vibsand.kernels.spec``) of this effect set: one per effect, radial,
+        periodic and the registered terms."""
+        from vibsand.kernels.spec import Flags
 
-
-@contextlib.contextmanager
-def _no_copy(kernel, block_dim=None):
-    """The kernel itself (CUDA launches, and the chunked kernel's single-threaded CPU tests)."""
-    yield kernel
+        return Flags(**{n: getattr(self, n) for n in EFFECT_NAMES}, radial=self.geometry == "radial",
+                     periodic=self.boundary == "periodic", terms=self.terms)
 
 
 @dataclass
@@ -140,7 +133,7 @@ def has_unit_metric(params) -> np.ndarray:
     return np.asarray(params["alpha"]) == 1.0
 
 
-def kernel_flags(effects: Effects, params) -> dict:
+def kernel_flags(effects: Effects, params):
     """The kernels' compile-time flags for `params` (a ParamTable) with `effects`: the effect set,
     the geometry, ``unit_exponents`` (every member has p1 = p2 = 1; only with height diffusion) and
     ``alpha_metric`` (a radial layer with some member's alpha != 1).
@@ -151,36 +144,14 @@ def kernel_flags(effects: Effects, params) -> dict:
 
     check_alpha(params["alpha"], effects.geometry)
     metric = ~has_unit_metric(params)
-    return dict(effects.kernel_flags(), unit_exponents=unit, alpha_metric=bool(metric.any()))
+    return effects.kernel_flags().but(unit_exponents=unit, alpha_metric=bool(metric.any()))
 
 
 def check_kernel_form(kernel: str, device: str) -> str:
-    """numerics.kernel against the device it is to run on (InputError naming numerics.kernel): one of
-    KERNEL_CHOICES, and "chunked" only on CUDA or with Warp's config.enable_cpu_blocks (the tests' CPU
-    form). The runner asks it before it opens an output, the ensemble again when it builds."""
-    check_choice("numerics.kernel", kernel, KERNEL_CHOICES)
-    if kernel == "chunked" and not str(device).startswith("cuda") and not _wp().config.enable_cpu_blocks:
-        raise InputError("numerics.kernel", "chunked", "runs on CUDA; on the CPU only with Warp's "
-                         "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
-    return kernel
+    """numerics.kernel against the device it is to run on (``vibsand.sim.forms.check_form``)."""
+    from vibsand.sim.forms import check_form
 
-
-def default_cells_per_lane(n_cells: int) -> int:
-    """Cells per lane K of the chunked kernel: the largest of 16, 8, 4, 2 that divides N and leaves
-    at least 32 lanes (a whole warp per member), else the smallest that divides N; 0 where none
-    does (N odd, or more than 1024 lanes). Measured at N = 512 in float32 on an H100 and an H200
-    (docs/performance.md): K = 16 (one warp) fastest, then 8, then 4."""
-    ks = [k for k in (16, 8, 4, 2) if n_cells % k == 0 and n_cells // k <= 1024]
-    wide = [k for k in ks if n_cells // k >= 32]
-    return wide[0] if wide else (ks[-1] if ks else 0)
-
-
-def default_block_dim(n_cells: int) -> int:
-    """Threads per block of the CUDA tiled kernel: the largest divisor of N up to 256, whole warps first."""
-    for bd in range(256, 31, -32):
-        if n_cells % bd == 0:
-            return bd
-    return max(d for d in range(1, min(n_cells, 256) + 1) if n_cells % d == 0)
+    return check_form(kernel, device)
 
 
 class Ensemble:
@@ -220,7 +191,7 @@ class Ensemble:
                 16k x 512 (docs/reliability.md, docs/performance.md); float64 not measured
     max_registers  CUDA tiled and chunked kernels: cap on registers per thread (0: the compiler's
                 choice, else 16-255); trades spills for more resident blocks per multiprocessor
-    cells_per_lane chunked kernel only: K contiguous cells per lane (0: ``default_cells_per_lane``);
+    cells_per_lane chunked kernel only: K contiguous cells per lane (0: ``vibsand.sim.forms.default_cells_per_lane``);
                 K >= 2 divides N, and the block has N / K <= 1024 lanes
     """
 
@@ -239,86 +210,82 @@ class Ensemble:
         check_choice("numerics.precision", precision, ("float32", "float64"))
         check_choice("drive", drive, ("ball", "delta"))
         check_choice("initial.kind", ic, tuple(IC_KINDS))
+        check_choice("numerics.time_order", time_order, TIME_ORDERS)
         if drive == "delta" and effects.contact:
             raise InputError("effects", "contact", "the delta drive has no contact phase; drop 'contact' or use drive = 'ball'")
-        wp = _wp()
-        from vibsand.kernels.integrator import N_SCRATCH
-        from vibsand.kernels.loop import build_kernels
-        from vibsand.kernels.step import NPAR, P
-
-        self.wp = wp
-        self.params = params
-        self.effects = effects
-        self.n = n_cells
-        self.m = params.size
-        self.device = device
-        self.precision = precision
-        self.drive = drive
+        self.wp = wp = _wp()
+        self.params, self.effects, self.n, self.m = params, effects, n_cells, params.size
+        self.device, self.precision, self.drive, self.ball_seed = device, precision, drive, ball_seed
         self.dtype = wp.float32 if precision == "float32" else wp.float64
         self.np_dtype = np.float32 if precision == "float32" else np.float64
-        check_choice("numerics.time_order", time_order, TIME_ORDERS)
-        self.time_order = int(time_order)
-        self.fast_math = bool(fast_math)
-        self.max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
-        self.kernel_flags = kernel_flags(effects, params)
-        self.advance_kernel, self.init_kernel = build_kernels(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
-                                                              time_order=self.time_order, fast_math=self.fast_math)
-        check_kernel_form(kernel, device)
-        from vibsand.kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch_copy, tile_memory_bytes
-
-        self.on_cuda = on_cuda = str(device).startswith("cuda")
-        # the kernel a tiled launch runs: on the CPU a copy no other thread is launching (cpu_launch_copy)
-        self._tiled_launch = _no_copy if on_cuda else cpu_launch_copy
-        # the CPU runs a block as one lane: its tiled build is the vectorisable one-lane form
-        need = tile_memory_bytes(n_cells, np.dtype(self.np_dtype).itemsize, one_lane=not on_cuda)
-        room = wp.get_device(device).max_shared_memory_per_block if on_cuda else CPU_TILE_ARENA
-        if kernel == "auto":
-            if on_cuda and default_cells_per_lane(n_cells):
-                kernel = "chunked"
-            else:
-                kernel = "tiled" if need <= room else "loop"
-        elif kernel == "tiled" and need > room:
-            raise InputError("numerics.kernel", kernel, f"the tiled kernel needs {need} bytes of tile memory per member "
-                             f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
-        self.kernel = kernel
-        self.block_dim = int(block_dim) if block_dim else default_block_dim(n_cells)
-        if kernel == "chunked":
-            self._build_chunked(cells_per_lane)
-        if kernel == "tiled":
-            if on_cuda and n_cells % self.block_dim != 0:
-                raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n_cells}")
-
-            self.tiled_kernel = build_tiled_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n_cells,
-                                                   time_order=self.time_order, fast_math=self.fast_math,
-                                                   max_registers=self.max_registers, one_lane=not on_cuda,
-                                                   vector_math=not on_cuda and bool(vector_math))
+        self.on_cuda = is_cuda(device)
+        self._build(kernel, time_order=time_order, fast_math=fast_math, max_registers=max_registers,
+                    block_dim=block_dim, vector_math=vector_math, cells_per_lane=cells_per_lane)
         self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
         if self.seeds.size != self.m:
             raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
         if (self.seeds < 0).any() or (self.seeds >= 2**31).any():
             raise InputError("seeds", int(self.seeds[(self.seeds < 0) | (self.seeds >= 2**31)][0]), "allowed range is [0, 2^31)")
-        par = np.zeros((self.m, NPAR), dtype=np.float64)
-        for name, col in P.items():
-            if name == "ic_kind":
-                par[:, col] = IC_KINDS[ic]
-            else:
-                par[:, col] = params[name]
-        self._par_host = par
-        self.ball_seed = ball_seed
+        self._par_host = self._parameter_table(ic)
         self.schedule = self._make_schedule()
         self.period = 0
-        d, m, n, F = device, self.m, n_cells, self.dtype
-        z = lambda: wp.zeros((m, n), dtype=F, device=d)  # noqa: E731
-        self.h, self.v, self.hp1, self.hp2 = z(), z(), z(), z()
-        # scratch rows of the loop kernel; the tiled and chunked ones keep theirs on chip
-        self.scratch = wp.zeros((m, N_SCRATCH, n) if self.kernel == "loop" else (1, 1, 1), dtype=F, device=d)
-        self.par = wp.array(par, dtype=wp.float64, device=d)
-        period_T = 2.0 * np.pi / params["omega"]
+        self._allocate()
+        self._start(ic, initial)
+
+    def _build(self, kernel: str, *, time_order: int, fast_math: bool, max_registers: int, block_dim: int,
+               vector_math: bool, cells_per_lane: int) -> None:
+        """The spec, the form (``vibsand.sim.forms``) and the kernels: the form's advance kernel and the init kernel."""
+        from vibsand.kernels.spec import KernelSpec
+        from vibsand.kernels.step import build_terms
+        from vibsand.sim.forms import choose_form, default_block_dim
+
+        n = self.n
+        max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
+        self.kernel_form = choose_form(kernel, self.device, n, np.dtype(self.np_dtype).itemsize, self.precision)
+        self.kernel = self.kernel_form.name
+        base = KernelSpec(kernel_flags(self.effects, self.params), dtype=self.dtype, n_cells=n, time_order=time_order,
+                          fast_math=fast_math, max_registers=max_registers)
+        self.spec = self.kernel_form.spec(base, on_cuda=self.on_cuda, vector_math=vector_math,
+                                          cells_per_lane=cells_per_lane)
+        self.kernel_flags = self.spec.flags.asdict()
+        self.time_order, self.fast_math, self.max_registers = self.spec.time_order, fast_math, max_registers
+        self.cells_per_lane = self.spec.cells_per_lane
+        self.block_dim = int(block_dim) if block_dim else default_block_dim(n)
+        if self.kernel_form.blocks and not self.kernel_form.cpu_blocks and self.on_cuda and n % self.block_dim:
+            raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n}")
+        self.step_kernel = self.kernel_form.build(self.spec)       # the kernel a launch runs
+        self.init_kernel = build_terms(self.spec.flags, self.dtype)["init"]
+        # the executable a launch takes: on the CPU a tiled launch gets a copy no other thread is launching
+        self._copies = self.kernel_form.copies(self.on_cuda)
+
+    def _parameter_table(self, ic: str) -> np.ndarray:
+        """par (M, NPAR) float64: every member's parameters in the kernels' columns (``kernels.step.P``)."""
+        from vibsand.kernels.step import NPAR, P
+
+        par = np.zeros((self.m, NPAR), dtype=np.float64)
+        for name, col in P.items():
+            par[:, col] = IC_KINDS[ic] if name == "ic_kind" else self.params[name]
+        return par
+
+    def _allocate(self) -> None:
+        """The device arrays: state, the previous stages, scratch rows (the loop form only), parameters, time,
+        contact, status and step counts."""
+        from vibsand.kernels.integrator import N_SCRATCH
+
+        wp, d, m, n, F = self.wp, self.device, self.m, self.n, self.dtype
+        self.h, self.v, self.hp1, self.hp2 = (wp.zeros((m, n), dtype=F, device=d) for _ in range(4))
+        self.scratch = wp.zeros((m, N_SCRATCH, n) if self.kernel_form.scratch else (1, 1, 1), dtype=F, device=d)
+        self.par = wp.array(self._par_host, dtype=wp.float64, device=d)
+        period_T = 2.0 * np.pi / self.params["omega"]
         self.t_state = wp.array(self.strobe_phase * period_T, dtype=wp.float64, device=d)
         self.contact_state = wp.array(self._contact_at(self.strobe_phase), dtype=wp.int32, device=d)
         self.status = wp.zeros(m, dtype=wp.int32, device=d)
         self.steps = wp.zeros(m, dtype=wp.int32, device=d)
         self.total_steps = np.zeros(m, dtype=np.int64)
+
+    def _start(self, ic: str, initial) -> None:
+        """The initial state: a given (h, v) copied in, then the init kernel (the seeded IC and noise)."""
+        wp, d, m, n = self.wp, self.device, self.m, self.n
         if ic == "given":
             if initial is None:
                 raise InputError("initial", None, "ic = 'given' needs initial = (h, v), each (M, N)")
@@ -340,21 +307,6 @@ class Ensemble:
         e = self.effects
         eff = ", ".join(e.enabled + e.terms) or "no effects"
         return f"{e.geometry} {e.boundary}, {eff}, {self.n} cells, {self.precision}"
-
-    def _build_chunked(self, cells_per_lane: int) -> None:
-        from vibsand.kernels.chunked import build_chunked_kernel, chunk_lanes
-
-        n = self.n
-        k = int(cells_per_lane) if cells_per_lane else default_cells_per_lane(n)
-        try:
-            self.block_dim = chunk_lanes(n, k)
-        except ValueError as e:
-            raise InputError("numerics.cells_per_lane", k, str(e)) from None
-        self.cells_per_lane = k
-        self.tiled_kernel = build_chunked_kernel(**self.kernel_flags, dtype=self.dtype, n_cells=n, cells_per_lane=k,
-                                                 time_order=self.time_order, fast_math=self.fast_math,
-                                                 max_registers=self.max_registers)
-        self._tiled_launch = _no_copy   # (a CPU test run is single-threaded)
 
     # -- drive -------------------------------------------------------------------------
     def _make_schedule(self) -> Schedule:
@@ -382,16 +334,11 @@ class Ensemble:
 
     # -- time stepping -------------------------------------------------------------------
     @property
-    def step_kernel(self):
-        """The advance kernel a launch runs: the chunked or tiled kernel, else the loop kernel."""
-        return self.tiled_kernel if self.kernel in ("tiled", "chunked") else self.advance_kernel
-
-    @property
     def launch_block_dim(self) -> int:
-        """Threads per block the tiled kernel is launched with: block_dim on CUDA, 1 on the CPU
-        (which runs a block as one lane; a wider block only makes Warp clear its tile arena).
-        The chunked kernel always runs N / K lanes (on the CPU as cooperative fibers)."""
-        return self.block_dim if self.on_cuda or self.kernel == "chunked" else 1
+        """Threads per block a launch gives the form (``KernelForm.lanes``): the tiled kernel's block_dim on
+        CUDA and 1 on the CPU (which runs a block as one lane), the chunked kernel's N / K lanes (on the CPU as
+        cooperative fibers), 1 for the loop kernel (a thread a member)."""
+        return self.kernel_form.lanes(self.spec, on_cuda=self.on_cuda, block_dim=self.block_dim)
 
     def _launch(self, ev, periods: int, n_snap: int):
         """One kernel launch over the events `ev`: (obs, snap_h, snap_v) as Warp arrays."""
@@ -410,16 +357,12 @@ class Ensemble:
         inputs = [self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state, self.status,
                   self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, self.scratch,
                   float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION]
-        if self.kernel in ("tiled", "chunked"):
-            bd = self.launch_block_dim
-            # the compile note first: on the CPU the first thread's copy is the kernel itself, loaded (and
-            # compiled, once) inside cpu_launch_copy; a busy kernel's copies load the same binary
-            with compiling(self.tiled_kernel, d, f"{self.kernel} step ({self._build_label()})", bd), \
-                    self._tiled_launch(self.tiled_kernel, bd) as kernel:
-                wp.launch_tiled(kernel, dim=[m], inputs=inputs, block_dim=bd, device=d)
-        else:
-            with compiling(self.advance_kernel, d, f"loop step ({self._build_label()})"):
-                wp.launch(self.advance_kernel, dim=(m, 1), inputs=inputs, device=d)
+        bd = self.launch_block_dim
+        # the compile note first: on the CPU the first thread's copy is the kernel itself, loaded (and
+        # compiled, once) inside cpu_launch_copy; a busy kernel's copies load the same binary
+        with compiling(self.step_kernel, d, f"{self.kernel} step ({self._build_label()})",
+                       bd if self.kernel_form.blocks else None), self._copies(self.step_kernel, bd) as kernel:
+            self.kernel_form.launch(kernel, m, inputs, block_dim=bd, device=d)
         return obs, snap_h, snap_v
 
     def advance_fraction(self, fraction: float) -> None:
