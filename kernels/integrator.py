@@ -32,6 +32,7 @@ in registers, K cells per lane (the chunked kernel). Every form calls the same
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -102,15 +103,47 @@ def stage_mix(dtype, a: float, commit: bool):
     return wp.func(inline=True, name=f"stage_mix_{tag}")(mix), tag
 
 
+@functools.lru_cache(maxsize=None)
+def launch_structs(dtype) -> tuple:
+    """(Layer, Events, Outputs, Controls): the ``wp.struct``s an ``advance`` kernel of precision `dtype` takes,
+    inputs apart from outputs (as warp.sim's Model and State):
+
+    Layer     the members' state and bookkeeping, read and written: h, v (M, N) (h - 1 and v), hp1, hp2 (M, N)
+              the two previous samples (observables), t (M,) time, contact (M,) in contact with the plate,
+              status (M,) (0 running), steps (M,) steps of the launch
+    Events    the launch's drive events, read: t, kind, val, slot (M, E) and count (M,) (``theory.drive``)
+    Outputs   what the launch records, written: obs (M, P, NOBS) samples, snap_h, snap_v (M, S, N) snapshots
+    Controls  the scalars: safety (the time-step factor), thr (the excitation threshold), floor_frac (the
+              step-size floor as a fraction of a period)
+    """
+    F = dtype
+    tag = "F32" if dtype == wp.float32 else "F64"
+
+    def struct(name: str, fields: dict):
+        return wp.struct(type(f"{name}{tag}", (), {"__annotations__": fields, "__module__": __name__,
+                                                     "__qualname__": f"{name}{tag}"}))
+
+    layer = struct("Layer", {"h": wp.array2d(dtype=F), "v": wp.array2d(dtype=F), "hp1": wp.array2d(dtype=F),
+                             "hp2": wp.array2d(dtype=F), "t": wp.array(dtype=wp.float64),
+                             "contact": wp.array(dtype=wp.int32), "status": wp.array(dtype=wp.int32),
+                             "steps": wp.array(dtype=wp.int32)})
+    events = struct("Events", {"t": wp.array2d(dtype=wp.float64), "kind": wp.array2d(dtype=wp.int32),
+                               "val": wp.array2d(dtype=wp.float64), "slot": wp.array2d(dtype=wp.int32),
+                               "count": wp.array(dtype=wp.int32)})
+    outputs = struct("Outputs", {"obs": wp.array3d(dtype=wp.float64), "snap_h": wp.array3d(dtype=F),
+                                 "snap_v": wp.array3d(dtype=F)})
+    controls = struct("Controls", {"safety": wp.float64, "thr": wp.float64, "floor_frac": wp.float64})
+    return layer, events, outputs, controls
+
+
 def build_advance(form: Form, *, flags: Flags, dtype, time_order: int, module_options: dict,
                   max_registers: int = 0, name: str = "advance", grid_stride: bool = True):
     """The ``advance`` kernel of one form: the stage and event loop, written once.
 
     flags: the ``spec.Flags`` of ``step.build_terms``; time_order selects the tableau. Launch
     "rows" with ``wp.launch(dim=(M, 1))``, the others with ``wp.launch_tiled(dim=[M],
-    block_dim=...)``, with the arguments (h, v, hp1, hp2, par, t_state, contact_state,
-    status, steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, scratch,
-    safety, thr, floor_frac); scratch is (M, N_SCRATCH, N) for "rows" and unused otherwise.
+    block_dim=...)``, with the arguments (layer, par, events, outputs, scratch, controls): the structs of
+    ``launch_structs(dtype)``, par (M, NPAR) and scratch (M, N_SCRATCH, N) for "rows" (unused otherwise).
     """
     if form.storage not in STORAGE:
         raise ValueError(f"storage must be one of {STORAGE}")
@@ -135,19 +168,15 @@ def build_advance(form: Form, *, flags: Flags, dtype, time_order: int, module_op
         VecK = Edge1 = Edge2 = F
         XB = 1
 
-    def advance(
-        h: wp.array2d(dtype=F), v: wp.array2d(dtype=F),
-        hp1: wp.array2d(dtype=F), hp2: wp.array2d(dtype=F),
-        par: wp.array2d(dtype=wp.float64),
-        t_state: wp.array(dtype=wp.float64), contact_state: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32), steps: wp.array(dtype=wp.int32),
-        ev_t: wp.array2d(dtype=wp.float64), ev_kind: wp.array2d(dtype=wp.int32),
-        ev_val: wp.array2d(dtype=wp.float64), ev_slot: wp.array2d(dtype=wp.int32),
-        n_ev: wp.array(dtype=wp.int32),
-        obs: wp.array3d(dtype=wp.float64), snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F),
-        scratch: wp.array3d(dtype=F),
-        safety: wp.float64, thr: wp.float64, floor_frac: wp.float64,
-    ):
+    Layer, Events, Outputs, Controls = launch_structs(dtype)
+
+    def advance(layer: Layer, par: wp.array2d(dtype=wp.float64), events: Events, outputs: Outputs,
+                scratch: wp.array3d(dtype=F), controls: Controls):
+        h, v, hp1, hp2 = layer.h, layer.v, layer.hp1, layer.hp2
+        t_state, contact_state, status, steps = layer.t, layer.contact, layer.status, layer.steps
+        ev_t, ev_kind, ev_val, ev_slot, n_ev = events.t, events.kind, events.val, events.slot, events.count
+        obs, snap_h, snap_v = outputs.obs, outputs.snap_h, outputs.snap_v
+        safety, thr, floor_frac = controls.safety, controls.thr, controls.floor_frac
         m, lane = wp.tid()
         if status[m] != 0:
             if lane == 0:
@@ -267,6 +296,10 @@ def build_advance(form: Form, *, flags: Flags, dtype, time_order: int, module_op
             contact_state[m] = in_contact
             steps[m] = count
 
+    # the struct types are locals of this factory: give Warp the annotations as objects, not the strings this
+    # module's ``from __future__ import annotations`` makes of them
+    advance.__annotations__ = {"layer": Layer, "par": wp.array2d(dtype=wp.float64), "events": Events,
+                               "outputs": Outputs, "scratch": wp.array3d(dtype=F), "controls": Controls}
     advance.__name__ = name
     advance.__qualname__ = name
     # forward only (no adjoint code to compile); fast_math and the register cap reach the CUDA build only

@@ -154,6 +154,14 @@ def check_kernel_form(kernel: str, device: str) -> str:
     return check_form(kernel, device)
 
 
+def _struct(cls, **fields):
+    """An instance of the ``wp.struct`` `cls` with `fields` set."""
+    s = cls()
+    for k, val in fields.items():
+        setattr(s, k, val)
+    return s
+
+
 class Ensemble:
     """M layers with one effect set, advanced together on one device.
 
@@ -235,6 +243,7 @@ class Ensemble:
     def _build(self, kernel: str, *, time_order: int, fast_math: bool, max_registers: int, block_dim: int,
                vector_math: bool, cells_per_lane: int) -> None:
         """The spec, the form (``vibsand.sim.forms``) and the kernels: the form's advance kernel and the init kernel."""
+        from vibsand.kernels.integrator import launch_structs
         from vibsand.kernels.spec import KernelSpec
         from vibsand.kernels.step import build_terms
         from vibsand.sim.forms import choose_form, default_block_dim
@@ -255,6 +264,7 @@ class Ensemble:
             raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n}")
         self.step_kernel = self.kernel_form.build(self.spec)       # the kernel a launch runs
         self.init_kernel = build_terms(self.spec.flags, self.dtype)["init"]
+        self._structs = launch_structs(self.dtype)                 # (Layer, Events, Outputs, Controls)
         # the executable a launch takes: on the CPU a tiled launch gets a copy no other thread is launching
         self._copies = self.kernel_form.copies(self.on_cuda)
 
@@ -340,6 +350,11 @@ class Ensemble:
         cooperative fibers), 1 for the loop kernel (a thread a member)."""
         return self.kernel_form.lanes(self.spec, on_cuda=self.on_cuda, block_dim=self.block_dim)
 
+    def _layer(self):
+        """The members' state and bookkeeping arrays as the kernels' ``Layer`` struct."""
+        return _struct(self._structs[0], h=self.h, v=self.v, hp1=self.hp1, hp2=self.hp2, t=self.t_state,
+                       contact=self.contact_state, status=self.status, steps=self.steps)
+
     def _launch(self, ev, periods: int, n_snap: int):
         """One kernel launch over the events `ev`: (obs, snap_h, snap_v) as Warp arrays."""
         wp = self.wp
@@ -354,9 +369,11 @@ class Ensemble:
         obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
-        inputs = [self.h, self.v, self.hp1, self.hp2, self.par, self.t_state, self.contact_state, self.status,
-                  self.steps, ev_t, ev_kind, ev_val, ev_slot, n_ev, obs, snap_h, snap_v, self.scratch,
-                  float(self.safety), float(self.excite_threshold), DT_FLOOR_FRACTION]
+        inputs = [self._layer(), self.par, _struct(self._structs[1], t=ev_t, kind=ev_kind, val=ev_val, slot=ev_slot,
+                                                   count=n_ev),
+                  _struct(self._structs[2], obs=obs, snap_h=snap_h, snap_v=snap_v), self.scratch,
+                  _struct(self._structs[3], safety=float(self.safety), thr=float(self.excite_threshold),
+                          floor_frac=DT_FLOOR_FRACTION)]
         bd = self.launch_block_dim
         # the compile note first: on the CPU the first thread's copy is the kernel itself, loaded (and
         # compiled, once) inside cpu_launch_copy; a busy kernel's copies load the same binary
