@@ -24,51 +24,44 @@ from ..vocabulary import EFFECT_NAMES
 __all__ = ["Flags", "KernelSpec", "FLAG_NAMES"]
 
 
-@dataclass(frozen=True)
-class Flags:
-    """The compile-time flags of ``step.build_terms`` (every one False or empty by default).
+def _check_flags(self) -> None:
+    for f in dataclasses.fields(self):
+        if f.name != "terms":
+            object.__setattr__(self, f.name, bool(getattr(self, f.name)))
+    object.__setattr__(self, "terms", tuple(self.terms))
+    if self.radial and self.periodic:
+        raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")
+    if self.alpha_metric and not self.radial:
+        raise ValueError("alpha_metric is the radial layer's metric exponent; a planar layer has none")
 
-    height_diffusion ... advection  the built-in effects (``vibsand.vocabulary.EFFECT_NAMES``)
-    radial, periodic                the geometry and boundary (a radial layer has a wall)
-    unit_exponents                  every member has p1 = p2 = 1: the height law without pow()
-    alpha_metric                    a radial layer whose members carry their own metric exponent alpha
-    terms                           names of registered velocity terms (``vibsand.sim.terms``), in order
-    """
 
-    height_diffusion: bool = False
-    repose: bool = False
-    fluidization: bool = False
-    saturation: bool = False
-    contact: bool = False
-    advection: bool = False
-    radial: bool = False
-    periodic: bool = False
-    unit_exponents: bool = False
-    alpha_metric: bool = False
-    terms: tuple = field(default=())
+def _asdict(self) -> dict:
+    """{name: value} over FLAG_NAMES (what ``Ensemble.kernel_flags`` shows)."""
+    return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            if f.name != "terms":
-                object.__setattr__(self, f.name, bool(getattr(self, f.name)))
-        object.__setattr__(self, "terms", tuple(self.terms))
-        if self.radial and self.periodic:
-            raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")
-        if self.alpha_metric and not self.radial:
-            raise ValueError("alpha_metric is the radial layer's metric exponent; a planar layer has none")
 
-    def asdict(self) -> dict:
-        """{name: value} over FLAG_NAMES (what ``Ensemble.kernel_flags`` shows)."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+def _but(self, **changes):
+    """These flags with `changes` applied."""
+    return dataclasses.replace(self, **changes)
 
-    def but(self, **changes) -> Flags:
-        """These flags with `changes` applied."""
-        return dataclasses.replace(self, **changes)
 
+#: The compile-time flags of ``step.build_terms`` (every one False or empty by default), a frozen dataclass whose
+#: fields are the built-in effects (``vibsand.vocabulary.EFFECT_NAMES``, defined there once), then radial and
+#: periodic (the geometry and boundary; a radial layer has a wall), unit_exponents (every member has p1 = p2 = 1:
+#: the height law without pow()), alpha_metric (a radial layer whose members carry their own metric exponent
+#: alpha) and terms (names of registered velocity terms, ``vibsand.sim.terms``, in order).
+Flags = dataclasses.make_dataclass(
+    "Flags",
+    [(n, bool, False) for n in (*EFFECT_NAMES, "radial", "periodic", "unit_exponents", "alpha_metric")]
+    + [("terms", tuple, field(default=()))],
+    frozen=True,
+    namespace={"__post_init__": _check_flags, "asdict": _asdict, "but": _but,
+               "__doc__": "The compile-time flags of ``step.build_terms``: the effects, radial, periodic, "
+                          "unit_exponents, alpha_metric, terms (see ``vibsand.kernels.spec``)."})
+Flags.__module__ = __name__
 
 #: the flags' names, the effects first (``vibsand.vocabulary.EFFECT_NAMES``)
 FLAG_NAMES = tuple(f.name for f in dataclasses.fields(Flags))
-assert FLAG_NAMES[:len(EFFECT_NAMES)] == tuple(EFFECT_NAMES)
 
 
 @dataclass(frozen=True)
