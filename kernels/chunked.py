@@ -29,8 +29,6 @@ from .integrator import Form, build_advance, stage_mix
 from .spec import Flags, KernelSpec
 from .step import STEP_TERMS, build_terms
 
-
-
 MAX_LANES = 1024      # threads per block (CUDA's limit, and Warp's for cooperative CPU blocks)
 
 
@@ -43,7 +41,7 @@ def chunk_lanes(n_cells: int, cells_per_lane: int) -> int:
     return n_cells // k
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_chunked_kernel(spec: KernelSpec):
     """The chunked ``advance`` kernel for one ``KernelSpec``: its effect set, precision, grid size N, time
     scheme and K = ``cells_per_lane`` (>= 2; the tiled form's options are not read).

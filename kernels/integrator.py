@@ -33,16 +33,23 @@ in registers, K cells per lane (the chunked kernel). Every form calls the same
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import warp as wp
 
-from .step import (
-    EV_KICK_C, EV_STROBE_C, EV_TAKEOFF_C, I_GAMMA, I_OMEGA, ST_STALLED_C, build_terms,
-)
-from .spec import Flags
 from ..sim.tableau import tableau
+from .spec import Flags
+from .step import (
+    EV_KICK_C,
+    EV_STROBE_C,
+    EV_TAKEOFF_C,
+    I_GAMMA,
+    I_OMEGA,
+    ST_STALLED_C,
+    build_terms,
+)
 
 STORAGE = ("rows", "tiles", "chunks")
 N_SCRATCH = 8     # rows of the "rows" form's per-member scratch: h1, v1, flux, rhs_v, theta, sigma, D2, rates
@@ -103,7 +110,7 @@ def stage_mix(dtype, a: float, commit: bool):
     return wp.func(inline=True, name=f"stage_mix_{tag}")(mix), tag
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def launch_structs(dtype) -> tuple:
     """(Layer, Events, Outputs, Controls): the ``wp.struct``s an ``advance`` kernel of precision `dtype` takes,
     inputs apart from outputs (as warp.sim's Model and State):

@@ -7,14 +7,13 @@ the tiled kernel's, bit for bit.
 """
 import functools
 
-
 from .integrator import build_advance
 from .spec import KernelSpec
 from .step import build_terms
 from .walk import build_walk_form
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_kernels(spec: KernelSpec):
     """Return (advance, init): the per-member loop kernels for one ``KernelSpec`` (its flags, precision,
     grid size N, time scheme and fast_math; the tiled and chunked options are not read).

@@ -40,6 +40,9 @@ from typing import Any
 
 import warp as wp
 
+from ..sim.params import PARAM_COLUMNS
+from ..sim.terms import kernel_func
+from ..vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 from .advection import hybrid_viscosity, velocity_advection
 from .contact import contact_acceleration
 from .diffusion import height_law, linear_height_law
@@ -49,9 +52,6 @@ from .kick import kicked_velocity
 from .repose import repose_friction
 from .saturation import saturated_slope
 from .spec import FLAG_NAMES, Flags
-from ..sim.params import PARAM_COLUMNS
-from ..sim.terms import kernel_func
-from ..vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 
 # columns of the per-member parameter table par[M, NPAR] (float64), derived from params.SPECS
 PARAM_NAMES = PARAM_COLUMNS
@@ -80,7 +80,7 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
 STEP_TERMS = ("Coefficients", "coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
               "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_terms(flags: Flags, dtype=wp.float32):
     """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set
     (``spec.Flags``; a False flag's term is absent from the generated code).
@@ -436,7 +436,7 @@ def build_terms(flags: Flags, dtype=wp.float32):
                 kicked=kicked, stage_gamma=stage_gamma, observe=observe, init=init)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_perturb(dtype=wp.float32):
     """Kernel adding mass-neutral seeded noise to h: h += a (u - mean(u)), u uniform in [-1, 1]."""
     F = dtype

@@ -33,7 +33,6 @@ from .integrator import build_advance
 from .spec import KernelSpec
 from .walk import build_walk_form
 
-
 N_TILES = 9                 # h, v, h1, v1, flux, rhs_v, theta, sigma, D2 (the one-lane form adds the face rates)
 CPU_TILE_ARENA = 256 * 1024  # Warp's fixed CPU shared-memory arena per block (WP_MAX_CPU_SHARED)
 TILE_SCRATCH = 4096          # the block reductions' scratch and alignment, with room to spare
@@ -45,7 +44,7 @@ def tile_memory_bytes(n_cells: int, itemsize: int, *, one_lane: bool) -> int:
     return (N_TILES + int(one_lane)) * per_tile + TILE_SCRATCH
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def cpu_vector_math_flags():
     """CPU compiler flags that map exp/pow/... in vectorised loops to glibc's libmvec, or None.
 
@@ -62,7 +61,7 @@ def cpu_vector_math_flags():
     return ("-march=native" if base is None else base) + " -fveclib=libmvec"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_tiled_kernel(spec: KernelSpec):
     """The block-per-member ``advance`` kernel for one ``KernelSpec``: its effect set, precision, grid size N,
     time scheme and these options (``cells_per_lane`` is not read):

@@ -23,8 +23,8 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand.sim import machine  # noqa: E402
 from vibsand.cli import argtypes
+from vibsand.sim import machine  # noqa: E402
 from vibsand.theory import ball
 
 DEFAULT_RANGES = [(0.0, 8.0), (2.0, 4.0), (3.3, 4.0), (6.0, 8.0)]
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
           f"{'no cycle':>8s}")
     for lo, hi in ranges:
         g = np.random.default_rng(0).uniform(lo, hi, n)
-        t = machine.best_of(lambda: ball.attractor(g), args.repeats)
+        t = machine.best_of(lambda g=g: ball.attractor(g), args.repeats)
         at = ball.attractor(g)
         rows.append(dict(function="attractor", gammas=n, lo=lo, hi=hi, best_s=t, max_period=int(at.period.max()),
                          no_cycle=int(at.chaotic.sum())))

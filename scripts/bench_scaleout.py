@@ -28,12 +28,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vibsand.sim import machine  # noqa: E402
 from vibsand.cli import argtypes
 from vibsand.errors import InputError  # noqa: E402
-from vibsand.scan.scene import builtin_path, parse_scene  # noqa: E402
 from vibsand.io.store import differing_datasets  # noqa: E402
+from vibsand.scan.scene import builtin_path, parse_scene  # noqa: E402
 from vibsand.scan.verdict import LAST_MIN  # noqa: E402
+from vibsand.sim import machine  # noqa: E402
 
 
 def scene_text(grid: int, periods: int, cells: int, repeats: int, batch_size: int) -> str:

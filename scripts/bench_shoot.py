@@ -27,12 +27,12 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from vibsand.sim import machine  # noqa: E402
 from vibsand.cli import argtypes
+from vibsand.io.states import load_state  # noqa: E402
+from vibsand.orbit.shoot import Orbit, jacobian  # noqa: E402
+from vibsand.sim import machine  # noqa: E402
 from vibsand.sim.params import ParamTable  # noqa: E402
 from vibsand.sim.reference import run_reference  # noqa: E402
-from vibsand.orbit.shoot import Orbit, jacobian  # noqa: E402
-from vibsand.io.states import load_state  # noqa: E402
 
 
 def main(argv=None):

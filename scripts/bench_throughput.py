@@ -24,8 +24,8 @@ import numpy as np
 
 from vibsand.cli import argtypes
 from vibsand.sim import machine
-from vibsand.sim.params import PAPER_OSCILLON, ParamTable
 from vibsand.sim.forms import FORMS
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
 from vibsand.sim.solver import EFFECT_NAMES, Effects, Ensemble
 
 
@@ -454,7 +454,7 @@ def print_markdown(docs):
             tc = p.get("torch-compile")
             best = max(p.values()) if p else None
             mps = r.get("member_periods_per_s")
-            rat = lambda x: f"{r['cell_updates_per_s'] / x:.2f}x" if x and r["impl"].startswith("warp") else ""  # noqa: E731
+            rat = lambda x, r=r: f"{r['cell_updates_per_s'] / x:.2f}x" if x and r["impl"].startswith("warp") else ""  # noqa: E731
             note = note_of(r)
             print(f"| {r['impl']} | {r['precision']} | {eff} | {r['M']} x {r['N']} | {r['cell_updates_per_s']:.3g} | "
                   f"{f'{mps:.3g}' if mps else ''} | {rat(tc)} | {rat(best)} | {note}{'' if r.get('ok', True) else ' NOT OK'} |")

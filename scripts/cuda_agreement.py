@@ -28,8 +28,8 @@ import time
 import numpy as np
 
 from vibsand.cli import argtypes
-from vibsand.sim import machine
 from vibsand.kernels.observe import OBS
+from vibsand.sim import machine
 from vibsand.sim.params import PAPER_OSCILLON, ParamTable
 from vibsand.sim.solver import Effects, Ensemble
 

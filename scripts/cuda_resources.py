@@ -27,6 +27,7 @@ from vibsand.sim import machine
 from vibsand.sim.cuda_build import SM90, compile_variant
 from vibsand.sim.warp_setup import nvrtc_archs
 
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--arch", type=argtypes.int_at_least(10), default=90, help="CUDA compute capability x10 (default 90: H100/H200)")

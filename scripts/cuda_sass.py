@@ -49,7 +49,6 @@ from vibsand.sim import machine
 from vibsand.sim.cuda_build import compile_variant
 from vibsand.sim.warp_setup import nvrtc_archs
 
-
 H100_SXM = dict(sms=132, schedulers=4, lanes=32, clock_hz=1.98e9)   # NVIDIA's specification
 OPCODE = re.compile(r"/\*[0-9a-f]{4,}\*/\s+(?:@!?U?P\w+\s+)?([A-Z][A-Z0-9_]*)")
 

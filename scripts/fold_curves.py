@@ -123,8 +123,9 @@ def main(argv=None) -> int:
             cur = fold_curve(orb, None, par, x, to2, start=first, max_points=args.max_points,
                              ds_max=args.max_step, ds_min=args.min_step, bounds={par: par_range, x: (lo, hi)},
                              at2=landings.get(x, ()),
-                             progress=lambda p: print(f"  {par} = {p.a:.6f}  {x} = {p.b:.6f}  Newton {p.newton}  "
-                                                      f"({time.perf_counter() - t2:.0f} s)", flush=True))
+                             progress=lambda p, x=x, t2=t2: print(f"  {par} = {p.a:.6f}  {x} = {p.b:.6f}  "
+                                                                  f"Newton {p.newton}  "
+                                                                  f"({time.perf_counter() - t2:.0f} s)", flush=True))
             curves.append(cur)
             d = cur.to_json()
             d["landings"] = [[m.a, m.b] for m in cur.landings]

@@ -29,6 +29,7 @@ import sys
 from vibsand.cli import argtypes
 from vibsand.sim.hard_cases import cases, run_case, table
 
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu", help="Warp device: cpu (default) or cuda:0")

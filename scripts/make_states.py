@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.cli import argtypes
+from vibsand.io.states import STATE_DIR, load_state
 from vibsand.kernels.observe import OBS
 from vibsand.scan.runner import run_scene
 from vibsand.scan.scene import builtin_path, parse_scene
-from vibsand.io.states import STATE_DIR, load_state
 
 
 def _replace_once(text: str, old: str, new: str) -> str:

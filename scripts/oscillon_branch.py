@@ -27,14 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.cli import argtypes
-from vibsand.sim import machine
-from vibsand.orbit.branch import continue_branch
 from vibsand.io.orbit_io import write_branch
-from vibsand.sim.params import ParamTable
-from vibsand.orbit.shoot import Orbit, newton
-from vibsand.sim.solver import Ensemble
 from vibsand.io.states import load_state
+from vibsand.orbit.branch import continue_branch
+from vibsand.orbit.shoot import Orbit, newton
 from vibsand.scan.verdict import VERDICTS, Thresholds, classify
+from vibsand.sim import machine
+from vibsand.sim.params import ParamTable
+from vibsand.sim.solver import Ensemble
 
 
 def grow(st, periods, device):

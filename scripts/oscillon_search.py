@@ -33,12 +33,12 @@ import time
 import numpy as np
 
 from vibsand.cli import argtypes
-from vibsand.sim import machine
 from vibsand.scan import verdict
-from vibsand.sim.params import PAPER_OSCILLON, ParamTable
-from vibsand.sim.solver import Effects, Ensemble
 from vibsand.scan.space import latin_hypercube
 from vibsand.scan.verdict import Thresholds
+from vibsand.sim import machine
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, Ensemble
 
 #: periods at the end of the run the verdict looks at
 K = 10

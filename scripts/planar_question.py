@@ -20,14 +20,13 @@ import json
 import sys
 import time
 
-
 from vibsand.cli import argtypes
-from vibsand.sim import machine
 from vibsand.io.orbit_io import write_states
-from vibsand.orbit.shoot import Orbit, newton
-from vibsand.sim.solver import Effects
 from vibsand.io.states import STATE_DIR, load_state
+from vibsand.orbit.shoot import Orbit, newton
 from vibsand.scan.verdict import VERDICTS, Thresholds, classify
+from vibsand.sim import machine
+from vibsand.sim.solver import Effects
 
 NAME = "radial-oscillon-as-planar"
 

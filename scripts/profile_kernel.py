@@ -335,7 +335,7 @@ def source_hotspots(out: Path, kernel: str, top: int = 25) -> dict:
             continue
         low = [h.lower() for h in header]
 
-        def col(*keys):
+        def col(*keys, low=low):
             for i, h in enumerate(low):
                 if all(k in h for k in keys):
                     return i
@@ -616,7 +616,7 @@ def sassmap(args) -> int:
     insts = parse_sass(text)
     per = {}
     rows = []
-    for off, op, operands, chain in insts:
+    for off, op, _operands, chain in insts:
         leaf, form = frames_of(chain)
         fam = opcode_family(op)
         d = per.setdefault(leaf, dict(instructions=0, families={}, spills=0, mufu={}))

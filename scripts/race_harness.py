@@ -117,9 +117,9 @@ def main(argv=None) -> int:
     if not 1 <= args.trials <= 10000:
         print(f"race_harness: error: --trials = {args.trials}: allowed range is [1, 10000]", file=sys.stderr)
         return 2
-    from vibsand.sim.machine import describe
     from vibsand.scan.runner import run_scene
     from vibsand.scan.scene import parse_scene
+    from vibsand.sim.machine import describe
 
     rng = random.Random(args.seed)
     work = Path(args.workdir or tempfile.mkdtemp(prefix="race-"))

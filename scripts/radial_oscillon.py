@@ -32,11 +32,11 @@ import time
 import numpy as np
 
 from vibsand.cli import argtypes
-from vibsand.sim import machine
 from vibsand.scan import verdict
+from vibsand.scan.verdict import Thresholds
+from vibsand.sim import machine
 from vibsand.sim.params import PAPER_OSCILLON, RADIAL_OSCILLON, ParamTable
 from vibsand.sim.solver import Effects, Ensemble
-from vibsand.scan.verdict import Thresholds
 
 #: search member 368 (seed 368) of the run described above (vibsand.sim.params.RADIAL_OSCILLON)
 FOUND = {k: RADIAL_OSCILLON[k] for k in ("gamma", "B1", "eta", "kappa", "ic_amp", "ic_width", "ic_depth")}
@@ -168,7 +168,7 @@ def main(argv=None):
     axes[0].set_xlabel("r / h0")
     axes[0].set_ylabel("h / h0")
     axes[0].legend(fontsize=8)
-    axes[0].set_title("radial oscillon, its two phases (Gamma = %.3f, omega = 1.6)" % FOUND["gamma"], fontsize=9)
+    axes[0].set_title(f"radial oscillon, its two phases (Gamma = {FOUND['gamma']:.3f}, omega = 1.6)", fontsize=9)
     im = axes[1].imshow(sh[-40:], aspect="auto", origin="lower", cmap="viridis",
                         extent=[0, RADIUS, args.periods - 40, args.periods])
     axes[1].set_xlabel("r / h0")

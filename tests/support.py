@@ -11,10 +11,10 @@ import hashlib
 from pathlib import Path
 
 from vibsand.errors import error_line
-from vibsand.sim.params import RADIAL_OSCILLON
+from vibsand.io.store import differing_datasets
 from vibsand.scan.runner import run_scene
 from vibsand.scan.scene import parse_scene, scene_text
-from vibsand.io.store import differing_datasets
+from vibsand.sim.params import RADIAL_OSCILLON
 
 HD = ["height_diffusion", "saturation", "advection"]
 

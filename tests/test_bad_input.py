@@ -22,13 +22,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-
 from support import scene
 from test_scene import value as garbage  # the parser tests' recursive garbage (tests/ is on sys.path)
+
 from vibsand.cli.main import build_parser, main
 from vibsand.errors import InputError
-from vibsand.sim.params import SPECS as _SPECS
 from vibsand.scan.scene import load_scene, scene_text
+from vibsand.sim.params import SPECS as _SPECS
 
 GOOD_SCENE = scene(name="bad-input", periods=4, model__cells=16, record=None, verdict__last=4,
                    parameters={"v0": 0.5, "D1": 0.3, "D2": 0.3, "length": 10.0, "grid": {"omega": [1.5, 2.0]}},

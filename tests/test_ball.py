@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from vibsand.theory import ball
 from vibsand.errors import InputError
+from vibsand.theory import ball
 
 TWO_PI = 2 * math.pi
 G_LOCK = math.sqrt(1 + math.pi**2)

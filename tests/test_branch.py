@@ -6,11 +6,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vibsand.theory.ball import GAMMA_PD
-from vibsand.orbit.branch import Branch, Point, continue_branch
 from vibsand.io.orbit_io import read_branch, write_branch
-from vibsand.orbit.shoot import Orbit, floquet, newton
 from vibsand.io.states import load_state
+from vibsand.orbit.branch import Branch, Point, continue_branch
+from vibsand.orbit.shoot import Orbit, floquet, newton
+from vibsand.theory.ball import GAMMA_PD
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,8 +7,8 @@ import sys
 import h5py
 import numpy as np
 import pytest
-
 from support import scene
+
 from vibsand.cli.main import main
 from vibsand.scan.scene import scene_text
 

@@ -9,9 +9,8 @@ import types
 
 import pytest
 
-from vibsand.theory import ball
 from vibsand.cli import main as cli
-from vibsand.theory import linear
+from vibsand.theory import ball, linear
 
 TWO_PI = 2 * math.pi
 FIT = ["--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"]

@@ -14,8 +14,8 @@ not the few periods run, is what a case costs.
 """
 import numpy as np
 import pytest
-
 from support import cuda_available
+
 from vibsand.kernels.observe import OBS
 from vibsand.sim.params import PAPER_OSCILLON, ParamTable
 from vibsand.sim.reference import run_reference

@@ -12,12 +12,20 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from support import HD_BASE, assert_same, text, write_scene  # noqa: E402
+
 from vibsand.cli.main import main  # noqa: E402
-from vibsand.scan.distributed import (  # noqa: E402
-    DaskBackend, claim_slot, dask_backend, default_workers, device_for_slot, guided_chunks, make_chunks,
-    plan_local_devices, run_scene_distributed,
-)
 from vibsand.errors import InputError  # noqa: E402
+from vibsand.scan.distributed import (  # noqa: E402
+    DaskBackend,
+    claim_slot,
+    dask_backend,
+    default_workers,
+    device_for_slot,
+    guided_chunks,
+    make_chunks,
+    plan_local_devices,
+    run_scene_distributed,
+)
 from vibsand.scan.runner import plan_batches, run_scene  # noqa: E402
 from vibsand.scan.scene import parse_scene
 
@@ -39,9 +47,9 @@ def reference(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cluster():
-    from distributed import LocalCluster
-
     import logging
+
+    from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR) as c:

@@ -18,16 +18,24 @@ import time
 import h5py
 import numpy as np
 import pytest
-
 from support import (
-    FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference, sha, text, write_scene,
+    FROZEN_LAST,
+    assert_same,
+    one_error_line,
+    run_text,
+    scene,
+    scene_and_reference,
+    sha,
+    text,
+    write_scene,
 )
+
+from vibsand.cli.main import main
 from vibsand.io import store as store_mod
 from vibsand.io import writer as writer_mod
 from vibsand.io.outpath import lock_path
-from vibsand.cli.main import main
-from vibsand.scan.scene import parse_scene, scene_text
 from vibsand.io.store import read_datasets
+from vibsand.scan.scene import parse_scene, scene_text
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
@@ -698,8 +706,8 @@ def test_an_address_space_limit_ends_in_one_line_without_a_traceback(kib, tmp_pa
 def test_the_memory_check_counts_the_address_space_limit(monkeypatch):
     import resource
 
-    from vibsand.scan import runner
     from vibsand.errors import InputError
+    from vibsand.scan import runner
 
     sc = parse_scene(LONG)
     runner.check_memory(sc)                            # fits this machine's memory

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from support import text
+
 from vibsand.cli.main import build_parser, main
 from vibsand.errors import InputError
 from vibsand.scan.scene import parse_scene, scene_text

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from vibsand.sim import hard_cases as hc
-from vibsand.theory.drive import EV_KICK, EV_TAKEOFF, ball_schedule, window_events
 from vibsand.sim.params import ParamTable
+from vibsand.theory.drive import EV_KICK, EV_TAKEOFF, ball_schedule, window_events
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 

@@ -150,7 +150,7 @@ def test_warp_setup_is_where_the_private_api_is_read():
 def test_no_module_reaches_into_another_for_its_warp():
     """Warp is started through warp_setup.warp, not through another module's private alias."""
     bad = []
-    for m, path in MODULES.items():
+    for _m, path in MODULES.items():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.module != "warp_setup":
                 bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"

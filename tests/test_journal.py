@@ -13,8 +13,8 @@ import textwrap
 
 import h5py
 import pytest
-
 from support import FROZEN_LAST, assert_same, one_error_line, run_text, scene, scene_and_reference
+
 from vibsand.cli.main import main
 from vibsand.io.journal import Journal, journal_path
 from vibsand.scan.scene import parse_scene, scene_text

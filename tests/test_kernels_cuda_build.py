@@ -13,10 +13,10 @@ import pytest
 
 wp = pytest.importorskip("warp")
 
-from vibsand.sim.cuda_build import compile_variant, occupancy  # noqa: E402
 from vibsand.kernels.loop import build_kernels  # noqa: E402
 from vibsand.kernels.spec import KernelSpec  # noqa: E402
 from vibsand.kernels.tiled import build_tiled_kernel  # noqa: E402
+from vibsand.sim.cuda_build import compile_variant, occupancy  # noqa: E402
 from vibsand.sim.solver import Effects  # noqa: E402
 from vibsand.sim.warp_setup import nvrtc_archs  # noqa: E402
 

@@ -8,9 +8,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from vibsand.theory import ball
-from vibsand.theory import linear
 from vibsand.errors import InputError
+from vibsand.theory import ball, linear
 
 TWO_PI = 2 * math.pi
 

@@ -1,4 +1,4 @@
-"""`ruff check` (pyflakes and syntax errors, [tool.ruff.lint] in pyproject.toml) passes over the tree."""
+"""`ruff check` ([tool.ruff.lint] in pyproject.toml: pyflakes, syntax errors, isort, pyupgrade, bugbear) passes over the tree."""
 from __future__ import annotations
 
 import subprocess

@@ -11,8 +11,8 @@ import subprocess
 import sys
 
 import pytest
-
 from support import one_error_line, text
+
 from vibsand.cli.main import main
 from vibsand.io.outpath import OutputLock, lock_path
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vibsand.sim.params import PAPER_OSCILLON
 from vibsand.sim.numpy_step import ssp_step
+from vibsand.sim.params import PAPER_OSCILLON
 from vibsand.sim.peers import make_heun_step, make_step
 from vibsand.sim.reference import ReferenceLayer
 from vibsand.sim.solver import Effects

@@ -1,12 +1,12 @@
 """`vibsand plot` writes the documented PNGs for a single run, a scan and a ramp."""
 import pytest
-
 from support import HD_BASE, HYSTERESIS, scene, text
+
 from vibsand.cli.main import main
 from vibsand.errors import InputError
-from vibsand.viz.plot import plot_file
 from vibsand.scan.runner import run_scene
 from vibsand.scan.scene import parse_scene, scene_text
+from vibsand.viz.plot import plot_file
 
 PLOT = scene(HD_BASE, name="plotscan", parameters__grid={"v0": [0.5, 1.5], "omega": [1.4, 1.6]},
              record={"snapshots": True}, numerics={"periods_per_launch": 6, "threads": 1})

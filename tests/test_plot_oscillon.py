@@ -2,13 +2,13 @@
 import h5py
 import numpy as np
 import pytest
-
 from support import HD_BASE, RADIAL, run_text, text
+
 from vibsand.cli.main import main
 from vibsand.errors import InputError
 from vibsand.sim.params import SPECS
-from vibsand.viz.plot import plot_file
 from vibsand.viz.oscillon import basin_fractions, overlay_branches, read_branch
+from vibsand.viz.plot import plot_file
 
 # a 2 x 2 map around the radial oscillon, started from it
 MAP = text(name="tiny-existence", periods=10, model={"geometry": "radial", "cells": 128}, initial={"kind": "state",

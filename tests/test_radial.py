@@ -58,8 +58,8 @@ def test_a_radial_oscillon_forms_and_is_localized_period_two_and_steady():
     """The ensemble search's radial oscillon (vibsand.sim.params.RADIAL_OSCILLON) grows from its
     seeded initial condition: localized, period 2, steady, and thinner inside on average."""
     from vibsand.kernels.observe import OBS
-    from vibsand.sim.params import RADIAL_OSCILLON
     from vibsand.scan.verdict import OSCILLON, Thresholds, classify
+    from vibsand.sim.params import RADIAL_OSCILLON
 
     pt = ParamTable({k: np.full(1, v) for k, v in RADIAL_OSCILLON.items()})
     ens = Ensemble(pt, effects=Effects.oscillon(geometry="radial", boundary="wall"), n_cells=128, device="cpu",

@@ -4,8 +4,8 @@ noise has decayed."""
 import h5py
 import numpy as np
 import pytest
-
 from support import scene
+
 from vibsand.errors import InputError
 from vibsand.kernels.observe import OBS
 from vibsand.scan.ramp import RampSpec, onset_decay, seed_stats, step_summary

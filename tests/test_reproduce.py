@@ -16,11 +16,16 @@ import numpy as np
 import pytest
 
 from vibsand.cli import main as cli
-from vibsand.theory import linear
 from vibsand.scan.reproduce import (
-    EXPERIMENT_ONSET, FITS, HYSTERESIS, experiment_gamma_c, hysteresis_scene, umbanhowar_swinney_wavelength,
+    EXPERIMENT_ONSET,
+    FITS,
+    HYSTERESIS,
+    experiment_gamma_c,
+    hysteresis_scene,
+    umbanhowar_swinney_wavelength,
 )
 from vibsand.scan.verdict import Thresholds
+from vibsand.theory import linear
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
 
@@ -58,7 +63,7 @@ def test_fig2_gamma_c_matches_linear_theory_and_the_experiment(quick):
     fits = quick["data"]["fig2"]["fits"]
     assert len(fits) == 3
     text = quick["text"]
-    for got, (label, B, d1, d2) in zip(fits, FITS):
+    for got, (_label, B, d1, d2) in zip(fits, FITS):
         for w, key in ((1.0, "gamma_c_omega1"), (4.0, "gamma_c_omega4")):
             ref = linear.critical(B=B, D1=d1 / w, D2=d2 / w, omega=w).Gamma_c
             assert got[key] == pytest.approx(ref, rel=1e-12)
@@ -73,7 +78,7 @@ def test_fig2_gamma_c_matches_linear_theory_and_the_experiment(quick):
 
 def test_fig3_dispersion_and_the_umbanhowar_swinney_line(quick):
     d = quick["data"]["fig3"]
-    for got, (label, B, d1, d2) in zip(d["fits"], FITS):
+    for got, (_label, B, d1, d2) in zip(d["fits"], FITS):
         q1 = float(linear.dispersion(1.0, B=B, d1=d1, d2=d2))
         assert got["q_c_omega1"] == pytest.approx(q1, rel=1e-12)
         assert got["q_c_omega1"] == pytest.approx(linear.critical(B=B, D1=d1, D2=d2, omega=1.0).q_c, rel=1e-12)

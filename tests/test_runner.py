@@ -9,8 +9,8 @@ import time
 import h5py
 import numpy as np
 import pytest
-
 from support import HD_BASE, HYSTERESIS, RADIAL, assert_same, scene, scene_and_reference, text
+
 from vibsand.scan.runner import plan_batches, run_group, run_scene
 from vibsand.scan.scene import parse_scene, scene_text
 from vibsand.scan.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
@@ -237,9 +237,9 @@ def state_run(file: str, **over) -> str:
 
 
 def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_for_bit(tmp_path):
+    from vibsand.io.states import load_state, remap
     from vibsand.sim.params import SPECS, ParamTable
     from vibsand.sim.solver import Effects, Ensemble
-    from vibsand.io.states import load_state, remap
 
     out = tmp_path / "s.h5"
     sc = parse_scene(state_run("radial-oscillon"))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from support import HD_BASE, scene
+
 from vibsand.errors import InputError
 from vibsand.scan.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict, scene_text
 
@@ -246,7 +246,7 @@ def test_parser_returns_a_scene_or_raises_input_error(d):
         return
     assert isinstance(sc, Scene)
     assert sc.size >= 1 and sc.periods >= 1
-    for k, v in sc.members.params.items():
+    for _k, v in sc.members.params.items():
         assert v.shape == (sc.size,) and np.isfinite(v).all()
     assert (sc.members.seeds >= 0).all() and (sc.members.seeds < 2**31).all()
 
@@ -412,8 +412,9 @@ def test_the_region_scene_s_seeds_cross_the_landing_at_phase_zero_and_still_find
     at phase 0 it decayed (the one row of 111 off by more than a grid step); stored at mid-flight and carried
     to phase 0 under the member's own Gamma, it stays an oscillon, and the member at 2.9611 below the fold
     decays."""
-    import tomllib
     from importlib.resources import files
+
+    import tomllib
 
     from vibsand.scan.runner import run_scene
 

@@ -8,11 +8,11 @@ import pytest
 
 from vibsand.cli.main import main
 from vibsand.errors import InputError
-from vibsand.sim.params import SPECS
 from vibsand.scan.scene import SCHEMA_FILE, builtin_names, builtin_path, scene_from_dict, tomllib
 from vibsand.scan.schema import scene_json_schema, schema_text
-from vibsand.sim.tableau import TIME_ORDERS
 from vibsand.scan.verdict import VERDICTS
+from vibsand.sim.params import SPECS
+from vibsand.sim.tableau import TIME_ORDERS
 from vibsand.vocabulary import EFFECT_NAMES, SCENE_IC_KINDS
 
 ROOT = Path(__file__).resolve().parents[1]

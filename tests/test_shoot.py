@@ -8,11 +8,11 @@ import sys
 import numpy as np
 import pytest
 
-from vibsand.theory import linear
 from vibsand.io.orbit_io import write_shoot
+from vibsand.io.states import load_state
 from vibsand.orbit.shoot import Orbit, jacobian, newton
 from vibsand.sim.solver import Effects
-from vibsand.io.states import load_state
+from vibsand.theory import linear
 
 pytestmark = pytest.mark.heavy  # Newton on the oscillon and CLI runs: left out by -m "not heavy"
 

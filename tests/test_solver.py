@@ -236,7 +236,7 @@ def test_tiled_block_form_with_many_lanes_equals_loop_kernel_on_cpu(geometry, bo
     assert seen.numpy().tolist() == [lanes] * lanes
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lane_probe():
     """A kernel whose every lane writes the block size it sees."""
     import warp as wp

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from vibsand.errors import InputError
-from vibsand.sim.params import SPECS
 from vibsand.scan.space import SeedSpec, build_members, parse_seeds, parse_space
+from vibsand.sim.params import SPECS
 
 STRUCT = {"cells": 32, "effects": (), "geometry": "planar", "boundary": "periodic", "drive": "delta",
           "precision": "float32", "ic_kind": "flat"}

@@ -2,11 +2,12 @@
 import h5py
 import numpy as np
 import pytest
-
 from support import HD, run_text, text
+
 from vibsand.errors import InputError
-from vibsand.sim.params import SPECS
 from vibsand.io.states import builtin_state_names, load_state, remap
+from vibsand.sim.params import SPECS
+
 
 def _tiny(path, geometry="radial", final=True):
     """Two members, still and kicked, of 16 cells for 6 periods."""

@@ -3,14 +3,14 @@
 import h5py
 import numpy as np
 import pytest
-
 from support import run_text, scene
+
 from vibsand.errors import InputError
+from vibsand.io.store import effect_mask, mask_effects, open_output
 from vibsand.kernels.observe import NOBS, OBS_NAMES
-from vibsand.sim.params import SPECS
 from vibsand.scan.runner import run_scene
 from vibsand.scan.scene import parse_scene, scene_text
-from vibsand.io.store import effect_mask, mask_effects, open_output
+from vibsand.sim.params import SPECS
 
 STORE = scene(name="store", parameters__grid={"v0": [0.2, 0.4, 0.6]}, record__snapshot_every=None)
 TEXT = scene_text(STORE)

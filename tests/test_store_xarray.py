@@ -8,8 +8,9 @@ import pytest
 xr = pytest.importorskip("xarray", reason="needs the [xarray] extra (xarray, h5netcdf)")
 pytest.importorskip("h5netcdf", reason="needs the [xarray] extra (xarray, h5netcdf)")
 
-import vibsand  # noqa: E402
 from support import run_text, text  # noqa: E402
+
+import vibsand  # noqa: E402
 from vibsand.scan.runner import run_scene  # noqa: E402
 from vibsand.scan.scene import load_scene  # noqa: E402
 

@@ -7,8 +7,8 @@ import math
 import pytest
 
 from vibsand.cli import main as cli
-from vibsand.theory import units
 from vibsand.errors import InputError
+from vibsand.theory import units
 
 
 def test_omega_of_the_bizon_experiment_matches_the_definition():

@@ -28,7 +28,10 @@ def series(amp, *, extent=5.0, n_regions=1, d1=0.3, d2=0.001, hmin=0.5, k=K):
     return o
 
 
-def run(*members, status=None, thr=Thresholds()):
+DEFAULT_THRESHOLDS = Thresholds()
+
+
+def run(*members, status=None, thr=DEFAULT_THRESHOLDS):
     obs = np.stack(members)
     st = np.zeros(len(members), dtype=int) if status is None else np.asarray(status)
     code, metrics = classify(obs, st, np.full(len(members), L), thr)

@@ -6,8 +6,8 @@ import textwrap
 import h5py
 import numpy as np
 import pytest
-
 from support import assert_same, scene_and_reference, text
+
 from vibsand.cli.main import main
 
 SCENE = text(name="verify", parameters__grid={"v0": [0.2, 0.5, 0.9, 1.5, 1.8, 2.2]})

@@ -82,11 +82,11 @@ def test_scene_schema_refuses_an_unregistered_effect_naming_the_known_ones():
 
 
 def test_the_package_uses_the_one_definition():
-    from vibsand.theory import drive
-    from vibsand.scan import schema
-    from vibsand.sim import solver
     from vibsand.io import store
     from vibsand.kernels import step
+    from vibsand.scan import schema
+    from vibsand.sim import solver
+    from vibsand.theory import drive
 
     assert solver.EFFECT_NAMES is schema.EFFECT_NAMES is store.EFFECT_NAMES is EFFECT_NAMES
     assert solver.IC_KINDS is IC_KINDS
@@ -104,15 +104,15 @@ def test_parameter_columns_are_the_specs_and_the_ic_kind():
 
 
 def test_the_ic_parameters_are_defined_once():
-    from vibsand.viz import oscillon as plot_oscillon
     from vibsand.scan import scene
+    from vibsand.viz import oscillon as plot_oscillon
 
     assert scene.IC_PARAMS is plot_oscillon.IC_NAMES is IC_PARAMS
 
 
 def test_every_drive_event_kind_is_generated():
     """No kernel branch for an event kind nothing generates (the old kind 4, EV_LAND)."""
-    from vibsand.theory.drive import delta_schedule, ball_schedule, window_events
+    from vibsand.theory.drive import ball_schedule, delta_schedule, window_events
 
     seen = set()
     sched = ball_schedule(np.array([3.0]), np.array([1.6]))

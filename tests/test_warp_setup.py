@@ -5,9 +5,9 @@ import sys
 
 import pytest
 
-from vibsand.sim import warp_setup
 from vibsand.errors import InputError
 from vibsand.scan.runner import check_device
+from vibsand.sim import warp_setup
 
 
 class FakeWarp:

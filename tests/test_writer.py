@@ -18,8 +18,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from support import HD, one_error_line, run_text, text
+
 from vibsand.cli.main import main
 from vibsand.errors import InputError
 from vibsand.io.outpath import OutputLock

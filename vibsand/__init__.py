@@ -10,6 +10,7 @@ The Python interface (``vibsand.api``; each function is a command of ``vibsand``
 FoldCurve, ``plot(path)`` -> Plots and ``open(path)`` -> xarray.Dataset.
 """
 from vibsand._version import __version__
+
 __all__ = ["__version__", "run", "load_scene", "shoot", "continue_branch", "fold_curve", "plot", "open"]
 
 from vibsand.api import continue_branch, fold_curve, load_scene, open, plot, run, shoot  # noqa: A004

@@ -99,8 +99,8 @@ def _cmd(args) -> int:
         from vibsand.scan.distributed import cli_run
 
         return cli_run(args, scene, out, " ".join(["vibsand"] + sys.argv[1:]))
-    from vibsand.scan.runner import run_scene
     from vibsand.io.store import StoreError
+    from vibsand.scan.runner import run_scene
 
     try:
         summary = run_scene(scene, out, device=args.device, overwrite=args.overwrite, batch_size=args.batch_size,

@@ -341,9 +341,9 @@ def _pair(z) -> list:
 
 
 def _floquet(args) -> int:
-    from vibsand.theory import linear
-
     import numpy as np
+
+    from vibsand.theory import linear
 
     geometry = check_choice("geometry", args.geometry, ("planar", "radial"))
     omega = check_range("omega", args.omega, 0.0, None, lo_open=True)

@@ -31,8 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-from vibsand.io.store import (BRANCH_FORMAT, FOLD_FORMAT, STATES_FORMAT, ScanFile, put_branch, put_fold, put_shoot,
-                              read_branch_file, read_fold_file, write_states_file)
+from vibsand.io.store import (
+    BRANCH_FORMAT,
+    FOLD_FORMAT,
+    STATES_FORMAT,
+    ScanFile,
+    put_branch,
+    put_fold,
+    put_shoot,
+    read_branch_file,
+    read_fold_file,
+    write_states_file,
+)
 
 __all__ = ["write_states", "write_shoot", "write_branch", "read_branch", "write_fold", "read_fold"]
 

@@ -131,7 +131,7 @@ class OutputLock:
         self.field = field
         self.fd = None
 
-    def acquire(self) -> "OutputLock":
+    def acquire(self) -> OutputLock:
         """Take the lock (InputError naming the field where another process holds it); returns self."""
         import fcntl
 
@@ -159,7 +159,8 @@ class OutputLock:
                                          f"{self.lock})") from None
                     pid = _read_pid(fd)
                     raise InputError(self.field, str(self.path), "is being written by another vibsand run"
-                                     + (f" (pid {pid})" if pid else "") + ": wait for it to end or choose another -o")
+                                     + (f" (pid {pid})" if pid else "") + ": wait for it to end or choose another -o"
+                                     ) from None
                 try:  # the lock file may have been removed (its holder ended) between open and flock
                     now = os.stat(self.lock, follow_symlinks=False)
                 except FileNotFoundError:

@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
-from vibsand.sim.params import SPECS
 from vibsand.io.store import STATE_FORMATS as _STATE_FORMATS
 from vibsand.io.store import ScanFile, file_format, require_complete
+from vibsand.sim.params import SPECS
 from vibsand.vocabulary import VERDICTS
 
 __all__ = ["StoredState", "StateSet", "load_state", "load_states", "remap", "builtin_state_names",
@@ -316,7 +316,7 @@ def _digest(h, v, t, params, cells, effects, drive, precision) -> str:
 
 # --------------------------------------------------------------------------- remapping
 def _cell_weights(length: float, n: int, geometry: str, alpha: float = 1.0) -> np.ndarray:
-    from vibsand.sim.metric import cell_volumes   # as the kernels weigh the cells
+    from vibsand.sim.metric import cell_volumes  # as the kernels weigh the cells
 
     return cell_volumes(n, length / n, radial=geometry == "radial", alpha=alpha)
 

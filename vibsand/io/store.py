@@ -222,7 +222,7 @@ class ScanFile:
 
     @classmethod
     def open(cls, path, *, field: str = "file", formats=(FORMAT,), wrong: str | None = None,
-             complete: bool = True) -> "ScanFile":
+             complete: bool = True) -> ScanFile:
         """Open `path` read-only; InputError naming `field` unless it is an HDF5 file of one of `formats`
         (`wrong`: the message for another format)."""
         import h5py
@@ -625,7 +625,7 @@ class Store:
 
     # -- creation ------------------------------------------------------------------------
     @classmethod
-    def create(cls, path, scene, device: str, *, command: str = "") -> "Store":
+    def create(cls, path, scene, device: str, *, command: str = "") -> Store:
         """A new output file for `scene` on `device`, built in memory and put in place whole."""
         from vibsand.io.writer import build_image, publish
         from vibsand.kernels.observe import NOBS, OBS_NAMES
@@ -746,7 +746,7 @@ class Store:
         return st
 
     @classmethod
-    def open(cls, path) -> "Store":
+    def open(cls, path) -> Store:
         """The run file at `path`, open for writing, its inode's write lock held (vibsand.io.writer.hold_for_writing:
         one writer per file, whatever its name, HDF5's file locking on or off) until :meth:`close`."""
         import h5py
@@ -1258,9 +1258,9 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "", read
         # new file has its own creation time, the given command and no sessions before this one
         st = Store.create(tmp, scene, device, command=command)
         new = st.f
-        from vibsand.sim.params import SPECS
-
         import hashlib
+
+        from vibsand.sim.params import SPECS
 
         params = {n: new[f"members/params/{n}"][...] for n in SPECS}   # the scene's
         names = [d.name for d in digest_datasets(new)]   # sorted by path, as the digests are made
@@ -1603,7 +1603,7 @@ def label(f) -> None:
     for name, ds in g["params"].items():
         _attach(ds, member, units=_dec(ds.attrs.get("unit", SPECS[name].unit if name in SPECS else "1")),
                 long_name=_dec(ds.attrs.get("doc", name)))
-    for name, ds in g.items():
+    for ds in g.values():
         if hasattr(ds, "shape"):
             _attach(ds, member, units="1")
             if ds.dtype.kind == "S":

@@ -195,7 +195,7 @@ class Claim:
         self._fd = None       # a shared flock on the inode of the file this claim may replace
         self.expect = None    # (dev, ino) of what is at the path (None: nothing), checked again before the rename
 
-    def acquire(self) -> "Claim":
+    def acquire(self) -> Claim:
         """Claim the output before any compute (refused: an odd name, an input, an existing file without
         overwrite, a file another process writes); returns self."""
         from vibsand.io.outpath import OutputLock, check_kind

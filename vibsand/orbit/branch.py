@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vibsand.theory.ball import GAMMA_LOCK, GAMMA_PD
 from vibsand.errors import InputError, check_range
 from vibsand.orbit.shoot import Floquet, Orbit, floquet, jacobian, newton
 from vibsand.sim.metric import check_param
+from vibsand.theory.ball import GAMMA_LOCK, GAMMA_PD
 from vibsand.vocabulary import CONTINUABLE
 
 __all__ = ["Point", "Branch", "continue_branch", "CONTINUABLE", "BIFURCATION_KINDS"]

@@ -126,7 +126,7 @@ class FoldCurve:
         """(K, 2): [param, param2] of every point."""
         return np.array([[p.a, p.b] for p in self.points]).reshape(-1, 2)
 
-    def joined(self, other: "FoldCurve") -> "FoldCurve":
+    def joined(self, other: FoldCurve) -> FoldCurve:
         """One curve of this one reversed and `other` (both from the same start, in opposite
         directions): its points in order along the curve, the arclength from this one's far end."""
         if (self.kind, self.param, self.param2) != (other.kind, other.param, other.param2):
@@ -165,7 +165,7 @@ class _Eval:
     J: np.ndarray          # DP at u
     c2: float
     residual: float
-    second: "_Second"
+    second: _Second
 
 
 @dataclass

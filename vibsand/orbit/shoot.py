@@ -37,10 +37,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vibsand.errors import InputError, check_range
+from vibsand.scan.verdict import VERDICTS, Thresholds, classify
 from vibsand.sim.metric import check_alpha
 from vibsand.sim.params import SPECS, ParamTable
-from vibsand.sim.solver import DEFAULT_SAFETY, Effects, Ensemble, STATUS_NAMES
-from vibsand.scan.verdict import VERDICTS, Thresholds, classify
+from vibsand.sim.solver import DEFAULT_SAFETY, STATUS_NAMES, Effects, Ensemble
 
 __all__ = ["Orbit", "ShootResult", "Floquet", "Linearisation", "floquet", "newton", "jacobian",
            "linearise", "state_verdicts"]
@@ -91,7 +91,7 @@ class Orbit:
         """n, the length of the state vector u."""
         return 2 * self.cells - (1 if self.wall else 0)
 
-    def with_param(self, name: str, value: float) -> "Orbit":
+    def with_param(self, name: str, value: float) -> Orbit:
         """The same orbit with one parameter changed (`name` = `value`)."""
         return dataclasses.replace(self, params={**self.params, name: float(value)})
 

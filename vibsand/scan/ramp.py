@@ -70,12 +70,12 @@ class RampSpec:
         return np.arange(self.n_levels, dtype=np.int64) * self.dwell
 
     @classmethod
-    def from_dict(cls, d, where: str = "ramp") -> "RampSpec":
+    def from_dict(cls, d, where: str = "ramp") -> RampSpec:
         """The ramp of a ``[ramp]`` table (validated here)."""
         return cls.from_table(validate(RampTable, d, where), where)
 
     @classmethod
-    def from_table(cls, t, where: str = "ramp") -> "RampSpec":
+    def from_table(cls, t, where: str = "ramp") -> RampSpec:
         """The ramp of a validated ``[ramp]`` table (vibsand.scan.schema.RampTable): its levels and dwell."""
         g0, g1 = t.gamma_min, t.gamma_max
         if not g1 > g0:
@@ -198,7 +198,7 @@ def seed_stats(onset, decay, point, gammas):
     pts = np.unique(point)
     levels = np.unique(np.asarray(gammas, dtype=np.float64))
     out = {"points": pts, "n": np.zeros(pts.size, dtype=np.int64), "levels": levels}
-    for name, val in (("onset", onset), ("decay", decay)):
+    for name in ("onset", "decay"):
         for stat in ("mean", "std", "min", "max"):
             out[f"{name}_{stat}"] = np.full(pts.size, np.nan)
         out[f"{name}_count"] = np.zeros(pts.size, dtype=np.int64)

@@ -54,9 +54,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.store import ScanFile
 from vibsand.scan.schema import REFINE_MAX_LEVELS as MAX_LEVELS
 from vibsand.scan.schema import RefineTable, validate
-from vibsand.io.store import ScanFile
 
 __all__ = ["RefineSpec", "Lattice", "Refiner", "point_labels", "plan_round", "replay", "crossings", "mixed_leaves",
            "new_members", "MAX_LEVELS"]
@@ -72,12 +72,12 @@ class RefineSpec:
     log: tuple = ()     # per refined axis: interpolate geometrically (a log = true grid range)
 
     @classmethod
-    def from_dict(cls, d, space, raw_grid: dict, where: str = "refine") -> "RefineSpec":
+    def from_dict(cls, d, space, raw_grid: dict, where: str = "refine") -> RefineSpec:
         """The refinement of a ``[refine]`` table (validated here) over `space`'s grid."""
         return cls.from_table(validate(RefineTable, d, where), space, raw_grid, where)
 
     @classmethod
-    def from_table(cls, t, space, raw_grid: dict, where: str = "refine") -> "RefineSpec":
+    def from_table(cls, t, space, raw_grid: dict, where: str = "refine") -> RefineSpec:
         """The refinement of a validated ``[refine]`` table (vibsand.scan.schema.RefineTable) over `space`'s grid."""
         from vibsand.scan.space import STRUCTURAL
 
@@ -319,7 +319,7 @@ def plan_round(lat: Lattice, ctx, K, rnd, lab, r: int):
     return nc, nk
 
 
-def mixed_leaves(lat: Lattice, leaves: "_Leaves", ctx, K, lab) -> dict:
+def mixed_leaves(lat: Lattice, leaves: _Leaves, ctx, K, lab) -> dict:
     """{level: count} of mixed leaves, judged with every known point."""
     ctx = np.asarray(ctx, dtype=np.int64)
     K = np.asarray(K, dtype=np.int64).reshape(ctx.size, lat.d)

@@ -249,9 +249,9 @@ def hysteresis_scene(quick: bool):
 
 def fig4(out: Path, quick: bool, say, workdir: Path) -> dict:
     """Fig. 4: the hysteresis loop of a Gamma ramp (a scene run in `workdir`); its onset and decay."""
-    from vibsand.theory import linear
-    from vibsand.scan.runner import run_scene
     from vibsand.io.store import ScanFile
+    from vibsand.scan.runner import run_scene
+    from vibsand.theory import linear
 
     plt = _plt()
     scene = hysteresis_scene(quick)
@@ -343,8 +343,8 @@ def run_oscillon(geometry: str, periods: int, ic: dict | None = None, *, resolve
     drive periods from period ``resolve_start``, with the impact times.
     """
     from vibsand.kernels.observe import OBS
-    from vibsand.sim.solver import Ensemble
     from vibsand.scan.verdict import VERDICTS, Thresholds, classify
+    from vibsand.sim.solver import Ensemble
 
     ic = dict(OSCILLON_IC if ic is None else ic)
     params = _oscillon_params(geometry, ic)
@@ -428,8 +428,7 @@ def flat_layer_linear(geometry: str, length: float, n: int) -> dict:
     """
     from scipy.special import jn_zeros
 
-    from vibsand.theory import ball
-    from vibsand.theory import linear
+    from vibsand.theory import ball, linear
 
     p = OSCILLON
     B, D1, D2 = p["B0"] * (1 + p["B1"]), p["D1"], p["D2"] * (1 + p["eta"])
@@ -452,9 +451,9 @@ def resolve_two_periods(params, eff, n, h, v, p0: int, per_period: int, schedule
     trajectory sampled within the period; the extra output instants split some time steps, so
     the two differ by the time-discretisation error (printed: about 1e-8 after two periods).
     """
+    from vibsand.sim.reference import ReferenceLayer
     from vibsand.theory.drive import window_events
     from vibsand.vocabulary import EV_KICK, EV_TAKEOFF
-    from vibsand.sim.reference import ReferenceLayer
 
     row = {k: float(params[k][0]) for k in params.columns}
     lay = ReferenceLayer(row, eff, n)
@@ -637,11 +636,11 @@ def fig6(out: Path, res: dict, say, fname: str = "fig6.png", label: str = "Fig. 
 
 def ic_search(geometry: str, periods: int) -> dict:
     """Every combination of SEARCH in one ensemble; verdicts by the classifier."""
-    from vibsand.kernels.observe import OBS
-    from vibsand.sim.solver import Ensemble
-    from vibsand.scan.verdict import VERDICTS, Thresholds, classify
-
     import itertools
+
+    from vibsand.kernels.observe import OBS
+    from vibsand.scan.verdict import VERDICTS, Thresholds, classify
+    from vibsand.sim.solver import Ensemble
 
     rows = list(itertools.product(SEARCH["ic_amp"], SEARCH["ic_width"], SEARCH["ic_depth"]))
     m = len(rows)

@@ -25,13 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vibsand.sim import compile_note
-from vibsand.sim import machine
 from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
+from vibsand.sim import compile_note, machine
 from vibsand.sim.solver import check_kernel_form
-from vibsand.vocabulary import canonical_device
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
+from vibsand.vocabulary import canonical_device
 
 __all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "check_cost", "steps_per_period", "plan_batches",
            "compute_batch", "commit_batch", "LocalBackend", "TimeSplit"]
@@ -333,9 +332,9 @@ def _segments(scene):
 
 
 def _make_ensemble(scene, key, sub: np.ndarray, device: str):
+    from vibsand.scan.space import STRUCTURAL
     from vibsand.sim.params import SPECS, ParamTable
     from vibsand.sim.solver import Effects, Ensemble
-    from vibsand.scan.space import STRUCTURAL
 
     s = dict(zip(STRUCTURAL, key))
     mem = scene.members
@@ -636,7 +635,7 @@ def replay_journal(scene, store, todo: np.ndarray) -> np.ndarray:
         keep = np.array([int(i) in pos and left[pos[int(i)]] for i in idx])
         if not keep.any():
             continue
-        sel = lambda d: None if d is None else {k: np.asarray(v)[keep] for k, v in d.items()}  # noqa: E731
+        sel = lambda d, keep=keep: None if d is None else {k: np.asarray(v)[keep] for k, v in d.items()}  # noqa: E731
         _write(store, idx[keep], sel(res), np.asarray(code)[keep], sel(metrics), sel(ramp))
         for i in idx[keep]:
             left[pos[int(i)]] = False

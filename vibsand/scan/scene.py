@@ -67,12 +67,12 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
-from vibsand.sim.params import IC_PARAMS, SPECS
 from vibsand.scan.ramp import RampSpec
 from vibsand.scan.refine import RefineSpec
 from vibsand.scan.schema import InitialTable, Numerics, Record, SceneTable, check_name, validate
 from vibsand.scan.space import STRUCTURAL, Members, SeedSpec, Space, build_members, seeds_from, space_from
 from vibsand.scan.verdict import Thresholds
+from vibsand.sim.params import IC_PARAMS, SPECS
 
 try:
     import tomllib

@@ -23,15 +23,33 @@ from dataclasses import dataclass, fields
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PlainValidator, PrivateAttr, ValidationError, WithJsonSchema
-from pydantic import create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    PrivateAttr,
+    ValidationError,
+    WithJsonSchema,
+    create_model,
+    model_validator,
+)
 
 from vibsand.errors import InputError, check_bounds
 from vibsand.sim.params import IC_PARAMS, SPECS
 from vibsand.sim.tableau import TABLEAUS, TIME_ORDERS
 from vibsand.vocabulary import (
-    BOUNDARIES, DEVICE_PATTERN, DRIVES, EFFECT_NAMES, GEOMETRIES, KERNEL_CHOICES, PRECISIONS, SCENE_IC_KINDS, STRUCTURAL,
-    VERDICTS, check_device_spelling,
+    BOUNDARIES,
+    DEVICE_PATTERN,
+    DRIVES,
+    EFFECT_NAMES,
+    GEOMETRIES,
+    KERNEL_CHOICES,
+    PRECISIONS,
+    SCENE_IC_KINDS,
+    STRUCTURAL,
+    VERDICTS,
+    check_device_spelling,
 )
 
 __all__ = [

@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vibsand.errors import InputError
-from vibsand.sim.params import SPECS
 from vibsand.scan.schema import MAX_MEMBERS, MAX_SEED, STRUCTURAL, ParametersTable, SeedSpec, SeedsTable, validate
+from vibsand.sim.params import SPECS
 
 __all__ = ["STRUCTURAL", "Space", "Members", "parse_space", "space_from", "parse_seeds", "seeds_from", "SeedSpec",
            "MAX_MEMBERS", "latin_hypercube", "build_members"]

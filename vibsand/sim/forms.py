@@ -13,8 +13,8 @@ cannot run. No other module compares against a form's name.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from vibsand.errors import InputError, check_choice
 from vibsand.kernels.chunked import build_chunked_kernel, chunk_lanes

@@ -174,18 +174,18 @@ class ParamTable:
     def __getitem__(self, name) -> np.ndarray:
         return self.columns[name]
 
-    def take(self, index) -> "ParamTable":
+    def take(self, index) -> ParamTable:
         """The rows `index` as a new table."""
         return ParamTable({k: np.asarray(v)[index] for k, v in self.columns.items()})
 
-    def with_columns(self, **cols) -> "ParamTable":
+    def with_columns(self, **cols) -> ParamTable:
         """A new table with the given columns replaced or added."""
         new = dict(self.columns)
         new.update(cols)
         return ParamTable(new)
 
     @staticmethod
-    def concat(tables) -> "ParamTable":
+    def concat(tables) -> ParamTable:
         """The rows of several tables one after another."""
         return ParamTable({k: np.concatenate([t[k] for t in tables]) for k in SPECS})
 

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from vibsand.vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF
-from vibsand.theory.drive import Schedule, ball_schedule, delta_schedule, window_events
 from vibsand.sim import metric
 from vibsand.sim.numpy_step import ssp_step
 from vibsand.sim.params import ParamTable
 from vibsand.sim.solver import DEFAULT_SAFETY, Effects
-from vibsand.sim.terms import velocity_term
 from vibsand.sim.tableau import tableau
+from vibsand.sim.terms import velocity_term
+from vibsand.theory.drive import Schedule, ball_schedule, delta_schedule, window_events
+from vibsand.vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF
 
 __all__ = ["ReferenceLayer", "run_reference"]
 

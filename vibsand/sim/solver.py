@@ -18,15 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vibsand.sim.compile_note import compiling
-from vibsand.theory.drive import Schedule, ball_schedule, cut_window, delta_schedule, window_events
 from vibsand.errors import InputError, check_choice, check_range
+from vibsand.sim.compile_note import compiling
 from vibsand.sim.params import ParamTable
 from vibsand.sim.recorders import ProgressRecorder, WindowRecorder, check_recorders
 from vibsand.sim.tableau import TIME_ORDERS
 from vibsand.sim.terms import registered as registered_terms
-from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES, is_cuda
 from vibsand.sim.warp_setup import warp as _wp  # Warp started once, quietly (vibsand.sim.warp_setup)
+from vibsand.theory.drive import Schedule, ball_schedule, cut_window, delta_schedule, window_events
+from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES, is_cuda
 
 __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES", "check_kernel_form"]
 
@@ -72,7 +72,7 @@ class Effects:
                                  + (", ".join(registered_terms()) or "none"))
 
     @classmethod
-    def from_names(cls, names, *, geometry="planar", boundary="periodic") -> "Effects":
+    def from_names(cls, names, *, geometry="planar", boundary="periodic") -> Effects:
         """Effects with the named built-in effects on (InputError for an unknown name)."""
         names = list(names)
         for n in names:
@@ -81,7 +81,7 @@ class Effects:
         return cls(**{n: True for n in names}, geometry=geometry, boundary=boundary)
 
     @classmethod
-    def oscillon(cls, *, geometry="planar", boundary="periodic") -> "Effects":
+    def oscillon(cls, *, geometry="planar", boundary="periodic") -> Effects:
         """All effects on: the paper's nonlinear runs (Fig. 5/6)."""
         return cls.from_names(EFFECT_NAMES, geometry=geometry, boundary=boundary)
 

@@ -209,7 +209,7 @@ def nvrtc_archs() -> set:
     """The CUDA architectures this Warp build's NVRTC can compile for (empty without NVRTC)."""
     warp()
     try:
-        from warp._src.context import runtime   # Warp 1.19 keeps this internal
+        from warp._src.context import runtime  # Warp 1.19 keeps this internal
 
         return set(runtime.nvrtc_supported_archs)
     except Exception:

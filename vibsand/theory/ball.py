@@ -585,7 +585,7 @@ def attractor(gamma, *, seed: int = 0, max_period: int = 64, sample_periods: int
 
 
 def _store_rest(rs, ids, seqs, period, span):
-    for i, (kk, tt, ta, ff, rr, kend) in rs.items():
+    for i, (kk, tt, ta, ff, _rr, kend) in rs.items():
         k0 = kk[0]
         take = TWO_PI * (kk - k0) + tt
         land = take + ta

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
-from vibsand.sim.params import IC_PARAMS
 from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, ScanFile, file_format, read_branch_file, read_fold_file
+from vibsand.sim.params import IC_PARAMS
 
 __all__ = ["plot_oscillon", "plot_basin", "read_branch", "overlay_branches", "mark_state", "state_params", "IC_NAMES",
            "BRANCH_FORMAT"]
@@ -209,7 +209,7 @@ def overlay_branches(ax, branches, xname, yname) -> int:
     parameter, is an InputError naming ``--branch``.
     """
     count = 0
-    for k, br in enumerate(branches):
+    for _k, br in enumerate(branches):
         param = br["param"]
         if br.get("kind") == "curve":         # a fold curve: drawn as a line in its plane
             if {param, br["param2"]} != {xname, yname}:
@@ -254,7 +254,7 @@ def _fold_lines(ax, branches, xname, yname) -> None:
         folds = sorted(v for v, kind in br["bifurcations"] if kind == "fold")
         by_param.setdefault((br["param"], other), []).append((br["base_params"][other], folds))
     labelled = False
-    for (param, other), rows in by_param.items():
+    for (param, _other), rows in by_param.items():
         if len(rows) < 2:
             continue
         for k in range(max(len(f) for _, f in rows)):
@@ -279,8 +279,8 @@ def state_params(f) -> dict | None:
         import tomllib
     except ModuleNotFoundError:  # pragma: no cover - Python 3.10
         import tomli as tomllib
-    from vibsand.scan.scene import SCENE_DIR
     from vibsand.io.states import load_state
+    from vibsand.scan.scene import SCENE_DIR
 
     try:
         ini = tomllib.loads(f.scene_text).get("initial", {})
