@@ -452,6 +452,7 @@ def resolve_two_periods(params, eff, n, h, v, p0: int, per_period: int, schedule
     the two differ by the time-discretisation error (printed: about 1e-8 after two periods).
     """
     from vibsand.sim.reference import ReferenceLayer
+    from vibsand.sim.solver import DT_FLOOR_FRACTION
     from vibsand.theory.drive import window_events
     from vibsand.vocabulary import EV_KICK, EV_TAKEOFF
 
@@ -469,7 +470,7 @@ def resolve_two_periods(params, eff, n, h, v, p0: int, per_period: int, schedule
     v = np.asarray(v, dtype=np.float64).copy()
     rows, kicks = [h.copy()], []
     for te, kind, val in marks:
-        h, v, t, _ = lay.step_to(h, v, t, te, in_contact, 1e-12 * T)
+        h, v, t, _ = lay.step_to(h, v, t, te, in_contact, DT_FLOOR_FRACTION * T)
         if kind == EV_KICK:
             v = lay.kick(h, v, val)
             in_contact = True

@@ -14,7 +14,7 @@ import numpy as np
 from vibsand.sim import metric
 from vibsand.sim.numpy_step import ssp_step
 from vibsand.sim.params import ParamTable
-from vibsand.sim.solver import DEFAULT_SAFETY, Effects
+from vibsand.sim.solver import DEFAULT_SAFETY, DT_FLOOR_FRACTION, Effects
 from vibsand.sim.tableau import tableau
 from vibsand.sim.terms import velocity_term
 from vibsand.theory.drive import Schedule, ball_schedule, delta_schedule, window_events
@@ -208,11 +208,11 @@ def run_reference(params: ParamTable, *, effects: Effects, n_cells: int, initial
         hp1, hp2 = h.copy(), h.copy()
         t = strobe_phase * 2 * np.pi / lay.p["omega"]
         in_contact = bool(contact0[k])
-        T_min = 2 * np.pi / float(np.min(params["omega"]))
+        dt_floor = DT_FLOOR_FRACTION * 2 * np.pi / lay.p["omega"]     # the member's own, as in the kernels
         for p0, p1 in windows:
             ev = window_events(sched, p0, p1, strobe_phase=strobe_phase, takeoffs=effects.contact)
             for e in range(ev.count[k]):
-                h, v, t, s = lay.step_to(h, v, t, ev.t[k, e], in_contact, 1e-12 * T_min)
+                h, v, t, s = lay.step_to(h, v, t, ev.t[k, e], in_contact, dt_floor)
                 steps[k] += s
                 kind = ev.kind[k, e]
                 if kind == EV_KICK:
