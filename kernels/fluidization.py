@@ -5,6 +5,7 @@
 
 A layer near rest (|v| << v_f) is 1 + eta times more viscous than a fluidized one.
 """
+
 from typing import Any
 
 import warp as wp

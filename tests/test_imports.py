@@ -11,6 +11,7 @@
 Function-level imports stay allowed: most are deliberate, so that ``vibsand --help`` and
 ``vibsand theory`` start without numpy-heavy modules, Warp, h5py or matplotlib.
 """
+
 import ast
 import re
 from pathlib import Path
@@ -47,7 +48,7 @@ def _imports(name: str, path: Path):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 parts = pkg.split(".")
-                base = ".".join(parts[:len(parts) - (node.level - 1)])
+                base = ".".join(parts[: len(parts) - (node.level - 1)])
                 target = base + ("." + node.module if node.module else "")
             else:
                 target = node.module
@@ -78,9 +79,13 @@ def test_the_walk_sees_the_package():
 
 
 def test_no_library_module_imports_a_cli_module():
-    bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {t}"
-           for m, imps in IMPORTS.items() if not _is_cli(m)
-           for t, _, line in imps if _internal(t) and _is_cli(_internal(t))]
+    bad = [
+        f"{MODULES[m].relative_to(ROOT)}:{line} imports {t}"
+        for m, imps in IMPORTS.items()
+        if not _is_cli(m)
+        for t, _, line in imps
+        if _internal(t) and _is_cli(_internal(t))
+    ]
     assert bad == [], "library modules depend on the command line:\n" + "\n".join(bad)
 
 
@@ -95,8 +100,16 @@ def _closure(start: str, *, module_level_only: bool) -> set:
     return seen
 
 
-@pytest.mark.parametrize("solver_side", ["vibsand.sim.solver", "vibsand.scan.runner", "vibsand.kernels.step",
-                                         "vibsand.kernels.tiled", "vibsand.kernels.chunked"])
+@pytest.mark.parametrize(
+    "solver_side",
+    [
+        "vibsand.sim.solver",
+        "vibsand.scan.runner",
+        "vibsand.kernels.step",
+        "vibsand.kernels.tiled",
+        "vibsand.kernels.chunked",
+    ],
+)
 def test_the_store_needs_no_solver(solver_side):
     assert solver_side not in _closure("vibsand.io.store", module_level_only=False)
 
@@ -113,7 +126,7 @@ def test_module_level_imports_have_no_cycle():
             if t in MODULES and MODULES[t].stem == "__init__" and m.startswith(t + "."):
                 continue
             if state.get(t) == 1:
-                cycles.append(" -> ".join(stack[stack.index(t):] + [t]))
+                cycles.append(" -> ".join(stack[stack.index(t) :] + [t]))
             elif not state.get(t):
                 visit(t, stack)
         stack.pop()
@@ -153,15 +166,32 @@ def test_no_module_reaches_into_another_for_its_warp():
     for _m, path in MODULES.items():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.module != "warp_setup":
-                bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"
-                        for a in node.names if a.name in ("_warp", "_wp")]
+                bad += [
+                    f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"
+                    for a in node.names
+                    if a.name in ("_warp", "_wp")
+                ]
     assert bad == [], "\n".join(bad)
 
 
 # the layers of docs/architecture.md, lowest first; kernels and sim share one: the kernels read
 # sim's Warp-free definitions (params, tableau, terms) and the solver builds kernels in functions
-LAYERS = {"_version": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5,
-          "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
+LAYERS = {
+    "_version": 0,
+    "errors": 0,
+    "vocabulary": 1,
+    "theory": 2,
+    "sim": 3,
+    "kernels": 3,
+    "io": 4,
+    "viz": 5,
+    "scan": 6,
+    "orbit": 7,
+    "api": 8,
+    "cli": 9,
+    "__main__": 10,
+    "": 10,
+}
 # "": the package itself, whose __init__ exports the Python interface (vibsand.api): no module imports it
 
 
@@ -173,7 +203,10 @@ def _layer(module: str) -> int:
 def test_module_level_imports_point_down_the_layers():
     code_packages = {p.parent.name for p in (ROOT / "vibsand").glob("*/*.py")} - {"scenes", "builtin_states"}
     assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "api"} == code_packages | {"kernels"}
-    bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
-           for m, imps in IMPORTS.items() for t, top, line in imps
-           if top and _internal(t) and _layer(_internal(t)) > _layer(m)]
+    bad = [
+        f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
+        for m, imps in IMPORTS.items()
+        for t, top, line in imps
+        if top and _internal(t) and _layer(_internal(t)) > _layer(m)
+    ]
     assert bad == [], "module-level imports that climb a layer:\n" + "\n".join(bad)

@@ -1,4 +1,5 @@
 """vibsand.sim.machine: the one description of a machine that every benchmark's JSON carries."""
+
 import json
 import os
 

@@ -1,4 +1,5 @@
 """The time schemes as data: each registered tableau is consistent and meets its order conditions."""
+
 import pytest
 
 from vibsand.sim.tableau import TABLEAUS, Tableau, add_scheme
