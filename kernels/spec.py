@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import warp as wp
 
 from ..sim.tableau import TIME_ORDERS
+from ..sim.terms import velocity_term
 from ..vocabulary import EFFECT_NAMES
 
 __all__ = ["Flags", "KernelSpec", "FLAG_NAMES"]
@@ -27,9 +28,12 @@ __all__ = ["Flags", "KernelSpec", "FLAG_NAMES"]
 
 def _check_flags(self) -> None:
     for f in dataclasses.fields(self):
-        if f.name != "terms":
+        if f.name not in ("terms", "term_defs"):
             object.__setattr__(self, f.name, bool(getattr(self, f.name)))
     object.__setattr__(self, "terms", tuple(self.terms))
+    # the registered terms themselves, as registered now: part of the key, so a name registered again with
+    # another term gives other flags and another kernel, never the kernel built for the first one
+    object.__setattr__(self, "term_defs", tuple(velocity_term(n) for n in self.terms))
     if self.radial and self.periodic:
         raise ValueError("a radial layer has an axis and a wall; it cannot be periodic")
     if self.alpha_metric and not self.radial:
@@ -38,7 +42,7 @@ def _check_flags(self) -> None:
 
 def _asdict(self) -> dict:
     """{name: value} over FLAG_NAMES (what ``Ensemble.kernel_flags`` shows)."""
-    return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+    return {n: getattr(self, n) for n in FLAG_NAMES}
 
 
 def _but(self, **changes):
@@ -50,11 +54,12 @@ def _but(self, **changes):
 #: fields are the built-in effects (``vibsand.vocabulary.EFFECT_NAMES``, defined there once), then radial and
 #: periodic (the geometry and boundary; a radial layer has a wall), unit_exponents (every member has p1 = p2 = 1:
 #: the height law without pow()), alpha_metric (a radial layer whose members carry their own metric exponent
-#: alpha) and terms (names of registered velocity terms, ``vibsand.sim.terms``, in order).
+#: alpha) and terms (names of registered velocity terms, ``vibsand.sim.terms``, in order); term_defs (not an argument)
+#: holds those terms as registered when the flags were made.
 Flags = dataclasses.make_dataclass(
     "Flags",
     [(n, bool, False) for n in (*EFFECT_NAMES, "radial", "periodic", "unit_exponents", "alpha_metric")]
-    + [("terms", tuple, field(default=()))],
+    + [("terms", tuple, field(default=())), ("term_defs", tuple, field(default=(), init=False, repr=False))],
     frozen=True,
     namespace={
         "__post_init__": _check_flags,
@@ -67,7 +72,7 @@ Flags = dataclasses.make_dataclass(
 Flags.__module__ = __name__
 
 #: the flags' names, the effects first (``vibsand.vocabulary.EFFECT_NAMES``)
-FLAG_NAMES = tuple(f.name for f in dataclasses.fields(Flags))
+FLAG_NAMES = tuple(f.name for f in dataclasses.fields(Flags) if f.name != "term_defs")
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from typing import Any
 import warp as wp
 
 from ..sim.params import PARAM_COLUMNS
-from ..sim.terms import kernel_func
+from ..sim.terms import term_kernel
 from ..vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF, IC_GIVEN, IC_OSCILLON
 from .advection import hybrid_viscosity, velocity_advection
 from .contact import contact_acceleration
@@ -127,7 +127,7 @@ def build_terms(flags: Flags, dtype=wp.float32):
     F = dtype
     GEO = 4.0 / 3.0 if radial else 1.0  # alpha_metric: (3 + alpha) / 3 per member (co.geo2 = 2 GEO)
     METRIC = bool(alpha_metric)
-    EXTRA = tuple(kernel_func(name) for name in terms)  # registered velocity terms, in order
+    EXTRA = tuple(term_kernel(t) for t in flags.term_defs)  # registered velocity terms, in order (as keyed)
     NEXTRA = len(EXTRA)  # the radial grad-div operator is stiffer at the axis
 
     @wp.func

@@ -91,6 +91,28 @@ def test_a_term_is_in_the_generated_code_only_where_its_effect_set_enables_it(dr
     assert "quadratic_drag" in _generated(on) and "quadratic_drag" not in _generated(off)
 
 
+@wp.func
+def double_drag(v: Any, hx: Any, hf: Any, gam: Any, co: Any):
+    """-2 B0 v |v|: the same name registered again with another term."""
+    return -co.b0 * v * wp.abs(v) * type(v)(2.0)
+
+
+@pytest.mark.parametrize("kernel", ["loop", "tiled"])
+def test_a_term_registered_again_under_its_name_never_runs_the_kernel_built_for_the_first(drag, kernel):
+    """An Ensemble built after the name is registered with another term runs that term (the kernels' cache key
+    holds the terms themselves, Flags.term_defs, not only their names); registered back, the first term gives
+    its own results again, bit for bit."""
+    eff = Effects(height_diffusion=True, advection=True, terms=("quadratic_drag",))
+    first = _run(eff, kernel)
+    try:
+        register(VelocityTerm("quadratic_drag", kernel=double_drag, numpy=drag.numpy, equation="-2 B0 v |v|"))
+        second = _run(eff, kernel)
+    finally:
+        register(drag)
+    assert np.max(np.abs(second - first)) > 1e-6
+    assert np.array_equal(_run(eff, kernel), first)
+
+
 def _generated(kernel) -> str:
     mod = kernel.module
     mod.load(wp.get_device("cpu"))

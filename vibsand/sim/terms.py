@@ -27,7 +27,7 @@ from typing import Any
 
 from vibsand.vocabulary import EFFECT_NAMES
 
-__all__ = ["VelocityTerm", "register", "unregister", "velocity_term", "registered", "kernel_func"]
+__all__ = ["VelocityTerm", "register", "unregister", "velocity_term", "registered", "kernel_func", "term_kernel"]
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,9 @@ _TERMS: dict[str, VelocityTerm] = {}
 
 
 def register(term: VelocityTerm) -> VelocityTerm:
-    """Add `term` (a second registration under the same name replaces the first)."""
+    """Add `term`. A second registration under the same name replaces the first for what is built from then
+    on; kernels built before keep the term they were built with (``kernels.spec.Flags.term_defs`` is part of
+    their cache key), so a replaced term never leaves a stale kernel in use."""
     if not isinstance(term, VelocityTerm):
         raise TypeError("register takes a VelocityTerm")
     _TERMS[term.name] = term
@@ -87,8 +89,13 @@ def velocity_term(name: str) -> VelocityTerm:
 
 
 def kernel_func(name: str):
-    """The ``wp.func`` of term `name` (importing "module:function" if given so)."""
-    k = velocity_term(name).kernel
+    """The ``wp.func`` of the registered term `name` (importing "module:function" if given so)."""
+    return term_kernel(velocity_term(name))
+
+
+def term_kernel(term: VelocityTerm):
+    """The ``wp.func`` of `term` (importing "module:function" if given so)."""
+    k = term.kernel
     if isinstance(k, str):
         module, _, func = k.partition(":")
         k = getattr(importlib.import_module(module), func)
