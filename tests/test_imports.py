@@ -114,8 +114,11 @@ def test_the_store_needs_no_solver(solver_side):
     assert solver_side not in _closure("vibsand.io.store", module_level_only=False)
 
 
-def test_module_level_imports_have_no_cycle():
-    graph = {m: {_internal(t) for t, top, _ in imps if top and _internal(t)} - {m} for m, imps in IMPORTS.items()}
+def _cycles(*, module_level_only: bool) -> list:
+    graph = {
+        m: {_internal(t) for t, top, _ in imps if (top or not module_level_only) and _internal(t)} - {m}
+        for m, imps in IMPORTS.items()
+    }
     # a package's __init__ is imported before its submodules: an edge to the package is no edge back
     state, cycles = {}, []
 
@@ -135,7 +138,24 @@ def test_module_level_imports_have_no_cycle():
     for m in sorted(graph):
         if not state.get(m):
             visit(m, [])
+    return cycles
+
+
+def test_module_level_imports_have_no_cycle():
+    cycles = _cycles(module_level_only=True)
     assert cycles == [], "module-level import cycles:\n" + "\n".join(cycles)
+
+
+#: the one circle left when imports inside functions count too: the store, its verifier and its writer use one
+#: another (the store's layout, the verifier's digests, the writer's claims); to be split by concept
+KNOWN_CIRCLE = {"vibsand.io.store", "vibsand.io.verify", "vibsand.io.writer"}
+
+
+def test_imports_inside_functions_close_no_circle_but_the_store_s():
+    """Counting function-level imports too, every import circle lies within KNOWN_CIRCLE (the plots' circle,
+    plot -> oscillon -> plot and radial -> plot, is gone: their shared helpers are vibsand.viz.members)."""
+    outside = [c for c in _cycles(module_level_only=False) if not set(c.split(" -> ")) <= KNOWN_CIRCLE]
+    assert outside == [], "import circles:\n" + "\n".join(outside)
 
 
 _PRIVATE_WARP = re.compile(r"warp\._src|\bwp\.context\b|\bwarp\.context\b|\.execs\b|get_module_identifier")

@@ -29,6 +29,7 @@ import numpy as np
 from vibsand.errors import InputError
 from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, ScanFile, file_format, read_branch_file, read_fold_file
 from vibsand.sim.params import IC_PARAMS
+from vibsand.viz.members import last_two_snapshots, member_label, positions, save_figure, xlabel
 
 __all__ = [
     "plot_oscillon",
@@ -57,14 +58,13 @@ _MARK = {"fold": "X", "period-doubling": "D", "drive-change": "s"}
 def plot_oscillon(f, i, out: Path, plt) -> Path | None:
     """oscillon.png: an oscillon member's two phases and its summary; None for a member whose verdict is
     not "oscillon" or "several", or without snapshots."""
-    from vibsand.viz.plot import _last_two_snapshots, _member_label, _positions, _xlabel, save_figure
 
     names = f.verdict_names
     code = int(f.verdicts(i))
     if not (0 <= code < len(names)) or names[code] not in ("oscillon", "several") or not f.has_snapshots:
         return None
-    x, n = _positions(f, i)
-    last = _last_two_snapshots(f, i, n)
+    x, n = positions(f, i)
+    last = last_two_snapshots(f, i, n)
     if last is None:
         return None
     (ha, pa), (hb, pb) = last
@@ -77,7 +77,7 @@ def plot_oscillon(f, i, out: Path, plt) -> Path | None:
     ax.plot(x, ha, label=f"period {pa + 1}")
     ax.plot(x, hb, label=f"period {pb + 1}")
     ax.plot(x, 0.5 * (ha + hb), "k--", lw=0.8, label="mean of the two")
-    ax.set_xlabel(_xlabel(f, i))
+    ax.set_xlabel(xlabel(f, i))
     ax.set_ylabel("h / h0")
     ax.set_title("its two phases, the last two periods", fontsize=9)
     ax.legend(fontsize=8)
@@ -103,10 +103,10 @@ def plot_oscillon(f, i, out: Path, plt) -> Path | None:
             extent=[x[0] - dx / 2, x[-1] + dx / 2, sp[one][0] - 1, sp[one][-1] + 1],
         )
         fig.colorbar(im, ax=ax, label="h / h0")
-    ax.set_xlabel(_xlabel(f, i))
+    ax.set_xlabel(xlabel(f, i))
     ax.set_ylabel("t / T (every other period)")
     ax.set_title(f"stroboscopic space-time diagram, the phase of period {pb + 1}", fontsize=9)
-    fig.suptitle(f"{f.scene_name}: " + _member_label(f, i), fontsize=10)
+    fig.suptitle(f"{f.scene_name}: " + member_label(f, i), fontsize=10)
     return save_figure(fig, out / "oscillon.png", plt, rect=(0, 0, 1, 0.95))
 
 

@@ -45,6 +45,9 @@ import numpy as np
 from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
 from vibsand.viz.backend import pyplot
+from vibsand.viz.members import last_two_snapshots, member_label, positions, save_figure, xlabel
+from vibsand.viz.oscillon import mark_state, overlay_branches, plot_basin, plot_oscillon, read_branch
+from vibsand.viz.radial import radial_pair, surface_of_revolution
 
 __all__ = ["plot_file", "VERDICT_COLORS"]
 
@@ -66,27 +69,6 @@ def _open(path):
     return ScanFile.open(path)
 
 
-def _member_label(f, i: int) -> str:
-    g = f.params_group()
-    parts = [f"member {i}"]
-    delta = f.drive(i) == "delta"
-    for name in ("v0", "omega") if delta else ("gamma", "omega"):
-        if name == "gamma" and f.has_ramp:  # members/params/gamma is only the ramp's first level
-            lv = f.ramp("gamma")
-            parts.append(f"Gamma ramped {lv[0]:.4g} -> {lv.max():.4g} -> {lv[-1]:.4g}")
-            continue
-        parts.append(f"{'Gamma' if name == 'gamma' else name} = {g[name][i]:.4g}")
-    varying = f.varying
-    for name in varying:
-        if name in g and name not in ("gamma", "omega", "v0"):
-            parts.append(f"{name} = {g[name][i]:.4g}")
-    parts.append(f"seed {f.seed(i)}")
-    v = int(f.verdicts(i))
-    names = f.verdict_names
-    parts.append(names[v] if 0 <= v < len(names) else "not done")
-    return ", ".join(parts)
-
-
 def _pick_member(f) -> int:
     v = f.verdicts()
     for code in (2, 3, 4):
@@ -94,24 +76,6 @@ def _pick_member(f) -> int:
         if hit.size:
             return int(hit[0])
     return 0
-
-
-def _xlabel(f, i) -> str:
-    return "r / h0" if f.geometry(i) == "radial" else "x / h0"
-
-
-def _positions(f, i):
-    n = f.cells(i)
-    length = float(f.param("length", i))
-    return (np.arange(n) + 0.5) * (length / n), n
-
-
-def save_figure(fig, path: Path, plt, *, rect=None, dpi=120) -> Path:
-    """Lay out, write and close a figure; returns its path (every PNG of vibsand goes through here)."""
-    fig.tight_layout(**({} if rect is None else dict(rect=rect)))
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
 
 
 def plot_amplitude(f, i, out: Path, plt) -> Path:
@@ -135,7 +99,7 @@ def plot_amplitude(f, i, out: Path, plt) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("drive period")
     ax.set_ylabel("amplitude max h - min h  [h0]")
-    ax.set_title(_member_label(f, i), fontsize=8)
+    ax.set_title(member_label(f, i), fontsize=8)
     thr = f.thresholds
     ax.axhline(thr["flat_amp"], color="k", ls=":", lw=0.8, label="flat threshold")
     ax.legend(fontsize=8)
@@ -146,7 +110,7 @@ def plot_spacetime(f, i, out: Path, plt) -> Path | None:
     """spacetime.png: member i's stroboscopic h over x (or r) and the periods; None without snapshots."""
     if not f.has_snapshots:
         return None
-    x, n = _positions(f, i)
+    x, n = positions(f, i)
     h = f.snapshot_h(i)[:, :n]
     per = f.snapshot_periods()
     if not np.isfinite(h).any():
@@ -156,23 +120,10 @@ def plot_spacetime(f, i, out: Path, plt) -> Path | None:
     extent = [x[0] - dx / 2, x[-1] + dx / 2, per[0] + 1 - 0.5, per[-1] + 1 + 0.5]
     im = ax.imshow(h, origin="lower", aspect="auto", extent=extent, cmap="viridis", interpolation="nearest")
     fig.colorbar(im, ax=ax, label="h / h0")
-    ax.set_xlabel(_xlabel(f, i))
+    ax.set_xlabel(xlabel(f, i))
     ax.set_ylabel("t / T (stroboscopic, drive periods)")
-    ax.set_title("space-time diagram of h: " + _member_label(f, i), fontsize=8)
+    ax.set_title("space-time diagram of h: " + member_label(f, i), fontsize=8)
     return save_figure(fig, out / "spacetime.png", plt)
-
-
-def _last_two_snapshots(f, i, n):
-    """((h, period), (h, period)) of member i's last two complete stroboscopic snapshots, or None."""
-    if not f.has_snapshots:
-        return None
-    h = f.snapshot_h(i)[:, :n]
-    per = f.snapshot_periods()
-    ok = np.flatnonzero(np.isfinite(h).all(axis=1))
-    if ok.size < 2:
-        return None
-    a, b = ok[-2], ok[-1]
-    return (h[a], int(per[a])), (h[b], int(per[b]))
 
 
 def _profile_scale(curves):
@@ -189,9 +140,9 @@ def _profile_scale(curves):
 
 def plot_profiles(f, i, out: Path, plt) -> Path | None:
     """profiles.png: member i's last two stroboscopic profiles (or its final state); None without either."""
-    x, n = _positions(f, i)
+    x, n = positions(f, i)
     fig, ax = plt.subplots(figsize=(7, 4))
-    last = _last_two_snapshots(f, i, n)
+    last = last_two_snapshots(f, i, n)
     curves, labels, styles, kind = [], [], [], None
     if last is not None:
         (ha, pa), (hb, pb) = last
@@ -235,9 +186,9 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
             ax.plot(x, (c - off) * fac, label=lab, **st)
         ax.set_ylabel(ylab)
         ax.ticklabel_format(axis="y", useOffset=False)
-    ax.set_xlabel(_xlabel(f, i))
+    ax.set_xlabel(xlabel(f, i))
     what = "profiles at two consecutive periods" if kind == "snapshots" else "final profile"
-    ax.set_title(f"{what}: " + _member_label(f, i), fontsize=8)
+    ax.set_title(f"{what}: " + member_label(f, i), fontsize=8)
     ax.legend(fontsize=8)
     return save_figure(fig, out / "profiles.png", plt)
 
@@ -521,10 +472,9 @@ def plot_surface(f, i, out: Path) -> Path | None:
     """Radial members: the last two stroboscopic profiles (or the final state) as surfaces of revolution."""
     if f.geometry(i) != "radial":
         return None
-    from vibsand.viz.radial import radial_pair, surface_of_revolution
 
-    r, n = _positions(f, i)
-    last = _last_two_snapshots(f, i, n)
+    r, n = positions(f, i)
+    last = last_two_snapshots(f, i, n)
     if last is not None:
         (ha, pa), (hb, pb) = last
         return radial_pair(
@@ -533,12 +483,12 @@ def plot_surface(f, i, out: Path) -> Path | None:
             hb,
             out / "surface.png",
             labels=(f"period {pa + 1}", f"period {pb + 1}"),
-            title="h(r) as a surface of revolution: " + _member_label(f, i),
+            title="h(r) as a surface of revolution: " + member_label(f, i),
         )
     if f.has_final:
         hf = f.final_h(i)[:n]
         if np.isfinite(hf).all():
-            return surface_of_revolution(r, hf, out / "surface.png", title="final h(r): " + _member_label(f, i))
+            return surface_of_revolution(r, hf, out / "surface.png", title="final h(r): " + member_label(f, i))
     return None
 
 
@@ -548,7 +498,6 @@ def plot_file(
     """Write the figures of one output file into `outdir`; return their paths.
 
     `branches`: branch files (``vibsand continue``) whose bifurcations are marked on the map."""
-    from vibsand.viz.oscillon import mark_state, overlay_branches, plot_basin, plot_oscillon, read_branch
 
     brs = [read_branch(b) for b in branches]
     f = _open(path)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from vibsand.viz.backend import pyplot
-from vibsand.viz.plot import save_figure
+from vibsand.viz.members import save_figure
 
 __all__ = ["surface_of_revolution", "radial_pair"]
 
