@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.kernels.observe import NOBS, OBS_NAMES
 from vibsand.vocabulary import EFFECT_NAMES, STATUS_NAMES
 
 __all__ = [
@@ -673,7 +674,6 @@ class Store:
     def create(cls, path, scene, device: str, *, command: str = "") -> Store:
         """A new output file for `scene` on `device`, built in memory and put in place whole."""
         from vibsand.io.writer import build_image, publish
-        from vibsand.kernels.observe import NOBS, OBS_NAMES
         from vibsand.sim.params import SPECS
         from vibsand.vocabulary import METRIC_NAMES, VERDICTS
 

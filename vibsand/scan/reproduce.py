@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vibsand.kernels.observe import OBS
 from vibsand.viz.backend import pyplot
 
 __all__ = [
@@ -421,7 +422,6 @@ def run_oscillon(
     resolve_start is not None -- h resolved at ``per_period`` instants per period over the two
     drive periods from period ``resolve_start``, with the impact times.
     """
-    from vibsand.kernels.observe import OBS
     from vibsand.scan.verdict import VERDICTS, Thresholds, classify
     from vibsand.sim.solver import Ensemble
 
@@ -792,7 +792,6 @@ def ic_search(geometry: str, periods: int) -> dict:
     """Every combination of SEARCH in one ensemble; verdicts by the classifier."""
     import itertools
 
-    from vibsand.kernels.observe import OBS
     from vibsand.scan.verdict import VERDICTS, Thresholds, classify
     from vibsand.sim.solver import Ensemble
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
+from vibsand.kernels.observe import NOBS, OBS
 from vibsand.sim import compile_note, machine
 from vibsand.sim.solver import check_kernel_form
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
@@ -140,7 +141,6 @@ def plan_batches(todo: np.ndarray, batch_size: int) -> list:
 
 
 def _per_member_bytes(scene) -> int:
-    from vibsand.kernels.observe import NOBS
 
     n = scene.max_cells
     b = scene.periods * NOBS * 8 + 2 * scene.n_snapshots * n * 8 + 8 * n * 8
@@ -203,7 +203,6 @@ def check_memory(scene) -> None:
     one member, so a scene of 10^8 periods or of snapshots of 2^20 cells every period would
     otherwise fail in the middle of the run (MemoryError, or the kernel's OOM killer).
     """
-    from vibsand.kernels.observe import NOBS
 
     need, (cap, why) = _per_member_bytes(scene), _memory_limit()
     if need <= cap:
@@ -504,7 +503,6 @@ def _check_state(scene, store, resumed: bool) -> dict:
 
 def _advance_all(scene, ens, progress=None) -> dict:
     """Run one ensemble over the whole scene; arrays in member order."""
-    from vibsand.kernels.observe import NOBS, OBS
 
     m, P, n = ens.m, scene.periods, ens.n
     obs = np.full((m, P, NOBS), np.nan)
@@ -756,7 +754,6 @@ class LocalBackend:
 
 
 def _verdicts(scene, store, idx, res):
-    from vibsand.kernels.observe import OBS
     from vibsand.scan.verdict import classify
 
     P, K = scene.periods, scene.verdict.last
@@ -779,7 +776,6 @@ def _verdicts(scene, store, idx, res):
 
 
 def _ramp_results(scene, res):
-    from vibsand.kernels.observe import OBS
     from vibsand.scan.ramp import onset_decay, onset_decay_valid, step_summary
 
     r = scene.ramp

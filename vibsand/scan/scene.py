@@ -68,6 +68,7 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.kernels.observe import NOBS
 from vibsand.scan.ramp import RampSpec
 from vibsand.scan.refine import RefineSpec
 from vibsand.scan.schema import InitialTable, Numerics, Record, SceneTable, check_name, validate
@@ -140,7 +141,6 @@ class Scene:
 
     def output_bytes(self) -> int:
         """Rough size of the output before compression (observables, snapshots, final state)."""
-        from vibsand.kernels.observe import NOBS
 
         m, n = self.size, self.max_cells
         item = 8 if "float64" in set(self.members.structural["precision"]) else 4

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vibsand.kernels.observe import OBS
 from vibsand.scan.schema import LAST_MIN, Thresholds
 from vibsand.vocabulary import METRIC_NAMES, VERDICTS
 
@@ -76,7 +77,6 @@ def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None, radial=Fals
     hmin_all  optional (M,) minimum of hmin over the whole run
     radial    (M,) bool or one bool: radial members (one oscillon may count ONE_REGIONS["radial"])
     """
-    from vibsand.kernels.observe import OBS
 
     obs = np.asarray(obs, dtype=np.float64)
     if obs.ndim != 3:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vibsand.errors import InputError, check_choice, check_range
+from vibsand.kernels.observe import NOBS
 from vibsand.sim.compile_note import compiling
 from vibsand.sim.params import ParamTable
 from vibsand.sim.recorders import ProgressRecorder, WindowRecorder, check_recorders
@@ -428,7 +429,6 @@ class Ensemble:
         ev_val = wp.array(ev.val, dtype=wp.float64, device=d)
         ev_slot = wp.array(ev.slot, dtype=wp.int32, device=d)
         n_ev = wp.array(ev.count, dtype=wp.int32, device=d)
-        from vibsand.kernels.observe import NOBS
 
         obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
