@@ -12,7 +12,6 @@ turns the term into first-order upwinding, which keeps the nonlinear advection s
 nu_j -> 0 under refinement at fixed D2 > 0, so the formal order stays 2. v lives on cell
 faces. The mass flux (v h)_x of eq1a is not an effect: it is always present.
 """
-
 from typing import Any
 
 import warp as wp

@@ -20,7 +20,6 @@ Shared memory per block: 8 tiles of B values (a few hundred bytes), so the numbe
 resident on a multiprocessor is set by the registers per lane alone: about 7K values per lane
 (h, v, the stage's h, v, the fluxes, the velocity right-hand sides, the limiter fractions).
 """
-
 import functools
 from typing import Any
 
@@ -30,7 +29,7 @@ from .integrator import Form, build_advance, stage_mix
 from .spec import Flags, KernelSpec
 from .step import STEP_TERMS, build_terms
 
-MAX_LANES = 1024  # threads per block (CUDA's limit, and Warp's for cooperative CPU blocks)
+MAX_LANES = 1024      # threads per block (CUDA's limit, and Warp's for cooperative CPU blocks)
 
 
 def chunk_lanes(n_cells: int, cells_per_lane: int) -> int:
@@ -53,52 +52,29 @@ def build_chunked_kernel(spec: KernelSpec):
     the tiled kernel's one-lane form; this one runs there only to be tested.
     fast_math and max_registers as for the tiled kernel (CUDA build only).
     """
-    form = build_chunk_form(
-        flags=spec.flags, dtype=spec.dtype, n_cells=spec.n_cells, cells_per_lane=spec.cells_per_lane
-    )
+    form = build_chunk_form(flags=spec.flags, dtype=spec.dtype, n_cells=spec.n_cells, cells_per_lane=spec.cells_per_lane)
     options = {"fast_math": spec.fast_math, "max_unroll": max(16, spec.cells_per_lane)}
-    return build_advance(
-        form,
-        flags=spec.flags,
-        dtype=spec.dtype,
-        time_order=spec.time_order,
-        module_options=options,
-        max_registers=spec.max_registers,
-        name="advance_chunked",
-        grid_stride=False,
-    )
+    return build_advance(form, flags=spec.flags, dtype=spec.dtype, time_order=spec.time_order, module_options=options,
+                         max_registers=spec.max_registers, name="advance_chunked", grid_stride=False)
 
 
 def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) -> Form:
     """The chunks form (``integrator.Form``): lane l keeps cells l K ... l K + K - 1 in registers."""
     terms = build_terms(flags, dtype)
-    (
-        _,
-        _,
-        _,
-        cell_volume,
-        inv_cell_volume,
-        stress,
-        face,
-        outflow_fraction,
-        limited_flux,
-        nonnegative,
-        kicked,
-        stage_gamma,
-        _,
-    ) = (terms[k] for k in STEP_TERMS)
+    (_, _, _, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
+     nonnegative, kicked, stage_gamma, _) = (terms[k] for k in STEP_TERMS)
     F = dtype
     Co = terms["Coefficients"]
     periodic = flags.periodic
     NCELLS = int(n_cells)
     K = int(cells_per_lane)
     B = chunk_lanes(NCELLS, K)
-    KM1 = K - 1  # closure constants: Warp unrolls range() over plain names only
+    KM1 = K - 1          # closure constants: Warp unrolls range() over plain names only
     KM2 = K - 2
     LASTL = B - 1
     VecK = wp.types.vector(length=K, dtype=F)
-    Edge1 = wp.types.vector(length=5, dtype=F)  # exchange 1: h, v at a chunk's first cell/face, v, h at its last; gamma
-    Edge2 = wp.types.vector(length=3, dtype=F)  # exchange 2: the fluxes at a chunk's first, last, last-but-one face
+    Edge1 = wp.types.vector(length=5, dtype=F)    # exchange 1: h, v at a chunk's first cell/face, v, h at its last; gamma
+    Edge2 = wp.types.vector(length=3, dtype=F)    # exchange 2: the fluxes at a chunk's first, last, last-but-one face
 
     @wp.func(inline=True)
     def lanes():
@@ -148,25 +124,9 @@ def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) 
             v1[k] = vs[k]
 
     @wp.func(inline=True)
-    def faces(
-        hs: VecK,
-        vs: VecK,
-        h1: VecK,
-        v1: VecK,
-        f: wp.ref[VecK],
-        rv: wp.ref[VecK],
-        th: VecK,
-        x1: wp.tile[Edge1, B],
-        x2: wp.tile[Edge2, B],
-        xk: wp.tile[F, B],
-        lane: int,
-        bd: int,
-        gamma_p: wp.float64,
-        omega: wp.float64,
-        ts: wp.float64,
-        in_contact: int,
-        co: Co,
-    ):
+    def faces(hs: VecK, vs: VecK, h1: VecK, v1: VecK, f: wp.ref[VecK], rv: wp.ref[VecK], th: VecK,
+              x1: wp.tile[Edge1, B], x2: wp.tile[Edge2, B], xk: wp.tile[F, B], lane: int, bd: int, gamma_p: wp.float64, omega: wp.float64,
+              ts: wp.float64, in_contact: int, co: Co):
         """Exchange 1 (the stage's values at the chunk edges), then this chunk's stresses (sliding:
         cell k and k + 1 for face k) and faces; returns the lane's largest stability rate."""
         c0 = lane * K
@@ -178,9 +138,9 @@ def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) 
         e_r = x1[right_lane(lane)]
         e_l = x1[left_lane(lane)]
         gam = x1[0][4]
-        h_r = e_r[0]  # cell c0 + K
-        v_r = e_r[1]  # face c0 + K
-        v_l = e_l[2]  # face c0 - 1
+        h_r = e_r[0]              # cell c0 + K
+        v_r = e_r[1]              # face c0 + K
+        v_l = e_l[2]              # face c0 - 1
         if wall_left(lane):
             v_l = F(0.0)
         s_a, d_a = stress(F(1.0) + h1[0], v_l, v1[0], c0, co)
@@ -208,33 +168,19 @@ def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) 
         return rate
 
     @wp.func(inline=True)
-    def update(
-        hs: VecK,
-        vs: VecK,
-        h1: wp.ref[VecK],
-        v1: wp.ref[VecK],
-        f: VecK,
-        rv: VecK,
-        th: wp.ref[VecK],
-        x1: wp.tile[Edge1, B],
-        x2: wp.tile[Edge2, B],
-        xk: wp.tile[F, B],
-        lane: int,
-        bd: int,
-        dt: F,
-        co: Co,
-    ):
+    def update(hs: VecK, vs: VecK, h1: wp.ref[VecK], v1: wp.ref[VecK], f: VecK, rv: VecK, th: wp.ref[VecK],
+               x1: wp.tile[Edge1, B], x2: wp.tile[Edge2, B], xk: wp.tile[F, B], lane: int, bd: int, dt: F, co: Co):
         """Exchange 2 (the fluxes at the chunk edges), the limiter of this chunk's cells and of the
         neighbours' edge cells (recomputed, not waited for), then the forward-Euler update."""
         c0 = lane * K
         lft = left_lane(lane)
         rgt = right_lane(lane)
-        h_r = x1[rgt][0]  # the neighbours' edge cells from exchange 1 (read before exchange 2)
+        h_r = x1[rgt][0]          # the neighbours' edge cells from exchange 1 (read before exchange 2)
         h_l = x1[lft][3]
         x2[lane] = Edge2(f[0], f[KM1], f[KM2])
-        f_r = x2[rgt][0]  # face c0 + K
-        f_l = x2[lft][1]  # face c0 - 1
-        f_ll = x2[lft][2]  # face c0 - 2
+        f_r = x2[rgt][0]          # face c0 + K
+        f_l = x2[lft][1]          # face c0 - 1
+        f_ll = x2[lft][2]         # face c0 - 2
         wl = wall_left(lane)
         if wl:
             f_l = F(0.0)
@@ -297,16 +243,8 @@ def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) 
             v[m, c0 + k] = vs[k]
 
     @wp.func(inline=True)
-    def snapshot(
-        snap_h: wp.array3d(dtype=F),
-        snap_v: wp.array3d(dtype=F),
-        m: int,
-        lane: int,
-        bd: int,
-        snap: int,
-        hs: VecK,
-        vs: VecK,
-    ):
+    def snapshot(snap_h: wp.array3d(dtype=F), snap_v: wp.array3d(dtype=F), m: int, lane: int, bd: int, snap: int,
+                 hs: VecK, vs: VecK):
         c0 = lane * K
         for k in range(K):
             snap_h[m, snap, c0 + k] = F(wp.float64(hs[k]) + wp.float64(1.0))
@@ -321,20 +259,6 @@ def build_chunk_form(*, flags: Flags, dtype, n_cells: int, cells_per_lane: int) 
         """The state just stored, back: it is then not live across the serial observe."""
         load(h, v, m, lane, hs, vs)
 
-    return Form(
-        storage="chunks",
-        n_cells=NCELLS,
-        lanes=lanes,
-        faces=faces,
-        update=update,
-        blend=blend,
-        kick=kick,
-        block_max=block_max,
-        save=save,
-        snapshot=snapshot,
-        sync=sync,
-        begin=begin,
-        reload=reload,
-        load=load,
-        chunk_types=(VecK, Edge1, Edge2, B),
-    )
+    return Form(storage="chunks", n_cells=NCELLS, lanes=lanes, faces=faces, update=update, blend=blend, kick=kick,
+                block_max=block_max, save=save, snapshot=snapshot, sync=sync, begin=begin, reload=reload, load=load,
+                chunk_types=(VecK, Edge1, Edge2, B))

@@ -9,7 +9,6 @@ acceleration relative to free fall, in units of g, is
 It enters eq1b as -gamma(t) S(h_x). The impact itself is the exact kick in ``kick.py``.
 Evaluated in float64 (t is float64 in the kernels), returned in float64.
 """
-
 import warp as wp
 
 

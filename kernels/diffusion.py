@@ -8,7 +8,6 @@
 D1 enters the mass flux -D1 h_x, D2 the viscous stress D2 * div(v). Units: h0^2/tau with
 tau = sqrt(h0/g).
 """
-
 from typing import Any
 
 import warp as wp

@@ -5,7 +5,6 @@
 
 A layer near rest (|v| << v_f) is 1 + eta times more viscous than a fluidized one.
 """
-
 from typing import Any
 
 import warp as wp

@@ -16,7 +16,6 @@ a = 0 and v = 0: regularity (v = 0, h_r = 0) is built in (for every alpha: the k
 face -1's area, only its v = 0). The divergence used by the
 viscous term is div_i = (a_i v_i - a_{i-1} v_{i-1}) / W_i, i.e. (1/r)(r v)_r.
 """
-
 from typing import Any
 
 import warp as wp

@@ -30,7 +30,6 @@ kernel), "tiles" in shared-memory tiles (one block per member: the tiled kernel)
 in registers, K cells per lane (the chunked kernel). Every form calls the same
 ``step.build_terms`` funcs with the same arguments, so the forms compute the same bits.
 """
-
 from __future__ import annotations
 
 import functools
@@ -53,7 +52,7 @@ from .step import (
 )
 
 STORAGE = ("rows", "tiles", "chunks")
-N_SCRATCH = 8  # rows of the "rows" form's per-member scratch: h1, v1, flux, rhs_v, theta, sigma, D2, rates
+N_SCRATCH = 8     # rows of the "rows" form's per-member scratch: h1, v1, flux, rhs_v, theta, sigma, D2, rates
 
 
 @dataclass(frozen=True)
@@ -80,7 +79,7 @@ class Form:
     begin: Any = None
     reload: Any = None
     load: Any = None
-    tile_cells: int = 0  # "tiles": length of the rates tile (N for the one-lane form, else 1)
+    tile_cells: int = 0           # "tiles": length of the rates tile (N for the one-lane form, else 1)
     chunk_types: tuple = ()
 
 
@@ -128,53 +127,24 @@ def launch_structs(dtype) -> tuple:
     tag = "F32" if dtype == wp.float32 else "F64"
 
     def struct(name: str, fields: dict):
-        return wp.struct(
-            type(
-                f"{name}{tag}", (), {"__annotations__": fields, "__module__": __name__, "__qualname__": f"{name}{tag}"}
-            )
-        )
+        return wp.struct(type(f"{name}{tag}", (), {"__annotations__": fields, "__module__": __name__,
+                                                     "__qualname__": f"{name}{tag}"}))
 
-    layer = struct(
-        "Layer",
-        {
-            "h": wp.array2d(dtype=F),
-            "v": wp.array2d(dtype=F),
-            "hp1": wp.array2d(dtype=F),
-            "hp2": wp.array2d(dtype=F),
-            "t": wp.array(dtype=wp.float64),
-            "contact": wp.array(dtype=wp.int32),
-            "status": wp.array(dtype=wp.int32),
-            "steps": wp.array(dtype=wp.int32),
-        },
-    )
-    events = struct(
-        "Events",
-        {
-            "t": wp.array2d(dtype=wp.float64),
-            "kind": wp.array2d(dtype=wp.int32),
-            "val": wp.array2d(dtype=wp.float64),
-            "slot": wp.array2d(dtype=wp.int32),
-            "count": wp.array(dtype=wp.int32),
-        },
-    )
-    outputs = struct(
-        "Outputs", {"obs": wp.array3d(dtype=wp.float64), "snap_h": wp.array3d(dtype=F), "snap_v": wp.array3d(dtype=F)}
-    )
+    layer = struct("Layer", {"h": wp.array2d(dtype=F), "v": wp.array2d(dtype=F), "hp1": wp.array2d(dtype=F),
+                             "hp2": wp.array2d(dtype=F), "t": wp.array(dtype=wp.float64),
+                             "contact": wp.array(dtype=wp.int32), "status": wp.array(dtype=wp.int32),
+                             "steps": wp.array(dtype=wp.int32)})
+    events = struct("Events", {"t": wp.array2d(dtype=wp.float64), "kind": wp.array2d(dtype=wp.int32),
+                               "val": wp.array2d(dtype=wp.float64), "slot": wp.array2d(dtype=wp.int32),
+                               "count": wp.array(dtype=wp.int32)})
+    outputs = struct("Outputs", {"obs": wp.array3d(dtype=wp.float64), "snap_h": wp.array3d(dtype=F),
+                                 "snap_v": wp.array3d(dtype=F)})
     controls = struct("Controls", {"safety": wp.float64, "thr": wp.float64, "floor_frac": wp.float64})
     return layer, events, outputs, controls
 
 
-def build_advance(
-    form: Form,
-    *,
-    flags: Flags,
-    dtype,
-    time_order: int,
-    module_options: dict,
-    max_registers: int = 0,
-    name: str = "advance",
-    grid_stride: bool = True,
-):
+def build_advance(form: Form, *, flags: Flags, dtype, time_order: int, module_options: dict,
+                  max_registers: int = 0, name: str = "advance", grid_stride: bool = True):
     """The ``advance`` kernel of one form: the stage and event loop, written once.
 
     flags: the ``spec.Flags`` of ``step.build_terms``; time_order selects the tableau. Launch
@@ -190,7 +160,7 @@ def build_advance(
     coefficients, step_to_event, observe = terms["coefficients"], terms["step_to_event"], terms["observe"]
     ROWS, TILES = form.storage == "rows", form.storage == "tiles"
     NCELLS = int(form.n_cells)
-    NCELLS_F = float(form.n_cells)  # (casting an int closure constant in a kernel retypes it in Warp 1.19)
+    NCELLS_F = float(form.n_cells)   # (casting an int closure constant in a kernel retypes it in Warp 1.19)
     RATES = max(int(form.tile_cells), 1)
     NST = tab.stages
     LAST_STAGE = NST - 1
@@ -207,14 +177,8 @@ def build_advance(
 
     Layer, Events, Outputs, Controls = launch_structs(dtype)
 
-    def advance(
-        layer: Layer,
-        par: wp.array2d(dtype=wp.float64),
-        events: Events,
-        outputs: Outputs,
-        scratch: wp.array3d(dtype=F),
-        controls: Controls,
-    ):
+    def advance(layer: Layer, par: wp.array2d(dtype=wp.float64), events: Events, outputs: Outputs,
+                scratch: wp.array3d(dtype=F), controls: Controls):
         h, v, hp1, hp2 = layer.h, layer.v, layer.hp1, layer.hp2
         t_state, contact_state, status, steps = layer.t, layer.contact, layer.status, layer.steps
         ev_t, ev_kind, ev_val, ev_slot, n_ev = events.t, events.kind, events.val, events.slot, events.count
@@ -320,7 +284,7 @@ def build_advance(
                 snap = int(ev_val[m, e])
                 if snap >= 0:
                     snapshot(snap_h, snap_v, m, lane, bd, snap, hs, vs)
-                sync(lane)  # the stores are visible to lane 0
+                sync(lane)      # the stores are visible to lane 0
                 bad = int(0)
                 if lane == 0:
                     bad = observe(h, v, hp1, hp2, obs, ev_slot[m, e], m, NCELLS, co, thr, t)
@@ -341,22 +305,11 @@ def build_advance(
 
     # the struct types are locals of this factory: give Warp the annotations as objects, not the strings this
     # module's ``from __future__ import annotations`` makes of them
-    advance.__annotations__ = {
-        "layer": Layer,
-        "par": wp.array2d(dtype=wp.float64),
-        "events": Events,
-        "outputs": Outputs,
-        "scratch": wp.array3d(dtype=F),
-        "controls": Controls,
-    }
+    advance.__annotations__ = {"layer": Layer, "par": wp.array2d(dtype=wp.float64), "events": Events,
+                               "outputs": Outputs, "scratch": wp.array3d(dtype=F), "controls": Controls}
     advance.__name__ = name
     advance.__qualname__ = name
     # forward only (no adjoint code to compile); fast_math and the register cap reach the CUDA build only
     extra = {} if grid_stride else {"grid_stride": False}
-    return wp.kernel(
-        module="unique",
-        enable_backward=False,
-        module_options=module_options,
-        cuda_max_registers=int(max_registers) if max_registers else None,
-        **extra,
-    )(advance)
+    return wp.kernel(module="unique", enable_backward=False, module_options=module_options,
+                     cuda_max_registers=int(max_registers) if max_registers else None, **extra)(advance)

@@ -8,7 +8,6 @@ shock (h is continuous) gives the exact jump
 with S the (optionally saturated) slope factor and v0 = f/omega the relative impact
 speed in units of sqrt(g h0). The kernels stop a time step exactly at t_j and apply it.
 """
-
 from typing import Any
 
 import warp as wp

@@ -5,7 +5,6 @@ walk of ``walk.py`` over rows of device arrays (the state h, v and a per-member 
 ``integrator.N_SCRATCH`` rows), run by the integrator of ``integrator.py``; its arithmetic is
 the tiled kernel's, bit for bit.
 """
-
 import functools
 
 from .integrator import build_advance
@@ -30,12 +29,6 @@ def build_kernels(spec: KernelSpec):
     (M, N_SCRATCH, N); init (the seeded initial condition) with ``dim=M``.
     """
     form = build_walk_form(flags=spec.flags, dtype=spec.dtype, n_cells=spec.n_cells, storage="rows", one_lane=True)
-    advance = build_advance(
-        form,
-        flags=spec.flags,
-        dtype=spec.dtype,
-        time_order=spec.time_order,
-        module_options={"fast_math": spec.fast_math},
-        name="advance_loop",
-    )
+    advance = build_advance(form, flags=spec.flags, dtype=spec.dtype, time_order=spec.time_order,
+                            module_options={"fast_math": spec.fast_math}, name="advance_loop")
     return advance, build_terms(spec.flags, spec.dtype)["init"]

@@ -16,7 +16,6 @@ Columns of one sample (``OBS_NAMES``), with hbar the mean height:
     n_regions number of connected excited regions
     vmax      max |v|
 """
-
 OBS_NAMES = ("t", "amp", "mass", "hmin", "hmax", "d1", "d2", "extent", "center", "n_regions", "vmax")
 NOBS = len(OBS_NAMES)
 OBS = {name: k for k, name in enumerate(OBS_NAMES)}

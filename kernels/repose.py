@@ -6,7 +6,6 @@
 Friction is enhanced where the surface is flatter than the characteristic slope kappa.
 B has units 1/tau; it damps v through the term -B v of eq1b.
 """
-
 from typing import Any
 
 import warp as wp

@@ -8,7 +8,6 @@ The drive acts on the slope through
 so that the drive stays finite as h_x -> inf. The same factor multiplies the exact delta
 kick v -> v - v0 S(h_x) and the contact acceleration term -gamma(t) S(h_x).
 """
-
 from typing import Any
 
 import warp as wp

@@ -11,7 +11,6 @@ hashable, so a builder caches on its spec and two ensembles with equal specs sha
     spec = KernelSpec(Flags(saturation=True, advection=True), dtype=wp.float64, n_cells=128)
     build_tiled_kernel(spec.but(one_lane=True))
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -61,14 +60,9 @@ Flags = dataclasses.make_dataclass(
     [(n, bool, False) for n in (*EFFECT_NAMES, "radial", "periodic", "unit_exponents", "alpha_metric")]
     + [("terms", tuple, field(default=())), ("term_defs", tuple, field(default=(), init=False, repr=False))],
     frozen=True,
-    namespace={
-        "__post_init__": _check_flags,
-        "asdict": _asdict,
-        "but": _but,
-        "__doc__": "The compile-time flags of ``step.build_terms``: the effects, radial, periodic, "
-        "unit_exponents, alpha_metric, terms (see ``vibsand.kernels.spec``).",
-    },
-)
+    namespace={"__post_init__": _check_flags, "asdict": _asdict, "but": _but,
+               "__doc__": "The compile-time flags of ``step.build_terms``: the effects, radial, periodic, "
+                          "unit_exponents, alpha_metric, terms (see ``vibsand.kernels.spec``)."})
 Flags.__module__ = __name__
 
 #: the flags' names, the effects first (``vibsand.vocabulary.EFFECT_NAMES``)

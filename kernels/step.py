@@ -78,23 +78,8 @@ ST_STALLED_C = wp.constant(ST_STALLED)
 
 
 # the per-cell and per-face pieces both time steppers unpack from build_terms, in this order
-STEP_TERMS = (
-    "Coefficients",
-    "coefficients",
-    "step_to_event",
-    "cell_volume",
-    "inv_cell_volume",
-    "stress",
-    "face",
-    "outflow_fraction",
-    "limited_flux",
-    "nonnegative",
-    "kicked",
-    "stage_gamma",
-    "observe",
-)
-
-
+STEP_TERMS = ("Coefficients", "coefficients", "step_to_event", "cell_volume", "inv_cell_volume", "stress", "face",
+              "outflow_fraction", "limited_flux", "nonnegative", "kicked", "stage_gamma", "observe")
 @functools.cache
 def build_terms(flags: Flags, dtype=wp.float32):
     """The scheme's per-cell and per-face pieces as ``wp.func``s, specialised for one effect set
@@ -111,24 +96,13 @@ def build_terms(flags: Flags, dtype=wp.float32):
     """
     if not isinstance(flags, Flags):
         raise TypeError("build_terms takes a spec.Flags")
-    (
-        height_diffusion,
-        repose,
-        fluidization,
-        saturation,
-        contact,
-        advection,
-        radial,
-        periodic,
-        unit_exponents,
-        alpha_metric,
-        terms,
-    ) = (getattr(flags, n) for n in FLAG_NAMES)
+    (height_diffusion, repose, fluidization, saturation, contact, advection, radial, periodic, unit_exponents,
+     alpha_metric, terms) = (getattr(flags, n) for n in FLAG_NAMES)
     F = dtype
-    GEO = 4.0 / 3.0 if radial else 1.0  # alpha_metric: (3 + alpha) / 3 per member (co.geo2 = 2 GEO)
+    GEO = 4.0 / 3.0 if radial else 1.0   # alpha_metric: (3 + alpha) / 3 per member (co.geo2 = 2 GEO)
     METRIC = bool(alpha_metric)
-    EXTRA = tuple(term_kernel(t) for t in flags.term_defs)  # registered velocity terms, in order (as keyed)
-    NEXTRA = len(EXTRA)  # the radial grad-div operator is stiffer at the axis
+    EXTRA = tuple(term_kernel(t) for t in flags.term_defs)    # registered velocity terms, in order (as keyed)
+    NEXTRA = len(EXTRA)   # the radial grad-div operator is stiffer at the axis
 
     @wp.func
     def cell_volume(i: int, co: Any):
@@ -173,7 +147,6 @@ def build_terms(flags: Flags, dtype=wp.float32):
     class Coefficients:
         """Member m's grid spacing and transport coefficients in the state's precision; the
         reciprocals are taken once per member here, not once per face and stage."""
-
         dx: F
         inv_dx: F
         d1_0: F
@@ -185,7 +158,7 @@ def build_terms(flags: Flags, dtype=wp.float32):
         inv_vf: F
         p1: F
         p2: F
-        if METRIC:  # the member's metric exponent and its powers of dx (geometry.metric_*)
+        if METRIC:   # the member's metric exponent and its powers of dx (geometry.metric_*)
             alpha: wp.float64
             dxa: F
             dxa1: F
@@ -229,12 +202,13 @@ def build_terms(flags: Flags, dtype=wp.float32):
         return d2 * div, d2
 
     @wp.func
-    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, gam: F, co: Coefficients):
+    def face(hl: F, hr: F, vl: F, vj: F, vr: F, sig_l: F, sig_r: F, d2_l: F, d2_r: F, j: int, gam: F,
+             co: Coefficients):
         """Mass flux, velocity right-hand side and stability rate at face j.
 
         rhs_v = viscosity + friction [+ drive] [+ advection] [+ registered terms], each a named term.
         """
-        hx = (hr - hl) * co.inv_dx  # hl, hr are deviations h - 1: the difference is exact
+        hx = (hr - hl) * co.inv_dx              # hl, hr are deviations h - 1: the difference is exact
         hf = F(1.0) + F(0.5) * (hl + hr)
         d1 = co.d1_0
         if wp.static(height_diffusion and unit_exponents):
@@ -311,26 +285,16 @@ def build_terms(flags: Flags, dtype=wp.float32):
         return F(g)
 
     @wp.func
-    def observe(
-        h: wp.array2d(dtype=F),
-        v: wp.array2d(dtype=F),
-        hp1: wp.array2d(dtype=F),
-        hp2: wp.array2d(dtype=F),
-        obs: wp.array3d(dtype=wp.float64),
-        slot: int,
-        m: int,
-        n: int,
-        co: Any,
-        thr: wp.float64,
-        t: wp.float64,
-    ):
+    def observe(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), hp1: wp.array2d(dtype=F),
+                hp2: wp.array2d(dtype=F), obs: wp.array3d(dtype=wp.float64), slot: int, m: int,
+                n: int, co: Any, thr: wp.float64, t: wp.float64):
         """Write one stroboscopic sample (observe.OBS_NAMES) and roll the history h(t-T), h(t-2T)."""
         mass = wp.float64(0.0)
         vol = wp.float64(0.0)
         hmin = wp.float64(1.0e30)
         hmax = wp.float64(-1.0e30)
         vmax = wp.float64(0.0)
-        vsum = wp.float64(0.0)  # NaN-propagating, unlike max()
+        vsum = wp.float64(0.0)      # NaN-propagating, unlike max()
         for i in range(n):
             w = wp.float64(cell_volume(i, co))
             hi = wp.float64(h[m, i]) + wp.float64(1.0)
@@ -383,7 +347,7 @@ def build_terms(flags: Flags, dtype=wp.float32):
             hp1[m, i] = h[m, i]
         if wp.static(periodic):
             if first_on == 1 and prev_on == 1 and regions > 1:
-                regions = regions - 1  # the region wrapping around x = 0 was counted twice
+                regions = regions - 1   # the region wrapping around x = 0 was counted twice
         center = wp.float64(0.0)
         if wsum > wp.float64(0.0):
             if wp.static(periodic):
@@ -393,7 +357,7 @@ def build_terms(flags: Flags, dtype=wp.float32):
                 center = ang * length / wp.float64(6.283185307179586)
             else:
                 center = cx / wsum
-        if wp.static(METRIC):  # the radius whose disk (of metric alpha) has the excited volume
+        if wp.static(METRIC):    # the radius whose disk (of metric alpha) has the excited volume
             a1 = co.alpha + wp.float64(1.0)
             ext = wp.pow(a1 * ext, wp.float64(1.0) / a1)
         elif wp.static(radial):
@@ -416,16 +380,10 @@ def build_terms(flags: Flags, dtype=wp.float32):
             status = ST_NEGATIVE_C
         return status
 
-    @wp.kernel(module="unique", enable_backward=False)  # forward only: no adjoint code
-    def init(
-        h: wp.array2d(dtype=F),
-        v: wp.array2d(dtype=F),
-        hp1: wp.array2d(dtype=F),
-        hp2: wp.array2d(dtype=F),
-        par: wp.array2d(dtype=wp.float64),
-        seeds: wp.array(dtype=wp.int32),
-        n: int,
-    ):
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code
+    def init(h: wp.array2d(dtype=F), v: wp.array2d(dtype=F), hp1: wp.array2d(dtype=F),
+             hp2: wp.array2d(dtype=F), par: wp.array2d(dtype=wp.float64),
+             seeds: wp.array(dtype=wp.int32), n: int):
         """Seeded initial condition (Warp's counter-based RNG keyed on the member's seed)."""
         m = wp.tid()
         length = par[m, I_L]
@@ -472,23 +430,10 @@ def build_terms(flags: Flags, dtype=wp.float32):
             hp1[m, i] = h[m, i]
             hp2[m, i] = h[m, i]
 
-    return dict(
-        Coefficients=Coefficients,
-        coefficients=coefficients,
-        step_to_event=step_to_event,
-        cell_volume=cell_volume,
-        inv_cell_volume=inv_cell_volume,
-        face_area=face_area,
-        stress=stress,
-        face=face,
-        outflow_fraction=outflow_fraction,
-        limited_flux=limited_flux,
-        nonnegative=nonnegative,
-        kicked=kicked,
-        stage_gamma=stage_gamma,
-        observe=observe,
-        init=init,
-    )
+    return dict(Coefficients=Coefficients, coefficients=coefficients, step_to_event=step_to_event, cell_volume=cell_volume,
+                inv_cell_volume=inv_cell_volume, face_area=face_area, stress=stress, face=face,
+                outflow_fraction=outflow_fraction, limited_flux=limited_flux, nonnegative=nonnegative,
+                kicked=kicked, stage_gamma=stage_gamma, observe=observe, init=init)
 
 
 @functools.cache
@@ -496,7 +441,7 @@ def build_perturb(dtype=wp.float32):
     """Kernel adding mass-neutral seeded noise to h: h += a (u - mean(u)), u uniform in [-1, 1]."""
     F = dtype
 
-    @wp.kernel(module="unique", enable_backward=False)  # forward only: no adjoint code
+    @wp.kernel(module="unique", enable_backward=False)   # forward only: no adjoint code
     def perturb(h: wp.array2d(dtype=F), seeds: wp.array(dtype=wp.int32), salt: int, amp: wp.float64, n: int):
         m = wp.tid()
         state = wp.rand_init(seeds[m], salt * 7919 + 1)

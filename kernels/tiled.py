@@ -18,7 +18,6 @@ powers in those loops go to glibc's vector math library (libmvec). The arithmeti
 the same ``wp.func`` in both forms; only the loop structure differs, and without
 ``vector_math`` the one-lane form gives the block form's results bit for bit.
 """
-
 import contextlib
 import ctypes
 import ctypes.util
@@ -34,9 +33,9 @@ from .integrator import build_advance
 from .spec import KernelSpec
 from .walk import build_walk_form
 
-N_TILES = 9  # h, v, h1, v1, flux, rhs_v, theta, sigma, D2 (the one-lane form adds the face rates)
+N_TILES = 9                 # h, v, h1, v1, flux, rhs_v, theta, sigma, D2 (the one-lane form adds the face rates)
 CPU_TILE_ARENA = 256 * 1024  # Warp's fixed CPU shared-memory arena per block (WP_MAX_CPU_SHARED)
-TILE_SCRATCH = 4096  # the block reductions' scratch and alignment, with room to spare
+TILE_SCRATCH = 4096          # the block reductions' scratch and alignment, with room to spare
 
 
 def tile_memory_bytes(n_cells: int, itemsize: int, *, one_lane: bool) -> int:
@@ -93,34 +92,21 @@ def build_tiled_kernel(spec: KernelSpec):
 
     Launch with ``wp.launch_tiled(kernel, dim=[M], block_dim=B, ...)``, N % B == 0.
     """
-    form = build_walk_form(
-        flags=spec.flags,
-        dtype=spec.dtype,
-        n_cells=spec.n_cells,
-        storage="tiles",
-        one_lane=spec.one_lane,
-        phase_barriers=spec.phase_barriers,
-    )
+    form = build_walk_form(flags=spec.flags, dtype=spec.dtype, n_cells=spec.n_cells, storage="tiles",
+                           one_lane=spec.one_lane, phase_barriers=spec.phase_barriers)
     options = {"fast_math": spec.fast_math}
     vflags = cpu_vector_math_flags() if (spec.one_lane and spec.vector_math) else None
     if vflags:
         options["cpu_compiler_flags"] = vflags
-    kernel = build_advance(
-        form,
-        flags=spec.flags,
-        dtype=spec.dtype,
-        time_order=spec.time_order,
-        module_options=options,
-        max_registers=spec.max_registers,
-        name="advance_tiled",
-    )
-    kernel.vibsand_build = spec  # what the kernel was built for
+    kernel = build_advance(form, flags=spec.flags, dtype=spec.dtype, time_order=spec.time_order, module_options=options,
+                           max_registers=spec.max_registers, name="advance_tiled")
+    kernel.vibsand_build = spec          # what the kernel was built for
     return kernel
 
 
 _COPIES_GUARD = threading.Lock()
-_COPIES: dict = {}  # kernel -> its copies, the kernel itself first (replica r at index r)
-_FREE: dict = {}  # kernel -> the indices of its copies no launch is using
+_COPIES: dict = {}      # kernel -> its copies, the kernel itself first (replica r at index r)
+_FREE: dict = {}        # kernel -> the indices of its copies no launch is using
 
 
 @contextlib.contextmanager
@@ -139,7 +125,7 @@ def cpu_launch_copy(kernel, block_dim: int = 1):
         if free:
             r = min(free)
             free.remove(r)
-        else:  # loading a Warp module is not thread-safe: it stays under the lock
+        else:          # loading a Warp module is not thread-safe: it stays under the lock
             r = len(copies)
             copies.append(cpu_replica(kernel, r, block_dim))
         copy = copies[r]

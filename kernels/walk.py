@@ -11,7 +11,6 @@ The same per-cell and per-face bodies serve two storages and two ways of sharing
   (the CUDA tiled kernel) the lane owns cells lane, lane + B, ... of a block of B lanes, and
   the block synchronises after each phase.
 """
-
 from __future__ import annotations
 
 from typing import Any
@@ -23,9 +22,8 @@ from .spec import Flags
 from .step import STEP_TERMS, build_terms
 
 
-def build_walk_form(
-    *, flags: Flags, dtype, n_cells: int, storage: str, one_lane: bool, phase_barriers: bool = True
-) -> Form:
+def build_walk_form(*, flags: Flags, dtype, n_cells: int, storage: str, one_lane: bool,
+                    phase_barriers: bool = True) -> Form:
     """The rows or tiles form for one effect set, precision and grid size N.
 
     phase_barriers (block form only): each thread writes its cells of a shared tile without
@@ -38,26 +36,13 @@ def build_walk_form(
     if storage == "rows" and not one_lane:
         raise ValueError("the rows form is walked by one lane")
     terms = build_terms(flags, dtype)
-    (
-        _,
-        _,
-        _,
-        cell_volume,
-        inv_cell_volume,
-        stress,
-        face,
-        outflow_fraction,
-        limited_flux,
-        nonnegative,
-        kicked,
-        stage_gamma,
-        _,
-    ) = (terms[k] for k in STEP_TERMS)
+    (_, _, _, cell_volume, inv_cell_volume, stress, face, outflow_fraction, limited_flux,
+     nonnegative, kicked, stage_gamma, _) = (terms[k] for k in STEP_TERMS)
     F = dtype
     periodic = flags.periodic
     NCELLS = int(n_cells)
-    LAST = NCELLS - 1  # closure constants: Warp emits a counted loop only for range() over plain names
-    NF = NCELLS if periodic else NCELLS - 1  # faces that move (a wall face stays at v = 0)
+    LAST = NCELLS - 1     # closure constants: Warp emits a counted loop only for range() over plain names
+    NF = NCELLS if periodic else NCELLS - 1          # faces that move (a wall face stays at v = 0)
     ONE_LANE = bool(one_lane)
     ROWS = storage == "rows"
     PHASE = bool(phase_barriers)
@@ -83,7 +68,7 @@ def build_walk_form(
     def barrier(t: Any):
         """End of a phase of the block form: every write to shared tiles so far is visible to the whole block."""
         if wp.static(PHASE and not ONE_LANE):
-            wp.tile_scatter_masked(t, 0, t[0], False)  # writes nothing; only the block barrier
+            wp.tile_scatter_masked(t, 0, t[0], False)   # writes nothing; only the block barrier
 
     @wp.func
     def left_of(t: Any, i: int):
@@ -125,25 +110,8 @@ def build_walk_form(
         put(v1, i, v1[i] + dt * rv[i])
 
     @wp.func(inline=True)
-    def faces(
-        hs: Any,
-        vs: Any,
-        h1: Any,
-        v1: Any,
-        f: Any,
-        rv: Any,
-        th: Any,
-        sig: Any,
-        d2: Any,
-        r: Any,
-        lane: int,
-        bd: int,
-        gamma_p: wp.float64,
-        omega: wp.float64,
-        ts: wp.float64,
-        in_contact: int,
-        co: Any,
-    ):
+    def faces(hs: Any, vs: Any, h1: Any, v1: Any, f: Any, rv: Any, th: Any, sig: Any, d2: Any, r: Any,
+              lane: int, bd: int, gamma_p: wp.float64, omega: wp.float64, ts: wp.float64, in_contact: int, co: Any):
         """Cell stresses (into sig, d2), face fluxes f and velocity right-hand sides rv of the stage
         state h1, v1; returns the lane's largest stability rate."""
         gam = stage_gamma(gamma_p, omega, ts, in_contact)
@@ -162,7 +130,7 @@ def build_walk_form(
                 f[j] = fj
                 rv[j] = tj
                 r[j] = rj
-            fl = F(0.0)  # the last face: a wall stays at v = 0, a periodic one wraps
+            fl = F(0.0)     # the last face: a wall stays at v = 0, a periodic one wraps
             tl = F(0.0)
             if wp.static(periodic):
                 fl, tl, rl = face_at(h1, v1, sig, d2, LAST, 0, v1[LAST - 1], gam, co)
@@ -186,28 +154,14 @@ def build_walk_form(
                     rj = F(0.0)
                     fj, total, rj = face_at(h1, v1, sig, d2, j, jr, left_of(v1, j), gam, co)
                     rate = wp.max(rate, rj)
-                put(f, j, fj)  # every lane, so element barriers stay collective
+                put(f, j, fj)      # every lane, so element barriers stay collective
                 put(rv, j, total)
             barrier(th)
         return rate
 
     @wp.func(inline=True)
-    def update(
-        hs: Any,
-        vs: Any,
-        h1: Any,
-        v1: Any,
-        f: Any,
-        rv: Any,
-        th: Any,
-        sig: Any,
-        d2: Any,
-        r: Any,
-        lane: int,
-        bd: int,
-        dt: Any,
-        co: Any,
-    ):
+    def update(hs: Any, vs: Any, h1: Any, v1: Any, f: Any, rv: Any, th: Any, sig: Any, d2: Any, r: Any,
+               lane: int, bd: int, dt: Any, co: Any):
         """The positivity limiter's fractions th, then the forward-Euler update of h1, v1 in place."""
         if wp.static(ONE_LANE):
             th[0] = outflow_fraction(f[0], left_of(f, 0), h1[0], cell_volume(0, co), dt)
@@ -319,17 +273,6 @@ def build_walk_form(
         if wp.static(not ONE_LANE):
             wp.tile_sum(wp.tile(lane))
 
-    return Form(
-        storage=storage,
-        n_cells=NCELLS,
-        lanes=lanes,
-        faces=faces,
-        update=update,
-        blend=blend,
-        kick=kick,
-        block_max=block_max,
-        save=save,
-        snapshot=snapshot,
-        sync=sync,
-        tile_cells=NCELLS if ONE_LANE else 1,
-    )
+    return Form(storage=storage, n_cells=NCELLS, lanes=lanes, faces=faces, update=update, blend=blend, kick=kick,
+                block_max=block_max, save=save, snapshot=snapshot, sync=sync,
+                tile_cells=NCELLS if ONE_LANE else 1)

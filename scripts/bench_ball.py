@@ -11,7 +11,6 @@ Examples:
     python3 scripts/bench_ball.py
     python3 scripts/bench_ball.py --gammas 100000 --gamma-range 3.3,4 --json ball.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -35,58 +34,29 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu", choices=("cpu",), help="cpu only: the ball model is NumPy code")
     ap.add_argument("--gammas", type=argtypes.int_at_least(1), default=10000, help="Gammas per timing (default 10000)")
-    ap.add_argument(
-        "--gamma-range",
-        type=argtypes.interval(0.0, ball.GAMMA_MAX),
-        default=None,
-        metavar="LO,HI",
-        help=f"one range within [0, {ball.GAMMA_MAX:g}] (default: 0-8, 2-4, 3.3-4 and 6-8)",
-    )
-    ap.add_argument(
-        "--repeats", type=argtypes.int_at_least(1), default=3, help="timings per row, the best kept (default 3)"
-    )
+    ap.add_argument("--gamma-range", type=argtypes.interval(0.0, ball.GAMMA_MAX), default=None, metavar="LO,HI",
+                    help=f"one range within [0, {ball.GAMMA_MAX:g}] (default: 0-8, 2-4, 3.3-4 and 6-8)")
+    ap.add_argument("--repeats", type=argtypes.int_at_least(1), default=3, help="timings per row, the best kept (default 3)")
     ap.add_argument("--json", default="bench_ball.json", help="write the rows here (default bench_ball.json)")
     args = ap.parse_args(argv)
     n = args.gammas
     ranges = [args.gamma_range] if args.gamma_range else DEFAULT_RANGES
-    ball.attractor(np.linspace(0.5, 8, 50))  # warm-up (envelope table)
+    ball.attractor(np.linspace(0.5, 8, 50))          # warm-up (envelope table)
     rows = []
-    print(
-        f"{'function':13s} {'Gammas':>8s} {'range':>10s} {'best s':>8s} {'Gammas/s':>10s} {'max period':>10s} "
-        f"{'no cycle':>8s}"
-    )
+    print(f"{'function':13s} {'Gammas':>8s} {'range':>10s} {'best s':>8s} {'Gammas/s':>10s} {'max period':>10s} "
+          f"{'no cycle':>8s}")
     for lo, hi in ranges:
         g = np.random.default_rng(0).uniform(lo, hi, n)
         t = machine.best_of(lambda g=g: ball.attractor(g), args.repeats)
         at = ball.attractor(g)
-        rows.append(
-            dict(
-                function="attractor",
-                gammas=n,
-                lo=lo,
-                hi=hi,
-                best_s=t,
-                max_period=int(at.period.max()),
-                no_cycle=int(at.chaotic.sum()),
-            )
-        )
+        rows.append(dict(function="attractor", gammas=n, lo=lo, hi=hi, best_s=t, max_period=int(at.period.max()),
+                         no_cycle=int(at.chaotic.sum())))
     g = np.random.default_rng(0).uniform(0.0, ball.GAMMA_MAX, n)
-    rows.append(
-        dict(
-            function="impact_speed",
-            gammas=n,
-            lo=0.0,
-            hi=ball.GAMMA_MAX,
-            best_s=machine.best_of(lambda: ball.impact_speed(g), args.repeats),
-            max_period=1,
-            no_cycle=0,
-        )
-    )
+    rows.append(dict(function="impact_speed", gammas=n, lo=0.0, hi=ball.GAMMA_MAX,
+                     best_s=machine.best_of(lambda: ball.impact_speed(g), args.repeats), max_period=1, no_cycle=0))
     for r in rows:
-        print(
-            f"{r['function']:13s} {r['gammas']:8d} {r['lo']:>4g}-{r['hi']:<5g} {r['best_s']:8.3f} "
-            f"{r['gammas'] / r['best_s']:10.3g} {r['max_period']:10d} {r['no_cycle']:8d}"
-        )
+        print(f"{r['function']:13s} {r['gammas']:8d} {r['lo']:>4g}-{r['hi']:<5g} {r['best_s']:8.3f} "
+              f"{r['gammas'] / r['best_s']:10.3g} {r['max_period']:10d} {r['no_cycle']:8d}")
     with open(args.json, "w") as f:
         json.dump(dict(machine=machine.describe(argv=argv), repeats=args.repeats, rows=rows), f, indent=1)
     return 0

@@ -15,7 +15,6 @@ run on one thread, so the numbers are for one core.
 
     python3 scripts/bench_shoot.py --json docs/bench_shoot.json [--device cuda:0]
 """
-
 from __future__ import annotations
 
 import argparse
@@ -48,24 +47,16 @@ def main(argv=None):
     orb = Orbit(st.params, st.effects, st.cells, periods=2, device=args.device)
     u = orb.pack(st.h, st.v)
     n = orb.size
-    jacobian(orb, u)  # compile and warm up
+    jacobian(orb, u)                                   # compile and warm up
     t_launch = machine.best_of(lambda: jacobian(orb, u), args.repeats)
     k = min(args.sample, n + 1)
     t_sep = machine.best_of(lambda: [orb.flow(u[None]) for _ in range(k)], args.repeats) * (n + 1) / k
     prm = ParamTable({name: np.full(k, x) for name, x in orb.params.items()})
     h, v = orb.unpack(np.repeat(u[None], k, 0))
-    t_np = (
-        machine.best_of(
-            lambda: run_reference(prm, effects=orb.effects, n_cells=orb.cells, initial=(h, v), periods=2), 1
-        )
-        * (n + 1)
-        / k
-    )
-    rows = [
-        ("launch", "one launch of n + 1 members", t_launch),
-        ("separate", f"n + 1 one-member launches ({k} timed)", t_sep),
-        ("numpy", f"NumPy reference, n + 1 members ({k} timed)", t_np),
-    ]
+    t_np = machine.best_of(lambda: run_reference(prm, effects=orb.effects, n_cells=orb.cells, initial=(h, v), periods=2),
+                   1) * (n + 1) / k
+    rows = [("launch", "one launch of n + 1 members", t_launch), ("separate", f"n + 1 one-member launches ({k} timed)", t_sep),
+            ("numpy", f"NumPy reference, n + 1 members ({k} timed)", t_np)]
     mach = machine.describe(args.device, argv=argv)
     print(f"one Jacobian of the radial oscillon's 2-period map: N = {orb.cells}, n = {n}, float64, {args.device}")
     print(f"{'form':10s} {'what':44s} {'seconds':>9s} {'x launch':>9s}")
@@ -73,18 +64,9 @@ def main(argv=None):
         print(f"{name:10s} {what:44s} {t:9.3f} {t / t_launch:9.1f}")
     print("machine:", mach.get("device_name") or mach.get("cpu_model"))
     with open(args.json, "w") as fh:
-        json.dump(
-            dict(
-                machine=mach,
-                cells=orb.cells,
-                unknowns=n,
-                periods=2,
-                precision="float64",
-                rows=[dict(form=a, what=b, seconds=t, ratio_to_launch=t / t_launch) for a, b, t in rows],
-            ),
-            fh,
-            indent=1,
-        )
+        json.dump(dict(machine=mach, cells=orb.cells, unknowns=n, periods=2, precision="float64",
+                       rows=[dict(form=a, what=b, seconds=t, ratio_to_launch=t / t_launch) for a, b, t in rows]),
+                  fh, indent=1)
     return 0
 
 

@@ -18,7 +18,6 @@ the order of a few floating-point operations (FMA contraction) and in libm vs CU
 exp/sqrt, so the differences start at round-off and grow only where the dynamics itself
 amplifies them (a chaotic or unstable member).
 """
-
 from __future__ import annotations
 
 import argparse
@@ -41,32 +40,16 @@ GAMMAS = (2.2, 2.5, 3.0, 3.9)
 
 def _params(m: int) -> ParamTable:
     g = np.resize(np.array(GAMMAS), m)
-    return ParamTable(
-        dict(
-            PAPER_OSCILLON,
-            gamma=g,
-            length=np.full(m, 20.0),
-            ic_amp=np.resize(np.array([0.5, 1.0, 2.0]), m),
-            noise=np.full(m, 0.01),
-        )
-    )
+    return ParamTable(dict(PAPER_OSCILLON, gamma=g, length=np.full(m, 20.0),
+                           ic_amp=np.resize(np.array([0.5, 1.0, 2.0]), m), noise=np.full(m, 0.01)))
 
 
 def _run(pt, geometry, precision, device, kernel, n_cells, checkpoints):
     fast = kernel.endswith("-fastmath")
     kernel = kernel.removesuffix("-fastmath")
     eff = Effects.oscillon(geometry=geometry, boundary="wall" if geometry == "radial" else "periodic")
-    ens = Ensemble(
-        pt,
-        effects=eff,
-        n_cells=n_cells,
-        ic="oscillon",
-        precision=precision,
-        device=device,
-        kernel=kernel,
-        fast_math=fast,
-        seeds=np.arange(pt.size) + 5,
-    )
+    ens = Ensemble(pt, effects=eff, n_cells=n_cells, ic="oscillon", precision=precision, device=device,
+                   kernel=kernel, fast_math=fast, seeds=np.arange(pt.size) + 5)
     out, done = [], 0
     for p in checkpoints:
         w = ens.advance(p - done)
@@ -76,17 +59,8 @@ def _run(pt, geometry, precision, device, kernel, n_cells, checkpoints):
     return out
 
 
-def agreement(
-    device: str,
-    *,
-    members: int = 8,
-    n_cells: int = 128,
-    checkpoints=(5, 50),
-    precisions=("float64", "float32"),
-    geometries=("planar", "radial"),
-    fast_math=False,
-    log=print,
-):
+def agreement(device: str, *, members: int = 8, n_cells: int = 128, checkpoints=(5, 50),
+              precisions=("float64", "float32"), geometries=("planar", "radial"), fast_math=False, log=print):
     """Rows of {geometry, precision, kernel, periods, max_abs_h, max_rel_mass, max_abs_amp, h_scale}."""
     pt = _params(members)
     rows = []
@@ -102,67 +76,38 @@ def agreement(
                 t_dev = time.perf_counter() - t0
                 for p, (hr, ar, mr), (hg, ag, mg) in zip(checkpoints, ref, got):
                     per_member = np.max(np.abs(hg - hr), axis=1)
-                    row = dict(
-                        geometry=geometry,
-                        precision=precision,
-                        kernel=kernel,
-                        periods=int(p),
-                        max_abs_h=float(per_member.max()),
-                        per_member_abs_h=[float(x) for x in per_member],
-                        max_rel_mass=float(np.max(np.abs(mg - mr) / np.abs(mr))),
-                        max_abs_amp=float(np.max(np.abs(ag - ar))),
-                        h_scale=float(np.max(np.abs(hr))),
-                        cpu_s=t_cpu,
-                        device_s=t_dev,
-                    )
+                    row = dict(geometry=geometry, precision=precision, kernel=kernel, periods=int(p),
+                               max_abs_h=float(per_member.max()),
+                               per_member_abs_h=[float(x) for x in per_member],
+                               max_rel_mass=float(np.max(np.abs(mg - mr) / np.abs(mr))),
+                               max_abs_amp=float(np.max(np.abs(ag - ar))),
+                               h_scale=float(np.max(np.abs(hr))), cpu_s=t_cpu, device_s=t_dev)
                     rows.append(row)
-                    log(
-                        f"{geometry:7s} {precision:8s} {kernel:14s} {p:5d} {row['max_abs_h']:11.3e} "
+                    log(f"{geometry:7s} {precision:8s} {kernel:14s} {p:5d} {row['max_abs_h']:11.3e} "
                         f"{row['max_rel_mass']:12.3e} {row['max_abs_amp']:11.3e}   "
-                        + " ".join(f"{x:.0e}" for x in per_member)
-                    )
+                        + " ".join(f"{x:.0e}" for x in per_member))
     return rows
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument(
-        "--device",
-        type=argtypes.device(),
-        default="cuda:0",
-        help="the device compared with the CPU (cpu: a self-check)",
-    )
+    ap.add_argument("--device", type=argtypes.device(), default="cuda:0", help="the device compared with the CPU (cpu: a self-check)")
     ap.add_argument("--members", type=argtypes.int_at_least(1), default=8)
     ap.add_argument("--cells", type=argtypes.int_at_least(8), default=128)
-    ap.add_argument(
-        "--periods",
-        type=argtypes.ints_in(1, empty=False, increasing=True),
-        default="5,50",
-        help="comma list of increasing checkpoints in drive periods",
-    )
+    ap.add_argument("--periods", type=argtypes.ints_in(1, empty=False, increasing=True), default="5,50",
+                    help="comma list of increasing checkpoints in drive periods")
     ap.add_argument("--fast-math", action="store_true", help="also the float32 tiled kernel built with --use_fast_math")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     checkpoints = tuple(a.periods)
     a.device = argtypes.require_device(ap, a.device)
-    print(
-        f"{'geometry':7s} {'prec':8s} {'kernel':14s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
-        f"{'max|d amp|':>11s}   per member max|dh|"
-    )
+    print(f"{'geometry':7s} {'prec':8s} {'kernel':14s} {'per':>5s} {'max|dh|':>11s} {'max rel dM':>12s} "
+          f"{'max|d amp|':>11s}   per member max|dh|")
     rows = agreement(a.device, members=a.members, n_cells=a.cells, checkpoints=checkpoints, fast_math=a.fast_math)
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump(
-                dict(
-                    machine=machine.describe(a.device, argv=argv),
-                    members=a.members,
-                    cells=a.cells,
-                    gammas=list(GAMMAS),
-                    rows=rows,
-                ),
-                fh,
-                indent=1,
-            )
+            json.dump(dict(machine=machine.describe(a.device, argv=argv), members=a.members, cells=a.cells,
+                           gammas=list(GAMMAS), rows=rows), fh, indent=1)
     return 0
 
 

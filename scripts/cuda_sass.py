@@ -31,7 +31,6 @@ instructions per cell, not a better kernel.
 Example:
     python scripts/cuda_sass.py --json docs/cuda_sass.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -50,7 +49,7 @@ from vibsand.sim import machine
 from vibsand.sim.cuda_build import compile_variant
 from vibsand.sim.warp_setup import nvrtc_archs
 
-H100_SXM = dict(sms=132, schedulers=4, lanes=32, clock_hz=1.98e9)  # NVIDIA's specification
+H100_SXM = dict(sms=132, schedulers=4, lanes=32, clock_hz=1.98e9)   # NVIDIA's specification
 OPCODE = re.compile(r"/\*[0-9a-f]{4,}\*/\s+(?:@!?U?P\w+\s+)?([A-Z][A-Z0-9_]*)")
 
 
@@ -78,25 +77,17 @@ def opcode_counts(nvdisasm: str, cubin: str) -> collections.Counter:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cells", type=argtypes.int_at_least(16), default=512, help="grid size N (default 512)")
-    ap.add_argument(
-        "--k-pair",
-        type=argtypes.ints_in(2, 64, empty=False, increasing=True),
-        default="2,4",
-        help="the two cells-per-lane counts K1,K2 to difference (default 2,4: no spills in either precision)",
-    )
-    ap.add_argument(
-        "--precisions", type=argtypes.names_of("float32", "float64", empty=False), default="float32,float64"
-    )
+    ap.add_argument("--k-pair", type=argtypes.ints_in(2, 64, empty=False, increasing=True), default="2,4",
+                    help="the two cells-per-lane counts K1,K2 to difference (default 2,4: no spills in either precision)")
+    ap.add_argument("--precisions", type=argtypes.names_of("float32", "float64", empty=False), default="float32,float64")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if len(args.k_pair) != 2 or any(args.cells % k for k in args.k_pair):
         ap.error(f"argument --k-pair: give two counts that divide --cells {args.cells}")
     nvdisasm = find_nvdisasm()
     if nvdisasm is None:
-        print(
-            "error: nvdisasm not found (pip install 'vibsand[sass]' or nvidia-cuda-nvdisasm, or put the CUDA toolkit's on PATH)",
-            file=sys.stderr,
-        )
+        print("error: nvdisasm not found (pip install 'vibsand[sass]' or nvidia-cuda-nvdisasm, or put the CUDA toolkit's on PATH)",
+              file=sys.stderr)
         return 2
     if 90 not in nvrtc_archs():
         print("error: this Warp build's NVRTC cannot compile for sm_90", file=sys.stderr)
@@ -104,63 +95,36 @@ def main(argv=None) -> int:
     k1, k2 = args.k_pair
     rows = []
     slots = H100_SXM["sms"] * H100_SXM["schedulers"] * H100_SXM["lanes"] * H100_SXM["clock_hz"]
-    print(
-        f"{'precision':>9} {'fast_math':>9} {'all/cell-stage':>14} {'float/cell-stage':>16} {'MUFU':>5} "
-        f"{'bound, all':>11} {'bound, float only':>17}"
-    )
+    print(f"{'precision':>9} {'fast_math':>9} {'all/cell-stage':>14} {'float/cell-stage':>16} {'MUFU':>5} "
+          f"{'bound, all':>11} {'bound, float only':>17}")
     for prec in args.precisions:
         for fm in (False, True):
             n = {}
             for k in (k1, k2):
                 for order in (1, 2):
-                    rec = compile_variant(
-                        precision=prec,
-                        cells=args.cells,
-                        block_dim=k,
-                        max_registers=0,
-                        fast_math=fm,
-                        time_order=order,
-                        arch=90,
-                        kernel="chunked",
-                        keep_cubin=True,
-                    )
+                    rec = compile_variant(precision=prec, cells=args.cells, block_dim=k, max_registers=0, fast_math=fm,
+                                          time_order=order, arch=90, kernel="chunked", keep_cubin=True)
                     n[k, order] = opcode_counts(nvdisasm, rec["cubin"])
             ops = set().union(*n.values())
             per = {op: (n[k2, 2][op] - n[k1, 2][op] - n[k2, 1][op] + n[k1, 1][op]) / (k2 - k1) for op in ops}
             per = {op: round(x, 3) for op, x in sorted(per.items()) if x}
             total = sum(per.values())
             # floating point: the FP32 and FP64 pipes' opcodes and the special-function unit (MUFU)
-            fp = sum(x for op, x in per.items() if (op[0] in "FD" or op.startswith("HF")) and op != "FCHK") + per.get(
-                "MUFU", 0.0
-            )
-            rows.append(
-                dict(
-                    precision=prec,
-                    fast_math=fm,
-                    cells=args.cells,
-                    k_pair=[k1, k2],
-                    instructions_per_cell_stage=round(total, 2),
-                    float_per_cell_stage=round(fp, 2),
-                    mufu=per.get("MUFU", 0.0),
-                    by_opcode=per,
-                    issue_bound_cell_updates_per_s=slots / (2 * total),
-                    float_issue_bound_cell_updates_per_s=slots / (2 * fp),
-                )
-            )
-            print(
-                f"{prec:>9} {str(fm):>9} {total:14.1f} {fp:16.1f} {per.get('MUFU', 0.0):5.1f} "
-                f"{slots / (2 * total):11.3g} {slots / (2 * fp):17.3g}",
-                flush=True,
-            )
-    print(
-        f"bound: {H100_SXM['sms']} SMs x {H100_SXM['schedulers']} schedulers x 32 lanes x "
-        f"{H100_SXM['clock_hz'] / 1e9:.2f} GHz (H100 SXM specification) / (2 stages x instructions per cell and "
-        f"stage); 'float only' counts every integer, move and branch instruction as free"
-    )
+            fp = sum(x for op, x in per.items() if (op[0] in "FD" or op.startswith("HF")) and op != "FCHK") + \
+                per.get("MUFU", 0.0)
+            rows.append(dict(precision=prec, fast_math=fm, cells=args.cells, k_pair=[k1, k2],
+                             instructions_per_cell_stage=round(total, 2), float_per_cell_stage=round(fp, 2),
+                             mufu=per.get("MUFU", 0.0), by_opcode=per,
+                             issue_bound_cell_updates_per_s=slots / (2 * total),
+                             float_issue_bound_cell_updates_per_s=slots / (2 * fp)))
+            print(f"{prec:>9} {str(fm):>9} {total:14.1f} {fp:16.1f} {per.get('MUFU', 0.0):5.1f} "
+                  f"{slots / (2 * total):11.3g} {slots / (2 * fp):17.3g}", flush=True)
+    print(f"bound: {H100_SXM['sms']} SMs x {H100_SXM['schedulers']} schedulers x 32 lanes x "
+          f"{H100_SXM['clock_hz'] / 1e9:.2f} GHz (H100 SXM specification) / (2 stages x instructions per cell and "
+          f"stage); 'float only' counts every integer, move and branch instruction as free")
     if args.json:
-        Path(args.json).write_text(
-            json.dumps(dict(machine=machine.describe(argv=argv), card=H100_SXM, rows=rows), indent=1)
-        )
+        Path(args.json).write_text(json.dumps(dict(machine=machine.describe(argv=argv), card=H100_SXM, rows=rows),
+                                              indent=1))
     return 0
 
 

@@ -10,7 +10,6 @@ figure draws F against N, the fit and F_inf.
 
     python scripts/fold_grid.py docs/gpu/fold_grid/*.json --json grid.json --figure grid.png [--fit-from 256]
 """
-
 from __future__ import annotations
 
 import argparse
@@ -28,16 +27,9 @@ def load(paths) -> list:
     for p in paths:
         try:
             d = json.loads(Path(p).read_text())
-            rows.append(
-                dict(
-                    state=str(d["state"]),
-                    cells=int(d["cells"]),
-                    safety=float(d["safety"]),
-                    fold=float(d["fold"]),
-                    file=Path(p).name,
-                    device=(d.get("machine") or {}).get("device_name", d.get("device", "?")),
-                )
-            )
+            rows.append(dict(state=str(d["state"]), cells=int(d["cells"]), safety=float(d["safety"]),
+                             fold=float(d["fold"]), file=Path(p).name,
+                             device=(d.get("machine") or {}).get("device_name", d.get("device", "?"))))
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{p}: not a fold file of scripts/fold_curves.py ({e})") from None
     return rows
@@ -53,31 +45,21 @@ def fit(cells, folds, n0: float):
     f = lambda n, finf, a, p: finf + a * (n0 / n) ** p  # noqa: E731
     d = folds[0] - folds[-1]
     try:
-        with warnings.catch_warnings():  # three points determine the fit exactly: no covariance, said as nan
+        with warnings.catch_warnings():   # three points determine the fit exactly: no covariance, said as nan
             warnings.simplefilter("ignore", OptimizeWarning)
             popt, pcov = curve_fit(f, cells, folds, p0=[folds[-1] - 0.3 * d, d, 2.0], maxfev=20000)
     except (RuntimeError, ValueError):
         return None
     err = np.sqrt(np.diag(pcov)) if len(cells) > 3 else np.full(3, np.nan)
-    return dict(
-        F_inf=float(popt[0]),
-        a=float(popt[1]),
-        p=float(popt[2]),
-        errors=[float(e) for e in err],
-        n0=n0,
-        points=len(cells),
-    )
+    return dict(F_inf=float(popt[0]), a=float(popt[1]), p=float(popt[2]), errors=[float(e) for e in err],
+                n0=n0, points=len(cells))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("files", nargs="+", help="fold_curves.py JSON files, one fold each")
-    ap.add_argument(
-        "--fit-from",
-        type=argtypes.int_at_least(1),
-        default=256,
-        help="fit the extrapolation to the folds at this many cells and more (default 256)",
-    )
+    ap.add_argument("--fit-from", type=argtypes.int_at_least(1), default=256,
+                    help="fit the extrapolation to the folds at this many cells and more (default 256)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--figure", default=None)
     args = ap.parse_args(argv)
@@ -98,10 +80,8 @@ def main(argv=None) -> int:
             off = f"  from F_inf {r['fold'] - ft['F_inf']:+.6f}" if ft else ""
             print(f"  {r['cells']:5d} cells  fold {r['fold']:.6f}{step}{off}  ({r['device']})")
         if ft:
-            print(
-                f"  fit over {ft['points']} points (N >= {args.fit_from}): F_inf = {ft['F_inf']:.6f} "
-                f"+- {ft['errors'][0]:.2g}, order p = {ft['p']:.2f} +- {ft['errors'][2]:.2g}"
-            )
+            print(f"  fit over {ft['points']} points (N >= {args.fit_from}): F_inf = {ft['F_inf']:.6f} "
+                  f"+- {ft['errors'][0]:.2g}, order p = {ft['p']:.2f} +- {ft['errors'][2]:.2g}")
         out["series"].append(dict(state=key[0], safety=key[1], points=pts, fit=ft))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
@@ -120,13 +100,8 @@ def main(argv=None) -> int:
             if s["fit"]:
                 ft = s["fit"]
                 nn = np.geomspace(args.fit_from, max(n.max(), args.fit_from) * 2, 60)
-                ax.plot(
-                    nn,
-                    ft["F_inf"] + ft["a"] * (ft["n0"] / nn) ** ft["p"],
-                    "--",
-                    color="C0",
-                    label=f"fit, p = {ft['p']:.2f}",
-                )
+                ax.plot(nn, ft["F_inf"] + ft["a"] * (ft["n0"] / nn) ** ft["p"], "--", color="C0",
+                        label=f"fit, p = {ft['p']:.2f}")
                 ax.axhline(ft["F_inf"], color="C0", lw=0.8, label=f"F_inf = {ft['F_inf']:.5f}")
             ax.set_xscale("log", base=2)
             ax.set_xlabel("cells")

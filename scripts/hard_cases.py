@@ -19,7 +19,6 @@ repose, long float32 runs, fine grids). For each member it records the outcome:
 The catalogue and its runner are vibsand.sim.hard_cases; ``tests/test_hard_cases.py`` runs the same
 catalogue under pytest (fast set in CI, the full set with --runslow).
 """
-
 from __future__ import annotations
 
 import argparse
@@ -32,15 +31,11 @@ from vibsand.sim.hard_cases import cases, run_case, table
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu", help="Warp device: cpu (default) or cuda:0")
     ap.add_argument("--slow", action="store_true", help="the full set (10^4 periods, 4096 cells, ...): minutes")
     ap.add_argument("--only", default=None, metavar="TEXT", help="only the cases whose name contains TEXT")
-    ap.add_argument(
-        "--kernel", default=None, choices=("auto", "loop", "tiled"), help="override each case's kernel (default: auto)"
-    )
+    ap.add_argument("--kernel", default=None, choices=("auto", "loop", "tiled"), help="override each case's kernel (default: auto)")
     ap.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the outcomes to FILE as JSON")
     ap.add_argument("--list", action="store_true", help="list the cases and exit")

@@ -20,7 +20,6 @@ parameters (vibsand.scan.runner.carry_to_phase), landing included.
 
     python scripts/inside_seeds.py FOLDS.h5 -o seeds.h5 [--offset 0.012] [--members 0,3,5] [--keep-folds]
 """
-
 from __future__ import annotations
 
 import argparse
@@ -46,25 +45,16 @@ def stable_side(orb, u, g0, offset):
     orient, reasons = None, []
     for side in (1, 2):
         try:
-            br = continue_branch(
-                orb,
-                u,
-                "gamma",
-                g0 + offset,
-                ds=offset / 4,
-                ds_max=offset / 2.4,
-                max_points=12,
-                converged=True,
-                orient=orient,
-            )
-        except InputError as e:  # the map is not differentiable at the fold state: no branch from it
+            br = continue_branch(orb, u, "gamma", g0 + offset, ds=offset / 4, ds_max=offset / 2.4, max_points=12,
+                                 converged=True, orient=orient)
+        except InputError as e:      # the map is not differentiable at the fold state: no branch from it
             reasons.append(str(e))
             break
         reasons.append(br.stop_reason)
         pts = [p for p in br.points if p.lam > g0 + offset / 3 and p.stable]
         if pts:
             return pts[-1].lam, pts[-1].u, "; ".join(reasons), side
-        orient = -br.points[0].tangent[:-1]  # the other side of the fold
+        orient = -br.points[0].tangent[:-1]     # the other side of the fold
     return None, None, "; ".join(reasons), side
 
 
@@ -72,16 +62,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("folds", help="a fold file in (gamma, X), or a built-in one (radial-oscillon-folds)")
     ap.add_argument("-o", "--output", required=True, help="the states file to write")
-    ap.add_argument(
-        "--offset",
-        type=argtypes.number_in(0.0, 0.5, lo_open=True),
-        default=0.012,
-        help="how far above each fold in Gamma to continue (default 0.012)",
-    )
+    ap.add_argument("--offset", type=argtypes.number_in(0.0, 0.5, lo_open=True), default=0.012,
+                    help="how far above each fold in Gamma to continue (default 0.012)")
     ap.add_argument("--members", default="", help="only these points of the fold file, K,K,... (default all)")
-    ap.add_argument(
-        "--keep-folds", action="store_true", help="keep a point's fold state where no stable state above it was found"
-    )
+    ap.add_argument("--keep-folds", action="store_true",
+                    help="keep a point's fold state where no stable state above it was found")
     ap.add_argument("--device", default="cpu", type=argtypes.device())
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--json", default=None)
@@ -102,9 +87,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for k in ks:
         st = load_state(src, member=k)
-        orb = Orbit(
-            st.params, st.effects, st.cells, periods=2, drive=st.drive, device=args.device, strobe_phase=st.phase
-        )
+        orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive, device=args.device,
+                    strobe_phase=st.phase)
         g0 = st.params["gamma"]
         row = {"member": k, "fold": [g0, st.params[fold["param2"]]], "seed": None}
         u = orb.pack(st.h, st.v)
@@ -118,47 +102,23 @@ def main(argv=None) -> int:
             orbits.append(orb_m)
             U.append(um[0])
             row["seed"] = "fold"
-        print(
-            f"point {k}: fold at gamma {g0:.5f}, {fold['param2']} {row['fold'][1]:.5g}: "
-            + (
-                f"seed at {g:.5f} (side {row['sides']})"
-                if g is not None
-                else f"no stable state above it ({row['stop']})" + ("; its fold state kept" if args.keep_folds else "")
-            ),
-            flush=True,
-        )
+        print(f"point {k}: fold at gamma {g0:.5f}, {fold['param2']} {row['fold'][1]:.5g}: "
+              + (f"seed at {g:.5f} (side {row['sides']})" if g is not None else
+                 f"no stable state above it ({row['stop']})" + ("; its fold state kept" if args.keep_folds else "")),
+              flush=True)
         rows.append(row)
     if not U:
         print("no seed found: nothing written")
         return 1
-    t = np.array([(1.0 + MID_FLIGHT) * 2.0 * np.pi / o.params["omega"] for o in orbits])  # at mid-flight
-    write_states(
-        args.output,
-        fmt=STATES_FORMAT,
-        orbits=orbits,
-        U=np.array(U),
-        t=t,
-        verdicts=["not run"] * len(U),
-        overwrite=args.overwrite,
-        attrs={"source": src},
-    )
+    t = np.array([(1.0 + MID_FLIGHT) * 2.0 * np.pi / o.params["omega"] for o in orbits])   # at mid-flight
+    write_states(args.output, fmt=STATES_FORMAT, orbits=orbits, U=np.array(U), t=t, verdicts=["not run"] * len(U),
+                 overwrite=args.overwrite, attrs={"source": src})
     found = sum(isinstance(r["seed"], float) for r in rows)
     print(f"wrote {args.output}: {len(U)} seeds from {len(ks)} fold points ({found} stable states above their fold)")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(
-                {
-                    "machine": machine.describe(args.device),
-                    "folds": src,
-                    "offset": args.offset,
-                    "points": rows,
-                    "seeds": len(U),
-                    "stable_above": found,
-                    "wall_s": time.perf_counter() - t0,
-                },
-                fh,
-                indent=1,
-            )
+            json.dump({"machine": machine.describe(args.device), "folds": src, "offset": args.offset, "points": rows,
+                   "seeds": len(U), "stable_above": found, "wall_s": time.perf_counter() - t0}, fh, indent=1)
     return 0
 
 

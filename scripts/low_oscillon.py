@@ -15,7 +15,6 @@ two-period cycle (``Orbit.shift``): the tallest and the deepest moment of the ce
     python scripts/low_oscillon.py FOLDS.h5 --out docs/img --state vibsand/builtin_states/radial-oscillon-low.h5 \\
         --json docs/low_oscillon.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -38,41 +37,25 @@ from vibsand.sim import machine
 def shape(r, h) -> dict:
     """The peak's height above the far layer, its half width at half height, their ratio; the
     crater's depth below the far layer and the rim's height above it."""
-    far = float(np.median(h[-max(4, h.size // 8) :]))
+    far = float(np.median(h[-max(4, h.size // 8):]))
     top = float(h[0] - far)
     half = np.flatnonzero(h - far < 0.5 * top) if top > 0 else np.array([])
     width = float(r[half[0]]) if half.size else float("nan")
-    return dict(
-        peak=top,
-        half_width=width,
-        aspect=top / (2 * width) if width == width and width > 0 else float("nan"),
-        centre_depth=float(far - h[0]),
-        rim=float(h.max() - far),
-        far=far,
-    )
+    return dict(peak=top, half_width=width, aspect=top / (2 * width) if width == width and width > 0 else float("nan"),
+                centre_depth=float(far - h[0]), rim=float(h.max() - far), far=far)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("folds", help="a fold file of the radial oscillon (or a built-in one: radial-oscillon-folds)")
-    ap.add_argument(
-        "--member",
-        type=argtypes.int_at_least(0),
-        default=None,
-        help="take this point of the curve instead of the lowest clear of a cusp",
-    )
-    ap.add_argument(
-        "--c2-min",
-        type=float,
-        default=0.25,
-        help="points with |c2| below this share of its largest are too near a cusp (default 0.25)",
-    )
+    ap.add_argument("--member", type=argtypes.int_at_least(0), default=None,
+                    help="take this point of the curve instead of the lowest clear of a cusp")
+    ap.add_argument("--c2-min", type=float, default=0.25, help="points with |c2| below this share of its largest "
+                                                               "are too near a cusp (default 0.25)")
     ap.add_argument("--offset", type=float, default=0.03, help="Gamma above the fold to take the state at")
     ap.add_argument("--periods", type=argtypes.int_at_least(1), default=300, help="time steps onto the stable state")
     ap.add_argument("--up", type=float, default=0.6, help="continue the branch this far up in Gamma")
-    ap.add_argument(
-        "--phases", type=argtypes.int_at_least(1), default=16, help="strobe phases a period the shape is looked at"
-    )
+    ap.add_argument("--phases", type=argtypes.int_at_least(1), default=16, help="strobe phases a period the shape is looked at")
     ap.add_argument("--device", default="cpu", type=argtypes.device())
     ap.add_argument("--state", default=None, help="write the exact state here (a shoot file)")
     ap.add_argument("--branch", default=None, help="write its branch here")
@@ -91,51 +74,27 @@ def main(argv=None) -> int:
     st = load_state(args.folds, member=k)
     g_fold = float(fold["values"][k])
     print(f"fold point {k}: gamma = {g_fold:.5f}, {fold['param2']} = {fold['values2'][k]:.5f}", flush=True)
-    base = Orbit(
-        {**st.params, "gamma": g_fold + args.offset},
-        st.effects,
-        st.cells,
-        periods=2,
-        drive=st.drive,
-        device=args.device,
-        strobe_phase=st.phase,
-    )
+    base = Orbit({**st.params, "gamma": g_fold + args.offset}, st.effects, st.cells, periods=2, drive=st.drive,
+                 device=args.device, strobe_phase=st.phase)
     u = base.pack(st.h, st.v)
     ens = base.ensemble(u[None])
     ens.advance(args.periods)
     h1, v1 = ens.state()
     res = newton(base, base.pack(h1, v1)[0])
     fl = res.floquet
-    print(
-        f"Newton at gamma = {g_fold + args.offset:.5f}: converged {res.converged}, residuals "
-        f"{[f'{x:.2e}' for x in res.residuals]}, max |s| = {fl.max_multiplier:.4f}",
-        flush=True,
-    )
-    out = dict(
-        machine=machine.describe(args.device),
-        fold_file=args.folds,
-        member=k,
-        gamma_fold=g_fold,
-        params={k2: st.params[k2] for k2 in ("gamma", "omega", "B1", "eta", "kappa", "v_f", "D1", "D2", "B0")},
-        gamma=g_fold + args.offset,
-        converged=bool(res.converged),
-        residuals=res.residuals,
-        multipliers=[[float(s.real), float(s.imag)] for s in fl.multipliers[:6]],
-        max_multiplier=fl.max_multiplier,
-        stable=bool(fl.stable),
-        amplitude=res.amplitude,
-    )
+    print(f"Newton at gamma = {g_fold + args.offset:.5f}: converged {res.converged}, residuals "
+          f"{[f'{x:.2e}' for x in res.residuals]}, max |s| = {fl.max_multiplier:.4f}", flush=True)
+    out = dict(machine=machine.describe(args.device), fold_file=args.folds, member=k, gamma_fold=g_fold,
+               params={k2: st.params[k2] for k2 in ("gamma", "omega", "B1", "eta", "kappa", "v_f", "D1", "D2", "B0")},
+               gamma=g_fold + args.offset, converged=bool(res.converged), residuals=res.residuals,
+               multipliers=[[float(s.real), float(s.imag)] for s in fl.multipliers[:6]],
+               max_multiplier=fl.max_multiplier, stable=bool(fl.stable), amplitude=res.amplitude)
     out["params"]["gamma"] = g_fold + args.offset
     verdict = state_verdicts(base, res.u)[0]
     out["verdict"] = verdict
     if args.state:
-        write_shoot(
-            args.state,
-            base,
-            res,
-            verdict,
-            source=f"{Path(args.folds).name} member {k}: the oscillon {args.offset:g} above its fold, by Newton",
-        )
+        write_shoot(args.state, base, res, verdict, source=f"{Path(args.folds).name} member {k}: the oscillon "
+                                                           f"{args.offset:g} above its fold, by Newton")
     # its shape over the two periods of its cycle, at --phases strobe phases a period: the peak's
     # tallest moment (height over diameter: a jet) and the crater's deepest (depth, rim)
     P1 = base.flow(res.u[None], periods=1)[0][0]
@@ -148,24 +107,19 @@ def main(argv=None) -> int:
     tall = max(frames, key=lambda f: f[2][0])
     deep = min(frames, key=lambda f: f[2][0])
     peak, crater = tall[2], deep[2]
-    out["shape"] = dict(
-        peak=dict(shape(r, peak), phase=tall[0] + tall[1]), crater=dict(shape(r, crater), phase=deep[0] + deep[1])
-    )
+    out["shape"] = dict(peak=dict(shape(r, peak), phase=tall[0] + tall[1]), crater=dict(shape(r, crater),
+                                                                                      phase=deep[0] + deep[1]))
     print(f"shape: {out['shape']}", flush=True)
     # its branch in Gamma (at mid-flight, where the strobe never meets a kick), down to its fold and up
     half, orb_half = base.shift(res.u[None], MID_FLIGHT)
     branches = {}
     for name, to in (("down", g_fold - 0.1), ("up", min(g_fold + args.up, 3.72))):
-        br = continue_branch(
-            orb_half, half[0], "gamma", to, stop_after=("fold",) if name == "down" else (), max_points=60, ds_max=0.05
-        )
+        br = continue_branch(orb_half, half[0], "gamma", to, stop_after=("fold",) if name == "down" else (),
+                             max_points=60, ds_max=0.05)
         branches[name] = br
         out[f"branch_{name}"] = br.to_json()
-        print(
-            f"branch {name}: {len(br.points)} points, {br.stop_reason}; bifurcations "
-            f"{[(b['kind'], round(b['param'], 5)) for b in br.bifurcations]}",
-            flush=True,
-        )
+        print(f"branch {name}: {len(br.points)} points, {br.stop_reason}; bifurcations "
+              f"{[(b['kind'], round(b['param'], 5)) for b in br.bifurcations]}", flush=True)
     if args.branch:
         br = branches["up"]
         U = np.array([p.u for p in br.points])
@@ -173,13 +127,8 @@ def main(argv=None) -> int:
         U0 = orb_half.shift(U, 0.0, params={"gamma": br.values})[0]
         for p, u0 in zip(br.points, U0):
             p.u, p.amplitude = u0, float(at0.amplitude(u0))
-        write_branch(
-            args.branch,
-            at0,
-            br,
-            state_verdicts(at0, U0, param="gamma", values=br.values),
-            source="the low-Gamma radial oscillon",
-        )
+        write_branch(args.branch, at0, br, state_verdicts(at0, U0, param="gamma", values=br.values),
+                     source="the low-Gamma radial oscillon")
     if args.out:
         out["figures"] = [str(p) for p in figures(r, peak, crater, branches, out, Path(args.out))]
     out["wall_s"] = time.perf_counter() - t0
@@ -197,15 +146,9 @@ def figures(r, peak, crater, branches, out, folder: Path):
     from vibsand.viz.radial import radial_pair
 
     folder.mkdir(parents=True, exist_ok=True)
-    p1 = radial_pair(
-        r,
-        peak,
-        crater,
-        folder / "low_oscillon_surface.png",
-        labels=("peak phase", "crater phase"),
-        title=f"the radial oscillon at Gamma = {out['gamma']:.4f} (fold {out['gamma_fold']:.4f}): its tallest "
-        "and deepest moments",
-    )
+    p1 = radial_pair(r, peak, crater, folder / "low_oscillon_surface.png", labels=("peak phase", "crater phase"),
+                     title=f"the radial oscillon at Gamma = {out['gamma']:.4f} (fold {out['gamma_fold']:.4f}): its tallest "
+                     "and deepest moments")
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     ax[0].plot(r, peak, label=f"tallest (phase {out['shape']['peak']['phase']:.3f} periods)")
     ax[0].plot(r, crater, label=f"deepest (phase {out['shape']['crater']['phase']:.3f} periods)")

@@ -9,7 +9,6 @@ and exits 1 otherwise.
 
     python scripts/make_states.py [--out vibsand/builtin_states] [--periods 300]
 """
-
 from __future__ import annotations
 
 import argparse
@@ -50,12 +49,8 @@ def main(argv=None) -> int:
     out = Path(args.out) / "radial-oscillon.h5"
     out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    s = run_scene(
-        parse_scene(state_scene_text(args.periods), name="radial-oscillon-state", origin="scripts/make_states.py"),
-        out,
-        overwrite=True,
-        progress=False,
-    )
+    s = run_scene(parse_scene(state_scene_text(args.periods), name="radial-oscillon-state",
+                              origin="scripts/make_states.py"), out, overwrite=True, progress=False)
     wall = time.perf_counter() - t0
     from vibsand.io.store import ScanFile
 
@@ -63,10 +58,8 @@ def main(argv=None) -> int:
         o = f.obs(i=0)[-50:]
     ratio = float(np.max(o[:, OBS["d2"]]) / np.min(o[:, OBS["d1"]]))
     st = load_state(out, member=0)
-    print(
-        f"{out}: verdict {st.verdict}, amplitude {o[-1, OBS['amp']]:.6f}, max d2 / min d1 over the last 50 "
-        f"periods {ratio:.2e}, axis h {st.h[0]:.6f}, t = {st.t:.6f}, {wall:.1f} s"
-    )
+    print(f"{out}: verdict {st.verdict}, amplitude {o[-1, OBS['amp']]:.6f}, max d2 / min d1 over the last 50 "
+          f"periods {ratio:.2e}, axis h {st.h[0]:.6f}, t = {st.t:.6f}, {wall:.1f} s")
     ok = st.verdict == "oscillon" and ratio < 1e-9 and s.complete
     if not ok:
         print("make_states: the grown state is not the exact period-2 oscillon", file=sys.stderr)

@@ -16,7 +16,6 @@ A thin example over vibsand.orbit.shoot and vibsand.orbit.branch (docs/oscillons
 
     python scripts/oscillon_branch.py --out docs/img --json docs/oscillon_branch.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -41,15 +40,8 @@ from vibsand.sim.solver import Ensemble
 def grow(st, periods, device):
     """The oscillon grown from the shipped state's own parameters and seeded initial condition."""
     prm = dict(st.params)
-    ens = Ensemble(
-        ParamTable({k: np.array([v]) for k, v in prm.items()}),
-        effects=st.effects,
-        n_cells=st.cells,
-        precision="float32",
-        device=device,
-        ic="oscillon",
-        seeds=[368],
-    )
+    ens = Ensemble(ParamTable({k: np.array([v]) for k, v in prm.items()}), effects=st.effects, n_cells=st.cells,
+                   precision="float32", device=device, ic="oscillon", seeds=[368])
     ens.run(periods)
     h, v = ens.state()
     return h[0].astype(np.float64), v[0].astype(np.float64)
@@ -65,11 +57,8 @@ def leading_rate(orb, u, fl, j=0, eps=1e-6, maps=3):
         c.append(left @ (x - u))
     ratios = [complex(c[k + 1] / c[k]) for k in range(maps)]
     s = complex(fl.multipliers[j])
-    return dict(
-        multiplier=[s.real, s.imag],
-        measured=[[r.real, r.imag] for r in ratios],
-        rel_error=max(abs(r - s) / abs(s) for r in ratios),
-    )
+    return dict(multiplier=[s.real, s.imag], measured=[[r.real, r.imag] for r in ratios],
+                rel_error=max(abs(r - s) / abs(s) for r in ratios))
 
 
 def scan(st, u, gammas, periods, device):
@@ -79,17 +68,13 @@ def scan(st, u, gammas, periods, device):
     ens = orb.ensemble(np.repeat(np.asarray(u)[None], m, 0), params={"gamma": gammas})
     obs = ens.run(periods).obs
     code, met = classify(obs[:, -50:], ens.status.numpy(), ens.params["length"], Thresholds(), radial=True)
-    return [
-        dict(gamma=float(g), verdict=VERDICTS[int(c)], amp=float(a)) for g, c, a in zip(gammas, code, met["amp_max"])
-    ]
+    return [dict(gamma=float(g), verdict=VERDICTS[int(c)], amp=float(a)) for g, c, a in zip(gammas, code, met["amp_max"])]
 
 
 def stages_1_to_4(args, st, orb, res, out, t0):
     h, v = grow(st, args.grow, args.device)
     u_grown = orb.pack(h, v)
-    nw = newton(
-        orb, u_grown, progress=lambda i, r: print(f"Newton iteration {i}: relative residual {r:.3e}", flush=True)
-    )
+    nw = newton(orb, u_grown, progress=lambda i, r: print(f"Newton iteration {i}: relative residual {r:.3e}", flush=True))
     res["newton"] = nw.to_json(orb) | dict(grown_periods=args.grow, jacobian_s=nw.jacobian_s)
     # the same start, time-stepped in float64 for --long more periods (an even number: same phase)
     x = u_grown
@@ -103,7 +88,8 @@ def stages_1_to_4(args, st, orb, res, out, t0):
     # 2./3. the branch down round the fold (and back up the unstable part), then up
     progress = progress_printer(t0)
     down = continue_branch(orb, nw.u, "gamma", 2.9, ds=0.02, max_points=args.down_points, progress=progress)
-    write_branch(out / "oscillon_branch_down.h5", orb, down, ["oscillon"] * len(down.points), source="radial-oscillon")
+    write_branch(out / "oscillon_branch_down.h5", orb, down, ["oscillon"] * len(down.points),
+                 source="radial-oscillon")
     res["branch_down"] = down.to_json()
     unstable = [p for p in down.points if not p.stable]
     if unstable:
@@ -123,26 +109,17 @@ def stages_1_to_4(args, st, orb, res, out, t0):
         sc = scan(st, nw.u, gam, args.scan_periods, args.device)
         alive = [r["gamma"] for r in sc if r["verdict"] == "oscillon"]
         dead = [r["gamma"] for r in sc if r["verdict"] != "oscillon"]
-        res["scan"] = dict(
-            step=args.scan_step,
-            periods=args.scan_periods,
-            members=sc,
-            last_decaying=max([g for g in dead if not alive or g < min(alive)], default=None),
-            first_surviving=min(alive, default=None),
-            fold=folds[0],
-        )
+        res["scan"] = dict(step=args.scan_step, periods=args.scan_periods, members=sc,
+                           last_decaying=max([g for g in dead if not alive or g < min(alive)], default=None),
+                           first_surviving=min(alive, default=None), fold=folds[0])
         print("time-stepping scan:", res["scan"], flush=True)
     res["_newton"] = nw
 
 
 def progress_printer(t0):
     def progress(p):
-        print(
-            f"  gamma {p.lam:.5f} amp {p.amplitude:.4f} max|s| {p.floquet.max_multiplier:.4f} "
-            f"{'stable' if p.stable else 'unstable'} ({time.perf_counter() - t0:.0f} s)",
-            flush=True,
-        )
-
+        print(f"  gamma {p.lam:.5f} amp {p.amplitude:.4f} max|s| {p.floquet.max_multiplier:.4f} "
+              f"{'stable' if p.stable else 'unstable'} ({time.perf_counter() - t0:.0f} s)", flush=True)
     return progress
 
 
@@ -150,20 +127,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu")
     ap.add_argument("--grow", type=argtypes.int_at_least(25), default=200, help="periods grown from the IC")
-    ap.add_argument(
-        "--long", type=argtypes.int_at_least(25), default=400, help="periods of the long time-stepping check"
-    )
+    ap.add_argument("--long", type=argtypes.int_at_least(25), default=400, help="periods of the long time-stepping check")
     ap.add_argument("--down-points", type=argtypes.int_at_least(2), default=40)
     ap.add_argument("--scan-step", type=float, default=0.01)
     ap.add_argument("--scan-periods", type=argtypes.int_at_least(75), default=500)
     ap.add_argument("--skip-up", action="store_true", help="no continuation up to the drive's period doubling")
-    ap.add_argument(
-        "--fold-b1",
-        type=argtypes.scan(0),
-        default=None,
-        metavar="START,STOP,STEP",
-        help="B1 values at which to locate the low-Gamma fold (the fold line over an existence map)",
-    )
+    ap.add_argument("--fold-b1", type=argtypes.scan(0), default=None, metavar="START,STOP,STEP",
+                    help="B1 values at which to locate the low-Gamma fold (the fold line over an existence map)")
     ap.add_argument("--fold-start", type=float, default=3.1, help="Gamma where each fold search starts")
     ap.add_argument("--only-folds", action="store_true", help="only the fold line (stage 5)")
     ap.add_argument("--out", default=".")
@@ -187,27 +157,18 @@ def main(argv=None):
         progress = progress_printer(t0)
         a, b, step = args.fold_b1
         for b1 in np.round(np.arange(a, b + 0.5 * step, step), 6):
-            ob = Orbit(
-                {**st.params, "B1": b1, "gamma": args.fold_start}, st.effects, st.cells, periods=2, device=args.device
-            )
+            ob = Orbit({**st.params, "B1": b1, "gamma": args.fold_start}, st.effects, st.cells, periods=2,
+                       device=args.device)
             start = newton(ob, nw.u)
             if not start.converged:
                 line.append(dict(B1=float(b1), fold=None, reason=start.reason))
                 continue
-            fb = continue_branch(
-                ob, start.u, "gamma", 2.5, ds=0.02, max_points=40, stop_after=("fold",), progress=progress
-            )
+            fb = continue_branch(ob, start.u, "gamma", 2.5, ds=0.02, max_points=40, stop_after=("fold",),
+                                 progress=progress)
             write_branch(out / f"fold_B1_{b1:g}.h5", ob, fb, ["oscillon"] * len(fb.points), source="radial-oscillon")
             f = [b["param"] for b in fb.bifurcations if b["kind"] == "fold"]
-            line.append(
-                dict(
-                    B1=float(b1),
-                    fold=f[0] if f else None,
-                    points=len(fb.points),
-                    wall_s=fb.wall_s,
-                    reason=fb.stop_reason,
-                )
-            )
+            line.append(dict(B1=float(b1), fold=f[0] if f else None, points=len(fb.points), wall_s=fb.wall_s,
+                             reason=fb.stop_reason))
             print(f"B1 = {b1:g}: fold at Gamma = {line[-1]['fold']}", flush=True)
         res["fold_line"] = line
     res["wall_s"] = time.perf_counter() - t0

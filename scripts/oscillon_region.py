@@ -14,7 +14,6 @@ shades the experiments' numbers:
 
     python scripts/oscillon_region.py FOLDS.h5 [MORE.h5 ...] --out docs/img/oscillon_region.png
 """
-
 from __future__ import annotations
 
 import argparse
@@ -28,12 +27,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("folds", nargs="*", help="fold files in (gamma, omega)")
     ap.add_argument("--curves", default=None, help="a scripts/fold_curves.py JSON: its omega plane is drawn too")
-    ap.add_argument(
-        "--checks",
-        default=None,
-        help="a `scripts/fold_curves.py --check-from` JSON of the fold files: "
-        "each checked point marked by the verdict 0.02 inside the region",
-    )
+    ap.add_argument("--checks", default=None, help="a `scripts/fold_curves.py --check-from` JSON of the fold files: "
+                    "each checked point marked by the verdict 0.02 inside the region")
     ap.add_argument("--label", default="", help="the fold files' legend label (default: their parameters)")
     ap.add_argument("--out", default="oscillon_region.png")
     ap.add_argument("--title", default="")
@@ -44,11 +39,8 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.2, 5.0))
-    ax.add_patch(
-        plt.Rectangle(
-            (2.0, 2.3), 1.7, 0.3, color="C2", alpha=0.25, label="oscillons in experiments (Umbanhowar et al. 1996)"
-        )
-    )
+    ax.add_patch(plt.Rectangle((2.0, 2.3), 1.7, 0.3, color="C2", alpha=0.25,
+                               label="oscillons in experiments (Umbanhowar et al. 1996)"))
     ax.plot([1.0, 4.0], [2.7, 2.3], "--", color="C2", lw=1.5, label="onset of patterns, 2.98 mm (Bizon et al. 1998)")
     for k, path in enumerate(args.folds):
         curve = read_fold(path)
@@ -57,9 +49,8 @@ def main(argv=None) -> int:
         g, w = (curve["values"], curve["values2"]) if curve["param"] == "gamma" else (curve["values2"], curve["values"])
         order = np.argsort(w)
         bp = curve["base_params"]
-        lab = args.label or (
-            f"fold curve (B1 {bp['B1']:.3g}, eta {bp['eta']:.3g}, kappa {bp['kappa']:.3g}, v_f {bp['v_f']:.3g})"
-        )
+        lab = args.label or (f"fold curve (B1 {bp['B1']:.3g}, eta {bp['eta']:.3g}, kappa {bp['kappa']:.3g}, "
+                             f"v_f {bp['v_f']:.3g})")
         ax.plot(w[order], g[order], ".-", color=f"C{3 + k}", lw=2, ms=4, label=lab)
         ax.fill_between(w[order], g[order], 3.7242, color=f"C{3 + k}", alpha=0.12)
     if args.curves:
@@ -70,15 +61,8 @@ def main(argv=None) -> int:
         if pl is None:
             ap.error(f"{args.curves}: no omega plane")
         c = np.array(sorted([p for b in pl["branches"] for p in b["curve"]], key=lambda p: p[1]))
-        ax.plot(
-            c[:, 1],
-            c[:, 0],
-            ".-",
-            color="C0",
-            lw=2,
-            ms=4,
-            label=f"fold curve at the oscillon's own parameters (eta 3.19), {doc['cells']} cells",
-        )
+        ax.plot(c[:, 1], c[:, 0], ".-", color="C0", lw=2, ms=4, label="fold curve at the oscillon's own parameters "
+                                                                       f"(eta 3.19), {doc['cells']} cells")
         ax.fill_between(c[:, 1], c[:, 0], 3.7242, color="C0", alpha=0.10)
     if args.checks:
         import json
@@ -92,15 +76,8 @@ def main(argv=None) -> int:
         if other:
             o = np.array([f for f, _ in other])
             names = sorted({v for _, v in other})
-            ax.plot(
-                o[:, 1],
-                o[:, 0],
-                "o",
-                mfc="none",
-                color="k",
-                ms=5,
-                label=f"{' / '.join(names)} verdict 0.02 inside (500 periods)",
-            )
+            ax.plot(o[:, 1], o[:, 0], "o", mfc="none", color="k", ms=5,
+                    label=f"{' / '.join(names)} verdict 0.02 inside (500 periods)")
     ax.axhline(3.7242, color="k", lw=0.8)
     ax.text(1.02, 3.68, "the ball period-doubles (Gamma = 3.7242)", fontsize=7)
     ax.set_xlabel("omega (drive frequency, units of sqrt(g / h0))")

@@ -23,7 +23,6 @@ for the best candidates, their final stroboscopic profiles as .npz.
 
     python scripts/oscillon_search.py --device cuda:0 --members 16384 --periods 150
 """
-
 from __future__ import annotations
 
 import argparse
@@ -48,7 +47,7 @@ K = 10
 def classify(obs, status, length, radial):
     """Verdict names (M,) and metrics of `vibsand.scan.verdict.classify` over the last K periods."""
     thr = Thresholds(last=K)
-    code, metrics = verdict.classify(obs[:, -min(K, obs.shape[1]) :], status, length, thr, radial=radial)
+    code, metrics = verdict.classify(obs[:, -min(K, obs.shape[1]):], status, length, thr, radial=radial)
     return np.array(verdict.VERDICTS, dtype=object)[code], metrics
 
 
@@ -59,12 +58,7 @@ def main(argv=None):
     ap.add_argument("--periods", type=argtypes.int_at_least(1), default=40)
     ap.add_argument("--cells", type=argtypes.int_at_least(8), default=256)
     ap.add_argument("--geometry", type=argtypes.names_of("planar", "radial", empty=False), default="planar,radial")
-    ap.add_argument(
-        "--length",
-        type=argtypes.number_in(0, lo_open=True),
-        default=40.0,
-        help="planar L; the radial disk has radius L/2",
-    )
+    ap.add_argument("--length", type=argtypes.number_in(0, lo_open=True), default=40.0, help="planar L; the radial disk has radius L/2")
     ap.add_argument("--gamma-range", type=argtypes.interval(0), default="1.8,3.6", help="lo,hi of the sampled Gamma")
     ap.add_argument("--vary-hysteresis", action="store_true", help="also sample B1, eta, kappa over [0.5, 2] x paper")
     ap.add_argument("--seed", type=argtypes.int_at_least(0), default=0)
@@ -93,14 +87,8 @@ def main(argv=None):
         pt = ParamTable(cols)
         eff = Effects.oscillon(geometry=geo, boundary="wall" if geo == "radial" else "periodic")
         t0 = time.perf_counter()
-        ens = Ensemble(
-            pt,
-            effects=eff,
-            n_cells=args.cells,
-            device=args.device,
-            ic="oscillon",
-            seeds=np.arange(m) + 1000 * args.seed,
-        )
+        ens = Ensemble(pt, effects=eff, n_cells=args.cells, device=args.device, ic="oscillon",
+                       seeds=np.arange(m) + 1000 * args.seed)
         w = ens.run(args.periods, periods_per_launch=25)
         obs = w.obs
         wall = time.perf_counter() - t0
@@ -109,31 +97,18 @@ def main(argv=None):
         nonflat = np.flatnonzero(names != "flat")
         members = []
         for i in nonflat:
-            members.append(
-                dict(
-                    index=int(i),
-                    verdict=str(names[i]),
-                    **{k: float(pt[k][i]) for k in ("gamma", "ic_amp", "ic_width", "ic_depth", "B1", "eta", "kappa")},
-                    **{k: float(v[i]) for k, v in stats.items()},
-                )
-            )
-        summary["groups"][geo] = dict(
-            counts=counts,
-            wall_s=wall,
-            steps=int(ens.total_steps.sum()),
-            cells=args.cells,
-            members=members[:2000],
-            amp_final_quantiles=np.quantile(stats["amp_mean"], [0.5, 0.9, 0.99, 1.0]).tolist(),
-        )
+            members.append(dict(index=int(i), verdict=str(names[i]),
+                                **{k: float(pt[k][i]) for k in ("gamma", "ic_amp", "ic_width", "ic_depth", "B1", "eta", "kappa")},
+                                **{k: float(v[i]) for k, v in stats.items()}))
+        summary["groups"][geo] = dict(counts=counts, wall_s=wall, steps=int(ens.total_steps.sum()),
+                                      cells=args.cells, members=members[:2000],
+                                      amp_final_quantiles=np.quantile(stats["amp_mean"], [0.5, 0.9, 0.99, 1.0]).tolist())
         h, v = ens.state()
         best = nonflat[np.argsort(-stats["amp_mean"][nonflat])][:16] if nonflat.size else np.array([], dtype=int)
         keep[f"{geo}_index"] = best
         keep[f"{geo}_h"] = h[best]
         keep[f"{geo}_obs"] = obs[best]
-        print(
-            f"{geo}: {counts} in {wall:.1f} s ({ens.total_steps.sum() * args.cells / wall:.3g} cell-updates/s)",
-            flush=True,
-        )
+        print(f"{geo}: {counts} in {wall:.1f} s ({ens.total_steps.sum() * args.cells / wall:.3g} cell-updates/s)", flush=True)
     with open(args.json, "w") as fh:
         json.dump(summary, fh, indent=1)
     np.savez_compressed(args.npz, **keep)

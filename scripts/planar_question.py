@@ -13,7 +13,6 @@ The hypercube search over the hysteresis and transport parameters is the built-i
 
     python scripts/planar_question.py --write-state --json docs/planar_question.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -49,27 +48,16 @@ def main(argv=None):
     orb = planar_orbit(st, args.device)
     u = orb.pack(st.h, st.v)
     if args.write_state:
-        write_states(
-            STATE_DIR / f"{NAME}.h5",
-            fmt="vibsand-states",
-            orbits=[orb],
-            U=u[None],
-            t=st.t,
-            verdicts=["not run"],
-            attrs=dict(source="builtin:radial-oscillon as a planar layer (scripts/planar_question.py)"),
-        )
+        write_states(STATE_DIR / f"{NAME}.h5", fmt="vibsand-states", orbits=[orb], U=u[None], t=st.t,
+                     verdicts=["not run"],
+                     attrs=dict(source="builtin:radial-oscillon as a planar layer (scripts/planar_question.py)"))
     res = dict(machine=machine.describe(args.device, argv=argv), state=NAME)
     ens = orb.ensemble(u)
     obs = ens.run(args.periods).obs
     code, met = classify(obs[:, -50:], ens.status.numpy(), orb.params["length"], Thresholds())
     amp = obs[0, :, 1]
-    res["time_stepping"] = dict(
-        periods=obs.shape[1],
-        verdict=VERDICTS[int(code[0])],
-        amp_first=float(amp[0]),
-        amp_last=float(amp[-1]),
-        **{k: float(x[0]) for k, x in met.items()},
-    )
+    res["time_stepping"] = dict(periods=obs.shape[1], verdict=VERDICTS[int(code[0])], amp_first=float(amp[0]),
+                                amp_last=float(amp[-1]), **{k: float(x[0]) for k, x in met.items()})
     print("planar layer from the radial oscillon:", res["time_stepping"], flush=True)
     if VERDICTS[int(code[0])] not in ("flat", "invalid"):
         h, v = ens.state()

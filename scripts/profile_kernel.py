@@ -32,7 +32,6 @@ Examples (on the GPU machine, Warp on PYTHONPATH):
     python3 scripts/profile_kernel.py summary /tmp/prof --json /tmp/prof/summary.json
     python3 scripts/profile_kernel.py sassmap --kernel chunked --json docs/gpu/sassmap_chunked.json  (no GPU)
 """
-
 from __future__ import annotations
 
 import argparse
@@ -55,7 +54,7 @@ def target(args) -> int:
     import numpy as np
     import warp as wp
 
-    wp.config.lineinfo = bool(args.lineinfo)  # before any module is built: modules copy it when made
+    wp.config.lineinfo = bool(args.lineinfo)     # before any module is built: modules copy it when made
     if args.cpu_blocks:
         wp.config.enable_cpu_blocks = True
     sys.path.insert(0, str(HERE))
@@ -65,50 +64,27 @@ def target(args) -> int:
 
     m, n = args.size
     rng = np.random.default_rng(0)
-    ens = Ensemble(
-        member_table(m, n, rng),
-        effects=Effects.oscillon(),
-        n_cells=n,
-        precision=args.precision,
-        device=args.device,
-        kernel=args.kernel,
-        ic="oscillon",
-        seeds=np.arange(m),
-        cells_per_lane=args.cells_per_lane,
-        max_registers=args.max_registers,
-        block_dim=args.block_dim,
-    )
+    ens = Ensemble(member_table(m, n, rng), effects=Effects.oscillon(), n_cells=n, precision=args.precision,
+                   device=args.device, kernel=args.kernel, ic="oscillon", seeds=np.arange(m),
+                   cells_per_lane=args.cells_per_lane, max_registers=args.max_registers, block_dim=args.block_dim)
     t0 = time.perf_counter()
-    ens.advance(args.warmup_periods)  # compile, load, warm up: the launch ncu skips
+    ens.advance(args.warmup_periods)               # compile, load, warm up: the launch ncu skips
     sync(args.device)
     warm_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    win = ens.advance(args.periods)  # the profiled launch
+    win = ens.advance(args.periods)                # the profiled launch
     sync(args.device)
     wall = time.perf_counter() - t0
     steps = float(win.steps.sum())
     kern = ens.step_kernel
-    rec = dict(
-        kernel=args.kernel,
-        kernel_name=kern.key if hasattr(kern, "key") else str(kern),
-        module=getattr(kern.module, "name", ""),
-        M=m,
-        N=n,
-        precision=args.precision,
-        periods=args.periods,
-        warmup_periods=args.warmup_periods,
-        block_dim=ens.launch_block_dim,
-        cells_per_lane=getattr(ens, "cells_per_lane", 0),
-        max_registers=args.max_registers,
-        lineinfo=bool(args.lineinfo),
-        steps_per_member=steps / m,
-        cell_updates=steps * n,
-        wall_s=wall,
-        warmup_s=warm_s,
-        cell_updates_per_s=steps * n / wall,
-        ok=bool(np.all(win.status == 0)),
-        note="wall_s under a profiler includes its replays; time with bench_throughput.py",
-    )
+    rec = dict(kernel=args.kernel, kernel_name=kern.key if hasattr(kern, "key") else str(kern),
+               module=getattr(kern.module, "name", ""), M=m, N=n, precision=args.precision,
+               periods=args.periods, warmup_periods=args.warmup_periods, block_dim=ens.launch_block_dim,
+               cells_per_lane=getattr(ens, "cells_per_lane", 0), max_registers=args.max_registers,
+               lineinfo=bool(args.lineinfo), steps_per_member=steps / m, cell_updates=steps * n,
+               wall_s=wall, warmup_s=warm_s, cell_updates_per_s=steps * n / wall,
+               ok=bool(np.all(win.status == 0)),
+               note="wall_s under a profiler includes its replays; time with bench_throughput.py")
     print(json.dumps(rec), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rec, indent=1))
@@ -117,29 +93,10 @@ def target(args) -> int:
 
 def target_argv(args, kernel: str, json_path: str | None) -> list:
     m, n = args.size
-    argv = [
-        sys.executable,
-        str(HERE / "profile_kernel.py"),
-        "target",
-        "--device",
-        args.device,
-        "--kernel",
-        kernel,
-        "--size",
-        f"{m}x{n}",
-        "--precision",
-        args.precision,
-        "--periods",
-        str(args.periods),
-        "--warmup-periods",
-        str(args.warmup_periods),
-        "--cells-per-lane",
-        str(args.cells_per_lane),
-        "--max-registers",
-        str(args.max_registers),
-        "--block-dim",
-        str(args.block_dim),
-    ]
+    argv = [sys.executable, str(HERE / "profile_kernel.py"), "target", "--device", args.device, "--kernel", kernel,
+            "--size", f"{m}x{n}", "--precision", args.precision, "--periods", str(args.periods),
+            "--warmup-periods", str(args.warmup_periods), "--cells-per-lane", str(args.cells_per_lane),
+            "--max-registers", str(args.max_registers), "--block-dim", str(args.block_dim)]
     if not args.lineinfo:
         argv.append("--no-lineinfo")
     if args.cpu_blocks:
@@ -211,32 +168,14 @@ def profile(args) -> int:
             results[kernel] = dict(rc=rc, profiled=False)
             continue
         rep = out / f"{kernel}.ncu-rep"
-        cmd = [
-            ncu,
-            "--set",
-            "full",
-            "--import-source",
-            "yes",
-            "-k",
-            f"regex:advance_{kernel}",
-            "--launch-skip",
-            str(args.launch_skip),
-            "--launch-count",
-            "1",
-            "--clock-control",
-            args.clock_control,
-            "-f",
-            "-o",
-            str(rep.with_suffix("")),
-            *target_argv(args, kernel, tjson),
-        ]
+        cmd = [ncu, "--set", "full", "--import-source", "yes", "-k", f"regex:advance_{kernel}",
+               "--launch-skip", str(args.launch_skip), "--launch-count", "1", "--clock-control", args.clock_control,
+               "-f", "-o", str(rep.with_suffix("")), *target_argv(args, kernel, tjson)]
         t0 = time.perf_counter()
         rc = run_logged(cmd, log, timeout=args.timeout)
         took = time.perf_counter() - t0
-        print(
-            f"{kernel}: ncu rc={rc} in {took:.0f} s, report {rep.name} {rep.stat().st_size if rep.exists() else 0} B",
-            flush=True,
-        )
+        print(f"{kernel}: ncu rc={rc} in {took:.0f} s, report {rep.name} {rep.stat().st_size if rep.exists() else 0} B",
+              flush=True)
         pages = export(ncu, rep, out / kernel, log) if rep.exists() else {}
         results[kernel] = dict(rc=rc, profiled=rep.exists(), seconds=round(took, 1), pages=sorted(pages))
         if "raw" in pages or "raw_values" in pages:
@@ -269,28 +208,11 @@ def number(s):
         return None
 
 
-STALLS = (
-    "barrier",
-    "branch_resolving",
-    "dispatch_stall",
-    "drain",
-    "imc_miss",
-    "lg_throttle",
-    "long_scoreboard",
-    "math_pipe_throttle",
-    "membar",
-    "mio_throttle",
-    "misc",
-    "no_instruction",
-    "not_selected",
-    "selected",
-    "short_scoreboard",
-    "sleeping",
-    "tex_throttle",
-    "wait",
-)
+STALLS = ("barrier", "branch_resolving", "dispatch_stall", "drain", "imc_miss", "lg_throttle", "long_scoreboard",
+          "math_pipe_throttle", "membar", "mio_throttle", "misc", "no_instruction", "not_selected", "selected",
+          "short_scoreboard", "sleeping", "tex_throttle", "wait")
 
-METRICS = {  # what to report: ncu metric name
+METRICS = {   # what to report: ncu metric name
     "duration_ns": "gpu__time_duration.sum",
     "sm_throughput_pct": "sm__throughput.avg.pct_of_peak_sustained_elapsed",
     "compute_memory_throughput_pct": "gpu__compute_memory_throughput.avg.pct_of_peak_sustained_elapsed",
@@ -344,49 +266,12 @@ METRICS = {  # what to report: ncu metric name
     "pipe_uniform_pct": "sm__inst_executed_pipe_uniform.avg.pct_of_peak_sustained_active",
 }
 
-OPCODE_FAMILIES = {  # the instruction mix by family: the leading opcode name (before any '.')
-    "fp32": (
-        "FADD",
-        "FMUL",
-        "FFMA",
-        "FMNMX",
-        "FSET",
-        "FSETP",
-        "FSEL",
-        "FCHK",
-        "FRND",
-        "FSWZADD",
-        "FMUL32I",
-        "FADD32I",
-        "FFMA32I",
-    ),
+OPCODE_FAMILIES = {   # the instruction mix by family: the leading opcode name (before any '.')
+    "fp32": ("FADD", "FMUL", "FFMA", "FMNMX", "FSET", "FSETP", "FSEL", "FCHK", "FRND", "FSWZADD", "FMUL32I", "FADD32I",
+             "FFMA32I"),
     "fp64": ("DADD", "DMUL", "DFMA", "DSETP", "DMNMX"),
-    "integer": (
-        "IADD3",
-        "IMAD",
-        "IMADSP",
-        "ISETP",
-        "LOP3",
-        "SHF",
-        "LEA",
-        "IABS",
-        "IMNMX",
-        "FLO",
-        "POPC",
-        "BREV",
-        "IDP",
-        "I2I",
-        "IADD",
-        "IMUL",
-        "VIADD",
-        "VIMNMX",
-        "SGXT",
-        "BMSK",
-        "PRMT",
-        "LOP",
-        "SHL",
-        "SHR",
-    ),
+    "integer": ("IADD3", "IMAD", "IMADSP", "ISETP", "LOP3", "SHF", "LEA", "IABS", "IMNMX", "FLO", "POPC", "BREV",
+                "IDP", "I2I", "IADD", "IMUL", "VIADD", "VIMNMX", "SGXT", "BMSK", "PRMT", "LOP", "SHL", "SHR"),
     "conversion": ("F2F", "F2I", "I2F", "FRND", "I2FP", "F2IP"),
     "mufu (special functions)": ("MUFU",),
     "shuffle": ("SHFL",),
@@ -396,24 +281,8 @@ OPCODE_FAMILIES = {  # the instruction mix by family: the leading opcode name (b
     "local memory": ("LDL", "STL"),
     "global memory": ("LDG", "STG", "LD", "ST", "RED", "ATOMG", "ATOM"),
     "branch": ("BRA", "BRX", "JMP", "JMX", "CALL", "RET", "EXIT", "BREAK", "BPT", "YIELD", "KILL"),
-    "move / predicate": (
-        "MOV",
-        "MOV32I",
-        "SEL",
-        "P2R",
-        "R2P",
-        "PLOP3",
-        "CS2R",
-        "S2R",
-        "S2UR",
-        "R2UR",
-        "UMOV",
-        "VOTE",
-        "VOTEU",
-        "PSETP",
-        "ULDC",
-        "NOP",
-    ),
+    "move / predicate": ("MOV", "MOV32I", "SEL", "P2R", "R2P", "PLOP3", "CS2R", "S2R", "S2UR", "R2UR", "UMOV", "VOTE",
+                         "VOTEU", "PSETP", "ULDC", "NOP"),
 }
 
 
@@ -435,10 +304,8 @@ def raw_metrics(out: Path, kernel: str) -> dict:
             header, units, rows = read_ncu_csv(p)
             if rows:
                 u = units if units else [""] * len(header)
-                return {
-                    h: (rows[0][i] if i < len(rows[0]) else "", u[i] if i < len(u) else "")
-                    for i, h in enumerate(header)
-                }
+                return {h: (rows[0][i] if i < len(rows[0]) else "", u[i] if i < len(u) else "")
+                        for i, h in enumerate(header)}
     return {}
 
 
@@ -488,19 +355,12 @@ def source_hotspots(out: Path, kernel: str, top: int = 25) -> dict:
             src = r[c_src]
             samples = number(r[c_all])
             addr = r[c_addr] if c_addr is not None else ""
-            if not addr or addr.strip() in ("", "-"):  # a source line of the cuda,sass view
+            if not addr or addr.strip() in ("", "-"):      # a source line of the cuda,sass view
                 cur_line = src.strip()
                 continue
-            recs.append(
-                dict(
-                    address=addr,
-                    sass=src.strip(),
-                    samples=samples or 0.0,
-                    not_issued=number(r[c_not]) if c_not is not None else None,
-                    executed=number(r[c_exec]) if c_exec is not None else None,
-                    line=cur_line,
-                )
-            )
+            recs.append(dict(address=addr, sass=src.strip(), samples=samples or 0.0,
+                             not_issued=number(r[c_not]) if c_not is not None else None,
+                             executed=number(r[c_exec]) if c_exec is not None else None, line=cur_line))
         total = sum(x["samples"] for x in recs) or 1.0
         named = name_by_sassmap(out, kernel, recs)
         hot = sorted(recs, key=lambda x: -x["samples"])[:top]
@@ -513,13 +373,8 @@ def source_hotspots(out: Path, kernel: str, top: int = 25) -> dict:
                 op = x["sass"].split()[1] if len(x["sass"].split()) > 1 else op
             fam = opcode_family(op)
             by_op[fam] = by_op.get(fam, 0.0) + x["samples"]
-        res = dict(
-            view=name,
-            instructions=len(recs),
-            total_samples=total,
-            hot=hot,
-            samples_by_family={k: v / total for k, v in sorted(by_op.items(), key=lambda kv: -kv[1])},
-        )
+        res = dict(view=name, instructions=len(recs), total_samples=total, hot=hot,
+                   samples_by_family={k: v / total for k, v in sorted(by_op.items(), key=lambda kv: -kv[1])})
         if named:
             res["sassmap_matched"] = named
             for key in ("leaf", "form"):
@@ -553,11 +408,7 @@ def name_by_sassmap(out: Path, kernel: str, recs: list) -> float:
     hit = 0
     for x, a in zip(recs, addrs):
         r = rows.get(a - base) if a is not None else None
-        op = (
-            x["sass"].split()[1]
-            if x["sass"].startswith("@") and len(x["sass"].split()) > 1
-            else (x["sass"].split() or [""])[0]
-        )
+        op = x["sass"].split()[1] if x["sass"].startswith("@") and len(x["sass"].split()) > 1 else (x["sass"].split() or [""])[0]
         if r and r["op"].split(".")[0] == op.split(".")[0]:
             x["leaf"], x["form"] = r["leaf"], r["form"]
             hit += 1
@@ -575,10 +426,8 @@ def summarize(out: Path, kernel: str) -> dict:
     # stall reasons: average warp cycles per issued instruction spent in each state
     stalls = {}
     for s in STALLS:
-        for metric in (
-            f"smsp__average_warp_latency_issue_stalled_{s}.ratio",
-            f"smsp__average_warps_issue_stalled_{s}_per_issue_active.ratio",
-        ):
+        for metric in (f"smsp__average_warp_latency_issue_stalled_{s}.ratio",
+                       f"smsp__average_warps_issue_stalled_{s}_per_issue_active.ratio"):
             if metric in raw and number(raw[metric][0]) is not None:
                 stalls[s] = number(raw[metric][0])
                 break
@@ -614,21 +463,15 @@ def print_summary(kernel: str, s: dict) -> None:
         v = s.get(k)
         return fmt.format(v) if isinstance(v, (int, float)) else str(v)
 
-    print(
-        f"--- {kernel}: SM throughput {g('sm_throughput_pct')} %, issue slots busy {g('issue_slots_busy_pct')} %, "
-        f"IPC {g('ipc_per_sm', '{:.2f}')}, warp cycles per issue {g('warp_cycles_per_issued', '{:.1f}')}"
-    )
-    print(
-        f"    occupancy: theoretical {g('theoretical_occupancy_pct')} %, achieved {g('achieved_occupancy_pct')} %; "
-        f"{g('registers_per_thread', '{:.0f}')} registers/thread, block {g('block_size', '{:.0f}')}, block limits: "
-        f"registers {g('blocks_limit_registers', '{:.0f}')}, shared {g('blocks_limit_shared', '{:.0f}')}, "
-        f"warps {g('blocks_limit_warps', '{:.0f}')}, blocks {g('blocks_limit_blocks', '{:.0f}')}"
-    )
-    print(
-        f"    local (spill) loads {g('local_load_inst', '{:.3g}')}, stores {g('local_store_inst', '{:.3g}')}; "
-        f"branch efficiency {g('branch_efficiency_pct')} %; L1 {g('l1_throughput_pct')} %, L2 {g('l2_throughput_pct')} %, "
-        f"DRAM {g('dram_throughput_pct')} %"
-    )
+    print(f"--- {kernel}: SM throughput {g('sm_throughput_pct')} %, issue slots busy {g('issue_slots_busy_pct')} %, "
+          f"IPC {g('ipc_per_sm', '{:.2f}')}, warp cycles per issue {g('warp_cycles_per_issued', '{:.1f}')}")
+    print(f"    occupancy: theoretical {g('theoretical_occupancy_pct')} %, achieved {g('achieved_occupancy_pct')} %; "
+          f"{g('registers_per_thread', '{:.0f}')} registers/thread, block {g('block_size', '{:.0f}')}, block limits: "
+          f"registers {g('blocks_limit_registers', '{:.0f}')}, shared {g('blocks_limit_shared', '{:.0f}')}, "
+          f"warps {g('blocks_limit_warps', '{:.0f}')}, blocks {g('blocks_limit_blocks', '{:.0f}')}")
+    print(f"    local (spill) loads {g('local_load_inst', '{:.3g}')}, stores {g('local_store_inst', '{:.3g}')}; "
+          f"branch efficiency {g('branch_efficiency_pct')} %; L1 {g('l1_throughput_pct')} %, L2 {g('l2_throughput_pct')} %, "
+          f"DRAM {g('dram_throughput_pct')} %")
     st = s.get("stall_shares", {})
     print("    stalls: " + ", ".join(f"{k} {v:.0%}" for k, v in list(st.items())[:6]))
     mix = s.get("mix_shares", {})
@@ -664,11 +507,8 @@ def python_functions(path: str):
         tree = ast.parse(Path(path).read_text())
     except (OSError, SyntaxError):
         return []
-    return [
-        (n.lineno, n.end_lineno, n.name)
-        for n in ast.walk(tree)
-        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))
-    ]
+    return [(n.lineno, n.end_lineno, n.name) for n in ast.walk(tree)
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
 
 
 _FUNCS: dict = {}
@@ -736,7 +576,7 @@ def frames_of(chain):
     py = [(f, ln) for f, ln in chain if f.endswith(".py")]
     if not py:
         return "(Warp runtime)", "(Warp runtime)"
-    outer = py[::-1]  # outermost (the kernel) first
+    outer = py[::-1]                       # outermost (the kernel) first
     leaf = function_at(*outer[0])
     for (cf, cl), (f, ln) in zip(outer, outer[1:]):
         name = function_at(f, ln).split(" ", 1)[1]
@@ -769,17 +609,9 @@ def sassmap(args) -> int:
 
     form = FORMS[args.kernel] if FORMS[args.kernel].blocks else FORMS["tiled"]
     given = args.cells_per_lane if form.shape_option == "cells_per_lane" else args.block_dim
-    job = dict(kernel=form.name, block_dim=given or form.default_shape(n))  # chunked: block_dim carries K
-    rec = compile_variant(
-        precision=args.precision,
-        cells=n,
-        max_registers=args.max_registers,
-        fast_math=False,
-        time_order=2,
-        arch=90,
-        keep_cubin=True,
-        **job,
-    )
+    job = dict(kernel=form.name, block_dim=given or form.default_shape(n))    # chunked: block_dim carries K
+    rec = compile_variant(precision=args.precision, cells=n, max_registers=args.max_registers, fast_math=False,
+                          time_order=2, arch=90, keep_cubin=True, **job)
     text = subprocess.run([nvdisasm, "-gi", "-c", rec["cubin"]], capture_output=True, text=True, check=True).stdout
     insts = parse_sass(text)
     per = {}
@@ -799,7 +631,7 @@ def sassmap(args) -> int:
     for r in rows:
         name = r["form"].split(" ", 1)[-1]
         if name == "advance" and r["leaf"].startswith("integrator.py") and r["leaf"].endswith("?"):
-            name = r["leaf"].split(" ", 1)[-1]  # a generic form func (no #line): named by the integrator's call
+            name = r["leaf"].split(" ", 1)[-1]     # a generic form func (no #line): named by the integrator's call
         ph = phases.setdefault(name, dict(instructions=0, spills=0, mufu=0, families={}))
         ph["instructions"] += 1
         ph["spills"] += r["op"].split(".")[0] in ("LDL", "STL")
@@ -813,46 +645,21 @@ def sassmap(args) -> int:
         fams[f] = fams.get(f, 0) + 1
     from vibsand.sim import machine
 
-    res = dict(
-        machine=machine.describe(argv=sys.argv[1:]),
-        nvdisasm=nvdisasm,
-        kernel=args.kernel,
-        N=n,
-        precision=args.precision,
-        resources={
-            k: rec.get(k)
-            for k in (
-                "registers",
-                "frame_bytes",
-                "shared_bytes",
-                "blocks_per_sm",
-                "warps_per_sm",
-                "limited_by",
-                "block_dim",
-                "cells_per_lane",
-                "max_registers",
-            )
-        },
-        instructions=total,
+    res = dict(machine=machine.describe(argv=sys.argv[1:]), nvdisasm=nvdisasm, kernel=args.kernel, N=n, precision=args.precision, resources={k: rec.get(k) for k in (
+        "registers", "frame_bytes", "shared_bytes", "blocks_per_sm", "warps_per_sm", "limited_by", "block_dim",
+        "cells_per_lane", "max_registers")}, instructions=total,
         families=dict(sorted(fams.items(), key=lambda kv: -kv[1])),
         phases=dict(sorted(phases.items(), key=lambda kv: -kv[1]["instructions"])),
         functions=dict(sorted(per.items(), key=lambda kv: -kv[1]["instructions"])),
-        note="static counts of the compiled code (each instruction once, however often it runs)",
-    )
+        note="static counts of the compiled code (each instruction once, however often it runs)")
     if args.rows:
         res["sass"] = rows
-    print(
-        f"{args.kernel}: {total} instructions, {rec.get('registers')} registers, {rec.get('frame_bytes')} B stack, "
-        f"{rec.get('warps_per_sm')} warps/SM ({rec.get('limited_by')})"
-    )
+    print(f"{args.kernel}: {total} instructions, {rec.get('registers')} registers, {rec.get('frame_bytes')} B stack, "
+          f"{rec.get('warps_per_sm')} warps/SM ({rec.get('limited_by')})")
     print("  mix: " + ", ".join(f"{k} {v}" for k, v in res["families"].items()))
-    print(
-        "  phases (the form's funcs the integrator calls): "
-        + ", ".join(
-            f"{k} {v['instructions']} (spills {v['spills']}, mufu {v['mufu']})" for k, v in res["phases"].items()
-        )
-    )
-    for leaf, d in list(res["functions"].items())[: args.top]:
+    print("  phases (the form's funcs the integrator calls): " + ", ".join(
+        f"{k} {v['instructions']} (spills {v['spills']}, mufu {v['mufu']})" for k, v in res["phases"].items()))
+    for leaf, d in list(res["functions"].items())[:args.top]:
         print(f"  {d['instructions']:6d}  {leaf:<42} spills {d['spills']:3d}  mufu {d['mufu']}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=None, separators=(",", ":")))
@@ -870,24 +677,14 @@ def main(argv=None) -> int:
         p.add_argument("--device", type=argtypes.device(), default="cuda:0")
         p.add_argument("--size", type=argtypes.sizes(), default="16384x512", help="MxN (one size)")
         p.add_argument("--precision", choices=("float32", "float64"), default="float32")
-        p.add_argument(
-            "--periods",
-            type=argtypes.int_at_least(1),
-            default=2,
-            help="drive periods of the profiled launch (short, so the profiler's replays fit)",
-        )
+        p.add_argument("--periods", type=argtypes.int_at_least(1), default=2,
+                       help="drive periods of the profiled launch (short, so the profiler's replays fit)")
         p.add_argument("--warmup-periods", type=argtypes.int_at_least(1), default=1)
         p.add_argument("--cells-per-lane", type=argtypes.int_at_least(0), default=0, help="chunked K (0: the default)")
         p.add_argument("--max-registers", type=argtypes.int_at_least(0), default=0)
-        p.add_argument(
-            "--block-dim", type=argtypes.int_at_least(0), default=0, help="tiled block size (0: the default)"
-        )
-        p.add_argument(
-            "--no-lineinfo",
-            dest="lineinfo",
-            action="store_false",
-            help="build without line information (no source correlation)",
-        )
+        p.add_argument("--block-dim", type=argtypes.int_at_least(0), default=0, help="tiled block size (0: the default)")
+        p.add_argument("--no-lineinfo", dest="lineinfo", action="store_false",
+                       help="build without line information (no source correlation)")
         p.add_argument("--cpu-blocks", action="store_true", help="CPU: Warp's cooperative blocks (the chunked kernel)")
 
     t = sub.add_parser("target", help="one warm-up launch, then the launch to profile")
@@ -896,34 +693,20 @@ def main(argv=None) -> int:
     t.add_argument("--json", default=None)
     p = sub.add_parser("profile", help="ncu --set full on the target, one report per kernel, exported")
     common(p)
-    p.add_argument(
-        "--kernels", type=argtypes.names_of("chunked", "tiled", "loop", empty=False), default="chunked,tiled"
-    )
+    p.add_argument("--kernels", type=argtypes.names_of("chunked", "tiled", "loop", empty=False), default="chunked,tiled")
     p.add_argument("--out", default=os.environ.get("OUT", "/tmp/out"))
     p.add_argument("--ncu", default="ncu", help="the Nsight Compute CLI (a name on PATH or a path)")
-    p.add_argument(
-        "--launch-skip",
-        type=argtypes.int_at_least(0),
-        default=1,
-        help="launches of the advance kernel to skip (1: the warm-up)",
-    )
-    p.add_argument(
-        "--clock-control",
-        choices=("none", "base"),
-        default="none",
-        help="ncu's clock control (none: the card's clocks as found)",
-    )
+    p.add_argument("--launch-skip", type=argtypes.int_at_least(0), default=1,
+                   help="launches of the advance kernel to skip (1: the warm-up)")
+    p.add_argument("--clock-control", choices=("none", "base"), default="none",
+                   help="ncu's clock control (none: the card's clocks as found)")
     p.add_argument("--timeout", type=argtypes.int_at_least(1), default=400, help="seconds per profiled kernel")
     sm = sub.add_parser("sassmap", help="machine instructions mapped to the Warp functions (no GPU)")
     common(sm)
     sm.add_argument("--kernel", choices=("chunked", "tiled"), default="chunked")
     sm.add_argument("--top", type=argtypes.int_at_least(1), default=25)
-    sm.add_argument(
-        "--rows",
-        action="store_true",
-        help="keep every instruction (offset, opcode, frames) in the JSON, "
-        "which summary uses to name the profiled hot spots",
-    )
+    sm.add_argument("--rows", action="store_true", help="keep every instruction (offset, opcode, frames) in the JSON, "
+                    "which summary uses to name the profiled hot spots")
     sm.add_argument("--json", default=None)
     s = sub.add_parser("summary", help="the key numbers of exported reports")
     s.add_argument("dir")

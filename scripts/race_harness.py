@@ -17,7 +17,6 @@ that only vibsand's lock stands between the two runs.
 
 Bounded: at most --trials trials and no new trial after --time-limit seconds.
 """
-
 from __future__ import annotations
 
 import argparse
@@ -107,18 +106,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--trials", type=int, default=50, help="number of trials (at most)")
     ap.add_argument("--time-limit", type=float, default=900.0, help="no new trial after this many seconds")
-    ap.add_argument(
-        "--jitter-ms",
-        type=float,
-        default=0.0,
-        help="each run starts at the shared instant plus a random offset in [0, this] ms",
-    )
-    ap.add_argument(
-        "--hdf5-locking",
-        choices=("on", "off"),
-        default="off",
-        help="HDF5's own file locking in the runs (default off: only vibsand's lock guards)",
-    )
+    ap.add_argument("--jitter-ms", type=float, default=0.0,
+                    help="each run starts at the shared instant plus a random offset in [0, this] ms")
+    ap.add_argument("--hdf5-locking", choices=("on", "off"), default="off",
+                    help="HDF5's own file locking in the runs (default off: only vibsand's lock guards)")
     ap.add_argument("--workdir", default=None, help="directory for scenes and outputs (default: a temporary one)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", default=None, help="write the counts and every trial's outcome here")
@@ -158,14 +149,9 @@ def main(argv=None) -> int:
         procs = {}
         for tag in ("a", "b"):
             start = t0 + rng.uniform(0.0, args.jitter_ms / 1000.0)
-            procs[tag] = subprocess.Popen(
-                [sys.executable, "-c", CHILD, repr(start), "run", str(files[tag]), "-o", str(out), "--no-progress"],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-                env=env,
-                cwd=work,
-            )
+            procs[tag] = subprocess.Popen([sys.executable, "-c", CHILD, repr(start), "run", str(files[tag]), "-o",
+                                           str(out), "--no-progress"], stdout=subprocess.PIPE,
+                                          stderr=subprocess.PIPE, text=True, env=env, cwd=work)
         results = {}
         for tag, p in procs.items():
             try:
@@ -177,15 +163,8 @@ def main(argv=None) -> int:
         outcome, detail = classify(out, results, refs, texts)
         winner = [t for t, r in results.items() if r[0] == 0]
         counts[outcome] = counts.get(outcome, 0) + 1
-        trials.append(
-            {
-                "trial": k,
-                "outcome": outcome,
-                "winner": winner[0] if len(winner) == 1 else None,
-                "rc": {t: r[0] for t, r in results.items()},
-                "detail": detail,
-            }
-        )
+        trials.append({"trial": k, "outcome": outcome, "winner": winner[0] if len(winner) == 1 else None,
+                       "rc": {t: r[0] for t, r in results.items()}, "detail": detail})
         print(f"trial {k}: {outcome} (winner {trials[-1]['winner']}; {detail[:120]})", flush=True)
         if outcome == "ok":
             for p in (out, out.with_name(out.name + ".journal")):
@@ -194,23 +173,12 @@ def main(argv=None) -> int:
     n = len(trials)
     wins = {t: sum(1 for x in trials if x["outcome"] == "ok" and x["winner"] == t) for t in ("a", "b")}
     lost_race = sum(1 for x in trials if x["outcome"] == "ok" and "another vibsand run" in x["detail"])
-    print(
-        f"{n} trials in {time.time() - t_start:.0f} s: "
-        + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
-        + f"; A won {wins['a']}, B won {wins['b']}; the loser was refused by the lock in {lost_race}, by the "
-        f"finished file's scene text in {counts.get('ok', 0) - lost_race}"
-    )
+    print(f"{n} trials in {time.time() - t_start:.0f} s: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+          + f"; A won {wins['a']}, B won {wins['b']}; the loser was refused by the lock in {lost_race}, by the "
+          f"finished file's scene text in {counts.get('ok', 0) - lost_race}")
     if args.json:
-        doc = {
-            "machine": describe("cpu", argv=argv),
-            "trials": n,
-            "counts": counts,
-            "wins": wins,
-            "refused_by_lock": lost_race,
-            "jitter_ms": args.jitter_ms,
-            "hdf5_locking": args.hdf5_locking,
-            "records": trials,
-        }
+        doc = {"machine": describe("cpu", argv=argv), "trials": n, "counts": counts, "wins": wins, "refused_by_lock": lost_race,
+               "jitter_ms": args.jitter_ms, "hdf5_locking": args.hdf5_locking, "records": trials}
         Path(args.json).write_text(json.dumps(doc, indent=1))
     return 0 if counts.get("ok", 0) == n else 1
 

@@ -22,7 +22,6 @@ d2 < 0.2 d1, spread of the one-phase amplitude < 5%) and wrote amp, d1, d2, exte
 
     python scripts/radial_oscillon.py --device cpu --out docs/img --json docs/radial_oscillon.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -58,7 +57,7 @@ def classify(obs, status, k=20):
     """(alive (M,) bool, metrics) of `vibsand.scan.verdict.classify` over the last k periods of radial
     members: alive where the verdict is "oscillon" (localized, period 2, steady)."""
     thr = Thresholds(last=k)
-    code, metrics = verdict.classify(obs[:, -min(k, obs.shape[1]) :], status, RADIUS, thr, radial=True)
+    code, metrics = verdict.classify(obs[:, -min(k, obs.shape[1]):], status, RADIUS, thr, radial=True)
     return code == verdict.OSCILLON, metrics
 
 
@@ -67,15 +66,8 @@ def run(pt, n, periods, device, precision="float32", initial=None, snapshot_last
     every period in the launches that reach the last `snapshot_last` periods."""
     eff = Effects.oscillon(geometry="radial", boundary="wall")
     kw = dict(ic="given", initial=initial) if initial is not None else dict(ic="oscillon")
-    ens = Ensemble(
-        pt,
-        effects=eff,
-        n_cells=n,
-        device=device,
-        precision=precision,
-        seeds=seeds if seeds is not None else np.full(pt.size, 368),
-        **kw,
-    )
+    ens = Ensemble(pt, effects=eff, n_cells=n, device=device, precision=precision,
+                   seeds=seeds if seeds is not None else np.full(pt.size, 368), **kw)
     # launches of 25 from period 0; the first one ending after periods - snapshot_last starts at q
     q = LAUNCH * (max(periods - snapshot_last, 0) // LAUNCH) if snapshot_last > 0 else periods
     obs, snaps = [], None
@@ -92,16 +84,10 @@ def run(pt, n, periods, device, precision="float32", initial=None, snapshot_last
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", type=argtypes.device(), default="cpu")
-    ap.add_argument(
-        "--periods",
-        type=argtypes.int_at_least(2),
-        default=300,
-        help="periods to grow the oscillon (at least 2: its last two phases are compared)",
-    )
+    ap.add_argument("--periods", type=argtypes.int_at_least(2), default=300,
+                    help="periods to grow the oscillon (at least 2: its last two phases are compared)")
     ap.add_argument("--cells", type=argtypes.int_at_least(8), default=128)
-    ap.add_argument(
-        "--gamma-scan", type=argtypes.scan(0), default="2.9,3.9,0.05", help="start,stop,step of the continuation scan"
-    )
+    ap.add_argument("--gamma-scan", type=argtypes.scan(0), default="2.9,3.9,0.05", help="start,stop,step of the continuation scan")
     ap.add_argument("--scan-periods", type=argtypes.int_at_least(1), default=200)
     ap.add_argument("--no-resolution-check", action="store_true")
     ap.add_argument("--out", default=".")
@@ -109,9 +95,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     args.device = argtypes.require_device(ap, args.device)
     t0 = time.perf_counter()
-    result = dict(
-        machine=machine.describe(args.device, argv=argv), found=FOUND, radius=RADIUS, omega=PAPER_OSCILLON["omega"]
-    )
+    result = dict(machine=machine.describe(args.device, argv=argv), found=FOUND, radius=RADIUS,
+                  omega=PAPER_OSCILLON["omega"])
     # 1. grow it, at two resolutions and both precisions
     variants = [(args.cells, "float32")]
     if not args.no_resolution_check:
@@ -121,16 +106,10 @@ def main(argv=None):
         ens, obs, snaps, status = run(table(1), n, args.periods, args.device, prec, snapshot_last=60)
         alive, st = classify(obs, status)
         grown[(n, prec)] = (ens, obs, snaps)
-        result[f"grow_N{n}_{prec}"] = dict(
-            alive=bool(alive[0]),
-            **{k: float(v[0]) for k, v in st.items()},
-            centre_h_phases=[float(snaps[0, -2, 0]), float(snaps[0, -1, 0])],
-        )
-        print(
-            f"grown N={n} {prec}: oscillon={bool(alive[0])} "
-            + " ".join(f"{k}={float(v[0]):.3g}" for k, v in st.items()),
-            flush=True,
-        )
+        result[f"grow_N{n}_{prec}"] = dict(alive=bool(alive[0]), **{k: float(v[0]) for k, v in st.items()},
+                                         centre_h_phases=[float(snaps[0, -2, 0]), float(snaps[0, -1, 0])])
+        print(f"grown N={n} {prec}: oscillon={bool(alive[0])} " + " ".join(f"{k}={float(v[0]):.3g}" for k, v in st.items()),
+              flush=True)
     ens, obs, snaps = grown[(args.cells, "float32")]
     h, v = ens.state()
     # 1b. the grown state, carried to finer grids (mass-preserving interpolation): does the
@@ -147,41 +126,24 @@ def main(argv=None):
             v1 = np.interp(rf1, rf0, np.concatenate([[0.0], v[0]]))
             _, o1, s1, status1 = run(table(1), n, 150, args.device, initial=(h1[None], v1[None]), snapshot_last=2)
             al, st1 = classify(o1, status1)
-            result[f"continued_N{n}"] = dict(
-                alive=bool(al[0]),
-                **{k: float(x[0]) for k, x in st1.items()},
-                centre_h_phases=[float(s1[0, -2, 0]), float(s1[0, -1, 0])],
-            )
-            print(
-                f"continued at N={n}: oscillon={bool(al[0])} "
-                + " ".join(f"{k}={float(x[0]):.4g}" for k, x in st1.items())
-                + f" axis h {s1[0, -2, 0]:.4f}/{s1[0, -1, 0]:.4f}",
-                flush=True,
-            )
+            result[f"continued_N{n}"] = dict(alive=bool(al[0]), **{k: float(x[0]) for k, x in st1.items()},
+                                            centre_h_phases=[float(s1[0, -2, 0]), float(s1[0, -1, 0])])
+            print(f"continued at N={n}: oscillon={bool(al[0])} " + " ".join(f"{k}={float(x[0]):.4g}" for k, x in st1.items())
+                  + f" axis h {s1[0, -2, 0]:.4f}/{s1[0, -1, 0]:.4f}", flush=True)
     # 2. continuation in Gamma at omega = 1.6
     a, b, s = args.gamma_scan
     gam = np.round(np.arange(a, b + 0.5 * s, s), 4)
     m = gam.size
-    ens2, obs2, _, status2 = run(
-        table(m, gamma=gam),
-        args.cells,
-        args.scan_periods,
-        args.device,
-        initial=(np.repeat(h, m, 0), np.repeat(v, m, 0)),
-    )
+    ens2, obs2, _, status2 = run(table(m, gamma=gam), args.cells, args.scan_periods, args.device,
+                                 initial=(np.repeat(h, m, 0), np.repeat(v, m, 0)))
     alive, st = classify(obs2, status2)
-    result["scan"] = [
-        dict(gamma=float(g), survives=bool(al), **{k: float(x[i]) for k, x in st.items()})
-        for i, (g, al) in enumerate(zip(gam, alive))
-    ]
+    result["scan"] = [dict(gamma=float(g), survives=bool(al), **{k: float(x[i]) for k, x in st.items()})
+                      for i, (g, al) in enumerate(zip(gam, alive))]
     surv = gam[alive]
     result["survives_gamma"] = [float(surv.min()), float(surv.max())] if surv.size else None
     for r in result["scan"]:
-        print(
-            f"Gamma {r['gamma']:.3f}: {'survives' if r['survives'] else 'decays/changes'} amp={r['amp_mean']:.3g} "
-            f"extent/R={r['extent_frac']:.3g} d2/d1={r['p2_ratio']:.2g}",
-            flush=True,
-        )
+        print(f"Gamma {r['gamma']:.3f}: {'survives' if r['survives'] else 'decays/changes'} amp={r['amp_mean']:.3g} "
+              f"extent/R={r['extent_frac']:.3g} d2/d1={r['p2_ratio']:.2g}", flush=True)
     print(f"survives for Gamma in {result['survives_gamma']} (scan step {s})", flush=True)
     result["wall_s"] = time.perf_counter() - t0
     # 3. pictures
@@ -207,9 +169,8 @@ def main(argv=None):
     axes[0].set_ylabel("h / h0")
     axes[0].legend(fontsize=8)
     axes[0].set_title(f"radial oscillon, its two phases (Gamma = {FOUND['gamma']:.3f}, omega = 1.6)", fontsize=9)
-    im = axes[1].imshow(
-        sh[-40:], aspect="auto", origin="lower", cmap="viridis", extent=[0, RADIUS, args.periods - 40, args.periods]
-    )
+    im = axes[1].imshow(sh[-40:], aspect="auto", origin="lower", cmap="viridis",
+                        extent=[0, RADIUS, args.periods - 40, args.periods])
     axes[1].set_xlabel("r / h0")
     axes[1].set_ylabel("t / T (stroboscopic)")
     axes[1].set_title("space-time diagram in r, last 40 periods", fontsize=9)
@@ -217,14 +178,8 @@ def main(argv=None):
     fig.tight_layout()
     fig.savefig(out / "radial_oscillon.png", dpi=110)
     plt.close(fig)
-    radial_pair(
-        r,
-        sh[-2],
-        sh[-1],
-        out / "radial_oscillon_surface.png",
-        labels=("peak phase", "crater phase"),
-        title="radial oscillon as a surface of revolution",
-    )
+    radial_pair(r, sh[-2], sh[-1], out / "radial_oscillon_surface.png", labels=("peak phase", "crater phase"),
+                title="radial oscillon as a surface of revolution")
     fig, ax = plt.subplots(figsize=(6, 3.6))
     ax.plot(gam, st["amp_mean"], "o-")
     ax.plot(gam[alive], st["amp_mean"][alive], "o", color="C3", label="survives: localized, period 2, steady")

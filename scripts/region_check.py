@@ -13,7 +13,6 @@ member above it.
 
     python scripts/region_check.py region.h5 radial-oscillon-folds --json docs/region_check.json
 """
-
 from __future__ import annotations
 
 import argparse
@@ -46,7 +45,7 @@ def main(argv=None) -> int:
     grid[np.searchsorted(X, xs), np.searchsorted(G, g)] = osc
     cg, cx = fold["values"], fold["values2"]
     xmax = float(cx.max())
-    slope = cx < xmax - 1e-3  # the part of the curve that runs across the rows
+    slope = cx < xmax - 1e-3           # the part of the curve that runs across the rows
     order = np.argsort(cx[slope])
     rows = []
     for i, xv in enumerate(X):
@@ -55,56 +54,30 @@ def main(argv=None) -> int:
         gf = float(np.interp(xv, cx[slope][order], cg[slope][order]))
         on = np.flatnonzero(grid[i])
         first = float(G[on[0]]) if on.size else None
-        rows.append(
-            dict(
-                x=float(xv),
-                gamma_fold=gf,
-                first_oscillon=first,
-                differs_by=None if first is None else first - gf,
-                within_one_step=first is not None and abs(first - gf) <= dg + 1e-9,
-                brackets=first is not None and first - dg - 1e-9 <= gf <= first + 1e-9,
-            )
-        )
+        rows.append(dict(x=float(xv), gamma_fold=gf, first_oscillon=first,
+                         differs_by=None if first is None else first - gf,
+                         within_one_step=first is not None and abs(first - gf) <= dg + 1e-9,
+                         brackets=first is not None and first - dg - 1e-9 <= gf <= first + 1e-9))
     cols = []
     for j, gv in enumerate(G):
         if gv < cg[~slope].min() if (~slope).any() else True:
             continue
         on = np.flatnonzero(grid[:, j])
         last = float(X[on[-1]]) if on.size else None
-        cols.append(
-            dict(
-                gamma=float(gv),
-                x_fold=xmax,
-                last_oscillon=last,
-                within_one_step=last is not None and last - 1e-9 <= xmax <= last + dx + 1e-9,
-            )
-        )
-    out = dict(
-        map=args.map,
-        folds=str(path),
-        param2=x,
-        grid_step=[dg, dx],
-        rows=rows,
-        columns=cols,
-        rows_within=sum(r["within_one_step"] for r in rows),
-        rows_bracketed=sum(r["brackets"] for r in rows),
-        columns_within=sum(c["within_one_step"] for c in cols),
-    )
+        cols.append(dict(gamma=float(gv), x_fold=xmax, last_oscillon=last,
+                         within_one_step=last is not None and last - 1e-9 <= xmax <= last + dx + 1e-9))
+    out = dict(map=args.map, folds=str(path), param2=x, grid_step=[dg, dx], rows=rows, columns=cols,
+               rows_within=sum(r["within_one_step"] for r in rows), rows_bracketed=sum(r["brackets"] for r in rows),
+               columns_within=sum(c["within_one_step"] for c in cols))
     for r in rows:
-        print(
-            f"{x} = {r['x']:.4g}: fold at gamma {r['gamma_fold']:.4f}, first oscillon {r['first_oscillon']:.3f}"
-            f" ({r['differs_by']:+.4f}){'' if r['brackets'] else ': the fold is not between the two members'}"
-            f"{'' if r['within_one_step'] else ' OFF BY MORE THAN ONE STEP'}"
-        )
+        print(f"{x} = {r['x']:.4g}: fold at gamma {r['gamma_fold']:.4f}, first oscillon {r['first_oscillon']:.3f}"
+              f" ({r['differs_by']:+.4f}){'' if r['brackets'] else ': the fold is not between the two members'}"
+              f"{'' if r['within_one_step'] else ' OFF BY MORE THAN ONE STEP'}")
     for c in cols:
-        print(
-            f"gamma = {c['gamma']:.3f}: fold at {x} {c['x_fold']:.4f}, last oscillon {c['last_oscillon']}"
-            f"  {'ok' if c['within_one_step'] else 'OFF'}"
-        )
-    print(
-        f"rows within one grid step: {out['rows_within']}/{len(rows)} (the fold between the last member below and "
-        f"the first above: {out['rows_bracketed']}); columns: {out['columns_within']}/{len(cols)}"
-    )
+        print(f"gamma = {c['gamma']:.3f}: fold at {x} {c['x_fold']:.4f}, last oscillon {c['last_oscillon']}"
+              f"  {'ok' if c['within_one_step'] else 'OFF'}")
+    print(f"rows within one grid step: {out['rows_within']}/{len(rows)} (the fold between the last member below and "
+          f"the first above: {out['rows_bracketed']}); columns: {out['columns_within']}/{len(cols)}")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
     return 0

@@ -1,7 +1,6 @@
 """Shared fixtures: a seeded rng, a CUDA `device` fixture that skips without CUDA, Warp's cooperative CPU
 blocks for the chunked kernel, a scene-file factory (tests/support.py has the scene texts and helpers),
 the Agg backend for matplotlib, and the `slow` marker (run those with --runslow)."""
-
 from __future__ import annotations
 
 import os
@@ -60,7 +59,6 @@ def cpu_blocks(monkeypatch):
 def scene_file(tmp_path):
     """A factory: ``scene_file(text)`` or ``scene_file(**over)`` (support.scene's overrides of support.BASE)
     writes the scene to tmp_path/STEM.toml and returns its path."""
-
     def write(scene_toml: str | None = None, *, stem: str = "scene", **over):
         return support.write_scene(tmp_path, support.text(**over) if scene_toml is None else scene_toml, stem)
 

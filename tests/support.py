@@ -4,7 +4,6 @@ whether CUDA is there.
 
 conftest.py makes fixtures of them; a test file imports this module for what it needs at import time
 (its scene texts)."""
-
 from __future__ import annotations
 
 import copy
@@ -22,8 +21,7 @@ HD = ["height_diffusion", "saturation", "advection"]
 #: A small scan: 32 cells, the delta drive, saturation and advection, snapshots every 2 periods, two members
 #: a batch; seconds of CPU in all. Each test file changes what it tests (see :func:`scene`).
 BASE = {
-    "name": "scene",
-    "periods": 12,
+    "name": "scene", "periods": 12,
     "model": {"cells": 32, "effects": ["saturation", "advection"], "drive": "delta"},
     "parameters": {"length": 20.0, "D1": 0.3, "D2": 0.3},
     "initial": {"noise": 0.01},

@@ -1,5 +1,4 @@
 """vibsand.api: the Python interface (vibsand.run, load_scene, shoot, continue_branch, fold_curve, plot, open)."""
-
 from __future__ import annotations
 
 import subprocess
@@ -22,12 +21,8 @@ def test_run_default_returns_its_members_and_verdicts_as_a_dataset():
 
 
 def test_the_readme_python_command_prints_the_members_and_verdicts():
-    r = subprocess.run(
-        [sys.executable, "-c", "import vibsand; ds = vibsand.run('default'); print(ds)"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    r = subprocess.run([sys.executable, "-c", "import vibsand; ds = vibsand.run('default'); print(ds)"],
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "member: 2" in r.stdout and "verdict" in r.stdout and "'oscillon' 'flat'" in r.stdout
 
@@ -36,18 +31,17 @@ def test_run_into_a_file_resumes_it_and_keeps_it_without_overwrite(tmp_path):
     out = tmp_path / "d.h5"
     a = vibsand.run("default", out, periods=60)
     assert out.exists() and a.sizes["period"] == 60
-    b = vibsand.run("default", out, periods=60)  # the same scene: resumed, nothing to run
+    b = vibsand.run("default", out, periods=60)            # the same scene: resumed, nothing to run
     assert "0 run now" in b.attrs["run_summary"] and list(a["verdict"].values) == list(b["verdict"].values)
     with pytest.raises(InputError, match="periods|differs|scene"):
-        vibsand.run("default", out, periods=70)  # another scene on the same file: refused
+        vibsand.run("default", out, periods=70)            # another scene on the same file: refused
     c = vibsand.run("default", out, periods=70, overwrite=True)
     assert c.sizes["period"] == 70
 
 
 def test_overrides_go_to_the_section_that_has_the_key():
-    sc = vibsand.load_scene(
-        "default", cells=64, gamma=3.2, precision="float64", periods=7, verdict={"last": 5}, initial={"noise": 0.02}
-    )
+    sc = vibsand.load_scene("default", cells=64, gamma=3.2, precision="float64", periods=7, verdict={"last": 5},
+                            initial={"noise": 0.02})
     assert set(sc.members.structural["cells"]) == {64} and sc.periods == 7
     assert np.all(sc.members.params["gamma"] == 3.2) and sc.numerics.precision == "float64"
     assert np.all(sc.members.params["noise"] == 0.02)
@@ -55,15 +49,8 @@ def test_overrides_go_to_the_section_that_has_the_key():
     assert np.all(base.members.params["gamma"] == 3.115026) and set(base.members.structural["cells"]) == {128}
 
 
-@pytest.mark.parametrize(
-    "kw,field",
-    [
-        ({"no_such_key": 1}, "no_such_key"),
-        ({"model": 3}, "model"),
-        ({"cells": 3}, "model.cells"),
-        ({"gamma": -1.0}, "parameters.gamma"),
-    ],
-)
+@pytest.mark.parametrize("kw,field", [({"no_such_key": 1}, "no_such_key"), ({"model": 3}, "model"),
+                                      ({"cells": 3}, "model.cells"), ({"gamma": -1.0}, "parameters.gamma")])
 def test_a_bad_override_names_its_field(kw, field):
     with pytest.raises(InputError) as e:
         vibsand.load_scene("default", **kw)
@@ -92,7 +79,7 @@ def test_shoot_continue_and_fold_return_typed_results_that_say_what_they_hold(tm
     assert len(fc.points) == 2 and fc.states.shape == (2, shot.orbit.size) and len(fc.verdicts) == 2
     assert abs(fc.points[0].a - 2.9018) < 1e-3 and repr(fc).startswith("FoldCurve(fold, 2 points (gamma, B1)")
     with pytest.raises(InputError) as e:
-        vibsand.shoot(tmp_path / "s.h5", out=tmp_path / "s.h5")  # never the input itself
+        vibsand.shoot(tmp_path / "s.h5", out=tmp_path / "s.h5")    # never the input itself
     assert e.value.field == "-o"
 
 

@@ -1,5 +1,4 @@
 """The scripts' argparse types: what they accept, what they refuse, and how argparse reports it."""
-
 import argparse
 
 import pytest
@@ -61,7 +60,7 @@ def test_ints_in_refuses_non_integers_and_empty_where_asked():
         argtypes.ints_in(0, 10)("1,1.5")
     with pytest.raises(Bad):
         argtypes.ints_in(0, 10, empty=False)(" , ")
-    assert argtypes.ints_in(1)("3,1000000") == [3, 1000000]  # no upper bound
+    assert argtypes.ints_in(1)("3,1000000") == [3, 1000000]      # no upper bound
     assert argtypes.ints_in(1, increasing=True)("5,50") == [5, 50]
     for text in ("50,5", "5,5"):
         with pytest.raises(Bad, match="not increasing"):

@@ -7,7 +7,6 @@ here); this file adds the run: a scene that parses must run to completion (or be
 run-time check), one that does not must end with its InputError's field. docs/reliability.md ("Bad input")
 has the audit table.
 """
-
 import argparse
 import datetime
 import json
@@ -31,15 +30,9 @@ from vibsand.errors import InputError
 from vibsand.scan.scene import load_scene, scene_text
 from vibsand.sim.params import SPECS as _SPECS
 
-GOOD_SCENE = scene(
-    name="bad-input",
-    periods=4,
-    model__cells=16,
-    record=None,
-    verdict__last=4,
-    parameters={"v0": 0.5, "D1": 0.3, "D2": 0.3, "length": 10.0, "grid": {"omega": [1.5, 2.0]}},
-    numerics={"periods_per_launch": 2, "threads": 1},
-)
+GOOD_SCENE = scene(name="bad-input", periods=4, model__cells=16, record=None, verdict__last=4,
+                   parameters={"v0": 0.5, "D1": 0.3, "D2": 0.3, "length": 10.0, "grid": {"omega": [1.5, 2.0]}},
+                   numerics={"periods_per_launch": 2, "threads": 1})
 GOOD = scene_text(GOOD_SCENE)
 
 
@@ -53,9 +46,8 @@ def files(tmp_path_factory):
     with h5py.File(d / "foreign.h5", "w") as f:
         f["x"] = np.arange(3)
     assert main(["run", str(d / "scene.toml"), "-o", str(d / "done.h5"), "--no-progress"]) == 0
-    assert (
-        main(["run", str(d / "scene.toml"), "-o", str(d / "unstarted.h5"), "--no-progress", "--max-batches", "0"]) == 0
-    )
+    assert main(["run", str(d / "scene.toml"), "-o", str(d / "unstarted.h5"), "--no-progress",
+                 "--max-batches", "0"]) == 0
     return d
 
 
@@ -98,10 +90,7 @@ BAD = [
     (["theory", "bounce", "--gamma", "2.5", "--max-period", "4097"], "max_period = 4097"),
     (["theory", "bounce", "--gamma", "2.5", "--json", "yes"], "unrecognized arguments: yes"),
     # --- theory critical (the same four coefficients for neutral and floquet)
-    (
-        ["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12"],
-        "the following arguments are required: --omega",
-    ),
+    (["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12"], "the following arguments are required: --omega"),
     (["theory", "critical", "--B", "-1", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = -1.0"),
     (["theory", "critical", "--B", "nan", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = nan"),
     (["theory", "critical", "--B0", "-1", "--D1", "2.1", "--D2", "0.12", "--omega", "1"], "B = -1.0"),
@@ -208,61 +197,35 @@ BAD = [
     (["shoot", "{dir}/done.h5", "-o", "{dir}/text.txt/s.h5"], "-o = '{dir}/text.txt/s.h5'"),
     (["shoot", "{dir}/done.h5", "-o", "{dir}"], "-o = '{dir}'"),
     # --- continue
-    (
-        ["continue", "{dir}/no-such.h5", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
-        "FILE.h5 = '{dir}/no-such.h5'",
-    ),
+    (["continue", "{dir}/no-such.h5", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"], "FILE.h5 = '{dir}/no-such.h5'"),
     (["continue", "{dir}/done.h5", "--member", "9", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"], "--member = 9"),
-    (
-        ["continue", "{dir}/done.h5", "--select", "oscillon", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
-        "--select = 'oscillon'",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--periods", "65", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
-        "--periods = 65",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--device", "cuda:7", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
-        "--device = 'cuda:7'",
-    ),
+    (["continue", "{dir}/done.h5", "--select", "oscillon", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
+     "--select = 'oscillon'"),
+    (["continue", "{dir}/done.h5", "--periods", "65", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
+     "--periods = 65"),
+    (["continue", "{dir}/done.h5", "--device", "cuda:7", "--param", "D1", "--to", "1", "-o", "{dir}/b.h5"],
+     "--device = 'cuda:7'"),
     (["continue", "{dir}/done.h5", "--param", "length", "--to", "1", "-o", "{dir}/b.h5"], "--param = 'length'"),
     (["continue", "{dir}/done.h5", "--param", "gamma", "--to", "3.9", "-o", "{dir}/b.h5"], "--to = 3.9"),
     (["continue", "{dir}/done.h5", "--param", "D1", "--to", "-1", "-o", "{dir}/b.h5"], "--to = -1.0"),
     (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--step", "0", "-o", "{dir}/b.h5"], "--step = 0.0"),
-    (
-        ["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--max-step", "0.001", "-o", "{dir}/b.h5"],
-        "--max-step = 0.001",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--max-points", "1", "-o", "{dir}/b.h5"],
-        "--max-points = 1",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "-o", "{dir}/text.txt/b.h5"],
-        "-o = '{dir}/text.txt/b.h5'",
-    ),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--max-step", "0.001", "-o", "{dir}/b.h5"],
+     "--max-step = 0.001"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "--max-points", "1", "-o", "{dir}/b.h5"],
+     "--max-points = 1"),
+    (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1", "-o", "{dir}/text.txt/b.h5"],
+     "-o = '{dir}/text.txt/b.h5'"),
     (["continue", "{dir}/done.h5", "--param", "D1", "--to", "1"], "-o = 'missing': continue needs -o BRANCH.h5"),
-    (
-        ["continue", "{dir}/done.h5", "--fold", "saddle", "--param", "gamma"],
-        "argument --fold: invalid choice: 'saddle'",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "p1", "--to2", "1"],
-        "--param2 = 'p1': must be one of gamma",
-    ),
+    (["continue", "{dir}/done.h5", "--fold", "saddle", "--param", "gamma"], "argument --fold: invalid choice: 'saddle'"),
+    (["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "p1", "--to2", "1"],
+     "--param2 = 'p1': must be one of gamma"),
     (["continue", "{dir}/done.h5", "--param", "alpha", "--to", "0.5", "-o", "{dir}/alpha.h5"], "--param = 'alpha'"),
-    (
-        ["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "alpha", "--to2", "0.5"],
-        "--param2 = 'alpha'",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "B1", "--to2", "-3"],
-        "--to2: B1 = -3.0: allowed range is [0, inf]",
-    ),
-    (
-        ["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "B1", "--to2", "13", "--min-step", "0"],
-        "--min-step = 0.0",
-    ),
+    (["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "alpha", "--to2", "0.5"],
+     "--param2 = 'alpha'"),
+    (["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "B1", "--to2", "-3"],
+     "--to2: B1 = -3.0: allowed range is [0, inf]"),
+    (["continue", "{dir}/done.h5", "--fold", "--param", "gamma", "--param2", "B1", "--to2", "13", "--min-step", "0"],
+     "--min-step = 0.0"),
     # --- plot
     (["plot", "{dir}/no-such.h5"], "file = '{dir}/no-such.h5'"),
     (["plot", "{dir}"], "file = '{dir}'"),
@@ -308,7 +271,7 @@ def test_bad_option_exits_2_with_one_line_naming_it_before_any_compute(argv, sta
     assert rc == 2, (rc, out, lines)
     assert len(lines) == 1, lines
     assert lines[0].startswith("vibsand: error: " + _fill(start, files)), lines[0]
-    assert _listing(files) == before  # nothing written: no output, no plot, no temporary file
+    assert _listing(files) == before            # nothing written: no output, no plot, no temporary file
 
 
 def _options():
@@ -324,7 +287,6 @@ def _options():
                 out.append((" ".join(path), a.option_strings[-1]))
             elif not a.option_strings and not isinstance(a, argparse._SubParsersAction):
                 out.append((" ".join(path), a.dest))
-
     walk(build_parser(), [])
     return out
 
@@ -334,33 +296,27 @@ def test_every_option_of_every_subcommand_has_a_bad_input_row():
     for argv, _ in BAD:
         path = " ".join(argv[:2]) if argv[:1] == ["theory"] else " ".join(argv[:1])
         covered |= {(path, {"-o": "--output"}.get(a, a)) for a in argv if a.startswith("-")}
-        if (
-            argv[:1] in (["run"], ["plot"], ["verify"], ["shoot"], ["continue"])
-            and len(argv) > 1
-            and not argv[1].startswith("-")
-        ):
-            covered.add(
-                (path, {"run": "scene", "plot": "file", "verify": "file", "shoot": "file", "continue": "file"}[argv[0]])
-            )
+        if argv[:1] in (["run"], ["plot"], ["verify"], ["shoot"], ["continue"]) and len(argv) > 1 \
+                and not argv[1].startswith("-"):
+            covered.add((path, {"run": "scene", "plot": "file", "verify": "file", "shoot": "file",
+                                "continue": "file"}[argv[0]]))
     missing = [po for po in _options() if po not in covered]
     assert not missing, missing
 
 
-@pytest.mark.parametrize(
-    "argv",
-    [
-        ["theory", "bounce", "--gamma", "x"],
-        ["theory", "neutral"] + FIT + ["--plot", "/no/such/dir/n.png"],
-        ["theory", "floquet", "--q", "0.5", "--v0", "1e300", "--json"] + FIT,
-        ["units", "--h0-mm", "1e-320", "--freq-hz", "30"],
-        ["plot", "/"],
-        ["reproduce", "--out", "/proc/vibsand-figs"],
-        ["run", "{dir}/scene.toml", "-o", ""],
-    ],
-)
+@pytest.mark.parametrize("argv", [
+    ["theory", "bounce", "--gamma", "x"],
+    ["theory", "neutral"] + FIT + ["--plot", "/no/such/dir/n.png"],
+    ["theory", "floquet", "--q", "0.5", "--v0", "1e300", "--json"] + FIT,
+    ["units", "--h0-mm", "1e-320", "--freq-hz", "30"],
+    ["plot", "/"],
+    ["reproduce", "--out", "/proc/vibsand-figs"],
+    ["run", "{dir}/scene.toml", "-o", ""],
+])
 def test_bad_options_in_a_subprocess_have_one_line_and_no_traceback(argv, files):
     argv = [_fill(a, files) for a in argv]
-    r = subprocess.run([sys.executable, "-m", "vibsand", *argv], capture_output=True, text=True, timeout=120, cwd=files)
+    r = subprocess.run([sys.executable, "-m", "vibsand", *argv], capture_output=True, text=True, timeout=120,
+                       cwd=files)
     lines = [x for x in r.stderr.splitlines() if x.strip() and not x.startswith("Warp ")]
     assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("vibsand: error: "), r.stderr
     assert r.stdout == ""
@@ -376,7 +332,7 @@ def test_extreme_but_valid_theory_input_answers_without_warnings(capsys):
 
 
 # ------------------------------------------------------------ scene fields the scene tests do not try
-DEL = None  # support.scene removes a key given None
+DEL = None   # support.scene removes a key given None
 SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
     ({"name": "a/b"}, "name = 'a/b'"),
     ({"name": "../up"}, "name = '../up'"),
@@ -384,8 +340,8 @@ SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
     ({"name": " padded"}, "name = ' padded'"),
     ({"name": "nul\x00byte"}, "name = 'nul\\x00byte'"),
     ({"name": "line\nbreak"}, "name = 'line\\nbreak'"),
-    ({"periods": 10**8, "verdict.last": DEL}, "periods = 100000000"),  # 8.8 GB of observables per member
-    ({"periods": 10**8 + 1}, "periods = 100000001"),  # beyond the schema's 1e8
+    ({"periods": 10**8, "verdict.last": DEL}, "periods = 100000000"),        # 8.8 GB of observables per member
+    ({"periods": 10**8 + 1}, "periods = 100000001"),                         # beyond the schema's 1e8
     ({"periods": 2000, "model.cells": 2**20, "record.snapshots": True}, "record.snapshot_every = 1"),  # 34 GB
     ({"numerics.device": "cuda:7"}, "numerics.device = 'cuda:7'"),
     ({"numerics.device": "gpu"}, "numerics.device = 'gpu'"),
@@ -396,46 +352,27 @@ SCENE_BAD = [  # ({dotted key: value, DEL to remove}, start of the error line)
     ({"parameters.length": 0.0}, "parameters.length = 0.0"),
     ({"parameters.omega": 100.5, "parameters.grid": DEL}, "parameters.omega = 100.5"),
     ({"parameters.ic_depth": 1.0}, "parameters.ic_depth = 1.0"),
-    ({"parameters.alpha": 0.5}, "parameters.alpha = 0.5"),  # a planar layer has no metric exponent
+    ({"parameters.alpha": 0.5}, "parameters.alpha = 0.5"),             # a planar layer has no metric exponent
     ({"parameters.alpha": 1.5, "model.geometry": "radial"}, "parameters.alpha = 1.5"),
-    (
-        {"parameters.D1": DEL, "parameters.random": {"method": "lhs", "samples": 3, "D1": [1.0, 0.5]}},
-        "parameters.random.D1[1] = 0.5",
-    ),
+    ({"parameters.D1": DEL, "parameters.random": {"method": "lhs", "samples": 3, "D1": [1.0, 0.5]}},
+     "parameters.random.D1[1] = 0.5"),
     ({"parameters.v0": DEL, "parameters.table": {"v0": [0.1, 0.2], "B0": [0.3]}}, "parameters.table.B0 = '<1 values>'"),
     ({"seeds.base": 2**31 - 1, "seeds.repeats": 2}, "seeds.base = 2147483647"),
-    (
-        {
-            "periods": DEL,
-            "model.drive": "ball",
-            "parameters.grid": DEL,
-            "verdict.last": DEL,
-            "ramp": {"gamma_min": 2.0, "gamma_max": 3.0, "levels": 100000, "dwell": 10000},
-        },
-        "ramp = ",
-    ),
+    ({"periods": DEL, "model.drive": "ball", "parameters.grid": DEL, "verdict.last": DEL,
+      "ramp": {"gamma_min": 2.0, "gamma_max": 3.0, "levels": 100000, "dwell": 10000}}, "ramp = "),
     ({"refine": {"tolerance": 0.0}}, "refine.tolerance = 0.0"),
-    ({"parameters.grid": {"omega": [1.5, 5e-324]}}, "parameters.grid.omega = 5e-324"),  # 2 pi/omega overflows
-    ({"parameters.length": 0.001}, "parameters.length = 0.001"),  # ~1e10 time steps per period: refused
+    ({"parameters.grid": {"omega": [1.5, 5e-324]}}, "parameters.grid.omega = 5e-324"),   # 2 pi/omega overflows
+    ({"parameters.length": 0.001}, "parameters.length = 0.001"),     # ~1e10 time steps per period: refused
     ({"parameters.D1": 1e10}, "parameters.D1 = 10000000000.0"),
     ({"parameters.grid": DEL, "parameters.omega": 1e-8}, "parameters.omega = 1e-08"),
     ({"initial.kind": "state"}, "initial.file = None"),
     ({"initial.kind": "state", "initial.file": "no-such.h5"}, "initial.file = 'no-such.h5'"),
     ({"initial.file": "radial-oscillon"}, "initial.file = 'radial-oscillon'"),
     ({"initial.kind": "state", "initial.file": "radial-oscillon"}, "model.geometry = 'planar'"),
-    (
-        {"initial.kind": "state", "initial.file": "radial-oscillon", "initial.member": 3, "model.geometry": "radial"},
-        "initial.member = 3",
-    ),
-    (
-        {
-            "initial.kind": "state",
-            "initial.file": "radial-oscillon",
-            "initial.select": "flat",
-            "model.geometry": "radial",
-        },
-        "initial.select = 'flat'",
-    ),
+    ({"initial.kind": "state", "initial.file": "radial-oscillon", "initial.member": 3, "model.geometry": "radial"},
+     "initial.member = 3"),
+    ({"initial.kind": "state", "initial.file": "radial-oscillon", "initial.select": "flat", "model.geometry": "radial"},
+     "initial.select = 'flat'"),
 ]
 
 
@@ -450,7 +387,7 @@ def test_bad_scene_field_exits_2_naming_it(patch, start, tmp_path, capsys, monke
     rc, out, lines = cli(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress"], capsys)
     assert rc == 2 and len(lines) == 1, (rc, lines, sf.read_text())
     assert lines[0].startswith("vibsand: error: " + start), lines[0]
-    assert os.listdir(tmp_path) == ["s.toml"]  # no output, no temporary file
+    assert os.listdir(tmp_path) == ["s.toml"]     # no output, no temporary file
 
 
 def test_builtin_scenes_pass_the_run_time_checks():
@@ -461,13 +398,12 @@ def test_builtin_scenes_pass_the_run_time_checks():
         sc = load_scene(name)
         check_memory(sc)
         check_cost(sc)
-        assert steps_per_period(sc).max() < 1e4, name  # four orders of magnitude below the limit
+        assert steps_per_period(sc).max() < 1e4, name   # four orders of magnitude below the limit
 
 
 # ------------------------------------------------------- property test: malformed scenes at the run
 BASE = {
-    "name": "fuzz",
-    "periods": 2,
+    "name": "fuzz", "periods": 2,
     "model": {"cells": 16, "effects": ["saturation", "advection"], "drive": "delta"},
     "parameters": {"v0": 0.5, "D1": 0.3, "D2": 0.3, "length": 10.0, "grid": {"omega": [1.5, 2.0]}},
     "initial": {"noise": 0.01},
@@ -478,26 +414,8 @@ BASE = {
 SCHEMA = {
     "": ["name", "description", "periods"],
     "model": ["geometry", "boundary", "cells", "effects", "drive", "ball_seed"],
-    "parameters": [
-        "gamma",
-        "omega",
-        "D1",
-        "D2",
-        "B0",
-        "B1",
-        "kappa",
-        "eta",
-        "v_f",
-        "p1",
-        "p2",
-        "length",
-        "v0",
-        "ic_amp",
-        "ic_width",
-        "ic_depth",
-        "ic_center",
-        "noise",
-    ],
+    "parameters": ["gamma", "omega", "D1", "D2", "B0", "B1", "kappa", "eta", "v_f", "p1", "p2", "length", "v0",
+                   "ic_amp", "ic_width", "ic_depth", "ic_center", "noise"],
     "parameters.grid": ["omega", "v0", "cells", "length", "noise", "gamma"],
     "parameters.table": ["D1", "B0", "cells", "ic_amp"],
     "parameters.random": ["method", "samples", "seed", "D2", "length"],
@@ -505,119 +423,31 @@ SCHEMA = {
     "initial": ["kind", "ic_amp", "ic_width", "ic_depth", "ic_center", "noise"],
     "record": ["strobe_phase", "snapshots", "snapshot_every", "final_state"],
     "numerics": ["precision", "safety", "device", "periods_per_launch", "batch_size", "threads"],
-    "verdict": [
-        "last",
-        "flat_amp",
-        "excite_threshold",
-        "extent_fraction",
-        "period2_ratio",
-        "d1_min",
-        "steady_tol",
-        "localized_amp",
-    ],
-    "ramp": [
-        "mode",
-        "gamma_min",
-        "gamma_max",
-        "step",
-        "levels",
-        "dwell",
-        "rate",
-        "update_every",
-        "down",
-        "reinject_noise",
-    ],
+    "verdict": ["last", "flat_amp", "excite_threshold", "extent_fraction", "period2_ratio", "d1_min", "steady_tol",
+                "localized_amp"],
+    "ramp": ["mode", "gamma_min", "gamma_max", "step", "levels", "dwell", "rate", "update_every", "down",
+             "reinject_noise"],
     "refine": ["parameters", "tolerance", "rounds", "region", "max_members"],
 }
 # settings that select a kernel: only their base value or invalid ones (a new valid one compiles for seconds)
 STRUCTURAL_BAD = {
-    "geometry": ["spherical", "", 1],
-    "boundary": ["open", "wall ", True],
-    "effects": [["repose", "repose"], ["bogus"], "some", ["contact"], 3],
-    "precision": ["float16", "double"],
-    "kind": ["gaussian", None],
+    "geometry": ["spherical", "", 1], "boundary": ["open", "wall ", True], "effects": [["repose", "repose"],
+    ["bogus"], "some", ["contact"], 3], "precision": ["float16", "double"], "kind": ["gaussian", None],
     "drive": ["ball", "kick", 0],
 }
-EXTREME = [
-    0,
-    1,
-    2,
-    3,
-    -1,
-    4,
-    16,
-    0.0,
-    -0.0,
-    0.5,
-    1.0000001,
-    0.9999999,
-    1e-300,
-    5e-324,
-    1e-12,
-    1e12,
-    1e300,
-    1.7976931348623157e308,
-    -1e300,
-    math.nan,
-    math.inf,
-    -math.inf,
-    7,
-    8.0,
-    8.000001,
-    100.0,
-    100.000001,
-    1000.0,
-    1e6,
-    2**31 - 1,
-    2**31,
-    2**63 - 1,
-    -(2**63),
-    10**8,
-    10**8 + 1,
-    2**20,
-    2**20 + 1,
-]
-WRONG = [
-    "",
-    "x",
-    "1",
-    "all",
-    "none",
-    True,
-    False,
-    [],
-    [1, 2],
-    [0.5, math.nan],
-    [[1]],
-    {},
-    {"start": 1, "stop": 2},
-    {"start": 0.1, "stop": 2, "num": 3, "log": True},
-    {"lo": 1, "hi": 0},
-    datetime.datetime(2024, 1, 1),
-]
+EXTREME = [0, 1, 2, 3, -1, 4, 16, 0.0, -0.0, 0.5, 1.0000001, 0.9999999, 1e-300, 5e-324, 1e-12, 1e12, 1e300,
+           1.7976931348623157e308, -1e300, math.nan, math.inf, -math.inf, 7, 8.0, 8.000001, 100.0, 100.000001,
+           1000.0, 1e6, 2**31 - 1, 2**31, 2**63 - 1, -(2**63), 10**8, 10**8 + 1, 2**20, 2**20 + 1]
+WRONG = ["", "x", "1", "all", "none", True, False, [], [1, 2], [0.5, math.nan], [[1]], {}, {"start": 1, "stop": 2},
+         {"start": 0.1, "stop": 2, "num": 3, "log": True}, {"lo": 1, "hi": 0}, datetime.datetime(2024, 1, 1)]
 
 
 # the allowed ranges of the other numeric fields (docs/scenes.md), for values at and just beyond their ends
-BOUNDS = {
-    "cells": (8, 2**20),
-    "periods": (1, 10**8),
-    "ball_seed": (0, 2**31 - 1),
-    "safety": (0.0, 1.0),
-    "strobe_phase": (0.0, 1.0),
-    "snapshot_every": (1, 10**8),
-    "periods_per_launch": (1, 10**5),
-    "batch_size": (1, 10**5),
-    "threads": (0, 1024),
-    "last": (4, 10**7),
-    "base": (0, 2**31 - 1),
-    "repeats": (1, 2 * 10**6),
-    "samples": (1, 2 * 10**6),
-    "seed": (0, 2**63 - 1),
-    "dwell": (1, 10**7),
-    "levels": (2, 10**5),
-    "rounds": (1, 4 * 10**5),
-    "max_members": (1, 2 * 10**6),
-}
+BOUNDS = {"cells": (8, 2**20), "periods": (1, 10**8), "ball_seed": (0, 2**31 - 1), "safety": (0.0, 1.0),
+          "strobe_phase": (0.0, 1.0), "snapshot_every": (1, 10**8), "periods_per_launch": (1, 10**5),
+          "batch_size": (1, 10**5), "threads": (0, 1024), "last": (4, 10**7), "base": (0, 2**31 - 1),
+          "repeats": (1, 2 * 10**6), "samples": (1, 2 * 10**6), "seed": (0, 2**63 - 1), "dwell": (1, 10**7),
+          "levels": (2, 10**5), "rounds": (1, 4 * 10**5), "max_members": (1, 2 * 10**6)}
 
 
 def _ends(key):
@@ -627,15 +457,8 @@ def _ends(key):
         inside_lo = math.nextafter(lo, math.inf) if sp.lo_open else lo
         hi = 1e300 if sp.hi is None else sp.hi
         inside_hi = math.nextafter(hi, -math.inf) if sp.hi_open else hi
-        return [
-            inside_lo,
-            inside_hi,
-            math.nextafter(inside_lo, -math.inf),
-            math.nextafter(inside_hi, math.inf),
-            5e-324,
-            1e-300,
-            sp.default,
-        ]
+        return [inside_lo, inside_hi, math.nextafter(inside_lo, -math.inf), math.nextafter(inside_hi, math.inf),
+                5e-324, 1e-300, sp.default]
     if key in BOUNDS:
         lo, hi = BOUNDS[key]
         if isinstance(lo, float):
@@ -649,18 +472,13 @@ def _inside(key):
 
 
 def leaf_for(key, valid=False):
-    if valid and key not in STRUCTURAL_BAD:  # the ends of the allowed range: a scene that should run
+    if valid and key not in STRUCTURAL_BAD:      # the ends of the allowed range: a scene that should run
         return st.sampled_from(_inside(key))
     if key in STRUCTURAL_BAD:
         return st.sampled_from(STRUCTURAL_BAD[key])
-    return st.one_of(
-        st.sampled_from(_ends(key)),
-        st.sampled_from(_ends(key)),
-        st.sampled_from(EXTREME),
-        st.sampled_from(WRONG),
-        garbage,
-        st.lists(st.sampled_from(_ends(key) + EXTREME[:8]), min_size=1, max_size=3),
-    )
+    return st.one_of(st.sampled_from(_ends(key)), st.sampled_from(_ends(key)), st.sampled_from(EXTREME),
+                     st.sampled_from(WRONG), garbage, st.lists(st.sampled_from(_ends(key) + EXTREME[:8]), min_size=1,
+                                                               max_size=3))
 
 
 @st.composite
@@ -686,10 +504,10 @@ def mutated(draw):
             parent = nxt
         op = "set" if valid else draw(st.sampled_from(["set", "set", "set", "del", "table"]))
         if op == "set":
-            parent[key] = copy.deepcopy(draw(leaf_for(key, valid)))  # never share the pools' lists and dicts
+            parent[key] = copy.deepcopy(draw(leaf_for(key, valid)))   # never share the pools' lists and dicts
         elif op == "del":
             parent.pop(key, None)
-        elif table:  # the whole table replaced by a value
+        elif table:                                # the whole table replaced by a value
             head, _, last = table.rpartition(".")
             holder = d
             for part in [p for p in head.split(".") if p]:
@@ -706,9 +524,7 @@ def scene_bytes(draw):
         text = text[: draw(st.integers(0, len(text)))]
     elif how == "garble":
         i = draw(st.integers(0, len(text)))
-        text = (
-            text[:i] + draw(st.sampled_from([b"=", b"[", b"]", b'"', b"\n[model]\n", b"{", b"\\", b"\x00"])) + text[i:]
-        )
+        text = text[:i] + draw(st.sampled_from([b"=", b"[", b"]", b'"', b"\n[model]\n", b"{", b"\\", b"\x00"])) + text[i:]
     elif how == "not utf-8":
         i = draw(st.integers(0, len(text)))
         text = text[:i] + b"\xff\xfe" + text[i:]
@@ -737,11 +553,8 @@ def run_cost(sc) -> float:
     return float(np.where(frozen, 0.0, 4 * steps * n).sum() * sc.periods + sc.size * sc.periods * 1e3)
 
 
-@settings(
-    max_examples=int(os.environ.get("VIBSAND_FUZZ_EXAMPLES", "250")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+@settings(max_examples=int(os.environ.get("VIBSAND_FUZZ_EXAMPLES", "250")), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @pytest.mark.heavy
 @given(scene_bytes())
 def test_malformed_and_extreme_scene_files_at_vibsand_run(raw):
@@ -779,7 +592,7 @@ def test_malformed_and_extreme_scene_files_at_vibsand_run(raw):
                 head = " ".join(f"vibsand: error: {expected.field} =".split())
                 assert " ".join(lines[0].split()).startswith(head), (lines[0], expected)
             assert not out.exists()
-            event("exit 2: " + lines[0].split(" = ")[0][len("vibsand: error: ") :].split("[")[0].split(".")[0])
+            event("exit 2: " + lines[0].split(" = ")[0][len("vibsand: error: "):].split("[")[0].split(".")[0])
         elif rc == 1:
             assert len(lines) == 1 and lines[0].startswith("vibsand: error: "), lines
         else:
@@ -794,9 +607,8 @@ def test_malformed_and_extreme_scene_files_at_vibsand_run(raw):
 # removed is named "not a complete vibsand file: missing /members/params" (before: KeyError tracebacks).
 def _vibsand(*args, timeout=90, cwd=None):
     """`python -m vibsand ARGS` in a child with a deadline: a command that opened a FIFO would hang, not fail."""
-    return subprocess.run(
-        [sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, timeout=timeout, cwd=cwd
-    )
+    return subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, timeout=timeout,
+                          cwd=cwd)
 
 
 def _one_line(r) -> str:
@@ -816,11 +628,8 @@ def test_a_fifo_or_a_device_as_any_input_is_refused_at_once(files, tmp_path):
         (["run", "/dev/zero", "-o", str(tmp_path / "o.h5")], "scene = '/dev/zero'", "is a character device"),
         (["run", str(state_scene), "-o", str(tmp_path / "o.h5")], "initial.file = ", "is a FIFO"),
         (["shoot", str(fifo)], "FILE.h5 = ", "is a FIFO"),
-        (
-            ["continue", str(fifo), "--param", "gamma", "--to", "3", "-o", str(tmp_path / "b.h5")],
-            "FILE.h5 = ",
-            "is a FIFO",
-        ),
+        (["continue", str(fifo), "--param", "gamma", "--to", "3", "-o", str(tmp_path / "b.h5")], "FILE.h5 = ",
+         "is a FIFO"),
         (["plot", str(fifo), "-o", str(tmp_path / "pl")], "file = ", "is a FIFO"),
         (["plot", str(files / "done.h5"), "--branch", str(fifo), "-o", str(tmp_path / "pl")], "", "is a FIFO"),
         (["verify", str(fifo)], "file = ", "is a FIFO"),
@@ -841,26 +650,20 @@ def test_a_scene_beyond_the_size_cap_is_refused_without_reading_it_all(tmp_path,
     big.write_text(GOOD + "#" * (outpath.SCENE_MAX_BYTES - len(GOOD)) + "\n")
     rc, _, lines = cli(["run", str(big), "--check"], capsys)
     assert rc == 2 and len(lines) == 1
-    assert (
-        lines[0] == f"vibsand: error: scene = '{big}': is {big.stat().st_size} bytes; at most "
-        f"{outpath.SCENE_MAX_BYTES} are read"
-    )
+    assert lines[0] == f"vibsand: error: scene = '{big}': is {big.stat().st_size} bytes; at most " \
+                       f"{outpath.SCENE_MAX_BYTES} are read"
     monkeypatch.setattr(outpath, "SCENE_MAX_BYTES", len(GOOD) + 1)
     ok = tmp_path / "ok.toml"
     ok.write_text(GOOD)
     assert cli(["run", str(ok), "--check"], capsys)[0] == 0
 
 
-@pytest.mark.parametrize(
-    "text, what",
-    [
-        ("a = " + "[" * 1000 + "]" * 1000 + "\n", "too deeply"),  # 2 KB, 1000 levels
-        ("a = " + "[" * 40 + "]" * 40 + "\n", "more than 16 levels deep"),
-        ("x = " + "{a = " * 30 + "1" + "}" * 30 + "\n", "more than 16 levels deep"),
-        ("[" + ".".join(["t"] * 50) + "]\nx = 1\n", "more than 16 levels deep"),
-    ],
-    ids=["arrays-1000", "arrays-40", "inline-tables-30", "dotted-table-50"],
-)
+@pytest.mark.parametrize("text, what", [
+    ("a = " + "[" * 1000 + "]" * 1000 + "\n", "too deeply"),                          # 2 KB, 1000 levels
+    ("a = " + "[" * 40 + "]" * 40 + "\n", "more than 16 levels deep"),
+    ("x = " + "{a = " * 30 + "1" + "}" * 30 + "\n", "more than 16 levels deep"),
+    ("[" + ".".join(["t"] * 50) + "]\nx = 1\n", "more than 16 levels deep"),
+], ids=["arrays-1000", "arrays-40", "inline-tables-30", "dotted-table-50"])
 def test_a_scene_nested_too_deeply_is_one_line(text, what, tmp_path, capsys):
     p = tmp_path / "deep.toml"
     p.write_text(text)
@@ -870,24 +673,20 @@ def test_a_scene_nested_too_deeply_is_one_line(text, what, tmp_path, capsys):
 
 
 @pytest.mark.heavy
-@pytest.mark.parametrize(
-    "gone", ["members/params", "members/done", "members/verdict", "members", "obs", "final/h", "members/cells"]
-)
+@pytest.mark.parametrize("gone", ["members/params", "members/done", "members/verdict", "members", "obs",
+                                  "final/h", "members/cells"])
 def test_a_vibsand_file_with_a_part_removed_is_named_not_a_traceback(gone, files, tmp_path, capsys):
     p = tmp_path / "cut.h5"
     p.write_bytes((files / "done.h5").read_bytes())
     with h5py.File(p, "r+") as f:
         del f[gone]
     want = f"is not a complete vibsand file: missing /{gone}"
-    for argv, field in (
-        (["shoot", str(p), "--max-iter", "0", "--periods", "1", "-q"], "FILE.h5"),
-        (["plot", str(p), "-o", str(tmp_path / "pl")], "file"),
-    ):
+    for argv, field in ((["shoot", str(p), "--max-iter", "0", "--periods", "1", "-q"], "FILE.h5"),
+                        (["plot", str(p), "-o", str(tmp_path / "pl")], "file")):
         rc, _, lines = cli(argv, capsys)
         assert rc == 2 and len(lines) == 1, (argv, lines)
         assert lines[0].startswith(f"vibsand: error: {field} = '{p}': {want}"), lines[0]
     rc, out, lines = cli(["verify", str(p)], capsys)
-    assert (
-        rc == 1 and lines == [] and out.splitlines()[0].startswith(f"{p}: not a complete vibsand file: missing /{gone}")
-    ), (out, lines)
+    assert rc == 1 and lines == [] and out.splitlines()[0].startswith(f"{p}: not a complete vibsand file: missing "
+                                                                      f"/{gone}"), (out, lines)
     assert not (tmp_path / "pl").exists()

@@ -1,5 +1,4 @@
 """The completely inelastic ball: landing solver accuracy, attractor structure, known bifurcations."""
-
 from __future__ import annotations
 
 import math
@@ -61,7 +60,7 @@ def test_first_period_doubling_is_at_sqrt_four_plus_pi_squared(d):
     assert at.period[0] == 1 and at.n_flights[0] == 1
     assert at.period[1] == 2 and at.n_flights[1] == 2
     f_lo, f_hi = sorted(at.f[1, :2])
-    assert f_lo < TWO_PI < f_hi  # two different kicks, T1 + T2 = 2T
+    assert f_lo < TWO_PI < f_hi          # two different kicks, T1 + T2 = 2T
     assert at.landing[1, 1] - at.takeoff[1, 0] == pytest.approx(2 * TWO_PI, abs=1e-9)
 
 
@@ -109,7 +108,7 @@ def test_near_threshold_flights_are_resolved():
         assert at.n_flights[0] == 1 and at.f[0, 0] > 0
         assert abs(ball.landing_residual(g, at.takeoff[0, 0], at.landing[0, 0])) < 1e-15
     f = ball.impact_speed(np.linspace(1.0, G_LOCK, 2001))
-    assert np.all(np.diff(f) > 0)  # the rising branch used to invert f is monotonic
+    assert np.all(np.diff(f) > 0)       # the rising branch used to invert f is monotonic
 
 
 def test_vectorised_attractor_equals_per_gamma_results(rng):

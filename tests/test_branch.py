@@ -1,5 +1,4 @@
 """vibsand.orbit.branch: pseudo-arclength continuation, fold and period-doubling location."""
-
 from __future__ import annotations
 
 import dataclasses
@@ -57,8 +56,8 @@ def test_fold_is_located_on_a_map_whose_fold_is_known():
     folds = [b for b in br.bifurcations if b["kind"] == "fold"]
     assert len(folds) == 1 and abs(folds[0]["param"]) < 1e-4, br.bifurcations
     x = np.array([p.u[0] for p in br.points])
-    assert np.allclose(x * x, br.values, atol=1e-8)  # every point is on the branch
-    assert (br.stable == (x > 0)).all() and (x < 0).any()  # stable before the fold, unstable after
+    assert np.allclose(x * x, br.values, atol=1e-8)          # every point is on the branch
+    assert (br.stable == (x > 0)).all() and (x < 0).any()    # stable before the fold, unstable after
     assert all(abs(p.u[1] - 1.0) < 1e-12 for p in br.points)  # the mass never moved
 
 
@@ -68,9 +67,8 @@ def test_a_branch_started_at_its_fold_follows_the_side_its_orientation_picks():
     x = +sqrt(lam - 1), along -x the unstable x = -sqrt(lam - 1); both reach lam = 1.04."""
     toy = ToyMap({"B1": 1.0}, lambda x, lam: x + 0.5 * (lam - 1.0 - x * x))
     for sign in (1.0, -1.0):
-        br = continue_branch(
-            toy, np.array([0.0, 1.0]), "B1", 1.04, ds=0.05, max_points=20, converged=True, orient=np.array([sign, 0.0])
-        )
+        br = continue_branch(toy, np.array([0.0, 1.0]), "B1", 1.04, ds=0.05, max_points=20, converged=True,
+                             orient=np.array([sign, 0.0]))
         x = np.array([p.u[0] for p in br.points])
         assert br.stop_reason == "B1 reached 1.04" and np.allclose(x * x, br.values - 1.0, atol=1e-8)
         assert (np.sign(x[1:]) == sign).all() and len(x) >= 3
@@ -81,7 +79,7 @@ def test_a_branch_started_at_its_fold_follows_the_side_its_orientation_picks():
 
 def test_period_doubling_is_located_on_a_map_whose_flip_is_known():
     """x -> -(1 + lam) x + x^3 keeps x = 0 with the multiplier -(1 + lam): it passes -1 at lam = 0."""
-    toy = ToyMap({"B1": -0.4}, lambda x, lam: -(1.0 + lam) * x + x**3)
+    toy = ToyMap({"B1": -0.4}, lambda x, lam: -(1.0 + lam) * x + x ** 3)
     br = continue_branch(toy, np.array([0.0, 2.0]), "B1", 0.4, ds=0.05, max_points=40)
     pd = [b for b in br.bifurcations if b["kind"] == "period-doubling"]
     assert len(pd) == 1 and abs(pd[0]["param"]) < 1e-3, br.bifurcations
@@ -106,24 +104,10 @@ def test_branch_file_round_trip_and_each_point_is_a_state(tmp_path):
     res = newton(orb, orb.pack(st.h, st.v))
     u = res.u
     fl = floquet(orb, np.eye(orb.size) * 0.5)
-    pts = [
-        Point(
-            lam=3.1 + 0.01 * k,
-            u=u + k * 1e-3,
-            tangent=np.r_[np.zeros(orb.size), 1.0],
-            floquet=fl,
-            residual=0.0,
-            amplitude=float(orb.amplitude(u + k * 1e-3)),
-            s=0.01 * k,
-        )
-        for k in range(3)
-    ]
-    br = Branch(
-        param="gamma",
-        points=pts,
-        stop_reason="test",
-        bifurcations=[dict(param=3.105, kind="fold", s=0.005, amplitude=0.7, multiplier=[1.0, 0.0])],
-    )
+    pts = [Point(lam=3.1 + 0.01 * k, u=u + k * 1e-3, tangent=np.r_[np.zeros(orb.size), 1.0], floquet=fl,
+                 residual=0.0, amplitude=float(orb.amplitude(u + k * 1e-3)), s=0.01 * k) for k in range(3)]
+    br = Branch(param="gamma", points=pts, stop_reason="test",
+                bifurcations=[dict(param=3.105, kind="fold", s=0.005, amplitude=0.7, multiplier=[1.0, 0.0])])
     out = tmp_path / "b.h5"
     write_branch(out, orb, br, ["oscillon"] * 3)
     got = read_branch(out)

@@ -4,7 +4,6 @@ On the CPU it runs as cooperative fibers (Warp's ``config.enable_cpu_blocks``), 
 logic (the chunk edges, the wrap, the walls) is checked bit for bit against the loop kernel
 here; on CUDA against the tiled kernel. A batch member equal to itself alone and an invalid member
 frozen, on every device and in both precisions, are in tests/test_contract.py."""
-
 import numpy as np
 import pytest
 
@@ -18,9 +17,7 @@ GEOMETRIES = [("planar", "periodic", 2), ("planar", "wall", 2), ("radial", "wall
 
 
 def oscillon_pair():
-    return ParamTable(
-        dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01])
-    )
+    return ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
 
 
 def run(pt, eff, *, kernel, periods=3, **kw):
@@ -31,9 +28,8 @@ def run(pt, eff, *, kernel, periods=3, **kw):
 
 @pytest.mark.parametrize("cells_per_lane", [2, 4, 8])
 @pytest.mark.parametrize("geometry,boundary,time_order", GEOMETRIES)
-def test_chunked_kernel_equals_loop_kernel_bit_for_bit_on_cpu(
-    cpu_blocks, geometry, boundary, time_order, cells_per_lane
-):
+def test_chunked_kernel_equals_loop_kernel_bit_for_bit_on_cpu(cpu_blocks, geometry, boundary, time_order,
+                                                              cells_per_lane):
     """Every lane count from 16 lanes of 2 cells to 4 lanes of 8: the chunk edges, the periodic
     wrap and the walls give the loop kernel's layers, samples, snapshots and step counts exactly."""
     eff = Effects.oscillon(geometry=geometry, boundary=boundary)
@@ -67,44 +63,19 @@ def test_cuda_chunked_kernel_agrees_with_the_tiled_kernel(device, precision, tol
     them differently, so agreement is to round-off (documented: 1e-12 in float64 after 5
     periods, 2e-5 in float32), at every lane count and register cap tried."""
     eff = Effects.oscillon()
-    pt = ParamTable(
-        dict(PAPER_OSCILLON, gamma=[2.2, 2.5, 3.9], length=[20.0] * 3, ic_amp=[0.5, 1.0, 2.0], noise=[0.01] * 3)
-    )
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.2, 2.5, 3.9], length=[20.0] * 3, ic_amp=[0.5, 1.0, 2.0],
+                         noise=[0.01] * 3))
     ref, wr = run(pt, eff, kernel="tiled", n_cells=256, periods=5, device=device, precision=precision)
     for k, cap in ((2, 0), (4, 0), (8, 0), (16, 0), (4, 96), (8, 128)):
-        ens, w = run(
-            pt,
-            eff,
-            kernel="chunked",
-            n_cells=256,
-            periods=5,
-            device=device,
-            precision=precision,
-            cells_per_lane=k,
-            max_registers=cap,
-        )
+        ens, w = run(pt, eff, kernel="chunked", n_cells=256, periods=5, device=device, precision=precision,
+                     cells_per_lane=k, max_registers=cap)
         assert np.all(w.status == 0), (k, cap)
         np.testing.assert_allclose(ens.state()[0], ref.state()[0], atol=tol, err_msg=f"K={k} cap={cap}")
         np.testing.assert_allclose(w.obs[:, :, 1], wr.obs[:, :, 1], atol=tol, err_msg=f"K={k} cap={cap}")
 
 
-@pytest.mark.parametrize(
-    "n,k",
-    [
-        (512, 16),
-        (256, 8),
-        (1024, 16),
-        (128, 4),
-        (64, 2),
-        (32, 2),
-        (48, 2),
-        (96, 2),
-        (2048, 16),
-        (31, 0),
-        (4096, 16),
-        (6, 2),
-    ],
-)
+@pytest.mark.parametrize("n,k", [(512, 16), (256, 8), (1024, 16), (128, 4), (64, 2), (32, 2), (48, 2), (96, 2),
+                                 (2048, 16), (31, 0), (4096, 16), (6, 2)])
 def test_default_cells_per_lane_is_the_widest_chunk_that_leaves_a_whole_warp(n, k):
     from vibsand.sim.forms import default_cells_per_lane
 

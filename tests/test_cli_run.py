@@ -1,6 +1,5 @@
 """`vibsand run`: the default scene works out of the box, bad input exits 2 with one line and
 no traceback before any compute, an existing output is kept without --overwrite."""
-
 import re
 import subprocess
 import sys
@@ -13,22 +12,14 @@ from support import scene
 from vibsand.cli.main import main
 from vibsand.scan.scene import scene_text
 
-CLI = scene(
-    name="cli",
-    periods=10,
-    parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"omega": [1.5, 2.0]}},
-    initial=None,
-    record=None,
-    numerics={"periods_per_launch": 5},
-    verdict__last=5,
-)
+CLI = scene(name="cli", periods=10, parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"omega": [1.5, 2.0]}},
+            initial=None, record=None, numerics={"periods_per_launch": 5}, verdict__last=5)
 GOOD = scene_text(CLI)
 
 
 def vibsand(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, cwd=cwd, timeout=300
-    )
+    return subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
 
 
 @pytest.mark.heavy
@@ -72,15 +63,12 @@ def test_default_output_name_is_the_scene_name(scene_file, tmp_path, monkeypatch
     assert (tmp_path / "cli.h5").exists()
 
 
-@pytest.mark.parametrize(
-    "text,field",
-    [
-        (scene_text(scene(CLI, parameters__grid__omega=[1.5, 2.0, 0.0])), "parameters.grid.omega[2]"),
-        (scene_text(scene(CLI, model__cells=3)), "model.cells"),
-        (scene_text(scene(CLI, period=3)), "period"),
-        (GOOD + "\n[[broken\n", "scene"),
-    ],
-)
+@pytest.mark.parametrize("text,field", [
+    (scene_text(scene(CLI, parameters__grid__omega=[1.5, 2.0, 0.0])), "parameters.grid.omega[2]"),
+    (scene_text(scene(CLI, model__cells=3)), "model.cells"),
+    (scene_text(scene(CLI, period=3)), "period"),
+    (GOOD + "\n[[broken\n", "scene"),
+])
 def test_bad_scene_exits_2_with_one_line_naming_the_field(scene_file, tmp_path, text, field):
     sf = scene_file(text, stem="bad")
     r = vibsand("run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress")
@@ -88,7 +76,7 @@ def test_bad_scene_exits_2_with_one_line_naming_the_field(scene_file, tmp_path, 
     lines = [x for x in r.stderr.splitlines() if x.startswith("vibsand:")]
     assert len(lines) == 1 and lines[0].startswith(f"vibsand: error: {field}")
     assert "Traceback" not in r.stderr
-    assert not (tmp_path / "o.h5").exists()  # nothing created: refused before any compute
+    assert not (tmp_path / "o.h5").exists()   # nothing created: refused before any compute
 
 
 def test_bad_scene_is_refused_before_any_compute(scene_file, tmp_path, monkeypatch):
@@ -98,21 +86,17 @@ def test_bad_scene_is_refused_before_any_compute(scene_file, tmp_path, monkeypat
         raise AssertionError("an ensemble was built for a bad scene")
 
     monkeypatch.setattr(vibsand.sim.solver.Ensemble, "__init__", boom)
-    sf = scene_file(
-        scene_text(scene(CLI, model__effects=["contact", "saturation", "advection"])), stem="bad"
-    )  # delta drive + contact
+    sf = scene_file(scene_text(scene(CLI, model__effects=["contact", "saturation", "advection"])),
+                    stem="bad")  # delta drive + contact
     assert main(["run", str(sf), "-o", str(tmp_path / "o.h5")]) == 2
 
 
-@pytest.mark.parametrize(
-    "args,field",
-    [
-        (["--batch-size", "0"], "--batch-size"),
-        (["--threads", "0"], "--threads"),
-        (["--max-batches", "-1"], "--max-batches"),
-        (["--device", "cuda:7"], "--device"),
-    ],
-)
+@pytest.mark.parametrize("args,field", [
+    (["--batch-size", "0"], "--batch-size"),
+    (["--threads", "0"], "--threads"),
+    (["--max-batches", "-1"], "--max-batches"),
+    (["--device", "cuda:7"], "--device"),
+])
 def test_bad_options_exit_2(scene_file, tmp_path, capsys, args, field):
     sf = scene_file(GOOD, stem="s")
     assert main(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress", *args]) == 2
@@ -156,11 +140,10 @@ def test_a_closed_stdout_ends_quietly_with_the_sigpipe_code():
     import sys
 
     r, w = os.pipe()
-    os.close(r)  # nobody reads: the first write fails with EPIPE
+    os.close(r)                                   # nobody reads: the first write fails with EPIPE
     try:
-        res = subprocess.run(
-            [sys.executable, "-m", "vibsand", "run", "--list"], stdout=w, stderr=subprocess.PIPE, timeout=300
-        )
+        res = subprocess.run([sys.executable, "-m", "vibsand", "run", "--list"], stdout=w, stderr=subprocess.PIPE,
+                             timeout=300)
     finally:
         os.close(w)
     assert res.returncode == 141 and res.stderr == b"", res.stderr
@@ -172,6 +155,7 @@ def test_check_states_the_member_counts_without_running(capsys):
     assert main(["run", "onset-refine", "--check"]) == 0
     out = capsys.readouterr().out
     assert "49 members" in out and "uniform grid at that spacing would have 18721 members" in out
+
 
 
 def test_check_refuses_a_device_that_does_not_exist_before_anything_runs(tmp_path, capsys):
@@ -194,13 +178,8 @@ def test_first_run_announces_kernel_compilation_and_the_bar_counts_whole_members
     env = dict(os.environ, WARP_CACHE_PATH=str(cache))
 
     def run(*extra):
-        return subprocess.run(
-            [sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(tmp_path / "o.h5"), "--overwrite", *extra],
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=600,
-        )
+        return subprocess.run([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(tmp_path / "o.h5"),
+                               "--overwrite", *extra], capture_output=True, text=True, env=env, timeout=600)
 
     first = run()
     assert first.returncode == 0, first.stderr
@@ -228,4 +207,4 @@ def test_a_scene_may_ask_for_every_kernel_form_the_solver_accepts(scene_file, tm
     assert main(["run", str(sf), "-o", str(tmp_path / "o.h5"), "--no-progress", "--device", "cpu"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("vibsand: error: numerics.kernel") and "runs on CUDA" in err and err.count("\n") == 1
-    assert not (tmp_path / "o.h5").exists()  # refused before the output is opened
+    assert not (tmp_path / "o.h5").exists()   # refused before the output is opened

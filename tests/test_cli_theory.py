@@ -1,5 +1,4 @@
 """`vibsand theory ...`: JSON keys and values, plots, --simulate plumbing, clean errors, start-up time."""
-
 from __future__ import annotations
 
 import json
@@ -51,9 +50,7 @@ def test_bounce_text_lists_the_flights(capsys):
 
 def test_bounce_plot_writes_a_png(tmp_path, capsys):
     path = tmp_path / "bounce.png"
-    assert (
-        cli.main(["theory", "bounce", "--plot", str(path), "--gamma-min", "1", "--gamma-max", "5", "--n", "300"]) == 0
-    )
+    assert cli.main(["theory", "bounce", "--plot", str(path), "--gamma-min", "1", "--gamma-max", "5", "--n", "300"]) == 0
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -112,7 +109,7 @@ def test_floquet_simulate_calls_the_validator_and_reports_the_error(monkeypatch,
 
 
 def test_floquet_simulate_without_the_simulator_is_a_clean_error(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "vibsand.sim.validate", None)  # makes the import fail
+    monkeypatch.setitem(sys.modules, "vibsand.sim.validate", None)   # makes the import fail
     assert cli.main(["theory", "floquet", "--q", "0.5", "--v0", "6"] + FIT + ["--simulate"]) == 2
     err = capsys.readouterr().err
     assert "not available" in err and "Traceback" not in err
@@ -133,27 +130,8 @@ BAD = [
     (["theory", "floquet", "--q", "-1", "--v0", "1", "--B", "0", "--D1", "1", "--D2", "1", "--omega", "1"], "q"),
     (["theory", "floquet", "--q", "1", "--v0", "-1", "--B", "0", "--D1", "1", "--D2", "1", "--omega", "1"], "v0"),
     (["theory", "floquet", "--q", "1", "--v0", "1", "--B", "0", "--D1", "1", "--D2", "0", "--omega", "1"], "D2"),
-    (
-        [
-            "theory",
-            "floquet",
-            "--q",
-            "1",
-            "--v0",
-            "1",
-            "--B",
-            "0",
-            "--D1",
-            "1",
-            "--D2",
-            "1",
-            "--omega",
-            "1",
-            "--geometry",
-            "sphere",
-        ],
-        "geometry",
-    ),
+    (["theory", "floquet", "--q", "1", "--v0", "1", "--B", "0", "--D1", "1", "--D2", "1", "--omega", "1",
+      "--geometry", "sphere"], "geometry"),
 ]
 
 
@@ -172,15 +150,12 @@ def test_bad_input_in_a_subprocess_has_no_traceback(argv, field):
     assert "Traceback" not in r.stderr and f"{field} =" in r.stderr and r.stdout == ""
 
 
-@pytest.mark.parametrize(
-    "argv",
-    [
-        ["theory", "bounce", "--gamma", "2.5"],
-        ["theory", "critical"] + FIT,
-        ["theory", "neutral"] + FIT,
-        ["theory", "floquet", "--q", "0.5", "--v0", "6"] + FIT,
-    ],
-)
+@pytest.mark.parametrize("argv", [
+    ["theory", "bounce", "--gamma", "2.5"],
+    ["theory", "critical"] + FIT,
+    ["theory", "neutral"] + FIT,
+    ["theory", "floquet", "--q", "0.5", "--v0", "6"] + FIT,
+])
 def test_theory_command_answers_within_two_seconds_including_start_up(argv):
     """Measured as the CPU time the command takes (user + system, start-up included), the better of
     two runs: on a machine whose cores other jobs share, the wall time also counts their work."""
@@ -196,18 +171,16 @@ def test_theory_command_answers_within_two_seconds_including_start_up(argv):
     assert best < 2.0
 
 
-@pytest.mark.parametrize(
-    "argv",
-    [
-        ["theory", "bounce", "--gamma", "4.0"],
-        ["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
-        ["theory", "neutral", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1", "--n", "5"],
-        ["theory", "floquet", "--q", "0.5", "--v0", "6", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
-    ],
-)
+@pytest.mark.parametrize("argv", [
+    ["theory", "bounce", "--gamma", "4.0"],
+    ["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
+    ["theory", "neutral", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1", "--n", "5"],
+    ["theory", "floquet", "--q", "0.5", "--v0", "6", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "1"],
+])
 def test_theory_json_names_the_unit_of_every_numeric_field(argv, capsys):
     def check(obj):
-        numeric = {k for k, v in obj.items() if k != "units" and not isinstance(v, (bool, dict, str)) and v is not None}
+        numeric = {k for k, v in obj.items() if k != "units" and not isinstance(v, (bool, dict, str))
+                   and v is not None}
         assert numeric <= set(obj["units"]), numeric - set(obj["units"])
         for v in obj.values():
             if isinstance(v, dict) and v is not obj["units"]:

@@ -12,7 +12,6 @@ Every case runs the paper's oscillon physics on N = 32 cells (the chunked kernel
 cooperative fibers), so that its builds are those the other solver tests compile too: a Warp build,
 not the few periods run, is what a case costs.
 """
-
 import numpy as np
 import pytest
 from support import cuda_available
@@ -48,7 +47,7 @@ def kernel(request, device, monkeypatch):
     if request.param == "chunked" and device == "cpu":
         import warp as wp
 
-        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)  # the chunked kernel's lanes as CPU fibers
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)   # the chunked kernel's lanes as CPU fibers
     return request.param
 
 
@@ -65,25 +64,13 @@ def oscillon(**cols):
 
 def random_members(m, *, seed):
     rng = np.random.default_rng(seed)
-    return oscillon(
-        gamma=rng.uniform(2.0, 4.0, m),
-        omega=rng.uniform(1.2, 2.0, m),
-        ic_amp=rng.uniform(0.2, 1.5, m),
-        noise=np.full(m, 0.02),
-    )
+    return oscillon(gamma=rng.uniform(2.0, 4.0, m), omega=rng.uniform(1.2, 2.0, m), ic_amp=rng.uniform(0.2, 1.5, m),
+                    noise=np.full(m, 0.02))
 
 
 def ensemble(pt, kernel, device, precision, **kw):
-    return Ensemble(
-        pt,
-        effects=Effects.oscillon(),
-        n_cells=N,
-        ic=kw.pop("ic", "oscillon"),
-        kernel=kernel,
-        device=device,
-        precision=precision,
-        **kw,
-    )
+    return Ensemble(pt, effects=Effects.oscillon(), n_cells=N, ic=kw.pop("ic", "oscillon"), kernel=kernel,
+                    device=device, precision=precision, **kw)
 
 
 def test_an_invalid_member_is_frozen_and_the_others_are_untouched(kernel, device, precision):
@@ -102,7 +89,7 @@ def test_an_invalid_member_is_frozen_and_the_others_are_untouched(kernel, device
     w = ens.advance(5)
     wa = alone.advance(5)
     assert w.status[0] != 0 and w.status[1] == 0
-    assert np.all(np.isnan(w.obs[0, 1:, 1]))  # frozen: no later samples
+    assert np.all(np.isnan(w.obs[0, 1:, 1]))            # frozen: no later samples
     assert np.array_equal(ens.state()[0][1], alone.state()[0][0])
     assert np.array_equal(w.obs[1], wa.obs[0], equal_nan=True)
 
@@ -166,21 +153,13 @@ def radial_members(**cols):
     from vibsand.sim.params import RADIAL_OSCILLON
 
     base = ParamTable({k: np.full(3, v) for k, v in dict(RADIAL_OSCILLON, ic_center=0.0).items()})
-    return base.with_columns(
-        gamma=np.array([2.6, 3.1, 3.5]), **{k: np.broadcast_to(np.asarray(v, float), (3,)) for k, v in cols.items()}
-    )
+    return base.with_columns(gamma=np.array([2.6, 3.1, 3.5]),
+                             **{k: np.broadcast_to(np.asarray(v, float), (3,)) for k, v in cols.items()})
 
 
 def run_geometry(pt, geometry, kernel, device, precision, periods=6):
-    ens = Ensemble(
-        pt,
-        effects=Effects.oscillon(geometry=geometry, boundary="wall"),
-        n_cells=N,
-        kernel=kernel,
-        device=device,
-        precision=precision,
-        seeds=np.arange(pt.size),
-    )
+    ens = Ensemble(pt, effects=Effects.oscillon(geometry=geometry, boundary="wall"), n_cells=N, kernel=kernel,
+                   device=device, precision=precision, seeds=np.arange(pt.size))
     win = ens.run(periods)
     return ens, win
 

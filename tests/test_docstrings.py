@@ -1,5 +1,4 @@
 """Every public function and method of vibsand/ carries a docstring (the count was ratcheted to 0)."""
-
 from __future__ import annotations
 
 import ast
@@ -29,10 +28,8 @@ def undocumented() -> list:
 
 def test_public_functions_without_a_docstring_do_not_grow():
     missing = undocumented()
-    assert len(missing) <= MAX_MISSING, (
-        f"{len(missing)} public functions without a docstring (at most "
-        f"{MAX_MISSING}); the newest place first:\n" + "\n".join(missing[-20:])
-    )
+    assert len(missing) <= MAX_MISSING, (f"{len(missing)} public functions without a docstring (at most "
+                                         f"{MAX_MISSING}); the newest place first:\n" + "\n".join(missing[-20:]))
 
 
 def test_the_python_interface_is_documented_whole():

@@ -6,7 +6,6 @@ member is done before its data is on disk), and resume to a file whose datasets 
 bit for bit. A full disk and an unwritable path end `vibsand run` with one line on stderr (exit 1 for the
 disk, exit 2 for the path) and leave the file resumable. docs/reliability.md ("Faults") has the table.
 """
-
 import errno
 import os
 import shutil
@@ -56,15 +55,9 @@ def check_done_members(path, ref) -> np.ndarray:
         assert f.attrs["format"] == "vibsand-scan"
         done = f["members/done"][...].astype(bool)
     a, b = read_datasets(ref), read_datasets(path)
-    per_member = [
-        k
-        for k in a
-        if a[k].ndim >= 1
-        and a[k].shape[0] == N
-        and k != "members/done"
-        and not k.startswith("members/params")
-        and k not in ("members/seed", "members/point", "members/repeat", "members/round")
-    ]
+    per_member = [k for k in a if a[k].ndim >= 1 and a[k].shape[0] == N and k != "members/done"
+                  and not k.startswith("members/params") and k not in ("members/seed", "members/point",
+                                                                      "members/repeat", "members/round")]
     assert "obs" in per_member and "members/verdict" in per_member and "snapshots/h" in per_member
     for k in per_member:
         assert same_bits(a[k][done], b[k][done]), k
@@ -161,7 +154,8 @@ CHILD = textwrap.dedent(r'''
 
 def run_child(point, k, scene_file, out, marker=None, wait_marker=False):
     marker = str(marker or out) + ".marker"
-    cmd = [sys.executable, "-c", CHILD, point, str(k), marker, "run", str(scene_file), "-o", str(out), "--no-progress"]
+    cmd = [sys.executable, "-c", CHILD, point, str(k), marker, "run", str(scene_file), "-o", str(out),
+           "--no-progress"]
     env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     if wait_marker:
@@ -175,22 +169,18 @@ def run_child(point, k, scene_file, out, marker=None, wait_marker=False):
     return err
 
 
-@pytest.mark.parametrize(
-    "point,k,done_after",
-    [
-        ("mid_write", 5, {2}),
-        ("data_synced", 2, {2}),
-        ("before_done", 2, {2}),
-        ("done_unflushed", 2, {2, 4}),  # the in-place flag may or may not have reached the OS: both are safe
-        ("after_done", 3, {6}),
-    ],
-)
-def test_sigkill_inside_a_commit_keeps_the_file_and_resumes_bit_for_bit(
-    point, k, done_after, scene_file, reference, tmp_path
-):
+@pytest.mark.parametrize("point,k,done_after", [
+    ("mid_write", 5, {2}),
+    ("data_synced", 2, {2}),
+    ("before_done", 2, {2}),
+    ("done_unflushed", 2, {2, 4}),   # the in-place flag may or may not have reached the OS: both are safe
+    ("after_done", 3, {6}),
+])
+def test_sigkill_inside_a_commit_keeps_the_file_and_resumes_bit_for_bit(point, k, done_after, scene_file, reference,
+                                                                         tmp_path):
     out = tmp_path / "killed.h5"
     run_child(point, k, scene_file, out)
-    done = check_done_members(out, reference)  # opens; done members hold their data
+    done = check_done_members(out, reference)           # opens; done members hold their data
     assert int(done.sum()) in done_after, done
     s = resume(scene_file, out)
     assert s.complete and s.resumed and s.n_done_before == int(done.sum())
@@ -199,7 +189,7 @@ def test_sigkill_inside_a_commit_keeps_the_file_and_resumes_bit_for_bit(
 
 def test_sigkill_from_outside_in_the_middle_of_a_batch(scene_file, reference, tmp_path):
     out = tmp_path / "killed.h5"
-    run_child("outside", 3, scene_file, out, wait_marker=True)  # batches 1, 2 committed; 3 computed, not written
+    run_child("outside", 3, scene_file, out, wait_marker=True)   # batches 1, 2 committed; 3 computed, not written
     done = check_done_members(out, reference)
     assert int(done.sum()) == 4
     s = resume(scene_file, out)
@@ -210,9 +200,9 @@ def test_sigkill_from_outside_in_the_middle_of_a_batch(scene_file, reference, tm
 def test_sigkill_while_creating_leaves_no_output_and_a_rerun_starts_afresh(scene_file, reference, tmp_path):
     out = tmp_path / "created.h5"
     run_child("create", 1, scene_file, out)
-    assert not out.exists()  # the output path never holds a partial file
+    assert not out.exists()                              # the output path never holds a partial file
     left = list(tmp_path.glob(".created.h5.tmp-*"))
-    assert len(left) == 1  # the killed temporary file stays (a hidden name)
+    assert len(left) == 1                                # the killed temporary file stays (a hidden name)
     s = resume(scene_file, out)
     assert s.complete and not s.resumed
     assert_same(reference, out)
@@ -241,18 +231,14 @@ def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, referen
     env = dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE")
 
     def start(out):
-        p = subprocess.Popen(
-            [sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            env=env,
-        )
+        p = subprocess.Popen([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         t0 = time.time()
         while not out.exists() and p.poll() is None and time.time() - t0 < 60:
             time.sleep(0.001)
         return p, time.time()
 
-    p, t0 = start(tmp_path / "calibrate.h5")  # how long the run lasts once its file exists
+    p, t0 = start(tmp_path / "calibrate.h5")   # how long the run lasts once its file exists
     p.wait()
     span = time.time() - t0
     counts = []
@@ -272,9 +258,8 @@ def test_many_random_sigkills_never_leave_an_unreadable_file(scene_file, referen
 
 
 # ----------------------------------------------------------------------- the order of a commit
-def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_fsynced(
-    scene_file, tmp_path, monkeypatch
-):
+def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_fsynced(scene_file, tmp_path,
+                                                                                      monkeypatch):
     """Record every write, flush and fsync of a run: for each batch, write -> flush -> fsync -> verdicts ->
     flush -> fsync -> done flag -> flush -> fsync, and `members/done` is written nowhere else."""
     log = []
@@ -284,7 +269,6 @@ def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_f
         def f(self, *a, **kw):
             log.append((name, tuple(np.asarray(a[0]).tolist()) if a and name != "sync" else None))
             return orig(self, *a, **kw)
-
         return f
 
     for name in ("write_batch", "write_results", "mark_done", "sync"):
@@ -308,22 +292,12 @@ def test_no_member_is_marked_done_before_its_data_and_verdicts_are_flushed_and_f
     assert batches == [(0, 1), (2, 3), (4, 5), (6, 7)]
     for b in batches:
         i = log.index(("write_batch", b))
-        seq = [n for n, _ in log[i : i + 10]]
-        assert seq == [
-            "write_batch",
-            "sync",
-            "flush",
-            "fsync",
-            "write_results",
-            "sync",
-            "flush",
-            "fsync",
-            "mark_done",
-            "sync",
-        ], seq
+        seq = [n for n, _ in log[i:i + 10]]
+        assert seq == ["write_batch", "sync", "flush", "fsync", "write_results", "sync", "flush", "fsync",
+                       "mark_done", "sync"], seq
         assert log[i + 8] == ("mark_done", b) and log[i + 4] == ("write_results", b)
-        assert log[i + 10 : i + 12] == [("flush", None), ("fsync", None)]
-    assert done_writes == ["mark_done"] * len(batches)  # the flag is set inside mark_done only
+        assert log[i + 10:i + 12] == [("flush", None), ("fsync", None)]
+    assert done_writes == ["mark_done"] * len(batches)   # the flag is set inside mark_done only
 
 
 # ------------------------------------------------------------------------------------ a full disk
@@ -343,9 +317,8 @@ def _enospc(*a, **kw):
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
 
-def test_disk_full_at_a_flush_is_one_line_exit_1_and_the_file_resumes(
-    scene_file, reference, tmp_path, monkeypatch, capsys
-):
+def test_disk_full_at_a_flush_is_one_line_exit_1_and_the_file_resumes(scene_file, reference, tmp_path, monkeypatch,
+                                                                      capsys):
     """fsync fails with ENOSPC in the second batch (as the store's write would on a full disk)."""
     out = tmp_path / "full.h5"
     calls = {"n": 0}
@@ -353,22 +326,14 @@ def test_disk_full_at_a_flush_is_one_line_exit_1_and_the_file_resumes(
 
     def fsync(path):
         calls["n"] += 1
-        if calls["n"] == 4:  # 1-3: batch 1 (data, verdicts, done); 4: batch 2's data (the created file is
-            # fsync'ed by vibsand.io.writer, before the store opens it)
+        if calls["n"] == 4:       # 1-3: batch 1 (data, verdicts, done); 4: batch 2's data (the created file is
+                                  # fsync'ed by vibsand.io.writer, before the store opens it)
             _enospc()
         return orig(path)
 
     monkeypatch.setattr(store_mod, "_fsync", fsync)
-    stops_then_resumes(
-        scene_file,
-        reference,
-        out,
-        capsys,
-        lambda: monkeypatch.setattr(store_mod, "_fsync", orig),
-        "No space left on device",
-        "rerun to resume",
-        done=2,
-    )
+    stops_then_resumes(scene_file, reference, out, capsys, lambda: monkeypatch.setattr(store_mod, "_fsync", orig),
+                       "No space left on device", "rerun to resume", done=2)
 
 
 def test_too_little_free_space_stops_before_writing(scene_file, reference, tmp_path, monkeypatch, capsys):
@@ -377,13 +342,12 @@ def test_too_little_free_space_stops_before_writing(scene_file, reference, tmp_p
     calls = {"n": 0}
 
     def free(path):
-        calls["n"] += 1  # 1: session; then per batch: data, verdicts
+        calls["n"] += 1     # 1: session; then per batch: data, verdicts
         return 10**12 if calls["n"] <= 5 else 10**6
 
     monkeypatch.setattr(store_mod, "_free_bytes", free)
-    stops_then_resumes(
-        scene_file, reference, out, capsys, monkeypatch.undo, "stopped before the disk is full", "MB are free", done=4
-    )
+    stops_then_resumes(scene_file, reference, out, capsys, monkeypatch.undo, "stopped before the disk is full",
+                       "MB are free", done=4)
 
 
 def test_disk_full_while_creating_is_exit_1_and_keeps_an_existing_file(scene_file, tmp_path, monkeypatch, capsys):
@@ -393,13 +357,12 @@ def test_disk_full_while_creating_is_exit_1_and_keeps_an_existing_file(scene_fil
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--overwrite"]) == 1
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith(f"vibsand: error: creating {out} failed: No space left on device")
-    assert out.read_bytes() == b"an older result"  # --overwrite replaces only a complete new file
+    assert out.read_bytes() == b"an older result"        # --overwrite replaces only a complete new file
     assert not list(tmp_path.glob(".old.h5.tmp-*"))
 
 
-def test_a_memory_error_while_creating_is_one_line_exit_1_and_leaves_nothing(
-    scene_file, reference, tmp_path, monkeypatch, capsys
-):
+def test_a_memory_error_while_creating_is_one_line_exit_1_and_leaves_nothing(scene_file, reference, tmp_path,
+                                                                             monkeypatch, capsys):
     """Before: a MemoryError at creation left the temporary file .NAME.tmp-PID behind."""
     out = tmp_path / "m.h5"
     real = store_mod.label
@@ -411,7 +374,7 @@ def test_a_memory_error_while_creating_is_one_line_exit_1_and_leaves_nothing(
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 1
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith(f"vibsand: error: creating {out} failed: out of memory (Unable to allocate"), line
-    assert sorted(os.listdir(tmp_path)) == []  # no file, no temporary file, no lock, no journal
+    assert sorted(os.listdir(tmp_path)) == []                  # no file, no temporary file, no lock, no journal
     monkeypatch.setattr(store_mod, "label", real)
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
     assert_same(reference, out)
@@ -430,9 +393,8 @@ def _umount(where):
     subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
 
-BIG = scene_text(
-    scene(FAULTS, periods=400, record__snapshot_every=1, numerics__periods_per_launch=100, verdict__last=20)
-)
+BIG = scene_text(scene(FAULTS, periods=400, record__snapshot_every=1, numerics__periods_per_launch=100,
+                       verdict__last=20))
 
 
 def test_a_real_full_disk_is_one_line_exit_1_and_the_file_resumes_when_space_is_back(tmp_path, capsys):
@@ -481,8 +443,7 @@ def _fill_to(mnt, free):
 
 @pytest.mark.parametrize("free_kb", [10, 30])
 def test_a_nearly_full_disk_at_creation_is_one_line_exit_1_and_the_rerun_equals_the_reference(
-    free_kb, tmp_path, scene_file, reference
-):
+        free_kb, tmp_path, scene_file, reference):
     """A tmpfs with 10 or 30 KB free (root only; the new file needs about 100 KB). Before: exit 139 (SIGSEGV)
     with no message, a temporary file left."""
     mnt = tmp_path / "mnt"
@@ -490,16 +451,12 @@ def test_a_nearly_full_disk_at_creation_is_one_line_exit_1_and_the_rerun_equals_
     try:
         left = _fill_to(mnt, free_kb << 10)
         out = mnt / "x.h5"
-        r = subprocess.run(
-            [sys.executable, "-m", "vibsand", "run", str(scene_file), "-o", str(out), "--no-progress"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        r = subprocess.run([sys.executable, "-m", "vibsand", "run", str(scene_file), "-o", str(out), "--no-progress"],
+                           capture_output=True, text=True, timeout=300)
         assert r.returncode == 1, r.stderr[-2000:]
         line = one_error_line(r.stderr)
         assert line == f"vibsand: error: creating {out} failed: No space left on device", line
-        assert os.listdir(mnt) == ["filler"]  # no file, no temporary file, no lock
+        assert os.listdir(mnt) == ["filler"]                   # no file, no temporary file, no lock
         print(f"{left} bytes free: {line}")
         os.unlink(mnt / "filler")
         assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
@@ -510,20 +467,15 @@ def test_a_nearly_full_disk_at_creation_is_one_line_exit_1_and_the_rerun_equals_
 
 # ------------------------------------------------------------------------------- unwritable paths
 @pytest.mark.parametrize("where", ["missing_dir", "through_a_file", "is_a_dir", "read_only_fs"])
-def test_an_unwritable_output_path_is_exit_2_with_one_line_before_any_compute(
-    where, scene_file, tmp_path, capsys, monkeypatch
-):
+def test_an_unwritable_output_path_is_exit_2_with_one_line_before_any_compute(where, scene_file, tmp_path, capsys,
+                                                                             monkeypatch):
     import vibsand.sim.solver
 
     (tmp_path / "afile").write_text("x")
     if where == "read_only_fs":
         _root_mount(tmp_path / "ro", "size=64k,ro")
-    path = {
-        "missing_dir": tmp_path / "no" / "such" / "o.h5",
-        "through_a_file": tmp_path / "afile" / "o.h5",
-        "is_a_dir": tmp_path,
-        "read_only_fs": tmp_path / "ro" / "o.h5",
-    }[where]
+    path = {"missing_dir": tmp_path / "no" / "such" / "o.h5", "through_a_file": tmp_path / "afile" / "o.h5",
+            "is_a_dir": tmp_path, "read_only_fs": tmp_path / "ro" / "o.h5"}[where]
     monkeypatch.setattr(vibsand.sim.solver.Ensemble, "__init__", lambda *a, **k: pytest.fail("computed"))
     try:
         assert main(["run", str(scene_file), "-o", str(path), "--no-progress"]) == 2
@@ -560,9 +512,8 @@ def _other_scene_file(reference, tmp_path):
     return p
 
 
-@pytest.mark.parametrize(
-    "kind", ["text", "empty", "truncated_vibsand", "foreign_hdf5", "other_scene", "other_device", "symlink_to_text"]
-)
+@pytest.mark.parametrize("kind", ["text", "empty", "truncated_vibsand", "foreign_hdf5", "other_scene", "other_device",
+                                  "symlink_to_text"])
 def test_an_existing_output_is_never_overwritten_without_overwrite(kind, scene_file, reference, tmp_path, capsys):
     out = tmp_path / "o.h5"
     if kind == "text":
@@ -605,16 +556,9 @@ def test_a_file_another_process_is_writing_is_never_resumed_or_replaced(scene_fi
     out = tmp_path / "live.h5"
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
     capsys.readouterr()
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import h5py, sys, time; f = h5py.File(sys.argv[1], 'r+'); print('open', flush=True); time.sleep(120)",
-            str(out),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    holder = subprocess.Popen([sys.executable, "-c", "import h5py, sys, time; f = h5py.File(sys.argv[1], 'r+'); "
+                               "print('open', flush=True); time.sleep(120)", str(out)], stdout=subprocess.PIPE,
+                              text=True)
     try:
         assert holder.stdout.readline().strip() == "open"
         before = sha(out)
@@ -628,20 +572,12 @@ def test_a_file_another_process_is_writing_is_never_resumed_or_replaced(scene_fi
     finally:
         holder.kill()
         holder.wait()
-    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0  # once it is closed: resumes
+    assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0   # once it is closed: resumes
 
 
 # --------------------------------------------------------------- a file-size limit (ulimit -f)
-FSIZE_SCENE = scene_text(
-    scene(
-        FAULTS,
-        periods=100,
-        record__snapshot_every=1,
-        seeds__repeats=6,
-        numerics__periods_per_launch=50,
-        verdict__last=20,
-    )
-)
+FSIZE_SCENE = scene_text(scene(FAULTS, periods=100, record__snapshot_every=1, seeds__repeats=6,
+                               numerics__periods_per_launch=50, verdict__last=20))
 N_FSIZE = 24
 
 
@@ -656,22 +592,16 @@ def _run_limited(sf, out, limit):
 
     def pre():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # so that write() returns EFBIG (Python ignores it too)
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # so that write() returns EFBIG (Python ignores it too)
 
-    return subprocess.run(
-        [sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
-        preexec_fn=pre,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"),
-    )
+    return subprocess.run([sys.executable, "-m", "vibsand", "run", str(sf), "-o", str(out), "--no-progress"],
+                          preexec_fn=pre, capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"))
 
 
 @pytest.mark.parametrize("fraction", [0.1, 0.3, 0.6, 0.9])
-def test_a_file_size_limit_at_creation_or_later_is_one_line_leaves_no_temp_file_and_resumes(
-    fraction, fsize_files, tmp_path
-):
+def test_a_file_size_limit_at_creation_or_later_is_one_line_leaves_no_temp_file_and_resumes(fraction, fsize_files,
+                                                                                              tmp_path):
     """`ulimit -f` at 10, 30, 60 and 90 % of the finished file (the new file alone is about a quarter of it). Before:
     at 10 % (and 30 % of other scenes) HDF5 met EFBIG while the file was created: 264 lines of "Exception
     ignored", exit 139 (SIGSEGV), the temporary file and the lock file left behind."""
@@ -693,9 +623,8 @@ def test_a_file_size_limit_at_creation_or_later_is_one_line_leaves_no_temp_file_
 
 
 @pytest.mark.parametrize("fraction", [0.65, 0.72, 0.8, 0.87, 0.95])
-def test_a_file_size_limit_is_one_line_exit_1_and_the_file_opens_and_resumes_bit_for_bit(
-    fraction, fsize_files, tmp_path
-):
+def test_a_file_size_limit_is_one_line_exit_1_and_the_file_opens_and_resumes_bit_for_bit(fraction, fsize_files,
+                                                                                          tmp_path):
     """`ulimit -f` at five points of the run: each stops before HDF5 meets EFBIG ("stopped before the
     file-size limit", reported like a full disk), the file opens with the members done so far, and the
     resume without the limit equals the uninterrupted run."""
@@ -735,20 +664,9 @@ def test_a_tiny_stack_limit_neither_segfaults_nor_changes_a_bit(kib, scene_file,
     8 MiB stack of its own (vibsand.cli.main.MIN_STACK): exit 0 and the file equals the unlimited run bit for bit
     (or, where no such thread can be made, one line naming the limit)."""
     out = tmp_path / "s.h5"
-    r = subprocess.run(
-        [
-            "bash",
-            "-c",
-            f'ulimit -s {kib} && exec "$0" -m vibsand run "$1" -o "$2" --no-progress',
-            sys.executable,
-            str(scene_file),
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert r.returncode in (0, 1, 2), (r.returncode, r.stderr[-2000:])  # -11 / 139: the SIGSEGV
+    r = subprocess.run(["bash", "-c", f'ulimit -s {kib} && exec "$0" -m vibsand run "$1" -o "$2" --no-progress',
+                        sys.executable, str(scene_file), str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode in (0, 1, 2), (r.returncode, r.stderr[-2000:])   # -11 / 139: the SIGSEGV
     if r.returncode:
         assert "ulimit -s" in one_error_line(r.stderr)
         return
@@ -763,21 +681,12 @@ def _run_as_limited(args, kib):
     def pre():
         resource.setrlimit(resource.RLIMIT_AS, (kib * 1024, kib * 1024))
 
-    return subprocess.run(
-        [sys.executable, "-m", "vibsand", *args], preexec_fn=pre, capture_output=True, text=True, timeout=300
-    )
+    return subprocess.run([sys.executable, "-m", "vibsand", *args], preexec_fn=pre, capture_output=True, text=True,
+                          timeout=300)
 
 
-LONG = text(
-    name="long",
-    periods=2000000,
-    model__cells=16,
-    parameters={"length": 10.0},
-    initial=None,
-    record=None,
-    numerics={"threads": 1},
-    verdict=None,
-)
+LONG = text(name="long", periods=2000000, model__cells=16, parameters={"length": 10.0}, initial=None, record=None,
+            numerics={"threads": 1}, verdict=None)
 
 
 @pytest.mark.parametrize("kib", [200_000, 300_000, 600_000, 900_000])
@@ -789,9 +698,8 @@ def test_an_address_space_limit_ends_in_one_line_without_a_traceback(kib, tmp_pa
     r = _run_as_limited(["run", str(sf), "-o", str(tmp_path / "l.h5"), "--no-progress"], kib)
     assert r.returncode in (1, 2), r.stderr[-2000:]
     line = one_error_line(r.stderr)
-    assert ("Warp could not be" in line and "ulimit -v" in line) or (
-        line.startswith("vibsand: error: periods = 2000000:") and "address-space limit (ulimit -v)" in line
-    ), line
+    assert ("Warp could not be" in line and "ulimit -v" in line) or \
+        (line.startswith("vibsand: error: periods = 2000000:") and "address-space limit (ulimit -v)" in line), line
     assert not (tmp_path / "l.h5").exists()
 
 
@@ -802,7 +710,7 @@ def test_the_memory_check_counts_the_address_space_limit(monkeypatch):
     from vibsand.scan import runner
 
     sc = parse_scene(LONG)
-    runner.check_memory(sc)  # fits this machine's memory
+    runner.check_memory(sc)                            # fits this machine's memory
     used = runner._proc_status_bytes("VmSize")
     real = resource.getrlimit
 
@@ -843,12 +751,8 @@ KERNEL_CHILD = textwrap.dedent(r'''
 
 
 def test_a_kernel_that_fails_to_build_is_one_line(scene_file, tmp_path):
-    r = subprocess.run(
-        [sys.executable, "-c", KERNEL_CHILD, "run", str(scene_file), "-o", str(tmp_path / "k.h5"), "--no-progress"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = subprocess.run([sys.executable, "-c", KERNEL_CHILD, "run", str(scene_file), "-o", str(tmp_path / "k.h5"),
+                        "--no-progress"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 1, r.stderr[-3000:]
     line = one_error_line(r.stderr)
     assert "building or running the Warp kernels on cpu failed" in line and "build failed" in line, line

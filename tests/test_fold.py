@@ -3,7 +3,6 @@
 The method is checked on closed-form maps whose fold curve is known (a cusp normal form in
 rotated coordinates, with a conserved 'mass' direction like the layer's), then on the radial
 oscillon against one-parameter continuations (heavy)."""
-
 from __future__ import annotations
 
 import dataclasses
@@ -61,15 +60,15 @@ class CuspMap:
         R = _rotation()
         y1, y2, y3 = (U @ R).T
         a, b = cols["a"], cols["b"]
-        z1 = (b - 1 - a) * y1 + y1**2 if self.flip else y1 + self.k * (a + b * y1 - y1**3)
-        Y = np.stack([z1, y2, 0.5 * y3 + 0.1 * y1**2], axis=1)
+        z1 = (b - 1 - a) * y1 + y1 ** 2 if self.flip else y1 + self.k * (a + b * y1 - y1 ** 3)
+        Y = np.stack([z1, y2, 0.5 * y3 + 0.1 * y1 ** 2], axis=1)
         return Y @ R.T, np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int32)
 
 
 def _cusp_start():
     y1 = 1 / np.sqrt(3)
-    m = CuspMap({"a": -2 * y1**3 + 0.01, "b": 1.0})  # a little off the fold: locate finds it
-    return m, _rotation() @ np.array([y1 + 0.02, 0.7, 0.2 * y1**2])
+    m = CuspMap({"a": -2 * y1 ** 3 + 0.01, "b": 1.0})    # a little off the fold: locate finds it
+    return m, _rotation() @ np.array([y1 + 0.02, 0.7, 0.2 * y1 ** 2])
 
 
 def test_fold_curve_of_the_cusp_normal_form_matches_its_closed_form_and_finds_the_cusp():
@@ -77,18 +76,17 @@ def test_fold_curve_of_the_cusp_normal_form_matches_its_closed_form_and_finds_th
     the cusp at (0, 0), found to 1e-6, and out along the other branch (a > 0); a multiplier sits at +1 (to
     the distance between the point and the iterate whose linearisation it keeps)."""
     m, u0 = _cusp_start()
-    cur = fold_curve(
-        m, u0, "a", "b", -1.0, ds=0.05, ds_max=0.1, max_points=80, bounds={"b": (-1.0, 1.2)}, tol=1e-10, xtol=1e-8
-    )
+    cur = fold_curve(m, u0, "a", "b", -1.0, ds=0.05, ds_max=0.1, max_points=80, bounds={"b": (-1.0, 1.2)},
+                     tol=1e-10, xtol=1e-8)
     c = cur.curve
     assert len(c) > 20 and cur.stopped.startswith("b left")
     err = np.abs(np.abs(c[:, 0]) - 2 * (np.clip(c[:, 1], 0, None) / 3) ** 1.5)
     assert err.max() < 1e-6, err.max()
-    assert (c[:, 0] < -0.1).any() and (c[:, 0] > 0.1).any()  # both branches of the cusp
+    assert (c[:, 0] < -0.1).any() and (c[:, 0] > 0.1).any()      # both branches of the cusp
     assert len(cur.cusps) == 1
     cusp = cur.cusps[0]
     assert abs(cusp["param"]) < 1e-6 and abs(cusp["param2"]) < 1e-6, cusp
-    for p in cur.points:  # the multipliers are the last iterate's, within one Newton increment of the point
+    for p in cur.points:   # the multipliers are the last iterate's, within one Newton increment of the point
         assert p.increment <= 1e-5 and abs(p.critical_multiplier[0] - 1.0) <= 1e-9 + 5 * p.increment, p
 
 
@@ -209,30 +207,9 @@ def test_cli_fold_from_a_branch_file_writes_a_curve_that_seeds_and_plots(tmp_pat
     bpath = tmp_path / "branch.h5"
     write_branch(bpath, orb0, br, ["oscillon"] * len(br.points))
     fpath = tmp_path / "fold.h5"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "vibsand.cli.main",
-            "continue",
-            str(bpath),
-            "--fold",
-            "--param",
-            "gamma",
-            "--param2",
-            "B1",
-            "--to2",
-            "13.62",
-            "--max-points",
-            "3",
-            "-o",
-            str(fpath),
-            "--json",
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    r = subprocess.run([sys.executable, "-m", "vibsand.cli.main", "continue", str(bpath), "--fold", "--param", "gamma",
+                        "--param2", "B1", "--to2", "13.62", "--max-points", "3", "-o", str(fpath), "--json", "-q"],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout)
     for key in ("kind", "param", "param2", "curve", "states", "cusps", "stopped"):
@@ -242,14 +219,9 @@ def test_cli_fold_from_a_branch_file_writes_a_curve_that_seeds_and_plots(tmp_pat
     f = read_fold(fpath)
     assert np.allclose(f["values"], [c[0] for c in out["curve"]])
     s = load_state(str(fpath), member=1)
-    assert s.params["B1"] == pytest.approx(out["curve"][1][1]) and s.params["gamma"] == pytest.approx(
-        out["curve"][1][0]
-    )
-    r = subprocess.run(
-        [sys.executable, "-m", "vibsand.cli.main", "plot", str(fpath), "-o", str(tmp_path / "p")],
-        capture_output=True,
-        text=True,
-    )
+    assert s.params["B1"] == pytest.approx(out["curve"][1][1]) and s.params["gamma"] == pytest.approx(out["curve"][1][0])
+    r = subprocess.run([sys.executable, "-m", "vibsand.cli.main", "plot", str(fpath), "-o", str(tmp_path / "p")],
+                       capture_output=True, text=True)
     assert r.returncode == 0 and (tmp_path / "p" / "fold.png").is_file(), r.stderr[-2000:]
 
 
@@ -265,9 +237,9 @@ def test_shifting_a_state_by_half_a_period_twice_equals_one_period():
     prm = dict(PAPER_OSCILLON, gamma=2.9, length=20.0)
     orb = Orbit(prm, Effects.oscillon(geometry="radial", boundary="wall"), 32, periods=1, drive="ball")
     r = (np.arange(32) + 0.5) * 20.0 / 32
-    u = orb.pack(1 + 0.3 * np.exp(-(r**2) / 4), np.zeros(32))
+    u = orb.pack(1 + 0.3 * np.exp(-r ** 2 / 4), np.zeros(32))
     half, orb_half = orb.shift(u[None], 0.5)
-    assert orb_half.strobe_phase == 0.5 and np.abs(half[0] - u).max() > 1e-3  # it moved
+    assert orb_half.strobe_phase == 0.5 and np.abs(half[0] - u).max() > 1e-3      # it moved
     back, orb_back = orb_half.shift(half, 0.0)
     once = orb.flow(u[None])[0][0]
     assert orb_back.strobe_phase == 0.0

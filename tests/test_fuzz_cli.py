@@ -6,7 +6,6 @@ The budgets are fixed for the quick subset (VIBSAND_FUZZ_ARGS, VIBSAND_FUZZ_SCEN
 computed: the solver, a run, a shoot and a continuation are replaced by a stand-in that stops the command, so
 an example costs milliseconds. docs/reliability.md ("Fuzzing") has the measured campaign.
 """
-
 import contextlib
 import io
 import os
@@ -40,67 +39,20 @@ def _options():
                     walk(sp, path + [name])
             elif a.option_strings:
                 out.setdefault(tuple(path), []).extend(a.option_strings)
-
     walk(build_parser(), [])
     return {k: v for k, v in out.items() if k}
 
 
 OPTIONS = _options()
 COMMANDS = sorted(OPTIONS)
-FILES = [
-    "scene.toml",
-    "run.h5",
-    "fifo",
-    "dir",
-    "missing.h5",
-    "text.txt",
-    "/dev/null",
-    "/dev/zero",
-    "radial-oscillon",
-    "default",
-    "",
-    " ",
-    "-",
-    "--",
-    "a\nb",
-    "x" * 300,
-    "run.h5.lock",
-    "dir/",
-    "../run.h5",
-]
+FILES = ["scene.toml", "run.h5", "fifo", "dir", "missing.h5", "text.txt", "/dev/null", "/dev/zero", "radial-oscillon",
+         "default", "", " ", "-", "--", "a\nb", "x" * 300, "run.h5.lock", "dir/", "../run.h5"]
 VALUES = st.one_of(
-    st.sampled_from(
-        [
-            "0",
-            "1",
-            "-1",
-            "2",
-            "1e300",
-            "-1e300",
-            "nan",
-            "inf",
-            "-inf",
-            "1e-320",
-            "0.5",
-            "3.2",
-            "abc",
-            "cpu",
-            "cuda:0",
-            "tpu",
-            "gamma",
-            "omega",
-            "length",
-            "oscillon",
-            "1,2",
-            "1:2",
-            "2x3",
-            "%s",
-            "\x00",
-        ]
-    ),
+    st.sampled_from(["0", "1", "-1", "2", "1e300", "-1e300", "nan", "inf", "-inf", "1e-320", "0.5", "3.2", "abc",
+                     "cpu", "cuda:0", "tpu", "gamma", "omega", "length", "oscillon", "1,2", "1:2", "2x3", "%s", "\x00"]),
     st.sampled_from(FILES),
     st.text(max_size=12),
-    st.integers(-(10**6), 10**6).map(str),
+    st.integers(-10**6, 10**6).map(str),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
 )
 
@@ -126,13 +78,12 @@ def argv(draw):
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
     d = tmp_path_factory.mktemp("fuzz")
-    (d / "scene.toml").write_text(
-        text(name="fuzz", periods=4, model__cells=16, record=None, verdict__last=4, numerics={"threads": 1})
-    )
+    (d / "scene.toml").write_text(text(name="fuzz", periods=4, model__cells=16, record=None, verdict__last=4,
+                                       numerics={"threads": 1}))
     (d / "text.txt").write_text("not a scene\n")
     (d / "dir").mkdir()
     os.mkfifo(d / "fifo")
-    with h5py.File(d / "run.h5", "w") as f:  # a foreign HDF5 file where a run's output is expected
+    with h5py.File(d / "run.h5", "w") as f:   # a foreign HDF5 file where a run's output is expected
         f["x"] = np.arange(3)
     return d
 
@@ -163,7 +114,7 @@ def _call(args):
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         try:
             rc = main(args)
-        except SystemExit as e:  # argparse (--help, --version, its one-line errors)
+        except SystemExit as e:   # argparse (--help, --version, its one-line errors)
             rc = e.code
         except Computed:
             rc = "computed"
@@ -179,12 +130,8 @@ def test_arbitrary_argument_vectors_never_end_in_a_traceback(folder, no_compute,
     monkeypatch.chdir(folder)
     seen = []
 
-    @settings(
-        max_examples=int(os.environ.get("VIBSAND_FUZZ_ARGS", "300")),
-        deadline=None,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-    )
+    @settings(max_examples=int(os.environ.get("VIBSAND_FUZZ_ARGS", "300")), deadline=None, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
     @given(argv())
     def one(args):
         before = sorted(os.listdir(folder))
@@ -196,7 +143,7 @@ def test_arbitrary_argument_vectors_never_end_in_a_traceback(folder, no_compute,
             lines = [x for x in err.splitlines() if x.strip() and not x.startswith("Warp ")]
             assert len(lines) == 1 and lines[0].startswith("vibsand: error: "), (args, lines)
         if rc == 2:
-            assert sorted(os.listdir(folder)) == before, args  # a refused command writes nothing
+            assert sorted(os.listdir(folder)) == before, args   # a refused command writes nothing
 
     one()
     names = [str(x) for x in seen]
@@ -204,47 +151,17 @@ def test_arbitrary_argument_vectors_never_end_in_a_traceback(folder, no_compute,
     print(f"{len(seen)} argument vectors: {counts}")
 
 
-KEYS = st.sampled_from(
-    [
-        "name",
-        "periods",
-        "model",
-        "parameters",
-        "grid",
-        "table",
-        "initial",
-        "record",
-        "numerics",
-        "verdict",
-        "ramp",
-        "refine",
-        "cells",
-        "effects",
-        "gamma",
-        "omega",
-        "x",
-        "a",
-        "b",
-        "kind",
-    ]
-)
-LEAVES = st.one_of(
-    st.integers(-(10**9), 10**9), st.floats(allow_nan=True, allow_infinity=True), st.booleans(), st.text(max_size=8)
-)
-DOCS = st.recursive(
-    LEAVES,
-    lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(KEYS, inner, max_size=3)),
-    max_leaves=40,
-)
+KEYS = st.sampled_from(["name", "periods", "model", "parameters", "grid", "table", "initial", "record", "numerics",
+                        "verdict", "ramp", "refine", "cells", "effects", "gamma", "omega", "x", "a", "b", "kind"])
+LEAVES = st.one_of(st.integers(-10**9, 10**9), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
+                   st.text(max_size=8))
+DOCS = st.recursive(LEAVES, lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                                    st.dictionaries(KEYS, inner, max_size=3)), max_leaves=40)
 
 
 @pytest.mark.heavy
-@settings(
-    max_examples=int(os.environ.get("VIBSAND_FUZZ_SCENES", "300")),
-    deadline=None,
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow],
-)
+@settings(max_examples=int(os.environ.get("VIBSAND_FUZZ_SCENES", "300")), deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(KEYS, DOCS, max_size=5), st.integers(0, 40))
 def test_arbitrary_nested_toml_documents_give_a_scene_or_an_input_error(d, depth):
     """Random documents from a strategy of keys, types and nestings, wrapped `depth` tables deep: the parser
@@ -253,7 +170,7 @@ def test_arbitrary_nested_toml_documents_give_a_scene_or_an_input_error(d, depth
         d = {"a": d}
     try:
         src = scene_text(d)
-    except (TypeError, ValueError):  # a value TOML cannot hold (scene_text's own refusal, not the parser's)
+    except (TypeError, ValueError):   # a value TOML cannot hold (scene_text's own refusal, not the parser's)
         return
     try:
         parse_scene(src)

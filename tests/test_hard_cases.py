@@ -6,7 +6,6 @@ NaN/Inf, h >= 0, mass drift under the case's stated bound) or end in a clean per
 invalid status that leaves the other members bit for bit what the batch without it
 computes. CI runs the fast set; --runslow adds the long ones (10^4 periods, 4096 cells).
 """
-
 import dataclasses
 
 import numpy as np
@@ -79,18 +78,13 @@ def _small(case, n, periods):
     """The same case on a smaller grid (and domain, for the slope case) for the kernel comparison."""
     kw = dict(n_cells=n, periods=periods, window=max(1, periods // 2))
     if case.group == "slopes":
-        length = 0.5  # dx = 0.0156 at N = 32: a slope of 50 needs a jump of 0.78 per cell
+        length = 0.5        # dx = 0.0156 at N = 32: a slope of 50 needs a jump of 0.78 per cell
         cols = dict(case.params, length=[length] * case.m)
-        kw.update(
-            params=cols,
-            initial=lambda n_: hc.stack(*[(hc.plateau(length, n_, 0.3, 1.7, s), np.zeros(n_)) for s in (1, 10, 50)]),
-        )
+        kw.update(params=cols, initial=lambda n_: hc.stack(*[(hc.plateau(length, n_, 0.3, 1.7, s), np.zeros(n_)) for s in (1, 10, 50)]))
     return dataclasses.replace(case, **kw)
 
 
-@pytest.mark.parametrize(
-    "name", ["slope-D0.01-sat-on", "thin-hole", "gamma-to-6", "eta-B1-10x", "kappa-0.01", "invalid-members"]
-)
+@pytest.mark.parametrize("name", ["slope-D0.01-sat-on", "thin-hole", "gamma-to-6", "eta-B1-10x", "kappa-0.01", "invalid-members"])
 def test_tiled_kernel_equals_the_loop_kernel_bit_for_bit_on_hard_cases(name):
     """On the CPU the tiled kernel is built in its one-lane form; with scalar math it computes
     the loop kernel's scheme exactly, invalid members and step counts included (N = 32)."""
@@ -117,7 +111,5 @@ def test_a_layer_that_lands_and_leaves_at_once_is_never_in_contact_through_a_fli
     k = ev.count[0]
     kind, t = ev.kind[0, :k], ev.t[0, :k]
     T = 2 * np.pi / 1.6
-    misordered = [
-        i for i in range(k - 1) if kind[i] == EV_TAKEOFF and kind[i + 1] == EV_KICK and t[i + 1] - t[i] < 1e-9 * T
-    ]
+    misordered = [i for i in range(k - 1) if kind[i] == EV_TAKEOFF and kind[i + 1] == EV_KICK and t[i + 1] - t[i] < 1e-9 * T]
     assert misordered == [], f"{len(misordered)} of {int((kind == EV_KICK).sum())} flights start in contact"

@@ -11,7 +11,6 @@
 Function-level imports stay allowed: most are deliberate, so that ``vibsand --help`` and
 ``vibsand theory`` start without numpy-heavy modules, Warp, h5py or matplotlib.
 """
-
 import ast
 import re
 from pathlib import Path
@@ -48,7 +47,7 @@ def _imports(name: str, path: Path):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 parts = pkg.split(".")
-                base = ".".join(parts[: len(parts) - (node.level - 1)])
+                base = ".".join(parts[:len(parts) - (node.level - 1)])
                 target = base + ("." + node.module if node.module else "")
             else:
                 target = node.module
@@ -79,13 +78,9 @@ def test_the_walk_sees_the_package():
 
 
 def test_no_library_module_imports_a_cli_module():
-    bad = [
-        f"{MODULES[m].relative_to(ROOT)}:{line} imports {t}"
-        for m, imps in IMPORTS.items()
-        if not _is_cli(m)
-        for t, _, line in imps
-        if _internal(t) and _is_cli(_internal(t))
-    ]
+    bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {t}"
+           for m, imps in IMPORTS.items() if not _is_cli(m)
+           for t, _, line in imps if _internal(t) and _is_cli(_internal(t))]
     assert bad == [], "library modules depend on the command line:\n" + "\n".join(bad)
 
 
@@ -100,16 +95,8 @@ def _closure(start: str, *, module_level_only: bool) -> set:
     return seen
 
 
-@pytest.mark.parametrize(
-    "solver_side",
-    [
-        "vibsand.sim.solver",
-        "vibsand.scan.runner",
-        "vibsand.kernels.step",
-        "vibsand.kernels.tiled",
-        "vibsand.kernels.chunked",
-    ],
-)
+@pytest.mark.parametrize("solver_side", ["vibsand.sim.solver", "vibsand.scan.runner", "vibsand.kernels.step",
+                                         "vibsand.kernels.tiled", "vibsand.kernels.chunked"])
 def test_the_store_needs_no_solver(solver_side):
     assert solver_side not in _closure("vibsand.io.store", module_level_only=False)
 
@@ -129,7 +116,7 @@ def _cycles(*, module_level_only: bool) -> list:
             if t in MODULES and MODULES[t].stem == "__init__" and m.startswith(t + "."):
                 continue
             if state.get(t) == 1:
-                cycles.append(" -> ".join(stack[stack.index(t) :] + [t]))
+                cycles.append(" -> ".join(stack[stack.index(t):] + [t]))
             elif not state.get(t):
                 visit(t, stack)
         stack.pop()
@@ -186,32 +173,15 @@ def test_no_module_reaches_into_another_for_its_warp():
     for _m, path in MODULES.items():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.module != "warp_setup":
-                bad += [
-                    f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"
-                    for a in node.names
-                    if a.name in ("_warp", "_wp")
-                ]
+                bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}.{a.name}"
+                        for a in node.names if a.name in ("_warp", "_wp")]
     assert bad == [], "\n".join(bad)
 
 
 # the layers of docs/architecture.md, lowest first; kernels and sim share one: the kernels read
 # sim's Warp-free definitions (params, tableau, terms) and the solver builds kernels in functions
-LAYERS = {
-    "_version": 0,
-    "errors": 0,
-    "vocabulary": 1,
-    "theory": 2,
-    "sim": 3,
-    "kernels": 3,
-    "io": 4,
-    "viz": 5,
-    "scan": 6,
-    "orbit": 7,
-    "api": 8,
-    "cli": 9,
-    "__main__": 10,
-    "": 10,
-}
+LAYERS = {"_version": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5,
+          "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
 # "": the package itself, whose __init__ exports the Python interface (vibsand.api): no module imports it
 
 
@@ -223,10 +193,7 @@ def _layer(module: str) -> int:
 def test_module_level_imports_point_down_the_layers():
     code_packages = {p.parent.name for p in (ROOT / "vibsand").glob("*/*.py")} - {"scenes", "builtin_states"}
     assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "api"} == code_packages | {"kernels"}
-    bad = [
-        f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
-        for m, imps in IMPORTS.items()
-        for t, top, line in imps
-        if top and _internal(t) and _layer(_internal(t)) > _layer(m)
-    ]
+    bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
+           for m, imps in IMPORTS.items() for t, top, line in imps
+           if top and _internal(t) and _layer(_internal(t)) > _layer(m)]
     assert bad == [], "module-level imports that climb a layer:\n" + "\n".join(bad)

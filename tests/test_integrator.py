@@ -4,7 +4,6 @@
 * every scheme of vibsand.sim.tableau runs in every kernel form and matches the NumPy reference;
 * each scheme converges in dt with the order its tableau claims, measured on the kernels.
 """
-
 import re
 from pathlib import Path
 
@@ -17,7 +16,7 @@ from vibsand.sim.solver import Effects, Ensemble
 from vibsand.sim.tableau import TABLEAUS
 
 ROOT = Path(__file__).resolve().parents[1]
-SMOOTH = Effects(height_diffusion=True, fluidization=True, advection=True)  # no contact, no stiff repose
+SMOOTH = Effects(height_diffusion=True, fluidization=True, advection=True)   # no contact, no stiff repose
 SAFETIES = (0.4, 0.2, 0.1)
 
 
@@ -54,20 +53,8 @@ def _kernel_run(kernel, time_order, safety, precision="float64"):
     if kernel == "chunked":
         wp.config.enable_cpu_blocks = True
         kw = dict(cells_per_lane=4)
-    ens = Ensemble(
-        pt,
-        effects=SMOOTH,
-        n_cells=h0.shape[1],
-        drive="delta",
-        ic="given",
-        initial=(h0, v0),
-        safety=safety,
-        time_order=time_order,
-        precision=precision,
-        kernel=kernel,
-        vector_math=False,
-        **kw,
-    )
+    ens = Ensemble(pt, effects=SMOOTH, n_cells=h0.shape[1], drive="delta", ic="given", initial=(h0, v0),
+                   safety=safety, time_order=time_order, precision=precision, kernel=kernel, vector_math=False, **kw)
     win = ens.advance(1)
     h, v = ens.state()
     return np.concatenate([h[0], v[0]]).astype(np.float64), int(win.steps[0])
@@ -77,9 +64,8 @@ def _kernel_run(kernel, time_order, safety, precision="float64"):
 def test_ssp_rk3_in_every_kernel_form_matches_the_numpy_reference(kernel):
     pt, h0, v0 = _smooth()
     u, steps = _kernel_run(kernel, 3, 0.4)
-    _, h, v, ref_steps = run_reference(
-        pt, effects=SMOOTH, n_cells=h0.shape[1], initial=(h0, v0), periods=1, drive="delta", safety=0.4, time_order=3
-    )
+    _, h, v, ref_steps = run_reference(pt, effects=SMOOTH, n_cells=h0.shape[1], initial=(h0, v0), periods=1,
+                                       drive="delta", safety=0.4, time_order=3)
     assert steps == int(ref_steps[0]) and steps > 10
     assert np.max(np.abs(u - np.concatenate([h[0], v[0]]))) < 1e-13
 
@@ -93,8 +79,8 @@ def test_each_kernel_scheme_converges_in_dt_with_the_order_of_its_tableau():
         steps = [k for _, k in runs]
         observed = np.log2(errs[:-1] / errs[1:])
         print(f"{tab.name}: steps {steps}, max error {errs}, observed order {observed}")
-        assert steps[-1] > 1.8 * steps[-2] > 3.2 * steps[0]  # dt halves with the safety factor
-        assert errs[-1] > 1e5 * np.finfo(float).eps  # a time error, far above round-off
+        assert steps[-1] > 1.8 * steps[-2] > 3.2 * steps[0]          # dt halves with the safety factor
+        assert errs[-1] > 1e5 * np.finfo(float).eps                  # a time error, far above round-off
         assert np.all(np.abs(observed - tab.order) < 0.3), (tab.name, observed)
 
 
@@ -107,16 +93,8 @@ def test_ssp_rk3_in_float32_stays_as_close_to_float64_as_heun():
     pt = ParamTable(dict(PAPER_OSCILLON, length=[40.0], ic_amp=[1.0], ic_width=[2.0], ic_depth=[0.5]))
 
     def final(order, precision):
-        ens = Ensemble(
-            pt,
-            effects=Effects.oscillon(),
-            n_cells=256,
-            precision=precision,
-            safety=0.5,
-            time_order=order,
-            ic="oscillon",
-            vector_math=False,
-        )
+        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=256, precision=precision, safety=0.5,
+                       time_order=order, ic="oscillon", vector_math=False)
         ens.advance(30)
         return ens.state()[0][0].astype(np.float64)
 

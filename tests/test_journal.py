@@ -3,7 +3,6 @@ finished member survives an HDF5 file that dies inside a write (EFBIG, ENOSPC, E
 
 Each case ends with a resume whose file equals the uninterrupted run bit for bit.
 """
-
 import errno
 import os
 import resource
@@ -21,15 +20,8 @@ from vibsand.io.journal import Journal, journal_path
 from vibsand.scan.scene import parse_scene, scene_text
 
 # every batch's snapshots and samples of 100 periods: a journal entry of some size
-JOURNAL = scene(
-    name="journal",
-    periods=200,
-    parameters__table=FROZEN_LAST,
-    seeds={"repeats": 2},
-    record__snapshot_every=1,
-    numerics__periods_per_launch=100,
-    verdict__last=20,
-)
+JOURNAL = scene(name="journal", periods=200, parameters__table=FROZEN_LAST, seeds={"repeats": 2},
+                record__snapshot_every=1, numerics__periods_per_launch=100, verdict__last=20)
 SCENE = scene_text(JOURNAL)
 N = 8
 
@@ -50,7 +42,7 @@ def test_the_journal_holds_each_committed_batch_and_is_removed_when_the_file_is_
     j = Journal(out, SCENE, "cpu")
     assert [(a, b) for a, b, _ in j.entries()] == [(0, 2), (2, 4)]
     idx, res, verdict, metrics, _ = j.load(parse_scene(SCENE, name="journal", origin=str(sf)), j.entries()[1][2])
-    with h5py.File(ref, "r") as f:  # the journal holds the reference's bits
+    with h5py.File(ref, "r") as f:          # the journal holds the reference's bits
         assert idx.tolist() == [2, 3]
         assert res["obs"].tobytes() == f["obs"][2:4].tobytes()
         assert verdict.tobytes() == f["members/verdict"][2:4].tobytes()
@@ -64,14 +56,14 @@ def test_an_output_that_no_longer_opens_is_rebuilt_from_its_journal(files, tmp_p
     out = tmp_path / "o.h5"
     assert main(["run", str(sf), "-o", str(out), "--no-progress", "--max-batches", "3"]) == 0
     data = out.read_bytes()
-    out.write_bytes(data[: len(data) // 2])  # as HDF5 leaves a file that died inside a flush
+    out.write_bytes(data[: len(data) // 2])          # as HDF5 leaves a file that died inside a flush
     with pytest.raises(OSError):
         h5py.File(out, "r")
     capsys.readouterr()
     assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert f"rebuilt {out} from its journal" in text and "6 member(s) taken from the journal" in text
-    assert "2 run now" in text  # only the members no batch file held were computed
+    assert "2 run now" in text                        # only the members no batch file held were computed
     assert_same(ref, out)
 
 
@@ -82,7 +74,7 @@ def test_a_journal_batch_of_another_scene_is_ignored_and_removed(files, tmp_path
     osf = tmp_path / "other.toml"
     osf.write_text(other)
     assert main(["run", str(osf), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
-    os.unlink(out)  # the other scene's journal stays behind
+    os.unlink(out)                                    # the other scene's journal stays behind
     assert len(Journal(out, other, "cpu").entries()) == 1
     s = resume(sf, out)
     assert s.complete and s.n_run == N and not s.notes
@@ -99,7 +91,7 @@ def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tm
 
     def fsync(fd):
         calls["n"] += 1
-        if calls["n"] == 3:  # the third batch's journal file
+        if calls["n"] == 3:                          # the third batch's journal file
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(fd)
 
@@ -107,7 +99,7 @@ def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tm
     assert main(["run", str(sf), "-o", str(out), "--no-progress"]) == 1
     line = one_error_line(capsys.readouterr().err)
     assert "writing the journal" in line and "No space left on device" in line and "rerun to resume" in line
-    assert not [p for p in journal_path(out).iterdir() if p.name.startswith(".tmp-")]  # no half batch file
+    assert not [p for p in journal_path(out).iterdir() if p.name.startswith(".tmp-")]   # no half batch file
     with h5py.File(out, "r") as f:
         assert f["members/done"][...].tolist() == [1, 1, 1, 1, 0, 0, 0, 0]
     monkeypatch.undo()
@@ -136,21 +128,16 @@ def test_efbig_inside_an_hdf5_flush_loses_no_finished_member(fraction, files, tm
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
-    r = subprocess.run(
-        [sys.executable, "-c", CHILD, "run", str(sf), "-o", str(out), "--no-progress"],
-        preexec_fn=pre,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"),
-    )
+    r = subprocess.run([sys.executable, "-c", CHILD, "run", str(sf), "-o", str(out), "--no-progress"],
+                       preexec_fn=pre, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"))
     assert r.returncode == 1, r.stderr[-2000:]
     line = one_error_line(r.stderr)
     assert "File too large" in line and "rerun to resume" in line
     n_journal = sum(b - a for a, b, _ in Journal(out, SCENE, "cpu").entries())
     assert 0 < n_journal < N
     s = resume(sf, out)
-    assert s.complete and s.n_run == N - n_journal  # every member the journal held was kept
+    assert s.complete and s.n_run == N - n_journal     # every member the journal held was kept
     assert_same(ref, out)
 
 
@@ -197,13 +184,9 @@ def test_a_disk_filled_by_another_program_inside_an_hdf5_write_loses_no_finished
         pytest.skip("cannot mount a tmpfs here")
     try:
         out = mnt / "o.h5"
-        r = subprocess.run(
-            [sys.executable, "-c", NOSPACE_CHILD, str(k), "run", str(sf), "-o", str(out), "--no-progress"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"),
-        )
+        r = subprocess.run([sys.executable, "-c", NOSPACE_CHILD, str(k), "run", str(sf), "-o", str(out),
+                            "--no-progress"], capture_output=True, text=True, timeout=300,
+                           env=dict(os.environ, HDF5_USE_FILE_LOCKING="FALSE"))
         assert r.returncode == 1, r.stderr[-2000:]
         line = one_error_line(r.stderr)
         assert f"writing {out} failed: No space left on device" in line and "rerun to resume" in line

@@ -5,7 +5,6 @@ generated and compiled to PTX for Hopper (sm_90) on a machine with no driver, as
 codegen or compile error in a CUDA-only branch (tile code, barriers, fast-math) is then caught
 before a device is ever lent, and the PTX shows where the tiled kernel keeps its state.
 """
-
 from __future__ import annotations
 
 import re
@@ -45,26 +44,16 @@ def _local_bytes(ptx: str) -> int:
     return sum(int(n) for n in re.findall(r"\.local \.align \d+ \.b8\s+\w+\[(\d+)\]", ptx))
 
 
-@pytest.mark.parametrize(
-    "geometry,boundary,dtype,n,fast_math",
-    [
-        ("planar", "periodic", wp.float32, 512, False),  # the benchmark's headline case
-        ("planar", "periodic", wp.float32, 512, True),
-        ("planar", "wall", wp.float64, 256, False),
-        ("radial", "wall", wp.float32, 1024, False),
-    ],
-)
-def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(
-    hopper, tmp_path, geometry, boundary, dtype, n, fast_math
-):
-    k = build_tiled_kernel(
-        KernelSpec(
-            Effects.oscillon(geometry=geometry, boundary=boundary).kernel_flags(),
-            dtype=dtype,
-            n_cells=n,
-            fast_math=fast_math,
-        )
-    )
+@pytest.mark.parametrize("geometry,boundary,dtype,n,fast_math", [
+    ("planar", "periodic", wp.float32, 512, False),    # the benchmark's headline case
+    ("planar", "periodic", wp.float32, 512, True),
+    ("planar", "wall", wp.float64, 256, False),
+    ("radial", "wall", wp.float32, 1024, False),
+])
+def test_tiled_kernel_compiles_for_hopper_with_its_state_in_shared_memory(hopper, tmp_path, geometry, boundary,
+                                                                          dtype, n, fast_math):
+    k = build_tiled_kernel(KernelSpec(Effects.oscillon(geometry=geometry, boundary=boundary).kernel_flags(),
+                                      dtype=dtype, n_cells=n, fast_math=fast_math))
     ptx = _ptx(k, tmp_path, hopper, block_dim=min(n, 256))
     assert ".entry" in ptx
     word = "f32" if dtype == wp.float32 else "f64"
@@ -83,30 +72,14 @@ def test_loop_kernel_compiles_for_hopper(hopper, tmp_path, dtype):
 
 
 def test_register_cap_reaches_the_cuda_build_and_costs_stack(hopper):
-    free = compile_variant(
-        precision="float32",
-        cells=64,
-        block_dim=64,
-        max_registers=0,
-        fast_math=False,
-        time_order=2,
-        arch=hopper,
-        kernel="tiled",
-    )
-    capped = compile_variant(
-        precision="float32",
-        cells=64,
-        block_dim=64,
-        max_registers=96,
-        fast_math=False,
-        time_order=2,
-        arch=hopper,
-        kernel="tiled",
-    )
+    free = compile_variant(precision="float32", cells=64, block_dim=64, max_registers=0, fast_math=False,
+                              time_order=2, arch=hopper, kernel="tiled")
+    capped = compile_variant(precision="float32", cells=64, block_dim=64, max_registers=96, fast_math=False,
+                                time_order=2, arch=hopper, kernel="tiled")
     assert free["registers"] > 96 >= capped["registers"] > 0
-    assert capped["frame_bytes"] > free["frame_bytes"]  # what the cap spills
-    assert capped["warps_per_sm"] > free["warps_per_sm"]  # what it buys
-    assert 9 * 64 * 4 <= free["tile_shared_bytes"] < 9 * 64 * 4 + 256  # nine float32 tiles of N cells
+    assert capped["frame_bytes"] > free["frame_bytes"]           # what the cap spills
+    assert capped["warps_per_sm"] > free["warps_per_sm"]         # what it buys
+    assert 9 * 64 * 4 <= free["tile_shared_bytes"] < 9 * 64 * 4 + 256   # nine float32 tiles of N cells
 
 
 def test_occupancy_is_set_by_the_binding_limit():
@@ -114,12 +87,11 @@ def test_occupancy_is_set_by_the_binding_limit():
     assert occ(244, 20640, 256) == dict(blocks_per_sm=1, warps_per_sm=8, limited_by="registers")
     assert occ(32, 0, 1024) == dict(blocks_per_sm=2, warps_per_sm=64, limited_by="registers")
     assert occ(32, 100000, 32) == dict(blocks_per_sm=2, warps_per_sm=2, limited_by="shared")
-    assert occ(16, 0, 32)["blocks_per_sm"] == 32  # at most 32 resident blocks
+    assert occ(16, 0, 32)["blocks_per_sm"] == 32                # at most 32 resident blocks
 
 
-@pytest.mark.parametrize(
-    "dtype,n,one_lane", [(wp.float32, 512, False), (wp.float64, 1024, False), (wp.float32, 512, True)]
-)
+@pytest.mark.parametrize("dtype,n,one_lane", [(wp.float32, 512, False), (wp.float64, 1024, False),
+                                              (wp.float32, 512, True)])
 def test_tile_memory_estimate_bounds_what_the_kernel_allocates(hopper, tmp_path, dtype, n, one_lane):
     """The solver refuses (or, for auto, avoids) a tiled grid from tile_memory_bytes before any
     build: it must cover the compiled kernel's tiles, with at most its scratch margin to spare."""

@@ -7,7 +7,6 @@ file: no string literal that is a path into the layout (``"members/verdict"``,
 and no dataset or group created by a literal name. They read through ``vibsand.io.store.ScanFile``
 and the store's writers instead (docs/hdf5.md describes the layout).
 """
-
 import ast
 import re
 from pathlib import Path
@@ -32,13 +31,8 @@ def _docstrings(tree) -> set:
 
 
 def _is_h5py_file(call) -> bool:
-    return (
-        isinstance(call, ast.Call)
-        and isinstance(call.func, ast.Attribute)
-        and call.func.attr == "File"
-        and isinstance(call.func.value, ast.Name)
-        and call.func.value.id == "h5py"
-    )
+    return (isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute) and call.func.attr == "File"
+            and isinstance(call.func.value, ast.Name) and call.func.value.id == "h5py")
 
 
 def _literal(node) -> bool:
@@ -49,7 +43,7 @@ def violations(source: str) -> list:
     """(line, what) for every use of the HDF5 layout by name in `source`."""
     tree = ast.parse(source)
     docs = _docstrings(tree)
-    h5 = {"f"}  # names bound to an h5py file or one of its groups or datasets (`f`: the code's name for a file)
+    h5 = {"f"}   # names bound to an h5py file or one of its groups or datasets (`f`: the code's name for a file)
 
     def h5ish(e) -> bool:
         if isinstance(e, ast.Attribute) and e.attr in ("attrs", "f"):
@@ -76,21 +70,12 @@ def violations(source: str) -> list:
                 out.append((node.lineno, f"path f-string {node.values[0].value!r}..."))
         elif isinstance(node, ast.Subscript) and h5ish(node.value) and _literal(node.slice):
             out.append((node.lineno, f"h5py indexed by a literal: {ast.unparse(node)}"))
-        elif (
-            isinstance(node, ast.Compare)
-            and _literal(node.left)
-            and any(isinstance(o, (ast.In, ast.NotIn)) for o in node.ops)
-        ):
+        elif isinstance(node, ast.Compare) and _literal(node.left) and any(isinstance(o, (ast.In, ast.NotIn))
+                                                                       for o in node.ops):
             if any(h5ish(c) for c in node.comparators):
                 out.append((node.lineno, f"h5py tested by a literal: {ast.unparse(node)}"))
-        elif (
-            isinstance(node, ast.Call)
-            and isinstance(node.func, ast.Attribute)
-            and node.func.attr in H5_CALLS
-            and h5ish(node.func.value)
-            and node.args
-            and _literal(node.args[0])
-        ):
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in H5_CALLS
+              and h5ish(node.func.value) and node.args and _literal(node.args[0])):
             out.append((node.lineno, f"h5py {node.func.attr} by a literal: {ast.unparse(node)}"))
     return out
 

@@ -1,5 +1,4 @@
 """Linear Floquet theory: multipliers, neutral curve, critical point, Gamma_c, dispersion."""
-
 from __future__ import annotations
 
 import math
@@ -24,14 +23,8 @@ def _logu(lo, hi):
 
 
 @settings(max_examples=600, deadline=None)
-@given(
-    q=st.floats(0.0, 30.0),
-    v0=_logu(1e-4, 300.0),
-    B=st.one_of(st.just(0.0), _logu(1e-4, 30.0)),
-    D1=_logu(1e-3, 30.0),
-    D2=_logu(1e-3, 30.0),
-    T=_logu(1e-2, 60.0),
-)
+@given(q=st.floats(0.0, 30.0), v0=_logu(1e-4, 300.0), B=st.one_of(st.just(0.0), _logu(1e-4, 30.0)),
+       D1=_logu(1e-3, 30.0), D2=_logu(1e-3, 30.0), T=_logu(1e-2, 60.0))
 def test_instability_only_through_a_real_multiplier_below_minus_one(q, v0, B, D1, D2, T):
     sp, sm = linear.multipliers(q, v0, B, D1, D2, T)
     dom = sp if abs(sp) >= abs(sm) else sm
@@ -50,14 +43,14 @@ def test_instability_only_through_a_real_multiplier_below_minus_one(q, v0, B, D1
 def test_multiplier_is_minus_one_on_the_neutral_curve(q, B, D1, D2, T):
     v0c = linear.neutral_v0(q, B, D1, D2, T)
     assert v0c > 0
-    assume(np.isfinite(v0c))  # beyond 1e308 (e^{Q^2} with Q^2 > 709) the kick is just inf
+    assume(np.isfinite(v0c))            # beyond 1e308 (e^{Q^2} with Q^2 > 709) the kick is just inf
     sp, sm = linear.multipliers(q, v0c, B, D1, D2, T)
     s1 = math.exp(-D1 * q * q * T)
     s2 = math.exp(-(B + D2 * q * q) * T)
     # s = -1 is a root of s^2 - 2 rho s + s1 s2 = 0; the other root is -s1 s2 (product of roots)
     near = sm if abs(sm + 1) <= abs(sp + 1) else sp
     other = sp if near is sm else sm
-    if abs(1 - s1 * s2) > 1e-3:  # away from a double root the root itself is well conditioned
+    if abs(1 - s1 * s2) > 1e-3:          # away from a double root the root itself is well conditioned
         assert abs(near + 1) < 1e-9
         assert abs(other + s1 * s2) < 1e-9
     # the characteristic polynomial at s = -1, relative to its terms
@@ -104,19 +97,18 @@ def test_beta_to_infinity_gives_Q2c_root_of_exp_x_times_x_minus_one_and_q_c_0451
     assert x == pytest.approx(1.2785, abs=1e-4)
     for delta in (0.057, 1.0, 19.0):
         assert linear.critical_Q2(1e7, delta) == pytest.approx(x, abs=1e-5)
-    for delta in (0.057, 19.0):  # the approach is ~ 1/beta
+    for delta in (0.057, 19.0):                    # the approach is ~ 1/beta
         errs = [abs(linear.critical_Q2(beta, delta) - x) for beta in (10.0, 100.0, 1e3, 1e5)]
         assert errs[0] > errs[1] > errs[2] > errs[3]
     omega, D1 = 2.0, 0.3
-    B = 1e7 * omega / TWO_PI  # beta = B T = 1e7
+    B = 1e7 * omega / TWO_PI                       # beta = B T = 1e7
     c = linear.critical(B=B, D1=D1, D2=0.5, omega=omega)
     assert c.q_c / math.sqrt(omega / D1) == pytest.approx(0.451, abs=5e-4)
     assert c.q_c / math.sqrt(omega / D1) == pytest.approx(math.sqrt(x / TWO_PI), rel=1e-5)
 
 
-@pytest.mark.parametrize(
-    "B,D1,D2,omega", [(0.08, 2.1, 0.12, 1.0), (0.3, 0.1 / 4, 1.9 / 4, 4.0), (0.0, 0.5, 0.5, 2.0), (2.0, 0.05, 3.0, 0.5)]
-)
+@pytest.mark.parametrize("B,D1,D2,omega", [(0.08, 2.1, 0.12, 1.0), (0.3, 0.1 / 4, 1.9 / 4, 4.0), (0.0, 0.5, 0.5, 2.0),
+                                           (2.0, 0.05, 3.0, 0.5)])
 def test_critical_point_is_the_converged_minimum_of_the_neutral_curve(B, D1, D2, omega):
     from scipy.optimize import minimize_scalar
 
@@ -129,9 +121,8 @@ def test_critical_point_is_the_converged_minimum_of_the_neutral_curve(B, D1, D2,
     assert linear._dlog_F(c.Q2_c * (1 - 1e-10), beta, delta) < 0 < linear._dlog_F(c.Q2_c * (1 + 1e-10), beta, delta)
     # an independent bounded minimisation agrees (to its own 1e-8 precision)
     v = lambda lq: float(linear.neutral_v0(math.exp(lq), B, D1, D2, T))  # noqa: E731
-    r = minimize_scalar(
-        v, bounds=(math.log(c.q_c) - 2, math.log(c.q_c) + 2), method="bounded", options={"xatol": 1e-12}
-    )
+    r = minimize_scalar(v, bounds=(math.log(c.q_c) - 2, math.log(c.q_c) + 2), method="bounded",
+                        options={"xatol": 1e-12})
     assert math.exp(r.x) == pytest.approx(c.q_c, rel=1e-6)
     assert c.v0_c == pytest.approx(float(linear.neutral_v0(c.q_c, B, D1, D2, T)), rel=1e-14)
     assert c.v0_c <= r.fun * (1 + 1e-14)
@@ -168,10 +159,8 @@ def test_gamma_c_of_the_papers_three_fits_is_near_the_experiment(capsys):
         for B, d1, d2 in FITS:
             c = linear.critical(B=B, D1=d1 / omega, D2=d2 / omega, omega=omega)
             assert c.Gamma_c is not None, c.reason
-            lines.append(
-                f"omega={omega:g} B={B:g} D1={d1:g}/omega D2={d2:g}/omega: Gamma_c = {c.Gamma_c:.4f} "
-                f"(experiment {expt}), q_c = {c.q_c:.4f}"
-            )
+            lines.append(f"omega={omega:g} B={B:g} D1={d1:g}/omega D2={d2:g}/omega: Gamma_c = {c.Gamma_c:.4f} "
+                         f"(experiment {expt}), q_c = {c.q_c:.4f}")
             worst = max(worst, abs(c.Gamma_c - expt))
             assert abs(c.Gamma_c - expt) < 0.25
     with capsys.disabled():
@@ -207,19 +196,16 @@ def test_q_c_scales_as_sqrt_omega_at_fixed_coefficients_without_friction():
     assert qs[1] / qs[0] == pytest.approx(2.0, rel=1e-12)
 
 
-@pytest.mark.parametrize(
-    "kw,field",
-    [
-        (dict(B=0.1, D1=0.0, D2=1.0, omega=1.0), "D1"),
-        (dict(B=0.1, D1=-1.0, D2=1.0, omega=1.0), "D1"),
-        (dict(B=0.1, D1=1.0, D2=0.0, omega=1.0), "D2"),
-        (dict(B=-0.1, D1=1.0, D2=1.0, omega=1.0), "B"),
-        (dict(B=0.1, D1=1.0, D2=1.0, omega=0.0), "omega"),
-        (dict(B=0.1, D1=1.0, D2=1.0, omega=-2.0), "omega"),
-        (dict(B=float("nan"), D1=1.0, D2=1.0, omega=1.0), "B"),
-        (dict(B=0.1, D1=float("inf"), D2=1.0, omega=1.0), "D1"),
-    ],
-)
+@pytest.mark.parametrize("kw,field", [
+    (dict(B=0.1, D1=0.0, D2=1.0, omega=1.0), "D1"),
+    (dict(B=0.1, D1=-1.0, D2=1.0, omega=1.0), "D1"),
+    (dict(B=0.1, D1=1.0, D2=0.0, omega=1.0), "D2"),
+    (dict(B=-0.1, D1=1.0, D2=1.0, omega=1.0), "B"),
+    (dict(B=0.1, D1=1.0, D2=1.0, omega=0.0), "omega"),
+    (dict(B=0.1, D1=1.0, D2=1.0, omega=-2.0), "omega"),
+    (dict(B=float("nan"), D1=1.0, D2=1.0, omega=1.0), "B"),
+    (dict(B=0.1, D1=float("inf"), D2=1.0, omega=1.0), "D1"),
+])
 def test_bad_coefficients_raise_input_error_naming_the_field(kw, field):
     with pytest.raises(InputError) as e:
         linear.critical(**kw)
@@ -229,13 +215,9 @@ def test_bad_coefficients_raise_input_error_naming_the_field(kw, field):
 
 
 def test_bad_mode_arguments_raise_input_error():
-    for args, field in [
-        ((-1.0, 1.0, 0.1, 1.0, 1.0, 1.0), "q"),
-        ((1.0, -1.0, 0.1, 1.0, 1.0, 1.0), "v0"),
-        ((1.0, 1.0, 0.1, 1.0, 1.0, 0.0), "T"),
-        ((np.array([1.0, np.nan]), 1.0, 0.1, 1.0, 1.0, 1.0), "q"),
-        ((1.0, 1.0, 0.1, 1.0, np.array([1.0, -2.0]), 1.0), "D2"),
-    ]:
+    for args, field in [((-1.0, 1.0, 0.1, 1.0, 1.0, 1.0), "q"), ((1.0, -1.0, 0.1, 1.0, 1.0, 1.0), "v0"),
+                        ((1.0, 1.0, 0.1, 1.0, 1.0, 0.0), "T"), ((np.array([1.0, np.nan]), 1.0, 0.1, 1.0, 1.0, 1.0), "q"),
+                        ((1.0, 1.0, 0.1, 1.0, np.array([1.0, -2.0]), 1.0), "D2")]:
         with pytest.raises(InputError) as e:
             linear.multipliers(*args)
         assert e.value.field == field

@@ -1,5 +1,4 @@
 """vibsand.sim.machine: the one description of a machine that every benchmark's JSON carries."""
-
 import json
 import os
 

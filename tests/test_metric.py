@@ -6,7 +6,6 @@ conserve mass, and the flat layer's multipliers are eq13's at the metric operato
 ends against the disk and the planar wall kernels, per kernel, device and precision, are contract
 tests (tests/test_contract.py).
 """
-
 import numpy as np
 import pytest
 
@@ -41,7 +40,7 @@ def test_cell_volumes_sum_to_the_volume_of_the_whole_disk(alpha):
     w = metric.cell_volumes(64, R / 64, radial=True, alpha=alpha)
     assert w.sum() == pytest.approx(R ** (alpha + 1) / (alpha + 1), rel=1e-13)
     a = metric.face_areas(64, R / 64, radial=True, alpha=alpha)
-    assert a[-1] == pytest.approx(R**alpha, rel=1e-13)
+    assert a[-1] == pytest.approx(R ** alpha, rel=1e-13)
 
 
 def test_the_general_formulas_at_alpha_one_are_the_disks_to_round_off():
@@ -99,12 +98,12 @@ def _discrete_wavenumbers(n, dx, alpha):
     computed here from the weights alone, ascending; mu_0 = 0 is the mass mode."""
     a = metric.face_areas(n, dx, radial=True, alpha=alpha)
     w = metric.cell_volumes(n, dx, radial=True, alpha=alpha)
-    G = (np.eye(n, k=1) - np.eye(n))[: n - 1] / dx  # cells -> inner faces 0..n-2
+    G = (np.eye(n, k=1) - np.eye(n))[: n - 1] / dx                   # cells -> inner faces 0..n-2
     D = np.zeros((n, n - 1))
-    for j in range(n - 1):  # face j lies between cells j and j+1
+    for j in range(n - 1):                                           # face j lies between cells j and j+1
         D[j, j] += a[j] / w[j]
         D[j + 1, j] -= a[j] / w[j + 1]
-    mu = np.sort(-np.linalg.eigvals(D @ G).real)  # D G = Div G: mu >= 0
+    mu = np.sort(-np.linalg.eigvals(D @ G).real)                     # D G = Div G: mu >= 0
     return np.sqrt(np.maximum(mu, 0.0))
 
 
@@ -126,7 +125,7 @@ def test_flat_layer_multipliers_at_alpha_half_are_eq13_at_the_metric_operators_m
     assert res.converged and res.iterations == 0
     s = res.floquet.multipliers
     q = _discrete_wavenumbers(n, R / n, alpha)
-    assert q[0] < 1e-6  # the mass mode
+    assert q[0] < 1e-6                                                # the mass mode
     for k in (1, 2, 3, 4, 8):
         for theory in linear.multipliers(q[k], 6.0, 0.08, 2.1, 0.12, 2 * np.pi / omega):
             assert np.abs(s - theory).min() < 1e-6, (k, theory)
@@ -137,4 +136,4 @@ def test_flat_layer_multipliers_at_alpha_half_are_eq13_at_the_metric_operators_m
     f = jv(order, xs)
     zeros = [brentq(lambda x: jv(order, x), xs[i], xs[i + 1]) for i in np.flatnonzero(f[:-1] * f[1:] < 0)][:3]
     errs = [abs(_discrete_wavenumbers(m, R / m, alpha)[1:4] - np.array(zeros) / R).max() for m in (64, 128)]
-    assert errs[1] < errs[0] / 3.5  # second order: 4x per doubling
+    assert errs[1] < errs[0] / 3.5                                   # second order: 4x per doubling

@@ -6,7 +6,6 @@
   its tableau claims (measured, printed);
 * the peers' schemes are their forward-Euler stage composed by hand, bit for bit.
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -48,7 +47,6 @@ def test_the_stage_loop_evaluates_each_stage_at_its_tableau_time():
 
 # -- the reference: Heun unchanged ---------------------------------------------------------
 
-
 def _hand_written_step_to(lay, h, v, t, te, in_contact, dt_floor):
     """ReferenceLayer.step_to as written before the stage loop: Euler or Heun spelled out."""
     steps = 0
@@ -81,12 +79,12 @@ def test_reference_euler_and_heun_equal_the_hand_written_steps_bit_for_bit(geome
     params = dict(PAPER_OSCILLON, length=20.0)
     lay = ReferenceLayer(params, Effects.oscillon(geometry=geometry, boundary=boundary), n, time_order=time_order)
     x = (np.arange(n) + 0.5) * lay.dx
-    h = 1.0 + 0.6 * np.exp(-(((x - 6.0) / 2.0) ** 2))
+    h = 1.0 + 0.6 * np.exp(-((x - 6.0) / 2.0) ** 2)
     v = 0.4 * np.sin(2 * np.pi * x / 20.0)
-    h[13], v[12], v[13] = 1e-3, -6.0, 6.0  # cell 13 drains through both faces: the limiter acts
+    h[13], v[12], v[13] = 1e-3, -6.0, 6.0     # cell 13 drains through both faces: the limiter acts
     if boundary == "wall":
         v[-1] = 0.0
-    t0, te = 0.3, 0.3 + 2.5  # in contact: gamma changes within every step
+    t0, te = 0.3, 0.3 + 2.5                   # in contact: gamma changes within every step
     flux, _, rate = lay.rhs(h, v, lay.gamma(t0, True))
     out = np.maximum(flux, 0.0) + np.maximum(-np.roll(flux, 1), 0.0)
     assert np.any(out * lay.safety / rate > lay.vol * h), "the limiter never acts: the test would not see it"
@@ -100,7 +98,7 @@ def test_reference_euler_and_heun_equal_the_hand_written_steps_bit_for_bit(geome
 
 # -- the reference: measured order in dt ---------------------------------------------------
 
-SMOOTH = Effects(height_diffusion=True, fluidization=True, advection=True)  # no contact, no stiff repose
+SMOOTH = Effects(height_diffusion=True, fluidization=True, advection=True)   # no contact, no stiff repose
 SAFETIES = (0.4, 0.2, 0.1)
 
 
@@ -109,16 +107,8 @@ def _smooth_run(time_order, safety, n=16):
     x = (np.arange(n) + 0.5) / n
     h0 = 1.0 + 0.1 * np.cos(2 * np.pi * x) + 0.05 * np.sin(4 * np.pi * x)
     v0 = 0.1 * np.sin(2 * np.pi * x)
-    _, h, v, steps = run_reference(
-        pt,
-        effects=SMOOTH,
-        n_cells=n,
-        initial=(h0[None], v0[None]),
-        periods=1,
-        drive="delta",
-        safety=safety,
-        time_order=time_order,
-    )
+    _, h, v, steps = run_reference(pt, effects=SMOOTH, n_cells=n, initial=(h0[None], v0[None]), periods=1,
+                                   drive="delta", safety=safety, time_order=time_order)
     return np.concatenate([h[0], v[0]]), int(steps[0]), np.concatenate([h0, v0])
 
 
@@ -126,7 +116,7 @@ def test_each_reference_scheme_converges_in_dt_with_the_order_of_its_tableau():
     # one period of a smooth layer (delta kick, smooth effects, h near 1 so the limiter and the
     # hybrid differencing stay off); the exact solution of the same grid is SSP-RK3 at safety/8
     exact, steps_exact, start = _smooth_run(3, SAFETIES[-1] / 8)
-    assert np.max(np.abs(exact - start)) > 0.1  # the layer moved
+    assert np.max(np.abs(exact - start)) > 0.1           # the layer moved
     for order, tab in TABLEAUS.items():
         errs, steps = [], []
         for s in SAFETIES:
@@ -136,8 +126,8 @@ def test_each_reference_scheme_converges_in_dt_with_the_order_of_its_tableau():
         errs = np.array(errs)
         observed = np.log(errs[:-1] / errs[1:]) / np.log(np.array(SAFETIES[:-1]) / SAFETIES[1:])
         print(f"{tab.name}: steps {steps}, max error {errs}, observed order {observed}")
-        assert steps[-1] > 1.8 * steps[-2] > 3.2 * steps[0]  # dt halves with the safety factor
-        assert errs[-1] > 1e5 * np.finfo(float).eps  # time error, far above round-off
+        assert steps[-1] > 1.8 * steps[-2] > 3.2 * steps[0]          # dt halves with the safety factor
+        assert errs[-1] > 1e5 * np.finfo(float).eps                  # time error, far above round-off
         # the exact run's own error is ~ (1/8)^3 of RK3's smallest: a few tenths of a percent
         assert np.all(np.abs(observed - tab.order) < 0.3), (tab.name, observed)
 
@@ -152,13 +142,12 @@ def test_time_order_three_runs_in_the_reference_and_an_unknown_order_is_refused(
 
 # -- the peers -----------------------------------------------------------------------------
 
-
 def _peer_layers(dtype, m=3, n=64):
     rng = np.random.default_rng(11)
     x = np.arange(n) / n
     h = 1.0 + 0.3 * np.cos(2 * np.pi * x)[None, :] + 0.05 * rng.standard_normal((m, n))
     v = 0.3 * np.sin(2 * np.pi * x)[None, :] + 0.05 * rng.standard_normal((m, n))
-    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0  # the limiter acts in cell 10
+    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0     # the limiter acts in cell 10
     cols = {k: np.full((m, 1), val, dtype=dtype) for k, val in PAPER_OSCILLON.items()}
     return h.astype(dtype), v.astype(dtype), cols
 

@@ -4,7 +4,6 @@ FIFOs, device nodes and sockets are refused before anything opens them, with --o
 left exactly as they were; a second run on an output whose lock is held is refused with one line, exit 2.
 docs/reliability.md ("The output path") has the table.
 """
-
 import os
 import socket
 import stat
@@ -17,16 +16,9 @@ from support import one_error_line, text
 from vibsand.cli.main import main
 from vibsand.io.outpath import OutputLock, lock_path
 
-SCENE = text(
-    name="outpath",
-    periods=4,
-    model__cells=16,
-    parameters={"length": 10.0, "grid": {"v0": [0.2, 0.9]}},
-    initial=None,
-    record=None,
-    numerics={"batch_size": 1, "periods_per_launch": 4, "threads": 1},
-    verdict__last=4,
-)
+SCENE = text(name="outpath", periods=4, model__cells=16, parameters={"length": 10.0, "grid": {"v0": [0.2, 0.9]}},
+             initial=None, record=None, numerics={"batch_size": 1, "periods_per_launch": 4, "threads": 1},
+             verdict__last=4)
 
 
 @pytest.fixture
@@ -62,7 +54,7 @@ def test_a_fifo_device_node_or_socket_is_refused_and_left_untouched(kind, overwr
     try:
         before = os.lstat(out)
         args = ["run", str(scene_file), "-o", str(out), "--no-progress", *(["--overwrite"] if overwrite else [])]
-        if kind == "fifo":  # in a child with a deadline: a run that opened the FIFO would hang, not fail
+        if kind == "fifo":      # in a child with a deadline: a run that opened the FIFO would hang, not fail
             r = run_cli(*args)
             rc, err = r.returncode, r.stderr
         else:
@@ -73,7 +65,7 @@ def test_a_fifo_device_node_or_socket_is_refused_and_left_untouched(kind, overwr
         after = os.lstat(out)
         assert stat.S_IFMT(after.st_mode) == stat.S_IFMT(before.st_mode) and after.st_ino == before.st_ino
         assert after.st_rdev == before.st_rdev and after.st_mtime_ns == before.st_mtime_ns
-        assert sorted(p.name for p in tmp_path.iterdir()) == ["node", "s.toml"]  # no lock, no journal, no temp
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["node", "s.toml"]   # no lock, no journal, no temp
     finally:
         if keep is not None:
             keep.close()
@@ -90,8 +82,8 @@ def test_a_symlink_to_a_device_node_is_replaced_with_overwrite_and_the_node_is_u
     assert r.returncode == 2 and "is a symbolic link" in one_error_line(r.stderr)
     r = run_cli("run", str(scene_file), "-o", str(out), "--no-progress", "--overwrite")
     assert r.returncode == 0, r.stderr
-    assert out.is_file() and not out.is_symlink()  # the link was replaced ...
-    assert stat.S_ISCHR(os.lstat(node).st_mode) and os.lstat(node).st_rdev == os.makedev(1, 3)  # ... not its target
+    assert out.is_file() and not out.is_symlink()                         # the link was replaced ...
+    assert stat.S_ISCHR(os.lstat(node).st_mode) and os.lstat(node).st_rdev == os.makedev(1, 3)   # ... not its target
 
 
 def test_a_second_writer_is_refused_with_one_line_while_the_lock_is_held(scene_file, tmp_path, capsys):
@@ -104,14 +96,14 @@ def test_a_second_writer_is_refused_with_one_line_while_the_lock_is_held(scene_f
         assert main(["run", str(scene_file), "-o", str(out), "--no-progress", "--overwrite"]) == 2
         assert "another vibsand run" in one_error_line(capsys.readouterr().err)
         assert not out.exists()
-    assert not lock_path(out).exists()  # released and removed
+    assert not lock_path(out).exists()                                   # released and removed
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
     assert out.is_file() and not lock_path(out).exists()
 
 
 def test_a_lock_file_left_by_a_killed_run_does_not_block(scene_file, tmp_path, capsys):
     out = tmp_path / "o.h5"
-    lock_path(out).write_text("12345\n")  # no process holds it: flock locks die with their process
+    lock_path(out).write_text("12345\n")   # no process holds it: flock locks die with their process
     assert main(["run", str(scene_file), "-o", str(out), "--no-progress"]) == 0
     assert not lock_path(out).exists()
 
@@ -126,14 +118,14 @@ def test_the_lock_is_taken_again_when_its_file_was_replaced_between_open_and_loc
 
     def flock(fd, op):
         calls["n"] += 1
-        if calls["n"] == 1:  # the first holder ends right now: its lock file is removed
+        if calls["n"] == 1:               # the first holder ends right now: its lock file is removed
             os.unlink(lock_path(out))
         return real(fd, op)
 
     monkeypatch.setattr(fcntl, "flock", flock)
     lk = OutputLock(out).acquire()
     try:
-        assert calls["n"] == 2  # it noticed and locked the new file
+        assert calls["n"] == 2                                   # it noticed and locked the new file
         st, now = os.fstat(lk.fd), os.stat(lock_path(out))
         assert (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino)
     finally:
@@ -153,9 +145,8 @@ def test_a_lock_path_that_is_a_fifo_or_a_link_is_refused(scene_file, tmp_path, c
 
 
 @pytest.mark.parametrize("kind", ["file", "fifo", "symlink"])
-def test_a_journal_path_that_is_not_a_folder_is_refused_before_any_compute(
-    kind, scene_file, tmp_path, capsys, monkeypatch
-):
+def test_a_journal_path_that_is_not_a_folder_is_refused_before_any_compute(kind, scene_file, tmp_path, capsys,
+                                                                           monkeypatch):
     """Before: OUT.h5.journal as a plain file or a FIFO made every run fail after its first batch ("File
     exists"), and as a symlink the journal was written through it, into the folder it points to."""
     import vibsand.sim.solver
@@ -184,13 +175,7 @@ def test_a_non_ascii_scene_name_with_an_ascii_terminal_is_written_escaped(tmp_pa
     printing its summary (exit 1)."""
     sf = tmp_path / "s.toml"
     sf.write_text(SCENE.replace('name = "outpath"', 'name = "écoulement"'), encoding="utf-8")
-    r = subprocess.run(
-        [sys.executable, "-m", "vibsand", "run", str(sf), "--no-progress"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONIOENCODING="ascii"),
-    )
+    r = subprocess.run([sys.executable, "-m", "vibsand", "run", str(sf), "--no-progress"], capture_output=True,
+                       text=True, timeout=300, cwd=tmp_path, env=dict(os.environ, PYTHONIOENCODING="ascii"))
     assert r.returncode == 0, r.stderr
     assert "\\xe9coulement.h5" in r.stdout and (tmp_path / "écoulement.h5").is_file()

@@ -1,5 +1,4 @@
 """vibsand.sim.params: docs/model.md's parameter table is the one SPECS generates."""
-
 from __future__ import annotations
 
 import re
@@ -14,9 +13,8 @@ def test_model_md_parameter_table_is_generated_from_specs():
     text = (ROOT / "docs" / "model.md").read_text(encoding="utf-8")
     m = re.search(r"<!-- BEGIN parameter table[^>]*-->\n(.*?)\n<!-- END parameter table -->", text, re.S)
     assert m, "docs/model.md has no BEGIN/END parameter table markers"
-    assert m.group(1).strip() == markdown_table().strip(), (
+    assert m.group(1).strip() == markdown_table().strip(), \
         "docs/model.md's parameter table differs from SPECS: regenerate it with vibsand.sim.params.markdown_table()"
-    )
 
 
 def test_parameter_table_has_a_row_with_symbol_unit_and_default_for_every_spec():

@@ -5,7 +5,6 @@ peer must equal one step of the NumPy reference of the kernels' scheme (vibsand.
 round-off (for every scheme of vibsand.sim.tableau), and the PyTorch and JAX peers, where
 installed, must equal the NumPy peer.
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -34,7 +33,7 @@ def _columns(m, dtype=np.float64):
 
 def test_numpy_peer_step_equals_the_reference_scheme_to_roundoff(rng):
     h, v = _layers(rng)
-    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0  # both faces drain cell 10: the limiter acts
+    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0     # both faces drain cell 10: the limiter acts
     dx = LENGTH / N
     gam, dt = 0.7, 2e-3
     hp, vp = make_heun_step("numpy")(h, v, _columns(h.shape[0]), gam, dt, dx)
@@ -51,26 +50,20 @@ def test_numpy_peer_step_equals_the_reference_scheme_to_roundoff(rng):
         h2, v2 = ref.euler(h1, v1, f, r, dt)
         np.testing.assert_allclose(hp[k], 0.5 * (h[k] + h2), rtol=0, atol=1e-14)
         np.testing.assert_allclose(vp[k], 0.5 * (v[k] + v2), rtol=0, atol=1e-14)
-    assert np.max(np.abs(hp - h)) > 1e-4  # the step did something
+    assert np.max(np.abs(hp - h)) > 1e-4     # the step did something
     assert limited, "the limiter never acted: the test would not see a peer without it"
 
 
 @pytest.mark.parametrize("time_order", [1, 3])
 def test_numpy_peer_euler_and_rk3_steps_equal_the_reference_scheme_to_roundoff(rng, time_order):
     h, v = _layers(rng)
-    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0  # the limiter acts
+    h[:, 10], v[:, 9], v[:, 10] = 1e-3, -5.0, 5.0     # the limiter acts
     dx, gam, dt = LENGTH / N, 0.7, 2e-3
     hp, vp = make_step("numpy", time_order=time_order)(h, v, _columns(h.shape[0]), gam, dt, dx)
     ref = ReferenceLayer(dict(PAPER_OSCILLON, length=LENGTH), Effects.oscillon(), N, time_order=time_order)
     for k in range(h.shape[0]):
-        hr, vr = ssp_step(
-            ref.tableau,
-            (h[k], v[k]),
-            0.0,
-            dt,
-            lambda u, ts: ref.rhs(u[0], u[1], gam)[:2],
-            lambda u, r, dt: ref.euler(u[0], u[1], r[0], r[1], dt),
-        )
+        hr, vr = ssp_step(ref.tableau, (h[k], v[k]), 0.0, dt, lambda u, ts: ref.rhs(u[0], u[1], gam)[:2],
+                          lambda u, r, dt: ref.euler(u[0], u[1], r[0], r[1], dt))
         np.testing.assert_allclose(hp[k], hr, rtol=0, atol=1e-14)
         np.testing.assert_allclose(vp[k], vr, rtol=0, atol=1e-14)
     assert np.max(np.abs(hp - h)) > 1e-4

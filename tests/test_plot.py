@@ -1,5 +1,4 @@
 """`vibsand plot` writes the documented PNGs for a single run, a scan and a ramp."""
-
 import pytest
 from support import HD_BASE, HYSTERESIS, scene, text
 
@@ -9,13 +8,8 @@ from vibsand.scan.runner import run_scene
 from vibsand.scan.scene import parse_scene, scene_text
 from vibsand.viz.plot import plot_file
 
-PLOT = scene(
-    HD_BASE,
-    name="plotscan",
-    parameters__grid={"v0": [0.5, 1.5], "omega": [1.4, 1.6]},
-    record={"snapshots": True},
-    numerics={"periods_per_launch": 6, "threads": 1},
-)
+PLOT = scene(HD_BASE, name="plotscan", parameters__grid={"v0": [0.5, 1.5], "omega": [1.4, 1.6]},
+             record={"snapshots": True}, numerics={"periods_per_launch": 6, "threads": 1})
 SCAN = scene_text(PLOT)
 
 
@@ -57,14 +51,8 @@ def test_bad_plot_inputs_exit_2(scan, tmp_path, capsys):
 
 @pytest.mark.heavy
 def test_ramp_file_gets_the_loop_and_histograms(tmp_path):
-    ramp = text(
-        HYSTERESIS,
-        name="plotramp",
-        seeds={"repeats": 2},
-        numerics__periods_per_launch=5,
-        verdict={"last": 5},
-        ramp={"gamma_min": 2.4, "gamma_max": 3.0, "step": 0.3, "dwell": 5},
-    )
+    ramp = text(HYSTERESIS, name="plotramp", seeds={"repeats": 2}, numerics__periods_per_launch=5, verdict={"last": 5},
+                ramp={"gamma_min": 2.4, "gamma_max": 3.0, "step": 0.3, "dwell": 5})
     out = tmp_path / "ramp.h5"
     run_scene(parse_scene(ramp), out, progress=False)
     paths = plot_file(out, tmp_path / "figs")
@@ -90,7 +78,7 @@ def test_verdict_legend_lists_every_verdict_present_with_its_count():
     from vibsand.viz.plot import _verdict_handles
 
     labels = ["invalid", "flat", "oscillon", "several", "extended"]
-    handles = _verdict_handles(labels, [1, 1, 1, 4, 2])  # oscillon is a minority at its point
+    handles = _verdict_handles(labels, [1, 1, 1, 4, 2])     # oscillon is a minority at its point
     assert [h.get_label() for h in handles] == ["flat (3)", "oscillon (1)", "extended (1)"]
 
 

@@ -1,5 +1,4 @@
 """Oscillon figures: the oscillon summary, the basin fractions, and branch files marked on a map."""
-
 import h5py
 import numpy as np
 import pytest
@@ -12,34 +11,14 @@ from vibsand.viz.oscillon import basin_fractions, overlay_branches, read_branch
 from vibsand.viz.plot import plot_file
 
 # a 2 x 2 map around the radial oscillon, started from it
-MAP = text(
-    name="tiny-existence",
-    periods=10,
-    model={"geometry": "radial", "cells": 128},
-    initial={"kind": "state", "file": "radial-oscillon"},
-    record={"snapshots": True},
-    numerics={"threads": 1},
-    verdict__last=8,
-    parameters={
-        "length": 20.0,
-        "kappa": RADIAL["kappa"],
-        "eta": RADIAL["eta"],
-        "grid": {"gamma": [3.0, RADIAL["gamma"]], "B1": [RADIAL["B1"], 14.0]},
-    },
-)
+MAP = text(name="tiny-existence", periods=10, model={"geometry": "radial", "cells": 128}, initial={"kind": "state",
+           "file": "radial-oscillon"}, record={"snapshots": True}, numerics={"threads": 1}, verdict__last=8,
+           parameters={"length": 20.0, "kappa": RADIAL["kappa"], "eta": RADIAL["eta"],
+                       "grid": {"gamma": [3.0, RADIAL["gamma"]], "B1": [RADIAL["B1"], 14.0]}})
 # seeded bumps of two sizes and widths, two seeds each
-BASIN = text(
-    HD_BASE,
-    name="tiny-basin",
-    periods=6,
-    model__geometry="radial",
-    seeds={"repeats": 2},
-    parameters={"length": 10.0, "v0": 1.0, "grid": {"ic_amp": [0.0, 2.0], "ic_width": [1.0, 2.0]}},
-    initial__kind="oscillon",
-    record=None,
-    numerics={"threads": 1},
-    verdict__last=4,
-)
+BASIN = text(HD_BASE, name="tiny-basin", periods=6, model__geometry="radial", seeds={"repeats": 2},
+             parameters={"length": 10.0, "v0": 1.0, "grid": {"ic_amp": [0.0, 2.0], "ic_width": [1.0, 2.0]}},
+             initial__kind="oscillon", record=None, numerics={"threads": 1}, verdict__last=4)
 
 
 @pytest.fixture(scope="module")
@@ -92,9 +71,7 @@ def test_the_map_marks_each_fold_at_its_value_and_the_base_point(existence, tmp_
     assert overlay_branches(ax3, [br, b2], "gamma", "B1") == 4
     lines = [line for line in ax3.lines if len(line.get_xdata()) == 2]
     assert sorted((tuple(line.get_xdata()), tuple(line.get_ydata())) for line in lines) == [
-        ((3.04, 3.1), (13.668741, 13.8)),
-        ((3.71, 3.65), (13.668741, 13.8)),
-    ]
+        ((3.04, 3.1), (13.668741, 13.8)), ((3.71, 3.65), (13.668741, 13.8))]
     plt.close("all")
     paths = plot_file(existence, tmp_path / "q", branches=[tmp_path / "b.h5"])
     assert "map.png" in {p.name for p in paths}
@@ -104,11 +81,8 @@ def test_the_cli_overlays_branches_and_refuses_bad_ones_in_one_line(existence, t
     good = fake_branch(tmp_path / "g.h5")
     assert main(["plot", str(existence), "-o", str(tmp_path / "o"), "--branch", str(good), "--branch", str(good)]) == 0
     capsys.readouterr()
-    bad = [
-        fake_branch(tmp_path / "fmt.h5", fmt="other"),
-        fake_branch(tmp_path / "eta.h5", param="eta"),
-        tmp_path / "none.h5",
-    ]
+    bad = [fake_branch(tmp_path / "fmt.h5", fmt="other"), fake_branch(tmp_path / "eta.h5", param="eta"),
+           tmp_path / "none.h5"]
     for b in bad:
         assert main(["plot", str(existence), "-o", str(tmp_path / "o2"), "--branch", str(b)]) == 2
         err = capsys.readouterr().err.strip().splitlines()

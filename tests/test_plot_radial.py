@@ -1,5 +1,4 @@
 """The surface-of-revolution rendering of radial layers writes a picture of the profile."""
-
 import numpy as np
 
 from vibsand.viz.radial import radial_pair, surface_of_revolution
@@ -7,7 +6,7 @@ from vibsand.viz.radial import radial_pair, surface_of_revolution
 
 def test_surface_of_revolution_writes_a_png(tmp_path):
     r = (np.arange(64) + 0.5) * 0.25
-    h = 1.0 + 0.8 * np.exp(-((r / 1.5) ** 2)) - 0.2 * np.exp(-(((r - 4.0) / 1.0) ** 2))
+    h = 1.0 + 0.8 * np.exp(-(r / 1.5) ** 2) - 0.2 * np.exp(-((r - 4.0) / 1.0) ** 2)
     p = surface_of_revolution(r, h, tmp_path / "s.png", title="peak with a rim")
     assert (tmp_path / "s.png").stat().st_size > 5000
     p2 = radial_pair(r, h, 2.0 - h, tmp_path / "pair.png")
@@ -37,6 +36,6 @@ snapshots = true
 snapshot_every = 1
 """)
     out = tmp_path / "rad.h5"
-    assert main(["run", str(scene), "-o", str(out)]) == 0
+    assert main([ "run", str(scene), "-o", str(out)]) == 0
     assert main(["plot", str(out), "-o", str(tmp_path / "plots")]) == 0
     assert (tmp_path / "plots" / "surface.png").stat().st_size > 5000

@@ -1,5 +1,4 @@
 """Radial (axisymmetric) layers: the axis stays regular under refinement."""
-
 import numpy as np
 import pytest
 
@@ -13,7 +12,7 @@ def run_bump(n, periods=2):
     """A smooth bump on the axis, full physics, the ball drive; returns (r, h)."""
     radius = 12.0
     r = (np.arange(n) + 0.5) * radius / n
-    h0 = (1.0 + 0.4 * np.exp(-((r / 2.0) ** 2)))[None, :]
+    h0 = (1.0 + 0.4 * np.exp(-(r / 2.0) ** 2))[None, :]
     v0 = np.zeros((1, n))
     pt = ParamTable(dict(PAPER_OSCILLON, length=[radius], B1=[2.0], eta=[1.0]))
     ens = Ensemble(pt, effects=RADIAL, n_cells=n, precision="float64", ic="given", initial=(h0, v0))
@@ -63,24 +62,17 @@ def test_a_radial_oscillon_forms_and_is_localized_period_two_and_steady():
     from vibsand.sim.params import RADIAL_OSCILLON
 
     pt = ParamTable({k: np.full(1, v) for k, v in RADIAL_OSCILLON.items()})
-    ens = Ensemble(
-        pt,
-        effects=Effects.oscillon(geometry="radial", boundary="wall"),
-        n_cells=128,
-        device="cpu",
-        precision="float32",
-        seeds=np.full(1, 368),
-        ic="oscillon",
-    )
+    ens = Ensemble(pt, effects=Effects.oscillon(geometry="radial", boundary="wall"), n_cells=128, device="cpu",
+                   precision="float32", seeds=np.full(1, 368), ic="oscillon")
     grow = ens.run(125)
-    tail = ens.run(25, snapshot_every=1)  # the last launch, snapshots every period
+    tail = ens.run(25, snapshot_every=1)                               # the last launch, snapshots every period
     obs, snaps, radius = np.concatenate([grow.obs, tail.obs], axis=1), tail.snap_h, RADIAL_OSCILLON["length"]
     code, st = classify(obs[:, -20:], tail.status, radius, Thresholds(last=20), radial=True)
     assert code[0] == OSCILLON, st
     last = obs[0, -10:]
-    assert np.all(last[:, OBS["extent"]] < 0.35 * radius)  # localized
-    assert np.all(last[:, OBS["d2"]] < 1e-3 * last[:, OBS["d1"]])  # period 2, steady
+    assert np.all(last[:, OBS["extent"]] < 0.35 * radius)              # localized
+    assert np.all(last[:, OBS["d2"]] < 1e-3 * last[:, OBS["d1"]])      # period 2, steady
     peak, crater = sorted(snaps[0, -2:, 0])[::-1]
-    assert peak > 1.3 and crater < 0.7  # the two phases at the axis
+    assert peak > 1.3 and crater < 0.7                                 # the two phases at the axis
     mean = snaps[0, -2:].mean(axis=0)
-    assert mean[:10].mean() < mean[-30:].mean() - 0.05  # lower inside, as the paper says
+    assert mean[:10].mean() < mean[-30:].mean() - 0.05                 # lower inside, as the paper says

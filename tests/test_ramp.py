@@ -1,7 +1,6 @@
 """Ramps: the level bookkeeping, onset/decay, seed statistics, and the noise re-injected at
 every level (ramp.reinject_noise) so that the onset does not depend on how far the initial
 noise has decayed."""
-
 import h5py
 import numpy as np
 import pytest
@@ -14,18 +13,11 @@ from vibsand.scan.runner import run_group, run_scene
 from vibsand.scan.scene import parse_scene, scene_text
 
 # the ball drive below onset: every level must decay back to the noise
-RAMP = scene(
-    name="stable-ramp",
-    periods=None,
-    model__drive="ball",
-    initial={"kind": "flat"},
-    seeds={"repeats": 2},
-    parameters={"omega": 1.6, "D1": 0.37, "D2": 0.37, "B0": 0.45, "length": 20.0, "grid": {"noise": [0.004, 0.01]}},
-    record=None,
-    verdict__last=6,
-    ramp={"gamma_min": 1.6, "gamma_max": 2.0, "step": 0.2, "dwell": 12, "down": False},
-    numerics={"precision": "float64", "periods_per_launch": 6, "threads": 1},
-)
+RAMP = scene(name="stable-ramp", periods=None, model__drive="ball", initial={"kind": "flat"}, seeds={"repeats": 2},
+             parameters={"omega": 1.6, "D1": 0.37, "D2": 0.37, "B0": 0.45, "length": 20.0,
+                         "grid": {"noise": [0.004, 0.01]}}, record=None, verdict__last=6,
+             ramp={"gamma_min": 1.6, "gamma_max": 2.0, "step": 0.2, "dwell": 12, "down": False},
+             numerics={"precision": "float64", "periods_per_launch": 6, "threads": 1})
 STABLE = scene_text(RAMP)
 
 
@@ -53,7 +45,8 @@ def test_every_level_starts_from_the_seeded_noise_again(tmp_path):
     """Below onset the noise decays within a level; with re-injection the first sample of
     every level is back at the noise's level (per member amplitude), without it it is not."""
     amp, noise, starts = _level_start_amp(STABLE, tmp_path, "on")
-    off, _, _ = _level_start_amp(scene_text(scene(RAMP, ramp__reinject_noise=False)), tmp_path, "off")
+    off, _, _ = _level_start_amp(scene_text(scene(RAMP, ramp__reinject_noise=False)), tmp_path,
+                                 "off")
     assert starts.size == 3
     for lev in (1, 2):
         k = starts[lev]
@@ -86,14 +79,10 @@ def test_reinjection_is_deterministic_and_batch_invariant(tmp_path):
 def test_onset_and_decay_from_flat_flags():
     g = (2.0, 2.5, 3.0, 2.5, 2.0)
     d = (1, 1, 1, -1, -1)
-    flat = np.array(
-        [
-            [1, 0, 0, 0, 1],  # onset 2.5, decay 2.0
-            [1, 1, 0, 0, 0],  # onset 3.0, no decay
-            [1, 1, 1, 1, 1],
-        ],  # never
-        dtype=bool,
-    )
+    flat = np.array([[1, 0, 0, 0, 1],    # onset 2.5, decay 2.0
+                     [1, 1, 0, 0, 0],    # onset 3.0, no decay
+                     [1, 1, 1, 1, 1]],   # never
+                    dtype=bool)
     on, de = onset_decay(flat, g, d)
     np.testing.assert_array_equal(on, [2.5, 3.0, np.nan])
     np.testing.assert_array_equal(de, [2.0, np.nan, np.nan])

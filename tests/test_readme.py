@@ -1,5 +1,4 @@
 """The README's commands are what CI runs, and the README stays a short page about the software."""
-
 from __future__ import annotations
 
 import re
@@ -24,9 +23,8 @@ def test_ci_runs_exactly_the_readme_commands():
 
 def test_readme_commands_install_test_extra_then_run_and_plot_the_default_scene_then_test():
     install_run_plot, test = readme_commands()
-    assert install_run_plot == (
-        'python3 -m pip install -e ".[test]" && vibsand run -o vibsand-default.h5 && vibsand plot vibsand-default.h5'
-    )
+    assert install_run_plot == ('python3 -m pip install -e ".[test]" && vibsand run -o vibsand-default.h5 '
+                                "&& vibsand plot vibsand-default.h5")
     assert test == "python3 -m pytest -q"
 
 

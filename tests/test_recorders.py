@@ -1,5 +1,4 @@
 """Ensemble.run's recorders (vibsand.sim.recorders): called after every launch window, they get the bits run returns."""
-
 import numpy as np
 import pytest
 
@@ -10,22 +9,15 @@ from vibsand.sim.solver import Effects, Ensemble
 
 
 def _mk():
-    pt = ParamTable(
-        dict(
-            PAPER_OSCILLON,
-            gamma=np.array([2.4, 2.6]),
-            length=np.full(2, 20.0),
-            ic_amp=np.full(2, 1.0),
-            noise=np.full(2, 0.01),
-        )
-    )
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=np.array([2.4, 2.6]), length=np.full(2, 20.0), ic_amp=np.full(2, 1.0),
+                         noise=np.full(2, 0.01)))
     return Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon")
 
 
 def test_run_returns_what_its_window_recorder_holds_and_recorders_change_no_bit():
     win = WindowRecorder()
     a = _mk().run(7, periods_per_launch=3, snapshot_every=2, recorders=[win])
-    b = _mk().run(7, periods_per_launch=3, snapshot_every=2)  # without recorders: the same bits
+    b = _mk().run(7, periods_per_launch=3, snapshot_every=2)   # without recorders: the same bits
     assert a.obs.tobytes() == b.obs.tobytes() and a.snap_h.tobytes() == b.snap_h.tobytes()
     w = win.window()
     assert np.array_equal(w.periods, np.arange(7)) and w.obs.tobytes() == a.obs.tobytes()
@@ -52,7 +44,7 @@ def test_a_custom_recorder_sees_every_window_with_the_ensemble_at_its_end():
     assert [p.tolist() for _, p, _, _ in r.rows] == [[0, 1, 2], [3, 4, 5], [6]]
     assert np.array_equal(sum(s for *_, s in r.rows), a.steps)
     assert r.rows[-1][2].tobytes() == e.state()[0].tobytes()
-    by_hand = _mk()  # the state after the second window: as after advance(3) twice
+    by_hand = _mk()                         # the state after the second window: as after advance(3) twice
     by_hand.advance(3)
     by_hand.advance(3)
     assert r.rows[1][2].tobytes() == by_hand.state()[0].tobytes()

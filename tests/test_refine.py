@@ -1,7 +1,6 @@
 """Adaptive refinement ([refine]): new members only where neighbouring verdicts differ, the
 boundary estimate converges to the tolerance, the file grows resumably, and on a real
 simulated onset the boundary sits where linear theory puts it."""
-
 import copy
 
 import h5py
@@ -80,11 +79,11 @@ def test_the_boundary_estimate_converges_to_the_tolerance():
         cr = crossings(lat, ctx[sel], K[sel], lab[sel], axis=0)
         om = lat.value(1, cr["coords"][:, 1])
         err = np.abs(cr["value"] - curve(om))
-        assert (err <= cr["half_gap"] + 1e-12).all()  # every estimate brackets the truth
+        assert (err <= cr["half_gap"] + 1e-12).all()   # every estimate brackets the truth
         errs.append(err.max())
         gaps.append(cr["half_gap"].max())
     # the bracket halves every round until the finest level, and ends inside the tolerance
-    for a, b in zip(gaps[: lat.levels[0]], gaps[1 : lat.levels[0] + 1]):
+    for a, b in zip(gaps[:lat.levels[0]], gaps[1:lat.levels[0] + 1]):
         assert b <= 0.5 * a + 1e-12
     assert gaps[-1] <= tol[0] / 2 and errs[-1] <= tol[0] / 2
     # every crossing line at the finest omega spacing is present along the whole curve
@@ -97,7 +96,7 @@ def test_refinement_stops_when_resolved_and_uses_at_most_the_tolerances_levels()
     lat, ctx, K, rnd, lab, history = synthetic(tol=(0.05, 0.1))
     assert lat.levels == (2, 2)
     assert lat.spacing(0, 2) <= 0.05 * (1 + 1e-9) and lat.spacing(1, 2) <= 0.1 * (1 + 1e-9)
-    assert history[-1][1].shape[0] == 0  # the last round found nothing new to add
+    assert history[-1][1].shape[0] == 0   # the last round found nothing new to add
 
 
 def test_point_labels_majority_and_region():
@@ -154,21 +153,18 @@ def test_refine_scene_parses_with_defaults():
     assert sc.refine.region == ("extended",)
 
 
-@pytest.mark.parametrize(
-    "patch,field",
-    [
-        ({"tolerance": None}, "refine.tolerance"),
-        ({"tolerance": 0.0}, "refine.tolerance"),
-        ({"tolerance": {"v0": 0.1}}, "refine.tolerance.omega"),
-        ({"parameters": ["gamma"]}, "refine.parameters[0]"),
-        ({"parameters": []}, "refine.parameters"),
-        ({"parameters": ["v0", "v0"]}, "refine.parameters[1]"),
-        ({"rounds": 0}, "refine.rounds"),
-        ({"region": ["blob"]}, "refine.region[0]"),
-        ({"region": "some"}, "refine.region"),
-        ({"steps": 3}, "refine.steps"),
-    ],
-)
+@pytest.mark.parametrize("patch,field", [
+    ({"tolerance": None}, "refine.tolerance"),
+    ({"tolerance": 0.0}, "refine.tolerance"),
+    ({"tolerance": {"v0": 0.1}}, "refine.tolerance.omega"),
+    ({"parameters": ["gamma"]}, "refine.parameters[0]"),
+    ({"parameters": []}, "refine.parameters"),
+    ({"parameters": ["v0", "v0"]}, "refine.parameters[1]"),
+    ({"rounds": 0}, "refine.rounds"),
+    ({"region": ["blob"]}, "refine.region[0]"),
+    ({"region": "some"}, "refine.region"),
+    ({"steps": 3}, "refine.steps"),
+])
 def test_bad_refine_tables_name_the_field(patch, field):
     d = scene_dict()
     for k, v in patch.items():
@@ -241,8 +237,8 @@ def test_the_refined_boundary_sits_at_the_linear_onset(refined):
     q = 2 * np.pi * np.arange(1, 32) / 20.0
     vc = np.array([neutral_v0(q, 0.45, 0.37, 0.37, 2 * np.pi / w).min() for w in om])
     ratio = v0 / vc
-    assert set(v[ratio < 1.0]) == {1}  # flat
-    assert set(v[ratio > 1.15]) == {4}  # extended
+    assert set(v[ratio < 1.0]) == {1}            # flat
+    assert set(v[ratio > 1.15]) == {4}           # extended
     # the refinement spent its members at the threshold
     assert np.mean(np.abs(ratio[12:] - 1.08) < 0.15) > 0.6
 
@@ -281,7 +277,7 @@ def test_a_crash_inside_an_append_is_rolled_back(refined, tmp_path, monkeypatch)
     monkeypatch.setattr(store_mod.Store, "set_refine", dies)
     with pytest.raises(StoreError):
         run_scene(parse_scene(SCENE), out, progress=False)
-    with h5py.File(out, "r") as f:  # the rows were resized in, but n_members was not committed
+    with h5py.File(out, "r") as f:   # the rows were resized in, but n_members was not committed
         assert f["obs"].shape[0] > f.attrs["n_members"]
     monkeypatch.setattr(store_mod.Store, "set_refine", orig)
     s = run_scene(parse_scene(SCENE), out, progress=False)
@@ -314,7 +310,6 @@ def test_seed_modes_and_repeats_in_new_rounds(tmp_path):
 
 def tomllib_dumps(d) -> str:
     """A tiny TOML writer for the nested tables of these tests."""
-
     def val(x):
         if isinstance(x, bool):
             return "true" if x else "false"
@@ -360,7 +355,7 @@ def test_a_refined_file_that_no_longer_opens_is_rebuilt_from_its_journal(refined
     sc = parse_scene(SCENE)
     s = run_scene(sc, out, progress=False, max_batches=4)
     with h5py.File(out, "r") as f:
-        assert int(f["members/round"][...].max()) >= 1  # the run reached a refinement round
+        assert int(f["members/round"][...].max()) >= 1    # the run reached a refinement round
     data = out.read_bytes()
     out.write_bytes(data[: len(data) // 2])
     s = run_scene(sc, out, progress=False)

@@ -5,7 +5,6 @@ the theory computed directly, the experiment, the ramp's own results and the ver
 classifier's thresholds. The oscillon checks assert that the verdict and the printed numbers
 agree with each other, whatever the verdict is; they do not assume an oscillon forms.
 """
-
 from __future__ import annotations
 
 import json
@@ -99,17 +98,15 @@ def test_fig4_loop_onset_above_decay(quick):
     decay = np.array([np.nan if x is None else x for x in d["decay"]])
     assert d["seeds"] == onset.size >= 2
     assert np.isfinite(onset).all() and np.isfinite(decay).all()
-    assert (onset > decay).all()  # a loop: the waves persist below their onset
+    assert (onset > decay).all()                      # a loop: the waves persist below their onset
     assert d["width_mean"] == pytest.approx(float(np.mean(onset - decay)))
     assert d["width_mean"] > 0.1
     # the flat layer cannot lose stability far below its linear onset, and the waves die
     # out above the onset of fully fluidized waves
-    lin_flat = linear.critical(
-        B=HYSTERESIS["B0"], D1=HYSTERESIS["D1"], D2=HYSTERESIS["D2"] * 1.5, omega=HYSTERESIS["omega"]
-    ).Gamma_c
-    lin_fluid = linear.critical(
-        B=HYSTERESIS["B0"], D1=HYSTERESIS["D1"], D2=HYSTERESIS["D2"], omega=HYSTERESIS["omega"]
-    ).Gamma_c
+    lin_flat = linear.critical(B=HYSTERESIS["B0"], D1=HYSTERESIS["D1"], D2=HYSTERESIS["D2"] * 1.5,
+                               omega=HYSTERESIS["omega"]).Gamma_c
+    lin_fluid = linear.critical(B=HYSTERESIS["B0"], D1=HYSTERESIS["D1"], D2=HYSTERESIS["D2"],
+                                omega=HYSTERESIS["omega"]).Gamma_c
     assert d["linear_onset_flat"] == pytest.approx(lin_flat) and d["linear_onset_fluidized"] == pytest.approx(lin_fluid)
     assert d["onset_mean"] > lin_flat - 0.1
     assert d["decay_mean"] > lin_fluid - 0.1
@@ -153,7 +150,7 @@ def _consistent(r, thr):
 def test_oscillon_verdict_and_printed_numbers_agree(quick, geometry):
     r = quick["data"]["oscillon"][geometry]
     thr = r["thresholds"]
-    assert thr == Thresholds().as_dict()  # the classifier's defaults, nothing tuned
+    assert thr == Thresholds().as_dict()          # the classifier's defaults, nothing tuned
     assert _consistent(r, thr)
     assert r["oscillon_formed"] == (r["verdict"] == "oscillon")
     text = quick["text"]

@@ -1,5 +1,4 @@
 """The run driver: batches, groups, threads, resume bit for bit, kill-and-resume, verdicts and ramps."""
-
 import json
 import os
 import signal
@@ -17,17 +16,9 @@ from vibsand.scan.scene import parse_scene, scene_text
 from vibsand.scan.verdict import EXTENDED, FLAT, INVALID, Thresholds, classify
 
 # the last row's time step collapses at once: frozen, invalid
-SCAN_D = scene(
-    HD_BASE,
-    name="scan",
-    periods=30,
-    seeds={"repeats": 2},
-    verdict__last=10,
-    record__snapshot_every=3,
-    parameters__table={"v0": [0.5, 1.5, 1.5], "B0": [0.1, 0.1, 1e14]},
-    parameters__grid={"cells": [32, 40]},
-    numerics={"batch_size": 3, "periods_per_launch": 10, "threads": 1},
-)
+SCAN_D = scene(HD_BASE, name="scan", periods=30, seeds={"repeats": 2}, verdict__last=10, record__snapshot_every=3,
+               parameters__table={"v0": [0.5, 1.5, 1.5], "B0": [0.1, 0.1, 1e14]}, parameters__grid={"cells": [32, 40]},
+               numerics={"batch_size": 3, "periods_per_launch": 10, "threads": 1})
 SCAN = scene_text(SCAN_D)
 
 
@@ -65,7 +56,7 @@ def test_reference_run_has_every_member_done_with_a_verdict(reference):
         v0 = f["members/params/v0"][...]
         bad = f["members/params/B0"][...] > 1
         assert set(v[v0 == 0.5]) == {FLAT}
-        assert set(v[(v0 == 1.5) & ~bad]) == {EXTENDED}  # an extended period-2 pattern
+        assert set(v[(v0 == 1.5) & ~bad]) == {EXTENDED}      # an extended period-2 pattern
         assert set(v[bad]) == {INVALID}
         st = f["members/status"][...]
         assert (st[bad] == 3).all() and (st[~bad] == 0).all()
@@ -90,7 +81,8 @@ def test_reference_run_has_every_member_done_with_a_verdict(reference):
 def test_stored_verdicts_are_the_classifier_of_the_stored_observables(reference):
     with h5py.File(reference, "r") as f:
         obs = f["obs"][:, -10:, :]
-        code, _ = classify(obs, f["members/status"][...], f["members/params/length"][...], Thresholds(last=10))
+        code, _ = classify(obs, f["members/status"][...], f["members/params/length"][...],
+                           Thresholds(last=10))
         np.testing.assert_array_equal(code, f["members/verdict"][...])
 
 
@@ -213,14 +205,8 @@ def test_kill_with_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     assert_same(ref, out)
 
 
-RAMP = text(
-    HYSTERESIS,
-    name="tiny-hysteresis",
-    model__cells=48,
-    numerics__periods_per_launch=15,
-    verdict={"last": 20},
-    ramp={"gamma_min": 2.2, "gamma_max": 3.2, "step": 0.1, "dwell": 30},
-)
+RAMP = text(HYSTERESIS, name="tiny-hysteresis", model__cells=48, numerics__periods_per_launch=15, verdict={"last": 20},
+            ramp={"gamma_min": 2.2, "gamma_max": 3.2, "step": 0.1, "dwell": 30})
 
 
 def test_tiny_hysteresis_ramp_has_onset_above_decay(tmp_path):
@@ -244,17 +230,10 @@ def test_tiny_hysteresis_ramp_has_onset_above_decay(tmp_path):
 # --------------------------------------------------------------------------- kind = "state"
 def state_run(file: str, **over) -> str:
     """Two grids and two noise levels started from member 0 of the state `file`."""
-    return text(
-        name="from-state",
-        periods=6,
-        model={"geometry": "radial", "cells": 128},
-        record=None,
-        parameters={**RADIAL, "length": 20.0, "grid": {"cells": [96, 128], "noise": [0.0, 0.01]}},
-        initial={"kind": "state", "file": file, "member": 0},
-        numerics={"periods_per_launch": 4, "threads": 1},
-        verdict__last=4,
-        **over,
-    )
+    return text(name="from-state", periods=6, model={"geometry": "radial", "cells": 128}, record=None,
+                parameters={**RADIAL, "length": 20.0, "grid": {"cells": [96, 128], "noise": [0.0, 0.01]}},
+                initial={"kind": "state", "file": file, "member": 0}, numerics={"periods_per_launch": 4, "threads": 1},
+                verdict__last=4, **over)
 
 
 def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_for_bit(tmp_path):
@@ -270,14 +249,9 @@ def test_a_state_seeded_scene_equals_an_ensemble_run_from_the_given_state_bit_fo
         for i in range(sc.size):
             n = int(sc.members.structural["cells"][i])
             h0, v0 = remap(st.h, st.v, length=20.0, geometry="radial", cells=n)
-            ens = Ensemble(
-                ParamTable({k: sc.members.params[k][i : i + 1] for k in SPECS}),
-                effects=Effects.oscillon(geometry="radial", boundary="wall"),
-                n_cells=n,
-                seeds=sc.members.seeds[i : i + 1],
-                ic="given",
-                initial=(h0[None], v0[None]),
-            )
+            ens = Ensemble(ParamTable({k: sc.members.params[k][i:i + 1] for k in SPECS}),
+                           effects=Effects.oscillon(geometry="radial", boundary="wall"), n_cells=n,
+                           seeds=sc.members.seeds[i:i + 1], ic="given", initial=(h0[None], v0[None]))
             obs = np.concatenate([ens.advance(k).obs for k in (4, 2)], axis=1)
             h, v = ens.state()
             assert f["obs"][i].tobytes() == obs[0].tobytes()
@@ -326,31 +300,15 @@ def test_select_nearest_starts_each_member_from_the_stored_state_nearest_its_par
     eff = Effects.oscillon(geometry="radial", boundary="wall")
     orbs = [Orbit({**RADIAL_OSCILLON, "gamma": g, "length": 20.0}, eff, 32) for g in (2.9, 3.0, 3.1)]
     r = (np.arange(32) + 0.5) * 20.0 / 32
-    U = np.array([o.pack(1 + a * np.exp(-(r**2) / 8), np.zeros(32)) for o, a in zip(orbs, (0.1, 0.2, 0.3))])
+    U = np.array([o.pack(1 + a * np.exp(-r ** 2 / 8), np.zeros(32)) for o, a in zip(orbs, (0.1, 0.2, 0.3))])
     src = tmp_path / "three.h5"
-    write_states(
-        src,
-        fmt="vibsand-branch",
-        orbits=orbs,
-        U=U,
-        t=0.0,
-        verdicts=["oscillon"] * 3,
-        extra=lambda f: f.create_dataset("stable", data=np.ones(3, dtype=np.uint8)),
-    )
-    txt = text(
-        name="nearest",
-        periods=4,
-        model={"geometry": "radial", "cells": 32},
-        record=None,
-        parameters={
-            **{k: v for k, v in RADIAL.items() if k != "gamma"},
-            "length": 20.0,
-            "grid": {"gamma": [2.92, 3.04, 3.3]},
-        },
-        initial={"kind": "state", "file": str(src), "select": "nearest"},
-        numerics={"periods_per_launch": 4, "threads": 1},
-        verdict__last=4,
-    )
+    write_states(src, fmt="vibsand-branch", orbits=orbs, U=U, t=0.0, verdicts=["oscillon"] * 3,
+                 extra=lambda f: f.create_dataset("stable", data=np.ones(3, dtype=np.uint8)))
+    txt = text(name="nearest", periods=4, model={"geometry": "radial", "cells": 32}, record=None,
+               parameters={**{k: v for k, v in RADIAL.items() if k != "gamma"}, "length": 20.0,
+                           "grid": {"gamma": [2.92, 3.04, 3.3]}},
+               initial={"kind": "state", "file": str(src), "select": "nearest"},
+               numerics={"periods_per_launch": 4, "threads": 1}, verdict__last=4)
     sc = parse_scene(txt)
     h, v = state_initial(sc, np.arange(3), 32, "wall")
     order = np.argsort(sc.members.params["gamma"])
@@ -375,23 +333,14 @@ def test_select_nearest_over_a_file_of_one_state_starts_every_member_from_it(tmp
     eff = Effects.oscillon(geometry="radial", boundary="wall")
     orb = Orbit({**RADIAL_OSCILLON, "gamma": 3.0, "length": 20.0}, eff, 32)
     r = (np.arange(32) + 0.5) * 20.0 / 32
-    U = orb.pack(1 + 0.2 * np.exp(-(r**2) / 8), np.zeros(32))[None]
+    U = orb.pack(1 + 0.2 * np.exp(-r ** 2 / 8), np.zeros(32))[None]
     src = tmp_path / "one.h5"
     write_states(src, fmt="vibsand-states", orbits=[orb], U=U, t=0.0, verdicts=["not run"])
-    txt = text(
-        name="one",
-        periods=4,
-        model={"geometry": "radial", "cells": 32},
-        record=None,
-        parameters={
-            **{k: v for k, v in RADIAL.items() if k != "gamma"},
-            "length": 20.0,
-            "grid": {"gamma": [2.92, 3.04]},
-        },
-        initial={"kind": "state", "file": str(src), "select": "nearest"},
-        numerics={"periods_per_launch": 4, "threads": 1},
-        verdict__last=4,
-    )
+    txt = text(name="one", periods=4, model={"geometry": "radial", "cells": 32}, record=None,
+               parameters={**{k: v for k, v in RADIAL.items() if k != "gamma"}, "length": 20.0,
+                           "grid": {"gamma": [2.92, 3.04]}},
+               initial={"kind": "state", "file": str(src), "select": "nearest"},
+               numerics={"periods_per_launch": 4, "threads": 1}, verdict__last=4)
     sc = parse_scene(txt)
     h, _ = state_initial(sc, np.arange(2), 32, "wall")
     assert all(np.array_equal(row, U[0, :32]) for row in h)
@@ -414,31 +363,26 @@ def test_a_state_stored_at_mid_flight_is_carried_to_the_scene_s_phase_under_each
     orb = Orbit(st.params, st.effects, st.cells, periods=2, drive=st.drive)
     um, om = orb.shift(orb.pack(st.h, st.v)[None], 0.5)
     src = tmp_path / "mid.h5"
-    write_states(
-        src, fmt="vibsand-states", orbits=[om], U=um, t=1.5 * 2 * np.pi / st.params["omega"], verdicts=["not run"]
-    )
+    write_states(src, fmt="vibsand-states", orbits=[om], U=um, t=1.5 * 2 * np.pi / st.params["omega"],
+                 verdicts=["not run"])
     mid = load_state(str(src))
     assert mid.phase == 0.5
     gammas = [st.params["gamma"], 3.2]
-    txt = text(
-        name="mid",
-        periods=4,
-        model={"geometry": "radial", "boundary": "wall", "cells": st.cells, "effects": "all", "drive": "ball"},
-        record=None,
-        parameters={**{k: v for k, v in RADIAL.items() if k != "gamma"}, "length": 20.0, "grid": {"gamma": gammas}},
-        initial={"kind": "state", "file": str(src), "member": 0, "noise": 0.0},
-        numerics={"periods_per_launch": 4, "threads": 1, "precision": "float64"},
-        verdict__last=4,
-    )
+    txt = text(name="mid", periods=4, model={"geometry": "radial", "boundary": "wall", "cells": st.cells,
+                                             "effects": "all", "drive": "ball"},
+               record=None, parameters={**{k: v for k, v in RADIAL.items() if k != "gamma"}, "length": 20.0,
+                                        "grid": {"gamma": gammas}},
+               initial={"kind": "state", "file": str(src), "member": 0, "noise": 0.0},
+               numerics={"periods_per_launch": 4, "threads": 1, "precision": "float64"}, verdict__last=4)
     sc = parse_scene(txt)
     h, v = state_initial(sc, np.arange(2), st.cells, "wall", effects=st.effects, drive="ball")
     g = sc.members.params["gamma"]
     own = int(np.argmin(np.abs(g - st.params["gamma"])))
-    p1, _, _ = orb.flow(orb.pack(st.h, st.v)[None], periods=1)  # a period-2 orbit: half of it on
+    p1, _, _ = orb.flow(orb.pack(st.h, st.v)[None], periods=1)    # a period-2 orbit: half of it on
     h1, v1 = orb.unpack(p1)
-    np.testing.assert_allclose(h[own], h1[0], rtol=0, atol=1e-7)  # measured 6.4e-9 (the window cut at 0.5)
+    np.testing.assert_allclose(h[own], h1[0], rtol=0, atol=1e-7)    # measured 6.4e-9 (the window cut at 0.5)
     np.testing.assert_allclose(v[own], v1[0], rtol=0, atol=1e-7)
-    assert np.abs(mid.h - h1[0]).max() > 1e-2  # without the carry the member would start far off
+    assert np.abs(mid.h - h1[0]).max() > 1e-2          # without the carry the member would start far off
     other = 1 - own
     there, _ = om.with_param("gamma", float(g[other])).shift(um, 0.0)
     hs, vs = orb.unpack(there)

@@ -1,6 +1,5 @@
 """Scene parsing: built-in scenes are valid, and every bad field is refused with its dotted name
 before anything runs (a property test throws malformed and extreme scenes at the parser)."""
-
 import copy
 import datetime
 import math
@@ -14,14 +13,8 @@ from support import HD_BASE, scene
 from vibsand.errors import InputError
 from vibsand.scan.scene import Scene, builtin_names, load_scene, parse_scene, scene_from_dict, scene_text
 
-TINY_D = scene(
-    HD_BASE,
-    name="tiny",
-    periods=20,
-    parameters__grid={"v0": [0.5, 1.5]},
-    numerics={"batch_size": 1, "periods_per_launch": 10},
-    verdict__last=10,
-)
+TINY_D = scene(HD_BASE, name="tiny", periods=20, parameters__grid={"v0": [0.5, 1.5]},
+               numerics={"batch_size": 1, "periods_per_launch": 10}, verdict__last=10)
 TINY = scene_text(TINY_D)
 
 
@@ -41,24 +34,9 @@ def test_paper_fig5_has_the_papers_parameters():
     sc = load_scene("paper-fig5")
     p = {k: v[0] for k, v in sc.members.params.items()}
     assert (p["gamma"], p["omega"], p["D1"], p["D2"], p["B0"], p["B1"], p["kappa"], p["eta"], p["v_f"]) == (
-        2.5,
-        1.6,
-        0.376,
-        0.08,
-        0.1,
-        19.0,
-        0.2,
-        6.0,
-        0.4,
-    )
-    assert sc.members.structural["effects"][0] == (
-        "height_diffusion",
-        "repose",
-        "fluidization",
-        "saturation",
-        "contact",
-        "advection",
-    )
+        2.5, 1.6, 0.376, 0.08, 0.1, 19.0, 0.2, 6.0, 0.4)
+    assert sc.members.structural["effects"][0] == ("height_diffusion", "repose", "fluidization", "saturation",
+                                                  "contact", "advection")
     assert sc.members.structural["ic_kind"][0] == "oscillon"
     assert sc.periods == 200 and sc.record.snapshots and sc.record.snapshot_every == 1
 
@@ -97,44 +75,41 @@ def test_verdict_last_defaults_to_the_run_length_when_short():
     assert scene_from_dict(d).verdict.last == 20
 
 
-@pytest.mark.parametrize(
-    "patch,field",
-    [
-        ({"parameters__grid__v0": [0.5, 1.0, -2.0]}, "parameters.grid.v0[2]"),
-        ({"parameters__gamma": 9.5}, "parameters.gamma"),
-        ({"parameters__D1": 0.0}, "parameters.D1"),
-        ({"parameters__D2": -1.0}, "parameters.D2"),
-        ({"parameters__bogus": 1.0}, "parameters.bogus"),
-        ({"model__cells": 4}, "model.cells"),
-        ({"model__cells": 32.5}, "model.cells"),
-        ({"model__cells": "32"}, "model.cells"),
-        ({"model__effects": ["repose", "repose"]}, "model.effects[1]"),
-        ({"model__effects": ["contact"]}, "model.effects"),  # delta drive has no contact
-        ({"model__geometry": "radial", "model__boundary": "periodic"}, "model.boundary"),
-        ({"model__geometry": "spherical"}, "model.geometry"),
-        ({"model__colour": "red"}, "model.colour"),
-        ({"periods": 0}, "periods"),
-        ({"periods": True}, "periods"),
-        ({"record__strobe_phase": 1.0}, "record.strobe_phase"),
-        ({"record__snapshot_every": 50}, "record.snapshot_every"),
-        ({"record__snapshots": "yes"}, "record.snapshots"),
-        ({"numerics__safety": 0.0}, "numerics.safety"),
-        ({"numerics__precision": "float16"}, "numerics.precision"),
-        ({"numerics__device": "tpu"}, "numerics.device"),
-        ({"numerics__batch_size": 0}, "numerics.batch_size"),
-        ({"numerics__kernel": "gpu"}, "numerics.kernel"),
-        ({"verdict__last": 21}, "verdict.last"),
-        ({"verdict__flat_amp": -1.0}, "verdict.flat_amp"),
-        ({"verdict__extent_fraction": 1.5}, "verdict.extent_fraction"),
-        ({"verdict__whatever": 1}, "verdict.whatever"),
-        ({"initial__kind": "gaussian"}, "initial.kind"),
-        ({"initial__noise": 1.0}, "initial.noise"),
-        ({"initial__v0": 1.0}, "initial.v0"),
-        ({"seeds__repeats": 0}, "seeds.repeats"),
-        ({"extra": 1}, "extra"),
-        ({"name": ""}, "name"),
-    ],
-)
+@pytest.mark.parametrize("patch,field", [
+    ({"parameters__grid__v0": [0.5, 1.0, -2.0]}, "parameters.grid.v0[2]"),
+    ({"parameters__gamma": 9.5}, "parameters.gamma"),
+    ({"parameters__D1": 0.0}, "parameters.D1"),
+    ({"parameters__D2": -1.0}, "parameters.D2"),
+    ({"parameters__bogus": 1.0}, "parameters.bogus"),
+    ({"model__cells": 4}, "model.cells"),
+    ({"model__cells": 32.5}, "model.cells"),
+    ({"model__cells": "32"}, "model.cells"),
+    ({"model__effects": ["repose", "repose"]}, "model.effects[1]"),
+    ({"model__effects": ["contact"]}, "model.effects"),          # delta drive has no contact
+    ({"model__geometry": "radial", "model__boundary": "periodic"}, "model.boundary"),
+    ({"model__geometry": "spherical"}, "model.geometry"),
+    ({"model__colour": "red"}, "model.colour"),
+    ({"periods": 0}, "periods"),
+    ({"periods": True}, "periods"),
+    ({"record__strobe_phase": 1.0}, "record.strobe_phase"),
+    ({"record__snapshot_every": 50}, "record.snapshot_every"),
+    ({"record__snapshots": "yes"}, "record.snapshots"),
+    ({"numerics__safety": 0.0}, "numerics.safety"),
+    ({"numerics__precision": "float16"}, "numerics.precision"),
+    ({"numerics__device": "tpu"}, "numerics.device"),
+    ({"numerics__batch_size": 0}, "numerics.batch_size"),
+    ({"numerics__kernel": "gpu"}, "numerics.kernel"),
+    ({"verdict__last": 21}, "verdict.last"),
+    ({"verdict__flat_amp": -1.0}, "verdict.flat_amp"),
+    ({"verdict__extent_fraction": 1.5}, "verdict.extent_fraction"),
+    ({"verdict__whatever": 1}, "verdict.whatever"),
+    ({"initial__kind": "gaussian"}, "initial.kind"),
+    ({"initial__noise": 1.0}, "initial.noise"),
+    ({"initial__v0": 1.0}, "initial.v0"),
+    ({"seeds__repeats": 0}, "seeds.repeats"),
+    ({"extra": 1}, "extra"),
+    ({"name": ""}, "name"),
+])
 def test_bad_fields_are_named(patch, field):
     with pytest.raises(InputError) as e:
         scene_from_dict(tiny(**patch))
@@ -180,14 +155,8 @@ def test_continuous_ramp_levels():
     d["model"]["drive"] = "ball"
     del d["parameters"]["grid"]
     del d["periods"]
-    d["ramp"] = {
-        "mode": "continuous",
-        "gamma_min": 2.0,
-        "gamma_max": 2.5,
-        "rate": 0.01,
-        "update_every": 5,
-        "down": False,
-    }
+    d["ramp"] = {"mode": "continuous", "gamma_min": 2.0, "gamma_max": 2.5, "rate": 0.01, "update_every": 5,
+                 "down": False}
     sc = scene_from_dict(d)
     np.testing.assert_allclose(sc.ramp.gammas, np.linspace(2.0, 2.5, 11))
     assert sc.ramp.dwell == 5 and sc.periods == 55 and set(sc.ramp.direction) == {1}
@@ -210,81 +179,21 @@ def test_missing_scene_file_is_an_input_error(tmp_path):
 
 # ------------------------------------------------------------------ property test
 leaf = st.one_of(
-    st.none(),
-    st.booleans(),
+    st.none(), st.booleans(),
     st.integers(min_value=-(2**70), max_value=2**70),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=12),
-    st.sampled_from(
-        [
-            "all",
-            "none",
-            "planar",
-            "radial",
-            "wall",
-            "periodic",
-            "ball",
-            "delta",
-            "float64",
-            "lhs",
-            "uniform",
-            "oscillon",
-            "flat",
-            "cpu",
-            "cuda:0",
-            "repose",
-            "contact",
-        ]
-    ),
+    st.sampled_from(["all", "none", "planar", "radial", "wall", "periodic", "ball", "delta", "float64", "lhs",
+                     "uniform", "oscillon", "flat", "cpu", "cuda:0", "repose", "contact"]),
     st.datetimes(min_value=datetime.datetime(2000, 1, 1), max_value=datetime.datetime(2030, 1, 1)),
 )
-value = st.recursive(
-    leaf,
-    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner, max_size=4)),
-    max_leaves=12,
-)
-KEYS = [
-    "name",
-    "periods",
-    "model",
-    "parameters",
-    "grid",
-    "table",
-    "random",
-    "seeds",
-    "initial",
-    "record",
-    "numerics",
-    "verdict",
-    "ramp",
-    "cells",
-    "effects",
-    "gamma",
-    "omega",
-    "D1",
-    "v0",
-    "method",
-    "samples",
-    "lo",
-    "hi",
-    "start",
-    "stop",
-    "num",
-    "log",
-    "kind",
-    "noise",
-    "last",
-    "dwell",
-    "step",
-    "gamma_min",
-    "gamma_max",
-    "snapshots",
-    "batch_size",
-    "safety",
-    "repeats",
-    "base",
-    "mode",
-]
+value = st.recursive(leaf, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                   st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+                     max_leaves=12)
+KEYS = ["name", "periods", "model", "parameters", "grid", "table", "random", "seeds", "initial", "record",
+        "numerics", "verdict", "ramp", "cells", "effects", "gamma", "omega", "D1", "v0", "method", "samples",
+        "lo", "hi", "start", "stop", "num", "log", "kind", "noise", "last", "dwell", "step", "gamma_min",
+        "gamma_max", "snapshots", "batch_size", "safety", "repeats", "base", "mode"]
 
 
 def _paths(d, prefix=()):
@@ -403,21 +312,18 @@ def test_a_state_file_is_found_relative_to_the_scene_file(tmp_path):
     assert sc.state.source == str(tmp_path / "sub" / "osc.h5")
 
 
-@pytest.mark.parametrize(
-    "old,new,field",
-    [
-        ('file = "radial-oscillon"', 'file = "no-such.h5"', "initial.file"),
-        ('file = "radial-oscillon"', "file = 3", "initial.file"),
-        ('file = "radial-oscillon"\n', "", "initial.file"),
-        ('select = "oscillon"', "member = 1", "initial.member"),
-        ('select = "oscillon"', "member = -1", "initial.member"),
-        ('select = "oscillon"', 'select = "flat"', "initial.select"),
-        ('select = "oscillon"', 'select = "round"', "initial.select"),
-        ('select = "oscillon"', 'select = "oscillon"\nmember = 0', "initial.select"),
-        ('kind = "state"', 'kind = "flat"', "initial.file"),
-        ('geometry = "radial"', 'geometry = "planar"', "model.geometry"),
-    ],
-)
+@pytest.mark.parametrize("old,new,field", [
+    ('file = "radial-oscillon"', 'file = "no-such.h5"', "initial.file"),
+    ('file = "radial-oscillon"', "file = 3", "initial.file"),
+    ('file = "radial-oscillon"\n', "", "initial.file"),
+    ('select = "oscillon"', "member = 1", "initial.member"),
+    ('select = "oscillon"', "member = -1", "initial.member"),
+    ('select = "oscillon"', 'select = "flat"', "initial.select"),
+    ('select = "oscillon"', 'select = "round"', "initial.select"),
+    ('select = "oscillon"', 'select = "oscillon"\nmember = 0', "initial.select"),
+    ('kind = "state"', 'kind = "flat"', "initial.file"),
+    ('geometry = "radial"', 'geometry = "planar"', "model.geometry"),
+])
 def test_bad_state_fields_are_named(old, new, field):
     with pytest.raises(InputError) as e:
         parse_scene(STATE_SCENE.replace(old, new))
@@ -493,10 +399,8 @@ def test_the_alpha_fold_scene_survives_above_the_fold_in_alpha_and_decays_below(
 def test_alpha_on_a_planar_member_names_that_member_s_own_index():
     """A table of radial and planar members: alpha != 1 on the planar one is refused naming its index in the
     scene (member 2), not its index among the planar members (0)."""
-    txt = (
-        'name = "mix"\nperiods = 4\n[model]\ncells = 16\n[parameters]\nlength = 20.0\n[parameters.table]\n'
-        'geometry = ["radial", "radial", "planar"]\nalpha = [0.5, 0.7, 0.8]\n'
-    )
+    txt = ('name = "mix"\nperiods = 4\n[model]\ncells = 16\n[parameters]\nlength = 20.0\n[parameters.table]\n'
+           'geometry = ["radial", "radial", "planar"]\nalpha = [0.5, 0.7, 0.8]\n')
     with pytest.raises(InputError) as e:
         parse_scene(txt)
     assert e.value.field == "parameters.table.alpha" and "(member 2)" in str(e.value), str(e.value)

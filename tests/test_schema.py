@@ -1,6 +1,5 @@
 """The scene's JSON Schema: the shipped file is what the models generate, the built-in and documented
 scenes pass it, it refuses what the parser refuses, and its names come from where they are defined."""
-
 import json
 from pathlib import Path
 
@@ -28,9 +27,8 @@ def validator():
 
 
 def test_the_shipped_schema_file_is_what_the_models_generate():
-    assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), (
+    assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), \
         "regenerate it: vibsand run --schema > vibsand/scene.schema.json"
-    )
 
 
 def test_vibsand_run_schema_prints_the_schema(capsys):
@@ -45,17 +43,10 @@ def test_builtin_and_documented_scenes_pass_the_json_schema(path, validator):
     assert not errors, errors
 
 
-GOOD = {
-    "periods": 10,
-    "model": {"cells": 16, "effects": ["repose"]},
-    "parameters": {
-        "gamma": 2.0,
-        "grid": {"omega": [1.5, 2.0], "cells": [16, 32]},
-        "random": {"method": "lhs", "samples": 2, "eta": [1.0, 3.0]},
-    },
-    "numerics": {"time_order": 1},
-    "verdict": {"last": 5},
-}
+GOOD = {"periods": 10, "model": {"cells": 16, "effects": ["repose"]},
+        "parameters": {"gamma": 2.0, "grid": {"omega": [1.5, 2.0], "cells": [16, 32]},
+                       "random": {"method": "lhs", "samples": 2, "eta": [1.0, 3.0]}},
+        "numerics": {"time_order": 1}, "verdict": {"last": 5}}
 
 # (dotted key, bad value, the field the parser names): each refused by the JSON Schema too
 BAD = [

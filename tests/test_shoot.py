@@ -1,5 +1,4 @@
 """vibsand.orbit.shoot: Newton's method on the stroboscopic map, and the Floquet multipliers."""
-
 from __future__ import annotations
 
 import json
@@ -31,7 +30,7 @@ def test_flat_layer_multipliers_equal_eq13_for_the_domains_modes():
     eq13's for every mode of the domain, at the staggered scheme's wavenumber 2 sin(q dx/2)/dx
     (the exact symbol of its centred differences), to 1e-6."""
     q, n, omega = 0.5, 32, 1.0
-    length = 2 * (2 * np.pi / q)  # two wavelengths: modes k q/2, k = 1..
+    length = 2 * (2 * np.pi / q)                      # two wavelengths: modes k q/2, k = 1..
     prm = dict(omega=omega, D1=2.1, D2=0.12, B0=0.08, v0=6.0, length=length, gamma=0.0)
     orb = Orbit(prm, Effects(), n, periods=1, drive="delta", safety=0.025)
     res = newton(orb, orb.pack(np.ones(n), np.zeros(n)))
@@ -57,7 +56,7 @@ def test_newton_converges_quadratically_at_constant_mass(oscillon):
     rng = np.random.default_rng(7)
     d = rng.standard_normal(orb.size)
     w = orb.mass_weights()
-    d -= (w @ d) / (w @ w) * w  # keep the mass: the same member of the family
+    d -= (w @ d) / (w @ w) * w                        # keep the mass: the same member of the family
     u0 = ref.u + 1e-3 * d / np.abs(d).max()
     res = newton(orb, u0)
     r = res.residuals
@@ -119,35 +118,23 @@ def test_shoot_cli_json_has_the_documented_keys():
     p = _cli("shoot", "radial-oscillon", "--member", "0", "--json", "-q")
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
-    for key in (
-        "converged",
-        "iterations",
-        "residuals",
-        "multipliers",
-        "neutral",
-        "max_multiplier",
-        "stable",
-        "amplitude",
-    ):
+    for key in ("converged", "iterations", "residuals", "multipliers", "neutral", "max_multiplier", "stable",
+                "amplitude"):
         assert key in out
     assert out["converged"] and out["stable"] and 0 < out["max_multiplier"] < 1
     assert all(len(m) == 2 for m in out["multipliers"])
 
 
-@pytest.mark.parametrize(
-    "args, field",
-    [
-        (("shoot", "radial-oscillon", "--member", "3"), "--member"),
-        (("shoot", "no-such-file.h5"), "FILE.h5"),
-        (("shoot", "radial-oscillon", "--periods", "0"), "--periods"),
-        (("continue", "radial-oscillon", "--param", "length", "--to", "3", "-o", "x.h5"), "--param"),
-        (("continue", "radial-oscillon", "--param", "gamma", "--to", "3.9", "-o", "x.h5"), "--to"),
-    ],
-)
+@pytest.mark.parametrize("args, field", [
+    (("shoot", "radial-oscillon", "--member", "3"), "--member"),
+    (("shoot", "no-such-file.h5"), "FILE.h5"),
+    (("shoot", "radial-oscillon", "--periods", "0"), "--periods"),
+    (("continue", "radial-oscillon", "--param", "length", "--to", "3", "-o", "x.h5"), "--param"),
+    (("continue", "radial-oscillon", "--param", "gamma", "--to", "3.9", "-o", "x.h5"), "--to"),
+])
 def test_bad_shoot_input_is_one_line_naming_the_field(args, field, tmp_path):
-    p = subprocess.run(
-        [sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, cwd=tmp_path, timeout=300
-    )
+    p = subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=300)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"vibsand: error: {field} ") and "Traceback" not in p.stderr
@@ -157,20 +144,8 @@ def test_continue_cli_writes_a_branch_that_plot_draws(tmp_path):
     """`vibsand continue` prints the documented JSON keys, writes a branch file whose points are
     states, and `vibsand plot` draws it."""
     out = tmp_path / "b.h5"
-    p = _cli(
-        "continue",
-        "radial-oscillon",
-        "--param",
-        "gamma",
-        "--to",
-        "3.2",
-        "--max-points",
-        "3",
-        "-o",
-        str(out),
-        "--json",
-        "-q",
-    )
+    p = _cli("continue", "radial-oscillon", "--param", "gamma", "--to", "3.2", "--max-points", "3", "-o", str(out),
+             "--json", "-q")
     assert p.returncode == 0, p.stderr
     j = json.loads(p.stdout)
     for key in ("param", "values", "amplitude", "stable", "bifurcations"):

@@ -1,7 +1,6 @@
 """The batched planar/radial solver: agreement with its NumPy reference, conservation,
 positivity, determinism, and effects compiled out of the kernel. (What every kernel promises on
 every device and in both precisions, batching and invalid members too, is tests/test_contract.py.)"""
-
 import functools
 import glob
 import os
@@ -19,19 +18,8 @@ GEOMETRIES = [("planar", "periodic"), ("planar", "wall"), ("radial", "wall")]
 
 
 def two_members():
-    return ParamTable(
-        dict(
-            omega=[1.6, 1.3],
-            D1=[0.376, 0.3],
-            D2=[0.08, 0.1],
-            B0=[0.1, 0.2],
-            v0=[3.0, 2.0],
-            length=[20.0, 15.0],
-            ic_amp=[0.5, 0.3],
-            ic_width=[2.0, 3.0],
-            ic_depth=[0.2, 0.1],
-        )
-    )
+    return ParamTable(dict(omega=[1.6, 1.3], D1=[0.376, 0.3], D2=[0.08, 0.1], B0=[0.1, 0.2], v0=[3.0, 2.0],
+                           length=[20.0, 15.0], ic_amp=[0.5, 0.3], ic_width=[2.0, 3.0], ic_depth=[0.2, 0.1]))
 
 
 @pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
@@ -57,17 +45,7 @@ def test_forward_euler_matches_reference_with_the_ball_drive_and_contact():
     for every kernel, device and precision in tests/test_contract.py."""
     time_order = 1
     eff = Effects.oscillon()
-    pt = ParamTable(
-        dict(
-            PAPER_OSCILLON,
-            gamma=[2.5, 3.9],
-            omega=[1.6, 1.2],
-            length=[20.0, 20.0],
-            ic_amp=[0.5, 0.5],
-            ic_width=[2.0, 2.0],
-            ic_depth=[0.2, 0.2],
-        )
-    )
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], omega=[1.6, 1.2], length=[20.0, 20.0], ic_amp=[0.5, 0.5], ic_width=[2.0, 2.0], ic_depth=[0.2, 0.2]))
     ens = Ensemble(pt, effects=eff, n_cells=32, precision="float64", ic="oscillon", time_order=time_order)
     h0, v0 = ens.state()
     win = ens.advance(3)
@@ -81,20 +59,7 @@ def test_forward_euler_matches_reference_with_the_ball_drive_and_contact():
 @pytest.mark.parametrize("geometry,boundary", GEOMETRIES)
 def test_mass_is_conserved_to_roundoff_over_1000_periods(geometry, boundary):
     eff = Effects(**NONLINEAR, geometry=geometry, boundary=boundary)
-    pt = ParamTable(
-        dict(
-            omega=[1.6],
-            D1=[0.376],
-            D2=[0.08],
-            B0=[0.1],
-            v0=[2.0],
-            length=[10.0],
-            ic_amp=[0.4],
-            ic_width=[1.5],
-            ic_depth=[0.3],
-            noise=[0.05],
-        )
-    )
+    pt = ParamTable(dict(omega=[1.6], D1=[0.376], D2=[0.08], B0=[0.1], v0=[2.0], length=[10.0], ic_amp=[0.4], ic_width=[1.5], ic_depth=[0.3], noise=[0.05]))
     ens = Ensemble(pt, effects=eff, n_cells=16, drive="delta", precision="float64", ic="oscillon")
     mass, amp = [], []
     for _ in range(10):
@@ -120,16 +85,7 @@ def test_flat_layer_stays_exactly_flat_under_full_physics():
 
 def test_h_never_negative_with_the_paper_oscillon_parameters():
     eff = Effects.oscillon()
-    pt = ParamTable(
-        dict(
-            PAPER_OSCILLON,
-            length=[30.0, 30.0],
-            ic_amp=[1.0, 2.0],
-            ic_width=[1.5, 1.0],
-            ic_depth=[0.5, 0.9],
-            noise=[0.01, 0.05],
-        )
-    )
+    pt = ParamTable(dict(PAPER_OSCILLON, length=[30.0, 30.0], ic_amp=[1.0, 2.0], ic_width=[1.5, 1.0], ic_depth=[0.5, 0.9], noise=[0.01, 0.05]))
     ens = Ensemble(pt, effects=eff, n_cells=96, precision="float32", ic="oscillon")
     win = ens.advance(30)
     assert np.all(win.status == 0)
@@ -190,14 +146,9 @@ def test_disabled_effect_is_absent_from_the_generated_code():
     full = Effects.oscillon().kernel_flags()
     src_full = _generated_source(build_kernels(KernelSpec(full))[0])
     assert "repose_friction" in src_full and "fluidized_viscosity" in src_full
-    for effect, marker in [
-        ("repose", "repose_friction"),
-        ("fluidization", "fluidized_viscosity"),
-        ("saturation", "saturated_slope"),
-        ("advection", "velocity_advection"),
-        ("contact", "contact_acceleration"),
-        ("height_diffusion", "height_law"),
-    ]:
+    for effect, marker in [("repose", "repose_friction"), ("fluidization", "fluidized_viscosity"),
+                           ("saturation", "saturated_slope"), ("advection", "velocity_advection"),
+                           ("contact", "contact_acceleration"), ("height_diffusion", "height_law")]:
         assert marker in src_full
         src = _generated_source(build_kernels(KernelSpec(full.but(**{effect: False})))[0])
         assert marker not in src, effect
@@ -249,9 +200,8 @@ def test_tiled_kernel_equals_loop_kernel_bit_for_bit_on_cpu(geometry, boundary, 
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
     res = {}
     for kernel in ("loop", "tiled"):
-        ens = Ensemble(
-            pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, time_order=time_order, vector_math=False
-        )
+        ens = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel=kernel, time_order=time_order,
+                       vector_math=False)
         if kernel == "tiled" and form == "block":
             _as_block_form(ens)
         w = ens.advance(3, snapshot_every=2)
@@ -275,13 +225,13 @@ def test_tiled_block_form_with_many_lanes_equals_loop_kernel_on_cpu(geometry, bo
     ref = Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel="loop")
     wr = ref.advance(3, snapshot_every=2)
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
-    monkeypatch.setattr(Ensemble, "launch_block_dim", property(lambda ens: lanes))  # the CPU default is one lane
+    monkeypatch.setattr(Ensemble, "launch_block_dim", property(lambda ens: lanes))   # the CPU default is one lane
     ens = _as_block_form(Ensemble(pt, effects=eff, n_cells=32, ic="oscillon", kernel="tiled", vector_math=False))
     w = ens.advance(3, snapshot_every=2)
     assert np.array_equal(ref.state()[0], ens.state()[0]) and np.array_equal(ref.state()[1], ens.state()[1])
     assert np.array_equal(wr.obs, w.obs, equal_nan=True) and np.array_equal(wr.snap_h, w.snap_h)
     assert np.array_equal(wr.steps, w.steps)
-    seen = wp.zeros(lanes, dtype=wp.int32, device="cpu")  # and the launch did run `lanes` lanes
+    seen = wp.zeros(lanes, dtype=wp.int32, device="cpu")   # and the launch did run `lanes` lanes
     wp.launch_tiled(_lane_probe(), dim=[1], inputs=[seen], block_dim=lanes, device="cpu")
     assert seen.numpy().tolist() == [lanes] * lanes
 
@@ -308,15 +258,8 @@ def test_cpu_vector_math_stays_within_roundoff_of_scalar_math(precision, tol):
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0], noise=[0.01, 0.01]))
     out = {}
     for vm in (False, True):
-        ens = Ensemble(
-            pt,
-            effects=Effects.oscillon(),
-            n_cells=64,
-            ic="oscillon",
-            kernel="tiled",
-            precision=precision,
-            vector_math=vm,
-        )
+        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=64, ic="oscillon", kernel="tiled", precision=precision,
+                       vector_math=vm)
         flags = ens.step_kernel.module.options.get("cpu_compiler_flags") or ""
         assert ("-fveclib=libmvec" in flags) == (vm and cpu_vector_math_flags() is not None)
         w = ens.advance(3)
@@ -366,7 +309,7 @@ def test_concurrent_cpu_launches_get_tiled_kernel_copies_of_their_own():
                 assert len({a.module.name, b.module.name, c.module.name}) == 3
                 assert cache() == before and any(k0.module.get_module_identifier(1) in n for n in before)
         with cpu_launch_copy(k0) as b2:
-            assert b2 is b  # the lowest free copy comes back
+            assert b2 is b             # the lowest free copy comes back
     with cpu_launch_copy(k0) as again:
         assert again is k0
 
@@ -378,7 +321,7 @@ def test_tiled_kernel_refuses_a_grid_its_tiles_cannot_hold_and_auto_falls_back()
     with pytest.raises(InputError, match="numerics.kernel.*tile memory"):
         Ensemble(pt, effects=Effects.oscillon(), n_cells=8192, precision="float64", kernel="tiled")
     assert Ensemble(pt, effects=Effects.oscillon(), n_cells=8192, precision="float64").kernel == "loop"
-    assert Ensemble(pt, effects=Effects.oscillon(), n_cells=256).kernel == "tiled"  # where it fits
+    assert Ensemble(pt, effects=Effects.oscillon(), n_cells=256).kernel == "tiled"     # where it fits
 
 
 @pytest.mark.parametrize("n,bd", [(8, 8), (256, 256), (384, 192), (512, 256), (1000, 250), (96, 96)])
@@ -394,22 +337,12 @@ def test_cuda_tiled_results_do_not_depend_on_block_size_or_register_cap(device, 
     exact in any order), and a register cap only spills: bit for bit the same layers. This is
     what lets the default block size and cap be chosen by speed alone (docs/performance.md)."""
     eff = Effects.oscillon()
-    pt = ParamTable(
-        dict(PAPER_OSCILLON, gamma=[2.2, 2.5, 3.9], length=[20.0] * 3, ic_amp=[0.5, 1.0, 2.0], noise=[0.01] * 3)
-    )
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.2, 2.5, 3.9], length=[20.0] * 3, ic_amp=[0.5, 1.0, 2.0],
+                         noise=[0.01] * 3))
     ref = None
     for bd, cap in ((0, 0), (64, 96), (128, 80), (32, 0), (256, 128)):
-        ens = Ensemble(
-            pt,
-            effects=eff,
-            n_cells=256,
-            ic="oscillon",
-            precision=precision,
-            device=device,
-            kernel="tiled",
-            block_dim=bd,
-            max_registers=cap,
-        )
+        ens = Ensemble(pt, effects=eff, n_cells=256, ic="oscillon", precision=precision, device=device,
+                       kernel="tiled", block_dim=bd, max_registers=cap)
         w = ens.advance(3)
         got = (ens.state()[0], ens.state()[1], w.obs)
         if ref is None:
@@ -461,14 +394,8 @@ def test_register_cap_out_of_range_is_refused_naming_the_field(bad):
     from vibsand.errors import InputError
 
     with pytest.raises(InputError, match="numerics.max_registers"):
-        Ensemble(
-            ParamTable(dict(length=[10.0])),
-            effects=Effects(),
-            n_cells=16,
-            drive="delta",
-            kernel="tiled",
-            max_registers=bad,
-        )
+        Ensemble(ParamTable(dict(length=[10.0])), effects=Effects(), n_cells=16, drive="delta", kernel="tiled",
+                 max_registers=bad)
 
 
 def test_register_cap_leaves_the_cpu_result_unchanged():
@@ -487,15 +414,8 @@ def test_run_equals_its_launches_concatenated_bit_for_bit():
     from vibsand.sim.params import PAPER_OSCILLON, ParamTable
     from vibsand.sim.solver import Effects, Ensemble
 
-    pt = ParamTable(
-        dict(
-            PAPER_OSCILLON,
-            gamma=np.array([2.4, 2.6]),
-            length=np.full(2, 20.0),
-            ic_amp=np.full(2, 1.0),
-            noise=np.full(2, 0.01),
-        )
-    )
+    pt = ParamTable(dict(PAPER_OSCILLON, gamma=np.array([2.4, 2.6]), length=np.full(2, 20.0), ic_amp=np.full(2, 1.0),
+                         noise=np.full(2, 0.01)))
     mk = lambda: Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon")  # noqa: E731
     a = mk().run(7, periods_per_launch=3, snapshot_every=2)
     e = mk()
@@ -516,3 +436,4 @@ def test_run_reports_the_periods_done_after_each_launch_and_its_bits_do_not_depe
     a = mk().run(7, periods_per_launch=3, progress=seen.append)
     assert seen == [3, 6, 7]
     assert a.obs.tobytes() == mk().run(7, periods_per_launch=3).obs.tobytes()
+

@@ -1,5 +1,4 @@
 """Parameter spaces produce the documented members, deterministically."""
-
 import numpy as np
 import pytest
 
@@ -7,15 +6,8 @@ from vibsand.errors import InputError
 from vibsand.scan.space import SeedSpec, build_members, parse_seeds, parse_space
 from vibsand.sim.params import SPECS
 
-STRUCT = {
-    "cells": 32,
-    "effects": (),
-    "geometry": "planar",
-    "boundary": "periodic",
-    "drive": "delta",
-    "precision": "float32",
-    "ic_kind": "flat",
-}
+STRUCT = {"cells": 32, "effects": (), "geometry": "planar", "boundary": "periodic", "drive": "delta",
+          "precision": "float32", "ic_kind": "flat"}
 
 
 def members(params, seeds=None):
@@ -43,10 +35,8 @@ def test_grid_ranges_are_linspace_and_geomspace_with_exact_ends():
 
 
 def test_table_rows_times_grid_times_repeats_in_documented_order():
-    m = members(
-        {"grid": {"gamma": [2.0, 3.0]}, "table": {"D1": [0.1, 0.2, 0.3], "D2": [1.0, 2.0, 3.0]}},
-        {"repeats": 2, "base": 100},
-    )
+    m = members({"grid": {"gamma": [2.0, 3.0]}, "table": {"D1": [0.1, 0.2, 0.3], "D2": [1.0, 2.0, 3.0]}},
+                {"repeats": 2, "base": 100})
     assert m.size == 2 * 3 * 2
     np.testing.assert_array_equal(m.params["gamma"], [2.0] * 6 + [3.0] * 6)
     np.testing.assert_array_equal(m.params["D1"], [0.1, 0.1, 0.2, 0.2, 0.3, 0.3] * 2)
@@ -83,18 +73,8 @@ def test_loguniform_is_uniform_in_log():
 
 @pytest.mark.parametrize("n", [1, 7, 64])
 def test_lhs_has_one_sample_per_stratum_per_dimension(n):
-    m = members(
-        {
-            "random": {
-                "method": "lhs",
-                "samples": n,
-                "seed": 11,
-                "eta": [1.0, 5.0],
-                "D1": {"lo": 0.01, "hi": 1.0, "log": True},
-                "B1": [0.0, 20.0],
-            }
-        }
-    )
+    m = members({"random": {"method": "lhs", "samples": n, "seed": 11, "eta": [1.0, 5.0],
+                            "D1": {"lo": 0.01, "hi": 1.0, "log": True}, "B1": [0.0, 20.0]}})
     for name, lo, hi, log in (("eta", 1.0, 5.0, False), ("D1", 0.01, 1.0, True), ("B1", 0.0, 20.0, False)):
         x = m.params[name]
         u = (np.log(x) - np.log(lo)) / (np.log(hi) - np.log(lo)) if log else (x - lo) / (hi - lo)
@@ -127,27 +107,24 @@ def test_structural_axes_in_a_grid():
     assert len(set(m.group_keys())) == 4
 
 
-@pytest.mark.parametrize(
-    "params,field",
-    [
-        ({"grid": {"gamma": [2.0, 2.5, 9.0]}}, "parameters.grid.gamma[2]"),
-        ({"grid": {"gamma": []}}, "parameters.grid.gamma"),
-        ({"grid": {"gammma": [2.0]}}, "parameters.grid.gammma"),
-        ({"gamma": 2.0, "grid": {"gamma": [2.0]}}, "parameters.grid"),
-        ({"grid": {"gamma": [2.0]}, "table": {"gamma": [2.0]}}, "parameters.table"),
-        ({"table": {"D1": [0.1, 0.2], "D2": [0.1]}}, "parameters.table.D2"),
-        ({"table": {"D1": [0.1, -0.2]}}, "parameters.table.D1[1]"),
-        ({"random": {"method": "lhs", "samples": 4, "eta": [3.0, 1.0]}}, "parameters.random.eta[1]"),
-        ({"random": {"method": "sobol", "samples": 4, "eta": [1.0, 3.0]}}, "parameters.random.method"),
-        ({"random": {"method": "lhs", "eta": [1.0, 3.0]}}, "parameters.random.samples"),
-        ({"random": {"method": "lhs", "samples": 4, "cells": [8, 64]}}, "parameters.random.cells"),
-        ({"random": {"method": "loguniform", "samples": 4, "B1": [0.0, 3.0]}}, "parameters.random.B1[0]"),
-        ({"grid": {"omega": {"start": 1.0, "stop": 2.0}}}, "parameters.grid.omega.num"),
-        ({"grid": {"effects": [["repose", "bogus"]]}}, "parameters.grid.effects[0][1]"),
-        ({"D1": True}, "parameters.D1"),
-        ({"D2": "0.1"}, "parameters.D2"),
-    ],
-)
+@pytest.mark.parametrize("params,field", [
+    ({"grid": {"gamma": [2.0, 2.5, 9.0]}}, "parameters.grid.gamma[2]"),
+    ({"grid": {"gamma": []}}, "parameters.grid.gamma"),
+    ({"grid": {"gammma": [2.0]}}, "parameters.grid.gammma"),
+    ({"gamma": 2.0, "grid": {"gamma": [2.0]}}, "parameters.grid"),
+    ({"grid": {"gamma": [2.0]}, "table": {"gamma": [2.0]}}, "parameters.table"),
+    ({"table": {"D1": [0.1, 0.2], "D2": [0.1]}}, "parameters.table.D2"),
+    ({"table": {"D1": [0.1, -0.2]}}, "parameters.table.D1[1]"),
+    ({"random": {"method": "lhs", "samples": 4, "eta": [3.0, 1.0]}}, "parameters.random.eta[1]"),
+    ({"random": {"method": "sobol", "samples": 4, "eta": [1.0, 3.0]}}, "parameters.random.method"),
+    ({"random": {"method": "lhs", "eta": [1.0, 3.0]}}, "parameters.random.samples"),
+    ({"random": {"method": "lhs", "samples": 4, "cells": [8, 64]}}, "parameters.random.cells"),
+    ({"random": {"method": "loguniform", "samples": 4, "B1": [0.0, 3.0]}}, "parameters.random.B1[0]"),
+    ({"grid": {"omega": {"start": 1.0, "stop": 2.0}}}, "parameters.grid.omega.num"),
+    ({"grid": {"effects": [["repose", "bogus"]]}}, "parameters.grid.effects[0][1]"),
+    ({"D1": True}, "parameters.D1"),
+    ({"D2": "0.1"}, "parameters.D2"),
+])
 def test_bad_spaces_name_the_field(params, field):
     with pytest.raises(InputError) as e:
         members(params)
@@ -156,15 +133,8 @@ def test_bad_spaces_name_the_field(params, field):
 
 def test_too_many_members_is_refused_before_allocating():
     with pytest.raises(InputError):
-        members(
-            {
-                "grid": {
-                    "gamma": {"start": 1, "stop": 2, "num": 1000},
-                    "omega": {"start": 1, "stop": 2, "num": 1000},
-                    "eta": {"start": 1, "stop": 2, "num": 1000},
-                }
-            }
-        )
+        members({"grid": {"gamma": {"start": 1, "stop": 2, "num": 1000}, "omega": {"start": 1, "stop": 2, "num": 1000},
+                          "eta": {"start": 1, "stop": 2, "num": 1000}}})
 
 
 def test_seed_spec_validation():

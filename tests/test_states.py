@@ -1,5 +1,4 @@
 """Stored states: loading a member's final state, the built-in state, and the conservative remap."""
-
 import h5py
 import numpy as np
 import pytest
@@ -15,19 +14,9 @@ def _tiny(path, geometry="radial", final=True):
     model = {"geometry": geometry, "cells": 16, "effects": HD, "drive": "delta"}
     if geometry == "planar":
         model["boundary"] = "wall"
-    run_text(
-        text(
-            name="tiny",
-            periods=6,
-            model=model,
-            parameters={"length": 10.0, "table": {"v0": [0.0, 1.5]}},
-            initial={"noise": 0.05},
-            record={"final_state": final},
-            numerics={"threads": 1},
-            verdict__last=4,
-        ),
-        path,
-    )
+    run_text(text(name="tiny", periods=6, model=model, parameters={"length": 10.0, "table": {"v0": [0.0, 1.5]}},
+                  initial={"noise": 0.05}, record={"final_state": final}, numerics={"threads": 1}, verdict__last=4),
+             path)
     return path
 
 
@@ -71,18 +60,15 @@ def test_a_changed_state_has_a_different_digest(tiny):
     assert load_state(tiny, member=1).digest == load_state(tiny, member=1).digest
 
 
-@pytest.mark.parametrize(
-    "kw, field",
-    [
-        (dict(path="/no/such/file.h5"), "initial.file"),
-        (dict(member=2), "initial.member"),
-        (dict(member=-1), "initial.member"),
-        (dict(member=1.5), "initial.member"),
-        (dict(select="oscillon"), "initial.select"),
-        (dict(select="round"), "initial.select"),
-        (dict(member=0, select="flat"), "initial.select"),
-    ],
-)
+@pytest.mark.parametrize("kw, field", [
+    (dict(path="/no/such/file.h5"), "initial.file"),
+    (dict(member=2), "initial.member"),
+    (dict(member=-1), "initial.member"),
+    (dict(member=1.5), "initial.member"),
+    (dict(select="oscillon"), "initial.select"),
+    (dict(select="round"), "initial.select"),
+    (dict(member=0, select="flat"), "initial.select"),
+])
 def test_bad_state_requests_name_the_field(tiny, kw, field):
     path = kw.pop("path", tiny)
     with pytest.raises(InputError) as e:
@@ -130,9 +116,8 @@ def test_the_built_in_radial_oscillon_is_a_period_2_oscillon():
 def test_remap_keeps_the_mass_to_round_off(rng, geometry, cells):
     h = 1.0 + 0.8 * rng.uniform(-1, 1, 128)
     v = rng.normal(size=128)
-    h1, v1 = remap(
-        h, v, length=20.0, geometry=geometry, cells=cells, boundary="wall" if geometry == "radial" else "periodic"
-    )
+    h1, v1 = remap(h, v, length=20.0, geometry=geometry, cells=cells,
+                   boundary="wall" if geometry == "radial" else "periodic")
     m0, m1 = _mass(h, 20.0, geometry), _mass(h1, 20.0, geometry)
     assert abs(m1 - m0) <= 1e-13 * m0
     assert h1.shape == v1.shape == (cells,)
@@ -155,7 +140,7 @@ def test_remap_keeps_the_wall_face_at_rest(rng):
 @pytest.mark.parametrize("geometry", ["planar", "radial"])
 def test_remap_of_a_smooth_profile_converges_to_the_profile(geometry):
     L = 20.0
-    prof = lambda x: 1.0 - 0.4 * np.exp(-((x / 3.0) ** 2))  # noqa: E731
+    prof = lambda x: 1.0 - 0.4 * np.exp(-(x / 3.0) ** 2)  # noqa: E731
     vel = lambda x: -np.sin(np.pi * x / L)  # noqa: E731
     errs = []
     for n0 in (64, 128):
@@ -186,14 +171,7 @@ def test_the_state_s_parameter_table_restarts_it_exactly(tiny):
     assert t.size == 2 and float(t["v0"][1]) == 1.5 and float(t["noise"][0]) == 0.0
     h, v = st.remapped(st.cells)
     assert h is st.h and v is st.v
-    ens = Ensemble(
-        t,
-        effects=st.effects,
-        n_cells=st.cells,
-        drive=st.drive,
-        precision=st.precision,
-        ic="given",
-        initial=(np.stack([h, h]), np.stack([v, v])),
-    )
+    ens = Ensemble(t, effects=st.effects, n_cells=st.cells, drive=st.drive, precision=st.precision, ic="given",
+                   initial=(np.stack([h, h]), np.stack([v, v])))
     h0, v0 = ens.state()
     assert np.array_equal(h0[0], st.h.astype(np.float32)) and np.array_equal(v0[1], st.v.astype(np.float32))

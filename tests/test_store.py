@@ -1,6 +1,5 @@
 """The HDF5 file: documented layout, chunked and compressed, never overwritten without
 --overwrite, a different scene or device is refused, unwritable paths are clean errors."""
-
 import h5py
 import numpy as np
 import pytest
@@ -36,38 +35,21 @@ def test_layout_matches_docs(done_file):
 
         def chunked(name, obj):
             if isinstance(obj, _h5.Dataset) and obj.chunks is not None:
-                assert obj.fletcher32, name  # every chunked dataset carries a checksum
-
+                assert obj.fletcher32, name            # every chunked dataset carries a checksum
         f.visititems(chunked)
         assert f["members/digest"].shape == (m,) and f["members/digest"].dtype == np.uint64
-        assert (f["members/digest"][...] != 0).all()  # every done member has its digest
+        assert (f["members/digest"][...] != 0).all()   # every done member has its digest
         assert f["snapshots/h"].shape == (m, p, 32) and f["snapshots/h"].compression == "gzip"
         assert f["snapshots/h"].dtype == np.float32
         assert f["final/h"].shape == (m, 32) and f["final/t"].shape == (m,)
         for name in SPECS:
             assert f[f"members/params/{name}"].shape == (m,)
             assert f[f"members/params/{name}"].attrs["unit"] == SPECS[name].unit
-        for name in (
-            "seed",
-            "point",
-            "repeat",
-            "round",
-            "cells",
-            "effects",
-            "geometry",
-            "boundary",
-            "drive",
-            "precision",
-            "ic_kind",
-            "group",
-            "done",
-            "status",
-            "steps",
-            "verdict",
-        ):
+        for name in ("seed", "point", "repeat", "round", "cells", "effects", "geometry", "boundary", "drive",
+                     "precision", "ic_kind", "group", "done", "status", "steps", "verdict"):
             assert f[f"members/{name}"].shape == (m,), name
         assert (f["members/round"][...] == 0).all() and "refine" not in f.attrs
-        assert f["obs"].maxshape == f["obs"].shape  # fixed size without [refine]
+        assert f["obs"].maxshape == f["obs"].shape   # fixed size without [refine]
         assert mask_effects(f["members/effects"][0]) == ("saturation", "advection")
         np.testing.assert_array_equal(f["members/params/v0"][...], [0.2, 0.4, 0.6])
         np.testing.assert_array_equal(f["periods"][...], np.arange(p))
@@ -131,11 +113,8 @@ def test_resume_on_another_device_is_refused(done_file, tmp_path):
 @pytest.mark.parametrize("where", ["missing_dir", "file_as_dir", "is_dir"])
 def test_unwritable_paths_are_clean_errors(tmp_path, where):
     (tmp_path / "afile").write_text("x")
-    path = {
-        "missing_dir": tmp_path / "no" / "such" / "out.h5",
-        "file_as_dir": tmp_path / "afile" / "out.h5",
-        "is_dir": tmp_path,
-    }[where]
+    path = {"missing_dir": tmp_path / "no" / "such" / "out.h5", "file_as_dir": tmp_path / "afile" / "out.h5",
+            "is_dir": tmp_path}[where]
     with pytest.raises(InputError) as e:
         run_scene(parse_scene(TEXT), path, progress=False)
     assert e.value.field == "output"
@@ -182,7 +161,7 @@ def test_differing_datasets_sees_one_flipped_bit_and_nan_payloads(tmp_path):
     assert differing_datasets(a, b) == []
     with h5py.File(b, "r+") as f:
         y = f["g/x"][...]
-        y.view(np.uint64)[0] ^= 1  # one ulp
+        y.view(np.uint64)[0] ^= 1            # one ulp
         f["g/x"][...] = y
         f["extra"] = 0
     assert differing_datasets(a, b) == ["extra", "g/x"]

@@ -1,6 +1,5 @@
 """vibsand.io.store: a run's HDF5 file opens in xarray with named dimensions, coordinates, units
 and str strings, through the h5netcdf engine and through vibsand.open."""
-
 from __future__ import annotations
 
 import numpy as np
@@ -26,24 +25,10 @@ def default_file(tmp_path_factory):
 def small(tmp_path, geometry="planar", boundary="periodic", lengths=(40.0,)):
     """Members of one effect on 16 cells, one a length, snapshots every 2 periods."""
     out = tmp_path / f"{geometry}.h5"
-    run_text(
-        text(
-            name="small",
-            periods=8,
-            model={
-                "geometry": geometry,
-                "boundary": boundary,
-                "cells": 16,
-                "effects": ["saturation"],
-                "drive": "delta",
-            },
-            parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"length": list(lengths)}},
-            initial=None,
-            numerics={"periods_per_launch": 4},
-            verdict__last=4,
-        ),
-        out,
-    )
+    run_text(text(name="small", periods=8, model={"geometry": geometry, "boundary": boundary, "cells": 16,
+                                                  "effects": ["saturation"], "drive": "delta"},
+                  parameters={"v0": 0.3, "D1": 0.3, "D2": 0.3, "grid": {"length": list(lengths)}}, initial=None,
+                  numerics={"periods_per_launch": 4}, verdict__last=4), out)
     return out
 
 
@@ -58,7 +43,7 @@ def test_default_scene_opens_in_xarray_with_member_period_and_x_coordinates(defa
         assert ds["observable"].values[1] == "amp" and isinstance(ds["observable"].values[1], str)
         x = ds[grid].values
         assert ds[grid].attrs["units"] == "h0" and np.all(np.diff(x) > 0)
-        np.testing.assert_allclose(np.diff(x), x[0] * 2)  # cell centres (i + 1/2) dx
+        np.testing.assert_allclose(np.diff(x), x[0] * 2)              # cell centres (i + 1/2) dx
         amp = ds["obs"].sel(observable="amp").values
         assert np.isfinite(amp).all() and (amp >= 0).all()
     with xr.open_dataset(default_file, engine="h5netcdf", group="snapshots") as sn:
@@ -71,7 +56,7 @@ def test_vibsand_open_gives_members_params_verdicts_and_observables(default_file
     ds = vibsand.open(default_file)
     m = ds.sizes["member"]
     assert m == load_scene(None).members.size and ds["gamma"].dims == ("member",) and ds["gamma"].attrs["units"] == "1"
-    assert list(ds["verdict"].values) == ["oscillon", "flat"]  # the default scene: the oscillon beside a flat start
+    assert list(ds["verdict"].values) == ["oscillon", "flat"]     # the default scene: the oscillon beside a flat start
     assert all(isinstance(v, str) for v in ds["verdict"].values)
     assert ds["amp"].dims == ("member", "period") and ds["amp"].attrs["units"] == "h0"
     np.testing.assert_array_equal(ds["amp"].values, ds["obs"].sel(observable="amp").values)

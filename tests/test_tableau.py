@@ -1,5 +1,4 @@
 """The time schemes as data: each registered tableau is consistent and meets its order conditions."""
-
 import pytest
 
 from vibsand.sim.tableau import TABLEAUS, Tableau, add_scheme

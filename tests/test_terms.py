@@ -4,7 +4,6 @@ The test effect is a quadratic drag, v_t += -B0 v |v|: its kernel term (a wp.fun
 this file instead of kernels/), its NumPy term and one registry entry. Nothing else is edited,
 and it reaches the loop and tiled kernels and the reference, which agree.
 """
-
 import glob
 import os
 from pathlib import Path
@@ -31,22 +30,15 @@ def quadratic_drag(v: Any, hx: Any, hf: Any, gam: Any, co: Any):
 
 @pytest.fixture
 def drag():
-    term = register(
-        VelocityTerm(
-            "quadratic_drag",
-            kernel=quadratic_drag,
-            equation="-B0 v |v|",
-            numpy=lambda v, hx, hf, gam, p: -p["B0"] * v * np.abs(v),
-        )
-    )
+    term = register(VelocityTerm("quadratic_drag", kernel=quadratic_drag, equation="-B0 v |v|",
+                                 numpy=lambda v, hx, hf, gam, p: -p["B0"] * v * np.abs(v)))
     yield term
     unregister(term.name)
 
 
 def _case(n=16):
-    pt = ParamTable(
-        dict(omega=[1.6, 1.6], D1=[0.376, 0.3], D2=[0.08, 0.1], B0=[0.1, 0.4], v0=[2.0, 2.5], length=[10.0, 10.0])
-    )
+    pt = ParamTable(dict(omega=[1.6, 1.6], D1=[0.376, 0.3], D2=[0.08, 0.1], B0=[0.1, 0.4], v0=[2.0, 2.5],
+                         length=[10.0, 10.0]))
     x = (np.arange(n) + 0.5) / n
     h0 = np.stack([1.0 + 0.1 * np.cos(2 * np.pi * x), 1.0 + 0.2 * np.sin(2 * np.pi * x)])
     v0 = np.stack([0.3 * np.sin(2 * np.pi * x), 0.5 * np.cos(2 * np.pi * x)])
@@ -55,17 +47,8 @@ def _case(n=16):
 
 def _run(effects, kernel):
     pt, h0, v0 = _case()
-    ens = Ensemble(
-        pt,
-        effects=effects,
-        n_cells=h0.shape[1],
-        drive="delta",
-        ic="given",
-        initial=(h0, v0),
-        precision="float64",
-        kernel=kernel,
-        vector_math=False,
-    )
+    ens = Ensemble(pt, effects=effects, n_cells=h0.shape[1], drive="delta", ic="given", initial=(h0, v0),
+                   precision="float64", kernel=kernel, vector_math=False)
     ens.advance(2)
     return np.concatenate(ens.state(), axis=1)
 
@@ -76,9 +59,10 @@ def test_a_term_added_by_the_recipe_reaches_the_kernels_and_the_reference(drag, 
     without = Effects(height_diffusion=True, advection=True)
     u = _run(with_drag, kernel)
     pt, h0, v0 = _case()
-    _, h, v, _ = run_reference(pt, effects=with_drag, n_cells=h0.shape[1], initial=(h0, v0), periods=2, drive="delta")
+    _, h, v, _ = run_reference(pt, effects=with_drag, n_cells=h0.shape[1], initial=(h0, v0), periods=2,
+                               drive="delta")
     assert np.max(np.abs(u - np.concatenate([h, v], axis=1))) < 1e-12
-    assert np.max(np.abs(u - _run(without, kernel))) > 1e-3  # the term changes the layer
+    assert np.max(np.abs(u - _run(without, kernel))) > 1e-3        # the term changes the layer
 
 
 def test_a_term_is_in_the_generated_code_only_where_its_effect_set_enables_it(drag):
@@ -134,6 +118,6 @@ def test_a_term_name_may_not_shadow_a_built_in_effect():
 
 def test_the_recipe_in_docs_architecture_names_the_three_steps():
     text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
-    recipe = text[text.index("## How to add an effect") :]
+    recipe = text[text.index("## How to add an effect"):]
     for step in ("VelocityTerm", "register(", "numpy=", "terms=("):
         assert step in recipe, step

@@ -1,5 +1,4 @@
 """Lab units (mm, Hz) <-> dimensionless omega, q, lambda/h0."""
-
 from __future__ import annotations
 
 import json
@@ -34,15 +33,10 @@ def test_forward_and_reverse_conversions_round_trip(h0, f, lam):
     assert units.hz_from_omega(units.omega_from_hz(f, h0), h0) == pytest.approx(f, rel=1e-15)
 
 
-@pytest.mark.parametrize(
-    "kw,field",
-    [
-        (dict(h0_mm=-1.0, freq_hz=30.0), "h0_mm"),
-        (dict(h0_mm=2.98, freq_hz=0.0), "freq_hz"),
-        (dict(h0_mm=2.98, freq_hz=float("nan")), "freq_hz"),
-        (dict(h0_mm=2.98, freq_hz=30.0, wavelength_mm=-2.0), "wavelength_mm"),
-    ],
-)
+@pytest.mark.parametrize("kw,field", [
+    (dict(h0_mm=-1.0, freq_hz=30.0), "h0_mm"), (dict(h0_mm=2.98, freq_hz=0.0), "freq_hz"),
+    (dict(h0_mm=2.98, freq_hz=float("nan")), "freq_hz"), (dict(h0_mm=2.98, freq_hz=30.0, wavelength_mm=-2.0), "wavelength_mm"),
+])
 def test_bad_lab_values_raise_input_error_naming_the_field(kw, field):
     with pytest.raises(InputError) as e:
         units.to_dimensionless(**kw)
@@ -67,15 +61,12 @@ def test_units_command_prints_json_and_text(capsys):
     assert "Hz" in text and "wavelength" in text and "mm" in text
 
 
-@pytest.mark.parametrize(
-    "argv,field",
-    [
-        (["units", "--h0-mm", "-2", "--freq-hz", "30"], "h0_mm"),
-        (["units", "--h0-mm", "2.98"], "freq_hz"),
-        (["units", "--h0-mm", "2.98", "--omega", "1", "--freq-hz", "3"], "omega"),
-        (["units", "--h0-mm", "2.98", "--omega", "-1"], "omega"),
-    ],
-)
+@pytest.mark.parametrize("argv,field", [
+    (["units", "--h0-mm", "-2", "--freq-hz", "30"], "h0_mm"),
+    (["units", "--h0-mm", "2.98"], "freq_hz"),
+    (["units", "--h0-mm", "2.98", "--omega", "1", "--freq-hz", "3"], "omega"),
+    (["units", "--h0-mm", "2.98", "--omega", "-1"], "omega"),
+])
 def test_units_command_bad_input_exits_2_naming_the_field(argv, field, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()

@@ -1,5 +1,4 @@
 """The solver against the linear Floquet theory: multipliers and convergence orders."""
-
 import numpy as np
 import pytest
 
@@ -61,11 +60,9 @@ def test_order_check_rejects_a_wrong_order_and_a_round_off_floor():
     steps = [1.0, 0.5, 0.25]
     ok = np.array([4e-3, 1e-3, 2.5e-4])
     assert assert_converges_at_order(steps, ok, lo=1.9, hi=2.1, floor=1e-9) == pytest.approx(2.0)
-    for errs in (
-        np.array([4e-3, 2e-3, 1e-3]),  # first order
-        np.array([4e-3, 2.5e-4, 2.4e-4]),  # slope ~2 overall, last step stalls
-        ok * 1e-11,
-    ):  # right ratios, but noise-sized
+    for errs in (np.array([4e-3, 2e-3, 1e-3]),          # first order
+                 np.array([4e-3, 2.5e-4, 2.4e-4]),      # slope ~2 overall, last step stalls
+                 ok * 1e-11):                           # right ratios, but noise-sized
         with pytest.raises(AssertionError):
             assert_converges_at_order(steps, errs, lo=1.9, hi=2.1, floor=1e-9)
 

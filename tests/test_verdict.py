@@ -1,6 +1,5 @@
 """The verdict classifier on synthetic observable series: each class is recognised, and each
 threshold moves the boundary it is documented to move."""
-
 import dataclasses
 
 import numpy as np
@@ -96,7 +95,7 @@ def test_bad_members_are_invalid_and_leave_the_others_alone(what):
     status = [0, 0]
     if what == "status":
         status = [0, 1]
-        bad[K // 2 :] = np.nan
+        bad[K // 2:] = np.nan
     elif what == "nan":
         bad[-1, OBS["amp"]] = np.inf
     else:
@@ -112,17 +111,14 @@ def test_hmin_over_the_whole_run_makes_invalid():
     assert code[0] == INVALID
 
 
-@pytest.mark.parametrize(
-    "field,value,before,after",
-    [
-        ("flat_amp", 2.0, OSCILLON, FLAT),
-        ("extent_fraction", 0.1, OSCILLON, EXTENDED),
-        ("period2_ratio", 0.001, OSCILLON, EXTENDED),
-        ("steady_tol", 1e-9, OSCILLON, EXTENDED),
-        ("d1_min", 0.5, OSCILLON, EXTENDED),
-        ("localized_amp", 1.5, OSCILLON, EXTENDED),
-    ],
-)
+@pytest.mark.parametrize("field,value,before,after", [
+    ("flat_amp", 2.0, OSCILLON, FLAT),
+    ("extent_fraction", 0.1, OSCILLON, EXTENDED),
+    ("period2_ratio", 0.001, OSCILLON, EXTENDED),
+    ("steady_tol", 1e-9, OSCILLON, EXTENDED),
+    ("d1_min", 0.5, OSCILLON, EXTENDED),
+    ("localized_amp", 1.5, OSCILLON, EXTENDED),
+])
 def test_each_threshold_moves_its_boundary(field, value, before, after):
     amp = 1.0 + 0.01 * np.sin(np.arange(K))
     s = series(amp, extent=6.0, d1=0.3, d2=0.002)

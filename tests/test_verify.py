@@ -1,6 +1,5 @@
 """`vibsand verify`: damaged bytes are found and named by member; --repair (or a resume) reruns those
 members and restores the uninterrupted run's bits."""
-
 import shutil
 import textwrap
 
@@ -49,7 +48,7 @@ def test_verify_names_the_member_whose_chunk_was_overwritten_and_repair_restores
     off, size = _chunk_offset(out, "obs", 3)
     _smash(out, off, min(2048, size))
     with h5py.File(out, "r") as f, pytest.raises(OSError):
-        f["obs"][3]  # HDF5 itself now refuses the damaged chunk
+        f["obs"][3]                                 # HDF5 itself now refuses the damaged chunk
     assert main(["verify", str(out)]) == 1
     text = capsys.readouterr().out
     assert "member 3: obs: does not read" in text and "1 failing" in text
@@ -136,10 +135,10 @@ def _attr_offsets(path, text: bytes) -> list:
     return out
 
 
-@pytest.mark.parametrize(
-    "where", ["x", "x_face", "periods", "snapshots/period", "period", "scene_text", "units of x", "member header"]
-)
-def test_damage_outside_the_members_is_found_and_repair_keeps_every_member(where, files, tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("where", ["x", "x_face", "periods", "snapshots/period", "period", "scene_text",
+                                   "units of x", "member header"])
+def test_damage_outside_the_members_is_found_and_repair_keeps_every_member(where, files, tmp_path, capsys,
+                                                                          monkeypatch):
     """Before: flipped bytes in the coordinates /x, /periods, /snapshots/period, in a dimension scale's
     attributes or in the /member object header all passed `vibsand verify` ("every done member passes"),
     and --repair left them damaged. Now verify names the layout (exit 1) and --repair rebuilds the file from
@@ -158,7 +157,7 @@ def test_damage_outside_the_members_is_found_and_repair_keeps_every_member(where
             name = f["x"].attrs["long_name"]
             offs = _attr_offsets(out, name.encode() if isinstance(name, str) else name)
         elif where == "member header":
-            offs = [f.userblock_size + h5py.h5o.get_info(f["member"].id).addr + 40]  # addresses: past the block
+            offs = [f.userblock_size + h5py.h5o.get_info(f["member"].id).addr + 40]   # addresses: past the block
         else:
             offs = [f[where].id.get_offset() + 8]
     for off in offs:
@@ -181,8 +180,7 @@ def _superblock(path) -> int:
 
 
 def test_a_partly_written_file_whose_superblock_is_damaged_is_rebuilt_from_its_rescue_block_and_journal(
-    files, tmp_path, capsys, monkeypatch
-):
+        files, tmp_path, capsys, monkeypatch):
     """64 bytes of the superblock flipped in a partly written file: HDF5 no longer opens it. Before: verify
     exit 2 ("is not a readable HDF5 file") and --repair said to rerun `vibsand run` (whose resume would need
     --overwrite without a readable scene). Now --repair rebuilds it from the scene in its rescue block, takes the
@@ -205,9 +203,8 @@ def test_a_partly_written_file_whose_superblock_is_damaged_is_rebuilt_from_its_r
     assert "does not open" in capsys.readouterr().out
     computed = []
     orig = rn.compute_batch
-    monkeypatch.setattr(
-        rn, "compute_batch", lambda sc, idx, *a, **k: computed.extend(map(int, idx)) or orig(sc, idx, *a, **k)
-    )
+    monkeypatch.setattr(rn, "compute_batch", lambda sc, idx, *a, **k: computed.extend(map(int, idx)) or
+                        orig(sc, idx, *a, **k))
     assert main(["verify", str(out), "--repair", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert f"{journalled} member(s) from its journal, the other {6 - journalled} to run again" in text, text
@@ -292,12 +289,8 @@ def campaign(ref, work, offsets, hang_s: float = 180.0) -> list:
 
     rows, todo = [], list(offsets)
     while todo:
-        p = subprocess.Popen(
-            [sys.executable, "-c", CAMPAIGN, str(ref), str(work), ",".join(map(str, todo))],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-        )
+        p = subprocess.Popen([sys.executable, "-c", CAMPAIGN, str(ref), str(work), ",".join(map(str, todo))],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         sel = selectors.DefaultSelector()
         sel.register(p.stdout, selectors.EVENT_READ)
         started, last, hung = None, time.time(), False
@@ -319,18 +312,9 @@ def campaign(ref, work, offsets, hang_s: float = 180.0) -> list:
                 rows.append(r)
                 started = None
         rc = p.wait()
-        if started is not None:  # the child died, or hung, at the offset it had started
-            rows.append(
-                {
-                    "offset": started,
-                    "verify": "hang" if hung else f"crash {rc}",
-                    "intact": False,
-                    "repair": None,
-                    "repaired": False,
-                    "line": "",
-                    "repair_line": "",
-                }
-            )
+        if started is not None:   # the child died, or hung, at the offset it had started
+            rows.append({"offset": started, "verify": "hang" if hung else f"crash {rc}", "intact": False,
+                         "repair": None, "repaired": False, "line": "", "repair_line": ""})
         finished = {r["offset"] for r in rows}
         todo = [o for o in todo if o not in finished]
     return rows
@@ -366,10 +350,8 @@ def test_the_corruption_campaign_accepts_no_changed_data_and_repairs_every_case(
         k = "accepted, intact" if r["verify"] == 0 else f"verify exit {r['verify']}"
         kinds[k] = kinds.get(k, 0) + 1
     unopened = sum("does not open" in r["line"] for r in rows)
-    print(
-        f"{len(rows)} offsets over {size} bytes: {kinds}; {unopened} did not open; repaired "
-        f"{len(rows) - len(unrepaired)}; hangs at offsets {hangs}"
-    )
+    print(f"{len(rows)} offsets over {size} bytes: {kinds}; {unopened} did not open; repaired "
+          f"{len(rows) - len(unrepaired)}; hangs at offsets {hangs}")
     for r in unrepaired:
         print("not repaired:", r)
     assert silent == [] and tracebacks == [] and crashes == []
@@ -396,12 +378,10 @@ def test_metadata_on_which_hdf5_loops_is_damage_that_verify_names_and_repair_reb
     data = Path(__file__).parent / "data" / "heap_loop.h5"
     work = tmp_path / "w.h5"
     shutil.copy(data, work)
-    child = (
-        "import sys; import vibsand.io.verify as vv; vv.LAYOUT_TIMEOUT_S = 5; from vibsand.cli.main import main; "
-        "raise SystemExit(main(sys.argv[1:]))"
-    )
+    child = ("import sys; import vibsand.io.verify as vv; vv.LAYOUT_TIMEOUT_S = 5; from vibsand.cli.main import main; "
+             "raise SystemExit(main(sys.argv[1:]))")
 
-    def bounded(argv, limit=150.0):  # a loop inside HDF5 holds the GIL: only another process can fail the test
+    def bounded(argv, limit=150.0):   # a loop inside HDF5 holds the GIL: only another process can fail the test
         try:
             res = subprocess.run([sys.executable, "-c", child, *argv], capture_output=True, text=True, timeout=limit)
         except subprocess.TimeoutExpired:
@@ -410,19 +390,14 @@ def test_metadata_on_which_hdf5_loops_is_damage_that_verify_names_and_repair_reb
         return res.returncode, res.stdout
 
     rc, out = bounded(["verify", str(work)])
-    assert rc == 1 and out.strip().splitlines() == [
-        f"{work}: does not open (its metadata does not read within 5 s: "
-        "HDF5 loops on it); its rescue block holds its scene: --repair "
-        "rebuilds it from that scene (no journal: its members run "
-        "again)"
-    ], out
+    assert rc == 1 and out.strip().splitlines() == [f"{work}: does not open (its metadata does not read within 5 s: "
+                                                    "HDF5 loops on it); its rescue block holds its scene: --repair "
+                                                    "rebuilds it from that scene (no journal: its members run "
+                                                    "again)"], out
     rc, out = bounded(["verify", str(work), "--repair", "--no-progress"])
     assert rc == 0 and out.strip().splitlines()[-1].endswith("every done member passes"), out
     state, info = read_rescue(data)
     assert state == "ok"
-    run_scene(
-        parse_scene(info["scene_text"], name=info["scene_name"], origin=info["scene_origin"]),
-        tmp_path / "ref.h5",
-        progress=False,
-    )
+    run_scene(parse_scene(info["scene_text"], name=info["scene_name"], origin=info["scene_origin"]),
+              tmp_path / "ref.h5", progress=False)
     assert differing_datasets(tmp_path / "ref.h5", work) == []

@@ -1,7 +1,6 @@
 """vibsand.vocabulary: every registered effect reaches the kernels, the NumPy reference, the
 scene schema and docs/model.md's effect table, and the names defined there are the ones the
 rest of the package uses (no second copy)."""
-
 import inspect
 import re
 from pathlib import Path
@@ -101,7 +100,7 @@ def test_parameter_columns_are_the_specs_and_the_ic_kind():
     # the kernels read the IC parameters after the kind; the physical ones keep SPECS' order
     assert [c for c in PARAM_COLUMNS if c != "ic_kind"] == list(SPECS)
     assert PARAM_COLUMNS.index("ic_kind") == PARAM_COLUMNS.index("ic_amp") - 1
-    assert tuple(SPECS)[-len(IC_PARAMS) :] == IC_PARAMS == PARAM_COLUMNS[-len(IC_PARAMS) :]
+    assert tuple(SPECS)[-len(IC_PARAMS):] == IC_PARAMS == PARAM_COLUMNS[-len(IC_PARAMS):]
 
 
 def test_the_ic_parameters_are_defined_once():
@@ -120,13 +119,7 @@ def test_every_drive_event_kind_is_generated():
     seen |= set(np.unique(window_events(sched, 0, 3, takeoffs=True).kind).tolist())
     seen |= set(np.unique(window_events(delta_schedule(np.array([1.6]), np.array([0.5])), 0, 3).kind).tolist())
     assert seen == set(EVENT_KINDS.values())
-    for path in (
-        "kernels/step.py",
-        "kernels/integrator.py",
-        "kernels/walk.py",
-        "kernels/tiled.py",
-        "kernels/chunked.py",
-    ):
+    for path in ("kernels/step.py", "kernels/integrator.py", "kernels/walk.py", "kernels/tiled.py", "kernels/chunked.py"):
         src = (ROOT / path).read_text(encoding="utf-8")
         assert not re.search(r"kind == \d", src), f"{path} compares an event or IC kind against a literal"
 
@@ -139,10 +132,8 @@ def test_device_spelling_is_one_rule(spelled, recorded):
 
 @pytest.mark.parametrize("bad", ["gpu", "cuda:", "cuda:x", "CPU"])
 def test_a_misspelled_device_names_the_allowed_spellings(bad):
-    for check in (
-        lambda: vocabulary.check_device_spelling("numerics.device", bad),
-        lambda: vocabulary.normalize_device(bad, "numerics.device"),
-    ):
+    for check in (lambda: vocabulary.check_device_spelling("numerics.device", bad),
+                  lambda: vocabulary.normalize_device(bad, "numerics.device")):
         with pytest.raises(InputError) as e:
             check()
         assert (e.value.field, e.value.allowed) == ("numerics.device", 'must be "cpu", "cuda" or "cuda:N"')

@@ -1,5 +1,4 @@
 """vibsand.sim.warp_setup: Warp starts quietly, and a CPU run does not print a missing-driver warning."""
-
 import os
 import subprocess
 import sys
@@ -110,18 +109,10 @@ def test_a_cold_kernel_cache_prints_none_of_warp_s_compile_noise(tmp_path):
     from support import HD, text
 
     sf = tmp_path / "cold.toml"
-    sf.write_text(
-        text(
-            name="cold",
-            periods=6,
-            model={"geometry": "planar", "boundary": "wall", "cells": 16, "effects": HD, "drive": "delta"},
-            parameters={"length": 10.0, "table": {"v0": [0.0, 0.5]}},
-            initial={"noise": 0.05},
-            record={"final_state": True},
-            numerics={"threads": 1},
-            verdict__last=4,
-        )
-    )
+    sf.write_text(text(name="cold", periods=6, model={"geometry": "planar", "boundary": "wall", "cells": 16,
+                                                     "effects": HD, "drive": "delta"},
+                       parameters={"length": 10.0, "table": {"v0": [0.0, 0.5]}}, initial={"noise": 0.05},
+                       record={"final_state": True}, numerics={"threads": 1}, verdict__last=4))
 
     def cli(cache, *args, code=None, ok=(0,)):
         env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / cache))
@@ -132,18 +123,8 @@ def test_a_cold_kernel_cache_prints_none_of_warp_s_compile_noise(tmp_path):
 
     r = cli("cache", "run", str(sf), "-o", str(tmp_path / "r.h5"), "--no-progress")
     assert _noise(r.stdout + r.stderr) == [], r.stdout + r.stderr
-    r = cli(
-        "cache",
-        "shoot",
-        str(tmp_path / "r.h5"),
-        "--max-iter",
-        "0",
-        "--periods",
-        "1",
-        "-o",
-        str(tmp_path / "s.h5"),
-        ok=(0, 1),
-    )  # 1: not converged in 0 iterations; the file is written
+    r = cli("cache", "shoot", str(tmp_path / "r.h5"), "--max-iter", "0", "--periods", "1", "-o",
+            str(tmp_path / "s.h5"), ok=(0, 1))   # 1: not converged in 0 iterations; the file is written
     assert _noise(r.stdout + r.stderr) == [], r.stdout + r.stderr
     # the control in the same (now warm) cache: Warp's chatter names cached loads too, and no third build is paid
     r = cli("cache", "run", str(sf), "-o", str(tmp_path / "c.h5"), "--no-progress", code=NOISY)

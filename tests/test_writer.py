@@ -6,7 +6,6 @@ or odd name is refused before any compute; the file is built in memory and put i
 fsync, rename and fsync of the folder, and nothing is left behind on a failure. docs/reliability.md ("One
 writer for every output") has the table.
 """
-
 import ast
 import hashlib
 import os
@@ -29,16 +28,10 @@ from vibsand.io.writer import Claim, check_name
 pytestmark = pytest.mark.heavy  # runs scenes and shoots: left out by -m "not heavy"
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = text(
-    name="tiny",
-    periods=6,
-    model={"geometry": "planar", "boundary": "wall", "cells": 16, "effects": HD, "drive": "delta"},
-    parameters={"length": 10.0, "table": {"v0": [0.0, 0.5, 1.0, 1.5]}},
-    initial={"noise": 0.05},
-    record={"final_state": True},
-    numerics={"threads": 1},
-    verdict__last=4,
-)
+TINY = text(name="tiny", periods=6, model={"geometry": "planar", "boundary": "wall", "cells": 16, "effects": HD,
+                                            "drive": "delta"},
+            parameters={"length": 10.0, "table": {"v0": [0.0, 0.5, 1.0, 1.5]}}, initial={"noise": 0.05},
+            record={"final_state": True}, numerics={"threads": 1}, verdict__last=4)
 SHOOT = ["--max-iter", "0", "--periods", "1", "-q"]
 BRANCH = ["--param", "gamma", "--to", "3.2", "--max-points", "2", "--periods", "1", "-q"]
 
@@ -114,38 +107,18 @@ def test_no_command_can_create_a_file_except_through_the_one_writer():
             found.append(f"{rel}:{line}: File(..., {mode!r})")
         if rel.startswith("vibsand/cli/") or rel in ("vibsand/io/orbit_io.py", "vibsand/io/store.py"):
             for node in ast.walk(tree):
-                if (
-                    isinstance(node, ast.Attribute)
-                    and node.attr in ("replace", "rename")
-                    and isinstance(node.value, ast.Name)
-                    and node.value.id == "os"
-                ):
+                if isinstance(node, ast.Attribute) and node.attr in ("replace", "rename") and \
+                        isinstance(node.value, ast.Name) and node.value.id == "os":
                     found.append(f"{rel}:{node.lineno}: os.{node.attr}")
     assert found == []
-    assert "driver=\"core\"" in (ROOT / "vibsand/io/writer.py").read_text()  # the file is built in memory
+    assert "driver=\"core\"" in (ROOT / "vibsand/io/writer.py").read_text()   # the file is built in memory
 
 
 # -------------------------------------------------------------------------------------- names
-@pytest.mark.parametrize(
-    "name",
-    [
-        "",
-        "   ",
-        "sub/",
-        ".",
-        "..",
-        "a\nb.h5",
-        "tab\t.h5",
-        " lead.h5",
-        "o.h5.lock",
-        "o.h5.journal",
-        ".o.h5.tmp-123",
-        "x" * 201 + ".h5",
-    ],
-)
-def test_an_empty_or_odd_output_name_is_refused_before_any_compute(
-    name, src, tmp_path, monkeypatch, capsys, no_compute
-):
+@pytest.mark.parametrize("name", ["", "   ", "sub/", ".", "..", "a\nb.h5", "tab\t.h5", " lead.h5", "o.h5.lock",
+                                  "o.h5.journal", ".o.h5.tmp-123", "x" * 201 + ".h5"])
+def test_an_empty_or_odd_output_name_is_refused_before_any_compute(name, src, tmp_path, monkeypatch, capsys,
+                                                                   no_compute):
     monkeypatch.chdir(tmp_path)
     for cmd in (["shoot", str(src), *SHOOT, "-o", name], ["continue", str(src), *BRANCH, "-o", name]):
         before = sorted(os.listdir(tmp_path))
@@ -178,7 +151,7 @@ def test_shoot_onto_its_own_source_is_refused_with_and_without_overwrite(src, ca
             line = one_error_line(capsys.readouterr().err)
             assert f"is the input {src} itself" in line, line
     assert sha(src) == before
-    alias = src.with_name("alias.h5")  # the same file under another name (a hard link)
+    alias = src.with_name("alias.h5")       # the same file under another name (a hard link)
     os.link(src, alias)
     assert main(["shoot", str(src), *SHOOT, "-o", str(alias), "--overwrite"]) == 2
     assert "itself" in one_error_line(capsys.readouterr().err)
@@ -290,21 +263,16 @@ LIVE = textwrap.dedent(r'''
 ''')
 
 
-def test_shoot_and_continue_onto_a_live_run_s_output_are_refused_and_the_run_completes(
-    src, tmp_path, capsys, no_compute
-):
+def test_shoot_and_continue_onto_a_live_run_s_output_are_refused_and_the_run_completes(src, tmp_path, capsys,
+                                                                                       no_compute):
     """Before: a shoot onto a live run's output replaced the file and deleted its journal; every member was
     gone and the run still printed "complete". Now both are refused (with --overwrite too, and through a hard
     link to the file), and the run ends with all its members."""
     sf = tmp_path / "live.toml"
     sf.write_text(TINY.replace("threads = 1", "threads = 1\nbatch_size = 1"))
     out, marker, go = tmp_path / "live.h5", tmp_path / "marker", tmp_path / "go"
-    child = subprocess.Popen(
-        [sys.executable, "-c", LIVE, str(marker), str(go), "run", str(sf), "-o", str(out), "--no-progress"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    child = subprocess.Popen([sys.executable, "-c", LIVE, str(marker), str(go), "run", str(sf), "-o", str(out),
+                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t0 = time.time()
         while not marker.exists() and child.poll() is None and time.time() - t0 < 120:
@@ -316,7 +284,7 @@ def test_shoot_and_continue_onto_a_live_run_s_output_are_refused_and_the_run_com
                 assert main([cmd, str(src), *args, "-o", str(out), *extra]) == 2
                 line = one_error_line(capsys.readouterr().err)
                 assert f"is being written by another vibsand run (pid {child.pid})" in line, line
-        if os.environ.get("HDF5_USE_FILE_LOCKING", "").upper() != "FALSE":  # the run's inode, under another name
+        if os.environ.get("HDF5_USE_FILE_LOCKING", "").upper() != "FALSE":   # the run's inode, under another name
             alias = tmp_path / "alias.h5"
             os.link(out, alias)
             assert main(["shoot", str(src), *SHOOT, "-o", str(alias), "--overwrite"]) == 2
@@ -345,26 +313,18 @@ def test_two_writers_through_two_hard_links_with_hdf5_file_locking_off_never_bot
     out, alias, marker, go = tmp_path / "a.h5", tmp_path / "b.h5", tmp_path / "marker", tmp_path / "go"
     assert main(["run", str(sf), "-o", str(out), "--no-progress", "--max-batches", "1"]) == 0
     os.link(out, alias)
-    child = subprocess.Popen(
-        [sys.executable, "-c", LIVE, str(marker), str(go), "run", str(sf), "-o", str(out), "--no-progress"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    child = subprocess.Popen([sys.executable, "-c", LIVE, str(marker), str(go), "run", str(sf), "-o", str(out),
+                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         t0 = time.time()
         while not marker.exists() and child.poll() is None and time.time() - t0 < 120:
             time.sleep(0.05)
         assert marker.exists(), child.communicate()
-        for args in (
-            ["run", str(sf), "-o", str(alias), "--no-progress"],
-            ["run", str(sf), "-o", str(alias), "--no-progress", "--overwrite"],
-            ["shoot", str(src), *SHOOT, "-o", str(alias), "--overwrite"],
-        ):
-            r = subprocess.run(
-                [sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, env=env, timeout=300
-            )
+        for args in (["run", str(sf), "-o", str(alias), "--no-progress"],
+                     ["run", str(sf), "-o", str(alias), "--no-progress", "--overwrite"],
+                     ["shoot", str(src), *SHOOT, "-o", str(alias), "--overwrite"]):
+            r = subprocess.run([sys.executable, "-m", "vibsand", *args], capture_output=True, text=True, env=env,
+                               timeout=300)
             assert r.returncode == 2, (args, r.stdout, r.stderr)
             assert "open" in one_error_line(r.stderr) and "another process" in one_error_line(r.stderr), r.stderr
         assert os.path.samefile(alias, out)
@@ -377,9 +337,8 @@ def test_two_writers_through_two_hard_links_with_hdf5_file_locking_off_never_bot
 
 
 def _cli(*args, **kw):
-    return subprocess.Popen(
-        [sys.executable, "-m", "vibsand", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw
-    )
+    return subprocess.Popen([sys.executable, "-m", "vibsand", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, **kw)
 
 
 def test_two_continues_to_one_output_at_once_one_wins_the_other_is_refused_before_computing(src, tmp_path):

@@ -9,7 +9,6 @@ The Python interface (``vibsand.api``; each function is a command of ``vibsand``
 ``continue_branch(source, param, to)`` -> Branch, ``fold_curve(source, param, param2, to2)`` ->
 FoldCurve, ``plot(path)`` -> Plots and ``open(path)`` -> xarray.Dataset.
 """
-
 from vibsand._version import __version__
 
 __all__ = ["__version__", "run", "load_scene", "shoot", "continue_branch", "fold_curve", "plot", "open"]

@@ -14,7 +14,6 @@ the value and the allowed range, before any compute. Outputs follow the command 
 existing file is replaced only with ``overwrite=True``, never the input itself, never a file
 another process is writing (``vibsand.io.writer.Claim``).
 """
-
 from __future__ import annotations
 
 import base64
@@ -95,32 +94,15 @@ def load_scene(scene=None, **overrides):
         else:
             owners = [s for s in _SECTIONS if k in keys[s]]
             if not owners:
-                raise InputError(
-                    k,
-                    v,
-                    "not a scene key; a top-level key ("
-                    + ", ".join(_TOP)
-                    + "), a section ("
-                    + ", ".join(_SECTIONS)
-                    + ") or a key of one",
-                )
+                raise InputError(k, v, "not a scene key; a top-level key (" + ", ".join(_TOP) + "), a section ("
+                                 + ", ".join(_SECTIONS) + ") or a key of one")
             sec = next((s for s in owners if k in d.get(s, {})), owners[0])
             d.setdefault(sec, {})[k] = v
     return parse_scene(scene_text(d), name=name, origin=origin)
 
 
-def run(
-    scene=None,
-    out=None,
-    *,
-    overwrite: bool = False,
-    device: str | None = None,
-    progress: bool = False,
-    batch_size: int | None = None,
-    threads: int | None = None,
-    max_batches: int | None = None,
-    **overrides,
-):
+def run(scene=None, out=None, *, overwrite: bool = False, device: str | None = None, progress: bool = False,
+        batch_size: int | None = None, threads: int | None = None, max_batches: int | None = None, **overrides):
     """Run (or resume) a scene and return its members as an ``xarray.Dataset`` (:func:`vibsand.open`).
 
     scene: a built-in name (None: "default"), a TOML path, a dict or a Scene, with `overrides` as in
@@ -134,20 +116,12 @@ def run(
     from vibsand.scan.runner import run_scene
 
     sc = load_scene(scene, **overrides)
-    with contextlib.ExitStack() as stack:  # a temporary folder only where no output is given
+    with contextlib.ExitStack() as stack:     # a temporary folder only where no output is given
         where = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="vibsand-run-"))) if out is None else None
         path = Path(out) if out is not None else where / f"{sc.name}.h5"
-        summary = run_scene(
-            sc,
-            str(path),
-            device=device,
-            overwrite=overwrite,
-            batch_size=batch_size,
-            progress=progress,
-            max_batches=max_batches,
-            threads=threads,
-            command=f"vibsand.run({sc.origin!r})",
-        )
+        summary = run_scene(sc, str(path), device=device, overwrite=overwrite, batch_size=batch_size,
+                            progress=progress, max_batches=max_batches, threads=threads,
+                            command=f"vibsand.run({sc.origin!r})")
         return open_xarray(path, extra_attrs={"run_summary": "\n".join(summary.lines())})
 
 
@@ -203,13 +177,8 @@ class Shot:
     def to_json(self) -> dict:
         """What `vibsand shoot --json` prints: convergence, multipliers, verdict, timings, source."""
         out = self.result.to_json(self.orbit)
-        out.update(
-            verdict=self.verdict,
-            wall_s=self.wall_s,
-            jacobian_s=self.result.jacobian_s,
-            source=self.source,
-            member=self.member,
-        )
+        out.update(verdict=self.verdict, wall_s=self.wall_s, jacobian_s=self.result.jacobian_s, source=self.source,
+                   member=self.member)
         if self.output is not None:
             out["output"] = self.output
         return out
@@ -219,11 +188,9 @@ class Shot:
         what = "converged" if r.converged else "NOT converged"
         fl = r.floquet
         stab = "" if fl is None else f", largest |s| {fl.max_multiplier:.6f} ({'stable' if fl.stable else 'unstable'})"
-        return (
-            f"Shot({what} after {r.iterations} Newton steps, amplitude {r.amplitude:.6g}, verdict {self.verdict}"
-            f"{stab}; {self.source} member {self.member}, {o.effects.geometry} {o.cells} cells, "
-            f"period {o.periods}, Gamma {o.params['gamma']:.6g})"
-        )
+        return (f"Shot({what} after {r.iterations} Newton steps, amplitude {r.amplitude:.6g}, verdict {self.verdict}"
+                f"{stab}; {self.source} member {self.member}, {o.effects.geometry} {o.cells} cells, "
+                f"period {o.periods}, Gamma {o.params['gamma']:.6g})")
 
 
 def _claim(out, overwrite: bool, source):
@@ -251,15 +218,12 @@ def _start(source, member, select, periods: int, device: str, params=()):
             check_param(name, orbit.effects.geometry, opt)
         return None, orbit, source.u.copy()
     dev = check_device(device)
-    st = load_state(
-        str(source),
-        member=member,
-        select=select,
-        fields={"file": "FILE.h5", "member": "--member", "select": "--select"},
-    )
-    for opt, name in params:  # before any compute (a fold is located before fold_curve checks)
+    st = load_state(str(source), member=member, select=select,
+                    fields={"file": "FILE.h5", "member": "--member", "select": "--select"})
+    for opt, name in params:     # before any compute (a fold is located before fold_curve checks)
         check_param(name, st.effects.geometry, opt)
-    orbit = Orbit(st.params, st.effects, st.cells, periods=periods, drive=st.drive, device=dev, strobe_phase=st.phase)
+    orbit = Orbit(st.params, st.effects, st.cells, periods=periods, drive=st.drive, device=dev,
+                  strobe_phase=st.phase)
     return st, orbit, orbit.pack(st.h, st.v)
 
 
@@ -269,19 +233,8 @@ def _origin(source, st) -> tuple:
     return st.source, st.member
 
 
-def shoot(
-    source,
-    *,
-    member: int | None = None,
-    select: str | None = None,
-    periods: int = 2,
-    tol: float = 1e-10,
-    max_iter: int = 12,
-    device: str = "cpu",
-    out=None,
-    overwrite: bool = False,
-    log=None,
-) -> Shot:
+def shoot(source, *, member: int | None = None, select: str | None = None, periods: int = 2, tol: float = 1e-10,
+          max_iter: int = 12, device: str = "cpu", out=None, overwrite: bool = False, log=None) -> Shot:
     """Newton's method for the periodic state of the `periods`-period map from a stored state.
 
     source: a file of states (a run output: the member's final state; a shoot, branch or fold file)
@@ -299,52 +252,25 @@ def shoot(
     try:
         st, orbit, u0 = _start(source, member, select, periods, device)
         src, mem = _origin(source, st)
-        say(
-            f"shooting: {src} member {mem} ({orbit.effects.geometry}, {orbit.cells} cells, {orbit.size} unknowns), "
-            f"period {orbit.periods}; one Jacobian = one launch of {orbit.size + 1} members"
-        )
+        say(f"shooting: {src} member {mem} ({orbit.effects.geometry}, {orbit.cells} cells, {orbit.size} unknowns), "
+            f"period {orbit.periods}; one Jacobian = one launch of {orbit.size + 1} members")
         t0 = time.perf_counter()
-        res = newton(
-            orbit,
-            u0,
-            tol=tol,
-            max_iter=max_iter,
-            progress=lambda i, r: say(f"  iteration {i}: relative residual {r:.3e}"),
-        )
+        res = newton(orbit, u0, tol=tol, max_iter=max_iter,
+                     progress=lambda i, r: say(f"  iteration {i}: relative residual {r:.3e}"))
         wall = time.perf_counter() - t0
         verdict = state_verdicts(orbit, res.u)[0]
         if claim is not None:
             write_shoot(str(out), orbit, res, verdict, source=f"{src} member {mem}", claim=claim)
-        return Shot(
-            orbit=orbit,
-            result=res,
-            verdict=verdict,
-            source=src,
-            member=mem,
-            wall_s=wall,
-            output=None if out is None else str(out),
-        )
+        return Shot(orbit=orbit, result=res, verdict=verdict, source=src, member=mem, wall_s=wall,
+                    output=None if out is None else str(out))
     finally:
         if claim is not None:
             claim.release()
 
 
-def continue_branch(
-    source,
-    param: str,
-    to: float,
-    *,
-    member: int | None = None,
-    select: str | None = None,
-    periods: int = 2,
-    step: float = 0.02,
-    max_step: float = 0.1,
-    max_points: int = 200,
-    device: str = "cpu",
-    out=None,
-    overwrite: bool = False,
-    log=None,
-):
+def continue_branch(source, param: str, to: float, *, member: int | None = None, select: str | None = None,
+                    periods: int = 2, step: float = 0.02, max_step: float = 0.1, max_points: int = 200,
+                    device: str = "cpu", out=None, overwrite: bool = False, log=None):
     """The branch of periodic states through a stored state (or a :class:`Shot`) in `param`, towards `to`
     (pseudo-arclength continuation round folds; ``vibsand.orbit.branch``): a ``Branch`` with its
     points, stability and bifurcations, and ``verdicts`` (one per point) added. out: the branch file."""
@@ -372,17 +298,13 @@ def continue_branch(
     try:
         st, orbit, u0 = _start(source, member, select, periods, device, params=(("--param", param),))
         src, mem = _origin(source, st)
-        say(
-            f"continuing {src} member {mem} in {param} from {orbit.params[param]:g} towards {to:g} "
-            f"(p = {orbit.periods}, {orbit.size} unknowns)"
-        )
+        say(f"continuing {src} member {mem} in {param} from {orbit.params[param]:g} towards {to:g} "
+            f"(p = {orbit.periods}, {orbit.size} unknowns)")
         t0 = time.perf_counter()
 
         def progress(p):
-            say(
-                f"  {param} = {p.lam:.6f}  amplitude {p.amplitude:.5f}  max |s| {p.floquet.max_multiplier:.4f}"
-                f"  {'stable' if p.stable else 'unstable'}  ({time.perf_counter() - t0:.0f} s)"
-            )
+            say(f"  {param} = {p.lam:.6f}  amplitude {p.amplitude:.5f}  max |s| {p.floquet.max_multiplier:.4f}"
+                f"  {'stable' if p.stable else 'unstable'}  ({time.perf_counter() - t0:.0f} s)")
 
         br = _continue(orbit, u0, param, to, ds=step, ds_max=max_step, max_points=max_points, progress=progress)
         br.verdicts = state_verdicts(orbit, np.array([p.u for p in br.points]), param=param, values=br.values)
@@ -403,17 +325,16 @@ class Plots(list):
         imgs = []
         for p in self:
             data = base64.b64encode(Path(p).read_bytes()).decode("ascii")
-            imgs.append(
-                f'<figure style="display:inline-block;margin:4px"><img src="data:image/png;base64,{data}" '
-                f'style="max-width:480px"/><figcaption>{Path(p).name}</figcaption></figure>'
-            )
+            imgs.append(f'<figure style="display:inline-block;margin:4px"><img src="data:image/png;base64,{data}" '
+                        f'style="max-width:480px"/><figcaption>{Path(p).name}</figcaption></figure>')
         return "".join(imgs)
 
     def __repr__(self) -> str:
         return f"Plots({len(self)} figures: " + ", ".join(Path(p).name for p in self) + ")"
 
 
-def plot(path, out=None, *, member: int | None = None, x: str | None = None, y: str | None = None, branch=()) -> Plots:
+def plot(path, out=None, *, member: int | None = None, x: str | None = None, y: str | None = None,
+         branch=()) -> Plots:
     """The figures of a vibsand file, as ``vibsand plot`` draws them, written into the folder `out` (default
     <file>-plots next to it): a run output's amplitude, space-time, profiles, maps (with the branch or fold
     files `branch` drawn over a map); a branch or fold file's own figure. Returns their paths (shown
@@ -430,16 +351,12 @@ def plot(path, out=None, *, member: int | None = None, x: str | None = None, y: 
     if Path(path).is_dir():
         raise InputError("file", path, "is a directory, not a vibsand output file")
     if Path(path).exists() or os.path.islink(path):
-        check_input(path, "file")  # a FIFO or a device: refused before HDF5 opens (and blocks on) it
+        check_input(path, "file")   # a FIFO or a device: refused before HDF5 opens (and blocks on) it
     if Path(path).is_file() and in_use(path):
-        raise InputError(
-            "file",
-            path,
-            "is open for writing in another process (a run still going?): plot it "
-            "when the run has ended, or stopped (it resumes later)",
-        )
+        raise InputError("file", path, "is open for writing in another process (a run still going?): plot it "
+                         "when the run has ended, or stopped (it resumes later)")
     fmt = _format(path)
-    if fmt in (BRANCH_FORMAT, FOLD_FORMAT):  # a branch of `vibsand continue`, or a fold curve of --fold
+    if fmt in (BRANCH_FORMAT, FOLD_FORMAT):   # a branch of `vibsand continue`, or a fold curve of --fold
         from vibsand.viz.branch import plot_branch, plot_fold
 
         where = str(out) if out is not None else str(Path(path).with_name(Path(path).stem + "-plots"))
@@ -464,26 +381,10 @@ def _format(path) -> str:
 
 
 # --------------------------------------------------------------------------- fold curves
-def fold_curve(
-    source,
-    param: str,
-    param2: str,
-    to2: float,
-    *,
-    member: int | None = None,
-    select: str | None = None,
-    kind: str = "fold",
-    search_to: float | None = None,
-    periods: int = 2,
-    step: float = 0.02,
-    max_step: float = 0.1,
-    min_step: float = 2e-3,
-    max_points: int = 200,
-    device: str = "cpu",
-    out=None,
-    overwrite: bool = False,
-    log=None,
-):
+def fold_curve(source, param: str, param2: str, to2: float, *, member: int | None = None, select: str | None = None,
+               kind: str = "fold", search_to: float | None = None, periods: int = 2, step: float = 0.02,
+               max_step: float = 0.1, min_step: float = 2e-3, max_points: int = 200, device: str = "cpu", out=None,
+               overwrite: bool = False, log=None):
     """The curve of folds (kind "fold") or period doublings in (param, param2) through a stored state
     (``vibsand.orbit.fold``): a ``FoldCurve`` with its points, cusps and why it stopped, ``verdicts`` and
     ``states`` (at the source's strobe phase) added. From a branch file without member/select it starts
@@ -525,29 +426,20 @@ def fold_curve(
     try:
         a0 = None
         src = source
-        is_branch = (
-            isinstance(src, (str, Path))
-            and str(src) not in builtin_state_names()
-            and os.path.isfile(src)
-            and _format(src) == BRANCH_FORMAT
-        )
+        is_branch = (isinstance(src, (str, Path)) and str(src) not in builtin_state_names() and os.path.isfile(src)
+                     and _format(src) == BRANCH_FORMAT)
         if is_branch and member is None and select is None:
             b = read_branch(str(src))
             if b["param"] != param:
-                raise InputError(
-                    "--param",
-                    param,
-                    f"the branch {src} is continued in {b['param']}: its folds lie "
-                    f"in {b['param']}, so --param must be {b['param']}",
-                )
+                raise InputError("--param", param, f"the branch {src} is continued in {b['param']}: its folds lie "
+                                 f"in {b['param']}, so --param must be {b['param']}")
             folds = [x["param"] for x in b["bifurcations"] if x["kind"] == kind]
             if not folds:
                 raise InputError("FILE.h5", str(src), f"the branch has no {kind}: pass --member K of a state near one")
             a0 = float(folds[0])
             member = int(np.argmin(np.abs(np.asarray(b["values"]) - a0)))
-        st, orbit0, u0 = _start(
-            source, member, select, periods, device, params=(("--param", param), ("--param2", param2))
-        )
+        st, orbit0, u0 = _start(source, member, select, periods, device,
+                                params=(("--param", param), ("--param2", param2)))
         srcname, mem = _origin(source, st)
         if param2 not in orbit0.params or param not in orbit0.params:
             raise InputError("--param2", param2, "the state has no value of it")
@@ -555,55 +447,27 @@ def fold_curve(
         bounds = {}
         for name in (param, param2):
             spec = SPECS[name]
-            lo, hi = (
-                (1.0, GAMMA_PD)
-                if name == "gamma"
-                else (spec.lo if spec.lo is not None else -np.inf, spec.hi if spec.hi is not None else np.inf)
-            )
+            lo, hi = (1.0, GAMMA_PD) if name == "gamma" else (spec.lo if spec.lo is not None else -np.inf,
+                                                             spec.hi if spec.hi is not None else np.inf)
             bounds[name] = (lo, hi)
-        say(
-            f"fold curve: {srcname} member {mem} in ({param}, {param2}) towards {param2} = {to2:g} "
+        say(f"fold curve: {srcname} member {mem} in ({param}, {param2}) towards {param2} = {to2:g} "
             f"({orbit0.size} unknowns; one launch of 2 (n + 3) = {2 * (orbit0.size + 3)} members per Newton step "
-            "with fresh second derivatives, n + 3 otherwise)"
-        )
+            "with fresh second derivatives, n + 3 otherwise)")
         t0 = time.perf_counter()
 
         def progress(p):
-            say(
-                f"  {param} = {p.a:.6f}  {param2} = {p.b:.6f}  amplitude {p.amplitude:.5f}  Newton {p.newton}  "
-                f"({time.perf_counter() - t0:.0f} s)"
-            )
+            say(f"  {param} = {p.a:.6f}  {param2} = {p.b:.6f}  amplitude {p.amplitude:.5f}  Newton {p.newton}  "
+                f"({time.perf_counter() - t0:.0f} s)")
 
-        first, orbit = fold_start(
-            orbit0,
-            u0,
-            param,
-            param2,
-            kind=kind,
-            a0=a0,
-            search_to=search_to,
-            progress=lambda p: say(f"  (to the first {kind}) {param} = {p.lam:.6f}"),
-        )
-        cur = _fold_curve(
-            orbit,
-            None,
-            param,
-            param2,
-            to2,
-            kind=kind,
-            ds=step,
-            ds_min=min_step,
-            ds_max=max_step,
-            max_points=max_points,
-            bounds=bounds,
-            start=first,
-            progress=progress,
-        )
+        first, orbit = fold_start(orbit0, u0, param, param2, kind=kind, a0=a0, search_to=search_to,
+                                  progress=lambda p: say(f"  (to the first {kind}) {param} = {p.lam:.6f}"))
+        cur = _fold_curve(orbit, None, param, param2, to2, kind=kind, ds=step, ds_min=min_step, ds_max=max_step,
+                          max_points=max_points, bounds=bounds, start=first, progress=progress)
         cols = {param: np.array([p.a for p in cur.points]), param2: np.array([p.b for p in cur.points])}
-        U = states_at(orbit, cur, phase0)  # at the source's strobe phase, as every state file holds them
+        U = states_at(orbit, cur, phase0)     # at the source's strobe phase, as every state file holds them
         orbit = dataclasses.replace(orbit, strobe_phase=phase0)
         verdicts = state_verdicts(orbit, U, params=cols)
-        for p, u in zip(cur.points, U):  # the amplitude at the stored states' phase, as a branch file has it
+        for p, u in zip(cur.points, U):       # the amplitude at the stored states' phase, as a branch file has it
             p.amplitude = float(orbit.amplitude(u))
         if claim is not None:
             write_fold(str(out), orbit, cur, U, verdicts, source=f"{srcname} member {mem}", claim=claim)

@@ -4,7 +4,6 @@ Every check of user input raises :class:`InputError`, naming the field, the valu
 and the allowed range. The command line turns it into one line on stderr and exit
 code 2, with no traceback.
 """
-
 from __future__ import annotations
 
 import math

@@ -7,43 +7,17 @@ edit. This module imports nothing beyond the standard library and ``vibsand.erro
 module may import it without a cycle and without starting Warp. The parameter columns of the
 kernels' per-member table are derived from ``vibsand.sim.params.SPECS`` (``PARAM_COLUMNS`` there).
 """
-
 from __future__ import annotations
 
 import re
 
 from vibsand.errors import InputError
 
-__all__ = [
-    "EFFECT_NAMES",
-    "EV_KICK",
-    "EV_TAKEOFF",
-    "EV_STROBE",
-    "EVENT_KINDS",
-    "IC_KINDS",
-    "IC_FLAT",
-    "IC_OSCILLON",
-    "IC_GIVEN",
-    "SCENE_IC_KINDS",
-    "GEOMETRIES",
-    "BOUNDARIES",
-    "DRIVES",
-    "PRECISIONS",
-    "STATUS_NAMES",
-    "VERDICTS",
-    "METRIC_NAMES",
-    "CONTINUABLE",
-    "CURVE_PARAMS",
-    "STRUCTURAL",
-    "KERNEL_FORMS",
-    "KERNEL_CHOICES",
-    "DEVICE_SPELLING",
-    "DEVICE_PATTERN",
-    "is_cuda",
-    "check_device_spelling",
-    "canonical_device",
-    "normalize_device",
-]
+__all__ = ["EFFECT_NAMES", "EV_KICK", "EV_TAKEOFF", "EV_STROBE", "EVENT_KINDS", "IC_KINDS", "IC_FLAT",
+           "IC_OSCILLON", "IC_GIVEN", "SCENE_IC_KINDS", "GEOMETRIES", "BOUNDARIES", "DRIVES", "PRECISIONS",
+           "STATUS_NAMES", "VERDICTS", "METRIC_NAMES", "CONTINUABLE", "CURVE_PARAMS", "STRUCTURAL", "KERNEL_FORMS", "KERNEL_CHOICES",
+           "DEVICE_SPELLING", "DEVICE_PATTERN", "is_cuda",
+           "check_device_spelling", "canonical_device", "normalize_device"]
 
 #: the model's optional effects, in the order of the store's effect bit mask (bit k = EFFECT_NAMES[k]);
 #: each has its term in vibsand/kernels/<module>.py and in vibsand/sim/reference.py, and a row in
@@ -51,15 +25,15 @@ __all__ = [
 EFFECT_NAMES = ("height_diffusion", "repose", "fluidization", "saturation", "contact", "advection")
 
 #: the kinds of drive event a launch window hands the kernels (vibsand.theory.drive builds them)
-EV_KICK = 1  # impact: kick with strength ev_val, the layer lands (contact starts)
-EV_TAKEOFF = 2  # take-off: contact ends
-EV_STROBE = 3  # stroboscopic sample into obs slot ev_slot; snapshot slot int(ev_val) (-1: none)
+EV_KICK = 1      # impact: kick with strength ev_val, the layer lands (contact starts)
+EV_TAKEOFF = 2   # take-off: contact ends
+EV_STROBE = 3    # stroboscopic sample into obs slot ev_slot; snapshot slot int(ev_val) (-1: none)
 EVENT_KINDS = {"kick": EV_KICK, "takeoff": EV_TAKEOFF, "strobe": EV_STROBE}
 
 #: the initial conditions, as the integer code in the ic_kind column of the parameter table
 IC_FLAT = 0
 IC_OSCILLON = 1
-IC_GIVEN = 2  # the host uploaded h, v: only the seeded noise is added
+IC_GIVEN = 2     # the host uploaded h, v: only the seeded noise is added
 IC_KINDS = {"flat": IC_FLAT, "oscillon": IC_OSCILLON, "given": IC_GIVEN}
 #: a scene's initial.kind: "state" starts from a stored state (the kernels' IC_GIVEN)
 SCENE_IC_KINDS = ("flat", "oscillon", "state")

@@ -10,7 +10,6 @@ anything; no traceback.
 >>> ints_in(0, 1024)("0,128")
 [0, 128]
 """
-
 from __future__ import annotations
 
 import argparse
@@ -18,7 +17,8 @@ import argparse
 from vibsand.errors import InputError, check_bounds, check_finite
 from vibsand.vocabulary import normalize_device
 
-__all__ = ["sizes", "names_of", "ints_in", "int_at_least", "number_in", "interval", "scan", "device", "require_device"]
+__all__ = ["sizes", "names_of", "ints_in", "int_at_least", "number_in", "interval", "scan", "device",
+           "require_device"]
 
 _Bad = argparse.ArgumentTypeError
 
@@ -54,7 +54,6 @@ def sizes(min_members: int = 1, min_cells: int = 8, *, empty: bool = False):
 
     Where `empty`, '' or 'none' -> [].
     """
-
     def parse(text):
         if empty and text.strip() in ("", "none"):
             return []
@@ -70,13 +69,11 @@ def sizes(min_members: int = 1, min_cells: int = 8, *, empty: bool = False):
         if not out:
             raise _Bad("needs at least one MxN")
         return out
-
     return parse
 
 
 def names_of(*allowed: str, empty: bool = True):
     """A comma list of distinct names from `allowed` -> list (an empty list only where `empty`)."""
-
     def parse(text):
         names = _items(text)
         bad = [x for x in names if x not in allowed]
@@ -88,14 +85,12 @@ def names_of(*allowed: str, empty: bool = True):
         if twice:
             raise _Bad(f"{twice[0]!r} is named twice")
         return names
-
     return parse
 
 
 def ints_in(lo=None, hi=None, *, empty: bool = True, increasing: bool = False):
     """A comma list of integers in [lo, hi] -> list (an empty list only where `empty`; strictly
     increasing where `increasing`)."""
-
     def parse(text):
         out = [int(_check(_int(x), lo, hi)) for x in _items(text)]
         if not out and not empty:
@@ -103,19 +98,16 @@ def ints_in(lo=None, hi=None, *, empty: bool = True, increasing: bool = False):
         if increasing and any(b <= a for a, b in zip(out, out[1:])):
             raise _Bad(f"{text!r} is not increasing")
         return out
-
     return parse
 
 
 def int_at_least(lo: int, *, multiple_of: int = 1):
     """An integer >= lo (and a multiple of `multiple_of`)."""
-
     def parse(text):
         v = int(_check(_int(text.strip()), lo))
         if v % multiple_of:
             raise _Bad(f"{v}: must be a multiple of {multiple_of}")
         return v
-
     return parse
 
 
@@ -126,7 +118,6 @@ def number_in(lo=None, hi=None, *, lo_open: bool = False):
 
 def interval(lo=None, hi=None):
     """'a,b' with lo <= a < b <= hi -> (a, b)."""
-
     def parse(text):
         vals = [_float(x) for x in _items(text)]
         if len(vals) != 2:
@@ -135,13 +126,11 @@ def interval(lo=None, hi=None):
         if not a < b:
             raise _Bad(f"{text!r}: needs a < b")
         return a, b
-
     return parse
 
 
 def scan(lo=None, hi=None, *, max_points: int = 100_000):
     """'start,stop,step' with lo <= start <= stop <= hi and step > 0 -> (start, stop, step)."""
-
     def parse(text):
         vals = [_float(x) for x in _items(text)]
         if len(vals) != 3:
@@ -156,7 +145,6 @@ def scan(lo=None, hi=None, *, max_points: int = 100_000):
         if (b - a) / s + 1 > max_points:
             raise _Bad(f"{text!r}: more than {max_points} points")
         return a, b, s
-
     return parse
 
 
@@ -172,7 +160,6 @@ def device():
             return normalize_device(text.strip())
         except InputError as e:
             raise _Bad(f"{text!r}: {e.allowed}") from None
-
     return parse
 
 

@@ -7,7 +7,6 @@ stderr and exit code 2, and so does a malformed command line (argparse's own err
 line); an I/O error (:class:`OSError`: a full disk, a file that cannot be written) ends it with
 one line and exit code 1. No traceback either way.
 """
-
 from __future__ import annotations
 
 import argparse
@@ -37,15 +36,8 @@ def _one_line(s) -> str:
 
 
 # modules that provide register(subparsers); order is the order in --help
-_COMMAND_MODULES = [
-    "vibsand.cli.theory",
-    "vibsand.cli.units",
-    "vibsand.cli.run",
-    "vibsand.cli.plot",
-    "vibsand.cli.shoot",
-    "vibsand.cli.reproduce",
-    "vibsand.cli.verify",
-]
+_COMMAND_MODULES = ["vibsand.cli.theory", "vibsand.cli.units", "vibsand.cli.run", "vibsand.cli.plot", "vibsand.cli.shoot",
+                    "vibsand.cli.reproduce", "vibsand.cli.verify"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -136,20 +128,16 @@ def _call(fn, args):
             box["error"] = e
 
     try:
-        old = threading.stack_size(MIN_STACK)  # every thread made from here on (a backend's too) gets it
+        old = threading.stack_size(MIN_STACK)   # every thread made from here on (a backend's too) gets it
         t = threading.Thread(target=work, name="vibsand-command", daemon=True)
         t.start()
     except (ValueError, RuntimeError, MemoryError) as e:
-        raise InputError(
-            "ulimit -s",
-            f"{lim // 1024} KiB",
-            f"is below the {MIN_STACK >> 10} KiB Warp's CPU kernels "
-            f"may need, and no thread with a larger stack could be made ({e}): raise it",
-        ) from None
+        raise InputError("ulimit -s", f"{lim // 1024} KiB", f"is below the {MIN_STACK >> 10} KiB Warp's CPU kernels "
+                         f"may need, and no thread with a larger stack could be made ({e}): raise it") from None
     try:
         while t.is_alive():
             t.join(0.2)
-    except KeyboardInterrupt:  # the work goes on in its thread: end the process (the journal keeps the members)
+    except KeyboardInterrupt:   # the work goes on in its thread: end the process (the journal keeps the members)
         print("vibsand: interrupted", file=sys.stderr)
         sys.stderr.flush()
         os._exit(130)
@@ -175,7 +163,7 @@ def main(argv=None) -> int:
         return 2
     except BrokenPipeError:  # the reader of stdout went away (`vibsand run --list | head`): stop quietly
         _stdout_to_devnull()
-        return 141  # as a shell reports a process ended by SIGPIPE
+        return 141              # as a shell reports a process ended by SIGPIPE
     except OSError as e:  # I/O after validation: a full disk, a path that went away, ...
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         print(f"vibsand: error: {_one_line(where + (e.strerror or str(e) or type(e).__name__))}", file=sys.stderr)
@@ -184,11 +172,8 @@ def main(argv=None) -> int:
         print("vibsand: interrupted", file=sys.stderr)
         return 130
     except MemoryError as e:  # an allocation beyond the memory (or ulimit -v / -d) left: one line
-        print(
-            f"vibsand: error: out of memory{': ' + _one_line(e) if str(e) else ''}"
-            f"{_limits_note()}; members finished so far are kept: rerun to resume",
-            file=sys.stderr,
-        )
+        print(f"vibsand: error: out of memory{': ' + _one_line(e) if str(e) else ''}"
+              f"{_limits_note()}; members finished so far are kept: rerun to resume", file=sys.stderr)
         return 1
     return int(rc or 0)
 

@@ -1,5 +1,4 @@
 """`vibsand reproduce [--out DIR] [--quick]`: the paper's figures from the model alone (see vibsand.scan.reproduce)."""
-
 from __future__ import annotations
 
 __all__ = ["register"]
@@ -11,22 +10,15 @@ def register(sub) -> None:
         "reproduce",
         help="regenerate the paper's figures 1-6 and the radial oscillon, printing each figure's key numbers",
         description="Regenerate, from the model alone and with the paper's parameters, Fig. 1 (f(Gamma)), Fig. 2 "
-        "(neutral curves vs the experimental onset), Fig. 3 (dispersion vs Umbanhowar & Swinney), "
-        "Fig. 4 (hysteresis loop), Fig. 5/6 (the oscillon setup: two phases, space-time diagram) and "
-        "the radial oscillon setup; the key numbers go to stdout and DIR/reproduce.json.",
+                    "(neutral curves vs the experimental onset), Fig. 3 (dispersion vs Umbanhowar & Swinney), "
+                    "Fig. 4 (hysteresis loop), Fig. 5/6 (the oscillon setup: two phases, space-time diagram) and "
+                    "the radial oscillon setup; the key numbers go to stdout and DIR/reproduce.json.",
     )
-    p.add_argument(
-        "--out",
-        default="vibsand-reproduce",
-        metavar="DIR",
-        help="output directory for fig1.png ... fig6.png, fig_radial.png, reproduce.json "
-        "(default: ./vibsand-reproduce; `--out docs/img` regenerates docs/gallery.md's pictures)",
-    )
-    p.add_argument(
-        "--quick",
-        action="store_true",
-        help="CI mode: 2 hysteresis seeds, 60-period oscillon runs, no initial-condition search",
-    )
+    p.add_argument("--out", default="vibsand-reproduce", metavar="DIR",
+                   help="output directory for fig1.png ... fig6.png, fig_radial.png, reproduce.json "
+                        "(default: ./vibsand-reproduce; `--out docs/img` regenerates docs/gallery.md's pictures)")
+    p.add_argument("--quick", action="store_true",
+                   help="CI mode: 2 hysteresis seeds, 60-period oscillon runs, no initial-condition search")
     p.set_defaults(func=_cmd)
 
 

@@ -1,5 +1,4 @@
 """`vibsand run [SCENE] -o OUT.h5`: run a scene (a built-in name or a TOML path) into HDF5."""
-
 from __future__ import annotations
 
 import math
@@ -16,52 +15,27 @@ def register(sub) -> None:
         "run",
         help="run a scene (built-in name or TOML file) and write an HDF5 file",
         description="Run a scene into an HDF5 file. Without SCENE the built-in 'default' scene runs. "
-        "Re-running the same command on an unfinished output resumes it.",
+                    "Re-running the same command on an unfinished output resumes it.",
     )
-    p.add_argument(
-        "scene", nargs="?", default=None, help="built-in scene name or path to a scene TOML (default: 'default')"
-    )
+    p.add_argument("scene", nargs="?", default=None, help="built-in scene name or path to a scene TOML (default: 'default')")
     p.add_argument("-o", "--output", default=None, help="output HDF5 file (default: <scene name>.h5)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output instead of resuming it")
-    p.add_argument(
-        "--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: the scene's numerics.device)"
-    )
+    p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: the scene's numerics.device)")
     p.add_argument("--batch-size", type=int, default=None, help="members per batch (results do not depend on it)")
-    p.add_argument(
-        "--threads",
-        type=int,
-        default=None,
-        help="ensembles advancing at once (default: the scene's numerics.threads; 0 there = one per CPU core)",
-    )
-    p.add_argument(
-        "--max-batches",
-        type=int,
-        default=None,
-        help="stop after this many batches; the file stays resumable (for partial runs and tests)",
-    )
-    p.add_argument(
-        "--workers",
-        nargs="?",
-        const="auto",
-        default=None,
-        metavar="N",
-        help="run on a local Dask cluster of N worker processes (no N: one per CPU core, or one per "
-        "GPU with a CUDA device); needs the 'dist' extra; see docs/scale-out.md",
-    )
-    p.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="run on a running Dask cluster: scheduler address (tcp://host:8786) or scheduler file",
-    )
+    p.add_argument("--threads", type=int, default=None,
+                   help="ensembles advancing at once (default: the scene's numerics.threads; 0 there = one per CPU core)")
+    p.add_argument("--max-batches", type=int, default=None,
+                   help="stop after this many batches; the file stays resumable (for partial runs and tests)")
+    p.add_argument("--workers", nargs="?", const="auto", default=None, metavar="N",
+                   help="run on a local Dask cluster of N worker processes (no N: one per CPU core, or one per "
+                        "GPU with a CUDA device); needs the 'dist' extra; see docs/scale-out.md")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a running Dask cluster: scheduler address (tcp://host:8786) or scheduler file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--check", action="store_true", help="validate the scene, print what would run, run nothing")
     p.add_argument("--list", action="store_true", help="list the built-in scenes and exit")
-    p.add_argument(
-        "--schema",
-        action="store_true",
-        help="print the JSON Schema of a scene file (for editors; docs/scenes.md) and exit",
-    )
+    p.add_argument("--schema", action="store_true",
+                   help="print the JSON Schema of a scene file (for editors; docs/scenes.md) and exit")
     p.set_defaults(func=_cmd)
 
 
@@ -81,15 +55,8 @@ def _cmd(args) -> int:
         for name in builtin_names():
             sc = parse_scene(builtin_path(name).read_text(encoding="utf-8"), name=name, origin=f"builtin:{name}")
             print(f"{name:14s} {sc.size:6d} members x {sc.periods:5d} periods")
-            print(
-                textwrap.fill(
-                    " ".join(sc.description.split()),
-                    width,
-                    initial_indent="    ",
-                    subsequent_indent="    ",
-                    break_on_hyphens=False,
-                )
-            )
+            print(textwrap.fill(" ".join(sc.description.split()), width, initial_indent="    ",
+                                subsequent_indent="    ", break_on_hyphens=False))
         return 0
     scene = load_scene(args.scene)
     if args.batch_size is not None and not 1 <= args.batch_size <= 100_000:
@@ -103,7 +70,7 @@ def _cmd(args) -> int:
 
         if not args.output.strip():
             raise InputError("--output", args.output, "must be a file name (leave -o out for <scene name>.h5)")
-        check_name(args.output, "--output")  # an odd name (a folder, a control character, ...): before any compute
+        check_name(args.output, "--output")   # an odd name (a folder, a control character, ...): before any compute
     if args.device is not None and not args.device.strip():
         raise InputError("--device", args.device, "must be a Warp device name such as cpu or cuda:0")
     out = args.output or f"{scene.name}.h5"
@@ -111,26 +78,22 @@ def _cmd(args) -> int:
         from vibsand.scan.runner import check_cost, check_device, check_memory
 
         dev = args.device or scene.numerics.device
-        if args.workers is None and args.scheduler is None:  # a cluster's devices are its workers'
+        if args.workers is None and args.scheduler is None:   # a cluster's devices are its workers'
             dev = check_device(dev, "numerics.device" if args.device is None else "--device")
         check_memory(scene)
         check_cost(scene)
         groups = len(set(scene.members.group_keys()))
-        print(
-            f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
-            f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
-            f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}; device {dev}"
-        )
+        print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
+              f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
+              f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}; device {dev}")
         if scene.refine is not None:
             from vibsand.scan.refine import Lattice
 
             lat = Lattice(scene.refine, scene.space)
             sp = ", ".join(f"{n} {lat.spacing(a, lat.levels[a]):.4g}" for a, n in enumerate(scene.refine.parameters))
             n_ctx = scene.space.n_points // math.prod(v.size for v in lat.values)  # other axes' combinations
-            print(
-                f"then refined in up to {scene.refine.rounds} rounds to a spacing of {sp}; a uniform grid at that "
-                f"spacing would have {lat.uniform_points() * n_ctx * scene.seeds.repeats} members"
-            )
+            print(f"then refined in up to {scene.refine.rounds} rounds to a spacing of {sp}; a uniform grid at that "
+                  f"spacing would have {lat.uniform_points() * n_ctx * scene.seeds.repeats} members")
         return 0
     if args.workers is not None or args.scheduler is not None:
         from vibsand.scan.distributed import cli_run
@@ -140,17 +103,10 @@ def _cmd(args) -> int:
     from vibsand.scan.runner import run_scene
 
     try:
-        summary = run_scene(
-            scene,
-            out,
-            device=args.device,
-            overwrite=args.overwrite,
-            batch_size=args.batch_size,
-            progress=not args.no_progress,
-            max_batches=args.max_batches,
-            threads=args.threads,
-            command=" ".join(["vibsand"] + sys.argv[1:]),
-        )
+        summary = run_scene(scene, out, device=args.device, overwrite=args.overwrite, batch_size=args.batch_size,
+                            progress=not args.no_progress, max_batches=args.max_batches,
+                            threads=args.threads,
+                            command=" ".join(["vibsand"] + sys.argv[1:]))
     except StoreError as e:  # a full disk, the file gone, ...: exit 1, the file stays resumable
         hint = "; members finished so far are kept: rerun to resume" if getattr(e, "resumable", True) else ""
         print(f"vibsand: error: {' '.join(str(e).split())}{hint}", file=sys.stderr)

@@ -13,7 +13,6 @@ follows the curve of folds through a fold of a branch in two parameters (``vibsa
 from a branch file without --member it starts at the branch's first fold, else from the
 member's state, which must lie near one.
 """
-
 from __future__ import annotations
 
 import json
@@ -25,58 +24,32 @@ from vibsand.errors import InputError
 def register(sub) -> None:
     """Add the `shoot` and `continue` commands' parsers to the subparsers `sub`."""
     common = dict(formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
-    p = sub.add_parser(
-        "shoot",
-        help="Newton's method for a periodic state, and its Floquet multipliers",
-        description="Converge the periodic state of the p-period stroboscopic map from a stored "
-        "state (Newton's method in float64, the Jacobian as one ensemble launch), and "
-        "report its Floquet multipliers and stability.",
-        **common,
-    )
+    p = sub.add_parser("shoot", help="Newton's method for a periodic state, and its Floquet multipliers",
+                       description="Converge the periodic state of the p-period stroboscopic map from a stored "
+                                   "state (Newton's method in float64, the Jacobian as one ensemble launch), and "
+                                   "report its Floquet multipliers and stability.", **common)
     _source_args(p)
     p.add_argument("--tol", type=float, default=1e-10, help="relative residual ||P^p(u) - u|| / ||u|| (default 1e-10)")
     p.add_argument("--max-iter", type=int, default=12, help="Newton iterations at most (default 12)")
     p.add_argument("-o", "--output", default=None, help="write the periodic state and its multipliers (HDF5)")
     p.set_defaults(func=cmd_shoot)
-    c = sub.add_parser(
-        "continue",
-        help="pseudo-arclength continuation of a periodic state in one parameter",
-        description="Follow a periodic state in one parameter (around folds), with its stability, "
-        "and locate folds and period doublings.",
-        **common,
-    )
+    c = sub.add_parser("continue", help="pseudo-arclength continuation of a periodic state in one parameter",
+                       description="Follow a periodic state in one parameter (around folds), with its stability, "
+                                   "and locate folds and period doublings.", **common)
     _source_args(c)
     c.add_argument("--param", required=True, help="the parameter: " + ", ".join(_continuable()))
     c.add_argument("--to", type=float, default=None, help="continue until the parameter reaches this value")
     c.add_argument("--step", type=float, default=0.02, help="first arclength step (default 0.02)")
     c.add_argument("--max-step", type=float, default=0.1, help="largest arclength step (default 0.1)")
     c.add_argument("--max-points", type=int, default=200, help="branch points at most (default 200)")
-    c.add_argument(
-        "-o",
-        "--output",
-        default=None,
-        help="branch or fold file (HDF5; `vibsand plot` draws it); required without --fold",
-    )
-    c.add_argument(
-        "--fold",
-        nargs="?",
-        const="fold",
-        default=None,
-        choices=("fold", "period-doubling"),
-        help="follow the curve of folds (or period doublings) in (--param, --param2) instead",
-    )
-    c.add_argument(
-        "--param2", default=None, help="with --fold: the second parameter (" + ", ".join(_curve_params()) + ")"
-    )
-    c.add_argument(
-        "--to2", type=float, default=None, help="with --fold: follow the curve until --param2 reaches this value"
-    )
-    c.add_argument(
-        "--min-step",
-        type=float,
-        default=2e-3,
-        help="with --fold: the smallest arclength step; the curve ends where Newton fails there (default 2e-3)",
-    )
+    c.add_argument("-o", "--output", default=None, help="branch or fold file (HDF5; `vibsand plot` draws it); required "
+                                                        "without --fold")
+    c.add_argument("--fold", nargs="?", const="fold", default=None, choices=("fold", "period-doubling"),
+                   help="follow the curve of folds (or period doublings) in (--param, --param2) instead")
+    c.add_argument("--param2", default=None, help="with --fold: the second parameter (" + ", ".join(_curve_params()) + ")")
+    c.add_argument("--to2", type=float, default=None, help="with --fold: follow the curve until --param2 reaches this value")
+    c.add_argument("--min-step", type=float, default=2e-3, help="with --fold: the smallest arclength step; the curve "
+                                                                "ends where Newton fails there (default 2e-3)")
     c.set_defaults(func=cmd_continue)
 
 
@@ -97,24 +70,16 @@ def _curve_params():
 
 
 def _source_args(p) -> None:
-    p.add_argument(
-        "file",
-        metavar="FILE.h5",
-        help="a file of states (run output, shoot or branch file) or a built-in state name (radial-oscillon)",
-    )
+    p.add_argument("file", metavar="FILE.h5", help="a file of states (run output, shoot or branch file) or a built-in "
+                                                  "state name (radial-oscillon)")
     p.add_argument("--member", type=int, default=None, help="the member whose final state starts (default 0)")
-    p.add_argument(
-        "--select", default=None, help="instead of --member: the first member with this verdict, e.g. oscillon"
-    )
+    p.add_argument("--select", default=None, help="instead of --member: the first member with this verdict, e.g. oscillon")
     p.add_argument("--periods", type=int, default=2, help="p, drive periods of the orbit (default 2)")
     p.add_argument("--device", default="cpu", help="Warp device of the launches (default cpu)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace an existing -o file (never FILE.h5 itself, never a file another process is writing)",
-    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing -o file (never FILE.h5 itself, "
+                                                            "never a file another process is writing)")
 
 
 def _say(args, msg: str) -> None:
@@ -124,15 +89,8 @@ def _say(args, msg: str) -> None:
 
 def _source(args):
     """The shared arguments of vibsand.shoot / continue_branch / fold_curve from the parsed options."""
-    return dict(
-        member=args.member,
-        select=args.select,
-        periods=args.periods,
-        device=args.device,
-        out=args.output,
-        overwrite=args.overwrite,
-        log=lambda m: _say(args, m),
-    )
+    return dict(member=args.member, select=args.select, periods=args.periods, device=args.device,
+                out=args.output, overwrite=args.overwrite, log=lambda m: _say(args, m))
 
 
 def cmd_shoot(args) -> int:
@@ -145,11 +103,9 @@ def cmd_shoot(args) -> int:
         print(json.dumps(shot.to_json(), indent=1))
     else:
         fl = res.floquet
-        print(
-            ("converged" if res.converged else "NOT converged: " + res.reason)
-            + f" after {res.iterations} Newton steps ({shot.wall_s:.1f} s); amplitude {res.amplitude:.6g}, "
-            f"verdict {shot.verdict}"
-        )
+        print(("converged" if res.converged else "NOT converged: " + res.reason)
+              + f" after {res.iterations} Newton steps ({shot.wall_s:.1f} s); amplitude {res.amplitude:.6g}, "
+              f"verdict {shot.verdict}")
         print(f"neutral multiplier (mass) {fl.neutral.real:.8f}")
         print("leading multipliers of the constant-mass map: " + ", ".join(_fmt(s) for s in fl.multipliers[:6]))
         print(f"largest |s| = {fl.max_multiplier:.6f}: " + ("stable" if fl.stable else "unstable"))
@@ -172,15 +128,8 @@ def cmd_continue(args) -> int:
         raise InputError("--to", "missing", "continue needs --to VALUE (or --fold with --param2 and --to2)")
     if args.output is None:
         raise InputError("-o", "missing", "continue needs -o BRANCH.h5")
-    br = continue_branch(
-        args.file,
-        args.param,
-        args.to,
-        step=args.step,
-        max_step=args.max_step,
-        max_points=args.max_points,
-        **_source(args),
-    )
+    br = continue_branch(args.file, args.param, args.to, step=args.step, max_step=args.max_step,
+                         max_points=args.max_points, **_source(args))
     out = br.to_json()
     out.update(output=br.output, verdicts=br.verdicts)
     if args.json:
@@ -196,19 +145,9 @@ def cmd_fold(args) -> int:
     """`vibsand continue --fold`: a curve of folds (or period doublings) in (--param, --param2), printed."""
     from vibsand.api import fold_curve
 
-    cur = fold_curve(
-        args.file,
-        args.param,
-        args.param2,
-        args.to2,
-        kind=args.fold,
-        search_to=args.to,
-        step=args.step,
-        max_step=args.max_step,
-        min_step=args.min_step,
-        max_points=args.max_points,
-        **_source(args),
-    )
+    cur = fold_curve(args.file, args.param, args.param2, args.to2, kind=args.fold, search_to=args.to,
+                     step=args.step, max_step=args.max_step, min_step=args.min_step, max_points=args.max_points,
+                     **_source(args))
     out = cur.to_json()
     out.update(verdicts=cur.verdicts, source=cur.source, member=cur.member)
     if cur.output is not None:
@@ -217,12 +156,8 @@ def cmd_fold(args) -> int:
         print(json.dumps(out, indent=1))
     else:
         for c in cur.cusps:
-            print(
-                f"cusp at {args.param} = {c['param']:.6f}, {args.param2} = {c['param2']:.6f}"
-                + (" (extrapolated: the curve ended before it)" if c.get("extrapolated") else "")
-            )
-        print(
-            f"{len(cur.points)} points, {cur.launches} launches ({cur.launches_per_point:.2f} a point) in "
-            f"{cur.wall_s:.0f} s; stopped: {cur.stopped}" + (f"; wrote {cur.output}" if cur.output else "")
-        )
+            print(f"cusp at {args.param} = {c['param']:.6f}, {args.param2} = {c['param2']:.6f}"
+                  + (" (extrapolated: the curve ended before it)" if c.get("extrapolated") else ""))
+        print(f"{len(cur.points)} points, {cur.launches} launches ({cur.launches_per_point:.2f} a point) in "
+              f"{cur.wall_s:.0f} s; stopped: {cur.stopped}" + (f"; wrote {cur.output}" if cur.output else ""))
     return 0

@@ -3,7 +3,6 @@
 Sub-commands: bounce, critical, neutral, floquet. Text by default, JSON with --json. Heavy
 imports (numpy, scipy, matplotlib) happen inside the command functions.
 """
-
 from __future__ import annotations
 
 import json
@@ -18,50 +17,34 @@ __all__ = ["register"]
 
 def register(subparsers) -> None:
     """Add the `theory` command and its subcommands to `subparsers`."""
-    p = subparsers.add_parser(
-        "theory",
-        help="inelastic-ball drive and linear Floquet theory (CPU, fast)",
-        description="The drive f(Gamma) and the linear theory of the flat layer.",
-    )
+    p = subparsers.add_parser("theory", help="inelastic-ball drive and linear Floquet theory (CPU, fast)",
+                              description="The drive f(Gamma) and the linear theory of the flat layer.")
     sub = p.add_subparsers(dest="theory_command", metavar="THEORY_COMMAND")
     sub.required = True
 
-    b = sub.add_parser(
-        "bounce",
-        help="the ball's attractor at one Gamma, or f(Gamma) as a picture",
-        description="Attractor of the completely inelastic ball: take-off and landing phases "
-        "(rad, phi = omega t) and impact speeds f (units g/omega_bar; kick v0 = f/omega).",
-    )
+    b = sub.add_parser("bounce", help="the ball's attractor at one Gamma, or f(Gamma) as a picture",
+                       description="Attractor of the completely inelastic ball: take-off and landing phases "
+                                   "(rad, phi = omega t) and impact speeds f (units g/omega_bar; kick v0 = f/omega).")
     b.add_argument("--gamma", type=float, help="plate acceleration Gamma = A omega^2 / g, in [0, 8]")
     b.add_argument("--plot", metavar="FILE.png", help="draw f over Gamma (all impact speeds of each attractor)")
     b.add_argument("--gamma-min", type=float, default=0.8, help="plot range start (default 0.8)")
     b.add_argument("--gamma-max", type=float, default=8.0, help="plot range end (default 8)")
     b.add_argument("--n", type=int, default=2000, help="Gammas in the plot (default 2000)")
     b.add_argument("--seed", type=int, default=0, help="0: start at rest; other: seeded initial phase")
-    b.add_argument(
-        "--max-period",
-        type=int,
-        default=64,
-        help="longest cycle searched, in drive periods (default 64); longer ones are sampled",
-    )
+    b.add_argument("--max-period", type=int, default=64,
+                   help="longest cycle searched, in drive periods (default 64); longer ones are sampled")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.set_defaults(func=_bounce)
 
-    c = sub.add_parser(
-        "critical",
-        help="critical wavenumber, kick and Gamma_c",
-        description="Minimum of the neutral curve (e:neutral) and Gamma_c from f(Gamma_c) = v0_c omega.",
-    )
+    c = sub.add_parser("critical", help="critical wavenumber, kick and Gamma_c",
+                       description="Minimum of the neutral curve (e:neutral) and Gamma_c from f(Gamma_c) = v0_c omega.")
     _coef_args(c)
     c.add_argument("--json", action="store_true", help="print JSON")
     c.set_defaults(func=_critical)
 
-    n = sub.add_parser(
-        "neutral",
-        help="the neutral curve v0_c(q) and Gamma_c(q)",
-        description="Neutral curve v0_c(q) (dominant multiplier s = -1) and the Gamma_c(q) "
-        "it needs where the period-1 drive reaches it.",
-    )
+    n = sub.add_parser("neutral", help="the neutral curve v0_c(q) and Gamma_c(q)",
+                       description="Neutral curve v0_c(q) (dominant multiplier s = -1) and the Gamma_c(q) "
+                                   "it needs where the period-1 drive reaches it.")
     _coef_args(n)
     n.add_argument("--q-min", type=float, help="smallest q (default q_c / 8)")
     n.add_argument("--q-max", type=float, help="largest q (default 4 q_c)")
@@ -70,12 +53,9 @@ def register(subparsers) -> None:
     n.add_argument("--json", action="store_true", help="print JSON")
     n.set_defaults(func=_neutral)
 
-    f = sub.add_parser(
-        "floquet",
-        help="Floquet multipliers of one mode (optionally checked by simulation)",
-        description="Both multipliers s = rho +- sqrt(rho^2 - s1 s2) (eq13) of the mode exp(iqx) "
-        "under one kick v0 per period T = 2 pi / omega.",
-    )
+    f = sub.add_parser("floquet", help="Floquet multipliers of one mode (optionally checked by simulation)",
+                       description="Both multipliers s = rho +- sqrt(rho^2 - s1 s2) (eq13) of the mode exp(iqx) "
+                                   "under one kick v0 per period T = 2 pi / omega.")
     f.add_argument("--q", type=float, required=True, help="wavenumber (units 1/h0), >= 0")
     f.add_argument("--v0", type=float, required=True, help="kick strength (units sqrt(g h0)), >= 0")
     _coef_args(f)
@@ -87,61 +67,25 @@ def register(subparsers) -> None:
 
 
 def _coef_args(p) -> None:
-    p.add_argument(
-        "--B",
-        "--B0",
-        dest="B",
-        type=float,
-        required=True,
-        help="bottom friction B >= 0 [1/tau]: a scene's B0 (the linear theory of the flat layer has no "
-        "repose term, so B1 and kappa do not enter; --B0 is the same option)",
-    )
-    p.add_argument(
-        "--D1",
-        type=float,
-        required=True,
-        help="height diffusion D1 > 0 [h0^2/tau] (a scene's D1; constant: h = 1 in the flat layer)",
-    )
-    p.add_argument(
-        "--D2",
-        type=float,
-        required=True,
-        help="viscosity D2 > 0 [h0^2/tau] (a scene's D2; with fluidization on, a layer at rest has D2 (1 + eta))",
-    )
+    p.add_argument("--B", "--B0", dest="B", type=float, required=True,
+                   help="bottom friction B >= 0 [1/tau]: a scene's B0 (the linear theory of the flat layer has no "
+                        "repose term, so B1 and kappa do not enter; --B0 is the same option)")
+    p.add_argument("--D1", type=float, required=True,
+                   help="height diffusion D1 > 0 [h0^2/tau] (a scene's D1; constant: h = 1 in the flat layer)")
+    p.add_argument("--D2", type=float, required=True,
+                   help="viscosity D2 > 0 [h0^2/tau] (a scene's D2; with fluidization on, a layer at rest has "
+                        "D2 (1 + eta))")
     p.add_argument("--omega", type=float, required=True, help="dimensionless frequency omega > 0 (w sqrt(h0/g))")
 
 
 #: units of the fields of the theory commands' JSON (docs/model.md, "Units"); "1": dimensionless
 UNITS = {
-    "gamma": "1",
-    "Gamma_c": "1",
-    "period": "drive periods",
-    "span": "drive periods",
-    "n_flights": "1",
-    "impact_speeds": "g/omega_bar",
-    "f_mean": "g/omega_bar",
-    "f": "g/omega_bar",
-    "f_c": "g/omega_bar",
-    "takeoff_phases": "rad",
-    "landing_phases": "rad",
-    "q": "1/h0",
-    "q_c": "1/h0",
-    "Q2_c": "1",
-    "wavelength": "h0",
-    "v0": "sqrt(g h0)",
-    "v0_c": "sqrt(g h0)",
-    "v0_neutral": "sqrt(g h0)",
-    "beta": "1",
-    "delta": "1",
-    "B": "1/tau",
-    "D1": "h0^2/tau",
-    "D2": "h0^2/tau",
-    "omega": "1",
-    "T": "tau",
-    "s": "1",
-    "dominant": "1",
-    "abs_dominant": "1",
-    "s_simulated": "1",
+    "gamma": "1", "Gamma_c": "1", "period": "drive periods", "span": "drive periods", "n_flights": "1",
+    "impact_speeds": "g/omega_bar", "f_mean": "g/omega_bar", "f": "g/omega_bar", "f_c": "g/omega_bar",
+    "takeoff_phases": "rad", "landing_phases": "rad",
+    "q": "1/h0", "q_c": "1/h0", "Q2_c": "1", "wavelength": "h0", "v0": "sqrt(g h0)", "v0_c": "sqrt(g h0)",
+    "v0_neutral": "sqrt(g h0)", "beta": "1", "delta": "1", "B": "1/tau", "D1": "h0^2/tau", "D2": "h0^2/tau",
+    "omega": "1", "T": "tau", "s": "1", "dominant": "1", "abs_dominant": "1", "s_simulated": "1",
     "rel_error": "1",
 }
 
@@ -171,7 +115,6 @@ def _num(x):
 
 # ------------------------------------------------------------------------------------- bounce
 
-
 def _bounce(args) -> int:
     if args.gamma is None and args.plot is None:
         raise InputError("gamma", None, "give --gamma G (one attractor) or --plot FILE.png (f over Gamma)")
@@ -192,16 +135,12 @@ def _bounce(args) -> int:
         print(f"Gamma = {g:g}: the plate never accelerates downwards faster than g; the ball never leaves it (f = 0).")
         return 0
     if m["chaotic"]:
-        head = (
-            f"Gamma = {g:g}: chaotic (no cycle of at most {args.max_period} drive periods); seeded sample of "
-            f"{n} flights over {m['span']} drive periods"
-        )
+        head = (f"Gamma = {g:g}: chaotic (no cycle of at most {args.max_period} drive periods); seeded sample of "
+                f"{n} flights over {m['span']} drive periods")
     else:
         head = f"Gamma = {g:g}: period {m['period']} ({n} flight{'s' if n != 1 else ''} per cycle)"
     print(head)
-    print(
-        f"  {'flight':>6s}  {'take-off [rad]':>14s}  {'landing [rad]':>14s}  {'f [g/omega]':>12s}  contact after [rad]"
-    )
+    print(f"  {'flight':>6s}  {'take-off [rad]':>14s}  {'landing [rad]':>14s}  {'f [g/omega]':>12s}  contact after [rad]")
     take, land, f = m["takeoff_phases"], m["landing_phases"], m["impact_speeds"]
     end = take[0] + 2 * math.pi * m["span"]
     show = range(n) if n <= 24 else list(range(12)) + [None] + list(range(n - 4, n))
@@ -246,22 +185,11 @@ def _png(field, path):
 
 # ------------------------------------------------------------------------------------ critical
 
-
 def _critical_dict(c) -> dict:
     return {
-        "q_c": c.q_c,
-        "Q2_c": c.Q2_c,
-        "v0_c": c.v0_c,
-        "f_c": c.f_c,
-        "Gamma_c": _num(c.Gamma_c),
-        "reason": c.reason,
-        "wavelength": c.wavelength,
-        "beta": c.beta,
-        "delta": c.delta,
-        "B": c.B,
-        "D1": c.D1,
-        "D2": c.D2,
-        "omega": c.omega,
+        "q_c": c.q_c, "Q2_c": c.Q2_c, "v0_c": c.v0_c, "f_c": c.f_c,
+        "Gamma_c": _num(c.Gamma_c), "reason": c.reason, "wavelength": c.wavelength,
+        "beta": c.beta, "delta": c.delta, "B": c.B, "D1": c.D1, "D2": c.D2, "omega": c.omega,
     }
 
 
@@ -279,10 +207,8 @@ def _critical(args) -> int:
     if args.json:
         _dump(_critical_dict(c))
         return 0
-    print(
-        f"B = {c.B:g}, D1 = {c.D1:g}, D2 = {c.D2:g}, omega = {c.omega:g}  (beta = B T = {c.beta:.6g}, "
-        f"delta = D2/D1 = {c.delta:.6g})"
-    )
+    print(f"B = {c.B:g}, D1 = {c.D1:g}, D2 = {c.D2:g}, omega = {c.omega:g}  (beta = B T = {c.beta:.6g}, "
+          f"delta = D2/D1 = {c.delta:.6g})")
     print(f"  Q_c^2 = D1 q_c^2 T  = {c.Q2_c:.12g}")
     print(f"  q_c                 = {c.q_c:.12g}  [1/h0]")
     print(f"  wavelength 2 pi/q_c = {c.wavelength:.12g}  [h0]")
@@ -297,7 +223,6 @@ def _critical(args) -> int:
 
 
 # ------------------------------------------------------------------------------------- neutral
-
 
 def _neutral(args) -> int:
     import numpy as np
@@ -319,25 +244,15 @@ def _neutral(args) -> int:
     if fin.any():
         gam[fin] = linear.gamma_for_impact_speed(f[fin])
     if not np.isfinite(v0).any():
-        raise InputError(
-            "q_min" if args.q_min is not None else "q_max",
-            qmin if args.q_min is not None else qmax,
-            "no finite neutral kick in [q_min, q_max]: the range lies where v0_c overflows",
-        )
+        raise InputError("q_min" if args.q_min is not None else "q_max", qmin if args.q_min is not None else qmax,
+                         "no finite neutral kick in [q_min, q_max]: the range lies where v0_c overflows")
     if path is not None:
         fig = neutral_figure(q, v0, gam, c)
         fig.savefig(path, dpi=150)
         print(f"wrote {path}", file=sys.stderr)
     if args.json:
-        _dump(
-            {
-                "critical": _critical_dict(c),
-                "q": q.tolist(),
-                "v0_c": [_num(x) for x in v0],
-                "f": [_num(x) for x in f],
-                "Gamma_c": [_num(x) for x in gam],
-            }
-        )
+        _dump({"critical": _critical_dict(c), "q": q.tolist(), "v0_c": [_num(x) for x in v0],
+               "f": [_num(x) for x in f], "Gamma_c": [_num(x) for x in gam]})
         return 0
     print(f"neutral curve for B = {c.B:g}, D1 = {c.D1:g}, D2 = {c.D2:g}, omega = {c.omega:g}")
     print(f"  {'q':>10s}  {'v0_c':>12s}  {'f = v0_c omega':>14s}  {'Gamma_c':>10s}")
@@ -359,40 +274,24 @@ def neutral_figure(q, v0, gam, c):
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, constrained_layout=True)
     a1.plot(q, v0, "-", color="k", lw=1.2)
     a1.fill_between(q, v0, np.nanmax(v0[np.isfinite(v0)]) * 1.05, color="tab:red", alpha=0.08, lw=0)
-    a1.plot(
-        [c.q_c], [c.v0_c], "o", color="tab:red", ms=6, label=f"critical: $q_c$ = {c.q_c:.4g}, $v_0^c$ = {c.v0_c:.4g}"
-    )
+    a1.plot([c.q_c], [c.v0_c], "o", color="tab:red", ms=6,
+            label=f"critical: $q_c$ = {c.q_c:.4g}, $v_0^c$ = {c.v0_c:.4g}")
     a1.text(0.02, 0.9, "unstable (s < -1)", transform=a1.transAxes, color="tab:red", fontsize=8)
-    a1.axhline(
-        2 * np.pi / c.omega,
-        color="tab:blue",
-        ls="--",
-        lw=0.8,
-        label=r"largest period-1 kick $2\pi/\omega$ (locked state)",
-    )
+    a1.axhline(2 * np.pi / c.omega, color="tab:blue", ls="--", lw=0.8,
+               label=r"largest period-1 kick $2\pi/\omega$ (locked state)")
     a1.set_yscale("log")
     a1.set_ylabel(r"neutral kick $v_0^c(q)$ [$\sqrt{g h_0}$]")
     a1.legend(fontsize=8, loc="upper right")
-    a1.set_title(
-        f"B = {c.B:g}, D1 = {c.D1:.4g}, D2 = {c.D2:.4g}, $\\omega$ = {c.omega:g}  "
-        f"($\\beta$ = {c.beta:.3g}, $\\delta$ = {c.delta:.3g})",
-        fontsize=9,
-    )
+    a1.set_title(f"B = {c.B:g}, D1 = {c.D1:.4g}, D2 = {c.D2:.4g}, $\\omega$ = {c.omega:g}  "
+                 f"($\\beta$ = {c.beta:.3g}, $\\delta$ = {c.delta:.3g})", fontsize=9)
     ok = np.isfinite(gam)
     a2.plot(q[ok], gam[ok], "-", color="k", lw=1.2)
     if c.Gamma_c is not None:
         a2.plot([c.q_c], [c.Gamma_c], "o", color="tab:red", ms=6, label=f"$\\Gamma_c$ = {c.Gamma_c:.4f}")
         a2.legend(fontsize=8, loc="upper right")
     else:
-        a2.text(
-            0.5,
-            0.5,
-            "critical point unreachable by the period-1 drive",
-            transform=a2.transAxes,
-            ha="center",
-            fontsize=9,
-            color="tab:red",
-        )
+        a2.text(0.5, 0.5, "critical point unreachable by the period-1 drive", transform=a2.transAxes,
+                ha="center", fontsize=9, color="tab:red")
     a2.set_ylabel(r"$\Gamma_c(q)$ (from $f(\Gamma) = v_0^c \omega$)")
     a2.set_xlabel(r"wavenumber $q$ [$1/h_0$]")
     a2.set_xscale("log")
@@ -404,8 +303,8 @@ def neutral_figure(q, v0, gam, c):
 #: --simulate refuses modes that need more time steps than this for its one drive period (about
 #: 1e5 steps/s for the two members on one CPU core: a couple of minutes)
 SIMULATE_MAX_STEPS = 1e7
-_SIM_CELLS = {"planar": 128, "radial": 256}  # vibsand.sim.validate.DEFAULT_CELLS
-_J1_ZERO_2 = 7.015586669815619  # second zero of J1: the radial disk is this / q
+_SIM_CELLS = {"planar": 128, "radial": 256}   # vibsand.sim.validate.DEFAULT_CELLS
+_J1_ZERO_2 = 7.015586669815619                # second zero of J1: the radial disk is this / q
 
 
 def _simulate_cost(args, geometry: str, omega: float) -> None:
@@ -429,16 +328,12 @@ def _simulate_cost(args, geometry: str, omega: float) -> None:
             field = "omega"
         elif args.B >= rate / 2:
             field = "B"
-        elif max(args.D1, args.D2) >= args.q**2:
+        elif max(args.D1, args.D2) >= args.q ** 2:
             field = "D1" if args.D1 >= args.D2 else "D2"
         else:
             field = "q"
-        raise InputError(
-            field,
-            getattr(args, field),
-            f"--simulate would need about {steps:.2g} time steps for one "
-            f"drive period (at most {SIMULATE_MAX_STEPS:.0g}: lower q, D1, D2 or B, or raise omega)",
-        )
+        raise InputError(field, getattr(args, field), f"--simulate would need about {steps:.2g} time steps for one "
+                         f"drive period (at most {SIMULATE_MAX_STEPS:.0g}: lower q, D1, D2 or B, or raise omega)")
 
 
 def _pair(z) -> list:
@@ -459,23 +354,13 @@ def _floquet(args) -> int:
     if not all(math.isfinite(x) for x in (sp.real, sp.imag, sm.real, sm.imag)):
         # eq13 overflows in double precision: D1 q^2 T or the kick's square beyond ~1e308
         field, val = ("q", args.q) if not math.isfinite(args.D1 * args.q * args.q * T) else ("v0", args.v0)
-        raise InputError(
-            field,
-            val,
-            "too large: the Floquet multipliers overflow in double precision "
-            f"(q = {args.q:g}, v0 = {args.v0:g}, D1 q^2 T = {args.D1 * args.q * args.q * T:.3g})",
-        )
+        raise InputError(field, val, "too large: the Floquet multipliers overflow in double precision "
+                         f"(q = {args.q:g}, v0 = {args.v0:g}, D1 q^2 T = {args.D1 * args.q * args.q * T:.3g})")
     dom = sp if abs(sp) >= abs(sm) else sm
     if args.simulate:
         _simulate_cost(args, geometry, omega)
     out = {
-        "q": args.q,
-        "v0": args.v0,
-        "B": args.B,
-        "D1": args.D1,
-        "D2": args.D2,
-        "omega": omega,
-        "T": T,
+        "q": args.q, "v0": args.v0, "B": args.B, "D1": args.D1, "D2": args.D2, "omega": omega, "T": T,
         "s": [_pair(sp), _pair(sm)],
         "dominant": _pair(dom),
         "abs_dominant": float(abs(dom)),
@@ -486,17 +371,14 @@ def _floquet(args) -> int:
         try:
             from vibsand.sim.validate import simulate_floquet
         except ImportError as e:
-            print(
-                f"vibsand: error: the Floquet simulator (vibsand.sim.validate.simulate_floquet) is not available: {e}",
-                file=sys.stderr,
-            )
+            print(f"vibsand: error: the Floquet simulator (vibsand.sim.validate.simulate_floquet) is not available: {e}",
+                  file=sys.stderr)
             return 2
         from vibsand.scan.runner import check_device
 
         check_device(args.device, "--device")
-        res = simulate_floquet(
-            q=args.q, v0=args.v0, B=args.B, D1=args.D1, D2=args.D2, omega=omega, geometry=geometry, device=args.device
-        )
+        res = simulate_floquet(q=args.q, v0=args.v0, B=args.B, D1=args.D1, D2=args.D2, omega=omega,
+                               geometry=geometry, device=args.device)
         s_sim = complex(res["s_simulated"])
         out["geometry"] = geometry
         out["device"] = args.device
@@ -512,18 +394,14 @@ def _floquet(args) -> int:
     if args.json:
         _dump(out)
         return 0
-    print(
-        f"mode q = {args.q:g}, kick v0 = {args.v0:g}, B = {args.B:g}, D1 = {args.D1:g}, D2 = {args.D2:g}, "
-        f"omega = {omega:g} (T = {T:.6g})"
-    )
+    print(f"mode q = {args.q:g}, kick v0 = {args.v0:g}, B = {args.B:g}, D1 = {args.D1:g}, D2 = {args.D2:g}, "
+          f"omega = {omega:g} (T = {T:.6g})")
     for name, z in (("s+", sp), ("s-", sm)):
         print(f"  {name} = {z.real:+.12g} {z.imag:+.12g}i   |s| = {abs(z):.12g}")
     state = "unstable (subharmonic, s < -1)" if abs(dom) > 1 else "stable"
     print(f"  dominant s = {dom.real:+.12g} {dom.imag:+.12g}i: {state}; neutral kick at this q: v0_c = {v0c:.8g}")
     if args.simulate:
         z = complex(*out["s_simulated"])
-        print(
-            f"  simulated ({geometry}, {args.device}): s = {z.real:+.10g} {z.imag:+.10g}i, "
-            f"relative error {out['rel_error']:.3g}"
-        )
+        print(f"  simulated ({geometry}, {args.device}): s = {z.real:+.10g} {z.imag:+.10g}i, "
+              f"relative error {out['rel_error']:.3g}")
     return 0

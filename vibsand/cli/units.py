@@ -1,5 +1,4 @@
 """`vibsand units`: millimetres and hertz to and from the model's dimensionless units."""
-
 from __future__ import annotations
 
 import json
@@ -60,19 +59,13 @@ def _run(args) -> int:
         raise InputError("omega", args.omega, "give either --freq-hz (forward) or --omega (reverse), not both")
     if args.freq_hz is not None:
         if args.q is not None or args.lambda_h0 is not None:
-            raise InputError(
-                "q",
-                args.q if args.q is not None else args.lambda_h0,
-                "--q/--lambda-h0 belong to the reverse conversion (with --omega); use --wavelength-mm",
-            )
+            raise InputError("q", args.q if args.q is not None else args.lambda_h0,
+                             "--q/--lambda-h0 belong to the reverse conversion (with --omega); use --wavelength-mm")
         out = units.to_dimensionless(h0_mm=args.h0_mm, freq_hz=args.freq_hz, wavelength_mm=args.wavelength_mm)
     elif args.omega is not None:
         if args.wavelength_mm is not None:
-            raise InputError(
-                "wavelength_mm",
-                args.wavelength_mm,
-                "--wavelength-mm belongs to the forward conversion (with --freq-hz); use --q or --lambda-h0",
-            )
+            raise InputError("wavelength_mm", args.wavelength_mm,
+                             "--wavelength-mm belongs to the forward conversion (with --freq-hz); use --q or --lambda-h0")
         out = units.from_dimensionless(omega=args.omega, h0_mm=args.h0_mm, q=args.q, lambda_h0=args.lambda_h0)
     else:
         raise InputError("freq_hz", None, "give --freq-hz F (forward) or --omega W (reverse)")

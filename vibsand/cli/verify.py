@@ -4,7 +4,6 @@ Exit 0: every member marked done reads and matches its digest. Exit 1: some fail
 with ``--repair`` they are marked not done and run again (a resume of the file's own scene on its
 own device), and the file is checked once more. Exit 2: FILE is not a vibsand file.
 """
-
 from __future__ import annotations
 
 __all__ = ["register"]
@@ -16,8 +15,8 @@ def register(sub) -> None:
         "verify",
         help="check every member of a run's HDF5 file (checksums, digests); --repair reruns the failures",
         description="Read every member's data in a vibsand file, check the Fletcher-32 checksums and the "
-        "per-member digests, and list the members that fail. With --repair, mark them not done and "
-        "run them again (the file's own scene, on its own device).",
+                    "per-member digests, and list the members that fail. With --repair, mark them not done and "
+                    "run them again (the file's own scene, on its own device).",
     )
     p.add_argument("file", help="a vibsand output file (from `vibsand run`)")
     p.add_argument("--repair", action="store_true", help="rerun the members that fail (the file stays where it is)")
@@ -44,47 +43,30 @@ def _report(path) -> tuple:
     from vibsand.io.verify import LAYOUT_TIMEOUT_S, RESCUE, check_file, check_rescue, metadata_hangs
 
     if os.path.lexists(path) and not os.path.islink(path):
-        check_input(path, "file")  # a FIFO or a device: refused in the words of an input
+        check_input(path, "file")   # a FIFO or a device: refused in the words of an input
     st = check_kind(path, overwrite=False, field="file")
     if st is None:
         raise InputError("file", str(path), "does not exist")
     pid = held_by(path)
     if pid is not None:
-        raise InputError(
-            "file",
-            str(path),
-            "is being written by a vibsand run"
-            + (f" (pid {pid})" if pid else "")
-            + ": verify it when the run has ended",
-        )
+        raise InputError("file", str(path), "is being written by a vibsand run" + (f" (pid {pid})" if pid else "")
+                         + ": verify it when the run has ended")
     try:
         f = h5py.File(path, "r")
-        if metadata_hangs(f):  # HDF5 would loop for ever on its first attribute: a file that does not open
+        if metadata_hangs(f):   # HDF5 would loop for ever on its first attribute: a file that does not open
             f.close()
             raise OSError(f"its metadata does not read within {LAYOUT_TIMEOUT_S} s: HDF5 loops on it")
     except (OSError, ValueError) as e:
         state, rescued = read_rescue(path)
-        if state == "ok":  # the metadata no longer parses, the scene survives in the rescue block
+        if state == "ok":   # the metadata no longer parses, the scene survives in the rescue block
             jp = journal_path(path)
-            return (
-                [
-                    f"{path}: does not open ({_reason(e)}); its rescue block holds its scene: --repair rebuilds it "
-                    + (
-                        f"from that scene and its journal {jp}"
-                        if jp.is_dir()
-                        else "from that scene (no journal: its members run again)"
-                    )
-                ],
-                -1,
-                dict(rescued, file_wide=True, unopened=True),
-            )
+            return [f"{path}: does not open ({_reason(e)}); its rescue block holds its scene: --repair rebuilds it "
+                    + (f"from that scene and its journal {jp}" if jp.is_dir() else "from that scene (no journal: "
+                       "its members run again)")], -1, dict(rescued, file_wide=True, unopened=True)
         if not journal_path(path).is_dir():
             raise InputError("file", str(path), f"is not a readable HDF5 file ({_reason(e)})") from None
-        return (
-            [f"{path}: does not open ({_reason(e)}); its journal {journal_path(path)} holds the finished batches"],
-            -1,
-            None,
-        )
+        return [f"{path}: does not open ({_reason(e)}); its journal {journal_path(path)} holds the finished "
+                "batches"], -1, None
     info, layout, rescued = None, False, None
     try:
         with f:
@@ -92,27 +74,20 @@ def _report(path) -> tuple:
                 state, rescued = read_rescue(path)
                 if state != "ok":
                     raise InputError("file", str(path), "is not a vibsand output")
-                return (
-                    [f"{path}: its format attribute is damaged; its rescue block holds its scene"],
-                    -1,
-                    dict(rescued, file_wide=True),
-                )
+                return [f"{path}: its format attribute is damaged; its rescue block holds its scene"], -1, \
+                    dict(rescued, file_wide=True)
             sf = ScanFile(f)
-            info = {
-                "scene_text": sf.scene_text,
-                "scene_name": sf.scene_name,
-                "scene_origin": sf.scene_origin,
-                "device": sf.device,
-            }
+            info = {"scene_text": sf.scene_text, "scene_name": sf.scene_name, "scene_origin": sf.scene_origin,
+                    "device": sf.device}
             _, rescued = check_rescue(path, f, compare=False)
-            if rescued is not None:  # checksummed: trusted over attributes that may be the damaged part
+            if rescued is not None:   # checksummed: trusted over attributes that may be the damaged part
                 info = dict(rescued)
             miss = missing_objects(f)
-            if miss:  # --repair rebuilds the file from its scene text
+            if miss:   # --repair rebuilds the file from its scene text
                 info["file_wide"] = True
                 return [f"{path}: not a complete vibsand file: missing {', '.join(miss)}"], -1, info
             m, done, fails, has = check_file(f, layout=True)
-            if not fails:  # the attributes are sound: the rescue block must agree with them
+            if not fails:   # the attributes are sound: the rescue block must agree with them
                 fails = check_rescue(path, f)[0]
             layout = LAYOUT in f.attrs
     except InputError:
@@ -127,18 +102,11 @@ def _report(path) -> tuple:
         if info is not None:
             info["file_wide"] = True
         return [f"{path}: cannot be read ({_reason(e)})"], -1, info
-    what = (
-        (
-            "Fletcher-32 checksums, per-member digests"
-            + (" and the layout digest" if layout else " (a file without a layout digest)")
-        )
-        if has
-        else "readability only (a file without per-member digests)"
-    )
-    lines = [
-        f"{path}: {m} members, {done} done; checked: {what}; "
-        + (f"{len({x[0] for x in fails})} failing" if fails else "every done member passes")
-    ]
+    what = ("Fletcher-32 checksums, per-member digests" + (" and the layout digest" if layout else
+                                                            " (a file without a layout digest)")) if has else \
+        "readability only (a file without per-member digests)"
+    lines = [f"{path}: {m} members, {done} done; checked: {what}; "
+             + (f"{len({x[0] for x in fails})} failing" if fails else "every done member passes")]
     lines += ["  " + x.line() for x in fails]
     info["file_wide"] = any(x[0] is None for x in fails)
     info["rescue_only"] = bool(fails) and all(x[1] == RESCUE for x in fails)
@@ -173,17 +141,11 @@ def _cmd(args) -> int:
     from vibsand.io.journal import journal_path
 
     if info is None and journal_path(path).is_dir():
-        raise InputError(
-            "file",
-            str(path),
-            f"does not open: rerun its `vibsand run` command, which rebuilds it from its journal {journal_path(path)}",
-        )
+        raise InputError("file", str(path), "does not open: rerun its `vibsand run` command, which rebuilds it from "
+                         f"its journal {journal_path(path)}")
     if info is None:
-        raise InputError(
-            "file",
-            str(path),
-            "its scene text does not read, so it cannot be rebuilt in place: rerun its `vibsand run` with --overwrite",
-        )
+        raise InputError("file", str(path), "its scene text does not read, so it cannot be rebuilt in place: rerun "
+                         "its `vibsand run` with --overwrite")
     if info.get("rescue_only"):
         _rewrite_rescue(path, info)
         return _again(path)
@@ -191,7 +153,7 @@ def _cmd(args) -> int:
     from vibsand.scan.scene import parse_scene
 
     scene = parse_scene(str(info["scene_text"]), name=str(info["scene_name"]), origin=str(info["scene_origin"]))
-    if not info.get("file_wide") and scene.refine is None:  # rows a rerun would not rewrite: rebuild them too
+    if not info.get("file_wide") and scene.refine is None:   # rows a rerun would not rewrite: rebuild them too
         import h5py
 
         from vibsand.io.store import scene_rows_differ
@@ -201,38 +163,25 @@ def _cmd(args) -> int:
                 info["file_wide"] = bool(scene_rows_differ(f, scene))
         except (OSError, RuntimeError, ValueError, KeyError):
             info["file_wide"] = True
-    if info.get("file_wide"):  # the layout, the flags or the scene's rows failed: rebuild from the scene
+    if info.get("file_wide"):   # the layout, the flags or the scene's rows failed: rebuild from the scene
         from vibsand.io.outpath import OutputLock
         from vibsand.io.store import rebuild_keeping_members
 
         with OutputLock(path, field="file"):
-            kept, dropped = rebuild_keeping_members(
-                path,
-                scene,
-                str(info["device"]),
-                command=f"vibsand verify --repair {path}",
-                read_old=not info.get("unopened"),
-            )
+            kept, dropped = rebuild_keeping_members(path, scene, str(info["device"]),
+                                                    command=f"vibsand verify --repair {path}",
+                                                    read_old=not info.get("unopened"))
         if info.get("unopened"):
             from vibsand.io.journal import Journal
 
             n_j = min(scene.size, Journal(path, scene.text, str(info["device"])).members())
-            print(
-                f"rebuilt {path} from the scene in its rescue block (its HDF5 metadata does not parse): "
-                f"{n_j} member(s) from its journal, the other {scene.size - n_j} to run again"
-            )
+            print(f"rebuilt {path} from the scene in its rescue block (its HDF5 metadata does not parse): "
+                  f"{n_j} member(s) from its journal, the other {scene.size - n_j} to run again")
         else:
-            print(
-                f"rebuilt {path} from its scene: {kept} done member(s) kept as they were"
-                + (f", {dropped} to run again" if dropped else "")
-            )
-    summary = run_scene(
-        scene,
-        path,
-        device=str(info["device"]),
-        progress=not args.no_progress,
-        command=f"vibsand verify --repair {path}",
-    )
+            print(f"rebuilt {path} from its scene: {kept} done member(s) kept as they were"
+                  + (f", {dropped} to run again" if dropped else ""))
+    summary = run_scene(scene, path, device=str(info["device"]), progress=not args.no_progress,
+                        command=f"vibsand verify --repair {path}")
     for line in summary.lines():
         print(line)
     return _again(path)

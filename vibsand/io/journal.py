@@ -14,7 +14,6 @@ not mark done; a resume of an output that no longer opens (HDF5 hit EFBIG/ENOSPC
 flush, or died there) rebuilds the HDF5 file from the scene and replays the journal into it. The
 journal is removed once the HDF5 file is complete and fsync'ed. See docs/reliability.md.
 """
-
 from __future__ import annotations
 
 import hashlib
@@ -79,12 +78,8 @@ class Journal:
     def write(self, scene, idx, res: dict, verdict, metrics: dict, ramp: dict | None) -> Path:
         """Make one batch durable in its own file (temporary name, fsync, rename, fsync of the dir)."""
         idx = np.asarray(idx, dtype=np.int64)
-        arrays = {
-            "idx": idx,
-            "key": np.array(self.key),
-            "members_key": np.array(members_key(scene, idx)),
-            "verdict": np.asarray(verdict),
-        }
+        arrays = {"idx": idx, "key": np.array(self.key), "members_key": np.array(members_key(scene, idx)),
+                  "verdict": np.asarray(verdict)}
         arrays.update({f"res.{k}": np.asarray(v) for k, v in res.items()})
         arrays.update({f"metric.{k}": np.asarray(v) for k, v in metrics.items()})
         arrays.update({f"ramp.{k}": np.asarray(v) for k, v in (ramp or {}).items()})
@@ -144,7 +139,7 @@ class Journal:
                 return None
         except (KeyError, ValueError, IndexError):
             return None
-        pick = lambda pre: {k[len(pre) :]: v for k, v in d.items() if k.startswith(pre)}  # noqa: E731
+        pick = lambda pre: {k[len(pre):]: v for k, v in d.items() if k.startswith(pre)}  # noqa: E731
         ramp = pick("ramp.")
         return idx, pick("res."), d["verdict"], pick("metric."), (ramp or None)
 

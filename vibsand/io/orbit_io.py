@@ -25,7 +25,6 @@ a branch exactly as it reads a member of a run. On top of it:
   ``param2`` (C,) and ``extrapolated`` (C,) uint8 (1: the curve ended before the cusp, which is
   then the zero of c2 extrapolated from its last two points).
 """
-
 from __future__ import annotations
 
 from pathlib import Path
@@ -48,19 +47,8 @@ from vibsand.io.store import (
 __all__ = ["write_states", "write_shoot", "write_branch", "read_branch", "write_fold", "read_fold"]
 
 
-def write_states(
-    path,
-    *,
-    fmt: str,
-    orbits,
-    U,
-    t,
-    verdicts,
-    attrs: dict | None = None,
-    extra=None,
-    overwrite: bool = False,
-    claim=None,
-) -> None:
+def write_states(path, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None = None, extra=None,
+                 overwrite: bool = False, claim=None) -> None:
     """Write the member layout for states U (K, n) of `orbits` (one Orbit per row): the one entry point of
     every state file (shoot, branch, fold, ...), through the one writer of vibsand files (vibsand.io.writer).
 
@@ -91,88 +79,50 @@ def write_states(
             claim.release()
 
 
-def write_shoot(
-    path, orbit, result, verdict: str, *, top: int = 16, source: str = "", overwrite: bool = False, claim=None
-) -> None:
+def write_shoot(path, orbit, result, verdict: str, *, top: int = 16, source: str = "", overwrite: bool = False,
+                claim=None) -> None:
     """One converged (or last) state of ``vibsand.orbit.shoot.newton`` and its multipliers."""
     t = (1.0 + orbit.strobe_phase) * 2.0 * np.pi / orbit.params["omega"]
-    write_states(
-        path,
-        fmt=STATES_FORMAT,
-        orbits=[orbit],
-        U=result.u[None],
-        t=t,
-        verdicts=[verdict],
-        attrs=dict(source=source, periods=orbit.periods),
-        extra=lambda f: put_shoot(f, orbit, result, top),
-        overwrite=overwrite,
-        claim=claim,
-    )
+    write_states(path, fmt=STATES_FORMAT, orbits=[orbit], U=result.u[None], t=t, verdicts=[verdict],
+                 attrs=dict(source=source, periods=orbit.periods), extra=lambda f: put_shoot(f, orbit, result, top),
+                 overwrite=overwrite, claim=claim)
 
 
-def write_branch(
-    path, orbit, branch, verdicts, *, top: int = 16, source: str = "", overwrite: bool = False, claim=None
-) -> None:
+def write_branch(path, orbit, branch, verdicts, *, top: int = 16, source: str = "", overwrite: bool = False,
+                 claim=None) -> None:
     """Every point of a ``vibsand.orbit.branch.Branch`` as a member, with the branch's datasets."""
     pts = branch.points
     orbits = [orbit.with_param(branch.param, p.lam) for p in pts]
     k = max(1, min(top, min(p.floquet.multipliers.size for p in pts)))
     t = (1.0 + orbit.strobe_phase) * 2.0 * np.pi / np.array([o.params["omega"] for o in orbits])
-    write_states(
-        path,
-        fmt=BRANCH_FORMAT,
-        orbits=orbits,
-        U=np.array([p.u for p in pts]),
-        t=t,
-        verdicts=verdicts,
-        attrs=dict(source=source, periods=orbit.periods),
-        extra=lambda f: put_branch(f, orbit, branch, k),
-        overwrite=overwrite,
-        claim=claim,
-    )
+    write_states(path, fmt=BRANCH_FORMAT, orbits=orbits, U=np.array([p.u for p in pts]), t=t, verdicts=verdicts,
+                 attrs=dict(source=source, periods=orbit.periods), extra=lambda f: put_branch(f, orbit, branch, k),
+                 overwrite=overwrite, claim=claim)
 
 
-def write_fold(
-    path, orbit, curve, U, verdicts, *, top: int = 16, source: str = "", overwrite: bool = False, claim=None
-) -> None:
+def write_fold(path, orbit, curve, U, verdicts, *, top: int = 16, source: str = "", overwrite: bool = False,
+               claim=None) -> None:
     """Every point of a ``vibsand.orbit.fold.FoldCurve`` as a member (its states U (K, n), at `orbit`'s
     strobe phase), with the curve's datasets."""
     pts = curve.points
     orbits = [orbit.with_param(curve.param, p.a).with_param(curve.param2, p.b) for p in pts]
     k = max(1, min(top, min(p.floquet.multipliers.size for p in pts)))
     t = (1.0 + orbit.strobe_phase) * 2.0 * np.pi / np.array([o.params["omega"] for o in orbits])
-    write_states(
-        path,
-        fmt=FOLD_FORMAT,
-        orbits=orbits,
-        U=U,
-        t=t,
-        verdicts=verdicts,
-        attrs=dict(source=source, periods=orbit.periods),
-        extra=lambda f: put_fold(f, orbit, curve, k),
-        overwrite=overwrite,
-        claim=claim,
-    )
+    write_states(path, fmt=FOLD_FORMAT, orbits=orbits, U=U, t=t, verdicts=verdicts,
+                 attrs=dict(source=source, periods=orbit.periods), extra=lambda f: put_fold(f, orbit, curve, k),
+                 overwrite=overwrite, claim=claim)
 
 
 def read_fold(path) -> dict:
     """A fold file's datasets (``vibsand.io.store.read_fold_file``)."""
-    with ScanFile.open(
-        path,
-        field="fold",
-        formats=(FOLD_FORMAT,),
-        wrong="is not a fold file of `vibsand continue --fold` (format 'vibsand-fold')",
-    ) as f:
+    with ScanFile.open(path, field="fold", formats=(FOLD_FORMAT,),
+                       wrong="is not a fold file of `vibsand continue --fold` (format 'vibsand-fold')") as f:
         return read_fold_file(f.f)
 
 
 def read_branch(path) -> dict:
     """A branch file's datasets: param, values, amplitude, stable, max_multiplier, bifurcations
     (list of {param, kind, amplitude}), base_params, stop_reason."""
-    with ScanFile.open(
-        path,
-        field="branch",
-        formats=(BRANCH_FORMAT,),
-        wrong="is not a branch file of `vibsand continue` (format 'vibsand-branch')",
-    ) as f:
+    with ScanFile.open(path, field="branch", formats=(BRANCH_FORMAT,),
+                       wrong="is not a branch file of `vibsand continue` (format 'vibsand-branch')") as f:
         return read_branch_file(f.f)

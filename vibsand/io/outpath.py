@@ -12,7 +12,6 @@
   written through: without ``--overwrite`` it is refused, with ``--overwrite`` the link itself is
   replaced by the new file and the file it points to is left alone.
 """
-
 from __future__ import annotations
 
 import errno
@@ -22,27 +21,14 @@ from pathlib import Path
 
 from vibsand.errors import InputError
 
-__all__ = [
-    "OutputLock",
-    "check_kind",
-    "lock_path",
-    "kind_name",
-    "held_by",
-    "check_input",
-    "read_input",
-    "SCENE_MAX_BYTES",
-]
+__all__ = ["OutputLock", "check_kind", "lock_path", "kind_name", "held_by", "check_input", "read_input",
+           "SCENE_MAX_BYTES"]
 
 #: the largest scene file read (a scene of 10^5 tabulated members is about 5 MB of TOML)
 SCENE_MAX_BYTES = 16 << 20
 
-_KINDS = (
-    (stat.S_ISFIFO, "a FIFO (named pipe)"),
-    (stat.S_ISCHR, "a character device"),
-    (stat.S_ISBLK, "a block device"),
-    (stat.S_ISSOCK, "a socket"),
-    (stat.S_ISDIR, "a directory"),
-)
+_KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a directory"))
 
 
 def lock_path(path) -> Path:
@@ -73,31 +59,19 @@ def check_kind(path, overwrite: bool, field: str = "output") -> os.stat_result |
         raise InputError(field, str(path), "is a directory")
     what = kind_name(st.st_mode)
     if what is not None:
-        raise InputError(
-            field,
-            str(path),
-            f"is {what}, not a regular file: vibsand writes only regular files "
-            "and never replaces anything else, not even with --overwrite",
-        )
+        raise InputError(field, str(path), f"is {what}, not a regular file: vibsand writes only regular files "
+                         "and never replaces anything else, not even with --overwrite")
     if stat.S_ISLNK(st.st_mode) and not overwrite:
-        raise InputError(
-            field,
-            str(path),
-            "is a symbolic link: vibsand does not write through links; give the "
-            "path of the file it points to, or pass --overwrite to replace the link itself (the file "
-            "it points to is left alone)",
-        )
+        raise InputError(field, str(path), "is a symbolic link: vibsand does not write through links; give the "
+                         "path of the file it points to, or pass --overwrite to replace the link itself (the file "
+                         "it points to is left alone)")
     return st
 
 
 def _not_regular(field, path, mode):
     what = kind_name(mode) or "not a regular file"
-    return InputError(
-        field,
-        str(path),
-        f"is {what}, not a regular file: vibsand reads only regular files "
-        "(a FIFO or a device would be read without end)",
-    )
+    return InputError(field, str(path), f"is {what}, not a regular file: vibsand reads only regular files "
+                      "(a FIFO or a device would be read without end)")
 
 
 def check_input(path, field: str = "file") -> os.stat_result:
@@ -166,9 +140,8 @@ class OutputLock:
                 fd = os.open(self.lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
             except OSError as e:
                 if e.errno == errno.ELOOP:
-                    raise InputError(
-                        self.field, str(self.path), f"its lock file {self.lock} is a symbolic link; remove it"
-                    ) from None
+                    raise InputError(self.field, str(self.path), f"its lock file {self.lock} is a symbolic link; "
+                                     "remove it") from None
                 if e.errno in (errno.ENOENT, errno.ENOTDIR):
                     raise InputError(self.field, str(self.path), f"cannot be created: {e.strerror}") from None
                 what = "cannot be created" if not self.path.exists() else "exists but cannot be opened for writing"
@@ -176,26 +149,18 @@ class OutputLock:
             try:
                 st = os.fstat(fd)
                 if not stat.S_ISREG(st.st_mode):
-                    raise InputError(
-                        self.field,
-                        str(self.path),
-                        f"its lock file {self.lock} is {kind_name(st.st_mode) or 'not a regular file'}; remove it",
-                    )
+                    raise InputError(self.field, str(self.path), f"its lock file {self.lock} is "
+                                     f"{kind_name(st.st_mode) or 'not a regular file'}; remove it")
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError as e:
                     if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                        raise InputError(
-                            self.field, str(self.path), f"cannot be locked ({e.strerror}; lock file {self.lock})"
-                        ) from None
+                        raise InputError(self.field, str(self.path), f"cannot be locked ({e.strerror}; lock file "
+                                         f"{self.lock})") from None
                     pid = _read_pid(fd)
-                    raise InputError(
-                        self.field,
-                        str(self.path),
-                        "is being written by another vibsand run"
-                        + (f" (pid {pid})" if pid else "")
-                        + ": wait for it to end or choose another -o",
-                    ) from None
+                    raise InputError(self.field, str(self.path), "is being written by another vibsand run"
+                                     + (f" (pid {pid})" if pid else "") + ": wait for it to end or choose another -o"
+                                     ) from None
                 try:  # the lock file may have been removed (its holder ended) between open and flock
                     now = os.stat(self.lock, follow_symlinks=False)
                 except FileNotFoundError:
@@ -212,9 +177,8 @@ class OutputLock:
             os.write(fd, f"{os.getpid()}\n".encode())
             self.fd = fd
             return self
-        raise InputError(
-            self.field, str(self.path), f"its lock file {self.lock} keeps changing; is another program removing it?"
-        )  # pragma: no cover - 20 lost races in a row
+        raise InputError(self.field, str(self.path), f"its lock file {self.lock} keeps changing; is another program "
+                         "removing it?")  # pragma: no cover - 20 lost races in a row
 
     def release(self) -> None:
         """Release the lock (nothing where it is not held)."""

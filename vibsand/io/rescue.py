@@ -15,7 +15,6 @@ device, it holds, and ``vibsand verify --repair`` rebuilds it from that scene an
 The record is made the same way every time (sorted keys, fixed compression), so a damaged record
 is rewritten in place to the original bytes from the file's own attributes.
 """
-
 from __future__ import annotations
 
 import hashlib
@@ -34,13 +33,8 @@ MAX_RECORD = 64 << 20
 
 def record(scene_text: str, scene_name: str, scene_origin: str, device: str) -> bytes:
     """The rescue record of a run file (deterministic: the same inputs give the same bytes)."""
-    payload = zlib.compress(
-        json.dumps(
-            {"device": device, "scene_name": scene_name, "scene_origin": scene_origin, "scene_text": scene_text},
-            sort_keys=True,
-        ).encode("utf-8"),
-        9,
-    )
+    payload = zlib.compress(json.dumps({"device": device, "scene_name": scene_name, "scene_origin": scene_origin,
+                                        "scene_text": scene_text}, sort_keys=True).encode("utf-8"), 9)
     head = json.dumps({"bytes": len(payload), "sha256": hashlib.sha256(payload).hexdigest()}, sort_keys=True)
     return MAGIC + head.encode("ascii") + b"\n" + payload
 
@@ -60,13 +54,13 @@ def read(path) -> tuple:
     try:
         with open(path, "rb") as fh:
             first = fh.read(4096)
-            if not first.startswith(MAGIC):  # (a file whose HDF5 user block is not empty: a damaged one)
+            if not first.startswith(MAGIC):   # (a file whose HDF5 user block is not empty: a damaged one)
                 return "absent", None
             end = first.find(b"\n", len(MAGIC))
             if end < 0:
                 return "damaged", "its header line is damaged"
             try:
-                head = json.loads(first[len(MAGIC) : end].decode("ascii"))
+                head = json.loads(first[len(MAGIC):end].decode("ascii"))
                 n, want = int(head["bytes"]), str(head["sha256"])
             except (ValueError, KeyError, TypeError, UnicodeError):
                 return "damaged", "its header line is damaged"

@@ -25,7 +25,6 @@ only.
 Errors are one-line :class:`vibsand.errors.InputError` naming the field (``initial.file``,
 ``initial.member``, ``initial.select``; the caller may name them otherwise with ``fields``).
 """
-
 from __future__ import annotations
 
 import hashlib
@@ -40,20 +39,8 @@ from vibsand.io.store import ScanFile, file_format, require_complete
 from vibsand.sim.params import SPECS
 from vibsand.vocabulary import VERDICTS
 
-__all__ = [
-    "StoredState",
-    "StateSet",
-    "load_state",
-    "load_states",
-    "remap",
-    "builtin_state_names",
-    "builtin_state_path",
-    "STATE_DIR",
-    "SELECTABLE",
-    "NEAREST",
-    "resolve",
-    "phase_of",
-]
+__all__ = ["StoredState", "StateSet", "load_state", "load_states", "remap", "builtin_state_names",
+           "builtin_state_path", "STATE_DIR", "SELECTABLE", "NEAREST", "resolve", "phase_of"]
 
 STATE_DIR = Path(__file__).resolve().parents[1] / "builtin_states"
 #: verdicts ``select`` may ask for
@@ -96,7 +83,7 @@ class StoredState:
 
     @property
     def geometry(self) -> str:
-        """ "planar" or "radial", the state's geometry."""
+        """"planar" or "radial", the state's geometry."""
         return self.effects.geometry
 
     @property
@@ -108,7 +95,7 @@ class StoredState:
 
     @property
     def boundary(self) -> str:
-        """ "periodic" or "wall", the state's boundary."""
+        """"periodic" or "wall", the state's boundary."""
         return self.effects.boundary
 
     def table(self, m: int = 1, **columns):
@@ -121,16 +108,8 @@ class StoredState:
 
     def remapped(self, cells: int, length: float | None = None):
         """(h, v) of this state on a grid of `cells` cells (and domain `length`), see :func:`remap`."""
-        return remap(
-            self.h,
-            self.v,
-            length=self.length,
-            geometry=self.geometry,
-            boundary=self.boundary,
-            cells=cells,
-            length_to=length,
-            alpha=self.params.get("alpha", 1.0),
-        )
+        return remap(self.h, self.v, length=self.length, geometry=self.geometry, boundary=self.boundary,
+                     cells=cells, length_to=length, alpha=self.params.get("alpha", 1.0))
 
 
 @dataclass(frozen=True)
@@ -174,7 +153,7 @@ class StateSet:
         `m` gives M where there are no axes, a file of one state or of states that differ in nothing)."""
         if not self.axes:
             return np.zeros(int(m if m is not None else len(next(iter(params.values())))), dtype=np.int64)
-        P = np.array([[s.params[a] for a in self.axes] for s in self.states])  # (K, A)
+        P = np.array([[s.params[a] for a in self.axes] for s in self.states])           # (K, A)
         Q = np.column_stack([np.asarray(params[a], dtype=np.float64) for a in self.axes])  # (M, A)
         sc = np.asarray(self.scales)
         d = (((Q[:, None, :] - P[None, :, :]) / sc) ** 2).sum(-1)
@@ -199,7 +178,7 @@ def load_states(path, *, fields: dict | None = None, base_dir=None) -> StateSet:
         try:
             states.append(load_state(path, member=k, fields=fields, base_dir=base_dir))
         except InputError:
-            continue  # a member not run, or without a usable state: not a candidate
+            continue            # a member not run, or without a usable state: not a candidate
     if stable is not None and stable[[s.member for s in states]].any():
         states = [s for s in states if stable[s.member]]
     if not states:
@@ -235,29 +214,26 @@ def _resolve(path, field: str, base_dir=None) -> tuple[Path, str]:
     """(file, source label) of a path or a built-in state name."""
     s = str(path)
     if not s:
-        raise InputError(
-            field, s, "must name a vibsand output (.h5) or a built-in state: " + ", ".join(builtin_state_names())
-        )
+        raise InputError(field, s, "must name a vibsand output (.h5) or a built-in state: "
+                         + ", ".join(builtin_state_names()))
     p = Path(s).expanduser()
     if base_dir is not None and not p.is_absolute():
         p = Path(base_dir) / p
     if s in builtin_state_names() and not p.exists():
         return builtin_state_path(s), f"builtin:{s}"
     if not p.exists():
-        raise InputError(
-            field, s, "no such file and no built-in state of that name; built-in: " + ", ".join(builtin_state_names())
-        )
+        raise InputError(field, s, "no such file and no built-in state of that name; built-in: "
+                         + ", ".join(builtin_state_names()))
     if p.is_dir():
         raise InputError(field, s, "is a directory, not a vibsand output")
     from vibsand.io.outpath import check_input
 
-    check_input(p, field)  # a FIFO or a device: refused before HDF5 opens (and blocks on) it
+    check_input(p, field)   # a FIFO or a device: refused before HDF5 opens (and blocks on) it
     return p, str(p)
 
 
-def load_state(
-    path, *, member: int | None = None, select: str | None = None, fields: dict | None = None, base_dir=None
-) -> StoredState:
+def load_state(path, *, member: int | None = None, select: str | None = None, fields: dict | None = None,
+               base_dir=None) -> StoredState:
     """The final state of one member of the vibsand output `path` (or a built-in state name).
 
     Exactly one of `member` (an index) and `select` (a verdict name: the first member with it)
@@ -280,18 +256,13 @@ def load_state(
         raise InputError(fl["file"], str(path), f"is not a readable HDF5 file ({e})") from None
     with f:
         if file_format(f) not in STATE_FORMATS:
-            raise InputError(
-                fl["file"],
-                str(path),
-                "is not a file of states (a vibsand run, shoot or branch output: "
-                "format " + ", ".join(f"'{x}'" for x in STATE_FORMATS) + ")",
-            )
+            raise InputError(fl["file"], str(path), "is not a file of states (a vibsand run, shoot or branch output: "
+                             "format " + ", ".join(f"'{x}'" for x in STATE_FORMATS) + ")")
         require_complete(f, fl["file"], path)
         f = ScanFile(f)
         if not f.has_final:
-            raise InputError(
-                fl["file"], str(path), "holds no final states (/final): it was run with record.final_state = false"
-            )
+            raise InputError(fl["file"], str(path), "holds no final states (/final): it was run with "
+                             "record.final_state = false")
         n = f.n_members
         names = f.verdict_names or list(SELECTABLE)
         vcode = f.verdicts()[:n]
@@ -299,14 +270,9 @@ def load_state(
         if select is not None:
             hits = np.flatnonzero(done & (vcode == names.index(select)))
             if not hits.size:
-                counts = ", ".join(
-                    f"{nm} {int((vcode == k).sum())}" for k, nm in enumerate(names) if (vcode == k).any()
-                )
-                raise InputError(
-                    fl["select"],
-                    select,
-                    f"no member of {path} has that verdict ({counts or 'no member has a verdict yet'})",
-                )
+                counts = ", ".join(f"{nm} {int((vcode == k).sum())}" for k, nm in enumerate(names) if (vcode == k).any())
+                raise InputError(fl["select"], select, f"no member of {path} has that verdict "
+                                 f"({counts or 'no member has a verdict yet'})")
             k = int(hits[0])
         else:
             k = 0 if member is None else int(member)
@@ -329,49 +295,22 @@ def load_state(
         verdict = names[code] if 0 <= code < len(names) else "not run"
         drive, precision = f.drive(k), f.precision(k)
     if not (np.isfinite(h).all() and np.isfinite(v).all() and np.isfinite(t)) or (h < 0).any():
-        raise InputError(
-            fl["member"] if select is None else fl["select"],
-            k if select is None else select,
-            f"member {k} of {path} has no usable final state (non-finite or negative h: verdict {verdict})",
-        )
+        raise InputError(fl["member"] if select is None else fl["select"], k if select is None else select,
+                         f"member {k} of {path} has no usable final state (non-finite or negative h: "
+                         f"verdict {verdict})")
     h.setflags(write=False)
     v.setflags(write=False)
     digest = _digest(h, v, t, params, cells, effects, drive, precision)
-    return StoredState(
-        params=params,
-        effects=effects,
-        cells=cells,
-        length=params["length"],
-        drive=drive,
-        precision=precision,
-        h=h,
-        v=v,
-        t=t,
-        member=k,
-        verdict=verdict,
-        source=source,
-        digest=digest,
-    )
+    return StoredState(params=params, effects=effects, cells=cells, length=params["length"], drive=drive,
+                       precision=precision, h=h, v=v, t=t, member=k, verdict=verdict, source=source, digest=digest)
 
 
 def _digest(h, v, t, params, cells, effects, drive, precision) -> str:
     d = hashlib.sha256()
     d.update(np.ascontiguousarray(h, dtype="<f8").tobytes())
     d.update(np.ascontiguousarray(v, dtype="<f8").tobytes())
-    d.update(
-        repr(
-            (
-                float(t),
-                sorted(params.items()),
-                int(cells),
-                effects.enabled,
-                effects.geometry,
-                effects.boundary,
-                drive,
-                precision,
-            )
-        ).encode()
-    )
+    d.update(repr((float(t), sorted(params.items()), int(cells), effects.enabled, effects.geometry,
+                   effects.boundary, drive, precision)).encode())
     return d.hexdigest()
 
 
@@ -392,17 +331,8 @@ def _coord(faces: np.ndarray, geometry: str, alpha: float = 1.0) -> np.ndarray:
     return faces ** (alpha + 1.0) / (alpha + 1.0)
 
 
-def remap(
-    h,
-    v,
-    *,
-    length: float,
-    geometry: str,
-    cells: int,
-    length_to: float | None = None,
-    boundary: str | None = None,
-    alpha: float = 1.0,
-):
+def remap(h, v, *, length: float, geometry: str, cells: int, length_to: float | None = None,
+          boundary: str | None = None, alpha: float = 1.0):
     """(h, v) of a state on `cells` cells of a domain `length_to` (default: the same `length`).
 
     See the module docstring. `boundary` defaults to "wall" for radial, "periodic" for planar; alpha is

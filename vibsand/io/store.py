@@ -16,7 +16,6 @@ The layout is documented in docs/hdf5.md. How the file stays usable when the pro
   grow the file first checks that the device has room for it plus ``RESERVE_BYTES``, and stops
   with a :class:`StoreError` before writing anything otherwise.
 """
-
 from __future__ import annotations
 
 import datetime as _dt
@@ -33,22 +32,8 @@ from vibsand.errors import InputError
 from vibsand.kernels.observe import NOBS, OBS_NAMES
 from vibsand.vocabulary import EFFECT_NAMES, STATUS_NAMES
 
-__all__ = [
-    "Store",
-    "StoreError",
-    "FORMAT",
-    "FORMAT_VERSION",
-    "open_output",
-    "read_members",
-    "effect_mask",
-    "mask_effects",
-    "in_use",
-    "read_datasets",
-    "differing_datasets",
-    "label",
-    "open_xarray",
-    "x_coordinate",
-]
+__all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
+           "mask_effects", "in_use", "read_datasets", "differing_datasets", "label", "open_xarray", "x_coordinate"]
 
 FORMAT = "vibsand-scan"
 FORMAT_VERSION = 3  # 2: members/round; a [refine] scene's member axis grows. 3: members/digest, Fletcher-32
@@ -62,13 +47,8 @@ FSIZE_RESERVE_BYTES = 64 << 10
 #: record: 2.4 KB measured at the finish of a 24-member run), where the room left is tight
 FSIZE_TIGHT_BYTES = 16 << 10
 #: the datasets a batch's results go to (write_batch)
-_RESULT_DATASETS = {
-    "obs": "obs",
-    "snap_h": "snapshots/h",
-    "snap_v": "snapshots/v",
-    "final_h": "final/h",
-    "final_v": "final/v",
-}
+_RESULT_DATASETS = {"obs": "obs", "snap_h": "snapshots/h", "snap_v": "snapshots/v", "final_h": "final/h",
+                    "final_v": "final/v"}
 #: errno values that mean "the device cannot take the data", not "the path is wrong"
 _FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
 
@@ -111,7 +91,7 @@ def _canon(v, f, out: list) -> None:
 
     if isinstance(v, h5py.Reference):
         name = f[v].name if v else "(null)"
-        out.append(b"ref:" + (name or "(unlinked)").encode())  # an unlinked object (an old scale) has no path
+        out.append(b"ref:" + (name or "(unlinked)").encode())   # an unlinked object (an old scale) has no path
     elif isinstance(v, (bytes, str)):
         out.append(b"s:" + (v if isinstance(v, bytes) else v.encode("utf-8", "surrogateescape")))
     elif isinstance(v, np.ndarray) and (v.dtype.kind == "O" or v.dtype.names):
@@ -175,7 +155,7 @@ def layout_digest(f) -> str:
 
 def seal(f) -> None:
     """Store the layout digest of the open, writable file `f` (at creation and after every change of layout)."""
-    f.attrs[LAYOUT] = np.bytes_(layout_digest(f))  # fixed length: kept in the object header, not a heap
+    f.attrs[LAYOUT] = np.bytes_(layout_digest(f))   # fixed length: kept in the object header, not a heap
 
 
 #: the other vibsand files with the member layout: `vibsand shoot` and `vibsand continue` (vibsand.io.orbit_io)
@@ -192,20 +172,9 @@ def file_format(f) -> str:
 
 
 #: what every file of states holds (docs/hdf5.md); the run output adds _SCAN_REQUIRED, the others /final
-_REQUIRED = (
-    "members",
-    "members/params",
-    "members/done",
-    "members/verdict",
-    "members/status",
-    "members/cells",
-    "members/effects",
-    "members/geometry",
-    "members/boundary",
-    "members/drive",
-    "members/precision",
-    "members/seed",
-)
+_REQUIRED = ("members", "members/params", "members/done", "members/verdict", "members/status", "members/cells",
+             "members/effects", "members/geometry", "members/boundary", "members/drive", "members/precision",
+             "members/seed")
 _SCAN_REQUIRED = ("members/steps", "members/point", "members/repeat", "members/group", "obs", "periods")
 _FINAL_REQUIRED = ("final/h", "final/v", "final/t")
 
@@ -240,13 +209,8 @@ def require_complete(f, field: str, path) -> None:
     """InputError naming what is missing unless `f` holds everything its format needs."""
     miss = missing_objects(f)
     if miss:
-        raise InputError(
-            field,
-            str(path),
-            "is not a complete vibsand file: missing "
-            + ", ".join(miss[:6])
-            + (f" and {len(miss) - 6} more" if len(miss) > 6 else ""),
-        )
+        raise InputError(field, str(path), "is not a complete vibsand file: missing " + ", ".join(miss[:6])
+                         + (f" and {len(miss) - 6} more" if len(miss) > 6 else ""))
 
 
 class ScanFile:
@@ -258,9 +222,8 @@ class ScanFile:
         self.f = f
 
     @classmethod
-    def open(
-        cls, path, *, field: str = "file", formats=(FORMAT,), wrong: str | None = None, complete: bool = True
-    ) -> ScanFile:
+    def open(cls, path, *, field: str = "file", formats=(FORMAT,), wrong: str | None = None,
+             complete: bool = True) -> ScanFile:
         """Open `path` read-only; InputError naming `field` unless it is an HDF5 file of one of `formats`
         (`wrong`: the message for another format)."""
         import h5py
@@ -268,24 +231,18 @@ class ScanFile:
         from vibsand.io.outpath import check_input
 
         p = Path(path)
-        check_input(p, field)  # a FIFO or a device: refused before HDF5 opens (and blocks on) it
+        check_input(p, field)   # a FIFO or a device: refused before HDF5 opens (and blocks on) it
         try:
             f = h5py.File(p, "r")
         except (OSError, ValueError) as e:
             raise InputError(field, str(path), f"is not a readable HDF5 file ({e})") from None
         if file_format(f) not in formats:
             f.close()
-            raise InputError(
-                field,
-                str(path),
-                wrong
-                if wrong is not None
-                else "is not a vibsand output (no format = 'vibsand-scan' attribute)"
-                if formats == (FORMAT,)
-                else "is not a file of " + ", ".join(f"'{x}'" for x in formats),
-            )
+            raise InputError(field, str(path), wrong if wrong is not None else
+                             "is not a vibsand output (no format = 'vibsand-scan' attribute)"
+                             if formats == (FORMAT,) else "is not a file of " + ", ".join(f"'{x}'" for x in formats))
         try:
-            if complete:  # a reader of a file's own datasets alone (a branch overlay) passes False
+            if complete:     # a reader of a file's own datasets alone (a branch overlay) passes False
                 require_complete(f, field, path)
         except InputError:
             f.close()
@@ -604,15 +561,15 @@ class Store:
     def __init__(self, f, path: Path):
         self.f = f
         self.path = Path(path)
-        self.lock = None  # the OutputLock held for the run (vibsand.io.outpath)
-        self.journal = None  # the run's vibsand.io.journal.Journal
-        self.notes = []  # lines for the run summary (a rebuild, members rerun after a failed check)
+        self.lock = None      # the OutputLock held for the run (vibsand.io.outpath)
+        self.journal = None   # the run's vibsand.io.journal.Journal
+        self.notes = []       # lines for the run summary (a rebuild, members rerun after a failed check)
         self.poisoned = False
         self._ident = None
         self._ident = self._file_identity()
         self._held = []
         self.hold()
-        self._growth = None  # bytes the file grew per raw byte written, measured on the last batch
+        self._growth = None   # bytes the file grew per raw byte written, measured on the last batch
         self._batch0 = None
         self._inode_fd = None  # holds the inode's write lock (Store.open)
 
@@ -646,11 +603,9 @@ class Store:
         except OSError:
             now = None
         if now != self._ident:
-            raise StoreError(
-                f"{self.path} was " + ("removed" if now is None else "replaced") + " by another "
-                "program while this run was writing it: stopped; the members this run finished are "
-                f"in {self.journal.dir if self.journal else 'its journal'}"
-            )
+            raise StoreError(f"{self.path} was " + ("removed" if now is None else "replaced") + " by another "
+                             "program while this run was writing it: stopped; the members this run finished are "
+                             f"in {self.journal.dir if self.journal else 'its journal'}")
         if scene_text is not None and self.f.attrs.get("scene_text", None) != scene_text:
             raise StoreError(f"{self.path} now holds another scene's file: stopped")
 
@@ -721,9 +676,8 @@ class Store:
             g = f.create_group("members")
             gp = g.create_group("params")
             for name, spec in SPECS.items():
-                d = gp.create_dataset(
-                    name, data=mem.params[name], chunks=(min(m, 65536),), **mk.grow_kw(1, (m,)), **_GZIP
-                )
+                d = gp.create_dataset(name, data=mem.params[name], chunks=(min(m, 65536),),
+                                      **mk.grow_kw(1, (m,)), **_GZIP)
                 d.attrs["unit"] = spec.unit
                 d.attrs["doc"] = spec.doc
             rows = _member_rows(mem, _group_codes(mem))
@@ -740,29 +694,11 @@ class Store:
                 a["refine"] = "{}"
                 a["refine_round"] = 0
             pc = min(p, 8192)
-            d = f.create_dataset(
-                "obs",
-                shape=(m, p, NOBS),
-                dtype=np.float64,
-                chunks=(1, pc, NOBS),
-                fillvalue=np.nan,
-                **mk.grow_kw(3, (m, p, NOBS)),
-                **_GZIP,
-            )
+            d = f.create_dataset("obs", shape=(m, p, NOBS), dtype=np.float64, chunks=(1, pc, NOBS),
+                                 fillvalue=np.nan, **mk.grow_kw(3, (m, p, NOBS)), **_GZIP)
             d.attrs["columns"] = list(OBS_NAMES)
-            d.attrs["units"] = [
-                "tau",
-                "h0",
-                "h0^2 (planar) / h0^3 (radial: int h r dr)",
-                "h0",
-                "h0",
-                "h0",
-                "h0",
-                "h0",
-                "h0",
-                "1",
-                "sqrt(g h0)",
-            ]
+            d.attrs["units"] = ["tau", "h0", "h0^2 (planar) / h0^3 (radial: int h r dr)", "h0", "h0", "h0", "h0",
+                                "h0", "h0", "1", "sqrt(g h0)"]
             f.create_dataset("periods", data=np.arange(p, dtype=np.int64))
             if s:
                 gs = f.create_group("snapshots")
@@ -770,27 +706,13 @@ class Store:
                 gs.create_dataset("periods", data=np.arange(every - 1, p, every, dtype=np.int64)[:s])
                 sc = max(1, min(s, (1 << 20) // (nmax * np.dtype(item).itemsize)))
                 for name in ("h", "v"):
-                    gs.create_dataset(
-                        name,
-                        shape=(m, s, nmax),
-                        dtype=item,
-                        chunks=(1, sc, nmax),
-                        fillvalue=np.nan,
-                        **mk.grow_kw(3, (m, s, nmax)),
-                        **_GZIP,
-                    )
+                    gs.create_dataset(name, shape=(m, s, nmax), dtype=item, chunks=(1, sc, nmax), fillvalue=np.nan,
+                                      **mk.grow_kw(3, (m, s, nmax)), **_GZIP)
             if scene.record.final_state:
                 gf = f.create_group("final")
                 for name in ("h", "v"):
-                    gf.create_dataset(
-                        name,
-                        shape=(m, nmax),
-                        dtype=item,
-                        chunks=(1, nmax),
-                        fillvalue=np.nan,
-                        **mk.grow_kw(2, (m, nmax)),
-                        **_GZIP,
-                    )
+                    gf.create_dataset(name, shape=(m, nmax), dtype=item, chunks=(1, nmax), fillvalue=np.nan,
+                                      **mk.grow_kw(2, (m, nmax)), **_GZIP)
                 mk.small(gf, "t", np.full(m, np.nan))
             if scene.ramp is not None:
                 r = scene.ramp
@@ -806,7 +728,7 @@ class Store:
                 gr.create_dataset("onset", data=np.full(m, np.nan))
                 gr.create_dataset("decay", data=np.full(m, np.nan))
             label(f)  # dimension scales, coordinates and units for netCDF readers (see label)
-            seal(f)  # the digest of everything but the members' rows, checked by vibsand verify
+            seal(f)   # the digest of everything but the members' rows, checked by vibsand verify
 
         # built in memory, then written in one piece by the one writer of every vibsand file (vibsand.io.writer):
         # HDF5 never meets a full disk or a file-size limit while the file is created
@@ -817,10 +739,9 @@ class Store:
         made = publish(path, build_image(fill, path, field="output", head=head), field="output", expect=expect)
         st = cls.open(path)
         if st._ident is not None and st._ident != made:  # pragma: no cover - needs a rival
-            st.close()  # program that ignores the lock
-            raise StoreError(
-                f"{path} was replaced by another program right after this run created it: stopped", resumable=False
-            )
+            st.close()                                                           # program that ignores the lock
+            raise StoreError(f"{path} was replaced by another program right after this run created it: stopped",
+                             resumable=False)
         st.check_identity(scene.text)
         return st
 
@@ -832,16 +753,13 @@ class Store:
 
         from vibsand.io.writer import hold_for_writing
 
-        ino = hold_for_writing(path)  # before HDF5 opens it: a second writer never gets as far
+        ino = hold_for_writing(path)   # before HDF5 opens it: a second writer never gets as far
         try:
             try:
                 f = h5py.File(path, "r+")
             except (OSError, ValueError) as e:
-                raise InputError(
-                    "output",
-                    str(path),
-                    f"exists but cannot be opened for writing ({_reason(e)}); pass --overwrite to replace it",
-                ) from None
+                raise InputError("output", str(path), f"exists but cannot be opened for writing ({_reason(e)}); "
+                                 "pass --overwrite to replace it") from None
             _no_evictions(f)
             st = cls(f, path)
         except BaseException:
@@ -920,11 +838,8 @@ class Store:
             if "final/t" in f:
                 f["final/t"][sl] = np.nan
 
-        row = sum(
-            ds.dtype.itemsize * int(np.prod(ds.shape[1:], dtype=np.int64))
-            for ds in self.member_datasets()
-            if ds.name.startswith("/members") or ds.name == "/final/t"
-        )
+        row = sum(ds.dtype.itemsize * int(np.prod(ds.shape[1:], dtype=np.int64)) for ds in self.member_datasets()
+                  if ds.name.startswith("/members") or ds.name == "/final/t")
         self._reserve(k * row)
         self._w(write)
         self.sync()
@@ -968,25 +883,21 @@ class Store:
         free = _free_bytes(self.path)
         need = int(1.1 * nbytes) + RESERVE_BYTES
         if free is not None and free < need:
-            raise StoreError(
-                f"writing {self.path} stopped before the disk is full: the next write needs up to "
-                f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})"
-            )
+            raise StoreError(f"writing {self.path} stopped before the disk is full: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, {free / 1e6:.3g} MB are free ({os.strerror(_errno.ENOSPC)})")
         room = _fsize_room(self.path)
         if room is None:
             return
         ratio = 1.1 if self._growth is None else min(1.1, 2.0 * self._growth)  # twice the measured compression
         need = int(ratio * nbytes) + FSIZE_RESERVE_BYTES
-        if room < need and res is not None:  # tight: what this batch's chunks take, compressed as HDF5 will
+        if room < need and res is not None:   # tight: what this batch's chunks take, compressed as HDF5 will
             need = int(1.1 * _chunk_bytes(self.f, res)) + FSIZE_TIGHT_BYTES
-        elif room < need and not nbytes:  # results, flags, the finish: a few KB of metadata and attributes
+        elif room < need and not nbytes:      # results, flags, the finish: a few KB of metadata and attributes
             need = FSIZE_TIGHT_BYTES
         if room < need:
-            raise StoreError(
-                f"writing {self.path} stopped before the file-size limit: the next write needs up to "
-                f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
-                f"({os.strerror(_errno.EFBIG)})"
-            )
+            raise StoreError(f"writing {self.path} stopped before the file-size limit: the next write needs up to "
+                             f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
+                             f"({os.strerror(_errno.EFBIG)})")
 
     def write_batch(self, idx: np.ndarray, res: dict) -> None:
         """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
@@ -1056,7 +967,6 @@ class Store:
 
     def sync(self) -> None:
         """Flush the file and fsync it (a crash after this keeps what was written)."""
-
         def do():
             self.f.flush()
             _fsync(self.path)
@@ -1114,7 +1024,7 @@ class Store:
             self.f.close()
         except Exception:
             pass
-        if self._inode_fd is not None:  # the inode's write lock goes with it
+        if self._inode_fd is not None:   # the inode's write lock goes with it
             fd, self._inode_fd = self._inode_fd, None
             os.close(fd)
         if self.lock is not None:
@@ -1161,16 +1071,14 @@ def _member_rows(mem, groups, round_: int = 0) -> dict:
     for name in STRUCTURAL:
         if name not in ("cells", "effects"):
             rows[name] = np.array([str(x).encode() for x in st[name]], dtype=_STR)
-    rows.update(
-        {
-            "group": np.asarray(groups, dtype=np.int32),
-            "done": np.zeros(m, dtype=np.uint8),
-            "status": np.full(m, -1, dtype=np.int32),
-            "steps": np.zeros(m, dtype=np.int64),
-            "verdict": np.full(m, -1, dtype=np.int8),
-            "digest": np.zeros(m, dtype=np.uint64),
-        }
-    )
+    rows.update({
+        "group": np.asarray(groups, dtype=np.int32),
+        "done": np.zeros(m, dtype=np.uint8),
+        "status": np.full(m, -1, dtype=np.int32),
+        "steps": np.zeros(m, dtype=np.int64),
+        "verdict": np.full(m, -1, dtype=np.int8),
+        "digest": np.zeros(m, dtype=np.uint64),
+    })
     return rows
 
 
@@ -1237,7 +1145,7 @@ def _chunk_bytes(f, res: dict) -> int:
         item = a.dtype.itemsize
         for row in a:
             for p0 in range(0, row.shape[0], c1):
-                b = np.ascontiguousarray(row[p0 : p0 + c1]).view(np.uint8).reshape(-1, item).T.tobytes()
+                b = np.ascontiguousarray(row[p0:p0 + c1]).view(np.uint8).reshape(-1, item).T.tobytes()
                 total += len(zlib.compress(b, _GZIP["compression_opts"])) + 4
     return total
 
@@ -1304,9 +1212,8 @@ def scene_rows_differ(f, scene) -> list:
                 continue
             got = f[name][...]
             nan = val.dtype.kind in "fc"
-            if got.shape[0] < val.shape[0] or not np.array_equal(
-                got[: val.shape[0]].astype(val.dtype), val, equal_nan=nan
-            ):
+            if got.shape[0] < val.shape[0] or not np.array_equal(got[: val.shape[0]].astype(val.dtype), val,
+                                                                 equal_nan=nan):
                 bad.append(name)
         except Exception:  # noqa: BLE001 - a damaged chunk or header
             bad.append(name)
@@ -1329,16 +1236,13 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "", read
 
     path = Path(path)
     if getattr(scene, "refine", None) is not None:
-        raise InputError(
-            "file",
-            str(path),
-            "is a [refine] scan: its layout cannot be rebuilt from the scene; rerun its `vibsand run` with --overwrite",
-        )
+        raise InputError("file", str(path), "is a [refine] scan: its layout cannot be rebuilt from the scene; rerun "
+                         "its `vibsand run` with --overwrite")
     before = os.lstat(path)
-    try:  # read_old False: the file's metadata makes HDF5 loop (vibsand.io.verify.metadata_hangs): not opened
+    try:   # read_old False: the file's metadata makes HDF5 loop (vibsand.io.verify.metadata_hangs): not opened
         old = h5py.File(path, "r") if read_old else None
     except (OSError, ValueError):
-        old = None  # nothing of it can be read: every member comes from the journal or runs again
+        old = None   # nothing of it can be read: every member comes from the journal or runs again
     tmp = path.with_name(f".{path.name}.rebuild-{os.getpid()}")
     st = None
     try:
@@ -1348,12 +1252,8 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "", read
         except Exception:  # noqa: BLE001 - flags or digests unreadable (or no file): no member can be vouched for
             done, stored = np.zeros(scene.size, dtype=bool), None
         if done.shape != (scene.size,):
-            raise InputError(
-                "file",
-                str(path),
-                f"holds {done.shape[0]} members, its scene {scene.size}: it cannot "
-                "be rebuilt from that scene; rerun its `vibsand run` with --overwrite",
-            )
+            raise InputError("file", str(path), f"holds {done.shape[0]} members, its scene {scene.size}: it cannot "
+                             "be rebuilt from that scene; rerun its `vibsand run` with --overwrite")
         # the old file's attributes are not read again (a damaged global heap can make HDF5 loop on them): the
         # new file has its own creation time, the given command and no sessions before this one
         st = Store.create(tmp, scene, device, command=command)
@@ -1362,14 +1262,14 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "", read
 
         from vibsand.sim.params import SPECS
 
-        params = {n: new[f"members/params/{n}"][...] for n in SPECS}  # the scene's
-        names = [d.name for d in digest_datasets(new)]  # sorted by path, as the digests are made
+        params = {n: new[f"members/params/{n}"][...] for n in SPECS}   # the scene's
+        names = [d.name for d in digest_datasets(new)]   # sorted by path, as the digests are made
         cand = np.flatnonzero(done) if stored is not None else np.array([], dtype=np.int64)
         kept = []
         for b0 in range(0, cand.size, 256):
-            sel = cand[b0 : b0 + 256]
+            sel = cand[b0:b0 + 256]
             rows, dead = {}, np.zeros(sel.size, dtype=bool)
-            for name in names:  # every row of a kept member must read from the old file, else it runs again
+            for name in names:   # every row of a kept member must read from the old file, else it runs again
                 try:
                     rows[name] = list(np.asarray(old[name][sel]))
                 except Exception:  # noqa: BLE001 - find the members whose rows do not read
@@ -1387,16 +1287,12 @@ def rebuild_keeping_members(path, scene, device: str, *, command: str = "", read
                 for name in names:
                     h.update(np.ascontiguousarray(rows[name][j]).tobytes())
                 if int.from_bytes(h.digest(), "little") != int(stored[i]):
-                    continue  # kept only where the rows hash to the digest stored when the member was done
+                    continue   # kept only where the rows hash to the digest stored when the member was done
                 for n in SPECS:
                     if not np.array_equal(rows[f"/members/params/{n}"][j], params[n][i], equal_nan=True):
-                        raise InputError(
-                            "file",
-                            str(path),
-                            f"member {int(i)}'s {n} differs from the file's scene "
-                            "text: it cannot be rebuilt from that scene; rerun its `vibsand run` with "
-                            "--overwrite",
-                        )
+                        raise InputError("file", str(path), f"member {int(i)}'s {n} differs from the file's scene "
+                                         "text: it cannot be rebuilt from that scene; rerun its `vibsand run` with "
+                                         "--overwrite")
                 for name in names:
                     new[name][int(i)] = rows[name][j]
                 kept.append(int(i))
@@ -1439,16 +1335,16 @@ def open_output(path, scene, device: str, *, overwrite: bool = False, command: s
     from vibsand.io.outpath import OutputLock, check_kind
     from vibsand.io.writer import check_name
 
-    path = check_name(path, "output")  # an empty or odd name: refused before anything is made
+    path = check_name(path, "output")        # an empty or odd name: refused before anything is made
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise InputError("output", str(path), f"cannot be created: directory {parent} does not exist")
-    check_kind(path, overwrite)  # a FIFO, a device, a directory: refused before anything is made
-    lock = OutputLock(path).acquire()  # one writer per output, from here to the end of the run
+    check_kind(path, overwrite)            # a FIFO, a device, a directory: refused before anything is made
+    lock = OutputLock(path).acquire()      # one writer per output, from here to the end of the run
     try:
-        check_kind(path, overwrite)  # again, now that no other vibsand run can change it
+        check_kind(path, overwrite)        # again, now that no other vibsand run can change it
         journal = Journal(path, scene.text, device)
-        _check_journal_kind(path)  # OUT.journal must be absent or a real folder: never written through a link
+        _check_journal_kind(path)          # OUT.journal must be absent or a real folder: never written through a link
         store, resumed = _open_locked(path, parent, scene, device, overwrite, command, journal)
     except BaseException:
         lock.release()
@@ -1472,12 +1368,8 @@ def _check_journal_kind(path) -> None:
     if stat.S_ISDIR(st.st_mode):
         return
     what = "a symbolic link" if stat.S_ISLNK(st.st_mode) else kind_name(st.st_mode) or "a regular file"
-    raise InputError(
-        "output",
-        str(path),
-        f"its journal {jp} is {what}, not a folder: vibsand writes its journal "
-        "only into a folder of its own; remove it",
-    )
+    raise InputError("output", str(path), f"its journal {jp} is {what}, not a folder: vibsand writes its journal "
+                     "only into a folder of its own; remove it")
 
 
 def _open_locked(path, parent, scene, device, overwrite, command, journal):
@@ -1487,19 +1379,16 @@ def _open_locked(path, parent, scene, device, overwrite, command, journal):
 
     # never resume into, or replace, a file another program is writing (under this name or another: its inode)
     if path.exists() and (inode_writer(path) or in_use(path)):
-        raise InputError(
-            "output",
-            str(path),
-            "is open in another process (a run on it still going?): wait for "
-            "it to end or choose another -o" + ("; --overwrite does not replace a file in use" if overwrite else ""),
-        )
+        raise InputError("output", str(path), "is open in another process (a run on it still going?): wait for "
+                         "it to end or choose another -o" + ("; --overwrite does not replace a file in use"
+                                                             if overwrite else ""))
     if path.exists() and not overwrite:
         from vibsand.io.verify import check_file, failed_members
 
         fails, damage = [], None
         try:
             with h5py.File(path, "r") as f:
-                attrs = {k: f.attrs[k] for k in f.attrs}  # every attribute must read, not only these
+                attrs = {k: f.attrs[k] for k in f.attrs}   # every attribute must read, not only these
                 fmt = attrs.get("format", None)
                 text = attrs.get("scene_text", None)
                 dev = attrs.get("device", None)
@@ -1517,32 +1406,18 @@ def _open_locked(path, parent, scene, device, overwrite, command, journal):
                 st.notes.append(f"rebuilt {path} from its journal (the old file was damaged: {damage})")
                 return st, True
             if fmt is None:
-                raise InputError(
-                    "output",
-                    str(path),
-                    f"exists and is not a readable HDF5 file ({damage}); pass --overwrite to replace it",
-                ) from None
-            raise InputError(
-                "output",
-                str(path),
-                f"exists but is damaged ({damage}) and has no journal to rebuild "
-                "it from; pass --overwrite to replace it",
-            )
+                raise InputError("output", str(path), f"exists and is not a readable HDF5 file ({damage}); "
+                                 "pass --overwrite to replace it") from None
+            raise InputError("output", str(path), f"exists but is damaged ({damage}) and has no journal to rebuild "
+                             "it from; pass --overwrite to replace it")
         if fmt != FORMAT:
             raise InputError("output", str(path), "exists and is not a vibsand output; pass --overwrite to replace it")
         if text != scene.text:
-            raise InputError(
-                "output",
-                str(path),
-                "exists and was written by a different scene text; pass --overwrite to replace it or choose another -o",
-            )
+            raise InputError("output", str(path), "exists and was written by a different scene text; pass --overwrite "
+                             "to replace it or choose another -o")
         if dev != device:
-            raise InputError(
-                "--device",
-                device,
-                f"{path} was started on {dev}; resume on the same device "
-                "(results are bit-for-bit per device) or pass --overwrite",
-            )
+            raise InputError("--device", device, f"{path} was started on {dev}; resume on the same device "
+                             "(results are bit-for-bit per device) or pass --overwrite")
         if n < scene.size or (n != scene.size and scene.refine is None):  # pragma: no cover - same text
             raise InputError("output", str(path), "member count differs from the scene")
         st = Store.open(path)
@@ -1551,11 +1426,8 @@ def _open_locked(path, parent, scene, device, overwrite, command, journal):
             bad = failed_members(fails)
             if bad.size:
                 st.mark_not_done(bad)
-                st.notes.append(
-                    f"{bad.size} member(s) failed their check and run again: "
-                    + ", ".join(map(str, bad[:10].tolist()))
-                    + (" ..." if bad.size > 10 else "")
-                )
+                st.notes.append(f"{bad.size} member(s) failed their check and run again: "
+                                + ", ".join(map(str, bad[:10].tolist())) + (" ..." if bad.size > 10 else ""))
         except BaseException:
             st.close()
             raise
@@ -1589,6 +1461,7 @@ def read_members(path) -> dict:
         out["params"] = {k: g["params"][k][...] for k in g["params"]}
         out["metrics"] = {k: g["metrics"][k][...] for k in g["metrics"]}
     return out
+
 
 
 def read_datasets(path) -> dict:
@@ -1663,13 +1536,8 @@ def x_coordinate(f):
     if lengths.size == 1 and cells.size == 1 and int(cells[0]) == n:
         dx = float(lengths[0]) / n
         return name, (i + 0.5) * dx, (i + 1.0) * dx, "h0", f"cell centre {name} (faces: {name}_face)"
-    return (
-        name,
-        (i + 0.5) / n,
-        (i + 1.0) / n,
-        "L",
-        "cell centre as a fraction of each member's length L (members/params/length); lengths or grids differ",
-    )
+    return (name, (i + 0.5) / n, (i + 1.0) / n, "L",
+            "cell centre as a fraction of each member's length L (members/params/length); lengths or grids differ")
 
 
 def _scale(parent, name, values, units, long_name, dtype=None):
@@ -1685,11 +1553,8 @@ def _scale(parent, name, values, units, long_name, dtype=None):
                 return _scale(parent, name, values, units, long_name, dtype)
         ds[...] = values
     else:
-        kw = (
-            {"maxshape": (None,), "chunks": (max(1, min(4096, values.shape[0] or 1)),), "fletcher32": True}
-            if name == "member"
-            else {}
-        )  # chunked: it grows with a [refine] member axis; checksummed like every chunked dataset
+        kw = ({"maxshape": (None,), "chunks": (max(1, min(4096, values.shape[0] or 1)),), "fletcher32": True}
+              if name == "member" else {})   # chunked: it grows with a [refine] member axis; checksummed like every chunked dataset
         ds = parent.create_dataset(name, data=values, dtype=dtype, **kw)
     ds.attrs["units"] = units
     ds.attrs["long_name"] = long_name
@@ -1717,13 +1582,8 @@ def label(f) -> None:
     g = f["members"]
     m = int(g["done"].shape[0])
     member = _scale(f, "member", np.arange(m, dtype=np.int64), "1", "member index")
-    period = _scale(
-        f,
-        "period",
-        np.arange(f["obs"].shape[1], dtype=np.int64),
-        "1",
-        "drive period k; its sample is taken at t = (k + 1 + strobe_phase) T",
-    )
+    period = _scale(f, "period", np.arange(f["obs"].shape[1], dtype=np.int64), "1",
+                    "drive period k; its sample is taken at t = (k + 1 + strobe_phase) T")
     names = [_dec(s) for s in f["obs"].attrs.get("columns", f.attrs.get("obs_names", []))]
     observable = _scale(f, "observable", _fixed(names), "1", "observable (column of obs)")
     observable.attrs["_Encoding"] = "utf-8"
@@ -1741,12 +1601,8 @@ def label(f) -> None:
     from vibsand.sim.params import SPECS
 
     for name, ds in g["params"].items():
-        _attach(
-            ds,
-            member,
-            units=_dec(ds.attrs.get("unit", SPECS[name].unit if name in SPECS else "1")),
-            long_name=_dec(ds.attrs.get("doc", name)),
-        )
+        _attach(ds, member, units=_dec(ds.attrs.get("unit", SPECS[name].unit if name in SPECS else "1")),
+                long_name=_dec(ds.attrs.get("doc", name)))
     for ds in g.values():
         if hasattr(ds, "shape"):
             _attach(ds, member, units="1")
@@ -1778,11 +1634,8 @@ def label(f) -> None:
             st = r["stats"]
             npt = st["points"].shape[0]
             pt = _scale(st, "point", np.arange(npt, dtype=np.int64), "1", "parameter point (index into points)")
-            sl = (
-                _scale(st, "level", np.arange(st["levels"].shape[0], dtype=np.int64), "1", "histogram level")
-                if "levels" in st
-                else None
-            )
+            sl = _scale(st, "level", np.arange(st["levels"].shape[0], dtype=np.int64), "1", "histogram level") \
+                if "levels" in st else None
             for name, ds in st.items():
                 if name in ("point", "level"):
                     continue
@@ -1848,22 +1701,13 @@ def open_xarray(path, extra_attrs: dict | None = None):
         }
         data = {}
         for name, ds in g["params"].items():
-            data[name] = (
-                "member",
-                ds[:m],
-                {"units": _dec(ds.attrs.get("unit", "1")), "long_name": _dec(ds.attrs.get("doc", name))},
-            )
+            data[name] = ("member", ds[:m], {"units": _dec(ds.attrs.get("unit", "1")),
+                                             "long_name": _dec(ds.attrs.get("doc", name))})
         code = g["verdict"][:m].astype(np.int64)
-        data["verdict_code"] = (
-            "member",
-            code,
-            {"units": "1", "names": ", ".join(verdicts), "long_name": "verdict code (-1: not run)"},
-        )
-        data["verdict"] = (
-            "member",
-            np.array([verdicts[c] if 0 <= c < len(verdicts) else "not run" for c in code], dtype=object),
-            {"long_name": "verdict"},
-        )
+        data["verdict_code"] = ("member", code, {"units": "1", "names": ", ".join(verdicts),
+                                                 "long_name": "verdict code (-1: not run)"})
+        data["verdict"] = ("member", np.array([verdicts[c] if 0 <= c < len(verdicts) else "not run" for c in code],
+                                              dtype=object), {"long_name": "verdict"})
         for name, ds in g.items():
             if not hasattr(ds, "shape") or name == "verdict" or name == "member":
                 continue
@@ -1872,11 +1716,8 @@ def open_xarray(path, extra_attrs: dict | None = None):
                 a = np.array([_dec(s) for s in a], dtype=object)
             data[name] = ("member", a, {"units": "1"})
         if "effects" in g:
-            data["effects"] = (
-                "member",
-                np.array([",".join(mask_effects(int(k))) for k in g["effects"][:m]], dtype=object),
-                {"long_name": "effects compiled in"},
-            )
+            data["effects"] = ("member", np.array([",".join(mask_effects(int(k))) for k in g["effects"][:m]],
+                                                  dtype=object), {"long_name": "effects compiled in"})
         for name, ds in g["metrics"].items():
             data[f"metric_{name}"] = ("member", ds[:m], {"units": "1", "long_name": f"verdict metric {name}"})
         data["obs"] = (("member", "period", "observable"), obs, {"long_name": "stroboscopic observables"})
@@ -1886,11 +1727,8 @@ def open_xarray(path, extra_attrs: dict | None = None):
         if "final" in f:
             n = xc.size
             data["h"] = (("member", xname), f["final/h"][:m, :n], {"units": "h0", "long_name": "final h"})
-            data["v"] = (
-                ("member", f"{xname}_face"),
-                f["final/v"][:m, :n],
-                {"units": "sqrt(g h0)", "long_name": "final v"},
-            )
+            data["v"] = (("member", f"{xname}_face"), f["final/v"][:m, :n],
+                         {"units": "sqrt(g h0)", "long_name": "final v"})
         attrs = {}
         for k, v in f.attrs.items():
             if isinstance(v, bytes):
@@ -1933,16 +1771,10 @@ def write_states_file(f, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None
         d.attrs["doc"] = spec.doc
     o0 = orbits[0]
     g.create_dataset("cells", data=np.full(k, n, dtype=np.int32))
-    g.create_dataset("effects", data=np.full(k, effect_mask(o0.effects.enabled), dtype=np.int32)).attrs["bits"] = list(
-        EFFECT_NAMES
-    )
-    for name, val in (
-        ("geometry", o0.effects.geometry),
-        ("boundary", o0.effects.boundary),
-        ("drive", o0.drive),
-        ("precision", "float64"),
-        ("ic_kind", "given"),
-    ):
+    g.create_dataset("effects", data=np.full(k, effect_mask(o0.effects.enabled), dtype=np.int32)).attrs["bits"] = \
+        list(EFFECT_NAMES)
+    for name, val in (("geometry", o0.effects.geometry), ("boundary", o0.effects.boundary),
+                      ("drive", o0.drive), ("precision", "float64"), ("ic_kind", "given")):
         g.create_dataset(name, data=np.array([val.encode()] * k, dtype=_STR))
     g.create_dataset("seed", data=np.zeros(k, dtype=np.int64))
     g.create_dataset("done", data=np.ones(k, dtype=np.uint8))
@@ -1968,15 +1800,9 @@ def put_shoot(f, orbit, result, top: int) -> None:
     g.create_dataset("residuals", data=np.asarray(result.residuals, dtype=np.float64))
     g.create_dataset("multipliers", data=_pairs(fl.multipliers[:top]))
     g.create_dataset("neutral", data=_pairs([fl.neutral])[0])
-    for key, val in dict(
-        converged=int(result.converged),
-        iterations=int(result.iterations),
-        max_multiplier=fl.max_multiplier,
-        stable=int(fl.stable),
-        amplitude=result.amplitude,
-        periods=orbit.periods,
-        reason=result.reason,
-    ).items():
+    for key, val in dict(converged=int(result.converged), iterations=int(result.iterations),
+                         max_multiplier=fl.max_multiplier, stable=int(fl.stable), amplitude=result.amplitude,
+                         periods=orbit.periods, reason=result.reason).items():
         g.attrs[key] = val
 
 
@@ -1999,7 +1825,8 @@ def put_branch(f, orbit, branch, k: int) -> None:
     g = f.create_group("bifurcations")
     bif = branch.bifurcations
     g.create_dataset("param", data=np.array([b["param"] for b in bif], dtype=np.float64))
-    g.create_dataset("kind", data=np.array([b["kind"] for b in bif], dtype=object), dtype=h5py.string_dtype())
+    g.create_dataset("kind", data=np.array([b["kind"] for b in bif], dtype=object),
+                     dtype=h5py.string_dtype())
     g.create_dataset("amplitude", data=np.array([b["amplitude"] for b in bif], dtype=np.float64))
     mult = [b["multiplier"] if isinstance(b["multiplier"], list) else [np.nan, np.nan] for b in bif]
     g.create_dataset("multiplier", data=np.array(mult, dtype=np.float64).reshape(len(bif), 2))
@@ -2013,29 +1840,20 @@ def read_branch_file(f) -> dict:
     kinds = [_dec(k) for k in g["kind"][()]]
     bp = g["param"][()]
     ba = g["amplitude"][()] if "amplitude" in g else np.full(len(kinds), np.nan)
-    return dict(
-        param=_dec(f.attrs["param"]),
-        values=f["values"][()],
-        amplitude=f["amplitude"][()],
-        stable=f["stable"][()].astype(bool),
-        max_multiplier=f["max_multiplier"][()] if "max_multiplier" in f else None,
-        base_params={k: float(f["base_params"][k][()]) for k in f["base_params"]},
-        stop_reason=_dec(f.attrs.get("stop_reason", "")),
-        bifurcations=[dict(param=float(p), kind=k, amplitude=float(a)) for p, k, a in zip(bp, kinds, ba)],
-    )
+    return dict(param=_dec(f.attrs["param"]), values=f["values"][()], amplitude=f["amplitude"][()],
+                stable=f["stable"][()].astype(bool),
+                max_multiplier=f["max_multiplier"][()] if "max_multiplier" in f else None,
+                base_params={k: float(f["base_params"][k][()]) for k in f["base_params"]},
+                stop_reason=_dec(f.attrs.get("stop_reason", "")),
+                bifurcations=[dict(param=float(p), kind=k, amplitude=float(a)) for p, k, a in zip(bp, kinds, ba)])
 
 
 def put_fold(f, orbit, curve, k: int) -> None:
     """A fold file's own datasets: values, values2 (the two parameters), amplitude, stable,
     max_multiplier, multipliers, arclength, sigma, c2, base_params and the group cusps."""
     pts = curve.points
-    for key, val in (
-        ("kind", curve.kind),
-        ("param", curve.param),
-        ("param2", curve.param2),
-        ("stop_reason", curve.stopped),
-        ("launches", int(curve.launches)),
-    ):
+    for key, val in (("kind", curve.kind), ("param", curve.param), ("param2", curve.param2),
+                     ("stop_reason", curve.stopped), ("launches", int(curve.launches))):
         f.attrs[key] = val
     f.create_dataset("values", data=np.array([p.a for p in pts])).attrs["param"] = curve.param
     f.create_dataset("values2", data=np.array([p.b for p in pts])).attrs["param"] = curve.param2
@@ -2059,21 +1877,10 @@ def read_fold_file(f) -> dict:
     """A fold file's datasets: kind, param, param2, values, values2, amplitude, stable, max_multiplier,
     c2, base_params, stop_reason, cusps (list of {param, param2, extrapolated})."""
     g = f["cusps"]
-    cusps = [
-        dict(param=float(a), param2=float(b), extrapolated=bool(e))
-        for a, b, e in zip(g["param"][()], g["param2"][()], g["extrapolated"][()])
-    ]
-    return dict(
-        kind=_dec(f.attrs["kind"]),
-        param=_dec(f.attrs["param"]),
-        param2=_dec(f.attrs["param2"]),
-        values=f["values"][()],
-        values2=f["values2"][()],
-        amplitude=f["amplitude"][()],
-        stable=f["stable"][()].astype(bool),
-        max_multiplier=f["max_multiplier"][()],
-        c2=f["c2"][()],
-        base_params={k: float(f["base_params"][k][()]) for k in f["base_params"]},
-        stop_reason=_dec(f.attrs.get("stop_reason", "")),
-        cusps=cusps,
-    )
+    cusps = [dict(param=float(a), param2=float(b), extrapolated=bool(e))
+             for a, b, e in zip(g["param"][()], g["param2"][()], g["extrapolated"][()])]
+    return dict(kind=_dec(f.attrs["kind"]), param=_dec(f.attrs["param"]), param2=_dec(f.attrs["param2"]),
+                values=f["values"][()], values2=f["values2"][()], amplitude=f["amplitude"][()],
+                stable=f["stable"][()].astype(bool), max_multiplier=f["max_multiplier"][()], c2=f["c2"][()],
+                base_params={k: float(f["base_params"][k][()]) for k in f["base_params"]},
+                stop_reason=_dec(f.attrs.get("stop_reason", "")), cusps=cusps)

@@ -25,7 +25,6 @@ A member fails when it is marked done and one of its rows does not read or its d
 A resume (``vibsand run`` on the file) and ``vibsand verify --repair`` mark failed members not done
 and run them again.
 """
-
 from __future__ import annotations
 
 import hashlib
@@ -34,16 +33,8 @@ import numpy as np
 
 from vibsand.io.store import DIGEST, DONE, LAYOUT, ScanFile, _reason, digest_datasets, layout_digest
 
-__all__ = [
-    "digest_datasets",
-    "digests",
-    "check_file",
-    "check_layout",
-    "check_rescue",
-    "metadata_hangs",
-    "Failure",
-    "RESCUE",
-]
+__all__ = ["digest_datasets", "digests", "check_file", "check_layout", "check_rescue", "metadata_hangs", "Failure",
+           "RESCUE"]
 
 #: the name failures of the rescue block are reported under
 RESCUE = "rescue block"
@@ -176,25 +167,13 @@ def check_layout(f) -> list:
     try:
         v = _guarded(_layout_verdict, f, LAYOUT_TIMEOUT_S)
     except TimeoutError:
-        return [
-            Failure(
-                None,
-                "layout",
-                f"reading the file's metadata did not finish within {LAYOUT_TIMEOUT_S} s "
-                "(HDF5 loops on some damaged metadata): treated as damaged",
-            )
-        ]
+        return [Failure(None, "layout", f"reading the file's metadata did not finish within {LAYOUT_TIMEOUT_S} s "
+                        "(HDF5 loops on some damaged metadata): treated as damaged")]
     except Exception as e:  # noqa: BLE001 - a damaged object header, attribute or coordinate
         return [Failure(None, "layout", f"does not read ({_reason(e)})")]
     if v == "differs":
-        return [
-            Failure(
-                None,
-                "layout",
-                "the coordinates, attributes or structure differ from the file's layout "
-                "digest (something outside the members' rows was changed)",
-            )
-        ]
+        return [Failure(None, "layout", "the coordinates, attributes or structure differ from the file's layout "
+                        "digest (something outside the members' rows was changed)")]
     return []
 
 

@@ -24,7 +24,6 @@ Every new file is made the same way, whatever the command:
 ``vibsand.io.store.Store.create`` (run outputs) and ``vibsand.io.orbit_io.write_states`` (every
 state file) go through here; no other code creates an HDF5 file (tests/test_writer.py checks).
 """
-
 from __future__ import annotations
 
 import errno
@@ -36,17 +35,8 @@ from pathlib import Path
 
 from vibsand.errors import InputError
 
-__all__ = [
-    "check_name",
-    "Claim",
-    "build_image",
-    "publish",
-    "move_into_place",
-    "inode_writer",
-    "hold_for_writing",
-    "temp_path",
-    "FULL_ERRNOS",
-]
+__all__ = ["check_name", "Claim", "build_image", "publish", "move_into_place", "inode_writer", "hold_for_writing",
+           "temp_path", "FULL_ERRNOS"]
 
 #: errno values that mean "the device (or a limit) cannot take the data", not "the path is wrong"
 FULL_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO}
@@ -85,19 +75,11 @@ def check_name(path, field: str = "-o") -> Path:
     except UnicodeError:
         raise InputError(field, s, "cannot be encoded as a file name here") from None
     if n > 200:
-        raise InputError(
-            field,
-            s,
-            f"its file name is {n} bytes long; at most 200 (the lock and temporary files "
-            "beside it need room for their suffixes)",
-        )
+        raise InputError(field, s, f"its file name is {n} bytes long; at most 200 (the lock and temporary files "
+                         "beside it need room for their suffixes)")
     if name.endswith(RESERVED_SUFFIXES) or _TEMP.match(name):
-        raise InputError(
-            field,
-            s,
-            "ends like the lock (.lock), journal (.journal) or temporary files (.NAME.tmp-PID) "
-            "that vibsand keeps beside an output; choose another name",
-        )
+        raise InputError(field, s, "ends like the lock (.lock), journal (.journal) or temporary files (.NAME.tmp-PID) "
+                         "that vibsand keeps beside an output; choose another name")
     return Path(s)
 
 
@@ -119,7 +101,7 @@ def _lstat(path):
 # the file (vibsand.io.store.Store), a read lock while a Claim may replace it. These locks are independent of
 # flock (HDF5's lock is never in their way) and belong to one open file, not to a process (closing another
 # descriptor of the file, as HDF5 does, keeps them).
-_FLOCK = "hhqqi4x"  # struct flock on Linux: l_type, l_whence, l_start, l_len, l_pid
+_FLOCK = "hhqqi4x"   # struct flock on Linux: l_type, l_whence, l_start, l_len, l_pid
 
 
 def _ofd(fd, ltype, probe: bool = False) -> bool:
@@ -180,7 +162,7 @@ def inode_writer(path) -> bool:
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             return False
-        if _ofd(fd, fcntl.F_RDLCK, probe=True):  # a write lock conflicts with a read lock: a writer holds it
+        if _ofd(fd, fcntl.F_RDLCK, probe=True):   # a write lock conflicts with a read lock: a writer holds it
             return True
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
@@ -192,11 +174,9 @@ def inode_writer(path) -> bool:
 
 
 def _in_use_line(kind: str) -> str:
-    return (
-        f"{kind} is open for writing in another process (a vibsand run on it, under this name or another "
-        "one such as a hard link?): wait for it to end or choose another -o; --overwrite does not replace a "
-        "file in use"
-    )
+    return (f"{kind} is open for writing in another process (a vibsand run on it, under this name or another "
+            "one such as a hard link?): wait for it to end or choose another -o; --overwrite does not replace a "
+            "file in use")
 
 
 class Claim:
@@ -212,8 +192,8 @@ class Claim:
         self.field = field
         self.sources = [s for s in sources if s is not None]
         self.lock = None
-        self._fd = None  # a shared flock on the inode of the file this claim may replace
-        self.expect = None  # (dev, ino) of what is at the path (None: nothing), checked again before the rename
+        self._fd = None       # a shared flock on the inode of the file this claim may replace
+        self.expect = None    # (dev, ino) of what is at the path (None: nothing), checked again before the rename
 
     def acquire(self) -> Claim:
         """Claim the output before any compute (refused: an odd name, an input, an existing file without
@@ -229,14 +209,13 @@ class Claim:
         check_kind(path, self.overwrite, self.field)
         self.lock = OutputLock(path, field=self.field).acquire()
         try:
-            st = check_kind(path, self.overwrite, self.field)  # again, now that no other vibsand run can change it
+            st = check_kind(path, self.overwrite, self.field)   # again, now that no other vibsand run can change it
             if st is not None and stat.S_ISREG(st.st_mode):
                 self._check_sources(path, st)
                 self._hold_inode(path, st)
                 if not self.overwrite:
-                    raise InputError(
-                        self.field, str(path), "exists; pass --overwrite to replace it or choose another name"
-                    )
+                    raise InputError(self.field, str(path), "exists; pass --overwrite to replace it or choose "
+                                     "another name")
             self.expect = _ident(st)
         except BaseException:
             self.release()
@@ -250,13 +229,9 @@ class Claim:
             except (OSError, ValueError):
                 continue
             if (s.st_dev, s.st_ino) == (st.st_dev, st.st_ino):
-                raise InputError(
-                    self.field,
-                    str(path),
-                    f"is the input {src} itself (the same file): write to "
-                    "another file; replacing the file being read is never done, not even with "
-                    "--overwrite",
-                )
+                raise InputError(self.field, str(path), f"is the input {src} itself (the same file): write to "
+                                 "another file; replacing the file being read is never done, not even with "
+                                 "--overwrite")
 
     def _hold_inode(self, path, st) -> None:
         import fcntl
@@ -266,22 +241,20 @@ class Claim:
         except OSError as e:
             if self.overwrite:  # unreadable but replaceable (the rename needs only the folder)
                 return
-            raise InputError(
-                self.field, str(path), f"exists and cannot be examined ({e.strerror}); pass --overwrite to replace it"
-            ) from None
+            raise InputError(self.field, str(path), f"exists and cannot be examined ({e.strerror}); pass "
+                             "--overwrite to replace it") from None
         try:
             now = os.fstat(fd)
             if (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
-                raise InputError(
-                    self.field, str(path), "was replaced by another program while vibsand looked at it; try again"
-                )
+                raise InputError(self.field, str(path), "was replaced by another program while vibsand looked at "
+                                 "it; try again")
             try:
                 fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
             except OSError as e:
                 if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                     raise InputError(self.field, str(path), _in_use_line("it")) from None
                 raise InputError(self.field, str(path), f"cannot be locked ({e.strerror})") from None
-            if not _ofd(fd, fcntl.F_RDLCK):  # a run writes the inode (HDF5's file locking off): never replaced
+            if not _ofd(fd, fcntl.F_RDLCK):   # a run writes the inode (HDF5's file locking off): never replaced
                 raise InputError(self.field, str(path), _in_use_line("it"))
         except BaseException:
             os.close(fd)
@@ -396,13 +369,9 @@ def publish(path, image: bytes, *, field: str = "-o", expect=None) -> tuple:
             os.close(fd)
         now = _ident(_lstat(path))
         if now != expect:
-            raise InputError(
-                field,
-                str(path),
-                ("was created" if expect is None else "was replaced" if now else "was removed")
-                + " by another program while vibsand worked on it: "
-                "left as it is; run again",
-            )
+            raise InputError(field, str(path), ("was created" if expect is None else "was replaced" if now else
+                                                "was removed") + " by another program while vibsand worked on it: "
+                             "left as it is; run again")
         os.replace(tmp, path)
         try:
             _fsync_dir(parent)
@@ -437,9 +406,8 @@ def move_into_place(tmp, path, *, field: str = "output", expect=None) -> None:
             os.close(fd)
         now = _ident(_lstat(path))
         if now != expect:
-            raise InputError(
-                field, str(path), "was replaced by another program while vibsand rebuilt it: left as it is; run again"
-            )
+            raise InputError(field, str(path), "was replaced by another program while vibsand rebuilt it: left as it "
+                             "is; run again")
         os.replace(tmp, path)
         _fsync_dir(parent)
     except BaseException as e:

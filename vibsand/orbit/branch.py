@@ -27,7 +27,6 @@ followed around folds where lam turns back. The arclength is measured in the nor
   landing and take-off vanishes, the drive stays period 1 and the branch goes on; the
   crossing is marked ``drive-lock``.
 """
-
 from __future__ import annotations
 
 import time
@@ -53,12 +52,12 @@ class Point:
 
     lam: float
     u: np.ndarray
-    tangent: np.ndarray  # (n + 1,) unit tangent (u part, lam part)
+    tangent: np.ndarray          # (n + 1,) unit tangent (u part, lam part)
     floquet: Floquet
     residual: float
     amplitude: float
-    s: float = 0.0  # arclength from the start
-    bordered: np.ndarray | None = field(default=None, repr=False)  # [[DP - I, dP/dlam], [w^T, 0]]
+    s: float = 0.0               # arclength from the start
+    bordered: np.ndarray | None = field(default=None, repr=False)   # [[DP - I, dP/dlam], [w^T, 0]]
 
     @property
     def stable(self) -> bool:
@@ -74,7 +73,7 @@ class Branch:
 
     param: str
     points: list = field(default_factory=list)
-    bifurcations: list = field(default_factory=list)  # dicts: param, kind, s, amplitude, multiplier (and the
+    bifurcations: list = field(default_factory=list)   # dicts: param, kind, s, amplitude, multiplier (and the
     #                                                    located Point as "point", where bisection found one)
     stop_reason: str = ""
     jacobians: int = 0
@@ -87,10 +86,8 @@ class Branch:
         span = f"{self.param} {v[0]:.6g} -> {v[-1]:.6g}" if v.size else "no points"
         stab = f", {int(self.stable.sum())} stable" if v.size else ""
         bif = ", ".join(f"{b['kind']} at {b['param']:.6g}" for b in self.bifurcations) or "no bifurcations"
-        return (
-            f"Branch({len(self.points)} points, {span}{stab}; {bif}; stopped: {self.stop_reason}; "
-            f"{self.jacobians} Jacobians in {self.wall_s:.1f} s)"
-        )
+        return (f"Branch({len(self.points)} points, {span}{stab}; {bif}; stopped: {self.stop_reason}; "
+                f"{self.jacobians} Jacobians in {self.wall_s:.1f} s)")
 
     @property
     def values(self) -> np.ndarray:
@@ -109,21 +106,13 @@ class Branch:
 
     def to_json(self) -> dict:
         """The branch as JSON-ready numbers: values, amplitudes, stability, bifurcations, why it stopped."""
-        return dict(
-            param=self.param,
-            values=self.values.tolist(),
-            amplitude=self.amplitude.tolist(),
-            stable=[bool(s) for s in self.stable],
-            max_multiplier=[p.floquet.max_multiplier for p in self.points],
-            bifurcations=[
-                {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in b.items() if k != "point"}
-                for b in self.bifurcations
-            ],
-            stop_reason=self.stop_reason,
-            points=len(self.points),
-            jacobians=self.jacobians,
-            wall_s=self.wall_s,
-        )
+        return dict(param=self.param, values=self.values.tolist(), amplitude=self.amplitude.tolist(),
+                    stable=[bool(s) for s in self.stable],
+                    max_multiplier=[p.floquet.max_multiplier for p in self.points],
+                    bifurcations=[{k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in b.items()
+                                   if k != "point"} for b in self.bifurcations],
+                    stop_reason=self.stop_reason, points=len(self.points), jacobians=self.jacobians,
+                    wall_s=self.wall_s)
 
 
 def _weights(n: int) -> np.ndarray:
@@ -144,7 +133,7 @@ def _tangent(J, Jp, w, prev=None, direction=1.0):
     t = np.linalg.svd(_bordered(J, Jp, w))[2][-1]
     t = t / np.sqrt(np.sum(_weights(n) * t * t))
     if prev is not None:
-        if np.sum((_weights(n) * t)[: prev.size] * prev) < 0:
+        if np.sum((_weights(n) * t)[:prev.size] * prev) < 0:
             t = -t
     elif t[-1] * direction < 0:
         t = -t
@@ -209,15 +198,8 @@ class _Continuation:
         J, Jp, _ = self.linearise(u, lam)
         t = _tangent(J, Jp, self.w, prev=prev_t)
         orb = self.orbit_at(lam)
-        pt = Point(
-            lam=float(lam),
-            u=u.copy(),
-            tangent=t,
-            floquet=floquet(orb, J),
-            residual=r,
-            amplitude=float(orb.amplitude(u)),
-            s=s,
-        )
+        pt = Point(lam=float(lam), u=u.copy(), tangent=t, floquet=floquet(orb, J), residual=r,
+                   amplitude=float(orb.amplitude(u)), s=s)
         pt.bordered = _bordered(J, Jp, self.w)
         return pt
 
@@ -236,31 +218,15 @@ def _tests(p: Point) -> dict:
     s = p.floquet.multipliers
     real = np.abs(s.imag) < 1e-9 * np.maximum(1.0, np.abs(s))
     cplx_out = int(np.sum((~real) & (np.abs(s) > 1.0)))
-    return {
-        "fold": float(np.sign(p.tangent[-1])),
-        "period-doubling": float(np.sum(real & (s.real < -1.0))),
-        "torus": float(cplx_out),
-    }
+    return {"fold": float(np.sign(p.tangent[-1])),
+            "period-doubling": float(np.sum(real & (s.real < -1.0))),
+            "torus": float(cplx_out)}
 
 
-def continue_branch(
-    orbit: Orbit,
-    u0,
-    param: str,
-    to: float,
-    *,
-    ds: float = 0.02,
-    ds_min: float = 1e-4,
-    ds_max: float = 0.1,
-    max_points: int = 200,
-    tol: float = 1e-9,
-    bisections: int = 8,
-    newton_tol: float = 1e-10,
-    stop_after: tuple = (),
-    progress=None,
-    converged: bool = False,
-    orient=None,
-) -> Branch:
+def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02, ds_min: float = 1e-4,
+                    ds_max: float = 0.1, max_points: int = 200, tol: float = 1e-9, bisections: int = 8,
+                    newton_tol: float = 1e-10, stop_after: tuple = (), progress=None, converged: bool = False,
+                    orient=None) -> Branch:
     """Follow the periodic state u0 of `orbit` in `param` towards `to`.
 
     The start is first converged by ``vibsand.orbit.shoot.newton``, unless `converged` says u0 is a
@@ -295,9 +261,8 @@ def continue_branch(
         start = newton(orbit, u0, tol=newton_tol)
         c.jacobians += len(start.residuals)
         if not start.converged:
-            raise InputError(
-                "start", "not converged", "Newton's method found no periodic state near the stored one: " + start.reason
-            )
+            raise InputError("start", "not converged", "Newton's method found no periodic state near the stored "
+                             "one: " + start.reason)
         u = start.u
     J, Jp, r = c.linearise(u, lam0)
     orient = None if orient is None else np.asarray(orient, dtype=np.float64)
@@ -319,19 +284,10 @@ def continue_branch(
         if param == "gamma" and p.lam + h * p.tangent[-1] > GAMMA_PD:
             # the one-period map ends at the drive's period doubling: land just short of it, then stop
             if GAMMA_PD - p.lam < 1e-4:
-                br.bifurcations.append(
-                    dict(
-                        param=GAMMA_PD,
-                        kind="drive-period-doubling",
-                        s=p.s,
-                        amplitude=p.amplitude,
-                        multiplier=p.floquet.max_multiplier,
-                    )
-                )
-                br.stop_reason = (
-                    f"Gamma reached sqrt(4 + pi^2) = {GAMMA_PD:.4f}, where the ball's motion "
-                    "period-doubles: beyond it the one-period stroboscopic map is not the drive's period"
-                )
+                br.bifurcations.append(dict(param=GAMMA_PD, kind="drive-period-doubling", s=p.s,
+                                            amplitude=p.amplitude, multiplier=p.floquet.max_multiplier))
+                br.stop_reason = (f"Gamma reached sqrt(4 + pi^2) = {GAMMA_PD:.4f}, where the ball's motion "
+                                  "period-doubles: beyond it the one-period stroboscopic map is not the drive's period")
                 break
             h = (GAMMA_PD - 5e-5 - p.lam) / p.tangent[-1]
         edge = _edge_crossed(param, p.lam + h * p.tangent[-1]) if bounded else None
@@ -339,49 +295,31 @@ def continue_branch(
             br.stop_reason = f"{param} reached the end of its allowed range, {edge:g}"
             break
         if edge is not None and p.tangent[-1] != 0.0:
-            h = (edge - p.lam) / p.tangent[-1]  # land on the end of the range (alpha = 0 or 1)
+            h = (edge - p.lam) / p.tangent[-1]     # land on the end of the range (alpha = 0 or 1)
         try:
             q = c.step(p, h, m0)
-        except InputError as e:  # the map is not differentiable at the new point: a smaller step
+        except InputError as e:      # the map is not differentiable at the new point: a smaller step
             q, last_error = None, str(e)
         else:
             last_error = ""
         if q is None:
             h *= 0.5
             if h < ds_min:
-                br.stop_reason = (
-                    f"the corrector failed at the smallest step ({ds_min:g}) after {param} = {p.lam:.6g}"
-                    + (f" ({last_error})" if last_error else "")
-                )
+                br.stop_reason = (f"the corrector failed at the smallest step ({ds_min:g}) after {param} = {p.lam:.6g}"
+                                  + (f" ({last_error})" if last_error else ""))
                 break
             continue
         if param == "gamma" and q.lam > GAMMA_PD:
             # back off to the drive's period doubling: the one-period map ends there
-            br.bifurcations.append(
-                dict(
-                    param=GAMMA_PD,
-                    kind="drive-period-doubling",
-                    s=q.s,
-                    amplitude=p.amplitude,
-                    multiplier=p.floquet.max_multiplier,
-                )
-            )
-            br.stop_reason = (
-                f"Gamma reached sqrt(4 + pi^2) = {GAMMA_PD:.4f}, where the ball's motion period-doubles: "
-                "beyond it the one-period stroboscopic map is not the drive's period"
-            )
+            br.bifurcations.append(dict(param=GAMMA_PD, kind="drive-period-doubling", s=q.s, amplitude=p.amplitude,
+                                        multiplier=p.floquet.max_multiplier))
+            br.stop_reason = (f"Gamma reached sqrt(4 + pi^2) = {GAMMA_PD:.4f}, where the ball's motion period-doubles: "
+                              "beyond it the one-period stroboscopic map is not the drive's period")
             break
         _locate(c, br, p, q, m0, bisections)
         if param == "gamma" and (p.lam - GAMMA_LOCK) * (q.lam - GAMMA_LOCK) < 0:
-            br.bifurcations.append(
-                dict(
-                    param=GAMMA_LOCK,
-                    kind="drive-lock",
-                    s=0.5 * (p.s + q.s),
-                    amplitude=0.5 * (p.amplitude + q.amplitude),
-                    multiplier=float("nan"),
-                )
-            )
+            br.bifurcations.append(dict(param=GAMMA_LOCK, kind="drive-lock", s=0.5 * (p.s + q.s),
+                                        amplitude=0.5 * (p.amplitude + q.amplitude), multiplier=float("nan")))
         br.points.append(q)
         _report(progress, q)
         hit = [b["kind"] for b in br.bifurcations if b["kind"] in stop_after]
@@ -444,14 +382,6 @@ def _locate(c: _Continuation, br: Branch, p: Point, q: Point, m0: float, bisecti
             j = int(np.argmin(np.abs(mult + 1.0)))
         else:
             j = 0
-        br.bifurcations.append(
-            dict(
-                param=float(best.lam),
-                kind=kind,
-                s=float(best.s),
-                amplitude=float(best.amplitude),
-                multiplier=[float(mult[j].real), float(mult[j].imag)],
-                bracket=float(hi - lo),
-                point=best,
-            )
-        )
+        br.bifurcations.append(dict(param=float(best.lam), kind=kind, s=float(best.s), amplitude=float(best.amplitude),
+                                    multiplier=[float(mult[j].real), float(mult[j].imag)],
+                                    bracket=float(hi - lo), point=best))

@@ -36,7 +36,6 @@ multiplier passes -1 (no cusps are sought there).
 The problem's map only needs ``flow``, ``params``, ``with_param``, ``mass_weights``, ``size``,
 ``admissible`` and ``amplitude`` (``vibsand.orbit.shoot.Orbit``); a test passes a closed-form map.
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -49,17 +48,8 @@ from vibsand.errors import InputError
 from vibsand.orbit.shoot import Floquet, floquet, linearise
 from vibsand.vocabulary import CURVE_PARAMS
 
-__all__ = [
-    "FOLD_KINDS",
-    "CURVE_PARAMS",
-    "MID_FLIGHT",
-    "FoldPoint",
-    "FoldCurve",
-    "locate",
-    "fold_curve",
-    "start",
-    "states_at",
-]
+__all__ = ["FOLD_KINDS", "CURVE_PARAMS", "MID_FLIGHT", "FoldPoint", "FoldCurve", "locate", "fold_curve", "start",
+           "states_at"]
 
 #: the curves this module follows
 FOLD_KINDS = ("fold", "period-doubling")
@@ -80,15 +70,15 @@ class FoldPoint:
     b: float
     u: np.ndarray
     floquet: Floquet
-    residual: float  # ||G|| / ||u|| at the last evaluated iterate (the point is it + the last
+    residual: float               # ||G|| / ||u|| at the last evaluated iterate (the point is it + the last
     #                               Newton increment, of weighted size <= xtol)
-    sigma: float  # the test function (0 up to the Jacobian's error)
-    c2: float  # the fold's quadratic coefficient (its sign change marks a cusp)
+    sigma: float                  # the test function (0 up to the Jacobian's error)
+    c2: float                     # the fold's quadratic coefficient (its sign change marks a cusp)
     amplitude: float
-    s: float = 0.0  # arclength from the start
+    s: float = 0.0                # arclength from the start
     tangent: np.ndarray | None = field(default=None, repr=False)
-    newton: int = 0  # Newton iterations (= launches) this point took
-    increment: float = 0.0  # the weighted size of the last Newton increment: floquet and residual
+    newton: int = 0               # Newton iterations (= launches) this point took
+    increment: float = 0.0        # the weighted size of the last Newton increment: floquet and residual
     #                               are those of the iterate this far from the point (u is the point's)
 
     @property
@@ -113,8 +103,8 @@ class FoldCurve:
     param: str
     param2: str
     points: list = field(default_factory=list)
-    cusps: list = field(default_factory=list)  # dicts: param, param2, s, amplitude
-    landings: list = field(default_factory=list)  # FoldPoints at the param2 values asked for (``at2``)
+    cusps: list = field(default_factory=list)        # dicts: param, param2, s, amplitude
+    landings: list = field(default_factory=list)     # FoldPoints at the param2 values asked for (``at2``)
     stopped: str = ""
     launches: int = 0
     wall_s: float = 0.0
@@ -126,15 +116,10 @@ class FoldCurve:
 
     def __repr__(self) -> str:
         c = self.curve
-        span = (
-            (f"({self.param}, {self.param2}) from ({c[0, 0]:.6g}, {c[0, 1]:.6g}) to ({c[-1, 0]:.6g}, {c[-1, 1]:.6g})")
-            if len(c)
-            else "no points"
-        )
-        return (
-            f"FoldCurve({self.kind}, {len(self.points)} points {span}; {len(self.cusps)} cusps; "
-            f"stopped: {self.stopped}; {self.launches_per_point:.2f} launches a point)"
-        )
+        span = (f"({self.param}, {self.param2}) from ({c[0, 0]:.6g}, {c[0, 1]:.6g}) to ({c[-1, 0]:.6g}, "
+                f"{c[-1, 1]:.6g})") if len(c) else "no points"
+        return (f"FoldCurve({self.kind}, {len(self.points)} points {span}; {len(self.cusps)} cusps; "
+                f"stopped: {self.stopped}; {self.launches_per_point:.2f} launches a point)")
 
     @property
     def curve(self) -> np.ndarray:
@@ -149,16 +134,9 @@ class FoldCurve:
         far = self.points[-1].s
         pts = [dataclasses.replace(p, s=far - p.s) for p in reversed(self.points)]
         pts += [dataclasses.replace(p, s=far + p.s) for p in other.points[1:]]
-        return FoldCurve(
-            kind=self.kind,
-            param=self.param,
-            param2=self.param2,
-            points=pts,
-            cusps=self.cusps + other.cusps,
-            stopped=f"{self.stopped}; {other.stopped}",
-            launches=self.launches + other.launches,
-            wall_s=self.wall_s + other.wall_s,
-        )
+        return FoldCurve(kind=self.kind, param=self.param, param2=self.param2, points=pts,
+                         cusps=self.cusps + other.cusps, stopped=f"{self.stopped}; {other.stopped}",
+                         launches=self.launches + other.launches, wall_s=self.wall_s + other.wall_s)
 
     @property
     def launches_per_point(self) -> float:
@@ -167,32 +145,24 @@ class FoldCurve:
 
     def to_json(self) -> dict:
         """The curve as JSON-ready numbers: its points (param, param2), cusps, why it stopped, launches."""
-        return dict(
-            kind=self.kind,
-            param=self.param,
-            param2=self.param2,
-            curve=self.curve.tolist(),
-            states=len(self.points),
-            cusps=[[c["param"], c["param2"]] for c in self.cusps],
-            stopped=self.stopped,
-            launches=self.launches,
-            launches_per_point=self.launches_per_point,
-            wall_s=self.wall_s,
-            amplitude=[p.amplitude for p in self.points],
-            stable=[bool(p.stable) for p in self.points],
-            max_multiplier=[p.floquet.max_multiplier for p in self.points],
-        )
+        return dict(kind=self.kind, param=self.param, param2=self.param2, curve=self.curve.tolist(),
+                    states=len(self.points),
+                    cusps=[[c["param"], c["param2"]] for c in self.cusps],
+                    stopped=self.stopped, launches=self.launches,
+                    launches_per_point=self.launches_per_point, wall_s=self.wall_s,
+                    amplitude=[p.amplitude for p in self.points], stable=[bool(p.stable) for p in self.points],
+                    max_multiplier=[p.floquet.max_multiplier for p in self.points])
 
 
 @dataclass
 class _Eval:
     """The extended system at one X: residuals, its Jacobian and the linear algebra behind it."""
 
-    H: np.ndarray  # (n + 2,) [G + mu w, w.u - m0, sigma]
-    HX: np.ndarray  # (n + 2, n + 3) dH/dX, X = (u, mu, a, b)
-    v: np.ndarray  # A's (approximate) null vector
-    wa: np.ndarray  # A's (approximate) left null vector
-    J: np.ndarray  # DP at u
+    H: np.ndarray          # (n + 2,) [G + mu w, w.u - m0, sigma]
+    HX: np.ndarray         # (n + 2, n + 3) dH/dX, X = (u, mu, a, b)
+    v: np.ndarray          # A's (approximate) null vector
+    wa: np.ndarray         # A's (approximate) left null vector
+    J: np.ndarray          # DP at u
     c2: float
     residual: float
     second: _Second
@@ -255,14 +225,10 @@ class _System:
         if second is None:
             # d/de DP(u + e vdir): with vdir ~ v_u, wa^T (d/dx DP) v = (D^T wa)_x (DP's second derivatives are symmetric)
             l1 = lins[1]
-            second = _Second(
-                D=(l1.J - l0.J) / e,
-                Da=(l1.dP[self.pa] - l0.dP[self.pa]) / e,
-                Db=(l1.dP[self.pb] - l0.dP[self.pb]) / e,
-                vdir=vdir.copy(),
-            )
+            second = _Second(D=(l1.J - l0.J) / e, Da=(l1.dP[self.pa] - l0.dP[self.pa]) / e,
+                             Db=(l1.dP[self.pb] - l0.dP[self.pb]) / e, vdir=vdir.copy())
         D, vd = second.D, second.vdir
-        ratio = float(vu @ vd) / float(vd @ vd)  # v_u = ratio vdir + (a part the next iterate corrects)
+        ratio = float(vu @ vd) / float(vd @ vd)       # v_u = ratio vdir + (a part the next iterate corrects)
         s_u = -ratio * (D.T @ wu)
         s_a = -ratio * wu @ second.Da
         s_b = -ratio * wu @ second.Db
@@ -278,16 +244,8 @@ class _System:
         HX[n + 1, :n] = s_u
         HX[n + 1, n + 1] = s_a
         HX[n + 1, n + 2] = s_b
-        return _Eval(
-            H=H,
-            HX=HX,
-            v=v,
-            wa=wa,
-            J=l0.J,
-            c2=c2,
-            second=second,
-            residual=float(np.linalg.norm(l0.P - u) / np.linalg.norm(u)),
-        )
+        return _Eval(H=H, HX=HX, v=v, wa=wa, J=l0.J, c2=c2, second=second,
+                     residual=float(np.linalg.norm(l0.P - u) / np.linalg.norm(u)))
 
 
 def _unit(x):
@@ -296,7 +254,7 @@ def _unit(x):
 
 def _metric(n: int, sa: float, sb: float) -> np.ndarray:
     """The arclength metric's diagonal on X = (u, mu, a, b): 1/n on the state, 1 on mu, 1/s^2 on a, b."""
-    return np.r_[np.full(n, 1.0 / n), 1.0, 1.0 / sa**2, 1.0 / sb**2]
+    return np.r_[np.full(n, 1.0 / n), 1.0, 1.0 / sa ** 2, 1.0 / sb ** 2]
 
 
 def _initial_vectors(sysm: _System, J):
@@ -320,7 +278,7 @@ class _Tracker:
         self.s, self.B, self.C, self.vdir, self.chord = sysm, B, C, vdir, chord
         self.tol, self.xtol, self.max_iter = tol, xtol, max_iter
         self.theta = np.nan
-        self.increment = 0.0  # the weighted size of the accepted point's last increment
+        self.increment = 0.0         # the weighted size of the accepted point's last increment
 
     def newton(self, X0, *, fix_b: bool = False, arc=None):
         """Converge X from X0: with b fixed (``fix_b``), or on the hyperplane arc = (t, X_pred, metric).
@@ -329,7 +287,7 @@ class _Tracker:
         X = X0.copy()
         prev = prev_step = np.inf
         second = None
-        self.theta = np.nan  # the contraction of the last two increments, for the caller's next step
+        self.theta = np.nan          # the contraction of the last two increments, for the caller's next step
         for it in range(1, self.max_iter + 1):
             try:
                 ev = self.s.evaluate(X, self.B, self.C, self.vdir, second=second)
@@ -339,7 +297,7 @@ class _Tracker:
             if not np.isfinite(ev.H).all() or (it > 2 and r > 4 * prev and r > self.tol):
                 return None
             if fix_b:
-                Jm = ev.HX[:, : n + 2]
+                Jm = ev.HX[:, :n + 2]
                 dX = np.r_[np.linalg.solve(Jm, -ev.H), 0.0]
             else:
                 t, Xp, wt = arc
@@ -361,9 +319,8 @@ class _Tracker:
             # 2004, sec. 2.1); this saves the launch that would only confirm it
             th, th_r = step / prev_step, r / prev
             self.theta = th if it >= 2 else np.nan
-            contracted = (
-                it >= 2 and th < 0.5 and th / (1.0 - th) * step <= self.xtol and th_r < 0.5 and th_r * r <= self.tol
-            )
+            contracted = (it >= 2 and th < 0.5 and th / (1.0 - th) * step <= self.xtol and th_r < 0.5
+                          and th_r * r <= self.tol)
             if ((step <= self.xtol or floor) and r <= self.tol) or contracted:
                 self.increment = step
                 return X + dX, ev, it
@@ -397,33 +354,12 @@ def _point(tr: _Tracker, X, ev: _Eval, s: float, it: int) -> FoldPoint:
     n = sysm.n
     u, a, b = X[:n], float(X[n + 1]), float(X[n + 2])
     orb = sysm.orbit_at(a, b)
-    return FoldPoint(
-        a=a,
-        b=b,
-        u=u.copy(),
-        floquet=floquet(orb, ev.J),
-        residual=ev.residual,
-        sigma=float(ev.H[n + 1]),
-        c2=ev.c2,
-        amplitude=float(orb.amplitude(u)),
-        s=s,
-        newton=it,
-        increment=tr.increment,
-    )
+    return FoldPoint(a=a, b=b, u=u.copy(), floquet=floquet(orb, ev.J), residual=ev.residual, sigma=float(ev.H[n + 1]),
+                     c2=ev.c2, amplitude=float(orb.amplitude(u)), s=s, newton=it, increment=tr.increment)
 
 
-def locate(
-    orbit,
-    u0,
-    param: str,
-    param2: str,
-    *,
-    kind: str = "fold",
-    a0: float | None = None,
-    tol: float = 1e-6,
-    xtol: float = 1e-5,
-    max_iter: int = 20,
-):
+def locate(orbit, u0, param: str, param2: str, *, kind: str = "fold", a0: float | None = None,
+           tol: float = 1e-6, xtol: float = 1e-5, max_iter: int = 20):
     """The fold (or period doubling) nearest the state u0 with param2 held at the orbit's value.
 
     Newton on (u, mu, a) from u0 at a = a0 (default: the orbit's value of `param`), bordered by
@@ -442,41 +378,18 @@ def locate(
     X0 = np.r_[u0, 0.0, a0, b0]
     out = tr.newton(X0, fix_b=True)
     if out is None:
-        raise InputError(
-            "fold",
-            f"{param} = {a0:g}",
-            f"Newton's method found no {kind} near this state at "
-            f"{param2} = {b0:g}: start from a point of a branch near one (vibsand continue FILE "
-            f"--param {param} --to VALUE -o BRANCH.h5, then the branch file)",
-        )
+        raise InputError("fold", f"{param} = {a0:g}", f"Newton's method found no {kind} near this state at "
+                         f"{param2} = {b0:g}: start from a point of a branch near one (vibsand continue FILE "
+                         f"--param {param} --to VALUE -o BRANCH.h5, then the branch file)")
     X, ev, it = out
     tr.accept(ev)
     return _point(tr, X, ev, 0.0, it), X, ev, tr
 
 
-def fold_curve(
-    orbit,
-    u0,
-    param: str,
-    param2: str,
-    to2: float,
-    *,
-    kind: str = "fold",
-    a0: float | None = None,
-    ds: float = 0.02,
-    ds_min: float = 1e-4,
-    ds_max: float = 0.2,
-    max_points: int = 40,
-    tol: float = 1e-6,
-    xtol: float = 1e-5,
-    max_iter: int = 6,
-    bounds: dict | None = None,
-    scales: tuple | None = None,
-    cusp_tol: float = 1e-7,
-    at2=(),
-    start=None,
-    progress=None,
-) -> FoldCurve:
+def fold_curve(orbit, u0, param: str, param2: str, to2: float, *, kind: str = "fold", a0: float | None = None,
+               ds: float = 0.02, ds_min: float = 1e-4, ds_max: float = 0.2, max_points: int = 40,
+               tol: float = 1e-6, xtol: float = 1e-5, max_iter: int = 6, bounds: dict | None = None,
+               scales: tuple | None = None, cusp_tol: float = 1e-7, at2=(), start=None, progress=None) -> FoldCurve:
     """Follow the curve of folds (or period doublings) through the state u0 in (param, param2).
 
     The first point is ``locate``'s (or ``start``, a tuple it returned). The curve is followed
@@ -494,9 +407,8 @@ def fold_curve(
 
     for opt, name in (("--param", param), ("--param2", param2)):
         check_param(name, getattr(getattr(orbit, "effects", None), "geometry", "radial"), opt)
-    p0, X, ev, tr = (
-        start if start is not None else locate(orbit, u0, param, param2, kind=kind, a0=a0, tol=tol, xtol=xtol)
-    )
+    p0, X, ev, tr = start if start is not None else locate(orbit, u0, param, param2, kind=kind, a0=a0, tol=tol,
+                                                           xtol=xtol)
     sysm = tr.s
     tr.max_iter = max_iter
     n = sysm.n
@@ -512,7 +424,7 @@ def fold_curve(
     cur.points.append(p0)
     _report(progress, p0)
     p, Xp = p0, X
-    hist = [(0.0, X)]  # (arclength, X) of the last points: the quadratic predictor's
+    hist = [(0.0, X)]                      # (arclength, X) of the last points: the quadratic predictor's
     h = ds
     while len(cur.points) < max_points:
         # near a cusp (c2 -> 0) sigma's derivative along the null vector vanishes: fresh second
@@ -544,11 +456,8 @@ def fold_curve(
         if (q.b - to2) * direction >= 0:
             cur.stopped = f"{param2} reached {to2:g}"
             break
-        off = [
-            nm
-            for nm, val in ((param, q.a), (param2, q.b))
-            if nm in bounds and not (bounds[nm][0] <= val <= bounds[nm][1])
-        ]
+        off = [nm for nm, val in ((param, q.a), (param2, q.b)) if nm in bounds
+               and not (bounds[nm][0] <= val <= bounds[nm][1])]
         if off:
             lo, hi = bounds[off[0]]
             cur.stopped = f"{off[0]} left [{lo:g}, {hi:g}]"
@@ -580,7 +489,7 @@ def _cusp(cur: FoldCurve, tr: _Tracker, p: FoldPoint, Xp, q: FoldPoint, wt, cusp
     lo, hi, clo, chi = 0.0, q.s - p.s, p.c2, q.c2
     best = (q.s - p.s, q)
     B, C, vdir, chord = tr.B, tr.C, tr.vdir, tr.chord
-    tr.chord = False  # c2 from the converged point's own second derivatives
+    tr.chord = False          # c2 from the converged point's own second derivatives
     for _ in range(12):
         s = lo + (hi - lo) * clo / (clo - chi)
         out = tr.newton(Xp + s * p.tangent, arc=(p.tangent, Xp + s * p.tangent, wt))
@@ -610,17 +519,9 @@ def _cusp_ahead(cur: FoldCurve) -> None:
     c0 = cur.points[0].c2
     if not (np.sign(p.c2) == np.sign(q.c2) == np.sign(c0) and abs(q.c2) < abs(p.c2) and abs(q.c2) < 0.25 * abs(c0)):
         return
-    f = q.c2 / (p.c2 - q.c2)  # the zero lies f (q - p) beyond q
-    cur.cusps.append(
-        dict(
-            param=q.a + f * (q.a - p.a),
-            param2=q.b + f * (q.b - p.b),
-            s=q.s + f * (q.s - p.s),
-            amplitude=q.amplitude,
-            c2=0.0,
-            extrapolated=True,
-        )
-    )
+    f = q.c2 / (p.c2 - q.c2)              # the zero lies f (q - p) beyond q
+    cur.cusps.append(dict(param=q.a + f * (q.a - p.a), param2=q.b + f * (q.b - p.b), s=q.s + f * (q.s - p.s),
+                          amplitude=q.amplitude, c2=0.0, extrapolated=True))
     cur.stopped += f"; the curve was running into a cusp (c2 = {q.c2:.3g}, from {c0:.3g} at the start)"
 
 
@@ -643,17 +544,8 @@ def _report(progress, p: FoldPoint) -> None:
         progress(p)
 
 
-def start(
-    orbit,
-    u0,
-    param: str,
-    param2: str,
-    *,
-    kind: str = "fold",
-    a0: float | None = None,
-    search_to: float | None = None,
-    progress=None,
-):
+def start(orbit, u0, param: str, param2: str, *, kind: str = "fold", a0: float | None = None,
+          search_to: float | None = None, progress=None):
     """The first point of a fold curve from a stored state: (locate's tuple, the orbit it is at).
 
     A ball-driven orbit is first carried to the strobe phase ``MID_FLIGHT`` (``Orbit.shift``). Then
@@ -677,11 +569,8 @@ def start(
     br = continue_branch(orbit, u0, param, search_to, stop_after=(kind,), progress=progress)
     hits = [b for b in br.bifurcations if b["kind"] == kind and "point" in b]
     if not hits:
-        raise InputError(
-            "--to",
-            search_to,
-            f"the branch in {param} from this state has no {kind} before {param} = {search_to:g} ({br.stop_reason})",
-        )
+        raise InputError("--to", search_to, f"the branch in {param} from this state has no {kind} before "
+                         f"{param} = {search_to:g} ({br.stop_reason})")
     pt = hits[0]["point"]
     orbit = orbit.with_param(param, pt.lam)
     return locate(orbit, pt.u, param, param2, kind=kind), orbit

@@ -29,7 +29,6 @@ member's number of steps, its difference quotient is not a derivative. Every col
 checked against the base member's step count and retaken with the opposite sign where they
 differ (``jacobian``).
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -43,17 +42,8 @@ from vibsand.sim.metric import check_alpha
 from vibsand.sim.params import SPECS, ParamTable
 from vibsand.sim.solver import DEFAULT_SAFETY, STATUS_NAMES, Effects, Ensemble
 
-__all__ = [
-    "Orbit",
-    "ShootResult",
-    "Floquet",
-    "Linearisation",
-    "floquet",
-    "newton",
-    "jacobian",
-    "linearise",
-    "state_verdicts",
-]
+__all__ = ["Orbit", "ShootResult", "Floquet", "Linearisation", "floquet", "newton", "jacobian",
+           "linearise", "state_verdicts"]
 
 #: relative size of a finite-difference perturbation: sqrt(float64 epsilon), scaled by max(1, |u_j|)
 FD_EPS = 1.5e-8
@@ -83,8 +73,8 @@ class Orbit:
 
     def __post_init__(self):
         p = {k: float(v) for k, v in self.params.items()}
-        p["noise"] = 0.0  # the map is deterministic: no seeded noise
-        ParamTable({k: np.array([v]) for k, v in p.items()})  # validated like any member
+        p["noise"] = 0.0                       # the map is deterministic: no seeded noise
+        ParamTable({k: np.array([v]) for k, v in p.items()})   # validated like any member
         check_alpha(p.get("alpha", 1.0), self.effects.geometry)
         object.__setattr__(self, "params", p)
         check_range("--periods", self.periods, 1, 64)
@@ -134,19 +124,9 @@ class Orbit:
         for name, col in (params or {}).items():
             cols[name] = np.broadcast_to(np.asarray(col, dtype=np.float64), (k,)).copy()
         h, v = self.unpack(U)
-        return Ensemble(
-            ParamTable(cols),
-            effects=self.effects,
-            n_cells=self.cells,
-            drive=self.drive,
-            precision="float64",
-            device=self.device,
-            safety=self.safety,
-            strobe_phase=self.strobe_phase,
-            ic="given",
-            initial=(h, v),
-            ball_seed=self.ball_seed,
-        )
+        return Ensemble(ParamTable(cols), effects=self.effects, n_cells=self.cells, drive=self.drive,
+                        precision="float64", device=self.device, safety=self.safety,
+                        strobe_phase=self.strobe_phase, ic="given", initial=(h, v), ball_seed=self.ball_seed)
 
     def flow(self, U, *, params=None, periods=None):
         """Advance the states U (K, n) by `periods` (default p) drive periods, in one launch.
@@ -179,14 +159,10 @@ class Orbit:
         span = np.asarray(ens.schedule.span)
         if (span > 1).any() or np.asarray(ens.schedule.chaotic).any():
             g = float(np.asarray(ens.params["gamma"])[int(np.argmax(span))])
-            raise InputError(
-                "gamma",
-                g,
-                "the ball's motion is not period 1 there (it repeats after "
-                f"{int(span.max())} periods or not at all): the stroboscopic map of one drive period "
-                "is not autonomous; shooting needs a period-1 drive (1 <= Gamma <= 3.7242 or "
-                "Gamma < 1)",
-            )
+            raise InputError("gamma", g, "the ball's motion is not period 1 there (it repeats after "
+                             f"{int(span.max())} periods or not at all): the stroboscopic map of one drive period "
+                             "is not autonomous; shooting needs a period-1 drive (1 <= Gamma <= 3.7242 or "
+                             "Gamma < 1)")
 
     def mass_weights(self) -> np.ndarray:
         """w (n,): M(u) = w . u is the conserved mass (the cell volumes W_i of vibsand.sim.metric; 0 on v)."""
@@ -194,9 +170,8 @@ class Orbit:
 
         n = self.cells
         dx = self.params.get("length", SPECS["length"].default) / n
-        cell = cell_volumes(
-            n, dx, radial=self.effects.geometry == "radial", alpha=self.params.get("alpha", SPECS["alpha"].default)
-        )
+        cell = cell_volumes(n, dx, radial=self.effects.geometry == "radial",
+                            alpha=self.params.get("alpha", SPECS["alpha"].default))
         return np.concatenate([cell, np.zeros(self.size - n)])
 
     def admissible(self, u) -> bool:
@@ -253,12 +228,8 @@ def linearise(orbit: Orbit, bases, *, params=(), eps: float = FD_EPS):
     cols = {k: np.empty(nb * rows) for k in names}
     du, dpar, p0 = [], [], []
     for b, (u, (_, over)) in enumerate(zip(us, bases)):
-        vals = {
-            k: float(
-                (over or {})[k] if k in (over or {}) else orbit.params[k] if k in orbit.params else SPECS[k].default
-            )
-            for k in names
-        }
+        vals = {k: float((over or {})[k] if k in (over or {}) else
+                          orbit.params[k] if k in orbit.params else SPECS[k].default) for k in names}
         p0.append(vals)
         d = eps * np.maximum(1.0, np.abs(u))
         du.append(d)
@@ -277,15 +248,12 @@ def linearise(orbit: Orbit, bases, *, params=(), eps: float = FD_EPS):
     for b in range(nb):
         base = b * rows
         _raise_on_status(status[base], "the base state" + (f" {b}" if nb > 1 else ""))
-        bad = np.flatnonzero((steps[base + 1 : base + rows] != steps[base]) | (status[base + 1 : base + rows] != 0))
+        bad = np.flatnonzero((steps[base + 1:base + rows] != steps[base]) | (status[base + 1:base + rows] != 0))
         redo += [(b, int(i)) for i in bad]
     # a parameter at the end of its range (alpha = 1) has no mirrored member: its one-sided quotient
     # stays, since the column only steers the predictor and the chord corrector
-    redo = [
-        (b, i)
-        for b, i in redo
-        if i < n or _mirrored_inside(params[i - n], p0[b][params[i - n]], dpar[b][params[i - n]])
-    ]
+    redo = [(b, i) for b, i in redo if i < n or _mirrored_inside(params[i - n], p0[b][params[i - n]],
+                                                                 dpar[b][params[i - n]])]
     if redo:
         U2 = np.array([U[b * rows + 1 + i] for b, i in redo])
         cols2 = {k: np.array([p0[b][k] for b, _ in redo]) for k in names}
@@ -318,7 +286,7 @@ def linearise(orbit: Orbit, bases, *, params=(), eps: float = FD_EPS):
                 # steers the predictor and the chord corrector, which solve P(u) = u exactly.
                 k = params[i - n]
                 room = SPECS[k].room(p0[b][k]) if k in SPECS else np.inf
-                wide = np.copysign(min(1e3 * abs(hi), 0.5 * room), hi)  # inside the range
+                wide = np.copysign(min(1e3 * abs(hi), 0.5 * room), hi)   # inside the range
                 wcols = {q: np.full(2, p0[b][q]) for q in names}
                 wcols[k] = np.array([p0[b][k] + wide, p0[b][k] - wide])
                 Pw, _, stw = orbit.flow(np.vstack([us[b], us[b]]), params=wcols)
@@ -327,20 +295,14 @@ def linearise(orbit: Orbit, bases, *, params=(), eps: float = FD_EPS):
                     PU[row] = PU[base] + 0.5 * (Pw[0] - Pw[1]) / wide * hi
                     continue
             if status[row] != 0 or status2[r_] != 0 or np.linalg.norm(fwd - bwd) > 1e-3 * scale:
-                raise InputError(
-                    "shoot",
-                    f"column {int(i)}",
-                    "the map is not differentiable there: both "
-                    "one-sided perturbations change the number of time steps and disagree",
-                )
+                raise InputError("shoot", f"column {int(i)}", "the map is not differentiable there: both "
+                                 "one-sided perturbations change the number of time steps and disagree")
             PU[row] = PU[base] + 0.5 * (fwd + bwd) * hi
     out = []
     for b in range(nb):
         base = b * rows
-        J = (PU[base + 1 : base + n + 1] - PU[base]).T / (sign[base + 1 : base + n + 1] * du[b])[None, :]
-        dP = {
-            k: (PU[base + n + 1 + j] - PU[base]) / (sign[base + n + 1 + j] * dpar[b][k]) for j, k in enumerate(params)
-        }
+        J = (PU[base + 1:base + n + 1] - PU[base]).T / (sign[base + 1:base + n + 1] * du[b])[None, :]
+        dP = {k: (PU[base + n + 1 + j] - PU[base]) / (sign[base + n + 1 + j] * dpar[b][k]) for j, k in enumerate(params)}
         out.append(Linearisation(P=PU[base].copy(), J=J, dP=dP, steps=int(steps[base])))
     return out, launches
 
@@ -371,8 +333,8 @@ class Floquet:
 
     multipliers: np.ndarray
     neutral: complex
-    right: np.ndarray  # (n, k) leading right eigenvectors (columns), k = min(n - 1, 8)
-    left: np.ndarray  # (n, k) the matching left eigenvectors l (l^T DP = s l^T), normalised l^T r = 1
+    right: np.ndarray       # (n, k) leading right eigenvectors (columns), k = min(n - 1, 8)
+    left: np.ndarray        # (n, k) the matching left eigenvectors l (l^T DP = s l^T), normalised l^T r = 1
 
     @property
     def max_multiplier(self) -> float:
@@ -415,7 +377,7 @@ class ShootResult:
     u: np.ndarray
     converged: bool
     iterations: int
-    residuals: list = field(default_factory=list)  # ||F(u_k)|| / ||u_k|| before step k
+    residuals: list = field(default_factory=list)   # ||F(u_k)|| / ||u_k|| before step k
     floquet: Floquet | None = None
     amplitude: float = float("nan")
     jacobian_s: list = field(default_factory=list)  # wall time of each Jacobian launch [s]
@@ -425,18 +387,12 @@ class ShootResult:
         """The result as JSON-ready numbers: convergence, residuals, amplitude and the `top` leading multipliers."""
         fl = self.floquet
         return dict(
-            converged=bool(self.converged),
-            iterations=int(self.iterations),
+            converged=bool(self.converged), iterations=int(self.iterations),
             residuals=[float(r) for r in self.residuals],
             multipliers=[[float(s.real), float(s.imag)] for s in fl.multipliers[:top]],
             neutral=[float(fl.neutral.real), float(fl.neutral.imag)],
-            max_multiplier=fl.max_multiplier,
-            stable=bool(fl.stable),
-            amplitude=float(self.amplitude),
-            periods=orbit.periods,
-            cells=orbit.cells,
-            state_size=orbit.size,
-            reason=self.reason,
+            max_multiplier=fl.max_multiplier, stable=bool(fl.stable), amplitude=float(self.amplitude),
+            periods=orbit.periods, cells=orbit.cells, state_size=orbit.size, reason=self.reason,
         )
 
 

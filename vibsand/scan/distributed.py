@@ -30,7 +30,6 @@ docs/scale-out.md has the commands and the measurements. How it works:
   resubmits it up to ``max_resubmits`` times. Progress events from the workers are aggregated
   per chunk (the most members any attempt reported), so a rerun never counts twice.
 """
-
 from __future__ import annotations
 
 import math
@@ -48,22 +47,9 @@ from vibsand.errors import InputError
 from vibsand.sim.machine import cpu_count, device_name
 from vibsand.vocabulary import is_cuda, normalize_device
 
-__all__ = [
-    "DaskBackend",
-    "VibsandWorker",
-    "DistributedError",
-    "dask_backend",
-    "run_scene_distributed",
-    "make_chunks",
-    "guided_chunks",
-    "device_for_slot",
-    "plan_local_devices",
-    "default_workers",
-    "claim_slot",
-    "worker_cache_root",
-    "require_dask",
-    "cuda_devices_here",
-]
+__all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "run_scene_distributed",
+           "make_chunks", "guided_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
+           "worker_cache_root", "require_dask", "cuda_devices_here"]
 
 PLUGIN_NAME = "vibsand-worker"
 TOPIC = "vibsand-progress"
@@ -72,13 +58,11 @@ CHUNKS_PER_WORKER = {"cuda": 2}
 # 10 ms), no GIL monitor, and slower system / memory / event-loop monitors. On a machine whose
 # every core runs a worker, their CPU is taken from the chunks (measured on 2 cores: idle
 # overhead 0.07 -> 0.03 cores, scheduler included). A cluster named by --scheduler keeps its own.
-LEAN_CONFIG = {
-    "distributed.worker.profile.enabled": False,
-    "distributed.admin.system-monitor.gil.enabled": False,
-    "distributed.admin.system-monitor.interval": "2s",
-    "distributed.admin.tick.interval": "100ms",
-    "distributed.worker.memory.monitor-interval": "1s",
-}
+LEAN_CONFIG = {"distributed.worker.profile.enabled": False,
+               "distributed.admin.system-monitor.gil.enabled": False,
+               "distributed.admin.system-monitor.interval": "2s",
+               "distributed.admin.tick.interval": "100ms",
+               "distributed.worker.memory.monitor-interval": "1s"}
 
 
 class DistributedError(RuntimeError):
@@ -90,12 +74,8 @@ def require_dask(field: str = "--workers", value=None):
     try:
         import distributed  # noqa: F401
     except ImportError:
-        raise InputError(
-            field,
-            value,
-            "needs dask.distributed, which is not installed: "
-            "pip install 'vibsand[dist]' (or pip install 'dask[distributed]')",
-        ) from None
+        raise InputError(field, value, "needs dask.distributed, which is not installed: "
+                         "pip install 'vibsand[dist]' (or pip install 'dask[distributed]')") from None
     return distributed
 
 
@@ -159,7 +139,7 @@ def guided_chunks(batches, n_workers: int, min_size: int = 1) -> list:
         i = 0
         while i < b.size:
             size = min(b.size - i, max(int(min_size), math.ceil(left / k)))
-            out.append(b[i : i + size])
+            out.append(b[i:i + size])
             i += size
             left -= size
     return out
@@ -250,7 +230,6 @@ def seed_cache(dst: str, src: str | None) -> int:
             continue
         tmp = f"{d}_p{os.getpid()}_t0"
         try:
-
             def link(a, b):
                 try:
                     os.link(a, b)
@@ -310,11 +289,11 @@ class VibsandWorker(_PluginBase):
             slot_dir = os.path.join(root, host, f"slot-{self.slot}")
             os.makedirs(slot_dir, exist_ok=True)
             self.seeded = seed_cache(os.path.join(slot_dir, _warp_version()), main_cache_dir())
-            os.environ["WARP_CACHE_PATH"] = slot_dir  # for anything this process starts
+            os.environ["WARP_CACHE_PATH"] = slot_dir   # for anything this process starts
             import warp as wp
 
             if not _warp_initialized():
-                wp.config.kernel_cache_dir = slot_dir  # Warp adds its version directory
+                wp.config.kernel_cache_dir = slot_dir   # Warp adds its version directory
             else:  # Warp already runs here: switch its cache (it is read at every module load)
                 wp.config.kernel_cache_dir = os.path.join(slot_dir, _warp_version())
                 os.makedirs(wp.config.kernel_cache_dir, exist_ok=True)
@@ -326,7 +305,8 @@ class VibsandWorker(_PluginBase):
             if pinned:
                 dev = normalize_device(pinned, "VIBSAND_DEVICE")
             else:
-                devs = self.cuda_devices if self.cuda_devices is not None else [str(d) for d in wp.get_cuda_devices()]
+                devs = self.cuda_devices if self.cuda_devices is not None else \
+                    [str(d) for d in wp.get_cuda_devices()]
                 dev = device_for_slot(self.requested, self.slot, devs)
             if self.cuda_devices is None or pinned:
                 wp.get_device(dev)  # raises where it does not exist
@@ -340,16 +320,9 @@ class VibsandWorker(_PluginBase):
 
     def info(self) -> dict:
         """What the worker reports to the session record: device, slot, cache, host, pid, error."""
-        return {
-            "device": self.device,
-            "device_name": self.device_name,
-            "slot": self.slot,
-            "cache_dir": self.cache_dir,
-            "error": self.error,
-            "seeded_modules": self.seeded,
-            "pid": os.getpid(),
-            "host": socket.gethostname(),
-        }
+        return {"device": self.device, "device_name": self.device_name,
+                "slot": self.slot, "cache_dir": self.cache_dir, "error": self.error, "seeded_modules": self.seeded,
+                "pid": os.getpid(), "host": socket.gethostname()}
 
 
 def _warp_initialized() -> bool:
@@ -361,12 +334,8 @@ def _warp_initialized() -> bool:
 def _worker_info(dask_worker=None) -> dict:
     plug = dask_worker.plugins.get(PLUGIN_NAME) if dask_worker is not None else None
     if plug is None:
-        return {
-            "device": None,
-            "error": "vibsand worker plugin not set up",
-            "pid": os.getpid(),
-            "host": socket.gethostname(),
-        }
+        return {"device": None, "error": "vibsand worker plugin not set up", "pid": os.getpid(),
+                "host": socket.gethostname()}
     return plug.info()
 
 
@@ -385,9 +354,8 @@ def _run_chunk(scene, run_id: str, chunk_id: int, idx):
     w = get_worker()
     plug = w.plugins.get(PLUGIN_NAME)
     if plug is None or plug.error or plug.device is None:
-        raise DistributedError(
-            f"worker {w.address} is not set up for vibsand: {plug.error if plug is not None else 'no plugin'}"
-        )
+        raise DistributedError(f"worker {w.address} is not set up for vibsand: "
+                               f"{plug.error if plug is not None else 'no plugin'}")
     state = {"members": 0.0, "sent": 0.0}
 
     def progress(x):
@@ -405,15 +373,8 @@ def _run_chunk(scene, run_id: str, chunk_id: int, idx):
         res = compute_batch(scene, np.asarray(idx, dtype=np.int64), plug.device, 1, progress)
     except InputError as e:  # not picklable as is; the client turns it into a clean error
         raise DistributedError(f"on worker {w.address}: {e}") from None
-    return {
-        "chunk": int(chunk_id),
-        "idx": np.asarray(idx, dtype=np.int64),
-        "res": res,
-        "worker": w.address,
-        "device": plug.device,
-        "seconds": time.perf_counter() - t0,
-        "cpu_seconds": time.thread_time() - c0,
-    }
+    return {"chunk": int(chunk_id), "idx": np.asarray(idx, dtype=np.int64), "res": res, "worker": w.address,
+            "device": plug.device, "seconds": time.perf_counter() - t0, "cpu_seconds": time.thread_time() - c0}
 
 
 # --------------------------------------------------------------------------- client side
@@ -427,16 +388,8 @@ class DaskBackend:
     max_resubmits      resubmissions of a chunk after the scheduler gave up on it (KilledWorker)
     """
 
-    def __init__(
-        self,
-        client,
-        *,
-        chunks_per_worker: int | None = None,
-        cuda_devices=None,
-        cache_root: str | None = None,
-        max_resubmits: int = 2,
-        log=None,
-    ):
+    def __init__(self, client, *, chunks_per_worker: int | None = None, cuda_devices=None,
+                 cache_root: str | None = None, max_resubmits: int = 2, log=None):
         self.client = client
         self.chunks_per_worker = chunks_per_worker
         self.cuda_devices = cuda_devices
@@ -461,27 +414,15 @@ class DaskBackend:
         bad = {a: i["error"] for a, i in self.workers.items() if i.get("error")}
         if bad:
             a, err = next(iter(sorted(bad.items())))
-            raise InputError(
-                field, device, f"worker {a} cannot run it ({len(bad)} of {len(self.workers)} workers failed): {err}"
-            )
+            raise InputError(field, device, f"worker {a} cannot run it ({len(bad)} of {len(self.workers)} "
+                             f"workers failed): {err}")
         return name
 
     def session_info(self) -> dict:
         """The session record's backend entry: the scheduler and each worker's host, pid and device."""
-        return {
-            "backend": "dask",
-            "scheduler": self.address,
-            "workers": [
-                {
-                    "address": a,
-                    "host": i.get("host"),
-                    "pid": i.get("pid"),
-                    "device": i.get("device"),
-                    "device_name": i.get("device_name"),
-                }
-                for a, i in sorted(self.workers.items())
-            ],
-        }
+        return {"backend": "dask", "scheduler": self.address,
+                "workers": [{"address": a, "host": i.get("host"), "pid": i.get("pid"), "device": i.get("device"),
+                             "device_name": i.get("device_name")} for a, i in sorted(self.workers.items())]}
 
     @property
     def address(self) -> str:
@@ -580,10 +521,8 @@ class DaskBackend:
                     if isinstance(exc, KilledWorker) and attempts[cid] < self.max_resubmits:
                         attempts[cid] += 1
                         self.stats["resubmitted"] += 1
-                        self.log(
-                            f"chunk {cid} ({c.size} members) lost its workers; resubmitting "
-                            f"({attempts[cid]}/{self.max_resubmits})"
-                        )
+                        self.log(f"chunk {cid} ({c.size} members) lost its workers; resubmitting "
+                                 f"({attempts[cid]}/{self.max_resubmits})")
                         nf = submit(c, attempts[cid])
                         by_key[nf.key] = c
                         pending.add(nf)
@@ -592,10 +531,8 @@ class DaskBackend:
                         continue
                     if isinstance(exc, InputError):
                         raise exc
-                    raise DistributedError(
-                        f"chunk {cid} (members {int(c[0])}..{int(c[-1])}) failed on the "
-                        f"cluster: {type(exc).__name__}: {exc}"
-                    ) from exc
+                    raise DistributedError(f"chunk {cid} (members {int(c[0])}..{int(c[-1])}) failed on the "
+                                           f"cluster: {type(exc).__name__}: {exc}") from exc
                 if fut.status == "cancelled":
                     raise DistributedError(f"chunk {cid} was cancelled on the cluster")
                 out = fut.result()
@@ -610,10 +547,8 @@ class DaskBackend:
                 if progress is not None and rest > 0:
                     progress(rest)
                 self.stats["chunks"] += 1
-                pw = self.stats["per_worker"].setdefault(
-                    out["worker"],
-                    {"chunks": 0, "members": 0, "seconds": 0.0, "cpu_seconds": 0.0, "device": out["device"]},
-                )
+                pw = self.stats["per_worker"].setdefault(out["worker"], {"chunks": 0, "members": 0, "seconds": 0.0,
+                                                                       "cpu_seconds": 0.0, "device": out["device"]})
                 pw["chunks"] += 1
                 pw["members"] += int(c.size)
                 pw["seconds"] += float(out["seconds"])
@@ -636,17 +571,8 @@ class DaskBackend:
 
 
 @contextmanager
-def dask_backend(
-    device: str = "cpu",
-    *,
-    workers=None,
-    scheduler: str | None = None,
-    chunks_per_worker=None,
-    cuda_devices=None,
-    cache_root: str | None = None,
-    log=None,
-    timeout: float = 60.0,
-):
+def dask_backend(device: str = "cpu", *, workers=None, scheduler: str | None = None, chunks_per_worker=None,
+                 cuda_devices=None, cache_root: str | None = None, log=None, timeout: float = 60.0):
     """A :class:`DaskBackend` on a local cluster of `workers` processes, or on `scheduler`.
 
     workers    None / "auto" / 0: one per CPU core (cpu) or one per GPU (cuda), else a count
@@ -690,18 +616,12 @@ def dask_backend(
         import dask
 
         with dask.config.set(LEAN_CONFIG):  # the nannies hand it to their workers
-            cluster = LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                silence_logs=logging.ERROR,
-            )
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
-    backend = DaskBackend(
-        client, chunks_per_worker=chunks_per_worker, cuda_devices=cuda_devices, cache_root=cache_root, log=log
-    )
+    backend = DaskBackend(client, chunks_per_worker=chunks_per_worker, cuda_devices=cuda_devices,
+                          cache_root=cache_root, log=log)
     backend.started_seconds = time.perf_counter() - t0
     try:
         yield backend
@@ -713,30 +633,14 @@ def dask_backend(
                 cluster.close()
 
 
-def run_scene_distributed(
-    scene,
-    out,
-    *,
-    workers=None,
-    scheduler=None,
-    device=None,
-    chunks_per_worker=None,
-    cuda_devices=None,
-    cache_root=None,
-    **kw,
-):
+def run_scene_distributed(scene, out, *, workers=None, scheduler=None, device=None, chunks_per_worker=None,
+                          cuda_devices=None, cache_root=None, **kw):
     """:func:`vibsand.scan.runner.run_scene` on a Dask cluster; returns (summary, backend stats)."""
     from vibsand.scan.runner import run_scene
 
     dev = device or scene.numerics.device
-    with dask_backend(
-        dev,
-        workers=workers,
-        scheduler=scheduler,
-        chunks_per_worker=chunks_per_worker,
-        cuda_devices=cuda_devices,
-        cache_root=cache_root,
-    ) as backend:
+    with dask_backend(dev, workers=workers, scheduler=scheduler, chunks_per_worker=chunks_per_worker,
+                      cuda_devices=cuda_devices, cache_root=cache_root) as backend:
         summary = run_scene(scene, out, device=device, backend=backend, **kw)
         stats = dict(backend.stats, started_seconds=backend.started_seconds, workers=backend.session_info()["workers"])
     return summary, stats
@@ -760,11 +664,8 @@ def cli_run(args, scene, out: str, command: str) -> int:
     from vibsand.io.store import StoreError
 
     if args.threads is not None:
-        raise InputError(
-            "--threads",
-            args.threads,
-            "applies to a single-process run; with --workers or --scheduler every worker process runs one thread",
-        )
+        raise InputError("--threads", args.threads, "applies to a single-process run; with --workers or "
+                         "--scheduler every worker process runs one thread")
     workers = args.workers
     if isinstance(workers, str) and workers != "auto":
         workers = parse_workers(workers)
@@ -776,17 +677,9 @@ def cli_run(args, scene, out: str, command: str) -> int:
     dev = args.device or scene.numerics.device
     try:
         with dask_backend(dev, workers=workers, scheduler=args.scheduler) as backend:
-            summary = run_scene(
-                scene,
-                out,
-                device=args.device,
-                overwrite=args.overwrite,
-                batch_size=args.batch_size,
-                progress=not args.no_progress,
-                max_batches=args.max_batches,
-                command=command,
-                backend=backend,
-            )
+            summary = run_scene(scene, out, device=args.device, overwrite=args.overwrite,
+                                batch_size=args.batch_size, progress=not args.no_progress,
+                                max_batches=args.max_batches, command=command, backend=backend)
             st = backend.stats
             info = backend.session_info()
     except StoreError as e:
@@ -798,9 +691,7 @@ def cli_run(args, scene, out: str, command: str) -> int:
     for line in summary.lines():
         print(line)
     devs = sorted({w["device"] for w in info["workers"]})
-    print(
-        f"dask: {len(info['workers'])} workers ({', '.join(devs)}) at {info['scheduler']}, started in "
-        f"{backend.started_seconds:.1f} s; {st['chunks']} chunks"
-        + (f", {st['resubmitted']} resubmitted" if st["resubmitted"] else "")
-    )
+    print(f"dask: {len(info['workers'])} workers ({', '.join(devs)}) at {info['scheduler']}, started in "
+          f"{backend.started_seconds:.1f} s; {st['chunks']} chunks" +
+          (f", {st['resubmitted']} resubmitted" if st["resubmitted"] else ""))
     return 0

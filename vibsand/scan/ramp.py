@@ -30,7 +30,6 @@ Statistics over seeds group the members by parameter point (members that differ 
 seed): count, mean, standard deviation, min and max of onset and decay, and histograms over
 the ramp's levels.
 """
-
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from vibsand.scan.schema import RampTable, validate
 __all__ = ["RampSpec", "step_summary", "onset_decay", "seed_stats"]
 
 
+
 @dataclass(frozen=True)
 class RampSpec:
     mode: str
@@ -51,8 +51,8 @@ class RampSpec:
     gamma_max: float
     dwell: int
     down: bool
-    gammas: tuple  # the level values, in order (up, then down)
-    direction: tuple  # +1 on the way up (the top level included), -1 on the way down
+    gammas: tuple         # the level values, in order (up, then down)
+    direction: tuple      # +1 on the way up (the top level included), -1 on the way down
     reinject_noise: bool = True  # add the seeded initial noise again at every level after the first
 
     @property
@@ -102,9 +102,8 @@ class RampSpec:
         else:
             for k in ("step", "levels", "dwell"):
                 if t.given(k):
-                    raise InputError(
-                        f"{where}.{k}", getattr(t, k), 'only for mode = "steps" (continuous uses rate and update_every)'
-                    )
+                    raise InputError(f"{where}.{k}", getattr(t, k), 'only for mode = "steps" (continuous uses rate '
+                                     "and update_every)")
             if not t.given("rate"):
                 raise InputError(f"{where}.rate", None, "missing: dGamma per drive period")
             if t.rate > span:
@@ -126,16 +125,8 @@ class RampSpec:
             dirs += [-1] * (n - 1)
         if len(levels) * dwell > 10**8:
             raise InputError(where, f"{len(levels)} levels x {dwell} periods", "a ramp of more than 1e8 periods")
-        return cls(
-            mode=t.mode,
-            gamma_min=g0,
-            gamma_max=g1,
-            dwell=dwell,
-            down=down,
-            gammas=tuple(float(g) for g in levels),
-            direction=tuple(dirs),
-            reinject_noise=reinject,
-        )
+        return cls(mode=t.mode, gamma_min=g0, gamma_max=g1, dwell=dwell, down=down,
+                   gammas=tuple(float(g) for g in levels), direction=tuple(dirs), reinject_noise=reinject)
 
 
 def step_summary(amp, spec: RampSpec, last: int, flat_amp: float):
@@ -150,7 +141,7 @@ def step_summary(amp, spec: RampSpec, last: int, flat_amp: float):
     if amp.shape[1] != n * dw:
         raise ValueError(f"amp has {amp.shape[1]} periods, the ramp {n * dw}")
     L = max(1, min(int(last), dw))
-    a = amp.reshape(m, n, dw)[:, :, dw - L :]
+    a = amp.reshape(m, n, dw)[:, :, dw - L:]
     ok = np.isfinite(a).all(axis=2)
     with np.errstate(all="ignore"):
         amp_level = np.where(ok, a.mean(axis=2), np.nan)

@@ -45,7 +45,6 @@ What refinement cannot see: a verdict island that lies inside one round-0 cell w
 touching its corners, or a boundary that enters and leaves a cell through the same edge
 between two points. The round-0 grid sets the smallest feature that is found at all.
 """
-
 from __future__ import annotations
 
 import json
@@ -59,28 +58,18 @@ from vibsand.io.store import ScanFile
 from vibsand.scan.schema import REFINE_MAX_LEVELS as MAX_LEVELS
 from vibsand.scan.schema import RefineTable, validate
 
-__all__ = [
-    "RefineSpec",
-    "Lattice",
-    "Refiner",
-    "point_labels",
-    "plan_round",
-    "replay",
-    "crossings",
-    "mixed_leaves",
-    "new_members",
-    "MAX_LEVELS",
-]
+__all__ = ["RefineSpec", "Lattice", "Refiner", "point_labels", "plan_round", "replay", "crossings", "mixed_leaves",
+           "new_members", "MAX_LEVELS"]
 
 
 @dataclass(frozen=True)
 class RefineSpec:
-    parameters: tuple  # refined grid axes, in grid order
-    tolerance: tuple  # per refined axis, in the parameter's units
-    rounds: int  # at most this many rounds after round 0
+    parameters: tuple   # refined grid axes, in grid order
+    tolerance: tuple    # per refined axis, in the parameter's units
+    rounds: int         # at most this many rounds after round 0
     region: tuple | None  # verdict names of the region, None: any verdict change
     max_members: int
-    log: tuple = ()  # per refined axis: interpolate geometrically (a log = true grid range)
+    log: tuple = ()     # per refined axis: interpolate geometrically (a log = true grid range)
 
     @classmethod
     def from_dict(cls, d, space, raw_grid: dict, where: str = "refine") -> RefineSpec:
@@ -119,38 +108,27 @@ class RefineSpec:
             v = np.asarray(grid[n])
             dv = np.diff(v)
             if not ((dv > 0).all() or (dv < 0).all()):
-                raise InputError(
-                    f"parameters.grid.{n}",
-                    list(grid[n]) if len(grid[n]) <= 8 else f"<{len(v)} values>",
-                    "a refined axis must be strictly increasing or decreasing",
-                )
+                raise InputError(f"parameters.grid.{n}", list(grid[n]) if len(grid[n]) <= 8 else f"<{len(v)} values>",
+                                 "a refined axis must be strictly increasing or decreasing")
         if isinstance(t.tolerance, dict):
             for k, x in t.tolerance.items():
                 if k not in names:
                     raise InputError(f"{where}.tolerance.{k}", x, "unknown key; allowed: " + ", ".join(names))
             for n in names:
                 if n not in t.tolerance:
-                    raise InputError(
-                        f"{where}.tolerance.{n}", None, "missing (give a tolerance for every refined axis)"
-                    )
+                    raise InputError(f"{where}.tolerance.{n}", None, "missing (give a tolerance for every refined axis)")
             tol = tuple(t.tolerance[n] for n in names)
         else:
             tol = tuple(t.tolerance for _ in names)
         # a {start, stop, num, log = true} axis interpolates geometrically between its values
         log = tuple(bool(isinstance(raw_grid.get(n), dict) and raw_grid[n].get("log", False)) for n in names)
-        return cls(
-            parameters=tuple(names), tolerance=tol, rounds=t.rounds, region=t.region, max_members=t.max_members, log=log
-        )
+        return cls(parameters=tuple(names), tolerance=tol, rounds=t.rounds, region=t.region,
+                   max_members=t.max_members, log=log)
 
     def as_dict(self) -> dict:
         """The refinement's settings as JSON-ready values."""
-        return {
-            "parameters": list(self.parameters),
-            "tolerance": list(self.tolerance),
-            "rounds": self.rounds,
-            "region": "any" if self.region is None else list(self.region),
-            "max_members": self.max_members,
-        }
+        return {"parameters": list(self.parameters), "tolerance": list(self.tolerance), "rounds": self.rounds,
+                "region": "any" if self.region is None else list(self.region), "max_members": self.max_members}
 
 
 class Lattice:
@@ -169,7 +147,7 @@ class Lattice:
             gap = float(np.max(np.abs(np.diff(v))))
             need = 0 if gap <= tol else int(math.ceil(math.log2(gap / tol) - 1e-12))
             levels.append(min(need, MAX_LEVELS, spec.rounds))
-        self.levels = tuple(levels)  # R_a
+        self.levels = tuple(levels)       # R_a
         self.R = max(self.levels) if self.levels else 0
         self.d = len(self.axes)
 
@@ -208,11 +186,8 @@ class Lattice:
         point = np.asarray(point, dtype=np.int64)
         g, rest = np.divmod(point, self.rest)
         idx = list(np.unravel_index(g, self.shape)) if self.shape else []
-        coords = (
-            np.stack([idx[ax] * self.scale(a) for a, ax in enumerate(self.axes)], axis=1)
-            if self.d
-            else np.zeros((point.size, 0), dtype=np.int64)
-        )
+        coords = np.stack([idx[ax] * self.scale(a) for a, ax in enumerate(self.axes)], axis=1) \
+            if self.d else np.zeros((point.size, 0), dtype=np.int64)
         for ax in self.axes:
             idx[ax] = np.zeros_like(idx[ax])
         ctx = np.ravel_multi_index(idx, self.shape) * self.rest + rest if self.shape else rest
@@ -256,11 +231,11 @@ def _mixed(lo, hi, K, lab) -> np.ndarray:
     lab = lab.astype(np.float64)
     chunk = max(1, int(4_000_000 // max(1, K.shape[0] * max(1, K.shape[1]))))
     for a in range(0, L, chunk):
-        l, h = lo[a : a + chunk, None, :], hi[a : a + chunk, None, :]
+        l, h = lo[a:a + chunk, None, :], hi[a:a + chunk, None, :]
         inside = ((K[None] >= l) & (K[None] <= h)).all(axis=2)
         mn = np.where(inside, lab[None], np.inf).min(axis=1)
         mx = np.where(inside, lab[None], -np.inf).max(axis=1)
-        out[a : a + chunk] = np.isfinite(mn) & (mn != mx)
+        out[a:a + chunk] = np.isfinite(mn) & (mn != mx)
     return out
 
 
@@ -381,31 +356,23 @@ def crossings(lat: Lattice, ctx, K, lab, axis: int):
     j = np.flatnonzero(change)
     a_lo = lat.value(axis, Ks[j, axis])
     a_hi = lat.value(axis, Ks[j + 1, axis])
-    return {
-        "context": ks[j, 0],
-        "coords": Ks[j],
-        "value": 0.5 * (a_lo + a_hi),
-        "half_gap": 0.5 * np.abs(a_hi - a_lo),
-        "labels": np.stack([ls[j], ls[j + 1]], axis=1),
-    }
+    return {"context": ks[j, 0], "coords": Ks[j], "value": 0.5 * (a_lo + a_hi), "half_gap": 0.5 * np.abs(a_hi - a_lo),
+            "labels": np.stack([ls[j], ls[j + 1]], axis=1)}
 
 
-def summary_json(
-    lat: Lattice, n_contexts: int, repeats: int, rounds: list, resolved: bool, finished: bool = False
-) -> str:
+def summary_json(lat: Lattice, n_contexts: int, repeats: int, rounds: list, resolved: bool,
+                 finished: bool = False) -> str:
     """The file's ``refine`` attribute: the spec, the lattice and the member counts."""
     spec = lat.spec.as_dict()
-    spec.update(
-        {
-            "levels": list(lat.levels),
-            "final_spacing": [lat.spacing(a, lat.levels[a]) for a in range(lat.d)],
-            "members_per_round": list(rounds),
-            "members": int(sum(rounds)),
-            "uniform_members": int(lat.uniform_points() * n_contexts * repeats),
-            "resolved": bool(resolved),
-            "finished": bool(finished),
-        }
-    )
+    spec.update({
+        "levels": list(lat.levels),
+        "final_spacing": [lat.spacing(a, lat.levels[a]) for a in range(lat.d)],
+        "members_per_round": list(rounds),
+        "members": int(sum(rounds)),
+        "uniform_members": int(lat.uniform_points() * n_contexts * repeats),
+        "resolved": bool(resolved),
+        "finished": bool(finished),
+    })
     return json.dumps(spec)
 
 
@@ -431,23 +398,19 @@ def new_members(scene, lat: Lattice, nc, nk, first_point: int, first_member: int
         seeds = scene.seeds.base + repeat
     if seeds.size and int(seeds.max()) >= 2**31:
         raise InputError("seeds.base", scene.seeds.base, "refinement would give seeds above 2^31 - 1")
-    return Members(
-        params=params, seeds=seeds, point=point, repeat=repeat, structural=structural, varying=list(mem.varying)
-    )
+    return Members(params=params, seeds=seeds, point=point, repeat=repeat, structural=structural,
+                   varying=list(mem.varying))
 
 
 def concat_members(a, b):
     """The members of `a` followed by those of `b`."""
     from vibsand.scan.space import STRUCTURAL, Members
 
-    return Members(
-        params={k: np.concatenate([a.params[k], b.params[k]]) for k in a.params},
-        seeds=np.concatenate([a.seeds, b.seeds]),
-        point=np.concatenate([a.point, b.point]),
-        repeat=np.concatenate([a.repeat, b.repeat]),
-        structural={k: np.concatenate([a.structural[k], b.structural[k]]) for k in STRUCTURAL},
-        varying=list(a.varying),
-    )
+    return Members(params={k: np.concatenate([a.params[k], b.params[k]]) for k in a.params},
+                   seeds=np.concatenate([a.seeds, b.seeds]), point=np.concatenate([a.point, b.point]),
+                   repeat=np.concatenate([a.repeat, b.repeat]),
+                   structural={k: np.concatenate([a.structural[k], b.structural[k]]) for k in STRUCTURAL},
+                   varying=list(a.varying))
 
 
 class Refiner:
@@ -484,20 +447,12 @@ class Refiner:
             self._extend(nc, nk, r)
             r_done = r
         if self.members.size != n_file or r_done != self.round:
-            raise InputError(
-                "output",
-                str(store.path),
-                "its refinement rounds do not replay from its verdicts "
-                "(another vibsand version?); pass --overwrite or choose another -o",
-            )
+            raise InputError("output", str(store.path), "its refinement rounds do not replay from its verdicts "
+                             "(another vibsand version?); pass --overwrite or choose another -o")
         for name in self.spec.parameters:
             if not np.array_equal(self.members.params[name], f.param(name)):
-                raise InputError(
-                    "output",
-                    str(store.path),
-                    f"refined {name} values differ from the replay of its "
-                    "rounds; pass --overwrite or choose another -o",
-                )
+                raise InputError("output", str(store.path), f"refined {name} values differ from the replay of its "
+                                 "rounds; pass --overwrite or choose another -o")
         self.scene = dataclasses.replace(scene, members=self.members)
 
     def labels(self, verdict) -> np.ndarray:
@@ -554,11 +509,8 @@ class Refiner:
         return False
 
     def _splittable(self, r, lab) -> bool:
-        _, _, leaves = (
-            replay(self.lat, self.ctx, self.K, self.rnd, lab, r)
-            if r > 0
-            else (None, None, _Leaves(self.lat, self.ctx[self.rnd == 0]))
-        )
+        _, _, leaves = replay(self.lat, self.ctx, self.K, self.rnd, lab, r) if r > 0 else (None, None, _Leaves(
+            self.lat, self.ctx[self.rnd == 0]))
         left = mixed_leaves(self.lat, leaves, self.ctx, self.K, lab)
         return any(level < self.lat.R for level in left)
 
@@ -572,8 +524,6 @@ class Refiner:
         d = json.loads(self.summary())
         sp = ", ".join(f"{n} {s:.4g}" for n, s in zip(d["parameters"], d["final_spacing"]))
         state = "resolved" if d["resolved"] else "NOT resolved (rounds or max_members reached)"
-        return [
-            f"refinement: {d['members']} members in {len(d['members_per_round'])} rounds "
-            f"({' + '.join(str(x) for x in d['members_per_round'])}); a uniform grid of the same resolution "
-            f"({sp}) needs {d['uniform_members']}; boundary {state}"
-        ]
+        return [f"refinement: {d['members']} members in {len(d['members_per_round'])} rounds "
+                f"({' + '.join(str(x) for x in d['members_per_round'])}); a uniform grid of the same resolution "
+                f"({sp}) needs {d['uniform_members']}; boundary {state}"]

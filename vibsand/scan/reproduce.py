@@ -26,7 +26,6 @@ figure titles and the text say so; nothing is tuned to make one. The full mode a
 search over the initial condition (inward-velocity amplitude x width x central thinning) in
 both geometries and draws the best candidate if any member is classified an oscillon.
 """
-
 from __future__ import annotations
 
 import json
@@ -40,16 +39,8 @@ import numpy as np
 from vibsand.kernels.observe import OBS
 from vibsand.viz.backend import pyplot
 
-__all__ = [
-    "reproduce",
-    "FITS",
-    "EXPERIMENT_ONSET",
-    "HYSTERESIS",
-    "OSCILLON",
-    "OSCILLON_IC",
-    "umbanhowar_swinney_wavelength",
-    "experiment_gamma_c",
-]
+__all__ = ["reproduce", "FITS", "EXPERIMENT_ONSET", "HYSTERESIS", "OSCILLON", "OSCILLON_IC",
+           "umbanhowar_swinney_wavelength", "experiment_gamma_c"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -65,14 +56,16 @@ EXPERIMENT_ONSET = {1.0: 2.7, 4.0: 2.3}
 HYSTERESIS = dict(omega=1.62105, D1=0.37, D2=0.37, B0=0.45, eta=0.5, v_f=0.2)
 HYSTERESIS_EFFECTS = ["fluidization", "saturation", "contact", "advection"]
 #: Fig. 5/6: every effect on (D_i = D_i0 h, repose friction, fluidization, contact)
-OSCILLON = dict(gamma=2.5, omega=1.6, D1=0.376, D2=0.08, B0=0.1, B1=19.0, kappa=0.2, eta=6.0, v_f=0.4, p1=1.0, p2=1.0)
+OSCILLON = dict(gamma=2.5, omega=1.6, D1=0.376, D2=0.08, B0=0.1, B1=19.0, kappa=0.2, eta=6.0, v_f=0.4,
+                p1=1.0, p2=1.0)
 #: the initial condition of the built-in paper-fig5 scene: inward velocity (peak ic_amp) over a
 #: Gaussian of width ic_width, the layer thinned by ic_depth at the centre (the paper gives no numbers)
 OSCILLON_IC = dict(ic_amp=1.0, ic_width=2.0, ic_depth=0.3, ic_center=0.5, noise=0.0)
 PLANAR_LENGTH, PLANAR_CELLS = 40.0, 256
-RADIAL_RADIUS, RADIAL_CELLS = 20.0, 128  # the same grid spacing as the planar layer
+RADIAL_RADIUS, RADIAL_CELLS = 20.0, 128   # the same grid spacing as the planar layer
 #: the full mode's initial-condition search (planar and radial, every combination)
 SEARCH = dict(ic_amp=(1.0, 2.0, 4.0, 8.0), ic_width=(1.0, 2.0, 4.0), ic_depth=(0.0, 0.3, 0.6))
+
 
 
 def _plain_log_ticks(axis) -> None:
@@ -84,11 +77,10 @@ def _plain_log_ticks(axis) -> None:
     axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
     axis.set_minor_formatter(NullFormatter())
 
-
 def umbanhowar_swinney_wavelength(omega):
     """lambda / h0 = 1 + 1.1 (f*)^-1.32 with f* = omega / (2 pi) (Umbanhowar & Swinney's fit)."""
     fs = np.asarray(omega, dtype=np.float64) / TWO_PI
-    return 1.0 + 1.1 * fs**-1.32
+    return 1.0 + 1.1 * fs ** -1.32
 
 
 def experiment_gamma_c(omega):
@@ -121,19 +113,12 @@ def fig1(out: Path, quick: bool, say) -> dict:
     plt.close(fig)
     g = np.array([1.5, 2.0, 2.5, 3.0, 3.5])
     f = ball.impact_speed(g)
-    res = {
-        "gamma": g.tolist(),
-        "f": [float(x) for x in f],
-        "gamma_lock": ball.GAMMA_LOCK,
-        "gamma_period_doubling": ball.GAMMA_PD,
-        "f_locked": TWO_PI,
-    }
+    res = {"gamma": g.tolist(), "f": [float(x) for x in f], "gamma_lock": ball.GAMMA_LOCK,
+           "gamma_period_doubling": ball.GAMMA_PD, "f_locked": TWO_PI}
     say("Fig. 1  impact speed f(Gamma) of the completely inelastic ball  -> fig1.png")
     say("  " + ", ".join(f"f({a:g}) = {b:.4f}" for a, b in zip(g, f)) + "  [g/omega_bar]")
-    say(
-        f"  locked (never rests, f = 2 pi = {TWO_PI:.4f}) for {ball.GAMMA_LOCK:.4f} < Gamma < {ball.GAMMA_PD:.4f}; "
-        f"period doubling at {ball.GAMMA_PD:.4f}"
-    )
+    say(f"  locked (never rests, f = 2 pi = {TWO_PI:.4f}) for {ball.GAMMA_LOCK:.4f} < Gamma < {ball.GAMMA_PD:.4f}; "
+        f"period doubling at {ball.GAMMA_PD:.4f}")
     return res
 
 
@@ -158,10 +143,8 @@ def fig2(out: Path, quick: bool, say) -> dict:
     fig, ax = plt.subplots(figsize=(7, 4.8), constrained_layout=True)
     res = {"fits": []}
     say("Fig. 2  neutral curves Gamma_c(omega), D_i = d_i / omega  -> fig2.png")
-    say(
-        f"  {'fit (B, D1 w, D2 w)':>24s}  {'delta':>6s}  {'Gamma_c(1)':>10s}  {'Gamma_c(4)':>10s}  "
-        f"{'exp. (1, 4)':>11s}  {'max |dev|':>9s}"
-    )
+    say(f"  {'fit (B, D1 w, D2 w)':>24s}  {'delta':>6s}  {'Gamma_c(1)':>10s}  {'Gamma_c(4)':>10s}  "
+        f"{'exp. (1, 4)':>11s}  {'max |dev|':>9s}")
     for k, (label, B, d1, d2) in enumerate(FITS):
         g = _gamma_c_curve(om, B, d1, d2)
         ax.plot(om, g, "-", color=f"C{k}", lw=1.5, label=label + f"  ($\\delta$ = {d2 / d1:.3g})")
@@ -171,36 +154,16 @@ def fig2(out: Path, quick: bool, say) -> dict:
             at[w] = c.Gamma_c
             ax.plot([w], [c.Gamma_c], "o", color=f"C{k}", ms=4)
         dev = max(abs(at[w] - EXPERIMENT_ONSET[w]) for w in at)
-        res["fits"].append(
-            {
-                "label": label,
-                "B": B,
-                "d1": d1,
-                "d2": d2,
-                "delta": d2 / d1,
-                "gamma_c_omega1": at[1.0],
-                "gamma_c_omega4": at[4.0],
-                "max_dev_experiment": dev,
-                "omega": om.tolist(),
-                "gamma_c": [_num(x) for x in g],
-            }
-        )
-        say(
-            f"  {f'({B:g}, {d1:g}, {d2:g})':>24s}  {d2 / d1:>6.3g}  {at[1.0]:>10.4f}  {at[4.0]:>10.4f}  "
-            f"{'2.7, 2.3':>11s}  {dev:>9.3f}"
-        )
+        res["fits"].append({"label": label, "B": B, "d1": d1, "d2": d2, "delta": d2 / d1,
+                            "gamma_c_omega1": at[1.0], "gamma_c_omega4": at[4.0], "max_dev_experiment": dev,
+                            "omega": om.tolist(), "gamma_c": [_num(x) for x in g]})
+        say(f"  {f'({B:g}, {d1:g}, {d2:g})':>24s}  {d2 / d1:>6.3g}  {at[1.0]:>10.4f}  {at[4.0]:>10.4f}  "
+            f"{'2.7, 2.3':>11s}  {dev:>9.3f}")
     ew = np.array(sorted(EXPERIMENT_ONSET))
     eg = np.array([EXPERIMENT_ONSET[w] for w in ew])
     ax.plot(om[(om >= 1) & (om <= 4)], experiment_gamma_c(om[(om >= 1) & (om <= 4)]), "k--", lw=1)
-    ax.plot(
-        ew,
-        eg,
-        "ks",
-        ms=8,
-        mfc="none",
-        mew=1.5,
-        label="experiment (Bizon et al., $h_0$ = 2.98 mm): 2.7 at $\\omega$ = 1, 2.3 at $\\omega$ = 4",
-    )
+    ax.plot(ew, eg, "ks", ms=8, mfc="none", mew=1.5,
+            label="experiment (Bizon et al., $h_0$ = 2.98 mm): 2.7 at $\\omega$ = 1, 2.3 at $\\omega$ = 4")
     ax.set_xscale("log")
     _plain_log_ticks(ax.xaxis)
     ax.set_xlabel(r"$\omega = \bar\omega \sqrt{h_0/g}$")
@@ -224,10 +187,8 @@ def fig3(out: Path, quick: bool, say) -> dict:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
     res = {"fits": [], "omega": om.tolist(), "us_wavelength": lam_us.tolist()}
     say("Fig. 3  dispersion q_c(omega) vs Umbanhowar & Swinney, lambda/h0 = 1 + 1.1 (f*)^-1.32  -> fig3.png")
-    say(
-        f"  {'fit':>6s}  {'q_c(1)':>8s}  {'q_c(4)':>8s}  {'lam/h0(1)':>9s}  {'lam/h0(4)':>9s}  "
-        f"{'U&S(1)':>7s}  {'U&S(4)':>7s}  {'rms log(lam/U&S), 1<=w<=4':>26s}"
-    )
+    say(f"  {'fit':>6s}  {'q_c(1)':>8s}  {'q_c(4)':>8s}  {'lam/h0(1)':>9s}  {'lam/h0(4)':>9s}  "
+        f"{'U&S(1)':>7s}  {'U&S(4)':>7s}  {'rms log(lam/U&S), 1<=w<=4':>26s}")
     sel = (om >= 1.0) & (om <= 4.0)
     for k, (label, B, d1, d2) in enumerate(FITS):
         q = linear.dispersion(om, B=B, d1=d1, d2=d2)
@@ -237,29 +198,15 @@ def fig3(out: Path, quick: bool, say) -> dict:
         q1, q4 = (float(linear.dispersion(w, B=B, d1=d1, d2=d2)) for w in (1.0, 4.0))
         us1, us4 = (float(umbanhowar_swinney_wavelength(w)) for w in (1.0, 4.0))
         rms = float(np.sqrt(np.mean(np.log(lam[sel] / lam_us[sel]) ** 2)))
-        res["fits"].append(
-            {
-                "label": label,
-                "q_c_omega1": q1,
-                "q_c_omega4": q4,
-                "wavelength_omega1": TWO_PI / q1,
-                "wavelength_omega4": TWO_PI / q4,
-                "us_wavelength_omega1": us1,
-                "us_wavelength_omega4": us4,
-                "rms_log_ratio_1_4": rms,
-                "q_c": q.tolist(),
-            }
-        )
-        say(
-            f"  {k + 1:>6d}  {q1:>8.4f}  {q4:>8.4f}  {TWO_PI / q1:>9.3f}  {TWO_PI / q4:>9.3f}  {us1:>7.3f}  "
-            f"{us4:>7.3f}  {rms:>26.3f}"
-        )
+        res["fits"].append({"label": label, "q_c_omega1": q1, "q_c_omega4": q4, "wavelength_omega1": TWO_PI / q1,
+                            "wavelength_omega4": TWO_PI / q4, "us_wavelength_omega1": us1,
+                            "us_wavelength_omega4": us4, "rms_log_ratio_1_4": rms, "q_c": q.tolist()})
+        say(f"  {k + 1:>6d}  {q1:>8.4f}  {q4:>8.4f}  {TWO_PI / q1:>9.3f}  {TWO_PI / q4:>9.3f}  {us1:>7.3f}  "
+            f"{us4:>7.3f}  {rms:>26.3f}")
     best = int(np.argmin([fit["rms_log_ratio_1_4"] for fit in res["fits"]]))
     res["closest_fit"] = best + 1
-    say(
-        f"  closest to Umbanhowar & Swinney over 1 <= omega <= 4: fit {best + 1} "
-        f"(delta = {FITS[best][3] / FITS[best][2]:.3g}; the paper found delta = 0.057 best)"
-    )
+    say(f"  closest to Umbanhowar & Swinney over 1 <= omega <= 4: fit {best + 1} "
+        f"(delta = {FITS[best][3] / FITS[best][2]:.3g}; the paper found delta = 0.057 best)")
     a1.plot(om, TWO_PI / lam_us, "k--", lw=1.2, label=r"Umbanhowar & Swinney: $\lambda/h_0 = 1 + 1.1 f^{*-1.32}$")
     a2.plot(om / TWO_PI, lam_us, "k--", lw=1.2, label=r"Umbanhowar & Swinney: $\lambda/h_0 = 1 + 1.1 f^{*-1.32}$")
     for a in (a1, a2):
@@ -337,46 +284,27 @@ def fig4(out: Path, quick: bool, say, workdir: Path) -> dict:
         mean = np.nanmean(amp, axis=0)
     ax.plot(g[up], mean[up], "-o", color="C3", ms=3.5, label=r"$\Gamma$ up (mean over seeds)")
     ax.plot(g[dn], mean[dn], "-s", color="C0", ms=3.5, label=r"$\Gamma$ down (mean over seeds)")
-    ax.axvline(
-        lin_flat,
-        color="C3",
-        ls=":",
-        lw=1,
-        label=f"linear onset of the flat layer (D2 = D2_0 (1+$\\eta$)): {lin_flat:.3f}",
-    )
+    ax.axvline(lin_flat, color="C3", ls=":", lw=1,
+               label=f"linear onset of the flat layer (D2 = D2_0 (1+$\\eta$)): {lin_flat:.3f}")
     ax.axvline(lin_fluid, color="C0", ls=":", lw=1, label=f"linear onset with D2 = D2_0 (fluidized): {lin_fluid:.3f}")
     ax.axhline(scene.verdict.flat_amp, color="k", ls="--", lw=0.6, label=f"flat threshold {scene.verdict.flat_amp:g}")
     ax.set_xlabel(r"$\Gamma$")
     ax.set_ylabel(r"wave amplitude max h - min h at the end of each level [$h_0$]")
-    ax.set_title(
-        f"Fig. 4: hysteresis, fluidization only ($\\eta$ = 0.5, $v_f$ = 0.2, $\\omega$ = 1.62105, "
-        f"D1 = D2 = 0.37, B = 0.45)\n{amp.shape[0]} seeds: onset {on_m:.3f}, decay {de_m:.3f}, "
-        f"width {w_m:.3f}",
-        fontsize=9,
-    )
+    ax.set_title(f"Fig. 4: hysteresis, fluidization only ($\\eta$ = 0.5, $v_f$ = 0.2, $\\omega$ = 1.62105, "
+                 f"D1 = D2 = 0.37, B = 0.45)\n{amp.shape[0]} seeds: onset {on_m:.3f}, decay {de_m:.3f}, "
+                 f"width {w_m:.3f}", fontsize=9)
     ax.legend(fontsize=7.5, loc="upper left")
     fig.savefig(out / "fig4.png", dpi=110)
     plt.close(fig)
     r = scene.ramp
-    res = {
-        "seeds": int(amp.shape[0]),
-        "levels": [float(x) for x in g],
-        "direction": [int(x) for x in d],
-        "amp_mean": [_num(x) for x in mean],
-        "onset": [_num(x) for x in onset],
-        "decay": [_num(x) for x in decay],
-        "onset_mean": _num(on_m),
-        "decay_mean": _num(de_m),
-        "width_mean": _num(w_m),
-        "linear_onset_flat": lin_flat,
-        "linear_onset_fluidized": lin_fluid,
-        "ramp": {"gamma_min": r.gamma_min, "gamma_max": r.gamma_max, "levels_up": int(up.sum()), "dwell": r.dwell},
-        "seconds": summ.seconds,
-    }
-    say(
-        f"Fig. 4  hysteresis loop, {amp.shape[0]} seeds, Gamma {r.gamma_min:g} -> {r.gamma_max:g} -> {r.gamma_min:g} "
-        f"in {int(up.sum())} levels of {r.dwell} periods (run_scene, {summ.seconds:.1f} s)  -> fig4.png"
-    )
+    res = {"seeds": int(amp.shape[0]), "levels": [float(x) for x in g], "direction": [int(x) for x in d],
+           "amp_mean": [_num(x) for x in mean], "onset": [_num(x) for x in onset],
+           "decay": [_num(x) for x in decay], "onset_mean": _num(on_m), "decay_mean": _num(de_m),
+           "width_mean": _num(w_m), "linear_onset_flat": lin_flat, "linear_onset_fluidized": lin_fluid,
+           "ramp": {"gamma_min": r.gamma_min, "gamma_max": r.gamma_max, "levels_up": int(up.sum()),
+                    "dwell": r.dwell}, "seconds": summ.seconds}
+    say(f"Fig. 4  hysteresis loop, {amp.shape[0]} seeds, Gamma {r.gamma_min:g} -> {r.gamma_max:g} -> {r.gamma_min:g} "
+        f"in {int(up.sum())} levels of {r.dwell} periods (run_scene, {summ.seconds:.1f} s)  -> fig4.png")
     say(f"  onset (up)   Gamma = {on_m:.3f}  (per seed {', '.join(f'{x:.3g}' for x in onset)})")
     say(f"  decay (down) Gamma = {de_m:.3f}  (per seed {', '.join(f'{x:.3g}' for x in decay)})")
     say(f"  loop width onset - decay = {w_m:.3f}; linear theory: flat layer {lin_flat:.3f}, fluidized {lin_fluid:.3f}")
@@ -406,15 +334,8 @@ def _cells(geometry: str) -> int:
     return PLANAR_CELLS if geometry == "planar" else RADIAL_CELLS
 
 
-def run_oscillon(
-    geometry: str,
-    periods: int,
-    ic: dict | None = None,
-    *,
-    resolve_start: int | None = 0,
-    per_period: int = 24,
-    launch: int = 25,
-) -> dict:
+def run_oscillon(geometry: str, periods: int, ic: dict | None = None, *, resolve_start: int | None = 0,
+                 per_period: int = 24, launch: int = 25) -> dict:
     """One layer at the paper's oscillon parameters, classified like every scan member.
 
     Returns the stroboscopic observables and snapshots (every period), the initial state, the
@@ -457,28 +378,13 @@ def run_oscillon(
     code, met = classify(obs[:, -K:], status, params["length"], thr, radial=geometry == "radial")
     amp = obs[0, :, OBS["amp"]]
     res = {
-        "geometry": geometry,
-        "cells": n,
-        "length": float(params["length"][0]),
-        "periods": periods,
-        "ic": ic,
-        "verdict": VERDICTS[int(code[0])],
-        "metrics": {k2: _num(v[0]) for k2, v in met.items()},
-        "window": K,
-        "thresholds": thr.as_dict(),
-        "amp": amp,
-        "obs": obs[0],
-        "snap_h": snap,
-        "h_init": h_init[0],
-        "v_init": v_init[0],
-        "status": int(status[0]),
-        "amp_end": float(amp[-1]),
-        "amp_first": float(amp[0]),
-        "amp_peak": float(np.nanmax(amp)),
-        "d1_end": float(obs[0, -1, OBS["d1"]]),
-        "d2_end": float(obs[0, -1, OBS["d2"]]),
-        "extent_end": float(obs[0, -1, OBS["extent"]]),
-        "resolved": resolved,
+        "geometry": geometry, "cells": n, "length": float(params["length"][0]), "periods": periods, "ic": ic,
+        "verdict": VERDICTS[int(code[0])], "metrics": {k2: _num(v[0]) for k2, v in met.items()},
+        "window": K, "thresholds": thr.as_dict(), "amp": amp, "obs": obs[0], "snap_h": snap,
+        "h_init": h_init[0], "v_init": v_init[0], "status": int(status[0]),
+        "amp_end": float(amp[-1]), "amp_first": float(amp[0]), "amp_peak": float(np.nanmax(amp)),
+        "d1_end": float(obs[0, -1, OBS["d1"]]), "d2_end": float(obs[0, -1, OBS["d2"]]),
+        "extent_end": float(obs[0, -1, OBS["extent"]]), "resolved": resolved,
         "mass_drift": float(np.nanmax(np.abs(obs[0, :, OBS["mass"]] / obs[0, 0, OBS["mass"]] - 1.0))),
     }
     if resolved is not None:
@@ -508,7 +414,7 @@ def decay_factor(amp, flat_amp: float, floor: float = 1e-11):
     if end - start < 5:
         return None
     k = np.arange(start, end + 1)
-    slope = np.polyfit(k, np.log(amp[start : end + 1]), 1)[0]
+    slope = np.polyfit(k, np.log(amp[start:end + 1]), 1)[0]
     return float(np.exp(slope))
 
 
@@ -533,18 +439,9 @@ def flat_layer_linear(geometry: str, length: float, n: int) -> dict:
     s = np.asarray(linear.dominant_multiplier(q, v0, B, D1, D2, T))
     i = int(np.argmax(np.abs(s)))
     c = linear.critical(B=B, D1=D1, D2=D2, omega=p["omega"])
-    return {
-        "B": B,
-        "D1": D1,
-        "D2": D2,
-        "v0": v0,
-        "q_dominant": float(q[i]),
-        "s_dominant": float(s[i].real),
-        "s_dominant_imag": float(s[i].imag),
-        "abs_s": float(abs(s[i])),
-        "gamma_c_flat": _num(c.Gamma_c),
-        "f_c_flat": c.f_c,
-    }
+    return {"B": B, "D1": D1, "D2": D2, "v0": v0, "q_dominant": float(q[i]), "s_dominant": float(s[i].real),
+            "s_dominant_imag": float(s[i].imag), "abs_s": float(abs(s[i])), "gamma_c_flat": _num(c.Gamma_c),
+            "f_c_flat": c.f_c}
 
 
 def resolve_two_periods(params, eff, n, h, v, p0: int, per_period: int, schedule) -> dict:
@@ -598,10 +495,8 @@ def _verdict_line(res) -> str:
         head = "no oscillon formed: the layer relaxes to flat"
     else:
         head = f"no oscillon formed: verdict '{res['verdict']}'"
-    return (
-        f"{head}; end amplitude {res['amp_end']:.2e}, d2/d1 = {_g(m['p2_ratio'])}, "
-        f"extent {_g(m['extent_frac'], '.2f')} of the domain"
-    )
+    return (f"{head}; end amplitude {res['amp_end']:.2e}, d2/d1 = {_g(m['p2_ratio'])}, "
+            f"extent {_g(m['extent_frac'], '.2f')} of the domain")
 
 
 def _g(x, fmt: str = ".3g") -> str:
@@ -612,63 +507,32 @@ def _describe(res, say, name: str) -> None:
     m = res["metrics"]
     ic = res["ic"]
     thr = res["thresholds"]
-    say(
-        f"  {name}: {res['geometry']}, {res['cells']} cells, {'L' if res['geometry'] == 'planar' else 'R'} = "
+    say(f"  {name}: {res['geometry']}, {res['cells']} cells, {'L' if res['geometry'] == 'planar' else 'R'} = "
         f"{res['length']:g}, {res['periods']} periods; IC ic_amp = {ic['ic_amp']:g}, ic_width = {ic['ic_width']:g}, "
-        f"ic_depth = {ic['ic_depth']:g}"
-    )
+        f"ic_depth = {ic['ic_depth']:g}")
     say(f"    verdict (last {res['window']} periods): {res['verdict'].upper()}  -- {_verdict_line(res)}")
-    say(
-        f"    amplitude: first period {res['amp_first']:.4g}, peak {res['amp_peak']:.4g}, end {res['amp_end']:.3e}"
-        + (
-            f"; below the flat threshold {thr['flat_amp']:g} from period {res['flat_from_period']} on"
-            if res["flat_from_period"] is not None
-            else ""
-        )
-    )
-    say(
-        f"    period-2 signature: d1 = rms(h(t)-h(t-T)) = {res['d1_end']:.3e}, d2 = rms(h(t)-h(t-2T)) = "
+    say(f"    amplitude: first period {res['amp_first']:.4g}, peak {res['amp_peak']:.4g}, end {res['amp_end']:.3e}"
+        + (f"; below the flat threshold {thr['flat_amp']:g} from period {res['flat_from_period']} on"
+           if res["flat_from_period"] is not None else ""))
+    say(f"    period-2 signature: d1 = rms(h(t)-h(t-T)) = {res['d1_end']:.3e}, d2 = rms(h(t)-h(t-2T)) = "
         f"{res['d2_end']:.3e} at the end; median d2/d1 = {_g(m['p2_ratio'], '.4g')} (period-2 needs < "
-        f"{thr['period2_ratio']:g} with d1 > {thr['d1_min']:g})"
-    )
-    say(
-        f"    localization: excited extent {_g(m['extent_frac'], '.3f')} of the domain (localized needs < "
+        f"{thr['period2_ratio']:g} with d1 > {thr['d1_min']:g})")
+    say(f"    localization: excited extent {_g(m['extent_frac'], '.3f')} of the domain (localized needs < "
         f"{thr['extent_fraction']:g}), regions {_g(m['n_regions'], '.0f')}, steadiness {_g(m['steadiness'])}; "
-        f"mass drift {res['mass_drift']:.1e}"
-    )
+        f"mass drift {res['mass_drift']:.1e}")
     lin = res["linear"]
     gc = "unreachable by the period-1 drive" if lin["gamma_c_flat"] is None else f"{lin['gamma_c_flat']:.4f}"
-    say(
-        f"    decay: measured amplitude factor per period {_g(res['decay_factor'], '.4f')}; linear theory of the "
+    say(f"    decay: measured amplitude factor per period {_g(res['decay_factor'], '.4f')}; linear theory of the "
         f"flat layer (B = {lin['B']:g}, D1 = {lin['D1']:g}, D2 = {lin['D2']:g}, v0 = {lin['v0']:.4g}): dominant "
         f"multiplier s = {lin['s_dominant']:+.4f} at q = {lin['q_dominant']:.4g} (|s| < 1: stable; s > 0: "
-        f"monotone, not subharmonic), Gamma_c of the flat layer {gc}"
-    )
+        f"monotone, not subharmonic), Gamma_c of the flat layer {gc}")
 
 
 def _summary(res) -> dict:
     keep = ("resolved_vs_solver",) if res.get("resolved_vs_solver") is not None else ()
-    keep += (
-        "geometry",
-        "cells",
-        "length",
-        "periods",
-        "ic",
-        "verdict",
-        "metrics",
-        "window",
-        "status",
-        "amp_end",
-        "amp_first",
-        "amp_peak",
-        "d1_end",
-        "d2_end",
-        "extent_end",
-        "flat_from_period",
-        "mass_drift",
-        "decay_factor",
-        "linear",
-    )
+    keep += ("geometry", "cells", "length", "periods", "ic", "verdict", "metrics", "window", "status", "amp_end",
+            "amp_first", "amp_peak", "d1_end", "d2_end", "extent_end", "flat_from_period", "mass_drift",
+            "decay_factor", "linear")
     out = {k: res[k] for k in keep}
     out["thresholds"] = res["thresholds"]
     out["oscillon_formed"] = res["verdict"] == "oscillon"
@@ -721,20 +585,14 @@ def fig5(out: Path, res: dict, say, extra: dict | None = None, fname: str = "fig
         a3.plot(xe, se[-2], color="C3", lw=1.4, label=f"t = {extra['periods'] - 1} T")
         a3.plot(xe, se[-1], color="C0", lw=1.4, label=f"t = {extra['periods']} T")
         ic = extra["ic"]
-        a3.set_title(
-            f"IC search: {extra['verdict']} at ic_amp {ic['ic_amp']:g}, width {ic['ic_width']:g}, "
-            f"depth {ic['ic_depth']:g}",
-            fontsize=8,
-        )
+        a3.set_title(f"IC search: {extra['verdict']} at ic_amp {ic['ic_amp']:g}, width {ic['ic_width']:g}, "
+                     f"depth {ic['ic_depth']:g}", fontsize=8)
         a3.set_xlabel(xl)
         a3.legend(fontsize=7.5)
     geo = "axisymmetric (radial)" if res["geometry"] == "radial" else "one-dimensional (planar)"
-    fig.suptitle(
-        f"{label}: the paper's oscillon setup, {geo}: $\\Gamma$ = 2.5, $\\omega$ = 1.6, D1 = 0.376 h, "
-        f"D2 = 0.08 h (1 + 6 exp(-(v/0.4)$^2$)), B = 0.1 (1 + 19 exp(-(h_x/0.2)$^2$))\n"
-        f"{_verdict_line(res)}",
-        fontsize=9,
-    )
+    fig.suptitle(f"{label}: the paper's oscillon setup, {geo}: $\\Gamma$ = 2.5, $\\omega$ = 1.6, D1 = 0.376 h, "
+                 f"D2 = 0.08 h (1 + 6 exp(-(v/0.4)$^2$)), B = 0.1 (1 + 19 exp(-(h_x/0.2)$^2$))\n"
+                 f"{_verdict_line(res)}", fontsize=9)
     fig.savefig(out / fname, dpi=110)
     plt.close(fig)
 
@@ -750,16 +608,8 @@ def fig6(out: Path, res: dict, say, fname: str = "fig6.png", label: str = "Fig. 
     lim = float(np.nanmax(np.abs(dev[1:]))) if show >= 1 else float(np.nanmax(np.abs(dev)))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 5.4), constrained_layout=True)
     dx = x[1] - x[0]
-    im = a1.imshow(
-        dev,
-        origin="lower",
-        aspect="auto",
-        cmap="RdBu_r",
-        interpolation="nearest",
-        vmin=-lim,
-        vmax=lim,
-        extent=[x[0] - dx / 2, x[-1] + dx / 2, -0.5, show + 0.5],
-    )
+    im = a1.imshow(dev, origin="lower", aspect="auto", cmap="RdBu_r", interpolation="nearest", vmin=-lim, vmax=lim,
+                   extent=[x[0] - dx / 2, x[-1] + dx / 2, -0.5, show + 0.5])
     fig.colorbar(im, ax=a1, label="h - mean h  [h0]")
     a1.set_xlabel("r / h0" if res["geometry"] == "radial" else "x / h0")
     a1.set_ylabel("t / T (stroboscopic, phase 0)")
@@ -776,14 +626,11 @@ def fig6(out: Path, res: dict, say, fname: str = "fig6.png", label: str = "Fig. 
         for kk in rv["kicks"]:
             a2.axhline(kk, color="C3", ls=":", lw=0.7)
         a2.set_ylabel(f"t / T   (each curve: t / T + {scale:.2g} (h - 1))")
-        a2.set_title(
-            f"resolved in periods {rv['p0']}-{rv['p0'] + 2} ({len(rv['t']) // 2} per period); impacts: red", fontsize=9
-        )
+        a2.set_title(f"resolved in periods {rv['p0']}-{rv['p0'] + 2} ({len(rv['t']) // 2} per period); "
+                     f"impacts: red", fontsize=9)
         a2.set_xlabel(a1.get_xlabel())
-    fig.suptitle(
-        f"{label}: space-time diagram of the paper's oscillon setup ({res['geometry']})\n{_verdict_line(res)}",
-        fontsize=9,
-    )
+    fig.suptitle(f"{label}: space-time diagram of the paper's oscillon setup ({res['geometry']})\n"
+                 f"{_verdict_line(res)}", fontsize=9)
     fig.savefig(out / fname, dpi=110)
     plt.close(fig)
 
@@ -797,13 +644,8 @@ def ic_search(geometry: str, periods: int) -> dict:
 
     rows = list(itertools.product(SEARCH["ic_amp"], SEARCH["ic_width"], SEARCH["ic_depth"]))
     m = len(rows)
-    ic = {
-        "ic_amp": [r[0] for r in rows],
-        "ic_width": [r[1] for r in rows],
-        "ic_depth": [r[2] for r in rows],
-        "ic_center": 0.5,
-        "noise": 0.0,
-    }
+    ic = {"ic_amp": [r[0] for r in rows], "ic_width": [r[1] for r in rows], "ic_depth": [r[2] for r in rows],
+          "ic_center": 0.5, "noise": 0.0}
     params = _oscillon_params(geometry, ic, m)
     ens = Ensemble(params, effects=_effects(geometry), n_cells=_cells(geometry), precision="float64", ic="oscillon")
     w = ens.run(periods, periods_per_launch=25)
@@ -816,16 +658,11 @@ def ic_search(geometry: str, periods: int) -> dict:
     counts = {v: names.count(v) for v in VERDICTS if names.count(v)}
     best = int(np.nanargmax(np.where(np.isfinite(amp_end), amp_end, -np.inf)))
     osc = [i for i, v in enumerate(names) if v == "oscillon"]
-    return {
-        "geometry": geometry,
-        "periods": periods,
-        "members": m,
-        "counts": counts,
-        "oscillons": [dict(zip(("ic_amp", "ic_width", "ic_depth"), rows[i])) for i in osc],
-        "largest_end_amplitude": float(amp_end[best]),
-        "largest_end_amplitude_ic": dict(zip(("ic_amp", "ic_width", "ic_depth"), rows[best])),
-        "max_amp_first_period": float(np.nanmax(obs[:, 0, OBS["amp"]])),
-    }
+    return {"geometry": geometry, "periods": periods, "members": m, "counts": counts,
+            "oscillons": [dict(zip(("ic_amp", "ic_width", "ic_depth"), rows[i])) for i in osc],
+            "largest_end_amplitude": float(amp_end[best]),
+            "largest_end_amplitude_ic": dict(zip(("ic_amp", "ic_width", "ic_depth"), rows[best])),
+            "max_amp_first_period": float(np.nanmax(obs[:, 0, OBS["amp"]]))}
 
 
 def oscillon_figures(out: Path, quick: bool, say) -> dict:
@@ -836,10 +673,8 @@ def oscillon_figures(out: Path, quick: bool, say) -> dict:
     planar = run_oscillon("planar", periods, resolve_start=0)
     _describe(planar, say, "planar")
     if planar.get("resolved_vs_solver") is not None:
-        say(
-            f"    fig. 6's resolved periods (NumPy reference from the solver's state) end "
-            f"{planar['resolved_vs_solver']:.1e} from the solver's own snapshot at t = 2T (max |dh|)"
-        )
+        say(f"    fig. 6's resolved periods (NumPy reference from the solver's state) end "
+            f"{planar['resolved_vs_solver']:.1e} from the solver's own snapshot at t = 2T (max |dh|)")
     res["planar"] = _summary(planar)
     extra = {}
     if not quick:
@@ -852,13 +687,11 @@ def oscillon_figures(out: Path, quick: bool, say) -> dict:
         for geo in ("planar", "radial"):
             s = found[geo]
             extra[geo] = s
-            say(
-                f"  IC search ({geo}, {s['members']} members: ic_amp {SEARCH['ic_amp']} x ic_width "
+            say(f"  IC search ({geo}, {s['members']} members: ic_amp {SEARCH['ic_amp']} x ic_width "
                 f"{SEARCH['ic_width']} x ic_depth {SEARCH['ic_depth']}, {periods} periods): "
                 + ", ".join(f"{k} {v}" for k, v in s["counts"].items())
                 + f"; largest amplitude after period 1: {s['max_amp_first_period']:.3g}, at the end: "
-                f"{s['largest_end_amplitude']:.2e} (at {s['largest_end_amplitude_ic']})"
-            )
+                f"{s['largest_end_amplitude']:.2e} (at {s['largest_end_amplitude_ic']})")
             if s["oscillons"]:
                 say(f"    OSCILLON found at: {s['oscillons']}")
         res["search"] = extra
@@ -908,10 +741,8 @@ def reproduce(out, *, quick: bool = False, say=print) -> dict:
     results["seconds"] = {k: round(v, 2) for k, v in times.items()}
     results["seconds"]["total"] = round(time.perf_counter() - t0, 2)
     (out / "reproduce.json").write_text(json.dumps(results, indent=1, allow_nan=False, default=_json_default) + "\n")
-    say(
-        f"wrote {', '.join(sorted(p.name for p in out.glob('fig*.png')))} and reproduce.json to {out} "
-        f"in {results['seconds']['total']:.1f} s ({'quick' if quick else 'full'} mode)"
-    )
+    say(f"wrote {', '.join(sorted(p.name for p in out.glob('fig*.png')))} and reproduce.json to {out} "
+        f"in {results['seconds']['total']:.1f} s ({'quick' if quick else 'full'} mode)")
     return results
 
 

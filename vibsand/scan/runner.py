@@ -13,7 +13,6 @@ Re-running on an existing output skips the members marked done. Because every me
 the same alone or in any batch (the solver's guarantee), and the launch windows are fixed by
 the scene, a resumed run equals an uninterrupted one bit for bit on the same device.
 """
-
 from __future__ import annotations
 
 import json
@@ -34,19 +33,8 @@ from vibsand.sim.solver import check_kernel_form
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
 from vibsand.vocabulary import canonical_device
 
-__all__ = [
-    "run_scene",
-    "RunSummary",
-    "check_device",
-    "check_memory",
-    "check_cost",
-    "steps_per_period",
-    "plan_batches",
-    "compute_batch",
-    "commit_batch",
-    "LocalBackend",
-    "TimeSplit",
-]
+__all__ = ["run_scene", "RunSummary", "check_device", "check_memory", "check_cost", "steps_per_period", "plan_batches",
+           "compute_batch", "commit_batch", "LocalBackend", "TimeSplit"]
 
 BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
 
@@ -72,10 +60,8 @@ class RunSummary:
         out = []
         rate = self.n_run / self.seconds if self.seconds > 0 else float("nan")
         state = "complete" if self.complete else "incomplete (rerun the same command to resume)"
-        out.append(
-            f"{self.path}: {self.n_members} members, {self.n_run} run now in {self.seconds:.1f} s "
-            f"({rate:.2f} members/s) on {self.device}; {state}"
-        )
+        out.append(f"{self.path}: {self.n_members} members, {self.n_run} run now in {self.seconds:.1f} s "
+                   f"({rate:.2f} members/s) on {self.device}; {state}")
         if self.resumed:
             out.append(f"resumed: {self.n_done_before} members were already done")
         if self.split:
@@ -181,10 +167,8 @@ def _memory_limit() -> tuple:
         import resource
     except ImportError:  # pragma: no cover - not POSIX
         return cap, why
-    for lim, status, name in (
-        (resource.RLIMIT_AS, "VmSize", "the address-space limit (ulimit -v)"),
-        (resource.RLIMIT_DATA, "VmData", "the data-segment limit (ulimit -d)"),
-    ):
+    for lim, status, name in ((resource.RLIMIT_AS, "VmSize", "the address-space limit (ulimit -v)"),
+                              (resource.RLIMIT_DATA, "VmData", "the data-segment limit (ulimit -d)")):
         soft = resource.getrlimit(lim)[0]
         if soft == resource.RLIM_INFINITY:
             continue
@@ -210,20 +194,13 @@ def check_memory(scene) -> None:
     obs = scene.periods * NOBS * 8
     snaps = 2 * scene.n_snapshots * scene.max_cells * 8
     if snaps > obs:
-        field, value, fix = (
-            "record.snapshot_every",
-            scene.record.snapshot_every,
-            "raise record.snapshot_every, or lower periods or model.cells",
-        )
+        field, value, fix = "record.snapshot_every", scene.record.snapshot_every, \
+            "raise record.snapshot_every, or lower periods or model.cells"
     else:
         field, value, fix = "periods", scene.periods, "lower periods (or split the run into several scenes)"
-    raise InputError(
-        field,
-        value,
-        f"one member's results would take {need / 1e9:.3g} GB of memory during the run "
-        f"(observables of every period, snapshots, state), more than {cap / 1e9:.3g} GB "
-        f"({why}): {fix}",
-    )
+    raise InputError(field, value, f"one member's results would take {need / 1e9:.3g} GB of memory during the run "
+                     f"(observables of every period, snapshots, state), more than {cap / 1e9:.3g} GB "
+                     f"({why}): {fix}")
 
 
 #: a member whose initial state needs more time steps than this per drive period is refused (about a day per
@@ -290,13 +267,9 @@ def check_cost(scene) -> None:
         name = "D1" if p["D1"] >= p["D2"] else "D2"
     else:
         name = "length"
-    raise InputError(
-        _param_field(scene, name),
-        p[name],
-        f"member {i} would take about {s[i]:.2g} time steps per "
-        f"drive period (cells = {cells}, length = {p['length']:g}, D1 = {p['D1']:g}, D2 = {p['D2']:g}, "
-        f"B0 = {p['B0']:g}, omega = {p['omega']:g}); at most {MAX_STEPS_PER_PERIOD:.0e} are allowed",
-    )
+    raise InputError(_param_field(scene, name), p[name], f"member {i} would take about {s[i]:.2g} time steps per "
+                     f"drive period (cells = {cells}, length = {p['length']:g}, D1 = {p['D1']:g}, D2 = {p['D2']:g}, "
+                     f"B0 = {p['B0']:g}, omega = {p['omega']:g}); at most {MAX_STEPS_PER_PERIOD:.0e} are allowed")
 
 
 def _effective_batch(scene, batch_size: int | None) -> int:
@@ -368,32 +341,17 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
     eff = Effects.from_names(s["effects"], geometry=s["geometry"], boundary=s["boundary"])
     ic, initial = s["ic_kind"], None
     if ic == "state":
-        ic, initial = (
-            "given",
-            state_initial(scene, sub, int(s["cells"]), s["boundary"], effects=eff, drive=s["drive"], device=device),
-        )
-    return Ensemble(
-        params,
-        effects=eff,
-        n_cells=int(s["cells"]),
-        seeds=mem.seeds[sub],
-        drive=s["drive"],
-        precision=s["precision"],
-        device=device,
-        safety=scene.numerics.safety,
-        strobe_phase=scene.record.strobe_phase,
-        excite_threshold=scene.verdict.excite_threshold,
-        ic=ic,
-        initial=initial,
-        ball_seed=scene.model["ball_seed"],
-        kernel=scene.numerics.kernel,
-        time_order=scene.numerics.time_order,
-    )
+        ic, initial = "given", state_initial(scene, sub, int(s["cells"]), s["boundary"], effects=eff,
+                                             drive=s["drive"], device=device)
+    return Ensemble(params, effects=eff, n_cells=int(s["cells"]), seeds=mem.seeds[sub], drive=s["drive"],
+                    precision=s["precision"], device=device, safety=scene.numerics.safety,
+                    strobe_phase=scene.record.strobe_phase, excite_threshold=scene.verdict.excite_threshold,
+                    ic=ic, initial=initial, ball_seed=scene.model["ball_seed"], kernel=scene.numerics.kernel,
+                    time_order=scene.numerics.time_order)
 
 
-def state_initial(
-    scene, sub: np.ndarray, cells: int, boundary: str, *, effects=None, drive: str = "ball", device: str = "cpu"
-):
+def state_initial(scene, sub: np.ndarray, cells: int, boundary: str, *, effects=None, drive: str = "ball",
+                  device: str = "cpu"):
     """(h, v), each (len(sub), cells): the scene's stored state remapped to each member's grid
     (``vibsand.io.states.remap``: its cells and its domain length) and carried to the scene's strobe phase;
     the kernel adds the member's noise.
@@ -408,7 +366,7 @@ def state_initial(
 
     st = scene.state
     lengths = scene.members.params["length"][sub]
-    if isinstance(st, StateSet):  # select = "nearest": each member its nearest stored state
+    if isinstance(st, StateSet):      # select = "nearest": each member its nearest stored state
         states, pick = st.states, st.nearest({a: scene.members.params[a][sub] for a in st.axes}, m=sub.size)
     else:
         states, pick = (st,), np.zeros(sub.size, dtype=np.int64)
@@ -419,16 +377,8 @@ def state_initial(
         key = (float(L), int(k))
         if key not in cache:
             s = states[int(k)]
-            cache[key] = remap(
-                s.h,
-                s.v,
-                length=s.length,
-                geometry=s.geometry,
-                boundary=boundary,
-                cells=cells,
-                length_to=key[0],
-                alpha=s.params.get("alpha", 1.0),
-            )
+            cache[key] = remap(s.h, s.v, length=s.length, geometry=s.geometry, boundary=boundary, cells=cells,
+                               length_to=key[0], alpha=s.params.get("alpha", 1.0))
         h[j], v[j] = cache[key]
     phase = np.array([states[int(k)].phase for k in pick])
     to = float(scene.record.strobe_phase)
@@ -436,25 +386,13 @@ def state_initial(
         rows = np.flatnonzero(phase == ph)
         if effects is None:
             raise ValueError("state_initial: a state stored at another phase needs the members' effects")
-        h[rows], v[rows] = carry_to_phase(
-            scene, sub[rows], h[rows], v[rows], float(ph), to, cells=cells, effects=effects, drive=drive, device=device
-        )
+        h[rows], v[rows] = carry_to_phase(scene, sub[rows], h[rows], v[rows], float(ph), to, cells=cells,
+                                          effects=effects, drive=drive, device=device)
     return h, v
 
 
-def carry_to_phase(
-    scene,
-    sub: np.ndarray,
-    h: np.ndarray,
-    v: np.ndarray,
-    phase: float,
-    to: float,
-    *,
-    cells: int,
-    effects,
-    drive: str,
-    device: str,
-):
+def carry_to_phase(scene, sub: np.ndarray, h: np.ndarray, v: np.ndarray, phase: float, to: float, *, cells: int,
+                   effects, drive: str, device: str):
     """(h, v) (K, cells) at the drive phase `phase` advanced to the next instant at phase `to` (fractions of a
     period), each row under the parameters of the scene's member sub[row] with its noise off: one launch of
     ``Ensemble.advance_fraction`` in float64 (as ``vibsand.orbit.shoot.Orbit.shift`` does for an orbit)."""
@@ -463,19 +401,9 @@ def carry_to_phase(
 
     cols = {k: np.asarray(scene.members.params[k][sub], dtype=np.float64).copy() for k in SPECS}
     cols["noise"] = np.zeros(len(sub))
-    ens = Ensemble(
-        ParamTable(cols),
-        effects=effects,
-        n_cells=cells,
-        drive=drive,
-        precision="float64",
-        device=device,
-        safety=scene.numerics.safety,
-        strobe_phase=phase,
-        ic="given",
-        initial=(h, v),
-        ball_seed=scene.model["ball_seed"],
-    )
+    ens = Ensemble(ParamTable(cols), effects=effects, n_cells=cells, drive=drive, precision="float64",
+                   device=device, safety=scene.numerics.safety, strobe_phase=phase, ic="given", initial=(h, v),
+                   ball_seed=scene.model["ball_seed"])
     ens.advance_fraction((to - phase) % 1.0)
     return ens.state()
 
@@ -491,13 +419,9 @@ def _check_state(scene, store, resumed: bool) -> dict:
         for old in ScanFile(store.f).sessions:
             prev = old.get("initial_state")
             if prev and prev.get("digest") != st.digest:
-                raise InputError(
-                    "initial.file",
-                    st.source,
-                    f"the state (member {st.member}) differs from the one "
-                    f"this output was started with ({prev.get('source')}, member {prev.get('member')}): "
-                    "restore it, or pass --overwrite to start again",
-                )
+                raise InputError("initial.file", st.source, f"the state (member {st.member}) differs from the one "
+                                 f"this output was started with ({prev.get('source')}, member {prev.get('member')}): "
+                                 "restore it, or pass --overwrite to start again")
     return {"initial_state": rec}
 
 
@@ -529,12 +453,8 @@ def _advance_all(scene, ens, progress=None) -> dict:
 
         # the launches of _windows(scene) within this segment, one Window
         tk = time.perf_counter()
-        win = ens.run(
-            p1 - p0,
-            periods_per_launch=scene.numerics.periods_per_launch,
-            snapshot_every=every,
-            progress=None if progress is None else tick,
-        )
+        win = ens.run(p1 - p0, periods_per_launch=scene.numerics.periods_per_launch, snapshot_every=every,
+                      progress=None if progress is None else tick)
         kernel_s += time.perf_counter() - tk
         obs[:, p0:p1] = win.obs
         if S:
@@ -546,20 +466,13 @@ def _advance_all(scene, ens, progress=None) -> dict:
                 hs, vs = win.snap_h.copy(), win.snap_v.copy()
                 hs[dead] = np.nan
                 vs[dead] = np.nan
-                snap_h[:, k_snap : k_snap + ns] = hs
-                snap_v[:, k_snap : k_snap + ns] = vs
+                snap_h[:, k_snap:k_snap + ns] = hs
+                snap_v[:, k_snap:k_snap + ns] = vs
                 k_snap += ns
         status = win.status.astype(np.int32)
     h, v = ens.state()
-    res = {
-        "obs": obs,
-        "status": status,
-        "steps": ens.total_steps.astype(np.int64),
-        "final_h": h,
-        "final_v": v,
-        "final_t": ens.time,
-        KERNEL_SECONDS: kernel_s,
-    }
+    res = {"obs": obs, "status": status, "steps": ens.total_steps.astype(np.int64),
+           "final_h": h, "final_v": v, "final_t": ens.time, KERNEL_SECONDS: kernel_s}
     if S:
         res["snap_h"], res["snap_v"] = snap_h, snap_v
     return res
@@ -757,7 +670,7 @@ def _verdicts(scene, store, idx, res):
     from vibsand.scan.verdict import classify
 
     P, K = scene.periods, scene.verdict.last
-    last = np.asarray(res["obs"])[:, P - K : P]  # float64 as stored: the same bits the file holds
+    last = np.asarray(res["obs"])[:, P - K:P]  # float64 as stored: the same bits the file holds
     mem = scene.members
     domain = mem.params["length"][idx]
     with np.errstate(all="ignore"):
@@ -805,11 +718,9 @@ def _finish(scene, store):
         stats = seed_stats(onset, decay, point, scene.ramp.gammas)
         lines = []
         for j, p in enumerate(stats["points"][:20]):
-            lines.append(
-                f"point {int(p)}: onset {stats['onset_mean'][j]:.4g} +- {stats['onset_std'][j]:.2g} "
-                f"({stats['onset_count'][j]}/{stats['n'][j]}), decay {stats['decay_mean'][j]:.4g} "
-                f"+- {stats['decay_std'][j]:.2g} ({stats['decay_count'][j]}/{stats['n'][j]})"
-            )
+            lines.append(f"point {int(p)}: onset {stats['onset_mean'][j]:.4g} +- {stats['onset_std'][j]:.2g} "
+                         f"({stats['onset_count'][j]}/{stats['n'][j]}), decay {stats['decay_mean'][j]:.4g} "
+                         f"+- {stats['decay_std'][j]:.2g} ({stats['decay_count'][j]}/{stats['n'][j]})")
         if len(stats["points"]) > 20:
             lines.append(f"... {len(stats['points']) - 20} more points in ramp/stats")
         ramp = {"lines": lines}
@@ -833,16 +744,10 @@ def _progress_bar(scene, n_before: int):
             d["done"] = self.done
             return d
 
-    bar = _Bar(
-        total=scene.size,
-        initial=n_before,
-        unit="member",
-        file=sys.stderr,
-        dynamic_ncols=True,
-        smoothing=0.1,
-        desc=scene.name,
-        bar_format="{desc}: {percentage:3.0f}%|{bar}| {done}/{total_fmt} members done [{elapsed}<{remaining}]",
-    )
+    bar = _Bar(total=scene.size, initial=n_before, unit="member", file=sys.stderr, dynamic_ncols=True,
+               smoothing=0.1, desc=scene.name,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {done}/{total_fmt} members done "
+                          "[{elapsed}<{remaining}]")
     bar.done = n_before
     bar.refresh()
     return bar
@@ -855,19 +760,9 @@ def _note(line: str) -> None:
     tqdm.write(f"vibsand: {line}", file=sys.stderr)
 
 
-def run_scene(
-    scene,
-    out,
-    *,
-    device: str | None = None,
-    overwrite: bool = False,
-    batch_size: int | None = None,
-    progress: bool = True,
-    max_batches: int | None = None,
-    threads: int | None = None,
-    command: str = "",
-    backend=None,
-) -> RunSummary:
+def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False, batch_size: int | None = None,
+              progress: bool = True, max_batches: int | None = None, threads: int | None = None,
+              command: str = "", backend=None) -> RunSummary:
     """Run (or resume) a scene into the HDF5 file `out`.
 
     `backend` computes the batches (default :class:`LocalBackend`: in this process); whatever
@@ -902,25 +797,15 @@ def run_scene(
         done = store.done()
         n_before = int(done.sum())
         todo = np.flatnonzero(~done)
-        store.add_session(
-            {
-                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "device": dev,
-                "device_name": machine.device_name(dev),
-                "host": socket.gethostname(),
-                "done_at_start": n_before,
-                "pid": os.getpid(),
-                "command": command,
-                **state_info,
-                **backend.session_info(),
-            }
-        )
+        store.add_session({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": dev,
+                           "device_name": machine.device_name(dev), "host": socket.gethostname(),
+                           "done_at_start": n_before, "pid": os.getpid(), "command": command,
+                           **state_info, **backend.session_info()})
         B = _effective_batch(scene, batch_size)
         bar = None
         lock = threading.Lock()
         if progress and (todo.size or (ref is not None and not store.complete)):
             bar = _progress_bar(scene, n_before)
-
         def upd(x):
             with lock:
                 bar.update(x)
@@ -973,20 +858,9 @@ def run_scene(
         secs = time.perf_counter() - t0
         # kernel seconds from other processes (a Dask cluster) overlap: no split for those
         local = isinstance(backend, LocalBackend)
-        return RunSummary(
-            path=str(out),
-            n_members=scene.size,
-            n_done_before=n_before,
-            n_run=n_run,
-            complete=complete,
-            seconds=secs,
-            resumed=resumed,
-            device=dev,
-            verdict_counts=counts,
-            ramp=ramp,
-            refine=ref.lines() if ref is not None else None,
-            notes=list(store.notes),
-            split=split.as_dict(secs) if local and n_run else None,
-        )
+        return RunSummary(path=str(out), n_members=scene.size, n_done_before=n_before, n_run=n_run,
+                          complete=complete, seconds=secs, resumed=resumed, device=dev, verdict_counts=counts,
+                          ramp=ramp, refine=ref.lines() if ref is not None else None, notes=list(store.notes),
+                          split=split.as_dict(secs) if local and n_run else None)
     finally:
         store.close()

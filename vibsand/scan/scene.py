@@ -55,7 +55,6 @@ builds the scene objects from the validated tables and checks what ties tables t
 Errors are :class:`vibsand.errors.InputError` naming the dotted field
 (``parameters.grid.gamma[2]``), the value and what is allowed.
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -81,18 +80,8 @@ try:
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = [
-    "Scene",
-    "Record",
-    "Numerics",
-    "SceneTable",
-    "load_scene",
-    "parse_scene",
-    "scene_from_dict",
-    "builtin_names",
-    "builtin_path",
-    "resolve_source",
-]
+__all__ = ["Scene", "Record", "Numerics", "SceneTable", "load_scene", "parse_scene", "scene_from_dict", "builtin_names",
+           "builtin_path", "resolve_source"]
 
 SCENE_DIR = Path(__file__).resolve().parents[1] / "scenes"
 #: the scene's JSON Schema, for editors (vibsand.scan.schema.schema_text(); `vibsand run --schema` prints it)
@@ -171,14 +160,13 @@ def resolve_source(source: str | None) -> tuple[str, str, str]:
         bp = builtin_path(source)
         return bp.read_text(encoding="utf-8"), f"builtin:{source}", source
     if not p.exists():
-        raise InputError(
-            "scene", source, "no such file and no built-in scene of that name; built-in: " + ", ".join(builtin_names())
-        )
+        raise InputError("scene", source, "no such file and no built-in scene of that name; built-in: "
+                         + ", ".join(builtin_names()))
     if p.is_dir():
         raise InputError("scene", source, "is a directory, not a scene file")
     from vibsand.io.outpath import read_input
 
-    raw = read_input(p, "scene")  # a regular file of at most SCENE_MAX_BYTES: a FIFO, /dev/zero refused
+    raw = read_input(p, "scene")   # a regular file of at most SCENE_MAX_BYTES: a FIFO, /dev/zero refused
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -222,9 +210,8 @@ def parse_scene(text: str, *, name: str = "scene", origin: str = "<text>") -> Sc
     except RecursionError:
         raise InputError("scene", origin, f"nests tables or arrays too deeply (at most {MAX_DEPTH} levels)") from None
     if _depth(d) > MAX_DEPTH:
-        raise InputError(
-            "scene", origin, f"nests tables or arrays more than {MAX_DEPTH} levels deep (at most {MAX_DEPTH} are read)"
-        )
+        raise InputError("scene", origin, f"nests tables or arrays more than {MAX_DEPTH} levels deep (at most "
+                         f"{MAX_DEPTH} are read)")
     return scene_from_dict(d, text=text, name=name, origin=origin)
 
 
@@ -249,7 +236,7 @@ def _toml_value(v) -> str:
         v = float(v)
         return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
     if isinstance(v, str):
-        return json.dumps(v)  # ASCII with \\u escapes: a valid TOML basic string
+        return json.dumps(v)                       # ASCII with \\u escapes: a valid TOML basic string
     if isinstance(v, datetime.datetime):
         return v.isoformat()
     if isinstance(v, (list, tuple)):
@@ -273,7 +260,7 @@ def _fields(cls, table) -> dict:
 
 def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<dict>") -> Scene:
     """Validate a parsed scene table; return a :class:`Scene` or raise InputError."""
-    t = validate(SceneTable, d)  # every key, type and range (vibsand.scan.schema)
+    t = validate(SceneTable, d)          # every key, type and range (vibsand.scan.schema)
     name = t.name if t.given("name") else check_name("name", name)
     mdl = t.model
     model = {k: getattr(mdl, k) for k in ("geometry", "boundary", "cells", "effects", "drive", "ball_seed")}
@@ -295,17 +282,11 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
         if "gamma" in space.names:
             raise InputError("parameters.gamma", "(varying)", "a [ramp] scene sets Gamma itself; do not vary it")
         if "gamma" in base:
-            raise InputError(
-                "parameters.gamma", base["gamma"], "a [ramp] scene sets Gamma itself (from ramp.gamma_min)"
-            )
+            raise InputError("parameters.gamma", base["gamma"], "a [ramp] scene sets Gamma itself (from ramp.gamma_min)")
         base["gamma"] = ramp.gamma_min
         if t.given("periods") and t.periods != ramp.periods:
-            raise InputError(
-                "periods",
-                t.periods,
-                f"the ramp runs {ramp.n_levels} levels x {ramp.dwell} periods = "
-                f"{ramp.periods}; leave periods out or make it equal",
-            )
+            raise InputError("periods", t.periods, f"the ramp runs {ramp.n_levels} levels x {ramp.dwell} periods = "
+                             f"{ramp.periods}; leave periods out or make it equal")
         periods = ramp.periods
     else:
         if not t.given("periods"):
@@ -314,11 +295,7 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
 
     record = Record(**_fields(Record, t.record))
     if record.snapshots and record.snapshot_every > periods:
-        raise InputError(
-            "record.snapshot_every",
-            record.snapshot_every,
-            f"exceeds the run length ({periods} periods): no snapshot would be taken",
-        )
+        raise InputError("record.snapshot_every", record.snapshot_every, f"exceeds the run length ({periods} periods): no snapshot would be taken")
 
     # [verdict]
     verdict = Thresholds.from_table(t.verdict)
@@ -330,12 +307,8 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
 
     # the members, with every per-member cross check
     defaults = {
-        "cells": model["cells"],
-        "effects": model["effects"],
-        "geometry": model["geometry"],
-        "boundary": model["boundary"],
-        "drive": model["drive"],
-        "precision": numerics.precision,
+        "cells": model["cells"], "effects": model["effects"], "geometry": model["geometry"],
+        "boundary": model["boundary"], "drive": model["drive"], "precision": numerics.precision,
         "ic_kind": ini.kind,
     }
     members = build_members(base, space, seeds, defaults)
@@ -349,24 +322,9 @@ def scene_from_dict(d, *, text: str = "", name: str = "scene", origin: str = "<d
             raise InputError("refine", "(with [ramp])", "a ramp scene has no verdict map to refine; drop one of them")
         raw_grid = d.get("parameters", {}).get("grid", {})
         refine = RefineSpec.from_table(t.refine, space, raw_grid, "refine")
-    return Scene(
-        text=text,
-        name=name,
-        description=t.description,
-        origin=origin,
-        periods=periods,
-        model=model,
-        base=base,
-        space=space,
-        seeds=seeds,
-        record=record,
-        numerics=numerics,
-        verdict=verdict,
-        ramp=ramp,
-        members=members,
-        refine=refine,
-        state=state,
-    )
+    return Scene(text=text, name=name, description=t.description, origin=origin, periods=periods, model=model,
+                 base=base, space=space, seeds=seeds, record=record, numerics=numerics, verdict=verdict,
+                 ramp=ramp, members=members, refine=refine, state=state)
 
 
 def _scene_dir(origin: str):
@@ -384,20 +342,14 @@ def _initial_state(ini: InitialTable, members: Members, space: Space, origin: st
     if not uses:
         for k in STATE_KEYS:
             if ini.given(k):
-                raise InputError(
-                    f"initial.{k}",
-                    getattr(ini, k),
-                    'only with kind = "state" (an initial condition from a stored state)',
-                )
+                raise InputError(f"initial.{k}", getattr(ini, k), 'only with kind = "state" (an initial condition '
+                                 "from a stored state)")
         return None
     from vibsand.io.states import NEAREST, load_state, load_states
 
     if not ini.given("file"):
-        raise InputError(
-            "initial.file",
-            None,
-            'missing: kind = "state" needs a vibsand output or a built-in state name to start from',
-        )
+        raise InputError("initial.file", None, 'missing: kind = "state" needs a vibsand output or a built-in '
+                         "state name to start from")
     file = ini.file
     if ini.given("member") and ini.given("select"):
         raise InputError("initial.select", ini.select, "give either initial.member or initial.select, not both")
@@ -409,13 +361,9 @@ def _initial_state(ini: InitialTable, members: Members, space: Space, origin: st
     geo = members.structural["geometry"]
     for i in uses:
         if geo[i] != state.geometry:
-            raise InputError(
-                _where(members, space, "geometry", i),
-                geo[i],
-                f"member {i} starts from the "
-                f"{state.geometry} state {file} (member {state.member}): use geometry = "
-                f'"{state.geometry}"',
-            )
+            raise InputError(_where(members, space, "geometry", i), geo[i], f"member {i} starts from the "
+                             f"{state.geometry} state {file} (member {state.member}): use geometry = "
+                             f'"{state.geometry}"')
     return state
 
 
@@ -425,27 +373,15 @@ def _where(members: Members, space: Space, name: str, i: int) -> str:
         return f"parameters.grid.{name}"
     if name in dict(space.table):
         return f"parameters.table.{name}"
-    return {
-        "cells": "model.cells",
-        "effects": "model.effects",
-        "geometry": "model.geometry",
-        "boundary": "model.boundary",
-        "drive": "model.drive",
-        "precision": "numerics.precision",
-        "ic_kind": "initial.kind",
-    }[name]
+    return {"cells": "model.cells", "effects": "model.effects", "geometry": "model.geometry",
+            "boundary": "model.boundary", "drive": "model.drive", "precision": "numerics.precision",
+            "ic_kind": "initial.kind"}[name]
 
 
 def _param_field(space: Space, name: str) -> str:
     """The scene's dotted field that sets parameter `name`: a grid or table axis, a random range, or the base value."""
-    where = next(
-        (
-            f"parameters.{kind}.{name}"
-            for kind, axes in (("grid", space.grid), ("table", space.table))
-            if name in dict(axes)
-        ),
-        None,
-    )
+    where = next((f"parameters.{kind}.{name}" for kind, axes in (("grid", space.grid), ("table", space.table))
+                  if name in dict(axes)), None)
     return where or (f"parameters.random.{name}" if any(a.name == name for a in space.random) else f"parameters.{name}")
 
 
@@ -462,23 +398,14 @@ def _cross_check(members: Members, space: Space, ramp) -> None:
     for key, i in combos.items():
         s = dict(zip(STRUCTURAL, key))
         if s["geometry"] == "radial" and s["boundary"] == "periodic":
-            raise InputError(
-                _where(members, space, "boundary", i),
-                "periodic",
-                f"member {i} is radial: a radial layer has an axis and an outer wall, use \"wall\"",
-            )
+            raise InputError(_where(members, space, "boundary", i), "periodic",
+                             f"member {i} is radial: a radial layer has an axis and an outer wall, use \"wall\"")
         if s["drive"] == "delta" and "contact" in s["effects"]:
-            raise InputError(
-                _where(members, space, "effects", i),
-                "contact",
-                f"member {i} has drive = \"delta\", which has no contact phase; drop \"contact\" or use drive = \"ball\"",
-            )
+            raise InputError(_where(members, space, "effects", i), "contact",
+                             f"member {i} has drive = \"delta\", which has no contact phase; drop \"contact\" or use drive = \"ball\"")
         if ramp is not None and s["drive"] == "delta":
-            raise InputError(
-                _where(members, space, "drive", i),
-                "delta",
-                "a Gamma ramp needs drive = \"ball\" (the delta drive kicks with v0 and ignores Gamma)",
-            )
+            raise InputError(_where(members, space, "drive", i), "delta",
+                             "a Gamma ramp needs drive = \"ball\" (the delta drive kicks with v0 and ignores Gamma)")
     from vibsand.sim.metric import check_alpha
 
     planar = np.array([g != "radial" for g in geo])
@@ -488,12 +415,8 @@ def _cross_check(members: Members, space: Space, ramp) -> None:
     if (om < OMEGA_MIN).any():
         i = int(np.flatnonzero(om < OMEGA_MIN)[0])
         where = _param_field(space, "omega")
-        raise InputError(
-            where,
-            float(om[i]),
-            f"allowed range is [{OMEGA_MIN:g}, 100] in a scene (member {i}): "
-            "a smaller omega overflows the drive period 2 pi/omega",
-        )
+        raise InputError(where, float(om[i]), f"allowed range is [{OMEGA_MIN:g}, 100] in a scene (member {i}): "
+                         "a smaller omega overflows the drive period 2 pi/omega")
     # the whole parameter table through the solver's own validation
     from vibsand.sim.params import ParamTable
 

@@ -17,7 +17,6 @@ parameter given twice, the members of a space, a ramp's levels, a refinement's a
 by the code that builds the scene objects (:mod:`vibsand.scan.space`, :mod:`vibsand.scan.scene`,
 :mod:`vibsand.scan.ramp`, :mod:`vibsand.scan.refine`), still as InputErrors naming their field.
 """
-
 import json
 import math
 from dataclasses import dataclass, fields
@@ -54,34 +53,10 @@ from vibsand.vocabulary import (
 )
 
 __all__ = [
-    "STRUCTURAL",
-    "MAX_MEMBERS",
-    "MAX_AXIS",
-    "MAX_SEED",
-    "MAX_PERIODS",
-    "Record",
-    "Numerics",
-    "SeedSpec",
-    "SceneTable",
-    "ParametersTable",
-    "RampTable",
-    "RefineTable",
-    "VerdictTable",
-    "SeedsTable",
-    "validate",
-    "scene_json_schema",
-    "schema_text",
-    "Thresholds",
-    "LAST_MIN",
-    "check_keys",
-    "get_int",
-    "get_float",
-    "get_bool",
-    "get_choice",
-    "get_str",
-    "check_param",
-    "check_structural",
-    "check_name",
+    "STRUCTURAL", "MAX_MEMBERS", "MAX_AXIS", "MAX_SEED", "MAX_PERIODS", "Record", "Numerics", "SeedSpec",
+    "SceneTable", "ParametersTable", "RampTable", "RefineTable", "VerdictTable", "SeedsTable", "validate",
+    "scene_json_schema", "schema_text", "Thresholds", "LAST_MIN", "check_keys", "get_int", "get_float", "get_bool", "get_choice", "get_str",
+    "check_param", "check_structural", "check_name",
 ]
 
 MAX_MEMBERS = 2_000_000
@@ -135,13 +110,13 @@ class SeedSpec:
 class Thresholds:
     """Verdict thresholds (scene table ``[verdict]``); see vibsand.scan.verdict's module docstring."""
 
-    last: int = 50  # K: periods at the end of the run the verdict looks at (capped at the run length)
-    flat_amp: float = 0.1  # amp = max h - min h below this over the last K periods: flat
+    last: int = 50                 # K: periods at the end of the run the verdict looks at (capped at the run length)
+    flat_amp: float = 0.1          # amp = max h - min h below this over the last K periods: flat
     excite_threshold: float = 0.05  # |h - mean h| above this: the cell is excited (kernel-side)
-    extent_fraction: float = 0.5  # localized: excited extent below this fraction of the domain
-    period2_ratio: float = 0.2  # period-2: median d2 / median d1 below this
-    d1_min: float = 1e-3  # ... and median d1 above this (else the motion is static)
-    steady_tol: float = 0.1  # steady: |amp_k - amp_{k-2}| / mean amp below this
+    extent_fraction: float = 0.5   # localized: excited extent below this fraction of the domain
+    period2_ratio: float = 0.2     # period-2: median d2 / median d1 below this
+    d1_min: float = 1e-3           # ... and median d1 above this (else the motion is static)
+    steady_tol: float = 0.1        # steady: |amp_k - amp_{k-2}| / mean amp below this
     localized_amp: float | None = None  # localized needs amp_max >= this (None: 2 sqrt(2) excite_threshold)
 
     @property
@@ -277,13 +252,8 @@ def _effects_value(where: str, x) -> tuple:
     return tuple(n for n in EFFECT_NAMES if n in seen)  # canonical order
 
 
-_CHOICES = {
-    "geometry": GEOMETRIES,
-    "boundary": BOUNDARIES,
-    "drive": DRIVES,
-    "precision": PRECISIONS,
-    "ic_kind": SCENE_IC_KINDS,
-}
+_CHOICES = {"geometry": GEOMETRIES, "boundary": BOUNDARIES, "drive": DRIVES, "precision": PRECISIONS,
+            "ic_kind": SCENE_IC_KINDS}
 
 
 def check_structural(where: str, name: str, x):
@@ -299,19 +269,10 @@ def check_name(where: str, name: str) -> str:
     """A scene name: the default output is <name>.h5 in the working directory."""
     if not name or len(name) > 200:
         raise InputError(where, name, "must be a non-empty string of at most 200 characters")
-    if (
-        "/" in name
-        or "\\" in name
-        or name.startswith(".")
-        or name != name.strip()
-        or any(ord(c) < 32 or ord(c) == 127 for c in name)
-    ):
-        raise InputError(
-            where,
-            name,
-            "must be usable as a file name: no / or \\, no control characters, "
-            "no leading '.' and no leading or trailing spaces",
-        )
+    if ("/" in name or "\\" in name or name.startswith(".") or name != name.strip()
+            or any(ord(c) < 32 or ord(c) == 127 for c in name)):
+        raise InputError(where, name, "must be usable as a file name: no / or \\, no control characters, "
+                         "no leading '.' and no leading or trailing spaces")
     return name
 
 
@@ -337,10 +298,8 @@ def Int(lo: int | None = None, hi: int | None = None):
 
 def Float(lo=None, hi=None, *, lo_open=False, hi_open=False):
     """A schema type: a number within the bounds, with its JSON Schema."""
-    return _type(
-        lambda x: get_float(HERE, x, lo, hi, lo_open=lo_open, hi_open=hi_open),
-        _num_schema("number", lo, hi, lo_open, hi_open),
-    )
+    return _type(lambda x: get_float(HERE, x, lo, hi, lo_open=lo_open, hi_open=hi_open),
+                 _num_schema("number", lo, hi, lo_open, hi_open))
 
 
 def Choice(choices):
@@ -352,10 +311,8 @@ Bool = _type(lambda x: get_bool(HERE, x), {"type": "boolean"})
 Str = _type(lambda x: get_str(HERE, x), {"type": "string"})
 #: check_name's rules as a regular expression (no lookaround: editors' regex engines differ)
 NAME_PATTERN = r"^[^./\\\s\x00-\x1f\x7f]([^/\\\x00-\x1f\x7f]*[^/\\\s\x00-\x1f\x7f])?$"
-Name = _type(
-    lambda x: check_name(HERE, get_str(HERE, x)),
-    {"type": "string", "minLength": 1, "maxLength": 200, "pattern": NAME_PATTERN},
-)
+Name = _type(lambda x: check_name(HERE, get_str(HERE, x)),
+             {"type": "string", "minLength": 1, "maxLength": 200, "pattern": NAME_PATTERN})
 Device = _type(lambda x: check_device_spelling(HERE, get_str(HERE, x)), {"type": "string", "pattern": DEVICE_PATTERN})
 TimeOrder = _type(lambda x: _int_choice(HERE, x, TIME_ORDERS), {"enum": list(TIME_ORDERS)})
 
@@ -370,9 +327,8 @@ def Param(name: str):
     return _type(lambda x: check_param(HERE, name, x), _param_schema(name))
 
 
-_EFFECTS_SCHEMA = {
-    "anyOf": [{"enum": ["all", "none"]}, {"type": "array", "items": {"enum": list(EFFECT_NAMES)}, "uniqueItems": True}]
-}
+_EFFECTS_SCHEMA = {"anyOf": [{"enum": ["all", "none"]},
+                             {"type": "array", "items": {"enum": list(EFFECT_NAMES)}, "uniqueItems": True}]}
 
 
 def _structural_schema(name: str) -> dict:
@@ -441,18 +397,10 @@ def GridAxis(name: str):
     schema = _list_schema(name)
     if name not in STRUCTURAL:
         p = _param_schema(name)
-        rng = {
-            "type": "object",
-            "additionalProperties": False,
-            "required": ["start", "stop", "num"],
-            "description": "num values from start to stop, evenly spaced (in log x with log = true)",
-            "properties": {
-                "start": p,
-                "stop": p,
-                "num": _num_schema("integer", 1, MAX_AXIS),
-                "log": {"type": "boolean", "default": False},
-            },
-        }
+        rng = {"type": "object", "additionalProperties": False, "required": ["start", "stop", "num"],
+               "description": "num values from start to stop, evenly spaced (in log x with log = true)",
+               "properties": {"start": p, "stop": p, "num": _num_schema("integer", 1, MAX_AXIS),
+                              "log": {"type": "boolean", "default": False}}}
         schema = {"anyOf": [schema, rng], "description": p["description"]}
     return _type(lambda x: _grid_axis(HERE, name, x), schema)
 
@@ -465,7 +413,6 @@ def Column(name: str):
 @dataclass(frozen=True)
 class Range:
     """A random axis as written: [lo, hi] or {lo, hi, log}; lo_at, hi_at: where lo and hi were."""
-
     lo: float
     hi: float
     log: bool | None
@@ -497,18 +444,10 @@ def _range(where: str, name: str, spec) -> Range:
 def RandomRange(name: str):
     """A schema type: the range [lo, hi] (and log) a random axis of `name` is sampled in."""
     p = _param_schema(name)
-    schema = {
-        "anyOf": [
-            {"type": "array", "items": p, "minItems": 2, "maxItems": 2},
-            {
-                "type": "object",
-                "additionalProperties": False,
-                "required": ["lo", "hi"],
-                "properties": {"lo": p, "hi": p, "log": {"type": "boolean"}},
-            },
-        ],
-        "description": p["description"] + "; sampled between lo and hi",
-    }
+    schema = {"anyOf": [{"type": "array", "items": p, "minItems": 2, "maxItems": 2},
+                        {"type": "object", "additionalProperties": False, "required": ["lo", "hi"],
+                         "properties": {"lo": p, "hi": p, "log": {"type": "boolean"}}}],
+              "description": p["description"] + "; sampled between lo and hi"}
     return _type(lambda x: _range(HERE, name, x), schema)
 
 
@@ -566,13 +505,8 @@ def _axes(model: str, doc: str, typ, names) -> type:
     return create_model(model, __base__=_AxesTable, __doc__=doc, **fields)
 
 
-GridTable = _axes(
-    "GridTable",
-    "Axes of a Cartesian grid, each a list of values or {start, stop, num, log = false}; "
-    "the first axis in the file varies slowest.",
-    GridAxis,
-    (*SPECS, *STRUCTURAL),
-)
+GridTable = _axes("GridTable", "Axes of a Cartesian grid, each a list of values or {start, stop, num, log = false}; "
+              "the first axis in the file varies slowest.", GridAxis, (*SPECS, *STRUCTURAL))
 _Columns = _axes("ColumnsTable", "Explicit columns of equal length, one row per point.", Column, (*SPECS, *STRUCTURAL))
 
 
@@ -587,22 +521,17 @@ class ColumnsTable(_Columns):
             if n_rows is None:
                 n_rows = len(col)
             elif len(col) != n_rows:
-                raise InputError(
-                    f"{HERE}.{name}",
-                    f"<{len(col)} values>",
-                    f"every table column needs the same number of rows ({n_rows})",
-                )
+                raise InputError(f"{HERE}.{name}", f"<{len(col)} values>",
+                                 f"every table column needs the same number of rows ({n_rows})")
 
 
 RANDOM_METHODS = ("uniform", "loguniform", "lhs")
 _Random = create_model(
-    "Random",
-    __base__=_AxesTable,
+    "Random", __base__=_AxesTable,
     method=(Choice(RANDOM_METHODS), Field(description='the sampling method: "uniform", "loguniform" or "lhs"')),
     samples=(Int(1, MAX_MEMBERS), Field(description="the number of samples")),
     seed=(Int(0, 2**63 - 1), _dflt(0, "seed of numpy's PCG64 generator that draws the samples")),
-    **{n: (RandomRange(n), _opt(None)) for n in SPECS},
-)
+    **{n: (RandomRange(n), _opt(None)) for n in SPECS})
 
 
 class RandomTable(_Random):
@@ -614,9 +543,8 @@ class RandomTable(_Random):
     def _check_keys(cls, data) -> None:
         for k in data if isinstance(data, dict) else ():
             if k in STRUCTURAL:
-                raise InputError(
-                    f"{HERE}.{k}", k, "a structural setting cannot be sampled at random; use a grid or a table"
-                )
+                raise InputError(f"{HERE}.{k}", k, "a structural setting cannot be sampled at random; "
+                                 "use a grid or a table")
         super()._check_keys(data)
 
     @property
@@ -644,13 +572,11 @@ class RandomTable(_Random):
 
 
 _Parameters = create_model(
-    "Parameters",
-    __base__=Table,
+    "Parameters", __base__=Table,
     **{n: (Param(n), _dflt(SPECS[n].default)) for n in SPECS},
     grid=(GridTable, _opt("axes of a Cartesian grid (the first axis varies slowest)")),
     table=(ColumnsTable, _opt("explicit columns of equal length, one row per point")),
-    random=(RandomTable, _opt("random samples (uniform, loguniform or Latin hypercube)")),
-)
+    random=(RandomTable, _opt("random samples (uniform, loguniform or Latin hypercube)")))
 
 
 class ParametersTable(_Parameters):
@@ -670,15 +596,11 @@ class ParametersTable(_Parameters):
             t = getattr(self, part)
             for name in [] if t is None else (t.axes if part == "random" else t.keys):
                 if name in base:
-                    raise InputError(
-                        f"{HERE}.{part}",
-                        name,
-                        f"given both as a base value ({HERE}.{name}) and as a varying axis; give it once",
-                    )
+                    raise InputError(f"{HERE}.{part}", name, f"given both as a base value ({HERE}.{name}) and as "
+                                     "a varying axis; give it once")
                 if name in used:
-                    raise InputError(
-                        f"{HERE}.{part}", name, f"varies already in {HERE}.{used[name]}; give every axis once"
-                    )
+                    raise InputError(f"{HERE}.{part}", name, f"varies already in {HERE}.{used[name]}; give every "
+                                     "axis once")
                 used[name] = part
 
 
@@ -688,14 +610,10 @@ class ModelTable(Table):
     geometry: Structural("geometry") = _dflt("planar", "planar layer or axisymmetric disk", validate_default=True)
     boundary: Structural("boundary") = _opt("default: periodic for a planar layer, wall for a radial one")
     cells: Structural("cells") = _dflt(128, "cells per layer", validate_default=True)
-    effects: Structural("effects") = _dflt(
-        "all", '"all", "none" or a list of the optional effects', validate_default=True
-    )
-    drive: Structural("drive") = _dflt(
-        "ball",
-        '"ball": inelastic-ball attractor at each member\'s Gamma; "delta": a kick v0 once per period (no contact)',
-        validate_default=True,
-    )
+    effects: Structural("effects") = _dflt("all", '"all", "none" or a list of the optional effects',
+                                           validate_default=True)
+    drive: Structural("drive") = _dflt("ball", '"ball": inelastic-ball attractor at each member\'s Gamma; '
+                                       '"delta": a kick v0 once per period (no contact)', validate_default=True)
     ball_seed: Int(0, 2**31 - 1) = _dflt(0, "seed of the ball attractor search")
 
 
@@ -707,38 +625,23 @@ class NumericsTable(Table):
     device: Device = _dflt(Numerics.device, '"cpu", "cuda" or "cuda:N" (the command line may override)')
     periods_per_launch: Int(1, 100_000) = _dflt(Numerics.periods_per_launch, "drive periods per kernel launch")
     batch_size: Int(1, 100_000) = _dflt(Numerics.batch_size, "members per batch (results do not depend on it)")
-    threads: Int(0, 1024) = _dflt(
-        Numerics.threads, "ensembles advancing at once (0: one per CPU core on cpu, 1 on cuda)"
-    )
-    kernel: Choice(KERNELS) = _dflt(
-        Numerics.kernel,
-        "the kernel form (auto: chunked on CUDA where its "
-        "cells per lane fit, else tiled where its tiles fit, else loop)",
-    )
-    time_order: TimeOrder = _dflt(
-        Numerics.time_order, "the time scheme: " + ", ".join(f"{k} {t.name}" for k, t in TABLEAUS.items())
-    )
+    threads: Int(0, 1024) = _dflt(Numerics.threads, "ensembles advancing at once (0: one per CPU core on cpu, "
+                                  "1 on cuda)")
+    kernel: Choice(KERNELS) = _dflt(Numerics.kernel, "the kernel form (auto: chunked on CUDA where its "
+                                                   "cells per lane fit, else tiled where its tiles fit, else loop)")
+    time_order: TimeOrder = _dflt(Numerics.time_order, "the time scheme: " + ", ".join(
+        f"{k} {t.name}" for k, t in TABLEAUS.items()))
 
 
 _Initial = create_model(
-    "Initial",
-    __base__=Table,
-    kind=(
-        Structural("ic_kind"),
-        _dflt("flat", '"flat", "oscillon" or "state" (a stored state)', validate_default=True),
-    ),
+    "Initial", __base__=Table,
+    kind=(Structural("ic_kind"), _dflt("flat", '"flat", "oscillon" or "state" (a stored state)', validate_default=True)),
     file=(Str, _opt('kind = "state": a vibsand output (relative to the scene\'s folder) or a built-in state name')),
     member=(Int(0), _opt('kind = "state": the member whose final state starts every member')),
-    select=(
-        Choice(VERDICTS + ("nearest",)),
-        _opt(
-            'kind = "state": the first member with this verdict, or "nearest": '
-            "each member starts from the file's state nearest its own "
-            "parameters (a branch or fold file: its stable points)"
-        ),
-    ),
-    **{n: (Param(n), _dflt(SPECS[n].default)) for n in IC_PARAMS},
-)
+    select=(Choice(VERDICTS + ("nearest",)), _opt('kind = "state": the first member with this verdict, or "nearest": '
+                                                  "each member starts from the file's state nearest its own "
+                                                  "parameters (a branch or fold file: its stable points)")),
+    **{n: (Param(n), _dflt(SPECS[n].default)) for n in IC_PARAMS})
 
 
 class InitialTable(_Initial):
@@ -758,9 +661,8 @@ class SeedsTable(Table):
 class RecordTable(Table):
     """What is stored besides the once-per-period observables."""
 
-    strobe_phase: Float(0.0, 1.0, hi_open=True) = _dflt(
-        Record.strobe_phase, "phase of the samples, fraction of a period"
-    )
+    strobe_phase: Float(0.0, 1.0, hi_open=True) = _dflt(Record.strobe_phase, "phase of the samples, fraction "
+                                                        "of a period")
     snapshots: Bool = _dflt(Record.snapshots, "store full h, v snapshots")
     snapshot_every: Int(1, MAX_PERIODS) = _dflt(Record.snapshot_every, "... every this many periods")
     final_state: Bool = _dflt(Record.final_state, "store the final h, v")
@@ -828,19 +730,16 @@ _POSITIVE = _num_schema("number", 0.0, lo_open=True)
 class RefineTable(Table):
     """Adaptive refinement of a grid map around the boundaries between verdicts (vibsand.scan.refine)."""
 
-    parameters: _type(lambda x: _names(HERE, x), {"type": "array", "items": {"type": "string"}, "minItems": 1}) = _opt(
-        "the grid axes to refine (default: every numeric axis with >= 2 values)"
-    )
-    tolerance: _type(
-        lambda x: _tolerance(HERE, x), {"anyOf": [_POSITIVE, {"type": "object", "additionalProperties": _POSITIVE}]}
-    ) = Field(description="the boundary resolution, a number or {axis = number}")
+    parameters: _type(lambda x: _names(HERE, x), {"type": "array", "items": {"type": "string"}, "minItems": 1}) \
+        = _opt("the grid axes to refine (default: every numeric axis with >= 2 values)")
+    tolerance: _type(lambda x: _tolerance(HERE, x),
+                     {"anyOf": [_POSITIVE, {"type": "object", "additionalProperties": _POSITIVE}]}) \
+        = Field(description="the boundary resolution, a number or {axis = number}")
     rounds: Int(1, 4 * REFINE_MAX_LEVELS) = _dflt(REFINE_ROUNDS, "at most this many rounds after the first map")
-    region: _type(
-        lambda x: _region(HERE, x),
-        {"anyOf": [{"const": "any"}, {"type": "array", "items": {"enum": list(VERDICTS)}, "minItems": 1}]},
-    ) = _dflt(
-        "any", '"any" verdict change, or the verdicts of the region whose boundary is refined', validate_default=True
-    )
+    region: _type(lambda x: _region(HERE, x),
+                  {"anyOf": [{"const": "any"}, {"type": "array", "items": {"enum": list(VERDICTS)}, "minItems": 1}]}) \
+        = _dflt("any", '"any" verdict change, or the verdicts of the region whose boundary is refined',
+                validate_default=True)
     max_members: Int(1, MAX_MEMBERS) = _dflt(REFINE_MAX_MEMBERS, "the most members the refined scene may have")
 
 

@@ -28,7 +28,6 @@ The tables are declared in :mod:`vibsand.scan.schema` (every value checked again
 ``vibsand.sim.params.SPECS``, the dotted field named in the error: ``parameters.grid.gamma[2]``);
 this module turns a validated table into members.
 """
-
 from __future__ import annotations
 
 import math
@@ -40,19 +39,8 @@ from vibsand.errors import InputError
 from vibsand.scan.schema import MAX_MEMBERS, MAX_SEED, STRUCTURAL, ParametersTable, SeedSpec, SeedsTable, validate
 from vibsand.sim.params import SPECS
 
-__all__ = [
-    "STRUCTURAL",
-    "Space",
-    "Members",
-    "parse_space",
-    "space_from",
-    "parse_seeds",
-    "seeds_from",
-    "SeedSpec",
-    "MAX_MEMBERS",
-    "latin_hypercube",
-    "build_members",
-]
+__all__ = ["STRUCTURAL", "Space", "Members", "parse_space", "space_from", "parse_seeds", "seeds_from", "SeedSpec",
+           "MAX_MEMBERS", "latin_hypercube", "build_members"]
 
 
 # --------------------------------------------------------------------------- the space
@@ -68,12 +56,12 @@ class RandomAxis:
 class Space:
     """A validated parameter space (see the module docstring)."""
 
-    grid: tuple = ()  # ((name, values tuple), ...) in file order
-    table: tuple = ()  # ((name, values tuple), ...), all the same length
+    grid: tuple = ()          # ((name, values tuple), ...) in file order
+    table: tuple = ()         # ((name, values tuple), ...), all the same length
     method: str | None = None  # random: uniform | loguniform | lhs
     samples: int = 0
     seed: int = 0
-    random: tuple = ()  # (RandomAxis, ...)
+    random: tuple = ()        # (RandomAxis, ...)
 
     @property
     def names(self) -> list:
@@ -169,7 +157,8 @@ def space_from(t: ParametersTable, where: str = "parameters") -> tuple[dict, Spa
         r = t.random
         method, samples, seed = r.method, r.samples, r.seed
         axes = [RandomAxis(n, getattr(r, n).lo, getattr(r, n).hi, r.log(n)) for n in r.axes]
-    space = Space(grid=tuple(grid), table=tuple(table), method=method, samples=samples, seed=seed, random=tuple(axes))
+    space = Space(grid=tuple(grid), table=tuple(table), method=method, samples=samples, seed=seed,
+                  random=tuple(axes))
     if space.n_points > MAX_MEMBERS:
         raise InputError(where, f"{space.n_points} points", f"at most {MAX_MEMBERS} members per scene")
     return t.base, space

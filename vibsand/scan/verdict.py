@@ -39,7 +39,6 @@ the defaults) were classified "oscillon" or "several"; below localized_amp (defa
 2 sqrt(2) excite_threshold = 0.141) the extent cannot tell localized from extended, and the
 member is "extended".
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -48,20 +47,11 @@ from vibsand.kernels.observe import OBS
 from vibsand.scan.schema import LAST_MIN, Thresholds
 from vibsand.vocabulary import METRIC_NAMES, VERDICTS
 
-__all__ = [
-    "VERDICTS",
-    "LAST_MIN",
-    "INVALID",
-    "FLAT",
-    "OSCILLON",
-    "SEVERAL",
-    "EXTENDED",
-    "Thresholds",
-    "classify",
-    "METRIC_NAMES",
-]
+__all__ = ["VERDICTS", "LAST_MIN", "INVALID", "FLAT", "OSCILLON", "SEVERAL", "EXTENDED", "Thresholds", "classify",
+           "METRIC_NAMES"]
 
 INVALID, FLAT, OSCILLON, SEVERAL, EXTENDED = range(5)
+
 
 
 #: regions that one oscillon may count in its most compact phase (see the module docstring)
@@ -116,7 +106,8 @@ def classify(obs, status, domain, thr: Thresholds, *, hmin_all=None, radial=Fals
     steady = steadiness < thr.steady_tol
     osc_like = localized & period2 & steady
     code = np.full(m, EXTENDED, dtype=np.int8)
-    one = np.where(np.broadcast_to(np.asarray(radial, dtype=bool), (m,)), ONE_REGIONS["radial"], ONE_REGIONS["planar"])
+    one = np.where(np.broadcast_to(np.asarray(radial, dtype=bool), (m,)), ONE_REGIONS["radial"],
+                   ONE_REGIONS["planar"])
     code[osc_like & (n_regions > one)] = SEVERAL
     code[osc_like & (n_regions >= 1) & (n_regions <= one)] = OSCILLON
     code[flat] = FLAT

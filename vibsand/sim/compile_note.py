@@ -8,7 +8,6 @@ module is neither loaded nor in Warp's kernel cache, it reports what is being co
 where the cache is before the launch, and the time it took after it. Without a listener it
 does nothing, so library use and quiet runs stay quiet.
 """
-
 from __future__ import annotations
 
 import contextlib

@@ -7,7 +7,6 @@ EIATTR_FRAME_SIZE; `cubin_attributes`) give the registers per thread and the per
 frame. `occupancy` is the number of blocks resident on one multiprocessor under the sm_90
 limits `SM90`.
 """
-
 from __future__ import annotations
 
 import math
@@ -36,7 +35,7 @@ def elf_sections(blob: bytes):
     out = []
     for name, _typ, _flags, _addr, off, size, *_ in raw:
         end = blob.index(b"\0", names + name)
-        out.append((blob[names + name : end].decode(), off, size))
+        out.append((blob[names + name:end].decode(), off, size))
     return out
 
 
@@ -68,28 +67,16 @@ def occupancy(registers: int, shared_bytes: int, block_dim: int, lim=SM90) -> di
     """Blocks and warps resident on one multiprocessor, and which limit binds."""
     warps_per_block = math.ceil(block_dim / 32)
     regs_per_warp = math.ceil(max(registers, 1) * 32 / lim["reg_unit"]) * lim["reg_unit"]
-    by = dict(
-        registers=lim["regs"] // (regs_per_warp * warps_per_block),
-        shared=lim["smem"] // (shared_bytes + lim["smem_block_reserved"]),
-        warps=lim["warps"] // warps_per_block,
-        blocks=lim["blocks"],
-    )
+    by = dict(registers=lim["regs"] // (regs_per_warp * warps_per_block),
+              shared=lim["smem"] // (shared_bytes + lim["smem_block_reserved"]),
+              warps=lim["warps"] // warps_per_block, blocks=lim["blocks"])
     blocks = min(by.values())
-    return dict(blocks_per_sm=blocks, warps_per_sm=blocks * warps_per_block, limited_by=min(by, key=lambda k: by[k]))
+    return dict(blocks_per_sm=blocks, warps_per_sm=blocks * warps_per_block,
+                limited_by=min(by, key=lambda k: by[k]))
 
 
-def compile_variant(
-    *,
-    precision: str,
-    cells: int,
-    block_dim: int,
-    max_registers: int,
-    fast_math: bool,
-    time_order: int,
-    arch: int,
-    kernel: str,
-    keep_cubin: bool = False,
-) -> dict:
+def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers: int, fast_math: bool,
+                    time_order: int, arch: int, kernel: str, keep_cubin: bool = False) -> dict:
     """Compile one kernel variant for `arch` and read its resources; keep_cubin: add the CUBIN's path."""
     import warp as wp
 
@@ -103,41 +90,24 @@ def compile_variant(
     dtype = wp.float32 if precision == "float32" else wp.float64
     form = FORMS[kernel]
     # block_dim is the threads per block of the tiled form and the cells per lane K of the chunked one
-    spec = form.spec(
-        KernelSpec(
-            flags, dtype=dtype, n_cells=cells, time_order=time_order, fast_math=fast_math, max_registers=max_registers
-        ),
-        on_cuda=True,
-        cells_per_lane=block_dim,
-    )
+    spec = form.spec(KernelSpec(flags, dtype=dtype, n_cells=cells, time_order=time_order, fast_math=fast_math,
+                                max_registers=max_registers), on_cuda=True, cells_per_lane=block_dim)
     k = form.build(spec)
     lanes = form.lanes(spec, on_cuda=True, block_dim=block_dim) if form.blocks else 128
     if form.blocks:
         k.module.options["block_dim"] = lanes
     t0 = time.perf_counter()
-    paths = wp.compile_aot_module(
-        k.module, arch=arch, module_dir=tempfile.mkdtemp(prefix="vibsand-cubin-"), use_ptx=False
-    )
+    paths = wp.compile_aot_module(k.module, arch=arch, module_dir=tempfile.mkdtemp(prefix="vibsand-cubin-"),
+                                  use_ptx=False)
     compile_s = time.perf_counter() - t0
     cubin = [p for p in paths if Path(p).suffix == ".cubin"] or list(paths)
     attrs = cubin_attributes(Path(cubin[0]).read_bytes())
     tiles = int(k.adj.get_total_required_shared()) if form.blocks else 0
     shared = tiles + attrs["static_shared_bytes"]
-    rec = dict(
-        kernel=kernel,
-        precision=precision,
-        cells=cells,
-        block_dim=lanes,
-        max_registers=max_registers,
-        fast_math=fast_math,
-        time_order=time_order,
-        arch=arch,
-        registers=attrs["registers"],
-        frame_bytes=attrs["frame_bytes"],
-        tile_shared_bytes=tiles,
-        shared_bytes=shared,
-        compile_s=round(compile_s, 2),
-    )
+    rec = dict(kernel=kernel, precision=precision, cells=cells, block_dim=lanes,
+               max_registers=max_registers, fast_math=fast_math, time_order=time_order, arch=arch,
+               registers=attrs["registers"], frame_bytes=attrs["frame_bytes"], tile_shared_bytes=tiles,
+               shared_bytes=shared, compile_s=round(compile_s, 2))
     if spec.cells_per_lane:
         rec["cells_per_lane"] = spec.cells_per_lane
     if keep_cubin:

@@ -10,7 +10,6 @@ options of the spec. ``choose_form`` is the one place that turns ``numerics.kern
 name) into a form for a device and grid; ``check_form`` the one place that refuses a form a device
 cannot run. No other module compares against a form's name.
 """
-
 from __future__ import annotations
 
 import contextlib
@@ -25,16 +24,8 @@ from vibsand.kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch
 from vibsand.sim.warp_setup import warp as _wp
 from vibsand.vocabulary import KERNEL_CHOICES, KERNEL_FORMS, is_cuda
 
-__all__ = [
-    "KernelForm",
-    "FORMS",
-    "AUTO",
-    "form",
-    "check_form",
-    "choose_form",
-    "default_cells_per_lane",
-    "default_block_dim",
-]
+__all__ = ["KernelForm", "FORMS", "AUTO", "form", "check_form", "choose_form", "default_cells_per_lane",
+           "default_block_dim"]
 
 #: numerics.kernel's automatic choice
 AUTO = "auto"
@@ -120,32 +111,12 @@ class KernelForm:
 
 #: every kernel form, by name
 FORMS = {
-    "loop": KernelForm(
-        "loop",
-        build=lambda spec: build_kernels(spec)[0],
-        blocks=False,
-        scratch=True,
-        cpu_blocks=False,
-        cpu_copies=False,
-    ),
-    "tiled": KernelForm(
-        "tiled",
-        build=build_tiled_kernel,
-        blocks=True,
-        scratch=False,
-        cpu_blocks=False,
-        cpu_copies=True,
-        shape_option="block_dim",
-    ),
-    "chunked": KernelForm(
-        "chunked",
-        build=build_chunked_kernel,
-        blocks=True,
-        scratch=False,
-        cpu_blocks=True,
-        cpu_copies=False,
-        shape_option="cells_per_lane",
-    ),
+    "loop": KernelForm("loop", build=lambda spec: build_kernels(spec)[0], blocks=False, scratch=True,
+                       cpu_blocks=False, cpu_copies=False),
+    "tiled": KernelForm("tiled", build=build_tiled_kernel, blocks=True, scratch=False, cpu_blocks=False,
+                        cpu_copies=True, shape_option="block_dim"),
+    "chunked": KernelForm("chunked", build=build_chunked_kernel, blocks=True, scratch=False, cpu_blocks=True,
+                          cpu_copies=False, shape_option="cells_per_lane"),
 }
 assert tuple(FORMS) == KERNEL_FORMS
 
@@ -162,11 +133,8 @@ def check_form(kernel: str, device: str) -> str:
     ensemble again when it builds."""
     check_choice("numerics.kernel", kernel, KERNEL_CHOICES)
     if kernel != AUTO and FORMS[kernel].cpu_blocks and not is_cuda(device) and not _wp().config.enable_cpu_blocks:
-        raise InputError(
-            "numerics.kernel",
-            kernel,
-            "runs on CUDA; on the CPU only with Warp's config.enable_cpu_blocks (tests), use 'tiled' or 'auto'",
-        )
+        raise InputError("numerics.kernel", kernel, "runs on CUDA; on the CPU only with Warp's "
+                         "config.enable_cpu_blocks (tests), use 'tiled' or 'auto'")
     return kernel
 
 
@@ -187,12 +155,8 @@ def choose_form(kernel: str, device: str, n_cells: int, itemsize: int, precision
         return FORMS["tiled"] if need <= room else FORMS["loop"]
     chosen = FORMS[kernel]
     if chosen.blocks and not chosen.cpu_blocks and need > room:
-        raise InputError(
-            "numerics.kernel",
-            kernel,
-            f"the tiled kernel needs {need} bytes of tile memory per member "
-            f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells",
-        )
+        raise InputError("numerics.kernel", kernel, f"the tiled kernel needs {need} bytes of tile memory per member "
+                         f"at grid.cells = {n_cells} in {precision}, {device} has {room}: use 'loop' or fewer cells")
     return chosen
 
 

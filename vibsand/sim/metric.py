@@ -11,7 +11,6 @@ alpha in [0, 1] (``vibsand.sim.params.SPECS["alpha"]``); alpha = 0 is a planar l
 a mirror wall at r = 0. The disk's own formulas are used at alpha = 1 exactly, as the kernels
 built without ``alpha_metric`` do; the general ones are those of the ``alpha_metric`` kernels.
 """
-
 from __future__ import annotations
 
 import numpy as np

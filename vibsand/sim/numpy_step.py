@@ -9,7 +9,6 @@ the positivity-limited forward-Euler stage ``euler``. The NumPy reference of the
 scheme (``vibsand.sim.reference``) and the benchmark peers (``vibsand.sim.peers``) both step with it,
 so both integrate with the same scheme for every ``time_order`` of ``vibsand.sim.tableau``.
 """
-
 from __future__ import annotations
 
 from vibsand.sim.tableau import Tableau

@@ -8,7 +8,6 @@ first. :class:`LayerParams` is the same for one layer. Both are frozen and valid
 built: every bad value raises :class:`vibsand.errors.InputError` naming the field, the value
 and the allowed range.
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -19,18 +18,8 @@ import numpy as np
 
 from vibsand.errors import InputError
 
-__all__ = [
-    "ParamSpec",
-    "SPECS",
-    "IC_PARAMS",
-    "PARAM_COLUMNS",
-    "SYMBOLS",
-    "ParamTable",
-    "LayerParams",
-    "PAPER_OSCILLON",
-    "RADIAL_OSCILLON",
-    "markdown_table",
-]
+__all__ = ["ParamSpec", "SPECS", "IC_PARAMS", "PARAM_COLUMNS", "SYMBOLS", "ParamTable", "LayerParams", "PAPER_OSCILLON", "RADIAL_OSCILLON",
+           "markdown_table"]
 
 
 @dataclass(frozen=True)
@@ -101,17 +90,8 @@ SPECS: dict[str, ParamSpec] = {
         ParamSpec("v_f", 0.4, 0.0, _INF, True, False, "sqrt(g h0)", "fluidization velocity scale v_f"),
         ParamSpec("p1", 1.0, 0.0, 4.0, False, False, "1", "exponent of D1 = D1_0 h^p1"),
         ParamSpec("p2", 1.0, 0.0, 4.0, False, False, "1", "exponent of D2 = D2_0 h^p2"),
-        ParamSpec(
-            "alpha",
-            1.0,
-            0.0,
-            1.0,
-            False,
-            False,
-            "1",
-            "metric exponent of a radial layer: face areas r^alpha "
-            "(1 a disk, 0 a planar layer with a mirror wall at r = 0)",
-        ),
+        ParamSpec("alpha", 1.0, 0.0, 1.0, False, False, "1", "metric exponent of a radial layer: face areas r^alpha "
+                  "(1 a disk, 0 a planar layer with a mirror wall at r = 0)"),
         ParamSpec("length", 40.0, 0.0, 1.0e6, True, False, "h0", "domain length L (planar) or radius R (radial)"),
         ParamSpec("v0", 0.0, 0.0, 1.0e3, False, False, "sqrt(g h0)", "kick strength for drive = 'delta'"),
         ParamSpec("ic_amp", 0.0, 0.0, 1.0e3, False, False, "sqrt(g h0)", "peak inward velocity of the localized IC"),
@@ -128,29 +108,13 @@ IC_PARAMS = ("ic_amp", "ic_width", "ic_depth", "ic_center", "noise")
 #: the columns of the kernels' per-member parameter table par[M, NPAR] (vibsand.kernels.step):
 #: every parameter in SPECS order, with the IC kind's integer code (vocabulary.IC_KINDS) in
 #: front of the IC parameters
-PARAM_COLUMNS = (*tuple(SPECS)[: len(SPECS) - len(IC_PARAMS)], "ic_kind", *IC_PARAMS)
+PARAM_COLUMNS = (*tuple(SPECS)[:len(SPECS) - len(IC_PARAMS)], "ic_kind", *IC_PARAMS)
 
 #: the symbol of each parameter in docs/model.md's equations
 SYMBOLS = {
-    "gamma": "Gamma",
-    "omega": "omega",
-    "D1": "D1_0",
-    "D2": "D2_0",
-    "B0": "B0",
-    "B1": "B1",
-    "kappa": "kappa",
-    "eta": "eta",
-    "v_f": "v_f",
-    "p1": "p1",
-    "p2": "p2",
-    "alpha": "alpha",
-    "length": "L (R)",
-    "v0": "v0",
-    "ic_amp": "a",
-    "ic_width": "w",
-    "ic_depth": "d",
-    "ic_center": "x_c / L",
-    "noise": "epsilon",
+    "gamma": "Gamma", "omega": "omega", "D1": "D1_0", "D2": "D2_0", "B0": "B0", "B1": "B1", "kappa": "kappa",
+    "eta": "eta", "v_f": "v_f", "p1": "p1", "p2": "p2", "alpha": "alpha", "length": "L (R)", "v0": "v0", "ic_amp": "a",
+    "ic_width": "w", "ic_depth": "d", "ic_center": "x_c / L", "noise": "epsilon",
 }
 
 
@@ -164,25 +128,13 @@ def markdown_table() -> str:
 
 
 #: The paper's Fig. 5 oscillon (docs/model.md, "The paper's oscillon").
-PAPER_OSCILLON = dict(
-    gamma=2.5, omega=1.6, D1=0.376, D2=0.08, B0=0.1, B1=19.0, kappa=0.2, eta=6.0, v_f=0.4, p1=1.0, p2=1.0
-)
+PAPER_OSCILLON = dict(gamma=2.5, omega=1.6, D1=0.376, D2=0.08, B0=0.1, B1=19.0, kappa=0.2, eta=6.0, v_f=0.4, p1=1.0, p2=1.0)
 
 #: The radial oscillon of docs/radial-oscillon.md: member 368 (noise seed 368) of the ensemble
 #: search, weaker hysteresis than PAPER_OSCILLON, in a disk of radius 20 h0, grown from the
 #: ``oscillon`` initial condition with its ic_* values.
-RADIAL_OSCILLON = dict(
-    PAPER_OSCILLON,
-    gamma=3.115026,
-    B1=13.668741,
-    eta=3.186249,
-    kappa=0.180653,
-    ic_amp=2.173701,
-    ic_width=1.827341,
-    ic_depth=0.247601,
-    length=20.0,
-    noise=0.01,
-)
+RADIAL_OSCILLON = dict(PAPER_OSCILLON, gamma=3.115026, B1=13.668741, eta=3.186249, kappa=0.180653, ic_amp=2.173701,
+                       ic_width=1.827341, ic_depth=0.247601, length=20.0, noise=0.01)
 
 
 @dataclass(frozen=True)
@@ -195,11 +147,8 @@ class ParamTable:
         cols = dict(self.columns)
         unknown = sorted(set(cols) - set(SPECS))
         if unknown:
-            raise InputError(
-                "parameters." + unknown[0],
-                cols[unknown[0]] if np.ndim(cols[unknown[0]]) == 0 else "...",
-                "unknown parameter; known: " + ", ".join(SPECS),
-            )
+            raise InputError("parameters." + unknown[0], cols[unknown[0]] if np.ndim(cols[unknown[0]]) == 0 else "...",
+                             "unknown parameter; known: " + ", ".join(SPECS))
         sizes = {np.size(v) for v in cols.values() if np.ndim(v) > 0}
         if len(sizes) > 1:
             raise InputError("parameters", sorted(sizes), "all parameter columns must have the same length")
@@ -209,11 +158,7 @@ class ParamTable:
         out = {}
         for name, spec in SPECS.items():
             val = cols.get(name, spec.default)
-            a = (
-                np.broadcast_to(np.asarray(val, dtype=np.float64), (m,)).copy()
-                if np.ndim(val) == 0
-                else np.asarray(val, dtype=np.float64).ravel()
-            )
+            a = np.broadcast_to(np.asarray(val, dtype=np.float64), (m,)).copy() if np.ndim(val) == 0 else np.asarray(val, dtype=np.float64).ravel()
             out[name] = spec.check(a)
             out[name].setflags(write=False)
         object.__setattr__(self, "columns", out)

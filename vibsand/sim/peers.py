@@ -8,7 +8,6 @@ member, all oscillon effects with the contact acceleration held at a constant ga
 the step. The per-step stability estimate and
 the event logic of the production kernel are left out (they only favour the peers).
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -77,14 +76,8 @@ def make_step(kind: str, *, oscillon: bool = True, time_order: int = 2):
         return hn, v + dt * rv
 
     def step(h, v, p, gam, dt, dx):
-        return ssp_step(
-            tab,
-            (h, v),
-            0.0,
-            dt,
-            lambda u, ts: rhs(u[0], u[1], p, gam, dx),
-            lambda u, r, dt: euler(u[0], u[1], r[0], r[1], dt, dx),
-        )
+        return ssp_step(tab, (h, v), 0.0, dt, lambda u, ts: rhs(u[0], u[1], p, gam, dx),
+                        lambda u, r, dt: euler(u[0], u[1], r[0], r[1], dt, dx))
 
     return step
 

@@ -18,7 +18,6 @@ observables and snapshots need no recorder of their own), :class:`StateRecorder`
 at chosen periods), :class:`ProgressRecorder` (a callback of the periods done: ``run``'s
 ``progress``).
 """
-
 from __future__ import annotations
 
 from dataclasses import replace
@@ -51,11 +50,8 @@ def check_recorders(recorders) -> list:
     out = list(recorders)
     for r in out:
         if not callable(getattr(r, "record", None)):
-            raise InputError(
-                "recorders",
-                type(r).__name__,
-                "each recorder needs a method record(ensemble, window, done) (vibsand.sim.recorders)",
-            )
+            raise InputError("recorders", type(r).__name__, "each recorder needs a method record(ensemble, window, "
+                             "done) (vibsand.sim.recorders)")
     return out
 
 
@@ -82,16 +78,10 @@ class WindowRecorder(Recorder):
         ws = self.windows
         if not ws:
             raise ValueError("no window recorded yet")
-        return replace(
-            ws[-1],
-            periods=np.concatenate([w.periods for w in ws]),
-            obs=_cat([w.obs for w in ws]),
-            snap_periods=np.concatenate([w.snap_periods for w in ws]),
-            snap_h=_cat([w.snap_h for w in ws]),
-            snap_v=_cat([w.snap_v for w in ws]),
-            status=ws[-1].status,
-            steps=np.sum([w.steps for w in ws], axis=0),
-        )
+        return replace(ws[-1], periods=np.concatenate([w.periods for w in ws]), obs=_cat([w.obs for w in ws]),
+                       snap_periods=np.concatenate([w.snap_periods for w in ws]), snap_h=_cat([w.snap_h for w in ws]),
+                       snap_v=_cat([w.snap_v for w in ws]), status=ws[-1].status,
+                       steps=np.sum([w.steps for w in ws], axis=0))
 
 
 class StateRecorder(Recorder):

@@ -7,7 +7,6 @@ by term: staggered finite volumes, positivity-limited fluxes, the SSP Runge-Kutt
 ``vibsand.sim.numpy_step``) with per-member adaptive dt chosen from the first stage's stability
 rate, exact kicks at the event instants and the in-kernel observables.
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -27,15 +26,8 @@ __all__ = ["ReferenceLayer", "run_reference"]
 class ReferenceLayer:
     """One layer with the kernel's discrete scheme, in NumPy float64."""
 
-    def __init__(
-        self,
-        params: dict,
-        effects: Effects,
-        n: int,
-        safety: float = DEFAULT_SAFETY,
-        excite_threshold: float = 0.05,
-        time_order: int = 2,
-    ):
+    def __init__(self, params: dict, effects: Effects, n: int, safety: float = DEFAULT_SAFETY, excite_threshold: float = 0.05,
+                 time_order: int = 2):
         self.tableau = tableau(time_order)
         self.time_order = self.tableau.order
         self.p = {k: float(v) for k, v in params.items()}
@@ -51,9 +43,9 @@ class ReferenceLayer:
         self.active = np.ones(n, bool) if self.periodic else j < n - 1
         alpha = self.p.get("alpha", 1.0)
         self.alpha = alpha
-        self.area = metric.face_areas(n, self.dx, radial=self.radial, alpha=alpha)  # a_j
-        self.area_left = np.roll(self.area, 1)  # a_{j-1}; face -1 (axis or wall) carries v = 0
-        self.vol = metric.cell_volumes(n, self.dx, radial=self.radial, alpha=alpha)  # W_i
+        self.area = metric.face_areas(n, self.dx, radial=self.radial, alpha=alpha)     # a_j
+        self.area_left = np.roll(self.area, 1)     # a_{j-1}; face -1 (axis or wall) carries v = 0
+        self.vol = metric.cell_volumes(n, self.dx, radial=self.radial, alpha=alpha)    # W_i
         self.geo = metric.stability_factor(radial=self.radial, alpha=alpha)
 
     # -- pieces ---------------------------------------------------------------------------
@@ -70,7 +62,7 @@ class ReferenceLayer:
             d2 = p["D2"] * h if p["p2"] == 1.0 else p["D2"] * np.maximum(h, 0.0) ** p["p2"]
         if fx.fluidization:
             vc = 0.5 * (v + self._left(v))
-            d2 = d2 * (1.0 + p["eta"] * np.exp(-((vc / p["v_f"]) ** 2)))
+            d2 = d2 * (1.0 + p["eta"] * np.exp(-(vc / p["v_f"]) ** 2))
         return d2
 
     def rhs(self, h, v, gam):
@@ -90,7 +82,7 @@ class ReferenceLayer:
         viscosity = (sigma[jr] - sigma) / dx
         b = np.full(self.n, p["B0"])
         if fx.repose:
-            b = p["B0"] * (1.0 + p["B1"] * np.exp(-((hx / p["kappa"]) ** 2)))
+            b = p["B0"] * (1.0 + p["B1"] * np.exp(-(hx / p["kappa"]) ** 2))
         total = viscosity - b * v
         if fx.contact:
             slope = hx / np.sqrt(1.0 + hx * hx) if fx.saturation else hx
@@ -98,9 +90,9 @@ class ReferenceLayer:
         nu = np.zeros(self.n)
         if fx.advection:
             vr = v[jr] if self.periodic else np.append(v[1:], 0.0)
-            nu = np.maximum(0.5 * np.abs(v) * dx - np.minimum(d2, d2[jr]), 0.0)  # hybrid differencing
+            nu = np.maximum(0.5 * np.abs(v) * dx - np.minimum(d2, d2[jr]), 0.0)   # hybrid differencing
             total = total + (-v * (vr - vl) * 0.5 + nu * (vr - 2.0 * v + vl) / dx) / dx
-        for name in fx.terms:  # registered velocity terms (vibsand.sim.terms)
+        for name in fx.terms:           # registered velocity terms (vibsand.sim.terms)
             total = total + velocity_term(name).numpy(v, hx, hf, gam, p)
         wave = np.abs(v)
         if fx.contact:
@@ -183,72 +175,40 @@ class ReferenceLayer:
         if wgt.sum() > 0:
             if self.periodic:
                 length = self.dx * self.n
-                ang = np.arctan2(
-                    np.sum(wgt * np.sin(2 * np.pi * x / length)), np.sum(wgt * np.cos(2 * np.pi * x / length))
-                )
+                ang = np.arctan2(np.sum(wgt * np.sin(2 * np.pi * x / length)), np.sum(wgt * np.cos(2 * np.pi * x / length)))
                 center = (ang % (2 * np.pi)) * length / (2 * np.pi)
             else:
                 center = float(np.sum(wgt * x) / wgt.sum())
         ext = metric.extent_radius(float(np.sum(w[on])), radial=self.radial, alpha=self.alpha)
-        return np.array(
-            [
-                t,
-                h.max() - h.min(),
-                mass,
-                h.min(),
-                h.max(),
-                np.sqrt(np.sum(w * (h - hp1) ** 2) / vol),
-                np.sqrt(np.sum(w * (h - hp2) ** 2) / vol),
-                ext,
-                center,
-                regions,
-                np.abs(v).max(),
-            ]
-        )
+        return np.array([t, h.max() - h.min(), mass, h.min(), h.max(),
+                         np.sqrt(np.sum(w * (h - hp1) ** 2) / vol), np.sqrt(np.sum(w * (h - hp2) ** 2) / vol),
+                         ext, center, regions, np.abs(v).max()])
 
 
-def run_reference(
-    params: ParamTable,
-    *,
-    effects: Effects,
-    n_cells: int,
-    initial,
-    periods: int,
-    drive: str = "ball",
-    safety: float = DEFAULT_SAFETY,
-    strobe_phase: float = 0.0,
-    excite_threshold: float = 0.05,
-    periods_per_window: int | None = None,
-    time_order: int = 2,
-):
+def run_reference(params: ParamTable, *, effects: Effects, n_cells: int, initial, periods: int,
+                  drive: str = "ball", safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0,
+                  excite_threshold: float = 0.05, periods_per_window: int | None = None, time_order: int = 2):
     """Run every member with the NumPy reference from `initial` = (h, v), each (M, N).
 
     Returns (obs (M, periods, NOBS), h (M, N), v (M, N), steps (M,)).
     """
     m = params.size
-    sched: Schedule = (
-        delta_schedule(params["v0"], params["omega"])
-        if drive == "delta"
-        else ball_schedule(params["gamma"], params["omega"])
-    )
+    sched: Schedule = delta_schedule(params["v0"], params["omega"]) if drive == "delta" else ball_schedule(params["gamma"], params["omega"])
     h_all, v_all = (np.array(a, dtype=np.float64) for a in initial)
     obs = np.full((m, periods, 11), np.nan)
     steps = np.zeros(m, dtype=np.int64)
-    windows = [
-        (p, min(p + (periods_per_window or periods), periods)) for p in range(0, periods, periods_per_window or periods)
-    ]
+    windows = [(p, min(p + (periods_per_window or periods), periods)) for p in range(0, periods, periods_per_window or periods)]
     contact0 = ~sched.in_flight(np.full(m, 2 * np.pi * strobe_phase))
     for k in range(m):
-        lay = ReferenceLayer(
-            {name: params[name][k] for name in params.columns}, effects, n_cells, safety, excite_threshold, time_order
-        )
+        lay = ReferenceLayer({name: params[name][k] for name in params.columns}, effects, n_cells, safety,
+                             excite_threshold, time_order)
         h, v = h_all[k].copy(), v_all[k].copy()
         if not lay.periodic:
             v[-1] = 0.0
         hp1, hp2 = h.copy(), h.copy()
         t = strobe_phase * 2 * np.pi / lay.p["omega"]
         in_contact = bool(contact0[k])
-        dt_floor = DT_FLOOR_FRACTION * 2 * np.pi / lay.p["omega"]  # the member's own, as in the kernels
+        dt_floor = DT_FLOOR_FRACTION * 2 * np.pi / lay.p["omega"]     # the member's own, as in the kernels
         for p0, p1 in windows:
             ev = window_events(sched, p0, p1, strobe_phase=strobe_phase, takeoffs=effects.contact)
             for e in range(ev.count[k]):

@@ -12,7 +12,6 @@ State arrays carry the ensemble axis first: h and v are (M, N) (h at cell centre
 faces; see ``vibsand.kernels.geometry``), observations are (M, K, NOBS). The scheme and its
 order are described in ``vibsand.kernels.step``.
 """
-
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -70,11 +69,8 @@ class Effects:
         object.__setattr__(self, "terms", tuple(self.terms))
         for name in self.terms:
             if name not in registered_terms():
-                raise InputError(
-                    "effects.terms",
-                    name,
-                    "not a registered velocity term; registered: " + (", ".join(registered_terms()) or "none"),
-                )
+                raise InputError("effects.terms", name, "not a registered velocity term; registered: "
+                                 + (", ".join(registered_terms()) or "none"))
 
     @classmethod
     def from_names(cls, names, *, geometry="planar", boundary="periodic") -> Effects:
@@ -100,25 +96,21 @@ class Effects:
         periodic and the registered terms."""
         from vibsand.kernels.spec import Flags
 
-        return Flags(
-            **{n: getattr(self, n) for n in EFFECT_NAMES},
-            radial=self.geometry == "radial",
-            periodic=self.boundary == "periodic",
-            terms=self.terms,
-        )
+        return Flags(**{n: getattr(self, n) for n in EFFECT_NAMES}, radial=self.geometry == "radial",
+                     periodic=self.boundary == "periodic", terms=self.terms)
 
 
 @dataclass
 class Window:
     """Result of one launch window of K periods (arrays with the ensemble axis first)."""
 
-    periods: np.ndarray  # (K,) period index k; sample k taken at t = (k + 1 + phi_s) T
-    obs: np.ndarray  # (M, K, NOBS) float64, columns vibsand.kernels.observe.OBS_NAMES
+    periods: np.ndarray     # (K,) period index k; sample k taken at t = (k + 1 + phi_s) T
+    obs: np.ndarray         # (M, K, NOBS) float64, columns vibsand.kernels.observe.OBS_NAMES
     snap_periods: np.ndarray  # (S,) period indices of the snapshots
-    snap_h: np.ndarray  # (M, S, N)
-    snap_v: np.ndarray  # (M, S, N)
-    status: np.ndarray  # (M,) int, 0 ok (see STATUS_NAMES)
-    steps: np.ndarray  # (M,) time steps taken in this window
+    snap_h: np.ndarray      # (M, S, N)
+    snap_v: np.ndarray      # (M, S, N)
+    status: np.ndarray      # (M,) int, 0 ok (see STATUS_NAMES)
+    steps: np.ndarray       # (M,) time steps taken in this window
 
 
 def has_unit_exponents(params) -> np.ndarray:
@@ -212,30 +204,12 @@ class Ensemble:
                 K >= 2 divides N, and the block has N / K <= 1024 lanes
     """
 
-    def __init__(
-        self,
-        params: ParamTable,
-        *,
-        effects: Effects,
-        n_cells: int,
-        seeds=None,
-        drive: str = "ball",
-        precision: str = "float32",
-        device: str = "cpu",
-        safety: float = DEFAULT_SAFETY,
-        strobe_phase: float = 0.0,
-        excite_threshold: float = 0.05,
-        ic: str = "flat",
-        initial=None,
-        ball_seed: int = 0,
-        kernel: str = "auto",
-        block_dim: int = 0,
-        time_order: int = 2,
-        fast_math: bool = False,
-        max_registers: int = 0,
-        vector_math: bool = True,
-        cells_per_lane: int = 0,
-    ):
+    def __init__(self, params: ParamTable, *, effects: Effects, n_cells: int, seeds=None,
+                 drive: str = "ball", precision: str = "float32", device: str = "cpu",
+                 safety: float = DEFAULT_SAFETY, strobe_phase: float = 0.0, excite_threshold: float = 0.05,
+                 ic: str = "flat", initial=None, ball_seed: int = 0, kernel: str = "auto",
+                 block_dim: int = 0, time_order: int = 2, fast_math: bool = False, max_registers: int = 0,
+                 vector_math: bool = True, cells_per_lane: int = 0):
         if not isinstance(params, ParamTable):
             raise TypeError("params must be a ParamTable")
         n_cells = int(check_range("grid.cells", n_cells, 8, 1 << 20))
@@ -247,48 +221,28 @@ class Ensemble:
         check_choice("initial.kind", ic, tuple(IC_KINDS))
         check_choice("numerics.time_order", time_order, TIME_ORDERS)
         if drive == "delta" and effects.contact:
-            raise InputError(
-                "effects", "contact", "the delta drive has no contact phase; drop 'contact' or use drive = 'ball'"
-            )
+            raise InputError("effects", "contact", "the delta drive has no contact phase; drop 'contact' or use drive = 'ball'")
         self.wp = wp = _wp()
         self.params, self.effects, self.n, self.m = params, effects, n_cells, params.size
         self.device, self.precision, self.drive, self.ball_seed = device, precision, drive, ball_seed
         self.dtype = wp.float32 if precision == "float32" else wp.float64
         self.np_dtype = np.float32 if precision == "float32" else np.float64
         self.on_cuda = is_cuda(device)
-        self._build(
-            kernel,
-            time_order=time_order,
-            fast_math=fast_math,
-            max_registers=max_registers,
-            block_dim=block_dim,
-            vector_math=vector_math,
-            cells_per_lane=cells_per_lane,
-        )
+        self._build(kernel, time_order=time_order, fast_math=fast_math, max_registers=max_registers,
+                    block_dim=block_dim, vector_math=vector_math, cells_per_lane=cells_per_lane)
         self.seeds = np.arange(self.m, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).ravel()
         if self.seeds.size != self.m:
             raise InputError("seeds", self.seeds.size, f"need one seed per member ({self.m})")
         if (self.seeds < 0).any() or (self.seeds >= 2**31).any():
-            raise InputError(
-                "seeds", int(self.seeds[(self.seeds < 0) | (self.seeds >= 2**31)][0]), "allowed range is [0, 2^31)"
-            )
+            raise InputError("seeds", int(self.seeds[(self.seeds < 0) | (self.seeds >= 2**31)][0]), "allowed range is [0, 2^31)")
         self._par_host = self._parameter_table(ic)
         self.schedule = self._make_schedule()
         self.period = 0
         self._allocate()
         self._start(ic, initial)
 
-    def _build(
-        self,
-        kernel: str,
-        *,
-        time_order: int,
-        fast_math: bool,
-        max_registers: int,
-        block_dim: int,
-        vector_math: bool,
-        cells_per_lane: int,
-    ) -> None:
+    def _build(self, kernel: str, *, time_order: int, fast_math: bool, max_registers: int, block_dim: int,
+               vector_math: bool, cells_per_lane: int) -> None:
         """The spec, the form (``vibsand.sim.forms``) and the kernels: the form's advance kernel and the init kernel."""
         from vibsand.kernels.integrator import launch_structs
         from vibsand.kernels.spec import KernelSpec
@@ -299,26 +253,19 @@ class Ensemble:
         max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
         self.kernel_form = choose_form(kernel, self.device, n, np.dtype(self.np_dtype).itemsize, self.precision)
         self.kernel = self.kernel_form.name
-        base = KernelSpec(
-            kernel_flags(self.effects, self.params),
-            dtype=self.dtype,
-            n_cells=n,
-            time_order=time_order,
-            fast_math=fast_math,
-            max_registers=max_registers,
-        )
-        self.spec = self.kernel_form.spec(
-            base, on_cuda=self.on_cuda, vector_math=vector_math, cells_per_lane=cells_per_lane
-        )
+        base = KernelSpec(kernel_flags(self.effects, self.params), dtype=self.dtype, n_cells=n, time_order=time_order,
+                          fast_math=fast_math, max_registers=max_registers)
+        self.spec = self.kernel_form.spec(base, on_cuda=self.on_cuda, vector_math=vector_math,
+                                          cells_per_lane=cells_per_lane)
         self.kernel_flags = self.spec.flags.asdict()
         self.time_order, self.fast_math, self.max_registers = self.spec.time_order, fast_math, max_registers
         self.cells_per_lane = self.spec.cells_per_lane
         self.block_dim = int(block_dim) if block_dim else default_block_dim(n)
         if self.kernel_form.blocks and not self.kernel_form.cpu_blocks and self.on_cuda and n % self.block_dim:
             raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n}")
-        self.step_kernel = self.kernel_form.build(self.spec)  # the kernel a launch runs
+        self.step_kernel = self.kernel_form.build(self.spec)       # the kernel a launch runs
         self.init_kernel = build_terms(self.spec.flags, self.dtype)["init"]
-        self._structs = launch_structs(self.dtype)  # (Layer, Events, Outputs, Controls)
+        self._structs = launch_structs(self.dtype)                 # (Layer, Events, Outputs, Controls)
         # the executable a launch takes: on the CPU a tiled launch gets a copy no other thread is launching
         self._copies = self.kernel_form.copies(self.on_cuda)
 
@@ -364,9 +311,7 @@ class Ensemble:
             self.v.assign(v0.astype(self.np_dtype))
         seeds32 = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=d)
         with compiling(self.init_kernel, d, f"initial state and loop step ({self._build_label()})"):
-            wp.launch(
-                self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d
-            )
+            wp.launch(self.init_kernel, dim=m, inputs=[self.h, self.v, self.hp1, self.hp2, self.par, seeds32, n], device=d)
 
     def _build_label(self) -> str:
         """What a kernel build is for, in a few words (for the compile note)."""
@@ -408,17 +353,8 @@ class Ensemble:
 
     def _layer(self):
         """The members' state and bookkeeping arrays as the kernels' ``Layer`` struct."""
-        return _struct(
-            self._structs[0],
-            h=self.h,
-            v=self.v,
-            hp1=self.hp1,
-            hp2=self.hp2,
-            t=self.t_state,
-            contact=self.contact_state,
-            status=self.status,
-            steps=self.steps,
-        )
+        return _struct(self._structs[0], h=self.h, v=self.v, hp1=self.hp1, hp2=self.hp2, t=self.t_state,
+                       contact=self.contact_state, status=self.status, steps=self.steps)
 
     def _launch(self, ev, periods: int, n_snap: int):
         """One kernel launch over the events `ev`: (obs, snap_h, snap_v) as Warp arrays."""
@@ -433,31 +369,16 @@ class Ensemble:
         obs = wp.full((m, periods, NOBS), np.nan, dtype=wp.float64, device=d)
         snap_h = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
         snap_v = wp.zeros((m, max(n_snap, 1), n), dtype=self.dtype, device=d)
-        inputs = [
-            self._layer(),
-            self.par,
-            _struct(self._structs[1], t=ev_t, kind=ev_kind, val=ev_val, slot=ev_slot, count=n_ev),
-            _struct(self._structs[2], obs=obs, snap_h=snap_h, snap_v=snap_v),
-            self.scratch,
-            _struct(
-                self._structs[3],
-                safety=float(self.safety),
-                thr=float(self.excite_threshold),
-                floor_frac=DT_FLOOR_FRACTION,
-            ),
-        ]
+        inputs = [self._layer(), self.par, _struct(self._structs[1], t=ev_t, kind=ev_kind, val=ev_val, slot=ev_slot,
+                                                   count=n_ev),
+                  _struct(self._structs[2], obs=obs, snap_h=snap_h, snap_v=snap_v), self.scratch,
+                  _struct(self._structs[3], safety=float(self.safety), thr=float(self.excite_threshold),
+                          floor_frac=DT_FLOOR_FRACTION)]
         bd = self.launch_block_dim
         # the compile note first: on the CPU the first thread's copy is the kernel itself, loaded (and
         # compiled, once) inside cpu_launch_copy; a busy kernel's copies load the same binary
-        with (
-            compiling(
-                self.step_kernel,
-                d,
-                f"{self.kernel} step ({self._build_label()})",
-                bd if self.kernel_form.blocks else None,
-            ),
-            self._copies(self.step_kernel, bd) as kernel,
-        ):
+        with compiling(self.step_kernel, d, f"{self.kernel} step ({self._build_label()})",
+                       bd if self.kernel_form.blocks else None), self._copies(self.step_kernel, bd) as kernel:
             self.kernel_form.launch(kernel, m, inputs, block_dim=bd, device=d)
         return obs, snap_h, snap_v
 
@@ -480,12 +401,8 @@ class Ensemble:
 
     def _check_whole_period(self) -> None:
         if getattr(self, "_fraction", 0.0):
-            raise InputError(
-                "advance",
-                self._fraction,
-                "the Ensemble was advanced by a fraction of a period "
-                "(advance_fraction): its state is no longer at its strobe phase",
-            )
+            raise InputError("advance", self._fraction, "the Ensemble was advanced by a fraction of a period "
+                             "(advance_fraction): its state is no longer at its strobe phase")
 
     def advance(self, periods: int, *, snapshot_every: int = 0) -> Window:
         """Advance every member by `periods` drive periods in one kernel launch."""
@@ -501,26 +418,20 @@ class Ensemble:
             take = np.zeros(periods, dtype=bool)
         slots = np.where(take, np.cumsum(take) - 1, -1)
         n_snap = int(take.sum())
-        ev = window_events(
-            self.schedule, p0, p1, strobe_phase=self.strobe_phase, snapshot_slots=slots, takeoffs=self.effects.contact
-        )
+        ev = window_events(self.schedule, p0, p1, strobe_phase=self.strobe_phase,
+                           snapshot_slots=slots, takeoffs=self.effects.contact)
         obs, snap_h, snap_v = self._launch(ev, periods, n_snap)
         self.period = p1
         steps = self.steps.numpy().astype(np.int64)
         self.total_steps += steps
         return Window(
-            periods=ks,
-            obs=obs.numpy(),
-            snap_periods=ks[take],
-            snap_h=snap_h.numpy()[:, :n_snap],
-            snap_v=snap_v.numpy()[:, :n_snap],
-            status=self.status.numpy().copy(),
-            steps=steps,
+            periods=ks, obs=obs.numpy(), snap_periods=ks[take],
+            snap_h=snap_h.numpy()[:, :n_snap], snap_v=snap_v.numpy()[:, :n_snap],
+            status=self.status.numpy().copy(), steps=steps,
         )
 
-    def run(
-        self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None, recorders=()
-    ) -> Window:
+    def run(self, periods: int, *, periods_per_launch: int = 25, snapshot_every: int = 0, progress=None,
+            recorders=()) -> Window:
         """Advance `periods` drive periods in launches of at most `periods_per_launch`, and return
         them as one Window (observations and snapshots concatenated along the period axis, the
         last status, the steps summed). The launch windows are part of the result's bits, as a

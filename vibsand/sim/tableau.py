@@ -22,7 +22,6 @@ the Shu-Osher weights, its stage times c must be A's row sums, and b must meet t
 conditions of the order it claims (sum b = 1; b . c = 1/2; b . c^2 = 1/3 and b . A c = 1/6).
 No Warp needed to import this module.
 """
-
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -63,16 +62,10 @@ class Tableau:
         if not 1 <= self.order <= 3:
             raise ValueError(f"tableau {self.name}: order {self.order}: the conditions are checked for 1-3 only")
         bc = sum(x * c for x, c in zip(b, rows, strict=True))
-        conditions = [
-            ("sum b = 1", sum(b), 1.0),
-            ("b . c = 1/2", bc, 0.5),
-            ("b . c^2 = 1/3", sum(x * c * c for x, c in zip(b, rows, strict=True)), 1.0 / 3.0),
-            (
-                "b . A c = 1/6",
-                sum(x * sum(a * c for a, c in zip(r, rows, strict=True)) for x, r in zip(b, A, strict=True)),
-                1.0 / 6.0,
-            ),
-        ]
+        conditions = [("sum b = 1", sum(b), 1.0), ("b . c = 1/2", bc, 0.5),
+                      ("b . c^2 = 1/3", sum(x * c * c for x, c in zip(b, rows, strict=True)), 1.0 / 3.0),
+                      ("b . A c = 1/6", sum(x * sum(a * c for a, c in zip(r, rows, strict=True))
+                                            for x, r in zip(b, A, strict=True)), 1.0 / 6.0)]
         need = {1: 1, 2: 2, 3: 4}[self.order]
         for what, got, want in conditions[:need]:
             if abs(got - want) > _TOL:
@@ -111,20 +104,10 @@ def add_scheme(t: Tableau) -> Tableau:
 
 
 EULER = add_scheme(Tableau("forward Euler", 1, a=(0.0,), c=(0.0,), source="Euler (1768)"))
-HEUN = add_scheme(
-    Tableau(
-        "Heun (SSP-RK2)",
-        2,
-        a=(0.0, 0.5),
-        c=(0.0, 1.0),
-        source="Gottlieb & Shu, Math. Comp. 67, 73 (1998), the optimal two-stage SSP scheme",
-    )
-)
-SSP_RK3 = add_scheme(
-    Tableau(
-        "SSP-RK3", 3, a=(0.0, 0.75, 1.0 / 3.0), c=(0.0, 1.0, 0.5), source="Shu & Osher, J. Comput. Phys. 77, 439 (1988)"
-    )
-)
+HEUN = add_scheme(Tableau("Heun (SSP-RK2)", 2, a=(0.0, 0.5), c=(0.0, 1.0),
+                          source="Gottlieb & Shu, Math. Comp. 67, 73 (1998), the optimal two-stage SSP scheme"))
+SSP_RK3 = add_scheme(Tableau("SSP-RK3", 3, a=(0.0, 0.75, 1.0 / 3.0), c=(0.0, 1.0, 0.5),
+                             source="Shu & Osher, J. Comput. Phys. 77, 439 (1988)"))
 
 TIME_ORDERS = tuple(TABLEAUS)
 

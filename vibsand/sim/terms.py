@@ -16,7 +16,6 @@ and the generated kernels of an effect set that does not enable a term contain n
 This module needs no Warp: a kernel term given as "module:function" is imported only when a
 kernel is built.
 """
-
 from __future__ import annotations
 
 import importlib

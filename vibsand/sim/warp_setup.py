@@ -32,7 +32,6 @@ class WarpStartError(OSError):
     """Warp could not be imported or started (a missing library, too little memory under ulimit -v, ...):
     the command line ends with one line naming the cause, exit 1."""
 
-
 #: the start of the native line dropped on machines without a CUDA driver
 NO_DRIVER_LINE = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
 
@@ -123,12 +122,9 @@ def _why(e) -> str:
     try:
         import resource
 
-        lims = [
-            f"{name} = {soft // 1024} KiB"
-            for lim, name in ((resource.RLIMIT_AS, "ulimit -v"), (resource.RLIMIT_DATA, "ulimit -d"))
-            for soft in (resource.getrlimit(lim)[0],)
-            if soft != resource.RLIM_INFINITY
-        ]
+        lims = [f"{name} = {soft // 1024} KiB" for lim, name in ((resource.RLIMIT_AS, "ulimit -v"),
+                                                                  (resource.RLIMIT_DATA, "ulimit -d"))
+                for soft in (resource.getrlimit(lim)[0],) if soft != resource.RLIM_INFINITY]
     except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
         lims = []
     return out + (f" (process limit {', '.join(lims)}: too little memory to load it?)" if lims else "")
@@ -200,11 +196,11 @@ def cpu_replica(kernel, index: int, block_dim: int = 1):
     meta = os.path.join(os.path.dirname(primary.binary_path), mod._get_meta_name(block_dim=block_dim))
     twin = copy.copy(mod)
     twin.execs = {}
-    twin.name = f"{mod.name}_replica{int(index)}"  # the loaded object's handle is named after the module
+    twin.name = f"{mod.name}_replica{int(index)}"    # the loaded object's handle is named after the module
     twin_kernel = copy.copy(kernel)
     twin_kernel.module = twin
     ex = twin.load(dev, block_dim, binary_path=primary.binary_path, meta_path=meta)
-    ex.kernel_names[twin_kernel] = primary.get_kernel_mangled_name(kernel)  # the same symbols as the kernel's
+    ex.kernel_names[twin_kernel] = primary.get_kernel_mangled_name(kernel)   # the same symbols as the kernel's
     twin_kernel.vibsand_replica = int(index)
     return twin_kernel
 

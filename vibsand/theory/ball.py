@@ -35,7 +35,6 @@ d phi1 / d phi0 = tau (1 - Gamma sin phi0) / f) and accepted only if it is stabl
 without an accepted cycle of at most `max_period` drive periods are chaotic: they get a
 seeded sample of about `sample_periods` drive periods instead.
 """
-
 from __future__ import annotations
 
 import math
@@ -69,12 +68,12 @@ GAMMA_PD = float(np.sqrt(4.0 + np.pi**2))
 GAMMA_LOCK2 = float(np.sqrt(1.0 + 4.0 * np.pi**2))
 
 # Taylor coefficients in u = tau^2 of c(tau) - 1 and s(tau) / tau (used for tau < _SMALL)
-_C_COEF = np.array([-1 / 12, 1 / 360, -1 / 20160, 1 / 1814400, -2 / 479001600, 2 / 87178291200, -2 / 20922789888000])
-_S_COEF = np.array(
-    [1 / 3, -1 / 60, 1 / 2520, -1 / 181440, 2 / 39916800, -2 / 6227020800, 2 / 1307674368000, -2 / 355687428096000]
-)
-_C1_COEF = _C_COEF * 2 * np.arange(1, _C_COEF.size + 1)  # c'(tau) / tau
-_S1_COEF = _S_COEF * (2 * np.arange(_S_COEF.size) + 1)  # s'(tau)
+_C_COEF = np.array([-1 / 12, 1 / 360, -1 / 20160, 1 / 1814400, -2 / 479001600,
+                    2 / 87178291200, -2 / 20922789888000])
+_S_COEF = np.array([1 / 3, -1 / 60, 1 / 2520, -1 / 181440, 2 / 39916800,
+                    -2 / 6227020800, 2 / 1307674368000, -2 / 355687428096000])
+_C1_COEF = _C_COEF * 2 * np.arange(1, _C_COEF.size + 1)       # c'(tau) / tau
+_S1_COEF = _S_COEF * (2 * np.arange(_S_COEF.size) + 1)        # s'(tau)
 _SMALL = 0.5
 # sup |c''| and sup |s''| over tau >= 0 (numerically 0.1686 and 0.1472), rounded up
 _C2_MAX, _S2_MAX = 0.17, 0.15
@@ -136,12 +135,8 @@ def _env_table():
         j = np.minimum(np.searchsorted(t, nodes), t.size - 1)
         ec = np.where(nodes < 0.5, _C2_MAX, rc[j] * 1.02 + 2e-4)
         es = np.where(nodes < 0.5, _S2_MAX, rs[j] * 1.02 + 2e-4)
-        _ENV = (
-            np.minimum(ec, _C2_MAX),
-            np.minimum(es, _S2_MAX),
-            np.minimum(ec, _C2_MAX).tolist(),
-            np.minimum(es, _S2_MAX).tolist(),
-        )
+        _ENV = (np.minimum(ec, _C2_MAX), np.minimum(es, _S2_MAX), np.minimum(ec, _C2_MAX).tolist(),
+                np.minimum(es, _S2_MAX).tolist())
     return _ENV
 
 
@@ -371,7 +366,7 @@ def _rest_cycles(gam, a, max_period, k0=None, th0=None, started=None, limit=None
     k = np.zeros(n, dtype=np.int64) if k0 is None else k0.copy()
     th = a.copy() if th0 is None else th0.copy()
     started = np.ones(n, dtype=bool) if started is None else started.copy()
-    rt = started.copy()  # current take-off is a rest take-off
+    rt = started.copy()                 # current take-off is a rest take-off
     kstart = k.copy()
     kfirst = k.copy()
     done = np.zeros(n, dtype=bool)
@@ -433,7 +428,7 @@ def _cycle_map(gam, theta0, nfl, record=False):
         g = gam[idx]
         t0 = th[idx]
         am1 = g * np.sin(t0) - 1.0
-        illegal = am1 < -1e-9  # a Newton iterate outside the take-off window: reject
+        illegal = am1 < -1e-9          # a Newton iterate outside the take-off window: reject
         if illegal.any():
             anyrest[idx[illegal]] = True
             t0 = np.where(illegal, np.arcsin(1.0 / g), t0)
@@ -483,14 +478,14 @@ class Attractor:
     (zero length where the ball leaves at once). The stored sequence repeats every 2 pi span.
     """
 
-    gamma: np.ndarray  # (G,)
-    period: np.ndarray  # (G,) int: drive periods per ball cycle; -1 where chaotic
-    span: np.ndarray  # (G,) int: drive periods covered by the stored sequence
+    gamma: np.ndarray      # (G,)
+    period: np.ndarray     # (G,) int: drive periods per ball cycle; -1 where chaotic
+    span: np.ndarray       # (G,) int: drive periods covered by the stored sequence
     n_flights: np.ndarray  # (G,) int: flights (impacts) in the stored sequence; 0 for Gamma <= 1
-    takeoff: np.ndarray  # (G, K) absolute phases (rad), NaN-padded; takeoff[:, 0] in [0, 2 pi)
-    landing: np.ndarray  # (G, K) absolute phases (rad)
-    f: np.ndarray  # (G, K) relative impact speeds (units g/omega_bar), NaN-padded
-    chaotic: np.ndarray  # (G,) bool
+    takeoff: np.ndarray    # (G, K) absolute phases (rad), NaN-padded; takeoff[:, 0] in [0, 2 pi)
+    landing: np.ndarray    # (G, K) absolute phases (rad)
+    f: np.ndarray          # (G, K) relative impact speeds (units g/omega_bar), NaN-padded
+    chaotic: np.ndarray    # (G,) bool
 
     def f_mean(self) -> np.ndarray:
         """Mean impact speed over the impacts of the stored sequence (0 for Gamma <= 1)."""
@@ -526,9 +521,8 @@ class Attractor:
         }
 
 
-def attractor(
-    gamma, *, seed: int = 0, max_period: int = 64, sample_periods: int = 256, transient: int = 256
-) -> Attractor:
+def attractor(gamma, *, seed: int = 0, max_period: int = 64, sample_periods: int = 256,
+              transient: int = 256) -> Attractor:
     """The ball's attractor for each Gamma in [0, 8] (vectorised).
 
     seed = 0 starts the ball at rest on the plate (first take-off at arcsin(1/Gamma)); another
@@ -554,7 +548,7 @@ def attractor(
     period = np.ones(G, dtype=np.int64)
     span = np.ones(G, dtype=np.int64)
     chaotic = np.zeros(G, dtype=bool)
-    seqs: dict[int, tuple] = {}  # member -> (takeoff_abs, landing_abs, f)
+    seqs: dict[int, tuple] = {}      # member -> (takeoff_abs, landing_abs, f)
 
     mov = np.flatnonzero(g > 1.0)
     if mov.size:
@@ -565,33 +559,13 @@ def attractor(
         else:
             u = _u01(gm, seed)
             th0 = a + u * (np.pi - 2.0 * a)
-            done, rs, (k, th, rt) = _rest_cycles(
-                gm,
-                a,
-                max_period,
-                k0=np.zeros(gm.size, dtype=np.int64),
-                th0=th0,
-                started=np.zeros(gm.size, dtype=bool),
-                limit=_FIRST_PASS,
-            )
+            done, rs, (k, th, rt) = _rest_cycles(gm, a, max_period, k0=np.zeros(gm.size, dtype=np.int64),
+                                                 th0=th0, started=np.zeros(gm.size, dtype=bool), limit=_FIRST_PASS)
         _store_rest(rs, mov, seqs, period, span)
         left = np.flatnonzero(~done)
         if left.size:
-            _no_rest(
-                gm[left],
-                a[left],
-                k[left],
-                th[left],
-                rt[left],
-                mov[left],
-                seqs,
-                period,
-                span,
-                chaotic,
-                max_period,
-                sample_periods,
-                transient,
-            )
+            _no_rest(gm[left], a[left], k[left], th[left], rt[left], mov[left], seqs, period, span,
+                     chaotic, max_period, sample_periods, transient)
 
     K = max([len(v[0]) for v in seqs.values()], default=0)
     K = max(K, 1)
@@ -606,9 +580,8 @@ def attractor(
         ff[i, :n] = fv
         nfl[i] = n
     period = np.where(chaotic, -1, period)
-    return Attractor(
-        gamma=g, period=period, span=span, n_flights=nfl, takeoff=take, landing=land, f=ff, chaotic=chaotic
-    )
+    return Attractor(gamma=g, period=period, span=span, n_flights=nfl, takeoff=take, landing=land,
+                     f=ff, chaotic=chaotic)
 
 
 def _store_rest(rs, ids, seqs, period, span):
@@ -617,14 +590,15 @@ def _store_rest(rs, ids, seqs, period, span):
         take = TWO_PI * (kk - k0) + tt
         land = take + ta
         p = int(kend - k0)
-        land = np.minimum(land, take[0] + TWO_PI * p)  # landings within 1e-10 rad of the next take-off
+        land = np.minimum(land, take[0] + TWO_PI * p)   # landings within 1e-10 rad of the next take-off
         j = int(ids[i])
         seqs[j] = (take, land, ff)
         period[j] = p
         span[j] = p
 
 
-def _no_rest(gam, a, k, th, rt, ids, seqs, period, span, chaotic, max_period, sample_periods, transient, depth=0):
+def _no_rest(gam, a, k, th, rt, ids, seqs, period, span, chaotic, max_period, sample_periods, transient,
+             depth=0):
     """Members whose orbit did not close through a rest: iterate, detect cycles, refine."""
     n = gam.size
     hist_th, hist_k = [], []
@@ -664,37 +638,12 @@ def _no_rest(gam, a, k, th, rt, ids, seqs, period, span, chaotic, max_period, sa
         _store_rest(rs, ids[rr], seqs, period, span)
         nd = np.flatnonzero(~done)
         if nd.size and depth < 2:
-            _no_rest(
-                gam[rr[nd]],
-                a[rr[nd]],
-                k2[nd],
-                th2[nd],
-                rt2[nd],
-                ids[rr[nd]],
-                seqs,
-                period,
-                span,
-                chaotic,
-                max_period,
-                sample_periods,
-                transient,
-                depth + 1,
-            )
+            _no_rest(gam[rr[nd]], a[rr[nd]], k2[nd], th2[nd], rt2[nd], ids[rr[nd]], seqs, period, span,
+                     chaotic, max_period, sample_periods, transient, depth + 1)
             # depth-limited members left undone fall through to chaotic sampling below
         elif nd.size:
-            _sample(
-                gam[rr[nd]],
-                a[rr[nd]],
-                k2[nd],
-                th2[nd],
-                rt2[nd],
-                ids[rr[nd]],
-                seqs,
-                period,
-                span,
-                chaotic,
-                sample_periods,
-            )
+            _sample(gam[rr[nd]], a[rr[nd]], k2[nd], th2[nd], rt2[nd], ids[rr[nd]], seqs, period, span,
+                    chaotic, sample_periods)
     ch = np.flatnonzero(~accepted & ~rested_any)
     if ch.size:
         _sample(gam[ch], a[ch], k[ch], th[ch], rt[ch], ids[ch], seqs, period, span, chaotic, sample_periods)
@@ -702,7 +651,7 @@ def _no_rest(gam, a, k, th, rt, ids, seqs, period, span, chaotic, max_period, sa
 
 def _detect(gam, hist_th, hist_k, cand, max_period):
     """Candidate cycles from the recorded take-offs; each refined by Newton and checked."""
-    TH = np.stack([h[cand] for h in hist_th], axis=1)  # (C, S)
+    TH = np.stack([h[cand] for h in hist_th], axis=1)   # (C, S)
     KK = np.stack([h[cand] for h in hist_k], axis=1)
     C, S = TH.shape
     PH = TWO_PI * (KK - KK[:, -1:]).astype(np.float64) + TH
@@ -716,7 +665,7 @@ def _detect(gam, hist_th, hist_k, cand, max_period):
         L = max(nf, 4)
         if S - nf - L < 0:
             break
-        d = _circ(TH[:, S - L :] - TH[:, S - L - nf : S - nf]).max(axis=1)
+        d = _circ(TH[:, S - L:] - TH[:, S - L - nf:S - nf]).max(axis=1)
         p = np.rint((PH[:, -1] - PH[:, -1 - nf]) / TWO_PI).astype(np.int64)
         sel = np.flatnonzero(pending & (d < 2e-2) & (p >= 1) & (p <= max_period))
         if not sel.size:
@@ -726,7 +675,7 @@ def _detect(gam, hist_th, hist_k, cand, max_period):
         good = sel[ok]
         if good.size:
             adv, lam2, anyrest, rec = _cycle_map(gam[good], ths[ok], np.full(good.size, nf), record=True)
-            t0s = np.stack([r[1] for r in rec], axis=1)  # (g, nf) take-off theta (mod 2 pi)
+            t0s = np.stack([r[1] for r in rec], axis=1)     # (g, nf) take-off theta (mod 2 pi)
             taus = np.stack([r[2] for r in rec], axis=1)
             fs = np.stack([r[3] for r in rec], axis=1)
             for row, c in enumerate(good):

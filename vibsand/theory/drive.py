@@ -13,7 +13,6 @@ Times are in tau = sqrt(h0/g), phases are omega t. A launch window covers drive 
 stroboscopic phase (fraction of a period); the sample of period k is taken at
 t = (k + 1 + phi_s) T. Events at equal times run in the order sample, kick, take-off.
 """
-
 from __future__ import annotations
 
 import functools
@@ -37,13 +36,13 @@ class Schedule:
     2 pi span. v0 is the kick strength in sqrt(g h0) (= f/omega for the ball).
     """
 
-    omega: np.ndarray  # (M,)
+    omega: np.ndarray      # (M,)
     n_flights: np.ndarray  # (M,) int
-    span: np.ndarray  # (M,) int, drive periods per stored cycle
-    takeoff: np.ndarray  # (M, K)
-    landing: np.ndarray  # (M, K)
-    v0: np.ndarray  # (M, K)
-    chaotic: np.ndarray  # (M,) bool
+    span: np.ndarray       # (M,) int, drive periods per stored cycle
+    takeoff: np.ndarray    # (M, K)
+    landing: np.ndarray    # (M, K)
+    v0: np.ndarray         # (M, K)
+    chaotic: np.ndarray    # (M,) bool
 
     def in_flight(self, phase: np.ndarray) -> np.ndarray:
         """True where the member's layer is in flight at absolute phase `phase` (M,)."""
@@ -68,11 +67,11 @@ class Schedule:
 class Events:
     """Event arrays for one launch window, (M, E) each, sorted in time per member."""
 
-    t: np.ndarray  # float64 times
-    kind: np.ndarray  # int32 EV_*
-    val: np.ndarray  # float64 kick strength, or snapshot slot for samples (-1: none)
-    slot: np.ndarray  # int32 observation slot of samples (0..K-1), -1 otherwise
-    count: np.ndarray  # int32 events per member
+    t: np.ndarray       # float64 times
+    kind: np.ndarray    # int32 EV_*
+    val: np.ndarray     # float64 kick strength, or snapshot slot for samples (-1: none)
+    slot: np.ndarray    # int32 observation slot of samples (0..K-1), -1 otherwise
+    count: np.ndarray   # int32 events per member
 
 
 @functools.lru_cache(maxsize=1 << 16)
@@ -83,14 +82,8 @@ def _attractor_of(gamma: float, seed: int):
 
     a = ball.attractor(np.array([gamma]), seed=seed)
     n = int(a.n_flights[0])
-    return (
-        n,
-        max(int(a.span[0]), 1),
-        a.takeoff[0, :n].copy(),
-        a.landing[0, :n].copy(),
-        a.f[0, :n].copy(),
-        bool(a.chaotic[0]),
-    )
+    return (n, max(int(a.span[0]), 1), a.takeoff[0, :n].copy(), a.landing[0, :n].copy(), a.f[0, :n].copy(),
+            bool(a.chaotic[0]))
 
 
 def ball_schedule(gamma, omega, *, seed: int = 0) -> Schedule:
@@ -140,15 +133,8 @@ def delta_schedule(v0, omega) -> Schedule:
     )
 
 
-def window_events(
-    sched: Schedule,
-    p0: int,
-    p1: int,
-    *,
-    strobe_phase: float = 0.0,
-    snapshot_slots: np.ndarray | None = None,
-    takeoffs: bool = True,
-) -> Events:
+def window_events(sched: Schedule, p0: int, p1: int, *, strobe_phase: float = 0.0,
+                  snapshot_slots: np.ndarray | None = None, takeoffs: bool = True) -> Events:
     """Events of periods [p0, p1) for every member: kicks, take-offs and samples.
 
     snapshot_slots: (p1 - p0,) int, the snapshot slot of each period's sample or -1.
@@ -156,8 +142,8 @@ def window_events(
     """
     m = sched.omega.size
     k_per = p1 - p0
-    a = TWO_PI * (p0 + strobe_phase)  # window start phase
-    b = TWO_PI * (p1 + strobe_phase)  # window end phase
+    a = TWO_PI * (p0 + strobe_phase)          # window start phase
+    b = TWO_PI * (p1 + strobe_phase)          # window end phase
     omega = sched.omega
     # samples, at the end of each period
     ks = np.arange(k_per)
@@ -213,13 +199,9 @@ def window_events(
     count = np.isfinite(t).sum(axis=1).astype(np.int32)
     width = int(count.max()) if count.size else 0
     t = np.where(np.isfinite(t), t, 0.0)[:, :width]
-    return Events(
-        t=np.ascontiguousarray(t),
-        kind=np.ascontiguousarray(kind[:, :width]),
-        val=np.ascontiguousarray(val[:, :width]),
-        slot=np.ascontiguousarray(slot[:, :width]),
-        count=count,
-    )
+    return Events(t=np.ascontiguousarray(t), kind=np.ascontiguousarray(kind[:, :width]),
+                  val=np.ascontiguousarray(val[:, :width]), slot=np.ascontiguousarray(slot[:, :width]),
+                  count=count)
 
 
 def cut_window(ev: Events, t_end: np.ndarray) -> Events:

@@ -19,7 +19,6 @@ speed (vibsand.theory.ball.impact_speed). The minimum is located as the root of 
 which is computed in closed form, bracketed by a scan and solved by Brent's method to full
 double precision (the scan only brackets; no grid error remains).
 """
-
 from __future__ import annotations
 
 import math
@@ -212,7 +211,7 @@ def _bisect(fun, a: float, b: float, *, xtol: float, rtol: float = 8.9e-16, args
     fa = fun(a, *args)
     if fa == 0.0:
         return float(a)
-    for _ in range(2200):  # each halving gains one bit; 2200 covers the whole double exponent range
+    for _ in range(2200):    # each halving gains one bit; 2200 covers the whole double exponent range
         m = 0.5 * (a + b)
         if not a < m < b or abs(b - a) <= xtol + rtol * abs(m):
             return float(m)
@@ -286,13 +285,13 @@ def gamma_for_impact_speed(f_target):
 class Critical:
     """The onset of subharmonic waves for one (B, D1, D2, omega)."""
 
-    q_c: float  # critical wavenumber (units 1/h0)
-    Q2_c: float  # Q_c^2 = D1 q_c^2 T
-    v0_c: float  # critical kick (units sqrt(g h0))
-    f_c: float  # v0_c * omega: the ball's impact speed needed (units g / omega_bar)
+    q_c: float          # critical wavenumber (units 1/h0)
+    Q2_c: float         # Q_c^2 = D1 q_c^2 T
+    v0_c: float         # critical kick (units sqrt(g h0))
+    f_c: float          # v0_c * omega: the ball's impact speed needed (units g / omega_bar)
     Gamma_c: float | None
     reason: str | None  # why Gamma_c is None
-    wavelength: float  # 2 pi / q_c (units h0)
+    wavelength: float   # 2 pi / q_c (units h0)
     B: float
     D1: float
     D2: float
@@ -340,19 +339,8 @@ def critical(*, B, D1, D2, omega) -> Critical:
             f"above Gamma = {ball.GAMMA_PD:.4f} the ball period-doubles and the one-kick-per-period "
             f"theory does not apply"
         )
-    return Critical(
-        q_c=qc,
-        Q2_c=x,
-        v0_c=v0c,
-        f_c=fc,
-        Gamma_c=g,
-        reason=reason,
-        wavelength=TWO_PI / qc,
-        B=B,
-        D1=D1,
-        D2=D2,
-        omega=omega,
-    )
+    return Critical(q_c=qc, Q2_c=x, v0_c=v0c, f_c=fc, Gamma_c=g, reason=reason, wavelength=TWO_PI / qc,
+                    B=B, D1=D1, D2=D2, omega=omega)
 
 
 def dispersion(omega, *, B, d1, d2) -> np.ndarray:

@@ -4,7 +4,6 @@ Length unit h0 (the filling height), time unit sqrt(h0/g), velocity unit sqrt(g 
 frequency f (Hz) has the dimensionless angular frequency omega = 2 pi f sqrt(h0/g); a pattern of
 wavelength lambda has q = 2 pi h0 / lambda and lambda / h0 = 2 pi / q.
 """
-
 from __future__ import annotations
 
 import math
@@ -41,34 +40,23 @@ def to_dimensionless(*, h0_mm: float, freq_hz: float, wavelength_mm: float | Non
     h0_mm = _pos("h0_mm", h0_mm)
     freq_hz = _pos("freq_hz", freq_hz)
     omega = omega_from_hz(freq_hz, h0_mm)
-    out = {
-        "h0_mm": h0_mm,
-        "freq_hz": freq_hz,
-        "omega": omega,
-        "f_star": omega / (2.0 * math.pi),
-        "T": 2.0 * math.pi / omega,
-        **_scales(h0_mm),
-    }
+    out = {"h0_mm": h0_mm, "freq_hz": freq_hz, "omega": omega, "f_star": omega / (2.0 * math.pi),
+           "T": 2.0 * math.pi / omega, **_scales(h0_mm)}
     if wavelength_mm is not None:
         lam = _pos("wavelength_mm", wavelength_mm)
         out.update({"wavelength_mm": lam, "lambda_h0": lam / h0_mm, "q": 2.0 * math.pi * h0_mm / lam})
     return out
 
 
-def from_dimensionless(*, omega: float, h0_mm: float, q: float | None = None, lambda_h0: float | None = None) -> dict:
+def from_dimensionless(*, omega: float, h0_mm: float, q: float | None = None,
+                       lambda_h0: float | None = None) -> dict:
     """(omega, h0 [mm], optional q or lambda/h0) -> f [Hz] and the wavelength in mm."""
     omega = _pos("omega", omega)
     h0_mm = _pos("h0_mm", h0_mm)
     if q is not None and lambda_h0 is not None:
         raise InputError("q", q, "give either q or lambda_h0, not both")
-    out = {
-        "h0_mm": h0_mm,
-        "omega": omega,
-        "freq_hz": hz_from_omega(omega, h0_mm),
-        "f_star": omega / (2.0 * math.pi),
-        "T": 2.0 * math.pi / omega,
-        **_scales(h0_mm),
-    }
+    out = {"h0_mm": h0_mm, "omega": omega, "freq_hz": hz_from_omega(omega, h0_mm),
+           "f_star": omega / (2.0 * math.pi), "T": 2.0 * math.pi / omega, **_scales(h0_mm)}
     if q is not None:
         q = _pos("q", q)
         lambda_h0 = 2.0 * math.pi / q

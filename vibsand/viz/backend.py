@@ -6,7 +6,6 @@ those (Agg and the other file backends, or a notebook's inline backend, so that 
 figures keep showing after a call of ``vibsand.plot``); anything else (a GUI backend, which a
 headless machine cannot open) is replaced by Agg.
 """
-
 from __future__ import annotations
 
 __all__ = ["pyplot"]

@@ -4,7 +4,6 @@ Every impact speed f of the attractor over Gamma as a dot, with the period-1 bra
 locked states and the period doubling marked (docs/model.md, "The drive"). Used by the
 command line and by ``vibsand.scan.reproduce``; matplotlib is imported on the first call.
 """
-
 from __future__ import annotations
 
 from vibsand.viz.backend import pyplot
@@ -12,7 +11,8 @@ from vibsand.viz.backend import pyplot
 __all__ = ["bounce_figure"]
 
 
-def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000, *, seed: int = 0, max_dots: int = 200):
+def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000, *, seed: int = 0,
+                  max_dots: int = 200):
     """f over Gamma like the paper's Fig. 1: every impact speed of each attractor as a dot."""
     import numpy as np
 
@@ -36,28 +36,16 @@ def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000,
     g2 = np.linspace(max(gamma_min, ball.GAMMA_PD), gamma_max, 50)
     if g2[-1] > g2[0]:
         ax.plot(g2, np.full(g2.size, 2 * np.pi), "--", color="tab:blue", lw=0.8, label="locked state, unstable")
-    ax.axvspan(
-        ball.GAMMA_LOCK,
-        ball.GAMMA_PD,
-        color="tab:orange",
-        alpha=0.2,
-        lw=0,
-        label=r"locked: never rests, $f = 2\pi$ ($\sqrt{1+\pi^2} < \Gamma < \sqrt{4+\pi^2}$)",
-    )
+    ax.axvspan(ball.GAMMA_LOCK, ball.GAMMA_PD, color="tab:orange", alpha=0.2, lw=0,
+               label=r"locked: never rests, $f = 2\pi$ ($\sqrt{1+\pi^2} < \Gamma < \sqrt{4+\pi^2}$)")
     ax.axvline(ball.GAMMA_PD, color="tab:red", lw=0.8, ls=":")
-    ax.annotate(
-        r"period doubling $\Gamma = \sqrt{4+\pi^2}$",
-        (ball.GAMMA_PD, 2 * np.pi),
-        xytext=(ball.GAMMA_PD + 0.9, 9.0),
-        fontsize=8,
-        color="tab:red",
-        arrowprops=dict(arrowstyle="->", color="tab:red", lw=0.6),
-    )
+    ax.annotate(r"period doubling $\Gamma = \sqrt{4+\pi^2}$", (ball.GAMMA_PD, 2 * np.pi),
+                xytext=(ball.GAMMA_PD + 0.9, 9.0), fontsize=8, color="tab:red",
+                arrowprops=dict(arrowstyle="->", color="tab:red", lw=0.6))
     g_pd2 = float(np.sqrt(4 + 4 * np.pi**2))
     if gamma_max > ball.GAMMA_LOCK2:
-        ax.axvspan(
-            ball.GAMMA_LOCK2, g_pd2, color="tab:green", alpha=0.2, lw=0, label=r"locked over two periods, $f = 4\pi$"
-        )
+        ax.axvspan(ball.GAMMA_LOCK2, g_pd2, color="tab:green", alpha=0.2, lw=0,
+                   label=r"locked over two periods, $f = 4\pi$")
     ch = att.chaotic
     if ch.any():
         ax.plot(g[ch], np.full(ch.sum(), -0.4), "|", color="tab:purple", ms=4, label="no cycle <= 64 periods (sample)")

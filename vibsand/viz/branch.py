@@ -6,7 +6,6 @@ not, with the located bifurcations marked and named. Middle: the largest non-neu
 |multiplier| along the branch, with the stability boundary |s| = 1. Right: the state h at the
 branch's first and last points and at each fold.
 """
-
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,13 +18,8 @@ from vibsand.viz.backend import pyplot
 
 __all__ = ["plot_branch", "plot_fold"]
 
-_MARKERS = {
-    "fold": ("o", "C3"),
-    "period-doubling": ("s", "C2"),
-    "torus": ("D", "C4"),
-    "drive-lock": ("|", "0.4"),
-    "drive-period-doubling": ("x", "k"),
-}
+_MARKERS = {"fold": ("o", "C3"), "period-doubling": ("s", "C2"), "torus": ("D", "C4"),
+            "drive-lock": ("|", "0.4"), "drive-period-doubling": ("x", "k")}
 
 
 def _runs(mask):
@@ -59,14 +53,8 @@ def plot_branch(path, outdir) -> Path:
         lab = bif["kind"] if bif["kind"] not in seen else None
         seen.add(bif["kind"])
         ax.plot(bif["param"], bif["amplitude"], mk, color=col, ms=9, mfc="none", mew=2, label=lab)
-        ax.annotate(
-            f"{bif['kind']}\n{name} = {bif['param']:.4f}",
-            (bif["param"], bif["amplitude"]),
-            textcoords="offset points",
-            xytext=(8, -22),
-            fontsize=7,
-            color=col,
-        )
+        ax.annotate(f"{bif['kind']}\n{name} = {bif['param']:.4f}", (bif["param"], bif["amplitude"]),
+                    textcoords="offset points", xytext=(8, -22), fontsize=7, color=col)
     ax.set_xlabel(name)
     ax.set_ylabel("amplitude max h - min h [h0]")
     ax.legend(fontsize=8, loc="best")
@@ -118,16 +106,8 @@ def plot_fold(path, outdir) -> Path:
     ax = axes[0]
     ax.plot(x, y, ".-", color="C3", lw=1.8, ms=4, label=f"{b['kind']} curve")
     for k, c in enumerate(b["cusps"]):
-        ax.plot(
-            c["param"],
-            c["param2"],
-            "*",
-            color="k",
-            ms=12,
-            mfc="none",
-            mew=1.5,
-            label=("cusp" + (" (extrapolated)" if c["extrapolated"] else "")) if k == 0 else None,
-        )
+        ax.plot(c["param"], c["param2"], "*", color="k", ms=12, mfc="none", mew=1.5,
+                label=("cusp" + (" (extrapolated)" if c["extrapolated"] else "")) if k == 0 else None)
     ax.set_xlabel(b["param"])
     ax.set_ylabel(b["param2"])
     ax.legend(fontsize=8)

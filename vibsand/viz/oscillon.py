@@ -19,7 +19,6 @@ are xname, yname: a bifurcation at parameter value p sits at p on the axis of th
 one parameter (continuations at several values of the other axis), their k-th folds (in
 increasing parameter value) are joined by a dashed fold line.
 """
-
 from __future__ import annotations
 
 from pathlib import Path
@@ -31,26 +30,13 @@ from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, ScanFile, file_format, 
 from vibsand.sim.params import IC_PARAMS
 from vibsand.viz.members import last_two_snapshots, member_label, positions, save_figure, xlabel
 
-__all__ = [
-    "plot_oscillon",
-    "plot_basin",
-    "read_branch",
-    "overlay_branches",
-    "mark_state",
-    "state_params",
-    "IC_NAMES",
-    "BRANCH_FORMAT",
-]
+__all__ = ["plot_oscillon", "plot_basin", "read_branch", "overlay_branches", "mark_state", "state_params", "IC_NAMES",
+           "BRANCH_FORMAT"]
 
 #: the parameters of the initial condition (a basin scene varies only these, and seeds)
 IC_NAMES = IC_PARAMS
-_LABEL = {
-    "gamma": "Gamma",
-    "omega": "omega",
-    "ic_amp": "inward speed ic_amp",
-    "ic_width": "width ic_width",
-    "ic_depth": "thinning ic_depth",
-}
+_LABEL = {"gamma": "Gamma", "omega": "omega", "ic_amp": "inward speed ic_amp", "ic_width": "width ic_width",
+          "ic_depth": "thinning ic_depth"}
 _MARK = {"fold": "X", "period-doubling": "D", "drive-change": "s"}
 
 
@@ -94,14 +80,8 @@ def plot_oscillon(f, i, out: Path, plt) -> Path | None:
     one = ok & ((sp % 2) == (pb + 1) % 2)
     if one.sum() >= 2:
         dx = x[1] - x[0]
-        im = ax.imshow(
-            sh[one],
-            origin="lower",
-            aspect="auto",
-            cmap="viridis",
-            interpolation="nearest",
-            extent=[x[0] - dx / 2, x[-1] + dx / 2, sp[one][0] - 1, sp[one][-1] + 1],
-        )
+        im = ax.imshow(sh[one], origin="lower", aspect="auto", cmap="viridis", interpolation="nearest",
+                       extent=[x[0] - dx / 2, x[-1] + dx / 2, sp[one][0] - 1, sp[one][-1] + 1])
         fig.colorbar(im, ax=ax, label="h / h0")
     ax.set_xlabel(xlabel(f, i))
     ax.set_ylabel("t / T (every other period)")
@@ -123,6 +103,7 @@ def basin_axes(f) -> list:
 def plot_basin(f, out: Path, plt) -> Path | None:
     """basin.png: the oscillon fraction over the initial-condition axes of a basin scene; None otherwise."""
     from matplotlib.colors import Normalize
+
 
     axes_ = basin_axes(f)
     if not axes_:
@@ -157,15 +138,8 @@ def plot_basin(f, out: Path, plt) -> Path | None:
         for a in range(ys.size):
             for b in range(xs.size):
                 if cnt[a, b]:
-                    ax.text(
-                        b,
-                        a,
-                        f"{hit[a, b]}/{cnt[a, b]}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="w" if frac[a, b] > 0.6 else "k",
-                    )
+                    ax.text(b, a, f"{hit[a, b]}/{cnt[a, b]}", ha="center", va="center", fontsize=7,
+                            color="w" if frac[a, b] > 0.6 else "k")
         ax.set_xticks(range(xs.size), [f"{v:.3g}" for v in xs], fontsize=7)
         ax.set_yticks(range(ys.size), [f"{v:.3g}" for v in ys], fontsize=7)
         ax.set_xlabel(_LABEL.get(xname, xname))
@@ -175,11 +149,8 @@ def plot_basin(f, out: Path, plt) -> Path | None:
         ax.set_title(f"{sub}{hit.sum()}/{cnt.sum()} into the oscillon", fontsize=9)
     fig.colorbar(im, ax=axs[0, :].tolist(), label="fraction of the seeds in the oscillon", shrink=0.9)
     n_all, n_osc = int(done.sum()), int(osc.sum())
-    fig.suptitle(
-        f"{f.scene_name}: basin of the oscillon, {n_osc} of {n_all} initial conditions "
-        f"({100.0 * n_osc / max(n_all, 1):.1f}%) fall into it",
-        fontsize=10,
-    )
+    fig.suptitle(f"{f.scene_name}: basin of the oscillon, {n_osc} of {n_all} initial conditions "
+                 f"({100.0 * n_osc / max(n_all, 1):.1f}%) fall into it", fontsize=10)
     fig.savefig(out / "basin.png", dpi=120, bbox_inches="tight")
     plt.close(fig)
     return out / "basin.png"
@@ -208,43 +179,24 @@ def read_branch(path, field: str = "--branch") -> dict:
     from vibsand.io.states import resolve
     from vibsand.sim.params import SPECS
 
-    p = resolve(path, field)  # a file, or a built-in fold curve or branch by name
-    with ScanFile.open(
-        p,
-        field=field,
-        formats=(BRANCH_FORMAT, FOLD_FORMAT),
-        wrong=f"is not a branch file (format = "
-        f"'{BRANCH_FORMAT}', from `vibsand continue`, or '{FOLD_FORMAT}', from `vibsand continue "
-        "--fold`)",
-        complete=False,
-    ) as f:
+    p = resolve(path, field)   # a file, or a built-in fold curve or branch by name
+    with ScanFile.open(p, field=field, formats=(BRANCH_FORMAT, FOLD_FORMAT), wrong=f"is not a branch file (format = "
+                       f"'{BRANCH_FORMAT}', from `vibsand continue`, or '{FOLD_FORMAT}', from `vibsand continue "
+                       "--fold`)", complete=False) as f:
         try:
             if file_format(f.f) == FOLD_FORMAT:
                 c = read_fold_file(f.f)
-                return dict(
-                    param=c["param"],
-                    param2=c["param2"],
-                    kind="curve",
-                    base_params=c["base_params"],
-                    path=str(path),
-                    curve=np.column_stack([c["values"], c["values2"]]),
-                    curve_kind=c["kind"],
-                    cusps=c["cusps"],
-                    bifurcations=[],
-                )
+                return dict(param=c["param"], param2=c["param2"], kind="curve", base_params=c["base_params"],
+                            path=str(path), curve=np.column_stack([c["values"], c["values2"]]),
+                            curve_kind=c["kind"], cusps=c["cusps"], bifurcations=[])
             b = read_branch_file(f.f)
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(field, str(path), f"is an incomplete branch file ({e})") from None
     param = b["param"]
-    out = dict(
-        param=param,
-        base_params=b["base_params"],
-        path=str(path),
-        values=np.asarray(b["values"], dtype=np.float64),
-        amplitude=np.asarray(b["amplitude"], dtype=np.float64),
-        stable=np.asarray(b["stable"]).astype(bool),
-        bifurcations=[(float(x["param"]), x["kind"]) for x in b["bifurcations"]],
-    )
+    out = dict(param=param, base_params=b["base_params"], path=str(path),
+               values=np.asarray(b["values"], dtype=np.float64), amplitude=np.asarray(b["amplitude"], dtype=np.float64),
+               stable=np.asarray(b["stable"]).astype(bool),
+               bifurcations=[(float(x["param"]), x["kind"]) for x in b["bifurcations"]])
     if param not in SPECS:
         raise InputError(field, str(path), f"continues '{param}', which is not a parameter")
     return out
@@ -259,37 +211,22 @@ def overlay_branches(ax, branches, xname, yname) -> int:
     count = 0
     for _k, br in enumerate(branches):
         param = br["param"]
-        if br.get("kind") == "curve":  # a fold curve: drawn as a line in its plane
+        if br.get("kind") == "curve":         # a fold curve: drawn as a line in its plane
             if {param, br["param2"]} != {xname, yname}:
-                raise InputError(
-                    "--branch",
-                    br["path"],
-                    f"is a curve in ({param}, {br['param2']}), not in the "
-                    f"map's plane ({xname} x {yname}); choose the axes with --x/--y",
-                )
+                raise InputError("--branch", br["path"], f"is a curve in ({param}, {br['param2']}), not in the "
+                                 f"map's plane ({xname} x {yname}); choose the axes with --x/--y")
             xy = br["curve"] if param == xname else br["curve"][:, ::-1]
             ax.plot(xy[:, 0], xy[:, 1], "-", color="k", lw=2.0, zorder=4, label=f"{br['curve_kind']} curve")
             for c in br["cusps"]:
                 cx, cy = (c["param"], c["param2"]) if param == xname else (c["param2"], c["param"])
-                ax.plot(
-                    [cx],
-                    [cy],
-                    "*",
-                    color="k",
-                    ms=13,
-                    mfc="w",
-                    zorder=5,
-                    label="cusp" + (" (extrapolated)" if c["extrapolated"] else ""),
-                )
+                ax.plot([cx], [cy], "*", color="k", ms=13, mfc="w", zorder=5,
+                        label="cusp" + (" (extrapolated)" if c["extrapolated"] else ""))
             ax.legend(loc="upper right", fontsize=8)
             count += 1 + len(br["cusps"])
             continue
         if param not in (xname, yname):
-            raise InputError(
-                "--branch",
-                br["path"],
-                f"continues {param}, which is not an axis of the map ({xname} x {yname}); choose the axes with --x/--y",
-            )
+            raise InputError("--branch", br["path"], f"continues {param}, which is not an axis of the map "
+                             f"({xname} x {yname}); choose the axes with --x/--y")
         other = yname if param == xname else xname
         if other is not None and other not in br["base_params"]:
             raise InputError("--branch", br["path"], f"has no base value of {other} (group base_params)")
@@ -297,14 +234,9 @@ def overlay_branches(ax, branches, xname, yname) -> int:
         for val, kind in br["bifurcations"]:
             px, py = (val, ov) if param == xname else (ov, val)
             ax.plot([px], [py], marker=_MARK.get(kind, "^"), ms=10, mfc="none", mec="k", mew=1.6, ls="")
-            ax.annotate(
-                f"{kind} {_LABEL.get(param, param)} = {val:.4g}",
-                (px, py),
-                xytext=(6, 6),
-                textcoords="offset points",
-                fontsize=7,
-                bbox=dict(boxstyle="round,pad=0.2", fc="w", ec="0.5", alpha=0.85),
-            )
+            ax.annotate(f"{kind} {_LABEL.get(param, param)} = {val:.4g}", (px, py), xytext=(6, 6),
+                        textcoords="offset points", fontsize=7,
+                        bbox=dict(boxstyle="round,pad=0.2", fc="w", ec="0.5", alpha=0.85))
             count += 1
     _fold_lines(ax, branches, xname, yname)
     return count
@@ -366,8 +298,7 @@ def mark_state(ax, f, xname, yname) -> bool:
     if p is None or xname not in p or (yname is not None and yname not in p):
         return False
     py = p[yname] if yname is not None else 0.0
-    ax.plot(
-        [p[xname]], [py], marker="*", ms=15, mfc="none", mec="k", mew=1.4, ls="", label="the seed state's parameters"
-    )
+    ax.plot([p[xname]], [py], marker="*", ms=15, mfc="none", mec="k", mew=1.4, ls="",
+            label="the seed state's parameters")
     ax.legend(loc="upper right", fontsize=8)
     return True

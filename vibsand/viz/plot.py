@@ -35,7 +35,6 @@ For ramp scenes:
                      the mean thick)
     onset_decay.png  histograms of the onset and decay Gamma over all members
 """
-
 from __future__ import annotations
 
 from pathlib import Path
@@ -51,14 +50,8 @@ from vibsand.viz.radial import radial_pair, surface_of_revolution
 
 __all__ = ["plot_file", "VERDICT_COLORS"]
 
-VERDICT_COLORS = {
-    "invalid": "#222222",
-    "flat": "#d9d9d9",
-    "oscillon": "#d62728",
-    "several": "#ff7f0e",
-    "extended": "#1f77b4",
-    "not run": "#ffffff",
-}
+VERDICT_COLORS = {"invalid": "#222222", "flat": "#d9d9d9", "oscillon": "#d62728", "several": "#ff7f0e",
+                  "extended": "#1f77b4", "not run": "#ffffff"}
 
 
 def _mpl():
@@ -88,13 +81,8 @@ def plot_amplitude(f, i, out: Path, plt) -> Path:
         allamp = f.obs("amp")
         others = [j for j in range(m) if j != i]
         for j in others:
-            ax.plot(
-                k,
-                np.maximum(allamp[j], 1e-14),
-                color="0.8",
-                lw=0.5,
-                label=f"the other {len(others)} members" if j == others[0] else None,
-            )
+            ax.plot(k, np.maximum(allamp[j], 1e-14), color="0.8", lw=0.5,
+                    label=f"the other {len(others)} members" if j == others[0] else None)
     ax.plot(k, np.maximum(a, 1e-14), color="C3", lw=1.2, label=f"member {i}")
     ax.set_yscale("log")
     ax.set_xlabel("drive period")
@@ -151,7 +139,8 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
         labels = [f"period {pa + 1}", f"period {pb + 1}", "mean of the two"]
         styles = [dict(), dict(), dict(color="k", ls="--", lw=0.8)]
         if pb - pa != 1:
-            ax.text(0.01, 0.97, f"snapshots are {pb - pa} periods apart", transform=ax.transAxes, va="top", fontsize=8)
+            ax.text(0.01, 0.97, f"snapshots are {pb - pa} periods apart", transform=ax.transAxes,
+                    va="top", fontsize=8)
         kind = "snapshots"
     elif f.has_final:
         hf = f.final_h(i)[:n].astype(np.float64)
@@ -172,14 +161,8 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
         ax.set_ylim(level - 0.1, level + 0.1)
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.set_ylabel("h / h0")
-        ax.text(
-            0.02,
-            0.04,
-            f"flat to the precision of the stored {dtype} h: max h - min h = {spread:.2g}\n"
-            f"(under 64 rounding steps); each profile is drawn at its mean",
-            transform=ax.transAxes,
-            fontsize=8,
-        )
+        ax.text(0.02, 0.04, f"flat to the precision of the stored {dtype} h: max h - min h = {spread:.2g}\n"
+                f"(under 64 rounding steps); each profile is drawn at its mean", transform=ax.transAxes, fontsize=8)
     else:
         off, fac, ylab = _profile_scale(curves)
         for c, lab, st in zip(curves, labels, styles):
@@ -262,7 +245,7 @@ def plot_map(f, out: Path, plt, xname=None, yname=None, overlay=None) -> Path | 
         return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
 
     ax.pcolormesh(edges(xs), edges(ys), major, cmap=cmap, norm=norm, shading="flat", edgecolors="w", linewidth=0.3)
-    if xs.size <= 12:  # few values: tick each one, at its cell's centre
+    if xs.size <= 12:          # few values: tick each one, at its cell's centre
         ax.set_xticks(xs)
     if ys.size <= 12:
         ax.set_yticks(ys)
@@ -300,6 +283,7 @@ def _axis_label(f, name) -> str:
 def _verdict_handles(labels, codes):
     """Legend patches for every verdict that occurs among `codes` (indices into labels), with counts."""
     from matplotlib.patches import Patch
+
 
     codes = np.asarray(codes).ravel()
     out = []
@@ -339,9 +323,8 @@ def plot_scan(f, out: Path, plt, xname) -> Path | None:
                 ax.plot(x[sel], y[sel], "o", ms=5, mfc=VERDICT_COLORS[name], mec="k", mew=0.5, ls="")
         if thr.get(line) is not None:
             ax.axhline(thr[line], color="k", ls=":", lw=0.8)
-            ax.text(
-                0.99, thr[line], f"{line} ", transform=ax.get_yaxis_transform(), ha="right", va="bottom", fontsize=7
-            )
+            ax.text(0.99, thr[line], f"{line} ", transform=ax.get_yaxis_transform(), ha="right", va="bottom",
+                    fontsize=7)
         if log and np.any(done & np.isfinite(y) & (y > 0)):
             ax.set_yscale("log")
         ax.set_ylabel(label, fontsize=8)
@@ -350,12 +333,9 @@ def plot_scan(f, out: Path, plt, xname) -> Path | None:
     fig.legend(handles=_verdict_handles(names, v[done]), loc="lower center", ncol=5, fontsize=8)
     reps = int(f.repeats().max()) + 1
     m = int(done.sum())
-    axes[0].set_title(
-        f"{f.scene_name}: {m} members over {xname}"
-        + (f", {reps} seeds per point" if reps > 1 else "")
-        + f" (verdict from the last {thr.get('last', '?')} periods)",
-        fontsize=9,
-    )
+    axes[0].set_title(f"{f.scene_name}: {m} members over {xname}"
+                      + (f", {reps} seeds per point" if reps > 1 else "")
+                      + f" (verdict from the last {thr.get('last', '?')} periods)", fontsize=9)
     return save_figure(fig, out / "scan.png", plt, rect=(0, 0.05, 1, 1))
 
 
@@ -392,15 +372,8 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
     norm = BoundaryNorm(np.arange(len(names) + 1) - 0.5, len(names))
     fig, ax = plt.subplots(figsize=(7, 5.5))
     hx, hy = (x1 - x0) / max(nx - 1, 1) / 2, (y1 - y0) / max(ny - 1, 1) / 2
-    ax.imshow(
-        img,
-        origin="lower",
-        aspect="auto",
-        cmap=cmap,
-        norm=norm,
-        interpolation="nearest",
-        extent=[x0 - hx, x1 + hx, y0 - hy, y1 + hy],
-    )
+    ax.imshow(img, origin="lower", aspect="auto", cmap=cmap, norm=norm, interpolation="nearest",
+              extent=[x0 - hx, x1 + hx, y0 - hy, y1 + hy])
     sizes = 3.0 + 12.0 / (1.0 + prnd)
     ax.scatter(pts[:, 0], pts[:, 1], s=sizes, c="k", marker=".", linewidths=0, label="member points")
     if {xname, yname} == {"gamma", "omega"} and _papers_parameters(f):
@@ -412,11 +385,8 @@ def plot_refined_map(f, out: Path, plt, xname, yname, ref) -> Path:
     ax.set_xlabel(_axis_label(f, xname))
     ax.set_ylabel(_axis_label(f, yname))
     rounds = ref.get("members_per_round", [])
-    ax.set_title(
-        f"{f.scene_name}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
-        f"(a uniform grid at this resolution: {ref.get('uniform_members', '?')})",
-        fontsize=9,
-    )
+    ax.set_title(f"{f.scene_name}: adaptive map, {int(done.sum())} members in {len(rounds)} rounds "
+                 f"(a uniform grid at this resolution: {ref.get('uniform_members', '?')})", fontsize=9)
     return save_figure(fig, out / "map.png", plt, rect=(0, 0.06, 1, 1))
 
 
@@ -477,14 +447,8 @@ def plot_surface(f, i, out: Path) -> Path | None:
     last = last_two_snapshots(f, i, n)
     if last is not None:
         (ha, pa), (hb, pb) = last
-        return radial_pair(
-            r,
-            ha,
-            hb,
-            out / "surface.png",
-            labels=(f"period {pa + 1}", f"period {pb + 1}"),
-            title="h(r) as a surface of revolution: " + member_label(f, i),
-        )
+        return radial_pair(r, ha, hb, out / "surface.png", labels=(f"period {pa + 1}", f"period {pb + 1}"),
+                           title="h(r) as a surface of revolution: " + member_label(f, i))
     if f.has_final:
         hf = f.final_h(i)[:n]
         if np.isfinite(hf).all():
@@ -492,9 +456,8 @@ def plot_surface(f, i, out: Path) -> Path | None:
     return None
 
 
-def plot_file(
-    path, outdir=None, *, member: int | None = None, x: str | None = None, y: str | None = None, branches=()
-) -> list:
+def plot_file(path, outdir=None, *, member: int | None = None, x: str | None = None, y: str | None = None,
+              branches=()) -> list:
     """Write the figures of one output file into `outdir`; return their paths.
 
     `branches`: branch files (``vibsand continue``) whose bifurcations are marked on the map."""
@@ -514,12 +477,8 @@ def plot_file(
             xs, ys = _map_axes(f, x, y)
             for br in brs:  # before any figure is drawn
                 if br["param"] not in (xs, ys):
-                    raise InputError(
-                        "--branch",
-                        br["path"],
-                        f"continues {br['param']}, which is not an axis of "
-                        f"the map ({xs} x {ys}); choose the axes with --x/--y",
-                    )
+                    raise InputError("--branch", br["path"], f"continues {br['param']}, which is not an axis of "
+                                     f"the map ({xs} x {ys}); choose the axes with --x/--y")
         out = Path(outdir) if outdir is not None else Path(path).with_name(Path(path).stem + "-plots")
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -531,16 +490,9 @@ def plot_file(
         def over(ax, xn, yn):  # a state-seeded map marks its state; --branch adds the bifurcations
             mark_state(ax, f, xn, yn)
             overlay_branches(ax, brs, xn, yn)
-
-        paths = [
-            plot_amplitude(f, i, out, plt),
-            plot_spacetime(f, i, out, plt),
-            plot_profiles(f, i, out, plt),
-            plot_surface(f, i, out),
-            plot_oscillon(f, i, out, plt),
-            plot_map(f, out, plt, x, y, over),
-            plot_basin(f, out, plt),
-        ]
+        paths = [plot_amplitude(f, i, out, plt), plot_spacetime(f, i, out, plt), plot_profiles(f, i, out, plt),
+                 plot_surface(f, i, out), plot_oscillon(f, i, out, plt), plot_map(f, out, plt, x, y, over),
+                 plot_basin(f, out, plt)]
         paths += plot_ramp(f, out, plt)
         return [p for p in paths if p is not None]
     finally:

@@ -5,7 +5,6 @@ with matplotlib's 3D axes; ``radial_pair(r, h_a, h_b, path)`` draws two consecut
 stroboscopic profiles side by side as surfaces (for period-2 motion: the peak and the
 crater phases). Both write a PNG and return its path.
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -19,7 +18,7 @@ __all__ = ["surface_of_revolution", "radial_pair"]
 def _surface(ax, r, h, *, n_angles=96, vmin=None, vmax=None, cmap="viridis"):
     a = np.linspace(0.0, 2.0 * np.pi, n_angles)
     rr = np.concatenate([[0.0], np.asarray(r, dtype=float)])
-    hh = np.concatenate([[h[0]], np.asarray(h, dtype=float)])  # h_r = 0 on the axis
+    hh = np.concatenate([[h[0]], np.asarray(h, dtype=float)])     # h_r = 0 on the axis
     R, A = np.meshgrid(rr, a)
     Z = np.broadcast_to(hh, R.shape)
     X, Y = R * np.cos(A), R * np.sin(A)
