@@ -29,7 +29,7 @@ from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
 from vibsand.kernels.observe import NOBS, OBS
 from vibsand.sim import compile_note, machine
-from vibsand.sim.solver import check_kernel_form
+from vibsand.sim.forms import check_form
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
 from vibsand.vocabulary import canonical_device
 
@@ -782,7 +782,7 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
     n_threads = int(threads or scene.numerics.threads or default_threads(dev))
     check_memory(scene)
     check_cost(scene)
-    check_kernel_form(scene.numerics.kernel, dev)
+    check_form(scene.numerics.kernel, dev)
     store, resumed = open_output(out, scene, dev, overwrite=overwrite, command=command)
     t0 = time.perf_counter()
     split = TimeSplit()

@@ -24,7 +24,7 @@ from vibsand.kernels.tiled import CPU_TILE_ARENA, build_tiled_kernel, cpu_launch
 from vibsand.sim.warp_setup import warp as _wp
 from vibsand.vocabulary import KERNEL_CHOICES, KERNEL_FORMS, is_cuda
 
-__all__ = ["KernelForm", "FORMS", "AUTO", "form", "check_form", "choose_form", "default_cells_per_lane",
+__all__ = ["KernelForm", "FORMS", "AUTO", "check_form", "choose_form", "default_cells_per_lane",
            "default_block_dim"]
 
 #: numerics.kernel's automatic choice
@@ -119,11 +119,6 @@ FORMS = {
                           cpu_copies=False, shape_option="cells_per_lane"),
 }
 assert tuple(FORMS) == KERNEL_FORMS
-
-
-def form(name: str) -> KernelForm:
-    """The registered form `name`."""
-    return FORMS[name]
 
 
 def check_form(kernel: str, device: str) -> str:

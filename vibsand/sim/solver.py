@@ -29,7 +29,7 @@ from vibsand.sim.warp_setup import warp as _wp  # Warp started once, quietly (vi
 from vibsand.theory.drive import Schedule, ball_schedule, cut_window, delta_schedule, window_events
 from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES, is_cuda
 
-__all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES", "check_kernel_form"]
+__all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
 
 #: the default time-step safety factor (chosen in docs/accuracy.md)
 DEFAULT_SAFETY = 0.8
@@ -148,13 +148,6 @@ def kernel_flags(effects: Effects, params):
     return effects.kernel_flags().but(unit_exponents=unit, alpha_metric=bool(metric.any()))
 
 
-def check_kernel_form(kernel: str, device: str) -> str:
-    """numerics.kernel against the device it is to run on (``vibsand.sim.forms.check_form``)."""
-    from vibsand.sim.forms import check_form
-
-    return check_form(kernel, device)
-
-
 def _struct(cls, **fields):
     """An instance of the ``wp.struct`` `cls` with `fields` set."""
     s = cls()
@@ -257,9 +250,6 @@ class Ensemble:
                           fast_math=fast_math, max_registers=max_registers)
         self.spec = self.kernel_form.spec(base, on_cuda=self.on_cuda, vector_math=vector_math,
                                           cells_per_lane=cells_per_lane)
-        self.kernel_flags = self.spec.flags.asdict()
-        self.time_order, self.fast_math, self.max_registers = self.spec.time_order, fast_math, max_registers
-        self.cells_per_lane = self.spec.cells_per_lane
         self.block_dim = int(block_dim) if block_dim else default_block_dim(n)
         if self.kernel_form.blocks and not self.kernel_form.cpu_blocks and self.on_cuda and n % self.block_dim:
             raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n}")
@@ -268,6 +258,31 @@ class Ensemble:
         self._structs = launch_structs(self.dtype)                 # (Layer, Events, Outputs, Controls)
         # the executable a launch takes: on the CPU a tiled launch gets a copy no other thread is launching
         self._copies = self.kernel_form.copies(self.on_cuda)
+
+    @property
+    def kernel_flags(self) -> dict:
+        """The compile-time flags the kernels were built with (``spec.flags``), by name."""
+        return self.spec.flags.asdict()
+
+    @property
+    def time_order(self) -> int:
+        """The time scheme's order (``vibsand.sim.tableau``)."""
+        return self.spec.time_order
+
+    @property
+    def fast_math(self) -> bool:
+        """CUDA fast math in the build."""
+        return self.spec.fast_math
+
+    @property
+    def max_registers(self) -> int:
+        """The CUDA register cap (0: the compiler's choice)."""
+        return self.spec.max_registers
+
+    @property
+    def cells_per_lane(self) -> int:
+        """K cells a lane of the chunked form (0 for the others)."""
+        return self.spec.cells_per_lane
 
     def _parameter_table(self, ic: str) -> np.ndarray:
         """par (M, NPAR) float64: every member's parameters in the kernels' columns (``kernels.step.P``)."""

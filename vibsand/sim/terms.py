@@ -26,7 +26,7 @@ from typing import Any
 
 from vibsand.vocabulary import EFFECT_NAMES
 
-__all__ = ["VelocityTerm", "register", "unregister", "velocity_term", "registered", "kernel_func", "term_kernel"]
+__all__ = ["VelocityTerm", "register", "unregister", "velocity_term", "registered", "term_kernel"]
 
 
 @dataclass(frozen=True)
@@ -85,11 +85,6 @@ def velocity_term(name: str) -> VelocityTerm:
     except KeyError:
         allowed = ", ".join(_TERMS) or "none registered"
         raise KeyError(f"velocity term {name!r} is not registered (registered: {allowed})") from None
-
-
-def kernel_func(name: str):
-    """The ``wp.func`` of the registered term `name` (importing "module:function" if given so)."""
-    return term_kernel(velocity_term(name))
 
 
 def term_kernel(term: VelocityTerm):
