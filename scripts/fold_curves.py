@@ -44,6 +44,8 @@ SEARCH = {"gamma": (2.9, (1.0, GAMMA_PD)), "alpha": (0.0, (0.0, 1.0))}
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--state", default="radial-oscillon", help="the stored oscillon (default: the built-in one)")
+    ap.add_argument("--member", type=argtypes.int_at_least(0), default=None,
+                    help="the member of --state to start from (default: its first)")
     ap.add_argument("--param", default="gamma", choices=tuple(SEARCH), help="the first parameter (default gamma)")
     ap.add_argument("--planes", default="B1,omega,eta,kappa,v_f", help="the second parameters X")
     ap.add_argument("--figure", default="fold_curves.png", help="the figure's file name in --out")
@@ -84,7 +86,7 @@ def main(argv=None) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(out, indent=1))
         return 0
-    st = load_state(args.state)
+    st = load_state(args.state, member=args.member)
     h, v, cells = st.h, st.v, st.cells
     if args.cells and args.cells != st.cells:
         h, v = st.remapped(args.cells)

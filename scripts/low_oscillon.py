@@ -55,6 +55,8 @@ def main(argv=None) -> int:
     ap.add_argument("--offset", type=float, default=0.03, help="Gamma above the fold to take the state at")
     ap.add_argument("--periods", type=argtypes.int_at_least(1), default=300, help="time steps onto the stable state")
     ap.add_argument("--up", type=float, default=0.6, help="continue the branch this far up in Gamma")
+    ap.add_argument("--max-points", type=argtypes.int_at_least(2), default=60,
+                    help="points per branch at most (the branch down stops at its fold before that)")
     ap.add_argument("--phases", type=argtypes.int_at_least(1), default=16, help="strobe phases a period the shape is looked at")
     ap.add_argument("--device", default="cpu", type=argtypes.device())
     ap.add_argument("--state", default=None, help="write the exact state here (a shoot file)")
@@ -115,7 +117,7 @@ def main(argv=None) -> int:
     branches = {}
     for name, to in (("down", g_fold - 0.1), ("up", min(g_fold + args.up, 3.72))):
         br = continue_branch(orb_half, half[0], "gamma", to, stop_after=("fold",) if name == "down" else (),
-                             max_points=60, ds_max=0.05)
+                             max_points=args.max_points, ds_max=0.05)
         branches[name] = br
         out[f"branch_{name}"] = br.to_json()
         print(f"branch {name}: {len(br.points)} points, {br.stop_reason}; bifurcations "

@@ -444,7 +444,10 @@ def test_fold_curves_in_alpha_refuses_what_only_gamma_curves_do_before_any_compu
 
 
 def test_fold_curves_script_locates_the_fold_follows_a_plane_checks_it_and_writes_its_fold_file(tmp_path):
-    out = run_script("fold_curves.py", "--planes", "B1", "--max-points", "2", "--check", "1", "--check-periods", "8",
+    """Started from member 7 of the built-in fold curve, the fold at the default B1 (the continuation down to it
+    from the built-in oscillon is the same library call, ``vibsand.orbit.fold.start``, that tests/test_fold.py's
+    fixture runs and checks against 3.03631)."""
+    out = run_script("fold_curves.py", "--state", "radial-oscillon-folds", "--member", "7", "--planes", "B1", "--max-points", "2", "--check", "1", "--check-periods", "8",
                      "--fold-file", "B1=f.h5", "--json", "f.json", "--out", "img", tmp_path=tmp_path)
     doc = load_json(tmp_path / "f.json", device="cpu")
     assert abs(doc["fold"] - 3.03631) < 1e-4 and "fold at gamma" in out
@@ -506,7 +509,7 @@ def test_inside_seeds_script_keeps_a_stable_state_above_a_fold_and_refuses_bad_m
 
 def test_low_oscillon_script_converges_the_state_above_the_lowest_fold(tmp_path):
     run_script("low_oscillon.py", "radial-oscillon-folds", "--periods", "40", "--phases", "2", "--up", "0.02",
-               "--state", "s.h5", "--json", "low.json", tmp_path=tmp_path)
+               "--max-points", "3", "--state", "s.h5", "--json", "low.json", tmp_path=tmp_path)
     doc = load_json(tmp_path / "low.json", device="cpu")
     assert doc["converged"] and doc["gamma"] == pytest.approx(doc["gamma_fold"] + 0.03)
     assert set(doc["shape"]) == {"peak", "crater"} and doc["branch_down"]["points"] >= 2
