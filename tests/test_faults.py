@@ -87,7 +87,7 @@ def resume(scene_file, out):
 CHILD = textwrap.dedent(r'''
     import os, signal, sys, time
     import numpy as np
-    import vibsand.scan.runner as rn
+    import vibsand.scan.batch as bt
     import vibsand.io.store as st
     from vibsand.cli.main import main
 
@@ -139,7 +139,7 @@ CHILD = textwrap.dedent(r'''
     elif point == "session":         # a resume, right after it recorded its session (nothing flushed)
         st.Store.add_session = at("add_session", st.Store.add_session, after=True)
     elif point == "outside":         # signal the parent in the middle of batch k's compute, then wait
-        orig = rn.compute_batch
+        orig = bt.compute_batch
         def compute_batch(*a, **kw):
             n["c"] = n.get("c", 0) + 1
             r = orig(*a, **kw)
@@ -147,7 +147,7 @@ CHILD = textwrap.dedent(r'''
                 open(marker, "w").close()
                 time.sleep(120)      # the parent's SIGKILL lands here
             return r
-        rn.compute_batch = compute_batch
+        bt.compute_batch = compute_batch
     sys.exit(main(sys.argv[4:]))
 ''')
 
@@ -726,12 +726,12 @@ def test_the_memory_check_counts_the_address_space_limit(monkeypatch):
 
 
 def test_a_memory_error_during_the_run_is_one_line(scene_file, tmp_path, monkeypatch, capsys):
-    from vibsand.scan import runner
+    from vibsand.scan import batch
 
     def oom(*a, **kw):
         raise MemoryError("Unable to allocate 1.2 GiB for an array with shape (1000, 2000000, 11)")
 
-    monkeypatch.setattr(runner, "compute_batch", oom)
+    monkeypatch.setattr(batch, "compute_batch", oom)
     assert main(["run", str(scene_file), "-o", str(tmp_path / "m.h5"), "--no-progress"]) == 1
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith("vibsand: error: out of memory: Unable to allocate") and "rerun to resume" in line

@@ -145,7 +145,7 @@ def test_damage_outside_the_members_is_found_and_repair_keeps_every_member(where
     its scene, keeps every sound member without recomputing it, and every dataset equals the reference. The
     scene text itself damaged: before, the file could not be rebuilt (exit 1 or 2); now its rescue block
     (vibsand.io.rescue) holds the scene, and it is rebuilt like the others."""
-    import vibsand.scan.runner
+    import vibsand.scan.batch
 
     _, ref = files
     out = tmp_path / "d.h5"
@@ -165,7 +165,7 @@ def test_damage_outside_the_members_is_found_and_repair_keeps_every_member(where
     assert main(["verify", str(out)]) == 1
     text = capsys.readouterr().out
     assert "layout" in text or "cannot be read" in text, text
-    monkeypatch.setattr(vibsand.scan.runner, "compute_batch", lambda *a, **k: pytest.fail("a member was recomputed"))
+    monkeypatch.setattr(vibsand.scan.batch, "compute_batch", lambda *a, **k: pytest.fail("a member was recomputed"))
     assert main(["verify", str(out), "--repair", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "rebuilt" in text and "6 done member(s) kept as they were" in text and "every done member passes" in text
@@ -186,7 +186,7 @@ def test_a_partly_written_file_whose_superblock_is_damaged_is_rebuilt_from_its_r
     --overwrite without a readable scene). Now --repair rebuilds it from the scene in its rescue block, takes the
     journalled members from the journal without computing them, runs only the others, and the file equals the
     uninterrupted run."""
-    import vibsand.scan.runner as rn
+    import vibsand.scan.batch as bt
     from vibsand.io.journal import journal_path
 
     sf, ref = files
@@ -202,8 +202,8 @@ def test_a_partly_written_file_whose_superblock_is_damaged_is_rebuilt_from_its_r
     assert main(["verify", str(out)]) == 1
     assert "does not open" in capsys.readouterr().out
     computed = []
-    orig = rn.compute_batch
-    monkeypatch.setattr(rn, "compute_batch", lambda sc, idx, *a, **k: computed.extend(map(int, idx)) or
+    orig = bt.compute_batch
+    monkeypatch.setattr(bt, "compute_batch", lambda sc, idx, *a, **k: computed.extend(map(int, idx)) or
                         orig(sc, idx, *a, **k))
     assert main(["verify", str(out), "--repair", "--no-progress"]) == 0
     text = capsys.readouterr().out

@@ -243,11 +243,11 @@ def test_a_failure_while_the_file_is_written_leaves_nothing_and_keeps_the_old_fi
 # ------------------------------------------------------------------------------ other processes
 LIVE = textwrap.dedent(r'''
     import os, sys, time
-    import vibsand.scan.runner as rn
+    import vibsand.scan.batch as bt
     from vibsand.cli.main import main
 
     marker, go = sys.argv[1], sys.argv[2]
-    orig = rn.compute_batch
+    orig = bt.compute_batch
     n = {"c": 0}
     def compute_batch(*a, **kw):
         n["c"] += 1
@@ -258,7 +258,7 @@ LIVE = textwrap.dedent(r'''
             while not os.path.exists(go) and time.time() - t0 < 120:
                 time.sleep(0.05)
         return r
-    rn.compute_batch = compute_batch
+    bt.compute_batch = compute_batch
     sys.exit(main(sys.argv[3:]))
 ''')
 
