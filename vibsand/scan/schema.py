@@ -1,12 +1,12 @@
 """The scene schema, declared once: every table, key, type, default and allowed range of a scene.
 
 Each table of a scene TOML (docs/scenes.md) is a pydantic model below, each key a field whose
-type is one of the value types of this module (``Int(lo, hi)``, ``Float(...)``, ``Choice(...)``,
-``Param(name)``, ...). A value type carries both its check, which raises
-:class:`vibsand.errors.InputError` with the project's wording ("allowed range is [0, 8]"), and
-its JSON Schema. :func:`validate` runs a model on a parsed table and turns the first failure into
-one InputError naming the dotted field (``parameters.grid.gamma[2]``), the value and what is
-allowed; :func:`scene_json_schema` is the JSON Schema of a whole scene, shipped as
+type is one of the value types of :mod:`vibsand.scan.fieldtypes` (``Int(lo, hi)``, ``Float(...)``,
+``Choice(...)``, ``Param(name)``, ...). A value type carries both its check (:mod:`vibsand.scan.values`),
+which raises :class:`vibsand.errors.InputError` with the project's wording ("allowed range is [0, 8]"), and
+its JSON Schema. :func:`validate` (:mod:`vibsand.scan.validation`) runs a model on a parsed table and turns
+the first failure into one InputError naming the dotted field (``parameters.grid.gamma[2]``), the value and
+what is allowed; :func:`scene_json_schema` is the JSON Schema of a whole scene, shipped as
 ``vibsand/scene.schema.json`` for editors and printed by ``vibsand run --schema``.
 
 The names come from where they are defined: effect, IC-kind, geometry, boundary, drive,
@@ -16,41 +16,56 @@ names and thresholds from :mod:`vibsand.scan.verdict`. What depends on several k
 parameter given twice, the members of a space, a ramp's levels, a refinement's axes) is checked
 by the code that builds the scene objects (:mod:`vibsand.scan.space`, :mod:`vibsand.scan.scene`,
 :mod:`vibsand.scan.ramp`, :mod:`vibsand.scan.refine`), still as InputErrors naming their field.
+
+This module holds the scene objects, the tables and the JSON Schema; the checks, value types and
+validation it is built on stay importable from here.
 """
 import json
-import math
 from dataclasses import dataclass, fields
-from typing import Annotated, Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    PlainValidator,
-    PrivateAttr,
-    ValidationError,
-    WithJsonSchema,
-    create_model,
-    model_validator,
-)
+from pydantic import Field, create_model
 
-from vibsand.errors import InputError, check_bounds
-from vibsand.sim.params import IC_PARAMS, SPECS
-from vibsand.sim.tableau import TABLEAUS, TIME_ORDERS
-from vibsand.vocabulary import (
-    BOUNDARIES,
-    DEVICE_PATTERN,
-    DRIVES,
-    EFFECT_NAMES,
-    GEOMETRIES,
-    KERNEL_CHOICES,
-    PRECISIONS,
-    SCENE_IC_KINDS,
-    STRUCTURAL,
-    VERDICTS,
-    check_device_spelling,
+from vibsand.errors import InputError
+from vibsand.scan.fieldtypes import (
+    HERE,
+    MAX_AXIS,
+    Bool,
+    Choice,
+    Column,
+    Device,
+    Float,
+    GridAxis,
+    Int,
+    Name,
+    Param,
+    RandomRange,
+    Str,
+    Structural,
+    TimeOrder,
+    _dflt,
+    _num_schema,
+    _opt,
+    _type,
 )
+from vibsand.scan.validation import Table, validate
+from vibsand.scan.values import (
+    _show,
+    check_keys,
+    check_name,
+    check_param,
+    check_structural,
+    get_bool,
+    get_choice,
+    get_float,
+    get_int,
+    get_str,
+)
+from vibsand.sim.params import IC_PARAMS, SPECS
+from vibsand.sim.tableau import TABLEAUS
+from vibsand.vocabulary import EFFECT_NAMES as EFFECT_NAMES  # the one definition, read here (tests/test_vocabulary.py)
+from vibsand.vocabulary import KERNEL_CHOICES, STRUCTURAL, VERDICTS
 
 __all__ = [
     "STRUCTURAL", "MAX_MEMBERS", "MAX_AXIS", "MAX_SEED", "MAX_PERIODS", "Record", "Numerics", "SeedSpec",
@@ -60,10 +75,8 @@ __all__ = [
 ]
 
 MAX_MEMBERS = 2_000_000
-MAX_AXIS = 1_000_000
 MAX_SEED = 2**31
 MAX_PERIODS = 10**8
-CELLS = (8, 1 << 20)
 KERNELS = KERNEL_CHOICES
 #: the fewest strobe samples a verdict is drawn from (verdict.last)
 LAST_MIN = 4
@@ -73,9 +86,6 @@ RAMP_MAX_LEVELS = 100_000
 REFINE_MAX_LEVELS = 30
 REFINE_ROUNDS = 10
 REFINE_MAX_MEMBERS = 100_000
-
-#: stands for the dotted path of the value being checked; validate() puts the path in
-HERE = "\x00"
 
 
 # --------------------------------------------------------------------------- the scene objects
@@ -144,357 +154,7 @@ class Thresholds:
         return d
 
 
-# --------------------------------------------------------------------------- the value checks
-def _is_num(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _show(x):
-    """A short rendering of a bad value for an error message."""
-    if isinstance(x, (dict, list)):
-        s = repr(x)
-        return s if len(s) <= 60 else s[:57] + "..."
-    return x
-
-
-def check_keys(where: str, d, allowed, unknown: str = "unknown key; allowed: ") -> dict:
-    """`d` must be a table whose keys are all in `allowed`."""
-    if not isinstance(d, dict):
-        raise InputError(where or "scene", _show(d), "must be a table")
-    for k in d:
-        if k not in allowed:
-            raise InputError(f"{where}.{k}" if where else str(k), _show(d[k]), unknown + ", ".join(allowed))
-    return d
-
-
-def get_int(where: str, x, lo: int | None = None, hi: int | None = None) -> int:
-    """`x` as an int within [lo, hi] (an integral float is accepted), or InputError naming `where`."""
-    if isinstance(x, bool) or not isinstance(x, int):
-        if isinstance(x, float) and math.isfinite(x) and x == int(x):
-            x = int(x)
-        else:
-            raise InputError(where, _show(x), "must be an integer")
-    if (lo is not None and x < lo) or (hi is not None and x > hi):
-        raise InputError(where, x, f"allowed range is [{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]")
-    return int(x)
-
-
-def _to_float(where: str, x) -> float:
-    if not _is_num(x):
-        raise InputError(where, _show(x), "must be a real number")
-    try:
-        xf = float(x)
-    except OverflowError:
-        raise InputError(where, _show(x), "must be a finite number") from None
-    if not math.isfinite(xf):
-        raise InputError(where, x, "must be a finite number")
-    return xf
-
-
-def get_float(where: str, x, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
-    """`x` as a float within the bounds, or InputError naming `where`."""
-    return check_bounds(where, x, _to_float(where, x), lo, hi, lo_open=lo_open, hi_open=hi_open)
-
-
-def get_bool(where: str, x) -> bool:
-    """`x` if it is a bool, or InputError naming `where`."""
-    if not isinstance(x, bool):
-        raise InputError(where, _show(x), "must be true or false")
-    return x
-
-
-def get_str(where: str, x) -> str:
-    """`x` if it is a str, or InputError naming `where`."""
-    if not isinstance(x, str):
-        raise InputError(where, _show(x), "must be a string")
-    return x
-
-
-def get_choice(where: str, x, choices) -> str:
-    """`x` if it is one of `choices`, or InputError naming `where` and the choices."""
-    if not isinstance(x, str) or x not in choices:
-        raise InputError(where, _show(x), "must be one of " + ", ".join(f'"{c}"' for c in choices))
-    return x
-
-
-def _int_choice(where: str, x, choices) -> int:
-    if get_int(where, x) not in choices:
-        raise InputError(where, x, "must be one of " + ", ".join(map(str, choices)))
-    return int(x)
-
-
-def check_param(where: str, name: str, x) -> float:
-    """A value of parameter `name` (vibsand.sim.params.SPECS), with the dotted field `where`."""
-    xf = _to_float(where, x)
-    try:
-        SPECS[name].check(np.array([xf]))
-    except InputError as e:
-        raise InputError(where, x, e.allowed) from None
-    return xf
-
-
-def _effects_value(where: str, x) -> tuple:
-    if isinstance(x, str):
-        if x == "all":
-            return EFFECT_NAMES
-        if x == "none":
-            return ()
-        raise InputError(where, x, 'must be "all", "none" or a list of effect names: ' + ", ".join(EFFECT_NAMES))
-    if not isinstance(x, list):
-        raise InputError(where, _show(x), 'must be "all", "none" or a list of effect names')
-    seen = []
-    for k, n in enumerate(x):
-        if not isinstance(n, str) or n not in EFFECT_NAMES:
-            raise InputError(f"{where}[{k}]", _show(n), "unknown effect; known: " + ", ".join(EFFECT_NAMES))
-        if n in seen:
-            raise InputError(f"{where}[{k}]", n, "effect listed twice")
-        seen.append(n)
-    return tuple(n for n in EFFECT_NAMES if n in seen)  # canonical order
-
-
-_CHOICES = {"geometry": GEOMETRIES, "boundary": BOUNDARIES, "drive": DRIVES, "precision": PRECISIONS,
-            "ic_kind": SCENE_IC_KINDS}
-
-
-def check_structural(where: str, name: str, x):
-    """Validate one structural value (a scene [model]/[numerics]/[initial] setting)."""
-    if name == "cells":
-        return get_int(where, x, *CELLS)
-    if name == "effects":
-        return _effects_value(where, x)
-    return get_choice(where, x, _CHOICES[name])
-
-
-def check_name(where: str, name: str) -> str:
-    """A scene name: the default output is <name>.h5 in the working directory."""
-    if not name or len(name) > 200:
-        raise InputError(where, name, "must be a non-empty string of at most 200 characters")
-    if ("/" in name or "\\" in name or name.startswith(".") or name != name.strip()
-            or any(ord(c) < 32 or ord(c) == 127 for c in name)):
-        raise InputError(where, name, "must be usable as a file name: no / or \\, no control characters, "
-                         "no leading '.' and no leading or trailing spaces")
-    return name
-
-
-# --------------------------------------------------------------------------- the value types
-def _type(check, schema: dict):
-    """A field type: `check(value)` validates (InputErrors at HERE), `schema` is its JSON Schema."""
-    return Annotated[Any, PlainValidator(check), WithJsonSchema(schema)]
-
-
-def _num_schema(kind: str, lo=None, hi=None, lo_open=False, hi_open=False, **extra) -> dict:
-    s = {"type": kind}
-    if lo is not None:
-        s["exclusiveMinimum" if lo_open else "minimum"] = lo
-    if hi is not None:
-        s["exclusiveMaximum" if hi_open else "maximum"] = hi
-    return {**s, **extra}
-
-
-def Int(lo: int | None = None, hi: int | None = None):
-    """A schema type: an integer within [lo, hi], with its JSON Schema."""
-    return _type(lambda x: get_int(HERE, x, lo, hi), _num_schema("integer", lo, hi))
-
-
-def Float(lo=None, hi=None, *, lo_open=False, hi_open=False):
-    """A schema type: a number within the bounds, with its JSON Schema."""
-    return _type(lambda x: get_float(HERE, x, lo, hi, lo_open=lo_open, hi_open=hi_open),
-                 _num_schema("number", lo, hi, lo_open, hi_open))
-
-
-def Choice(choices):
-    """A schema type: one of `choices`, with its JSON Schema."""
-    return _type(lambda x: get_choice(HERE, x, choices), {"enum": list(choices)})
-
-
-Bool = _type(lambda x: get_bool(HERE, x), {"type": "boolean"})
-Str = _type(lambda x: get_str(HERE, x), {"type": "string"})
-#: check_name's rules as a regular expression (no lookaround: editors' regex engines differ)
-NAME_PATTERN = r"^[^./\\\s\x00-\x1f\x7f]([^/\\\x00-\x1f\x7f]*[^/\\\s\x00-\x1f\x7f])?$"
-Name = _type(lambda x: check_name(HERE, get_str(HERE, x)),
-             {"type": "string", "minLength": 1, "maxLength": 200, "pattern": NAME_PATTERN})
-Device = _type(lambda x: check_device_spelling(HERE, get_str(HERE, x)), {"type": "string", "pattern": DEVICE_PATTERN})
-TimeOrder = _type(lambda x: _int_choice(HERE, x, TIME_ORDERS), {"enum": list(TIME_ORDERS)})
-
-
-def _param_schema(name: str) -> dict:
-    s = SPECS[name]
-    return _num_schema("number", s.lo, s.hi, s.lo_open, s.hi_open, description=f"{s.doc} [{s.unit}]")
-
-
-def Param(name: str):
-    """A value of parameter `name`: its SPECS range."""
-    return _type(lambda x: check_param(HERE, name, x), _param_schema(name))
-
-
-_EFFECTS_SCHEMA = {"anyOf": [{"enum": ["all", "none"]},
-                             {"type": "array", "items": {"enum": list(EFFECT_NAMES)}, "uniqueItems": True}]}
-
-
-def _structural_schema(name: str) -> dict:
-    if name == "cells":
-        return _num_schema("integer", *CELLS)
-    if name == "effects":
-        return _EFFECTS_SCHEMA
-    return {"enum": list(_CHOICES[name])}
-
-
-def Structural(name: str):
-    """A schema type: a value of the structural setting `name` (cells, effects, ...)."""
-    return _type(lambda x: check_structural(HERE, name, x), _structural_schema(name))
-
-
-def _values(where: str, name: str, x, what: str) -> tuple:
-    """A non-empty list of values of `name` (a parameter or a structural setting)."""
-    if not isinstance(x, list) or not x:
-        raise InputError(where, _show(x), f"must be a non-empty list ({what})")
-    if len(x) > MAX_AXIS:
-        raise InputError(where, f"<{len(x)} values>", f"at most {MAX_AXIS} values")
-    check = check_structural if name in STRUCTURAL else check_param
-    return tuple(check(f"{where}[{k}]", name, v) for k, v in enumerate(x))
-
-
-def _value_schema(name: str) -> dict:
-    return _structural_schema(name) if name in STRUCTURAL else _param_schema(name)
-
-
-def _list_schema(name: str, **extra) -> dict:
-    return {"type": "array", "items": _value_schema(name), "minItems": 1, **extra}
-
-
-def _grid_axis(where: str, name: str, spec) -> tuple:
-    """The values of a grid axis: a list, or {start, stop, num, log = false} (numpy linspace / geomspace)."""
-    if isinstance(spec, dict):
-        if name in STRUCTURAL:
-            raise InputError(where, _show(spec), f"'{name}' takes a list of values")
-        check_keys(where, spec, ("start", "stop", "num", "log"))
-        for k in ("start", "stop", "num"):
-            if k not in spec:
-                raise InputError(f"{where}.{k}", None, "missing (a range is {start, stop, num, log = false})")
-        log = get_bool(f"{where}.log", spec.get("log", False))
-        a = check_param(f"{where}.start", name, spec["start"])
-        b = check_param(f"{where}.stop", name, spec["stop"])
-        num = get_int(f"{where}.num", spec["num"], 1, MAX_AXIS)
-        if log:
-            if a <= 0:
-                raise InputError(f"{where}.start", spec["start"], "must be > 0 for log = true")
-            if b <= 0:
-                raise InputError(f"{where}.stop", spec["stop"], "must be > 0 for log = true")
-            vals = np.geomspace(a, b, num)
-        else:
-            vals = np.linspace(a, b, num)
-        vals[0], vals[-1] = a, b  # exact end points
-        return tuple(float(v) for v in vals)
-    if not isinstance(spec, list):
-        raise InputError(where, _show(spec), "must be a list of values or {start, stop, num, log}")
-    if not spec:
-        raise InputError(where, spec, "must have at least one value")
-    return _values(where, name, spec, "the axis' values")
-
-
-def GridAxis(name: str):
-    """A schema type: a grid axis of `name`: a list of values, or {start, stop, num[, log]}."""
-    schema = _list_schema(name)
-    if name not in STRUCTURAL:
-        p = _param_schema(name)
-        rng = {"type": "object", "additionalProperties": False, "required": ["start", "stop", "num"],
-               "description": "num values from start to stop, evenly spaced (in log x with log = true)",
-               "properties": {"start": p, "stop": p, "num": _num_schema("integer", 1, MAX_AXIS),
-                              "log": {"type": "boolean", "default": False}}}
-        schema = {"anyOf": [schema, rng], "description": p["description"]}
-    return _type(lambda x: _grid_axis(HERE, name, x), schema)
-
-
-def Column(name: str):
-    """A schema type: a table column of `name`, one value per row."""
-    return _type(lambda x: _values(HERE, name, x, "one value per row"), _list_schema(name))
-
-
-@dataclass(frozen=True)
-class Range:
-    """A random axis as written: [lo, hi] or {lo, hi, log}; lo_at, hi_at: where lo and hi were."""
-    lo: float
-    hi: float
-    log: bool | None
-    lo_raw: Any
-    hi_raw: Any
-    lo_at: str
-    hi_at: str
-
-
-def _range(where: str, name: str, spec) -> Range:
-    log = None
-    if isinstance(spec, dict):
-        check_keys(where, spec, ("lo", "hi", "log"))
-        for k in ("lo", "hi"):
-            if k not in spec:
-                raise InputError(f"{where}.{k}", None, "missing (a range is [lo, hi] or {lo, hi, log})")
-        lo_x, hi_x, lo_at, hi_at = spec["lo"], spec["hi"], ".lo", ".hi"
-        if "log" in spec:
-            log = get_bool(f"{where}.log", spec["log"])
-    elif isinstance(spec, list) and len(spec) == 2:
-        (lo_x, hi_x), lo_at, hi_at = spec, "[0]", "[1]"
-    else:
-        raise InputError(where, _show(spec), "must be a range [lo, hi] or {lo, hi, log}")
-    lo = check_param(where + lo_at, name, lo_x)
-    hi = check_param(where + hi_at, name, hi_x)
-    return Range(lo, hi, log, lo_x, hi_x, lo_at, hi_at)
-
-
-def RandomRange(name: str):
-    """A schema type: the range [lo, hi] (and log) a random axis of `name` is sampled in."""
-    p = _param_schema(name)
-    schema = {"anyOf": [{"type": "array", "items": p, "minItems": 2, "maxItems": 2},
-                        {"type": "object", "additionalProperties": False, "required": ["lo", "hi"],
-                         "properties": {"lo": p, "hi": p, "log": {"type": "boolean"}}}],
-              "description": p["description"] + "; sampled between lo and hi"}
-    return _type(lambda x: _range(HERE, name, x), schema)
-
-
-def _opt(description: str | None = None, default=None, **kw):
-    """An optional key that has no default value to show (TOML has no null)."""
-    return Field(default, description=description, json_schema_extra=lambda s: s.pop("default", None), **kw)
-
-
-def _dflt(default, description: str | None = None, **kw):
-    return Field(default, description=description, **kw)
-
-
 # --------------------------------------------------------------------------- the tables
-class Table(BaseModel):
-    """A TOML table: unknown keys are errors; `given(key)` tells a key written from a default."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    unknown: ClassVar[str] = "unknown key; allowed: "
-    _keys: tuple = PrivateAttr(default=())
-
-    @model_validator(mode="wrap")
-    @classmethod
-    def _table(cls, data, handler):
-        if isinstance(data, Table):
-            return data
-        cls._check_keys(data)
-        m = handler(data)
-        m._keys = tuple(data)
-        m.check()
-        return m
-
-    @classmethod
-    def _check_keys(cls, data) -> None:
-        check_keys(HERE, data, tuple(cls.model_fields), cls.unknown)
-
-    def check(self) -> None:
-        """Rules between keys of the table, once every key is valid (InputErrors at HERE...)."""
-
-    def given(self, key: str) -> bool:
-        """Whether `key` was written in the table (not only defaulted)."""
-        return key in self.model_fields_set
-
-    @property
-    def keys(self) -> tuple:
-        """The keys as written, in file order."""
-        return self._keys
-
 
 class _AxesTable(Table):
     unknown: ClassVar[str] = "unknown parameter; known: "
@@ -758,46 +418,6 @@ class SceneTable(Table):
     record: RecordTable = Field(default_factory=RecordTable)
     verdict: VerdictTable = Field(default_factory=VerdictTable)
     refine: RefineTable = _opt("adaptive refinement of the [parameters.grid] map")
-
-
-# --------------------------------------------------------------------------- validation
-def _path(where: str, loc) -> str:
-    s = where
-    for p in loc:
-        s = f"{s}[{p}]" if isinstance(p, int) else (f"{s}.{p}" if s else str(p))
-    return s
-
-
-def _field(model, loc):
-    """The pydantic FieldInfo at `loc` below `model` (None if there is none)."""
-    info = None
-    for p in loc:
-        if not (isinstance(model, type) and issubclass(model, BaseModel)) or p not in model.model_fields:
-            return None
-        info = model.model_fields[p]
-        model = info.annotation
-    return info
-
-
-def validate(model, data, where: str = ""):
-    """`model` validated from the parsed table `data` at the dotted field `where`; the first failure
-    becomes an InputError naming its field, the value and what is allowed."""
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        path = _path(where, err["loc"])
-        cause = err.get("ctx", {}).get("error")
-        if isinstance(cause, InputError):
-            field = cause.field.replace(HERE, path)
-            if not path:  # the top level: its keys have no table in front
-                field = field.lstrip(".") or "scene"
-            raise InputError(field, cause.value, cause.allowed.replace(HERE, path)) from None
-        if err["type"] == "missing":
-            info = _field(model, err["loc"])
-            doc = info.description if info is not None else None
-            raise InputError(path, None, "missing" + (f": {doc}" if doc else "")) from None
-        raise InputError(path or "scene", _show(err.get("input")), err["msg"]) from None  # pragma: no cover
 
 
 # --------------------------------------------------------------------------- the JSON Schema
