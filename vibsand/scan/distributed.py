@@ -29,12 +29,14 @@ docs/scale-out.md has the commands and the measurements. How it works:
   a chunk (``distributed.scheduler.allowed-failures`` deaths, KilledWorker), the client
   resubmits it up to ``max_resubmits`` times. Progress events from the workers are aggregated
   per chunk (the most members any attempt reported), so a rerun never counts twice.
+
+The pure planning is :mod:`vibsand.scan.workplan`, the worker side (slots, kernel caches, the plugin,
+the chunk task) :mod:`vibsand.scan.dask_worker`; this module is the client side: the cluster, the
+backend that submits the chunks and hands their results to the runner, and the command line's half.
 """
 from __future__ import annotations
 
-import math
 import os
-import socket
 import sys
 import threading
 import time
@@ -44,15 +46,29 @@ from contextlib import contextmanager
 import numpy as np
 
 from vibsand.errors import InputError
-from vibsand.sim.machine import cpu_count, device_name
+from vibsand.io.store import StoreError
+from vibsand.scan import runner  # runner.run_scene is looked up at the call: a stand-in set there takes effect
+from vibsand.scan.dask_worker import (
+    PLUGIN_NAME,
+    TOPIC,
+    DistributedError,
+    VibsandWorker,
+    _run_chunk,
+    _scene_task,
+    _worker_info,
+    claim_slot,
+    worker_cache_root,
+)
+from vibsand.scan.dask_worker import seed_cache as seed_cache  # tests/test_distributed.py imports it from here
+from vibsand.scan.workplan import default_workers, device_for_slot, guided_chunks, make_chunks, plan_local_devices
+from vibsand.sim.machine import cpu_count
+from vibsand.sim.warp_setup import warp as _warp
 from vibsand.vocabulary import is_cuda, normalize_device
 
 __all__ = ["DaskBackend", "VibsandWorker", "DistributedError", "dask_backend", "run_scene_distributed",
            "make_chunks", "guided_chunks", "device_for_slot", "plan_local_devices", "default_workers", "claim_slot",
            "worker_cache_root", "require_dask", "cuda_devices_here"]
 
-PLUGIN_NAME = "vibsand-worker"
-TOPIC = "vibsand-progress"
 CHUNKS_PER_WORKER = {"cuda": 2}
 # A local cluster runs lean: no statistical profiler (a stack sample of the running task every
 # 10 ms), no GIL monitor, and slower system / memory / event-loop monitors. On a machine whose
@@ -65,10 +81,6 @@ LEAN_CONFIG = {"distributed.worker.profile.enabled": False,
                "distributed.worker.memory.monitor-interval": "1s"}
 
 
-class DistributedError(RuntimeError):
-    """A chunk could not be computed on the cluster (finished members are kept: rerun to resume)."""
-
-
 def require_dask(field: str = "--workers", value=None):
     """Import dask.distributed, or an InputError naming the option that needs it."""
     try:
@@ -79,302 +91,10 @@ def require_dask(field: str = "--workers", value=None):
     return distributed
 
 
-# --------------------------------------------------------------------------- planning (pure)
-def default_workers(device: str, n_cpus: int, cuda_devices) -> int:
-    """Workers of a local cluster when --workers gives no number: one per core, or one per GPU."""
-    if is_cuda(device):
-        if not cuda_devices:
-            raise InputError("--device", device, "no CUDA device here; use --device cpu")
-        return len(cuda_devices)
-    return max(1, int(n_cpus))
-
-
-def device_for_slot(requested: str, slot: int, cuda_devices) -> str:
-    """The device of the worker in host slot `slot`: cpu, or the slot's GPU (round robin)."""
-    if not is_cuda(requested):
-        return "cpu"
-    devs = list(cuda_devices)
-    if not devs:
-        raise InputError("--device", requested, "this worker's host has no CUDA device")
-    return str(devs[int(slot) % len(devs)])
-
-
-def plan_local_devices(requested: str, n_workers: int, cuda_devices) -> list:
-    """The devices of a local cluster's workers: slots 0..n-1 (each worker claims one)."""
-    return [device_for_slot(requested, k, cuda_devices) for k in range(int(n_workers))]
-
-
-def make_chunks(batches, n_target: int) -> list:
-    """Split the runner's batches into at least `n_target` chunks where the members allow it.
-
-    Every chunk is a consecutive piece of one batch (so of one aligned block), in member order;
-    the chunks of a batch have sizes differing by at most one. Batches are kept whole when
-    there are already `n_target` of them.
-    """
-    batches = [np.asarray(b, dtype=np.int64) for b in batches if np.asarray(b).size]
-    total = sum(b.size for b in batches)
-    if not batches or len(batches) >= n_target:
-        return batches
-    size = max(1, math.ceil(total / max(1, int(n_target))))
-    out = []
-    for b in batches:
-        out.extend(np.array_split(b, math.ceil(b.size / size)))
-    return out
-
-
-def guided_chunks(batches, n_workers: int, min_size: int = 1) -> list:
-    """Chunks that shrink towards the end of the scan (guided self-scheduling), inside batches.
-
-    Each chunk takes ceil(R / (2 n_workers)) of the R members still unassigned (at least
-    `min_size`), cut again at batch boundaries. The first chunks are big (few commits, little
-    per-chunk overhead), the last ones a member or so, so that no worker is left computing a
-    big chunk while the others idle: the tail of the scan is at most about one member long.
-    Dask hands out tasks in submission order, so the big chunks go first.
-    """
-    batches = [np.asarray(b, dtype=np.int64) for b in batches if np.asarray(b).size]
-    left = sum(b.size for b in batches)
-    k = 2 * max(1, int(n_workers))
-    out = []
-    for b in batches:
-        i = 0
-        while i < b.size:
-            size = min(b.size - i, max(int(min_size), math.ceil(left / k)))
-            out.append(b[i:i + size])
-            i += size
-            left -= size
-    return out
-
-
 def cuda_devices_here() -> list:
     """The CUDA devices of this process's machine ("cuda:0", ...); [] without any."""
-    from vibsand.sim.warp_setup import warp as _warp
-
     wp = _warp()
     return [str(d) for d in wp.get_cuda_devices()]
-
-
-# --------------------------------------------------------------------------- worker side
-def worker_cache_root() -> str:
-    """Where per-worker Warp kernel caches live: $VIBSAND_WORKER_CACHE, else ~/.cache/vibsand/warp-workers."""
-    root = os.environ.get("VIBSAND_WORKER_CACHE")
-    if not root:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-        root = os.path.join(base, "vibsand", "warp-workers")
-    return root
-
-
-_SLOT = None  # (root, slot, fd) claimed by this process; held until it exits
-_MAIN_CACHE_ENV = os.environ.get("WARP_CACHE_PATH")  # before a worker points it at its slot
-
-
-def claim_slot(lock_dir: str, max_slots: int = 4096):
-    """(slot, fd): the lowest k whose ``slot-k.lock`` in `lock_dir` no live process holds.
-
-    The flock is released by the kernel when the process dies, so a restarted worker gets
-    a free slot (usually the one its predecessor held, with its warm kernel cache).
-    """
-    import fcntl
-
-    os.makedirs(lock_dir, exist_ok=True)
-    for k in range(max_slots):
-        fd = os.open(os.path.join(lock_dir, f"slot-{k}.lock"), os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        return k, fd
-    raise RuntimeError(f"no free worker slot in {lock_dir} (more than {max_slots} workers on one host?)")
-
-
-def _process_slot(root: str) -> int:
-    global _SLOT
-    if _SLOT is None or _SLOT[0] != root:
-        host = socket.gethostname() or "host"
-        slot, fd = claim_slot(os.path.join(root, host))
-        _SLOT = (root, slot, fd)
-    return _SLOT[1]
-
-
-def main_cache_dir() -> str | None:
-    """The Warp kernel cache a single-process run uses (WARP_CACHE_PATH or Warp's default)."""
-    ver = _warp_version()
-    if _MAIN_CACHE_ENV:
-        return os.path.join(os.path.realpath(_MAIN_CACHE_ENV), ver)
-    from vibsand.sim.warp_setup import default_cache_dir
-
-    return default_cache_dir(ver)
-
-
-def seed_cache(dst: str, src: str | None) -> int:
-    """Hard-link (else copy) the finished kernel modules of `src` that `dst` lacks; returns how many.
-
-    Warp builds a module in a private directory and renames it into place, and replaces files
-    rather than rewriting them, so a ``wp_*`` directory of the main cache is complete and a
-    link to its files is never changed under the worker. A new worker slot thus starts with
-    whatever single-process runs compiled, instead of compiling it again.
-    """
-    import re
-    import shutil
-
-    if not src or not os.path.isdir(src) or os.path.realpath(src) == os.path.realpath(dst):
-        return 0
-    os.makedirs(dst, exist_ok=True)
-    temp = re.compile(r"_p\d+_t\d+$")
-    n = 0
-    for name in os.listdir(src):
-        s, d = os.path.join(src, name), os.path.join(dst, name)
-        if not name.startswith("wp_") or temp.search(name) or os.path.exists(d) or not os.path.isdir(s):
-            continue
-        tmp = f"{d}_p{os.getpid()}_t0"
-        try:
-            def link(a, b):
-                try:
-                    os.link(a, b)
-                except OSError:
-                    shutil.copy2(a, b)
-
-            shutil.copytree(s, tmp, copy_function=link)
-            os.rename(tmp, d)
-            n += 1
-        except OSError:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return n
-
-
-def _warp_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("warp-lang")
-    except Exception:  # pragma: no cover
-        return "unknown"
-
-
-try:  # the plugin base class, when dask is there (this module imports without it)
-    from distributed import WorkerPlugin as _PluginBase
-except ImportError:  # pragma: no cover - exercised only without dask
-    _PluginBase = object
-
-
-class VibsandWorker(_PluginBase):
-    """Prepares a Dask worker for vibsand chunks: slot, own Warp kernel cache, Warp, device.
-
-    requested     the run's device kind: "cpu", or "cuda"/"cuda:N" (every GPU of the host)
-    cuda_devices  the host's GPUs as names; None: ask Warp. Given (tests), it is trusted
-    cache_root    root of the per-slot kernel caches (default :func:`worker_cache_root`)
-    """
-
-    name = PLUGIN_NAME
-
-    def __init__(self, requested: str = "cpu", cuda_devices=None, cache_root: str | None = None):
-        self.requested = requested
-        self.cuda_devices = None if cuda_devices is None else [str(d) for d in cuda_devices]
-        self.cache_root = cache_root
-        self.device = None
-        self.device_name = None
-        self.slot = None
-        self.cache_dir = None
-        self.error = None
-        self.seeded = 0
-
-    def setup(self, worker=None):
-        """On a worker's start: its slot on the host and a kernel cache of its own, then Warp started on its device."""
-        try:
-            root = self.cache_root or worker_cache_root()
-            self.slot = _process_slot(root)
-            host = socket.gethostname() or "host"
-            slot_dir = os.path.join(root, host, f"slot-{self.slot}")
-            os.makedirs(slot_dir, exist_ok=True)
-            self.seeded = seed_cache(os.path.join(slot_dir, _warp_version()), main_cache_dir())
-            os.environ["WARP_CACHE_PATH"] = slot_dir   # for anything this process starts
-            import warp as wp
-
-            if not _warp_initialized():
-                wp.config.kernel_cache_dir = slot_dir   # Warp adds its version directory
-            else:  # Warp already runs here: switch its cache (it is read at every module load)
-                wp.config.kernel_cache_dir = os.path.join(slot_dir, _warp_version())
-                os.makedirs(wp.config.kernel_cache_dir, exist_ok=True)
-            from vibsand.sim.warp_setup import warp as _warp
-
-            wp = _warp()
-            self.cache_dir = str(wp.config.kernel_cache_dir)
-            pinned = os.environ.get("VIBSAND_DEVICE") if is_cuda(self.requested) else None
-            if pinned:
-                dev = normalize_device(pinned, "VIBSAND_DEVICE")
-            else:
-                devs = self.cuda_devices if self.cuda_devices is not None else \
-                    [str(d) for d in wp.get_cuda_devices()]
-                dev = device_for_slot(self.requested, self.slot, devs)
-            if self.cuda_devices is None or pinned:
-                wp.get_device(dev)  # raises where it does not exist
-            if dev != "cpu" and self.cuda_devices is None:
-                wp.set_device(dev)
-            self.device = dev
-            self.device_name = device_name(dev)
-            self.error = None
-        except Exception as e:  # reported to the client by check_device, never a dead worker
-            self.error = f"{type(e).__name__}: {e}"
-
-    def info(self) -> dict:
-        """What the worker reports to the session record: device, slot, cache, host, pid, error."""
-        return {"device": self.device, "device_name": self.device_name,
-                "slot": self.slot, "cache_dir": self.cache_dir, "error": self.error, "seeded_modules": self.seeded,
-                "pid": os.getpid(), "host": socket.gethostname()}
-
-
-def _warp_initialized() -> bool:
-    from vibsand.sim.warp_setup import initialized
-
-    return initialized()
-
-
-def _worker_info(dask_worker=None) -> dict:
-    plug = dask_worker.plugins.get(PLUGIN_NAME) if dask_worker is not None else None
-    if plug is None:
-        return {"device": None, "error": "vibsand worker plugin not set up", "pid": os.getpid(),
-                "host": socket.gethostname()}
-    return plug.info()
-
-
-def _scene_task(scene):
-    """A task whose result is the scene: every chunk depends on it, so each worker fetches it once,
-    and a scheduler that loses every copy recomputes it from the graph (unlike scattered data)."""
-    return scene
-
-
-def _run_chunk(scene, run_id: str, chunk_id: int, idx):
-    """The task: compute one chunk on this worker's device and hand the arrays back."""
-    from distributed import get_worker
-
-    from vibsand.scan.runner import compute_batch
-
-    w = get_worker()
-    plug = w.plugins.get(PLUGIN_NAME)
-    if plug is None or plug.error or plug.device is None:
-        raise DistributedError(f"worker {w.address} is not set up for vibsand: "
-                               f"{plug.error if plug is not None else 'no plugin'}")
-    state = {"members": 0.0, "sent": 0.0}
-
-    def progress(x):
-        state["members"] += x
-        now = time.monotonic()
-        if now - state["sent"] >= 0.25:
-            state["sent"] = now
-            try:
-                w.log_event(TOPIC, {"run": run_id, "chunk": int(chunk_id), "members": float(state["members"])})
-            except Exception:  # progress is best effort
-                pass
-
-    t0, c0 = time.perf_counter(), time.thread_time()
-    try:
-        res = compute_batch(scene, np.asarray(idx, dtype=np.int64), plug.device, 1, progress)
-    except InputError as e:  # not picklable as is; the client turns it into a clean error
-        raise DistributedError(f"on worker {w.address}: {e}") from None
-    return {"chunk": int(chunk_id), "idx": np.asarray(idx, dtype=np.int64), "res": res, "worker": w.address,
-            "device": plug.device, "seconds": time.perf_counter() - t0, "cpu_seconds": time.thread_time() - c0}
 
 
 # --------------------------------------------------------------------------- client side
@@ -636,12 +356,10 @@ def dask_backend(device: str = "cpu", *, workers=None, scheduler: str | None = N
 def run_scene_distributed(scene, out, *, workers=None, scheduler=None, device=None, chunks_per_worker=None,
                           cuda_devices=None, cache_root=None, **kw):
     """:func:`vibsand.scan.runner.run_scene` on a Dask cluster; returns (summary, backend stats)."""
-    from vibsand.scan.runner import run_scene
-
     dev = device or scene.numerics.device
     with dask_backend(dev, workers=workers, scheduler=scheduler, chunks_per_worker=chunks_per_worker,
                       cuda_devices=cuda_devices, cache_root=cache_root) as backend:
-        summary = run_scene(scene, out, device=device, backend=backend, **kw)
+        summary = runner.run_scene(scene, out, device=device, backend=backend, **kw)
         stats = dict(backend.stats, started_seconds=backend.started_seconds, workers=backend.session_info()["workers"])
     return summary, stats
 
@@ -661,8 +379,6 @@ def parse_workers(text: str):
 
 def cli_run(args, scene, out: str, command: str) -> int:
     """`vibsand run ... --workers/--scheduler`: the distributed half of the run command."""
-    from vibsand.io.store import StoreError
-
     if args.threads is not None:
         raise InputError("--threads", args.threads, "applies to a single-process run; with --workers or "
                          "--scheduler every worker process runs one thread")
@@ -672,14 +388,12 @@ def cli_run(args, scene, out: str, command: str) -> int:
     if args.scheduler is not None and workers not in (None, "auto", 0):  # a usage error, with or without dask
         raise InputError("--workers", workers, "give either --workers (a local cluster) or --scheduler (a running one)")
     require_dask("--scheduler" if args.scheduler else "--workers", args.scheduler or workers)
-    from vibsand.scan.runner import run_scene
-
     dev = args.device or scene.numerics.device
     try:
         with dask_backend(dev, workers=workers, scheduler=args.scheduler) as backend:
-            summary = run_scene(scene, out, device=args.device, overwrite=args.overwrite,
-                                batch_size=args.batch_size, progress=not args.no_progress,
-                                max_batches=args.max_batches, command=command, backend=backend)
+            summary = runner.run_scene(scene, out, device=args.device, overwrite=args.overwrite,
+                                       batch_size=args.batch_size, progress=not args.no_progress,
+                                       max_batches=args.max_batches, command=command, backend=backend)
             st = backend.stats
             info = backend.session_info()
     except StoreError as e:
