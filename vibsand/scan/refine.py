@@ -57,6 +57,8 @@ from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
 from vibsand.scan.schema import REFINE_MAX_LEVELS as MAX_LEVELS
 from vibsand.scan.schema import RefineTable, validate
+from vibsand.scan.space import STRUCTURAL, Members
+from vibsand.scan.verdict import VERDICTS
 
 __all__ = ["RefineSpec", "Lattice", "Refiner", "point_labels", "plan_round", "replay", "crossings", "mixed_leaves",
            "new_members", "MAX_LEVELS"]
@@ -79,8 +81,6 @@ class RefineSpec:
     @classmethod
     def from_table(cls, t, space, raw_grid: dict, where: str = "refine") -> RefineSpec:
         """The refinement of a validated ``[refine]`` table (vibsand.scan.schema.RefineTable) over `space`'s grid."""
-        from vibsand.scan.space import STRUCTURAL
-
         grid = dict(space.grid)
         if not grid:
             raise InputError(where, "(no grid)", "refinement needs a [parameters.grid] to start from")
@@ -206,8 +206,6 @@ class Lattice:
 
 def point_labels(verdict, point_of_member, region=None):
     """(points (P,), labels (P,)) from member verdicts: majority per point (see the docstring)."""
-    from vibsand.scan.verdict import VERDICTS
-
     v = np.asarray(verdict, dtype=np.int64)
     p = np.asarray(point_of_member, dtype=np.int64)
     pts, inv = np.unique(p, return_inverse=True)
@@ -380,8 +378,6 @@ def summary_json(lat: Lattice, n_contexts: int, repeats: int, rounds: list, reso
 def new_members(scene, lat: Lattice, nc, nk, first_point: int, first_member: int):
     """The Members of new points (contexts nc, coords nk): each a copy of its context's
     round-0 row with the refined axes set, ``seeds.repeats`` members per point."""
-    from vibsand.scan.space import STRUCTURAL, Members
-
     mem = scene.members
     r = scene.seeds.repeats
     q = int(np.asarray(nc).size)
@@ -404,8 +400,6 @@ def new_members(scene, lat: Lattice, nc, nk, first_point: int, first_member: int
 
 def concat_members(a, b):
     """The members of `a` followed by those of `b`."""
-    from vibsand.scan.space import STRUCTURAL, Members
-
     return Members(params={k: np.concatenate([a.params[k], b.params[k]]) for k in a.params},
                    seeds=np.concatenate([a.seeds, b.seeds]), point=np.concatenate([a.point, b.point]),
                    repeat=np.concatenate([a.repeat, b.repeat]),

@@ -67,13 +67,16 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.outpath import read_input
+from vibsand.io.states import NEAREST, load_state, load_states
 from vibsand.kernels.observe import NOBS
 from vibsand.scan.ramp import RampSpec
 from vibsand.scan.refine import RefineSpec
 from vibsand.scan.schema import InitialTable, Numerics, Record, SceneTable, check_name, validate
 from vibsand.scan.space import STRUCTURAL, Members, SeedSpec, Space, build_members, seeds_from, space_from
 from vibsand.scan.verdict import Thresholds
-from vibsand.sim.params import IC_PARAMS, SPECS
+from vibsand.sim.metric import check_alpha
+from vibsand.sim.params import IC_PARAMS, SPECS, ParamTable
 
 try:
     import tomllib
@@ -164,8 +167,6 @@ def resolve_source(source: str | None) -> tuple[str, str, str]:
                          + ", ".join(builtin_names()))
     if p.is_dir():
         raise InputError("scene", source, "is a directory, not a scene file")
-    from vibsand.io.outpath import read_input
-
     raw = read_input(p, "scene")   # a regular file of at most SCENE_MAX_BYTES: a FIFO, /dev/zero refused
     try:
         text = raw.decode("utf-8")
@@ -345,8 +346,6 @@ def _initial_state(ini: InitialTable, members: Members, space: Space, origin: st
                 raise InputError(f"initial.{k}", getattr(ini, k), 'only with kind = "state" (an initial condition '
                                  "from a stored state)")
         return None
-    from vibsand.io.states import NEAREST, load_state, load_states
-
     if not ini.given("file"):
         raise InputError("initial.file", None, 'missing: kind = "state" needs a vibsand output or a built-in '
                          "state name to start from")
@@ -406,8 +405,6 @@ def _cross_check(members: Members, space: Space, ramp) -> None:
         if ramp is not None and s["drive"] == "delta":
             raise InputError(_where(members, space, "drive", i), "delta",
                              "a Gamma ramp needs drive = \"ball\" (the delta drive kicks with v0 and ignores Gamma)")
-    from vibsand.sim.metric import check_alpha
-
     planar = np.array([g != "radial" for g in geo])
     # radial members' alpha set to 1 here, so that the member named is the scene's own index
     check_alpha(np.where(planar, members.params["alpha"], 1.0), "planar", _param_field(space, "alpha"))
@@ -418,8 +415,6 @@ def _cross_check(members: Members, space: Space, ramp) -> None:
         raise InputError(where, float(om[i]), f"allowed range is [{OMEGA_MIN:g}, 100] in a scene (member {i}): "
                          "a smaller omega overflows the drive period 2 pi/omega")
     # the whole parameter table through the solver's own validation
-    from vibsand.sim.params import ParamTable
-
     try:
         ParamTable({k: members.params[k] for k in SPECS})
     except InputError as e:  # pragma: no cover - every value was checked above
