@@ -5,14 +5,14 @@ one per GPU with a CUDA device, one thread each); ``--scheduler ADDRESS`` uses a
 docs/scale-out.md has the commands and the measurements. How it works:
 
 * **Chunks.** The members still to run are cut into the runner's fixed, aligned batches
-  (:func:`vibsand.scan.runner.plan_batches`), and the batches into chunks: on CPUs guided ones
+  (:func:`vibsand.scan.batch.plan_batches`), and the batches into chunks: on CPUs guided ones
   (:func:`guided_chunks`: big first, about one member at the end, so that the workers finish
   together), on GPUs even ones, 2 per worker (:func:`make_chunks`). A chunk is always a
   subset of one batch, and its id is its first member index. Every member
   computes the same alone or in any ensemble (the solver's guarantee), so the results do not
   depend on the chunking, the worker or the order: a sharded scan equals a single-process one
   bit for bit on the same kind of device.
-* **Only the client writes.** A worker runs :func:`vibsand.scan.runner.compute_batch` for its chunk
+* **Only the client writes.** A worker runs :func:`vibsand.scan.batch.compute_batch` for its chunk
   and returns the arrays; the client commits each chunk exactly once (keyed by chunk id) with
   :func:`vibsand.scan.runner.commit_batch`, the same write / fsync / verdict / done sequence as a
   single-process run, in the order the chunks finish. Resume is the runner's: members marked
@@ -99,7 +99,7 @@ def cuda_devices_here() -> list:
 
 # --------------------------------------------------------------------------- client side
 class DaskBackend:
-    """A :class:`vibsand.scan.runner.LocalBackend` look-alike that computes chunks on a Dask cluster.
+    """A :class:`vibsand.scan.batch.LocalBackend` look-alike that computes chunks on a Dask cluster.
 
     client             a connected ``distributed.Client``
     chunks_per_worker  even chunks, at least this many per worker (default: guided chunks on CPU,
