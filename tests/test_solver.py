@@ -2,7 +2,6 @@
 positivity, determinism, and effects compiled out of the kernel. (What every kernel promises on
 every device and in both precisions, batching and invalid members too, is tests/test_contract.py.)"""
 import functools
-import glob
 import os
 
 import numpy as np
@@ -128,14 +127,10 @@ def test_windows_of_different_length_give_the_same_result():
 
 
 def _generated_source(kernel):
-    import warp as wp
+    """The CPU source Warp generates for the kernel's module (no compile: vibsand.sim.warp_setup.generated_source)."""
+    from vibsand.sim.warp_setup import generated_source
 
-    mod = kernel.module
-    mod.load(wp.get_device("cpu"))
-    ident = mod.get_module_identifier()
-    files = glob.glob(os.path.join(wp.config.kernel_cache_dir, ident + "*", "*.cpp"))
-    assert files, "generated source not found in the kernel cache"
-    return open(sorted(files, key=os.path.getmtime)[-1]).read()
+    return generated_source(kernel)
 
 
 @pytest.mark.heavy
@@ -292,7 +287,6 @@ def test_concurrent_cpu_launches_get_tiled_kernel_copies_of_their_own():
     """cpu_launch_copy: a busy copy is never handed out twice; each copy is a module of its own
     (so its own CPU tile-memory pointer) loaded from the one compiled binary (no second compile: no new
     folder in Warp's kernel cache); a lone caller always gets the kernel itself."""
-    import os
 
     import warp as wp
 

@@ -4,8 +4,6 @@ The test effect is a quadratic drag, v_t += -B0 v |v|: its kernel term (a wp.fun
 this file instead of kernels/), its NumPy term and one registry entry. Nothing else is edited,
 and it reaches the loop and tiled kernels and the reference, which agree.
 """
-import glob
-import os
 from pathlib import Path
 from typing import Any
 
@@ -98,11 +96,9 @@ def test_a_term_registered_again_under_its_name_never_runs_the_kernel_built_for_
 
 
 def _generated(kernel) -> str:
-    mod = kernel.module
-    mod.load(wp.get_device("cpu"))
-    files = glob.glob(os.path.join(wp.config.kernel_cache_dir, mod.get_module_identifier() + "*", "*.cpp"))
-    assert files, "generated source not found in the kernel cache"
-    return open(sorted(files, key=os.path.getmtime)[-1]).read()
+    from vibsand.sim.warp_setup import generated_source
+
+    return generated_source(kernel)
 
 
 def test_an_unregistered_term_is_refused_by_name():

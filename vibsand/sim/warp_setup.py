@@ -205,6 +205,17 @@ def cpu_replica(kernel, index: int, block_dim: int = 1):
     return twin_kernel
 
 
+def generated_source(kernel, block_dim: int | None = None) -> str:
+    """The C++ source Warp generates for `kernel`'s module on the CPU, without compiling or loading it: what the
+    kernel cache's ``.cpp`` file would hold (the generated code, for tests that check what a build holds).
+
+    Warp has no public call for this; it uses Module.resolve_options and Module._run_codegen (Warp 1.19)."""
+    wp = warp()
+    mod = kernel.module
+    options = mod.resolve_options(wp.config, block_dim=block_dim) | {"output_arch": None}
+    return mod._run_codegen(options, True)[0]
+
+
 def nvrtc_archs() -> set:
     """The CUDA architectures this Warp build's NVRTC can compile for (empty without NVRTC)."""
     warp()
