@@ -237,7 +237,8 @@ _PATH = os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""
 def test_gpu_session_first_and_tune_modes_run_every_stage_at_a_tiny_size_on_the_cpu(tmp_path):
     """The device call's script with every flag it passes, so none is found broken on the GPU machine
     (the CUDA-test stage is left out here: it is the suite itself)."""
-    env = dict(os.environ, PATH=_PATH, DEV="cpu", SIZE="4x32", SWEEP="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0")
+    env = dict(os.environ, PATH=_PATH, DEV="cpu", SIZE="4x32", SWEEP="4x32", NO_INSTALL="1", OUT=str(tmp_path), T1="0",
+               AGREE_FLAGS="--fast-math --periods 2,5")   # the agreement's own test is test_cuda_agreement_script_...
     res = subprocess.run(["bash", os.path.join(ROOT, "scripts", "gpu_session.sh"), "first"], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
