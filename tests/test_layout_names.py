@@ -1,6 +1,7 @@
-"""The HDF5 layout is spelled in one module: vibsand/io/store.py (an AST walk, nothing is imported).
+"""The HDF5 layout is spelled in the store only: vibsand/io/store.py, and vibsand/io/digest.py for the datasets a
+member's digest covers (an AST walk, nothing is imported).
 
-Outside it, in vibsand/ and scripts/, no code names a group, dataset or attribute of a vibsand
+Outside them, in vibsand/ and scripts/, no code names a group, dataset or attribute of a vibsand
 file: no string literal that is a path into the layout (``"members/verdict"``,
 ``f"members/params/{name}"``), no h5py object indexed or tested by a literal (``f["obs"]``,
 ``"final" in f``, ``g.get("h")``), no attribute read or written by a literal (``f.attrs["x"]``),
@@ -14,7 +15,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OWNER = ROOT / "vibsand" / "io" / "store.py"
+#: the store, and the digests below it (vibsand.io.verify checks them without importing the store)
+OWNERS = {ROOT / "vibsand" / "io" / "store.py", ROOT / "vibsand" / "io" / "digest.py"}
 #: a path into the layout: a group of the file, a slash and a name
 PATH = re.compile(r"^/?(members|snapshots|final|ramp|shoot|bifurcations|base_params)/[A-Za-z_]{2,}")
 H5_CALLS = {"create_dataset", "create_group", "require_dataset", "require_group", "get"}
@@ -80,7 +82,8 @@ def violations(source: str) -> list:
     return out
 
 
-FILES = sorted(p for p in list((ROOT / "vibsand").rglob("*.py")) + list((ROOT / "scripts").glob("*.py")) if p != OWNER)
+FILES = sorted(p for p in list((ROOT / "vibsand").rglob("*.py")) + list((ROOT / "scripts").glob("*.py"))
+               if p not in OWNERS)
 
 
 def test_the_walk_sees_the_readers_of_the_file():

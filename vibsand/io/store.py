@@ -23,17 +23,22 @@ import errno as _errno
 import json
 import os
 import platform
-import re
 from pathlib import Path
 
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.digest import DIGEST, DONE, LAYOUT, digest_datasets, digests, layout_digest, seal
+from vibsand.io.errors import StoreError, errno_of, reason
 from vibsand.kernels.observe import NOBS, OBS_NAMES
 from vibsand.vocabulary import EFFECT_NAMES, STATUS_NAMES
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
-           "mask_effects", "in_use", "read_datasets", "differing_datasets", "label", "open_xarray", "x_coordinate"]
+           "mask_effects", "in_use", "read_datasets", "differing_datasets", "label", "open_xarray", "x_coordinate",
+           "DONE", "DIGEST", "LAYOUT", "digest_datasets", "layout_digest", "seal"]
+
+#: the old private name of vibsand.io.errors.reason (vibsand.scan.runner and vibsand.cli.verify import it)
+_reason = reason
 
 FORMAT = "vibsand-scan"
 FORMAT_VERSION = 3  # 2: members/round; a [refine] scene's member axis grows. 3: members/digest, Fletcher-32
@@ -51,111 +56,6 @@ _RESULT_DATASETS = {"obs": "obs", "snap_h": "snapshots/h", "snap_v": "snapshots/
                     "final_v": "final/v"}
 #: errno values that mean "the device cannot take the data", not "the path is wrong"
 _FULL = {_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG, _errno.EIO}
-
-
-#: the done flags and digests of the members (vibsand.io.verify)
-DONE = "members/done"
-DIGEST = "members/digest"
-_DIGEST_RAMP = ("ramp/amp", "ramp/flat", "ramp/onset", "ramp/decay")
-_DIGEST_SKIP = (DONE, DIGEST)
-
-
-def digest_datasets(f) -> list:
-    """The datasets a member's digest covers (member axis first), sorted by their path."""
-    import h5py
-
-    m = int(f.attrs["n_members"])
-    out = []
-
-    def visit(name, obj):
-        if isinstance(obj, h5py.Dataset) and obj.ndim >= 1 and obj.shape[0] == m:
-            out.append(obj)
-
-    f["members"].visititems(lambda n, o: visit("members/" + n, o))
-    for name in ("obs", "snapshots/h", "snapshots/v", "final/h", "final/v", "final/t") + _DIGEST_RAMP:
-        if name in f:
-            visit(name, f[name])
-    return sorted((d for d in out if d.name.lstrip("/") not in _DIGEST_SKIP), key=lambda d: d.name)
-
-
-#: the root attribute that holds the digest of everything but the members' rows (vibsand.io.verify)
-LAYOUT = "layout_digest"
-#: root attributes that change while a run goes on (not in the layout digest)
-_LAYOUT_MUTABLE = frozenset({"sessions", "complete", "finished_utc", LAYOUT})
-
-
-def _canon(v, f, out: list) -> None:
-    """Append a canonical byte form of the attribute or dataset value `v` to `out`: object references become the
-    path they point to (so the form does not depend on where HDF5 placed an object)."""
-    import h5py
-
-    if isinstance(v, h5py.Reference):
-        name = f[v].name if v else "(null)"
-        out.append(b"ref:" + (name or "(unlinked)").encode())   # an unlinked object (an old scale) has no path
-    elif isinstance(v, (bytes, str)):
-        out.append(b"s:" + (v if isinstance(v, bytes) else v.encode("utf-8", "surrogateescape")))
-    elif isinstance(v, np.ndarray) and (v.dtype.kind == "O" or v.dtype.names):
-        out.append(f"a:{v.shape}:{len(v.dtype.names or ())}".encode())
-        for x in v.reshape(-1):
-            if v.dtype.names:
-                for n in v.dtype.names:
-                    _canon(x[n], f, out)
-            else:
-                _canon(x, f, out)
-    elif isinstance(v, np.void) and v.dtype.names:
-        for n in v.dtype.names:
-            _canon(v[n], f, out)
-    else:
-        a = np.asarray(v)
-        out.append(f"n:{a.dtype.str}:{a.shape}:".encode() + np.ascontiguousarray(a).tobytes())
-
-
-def layout_digest(f) -> str:
-    """BLAKE2b (128 bits, hex) of everything in a run's file that is not a member's row: every group's and
-    dataset's path, every attribute (the root's less those a run changes: sessions, complete, finished_utc), the
-    type, shape and chunking of every dataset, and the values of every dataset without a member axis
-    (coordinates /x, /periods, /snapshots/period, ..., the scales and the ramp's levels). Raises where something
-    does not read."""
-    import hashlib
-
-    import h5py
-
-    rows = {d.name for d in digest_datasets(f)} | {"/" + DONE, "/" + DIGEST}
-    h = hashlib.blake2b(digest_size=16)
-
-    def put(*parts):
-        for x in parts:
-            h.update(len(x).to_bytes(8, "little"))
-            h.update(x)
-
-    def item(name, obj):
-        root = name == "/"
-        if isinstance(obj, h5py.Dataset):
-            put(b"D", name.encode(), str(obj.dtype).encode(), repr((obj.shape, obj.chunks, obj.maxshape)).encode())
-            if name not in rows:
-                out = []
-                _canon(obj[()], f, out)
-                put(*out)
-        else:
-            put(b"G", name.encode())
-        for a in sorted(obj.attrs.keys()):
-            if root and a in _LAYOUT_MUTABLE:
-                continue
-            out = []
-            _canon(obj.attrs[a], f, out)
-            put(b"@", a.encode(), *out)
-
-    item("/", f)
-    names = []
-    f.visititems(lambda n, o: names.append(n))
-    for n in sorted(names):
-        item("/" + n, f[n])
-    return h.hexdigest()
-
-
-def seal(f) -> None:
-    """Store the layout digest of the open, writable file `f` (at creation and after every change of layout)."""
-    f.attrs[LAYOUT] = np.bytes_(layout_digest(f))   # fixed length: kept in the object header, not a heap
 
 
 #: the other vibsand files with the member layout: `vibsand shoot` and `vibsand continue` (vibsand.io.orbit_io)
@@ -498,18 +398,6 @@ class ScanFile:
 _RAMP_DATASETS = ("gamma", "direction", "level_start", "amp", "flat", "onset", "decay")
 
 
-class StoreError(OSError):
-    """Writing the output failed (disk full, file gone, ...): not an input error.
-
-    ``resumable``: the output exists and keeps the members finished so far (False when the file
-    could not even be created).
-    """
-
-    def __init__(self, message: str, resumable: bool = True):
-        super().__init__(message)
-        self.resumable = resumable
-
-
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -758,7 +646,7 @@ class Store:
             try:
                 f = h5py.File(path, "r+")
             except (OSError, ValueError) as e:
-                raise InputError("output", str(path), f"exists but cannot be opened for writing ({_reason(e)}); "
+                raise InputError("output", str(path), f"exists but cannot be opened for writing ({reason(e)}); "
                                  "pass --overwrite to replace it") from None
             _no_evictions(f)
             st = cls(f, path)
@@ -868,7 +756,7 @@ class Store:
             return fn()
         except (OSError, RuntimeError) as e:
             self._poison()
-            raise StoreError(f"writing {self.path} failed: {_reason(e)}") from None
+            raise StoreError(f"writing {self.path} failed: {reason(e)}") from None
 
     def _reserve(self, nbytes: int = 0, res: dict | None = None) -> None:
         """StoreError unless the device has room for `nbytes` (uncompressed) plus RESERVE_BYTES.
@@ -947,8 +835,6 @@ class Store:
 
     def mark_done(self, idx) -> None:
         """Set the members' digests (of their rows as the file holds them, vibsand.io.verify) and done flags."""
-        from vibsand.io.verify import digests
-
         sl = _rows(np.asarray(idx, dtype=np.int64))
 
         if self._digest_ds is None:
@@ -1105,24 +991,6 @@ def _fsync(path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def _reason(e) -> str:
-    """One line: HDF5's own 'error message' (e.g. 'No space left on device') and what it was doing."""
-    s = getattr(e, "strerror", None) or str(e) or type(e).__name__
-    m = re.search(r"error message = '([^']*)'", s)
-    if m:
-        head = s.split("(", 1)[0].strip()
-        s = f"{m.group(1)} ({head})" if head else m.group(1)
-    return " ".join(s.split())
-
-
-def _errno_of(e):
-    """The errno of an OSError, or the one HDF5 names in its message ('errno = 28')."""
-    if getattr(e, "errno", None):
-        return e.errno
-    m = re.search(r"errno = (\d+)", str(e))
-    return int(m.group(1)) if m else None
 
 
 def _chunk_bytes(f, res: dict) -> int:
@@ -1399,7 +1267,7 @@ def _open_locked(path, parent, scene, device, overwrite, command, journal):
                     if bad:
                         damage = "; ".join(x.line() for x in bad[:3])
         except (OSError, ValueError, RuntimeError, KeyError) as e:
-            fmt, damage = None, _reason(e)
+            fmt, damage = None, reason(e)
         if damage is not None:
             if journal.matches(scene):  # the file died inside a write: rebuild it, the journal replays into it
                 st = Store.create(path, scene, device, command=command)
@@ -1447,7 +1315,7 @@ def in_use(path) -> bool:
     try:
         h5py.File(path, "r").close()
     except (OSError, ValueError) as e:
-        return _errno_of(e) in (_errno.EAGAIN, _errno.EWOULDBLOCK)
+        return errno_of(e) in (_errno.EAGAIN, _errno.EWOULDBLOCK)
     return False
 
 

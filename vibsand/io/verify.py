@@ -14,7 +14,7 @@ Two checks, both on the bytes as stored:
 
 * the root attribute ``layout_digest`` (format 3 files made since layout digests) holds a 128-bit BLAKE2b
   digest of everything that is not a member's row: coordinates, scene text, attributes, dimension
-  scales, the structure (vibsand.io.store.layout_digest), stored at creation and after every change of
+  scales, the structure (vibsand.io.digest.layout_digest), stored at creation and after every change of
   layout; ``vibsand verify`` checks it (a file-wide failure).
 
 * the rescue block (vibsand.io.rescue) in the HDF5 user block at the file's start: its SHA-256, and its scene
@@ -31,7 +31,8 @@ import hashlib
 
 import numpy as np
 
-from vibsand.io.store import DIGEST, DONE, LAYOUT, ScanFile, _reason, digest_datasets, layout_digest
+from vibsand.io.digest import DIGEST, DONE, LAYOUT, digest_datasets, digests, layout_digest, n_members
+from vibsand.io.errors import reason
 
 __all__ = ["digest_datasets", "digests", "check_file", "check_layout", "check_rescue", "metadata_hangs", "Failure",
            "RESCUE"]
@@ -56,21 +57,6 @@ class Failure(tuple):
         return f"member {m}: {d}: {r}" if m is not None else f"{d}: {r}"
 
 
-def digests(f, sel, datasets=None) -> np.ndarray:
-    """(k,) uint64 digests of the members in `sel` (a slice or increasing index array): raises on a read
-    failure (use :func:`check_file` to locate one)."""
-    datasets = digest_datasets(f) if datasets is None else datasets
-    rows = [np.asarray(ds[sel]) for ds in datasets]
-    k = rows[0].shape[0] if rows else 0
-    out = np.empty(k, dtype=np.uint64)
-    for j in range(k):
-        h = hashlib.blake2b(digest_size=8)
-        for r in rows:
-            h.update(np.ascontiguousarray(r[j]).tobytes())
-        out[j] = int.from_bytes(h.digest(), "little")
-    return out
-
-
 #: the longest the layout digest may take (it reads metadata and coordinates only: well under a second for a
 #: healthy file); HDF5 2.0.0 can loop for ever on a damaged global heap (H5HG__cache_heap_deserialize)
 LAYOUT_TIMEOUT_S = 60
@@ -93,7 +79,7 @@ def _guarded(fn, f, timeout: float) -> str:
             os.close(r)
             msg = "=" + fn(f)
         except BaseException as e:  # noqa: BLE001 - handed to the parent
-            msg, code = "!" + _reason(e), 1
+            msg, code = "!" + reason(e), 1
         try:
             os.write(w, msg.encode("utf-8", "replace")[:65536])
         finally:
@@ -160,7 +146,7 @@ def _layout_verdict(f) -> str:
 
 
 def check_layout(f) -> list:
-    """[Failure] of the file-wide part of a run's file: its layout digest (vibsand.io.store.layout_digest: the
+    """[Failure] of the file-wide part of a run's file: its layout digest (vibsand.io.digest.layout_digest: the
     coordinates, the scene text, every attribute, the dimension scales, the structure) against the one stored when
     it was created or last changed its layout. [] for a file without one (made before layout digests). The whole
     check runs in a forked child with a deadline (LAYOUT_TIMEOUT_S)."""
@@ -170,7 +156,7 @@ def check_layout(f) -> list:
         return [Failure(None, "layout", f"reading the file's metadata did not finish within {LAYOUT_TIMEOUT_S} s "
                         "(HDF5 loops on some damaged metadata): treated as damaged")]
     except Exception as e:  # noqa: BLE001 - a damaged object header, attribute or coordinate
-        return [Failure(None, "layout", f"does not read ({_reason(e)})")]
+        return [Failure(None, "layout", f"does not read ({reason(e)})")]
     if v == "differs":
         return [Failure(None, "layout", "the coordinates, attributes or structure differ from the file's layout "
                         "digest (something outside the members' rows was changed)")]
@@ -210,17 +196,17 @@ def _dec(x) -> str:
 def check_file(f, layout: bool = False) -> tuple:
     """(n_members, n_done, failures, has_digest) of an open vibsand file; failures: [Failure]. layout: check the
     layout digest too (check_layout)."""
-    m = ScanFile(f).n_members
+    m = n_members(f)
     fails = check_layout(f) if layout else []
     try:
         done = f[DONE][...].astype(bool)
     except Exception as e:  # noqa: BLE001 - a damaged flag array: nothing can be trusted
-        return m, 0, [Failure(None, DONE, _reason(e))], DIGEST in f
+        return m, 0, [Failure(None, DONE, reason(e))], DIGEST in f
     has = DIGEST in f
     try:
         stored = f[DIGEST][...] if has else None
     except Exception as e:  # noqa: BLE001
-        fails.append(Failure(None, DIGEST, _reason(e)))
+        fails.append(Failure(None, DIGEST, reason(e)))
         stored, has = None, False
     dsets = digest_datasets(f)
     bad = set()
@@ -246,7 +232,7 @@ def check_file(f, layout: bool = False) -> tuple:
                     except Exception as e:  # noqa: BLE001
                         dead[j] = True
                         if done[b0 + j]:
-                            fails.append(Failure(b0 + j, ds.name.lstrip("/"), f"does not read ({_reason(e)})"))
+                            fails.append(Failure(b0 + j, ds.name.lstrip("/"), f"does not read ({reason(e)})"))
                             bad.add(b0 + j)
                         continue
                 hs[j].update(np.ascontiguousarray(r).tobytes())

@@ -18,7 +18,7 @@ Every new file is made the same way, whatever the command:
 * :func:`publish`: the image is written to a temporary file ``.NAME.tmp-PID`` beside the output
   by plain ``write`` calls, ``fsync``'ed, renamed over the output and the folder ``fsync``'ed. A
   full disk, a file-size limit or a quota (ENOSPC, EFBIG, EDQUOT, EIO) and a MemoryError become a
-  :class:`vibsand.io.store.StoreError` (one line, exit 1); a path that cannot be written an
+  :class:`vibsand.io.errors.StoreError` (one line, exit 1); a path that cannot be written an
   InputError (exit 2). The temporary file is removed on every failure, KeyboardInterrupt included.
 
 ``vibsand.io.store.Store.create`` (run outputs) and ``vibsand.io.orbit_io.write_states`` (every
@@ -34,6 +34,7 @@ import stat
 from pathlib import Path
 
 from vibsand.errors import InputError
+from vibsand.io.errors import StoreError, errno_of, reason
 
 __all__ = ["check_name", "Claim", "build_image", "publish", "move_into_place", "inode_writer", "hold_for_writing",
            "temp_path", "FULL_ERRNOS"]
@@ -287,15 +288,13 @@ class Claim:
 def _creation_error(e, path, field):
     """The error a failed creation of `path` raises: StoreError (exit 1) for a full disk, a limit or memory;
     InputError (exit 2) for a path that cannot be written."""
-    from vibsand.io.store import StoreError, _errno_of, _reason
-
     if isinstance(e, MemoryError):
         return StoreError(f"creating {path} failed: out of memory" + (f" ({e})" if str(e) else ""), resumable=False)
-    if _errno_of(e) in FULL_ERRNOS:
-        return StoreError(f"creating {path} failed: {_reason(e)}", resumable=False)
+    if errno_of(e) in FULL_ERRNOS:
+        return StoreError(f"creating {path} failed: {reason(e)}", resumable=False)
     if isinstance(e, OSError) and getattr(e, "errno", None):
         return InputError(field, str(path), f"cannot be created: {e.strerror or e}")
-    return StoreError(f"creating {path} failed: {_reason(e)}", resumable=False)
+    return StoreError(f"creating {path} failed: {reason(e)}", resumable=False)
 
 
 def build_image(fill, path="file", *, field: str = "-o", head: bytes = b"") -> bytes:
@@ -383,8 +382,6 @@ def publish(path, image: bytes, *, field: str = "-o", expect=None) -> tuple:
         except OSError:
             pass
         if isinstance(e, (OSError, MemoryError)) and not isinstance(e, InputError):
-            from vibsand.io.store import StoreError
-
             if isinstance(e, StoreError):
                 raise
             raise _creation_error(e, path, field) from None
