@@ -31,10 +31,10 @@ from support import (
 )
 
 from vibsand.cli.main import main
-from vibsand.io import store as store_mod
 from vibsand.io import writer as writer_mod
 from vibsand.io.outpath import lock_path
 from vibsand.io.store import read_datasets
+from vibsand.io.store import runfile as store_mod  # the module whose _fsync, _free_bytes, label the Store calls
 from vibsand.scan.scene import parse_scene, scene_text
 
 pytestmark = pytest.mark.heavy  # compiles kernels or runs whole scripts/scenes: left out by -m "not heavy"
@@ -88,7 +88,7 @@ CHILD = textwrap.dedent(r'''
     import os, signal, sys, time
     import numpy as np
     import vibsand.scan.runner as rn
-    import vibsand.io.store as st
+    import vibsand.io.store.runfile as st   # where the Store's put_pad and _rows live
     from vibsand.cli.main import main
 
     point, k, marker = sys.argv[1], int(sys.argv[2]), sys.argv[3]

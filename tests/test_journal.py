@@ -111,7 +111,7 @@ def test_a_full_disk_while_writing_the_journal_is_one_line_and_resumes(files, tm
 # write reaches HDF5 and fails there (as a disk that another program fills, or an EIO, would).
 CHILD = textwrap.dedent('''
     import sys
-    import vibsand.io.store as st
+    import vibsand.io.store.runfile as st   # the Store's own size check
     st._fsize_room = lambda path: None
     from vibsand.cli.main import main
     sys.exit(main())
@@ -144,7 +144,7 @@ def test_efbig_inside_an_hdf5_flush_loses_no_finished_member(fraction, files, tm
 NOSPACE_CHILD = textwrap.dedent('''
     import os, sys
     import vibsand.io.journal as jn
-    import vibsand.io.store as st
+    import vibsand.io.store.runfile as st
     st._free_bytes = lambda path: None     # no free-space check: ENOSPC reaches HDF5
     k = int(sys.argv.pop(1))
     n = {"w": 0}

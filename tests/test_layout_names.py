@@ -1,5 +1,5 @@
-"""The HDF5 layout is spelled in the store only: vibsand/io/store.py, and vibsand/io/digest.py for the datasets a
-member's digest covers (an AST walk, nothing is imported).
+"""The HDF5 layout is spelled in the store only: the package vibsand/io/store/, and vibsand/io/digest.py for the
+datasets a member's digest covers (an AST walk, nothing is imported).
 
 Outside them, in vibsand/ and scripts/, no code names a group, dataset or attribute of a vibsand
 file: no string literal that is a path into the layout (``"members/verdict"``,
@@ -16,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the store, and the digests below it (vibsand.io.verify checks them without importing the store)
-OWNERS = {ROOT / "vibsand" / "io" / "store.py", ROOT / "vibsand" / "io" / "digest.py"}
+OWNERS = {*(ROOT / "vibsand" / "io" / "store").glob("*.py"), ROOT / "vibsand" / "io" / "digest.py"}
 #: a path into the layout: a group of the file, a slash and a name
 PATH = re.compile(r"^/?(members|snapshots|final|ramp|shoot|bifurcations|base_params)/[A-Za-z_]{2,}")
 H5_CALLS = {"create_dataset", "create_group", "require_dataset", "require_group", "get"}

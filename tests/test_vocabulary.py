@@ -82,7 +82,7 @@ def test_scene_schema_refuses_an_unregistered_effect_naming_the_known_ones():
 
 
 def test_the_package_uses_the_one_definition():
-    from vibsand.io import store
+    from vibsand.io.store import layout as store
     from vibsand.kernels import step
     from vibsand.scan import schema
     from vibsand.sim import solver

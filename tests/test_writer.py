@@ -102,10 +102,10 @@ def test_no_command_can_create_a_file_except_through_the_one_writer():
         rel = py.relative_to(ROOT).as_posix()
         tree = ast.parse(py.read_text(encoding="utf-8"))
         for line, mode in _file_calls(tree):
-            if rel == "vibsand/io/writer.py" or (rel == "vibsand/io/store.py" and mode == "r+"):
+            if rel == "vibsand/io/writer.py" or (rel == "vibsand/io/store/runfile.py" and mode == "r+"):
                 continue
             found.append(f"{rel}:{line}: File(..., {mode!r})")
-        if rel.startswith("vibsand/cli/") or rel in ("vibsand/io/orbit_io.py", "vibsand/io/store.py"):
+        if rel.startswith(("vibsand/cli/", "vibsand/io/store/")) or rel == "vibsand/io/orbit_io.py":
             for node in ast.walk(tree):
                 if isinstance(node, ast.Attribute) and node.attr in ("replace", "rename") and \
                         isinstance(node.value, ast.Name) and node.value.id == "os":
