@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vibsand.sim.params import SPECS
+
 __all__ = ["Journal", "journal_path", "scene_key", "members_key"]
 
 _NAME = re.compile(r"^members-(\d{10})-(\d{10})\.npz$")
@@ -44,8 +46,6 @@ def scene_key(scene_text: str, device: str) -> str:
 
 def members_key(scene, idx) -> str:
     """SHA-256 of the parameters, seeds and structural settings of members `idx` of `scene`."""
-    from vibsand.sim.params import SPECS
-
     idx = np.asarray(idx, dtype=np.int64)
     mem = scene.members
     h = hashlib.sha256(idx.tobytes())

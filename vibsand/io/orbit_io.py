@@ -43,6 +43,7 @@ from vibsand.io.store import (
     read_fold_file,
     write_states_file,
 )
+from vibsand.io.writer import Claim
 
 __all__ = ["write_states", "write_shoot", "write_branch", "read_branch", "write_fold", "read_fold"]
 
@@ -59,8 +60,6 @@ def write_states(path, *, fmt: str, orbits, U, t, verdicts, attrs: dict | None =
     another process writes, an odd name) and released after the write. The file is built in memory and
     put in place by rename (temporary file, fsync, rename, fsync of the folder; nothing left on failure).
     """
-    from vibsand.io.writer import Claim
-
     own = claim is None
     if own:
         claim = Claim(path, overwrite=overwrite, field="-o").acquire()

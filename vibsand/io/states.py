@@ -34,9 +34,12 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.outpath import check_input
 from vibsand.io.store import STATE_FORMATS as _STATE_FORMATS
 from vibsand.io.store import ScanFile, file_format, require_complete
-from vibsand.sim.params import SPECS
+from vibsand.sim.metric import cell_volumes
+from vibsand.sim.params import SPECS, ParamTable
+from vibsand.sim.solver import Effects
 from vibsand.vocabulary import VERDICTS
 
 __all__ = ["StoredState", "StateSet", "load_state", "load_states", "remap", "builtin_state_names",
@@ -100,8 +103,6 @@ class StoredState:
 
     def table(self, m: int = 1, **columns):
         """A ParamTable of `m` rows of this state's parameters (`columns` override, e.g. gamma=[...])."""
-        from vibsand.sim.params import ParamTable
-
         cols = {k: np.full(m, v) for k, v in self.params.items()}
         cols.update({k: np.broadcast_to(np.asarray(v, dtype=np.float64), (m,)).copy() for k, v in columns.items()})
         return ParamTable(cols)
@@ -226,8 +227,6 @@ def _resolve(path, field: str, base_dir=None) -> tuple[Path, str]:
                          + ", ".join(builtin_state_names()))
     if p.is_dir():
         raise InputError(field, s, "is a directory, not a vibsand output")
-    from vibsand.io.outpath import check_input
-
     check_input(p, field)   # a FIFO or a device: refused before HDF5 opens (and blocks on) it
     return p, str(p)
 
@@ -280,8 +279,6 @@ def load_state(path, *, member: int | None = None, select: str | None = None, fi
                 raise InputError(fl["member"], k, f"allowed range is [0, {n - 1}] ({path} has {n} members)")
             if not done[k]:
                 raise InputError(fl["member"], k, f"member {k} of {path} has not run yet (resume that run first)")
-        from vibsand.sim.solver import Effects
-
         cells = f.cells(k)
         geometry, boundary = f.geometry(k), f.boundary(k)
         effects = Effects.from_names(f.effects(k), geometry=geometry, boundary=boundary)
@@ -316,9 +313,7 @@ def _digest(h, v, t, params, cells, effects, drive, precision) -> str:
 
 # --------------------------------------------------------------------------- remapping
 def _cell_weights(length: float, n: int, geometry: str, alpha: float = 1.0) -> np.ndarray:
-    from vibsand.sim.metric import cell_volumes  # as the kernels weigh the cells
-
-    return cell_volumes(n, length / n, radial=geometry == "radial", alpha=alpha)
+    return cell_volumes(n, length / n, radial=geometry == "radial", alpha=alpha)  # as the kernels weigh the cells
 
 
 def _coord(faces: np.ndarray, geometry: str, alpha: float = 1.0) -> np.ndarray:

@@ -33,6 +33,7 @@ import numpy as np
 
 from vibsand.io.digest import DIGEST, DONE, LAYOUT, digest_datasets, digests, layout_digest, n_members
 from vibsand.io.errors import reason
+from vibsand.io.rescue import read as read_rescue
 
 __all__ = ["digest_datasets", "digests", "check_file", "check_layout", "check_rescue", "metadata_hangs", "Failure",
            "RESCUE"]
@@ -168,9 +169,7 @@ def check_rescue(path, f, compare: bool = True) -> tuple:
     record's {device, scene_name, scene_origin, scene_text} where it checks out, else None. A file without an HDF5
     user block was made before rescue blocks: no failure. compare: also check the record against the file's
     scene_text, scene_name, scene_origin and device attributes (only meaningful where those are sound)."""
-    from vibsand.io.rescue import read
-
-    state, got = read(path)
+    state, got = read_rescue(path)
     try:
         ub = int(f.userblock_size)
     except Exception:  # noqa: BLE001 - the creation properties do not read: the layout check says so

@@ -35,6 +35,8 @@ from pathlib import Path
 
 from vibsand.errors import InputError
 from vibsand.io.errors import StoreError, errno_of, reason
+from vibsand.io.outpath import OutputLock, check_kind
+from vibsand.io.rescue import block_size
 
 __all__ = ["check_name", "Claim", "build_image", "publish", "move_into_place", "inode_writer", "hold_for_writing",
            "temp_path", "FULL_ERRNOS"]
@@ -199,8 +201,6 @@ class Claim:
     def acquire(self) -> Claim:
         """Claim the output before any compute (refused: an odd name, an input, an existing file without
         overwrite, a file another process writes); returns self."""
-        from vibsand.io.outpath import OutputLock, check_kind
-
         path = self.path = check_name(self.path, self.field)
         parent = path.parent if str(path.parent) else Path(".")
         if not parent.is_dir():
@@ -303,8 +303,6 @@ def build_image(fill, path="file", *, field: str = "-o", head: bytes = b"") -> b
     head: bytes to put in the file's HDF5 user block (HDF5 never reads it), e.g. vibsand.io.rescue's record; the
     block is vibsand.io.rescue.block_size(head) bytes, the superblock follows it. Empty: no user block."""
     import h5py
-
-    from vibsand.io.rescue import block_size
 
     ub = block_size(head) if head else 0
     name = f"vibsand-image-{os.getpid()}-{next(_counter)}"
