@@ -3,8 +3,8 @@
 * no library module imports a command-line module (vibsand/cli/), at any level;
 * the store needs no solver: nothing it imports, at any level and transitively, is the
   solver, the runner or a kernel factory;
-* the module-level imports among vibsand's modules have no cycle (a function-level import may
-  close one: that is how the few deliberate back references are written);
+* the module-level imports among vibsand's modules have no cycle, and none is closed by the imports
+  inside functions either;
 * Warp's private API (``warp._src``, a module's loaded executables and cache identifier) is
   read in vibsand/sim/warp_setup.py only, by the library and the scripts alike.
 
@@ -133,16 +133,18 @@ def test_module_level_imports_have_no_cycle():
     assert cycles == [], "module-level import cycles:\n" + "\n".join(cycles)
 
 
-#: the one circle left when imports inside functions count too: the store, its verifier and its writer use one
-#: another (the store's layout, the verifier's digests, the writer's claims); to be split by concept
-KNOWN_CIRCLE = {"vibsand.io.store", "vibsand.io.verify", "vibsand.io.writer"}
+#: circles allowed when imports inside functions count too: none. The last, the store <-> its verifier <-> its
+#: writer, is gone: the store is a package (vibsand.io.store) above both, and what they shared sits below all three
+#: (vibsand.io.errors: StoreError and the reasons; vibsand.io.digest: the digests); the plots' circle, plot ->
+#: oscillon -> plot and radial -> plot, went before (their shared helpers are vibsand.viz.members)
+KNOWN_CIRCLE = set()
 
 
-def test_imports_inside_functions_close_no_circle_but_the_store_s():
-    """Counting function-level imports too, every import circle lies within KNOWN_CIRCLE (the plots' circle,
-    plot -> oscillon -> plot and radial -> plot, is gone: their shared helpers are vibsand.viz.members)."""
-    outside = [c for c in _cycles(module_level_only=False) if not set(c.split(" -> ")) <= KNOWN_CIRCLE]
-    assert outside == [], "import circles:\n" + "\n".join(outside)
+def test_imports_inside_functions_close_no_circle():
+    """Counting function-level imports too, there is no import circle at all (none is allowed: KNOWN_CIRCLE)."""
+    assert KNOWN_CIRCLE == set()
+    circles = _cycles(module_level_only=False)
+    assert circles == [], "import circles:\n" + "\n".join(circles)
 
 
 _PRIVATE_WARP = re.compile(r"warp\._src|\bwp\.context\b|\bwarp\.context\b|\.execs\b|get_module_identifier")
