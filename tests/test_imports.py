@@ -8,8 +8,14 @@
 * Warp's private API (``warp._src``, a module's loaded executables and cache identifier) is
   read in vibsand/sim/warp_setup.py only, by the library and the scripts alike.
 
-Function-level imports stay allowed: most are deliberate, so that ``vibsand --help`` and
-``vibsand theory`` start without numpy-heavy modules, Warp, h5py or matplotlib.
+A module loaded by name counts as an import inside a function, wherever the name is written: the command line's
+lazy modules (``runner = lazy("vibsand.scan.runner")``, vibsand/cli/lazy.py, imported when a command first reads
+them) and ``importlib.import_module("vibsand.api")`` (the package's lazy export), so the circle and layer rules
+follow them too; such a name must be a string literal naming a vibsand module.
+
+Function-level imports stay allowed where they are deliberate (each says why); that ``vibsand --help`` and
+``vibsand theory`` start without Warp, h5py, matplotlib or xarray is checked by running them
+(tests/test_cli_startup.py).
 """
 import ast
 import re
@@ -33,8 +39,25 @@ def _modules() -> dict:
 MODULES = _modules()
 
 
+#: calls that load a module by name: vibsand.cli.lazy.lazy("...") and importlib.import_module("...")
+LOADERS = ("lazy", "import_module")
+
+
+def _loaded_by_name(node) -> str | None:
+    """The module a ``lazy("...")`` or ``import_module("...")`` call names (its literal argument), else None; a call
+    of either with another argument is the empty string (test_a_module_loaded_by_name_is_named_by_a_literal)."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    f = node.func
+    if (f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None) not in LOADERS:
+        return None
+    a = node.args[0]
+    return a.value if isinstance(a, ast.Constant) and isinstance(a.value, str) else ""
+
+
 def _imports(name: str, path: Path):
-    """(target, at module level?, line) for every import in the file; targets as dotted names."""
+    """(target, at module level?, line) for every import in the file; targets as dotted names. A module loaded by
+    name (``lazy``, ``import_module``) is imported when a function runs: never at module level."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     top = set()
     for node in tree.body:  # a module-level try/if (optional dependency) counts as module level
@@ -54,6 +77,8 @@ def _imports(name: str, path: Path):
             for a in node.names:
                 sub = f"{target}.{a.name}"
                 yield (sub if sub in MODULES else target), id(node) in top, node.lineno
+        elif _loaded_by_name(node):
+            yield _loaded_by_name(node), False, node.lineno
 
 
 IMPORTS = {name: list(_imports(name, path)) for name, path in MODULES.items()}
@@ -75,6 +100,27 @@ def test_the_walk_sees_the_package():
     assert {"vibsand.sim.solver", "vibsand.io.store", "vibsand.kernels.step", "vibsand.cli.theory"} <= set(MODULES)
     assert {"vibsand.sim", "vibsand.scan", "vibsand.io", "vibsand.viz", "vibsand.cli", "vibsand.theory"} <= set(MODULES)
     assert ("vibsand.vocabulary", True) in {(t, top) for t, top, _ in IMPORTS["vibsand.kernels.step"]}
+
+
+def test_the_walk_sees_the_modules_loaded_by_name():
+    """The command line's lazy modules and the package's lazy export are edges of the walk (inside functions)."""
+    assert ("vibsand.scan.runner", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.run"]}
+    assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.shoot"]}
+    assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand"]}
+
+
+def test_a_module_loaded_by_name_is_named_by_a_literal():
+    """No hidden dependency: every ``lazy(...)`` and ``import_module(...)`` in vibsand/ and kernels/ names a module
+    by a string literal, and a vibsand one is a module of the walk."""
+    bad = []
+    for m, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            target = _loaded_by_name(node)
+            if target is None or m in ("vibsand.sim.terms", "vibsand.cli.lazy"):
+                continue   # the terms registry imports a term's "module:func"; lazy.py is the loader itself
+            if not target or (target.startswith("vibsand") and target not in MODULES):
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {ast.unparse(node)}")
+    assert bad == [], "modules loaded by a name the walk cannot read:\n" + "\n".join(bad)
 
 
 def test_no_library_module_imports_a_cli_module():

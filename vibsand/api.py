@@ -17,15 +17,36 @@ another process is writing (``vibsand.io.writer.Claim``).
 from __future__ import annotations
 
 import base64
+import contextlib
 import copy
+import dataclasses
+import os
 import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from vibsand.errors import InputError, check_range
+from vibsand.io.orbit_io import read_branch, write_branch, write_fold, write_shoot
+from vibsand.io.outpath import check_input
+from vibsand.io.states import builtin_state_names, load_state
+from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, file_format, in_use, open_xarray
+from vibsand.io.writer import Claim
+from vibsand.orbit import branch as orbit_branch
+from vibsand.orbit import fold as orbit_fold
+from vibsand.orbit import shoot as orbit_shoot
+from vibsand.scan import runner
+from vibsand.scan.scene import Scene, parse_scene, resolve_source, scene_text, tomllib
+from vibsand.scan.schema import scene_json_schema
+from vibsand.sim.metric import check_param
+from vibsand.sim.params import SPECS
+from vibsand.theory.ball import GAMMA_PD
+from vibsand.viz.branch import plot_branch, plot_fold
+from vibsand.viz.plot import plot_file
+from vibsand.vocabulary import CONTINUABLE, CURVE_PARAMS
 
 __all__ = ["load_scene", "run", "shoot", "continue_branch", "fold_curve", "plot", "open", "Shot", "Plots"]
 
@@ -37,8 +58,6 @@ _TOP = ("name", "description", "periods")
 
 def _section_keys() -> dict:
     """{section: its keys} from the scene's JSON Schema (vibsand.scan.schema): the one list of scene keys."""
-    from vibsand.scan.schema import scene_json_schema
-
     sch = scene_json_schema()
     defs = sch.get("definitions", sch.get("$defs", {}))
     out = {}
@@ -64,14 +83,6 @@ def load_scene(scene=None, **overrides):
     (``cells=256`` is model.cells, ``gamma=3.2`` parameters.gamma, ``precision="float64"``
     numerics.precision): where the scene sets the key already it is replaced there, else it goes to the
     first of model, numerics, parameters, initial, record, verdict, seeds that has it."""
-    from vibsand.scan.scene import (
-        Scene,
-        parse_scene,
-        resolve_source,
-        scene_text,
-        tomllib,
-    )
-
     if isinstance(scene, Scene):
         text, origin, name = scene.text, scene.origin, scene.name
     elif isinstance(scene, dict):
@@ -110,26 +121,19 @@ def run(scene=None, out=None, *, overwrite: bool = False, device: str | None = N
     existing one replaced only with overwrite=True. Without `out` the run goes to a temporary file that
     is read into memory and removed. device, batch_size, threads, max_batches as ``vibsand run``'s
     options. The Dataset's attribute ``run_summary`` holds the lines ``vibsand run`` prints."""
-    import contextlib
-
-    from vibsand.io.store import open_xarray
-    from vibsand.scan.runner import run_scene
-
     sc = load_scene(scene, **overrides)
     with contextlib.ExitStack() as stack:     # a temporary folder only where no output is given
         where = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="vibsand-run-"))) if out is None else None
         path = Path(out) if out is not None else where / f"{sc.name}.h5"
-        summary = run_scene(sc, str(path), device=device, overwrite=overwrite, batch_size=batch_size,
-                            progress=progress, max_batches=max_batches, threads=threads,
-                            command=f"vibsand.run({sc.origin!r})")
+        summary = runner.run_scene(sc, str(path), device=device, overwrite=overwrite, batch_size=batch_size,
+                                   progress=progress, max_batches=max_batches, threads=threads,
+                                   command=f"vibsand.run({sc.origin!r})")
         return open_xarray(path, extra_attrs={"run_summary": "\n".join(summary.lines())})
 
 
 def open(path):  # noqa: A001 - vibsand.open(path), like xarray.open_dataset
     """The vibsand HDF5 file at `path` as an ``xarray.Dataset`` of its members, read into memory (needs
     xarray: ``pip install 'vibsand[xarray]'``); see :func:`vibsand.io.store.open_xarray` and docs/hdf5.md."""
-    from vibsand.io.store import open_xarray
-
     return open_xarray(path)
 
 
@@ -195,10 +199,6 @@ class Shot:
 
 def _claim(out, overwrite: bool, source):
     """The output claimed before any compute (vibsand.io.writer.Claim), or None without one."""
-    import os
-
-    from vibsand.io.writer import Claim
-
     if out is None:
         return None
     src = source if isinstance(source, str) and os.path.exists(source) else None
@@ -207,22 +207,17 @@ def _claim(out, overwrite: bool, source):
 
 def _start(source, member, select, periods: int, device: str, params=()):
     """(stored state, orbit, u0) of a file of states, a built-in state name or a :class:`Shot`."""
-    from vibsand.io.states import load_state
-    from vibsand.orbit.shoot import Orbit
-    from vibsand.scan.runner import check_device
-    from vibsand.sim.metric import check_param
-
     if isinstance(source, Shot):
         orbit = source.orbit
         for opt, name in params:
             check_param(name, orbit.effects.geometry, opt)
         return None, orbit, source.u.copy()
-    dev = check_device(device)
+    dev = runner.check_device(device)
     st = load_state(str(source), member=member, select=select,
                     fields={"file": "FILE.h5", "member": "--member", "select": "--select"})
     for opt, name in params:     # before any compute (a fold is located before fold_curve checks)
         check_param(name, st.effects.geometry, opt)
-    orbit = Orbit(st.params, st.effects, st.cells, periods=periods, drive=st.drive, device=dev,
+    orbit = orbit_shoot.Orbit(st.params, st.effects, st.cells, periods=periods, drive=st.drive, device=dev,
                   strobe_phase=st.phase)
     return st, orbit, orbit.pack(st.h, st.v)
 
@@ -241,9 +236,6 @@ def shoot(source, *, member: int | None = None, select: str | None = None, perio
     or a built-in state name ("radial-oscillon"); member or select (a verdict) picks the member. The
     Jacobian is one ensemble launch of n + 1 members in float64. out: write the state and its
     multipliers there (the branch file format of one point). log(str): progress lines."""
-    from vibsand.io.orbit_io import write_shoot
-    from vibsand.orbit.shoot import newton, state_verdicts
-
     check_range("--max-iter", max_iter, 0, 100)
     check_range("--tol", tol, 0.0, 1.0, lo_open=True)
     check_range("--periods", periods, 1, 64)
@@ -255,10 +247,10 @@ def shoot(source, *, member: int | None = None, select: str | None = None, perio
         say(f"shooting: {src} member {mem} ({orbit.effects.geometry}, {orbit.cells} cells, {orbit.size} unknowns), "
             f"period {orbit.periods}; one Jacobian = one launch of {orbit.size + 1} members")
         t0 = time.perf_counter()
-        res = newton(orbit, u0, tol=tol, max_iter=max_iter,
+        res = orbit_shoot.newton(orbit, u0, tol=tol, max_iter=max_iter,
                      progress=lambda i, r: say(f"  iteration {i}: relative residual {r:.3e}"))
         wall = time.perf_counter() - t0
-        verdict = state_verdicts(orbit, res.u)[0]
+        verdict = orbit_shoot.state_verdicts(orbit, res.u)[0]
         if claim is not None:
             write_shoot(str(out), orbit, res, verdict, source=f"{src} member {mem}", claim=claim)
         return Shot(orbit=orbit, result=res, verdict=verdict, source=src, member=mem, wall_s=wall,
@@ -274,20 +266,12 @@ def continue_branch(source, param: str, to: float, *, member: int | None = None,
     """The branch of periodic states through a stored state (or a :class:`Shot`) in `param`, towards `to`
     (pseudo-arclength continuation round folds; ``vibsand.orbit.branch``): a ``Branch`` with its
     points, stability and bifurcations, and ``verdicts`` (one per point) added. out: the branch file."""
-    from vibsand.io.orbit_io import write_branch
-    from vibsand.orbit.branch import continue_branch as _continue
-    from vibsand.orbit.shoot import state_verdicts
-    from vibsand.sim.params import SPECS
-    from vibsand.vocabulary import CONTINUABLE
-
     if param not in CONTINUABLE:
         raise InputError("--param", param, "must be one of " + ", ".join(CONTINUABLE))
     check_range("--max-points", max_points, 2, 100000)
     check_range("--step", step, 0.0, 1.0, lo_open=True)
     check_range("--max-step", max_step, step, 1.0)
     if param == "gamma":
-        from vibsand.theory.ball import GAMMA_PD
-
         check_range("--to", to, 1.0, GAMMA_PD)
     else:
         check_range("--to", to, 0.0, None)
@@ -306,8 +290,10 @@ def continue_branch(source, param: str, to: float, *, member: int | None = None,
             say(f"  {param} = {p.lam:.6f}  amplitude {p.amplitude:.5f}  max |s| {p.floquet.max_multiplier:.4f}"
                 f"  {'stable' if p.stable else 'unstable'}  ({time.perf_counter() - t0:.0f} s)")
 
-        br = _continue(orbit, u0, param, to, ds=step, ds_max=max_step, max_points=max_points, progress=progress)
-        br.verdicts = state_verdicts(orbit, np.array([p.u for p in br.points]), param=param, values=br.values)
+        br = orbit_branch.continue_branch(orbit, u0, param, to, ds=step, ds_max=max_step, max_points=max_points,
+                                          progress=progress)
+        br.verdicts = orbit_shoot.state_verdicts(orbit, np.array([p.u for p in br.points]), param=param,
+                                                 values=br.values)
         if claim is not None:
             write_branch(str(out), orbit, br, br.verdicts, source=f"{src} member {mem}", claim=claim)
         br.output = None if out is None else str(out)
@@ -339,13 +325,6 @@ def plot(path, out=None, *, member: int | None = None, x: str | None = None, y: 
     <file>-plots next to it): a run output's amplitude, space-time, profiles, maps (with the branch or fold
     files `branch` drawn over a map); a branch or fold file's own figure. Returns their paths (shown
     inline in a notebook)."""
-    import os
-
-    from vibsand.io.outpath import check_input
-    from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, in_use
-    from vibsand.sim.params import SPECS
-    from vibsand.viz.plot import plot_file
-
     path = str(path)
     branch = [branch] if isinstance(branch, (str, Path)) else list(branch)
     if Path(path).is_dir():
@@ -357,8 +336,6 @@ def plot(path, out=None, *, member: int | None = None, x: str | None = None, y: 
                          "when the run has ended, or stopped (it resumes later)")
     fmt = _format(path)
     if fmt in (BRANCH_FORMAT, FOLD_FORMAT):   # a branch of `vibsand continue`, or a fold curve of --fold
-        from vibsand.viz.branch import plot_branch, plot_fold
-
         where = str(out) if out is not None else str(Path(path).with_name(Path(path).stem + "-plots"))
         return Plots([(plot_branch if fmt == BRANCH_FORMAT else plot_fold)(path, where)])
     for name, opt in ((x, "--x"), (y, "--y")):  # before any figure is drawn (plot_map checks late)
@@ -369,10 +346,6 @@ def plot(path, out=None, *, member: int | None = None, x: str | None = None, y: 
 
 def _format(path) -> str:
     """The file's format attribute ('' where it has none or is not HDF5; plot_file then says why)."""
-    import h5py
-
-    from vibsand.io.store import file_format
-
     try:
         with h5py.File(path, "r") as f:
             return file_format(f)
@@ -390,20 +363,6 @@ def fold_curve(source, param: str, param2: str, to2: float, *, member: int | Non
     ``states`` (at the source's strobe phase) added. From a branch file without member/select it starts
     at the branch's first fold; from a state it starts at the fold nearest it, or, given `search_to`,
     first continues the state in `param` to its first fold. out: the fold file."""
-    import dataclasses
-    import os
-
-    from vibsand.io.orbit_io import read_branch, write_fold
-    from vibsand.io.states import builtin_state_names
-    from vibsand.io.store import BRANCH_FORMAT
-    from vibsand.orbit.fold import fold_curve as _fold_curve
-    from vibsand.orbit.fold import start as fold_start
-    from vibsand.orbit.fold import states_at
-    from vibsand.orbit.shoot import state_verdicts
-    from vibsand.sim.params import SPECS
-    from vibsand.theory.ball import GAMMA_PD
-    from vibsand.vocabulary import CURVE_PARAMS
-
     if kind not in ("fold", "period-doubling"):
         raise InputError("--fold", kind, 'must be "fold" or "period-doubling"')
     for name, val in (("--param", param), ("--param2", param2)):
@@ -459,14 +418,15 @@ def fold_curve(source, param: str, param2: str, to2: float, *, member: int | Non
             say(f"  {param} = {p.a:.6f}  {param2} = {p.b:.6f}  amplitude {p.amplitude:.5f}  Newton {p.newton}  "
                 f"({time.perf_counter() - t0:.0f} s)")
 
-        first, orbit = fold_start(orbit0, u0, param, param2, kind=kind, a0=a0, search_to=search_to,
-                                  progress=lambda p: say(f"  (to the first {kind}) {param} = {p.lam:.6f}"))
-        cur = _fold_curve(orbit, None, param, param2, to2, kind=kind, ds=step, ds_min=min_step, ds_max=max_step,
-                          max_points=max_points, bounds=bounds, start=first, progress=progress)
+        first, orbit = orbit_fold.start(orbit0, u0, param, param2, kind=kind, a0=a0, search_to=search_to,
+                                        progress=lambda p: say(f"  (to the first {kind}) {param} = {p.lam:.6f}"))
+        cur = orbit_fold.fold_curve(orbit, None, param, param2, to2, kind=kind, ds=step, ds_min=min_step,
+                                    ds_max=max_step, max_points=max_points, bounds=bounds, start=first,
+                                    progress=progress)
         cols = {param: np.array([p.a for p in cur.points]), param2: np.array([p.b for p in cur.points])}
-        U = states_at(orbit, cur, phase0)     # at the source's strobe phase, as every state file holds them
+        U = orbit_fold.states_at(orbit, cur, phase0)     # at the source's strobe phase, as every state file holds them
         orbit = dataclasses.replace(orbit, strobe_phase=phase0)
-        verdicts = state_verdicts(orbit, U, params=cols)
+        verdicts = orbit_shoot.state_verdicts(orbit, U, params=cols)
         for p, u in zip(cur.points, U):       # the amplitude at the stored states' phase, as a branch file has it
             p.amplitude = float(orbit.amplitude(u))
         if claim is not None:

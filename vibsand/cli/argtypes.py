@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 
+from vibsand.cli.lazy import lazy
 from vibsand.errors import InputError, check_bounds, check_finite
 from vibsand.vocabulary import normalize_device
 
@@ -21,6 +22,8 @@ __all__ = ["sizes", "names_of", "ints_in", "int_at_least", "number_in", "interva
            "require_device"]
 
 _Bad = argparse.ArgumentTypeError
+
+runner = lazy("vibsand.scan.runner")   # Warp: require_device only
 
 
 def _items(text: str) -> list:
@@ -169,9 +172,7 @@ def require_device(parser: argparse.ArgumentParser, name: str, flag: str = "--de
     Call it right after parse_args: a CUDA device on a machine without one is exit 2 with one
     error line naming the flag and the devices there are, not Warp's traceback mid-run.
     """
-    from vibsand.scan.runner import check_device
-
     try:
-        return check_device(name, flag)
+        return runner.check_device(name, flag)
     except InputError as e:
         parser.error(f"argument {flag}: {e.value!r}: {e.allowed}")

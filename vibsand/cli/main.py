@@ -1,8 +1,9 @@
 """The `vibsand` command line: one entry point, one subcommand per job.
 
-Each subcommand lives in its own module exposing ``register(subparsers)``; heavy imports
-happen inside the command functions so that `vibsand --help` and the theory commands
-start quickly. Any :class:`vibsand.errors.InputError` ends the program with one line on
+Each subcommand lives in its own module exposing ``register(subparsers)``, all imported here to build
+the parser; none imports the library it runs at module level, but names it as a lazy module
+(``vibsand.cli.lazy``) that its command functions call through, so that `vibsand --help` and the
+theory commands start without Warp, h5py, matplotlib or xarray (tests/test_cli_startup.py). Any :class:`vibsand.errors.InputError` ends the program with one line on
 stderr and exit code 2, and so does a malformed command line (argparse's own errors, kept to one
 line); an I/O error (:class:`OSError`: a full disk, a file that cannot be written) ends it with
 one line and exit code 1. No traceback either way.
@@ -10,11 +11,11 @@ one line and exit code 1. No traceback either way.
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 
 from vibsand._version import __version__
+from vibsand.cli import plot, reproduce, run, shoot, theory, units, verify
 from vibsand.errors import InputError
 
 __all__ = ["main", "build_parser"]
@@ -36,8 +37,7 @@ def _one_line(s) -> str:
 
 
 # modules that provide register(subparsers); order is the order in --help
-_COMMAND_MODULES = ["vibsand.cli.theory", "vibsand.cli.units", "vibsand.cli.run", "vibsand.cli.plot", "vibsand.cli.shoot",
-                    "vibsand.cli.reproduce", "vibsand.cli.verify"]
+_COMMAND_MODULES = (theory, units, run, plot, shoot, reproduce, verify)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,13 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"vibsand {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in _COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as e:  # a command module not written yet
-            if e.name == name:
-                continue
-            raise
+    for mod in _COMMAND_MODULES:
         mod.register(sub)
     return p
 

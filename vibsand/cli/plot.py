@@ -1,7 +1,11 @@
 """`vibsand plot OUT.h5 [-o DIR]`: the figures of a run (see vibsand.viz.plot)."""
 from __future__ import annotations
 
+from vibsand.cli.lazy import lazy
+
 __all__ = ["register"]
+
+api = lazy("vibsand.api")
 
 
 def register(sub) -> None:
@@ -26,8 +30,6 @@ def register(sub) -> None:
 
 def _cmd(args) -> int:
     """`vibsand plot`: vibsand.plot, its figures' paths printed."""
-    from vibsand.api import plot
-
-    for p in plot(args.file, args.output, member=args.member, x=args.x, y=args.y, branch=args.branch or ()):
+    for p in api.plot(args.file, args.output, member=args.member, x=args.x, y=args.y, branch=args.branch or ()):
         print(p)
     return 0

@@ -1,7 +1,16 @@
 """`vibsand reproduce [--out DIR] [--quick]`: the paper's figures from the model alone (see vibsand.scan.reproduce)."""
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+from vibsand.cli.lazy import lazy
+from vibsand.errors import InputError
+from vibsand.sim import compile_note
+
 __all__ = ["register"]
+
+scan_reproduce = lazy("vibsand.scan.reproduce")
 
 
 def register(sub) -> None:
@@ -23,11 +32,7 @@ def register(sub) -> None:
 
 
 def _cmd(args) -> int:
-    from pathlib import Path
-
-    from vibsand.errors import InputError
-    from vibsand.scan.reproduce import reproduce
-
+    """`vibsand reproduce`: vibsand.scan.reproduce.reproduce into --out, its compile notes on stderr."""
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("--out", str(out), "exists and is not a directory")
@@ -35,13 +40,9 @@ def _cmd(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise InputError("--out", str(out), f"cannot create the directory: {e.strerror or e}") from None
-    import sys
-
-    from vibsand.sim import compile_note
-
     before = compile_note.listen(lambda line: print(f"vibsand: {line}", file=sys.stderr, flush=True))
     try:
-        reproduce(out, quick=args.quick, say=lambda s: print(s, flush=True))
+        scan_reproduce.reproduce(out, quick=args.quick, say=lambda s: print(s, flush=True))
     finally:
         compile_note.listen(before)
     return 0

@@ -6,7 +6,19 @@ import shutil
 import sys
 import textwrap
 
+from vibsand.cli.lazy import lazy
+from vibsand.errors import InputError
+
 __all__ = ["register"]
+
+api = lazy("vibsand.api")
+scene_mod = lazy("vibsand.scan.scene")
+schema = lazy("vibsand.scan.schema")
+writer = lazy("vibsand.io.writer")
+store = lazy("vibsand.io.store")
+runner = lazy("vibsand.scan.runner")
+refine = lazy("vibsand.scan.refine")
+distributed = lazy("vibsand.scan.distributed")
 
 
 def register(sub) -> None:
@@ -40,25 +52,20 @@ def register(sub) -> None:
 
 
 def _cmd(args) -> int:
-    from vibsand.errors import InputError
-    from vibsand.scan.scene import builtin_names, load_scene
-
+    """`vibsand run`: the scene checked, listed or run (vibsand.scan.runner.run_scene), its summary printed."""
     if args.schema:
-        from vibsand.scan.schema import schema_text
-
-        sys.stdout.write(schema_text())
+        sys.stdout.write(schema.schema_text())
         return 0
     if args.list:
-        from vibsand.scan.scene import builtin_path, parse_scene
-
         width = min(100, max(60, shutil.get_terminal_size((100, 24)).columns))
-        for name in builtin_names():
-            sc = parse_scene(builtin_path(name).read_text(encoding="utf-8"), name=name, origin=f"builtin:{name}")
+        for name in scene_mod.builtin_names():
+            sc = scene_mod.parse_scene(scene_mod.builtin_path(name).read_text(encoding="utf-8"), name=name,
+                                       origin=f"builtin:{name}")
             print(f"{name:14s} {sc.size:6d} members x {sc.periods:5d} periods")
             print(textwrap.fill(" ".join(sc.description.split()), width, initial_indent="    ",
                                 subsequent_indent="    ", break_on_hyphens=False))
         return 0
-    scene = load_scene(args.scene)
+    scene = api.load_scene(args.scene)
     if args.batch_size is not None and not 1 <= args.batch_size <= 100_000:
         raise InputError("--batch-size", args.batch_size, "allowed range is [1, 100000]")
     if args.max_batches is not None and args.max_batches < 0:
@@ -66,48 +73,37 @@ def _cmd(args) -> int:
     if args.threads is not None and not 1 <= args.threads <= 1024:
         raise InputError("--threads", args.threads, "allowed range is [1, 1024]")
     if args.output is not None:
-        from vibsand.io.writer import check_name
-
         if not args.output.strip():
             raise InputError("--output", args.output, "must be a file name (leave -o out for <scene name>.h5)")
-        check_name(args.output, "--output")   # an odd name (a folder, a control character, ...): before any compute
+        writer.check_name(args.output, "--output")   # an odd name (a folder, a control character, ...): before compute
     if args.device is not None and not args.device.strip():
         raise InputError("--device", args.device, "must be a Warp device name such as cpu or cuda:0")
     out = args.output or f"{scene.name}.h5"
     if args.check:
-        from vibsand.scan.runner import check_cost, check_device, check_memory
-
         dev = args.device or scene.numerics.device
         if args.workers is None and args.scheduler is None:   # a cluster's devices are its workers'
-            dev = check_device(dev, "numerics.device" if args.device is None else "--device")
-        check_memory(scene)
-        check_cost(scene)
+            dev = runner.check_device(dev, "numerics.device" if args.device is None else "--device")
+        runner.check_memory(scene)
+        runner.check_cost(scene)
         groups = len(set(scene.members.group_keys()))
         print(f"scene {scene.name} ({scene.origin}): {scene.size} members in {groups} ensemble group(s), "
               f"{scene.periods} periods, {scene.n_snapshots} snapshots, ~{scene.output_bytes() / 1e6:.1f} MB "
               f"uncompressed; varying: {', '.join(scene.members.varying) or 'nothing'}; device {dev}")
         if scene.refine is not None:
-            from vibsand.scan.refine import Lattice
-
-            lat = Lattice(scene.refine, scene.space)
+            lat = refine.Lattice(scene.refine, scene.space)
             sp = ", ".join(f"{n} {lat.spacing(a, lat.levels[a]):.4g}" for a, n in enumerate(scene.refine.parameters))
             n_ctx = scene.space.n_points // math.prod(v.size for v in lat.values)  # other axes' combinations
             print(f"then refined in up to {scene.refine.rounds} rounds to a spacing of {sp}; a uniform grid at that "
                   f"spacing would have {lat.uniform_points() * n_ctx * scene.seeds.repeats} members")
         return 0
     if args.workers is not None or args.scheduler is not None:
-        from vibsand.scan.distributed import cli_run
-
-        return cli_run(args, scene, out, " ".join(["vibsand"] + sys.argv[1:]))
-    from vibsand.io.store import StoreError
-    from vibsand.scan.runner import run_scene
-
+        return distributed.cli_run(args, scene, out, " ".join(["vibsand"] + sys.argv[1:]))
     try:
-        summary = run_scene(scene, out, device=args.device, overwrite=args.overwrite, batch_size=args.batch_size,
-                            progress=not args.no_progress, max_batches=args.max_batches,
-                            threads=args.threads,
-                            command=" ".join(["vibsand"] + sys.argv[1:]))
-    except StoreError as e:  # a full disk, the file gone, ...: exit 1, the file stays resumable
+        summary = runner.run_scene(scene, out, device=args.device, overwrite=args.overwrite,
+                                   batch_size=args.batch_size, progress=not args.no_progress,
+                                   max_batches=args.max_batches, threads=args.threads,
+                                   command=" ".join(["vibsand"] + sys.argv[1:]))
+    except store.StoreError as e:  # a full disk, the file gone, ...: exit 1, the file stays resumable
         hint = "; members finished so far are kept: rerun to resume" if getattr(e, "resumable", True) else ""
         print(f"vibsand: error: {' '.join(str(e).split())}{hint}", file=sys.stderr)
         return 1

@@ -15,15 +15,20 @@ member's state, which must lie near one.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
+from vibsand.cli.lazy import lazy
 from vibsand.errors import InputError
+from vibsand.vocabulary import CONTINUABLE, CURVE_PARAMS  # not vibsand.orbit: `vibsand --help` stays light
+
+api = lazy("vibsand.api")
 
 
 def register(sub) -> None:
     """Add the `shoot` and `continue` commands' parsers to the subparsers `sub`."""
-    common = dict(formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    common = dict(formatter_class=argparse.RawDescriptionHelpFormatter)
     p = sub.add_parser("shoot", help="Newton's method for a periodic state, and its Floquet multipliers",
                        description="Converge the periodic state of the p-period stroboscopic map from a stored "
                                    "state (Newton's method in float64, the Jacobian as one ensemble launch), and "
@@ -37,7 +42,7 @@ def register(sub) -> None:
                        description="Follow a periodic state in one parameter (around folds), with its stability, "
                                    "and locate folds and period doublings.", **common)
     _source_args(c)
-    c.add_argument("--param", required=True, help="the parameter: " + ", ".join(_continuable()))
+    c.add_argument("--param", required=True, help="the parameter: " + ", ".join(CONTINUABLE))
     c.add_argument("--to", type=float, default=None, help="continue until the parameter reaches this value")
     c.add_argument("--step", type=float, default=0.02, help="first arclength step (default 0.02)")
     c.add_argument("--max-step", type=float, default=0.1, help="largest arclength step (default 0.1)")
@@ -46,27 +51,11 @@ def register(sub) -> None:
                                                         "without --fold")
     c.add_argument("--fold", nargs="?", const="fold", default=None, choices=("fold", "period-doubling"),
                    help="follow the curve of folds (or period doublings) in (--param, --param2) instead")
-    c.add_argument("--param2", default=None, help="with --fold: the second parameter (" + ", ".join(_curve_params()) + ")")
+    c.add_argument("--param2", default=None, help="with --fold: the second parameter (" + ", ".join(CURVE_PARAMS) + ")")
     c.add_argument("--to2", type=float, default=None, help="with --fold: follow the curve until --param2 reaches this value")
     c.add_argument("--min-step", type=float, default=2e-3, help="with --fold: the smallest arclength step; the curve "
                                                                 "ends where Newton fails there (default 2e-3)")
     c.set_defaults(func=cmd_continue)
-
-
-def _continuable():
-    from vibsand.vocabulary import (
-        CONTINUABLE,  # not vibsand.orbit.branch: `vibsand --help` stays light
-    )
-
-    return CONTINUABLE
-
-
-def _curve_params():
-    from vibsand.vocabulary import (
-        CURVE_PARAMS,  # not vibsand.orbit.fold: `vibsand --help` stays light
-    )
-
-    return CURVE_PARAMS
 
 
 def _source_args(p) -> None:
@@ -95,9 +84,7 @@ def _source(args):
 
 def cmd_shoot(args) -> int:
     """`vibsand shoot`: vibsand.shoot, printed."""
-    from vibsand.api import shoot
-
-    shot = shoot(args.file, tol=args.tol, max_iter=args.max_iter, **_source(args))
+    shot = api.shoot(args.file, tol=args.tol, max_iter=args.max_iter, **_source(args))
     res = shot.result
     if args.json:
         print(json.dumps(shot.to_json(), indent=1))
@@ -120,16 +107,14 @@ def _fmt(s) -> str:
 
 def cmd_continue(args) -> int:
     """`vibsand continue`: vibsand.continue_branch (or, with --fold, vibsand.fold_curve), printed."""
-    from vibsand.api import continue_branch
-
     if args.fold is not None:
         return cmd_fold(args)
     if args.to is None:
         raise InputError("--to", "missing", "continue needs --to VALUE (or --fold with --param2 and --to2)")
     if args.output is None:
         raise InputError("-o", "missing", "continue needs -o BRANCH.h5")
-    br = continue_branch(args.file, args.param, args.to, step=args.step, max_step=args.max_step,
-                         max_points=args.max_points, **_source(args))
+    br = api.continue_branch(args.file, args.param, args.to, step=args.step, max_step=args.max_step,
+                             max_points=args.max_points, **_source(args))
     out = br.to_json()
     out.update(output=br.output, verdicts=br.verdicts)
     if args.json:
@@ -143,11 +128,9 @@ def cmd_continue(args) -> int:
 
 def cmd_fold(args) -> int:
     """`vibsand continue --fold`: a curve of folds (or period doublings) in (--param, --param2), printed."""
-    from vibsand.api import fold_curve
-
-    cur = fold_curve(args.file, args.param, args.param2, args.to2, kind=args.fold, search_to=args.to,
-                     step=args.step, max_step=args.max_step, min_step=args.min_step, max_points=args.max_points,
-                     **_source(args))
+    cur = api.fold_curve(args.file, args.param, args.param2, args.to2, kind=args.fold, search_to=args.to,
+                         step=args.step, max_step=args.max_step, min_step=args.min_step, max_points=args.max_points,
+                         **_source(args))
     out = cur.to_json()
     out.update(verdicts=cur.verdicts, source=cur.source, member=cur.member)
     if cur.output is not None:

@@ -1,16 +1,25 @@
 """`vibsand theory`: the inelastic-ball drive and the linear Floquet theory, on the CPU.
 
-Sub-commands: bounce, critical, neutral, floquet. Text by default, JSON with --json. Heavy
-imports (numpy, scipy, matplotlib) happen inside the command functions.
+Sub-commands: bounce, critical, neutral, floquet. Text by default, JSON with --json. The library is
+reached through lazy modules (``vibsand.cli.lazy``), imported when a command runs: `vibsand --help`
+imports this module and loads none of it; numpy comes with the first command that computes.
 """
 from __future__ import annotations
 
 import json
 import math
 import sys
+from pathlib import Path
 
+from vibsand.cli.lazy import lazy
 from vibsand.errors import InputError, check_choice, check_range
 from vibsand.viz.backend import pyplot
+
+ball = lazy("vibsand.theory.ball")
+linear = lazy("vibsand.theory.linear")
+viz_ball = lazy("vibsand.viz.ball")            # matplotlib: bounce --plot only
+validate = lazy("vibsand.sim.validate")        # Warp: floquet --simulate only
+runner = lazy("vibsand.scan.runner")
 
 __all__ = ["register"]
 
@@ -122,8 +131,6 @@ def _bounce(args) -> int:
         _bounce_plot(args)
     if args.gamma is None:
         return 0
-    from vibsand.theory import ball
-
     g = check_range("gamma", args.gamma, 0.0, ball.GAMMA_MAX)
     att = ball.attractor([g], seed=args.seed, max_period=args.max_period)
     m = att.member(0)
@@ -155,24 +162,18 @@ def _bounce(args) -> int:
 
 
 def _bounce_plot(args) -> None:
-    from vibsand.theory import ball
-
     lo = check_range("gamma_min", args.gamma_min, 0.0, ball.GAMMA_MAX)
     hi = check_range("gamma_max", args.gamma_max, 0.0, ball.GAMMA_MAX)
     if hi <= lo:
         raise InputError("gamma_max", hi, f"must be larger than gamma_min = {lo:g}")
     n = int(check_range("n", args.n, 2, 200000))
-    from vibsand.viz.ball import bounce_figure
-
     path = _png("plot", args.plot)
-    fig = bounce_figure(lo, hi, n, seed=args.seed)
+    fig = viz_ball.bounce_figure(lo, hi, n, seed=args.seed)
     fig.savefig(path, dpi=150)
     print(f"wrote {path}", file=sys.stderr)
 
 
 def _png(field, path):
-    from pathlib import Path
-
     if not str(path).lower().endswith(".png"):
         raise InputError(field, path, "must be a .png file name")
     parent = Path(path).parent
@@ -195,8 +196,6 @@ def _critical_dict(c) -> dict:
 
 def _critical_of(args):
     import numpy as np
-
-    from vibsand.theory import linear
 
     with np.errstate(over="ignore"):  # extreme B T: an overflow in a branch np.where discards
         return linear.critical(B=args.B, D1=args.D1, D2=args.D2, omega=args.omega)
@@ -226,8 +225,6 @@ def _critical(args) -> int:
 
 def _neutral(args) -> int:
     import numpy as np
-
-    from vibsand.theory import linear
 
     c = _critical_of(args)
     qmin = c.q_c / 8 if args.q_min is None else check_range("q_min", args.q_min, 0.0, None, lo_open=True)
@@ -343,8 +340,6 @@ def _pair(z) -> list:
 def _floquet(args) -> int:
     import numpy as np
 
-    from vibsand.theory import linear
-
     geometry = check_choice("geometry", args.geometry, ("planar", "radial"))
     omega = check_range("omega", args.omega, 0.0, None, lo_open=True)
     T = 2 * math.pi / omega
@@ -369,14 +364,12 @@ def _floquet(args) -> int:
     }
     if args.simulate:
         try:
-            from vibsand.sim.validate import simulate_floquet
+            simulate_floquet = validate.simulate_floquet
         except ImportError as e:
             print(f"vibsand: error: the Floquet simulator (vibsand.sim.validate.simulate_floquet) is not available: {e}",
                   file=sys.stderr)
             return 2
-        from vibsand.scan.runner import check_device
-
-        check_device(args.device, "--device")
+        runner.check_device(args.device, "--device")
         res = simulate_floquet(q=args.q, v0=args.v0, B=args.B, D1=args.D1, D2=args.D2, omega=omega,
                                geometry=geometry, device=args.device)
         s_sim = complex(res["s_simulated"])

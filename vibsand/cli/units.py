@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import json
+import math
 
 from vibsand.errors import InputError
+from vibsand.theory import units
 
 __all__ = ["register"]
 
@@ -47,10 +49,7 @@ _TINY, _HUGE = 1e-100, 1e100
 
 
 def _run(args) -> int:
-    import math
-
-    from vibsand.theory import units
-
+    """`vibsand units`: vibsand.theory.units' conversion, forward or reverse, printed."""
     for name in ("h0_mm", "freq_hz", "wavelength_mm", "omega", "q", "lambda_h0"):
         x = getattr(args, name)
         if x is not None and math.isfinite(x) and x > 0 and not _TINY <= x <= _HUGE:
