@@ -37,6 +37,7 @@ import numpy as np
 from vibsand.errors import InputError, check_range
 from vibsand.orbit.shoot import Floquet, Orbit, floquet, jacobian, newton
 from vibsand.sim.metric import check_param
+from vibsand.sim.params import SPECS
 from vibsand.theory.ball import GAMMA_LOCK, GAMMA_PD
 from vibsand.vocabulary import CONTINUABLE
 
@@ -344,8 +345,6 @@ def continue_branch(orbit: Orbit, u0, param: str, to: float, *, ds: float = 0.02
 def _edge_crossed(param: str, lam: float):
     """The end of `param`'s allowed range that lam lies beyond, or None inside it (or for a test map's
     parameter, which has no range)."""
-    from vibsand.sim.params import SPECS
-
     spec = SPECS.get(param)
     return None if spec is None else spec.beyond(lam)
 

@@ -45,7 +45,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.orbit import branch
 from vibsand.orbit.shoot import Floquet, floquet, linearise
+from vibsand.sim.metric import check_param
 from vibsand.vocabulary import CURVE_PARAMS
 
 __all__ = ["FOLD_KINDS", "CURVE_PARAMS", "MID_FLIGHT", "FoldPoint", "FoldCurve", "locate", "fold_curve", "start",
@@ -403,8 +405,6 @@ def fold_curve(orbit, u0, param: str, param2: str, to2: float, *, kind: str = "f
     t0 = time.perf_counter()
     if param == param2:
         raise InputError("--param2", param2, "must differ from --param")
-    from vibsand.sim.metric import check_param
-
     for opt, name in (("--param", param), ("--param2", param2)):
         check_param(name, getattr(getattr(orbit, "effects", None), "geometry", "radial"), opt)
     p0, X, ev, tr = start if start is not None else locate(orbit, u0, param, param2, kind=kind, a0=a0, tol=tol,
@@ -553,8 +553,6 @@ def start(orbit, u0, param: str, param2: str, *, kind: str = "fold", a0: float |
     given, u0 is first continued in `param` towards search_to until the branch's first fold
     (``vibsand.orbit.branch.continue_branch``), and the fold is located from the bisected point.
     """
-    from vibsand.orbit.branch import continue_branch
-
     u0 = np.asarray(u0, dtype=np.float64)
     if getattr(orbit, "drive", None) == "ball" and orbit.strobe_phase != MID_FLIGHT:
         U, orbit = orbit.shift(u0[None], MID_FLIGHT)
@@ -566,7 +564,7 @@ def start(orbit, u0, param: str, param2: str, *, kind: str = "fold", a0: float |
     except InputError:
         if search_to is None:
             raise
-    br = continue_branch(orbit, u0, param, search_to, stop_after=(kind,), progress=progress)
+    br = branch.continue_branch(orbit, u0, param, search_to, stop_after=(kind,), progress=progress)
     hits = [b for b in br.bifurcations if b["kind"] == kind and "point" in b]
     if not hits:
         raise InputError("--to", search_to, f"the branch in {param} from this state has no {kind} before "

@@ -38,7 +38,7 @@ import numpy as np
 
 from vibsand.errors import InputError, check_range
 from vibsand.scan.verdict import VERDICTS, Thresholds, classify
-from vibsand.sim.metric import check_alpha
+from vibsand.sim.metric import cell_volumes, check_alpha
 from vibsand.sim.params import SPECS, ParamTable
 from vibsand.sim.solver import DEFAULT_SAFETY, STATUS_NAMES, Effects, Ensemble
 
@@ -166,8 +166,6 @@ class Orbit:
 
     def mass_weights(self) -> np.ndarray:
         """w (n,): M(u) = w . u is the conserved mass (the cell volumes W_i of vibsand.sim.metric; 0 on v)."""
-        from vibsand.sim.metric import cell_volumes
-
         n = self.cells
         dx = self.params.get("length", SPECS["length"].default) / n
         cell = cell_volumes(n, dx, radial=self.effects.geometry == "radial",

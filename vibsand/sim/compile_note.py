@@ -14,6 +14,8 @@ import contextlib
 import threading
 import time
 
+from vibsand.sim.warp_setup import needs_compile, warp
+
 __all__ = ["listen", "compiling", "cache_dir"]
 
 _lock = threading.Lock()
@@ -31,15 +33,11 @@ def listen(fn):
 
 def cache_dir() -> str:
     """Warp's kernel cache folder, as the compile note names it."""
-    from vibsand.sim.warp_setup import warp
-
     return str(warp().config.kernel_cache_dir)
 
 
 def _needs_compile(kernel, device, block_dim) -> bool:
     """Whether launching `kernel` on `device` will compile (asked of Warp's internals by warp_setup)."""
-    from vibsand.sim.warp_setup import needs_compile
-
     return needs_compile(kernel, device, block_dim)
 
 

@@ -15,6 +15,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from vibsand.kernels.spec import KernelSpec
+from vibsand.sim.forms import FORMS
+from vibsand.sim.params import PAPER_OSCILLON, ParamTable
+from vibsand.sim.solver import Effects, kernel_flags
+
 __all__ = ["SM90", "elf_sections", "cubin_attributes", "occupancy", "compile_variant"]
 
 # sm_90 (H100) per-multiprocessor limits (CUDA C++ Programming Guide, compute capability 9.0)
@@ -79,11 +84,6 @@ def compile_variant(*, precision: str, cells: int, block_dim: int, max_registers
                     time_order: int, arch: int, kernel: str, keep_cubin: bool = False) -> dict:
     """Compile one kernel variant for `arch` and read its resources; keep_cubin: add the CUBIN's path."""
     import warp as wp
-
-    from vibsand.kernels.spec import KernelSpec
-    from vibsand.sim.forms import FORMS
-    from vibsand.sim.params import PAPER_OSCILLON, ParamTable
-    from vibsand.sim.solver import Effects, kernel_flags
 
     # the benchmark's case: planar, periodic, all six effects, the paper's parameters (p1 = p2 = 1)
     flags = kernel_flags(Effects.oscillon(), ParamTable(dict(PAPER_OSCILLON)))

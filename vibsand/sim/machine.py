@@ -32,6 +32,8 @@ import socket
 import sys
 import time
 
+from vibsand.sim.warp_setup import warp
+
 __all__ = ["PACKAGES", "best_of", "cpu_count", "cpu_model", "describe", "device_name", "versions"]
 
 #: the packages a description lists when installed: the solver's own and every peer's
@@ -64,8 +66,6 @@ def device_name(device: str | None) -> str | None:
     device; the CPU model otherwise. Never raises: it only describes."""
     if device is None or not str(device).startswith("cuda"):
         return cpu_model()
-    from vibsand.sim.warp_setup import warp
-
     try:
         return str(warp().get_device(device).name)
     except Exception:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vibsand.theory import ball
 from vibsand.vocabulary import EV_KICK, EV_STROBE, EV_TAKEOFF
 
 __all__ = ["Schedule", "Events", "ball_schedule", "delta_schedule"]
@@ -78,8 +79,6 @@ class Events:
 def _attractor_of(gamma: float, seed: int):
     """One Gamma's attractor, always computed alone: its bits then never depend on which
     other Gammas share a batch (the vectorised path converges batch-wise)."""
-    from vibsand.theory import ball
-
     a = ball.attractor(np.array([gamma]), seed=seed)
     n = int(a.n_flights[0])
     return (n, max(int(a.span[0]), 1), a.takeoff[0, :n].copy(), a.landing[0, :n].copy(), a.f[0, :n].copy(),

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from vibsand.errors import InputError, check_range
+from vibsand.theory import ball
 
 __all__ = [
     "multipliers",
@@ -250,8 +251,6 @@ def gamma_for_impact_speed(f_target):
     solved by bisection (xtol 1e-14). Array input: an array with NaN where unreachable,
     solved by vectorised bisection to 1e-15.
     """
-    from vibsand.theory import ball
-
     if np.ndim(f_target) == 0:
         f_target = check_range("f", f_target, 0.0)
         if f_target > TWO_PI:
@@ -317,8 +316,6 @@ class Critical:
 
 def critical(*, B, D1, D2, omega) -> Critical:
     """Critical wavenumber, kick and Gamma_c of the flat layer (e:neutral, e:Gammac)."""
-    from vibsand.theory import ball
-
     B = check_range("B", B, 0.0)
     D1 = float(_arr("D1", D1, 0.0, lo_open=True, allowed=_ILL.format("D1")))
     D2 = float(_arr("D2", D2, 0.0, lo_open=True, allowed=_ILL.format("D2")))

@@ -6,6 +6,9 @@ command line and by ``vibsand.scan.reproduce``; matplotlib is imported on the fi
 """
 from __future__ import annotations
 
+import numpy as np
+
+from vibsand.theory import ball
 from vibsand.viz.backend import pyplot
 
 __all__ = ["bounce_figure"]
@@ -14,12 +17,7 @@ __all__ = ["bounce_figure"]
 def bounce_figure(gamma_min: float = 0.8, gamma_max: float = 8.0, n: int = 2000, *, seed: int = 0,
                   max_dots: int = 200):
     """f over Gamma like the paper's Fig. 1: every impact speed of each attractor as a dot."""
-    import numpy as np
-
     plt = pyplot()
-
-    from vibsand.theory import ball
-
     g = np.linspace(gamma_min, gamma_max, n)
     att = ball.attractor(g, seed=seed)
     k = min(att.f.shape[1], max_dots)

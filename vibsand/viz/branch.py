@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vibsand.io.orbit_io import read_branch
+from vibsand.io.orbit_io import read_branch, read_fold
 from vibsand.io.store import BRANCH_FORMAT, ScanFile
 from vibsand.viz.backend import pyplot
 
@@ -97,8 +97,6 @@ def plot_fold(path, outdir) -> Path:
     """The figure of a fold file (`vibsand continue --fold`): the curve in (param, param2) with its
     cusps, and the amplitude and largest non-neutral |multiplier| along it. Written as fold.png."""
     plt = pyplot()
-
-    from vibsand.io.orbit_io import read_fold
 
     b = read_fold(path)
     x, y = b["values"], b["values2"]

@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.states import load_state, resolve
 from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, ScanFile, file_format, read_branch_file, read_fold_file
-from vibsand.sim.params import IC_PARAMS
+from vibsand.sim.params import IC_PARAMS, SPECS
 from vibsand.viz.members import last_two_snapshots, member_label, positions, save_figure, xlabel
 
 __all__ = ["plot_oscillon", "plot_basin", "read_branch", "overlay_branches", "mark_state", "state_params", "IC_NAMES",
@@ -176,9 +177,6 @@ def basin_fractions(path) -> dict:
 # --------------------------------------------------------------------------- branches
 def read_branch(path, field: str = "--branch") -> dict:
     """A continuation branch file as {param, base_params, values, amplitude, stable, bifurcations}."""
-    from vibsand.io.states import resolve
-    from vibsand.sim.params import SPECS
-
     p = resolve(path, field)   # a file, or a built-in fold curve or branch by name
     with ScanFile.open(p, field=field, formats=(BRANCH_FORMAT, FOLD_FORMAT), wrong=f"is not a branch file (format = "
                        f"'{BRANCH_FORMAT}', from `vibsand continue`, or '{FOLD_FORMAT}', from `vibsand continue "
@@ -279,7 +277,7 @@ def state_params(f) -> dict | None:
         import tomllib
     except ModuleNotFoundError:  # pragma: no cover - Python 3.10
         import tomli as tomllib
-    from vibsand.io.states import load_state
+    # deliberate, inside the function: scan is a layer above viz; only the built-in scenes' folder is needed
     from vibsand.scan.scene import SCENE_DIR
 
     try:

@@ -43,6 +43,7 @@ import numpy as np
 
 from vibsand.errors import InputError
 from vibsand.io.store import ScanFile
+from vibsand.sim.params import PAPER_OSCILLON
 from vibsand.viz.backend import pyplot
 from vibsand.viz.members import last_two_snapshots, member_label, positions, save_figure, xlabel
 from vibsand.viz.oscillon import mark_state, overlay_branches, plot_basin, plot_oscillon, read_branch
@@ -178,8 +179,6 @@ def plot_profiles(f, i, out: Path, plt) -> Path | None:
 
 def _papers_parameters(f) -> bool:
     """Do the members have the paper's Fig. 5 transport coefficients (so its point belongs on the map)?"""
-    from vibsand.sim.params import PAPER_OSCILLON
-
     g = f.params_group()
     return all(np.allclose(g[k][...], PAPER_OSCILLON[k]) for k in ("D1", "D2", "B0", "B1", "kappa", "eta", "v_f"))
 
