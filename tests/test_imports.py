@@ -8,10 +8,10 @@
 * Warp's private API (``warp._src``, a module's loaded executables and cache identifier) is
   read in vibsand/sim/warp_setup.py only, by the library and the scripts alike.
 
-A module loaded by name counts as an import inside a function, wherever the name is written: the command line's
-lazy modules (``runner = lazy("vibsand.scan.runner")``, vibsand/cli/lazy.py, imported when a command first reads
-them) and ``importlib.import_module("vibsand.api")`` (the package's lazy export), so the circle and layer rules
-follow them too; such a name must be a string literal naming a vibsand module.
+A module loaded by name counts as an import inside a function, wherever the name is written: the lazy modules
+of vibsand/_lazy.py (``runner = lazy("vibsand.scan.runner")`` in the command modules, the solver's kernel side),
+imported when a function first reads them, and ``importlib.import_module("vibsand.api")`` (the package's lazy
+export), so the circle rule follows them too; such a name must be a string literal naming a vibsand module.
 
 Function-level imports stay allowed where they are deliberate (each says why); that ``vibsand --help`` and
 ``vibsand theory`` start without Warp, h5py, matplotlib or xarray is checked by running them
@@ -39,7 +39,7 @@ def _modules() -> dict:
 MODULES = _modules()
 
 
-#: calls that load a module by name: vibsand.cli.lazy.lazy("...") and importlib.import_module("...")
+#: calls that load a module by name: vibsand._lazy.lazy("...") and importlib.import_module("...")
 LOADERS = ("lazy", "import_module")
 
 
@@ -116,7 +116,7 @@ def test_a_module_loaded_by_name_is_named_by_a_literal():
     for m, path in MODULES.items():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             target = _loaded_by_name(node)
-            if target is None or m in ("vibsand.sim.terms", "vibsand.cli.lazy"):
+            if target is None or m in ("vibsand.sim.terms", "vibsand._lazy"):
                 continue   # the terms registry imports a term's "module:func"; lazy.py is the loader itself
             if not target or (target.startswith("vibsand") and target not in MODULES):
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {ast.unparse(node)}")
@@ -225,9 +225,9 @@ def test_no_module_reaches_into_another_for_its_warp():
 
 
 # the layers of docs/architecture.md, lowest first; kernels and sim share one: the kernels read
-# sim's Warp-free definitions (params, tableau, terms) and the solver builds kernels in functions
-LAYERS = {"_version": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5,
-          "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
+# sim's Warp-free definitions (params, tableau, terms) and the solver reaches the kernels through lazy modules
+LAYERS = {"_version": 0, "_lazy": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4,
+          "viz": 5, "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
 # "": the package itself, whose __init__ exports the Python interface (vibsand.api): no module imports it
 
 
@@ -238,7 +238,8 @@ def _layer(module: str) -> int:
 
 def test_module_level_imports_point_down_the_layers():
     code_packages = {p.parent.name for p in (ROOT / "vibsand").glob("*/*.py")} - {"scenes", "builtin_states"}
-    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "api"} == code_packages | {"kernels"}
+    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "_lazy", "api"} == \
+        code_packages | {"kernels"}
     bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
            for m, imps in IMPORTS.items() for t, top, line in imps
            if top and _internal(t) and _layer(_internal(t)) > _layer(m)]

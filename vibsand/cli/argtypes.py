@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 from vibsand.errors import InputError, check_bounds, check_finite
 from vibsand.vocabulary import normalize_device
 

@@ -1,7 +1,7 @@
 """`vibsand plot OUT.h5 [-o DIR]`: the figures of a run (see vibsand.viz.plot)."""
 from __future__ import annotations
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 
 __all__ = ["register"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 from vibsand.errors import InputError
 from vibsand.sim import compile_note
 

@@ -6,7 +6,7 @@ import shutil
 import sys
 import textwrap
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 from vibsand.errors import InputError
 
 __all__ = ["register"]

@@ -19,7 +19,7 @@ import argparse
 import json
 import sys
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 from vibsand.errors import InputError
 from vibsand.vocabulary import CONTINUABLE, CURVE_PARAMS  # not vibsand.orbit: `vibsand --help` stays light
 

@@ -1,7 +1,7 @@
 """`vibsand theory`: the inelastic-ball drive and the linear Floquet theory, on the CPU.
 
 Sub-commands: bounce, critical, neutral, floquet. Text by default, JSON with --json. The library is
-reached through lazy modules (``vibsand.cli.lazy``), imported when a command runs: `vibsand --help`
+reached through lazy modules (``vibsand._lazy``), imported when a command runs: `vibsand --help`
 imports this module and loads none of it; numpy comes with the first command that computes.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ import math
 import sys
 from pathlib import Path
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 from vibsand.errors import InputError, check_choice, check_range
 from vibsand.viz.backend import pyplot
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from vibsand.cli.lazy import lazy
+from vibsand._lazy import lazy
 from vibsand.errors import InputError
 
 __all__ = ["register"]

@@ -18,10 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vibsand._lazy import lazy
 from vibsand.errors import InputError, check_choice, check_range
 from vibsand.kernels.observe import NOBS
 from vibsand.sim.compile_note import compiling
-from vibsand.sim.params import ParamTable
+from vibsand.sim.metric import check_alpha
+from vibsand.sim.params import SPECS, ParamTable
 from vibsand.sim.recorders import ProgressRecorder, WindowRecorder, check_recorders
 from vibsand.sim.tableau import TIME_ORDERS
 from vibsand.sim.terms import registered as registered_terms
@@ -30,6 +32,16 @@ from vibsand.theory.drive import Schedule, ball_schedule, cut_window, delta_sche
 from vibsand.vocabulary import EFFECT_NAMES, IC_KINDS, STATUS_NAMES, is_cuda
 
 __all__ = ["Effects", "Ensemble", "Window", "EFFECT_NAMES", "STATUS_NAMES"]
+
+# The kernel side, loaded with the first kernel an Ensemble builds, deliberately not with this module:
+# vibsand.kernels imports Warp when it is imported, and this module's Warp-free half (Effects, Window,
+# has_unit_exponents, has_unit_metric, DEFAULT_SAFETY, DT_FLOOR_FRACTION) is imported without Warp by the NumPy
+# reference (vibsand.sim.reference), the orbits, the stored states and the runner. The kernels in turn import
+# sim's Warp-free definitions (params, tableau, terms), never this module.
+forms = lazy("vibsand.sim.forms")
+integrator = lazy("vibsand.kernels.integrator")
+kernel_spec = lazy("vibsand.kernels.spec")
+kernel_step = lazy("vibsand.kernels.step")
 
 #: the default time-step safety factor (chosen in docs/accuracy.md)
 DEFAULT_SAFETY = 0.8
@@ -94,9 +106,7 @@ class Effects:
     def kernel_flags(self):
         """The kernels' ``Flags`` (``vibsand.kernels.spec``) of this effect set: one per effect, radial,
         periodic and the registered terms."""
-        from vibsand.kernels.spec import Flags
-
-        return Flags(**{n: getattr(self, n) for n in EFFECT_NAMES}, radial=self.geometry == "radial",
+        return kernel_spec.Flags(**{n: getattr(self, n) for n in EFFECT_NAMES}, radial=self.geometry == "radial",
                      periodic=self.boundary == "periodic", terms=self.terms)
 
 
@@ -141,8 +151,6 @@ def kernel_flags(effects: Effects, params):
 
     Raises InputError for alpha != 1 in a planar layer: the exponent is the radial layer's."""
     unit = effects.height_diffusion and bool(has_unit_exponents(params).all())
-    from vibsand.sim.metric import check_alpha
-
     check_alpha(params["alpha"], effects.geometry)
     metric = ~has_unit_metric(params)
     return effects.kernel_flags().but(unit_exponents=unit, alpha_metric=bool(metric.any()))
@@ -237,25 +245,20 @@ class Ensemble:
     def _build(self, kernel: str, *, time_order: int, fast_math: bool, max_registers: int, block_dim: int,
                vector_math: bool, cells_per_lane: int) -> None:
         """The spec, the form (``vibsand.sim.forms``) and the kernels: the form's advance kernel and the init kernel."""
-        from vibsand.kernels.integrator import launch_structs
-        from vibsand.kernels.spec import KernelSpec
-        from vibsand.kernels.step import build_terms
-        from vibsand.sim.forms import choose_form, default_block_dim
-
         n = self.n
         max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
-        self.kernel_form = choose_form(kernel, self.device, n, np.dtype(self.np_dtype).itemsize, self.precision)
+        self.kernel_form = forms.choose_form(kernel, self.device, n, np.dtype(self.np_dtype).itemsize, self.precision)
         self.kernel = self.kernel_form.name
-        base = KernelSpec(kernel_flags(self.effects, self.params), dtype=self.dtype, n_cells=n, time_order=time_order,
-                          fast_math=fast_math, max_registers=max_registers)
+        base = kernel_spec.KernelSpec(kernel_flags(self.effects, self.params), dtype=self.dtype, n_cells=n,
+                                      time_order=time_order, fast_math=fast_math, max_registers=max_registers)
         self.spec = self.kernel_form.spec(base, on_cuda=self.on_cuda, vector_math=vector_math,
                                           cells_per_lane=cells_per_lane)
-        self.block_dim = int(block_dim) if block_dim else default_block_dim(n)
+        self.block_dim = int(block_dim) if block_dim else forms.default_block_dim(n)
         if self.kernel_form.blocks and not self.kernel_form.cpu_blocks and self.on_cuda and n % self.block_dim:
             raise InputError("numerics.block_dim", self.block_dim, f"must divide grid.cells = {n}")
         self.step_kernel = self.kernel_form.build(self.spec)       # the kernel a launch runs
-        self.init_kernel = build_terms(self.spec.flags, self.dtype)["init"]
-        self._structs = launch_structs(self.dtype)                 # (Layer, Events, Outputs, Controls)
+        self.init_kernel = kernel_step.build_terms(self.spec.flags, self.dtype)["init"]
+        self._structs = integrator.launch_structs(self.dtype)                 # (Layer, Events, Outputs, Controls)
         # the executable a launch takes: on the CPU a tiled launch gets a copy no other thread is launching
         self._copies = self.kernel_form.copies(self.on_cuda)
 
@@ -286,21 +289,17 @@ class Ensemble:
 
     def _parameter_table(self, ic: str) -> np.ndarray:
         """par (M, NPAR) float64: every member's parameters in the kernels' columns (``kernels.step.P``)."""
-        from vibsand.kernels.step import NPAR, P
-
-        par = np.zeros((self.m, NPAR), dtype=np.float64)
-        for name, col in P.items():
+        par = np.zeros((self.m, kernel_step.NPAR), dtype=np.float64)
+        for name, col in kernel_step.P.items():
             par[:, col] = IC_KINDS[ic] if name == "ic_kind" else self.params[name]
         return par
 
     def _allocate(self) -> None:
         """The device arrays: state, the previous stages, scratch rows (the loop form only), parameters, time,
         contact, status and step counts."""
-        from vibsand.kernels.integrator import N_SCRATCH
-
         wp, d, m, n, F = self.wp, self.device, self.m, self.n, self.dtype
         self.h, self.v, self.hp1, self.hp2 = (wp.zeros((m, n), dtype=F, device=d) for _ in range(4))
-        self.scratch = wp.zeros((m, N_SCRATCH, n) if self.kernel_form.scratch else (1, 1, 1), dtype=F, device=d)
+        self.scratch = wp.zeros((m, integrator.N_SCRATCH, n) if self.kernel_form.scratch else (1, 1, 1), dtype=F, device=d)
         self.par = wp.array(self._par_host, dtype=wp.float64, device=d)
         period_T = 2.0 * np.pi / self.params["omega"]
         self.t_state = wp.array(self.strobe_phase * period_T, dtype=wp.float64, device=d)
@@ -347,13 +346,9 @@ class Ensemble:
 
     def set_gamma(self, gamma) -> None:
         """Change each member's Gamma (ramps); the new drive starts with the next window."""
-        from vibsand.sim.params import SPECS
-
         g = SPECS["gamma"].check(np.broadcast_to(np.asarray(gamma, dtype=np.float64), (self.m,)), "")
         self.params = self.params.with_columns(gamma=g)
-        from vibsand.kernels.step import P
-
-        self._par_host[:, P["gamma"]] = g
+        self._par_host[:, kernel_step.P["gamma"]] = g
         self.par.assign(self._par_host)
         self.schedule = self._make_schedule()
         self.contact_state.assign(self._contact_at(self.strobe_phase))
@@ -491,11 +486,9 @@ class Ensemble:
         Drawn with Warp's counter-based RNG from (seed, salt), so a ramp can re-inject the
         same noise at every level (salt = level index) deterministically.
         """
-        from vibsand.kernels.step import build_perturb
-
         wp = self.wp
         noise = check_range("noise", noise, 0.0, 1.0, hi_open=True)
-        kern = build_perturb(self.dtype)
+        kern = kernel_step.build_perturb(self.dtype)
         seeds = wp.array(self.seeds.astype(np.int32), dtype=wp.int32, device=self.device)
         wp.launch(kern, dim=self.m, inputs=[self.h, seeds, int(salt), float(noise), self.n], device=self.device)
 
