@@ -8,8 +8,14 @@
 * Warp's private API (``warp._src``, a module's loaded executables and cache identifier) is
   read in vibsand/sim/warp_setup.py only, by the library and the scripts alike.
 
-Function-level imports stay allowed: most are deliberate, so that ``vibsand --help`` and
-``vibsand theory`` start without numpy-heavy modules, Warp, h5py or matplotlib.
+A module loaded by name counts as an import inside a function, wherever the name is written: the lazy modules
+of vibsand/_lazy.py (``runner = lazy("vibsand.scan.runner")`` in the command modules, the solver's kernel side),
+imported when a function first reads them, and ``importlib.import_module("vibsand.api")`` (the package's lazy
+export), so the circle rule follows them too; such a name must be a string literal naming a vibsand module.
+
+Function-level imports stay allowed where they are deliberate (each says why); that ``vibsand --help`` and
+``vibsand theory`` start without Warp, h5py, matplotlib or xarray is checked by running them
+(tests/test_cli_startup.py).
 """
 import ast
 import re
@@ -33,8 +39,25 @@ def _modules() -> dict:
 MODULES = _modules()
 
 
+#: calls that load a module by name: vibsand._lazy.lazy("...") and importlib.import_module("...")
+LOADERS = ("lazy", "import_module")
+
+
+def _loaded_by_name(node) -> str | None:
+    """The module a ``lazy("...")`` or ``import_module("...")`` call names (its literal argument), else None; a call
+    of either with another argument is the empty string (test_a_module_loaded_by_name_is_named_by_a_literal)."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    f = node.func
+    if (f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None) not in LOADERS:
+        return None
+    a = node.args[0]
+    return a.value if isinstance(a, ast.Constant) and isinstance(a.value, str) else ""
+
+
 def _imports(name: str, path: Path):
-    """(target, at module level?, line) for every import in the file; targets as dotted names."""
+    """(target, at module level?, line) for every import in the file; targets as dotted names. A module loaded by
+    name (``lazy``, ``import_module``) is imported when a function runs: never at module level."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     top = set()
     for node in tree.body:  # a module-level try/if (optional dependency) counts as module level
@@ -54,6 +77,8 @@ def _imports(name: str, path: Path):
             for a in node.names:
                 sub = f"{target}.{a.name}"
                 yield (sub if sub in MODULES else target), id(node) in top, node.lineno
+        elif _loaded_by_name(node):
+            yield _loaded_by_name(node), False, node.lineno
 
 
 IMPORTS = {name: list(_imports(name, path)) for name, path in MODULES.items()}
@@ -75,6 +100,27 @@ def test_the_walk_sees_the_package():
     assert {"vibsand.sim.solver", "vibsand.io.store", "vibsand.kernels.step", "vibsand.cli.theory"} <= set(MODULES)
     assert {"vibsand.sim", "vibsand.scan", "vibsand.io", "vibsand.viz", "vibsand.cli", "vibsand.theory"} <= set(MODULES)
     assert ("vibsand.vocabulary", True) in {(t, top) for t, top, _ in IMPORTS["vibsand.kernels.step"]}
+
+
+def test_the_walk_sees_the_modules_loaded_by_name():
+    """The command line's lazy modules and the package's lazy export are edges of the walk (inside functions)."""
+    assert ("vibsand.scan.runner", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.run"]}
+    assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.shoot"]}
+    assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand"]}
+
+
+def test_a_module_loaded_by_name_is_named_by_a_literal():
+    """No hidden dependency: every ``lazy(...)`` and ``import_module(...)`` in vibsand/ and kernels/ names a module
+    by a string literal, and a vibsand one is a module of the walk."""
+    bad = []
+    for m, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            target = _loaded_by_name(node)
+            if target is None or m in ("vibsand.sim.terms", "vibsand._lazy"):
+                continue   # the terms registry imports a term's "module:func"; lazy.py is the loader itself
+            if not target or (target.startswith("vibsand") and target not in MODULES):
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {ast.unparse(node)}")
+    assert bad == [], "modules loaded by a name the walk cannot read:\n" + "\n".join(bad)
 
 
 def test_no_library_module_imports_a_cli_module():
@@ -136,15 +182,24 @@ def test_module_level_imports_have_no_cycle():
 #: circles allowed when imports inside functions count too: none. The last, the store <-> its verifier <-> its
 #: writer, is gone: the store is a package (vibsand.io.store) above both, and what they shared sits below all three
 #: (vibsand.io.errors: StoreError and the reasons; vibsand.io.digest: the digests); the plots' circle, plot ->
-#: oscillon -> plot and radial -> plot, went before (their shared helpers are vibsand.viz.members)
-KNOWN_CIRCLE = set()
-
-
 def test_imports_inside_functions_close_no_circle():
-    """Counting function-level imports too, there is no import circle at all (none is allowed: KNOWN_CIRCLE)."""
-    assert KNOWN_CIRCLE == set()
+    """Counting function-level imports and lazy loads too, there is no import circle at all (the store, its verifier
+    and its writer closed the last one: they now share vibsand.io.errors and vibsand.io.digest below them)."""
     circles = _cycles(module_level_only=False)
     assert circles == [], "import circles:\n" + "\n".join(circles)
+
+
+#: imports of vibsand's own modules inside functions, lazy loads (``lazy("...")``, ``import_module("...")``)
+#: included, at most: 1 import statement (vibsand.viz.oscillon's folder of the built-in scenes, a layer up) and 29
+#: lazy loads (the command modules' and the solver's lazy modules, the package's lazy export); about 200 before
+MAX_INSIDE_FUNCTIONS = 30
+
+
+def test_imports_of_vibsand_s_own_modules_inside_functions_stay_few():
+    inside = sorted({(str(MODULES[m].relative_to(ROOT)), line) for m, imps in IMPORTS.items()
+                     for t, top, line in imps if not top and _internal(t)})
+    assert len(inside) <= MAX_INSIDE_FUNCTIONS, (f"{len(inside)} imports of vibsand's modules inside functions (at "
+                                                 f"most {MAX_INSIDE_FUNCTIONS}):\n" + "\n".join(map(str, inside)))
 
 
 _PRIVATE_WARP = re.compile(r"warp\._src|\bwp\.context\b|\bwarp\.context\b|\.execs\b|get_module_identifier")
@@ -181,9 +236,9 @@ def test_no_module_reaches_into_another_for_its_warp():
 
 
 # the layers of docs/architecture.md, lowest first; kernels and sim share one: the kernels read
-# sim's Warp-free definitions (params, tableau, terms) and the solver builds kernels in functions
-LAYERS = {"_version": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4, "viz": 5,
-          "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
+# sim's Warp-free definitions (params, tableau, terms) and the solver reaches the kernels through lazy modules
+LAYERS = {"_version": 0, "_lazy": 0, "errors": 0, "vocabulary": 1, "theory": 2, "sim": 3, "kernels": 3, "io": 4,
+          "viz": 5, "scan": 6, "orbit": 7, "api": 8, "cli": 9, "__main__": 10, "": 10}
 # "": the package itself, whose __init__ exports the Python interface (vibsand.api): no module imports it
 
 
@@ -194,7 +249,8 @@ def _layer(module: str) -> int:
 
 def test_module_level_imports_point_down_the_layers():
     code_packages = {p.parent.name for p in (ROOT / "vibsand").glob("*/*.py")} - {"scenes", "builtin_states"}
-    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "api"} == code_packages | {"kernels"}
+    assert set(LAYERS) - {"", "__main__", "errors", "vocabulary", "_version", "_lazy", "api"} == \
+        code_packages | {"kernels"}
     bad = [f"{MODULES[m].relative_to(ROOT)}:{line} imports {_internal(t)}"
            for m, imps in IMPORTS.items() for t, top, line in imps
            if top and _internal(t) and _layer(_internal(t)) > _layer(m)]
