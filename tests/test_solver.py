@@ -392,15 +392,17 @@ def test_register_cap_out_of_range_is_refused_naming_the_field(bad):
                  max_registers=bad)
 
 
-def test_register_cap_leaves_the_cpu_result_unchanged():
-    """The cap is a CUDA compile option: on the CPU the tiled kernel computes the same bits."""
+def test_cuda_only_build_options_leave_the_cpu_build_and_its_bits_as_they_are():
+    """The register cap and fast math are CUDA compile options: on the CPU they are dropped from the spec, so the
+    CPU builds (and compiles) no second module for them, and the tiled kernel computes the same bits."""
     pt = ParamTable(dict(PAPER_OSCILLON, gamma=[2.5, 3.9], length=[20.0, 20.0], ic_amp=[1.0, 2.0]))
     out = []
-    for cap in (0, 96):
-        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon", kernel="tiled", max_registers=cap)
+    for opts in ({}, dict(max_registers=96), dict(fast_math=True), dict(max_registers=128, fast_math=True)):
+        ens = Ensemble(pt, effects=Effects.oscillon(), n_cells=32, ic="oscillon", kernel="tiled", **opts)
         ens.advance(2)
-        out.append(ens.state()[0])
-    assert np.array_equal(out[0], out[1])
+        out.append((ens.spec, ens.step_kernel, ens.state()[0]))
+    for spec, kernel, h in out[1:]:
+        assert spec == out[0][0] and kernel is out[0][1] and np.array_equal(h, out[0][2])
 
 
 def test_run_equals_its_launches_concatenated_bit_for_bit():
