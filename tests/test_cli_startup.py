@@ -71,3 +71,17 @@ def test_the_check_sees_a_heavy_import():
     with tempfile.TemporaryDirectory() as d:
         out = _loaded(["theory", "bounce", "--plot", str(Path(d) / "f.png"), "--n", "20"])
     assert out["rc"] == 0 and "matplotlib" in out["loaded"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "no-such-scene.toml", "-o", "x.h5"],
+    ["run", "--list"],
+    ["plot", "no-such-file.h5"],
+], ids=lambda a: " ".join(a[:2]))
+def test_a_command_refusing_its_input_exits_2_before_loading_warp(argv):
+    """`vibsand run` loads Warp with its first computation, not to read its scene, and `vibsand plot` never: bad
+    input ends in its one line (exit 2) as fast as the command line starts (the interface's compute side is lazy).
+    (shoot and continue check their --device first, which asks Warp.)"""
+    out = _loaded(argv)
+    assert out["rc"] == (0 if "--list" in argv else 2)
+    assert "warp" not in out["loaded"], f"{argv} imported {out['loaded']}"

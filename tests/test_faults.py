@@ -692,13 +692,15 @@ LONG = text(name="long", periods=2000000, model__cells=16, parameters={"length":
 @pytest.mark.parametrize("kib", [200_000, 300_000, 600_000, 900_000])
 def test_an_address_space_limit_ends_in_one_line_without_a_traceback(kib, tmp_path):
     """`ulimit -v` from too little for Warp to load to enough for Warp but not for 2e6 periods of observables:
-    one `vibsand: error:` line naming the cause (Warp's start, or the memory check naming ulimit -v)."""
+    one `vibsand: error:` line naming the cause (Warp's start, the memory check naming ulimit -v, or, where the
+    import of Warp itself runs out of memory, the command line's out-of-memory line naming the limit)."""
     sf = tmp_path / "long.toml"
     sf.write_text(LONG)
     r = _run_as_limited(["run", str(sf), "-o", str(tmp_path / "l.h5"), "--no-progress"], kib)
     assert r.returncode in (1, 2), r.stderr[-2000:]
     line = one_error_line(r.stderr)
     assert ("Warp could not be" in line and "ulimit -v" in line) or \
+        (line.startswith("vibsand: error: out of memory (process limit ulimit -v = ") and kib == 200_000) or \
         (line.startswith("vibsand: error: periods = 2000000:") and "address-space limit (ulimit -v)" in line), line
     assert not (tmp_path / "l.h5").exists()
 

@@ -29,16 +29,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from vibsand._lazy import lazy
 from vibsand.errors import InputError, check_range
 from vibsand.io.orbit_io import read_branch, write_branch, write_fold, write_shoot
 from vibsand.io.outpath import check_input
 from vibsand.io.states import builtin_state_names, load_state
 from vibsand.io.store import BRANCH_FORMAT, FOLD_FORMAT, file_format, in_use, open_xarray
 from vibsand.io.writer import Claim
-from vibsand.orbit import branch as orbit_branch
-from vibsand.orbit import fold as orbit_fold
-from vibsand.orbit import shoot as orbit_shoot
-from vibsand.scan import runner
 from vibsand.scan.scene import Scene, parse_scene, resolve_source, scene_text, tomllib
 from vibsand.scan.schema import scene_json_schema
 from vibsand.sim.metric import check_param
@@ -47,6 +44,13 @@ from vibsand.theory.ball import GAMMA_PD
 from vibsand.viz.branch import plot_branch, plot_fold
 from vibsand.viz.plot import plot_file
 from vibsand.vocabulary import CONTINUABLE, CURVE_PARAMS
+
+# the compute side (the runner, the orbits) imports Warp: loaded by the first call that computes, so that
+# `import vibsand.api` (every command of the command line that takes a scene or a file) stays light
+runner = lazy("vibsand.scan.runner")
+orbit_branch = lazy("vibsand.orbit.branch")
+orbit_fold = lazy("vibsand.orbit.fold")
+orbit_shoot = lazy("vibsand.orbit.shoot")
 
 __all__ = ["load_scene", "run", "shoot", "continue_branch", "fold_curve", "plot", "open", "Shot", "Plots"]
 
