@@ -536,3 +536,25 @@ def test_fold_grid_script_tabulates_the_shipped_grid_study_and_fits_its_limit(tm
     (tmp_path / "bad.json").write_text("{}")
     res = run_raw("fold_grid.py", str(tmp_path / "bad.json"), tmp_path=tmp_path)
     assert res.returncode == 2 and "not a fold file" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_capture_bits_script_writes_a_case_s_arrays_and_its_compare_finds_one_changed_byte(tmp_path):
+    """The seam's byte capture at one case (the loop kernel, float32, planar periodic, Heun): two captures are
+    byte-identical (exit 0); a copy with one byte of one array flipped, or one array gone, is not (exit 1, named)."""
+    one = ("--forms", "loop", "--precisions", "float32", "--geometries", "planar-periodic", "--schemes", "2",
+           "--periods", "1", "--cells", "16")
+    for name in ("a.npz", "b.npz"):
+        assert "4 arrays from 1 cases" in run_script("capture_bits.py", "capture", name, *one, tmp_path=tmp_path)
+    run_script("capture_bits.py", "compare", "a.npz", "b.npz", tmp_path=tmp_path)
+    with np.load(tmp_path / "a.npz") as f:
+        arrays = dict(f)
+    key = "loop-float32-planar-periodic-rk2/h"
+    h = arrays[key].copy()
+    h.view(np.uint8).flat[0] ^= 1
+    np.savez(tmp_path / "c.npz", **{**arrays, key: h})
+    np.savez(tmp_path / "d.npz", **{k: v for k, v in arrays.items() if not k.endswith("/steps")})
+    for other, name in (("c.npz", key), ("d.npz", "loop-float32-planar-periodic-rk2/steps")):
+        res = run_raw("capture_bits.py", "compare", "a.npz", other, tmp_path=tmp_path)
+        assert res.returncode == 1 and name in res.stdout, res.stdout
+    res = run_raw("capture_bits.py", "capture", "x.npz", "--forms", "strided", tmp_path=tmp_path)
+    assert res.returncode == 2 and "not a case: strided" in res.stderr and "Traceback" not in res.stderr
