@@ -22,8 +22,10 @@ import sys
 
 import numpy as np
 
-FORMS = ("loop", "tiled", "chunked")
-PRECISIONS = ("float32", "float64")
+from vibsand.vocabulary import KERNEL_FORMS as FORMS
+from vibsand.vocabulary import PRECISIONS
+
+#: the layer's geometry and boundary pairs (a radial layer has an axis and an outer wall)
 GEOMETRIES = (("planar", "periodic"), ("planar", "wall"), ("radial", "wall"))
 SCHEMES = (1, 2, 3)
 
