@@ -48,18 +48,12 @@ def test_the_stage_loop_evaluates_each_stage_at_its_tableau_time():
 # -- the reference: Heun unchanged ---------------------------------------------------------
 
 def _hand_written_step_to(lay, h, v, t, te, in_contact, dt_floor):
-    """ReferenceLayer.step_to as written before the stage loop: Euler or Heun spelled out."""
+    """ReferenceLayer.step_to as written before the stage loop: Euler or Heun spelled out (the step size is
+    the layer's own ``step_size``: the stages are what the loop replaced)."""
     steps = 0
     while t < te:
         flux, rv, rate = lay.rhs(h, v, lay.gamma(t, in_contact))
-        dt = lay.safety / rate
-        remaining = te - t
-        if not dt > dt_floor and remaining > dt_floor:
-            raise FloatingPointError("time step collapsed")
-        if dt >= remaining:
-            dt = remaining
-        elif 2.0 * dt > remaining:
-            dt = 0.5 * remaining
+        dt, remaining = lay.step_size(rate, t, te, dt_floor)
         h1, v1 = lay.euler(h, v, flux, rv, dt)
         if lay.time_order == 1:
             h, v = h1, v1

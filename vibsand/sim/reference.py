@@ -133,6 +133,20 @@ class ReferenceLayer:
         slope = hx / np.sqrt(1.0 + hx * hx) if self.fx.saturation else hx
         return np.where(self.active, v - v0 * slope, v)
 
+    def step_size(self, rate, t, te, dt_floor):
+        """The next step from t toward the event time te at the first stage's rate: (dt, te - t). The safety
+        fraction of 1 / rate, landed exactly on te (the rest if it fits, else at most half of it);
+        FloatingPointError where it fell to dt_floor short of te."""
+        dt = self.safety / rate
+        remaining = te - t
+        if not dt > dt_floor and remaining > dt_floor:
+            raise FloatingPointError("time step collapsed")
+        if dt >= remaining:
+            dt = remaining
+        elif 2.0 * dt > remaining:
+            dt = 0.5 * remaining
+        return dt, remaining
+
     def step_to(self, h, v, t, te, in_contact, dt_floor):
         """Advance (h, v) from t to the event time te by the time scheme: (h, v, t, steps taken)."""
         steps = 0
@@ -145,14 +159,7 @@ class ReferenceLayer:
 
         while t < te:
             flux, rv, rate = self.rhs(h, v, self.gamma(t, in_contact))
-            dt = self.safety / rate
-            remaining = te - t
-            if not dt > dt_floor and remaining > dt_floor:
-                raise FloatingPointError("time step collapsed")
-            if dt >= remaining:
-                dt = remaining
-            elif 2.0 * dt > remaining:
-                dt = 0.5 * remaining
+            dt, remaining = self.step_size(rate, t, te, dt_floor)
             h, v = ssp_step(self.tableau, (h, v), t, dt, stage_rhs, stage_euler, rates0=(flux, rv))
             t = te if dt == remaining else t + dt
             steps += 1
