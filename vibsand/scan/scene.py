@@ -72,8 +72,9 @@ from vibsand.io.states import NEAREST, load_state, load_states
 from vibsand.kernels.observe import NOBS
 from vibsand.scan.ramp import RampSpec
 from vibsand.scan.refine import RefineSpec
-from vibsand.scan.schema import InitialTable, Numerics, Record, SceneTable, check_name, validate
+from vibsand.scan.schema import InitialTable, Numerics, Record, SceneTable, validate
 from vibsand.scan.space import STRUCTURAL, Members, SeedSpec, Space, build_members, seeds_from, space_from
+from vibsand.scan.values import check_name
 from vibsand.scan.verdict import Thresholds
 from vibsand.sim.metric import check_alpha
 from vibsand.sim.params import IC_PARAMS, SPECS, ParamTable

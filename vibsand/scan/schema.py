@@ -17,8 +17,8 @@ parameter given twice, the members of a space, a ramp's levels, a refinement's a
 by the code that builds the scene objects (:mod:`vibsand.scan.space`, :mod:`vibsand.scan.scene`,
 :mod:`vibsand.scan.ramp`, :mod:`vibsand.scan.refine`), still as InputErrors naming their field.
 
-This module holds the scene objects, the tables and the JSON Schema; the checks, value types and
-validation it is built on stay importable from here.
+This module holds the scene objects, the tables and the JSON Schema; the checks of one value are imported from
+:mod:`vibsand.scan.values`, where they are defined, and :func:`validate` stays importable from here.
 """
 import json
 from dataclasses import dataclass, fields
@@ -50,18 +50,7 @@ from vibsand.scan.fieldtypes import (
     _type,
 )
 from vibsand.scan.validation import Table, validate
-from vibsand.scan.values import (
-    _show,
-    check_keys,
-    check_name,
-    check_param,
-    check_structural,
-    get_bool,
-    get_choice,
-    get_float,
-    get_int,
-    get_str,
-)
+from vibsand.scan.values import _show, get_float, get_str
 from vibsand.sim.params import IC_PARAMS, SPECS
 from vibsand.sim.tableau import TABLEAUS
 from vibsand.vocabulary import EFFECT_NAMES as EFFECT_NAMES  # the one definition, read here (tests/test_vocabulary.py)
@@ -70,8 +59,7 @@ from vibsand.vocabulary import KERNEL_CHOICES, STRUCTURAL, VERDICTS
 __all__ = [
     "STRUCTURAL", "MAX_MEMBERS", "MAX_AXIS", "MAX_SEED", "MAX_PERIODS", "Record", "Numerics", "SeedSpec",
     "SceneTable", "ParametersTable", "RampTable", "RefineTable", "VerdictTable", "SeedsTable", "validate",
-    "scene_json_schema", "schema_text", "Thresholds", "LAST_MIN", "check_keys", "get_int", "get_float", "get_bool", "get_choice", "get_str",
-    "check_param", "check_structural", "check_name",
+    "scene_json_schema", "schema_text", "Thresholds", "LAST_MIN",
 ]
 
 MAX_MEMBERS = 2_000_000
