@@ -39,22 +39,17 @@ from vibsand.sim import machine  # noqa: E402
 def scene_text(grid: int, periods: int, cells: int, repeats: int, batch_size: int) -> str:
     """oscillon-map at another size (same physics, same ranges)."""
     text = builtin_path("oscillon-map").read_text(encoding="utf-8")
+    # (the start of a line of the scene, the line that replaces it)
+    lines = (("periods =", f"periods = {periods}"),
+             ("cells =", f"cells = {cells}"),
+             ("gamma = {", f"gamma = {{ start = 2.1, stop = 2.9, num = {grid} }}"),
+             ("omega = {", f"omega = {{ start = 1.2, stop = 2.0, num = {grid} }}"),
+             ("batch_size =", f"batch_size = {batch_size}"),
+             ("last =", f"last = {min(50, periods)}"))
     out = []
     for line in text.splitlines():
         s = line.strip()
-        if s.startswith("periods ="):
-            line = f"periods = {periods}"
-        elif s.startswith("cells ="):
-            line = f"cells = {cells}"
-        elif s.startswith("gamma = {"):
-            line = f"gamma = {{ start = 2.1, stop = 2.9, num = {grid} }}"
-        elif s.startswith("omega = {"):
-            line = f"omega = {{ start = 1.2, stop = 2.0, num = {grid} }}"
-        elif s.startswith("batch_size ="):
-            line = f"batch_size = {batch_size}"
-        elif s.startswith("last ="):
-            line = f"last = {min(50, periods)}"
-        out.append(line)
+        out.append(next((new for start, new in lines if s.startswith(start)), line))
     text = "\n".join(out) + "\n"
     if repeats > 1:
         text += f"\n[seeds]\nrepeats = {repeats}\n"
