@@ -19,7 +19,6 @@ A thin example over vibsand.orbit.shoot and vibsand.orbit.branch (docs/oscillons
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -171,9 +170,7 @@ def main(argv=None):
                              reason=fb.stop_reason))
             print(f"B1 = {b1:g}: fold at Gamma = {line[-1]['fold']}", flush=True)
         res["fold_line"] = line
-    res["wall_s"] = time.perf_counter() - t0
-    with open(args.json, "w") as fh:
-        json.dump(res, fh, indent=1)
+    machine.write_result(args.json, res, t0)
     return 0
 
 

@@ -16,7 +16,6 @@ The hypercube search over the hysteresis and transport parameters is the built-i
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -64,9 +63,7 @@ def main(argv=None):
         nw = newton(orb, orb.pack(h[0], v[0]))
         res["newton"] = nw.to_json(orb)
         print("Newton from the end state:", {k: res["newton"][k] for k in ("converged", "max_multiplier", "stable")})
-    res["wall_s"] = time.perf_counter() - t0
-    with open(args.json, "w") as fh:
-        json.dump(res, fh, indent=1)
+    machine.write_result(args.json, res, t0)
     return 0
 
 

@@ -33,3 +33,14 @@ def test_versions_lists_installed_packages_and_leaves_absent_ones_out():
 
 def test_device_name_of_a_device_warp_lacks_is_none_not_an_error():
     assert machine.device_name("cuda:63") is None
+
+
+def test_write_result_sets_the_wall_time_and_writes_the_document(tmp_path):
+    import time
+
+    t0 = time.perf_counter()
+    doc = {"machine": machine.describe("cpu", argv=[]), "rows": [1, 2]}
+    machine.write_result(tmp_path / "r.json", doc, t0)
+    text = (tmp_path / "r.json").read_text()
+    assert json.loads(text) == doc and 0 <= doc["wall_s"] <= time.perf_counter() - t0
+    assert text == json.dumps(doc, indent=1)      # what the scripts wrote by hand before

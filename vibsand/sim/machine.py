@@ -26,6 +26,7 @@ Nothing here initialises Warp unless a CUDA device is named (its name needs the 
 from __future__ import annotations
 
 import functools
+import json
 import os
 import platform
 import socket
@@ -34,7 +35,7 @@ import time
 
 from vibsand.sim.warp_setup import warp
 
-__all__ = ["PACKAGES", "best_of", "cpu_count", "cpu_model", "describe", "device_name", "versions"]
+__all__ = ["PACKAGES", "best_of", "cpu_count", "cpu_model", "describe", "device_name", "versions", "write_result"]
 
 #: the packages a description lists when installed: the solver's own and every peer's
 PACKAGES = ("vibsand", "warp-lang", "numpy", "h5py", "dask", "distributed", "torch", "jax", "scipy")
@@ -114,3 +115,11 @@ def best_of(fn, repeats: int) -> float:
         fn()
         best = min(best, _time.perf_counter() - t0)
     return best
+
+
+def write_result(path, doc: dict, t0: float) -> None:
+    """A script's JSON document `doc` written to `path` (indent 1), its ``wall_s`` first set to the seconds since
+    t0 (``time.perf_counter()``): the last step of a script that reports one run."""
+    doc["wall_s"] = time.perf_counter() - t0
+    with open(path, "w") as fh:
+        json.dump(doc, fh, indent=1)
