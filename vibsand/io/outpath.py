@@ -22,7 +22,7 @@ from pathlib import Path
 from vibsand.errors import InputError
 
 __all__ = ["OutputLock", "check_kind", "lock_path", "kind_name", "held_by", "check_input", "read_input",
-           "SCENE_MAX_BYTES"]
+           "open_or_refuse", "SCENE_MAX_BYTES"]
 
 #: the largest scene file read (a scene of 10^5 tabulated members is about 5 MB of TOML)
 SCENE_MAX_BYTES = 16 << 20
@@ -90,16 +90,22 @@ def check_input(path, field: str = "file") -> os.stat_result:
     return st
 
 
+def open_or_refuse(path, flags: int, field: str, failure: str) -> int:
+    """The descriptor ``os.open(path, flags)``, or InputError(field, path, `failure`) with the system's reason
+    put in for ``{reason}`` (``"cannot be read: {reason}"``)."""
+    try:
+        return os.open(path, flags)
+    except OSError as e:
+        raise InputError(field, str(path), failure.format(reason=e.strerror or e)) from None
+
+
 def read_input(path, field: str = "file", max_bytes: int | None = None) -> bytes:
     """The bytes of the regular file `path`, at most `max_bytes` (InputError beyond, or for anything else than a
     regular file: opened without blocking and checked on the open descriptor, so a FIFO swapped in after the
     check cannot hang the read). max_bytes: SCENE_MAX_BYTES unless given."""
     max_bytes = SCENE_MAX_BYTES if max_bytes is None else int(max_bytes)
     check_input(path, field)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    except OSError as e:
-        raise InputError(field, str(path), f"cannot be read: {e.strerror or e}") from None
+    fd = open_or_refuse(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC, field, "cannot be read: {reason}")
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):

@@ -35,7 +35,7 @@ from pathlib import Path
 
 from vibsand.errors import InputError
 from vibsand.io.errors import StoreError, errno_of, reason
-from vibsand.io.outpath import OutputLock, check_kind
+from vibsand.io.outpath import OutputLock, check_kind, open_or_refuse
 from vibsand.io.rescue import block_size
 
 __all__ = ["check_name", "Claim", "build_image", "publish", "move_into_place", "inode_writer", "hold_for_writing",
@@ -136,10 +136,8 @@ def hold_for_writing(path, ident=None, field: str = "output") -> int:
     the caller has open; InputError where the path no longer names it or another process holds the inode."""
     import fcntl
 
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
-    except OSError as e:
-        raise InputError(field, str(path), f"cannot be opened for writing ({e.strerror})") from None
+    fd = open_or_refuse(path, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC, field,
+                        "cannot be opened for writing ({reason})")
     try:
         st = os.fstat(fd)
         if ident is not None and (st.st_dev, st.st_ino) != tuple(ident):
