@@ -373,6 +373,18 @@ def ic_search(geometry: str, periods: int) -> dict:
             "max_amp_first_period": float(np.nanmax(obs[:, 0, OBS["amp"]]))}
 
 
+def _search_best(geometry: str, found: dict, periods: int, say, res: dict) -> dict | None:
+    """The run from the first oscillon the IC search `found` in `geometry` (described, and summarised into
+    res["<geometry>_search_best"]); None where the search found none."""
+    if not found.get(geometry, {}).get("oscillons"):
+        return None
+    ic = dict(OSCILLON_IC, **found[geometry]["oscillons"][0])
+    best = run_oscillon(geometry, periods, ic, resolve_start=None)
+    _describe(best, say, f"{geometry}, best of the search")
+    res[f"{geometry}_search_best"] = _summary(best)
+    return best
+
+
 def oscillon_figures(out: Path, quick: bool, say) -> dict:
     """Figs. 5 and 6: the paper's oscillon setup, planar and radial, run and described."""
     periods = 60 if quick else 200
@@ -403,12 +415,7 @@ def oscillon_figures(out: Path, quick: bool, say) -> dict:
             if s["oscillons"]:
                 say(f"    OSCILLON found at: {s['oscillons']}")
         res["search"] = extra
-    best_planar = None
-    if extra.get("planar", {}).get("oscillons"):
-        ic = dict(OSCILLON_IC, **extra["planar"]["oscillons"][0])
-        best_planar = run_oscillon("planar", periods, ic, resolve_start=None)
-        _describe(best_planar, say, "planar, best of the search")
-        res["planar_search_best"] = _summary(best_planar)
+    best_planar = _search_best("planar", extra, periods, say, res)
     fig5(out, planar, say, extra=best_planar)
     fig6(out, planar, say)
     say("  -> fig5.png (last two periods + amplitude), fig6.png (space-time: stroboscopic and within periods 0-2)")
@@ -416,12 +423,7 @@ def oscillon_figures(out: Path, quick: bool, say) -> dict:
     radial = run_oscillon("radial", periods, resolve_start=None)
     _describe(radial, say, "radial")
     res["radial"] = _summary(radial)
-    best_radial = None
-    if extra.get("radial", {}).get("oscillons"):
-        ic = dict(OSCILLON_IC, **extra["radial"]["oscillons"][0])
-        best_radial = run_oscillon("radial", periods, ic, resolve_start=None)
-        _describe(best_radial, say, "radial, best of the search")
-        res["radial_search_best"] = _summary(best_radial)
+    best_radial = _search_best("radial", extra, periods, say, res)
     fig5(out, radial, say, extra=best_radial, fname="fig_radial.png", label="Beyond the paper")
     say("  -> fig_radial.png")
     return res
