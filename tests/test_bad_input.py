@@ -102,9 +102,12 @@ BAD = [
     (["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "0"], "omega = 0.0"),
     (["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "0.12", "--omega", "-2.5"], "omega = -2.5"),
     (["theory", "critical", "--B", "0.08", "--D1", "2.1", "--D2", "1e300", "--omega", "1"], "delta = "),
+    (["theory", "neutral", "--B", "0.08", "--D1", "inf", "--D2", "0.12", "--omega", "1"], "D1 = inf"),
+    (FLQ + ["--B", "0", "--D1", "2.1", "--D2", "0", "--omega", "1"], "D2 = 0.0"),
     # --- theory neutral
     (["theory", "neutral"] + FIT + ["--q-min", "0"], "q_min = 0.0"),
     (["theory", "neutral"] + FIT + ["--q-min", "nan"], "q_min = nan"),
+    (["theory", "neutral"] + FIT + ["--q-min", "-1"], "q_min = -1.0"),
     (["theory", "neutral"] + FIT + ["--q-max", "-1"], "q_max = -1.0"),
     (["theory", "neutral"] + FIT + ["--q-min", "2", "--q-max", "1"], "q_max = 1.0"),
     (["theory", "neutral"] + FIT + ["--q-min", "1e305", "--q-max", "1e306"], "q_min = 1e+305"),

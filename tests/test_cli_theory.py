@@ -115,35 +115,12 @@ def test_floquet_simulate_without_the_simulator_is_a_clean_error(monkeypatch, ca
     assert "not available" in err and "Traceback" not in err
 
 
-BAD = [
+# the refusals themselves, each with its field and value, are rows of tests/test_bad_input.py's BAD table
+@pytest.mark.parametrize("argv,field", [
     (["theory", "critical", "--B", "0.1", "--D1", "0", "--D2", "1", "--omega", "1"], "D1"),
-    (["theory", "critical", "--B", "0.1", "--D1", "1", "--D2", "-1", "--omega", "1"], "D2"),
-    (["theory", "critical", "--B", "-0.1", "--D1", "1", "--D2", "1", "--omega", "1"], "B"),
-    (["theory", "critical", "--B", "0.1", "--D1", "1", "--D2", "1", "--omega", "0"], "omega"),
-    (["theory", "critical", "--B", "nan", "--D1", "1", "--D2", "1", "--omega", "1"], "B"),
-    (["theory", "neutral", "--B", "0.1", "--D1", "inf", "--D2", "1", "--omega", "1"], "D1"),
-    (["theory", "neutral", "--B", "0.1", "--D1", "1", "--D2", "1", "--omega", "1", "--q-min", "-1"], "q_min"),
     (["theory", "bounce", "--gamma", "8.5"], "gamma"),
-    (["theory", "bounce", "--gamma", "-1"], "gamma"),
-    (["theory", "bounce", "--gamma", "nan"], "gamma"),
-    (["theory", "bounce"], "gamma"),
     (["theory", "floquet", "--q", "-1", "--v0", "1", "--B", "0", "--D1", "1", "--D2", "1", "--omega", "1"], "q"),
-    (["theory", "floquet", "--q", "1", "--v0", "-1", "--B", "0", "--D1", "1", "--D2", "1", "--omega", "1"], "v0"),
-    (["theory", "floquet", "--q", "1", "--v0", "1", "--B", "0", "--D1", "1", "--D2", "0", "--omega", "1"], "D2"),
-    (["theory", "floquet", "--q", "1", "--v0", "1", "--B", "0", "--D1", "1", "--D2", "1", "--omega", "1",
-      "--geometry", "sphere"], "geometry"),
-]
-
-
-@pytest.mark.parametrize("argv,field", BAD)
-def test_bad_input_exits_2_with_one_line_naming_the_field(argv, field, capsys):
-    assert cli.main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1
-    assert err.startswith(f"vibsand: error: {field} =")
-
-
-@pytest.mark.parametrize("argv,field", [BAD[0], BAD[7], BAD[11]])
+])
 def test_bad_input_in_a_subprocess_has_no_traceback(argv, field):
     r = subprocess.run([sys.executable, "-m", "vibsand"] + argv, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
