@@ -16,6 +16,16 @@ from vibsand.io.store.layout import FORMAT, dec, file_format, mask_effects, requ
 __all__ = ["ScanFile", "read_members", "read_datasets", "differing_datasets"]
 
 
+def _text_attribute(name: str, doc: str) -> property:
+    """A read-only property of ScanFile: the root attribute `name` as text ("" where the file has none)."""
+
+    def get(self) -> str:
+        v = self.f.attrs.get(name, "")
+        return dec(v) if isinstance(v, (bytes, str)) else v
+
+    return property(get, doc=doc)
+
+
 class ScanFile:
     """A vibsand file read by name (the figures, the runner, refinement, ``vibsand verify``): every path
     and attribute name these readers use is spelled here, in the package that writes them (vibsand.io.store,
@@ -74,29 +84,10 @@ class ScanFile:
         """The file's format attribute ("vibsand-scan", a states, branch or fold format)."""
         return file_format(self.f)
 
-    def _attr(self, name, default=None):
-        v = self.f.attrs.get(name, default)
-        return dec(v) if isinstance(v, (bytes, str)) else v
-
-    @property
-    def scene_name(self) -> str:
-        """The name of the scene the file was run from."""
-        return self._attr("scene_name", "")
-
-    @property
-    def scene_text(self) -> str:
-        """The scene's TOML text as run."""
-        return self._attr("scene_text", "")
-
-    @property
-    def scene_origin(self) -> str:
-        """Where the scene came from ("builtin:NAME" or its path)."""
-        return self._attr("scene_origin", "")
-
-    @property
-    def device(self) -> str:
-        """The device the file's first session ran on."""
-        return self._attr("device", "")
+    scene_name = _text_attribute("scene_name", "The name of the scene the file was run from.")
+    scene_text = _text_attribute("scene_text", "The scene's TOML text as run.")
+    scene_origin = _text_attribute("scene_origin", 'Where the scene came from ("builtin:NAME" or its path).')
+    device = _text_attribute("device", "The device the file's first session ran on.")
 
     @property
     def n_members(self) -> int:
