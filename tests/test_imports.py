@@ -9,9 +9,10 @@
   read in vibsand/sim/warp_setup.py only, by the library and the scripts alike.
 
 A module loaded by name counts as an import inside a function, wherever the name is written: the lazy modules
-of vibsand/_lazy.py (``runner = lazy("vibsand.scan.runner")`` in the command modules, the solver's kernel side),
-imported when a function first reads them, and ``importlib.import_module("vibsand.api")`` (the package's lazy
-export), so the circle rule follows them too; such a name must be a string literal naming a vibsand module.
+of vibsand/_lazy.py (``runner = lazy("vibsand.scan.runner")`` in the command line's table, vibsand/cli/libs.py,
+and the solver's kernel side), imported when a function first reads them, and
+``importlib.import_module("vibsand.api")`` (the package's lazy export), so the circle rule follows them too; such a
+name must be a string literal naming a vibsand module.
 
 Function-level imports stay allowed where they are deliberate (each says why); that ``vibsand --help`` and
 ``vibsand theory`` start without Warp, h5py, matplotlib or xarray is checked by running them
@@ -104,8 +105,9 @@ def test_the_walk_sees_the_package():
 
 def test_the_walk_sees_the_modules_loaded_by_name():
     """The command line's lazy modules and the package's lazy export are edges of the walk (inside functions)."""
-    assert ("vibsand.scan.runner", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.run"]}
-    assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.shoot"]}
+    assert ("vibsand.scan.runner", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.libs"]}
+    assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.libs"]}
+    assert ("vibsand.cli.libs", True) in {(t, top) for t, top, _ in IMPORTS["vibsand.cli.run"]}
     assert ("vibsand.api", False) in {(t, top) for t, top, _ in IMPORTS["vibsand"]}
 
 
@@ -190,9 +192,9 @@ def test_imports_inside_functions_close_no_circle():
 
 
 #: imports of vibsand's own modules inside functions, lazy loads (``lazy("...")``, ``import_module("...")``)
-#: included, at most: 1 import statement (vibsand.viz.oscillon's folder of the built-in scenes, a layer up) and 29
-#: lazy loads (the command modules' and the solver's lazy modules, the package's lazy export); about 200 before
-MAX_INSIDE_FUNCTIONS = 30
+#: included, at most: 1 import statement (vibsand.viz.oscillon's folder of the built-in scenes, a layer up) and 22
+#: lazy loads (the command line's table of lazy modules, the solver's, the package's lazy export); about 200 before
+MAX_INSIDE_FUNCTIONS = 23
 
 
 def test_imports_of_vibsand_s_own_modules_inside_functions_stay_few():

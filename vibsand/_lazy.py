@@ -5,7 +5,8 @@ module, and its functions call through it (``runner.run_scene(...)``): the modul
 attribute read, inside the function that needs it. Two kinds of module do so:
 
 * the command modules (vibsand/cli/): every one is imported to build the parser (``vibsand --help`` registers
-  them all), so none imports what its commands run at module level; Warp, h5py, matplotlib and xarray stay out
+  them all), so none imports what its commands run at module level: they share one table of the library's lazy
+  modules, vibsand/cli/libs.py, and import their names from it; Warp, h5py, matplotlib and xarray stay out
   of `vibsand --help` and the theory commands (tests/test_cli_startup.py runs them and looks), and an error of
   the import happens inside the command, where the command line's handlers turn it into one line;
 * the solver (vibsand.sim.solver): its Warp-free half (Effects, kernel_flags, DEFAULT_SAFETY, ...) is imported

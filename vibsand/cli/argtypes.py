@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import runner
 from vibsand.errors import InputError, check_bounds, check_finite
 from vibsand.vocabulary import normalize_device
 
@@ -22,8 +22,6 @@ __all__ = ["sizes", "names_of", "ints_in", "int_at_least", "number_in", "interva
            "require_device"]
 
 _Bad = argparse.ArgumentTypeError
-
-runner = lazy("vibsand.scan.runner")   # Warp: require_device only
 
 
 def _items(text: str) -> list:

@@ -1,8 +1,8 @@
 """The `vibsand` command line: one entry point, one subcommand per job.
 
 Each subcommand lives in its own module exposing ``register(subparsers)``, all imported here to build
-the parser; none imports the library it runs at module level, but names it as a lazy module
-(``vibsand._lazy``) that its command functions call through, so that `vibsand --help` and the
+the parser; none imports the library it runs at module level, but takes it from vibsand.cli.libs as a lazy
+module (``vibsand._lazy``) that its command functions call through, so that `vibsand --help` and the
 theory commands start without Warp, h5py, matplotlib or xarray (tests/test_cli_startup.py). Any :class:`vibsand.errors.InputError` ends the program with one line on
 stderr and exit code 2, and so does a malformed command line (argparse's own errors, kept to one
 line); an I/O error (:class:`OSError`: a full disk, a file that cannot be written) ends it with

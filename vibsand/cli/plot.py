@@ -1,11 +1,9 @@
 """`vibsand plot OUT.h5 [-o DIR]`: the figures of a run (see vibsand.viz.plot)."""
 from __future__ import annotations
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import api
 
 __all__ = ["register"]
-
-api = lazy("vibsand.api")
 
 
 def register(sub) -> None:

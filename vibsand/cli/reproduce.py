@@ -4,13 +4,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import scan_reproduce
 from vibsand.errors import InputError
 from vibsand.sim import compile_note
 
 __all__ = ["register"]
-
-scan_reproduce = lazy("vibsand.scan.reproduce")
 
 
 def register(sub) -> None:

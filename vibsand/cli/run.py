@@ -6,19 +6,10 @@ import shutil
 import sys
 import textwrap
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import api, distributed, refine, runner, scene_mod, schema, store, writer
 from vibsand.errors import InputError
 
 __all__ = ["register"]
-
-api = lazy("vibsand.api")
-scene_mod = lazy("vibsand.scan.scene")
-schema = lazy("vibsand.scan.schema")
-writer = lazy("vibsand.io.writer")
-store = lazy("vibsand.io.store")
-runner = lazy("vibsand.scan.runner")
-refine = lazy("vibsand.scan.refine")
-distributed = lazy("vibsand.scan.distributed")
 
 
 def register(sub) -> None:

@@ -19,11 +19,9 @@ import argparse
 import json
 import sys
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import api
 from vibsand.errors import InputError
 from vibsand.vocabulary import CONTINUABLE, CURVE_PARAMS  # not vibsand.orbit: `vibsand --help` stays light
-
-api = lazy("vibsand.api")
 
 
 def register(sub) -> None:

@@ -11,15 +11,9 @@ import math
 import sys
 from pathlib import Path
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import ball, linear, runner, validate, viz_ball
 from vibsand.errors import InputError, check_choice, check_range
 from vibsand.viz.backend import pyplot
-
-ball = lazy("vibsand.theory.ball")
-linear = lazy("vibsand.theory.linear")
-viz_ball = lazy("vibsand.viz.ball")            # matplotlib: bounce --plot only
-validate = lazy("vibsand.sim.validate")        # Warp: floquet --simulate only
-runner = lazy("vibsand.scan.runner")
 
 __all__ = ["register"]
 

@@ -9,18 +9,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from vibsand._lazy import lazy
+from vibsand.cli.libs import io_verify, journal, outpath, rescue, runner, scene_mod, store
 from vibsand.errors import InputError
 
 __all__ = ["register"]
-
-journal = lazy("vibsand.io.journal")
-outpath = lazy("vibsand.io.outpath")
-rescue = lazy("vibsand.io.rescue")
-store = lazy("vibsand.io.store")
-io_verify = lazy("vibsand.io.verify")
-runner = lazy("vibsand.scan.runner")
-scene_mod = lazy("vibsand.scan.scene")
 
 
 def register(sub) -> None:
