@@ -54,16 +54,6 @@ def capture(periods: int = 3, cells: int = 32, *, forms=FORMS, precisions=PRECIS
     return out
 
 
-def compare(a: dict, b: dict) -> list:
-    """The names whose arrays differ in any byte (or in dtype or shape), and those only one side has."""
-    bad = sorted(set(a) ^ set(b))
-    for k in sorted(set(a) & set(b)):
-        x, y = a[k], b[k]
-        if x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
-            bad.append(k)
-    return bad
-
-
 def _items(text: str) -> list:
     return [x for x in text.split(",") if x]
 
@@ -98,9 +88,12 @@ def main(argv=None) -> int:
         np.savez(args.out, **arrays)
         print(f"{len(arrays)} arrays from {len(arrays) // 4} cases -> {args.out}")
         return 0
+    # imported here: a capture also runs on trees older than differing_arrays
+    from vibsand.io.store import differing_arrays
+
     with np.load(args.a) as fa, np.load(args.b) as fb:
         a, b = dict(fa), dict(fb)
-    bad = compare(a, b)
+    bad = differing_arrays(a, b)
     print(f"{len(a)} and {len(b)} arrays; {len(bad)} differ" + "".join(f"\n  {k}" for k in bad))
     return 1 if bad else 0
 

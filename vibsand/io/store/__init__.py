@@ -39,7 +39,7 @@ from vibsand.io.store.layout import (
 from vibsand.io.store.opening import in_use, open_output
 from vibsand.io.store.rebuild import rebuild_keeping_members, scene_rows_differ
 from vibsand.io.store.runfile import FSIZE_RESERVE_BYTES, FSIZE_TIGHT_BYTES, RESERVE_BYTES, Store, put_pad
-from vibsand.io.store.scanfile import ScanFile, differing_datasets, read_datasets, read_members
+from vibsand.io.store.scanfile import ScanFile, differing_arrays, differing_datasets, read_datasets, read_members
 from vibsand.io.store.state_files import (
     put_branch,
     put_fold,
@@ -51,7 +51,7 @@ from vibsand.io.store.state_files import (
 from vibsand.io.store.xarray_view import open_xarray
 
 __all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
-           "mask_effects", "in_use", "read_datasets", "differing_datasets", "label", "open_xarray", "x_coordinate",
+           "mask_effects", "in_use", "read_datasets", "differing_arrays", "differing_datasets", "label", "open_xarray", "x_coordinate",
            "DONE", "DIGEST", "LAYOUT", "digest_datasets", "layout_digest", "seal", "STATES_FORMAT", "BRANCH_FORMAT",
            "FOLD_FORMAT", "STATE_FORMATS", "file_format", "missing_objects", "require_complete", "ScanFile",
            "put_pad", "RESERVE_BYTES", "FSIZE_RESERVE_BYTES", "FSIZE_TIGHT_BYTES", "scene_rows_differ",

@@ -13,7 +13,7 @@ from vibsand.io import digest
 from vibsand.io.outpath import check_input
 from vibsand.io.store.layout import FORMAT, dec, file_format, mask_effects, require_complete
 
-__all__ = ["ScanFile", "read_members", "read_datasets", "differing_datasets"]
+__all__ = ["ScanFile", "read_members", "read_datasets", "differing_arrays", "differing_datasets"]
 
 
 def _text_attribute(name: str, doc: str) -> property:
@@ -316,7 +316,12 @@ def read_datasets(path) -> dict:
 def differing_datasets(a, b) -> list:
     """The datasets in which two files differ, compared bit for bit (NaN padding included);
     a dataset present in one file only counts as differing. Empty: the files hold the same data."""
-    da, db = read_datasets(a), read_datasets(b)
+    return differing_arrays(read_datasets(a), read_datasets(b))
+
+
+def differing_arrays(da: dict, db: dict) -> list:
+    """The names whose arrays differ between two name -> array dicts in any byte, dtype or shape, and the names
+    only one of them has (sorted: those first, then the differing ones). Empty: the same arrays."""
     bad = sorted(set(da) ^ set(db))
     for k in sorted(set(da) & set(db)):
         x, y = da[k], db[k]
