@@ -71,7 +71,7 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
         ok = ok and bool(np.all(win.status == 0)) and bool(np.all(np.isfinite(win.obs[:, :, 1])))
     k = median_repeat([c / w for c, w in zip(counts, walls)])
     wall, steps = walls[k], counts[k]
-    impl = (f"warp-{kernel}" + (f"-k{ens.cells_per_lane}" if ens.cells_per_lane else "")
+    impl = (f"warp-{kernel}" + (f"-k{ens.spec.cells_per_lane}" if ens.spec.cells_per_lane else "")
             + ("-fastmath" if fast_math else "") + ("-elemsync" if element_barriers else "")
             + ("-euler" if time_order == 1 else "") + (f"-regs{max_registers}" if max_registers else "")
             + ("-scalarmath" if ens.spec.one_lane and not ens.spec.vector_math else ""))
@@ -81,8 +81,8 @@ def time_warp(m, n, *, precision, effects, kernel, device, periods, rng, neutral
                repeat_walls_s=walls)
     if ens.kernel_form.blocks:
         rec["block_dim"] = ens.launch_block_dim
-    if ens.cells_per_lane:
-        rec["cells_per_lane"] = ens.cells_per_lane
+    if ens.spec.cells_per_lane:
+        rec["cells_per_lane"] = ens.spec.cells_per_lane
     return rec
 
 

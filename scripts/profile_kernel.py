@@ -80,7 +80,7 @@ def target(args) -> int:
     rec = dict(kernel=args.kernel, kernel_name=kern.key if hasattr(kern, "key") else str(kern),
                module=getattr(kern.module, "name", ""), M=m, N=n, precision=args.precision,
                periods=args.periods, warmup_periods=args.warmup_periods, block_dim=ens.launch_block_dim,
-               cells_per_lane=getattr(ens, "cells_per_lane", 0), max_registers=args.max_registers,
+               cells_per_lane=ens.spec.cells_per_lane, max_registers=args.max_registers,
                lineinfo=bool(args.lineinfo), steps_per_member=steps / m, cell_updates=steps * n,
                wall_s=wall, warmup_s=warm_s, cell_updates_per_s=steps * n / wall,
                ok=bool(np.all(win.status == 0)),

@@ -269,26 +269,6 @@ class Ensemble:
         """The compile-time flags the kernels were built with (``spec.flags``), by name."""
         return self.spec.flags.asdict()
 
-    @property
-    def time_order(self) -> int:
-        """The time scheme's order (``vibsand.sim.tableau``)."""
-        return self.spec.time_order
-
-    @property
-    def fast_math(self) -> bool:
-        """CUDA fast math in the build."""
-        return self.spec.fast_math
-
-    @property
-    def max_registers(self) -> int:
-        """The CUDA register cap (0: the compiler's choice)."""
-        return self.spec.max_registers
-
-    @property
-    def cells_per_lane(self) -> int:
-        """K cells a lane of the chunked form (0 for the others)."""
-        return self.spec.cells_per_lane
-
     def _parameter_table(self, ic: str) -> np.ndarray:
         """par (M, NPAR) float64: every member's parameters in the kernels' columns (``kernels.step.P``)."""
         par = np.zeros((self.m, kernel_step.NPAR), dtype=np.float64)
