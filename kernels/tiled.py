@@ -107,6 +107,21 @@ def build_tiled_kernel(spec: KernelSpec):
 _COPIES_GUARD = threading.Lock()
 _COPIES: dict = {}      # kernel -> its copies, the kernel itself first (replica r at index r)
 _FREE: dict = {}        # kernel -> the indices of its copies no launch is using
+_LOADS: dict = {}       # kernel -> [the lock its first load runs under, whether it is loaded]
+
+
+def _load_once(kernel, block_dim: int) -> None:
+    """The kernel's CPU module loaded, and compiled where Warp's cache lacks it, once, before any copy of it
+    launches: threads that start together wait for the one build. (Before, the first thread's launch compiled
+    the module while a second thread, loading its replica, compiled it again: two builds of one kernel.)"""
+    with _COPIES_GUARD:
+        entry = _LOADS.setdefault((kernel, block_dim), [threading.Lock(), False])
+    if entry[1]:
+        return
+    with entry[0]:
+        if not entry[1]:
+            kernel.module.load(wp.get_device("cpu"), block_dim)
+            entry[1] = True
 
 
 @contextlib.contextmanager
@@ -117,8 +132,9 @@ def cpu_launch_copy(kernel, block_dim: int = 1):
     ``build_tiled_kernel``); each caller here gets an executable to itself for the launch, the
     lowest free one (a lone caller always gets the kernel itself), and a new one is loaded when all
     are busy: the same compiled object loaded again (``vibsand.sim.warp_setup.cpu_replica``), so n
-    threads load the module n times but compile it once.
+    threads load the module n times but compile it once (``_load_once``).
     """
+    _load_once(kernel, block_dim)
     with _COPIES_GUARD:
         copies = _COPIES.setdefault((kernel, block_dim), [kernel])
         free = _FREE.setdefault((kernel, block_dim), {0})

@@ -92,6 +92,20 @@ from vibsand.cli.main import main
 sys.exit(main(sys.argv[1:]))
 '''
 
+#: the cold run: every CPU build Warp makes appended to the file named by VIBSAND_BUILDS (its module's folder)
+COUNTED = r'''
+import os, sys
+import warp._src.build as build
+orig = build.build_cpu
+def counted(obj_path, *a, **kw):
+    with open(os.environ["VIBSAND_BUILDS"], "a") as fh:
+        fh.write(os.path.basename(os.path.dirname(obj_path)).split("_p")[0] + "\n")
+    return orig(obj_path, *a, **kw)
+build.build_cpu = counted
+from vibsand.cli.main import main
+sys.exit(main(sys.argv[1:]))
+'''
+
 WARP_NOISE = ("Module ", " load on device ", "Warp 1.", " initialized:", "Kernel cache:")
 
 
@@ -104,6 +118,8 @@ def test_a_cold_kernel_cache_prints_none_of_warp_s_compile_noise(tmp_path):
     """`vibsand run` and `vibsand shoot` with an empty WARP_CACHE_PATH (every kernel compiled): neither stdout nor
     stderr holds Warp's "Module ... load on device ... took ..." lines or its init banner (warp_setup sets
     wp.config.quiet and a warning log level before Warp starts; vibsand's own "compiling Warp kernels" note goes with the progress bar).
+    The run's two members advance on two threads, and each kernel module is built once (before, both threads
+    built the tiled kernel: the first thread's launch and the second's replica each compiled it).
     The control, the same run with Warp's quiet switched off (in the cache the first run filled: Warp names cached
     loads too), prints them: the check sees them where they are."""
     from support import HD, text
@@ -112,17 +128,21 @@ def test_a_cold_kernel_cache_prints_none_of_warp_s_compile_noise(tmp_path):
     sf.write_text(text(name="cold", periods=6, model={"geometry": "planar", "boundary": "wall", "cells": 16,
                                                      "effects": HD, "drive": "delta"},
                        parameters={"length": 10.0, "table": {"v0": [0.0, 0.5]}}, initial={"noise": 0.05},
-                       record={"final_state": True}, numerics={"threads": 1}, verdict__last=4))
+                       record={"final_state": True}, numerics={"threads": 2}, verdict__last=4))
+
+    builds = tmp_path / "builds.txt"
 
     def cli(cache, *args, code=None, ok=(0,)):
-        env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / cache))
+        env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / cache), VIBSAND_BUILDS=str(builds))
         cmd = [sys.executable, "-c", code, *args] if code else [sys.executable, "-m", "vibsand", *args]
         r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
         assert r.returncode in ok, r.stderr[-2000:]
         return r
 
-    r = cli("cache", "run", str(sf), "-o", str(tmp_path / "r.h5"), "--no-progress")
+    r = cli("cache", "run", str(sf), "-o", str(tmp_path / "r.h5"), "--no-progress", code=COUNTED)
     assert _noise(r.stdout + r.stderr) == [], r.stdout + r.stderr
+    built = builds.read_text().split()
+    assert any("advance_tiled" in b for b in built) and len(built) == len(set(built)), built
     r = cli("cache", "shoot", str(tmp_path / "r.h5"), "--max-iter", "0", "--periods", "1", "-o",
             str(tmp_path / "s.h5"), ok=(0, 1))   # 1: not converged in 0 iterations; the file is written
     assert _noise(r.stdout + r.stderr) == [], r.stdout + r.stderr
