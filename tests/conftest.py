@@ -63,3 +63,32 @@ def scene_file(tmp_path):
         return support.write_scene(tmp_path, support.text(**over) if scene_toml is None else scene_toml, stem)
 
     return write
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _compile_census():
+    """With VIBSAND_COMPILE_CENSUS=FILE, every CPU kernel build of this process appends a line to FILE: the test
+    that ran it (PYTEST_CURRENT_TEST), the module's cache folder and the seconds it took (a diagnostic of what the
+    suite compiles and for which test; builds in a test's subprocess are not seen). Off by default."""
+    path = os.environ.get("VIBSAND_COMPILE_CENSUS")
+    if not path:
+        yield
+        return
+    import time
+
+    import warp._src.build as build
+
+    orig = build.build_cpu
+
+    def logged(obj_path, *a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return orig(obj_path, *a, **kw)
+        finally:
+            with open(path, "a", encoding="utf-8") as fh:
+                fh.write(f"{os.environ.get('PYTEST_CURRENT_TEST', '?')}\t{os.path.basename(os.path.dirname(obj_path))}"
+                         f"\t{time.perf_counter() - t0:.2f}\n")
+
+    build.build_cpu = logged
+    yield
+    build.build_cpu = orig
