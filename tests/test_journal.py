@@ -41,11 +41,11 @@ def test_the_journal_holds_each_committed_batch_and_is_removed_when_the_file_is_
     assert main(["run", str(sf), "-o", str(out), "--no-progress", "--max-batches", "2"]) == 0
     j = Journal(out, SCENE, "cpu")
     assert [(a, b) for a, b, _ in j.entries()] == [(0, 2), (2, 4)]
-    idx, res, verdict, metrics, _ = j.load(parse_scene(SCENE, name="journal", origin=str(sf)), j.entries()[1][2])
+    idx, res = j.load(parse_scene(SCENE, name="journal", origin=str(sf)), j.entries()[1][2])
     with h5py.File(ref, "r") as f:          # the journal holds the reference's bits
         assert idx.tolist() == [2, 3]
-        assert res["obs"].tobytes() == f["obs"][2:4].tobytes()
-        assert verdict.tobytes() == f["members/verdict"][2:4].tobytes()
+        assert res.obs.tobytes() == f["obs"][2:4].tobytes()
+        assert res.verdict.tobytes() == f["members/verdict"][2:4].tobytes()
     s = resume(sf, out)
     assert s.complete and not journal_path(out).exists()
     assert_same(ref, out)

@@ -71,7 +71,7 @@ def test_reinjection_is_deterministic_and_batch_invariant(tmp_path):
     with h5py.File(out, "r") as f:
         for i in (1, 2):
             alone = run_group(sc, keys[i], np.array([i]), "cpu")
-            np.testing.assert_array_equal(alone["obs"][0], f["obs"][i])
+            np.testing.assert_array_equal(alone.obs[0], f["obs"][i])
         # different seeds draw different noise
         assert not np.array_equal(f["obs"][0], f["obs"][1])
 

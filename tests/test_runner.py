@@ -93,8 +93,8 @@ def test_a_member_of_a_batch_equals_the_member_run_alone(reference):
     alone = run_group(sc, keys[i], np.array([i]), "cpu")
     with h5py.File(reference, "r") as f:
         n = int(f["members/cells"][i])
-        np.testing.assert_array_equal(alone["obs"][0], f["obs"][i])
-        np.testing.assert_array_equal(alone["final_h"][0], f["final/h"][i, :n])
+        np.testing.assert_array_equal(alone.obs[0], f["obs"][i])
+        np.testing.assert_array_equal(alone.final_h[0], f["final/h"][i, :n])
 
 
 def test_resume_after_an_interruption_equals_the_uninterrupted_run(reference, tmp_path):

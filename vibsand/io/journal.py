@@ -4,9 +4,10 @@
 ``members-I0-I1.npz`` (members I0..I1-1, or the subset listed in it). A batch's file is written
 whole to a temporary name, fsync'ed, renamed into place and the directory fsync'ed, all before
 the batch is written into the HDF5 file; after that it is never written again. It holds
-everything the HDF5 file gets for those members (observables, snapshots, final state, status,
-steps, verdict, metrics, ramp results) as NumPy arrays, bit for bit, plus a key: the SHA-256 of
-the scene text and the device, and of the members' parameters and seeds. A file whose key does
+everything the HDF5 file gets for those members, the classified :class:`vibsand.io.batch.BatchResult`
+(observables, snapshots, final state, status, steps, verdict, metrics, ramp results), as NumPy
+arrays, bit for bit, plus a key: the SHA-256 of the scene text and the device, and of the members'
+parameters and seeds. A file whose key does
 not match the run, or that does not read back (zip CRC), is ignored and removed.
 
 A run, and a resume, first replays into the HDF5 file every journal batch whose members it does
@@ -26,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vibsand.io.batch import BatchResult
 from vibsand.sim.params import SPECS
 
 __all__ = ["Journal", "journal_path", "scene_key", "members_key"]
@@ -70,19 +72,23 @@ def _fsync_dir(d: Path) -> None:
 
 
 class Journal:
+    """The journal of the run whose output is `path`, for its scene text and device (see the module docstring)."""
+
     def __init__(self, path, scene_text: str, device: str):
         self.dir = journal_path(path)
         self.key = scene_key(scene_text, device)
 
     # -- writing -----------------------------------------------------------------------------
-    def write(self, scene, idx, res: dict, verdict, metrics: dict, ramp: dict | None) -> Path:
-        """Make one batch durable in its own file (temporary name, fsync, rename, fsync of the dir)."""
+    def write(self, scene, idx, res: BatchResult) -> Path:
+        """Make the classified result `res` of members `idx` durable in its own file (temporary name, fsync,
+        rename, fsync of the dir). Its entries: ``idx``, ``key``, ``members_key``, ``verdict``, then
+        ``res.<name>`` per array, ``metric.<name>`` per metric and ``ramp.<name>`` per ramp result."""
         idx = np.asarray(idx, dtype=np.int64)
         arrays = {"idx": idx, "key": np.array(self.key), "members_key": np.array(members_key(scene, idx)),
-                  "verdict": np.asarray(verdict)}
-        arrays.update({f"res.{k}": np.asarray(v) for k, v in res.items()})
-        arrays.update({f"metric.{k}": np.asarray(v) for k, v in metrics.items()})
-        arrays.update({f"ramp.{k}": np.asarray(v) for k, v in (ramp or {}).items()})
+                  "verdict": np.asarray(res.verdict)}
+        arrays.update({f"res.{k}": np.asarray(v) for k, v in res.arrays().items()})
+        arrays.update({f"metric.{k}": np.asarray(v) for k, v in res.metrics.items()})
+        arrays.update({f"ramp.{k}": np.asarray(v) for k, v in (res.ramp or {}).items()})
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
         data = buf.getvalue()
@@ -125,7 +131,7 @@ class Journal:
         return sorted(out)
 
     def load(self, scene, path: Path):
-        """(idx, res, verdict, metrics, ramp) of one batch file, or None if it is not this run's or unreadable."""
+        """(idx, classified BatchResult) of one batch file, or None if it is not this run's or unreadable."""
         try:
             with np.load(path, allow_pickle=False) as z:
                 d = {k: z[k] for k in z.files}
@@ -140,8 +146,12 @@ class Journal:
         except (KeyError, ValueError, IndexError):
             return None
         pick = lambda pre: {k[len(pre):]: v for k, v in d.items() if k.startswith(pre)}  # noqa: E731
-        ramp = pick("ramp.")
-        return idx, pick("res."), d["verdict"], pick("metric."), (ramp or None)
+        try:
+            res = BatchResult.from_arrays(pick("res."), verdict=d["verdict"], metrics=pick("metric."),
+                                          ramp=pick("ramp.") or None)
+        except (KeyError, TypeError):  # not a batch this version wrote
+            return None
+        return idx, res
 
     def matches(self, scene) -> bool:
         """Does the journal hold at least one readable batch of this scene and device?"""

@@ -5,7 +5,8 @@ split into groups that share a kernel build (:func:`_groups`: the structural set
 and metric, a ramp's noise amplitude) and each group into shards, one per thread (:func:`run_batch`);
 each shard is one :class:`vibsand.sim.solver.Ensemble` advanced over the scene's launch windows
 (:func:`_advance_all`), and the shards' results are merged back into member order
-(:func:`compute_batch`). :class:`LocalBackend` is :func:`vibsand.scan.runner.run_scene`'s default
+(:func:`compute_batch`): one :class:`vibsand.io.batch.BatchResult` per batch, which the runner
+classifies and writes. :class:`LocalBackend` is :func:`vibsand.scan.runner.run_scene`'s default
 backend: it computes the batches here, one after the other.
 """
 from __future__ import annotations
@@ -16,6 +17,7 @@ import time
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.batch import BatchResult
 from vibsand.kernels.observe import NOBS, OBS
 from vibsand.scan.initial import state_initial
 from vibsand.scan.preflight import check_device
@@ -25,11 +27,7 @@ from vibsand.sim.params import SPECS, ParamTable
 from vibsand.sim.solver import Effects, Ensemble, has_unit_exponents, has_unit_metric
 from vibsand.sim.warp_setup import WarpStartError, _why
 
-__all__ = ["compute_batch", "run_batch", "run_group", "plan_batches", "default_threads", "LocalBackend",
-           "KERNEL_SECONDS"]
-
-#: the key of a batch's result that carries its kernel seconds (summed over its shards; no array)
-KERNEL_SECONDS = "_kernel_seconds"
+__all__ = ["compute_batch", "run_batch", "run_group", "plan_batches", "default_threads", "LocalBackend"]
 
 
 def plan_batches(todo: np.ndarray, batch_size: int) -> list:
@@ -112,7 +110,7 @@ def _make_ensemble(scene, key, sub: np.ndarray, device: str):
                     time_order=scene.numerics.time_order)
 
 
-def _advance_all(scene, ens, progress=None) -> dict:
+def _advance_all(scene, ens, progress=None) -> BatchResult:
     """Run one ensemble over the whole scene; arrays in member order."""
 
     m, P, n = ens.m, scene.periods, ens.n
@@ -158,14 +156,11 @@ def _advance_all(scene, ens, progress=None) -> dict:
                 k_snap += ns
         status = win.status.astype(np.int32)
     h, v = ens.state()
-    res = {"obs": obs, "status": status, "steps": ens.total_steps.astype(np.int64),
-           "final_h": h, "final_v": v, "final_t": ens.time, KERNEL_SECONDS: kernel_s}
-    if S:
-        res["snap_h"], res["snap_v"] = snap_h, snap_v
-    return res
+    return BatchResult(obs=obs, status=status, steps=ens.total_steps.astype(np.int64), final_t=ens.time,
+                       final_h=h, final_v=v, snap_h=snap_h, snap_v=snap_v, kernel_seconds=kernel_s)
 
 
-def run_group(scene, key, sub: np.ndarray, device: str, progress=None) -> dict:
+def run_group(scene, key, sub: np.ndarray, device: str, progress=None) -> BatchResult:
     """Run one group of members (one ensemble) over the whole scene."""
     return _advance_all(scene, _make_ensemble(scene, key, sub, device), progress)
 
@@ -176,7 +171,7 @@ def _shards(sub: np.ndarray, threads: int) -> list:
 
 
 def run_batch(scene, idx: np.ndarray, device: str, threads: int = 1, progress=None) -> list:
-    """[(sub, result)] for the members `idx` of one batch, split by group and into shards.
+    """[(sub, BatchResult)] for the members `idx` of one batch, split by group and into shards.
 
     With threads > 1 the shards' ensembles advance concurrently (Warp launches release the
     GIL; on the CPU each launch runs on one core). Members are independent, so the split does
@@ -202,32 +197,31 @@ def default_threads(device: str) -> int:
     return machine.cpu_count()
 
 
-def _merge(parts: list, idx: np.ndarray, nmax: int) -> dict:
+def _merge(parts: list, idx: np.ndarray, nmax: int, kernel_seconds: float) -> BatchResult:
     """Gather group results back into batch order (padding narrower grids with NaN)."""
     pos = {int(i): k for k, i in enumerate(idx)}
     m = idx.size
-    out = {}
-    first = parts[0][1]
-    for name in ("obs", "status", "steps", "final_t"):
-        a = first[name]
-        out[name] = np.empty((m,) + a.shape[1:], dtype=a.dtype)
-    for name in ("snap_h", "snap_v", "final_h", "final_v"):
-        if name in first:
-            a = first[name]
-            dt = np.result_type(*[p[1][name].dtype for p in parts])
-            out[name] = np.full((m,) + a.shape[1:-1] + (nmax,), np.nan, dtype=dt)
-    for sub, res in parts:
-        rows = [pos[int(i)] for i in sub]
-        for name in out:
-            val = res[name]
-            if name in ("snap_h", "snap_v", "final_h", "final_v"):
-                out[name][rows, ..., : val.shape[-1]] = val
-            else:
-                out[name][rows] = val
-    return out
+    rows = [[pos[int(i)] for i in sub] for sub, _ in parts]
+
+    def gather(name):
+        vals = [getattr(res, name) for _, res in parts]
+        a = vals[0]
+        if a is None:  # no snapshots
+            return None
+        if name in BatchResult.PER_CELL:
+            out = np.full((m,) + a.shape[1:-1] + (nmax,), np.nan, dtype=np.result_type(*[v.dtype for v in vals]))
+            for r, val in zip(rows, vals):
+                out[r, ..., : val.shape[-1]] = val
+        else:
+            out = np.empty((m,) + a.shape[1:], dtype=a.dtype)
+            for r, val in zip(rows, vals):
+                out[r] = val
+        return out
+
+    return BatchResult(**{name: gather(name) for name in BatchResult.ARRAYS}, kernel_seconds=kernel_seconds)
 
 
-def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> dict:
+def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> BatchResult:
     """The results of members `idx` (increasing; one aligned batch or a part of one), in `idx` order.
 
     Nothing is written: this is the compute half of a batch, for :class:`LocalBackend` and for
@@ -236,11 +230,9 @@ def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> d
     idx = np.asarray(idx, dtype=np.int64)
     try:
         parts = run_batch(scene, idx, device, threads, progress)
-        out = _merge(parts, idx, scene.max_cells)
         # shards on several threads run their launches side by side: their wall time, not their sum
         side_by_side = 1 if threads <= 1 else min(threads, len(parts))
-        out[KERNEL_SECONDS] = sum(float(r.get(KERNEL_SECONDS, 0.0)) for _, r in parts) / side_by_side
-        return out
+        return _merge(parts, idx, scene.max_cells, sum(float(r.kernel_seconds) for _, r in parts) / side_by_side)
     except (MemoryError, InputError, KeyboardInterrupt):
         raise
     except Exception as e:  # noqa: BLE001 - only what Warp itself raised is turned into one line
@@ -265,7 +257,8 @@ class LocalBackend:
     A backend has ``check_device(device, field) -> name``, ``session_info() -> dict`` (added
     to the file's session record) and ``run(scene, batches, device, threads, progress)``, which
     yields ``(idx, result)`` once per piece of work, in any order, each piece a subset of one
-    batch; ``progress(x)`` adds x members to the bar. ``vibsand.scan.distributed`` has a Dask one.
+    batch and its result a :class:`vibsand.io.batch.BatchResult`; ``progress(x)`` adds x members
+    to the bar. ``vibsand.scan.distributed`` has a Dask one.
     """
 
     def check_device(self, device: str, field: str = "--device") -> str:
@@ -277,6 +270,6 @@ class LocalBackend:
         return {}
 
     def run(self, scene, batches, device, threads, progress=None):
-        """(batch indices, result) for each batch, computed in this process in turn."""
+        """(batch indices, BatchResult) for each batch, computed in this process in turn."""
         for idx in batches:
             yield idx, compute_batch(scene, idx, device, threads, progress)

@@ -30,9 +30,10 @@ import time
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.batch import BatchResult
 from vibsand.io.store import ScanFile, StoreError, _reason, open_output
 from vibsand.kernels.observe import OBS
-from vibsand.scan.batch import KERNEL_SECONDS, LocalBackend, compute_batch, default_threads, plan_batches
+from vibsand.scan.batch import LocalBackend, compute_batch, default_threads, plan_batches
 from vibsand.scan.batch import _make_ensemble as _make_ensemble  # scripts/bench_scaleout.py imports it from here
 from vibsand.scan.batch import run_group as run_group
 from vibsand.scan.initial import carry_to_phase as carry_to_phase
@@ -67,37 +68,37 @@ def _check_state(scene, store, resumed: bool) -> dict:
     return {"initial_state": rec}
 
 
-def commit_batch(scene, store, idx, res, split: TimeSplit | None = None) -> None:
-    """Make the results of members `idx` durable in the journal (their own file), then write them into the
-    HDF5 file, make them durable there, add verdicts, and only then mark them done (vibsand.io.journal).
-    The seconds spent writing are added to `split.io`, the batch's kernel seconds to `split.kernel`."""
+def commit_batch(scene, store, idx, res: BatchResult, split: TimeSplit | None = None) -> None:
+    """Classify the result `res` of members `idx` (verdicts, metrics, ramp results), make it durable in the
+    journal (its own file), then write it into the HDF5 file, make it durable there, add the verdicts, and only
+    then mark the members done (vibsand.io.journal). The seconds spent writing are added to `split.io`, the
+    batch's kernel seconds to `split.kernel`."""
     idx = np.asarray(idx, dtype=np.int64)
-    kernel_s = float(res.pop(KERNEL_SECONDS, 0.0))
     if split is not None:
-        split.kernel += kernel_s
+        split.kernel += float(res.kernel_seconds)
     code, metrics = _verdicts(scene, store, idx, res)
-    ramp = _ramp_results(scene, res) if scene.ramp is not None else None
+    res = res.classified(code, metrics, _ramp_results(scene, res) if scene.ramp is not None else None)
     t_io = time.perf_counter()
     try:
-        _durable(scene, store, idx, res, code, metrics, ramp)
+        _durable(scene, store, idx, res)
     finally:
         if split is not None:
             split.io += time.perf_counter() - t_io
 
 
-def _durable(scene, store, idx, res, code, metrics, ramp) -> None:
+def _durable(scene, store, idx, res: BatchResult) -> None:
     if getattr(store, "journal", None) is not None:
         try:
-            store.journal.write(scene, idx, res, code, metrics, ramp)
+            store.journal.write(scene, idx, res)
         except OSError as e:
             raise StoreError(f"writing the journal {store.journal.dir} failed: {_reason(e)}") from None
-    _write(store, idx, res, code, metrics, ramp)
+    _write(store, idx, res)
 
 
-def _write(store, idx, res, code, metrics, ramp) -> None:
+def _write(store, idx, res: BatchResult) -> None:
     store.write_batch(idx, res)
     store.sync()
-    store.write_results(idx, code, metrics, ramp)
+    store.write_results(idx, res)
     store.mark_done(idx)
 
 
@@ -118,12 +119,11 @@ def replay_journal(scene, store, todo: np.ndarray) -> np.ndarray:
         if got is None:  # another scene's, or damaged: drop it
             j.discard(path)
             continue
-        idx, res, code, metrics, ramp = got
+        idx, res = got
         keep = np.array([int(i) in pos and left[pos[int(i)]] for i in idx])
         if not keep.any():
             continue
-        sel = lambda d, keep=keep: None if d is None else {k: np.asarray(v)[keep] for k, v in d.items()}  # noqa: E731
-        _write(store, idx[keep], sel(res), np.asarray(code)[keep], sel(metrics), sel(ramp))
+        _write(store, idx[keep], res.take(keep))
         for i in idx[keep]:
             left[pos[int(i)]] = False
         n += int(keep.sum())
@@ -132,32 +132,32 @@ def replay_journal(scene, store, todo: np.ndarray) -> np.ndarray:
     return todo[left]
 
 
-def _verdicts(scene, store, idx, res):
+def _verdicts(scene, store, idx, res: BatchResult):
     P, K = scene.periods, scene.verdict.last
-    last = np.asarray(res["obs"])[:, P - K:P]  # float64 as stored: the same bits the file holds
+    last = np.asarray(res.obs)[:, P - K:P]  # float64 as stored: the same bits the file holds
     mem = scene.members
     domain = mem.params["length"][idx]
     with np.errstate(all="ignore"):
-        hm = res["obs"][:, :, OBS["hmin"]]
+        hm = res.obs[:, :, OBS["hmin"]]
         hmin_all = np.min(np.where(np.isfinite(hm), hm, np.inf), axis=1)
-        mass = res["obs"][:, :, OBS["mass"]]
+        mass = res.obs[:, :, OBS["mass"]]
         m0 = mass[:, :1]
         dev = np.abs(mass - m0) / np.abs(m0)
         drift = np.max(np.where(np.isfinite(dev), dev, -np.inf), axis=1)
         drift = np.where(np.isfinite(drift), drift, np.nan)
     radial = np.array([g == "radial" for g in mem.structural["geometry"][idx]], dtype=bool)
-    code, metrics = classify(last, res["status"], domain, scene.verdict, hmin_all=hmin_all, radial=radial)
+    code, metrics = classify(last, res.status, domain, scene.verdict, hmin_all=hmin_all, radial=radial)
     metrics["hmin_min"] = np.where(np.isfinite(hmin_all), hmin_all, np.nan)
     metrics["mass_drift"] = drift
     return code, metrics
 
 
-def _ramp_results(scene, res):
+def _ramp_results(scene, res: BatchResult):
     r = scene.ramp
-    amp = res["obs"][:, :, OBS["amp"]]
+    amp = res.obs[:, :, OBS["amp"]]
     amp_lev, flat_lev = step_summary(amp, r, scene.verdict.last, scene.verdict.flat_amp)
     onset, decay = onset_decay(flat_lev, r.gammas, r.direction)
-    onset, decay = onset_decay_valid(onset, decay, res["status"])
+    onset, decay = onset_decay_valid(onset, decay, res.status)
     return {"amp": amp_lev, "flat": flat_lev.astype(np.uint8), "onset": onset, "decay": decay}
 
 

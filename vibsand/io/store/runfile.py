@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.batch import BatchResult
 from vibsand.io.digest import digest_datasets, digests, seal
 from vibsand.io.errors import StoreError, reason
 from vibsand.io.rescue import record
@@ -279,7 +280,7 @@ class Store:
             self._poison()
             raise StoreError(f"writing {self.path} failed: {reason(e)}") from None
 
-    def _reserve(self, nbytes: int = 0, res: dict | None = None) -> None:
+    def _reserve(self, nbytes: int = 0, res: BatchResult | None = None) -> None:
         """StoreError unless the device has room for `nbytes` (uncompressed) plus RESERVE_BYTES.
 
         Called before anything is written, so a full disk stops the run with the file as it was at
@@ -308,13 +309,14 @@ class Store:
                              f"{need / 1e6:.3g} MB, the limit (ulimit -f) leaves {max(room, 0) / 1e6:.3g} MB "
                              f"({os.strerror(_errno.EFBIG)})")
 
-    def write_batch(self, idx: np.ndarray, res: dict) -> None:
-        """Write one batch's results (rows `idx`, increasing, contiguous or not), flush, fsync."""
+    def write_batch(self, idx: np.ndarray, res: BatchResult) -> None:
+        """Write one batch's computed arrays (rows `idx`, increasing, contiguous or not): observables, snapshots,
+        final state, status, steps. Its verdicts are :meth:`write_results`'."""
         idx = np.asarray(idx, dtype=np.int64)
         sl = _rows(idx)
         f = self.f
         self.check_identity()
-        raw = sum(np.asarray(v).nbytes for v in res.values())
+        raw = sum(np.asarray(v).nbytes for v in res.arrays().values())
         self._reserve(raw, res)
         self._batch0 = (_size(self.path), raw)
 
@@ -322,33 +324,34 @@ class Store:
             f[name][sl] = val
 
         def write():
-            put("obs", res["obs"])
-            if "snap_h" in res and "snapshots" in f:
-                n = res["snap_h"].shape[-1]
-                put_pad(f["snapshots/h"], sl, res["snap_h"], n)
-                put_pad(f["snapshots/v"], sl, res["snap_v"], n)
-            if "final_h" in res and "final" in f:
-                n = res["final_h"].shape[-1]
-                put_pad(f["final/h"], sl, res["final_h"], n)
-                put_pad(f["final/v"], sl, res["final_v"], n)
-                put("final/t", res["final_t"])
-            put("members/status", res["status"])
-            put("members/steps", res["steps"])
+            put("obs", res.obs)
+            if res.snap_h is not None and "snapshots" in f:
+                n = res.snap_h.shape[-1]
+                put_pad(f["snapshots/h"], sl, res.snap_h, n)
+                put_pad(f["snapshots/v"], sl, res.snap_v, n)
+            if "final" in f:
+                n = res.final_h.shape[-1]
+                put_pad(f["final/h"], sl, res.final_h, n)
+                put_pad(f["final/v"], sl, res.final_v, n)
+                put("final/t", res.final_t)
+            put("members/status", res.status)
+            put("members/steps", res.steps)
 
         self._w(write)
 
-    def write_results(self, idx, verdict, metrics: dict, ramp: dict | None = None) -> None:
-        """Write the verdicts and metrics (and ramp results) of the members `idx` and mark them done."""
+    def write_results(self, idx, res: BatchResult) -> None:
+        """Write the verdicts and metrics (and ramp results) of the classified result `res` of the members `idx`,
+        flush, fsync (:meth:`mark_done` then marks them done)."""
         sl = _rows(np.asarray(idx, dtype=np.int64))
         f = self.f
         self._reserve()
 
         def write():
-            f["members/verdict"][sl] = verdict
-            for k, v in metrics.items():
+            f["members/verdict"][sl] = res.verdict
+            for k, v in res.metrics.items():
                 f[f"members/metrics/{k}"][sl] = v
-            if ramp is not None and "ramp" in f:
-                for k, v in ramp.items():
+            if res.ramp is not None and "ramp" in f:
+                for k, v in res.ramp.items():
                     f[f"ramp/{k}"][sl] = v
 
         self._w(write)

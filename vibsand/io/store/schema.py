@@ -13,6 +13,7 @@ import zlib
 import numpy as np
 
 from vibsand._version import __version__
+from vibsand.io.batch import BatchResult
 from vibsand.io.store.layout import FORMAT, FORMAT_VERSION, GZIP, STR, effect_mask
 from vibsand.kernels.observe import NOBS, OBS_NAMES
 from vibsand.sim.machine import versions
@@ -21,7 +22,7 @@ from vibsand.vocabulary import EFFECT_NAMES, METRIC_NAMES, STATUS_NAMES, STRUCTU
 
 __all__ = ["RESULT_DATASETS", "run_file_fill", "member_rows", "group_codes", "chunk_bytes", "now_utc"]
 
-#: the datasets a batch's results go to (write_batch)
+#: the datasets the arrays of a batch's result (vibsand.io.batch.BatchResult) go to (write_batch)
 RESULT_DATASETS = {"obs": "obs", "snap_h": "snapshots/h", "snap_v": "snapshots/v", "final_h": "final/h",
                     "final_v": "final/v"}
 
@@ -194,13 +195,13 @@ def member_rows(mem, groups, round_: int = 0) -> dict:
     return rows
 
 
-def chunk_bytes(f, res: dict) -> int:
+def chunk_bytes(f, res: BatchResult) -> int:
     """Bytes the chunked datasets of run file `f` take for one batch's results `res`, each member's rows split
     into the datasets' chunks and compressed as HDF5 does (shuffle, gzip at the same level, the Fletcher-32
     word), plus the raw size of the rest (the small member arrays). An estimate of the file's growth for that
     batch, used only under a tight file-size limit (it costs a second compression of the batch)."""
     total = 0
-    for key, v in res.items():
+    for key, v in res.arrays().items():
         a = np.asarray(v)
         name = RESULT_DATASETS.get(key)
         ds = f[name] if name is not None and name in f else None
