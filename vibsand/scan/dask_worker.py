@@ -3,18 +3,21 @@
 Each worker claims a per-host slot (:func:`claim_slot`, an flock held for the life of the process), gets
 a Warp kernel cache of its own for that slot (seeded from the single-process cache, :func:`seed_cache`),
 starts Warp and picks its device (:class:`VibsandWorker`, the plugin that prepares it); a chunk is
-computed by the task :func:`_run_chunk` with :func:`vibsand.scan.batch.compute_batch` and its arrays handed
-back to the client (:mod:`vibsand.scan.distributed`), which alone writes the file.
+computed by the task :func:`run_chunk` with :func:`vibsand.scan.batch.compute_batch` and handed back to the
+client (:mod:`vibsand.scan.distributed`), which alone writes the file, as a :class:`ChunkReport`: its
+:class:`vibsand.io.batch.BatchResult` and where and how long it was computed.
 """
 from __future__ import annotations
 
 import os
 import socket
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from vibsand.errors import InputError
+from vibsand.io.batch import BatchResult
 from vibsand.scan.batch import compute_batch
 from vibsand.scan.workplan import device_for_slot
 from vibsand.sim.machine import device_name
@@ -22,8 +25,8 @@ from vibsand.sim.warp_setup import default_cache_dir, initialized
 from vibsand.sim.warp_setup import warp as _warp
 from vibsand.vocabulary import is_cuda, normalize_device
 
-__all__ = ["VibsandWorker", "DistributedError", "claim_slot", "worker_cache_root", "seed_cache", "main_cache_dir",
-           "PLUGIN_NAME", "TOPIC"]
+__all__ = ["VibsandWorker", "DistributedError", "ChunkReport", "claim_slot", "worker_cache_root", "seed_cache",
+           "main_cache_dir", "worker_info", "scene_task", "run_chunk", "PLUGIN_NAME", "TOPIC"]
 
 PLUGIN_NAME = "vibsand-worker"
 TOPIC = "vibsand-progress"
@@ -31,6 +34,28 @@ TOPIC = "vibsand-progress"
 
 class DistributedError(RuntimeError):
     """A chunk could not be computed on the cluster (finished members are kept: rerun to resume)."""
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkReport:
+    """What a worker hands back for one chunk (:func:`run_chunk`).
+
+    chunk        the chunk's id: its first member index
+    idx          (m,) int64: the chunk's member indices, increasing
+    result       the members' :class:`vibsand.io.batch.BatchResult`, in `idx` order (not classified)
+    worker       the worker's address
+    device       the device it ran on ("cpu", "cuda:0", ...)
+    seconds      wall seconds of the task
+    cpu_seconds  CPU seconds of the task's thread
+    """
+
+    chunk: int
+    idx: np.ndarray
+    result: BatchResult
+    worker: str
+    device: str
+    seconds: float
+    cpu_seconds: float
 
 
 # --------------------------------------------------------------------------- worker side
@@ -205,7 +230,9 @@ def _warp_initialized() -> bool:
     return initialized()
 
 
-def _worker_info(dask_worker=None) -> dict:
+def worker_info(dask_worker=None) -> dict:
+    """What this worker's plugin reports (:meth:`VibsandWorker.info`), or an error where it was not set up; run on
+    every worker by the client (``client.run``)."""
     plug = dask_worker.plugins.get(PLUGIN_NAME) if dask_worker is not None else None
     if plug is None:
         return {"device": None, "error": "vibsand worker plugin not set up", "pid": os.getpid(),
@@ -213,14 +240,14 @@ def _worker_info(dask_worker=None) -> dict:
     return plug.info()
 
 
-def _scene_task(scene):
+def scene_task(scene):
     """A task whose result is the scene: every chunk depends on it, so each worker fetches it once,
     and a scheduler that loses every copy recomputes it from the graph (unlike scattered data)."""
     return scene
 
 
-def _run_chunk(scene, run_id: str, chunk_id: int, idx):
-    """The task: compute one chunk on this worker's device and hand the arrays back."""
+def run_chunk(scene, run_id: str, chunk_id: int, idx) -> ChunkReport:
+    """The task: compute one chunk on this worker's device and hand its result back."""
     from distributed import get_worker
 
     w = get_worker()
@@ -245,5 +272,5 @@ def _run_chunk(scene, run_id: str, chunk_id: int, idx):
         res = compute_batch(scene, np.asarray(idx, dtype=np.int64), plug.device, 1, progress)
     except InputError as e:  # not picklable as is; the client turns it into a clean error
         raise DistributedError(f"on worker {w.address}: {e}") from None
-    return {"chunk": int(chunk_id), "idx": np.asarray(idx, dtype=np.int64), "res": res, "worker": w.address,
-            "device": plug.device, "seconds": time.perf_counter() - t0, "cpu_seconds": time.thread_time() - c0}
+    return ChunkReport(chunk=int(chunk_id), idx=np.asarray(idx, dtype=np.int64), result=res, worker=w.address,
+                       device=plug.device, seconds=time.perf_counter() - t0, cpu_seconds=time.thread_time() - c0)

@@ -13,7 +13,8 @@ docs/scale-out.md has the commands and the measurements. How it works:
   depend on the chunking, the worker or the order: a sharded scan equals a single-process one
   bit for bit on the same kind of device.
 * **Only the client writes.** A worker runs :func:`vibsand.scan.batch.compute_batch` for its chunk
-  and returns the arrays; the client commits each chunk exactly once (keyed by chunk id) with
+  and returns its :class:`vibsand.io.batch.BatchResult` (in a :class:`~vibsand.scan.dask_worker.ChunkReport`);
+  the client commits each chunk exactly once (keyed by chunk id) with
   :func:`vibsand.scan.runner.commit_batch`, the same write / fsync / verdict / done sequence as a
   single-process run, in the order the chunks finish. Resume is the runner's: members marked
   done are never submitted again.
@@ -53,11 +54,11 @@ from vibsand.scan.dask_worker import (
     TOPIC,
     DistributedError,
     VibsandWorker,
-    _run_chunk,
-    _scene_task,
-    _worker_info,
     claim_slot,
+    run_chunk,
+    scene_task,
     worker_cache_root,
+    worker_info,
 )
 from vibsand.scan.dask_worker import seed_cache as seed_cache  # tests/test_distributed.py imports it from here
 from vibsand.scan.workplan import default_workers, device_for_slot, guided_chunks, make_chunks, plan_local_devices
@@ -153,7 +154,7 @@ class DaskBackend:
             return "?"
 
     def _collect(self) -> dict:
-        return dict(self.client.run(_worker_info))
+        return dict(self.client.run(worker_info))
 
     def chunks(self, batches, device: str, n_workers: int) -> list:
         """CPU: guided chunks (big first, about a member at the end); CUDA, or chunks_per_worker
@@ -165,7 +166,7 @@ class DaskBackend:
         return make_chunks(batches, max(1, int(per) * max(1, int(n_workers))))
 
     def run(self, scene, batches, device, threads=1, progress=None):
-        """Yield (idx, result) per chunk as chunks finish; each chunk is yielded exactly once."""
+        """Yield (idx, BatchResult) per chunk as chunks finish; each chunk is yielded exactly once."""
         from distributed import as_completed
 
         try:
@@ -184,7 +185,7 @@ class DaskBackend:
 
         with warnings.catch_warnings():  # a big scan's member table is big, and sent once on purpose
             warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
-            ref = client.submit(_scene_task, scene, key=f"vibsand-scene-{run_id}", pure=False)
+            ref = client.submit(scene_task, scene, key=f"vibsand-scene-{run_id}", pure=False)
         sizes = {int(c[0]): int(c.size) for c in chunks}
         lock = threading.Lock()
         seen = {cid: 0.0 for cid in sizes}
@@ -221,7 +222,7 @@ class DaskBackend:
         def submit(c, attempt):
             cid = int(c[0])
             key = f"vibsand-chunk-{run_id}-{cid}" + (f"-r{attempt}" if attempt else "")
-            return client.submit(_run_chunk, ref, run_id, cid, c, key=key, pure=False)
+            return client.submit(run_chunk, ref, run_id, cid, c, key=key, pure=False)
 
         by_key = {}
         futs = []
@@ -259,7 +260,7 @@ class DaskBackend:
                 fut.release()
                 if cid in written:  # pragma: no cover - a key is computed once; never write twice
                     continue
-                if out["chunk"] != cid or not np.array_equal(out["idx"], c):
+                if out.chunk != cid or not np.array_equal(out.idx, c):
                     raise DistributedError(f"chunk {cid}: the worker returned members of another chunk")
                 with lock:
                     rest = sizes[cid] - seen[cid]
@@ -267,13 +268,13 @@ class DaskBackend:
                 if progress is not None and rest > 0:
                     progress(rest)
                 self.stats["chunks"] += 1
-                pw = self.stats["per_worker"].setdefault(out["worker"], {"chunks": 0, "members": 0, "seconds": 0.0,
-                                                                       "cpu_seconds": 0.0, "device": out["device"]})
+                pw = self.stats["per_worker"].setdefault(out.worker, {"chunks": 0, "members": 0, "seconds": 0.0,
+                                                                    "cpu_seconds": 0.0, "device": out.device})
                 pw["chunks"] += 1
                 pw["members"] += int(c.size)
-                pw["seconds"] += float(out["seconds"])
-                pw["cpu_seconds"] += float(out.get("cpu_seconds", 0.0))
-                yield c, out["res"]
+                pw["seconds"] += float(out.seconds)
+                pw["cpu_seconds"] += float(out.cpu_seconds)
+                yield c, out.result
             missing = set(sizes) - written
             if missing:  # pragma: no cover - as_completed returns every future
                 raise DistributedError(f"{len(missing)} chunks never came back")
