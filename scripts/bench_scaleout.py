@@ -63,8 +63,8 @@ def bit_equal(a, b) -> tuple[bool, list]:
 
 def _warm(scene_text_, name, device, dask_worker=None):
     """On a worker: load every kernel of the scan (one member per ensemble group, one period)."""
+    from vibsand.scan.batch import make_ensemble
     from vibsand.scan.distributed import PLUGIN_NAME
-    from vibsand.scan.runner import _make_ensemble
     from vibsand.scan.scene import parse_scene as ps
 
     sc = ps(scene_text_, name=name)
@@ -74,7 +74,7 @@ def _warm(scene_text_, name, device, dask_worker=None):
         seen.setdefault(k, i)
     t = time.perf_counter()
     for k, i in seen.items():
-        _make_ensemble(sc, k, np.array([i]), dev).advance(1)
+        make_ensemble(sc, k, np.array([i]), dev).advance(1)
     return time.perf_counter() - t
 
 

@@ -57,13 +57,13 @@ def _report(path) -> tuple:
         state, rescued = rescue.read(path)
         if state == "ok":   # the metadata no longer parses, the scene survives in the rescue block
             jp = journal.journal_path(path)
-            return [f"{path}: does not open ({store._reason(e)}); its rescue block holds its scene: --repair "
+            return [f"{path}: does not open ({store.reason(e)}); its rescue block holds its scene: --repair "
                     "rebuilds it " + (f"from that scene and its journal {jp}" if jp.is_dir() else
                                       "from that scene (no journal: its members run again)")], -1, \
                 dict(rescued, file_wide=True, unopened=True)
         if not journal.journal_path(path).is_dir():
-            raise InputError("file", str(path), f"is not a readable HDF5 file ({store._reason(e)})") from None
-        return [f"{path}: does not open ({store._reason(e)}); its journal {journal.journal_path(path)} holds the "
+            raise InputError("file", str(path), f"is not a readable HDF5 file ({store.reason(e)})") from None
+        return [f"{path}: does not open ({store.reason(e)}); its journal {journal.journal_path(path)} holds the "
                 "finished batches"], -1, None
     info, layout, rescued = None, False, None
     try:
@@ -99,7 +99,7 @@ def _report(path) -> tuple:
             info = dict(rescued)
         if info is not None:
             info["file_wide"] = True
-        return [f"{path}: cannot be read ({store._reason(e)})"], -1, info
+        return [f"{path}: cannot be read ({store.reason(e)})"], -1, info
     what = ("Fletcher-32 checksums, per-member digests" + (" and the layout digest" if layout else
                                                             " (a file without a layout digest)")) if has else \
         "readability only (a file without per-member digests)"

@@ -25,9 +25,10 @@ from vibsand.scan.space import STRUCTURAL
 from vibsand.sim import machine
 from vibsand.sim.params import SPECS, ParamTable
 from vibsand.sim.solver import Effects, Ensemble, has_unit_exponents, has_unit_metric
-from vibsand.sim.warp_setup import WarpStartError, _why
+from vibsand.sim.warp_setup import WarpStartError, failure_line
 
-__all__ = ["compute_batch", "run_batch", "run_group", "plan_batches", "default_threads", "LocalBackend"]
+__all__ = ["compute_batch", "run_batch", "run_group", "make_ensemble", "plan_batches", "default_threads",
+           "LocalBackend"]
 
 
 def plan_batches(todo: np.ndarray, batch_size: int) -> list:
@@ -94,7 +95,9 @@ def _segments(scene):
     return out
 
 
-def _make_ensemble(scene, key, sub: np.ndarray, device: str):
+def make_ensemble(scene, key, sub: np.ndarray, device: str):
+    """The :class:`Ensemble` of the members `sub` of `scene`, which share the structural setting `key` (one
+    entry of ``scene.members.group_keys()``), on `device`: their parameters, seeds, initial state and numerics."""
     s = dict(zip(STRUCTURAL, key))
     mem = scene.members
     params = ParamTable({k: mem.params[k][sub] for k in SPECS})
@@ -162,7 +165,7 @@ def _advance_all(scene, ens, progress=None) -> BatchResult:
 
 def run_group(scene, key, sub: np.ndarray, device: str, progress=None) -> BatchResult:
     """Run one group of members (one ensemble) over the whole scene."""
-    return _advance_all(scene, _make_ensemble(scene, key, sub, device), progress)
+    return _advance_all(scene, make_ensemble(scene, key, sub, device), progress)
 
 
 def _shards(sub: np.ndarray, threads: int) -> list:
@@ -180,7 +183,7 @@ def run_batch(scene, idx: np.ndarray, device: str, threads: int = 1, progress=No
     tasks = []
     for key, sub in _groups(scene, idx):
         for shard in _shards(sub, threads):
-            tasks.append((shard, _make_ensemble(scene, key, shard, device)))
+            tasks.append((shard, make_ensemble(scene, key, shard, device)))
     if threads <= 1 or len(tasks) == 1:
         return [(sub, _advance_all(scene, ens, progress)) for sub, ens in tasks]
     from concurrent.futures import ThreadPoolExecutor
@@ -238,7 +241,7 @@ def compute_batch(scene, idx, device: str, threads: int = 1, progress=None) -> B
     except Exception as e:  # noqa: BLE001 - only what Warp itself raised is turned into one line
         if not _raised_in_warp(e):
             raise
-        raise WarpStartError(f"building or running the Warp kernels on {device} failed: {_why(e)}") from None
+        raise WarpStartError(f"building or running the Warp kernels on {device} failed: {failure_line(e)}") from None
 
 
 def _raised_in_warp(e) -> bool:

@@ -16,8 +16,8 @@ from vibsand.kernels.observe import NOBS
 from vibsand.sim.warp_setup import warp as _warp  # Warp started once, quietly (vibsand.sim.warp_setup)
 from vibsand.vocabulary import canonical_device
 
-__all__ = ["check_device", "check_memory", "check_cost", "steps_per_period", "BATCH_BYTES", "MAX_STEPS_PER_PERIOD",
-           "FROZEN_STEPS"]
+__all__ = ["check_device", "check_memory", "check_cost", "steps_per_period", "effective_batch_size", "BATCH_BYTES",
+           "MAX_STEPS_PER_PERIOD", "FROZEN_STEPS"]
 
 BATCH_BYTES = 512 << 20  # memory budget of one batch's buffers
 
@@ -181,7 +181,9 @@ def check_cost(scene) -> None:
                      f"B0 = {p['B0']:g}, omega = {p['omega']:g}); at most {MAX_STEPS_PER_PERIOD:.0e} are allowed")
 
 
-def _effective_batch(scene, batch_size: int | None) -> int:
+def effective_batch_size(scene, batch_size: int | None) -> int:
+    """The members per batch of a run: `batch_size` (else ``numerics.batch_size``), capped at as many as whose
+    run buffers fit in BATCH_BYTES and in the memory this process may use (:func:`_memory_cap`); at least 1."""
     b = int(batch_size or scene.numerics.batch_size)
     cap = max(1, min(BATCH_BYTES, _memory_cap()) // _per_member_bytes(scene))
     return max(1, min(b, cap))

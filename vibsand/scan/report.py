@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-__all__ = ["RunSummary", "TimeSplit"]
+__all__ = ["RunSummary", "TimeSplit", "progress_bar", "bar_note"]
 
 
 @dataclass
@@ -64,7 +64,7 @@ class TimeSplit:
         return {"kernel": self.kernel, "host": max(0.0, wall - self.kernel - self.io), "HDF5": self.io}
 
 
-def _progress_bar(scene, n_before: int):
+def progress_bar(scene, n_before: int):
     """The run's bar: the fraction of the work done (member-periods) with its ETA, and the whole
     members finished so far (written to the file), e.g. ``default:  40%|####  | 2/6 members done [00:12<00:18]``."""
     from tqdm import tqdm
@@ -87,7 +87,7 @@ def _progress_bar(scene, n_before: int):
     return bar
 
 
-def _note(line: str) -> None:
+def bar_note(line: str) -> None:
     """A line above the progress bar (compile notes)."""
     from tqdm import tqdm
 

@@ -31,18 +31,17 @@ import numpy as np
 
 from vibsand.errors import InputError
 from vibsand.io.batch import BatchResult
-from vibsand.io.store import ScanFile, StoreError, _reason, open_output
+from vibsand.io.store import ScanFile, StoreError, open_output, reason
 from vibsand.kernels.observe import OBS
 from vibsand.scan.batch import LocalBackend, compute_batch, default_threads, plan_batches
-from vibsand.scan.batch import _make_ensemble as _make_ensemble  # scripts/bench_scaleout.py imports it from here
 from vibsand.scan.batch import run_group as run_group
 from vibsand.scan.initial import carry_to_phase as carry_to_phase
 from vibsand.scan.initial import state_initial as state_initial
-from vibsand.scan.preflight import _effective_batch, check_cost, check_device, check_memory, steps_per_period
 from vibsand.scan.preflight import _proc_status_bytes as _proc_status_bytes  # tests/test_faults.py reads it here
+from vibsand.scan.preflight import check_cost, check_device, check_memory, effective_batch_size, steps_per_period
 from vibsand.scan.ramp import onset_decay, onset_decay_valid, seed_stats, step_summary
 from vibsand.scan.refine import Refiner
-from vibsand.scan.report import RunSummary, TimeSplit, _note, _progress_bar
+from vibsand.scan.report import RunSummary, TimeSplit, bar_note, progress_bar
 from vibsand.scan.verdict import VERDICTS, classify
 from vibsand.sim import compile_note, machine
 from vibsand.sim.forms import check_form
@@ -91,7 +90,7 @@ def _durable(scene, store, idx, res: BatchResult) -> None:
         try:
             store.journal.write(scene, idx, res)
         except OSError as e:
-            raise StoreError(f"writing the journal {store.journal.dir} failed: {_reason(e)}") from None
+            raise StoreError(f"writing the journal {store.journal.dir} failed: {reason(e)}") from None
     _write(store, idx, res)
 
 
@@ -225,17 +224,17 @@ def run_scene(scene, out, *, device: str | None = None, overwrite: bool = False,
                            "device_name": machine.device_name(dev), "host": socket.gethostname(),
                            "done_at_start": n_before, "pid": os.getpid(), "command": command,
                            **state_info, **backend.session_info()})
-        B = _effective_batch(scene, batch_size)
+        B = effective_batch_size(scene, batch_size)
         bar = None
         lock = threading.Lock()
         if progress and (todo.size or (ref is not None and not store.complete)):
-            bar = _progress_bar(scene, n_before)
+            bar = progress_bar(scene, n_before)
         def upd(x):
             with lock:
                 bar.update(x)
 
         upd = upd if bar is not None else None
-        quiet_before = compile_note.listen(_note if bar is not None else None)
+        quiet_before = compile_note.listen(bar_note if bar is not None else None)
         n_run = 0
         left = None if max_batches is None else int(max_batches)
         try:

@@ -25,7 +25,7 @@ import sys
 import tempfile
 import threading
 
-__all__ = ["NO_DRIVER_LINE", "warp", "WarpStartError"]
+__all__ = ["NO_DRIVER_LINE", "warp", "WarpStartError", "failure_line"]
 
 
 class WarpStartError(OSError):
@@ -96,7 +96,7 @@ def warp():
     except MemoryError:
         raise WarpStartError("Warp could not be loaded: out of memory") from None
     except Exception as e:  # noqa: BLE001 - an import that fails inside Warp's native start
-        raise WarpStartError(f"Warp could not be loaded: {_why(e)}") from None
+        raise WarpStartError(f"Warp could not be loaded: {failure_line(e)}") from None
 
     if _done:
         return wp
@@ -110,12 +110,12 @@ def warp():
             except MemoryError:
                 raise WarpStartError("Warp could not be started: out of memory") from None
             except Exception as e:  # noqa: BLE001
-                raise WarpStartError(f"Warp could not be started: {_why(e)}") from None
+                raise WarpStartError(f"Warp could not be started: {failure_line(e)}") from None
             _done = True
     return wp
 
 
-def _why(e) -> str:
+def failure_line(e) -> str:
     """The exception in one line, and the process's memory limits where there are any (a library that does not
     load under ``ulimit -v`` says only that it failed)."""
     out = f"{type(e).__name__}: " + " ".join(str(e).split())

@@ -50,14 +50,10 @@ from vibsand.io.store.state_files import (
 )
 from vibsand.io.store.xarray_view import open_xarray
 
-__all__ = ["Store", "StoreError", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
+__all__ = ["Store", "StoreError", "reason", "FORMAT", "FORMAT_VERSION", "open_output", "read_members", "effect_mask",
            "mask_effects", "in_use", "read_datasets", "differing_arrays", "differing_datasets", "label", "open_xarray", "x_coordinate",
            "DONE", "DIGEST", "LAYOUT", "digest_datasets", "layout_digest", "seal", "STATES_FORMAT", "BRANCH_FORMAT",
            "FOLD_FORMAT", "STATE_FORMATS", "file_format", "missing_objects", "require_complete", "ScanFile",
            "put_pad", "RESERVE_BYTES", "FSIZE_RESERVE_BYTES", "FSIZE_TIGHT_BYTES", "scene_rows_differ",
            "rebuild_keeping_members", "write_states_file", "put_shoot", "put_branch", "read_branch_file", "put_fold",
            "read_fold_file"]
-
-#: the old private name of vibsand.io.errors.reason, kept importable: vibsand.scan.runner and vibsand.cli.verify
-#: import it from here
-_reason = reason
