@@ -470,4 +470,4 @@ def print_markdown(docs):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(argtypes.run_script(main))

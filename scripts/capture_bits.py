@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from vibsand.cli import argtypes
 from vibsand.vocabulary import KERNEL_FORMS as FORMS
 from vibsand.vocabulary import PRECISIONS
 
@@ -99,4 +100,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(argtypes.run_script(main))

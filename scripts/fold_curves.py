@@ -270,4 +270,4 @@ def figure(out: dict, folder: Path, name: str = "fold_curves.png") -> Path:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(argtypes.run_script(main))

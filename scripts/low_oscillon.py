@@ -171,4 +171,4 @@ def figures(r, peak, crater, branches, out, folder: Path):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(argtypes.run_script(main))

@@ -20,6 +20,7 @@ import argparse
 
 import numpy as np
 
+from vibsand.cli import argtypes
 from vibsand.io.orbit_io import read_fold
 
 
@@ -93,4 +94,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(argtypes.run_script(main))

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vibsand.cli import argtypes
 from vibsand.io.orbit_io import read_fold
 from vibsand.io.states import resolve
 from vibsand.io.store import ScanFile
@@ -84,4 +85,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(argtypes.run_script(main))

@@ -153,4 +153,4 @@ def plot(rows, path, meta):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(argtypes.run_script(main))

@@ -1,4 +1,5 @@
 """The runnable examples in scripts/ work at tiny sizes (smoke tests; timings are not tested)."""
+import glob
 import json
 import os
 import subprocess
@@ -558,3 +559,27 @@ def test_capture_bits_script_writes_a_case_s_arrays_and_its_compare_finds_one_ch
         assert res.returncode == 1 and name in res.stdout, res.stdout
     res = run_raw("capture_bits.py", "capture", "x.npz", "--forms", "strided", tmp_path=tmp_path)
     assert res.returncode == 2 and "not a case: strided" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_script_refusing_its_input_after_the_flags_ends_in_one_line_not_a_traceback(tmp_path):
+    """An InputError found after the flags are read (here: fold_curves' --member beyond the states file's members)
+    is one `SCRIPT: error:` line and exit 2, as at the command line (argtypes.run_script); before, a traceback."""
+    res = run_raw("fold_curves.py", "--state", "radial-oscillon-folds", "--member", "999", "--planes", "",
+                  tmp_path=tmp_path)
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-2000:]
+    line = res.stderr.strip().splitlines()[-1]
+    assert line.startswith("fold_curves.py: error: ") and "999" in line, line
+
+
+def test_every_script_ends_through_run_script():
+    """Each script's `__main__` goes through argtypes.run_script (but race_harness and profile_kernel, which import
+    no vibsand module at their top: the one runs vibsand in its children, the other under a profiler)."""
+    import ast
+
+    bare = []
+    for p in sorted(glob.glob(os.path.join(ROOT, "scripts", "*.py"))):
+        tree = ast.parse(open(p, encoding="utf-8").read())
+        mains = [n for n in tree.body if isinstance(n, ast.If) and "__main__" in ast.unparse(n.test)]
+        if mains and "run_script(main)" not in ast.unparse(mains[0]):
+            bare.append(os.path.basename(p))
+    assert bare == ["profile_kernel.py", "race_harness.py"], bare

@@ -174,3 +174,22 @@ def require_device(parser: argparse.ArgumentParser, name: str, flag: str = "--de
         return runner.check_device(name, flag)
     except InputError as e:
         parser.error(f"argument {flag}: {e.value!r}: {e.allowed}")
+
+
+def run_script(main, argv=None) -> int:
+    """A script's ``main(argv)``, ending as the command line does: bad input found after the flags (an
+    InputError: an output that exists, a state file without the member asked, ...) is one line
+    ``SCRIPT: error: ...`` on stderr and exit 2, an I/O error (OSError) one line and exit 1; no traceback."""
+    import os
+    import sys
+
+    prog = os.path.basename(sys.argv[0]) or "script"
+    try:
+        return int(main(argv) or 0)
+    except InputError as e:
+        print(f"{prog}: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"{prog}: error: {' '.join((where + (e.strerror or str(e))).split())}", file=sys.stderr)
+        return 1
