@@ -8,9 +8,9 @@ The Python interface (``vibsand.api``; each function is a command of ``vibsand``
 ``continue_branch(source, param, to)`` -> Branch, ``fold_curve(source, param, param2, to2)`` ->
 FoldCurve, ``plot(path)`` -> Plots and ``open(path)`` -> xarray.Dataset.
 
-``import vibsand`` is light: the interface is exported lazily (PEP 562), ``vibsand.api`` and the library it
-imports (Warp among them) load on the first use of one of its names, so that ``vibsand --help`` and the
-theory commands, which import this package first, start without them.
+``import vibsand`` is light: the interface is exported lazily (PEP 562), ``vibsand.api`` loads on the first
+use of one of its names (and Warp with the first call that computes: its compute side is lazy too), so that
+``vibsand --help`` and the theory commands, which import this package first, start without them.
 """
 import importlib
 

@@ -77,7 +77,10 @@ class KernelForm:
     def spec(self, base: KernelSpec, *, on_cuda: bool, vector_math: bool = True, cells_per_lane: int = 0) -> KernelSpec:
         """`base` with this form's own options for a device: the tiled form's one-lane CPU layout (with vector
         math) and the chunked form's cells per lane (InputError naming numerics.cells_per_lane where K does not
-        split the grid)."""
+        split the grid). On the CPU the CUDA-only options (fast math, the register cap) are dropped: the CPU
+        build ignores them, and kept they would only compile the same binary again under another key."""
+        if not on_cuda:
+            base = base.but(fast_math=False, max_registers=0)
         if self.name == "tiled":
             return base.but(one_lane=not on_cuda, vector_math=not on_cuda and bool(vector_math))
         if self.name == "chunked":

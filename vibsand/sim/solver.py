@@ -247,8 +247,6 @@ class Ensemble:
         """The spec, the form (``vibsand.sim.forms``) and the kernels: the form's advance kernel and the init kernel."""
         n = self.n
         max_registers = int(check_range("numerics.max_registers", max_registers, 16, 255)) if max_registers else 0
-        if not self.on_cuda:    # CUDA-only options: on the CPU they would only compile the same binary again
-            fast_math, max_registers = False, 0
         self.kernel_form = forms.choose_form(kernel, self.device, n, np.dtype(self.np_dtype).itemsize, self.precision)
         self.kernel = self.kernel_form.name
         base = kernel_spec.KernelSpec(kernel_flags(self.effects, self.params), dtype=self.dtype, n_cells=n,
